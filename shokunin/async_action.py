@@ -1,0 +1,82 @@
+"""Actions whose work takes longer than a tick: planning, motion, capture.
+
+The tick thread must never block, so an :class:`AsyncAction` reads its inputs on the tick thread,
+hands them to :meth:`AsyncAction.work` on a worker thread and returns RUNNING until the work is
+done; its outputs are written back on the tick thread by :meth:`AsyncAction.finish`, so the
+blackboard is only ever touched by one thread. Halting sets the work's ``cancel`` event and
+waits for the work to return: when ``halt`` returns, the work has stopped. An exception in the
+work becomes FAILURE with its message in the journal; the runner never dies of it.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from py_trees.common import Status
+
+from .node import Action
+
+
+class AsyncAction(Action):
+    """Base of long-running actions; subclasses implement :meth:`work` (and maybe :meth:`finish`)."""
+
+    HALT_TIMEOUT_S = 5.0  # work that ignores ``cancel`` longer than this is reported in the journal
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self._thread: threading.Thread | None = None
+        self._cancel = threading.Event()
+        self._outcome: tuple[bool, Any] | None = None
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> Any:
+        """Do the work on a worker thread and return its result.
+
+        ``inputs`` holds every input port's value. Check ``cancel`` often (or wait on it instead
+        of sleeping) and return soon after it is set. Do not touch the blackboard here.
+        """
+        raise NotImplementedError
+
+    def finish(self, result: Any) -> Status:
+        """Turn the work's result into a status on the tick thread, writing outputs.
+
+        By default ``False`` is FAILURE, a dict is written to the output ports of its keys, and
+        anything else is SUCCESS.
+        """
+        if result is False:
+            return Status.FAILURE
+        if isinstance(result, dict):
+            for port, value in result.items():
+                self.set(port, value)
+        return Status.SUCCESS
+
+    def initialise(self) -> None:
+        inputs = {port.name: self.get(port.name) for port in self.PORTS if port.reads}
+        self._cancel = threading.Event()
+        self._outcome = None
+        self._thread = threading.Thread(target=self._run, args=(inputs, self._cancel), name=self.path, daemon=True)
+        self._thread.start()
+
+    def _run(self, inputs: dict[str, Any], cancel: threading.Event) -> None:
+        try:
+            self._outcome = (True, self.work(inputs, cancel))
+        except Exception as exc:  # noqa: BLE001 - any failure of the work is the action's FAILURE
+            self._outcome = (False, exc)
+        self.context.wakeup.set()
+
+    def update(self) -> Status:
+        if self._outcome is None:
+            return Status.RUNNING
+        ok, value = self._outcome
+        if not ok:
+            self.feedback_message = f"{type(value).__name__}: {value}"
+            return Status.FAILURE
+        return self.finish(value)
+
+    def terminate(self, new_status: Status) -> None:
+        thread, self._thread = self._thread, None
+        if new_status == Status.INVALID and thread is not None and thread.is_alive():
+            self._cancel.set()
+            thread.join(self.HALT_TIMEOUT_S)
+            if thread.is_alive():
+                self.context.emit("error", node=self.path, message=f"work still running {self.HALT_TIMEOUT_S} s after halt")

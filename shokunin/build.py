@@ -1,0 +1,28 @@
+"""Turning a loaded :class:`~shokunin.loader.TreeSpec` into live py_trees behaviours."""
+
+from __future__ import annotations
+
+from py_trees.behaviour import Behaviour
+
+from .loader import NodeSpec, TreeSpec
+from .node import RunContext
+
+
+def build(tree: TreeSpec, context: RunContext) -> Behaviour:
+    """Instantiate every node of ``tree`` and bind it to ``context``; returns the root."""
+    return _build(tree.root, context)
+
+
+def _build(spec: NodeSpec, context: RunContext) -> Behaviour:
+    children = [_build(child, context) for child in spec.children]
+    most = spec.cls.CHILDREN[1]
+    if most == 0:
+        behaviour = spec.cls(spec.name)
+    elif most == 1:
+        behaviour = spec.cls(spec.name, children[0])
+    else:
+        behaviour = spec.cls(spec.name, children)
+    behaviour.bind(spec.path, spec.ports, context)
+    if spec.subtree is not None:
+        behaviour.seeds = spec.subtree.seeds
+    return behaviour

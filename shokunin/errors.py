@@ -1,0 +1,60 @@
+"""Errors that carry where they happened.
+
+A tree file is written by a person, so every load problem names the file, line and column, the
+node path and what was expected. The loader collects problems instead of stopping at the first
+one, then raises a single :class:`LoadError` holding all of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Location:
+    """A place in a tree file; line and column count from 1."""
+
+    file: str
+    line: int = 0
+    col: int = 0
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}:{self.col}" if self.line else self.file
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with a tree: where, in which node, and what."""
+
+    location: Location
+    node_path: str
+    message: str
+
+    def __str__(self) -> str:
+        where = f"{self.node_path}: " if self.node_path else ""
+        return f"{self.location}: {where}{self.message}"
+
+
+class ShokuninError(Exception):
+    """Base of every error shokunin raises on purpose."""
+
+
+class LoadError(ShokuninError):
+    """A tree (or a fault file) could not be loaded; holds every problem found."""
+
+    def __init__(self, problems: list[Problem]):
+        self.problems = list(problems)
+        super().__init__("\n".join(str(p) for p in self.problems))
+
+    @classmethod
+    def single(cls, where: str, message: str) -> LoadError:
+        """A LoadError of one problem about something that is not in a file (a CLI argument)."""
+        return cls([Problem(Location(where), "", message)])
+
+
+class PortError(ShokuninError):
+    """A port could not be read or written at run time (missing entry, wrong type)."""
+
+
+class RuntimeFault(ShokuninError):
+    """A fault the tree could not handle (a driver lost, a safety stop): the run ends, exit 3."""

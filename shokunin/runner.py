@@ -1,0 +1,176 @@
+"""Ticking a tree until it finishes, with the journal, signals, a timeout and exit codes.
+
+The loop ticks at ``tick_hz`` and wakes early when asynchronous work finishes. It ends when the
+root returns SUCCESS or FAILURE, when the run times out, when SIGINT/SIGTERM arrives, or when a
+node raises (a bug or a fault no tree handled). In every case the tree is halted first, so
+running actions stop their work, and a ``result`` event is written before the journal closes.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import py_trees
+from py_trees.common import Status
+
+from .build import build
+from .journal import Journal
+from .loader import TreeSpec
+from .node import Node, RunContext
+
+EXIT_CODES = {"SUCCESS": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4, "INTERRUPTED": 130}
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@dataclass
+class RunResult:
+    status: str  # SUCCESS, FAILURE, TIMEOUT, FAULT or INTERRUPTED
+    duration_s: float
+    ticks: int
+    message: str = ""
+    figures: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES[self.status]
+
+
+def _failing_node(exc: BaseException) -> str:
+    """The path of the deepest shokunin node whose code raised ``exc``."""
+    path = ""
+    for frame, _ in traceback.walk_tb(exc.__traceback__):
+        owner = frame.f_locals.get("self")
+        if isinstance(owner, Node) and owner.path:
+            path = owner.path
+    return path
+
+
+class Console:
+    """Run output for a person: plain lines, plus a live status line on a terminal."""
+
+    def __init__(self, stream: TextIO, live: bool):
+        self.stream = stream
+        self.live = live
+        self.running: dict[str, None] = {}
+        self.last_draw = 0.0
+        self.drawn = False
+
+    def line(self, text: str) -> None:
+        if self.drawn:
+            self.stream.write("\r\033[K")
+            self.drawn = False
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def status(self, node: Node, status: Status) -> None:
+        if status == Status.RUNNING and not node.children:
+            self.running[node.path] = None
+        else:
+            self.running.pop(node.path, None)
+
+    def event(self, event: str, **fields: Any) -> None:
+        if event == "log":
+            self.line(f"{fields['node']}: {fields['message']}")
+        elif event in ("fault", "recovery", "error"):
+            details = " ".join(f"{k}={v}" for k, v in fields.items())
+            self.line(f"{event}: {details}")
+
+    def progress(self, elapsed: float, ticks: int) -> None:
+        now = time.monotonic()
+        if not self.live or now - self.last_draw < 0.1:
+            return
+        self.last_draw = now
+        running = ", ".join(list(self.running)[-2:]) or "-"
+        self.stream.write(f"\r\033[K{elapsed:7.1f} s  tick {ticks}  running: {running}"[:200])
+        self.stream.flush()
+        self.drawn = True
+
+
+def run_tree(
+    tree: TreeSpec,
+    journal_path: str | None = None,
+    tick_hz: float = 50.0,
+    timeout_s: float | None = None,
+    stream: TextIO | None = None,
+) -> RunResult:
+    """Run ``tree`` to completion; never raises for what happens inside the tree."""
+    stream = stream if stream is not None else sys.stdout
+    console = Console(stream, live=stream.isatty())
+    context = RunContext()
+    journal = Journal(journal_path) if journal_path else None
+    if journal is not None:
+
+        def journal_status(node: Node, status: Status) -> None:
+            fields = {"message": node.feedback_message} if status == Status.FAILURE and node.feedback_message else {}
+            journal.write("status", node=node.path, status=status.name, **fields)
+
+        context.status_listeners.append(journal_status)
+        context.event_listeners.append(journal.write)
+    context.status_listeners.append(console.status)
+    context.event_listeners.append(console.event)
+
+    stop_signal: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop_signal.append(signum)
+        context.wakeup.set()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, on_signal) for sig in _SIGNALS}
+
+    start = time.monotonic()
+    ticks = 0
+    status, message = "FAULT", ""
+    root = None
+    try:
+        if journal is not None:
+            journal.write("start", tree=tree.id, file=str(tree.file), params=tree.params)
+        console.line(f"running tree '{tree.id}' ({tree.file.name})")
+        root = build(tree, context)
+        behaviour_tree = py_trees.trees.BehaviourTree(root)
+        period = 1.0 / tick_hz
+        while True:
+            tick_start = time.monotonic()
+            context.wakeup.clear()
+            behaviour_tree.tick()
+            ticks += 1
+            if root.status in (Status.SUCCESS, Status.FAILURE):
+                status = root.status.name
+                message = root.feedback_message
+                break
+            if stop_signal:
+                status, message = "INTERRUPTED", f"stopped by {signal.Signals(stop_signal[0]).name}"
+                break
+            if timeout_s is not None and time.monotonic() - start >= timeout_s:
+                status, message = "TIMEOUT", f"still running after {timeout_s:g} s"
+                break
+            console.progress(time.monotonic() - start, ticks)
+            context.wakeup.wait(max(0.0, period - (time.monotonic() - tick_start)))
+    except Exception as exc:  # noqa: BLE001 - a node that raised ends the run, reported, not crashed
+        node = _failing_node(exc)
+        status, message = "FAULT", f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
+    finally:
+        if root is not None and root.status == Status.RUNNING:
+            try:
+                root.stop(Status.INVALID)  # halt: running actions stop their work
+            except Exception as exc:  # noqa: BLE001
+                message += f"; halting failed: {type(exc).__name__}: {exc}"
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        duration = time.monotonic() - start
+        result = RunResult(status, duration, ticks, message, dict(context.figures))
+        if journal is not None:
+            journal.write(
+                "result", status=status, duration_s=round(duration, 6), ticks=ticks,
+                **({"message": message} if message else {}), **result.figures,
+            )
+            journal.close()
+        console.line(f"result: {status} in {duration:.2f} s ({ticks} ticks){' - ' + message if message else ''}")
+    return result
