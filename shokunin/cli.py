@@ -113,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     except LoadError as exc:
         print(exc, file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

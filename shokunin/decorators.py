@@ -83,11 +83,12 @@ class _RunAgain(_OwnTick):
                 self.stop(result)
                 break
             self.runs += 1
+            if self.limit != -1 and self.runs >= self.limit:
+                self.stop(result)
+                break
+            self.decorated.stop(Status.INVALID)  # BT.CPP resets the child between runs
             if self.limit == -1:  # forever: one run per tick
                 self.status = Status.RUNNING
-                break
-            if self.runs >= self.limit:
-                self.stop(result)
                 break
         yield self
 

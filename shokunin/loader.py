@@ -319,7 +319,10 @@ class _Loader:
             return None
         cls = registry.node_class(node_type)
         if cls is None:
-            self.problem(item.loc, where, f"unknown node type '{node_type}'{_suggest(node_type, registry.node_types())}")
+            self.problem(
+                item.loc, f"{parent_path}/{node_type}" if parent_path else node_type,
+                f"unknown node type '{node_type}'{_suggest(node_type, registry.node_types())}",
+            )
             return None
         if options.value is None:
             options = Item({}, options.loc)
@@ -405,8 +408,7 @@ class _Loader:
             binding = self.bind(port, item, node_type, path, scope, source)
             if binding is None:
                 ok = False
-            else:
-                bindings[key] = binding
+            bindings[key] = binding
         for port in cls.PORTS:
             if port.name in bindings:
                 continue
@@ -418,7 +420,7 @@ class _Loader:
                 self.problem(loc, path, f"{node_type}: missing required port '{port.name}' ({type_name(port.type)}{doc})")
             else:
                 bindings[port.name] = Binding(literal=port.default)
-        return bindings if ok else None
+        return bindings if ok else None  # type: ignore[return-value]
 
     def bind(self, port: Port, item: Item, node_type: str, path: str, scope: _Scope, source: _Source) -> Binding | None:
         item, base = self.substitute(item, source.file.parent, path)

@@ -94,18 +94,6 @@ class Node:
             if self._observer is not None:
                 self._observer(self, value)
 
-    def stop(self, new_status: Status = Status.INVALID) -> None:
-        """py_trees' stop, plus a report when a node finishes again with the same result.
-
-        py_trees leaves a finished node's status in place until it is next halted, so a leaf
-        that fails three times under a Retry never *changes* status; BT.CPP resets it to IDLE
-        in between. Reporting each finish keeps one journal event per run, as in BT.CPP.
-        """
-        repeated = new_status is self._status and new_status is not Status.INVALID
-        super().stop(new_status)  # type: ignore[misc]
-        if repeated and self._observer is not None:
-            self._observer(self, new_status)
-
     def get(self, port: str, default: Any = _NO_DEFAULT) -> Any:
         """Read an input port: its literal, or its blackboard entry checked against the port type.
 

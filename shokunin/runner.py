@@ -24,7 +24,7 @@ from .journal import Journal
 from .loader import TreeSpec
 from .node import Node, RunContext
 
-EXIT_CODES = {"SUCCESS": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4, "INTERRUPTED": 130}
+EXIT_CODES = {"SUCCESS": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4}  # INTERRUPTED: 128 + signal
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -35,10 +35,11 @@ class RunResult:
     ticks: int
     message: str = ""
     figures: dict[str, Any] = field(default_factory=dict)
+    signal: int = 0  # the signal that interrupted the run, if any
 
     @property
     def exit_code(self) -> int:
-        return EXIT_CODES[self.status]
+        return 128 + self.signal if self.status == "INTERRUPTED" else EXIT_CODES[self.status]
 
 
 def _failing_node(exc: BaseException) -> str:
@@ -165,7 +166,7 @@ def run_tree(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         duration = time.monotonic() - start
-        result = RunResult(status, duration, ticks, message, dict(context.figures))
+        result = RunResult(status, duration, ticks, message, dict(context.figures), stop_signal[0] if stop_signal else 0)
         if journal is not None:
             journal.write(
                 "result", status=status, duration_s=round(duration, 6), ticks=ticks,

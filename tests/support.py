@@ -1,0 +1,124 @@
+"""Test nodes and a harness that ticks a tree one step at a time on a fake clock.
+
+Imported by the tests, and by the runner's subprocess tests, so it registers its nodes once.
+"""
+
+from __future__ import annotations
+
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import py_trees
+from py_trees.common import Status
+
+from shokunin.async_action import AsyncAction
+from shokunin.build import build
+from shokunin.loader import load_tree
+from shokunin.node import Action, RunContext
+from shokunin.ports import In, Out
+from shokunin.registry import node_class, register
+
+
+if node_class("Scripted") is None:
+
+    @register
+    class Scripted(Action):
+        """Test leaf: returns the statuses in ``script`` one per tick (the last one repeats);
+        counts its ticks and the halts that interrupted it while RUNNING."""
+
+        PORTS = (In("script", list, doc="statuses, one per tick"),)
+
+        def __init__(self, name: str):
+            super().__init__(name)
+            self.ticks = 0
+            self.halts = 0
+            self.step = 0
+
+        def initialise(self) -> None:
+            self.step = 0
+
+        def update(self) -> Status:
+            script = self.get("script")
+            self.ticks += 1
+            status = Status[script[min(self.step, len(script) - 1)]]
+            self.step += 1
+            return status
+
+        def terminate(self, new_status: Status) -> None:
+            if new_status == Status.INVALID and self.status == Status.RUNNING:
+                self.halts += 1
+
+    @register
+    class SlowWork(AsyncAction):
+        """Test async action: works for ``seconds`` (cancellable), then outputs ``seconds``
+        doubled; raises when ``fail`` is set."""
+
+        PORTS = (
+            In("seconds", float, doc="how long the work takes, s"),
+            In("fail", bool, False, "raise instead of finishing"),
+            Out("doubled", float, doc="seconds * 2"),
+        )
+        active: set[str] = set()  # paths of nodes whose work is running now, across threads
+        lock = threading.Lock()
+
+        def work(self, inputs, cancel):
+            with SlowWork.lock:
+                SlowWork.active.add(self.path)
+            try:
+                if cancel.wait(inputs["seconds"]):
+                    return False
+                if inputs["fail"]:
+                    raise RuntimeError("planner exploded")
+                return {"doubled": inputs["seconds"] * 2}
+            finally:
+                time.sleep(0.05)  # cleanup takes a moment: halt must wait for it
+                with SlowWork.lock:
+                    SlowWork.active.discard(self.path)
+
+
+    @register
+    class FileSize(Action):
+        """Test leaf: writes the size of the file at ``path`` (a Path port) to ``size``."""
+
+        PORTS = (In("path", Path, doc="a file"), Out("size", int, doc="bytes"))
+
+        def update(self) -> Status:
+            self.set("size", self.get("path").stat().st_size)
+            return Status.SUCCESS
+
+
+def tree_text(root: str, extra: str = "") -> str:
+    """A tree file around a root node written as YAML text."""
+    return f"tree: t\n{textwrap.dedent(extra)}root:\n{textwrap.indent(textwrap.dedent(root), '  ')}"
+
+
+class Harness:
+    """A loaded and built tree, ticked by hand, on a clock the test moves."""
+
+    def __init__(self, text: str, folder: Path, overrides: dict | None = None, name: str = "tree.yaml"):
+        path = folder / name
+        path.write_text(text)
+        self.now = 0.0
+        self.spec = load_tree(path, overrides)
+        self.context = RunContext(clock=lambda: self.now)
+        self.root = build(self.spec, self.context)
+        self.tree = py_trees.trees.BehaviourTree(self.root)
+        self.nodes = {node.path: node for node in self.root.iterate()}
+        self.events: list[tuple[str, str]] = []
+        self.journal: list[tuple[str, dict]] = []
+        self.context.status_listeners.append(lambda node, status: self.events.append((node.path, status.name)))
+        self.context.event_listeners.append(lambda event, **fields: self.journal.append((event, fields)))
+
+    def tick(self, times: int = 1) -> Status:
+        for _ in range(times):
+            self.tree.tick()
+        return self.root.status
+
+    def __getitem__(self, path: str):
+        return self.nodes[path]
+
+    @property
+    def blackboard(self):
+        return self.context.blackboard.entries

@@ -1,0 +1,65 @@
+"""Async actions run off the tick thread, stop when halted, and turn exceptions into FAILURE."""
+
+import time
+
+from py_trees.common import Status
+
+from support import Harness, SlowWork, tree_text
+
+
+def tick_until_done(h, limit_s=5.0):
+    end = time.monotonic() + limit_s
+    while h.tick() == Status.RUNNING and time.monotonic() < end:
+        h.context.wakeup.wait(0.01)
+    return h.root.status
+
+
+def test_async_action_returns_running_then_writes_its_outputs(tmp_path):
+    h = Harness(tree_text("SlowWork: {seconds: 0.05, doubled: '{d}'}"), tmp_path)
+    assert h.tick() == Status.RUNNING
+    assert tick_until_done(h) == Status.SUCCESS
+    assert h.blackboard["d"] == 0.1
+
+
+def test_halt_returns_only_after_the_work_has_stopped(tmp_path):
+    h = Harness(tree_text("SlowWork: {seconds: 30}"), tmp_path)
+    assert h.tick() == Status.RUNNING
+    time.sleep(0.05)
+    assert "SlowWork" in SlowWork.active
+    started = time.monotonic()
+    h.root.stop(Status.INVALID)
+    assert "SlowWork" not in SlowWork.active  # work (and its cleanup) finished before halt returned
+    assert time.monotonic() - started < 2.0  # promptly: the work was cancelled, not waited out
+    assert h.root.status == Status.INVALID
+
+
+def test_reactive_condition_halts_async_work_in_the_same_tick(tmp_path):
+    h = Harness(tree_text("""
+        ReactiveSequence:
+          children:
+            - Compare: {key: go, op: "==", value: true}
+            - SlowWork: {name: plan, seconds: 30}
+        """), tmp_path)
+    h.blackboard["go"] = True
+    h.tick()
+    time.sleep(0.05)
+    assert "ReactiveSequence/plan" in SlowWork.active
+    h.blackboard["go"] = False
+    assert h.tick() == Status.FAILURE
+    assert "ReactiveSequence/plan" not in SlowWork.active
+
+
+def test_an_exception_in_the_work_is_failure_with_its_message(tmp_path):
+    h = Harness(tree_text("SlowWork: {seconds: 0.01, fail: true}"), tmp_path)
+    assert tick_until_done(h) == Status.FAILURE
+    assert h.root.feedback_message == "RuntimeError: planner exploded"
+
+
+def test_async_action_runs_again_after_finishing(tmp_path):
+    h = Harness(tree_text("""
+        Repeat:
+          num_cycles: 2
+          child: {SlowWork: {seconds: 0.01}}
+        """), tmp_path)
+    assert tick_until_done(h) == Status.SUCCESS
+    assert h.events.count(("Repeat/SlowWork", "SUCCESS")) == 2

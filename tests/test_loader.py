@@ -1,0 +1,186 @@
+"""Loading YAML trees: parameters, ports, references, subtrees, and clear errors for bad input."""
+
+import pytest
+from py_trees.common import Status
+
+from shokunin.errors import LoadError
+from shokunin.loader import PACKAGE_DIR, load_tree
+from support import Harness, tree_text
+
+
+def load_text(tmp_path, text, overrides=None, name="tree.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return load_tree(path, overrides)
+
+
+def problems(tmp_path, text, overrides=None):
+    with pytest.raises(LoadError) as info:
+        load_text(tmp_path, text, overrides)
+    return [str(p) for p in info.value.problems]
+
+
+def test_parameter_keeps_its_type_when_alone_and_is_text_inside_a_string(tmp_path):
+    h = Harness(tree_text("""
+        Sequence:
+          children:
+            - SetBlackboard: {output_key: n, value: "${n}"}
+            - SetBlackboard: {output_key: label, value: "n=${n} cost $$5"}
+        """, "params: {n: 3}\n"), tmp_path)
+    h.tick()
+    assert h.blackboard["n"] == 3
+    assert h.blackboard["label"] == "n=3 cost $5"
+
+
+def test_set_override_is_parsed_as_a_yaml_scalar_and_wins(tmp_path):
+    spec = load_text(tmp_path, tree_text("Retry: {num_attempts: '${n}', child: AlwaysSuccess}", "params: {n: 3}\n"), {"n": 7})
+    assert spec.root.ports["num_attempts"].literal == 7
+    assert spec.params == {"n": 7}
+
+
+def test_unknown_parameters_are_errors(tmp_path):
+    found = problems(tmp_path, tree_text("Log: {message: '${mesage}'}", "params: {message: hi}\n"), {"other": 1})
+    assert any("unknown parameter 'mesage' (expected message)" in p for p in found)
+    assert any("--set other: unknown parameter 'other'" in p for p in found)
+
+
+def test_dotted_references_read_fields_of_mappings(tmp_path):
+    h = Harness(tree_text("""
+        Sequence:
+          children:
+            - SetBlackboard: {output_key: pose, value: {x: 0.25, frame: {name: world}}}
+            - SetBlackboard: {output_key: x, value: "{pose.x}"}
+            - SetBlackboard: {output_key: frame, value: "{pose.frame.name}"}
+        """), tmp_path)
+    assert h.tick() == Status.SUCCESS
+    assert (h.blackboard["x"], h.blackboard["frame"]) == (0.25, "world")
+
+
+def test_double_braces_are_literal_and_a_lone_brace_is_an_error(tmp_path):
+    h = Harness(tree_text("SetBlackboard: {output_key: s, value: 'a {{b}} c'}"), tmp_path)
+    h.tick()
+    assert h.blackboard["s"] == "a {b} c"
+    assert any("a lone '{'" in p for p in problems(tmp_path, tree_text("Log: {message: 'a {b c'}")))
+
+
+def test_error_names_file_line_column_node_path_and_the_expected_option(tmp_path):
+    text = "tree: t\nroot:\n  Sequence:\n    name: draw-all\n    children:\n      - Retry:\n          attempts: 3\n          child: AlwaysSuccess\n"
+    found = problems(tmp_path, text)
+    assert f"{tmp_path / 'tree.yaml'}:7:21: draw-all/Retry: Retry: unknown option 'attempts' (expected num_attempts)" in found
+
+
+def test_every_problem_is_reported_not_only_the_first(tmp_path):
+    found = problems(tmp_path, tree_text("""
+        Sequence:
+          children:
+            - Sequnce: {children: [AlwaysSuccess]}
+            - Retry: {num_attempts: three, child: AlwaysSuccess}
+            - Wait: {}
+            - Log: {message: hi, colour: red}
+        """))
+    assert len(found) == 4
+    assert "unknown node type 'Sequnce' (expected Sequence)" in found[0]
+    assert "port 'num_attempts': expected int, got str 'three'" in found[1]
+    assert "missing required port 'seconds' (float: how long to wait, s)" in found[2]
+    assert "unknown option 'colour'" in found[3]
+
+
+@pytest.mark.parametrize(
+    "text,expected",
+    [
+        ("", "empty file"),
+        ("tree: t\nroot: [\n", "YAML syntax"),
+        ("- a\n- b\n", "a tree file is a mapping"),
+        ("tree: t\n", "'root' (the tree's top node) is required"),
+        ("tree: t\nroot: AlwaysSuccess\nroots: 1\n", "unknown top-level key 'roots' (expected root)"),
+        ("tree: t\nroot:\n  Sequence: {children: [AlwaysSuccess]}\n  Fallback: {children: [AlwaysSuccess]}\n", "one-key mapping"),
+        ("tree: t\nroot: [AlwaysSuccess]\n", "one-key mapping"),
+        ("tree: t\nroot: {Sequence: [AlwaysSuccess]}\n", "options must be a mapping"),
+        ("tree: t\nroot: {Log: {message: a, message: b}}\n", "duplicate key 'message'"),
+        ("tree: t\nroot: {Sequence: {children: AlwaysSuccess}}\n", "'children' must be a list"),
+        ("tree: t\nroot: {Sequence: {}}\n", "needs at least 1 child"),
+        ("tree: t\nroot: {AlwaysSuccess: {child: AlwaysSuccess}}\n", "it is a leaf and takes none"),
+        ("tree: t\nroot: {Sequence: {child: AlwaysSuccess}}\n", "it takes 'children'"),
+        ("tree: t\nroot: {SetBlackboard: {output_key: 'a b', value: 1}}\n", "not a valid name"),
+        ("tree: t\nroot: {Increment: {key: x, by: true}}\n", "expected float, got bool"),
+        ("tree: t\nroot: {Compare: {key: x, op: '=~', value: 1}}\n", "op '=~' is not one of"),
+        ("tree: t\nroot: {Wait: {seconds: -1}}\n", "seconds must not be negative"),
+        ("tree: t\nroot: {Timeout: {seconds: 0, child: AlwaysSuccess}}\n", "seconds must be positive"),
+        ("tree: t\nroot: {FileSize: {path: nowhere.txt}}\n", "file not found: nowhere.txt"),
+        ("tree: t\nroot: {FileSize: {path: x.txt, size: 3}}\n", "is an output and needs a {key}"),
+        ("tree: t\nroot: &a {Sequence: {children: [*a]}}\n", "recursive YAML alias"),
+        ("tree: t\nroot: {Log: {message: !!int abc}}\n", "bad scalar"),
+        ("tree: t\nroot: {Log: {name: a/b, message: x}}\n", "without '/'"),
+    ],
+)
+def test_bad_input_is_a_clear_load_error(tmp_path, text, expected):
+    found = problems(tmp_path, text)
+    assert any(expected in p for p in found), found
+    assert all(p.startswith(str(tmp_path / "tree.yaml")) for p in found)
+
+
+def test_subtree_files_and_paths_resolve_against_their_own_folder(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "data.txt").write_text("12345")
+    (tmp_path / "sub" / "inner.yaml").write_text(tree_text("FileSize: {path: data.txt, size: '{size}'}").replace("tree: t", "tree: inner"))
+    (tmp_path / "sub" / "outer.yaml").write_text(tree_text("SubTree: {file: inner.yaml, size: '{size}'}").replace("tree: t", "tree: outer"))
+    h = Harness(tree_text("""
+        Sequence:
+          children:
+            - SubTree: {id: measure, size: "{bytes}"}
+        """, "subtrees:\n  measure: {file: sub/outer.yaml}\n"), tmp_path)
+    assert h.tick() == Status.SUCCESS
+    assert h.blackboard["bytes"] == 5
+    assert list(h.nodes) [0] == "Sequence/measure/inner/FileSize"
+
+
+def test_relative_paths_fall_back_to_the_package_and_set_paths_to_the_working_folder(tmp_path, monkeypatch):
+    spec = load_text(tmp_path, tree_text("FileSize: {path: registry.py}"))
+    assert spec.root.ports["path"].literal == PACKAGE_DIR / "registry.py"
+    (tmp_path / "here").mkdir()
+    (tmp_path / "here" / "f.txt").write_text("x")
+    monkeypatch.chdir(tmp_path / "here")
+    spec = load_text(tmp_path, tree_text("FileSize: {path: '${p}'}", "params: {p: missing.txt}\n"), {"p": "f.txt"})
+    assert spec.root.ports["path"].literal == tmp_path / "here" / "f.txt"
+
+
+def test_a_subtree_that_includes_itself_is_an_error(tmp_path):
+    found = problems(tmp_path, tree_text("SubTree: {id: a}", """
+        subtrees:
+          a: {root: {Sequence: {children: [{SubTree: {id: b}}]}}}
+          b: {root: {SubTree: {id: a}}}
+        """))
+    assert any("subtree 'a' includes itself (t -> a -> b -> a)" in p for p in found), found
+
+
+def test_a_file_that_includes_itself_is_an_error(tmp_path):
+    (tmp_path / "loop.yaml").write_text("tree: loop\nroot: {SubTree: {file: loop.yaml}}\n")
+    with pytest.raises(LoadError, match="subtree 'loop' includes itself"):
+        load_tree(tmp_path / "loop.yaml")
+
+
+def test_unknown_subtree_id_and_missing_file(tmp_path):
+    found = problems(tmp_path, tree_text("""
+        Sequence:
+          children:
+            - SubTree: {id: pik}
+            - SubTree: {file: nope.yaml}
+        """, "subtrees:\n  pick: {root: AlwaysSuccess}\n"))
+    assert any("unknown subtree id 'pik' (expected pick)" in p for p in found)
+    assert any("subtree file not found: nope.yaml" in p for p in found)
+
+
+def test_sibling_names_are_made_unique_in_paths(tmp_path):
+    spec = load_text(tmp_path, tree_text("Sequence: {children: [AlwaysSuccess, AlwaysSuccess, AlwaysSuccess]}"))
+    assert [c.path for c in spec.root.children] == ["Sequence/AlwaysSuccess", "Sequence/AlwaysSuccess#2", "Sequence/AlwaysSuccess#3"]
+
+
+def test_a_wrong_type_on_the_blackboard_is_caught_when_read(tmp_path):
+    h = Harness(tree_text("""
+        Sequence:
+          children:
+            - SetBlackboard: {output_key: n, value: text}
+            - Increment: {key: n}
+        """), tmp_path)
+    with pytest.raises(Exception, match="port 'key' expects float, entry 'n' holds str"):
+        h.tick()
