@@ -47,8 +47,12 @@ def read_yaml(text: str, file: str) -> Item:
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         raise LoadError([Problem(_location(file, mark), "", f"YAML syntax: {exc.problem or exc}")]) from None
+    except yaml.reader.ReaderError as exc:
+        line = text.count("\n", 0, exc.position) + 1
+        col = exc.position - text.rfind("\n", 0, exc.position)
+        raise LoadError([Problem(Location(file, line, col), "", f"YAML: character {exc.character!r} is not allowed")]) from None
     except (yaml.YAMLError, RecursionError) as exc:
-        raise LoadError([Problem(Location(file), "", f"YAML: {exc or 'nesting too deep'}")]) from None
+        raise LoadError([Problem(Location(file, 1, 1), "", f"YAML: {exc or 'nesting too deep'}")]) from None
     if root is None:
         raise LoadError([Problem(Location(file, 1, 1), "", "empty file (expected a mapping with 'tree' and 'root')")])
     problems: list[Problem] = []

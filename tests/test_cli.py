@@ -1,0 +1,179 @@
+"""The shokunin command: exit codes, journal, signals, validate, show and nodes."""
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from shokunin.cli import main
+from shokunin.loader import load_tree
+from shokunin.runner import run_tree
+from support import tree_text
+
+TESTS = Path(__file__).parent
+CLI = "import sys, support; from shokunin.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def write(tmp_path, root, extra="", name="t.yaml"):
+    path = tmp_path / name
+    path.write_text(tree_text(root, extra))
+    return str(path)
+
+
+def journal(path):
+    return [json.loads(line) for line in Path(path).read_text().splitlines()]
+
+
+@pytest.mark.parametrize(
+    "root,args,code,status",
+    [
+        ("AlwaysSuccess", [], 0, "SUCCESS"),
+        ("AlwaysFailure", [], 1, "FAILURE"),
+        ("AlwaysRunning", ["--timeout", "0.2"], 4, "TIMEOUT"),
+        ("Sequence: {children: [{SetBlackboard: {output_key: n, value: x}}, {Increment: {key: n}}]}", [], 3, "FAULT"),
+    ],
+)
+def test_run_exit_codes_and_result_event(tmp_path, root, args, code, status):
+    log = tmp_path / "j.jsonl"
+    assert main(["run", write(tmp_path, root), "--journal", str(log), *args]) == code
+    events = journal(log)
+    assert events[0]["event"] == "start" and events[-1]["event"] == "result"
+    assert events[-1]["status"] == status
+    times = [e["t"] for e in events]
+    assert times == sorted(times)
+
+
+def test_a_node_that_raises_is_named_in_the_result(tmp_path):
+    log = tmp_path / "j.jsonl"
+    main(["run", write(tmp_path, "Sequence: {children: [{SetBlackboard: {output_key: n, value: x}}, {Increment: {key: n}}]}"),
+          "--journal", str(log)])
+    assert journal(log)[-1]["message"].startswith("Sequence/Increment: PortError:")
+
+
+def test_bad_input_exits_2_with_the_error(tmp_path, capsys):
+    assert main(["run", write(tmp_path, "Sequnce: {children: [AlwaysSuccess]}")]) == 2
+    assert "unknown node type 'Sequnce'" in capsys.readouterr().err
+    assert main(["run", "no-such-tree"]) == 2
+    assert main(["run", write(tmp_path, "AlwaysSuccess"), "--set", "novalue"]) == 2
+
+
+def test_set_overrides_reach_the_tree(tmp_path):
+    tree = write(tmp_path, "Sequence: {children: [{SetBlackboard: {output_key: n, value: '${n}'}}, {Compare: {key: n, op: '==', value: 2}}]}",
+                 "params: {n: 1}\n")
+    assert main(["run", tree]) == 1
+    assert main(["run", tree, "--set", "n=2"]) == 0
+
+
+def test_async_failure_message_reaches_the_journal(tmp_path):
+    log = tmp_path / "j.jsonl"
+    assert main(["run", write(tmp_path, "SlowWork: {seconds: 0.01, fail: true}"), "--journal", str(log)]) == 1
+    failure = [e for e in journal(log) if e["event"] == "status" and e["status"] == "FAILURE"]
+    assert failure[0]["message"] == "RuntimeError: planner exploded"
+
+
+def spawn(tmp_path, tree, log):
+    env = dict(os.environ, PYTHONPATH=str(TESTS))
+    return subprocess.Popen(
+        [sys.executable, "-c", CLI, "run", tree, "--journal", str(log)],
+        cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+
+
+def wait_for(log, predicate, limit_s=20.0):
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        if log.exists() and any(predicate(e) for e in journal(log)):
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"journal never showed the expected event: {log.read_text() if log.exists() else ''}")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_halts_the_tree_and_still_writes_the_result(tmp_path, signum):
+    log = tmp_path / "j.jsonl"
+    tree = write(tmp_path, "Parallel: {children: [{SlowWork: {name: plan, seconds: 60}}, {Wait: {seconds: 60}}]}")
+    process = spawn(tmp_path, tree, log)
+    wait_for(log, lambda e: e.get("node") == "Parallel/plan" and e.get("status") == "RUNNING")
+    started = time.monotonic()
+    process.send_signal(signum)
+    assert process.wait(timeout=20) == 128 + signum
+    assert time.monotonic() - started < 10
+    events = journal(log)
+    halted = {e["node"] for e in events if e["event"] == "status" and e["status"] == "INVALID"}
+    assert {"Parallel/plan", "Parallel/Wait"} <= halted
+    assert events[-1]["event"] == "result" and events[-1]["status"] == "INTERRUPTED"
+
+
+def test_sigkill_leaves_a_journal_whose_every_line_parses(tmp_path):
+    log = tmp_path / "j.jsonl"
+    tree = write(tmp_path, "Repeat: {num_cycles: -1, child: {Sequence: {children: [{Increment: {key: n}}, {Log: {message: tick}}]}}}")
+    process = spawn(tmp_path, tree, log)
+    wait_for(log, lambda e: e.get("event") == "log")
+    time.sleep(0.3)
+    process.kill()
+    process.wait(timeout=10)
+    lines = log.read_bytes().decode().splitlines()
+    assert len(lines) > 10
+    assert all(json.loads(line)["event"] for line in lines)
+    assert log.read_bytes().endswith(b"\n")
+
+
+def test_validate_prints_every_error_one_a_line(tmp_path, capsys):
+    good = write(tmp_path, "AlwaysSuccess", name="good.yaml")
+    bad = write(tmp_path, "Sequence: {children: [{Wait: {}}, {Retry: {attempts: 1, child: AlwaysSuccess}}]}", name="bad.yaml")
+    assert main(["validate", good]) == 0
+    assert main(["validate", good, bad]) == 2
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == f"{good}: ok (1 nodes)"
+    assert sum("bad.yaml:" in line for line in lines) == 3  # missing seconds, unknown attempts, missing num_attempts
+
+
+def test_show_formats(tmp_path, capsys):
+    tree = write(tmp_path, "Sequence: {name: top, children: [{Retry: {num_attempts: 2, child: AlwaysSuccess}}]}")
+    assert main(["show", tree]) == 0
+    ascii_text = capsys.readouterr().out
+    assert "Sequence \"top\"" in ascii_text and "└── Retry  num_attempts=2" in ascii_text
+    assert main(["show", tree, "--format", "dot"]) == 0
+    assert "top -> Retry" in capsys.readouterr().out
+    assert main(["show", tree, "--format", "btcpp-xml"]) == 0
+    assert '<RetryUntilSuccessful num_attempts="2">' in capsys.readouterr().out
+
+
+def test_nodes_lists_every_node_with_its_ports(capsys):
+    assert main(["nodes", "--json"]) == 0
+    nodes = {n["type"]: n for n in json.loads(capsys.readouterr().out)}
+    spec_nodes = {
+        "Sequence", "ReactiveSequence", "Fallback", "ReactiveFallback", "Parallel", "Retry", "Repeat", "Timeout",
+        "Inverter", "ForceSuccess", "ForceFailure", "RunOnce", "SubTree", "AlwaysSuccess", "AlwaysFailure",
+        "AlwaysRunning", "Wait", "Sleep", "SetBlackboard", "Increment", "Compare", "Log",
+    }  # fmt: skip
+    assert spec_nodes <= set(nodes)
+    assert nodes["Compare"]["kind"] == "condition"
+    assert {p["name"]: (p["direction"], p["type"], p["default"]) for p in nodes["Parallel"]["ports"]} == {
+        "success_count": ("in", "int", -1), "failure_count": ("in", "int", 1),
+    }
+    assert all(n["doc"] for n in nodes.values())
+    assert main(["nodes"]) == 0
+    assert "Retry (decorator):" in capsys.readouterr().out
+
+
+class FakeTerminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize("stream_class,live", [(io.StringIO, False), (FakeTerminal, True)])
+def test_progress_line_only_on_a_terminal(tmp_path, stream_class, live):
+    stream = stream_class()
+    spec = load_tree(write(tmp_path, "Sequence: {children: [{Wait: {name: settle, seconds: 0.3}}, {Log: {message: done}}]}"))
+    assert run_tree(spec, stream=stream).status == "SUCCESS"
+    out = stream.getvalue()
+    assert ("running: Sequence/settle" in out) is live
+    assert ("\033" in out) is live
+    assert "Sequence/Log: done" in out and "result: SUCCESS" in out

@@ -1,0 +1,132 @@
+"""BehaviorTree.CPP v4 XML: trees written for BT.CPP/Groot2 run here, and shokunin exports them."""
+
+import xml.etree.ElementTree as ET
+
+import pytest
+from py_trees.common import Status
+
+from shokunin.btcpp_xml import to_xml
+from shokunin.errors import LoadError
+from shokunin.loader import load_tree
+from support import Harness, tree_text
+
+GROOT_TREE = """<?xml version="1.0" encoding="UTF-8"?>
+<root BTCPP_format="4" main_tree_to_execute="Main">
+  <BehaviorTree ID="Main">
+    <Sequence name="main">
+      <SetBlackboard value="0" output_key="count"/>
+      <RetryUntilSuccessful num_attempts="5">
+        <SubTree ID="Bump" target="{count}"/>
+      </RetryUntilSuccessful>
+      <Timeout msec="500">
+        <Sleep msec="10"/>
+      </Timeout>
+      <Action ID="Compare" key="count" op="==" value="3"/>
+      <AlwaysSuccess/>
+    </Sequence>
+  </BehaviorTree>
+  <BehaviorTree ID="Bump">
+    <Sequence>
+      <Increment key="target"/>
+      <Compare key="target" op="&gt;=" value="3"/>
+    </Sequence>
+  </BehaviorTree>
+  <TreeNodesModel>
+    <Action ID="Increment"><inout_port name="key"/></Action>
+  </TreeNodesModel>
+</root>
+"""
+
+
+def test_a_btcpp_v4_tree_runs_unchanged(tmp_path):
+    h = Harness(GROOT_TREE, tmp_path, name="tree.xml")
+    spec = h.spec
+    assert spec.id == "Main"
+    assert spec.root.children[1].type == "Retry"
+    assert spec.root.children[2].ports["seconds"].literal == 0.5
+    for _ in range(100):
+        h.now += 0.005
+        if h.tick() != Status.RUNNING:
+            break
+    assert h.root.status == Status.SUCCESS
+    assert h.blackboard["count"] == 3
+
+
+def test_xml_errors_carry_line_numbers_and_all_are_reported(tmp_path):
+    path = tmp_path / "bad.xml"
+    path.write_text(GROOT_TREE.replace('<AlwaysSuccess/>', '<AlwaysSucess/>').replace('num_attempts="5"', 'num_attempts="five"'))
+    with pytest.raises(LoadError) as info:
+        load_tree(path)
+    text = str(info.value)
+    assert f"{path}:6:7: main/Retry: Retry: port 'num_attempts': expected int, got 'five'" in text
+    assert f"{path}:13:7: main/AlwaysSucess: unknown node type 'AlwaysSucess' (expected AlwaysSuccess)" in text
+
+
+@pytest.mark.parametrize(
+    "text,expected",
+    [
+        ("<root><BehaviorTree ID='A'><Sequence></BehaviorTree></root>", "XML syntax: mismatched tag"),
+        ("<tree/>", "expected <root"),
+        ("<root BTCPP_format='3'><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree></root>", "BTCPP_format '3'"),
+        ("<root><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree><BehaviorTree ID='B'><AlwaysSuccess/></BehaviorTree></root>", "main_tree_to_execute"),
+        ("<root><BehaviorTree ID='A'><Inverter><AlwaysSuccess/><AlwaysSuccess/></Inverter></BehaviorTree></root>", "takes exactly one child"),
+        ("<root><BehaviorTree ID='A'><Timeout msec='soon'><AlwaysSuccess/></Timeout></BehaviorTree></root>", "msec must be a number"),
+        ("<root><include path='x.xml'/></root>", "<include> is not supported"),
+    ],
+)
+def test_bad_xml_is_a_clear_load_error(tmp_path, text, expected):
+    path = tmp_path / "t.xml"
+    path.write_text(text)
+    with pytest.raises(LoadError, match=expected):
+        load_tree(path)
+
+
+YAML_TREE = tree_text("""
+    Sequence:
+      name: draw-all
+      children:
+        - SetBlackboard: {output_key: n, value: [1, 2]}
+        - Retry:
+            num_attempts: 3
+            child:
+              Fallback:
+                children:
+                  - SubTree: {id: pick, target: "{n}"}
+                  - Log: {message: "no {{luck}}"}
+        - Timeout: {seconds: 1.5, child: {Wait: {seconds: 0.25}}}
+        - Parallel: {success_count: 1, children: [AlwaysSuccess, AlwaysRunning]}
+        - Compare: {key: n, op: "!=", value: 2}
+    """, """
+    subtrees:
+      pick:
+        root:
+          Sequence:
+            children:
+              - Increment: {key: count, by: 2}
+              - SetBlackboard: {output_key: target, value: "{count}"}
+    """)
+
+
+def structure(spec):
+    return [
+        (n.type, n.name, n.path, {k: (b.key, b.literal) for k, b in n.ports.items()}, n.subtree.remaps if n.subtree else None)
+        for n in spec.root.walk()
+    ]
+
+
+def test_export_is_btcpp_v4_with_a_node_model_and_loads_back_to_the_same_tree(tmp_path):
+    (tmp_path / "t.yaml").write_text(YAML_TREE)
+    spec = load_tree(tmp_path / "t.yaml")
+    xml_text = to_xml(spec)
+    root = ET.fromstring(xml_text)
+    assert root.get("BTCPP_format") == "4" and root.get("main_tree_to_execute") == "t"
+    assert {bt.get("ID") for bt in root.findall("BehaviorTree")} == {"t", "pick"}
+    assert root.find(".//RetryUntilSuccessful").get("num_attempts") == "3"
+    assert root.find(".//Timeout").get("msec") == "1500"
+    model = {node.get("ID"): node for node in root.find("TreeNodesModel")}
+    assert set(model) == {"Increment", "Log", "Wait", "AlwaysRunning", "Compare"}  # BT.CPP has the others
+    assert model["Compare"].tag == "Condition"
+    increment_ports = {p.get("name"): (p.tag, p.get("type"), p.get("default")) for p in model["Increment"]}
+    assert increment_ports == {"key": ("inout_port", "double", None), "by": ("input_port", "double", "1.0")}
+    (tmp_path / "t.xml").write_text(xml_text)
+    assert structure(load_tree(tmp_path / "t.xml")) == structure(spec)
