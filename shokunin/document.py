@@ -17,6 +17,7 @@ import yaml
 from .errors import LoadError, Location, Problem
 
 MAX_DEPTH = 200  # deeper nesting than any real tree; guards the recursive stages after this one
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when the wheel has it: 10x faster
 
 
 @dataclass
@@ -43,15 +44,16 @@ def _location(file: str, mark: Any) -> Location:
 def read_yaml(text: str, file: str) -> Item:
     """Parse one YAML document into Items; duplicate keys and recursive aliases are errors."""
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = yaml.compose(text, Loader=_YAML_LOADER)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         raise LoadError([Problem(_location(file, mark), "", f"YAML syntax: {exc.problem or exc}")]) from None
     except yaml.reader.ReaderError as exc:
         line = text.count("\n", 0, exc.position) + 1
         col = exc.position - text.rfind("\n", 0, exc.position)
-        raise LoadError([Problem(Location(file, line, col), "", f"YAML: character {exc.character!r} is not allowed")]) from None
-    except (yaml.YAMLError, RecursionError) as exc:
+        code = exc.character if isinstance(exc.character, int) else ord(exc.character[:1] or "\0")
+        raise LoadError([Problem(Location(file, line, col), "", f"YAML: character #x{code:04x} is not allowed")]) from None
+    except (yaml.YAMLError, RecursionError, UnicodeError) as exc:
         raise LoadError([Problem(Location(file, 1, 1), "", f"YAML: {exc or 'nesting too deep'}")]) from None
     if root is None:
         raise LoadError([Problem(Location(file, 1, 1), "", "empty file (expected a mapping with 'tree' and 'root')")])

@@ -53,6 +53,7 @@ def catalogue() -> list[dict[str, Any]]:
             "kind": cls.KIND,
             "ports": [port.describe() for port in cls.PORTS],
             "doc": inspect.getdoc(cls) or "",
+            "module": cls.__module__,
         }
         for name, cls in sorted(_NODES.items())
     ]
