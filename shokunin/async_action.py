@@ -18,6 +18,18 @@ from py_trees.common import Status
 from .node import Action
 
 
+class _Run:
+    """One run of the work: its thread, its cancel event, and where its outcome lands.
+
+    Each run has its own, so a worker that outlived a halt can only ever report to its own run.
+    """
+
+    def __init__(self) -> None:
+        self.cancel = threading.Event()
+        self.outcome: tuple[bool, Any] | None = None
+        self.thread: threading.Thread | None = None
+
+
 class AsyncAction(Action):
     """Base of long-running actions; subclasses implement :meth:`work` (and maybe :meth:`finish`)."""
 
@@ -25,9 +37,7 @@ class AsyncAction(Action):
 
     def __init__(self, name: str):
         super().__init__(name)
-        self._thread: threading.Thread | None = None
-        self._cancel = threading.Event()
-        self._outcome: tuple[bool, Any] | None = None
+        self._run: _Run | None = None
 
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> Any:
         """Do the work on a worker thread and return its result.
@@ -51,32 +61,36 @@ class AsyncAction(Action):
         return Status.SUCCESS
 
     def initialise(self) -> None:
+        self.feedback_message = ""
         inputs = {port.name: self.get(port.name) for port in self.PORTS if port.reads}
-        self._cancel = threading.Event()
-        self._outcome = None
-        self._thread = threading.Thread(target=self._run, args=(inputs, self._cancel), name=self.path, daemon=True)
-        self._thread.start()
+        run = self._run = _Run()
+        run.thread = threading.Thread(target=self._work, args=(run, inputs), name=self.path, daemon=True)
+        run.thread.start()
 
-    def _run(self, inputs: dict[str, Any], cancel: threading.Event) -> None:
+    def _work(self, run: _Run, inputs: dict[str, Any]) -> None:
+        outcome: tuple[bool, Any] = (False, RuntimeError("work ended without a result"))
         try:
-            self._outcome = (True, self.work(inputs, cancel))
-        except Exception as exc:  # noqa: BLE001 - any failure of the work is the action's FAILURE
-            self._outcome = (False, exc)
-        self.context.wakeup.set()
+            outcome = (True, self.work(inputs, run.cancel))
+        except BaseException as exc:  # noqa: BLE001 - whatever ends the work is the action's FAILURE
+            outcome = (False, exc)
+        finally:
+            run.outcome = outcome
+            self.context.wakeup.set()
 
     def update(self) -> Status:
-        if self._outcome is None:
+        run = self._run
+        if run is None or run.outcome is None:
             return Status.RUNNING
-        ok, value = self._outcome
+        ok, value = run.outcome
         if not ok:
             self.feedback_message = f"{type(value).__name__}: {value}"
             return Status.FAILURE
         return self.finish(value)
 
     def terminate(self, new_status: Status) -> None:
-        thread, self._thread = self._thread, None
-        if new_status == Status.INVALID and thread is not None and thread.is_alive():
-            self._cancel.set()
-            thread.join(self.HALT_TIMEOUT_S)
-            if thread.is_alive():
+        run, self._run = self._run, None
+        if new_status == Status.INVALID and run is not None and run.thread is not None and run.thread.is_alive():
+            run.cancel.set()
+            run.thread.join(self.HALT_TIMEOUT_S)
+            if run.thread.is_alive():
                 self.context.emit("error", node=self.path, message=f"work still running {self.HALT_TIMEOUT_S} s after halt")

@@ -14,6 +14,7 @@ stops at the first error, where shokunin reports every problem with its place.
 from __future__ import annotations
 
 import json
+import math
 import xml.parsers.expat
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,12 +89,16 @@ def read_xml(text: str, file: str) -> Item:
         tree_id = element.attrs.get("ID")
         if not tree_id:
             problems.append(Problem(element.loc, "", "<BehaviorTree> needs an ID"))
+        elif tree_id in trees:
+            problems.append(Problem(element.loc, tree_id, f"a second <BehaviorTree> with ID {tree_id!r}"))
         elif len(element.children) != 1:
             problems.append(Problem(element.loc, tree_id, "<BehaviorTree> holds exactly one root node"))
         else:
             trees[tree_id] = _node(element.children[0], problems)
     main = root.attrs.get("main_tree_to_execute") or (next(iter(trees)) if len(trees) == 1 else None)
-    if main is None or main not in trees:
+    if main is None:
+        problems.append(Problem(root.loc, "", f"several trees ({', '.join(trees)}) and no main_tree_to_execute"))
+    elif main not in trees:
         problems.append(Problem(root.loc, "", f"main_tree_to_execute {main!r} names none of the trees ({', '.join(trees)})"))
     if problems:
         raise LoadError(problems)
@@ -111,11 +116,17 @@ def _node(element: _Element, problems: list[Problem]) -> Item:
     node_type = IMPORT_NAMES.get(node_type, node_type)
     options = {key: Item(value, element.loc, textual=True) for key, value in attrs.items()}
     if node_type == "Timeout" and "msec" in options:
-        msec = options.pop("msec")
+        msec = options.pop("msec").value
         try:
-            options["seconds"] = Item(float(msec.value) / 1000.0, element.loc)
+            milliseconds = float(msec)
         except ValueError:
-            problems.append(Problem(element.loc, "Timeout", f"msec must be a number of milliseconds, got {msec.value!r}"))
+            milliseconds = math.nan
+        if milliseconds > 0:
+            options["seconds"] = Item(milliseconds / 1000.0, element.loc)
+        elif msec.startswith("{"):
+            problems.append(Problem(element.loc, "Timeout", f"msec={msec!r}: a {{key}} is only supported as seconds=\"{{key}}\""))
+        else:
+            problems.append(Problem(element.loc, "Timeout", f"msec must be a positive number of milliseconds, got {msec!r}"))
     children = [_node(child, problems) for child in element.children]
     cls = registry.node_class(node_type)
     if children:
@@ -141,17 +152,17 @@ def _text(value: object) -> str:
     return json.dumps(value)
 
 
-def _attributes(spec: NodeSpec) -> dict[str, str]:
+def _attributes(spec: NodeSpec, xml_id: str | None) -> dict[str, str]:
     attrs: dict[str, str] = {}
     if spec.subtree is not None:
-        attrs["ID"] = spec.subtree.id
+        attrs["ID"] = xml_id
     if spec.name != (spec.subtree.id if spec.subtree else spec.type):
         attrs["name"] = spec.name
     for port_name, binding in spec.ports.items():
         if binding.written is None:
             continue
         if spec.type == "Timeout" and port_name == "seconds" and binding.key is None:
-            attrs["msec"] = str(round(binding.literal * 1000))
+            attrs["msec"] = str(max(1, round(binding.literal * 1000)))  # BT.CPP: whole milliseconds
         else:
             attrs[port_name] = _text(binding.written)
     if spec.subtree is not None:
@@ -161,12 +172,35 @@ def _attributes(spec: NodeSpec) -> dict[str, str]:
     return attrs
 
 
-def _write_node(spec: NodeSpec, depth: int, lines: list[str], subtrees: dict[str, NodeSpec]) -> None:
+class _SubtreeIds:
+    """XML IDs for subtree definitions: the subtree's id, made unique where two definitions
+    (from different files) share one, or one shares the main tree's."""
+
+    def __init__(self, main_id: str):
+        self.taken = {main_id}
+        self.ids: dict[tuple[Path, str], str] = {}
+        self.bodies: dict[str, NodeSpec] = {}
+
+    def of(self, spec: NodeSpec) -> str:
+        use = spec.subtree
+        identity = (use.source, use.id)
+        if identity not in self.ids:
+            xml_id, n = use.id, 1
+            while xml_id in self.taken:
+                n += 1
+                xml_id = f"{use.id}_{n}"
+            self.taken.add(xml_id)
+            self.ids[identity] = xml_id
+            self.bodies[xml_id] = spec.children[0]
+        return self.ids[identity]
+
+
+def _write_node(spec: NodeSpec, depth: int, lines: list[str], subtrees: _SubtreeIds) -> None:
     tag = EXPORT_NAMES.get(spec.type, spec.type)
-    attrs = "".join(f" {key}={quoteattr(value)}" for key, value in _attributes(spec).items())
+    xml_id = subtrees.of(spec) if spec.subtree is not None else None
+    attrs = "".join(f" {key}={quoteattr(value)}" for key, value in _attributes(spec, xml_id).items())
     pad = "  " * depth
     if spec.subtree is not None:
-        subtrees.setdefault(spec.subtree.id, spec.children[0])
         lines.append(f"{pad}<{tag}{attrs}/>")
     elif not spec.children:
         lines.append(f"{pad}<{tag}{attrs}/>")
@@ -202,18 +236,16 @@ def _escape(text: str) -> str:
 def to_xml(tree: TreeSpec) -> str:
     """The tree as BT.CPP v4 XML: main tree, one BehaviorTree per subtree, TreeNodesModel."""
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', f'<root BTCPP_format="4" main_tree_to_execute={quoteattr(tree.id)}>']
-    pending: dict[str, NodeSpec] = {}
-    written: set[str] = set()
-    bodies = [(tree.id, tree.root)]
-    while bodies:
-        tree_id, body = bodies.pop(0)
-        written.add(tree_id)
+    subtrees = _SubtreeIds(tree.id)
+    bodies = {tree.id: tree.root}
+    written = 0
+    while written < len(bodies):  # writing a body may find further subtrees
+        tree_id, body = list(bodies.items())[written]
         lines.append(f"  <BehaviorTree ID={quoteattr(tree_id)}>")
-        _write_node(body, 2, lines, pending)
+        _write_node(body, 2, lines, subtrees)
         lines.append("  </BehaviorTree>")
-        for sub_id, sub_body in list(pending.items()):
-            if sub_id not in written and all(sub_id != b[0] for b in bodies):
-                bodies.append((sub_id, sub_body))
+        bodies.update((k, v) for k, v in subtrees.bodies.items() if k not in bodies)
+        written += 1
     lines += _model({node.type for node in tree.root.walk()})
     lines.append("</root>")
     return "\n".join(lines) + "\n"

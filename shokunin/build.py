@@ -24,5 +24,6 @@ def _build(spec: NodeSpec, context: RunContext) -> Behaviour:
         behaviour = spec.cls(spec.name, children)
     behaviour.bind(spec.path, spec.ports, context)
     if spec.subtree is not None:
-        behaviour.seeds = spec.subtree.seeds
+        for key, value in spec.subtree.seeds.items():  # BT.CPP sets literal remaps once, at creation
+            context.blackboard.write(key, value)
     return behaviour

@@ -18,7 +18,7 @@ EXIT_BAD_INPUT = EXIT_CODES["BAD_INPUT"]
 
 
 def _parse_sets(pairs: list[str]) -> dict:
-    """``--set k=v`` pairs; ``v`` is read as a YAML scalar (``n=2`` is the number 2)."""
+    """``--set k=v`` pairs; ``v`` is read as YAML (``n=2`` is the number 2, ``p=[0, 1]`` a list)."""
     overrides = {}
     for pair in pairs:
         key, sep, text = pair.partition("=")
@@ -27,9 +27,7 @@ def _parse_sets(pairs: list[str]) -> dict:
         try:
             value = yaml.safe_load(text) if text else ""
         except yaml.YAMLError as exc:
-            raise LoadError.single(f"--set {pair}", f"value is not a YAML scalar: {exc}") from None
-        if isinstance(value, (dict, list)):
-            value = text
+            raise LoadError.single(f"--set {pair}", f"value is not valid YAML: {exc}") from None
         overrides[key] = value
     return overrides
 

@@ -17,8 +17,6 @@ Semantics are BehaviorTree.CPP v4's. Where py_trees differs, the node is written
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any
-
 import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
@@ -46,8 +44,8 @@ class _OwnTick(Decorator, py_trees.decorators.Decorator):
 
 def _count_problems(ports: dict[str, Binding], port: str) -> list[str]:
     value = ports[port].literal
-    if ports[port].key is None and value != -1 and value < 1:
-        return [f"{port} must be at least 1, or -1 for forever (got {value})"]
+    if ports[port].key is None and value < -1:
+        return [f"{port} must be 0 or more, or -1 for forever (got {value})"]
     return []
 
 
@@ -73,6 +71,10 @@ class _RunAgain(_OwnTick):
     def tick(self) -> Iterator[Behaviour]:
         if self.status != Status.RUNNING:
             self.initialise()
+        if self.limit == 0:  # as BT.CPP: no run at all, and the result a last run would have had
+            self.stop(self.again_on)
+            yield self
+            return
         while True:
             yield from self.decorated.tick()
             result = self.decorated.status
@@ -98,7 +100,7 @@ class Retry(_RunAgain):
     """Run the child again when it fails, up to ``num_attempts`` runs in all (-1: forever);
     SUCCESS as soon as it succeeds, FAILURE when the attempts are used up."""
 
-    PORTS = (In("num_attempts", int, doc="runs in all, the first included; -1 = forever"),)
+    PORTS = (In("num_attempts", int, doc="runs in all, the first included; -1 = forever; 0 = fail at once"),)
     again_on = Status.FAILURE
     count_port = "num_attempts"
 
@@ -108,7 +110,7 @@ class Repeat(_RunAgain):
     """Run the child again when it succeeds, ``num_cycles`` times in all (-1: forever);
     FAILURE as soon as it fails."""
 
-    PORTS = (In("num_cycles", int, doc="successful runs in all; -1 = forever"),)
+    PORTS = (In("num_cycles", int, doc="successful runs in all; -1 = forever; 0 = succeed at once"),)
     again_on = Status.SUCCESS
     count_port = "num_cycles"
 
@@ -131,7 +133,9 @@ class Timeout(_OwnTick):
         return []
 
     def initialise(self) -> None:
+        self.feedback_message = ""
         self.deadline = self.context.clock() + self.get("seconds")
+        self.context.wake_at(self.deadline)
 
     def tick(self) -> Iterator[Behaviour]:
         if self.status != Status.RUNNING:
@@ -199,17 +203,13 @@ class RunOnce(_OwnTick):
 @register
 class SubTree(Decorator, py_trees.decorators.Decorator):
     """An instance of a tree defined elsewhere (``id`` or ``file``), with its own blackboard
-    scope; remapped entries are the parent's, literal remaps seed the subtree's entries."""
+    scope; remapped entries are the parent's, literal remaps set the subtree's entries once,
+    when the tree is built."""
 
     KIND = "subtree"
 
     def __init__(self, name: str, child: Behaviour):
         super().__init__(name=name, child=child)
-        self.seeds: dict[str, Any] = {}
-
-    def initialise(self) -> None:
-        for key, value in self.seeds.items():
-            self.context.blackboard.write(key, value)
 
     def update(self) -> Status:
         return self.decorated.status

@@ -17,6 +17,7 @@ import yaml
 from .errors import LoadError, Location, Problem
 
 MAX_DEPTH = 200  # deeper nesting than any real tree; guards the recursive stages after this one
+MAX_ITEMS = 200_000  # values after alias expansion; a "billion laughs" file stops here
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when the wheel has it: 10x faster
 
 
@@ -27,6 +28,11 @@ class Item:
     value: Any
     loc: Location
     textual: bool = False
+    key_locs: dict[Any, Location] | None = None  # for a mapping: where each key was written
+
+    def key_loc(self, key: Any) -> Location:
+        """Where a key of this mapping was written (the mapping's place if unknown)."""
+        return (self.key_locs or {}).get(key, self.loc)
 
     def plain(self) -> Any:
         """The value with every Item unwrapped, as a literal port value."""
@@ -35,6 +41,15 @@ class Item:
         if isinstance(self.value, list):
             return [v.plain() for v in self.value]
         return self.value
+
+
+def wrap(value: Any, loc: Location) -> Item:
+    """Plain Python data (a ``--set`` value) as Items, all at one place."""
+    if isinstance(value, dict):
+        return Item({k: wrap(v, loc) for k, v in value.items()}, loc)
+    if isinstance(value, list):
+        return Item([wrap(v, loc) for v in value], loc)
+    return Item(value, loc)
 
 
 def _location(file: str, mark: Any) -> Location:
@@ -71,6 +86,7 @@ class _YamlConverter:
         self.file = file
         self.problems = problems
         self.constructor = yaml.constructor.SafeConstructor()
+        self.count = 0
 
     def error(self, node: Any, message: str) -> Item:
         loc = _location(self.file, node.start_mark)
@@ -83,6 +99,11 @@ class _YamlConverter:
             return self.error(node, "recursive YAML alias (a value that contains itself)")
         if depth > MAX_DEPTH:
             return self.error(node, f"nesting deeper than {MAX_DEPTH} levels")
+        self.count += 1
+        if self.count > MAX_ITEMS:
+            if self.count == MAX_ITEMS + 1:
+                self.error(node, f"the document expands to more than {MAX_ITEMS} values (aliases used too often?)")
+            return Item(None, loc)
         inner = open_nodes | {id(node)}
         if isinstance(node, yaml.ScalarNode):
             try:
@@ -91,23 +112,36 @@ class _YamlConverter:
                 return self.error(node, f"bad scalar {node.value!r}: {exc}")
         if isinstance(node, yaml.SequenceNode):
             return Item([self.convert(child, inner, depth + 1) for child in node.value], loc)
+        own_pairs = sum(1 for key, _ in node.value if key.tag != "tag:yaml.org,2002:merge")
         try:
-            self.constructor.flatten_mapping(node)  # applies YAML merge keys (<<)
+            self.constructor.flatten_mapping(node)  # applies YAML merge keys (<<): merged pairs come first
         except (yaml.YAMLError, RecursionError) as exc:
             return self.error(node, f"bad merge key: {exc}")
+        merged_pairs = len(node.value) - own_pairs
         mapping: dict[Any, Item] = {}
-        for key_node, value_node in node.value:
+        key_locs: dict[Any, Location] = {}
+        merged: set[Any] = set()
+        for index, (key_node, value_node) in enumerate(node.value):
+            if self.count > MAX_ITEMS:
+                break
             if not isinstance(key_node, yaml.ScalarNode):
                 self.error(key_node, "a mapping key must be a plain scalar")
                 continue
             key = self.convert(key_node, inner, depth + 1).value
-            if key in mapping:
-                self.error(key_node, f"duplicate key {key!r}")
-                continue
             try:
                 hash(key)
             except TypeError:
                 self.error(key_node, "a mapping key must be a plain scalar")
                 continue
+            if key in mapping and key not in merged:
+                self.error(key_node, f"duplicate key {key!r}")
+                continue
+            if index < merged_pairs:
+                if key in mapping:
+                    continue  # of two merged mappings, the first wins
+                merged.add(key)
+            else:
+                merged.discard(key)  # an explicit key overrides a merged one
             mapping[key] = self.convert(value_node, inner, depth + 1)
-        return Item(mapping, loc)
+            key_locs[key] = _location(self.file, key_node.start_mark)
+        return Item(mapping, loc, key_locs=key_locs)

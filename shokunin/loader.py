@@ -25,7 +25,7 @@ from typing import Any
 from . import registry
 from .blackboard import Binding
 from .btcpp_xml import read_xml
-from .document import MAX_DEPTH, Item, read_yaml
+from .document import MAX_DEPTH, Item, read_yaml, wrap
 from .errors import LoadError, Location, Problem
 from .ports import Port, convert, convert_text, type_name
 
@@ -46,6 +46,7 @@ class SubtreeUse:
     """How a SubTree node was written, kept for ``show`` and the BT.CPP XML export."""
 
     id: str
+    source: Path  # the file that defines the subtree: with ``id``, what identifies it
     file: str | None
     remaps: dict[str, Any]
     autoremap: bool
@@ -112,6 +113,8 @@ class _Scope:
         self.parent = parent
         self.autoremap = autoremap
         self.used: set[str] = set()
+        self.locals: set[str] = set()  # names a literal remap seeded: always this scope's own
+
 
     def resolve(self, name: str) -> str:
         if name.startswith("@"):
@@ -119,8 +122,8 @@ class _Scope:
         self.used.add(name)
         if name in self.remaps:
             return self.remaps[name]
-        if self.autoremap and self.parent is not None:
-            return self.parent.resolve(name)
+        if self.autoremap and self.parent is not None and name not in self.locals and not name.startswith("_"):
+            return self.parent.resolve(name)  # BT.CPP v4: _autoremap keeps _private entries private
         return self.prefix + name
 
 
@@ -136,11 +139,11 @@ def display_path(path: Path) -> str:
 def resolve_tree(tree: str | Path) -> Path:
     """A tree argument (a path, or the name of a built-in tree) as a file path."""
     path = Path(tree)
-    if path.is_file():
+    if _is_file(path):
         return path.resolve()
     for suffix in (".yaml", ".yml", ".xml"):
         candidate = BUILTIN_TREES / f"{tree}{suffix}"
-        if candidate.is_file():
+        if _is_file(candidate):
             return candidate
     known = sorted(p.stem for p in BUILTIN_TREES.glob("*.yaml")) if BUILTIN_TREES.is_dir() else []
     raise LoadError(
@@ -151,6 +154,13 @@ def resolve_tree(tree: str | Path) -> Path:
 def load_tree(tree: str | Path, overrides: dict[str, Any] | None = None) -> TreeSpec:
     """Load, resolve and check a tree; raises LoadError listing every problem found."""
     return _Loader(overrides or {}).load(resolve_tree(tree))
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except (OSError, ValueError):  # a name with a NUL byte, or too long
+        return False
 
 
 def _suggest(word: str, options: list[str]) -> str:
@@ -166,7 +176,7 @@ class _Loader:
         self.sources: dict[Path, _Source | None] = {}
         self.params: dict[str, _Param] = {}
         self.overrides = {
-            name: _Param(Item(value, Location(f"--set {name}")), Path.cwd(), "--set") for name, value in overrides.items()
+            name: _Param(wrap(value, Location(f"--set {name}")), Path.cwd(), "--set") for name, value in overrides.items()
         }
         self.node_count = 0
 
@@ -181,8 +191,14 @@ class _Loader:
         source = self.read_source(file, Location(display_path(file)), None)
         root = None
         if source is not None and source.root is not None:
-            scope = _Scope("", {}, None, False)
-            root = self.node(source.root, scope, "", source, [(source.file, source.id)], 0, set())
+            for _ in range(2):  # a second pass when an included file declared parameters used before it
+                known = set(self.params)
+                read_problems = len(self.problems)
+                self.node_count = 0
+                root = self.node(source.root, _Scope("", {}, None, False), "", source, [(source.file, source.id)], 0, set())
+                if set(self.params) == known:
+                    break
+                del self.problems[read_problems:]
         for name, param in self.overrides.items():
             if name not in self.params:
                 self.problem(param.item.loc, "", f"unknown parameter '{name}'{_suggest(name, sorted(self.params))}")
@@ -256,10 +272,10 @@ class _Loader:
     def param(self, name: str) -> _Param:
         return self.overrides[name] if name in self.overrides else self.params[name]
 
-    def substitute(self, item: Item, base: Path, path: str) -> tuple[Item, Path]:
+    def substitute(self, item: Item, base: Path, path: str) -> tuple[Item | None, Path]:
         """``${name}`` in a string: the parameter's value itself if the string is exactly that,
-        else its text interpolated; ``$$`` is a literal ``$``. Returns the item and the folder
-        its relative paths resolve against."""
+        else its text interpolated; ``$$`` is a literal ``$``. Returns the item (None after a
+        reported problem) and the folder its relative paths resolve against."""
         if not isinstance(item.value, str) or "$" not in item.value:
             return item, base
         text = item.value
@@ -268,21 +284,28 @@ class _Loader:
             name = whole.group(1)
             if name not in self.params:
                 self.problem(item.loc, path, f"unknown parameter '{name}'{_suggest(name, sorted(self.params))}")
-                return Item(None, item.loc), base
+                return None, base
             param = self.param(name)
-            return Item(param.item.value, item.loc, param.item.textual or item.textual), param.base
+            return Item(param.item.value, item.loc, param.item.textual or item.textual, param.item.key_locs), param.base
+        failed = False
 
         def replace(match: re.Match) -> str:
+            nonlocal failed
             name = match.group(1)
             if name is None:
                 return "$"
             if name not in self.params:
                 self.problem(item.loc, path, f"unknown parameter '{name}'{_suggest(name, sorted(self.params))}")
-                return ""
-            value = self.param(name).item.value
-            return "" if value is None else str(value)
+            elif isinstance(self.param(name).item.value, (dict, list)):
+                self.problem(item.loc, path, f"parameter '{name}' is a list or mapping: use it as a whole value, \"${{{name}}}\"")
+            else:
+                value = self.param(name).item.value
+                return "" if value is None else str(value)
+            failed = True
+            return ""
 
-        return Item(_PARAM.sub(replace, text), item.loc, item.textual), base
+        text = _PARAM.sub(replace, text)
+        return (None if failed else Item(text, item.loc, item.textual)), base
 
     # -- nodes ------------------------------------------------------------------------------
 
@@ -296,7 +319,7 @@ class _Loader:
         depth: int,
         sibling_names: set[str],
     ) -> NodeSpec | None:
-        where = parent_path or "root"
+        where = parent_path
         if depth > MAX_DEPTH:
             self.problem(item.loc, where, f"tree nested deeper than {MAX_DEPTH} levels")
             return None
@@ -309,7 +332,7 @@ class _Loader:
             type_item, options = item, Item({}, item.loc)  # shorthand: a bare node type
         elif isinstance(item.value, dict) and len(item.value) == 1:
             (type_name_, options), = item.value.items()
-            type_item = Item(type_name_, item.loc)
+            type_item = Item(type_name_, item.key_loc(type_name_))
         else:
             self.problem(item.loc, where, "a node is a one-key mapping {NodeType: {ports and options}}")
             return None
@@ -317,24 +340,22 @@ class _Loader:
         if not isinstance(node_type, str):
             self.problem(item.loc, where, f"a node type must be a name, got {node_type!r}")
             return None
+        type_path = f"{parent_path}/{node_type}" if parent_path else node_type
         cls = registry.node_class(node_type)
         if cls is None:
-            self.problem(
-                item.loc, f"{parent_path}/{node_type}" if parent_path else node_type,
-                f"unknown node type '{node_type}'{_suggest(node_type, registry.node_types())}",
-            )
+            self.problem(type_item.loc, type_path, f"unknown node type '{node_type}'{_suggest(node_type, registry.node_types())}")
             return None
         if options.value is None:
             options = Item({}, options.loc)
         if not isinstance(options.value, dict):
-            self.problem(options.loc, f"{where}/{node_type}", f"{node_type}: options must be a mapping, got {options.value!r}")
+            self.problem(options.loc, type_path, f"options must be a mapping, got {options.value!r}")
             return None
         opts: dict[str, Item] = {}
         for key, value in options.value.items():
             if isinstance(key, str):
                 opts[key] = value
             else:
-                self.problem(value.loc, where, f"{node_type}: option names are strings, got {key!r}")
+                self.problem(options.key_loc(key), type_path, f"option names are strings, got {key!r}")
 
         default_name = node_type
         if node_type == "SubTree":
@@ -348,22 +369,27 @@ class _Loader:
         sibling_names.add(unique)
         path = f"{parent_path}/{unique}" if parent_path else unique
 
+        head = "" if name == node_type else f"{node_type}: "  # the path names the type already
         if node_type == "SubTree":
-            return self.subtree(cls, opts, name, path, options.loc, scope, source, stack, depth)
-        return self.plain_node(cls, node_type, opts, name, path, options.loc, scope, source, stack, depth)
+            return self.subtree(cls, opts, name, path, type_item.loc, scope, source, stack, depth)
+        return self.plain_node(cls, node_type, head, options, name, path, type_item.loc, scope, source, stack, depth)
 
     def node_name(self, item: Item | None, default: str, source: _Source, where: str) -> str:
         if item is None:
             return default
-        item, _ = self.substitute(item, source.file.parent, where)
+        substituted, _ = self.substitute(item, source.file.parent, where)
+        if substituted is None:
+            return default
+        item = substituted
         if isinstance(item.value, (str, int, float)) and not isinstance(item.value, bool) and str(item.value):
             name = str(item.value)
             if "/" not in name:
                 return name
-        self.problem(item.loc, where, f"name must be a non-empty string without '/', got {item.value!r}")
+        self.problem(item.loc, where, f"name must be a non-empty string without '/', got {item.plain()!r}")
         return default
 
-    def plain_node(self, cls, node_type, opts, name, path, loc, scope, source, stack, depth) -> NodeSpec | None:
+    def plain_node(self, cls, node_type, head, options, name, path, loc, scope, source, stack, depth) -> NodeSpec | None:
+        opts = {key: value for key, value in options.value.items() if isinstance(key, str)}
         least, most = cls.CHILDREN
         child_items: list[Item] = []
         for key in ("children", "child"):
@@ -371,15 +397,15 @@ class _Loader:
                 wanted = None if most == 0 else "child" if most == 1 else "children"
                 if key != wanted:
                     expected = f"(it takes '{wanted}')" if wanted else "(it is a leaf and takes none)"
-                    self.problem(opts[key].loc, path, f"{node_type}: unknown option '{key}' {expected}")
+                    self.problem(options.key_loc(key), path, f"{head}unknown option '{key}' {expected}")
                 elif key == "children":
                     if not isinstance(opts[key].value, list):
-                        self.problem(opts[key].loc, path, f"{node_type}: 'children' must be a list of nodes")
+                        self.problem(opts[key].loc, path, f"{head}'children' must be a list of nodes")
                     else:
                         child_items = list(opts[key].value)
                 else:
                     child_items = [opts[key]]
-        ports = self.bind_ports(cls, node_type, opts, path, loc, scope, source)
+        ports = self.bind_ports(cls, head, options, path, loc, scope, source)
         names: set[str] = set()
         children = [self.node(c, scope, path, source, stack, depth + 1, names) for c in child_items]
         if len(child_items) < least or (most is not None and len(child_items) > most):
@@ -390,22 +416,22 @@ class _Loader:
         if ports is None or any(c is None for c in children):
             return None
         for message in cls.check_ports(ports, len(children)):
-            self.problem(loc, path, f"{node_type}: {message}")
+            self.problem(loc, path, f"{head}{message}")
         return NodeSpec(node_type, cls, name, path, loc, ports, children)  # type: ignore[arg-type]
 
-    def bind_ports(self, cls, node_type, opts, path, loc, scope, source) -> dict[str, Binding] | None:
+    def bind_ports(self, cls, head, options, path, loc, scope, source) -> dict[str, Binding] | None:
         bindings: dict[str, Binding] = {}
         ok = True
-        for key, item in opts.items():
-            if key in STRUCTURE_KEYS:
+        for key, item in options.value.items():
+            if key in STRUCTURE_KEYS or not isinstance(key, str):
                 continue
             port = cls.PORT_MAP.get(key)
             if port is None:
                 ok = False
-                options = [p.name for p in cls.PORTS] + ["name"]
-                self.problem(item.loc, path, f"{node_type}: unknown option '{key}'{_suggest(key, options)}")
+                names = [p.name for p in cls.PORTS] + ["name"]
+                self.problem(options.key_loc(key), path, f"{head}unknown option '{key}'{_suggest(key, names)}")
                 continue
-            binding = self.bind(port, item, node_type, path, scope, source)
+            binding = self.bind(port, item, head, path, scope, source)
             if binding is None:
                 ok = False
             bindings[key] = binding
@@ -417,15 +443,18 @@ class _Loader:
             elif port.required:
                 ok = False
                 doc = f": {port.doc}" if port.doc else ""
-                self.problem(loc, path, f"{node_type}: missing required port '{port.name}' ({type_name(port.type)}{doc})")
+                self.problem(loc, path, f"{head}missing required port '{port.name}' ({type_name(port.type)}{doc})")
             else:
                 bindings[port.name] = Binding(literal=port.default)
         return bindings if ok else None  # type: ignore[return-value]
 
-    def bind(self, port: Port, item: Item, node_type: str, path: str, scope: _Scope, source: _Source) -> Binding | None:
-        item, base = self.substitute(item, source.file.parent, path)
+    def bind(self, port: Port, item: Item, head: str, path: str, scope: _Scope, source: _Source) -> Binding | None:
+        substituted, base = self.substitute(item, source.file.parent, path)
+        if substituted is None:
+            return None
+        item = substituted
         value = item.value if isinstance(item.value, str) else item.plain()
-        what = f"{node_type}: port '{port.name}'"
+        what = f"{head}port '{port.name}'"
         if isinstance(value, str):
             ref = _REF.fullmatch(value)
             if ref is not None:
@@ -462,14 +491,15 @@ class _Loader:
         return Binding(literal=literal, written=item.value if isinstance(item.value, str) else item.plain())
 
     def find_path(self, text: str, base: Path, port: Port, loc: Location, path: str, what: str) -> Path | None:
-        candidate = Path(text).expanduser()
-        if candidate.is_absolute():
-            tried = [candidate]
-        else:
-            tried = [(base / candidate).resolve(), (PACKAGE_DIR / candidate).resolve()]
-        for option in tried:
-            if option.exists():
-                return option
+        try:
+            candidate = Path(text).expanduser()
+            tried = [candidate] if candidate.is_absolute() else [(base / candidate).resolve(), (PACKAGE_DIR / candidate).resolve()]
+            found = next((option for option in tried if option.exists()), None)
+        except (OSError, ValueError, RuntimeError) as exc:
+            self.problem(loc, path, f"{what}: not a usable path: {text!r} ({exc})")
+            return None
+        if found is not None:
+            return found
         if not port.reads:
             return tried[0]
         self.problem(loc, path, f"{what}: file not found: {text} (looked in {', '.join(display_path(t) for t in tried)})")
@@ -482,17 +512,19 @@ class _Loader:
         if len(reference) != 1:
             self.problem(loc, path, "SubTree needs exactly one of 'id' (a subtree of this file) or 'file'")
             return None
-        (kind, ref_item), = reference.items()
-        ref_item, _ = self.substitute(ref_item, source.file.parent, path)
+        (kind, written_ref), = reference.items()
+        ref_item, _ = self.substitute(written_ref, source.file.parent, path)
+        if ref_item is None:
+            return None
         if not isinstance(ref_item.value, str) or not ref_item.value:
             self.problem(ref_item.loc, path, f"SubTree: '{kind}' must be a string")
             return None
         autoremap = False
         if "_autoremap" in opts:
-            flag = opts["_autoremap"]
-            flag, _ = self.substitute(flag, source.file.parent, path)
+            flag, _ = self.substitute(opts["_autoremap"], source.file.parent, path)
             try:
-                autoremap = convert_text(flag.value, bool) if flag.textual else convert(flag.value, bool)
+                if flag is not None:
+                    autoremap = convert_text(flag.value, bool) if flag.textual else convert(flag.value, bool)
             except ValueError as exc:
                 self.problem(flag.loc, path, f"SubTree: '_autoremap': {exc}")
         remap_items = {k: v for k, v in opts.items() if k not in ("id", "file", "name", "_autoremap")}
@@ -506,7 +538,7 @@ class _Loader:
             self.problem(ref_item.loc, path, f"subtree '{identity[1]}' includes itself ({chain})")
             return None
 
-        remaps: dict[str, str] = {}
+        inner = _Scope(f"{path}/", {}, scope, autoremap)
         seeds: dict[str, Any] = {}
         written: dict[str, Any] = {}
         ok = True
@@ -515,31 +547,34 @@ class _Loader:
                 self.problem(item.loc, path, f"SubTree: {key!r} is not a valid entry name to remap")
                 ok = False
                 continue
-            item, _ = self.substitute(item, source.file.parent, path)
-            written[key] = item.plain()
-            ref = _REF.fullmatch(item.value) if isinstance(item.value, str) else None
-            if ref is not None:
-                if ref.group(2):
-                    self.problem(item.loc, path, f"SubTree: remap '{key}' cannot point at a field ({item.value})")
-                    ok = False
-                    continue
-                remaps[key] = scope.resolve(key if ref.group(1) == "=" else ref.group(1))
+            substituted, _ = self.substitute(item, source.file.parent, path)
+            if substituted is None:
+                ok = False
+                continue
+            written[key] = substituted.plain()
+            ref = _REF.fullmatch(substituted.value) if isinstance(substituted.value, str) else None
+            if ref is None:
+                value = substituted.value
+                seeds[key] = convert_text(value, object) if substituted.textual and isinstance(value, str) else written[key]
+                inner.locals.add(key)
+            elif ref.group(2):
+                self.problem(item.loc, path, f"SubTree: remap '{key}' cannot point at a field ({substituted.value})")
+                ok = False
             else:
-                seeds[key] = convert_text(item.value, object) if item.textual and isinstance(item.value, str) else item.plain()
-        inner = _Scope(f"{path}/", remaps, scope, autoremap)
+                inner.remaps[key] = scope.resolve(key if ref.group(1) == "=" else ref.group(1))
         child = self.node(body_item, inner, path, body_source, stack + [identity], depth + 1, set())
-        for key in remap_items:
-            if key in written and key not in inner.used:
-                used = sorted(inner.used)
+        for key in written:
+            if key not in inner.used:
                 self.problem(
                     remap_items[key].loc, path,
-                    f"SubTree: subtree '{identity[1]}' has no entry '{key}'{_suggest(key, used)}",
+                    f"SubTree: subtree '{identity[1]}' has no entry '{key}'{_suggest(key, sorted(inner.used))}",
                 )
                 ok = False
         if child is None or not ok:
             return None
         use = SubtreeUse(
             id=identity[1],
+            source=identity[0],
             file=ref_item.value if kind == "file" else None,
             remaps=written,
             autoremap=autoremap,
@@ -551,10 +586,12 @@ class _Loader:
         """The root node item of the referenced subtree, its source file, and its identity."""
         if kind == "file":
             return self.file_body(ref.value, ref.loc, source, path)
-        owner: _Source | None = source
-        while owner is not None and ref.value not in owner.subtrees:
-            owner = owner.parent
-        if owner is None:
+        for owner in self._chain(source):
+            if ref.value in owner.subtrees:
+                break
+            if ref.value == owner.id and owner.root is not None:  # a tree naming itself (or an includer)
+                return owner.root, owner, (owner.file, owner.id)
+        else:
             known = sorted(set().union(*(s.subtrees for s in self._chain(source))))
             self.problem(ref.loc, path, f"unknown subtree id '{ref.value}'{_suggest(ref.value, known)}")
             return None
@@ -565,6 +602,8 @@ class _Loader:
         if "root" in definition.value:
             return definition.value["root"], owner, (owner.file, ref.value)
         file_item, _ = self.substitute(definition.value["file"], owner.file.parent, path)
+        if file_item is None:
+            return None
         if not isinstance(file_item.value, str):
             self.problem(file_item.loc, path, f"subtree '{ref.value}': 'file' must be a path")
             return None
@@ -575,8 +614,12 @@ class _Loader:
         return body, body_source, (body_source.file, ref.value)
 
     def file_body(self, text: str, loc: Location, source: _Source, path: str):
-        tried = [(source.file.parent / text).resolve(), (BUILTIN_TREES / text).resolve()]
-        file = next((t for t in tried if t.is_file()), None)
+        try:
+            tried = [(source.file.parent / text).resolve(), (BUILTIN_TREES / text).resolve()]
+        except (OSError, ValueError, RuntimeError) as exc:
+            self.problem(loc, path, f"not a usable subtree file name: {text!r} ({exc})")
+            return None
+        file = next((t for t in tried if _is_file(t)), None)
         if file is None:
             self.problem(loc, path, f"subtree file not found: {text} (looked in {', '.join(display_path(t) for t in tried)})")
             return None

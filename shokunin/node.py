@@ -40,8 +40,13 @@ class RunContext:
         self.status_listeners: list[StatusListener] = []
         self.event_listeners: list[Callable[..., None]] = []
         self.figures: dict[str, Any] = {}  # the workflow's results, written into the result event
+        self.wake_times: list[float] = []  # clock times at which a node needs a tick (deadlines)
 
-    def emit(self, event: str, **fields: Any) -> None:
+    def wake_at(self, when: float) -> None:
+        """Ask the runner for a tick at clock time ``when`` (a deadline), even between tick periods."""
+        self.wake_times.append(when)
+
+    def emit(self, event: str, /, **fields: Any) -> None:
         """Send a journal event (fault, recovery, log, error) to whoever listens."""
         for listener in self.event_listeners:
             listener(event, **fields)
@@ -69,6 +74,9 @@ class Node:
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         cls.PORT_MAP = {port.name: port for port in cls.PORTS}
+        reserved = set(cls.PORT_MAP) & {"name", "children", "child"}
+        if reserved or len(cls.PORT_MAP) != len(cls.PORTS):
+            raise TypeError(f"{cls.__name__}: port names must be unique and not {sorted(reserved) or 'repeated'}")
 
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:

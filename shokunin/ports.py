@@ -143,8 +143,8 @@ def convert_text(text: str, t: Any) -> Any:
             raise ValueError("expected a number, got NaN")
         return result
     try:
-        parsed = yaml.safe_load(text)
-    except yaml.YAMLError:
+        parsed = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    except (yaml.YAMLError, RecursionError):
         parsed = text
     if t is list and not isinstance(parsed, list) and ";" in text:
         parsed = [convert_text(part, object) for part in text.split(";")]  # BT.CPP's "1;2;3"

@@ -8,6 +8,7 @@ running actions stop their work, and a ``result`` event is written before the jo
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
@@ -20,10 +21,13 @@ import py_trees
 from py_trees.common import Status
 
 from .build import build
+from .errors import LoadError
 from .journal import Journal
 from .loader import TreeSpec
 from .node import Node, RunContext
 
+SETUP_TIMEOUT_S = 30.0  # py_trees' setup of every node (drivers connect there)
+SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
 EXIT_CODES = {"SUCCESS": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4}  # INTERRUPTED: 128 + signal
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -100,11 +104,17 @@ def run_tree(
     timeout_s: float | None = None,
     stream: TextIO | None = None,
 ) -> RunResult:
-    """Run ``tree`` to completion; never raises for what happens inside the tree."""
+    """Run ``tree`` to completion; never raises for what happens inside the tree.
+
+    Raises LoadError only when the journal file cannot be opened (bad input, nothing has run).
+    """
     stream = stream if stream is not None else sys.stdout
     console = Console(stream, live=stream.isatty())
     context = RunContext()
-    journal = Journal(journal_path) if journal_path else None
+    try:
+        journal = Journal(journal_path, clock=context.clock) if journal_path else None
+    except OSError as exc:
+        raise LoadError.single(f"--journal {journal_path}", f"cannot write the journal: {exc.strerror}") from None
     if journal is not None:
 
         def journal_status(node: Node, status: Status) -> None:
@@ -116,62 +126,77 @@ def run_tree(
     context.status_listeners.append(console.status)
     context.event_listeners.append(console.event)
 
+    # The handler only records the signal: taking any lock here (Event.set) can deadlock with the
+    # main thread it interrupted. The wait below polls in short slices instead.
     stop_signal: list[int] = []
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop_signal.append(signum)
-        context.wakeup.set()
-
     previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = {sig: signal.signal(sig, on_signal) for sig in _SIGNALS}
+        previous = {sig: signal.signal(sig, lambda signum, _frame: stop_signal.append(signum)) for sig in _SIGNALS}
 
-    start = time.monotonic()
+    clock = context.clock
+    start = clock()
+    deadline = start + timeout_s if timeout_s is not None else math.inf
+    period = 1.0 / tick_hz
     ticks = 0
     status, message = "FAULT", ""
     root = None
+    behaviour_tree = None
     try:
         if journal is not None:
             journal.write("start", tree=tree.id, file=str(tree.file), params=tree.params)
         console.line(f"running tree '{tree.id}' ({tree.file.name})")
         root = build(tree, context)
         behaviour_tree = py_trees.trees.BehaviourTree(root)
-        period = 1.0 / tick_hz
+        behaviour_tree.setup(timeout=SETUP_TIMEOUT_S)
         while True:
-            tick_start = time.monotonic()
+            tick_start = clock()
             context.wakeup.clear()
-            behaviour_tree.tick()
             ticks += 1
+            behaviour_tree.tick()
             if root.status in (Status.SUCCESS, Status.FAILURE):
-                status = root.status.name
-                message = root.feedback_message
+                status, message = root.status.name, root.feedback_message
                 break
+            console.progress(clock() - start, ticks)
+            _wait_for_next_tick(context, tick_start + period, deadline, stop_signal)
             if stop_signal:
                 status, message = "INTERRUPTED", f"stopped by {signal.Signals(stop_signal[0]).name}"
                 break
-            if timeout_s is not None and time.monotonic() - start >= timeout_s:
+            if clock() >= deadline:
                 status, message = "TIMEOUT", f"still running after {timeout_s:g} s"
                 break
-            console.progress(time.monotonic() - start, ticks)
-            context.wakeup.wait(max(0.0, period - (time.monotonic() - tick_start)))
     except Exception as exc:  # noqa: BLE001 - a node that raised ends the run, reported, not crashed
         node = _failing_node(exc)
         status, message = "FAULT", f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
+        context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
     finally:
         if root is not None and root.status == Status.RUNNING:
             try:
                 root.stop(Status.INVALID)  # halt: running actions stop their work
             except Exception as exc:  # noqa: BLE001
                 message += f"; halting failed: {type(exc).__name__}: {exc}"
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        duration = time.monotonic() - start
+        if behaviour_tree is not None:
+            try:
+                behaviour_tree.shutdown()
+            except Exception as exc:  # noqa: BLE001
+                message += f"; shutdown failed: {type(exc).__name__}: {exc}"
+        duration = clock() - start
         result = RunResult(status, duration, ticks, message, dict(context.figures), stop_signal[0] if stop_signal else 0)
         if journal is not None:
-            journal.write(
-                "result", status=status, duration_s=round(duration, 6), ticks=ticks,
-                **({"message": message} if message else {}), **result.figures,
-            )
+            fixed = {"status": status, "duration_s": round(duration, 6), "ticks": ticks}
+            journal.write("result", **{**result.figures, **fixed, **({"message": message} if message else {})})
             journal.close()
         console.line(f"result: {status} in {duration:.2f} s ({ticks} ticks){' - ' + message if message else ''}")
+        for sig, handler in previous.items():  # restored last: a second Ctrl-C cannot lose the result
+            signal.signal(sig, handler)
     return result
+
+
+def _wait_for_next_tick(context: RunContext, next_tick: float, deadline: float, stop_signal: list[int]) -> None:
+    """Sleep until the next tick is due, a node's deadline comes, async work finishes or a signal arrives."""
+    now = context.clock()
+    context.wake_times = [t for t in context.wake_times if t > now]
+    wake = min([next_tick, deadline, *context.wake_times])
+    while not stop_signal:
+        remaining = wake - context.clock()
+        if remaining <= 0 or context.wakeup.wait(min(remaining, SIGNAL_POLL_S)):
+            return

@@ -58,6 +58,7 @@ if node_class("Scripted") is None:
         PORTS = (
             In("seconds", float, doc="how long the work takes, s"),
             In("fail", bool, False, "raise instead of finishing"),
+            In("ignore_cancel", bool, False, "sleep the whole time, deaf to halts"),
             Out("doubled", float, doc="seconds * 2"),
         )
         active: set[str] = set()  # paths of nodes whose work is running now, across threads
@@ -67,7 +68,9 @@ if node_class("Scripted") is None:
             with SlowWork.lock:
                 SlowWork.active.add(self.path)
             try:
-                if cancel.wait(inputs["seconds"]):
+                if inputs["ignore_cancel"]:
+                    time.sleep(inputs["seconds"])
+                elif cancel.wait(inputs["seconds"]):
                     return False
                 if inputs["fail"]:
                     raise RuntimeError("planner exploded")
@@ -86,6 +89,33 @@ if node_class("Scripted") is None:
 
         def update(self) -> Status:
             self.set("size", self.get("path").stat().st_size)
+            return Status.SUCCESS
+
+
+    @register
+    class Figure(Action):
+        """Test leaf: records ``value`` as the run's figure ``figure``; SUCCESS."""
+
+        PORTS = (In("figure", str, doc="figure name"), In("value", object, doc="figure value"))
+
+        def update(self) -> Status:
+            self.context.figures[self.get("figure")] = self.get("value")
+            return Status.SUCCESS
+
+    @register
+    class Lifecycle(Action):
+        """Test leaf: records py_trees' setup and shutdown calls in ``Lifecycle.calls``; SUCCESS."""
+
+        calls: list[str] = []
+
+        def setup(self, **kwargs) -> None:
+            Lifecycle.calls.append("setup")
+
+        def shutdown(self) -> None:
+            Lifecycle.calls.append("shutdown")
+
+        def update(self) -> Status:
+            Lifecycle.calls.append("tick")
             return Status.SUCCESS
 
 

@@ -63,3 +63,26 @@ def test_async_action_runs_again_after_finishing(tmp_path):
         """), tmp_path)
     assert tick_until_done(h) == Status.SUCCESS
     assert h.events.count(("Repeat/SlowWork", "SUCCESS")) == 2
+
+
+def test_a_worker_that_ignored_a_halt_cannot_finish_the_next_run(tmp_path, monkeypatch):
+    monkeypatch.setattr(SlowWork, "HALT_TIMEOUT_S", 0.05)
+    h = Harness(tree_text("SlowWork: {seconds: '{s}', ignore_cancel: '{deaf}'}"), tmp_path)
+    h.blackboard.update(s=0.3, deaf=True)
+    h.tick()
+    h.root.stop(Status.INVALID)  # the work goes on, deaf; halt gives up after 0.05 s and says so
+    assert h.journal == [("error", {"node": "SlowWork", "message": "work still running 0.05 s after halt"})]
+    h.blackboard.update(s=5.0, deaf=False)
+    assert h.tick() == Status.RUNNING
+    time.sleep(0.5)  # the deaf worker of the first run has finished by now
+    assert h.tick() == Status.RUNNING
+    h.root.stop(Status.INVALID)
+
+
+def test_failure_message_is_cleared_when_the_action_runs_again(tmp_path):
+    h = Harness(tree_text("SlowWork: {seconds: 0.01, fail: '{fail}'}"), tmp_path)
+    h.blackboard["fail"] = True
+    assert tick_until_done(h) == Status.FAILURE
+    h.blackboard["fail"] = False
+    assert tick_until_done(h) == Status.SUCCESS
+    assert h.root.feedback_message == ""

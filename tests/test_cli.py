@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+import support
 from shokunin.cli import main
 from shokunin.loader import load_tree
 from shokunin.runner import run_tree
@@ -102,6 +103,7 @@ def test_a_signal_halts_the_tree_and_still_writes_the_result(tmp_path, signum):
     wait_for(log, lambda e: e.get("node") == "Parallel/plan" and e.get("status") == "RUNNING")
     started = time.monotonic()
     process.send_signal(signum)
+    process.send_signal(signum)  # impatient: a second signal must not lose the result
     assert process.wait(timeout=20) == 128 + signum
     assert time.monotonic() - started < 10
     events = journal(log)
@@ -177,3 +179,43 @@ def test_progress_line_only_on_a_terminal(tmp_path, stream_class, live):
     assert ("running: Sequence/settle" in out) is live
     assert ("\033" in out) is live
     assert "Sequence/Log: done" in out and "result: SUCCESS" in out
+
+
+def test_figures_cannot_overwrite_the_result_fields(tmp_path):
+    log = tmp_path / "j.jsonl"
+    tree = write(tmp_path, "Sequence: {children: [{Figure: {figure: status, value: great}}, {Figure: {figure: strokes, value: 3}}]}")
+    assert main(["run", tree, "--journal", str(log)]) == 0
+    result = journal(log)[-1]
+    assert (result["status"], result["strokes"]) == ("SUCCESS", 3)
+
+
+def test_an_unwritable_journal_is_bad_input(tmp_path, capsys):
+    assert main(["run", write(tmp_path, "AlwaysSuccess"), "--journal", str(tmp_path / "no" / "j.jsonl")]) == 2
+    assert "cannot write the journal" in capsys.readouterr().err
+
+
+def test_every_node_is_set_up_before_the_first_tick_and_shut_down_at_the_end(tmp_path):
+    support.Lifecycle.calls.clear()
+    assert main(["run", write(tmp_path, "Lifecycle")]) == 0
+    assert support.Lifecycle.calls == ["setup", "tick", "shutdown"]
+
+
+@pytest.mark.parametrize(
+    "root,args,status",
+    [
+        ("Timeout: {seconds: 0.2, child: AlwaysRunning}", ["--tick-hz", "1"], 1),
+        ("AlwaysRunning", ["--tick-hz", "0.2", "--timeout", "0.3"], 4),
+    ],
+)
+def test_deadlines_do_not_wait_for_the_next_tick_period(tmp_path, root, args, status):
+    log = tmp_path / "j.jsonl"
+    assert main(["run", write(tmp_path, root), "--journal", str(log), *args]) == status
+    assert journal(log)[-1]["duration_s"] < 0.9
+
+
+def test_a_fault_names_the_node_in_an_error_event(tmp_path):
+    log = tmp_path / "j.jsonl"
+    tree = write(tmp_path, "Sequence: {children: [{SetBlackboard: {output_key: op, value: '=~'}}, {Compare: {key: op, op: '{op}', value: 1}}]}")
+    assert main(["run", tree, "--journal", str(log)]) == 3
+    errors = [e for e in journal(log) if e["event"] == "error"]
+    assert errors[0]["node"] == "Sequence/Compare" and "PortError" in errors[0]["message"]

@@ -215,3 +215,10 @@ def test_halting_the_root_halts_every_running_descendant(tmp_path):
     assert h["Parallel/Sequence/deep"].halts == 1
     assert h["Parallel/side"].halts == 1
     assert all(node.status == Status.INVALID for node in h.nodes.values())
+
+
+@pytest.mark.parametrize("value,expected", [("2.5", Status.SUCCESS), (2.5, Status.SUCCESS), ("1.5", Status.FAILURE)])
+def test_compare_reads_text_numbers_as_numbers(tmp_path, value, expected):
+    h = make(tmp_path, f"Compare: {{key: n, op: '<', value: {value!r}}}")
+    h.blackboard["n"] = 2
+    assert h.tick() == expected

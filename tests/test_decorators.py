@@ -71,10 +71,17 @@ def test_repeat_runs_a_successful_child_num_cycles_times_and_stops_on_failure(tm
     assert h.events.count(("Sequence/Repeat#2/AlwaysFailure", "FAILURE")) == 1
 
 
-@pytest.mark.parametrize("port,value", [("num_attempts", 0), ("num_attempts", -2)])
-def test_retry_count_must_be_positive_or_forever(tmp_path, port, value):
-    with pytest.raises(LoadError, match=f"{port} must be at least 1"):
-        make(tmp_path, f"Retry: {{{port}: {value}, child: AlwaysSuccess}}")
+@pytest.mark.parametrize("decorator,port", [("Retry", "num_attempts"), ("Repeat", "num_cycles")])
+def test_counts_below_minus_one_are_load_errors(tmp_path, decorator, port):
+    with pytest.raises(LoadError, match=f"{port} must be 0 or more, or -1 for forever"):
+        make(tmp_path, f"{decorator}: {{{port}: -2, child: AlwaysSuccess}}")
+
+
+@pytest.mark.parametrize("decorator,port,expected", [("Retry", "num_attempts", "FAILURE"), ("Repeat", "num_cycles", "SUCCESS")])
+def test_zero_runs_finish_at_once_without_ticking_the_child(tmp_path, decorator, port, expected):
+    h = make(tmp_path, f"{decorator}: {{{port}: 0, child: {{Scripted: {{script: [SUCCESS]}}}}}}")
+    assert h.tick() == Status[expected]
+    assert h[f"{decorator}/Scripted"].ticks == 0
 
 
 def test_timeout_halts_its_child_and_fails(tmp_path):
@@ -96,6 +103,15 @@ def test_timeout_halts_its_child_and_fails(tmp_path):
 def test_timeout_returns_the_child_result_when_it_finishes_in_time(tmp_path):
     h = make(tmp_path, "Timeout: {seconds: 1, child: {Scripted: {script: [RUNNING, FAILURE]}}}")
     assert [h.tick(), h.tick()] == [Status.RUNNING, Status.FAILURE]
+
+
+def test_timeout_message_belongs_to_the_run_that_timed_out(tmp_path):
+    h = make(tmp_path, "Timeout: {seconds: 1, child: {Scripted: {script: [RUNNING, FAILURE]}}}")
+    h.tick()
+    h.now = 5.0
+    assert h.tick() == Status.FAILURE and h["Timeout"].feedback_message
+    assert [h.tick(), h.tick()] == [Status.RUNNING, Status.FAILURE]
+    assert h["Timeout"].feedback_message == ""
 
 
 def test_timeout_restarts_its_clock_on_each_run(tmp_path):
@@ -193,3 +209,38 @@ def test_subtree_autoremap_and_root_entries(tmp_path):
 def test_subtree_remap_of_an_entry_it_does_not_use_is_an_error(tmp_path):
     with pytest.raises(LoadError, match="subtree 'bump' has no entry 'targt' \\(expected target\\)"):
         make(tmp_path, "SubTree: {id: bump, targt: '{x}'}", SUBTREES)
+
+
+def test_literal_remaps_are_set_once_when_the_tree_is_built(tmp_path):
+    h = make(tmp_path, """
+        Repeat:
+          num_cycles: 3
+          child: {SubTree: {id: counter, c: 10}}
+        """, """
+        subtrees:
+          counter: {root: {Increment: {key: c}}}
+        """)
+    assert h.tick() == Status.SUCCESS
+    assert h.blackboard["Repeat/counter/c"] == 13  # as BT.CPP: not reset to 10 on every start
+
+
+def test_autoremap_keeps_literal_remaps_and_underscore_entries_in_the_subtree(tmp_path):
+    h = make(tmp_path, """
+        Sequence:
+          children:
+            - SetBlackboard: {output_key: x, value: 1}
+            - SubTree: {id: s, _autoremap: true, x: 5}
+            - SubTree: {id: s, name: again, _autoremap: true}
+        """, """
+        subtrees:
+          s:
+            root:
+              Sequence:
+                children:
+                  - Increment: {key: x}
+                  - Increment: {key: _scratch}
+        """)
+    assert h.tick() == Status.SUCCESS
+    assert h.blackboard["Sequence/s/x"] == 6  # the seeded entry is the subtree's own
+    assert h.blackboard["x"] == 2  # the second instance shares x with the parent
+    assert h.blackboard["Sequence/s/_scratch"] == 1 and "_scratch" not in h.blackboard

@@ -66,7 +66,8 @@ def test_double_braces_are_literal_and_a_lone_brace_is_an_error(tmp_path):
 def test_error_names_file_line_column_node_path_and_the_expected_option(tmp_path):
     text = "tree: t\nroot:\n  Sequence:\n    name: draw-all\n    children:\n      - Retry:\n          attempts: 3\n          child: AlwaysSuccess\n"
     found = problems(tmp_path, text)
-    assert f"{tmp_path / 'tree.yaml'}:7:21: draw-all/Retry: Retry: unknown option 'attempts' (expected num_attempts)" in found
+    assert f"{tmp_path / 'tree.yaml'}:7:11: draw-all/Retry: unknown option 'attempts' (expected num_attempts)" in found
+    assert any(p.startswith(f"{tmp_path / 'tree.yaml'}:6:9: draw-all/Retry: missing required port 'num_attempts'") for p in found)
 
 
 def test_every_problem_is_reported_not_only_the_first(tmp_path):
@@ -111,6 +112,11 @@ def test_every_problem_is_reported_not_only_the_first(tmp_path):
         ("tree: t\nroot: &a {Sequence: {children: [*a]}}\n", "recursive YAML alias"),
         ("tree: t\nroot: {Log: {message: !!int abc}}\n", "bad scalar"),
         ("tree: t\nroot: {Log: {name: a/b, message: x}}\n", "without '/'"),
+        ("tree: t\nroot: {SubTree: {file: \"a\\0b.yaml\"}}\n", "not a usable subtree file name"),
+        ("tree: t\nroot: {FileSize: {path: \"a\\0b\"}}\n", "not a usable path"),
+        ("tree: t\nparams: {p: [1, 2]}\nroot: {Log: {message: 'p=${p}'}}\n", "parameter 'p' is a list or mapping"),
+        ("tree: t\nroot: {Log: {message: '${nope}'}}\n", "unknown parameter 'nope'"),
+        ("tree: t\nroot: {SubTree: {id: t}}\n", "subtree 't' includes itself (t -> t)"),
     ],
 )
 def test_bad_input_is_a_clear_load_error(tmp_path, text, expected):
@@ -184,3 +190,51 @@ def test_a_wrong_type_on_the_blackboard_is_caught_when_read(tmp_path):
         """), tmp_path)
     with pytest.raises(Exception, match="port 'key' expects float, entry 'n' holds str"):
         h.tick()
+
+
+def test_an_unknown_parameter_is_reported_once(tmp_path):
+    assert len(problems(tmp_path, tree_text("Log: {message: '${nope}'}"))) == 1
+
+
+def test_a_billion_laughs_file_is_refused_quickly(tmp_path):
+    lines = ["tree: t", "a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 9)]
+    lines.append("root: {SetBlackboard: {output_key: v, value: *a8}}")
+    found = problems(tmp_path, "\n".join(lines) + "\n")
+    assert any("expands to more than" in p for p in found)
+
+
+def test_yaml_merge_keys_may_be_overridden(tmp_path):
+    h = Harness(tree_text("""
+        Sequence:
+          children:
+            - SetBlackboard: &w {output_key: a, value: 1}
+            - SetBlackboard: {<<: *w, output_key: b}
+        """), tmp_path)
+    h.tick()
+    assert (h.blackboard["a"], h.blackboard["b"]) == (1, 1)
+
+
+def test_list_parameters_and_overrides_keep_their_type(tmp_path):
+    h = Harness(tree_text("SetBlackboard: {output_key: p, value: '${p}'}", "params: {p: [0, 1]}\n"), tmp_path, {"p": [2, 3]})
+    h.tick()
+    assert h.blackboard["p"] == [2, 3]
+
+
+def test_parameters_of_an_included_file_are_known_before_the_subtree(tmp_path):
+    (tmp_path / "sub.yaml").write_text("tree: sub\nparams: {greeting: hello}\nroot: {Log: {message: '${greeting}'}}\n")
+    spec = load_text(tmp_path, tree_text("""
+        Sequence:
+          children:
+            - Log: {message: "${greeting} first"}
+            - SubTree: {file: sub.yaml}
+        """))
+    assert spec.root.children[0].ports["message"].literal == "hello first"
+
+
+def test_a_port_may_not_take_the_name_of_a_node_option():
+    from shokunin.node import Action
+    from shokunin.ports import In
+
+    with pytest.raises(TypeError, match="port names must be unique and not \\['name'\\]"):
+        type("Clash", (Action,), {"PORTS": (In("name", str),)})

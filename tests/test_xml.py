@@ -58,7 +58,7 @@ def test_xml_errors_carry_line_numbers_and_all_are_reported(tmp_path):
     with pytest.raises(LoadError) as info:
         load_tree(path)
     text = str(info.value)
-    assert f"{path}:6:7: main/Retry: Retry: port 'num_attempts': expected int, got 'five'" in text
+    assert f"{path}:6:7: main/Retry: port 'num_attempts': expected int, got 'five'" in text
     assert f"{path}:13:7: main/AlwaysSucess: unknown node type 'AlwaysSucess' (expected AlwaysSuccess)" in text
 
 
@@ -68,9 +68,12 @@ def test_xml_errors_carry_line_numbers_and_all_are_reported(tmp_path):
         ("<root><BehaviorTree ID='A'><Sequence></BehaviorTree></root>", "XML syntax: mismatched tag"),
         ("<tree/>", "expected <root"),
         ("<root BTCPP_format='3'><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree></root>", "BTCPP_format '3'"),
-        ("<root><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree><BehaviorTree ID='B'><AlwaysSuccess/></BehaviorTree></root>", "main_tree_to_execute"),
         ("<root><BehaviorTree ID='A'><Inverter><AlwaysSuccess/><AlwaysSuccess/></Inverter></BehaviorTree></root>", "takes exactly one child"),
-        ("<root><BehaviorTree ID='A'><Timeout msec='soon'><AlwaysSuccess/></Timeout></BehaviorTree></root>", "msec must be a number"),
+        ("<root><BehaviorTree ID='A'><Timeout msec='soon'><AlwaysSuccess/></Timeout></BehaviorTree></root>", "msec must be a positive number"),
+        ("<root><BehaviorTree ID='A'><Timeout msec='-5'><AlwaysSuccess/></Timeout></BehaviorTree></root>", "msec must be a positive number"),
+        ("<root><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree><BehaviorTree ID='A'><AlwaysFailure/></BehaviorTree></root>", "a second <BehaviorTree> with ID 'A'"),
+        ("<root><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree><BehaviorTree ID='B'><AlwaysSuccess/></BehaviorTree></root>", "several trees \\(A, B\\) and no main_tree_to_execute"),
+        ("<root><BehaviorTree ID='A'><Sequence><SubTree ID='A'/></Sequence></BehaviorTree></root>", "subtree 'A' includes itself"),
         ("<root><include path='x.xml'/></root>", "<include> is not supported"),
     ],
 )
@@ -130,3 +133,26 @@ def test_export_is_btcpp_v4_with_a_node_model_and_loads_back_to_the_same_tree(tm
     assert increment_ports == {"key": ("inout_port", "double", None), "by": ("input_port", "double", "1.0")}
     (tmp_path / "t.xml").write_text(xml_text)
     assert structure(load_tree(tmp_path / "t.xml")) == structure(spec)
+
+
+def test_export_keeps_apart_subtrees_that_share_an_id(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "x.yaml").write_text("tree: part\nroot: {Increment: {key: n}}\n")
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "x.yaml").write_text("tree: part\nroot: {Timeout: {seconds: 0.0004, child: AlwaysSuccess}}\n")
+    (tmp_path / "main.yaml").write_text(tree_text("""
+        Sequence:
+          children:
+            - SubTree: {file: a/x.yaml, name: one}
+            - SubTree: {file: b/x.yaml, name: two}
+            - SubTree: {file: a/x.yaml, name: three}
+        """).replace("tree: t", "tree: part"))
+    xml_text = to_xml(load_tree(tmp_path / "main.yaml"))
+    root = ET.fromstring(xml_text)
+    assert [bt.get("ID") for bt in root.findall("BehaviorTree")] == ["part", "part_2", "part_3"]
+    assert [s.get("ID") for s in root.iter("SubTree")] == ["part_2", "part_3", "part_2"]
+    assert root.find(".//Timeout").get("msec") == "1"  # whole milliseconds, never 0
+    (tmp_path / "main.xml").write_text(xml_text)
+    assert [n.type for n in load_tree(tmp_path / "main.xml").root.walk()] == [
+        "Sequence", "SubTree", "Increment", "SubTree", "Timeout", "AlwaysSuccess", "SubTree", "Increment",
+    ]

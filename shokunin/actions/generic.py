@@ -57,6 +57,7 @@ class _Delay(Action):
 
     def initialise(self) -> None:
         self.end = self.context.clock() + self.duration_s()
+        self.context.wake_at(self.end)
 
     def update(self) -> Status:
         return Status.SUCCESS if self.context.clock() >= self.end else Status.RUNNING

@@ -42,10 +42,15 @@ class Compare(Condition):
         entry = self.get("key", default=missing)
         if entry is missing:
             return False
-        value = self.get("value")
-        if isinstance(value, str) and not isinstance(entry, str):
-            value = convert_text(value, type(entry) if isinstance(entry, (bool, int, float)) else object)
+        op, value = self.get("op"), self.get("value")
+        if op not in OPERATORS:
+            raise PortError(f"{self.path}: op {op!r} is not one of {' '.join(OPERATORS)}")
+        if isinstance(value, str) and isinstance(entry, (bool, int, float)):
+            try:  # a number written as text (XML, a quoted YAML value) compares as a number
+                value = convert_text(value, bool if isinstance(entry, bool) else float)
+            except ValueError:
+                raise PortError(f"{self.path}: cannot compare {type(entry).__name__} {entry!r} with text {value!r}") from None
         try:
-            return bool(OPERATORS[self.get("op")](entry, value))
+            return bool(OPERATORS[op](entry, value))
         except TypeError as exc:
-            raise PortError(f"{self.path}: cannot compare {entry!r} {self.get('op')} {value!r}: {exc}") from None
+            raise PortError(f"{self.path}: cannot compare {entry!r} {op} {value!r}: {exc}") from None
