@@ -1,0 +1,125 @@
+"""Grasp sets, and the common grasps of a sequence of object poses (thesis §3.5.2).
+
+A :class:`Grasp` is where the hand's tcp sits in the object's frame, with the jaw opening. A
+*common grasp* of a sequence of object poses (a pen along a stroke, a wire through its bends) is
+one that is reachable and collision-free at every pose, so the object need not be regrasped.
+:func:`common_grasps` tests each grasp pose by pose, seeding each IK with the previous solution,
+and rejects a grasp at its first failing pose, with the reason — cheap checks first (IK), the
+collision check only where IK succeeded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .collision import CollisionWorld
+from .kinematics import COLLISION, IKOptions, solve_ik
+from .robot import Robot
+
+
+@dataclass(frozen=True)
+class Grasp:
+    name: str
+    object_T_tcp: pin.SE3  # the tcp's pose in the object frame
+    opening: float  # jaw opening, m
+
+
+def pen_grasps(
+    length: float,
+    diameter: float,
+    offsets: tuple[float, ...] = (-0.040, -0.020, 0.0),
+    angles_deg: tuple[float, ...] = tuple(range(-45, 46, 15)),
+    flips: bool = True,
+) -> list[Grasp]:
+    """Side grasps of a pen whose frame has its origin at the tip and +z along the body.
+
+    Positions along the body (``offsets`` from the pen's middle, m) × rotations of the approach
+    about the pen axis (degrees) × the hand turned over (``flips``). The tcp's x axis runs along
+    the pen, its approach axis (z) points at the pen's axis and the fingers close across it; at
+    angle 0 the hand comes from the pen frame's -x side.
+    """
+    base = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])  # columns: tcp x, y, z in pen frame
+    grasps = []
+    for offset in offsets:
+        for angle in angles_deg:
+            spin = pin.SE3(pin.utils.rotate("z", np.radians(angle)), np.array([0.0, 0.0, length / 2 + offset]))
+            for flipped in (False, True) if flips else (False,):
+                turn = pin.utils.rotate("z", np.pi) if flipped else np.eye(3)
+                pose = spin * pin.SE3(base @ turn, np.zeros(3))
+                name = f"z{offset * 1000:+.0f}mm_a{angle:+d}{'_flip' if flipped else ''}"
+                grasps.append(Grasp(name, pose, diameter))
+    return grasps
+
+
+@dataclass(frozen=True)
+class Rejection:
+    grasp: str
+    pose_index: int  # the first object pose where the grasp failed
+    reason: str  # unreachable, joint_limits, collision or discontinuity
+    detail: str = ""
+
+
+@dataclass
+class GraspPlan:
+    grasp: Grasp
+    configurations: np.ndarray  # one configuration per object pose
+    joint_travel: float  # sum of joint motion along the sequence, rad (the ranking: less is better)
+
+
+@dataclass
+class CommonGrasps:
+    plans: list[GraspPlan] = field(default_factory=list)  # common grasps, best first
+    rejections: list[Rejection] = field(default_factory=list)
+
+
+def common_grasps(
+    robot: Robot,
+    world: CollisionWorld,
+    grasps: list[Grasp],
+    object_poses: list[pin.SE3],
+    seed: np.ndarray,
+    held: str | None = None,
+    max_joint_step: float = 0.5,
+    options: IKOptions = IKOptions(),
+    rng: np.random.Generator | None = None,
+) -> CommonGrasps:
+    """Grasps feasible at every one of ``object_poses`` (world frame), ranked by joint travel.
+
+    ``held`` names an object attached in ``world``; it is moved to each grasp before testing, so
+    it is checked for collisions as held. A jump of more than ``max_joint_step`` (rad) between two
+    consecutive poses is a discontinuity: the arm would swing, not follow the sequence.
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    along = IKOptions(**{**options.__dict__, "restarts": 0})  # consecutive poses: the seed is enough
+    result = CommonGrasps()
+    for grasp in grasps:
+        if held is not None:
+            world.regrasp(held, grasp.object_T_tcp.inverse())
+        configurations, previous = [], seed
+        for index, pose in enumerate(object_poses):
+            first = index == 0  # the first pose picks the IK branch: restarts, collision-aware
+            ik = solve_ik(robot, pose * grasp.object_T_tcp, previous, world=world if first else None, options=options if first else along, rng=rng)
+            rejection = None
+            if not ik.success and index > 0:
+                ik = solve_ik(robot, pose * grasp.object_T_tcp, previous, world=None, options=options, rng=rng)
+                if ik.success:
+                    rejection = Rejection(grasp.name, index, "discontinuity", "reachable only by another IK branch")
+            if not ik.success:
+                rejection = Rejection(grasp.name, index, ik.reason, ik.detail)
+            elif index > 0 and np.max(np.abs(ik.q - previous)) > max_joint_step:
+                rejection = Rejection(grasp.name, index, "discontinuity", f"joint step {np.max(np.abs(ik.q - previous)):.2f} rad")
+            elif (contact := world.collision(ik.q)) is not None:
+                rejection = Rejection(grasp.name, index, COLLISION, str(contact))
+            if rejection is not None:
+                result.rejections.append(rejection)
+                break
+            configurations.append(ik.q)
+            previous = ik.q
+        else:
+            qs = np.array(configurations)
+            result.plans.append(GraspPlan(grasp, qs, float(np.abs(np.diff(qs, axis=0)).sum())))
+    result.plans.sort(key=lambda plan: plan.joint_travel)
+    return result

@@ -1,0 +1,119 @@
+"""Collision checks of hand-built scenes: touching against 1 mm apart, self, held objects, grasps."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from shokunin.skills.collision import CollisionWorld, box, cylinder
+from shokunin.skills.grasps import common_grasps, pen_grasps
+from shokunin.skills.kinematics import solve_ik
+from shokunin.skills.robot import Robot
+
+DOWN = np.diag([1.0, -1.0, -1.0])  # tool z pointing down
+
+
+@pytest.fixture()
+def ur3_world():
+    robot = Robot("ur3")
+    return robot, CollisionWorld(robot)
+
+
+def hand_down(robot, at):
+    result = solve_ik(robot, pin.SE3(DOWN, np.asarray(at, float)), seed=np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0]))
+    assert result.success
+    return result.q
+
+
+def fingertip_height(robot, q):
+    return robot.fk(q).translation[2] - robot.gripper.pad_depth
+
+
+@pytest.mark.parametrize("gap,colliding", [(0.001, False), (-0.0005, True)])
+def test_fingertips_touching_a_box_collide_and_one_millimetre_apart_do_not(ur3_world, gap, colliding):
+    robot, world = ur3_world
+    q = hand_down(robot, [0.3, 0.1, 0.2])
+    top = fingertip_height(robot, q) - gap
+    world.add("block", box([0.2, 0.2, 0.02]), pin.SE3(np.eye(3), np.array([0.3, 0.1, top - 0.01])))
+    contact = world.collision(q)
+    assert (contact is not None) is colliding
+    if colliding:
+        assert "block" in (contact.first, contact.second) and "hande_finger" in str(contact)
+    distance, closest = world.distance(q, scene_only=True)
+    assert distance == pytest.approx(gap, abs=2e-4)
+    assert "block" in (closest.first, closest.second)
+
+
+def test_self_collision_is_found_and_srdf_neighbours_are_not_checked(ur3_world):
+    robot, world = ur3_world
+    pairs = {tuple(sorted(p)) for p in world.checked_pairs()}
+    assert ("shoulder_link_0", "upper_arm_link_0") not in pairs  # adjacent links, disabled by the SRDF
+    assert robot.srdf_disabled
+    folded = np.array([0.0, -1.57, 3.1, 0.0, 0.0, 0.0])  # forearm folded back onto the upper arm
+    contact = world.collision(folded)
+    assert contact is not None and world.kinds[contact.first] == world.kinds[contact.second] == "arm"
+    assert world.collision(np.array([0.0, -1.57, 0.0, -1.57, 0.0, 0.0])) is None  # standing up
+
+
+def test_a_held_object_collides_with_the_scene_unless_allowed(ur3_world):
+    robot, world = ur3_world
+    q = hand_down(robot, [0.3, -0.1, 0.25])
+    world.attach("pen", cylinder(0.005, 0.14), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.05])))  # sticks out 0.12 m
+    tip = robot.fk(q).translation[2] - 0.12
+    world.add("paper", box([0.3, 0.3, 0.01]), pin.SE3(np.eye(3), np.array([0.3, -0.1, tip - 0.004])))
+    contact = world.collision(q)
+    assert contact is not None and {contact.first, contact.second} == {"pen", "paper"}
+    world.allow("pen", "paper")
+    assert world.collision(q) is None
+    world.remove("pen")
+    assert "pen" not in world.kinds
+
+
+def pen_stroke(x0, count=10):
+    """Pen poses (tip at the origin of the pen frame, body up) along a 5 cm stroke on y."""
+    return [pin.SE3(np.eye(3), np.array([x0, y, 0.05])) for y in np.linspace(-0.025, 0.025, count)]
+
+
+def reason_grasps(robot, wall_x):
+    world = CollisionWorld(robot)
+    world.attach("pen", cylinder(0.005, 0.14), pin.SE3())
+    if wall_x is not None:
+        world.add("wall", box([0.02, 0.6, 0.6]), pin.SE3(np.eye(3), np.array([wall_x, 0.0, 0.3])))
+    seed = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+    return world, common_grasps(robot, world, pen_grasps(length=0.14, diameter=0.01), pen_stroke(0.30), seed, held="pen")
+
+
+def test_common_grasps_known_answer_with_a_wall_on_one_side():
+    robot = Robot("ur3")
+    assert len(pen_grasps(length=0.14, diameter=0.01)) == 42
+    world, free = reason_grasps(robot, None)
+    assert free.plans and len(free.plans) + len(free.rejections) == 42
+    travel = [plan.joint_travel for plan in free.plans]
+    assert travel == sorted(travel)
+    for plan in free.plans:
+        world.regrasp("pen", plan.grasp.object_T_tcp.inverse())
+        for q, pose in zip(plan.configurations, pen_stroke(0.30)):
+            assert np.allclose(robot.fk(q).translation, (pose * plan.grasp.object_T_tcp).translation, atol=1e-4)
+            assert world.collision(q) is None
+    # Every grasp approaches the pen from its -x side (±45°), where the robot stands: a wall
+    # beyond the pen changes nothing, the same wall between robot and pen blocks every grasp.
+    _, beyond = reason_grasps(robot, 0.35)
+    assert [p.grasp.name for p in beyond.plans] == [p.grasp.name for p in free.plans]
+    _, between = reason_grasps(robot, 0.23)
+    assert not between.plans
+    by_wall = [r for r in between.rejections if r.grasp in {p.grasp.name for p in free.plans}]
+    assert sum(r.reason == "collision" and "wall" in r.detail for r in by_wall) >= len(by_wall) / 2
+
+
+def test_a_grasp_is_rejected_at_the_first_pose_it_cannot_reach():
+    robot = Robot("ur3")
+    world = CollisionWorld(robot)
+    seed = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+    stroke = pen_stroke(0.30, 4)
+    common = {p.grasp.name for p in common_grasps(robot, world, pen_grasps(0.14, 0.01), stroke, seed).plans}
+    assert common
+    too_far = stroke + [pin.SE3(np.eye(3), np.array([1.5, 0.0, 0.05]))]
+    found = common_grasps(robot, world, pen_grasps(0.14, 0.01), too_far, seed)
+    assert not found.plans
+    assert {(r.grasp, r.pose_index, r.reason) for r in found.rejections if r.grasp in common} == {
+        (name, 4, "unreachable") for name in common
+    }

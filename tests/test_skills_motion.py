@@ -1,0 +1,125 @@
+"""Joint-space planning, tool paths, time parameterisation and the FK-based optimisation planner."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from shokunin.skills.collision import CollisionWorld, box, cylinder
+from shokunin.skills.kinematics import IKOptions, solve_ik
+from shokunin.skills.optimize import DrawingTolerances, optimize_drawing_path
+from shokunin.skills.planning import cartesian_path, densify, ik_sequence, interpolate_pose, plan_motion
+from shokunin.skills.robot import Robot
+from shokunin.skills.timing import Limits, time_parameterize
+
+HOME = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+@pytest.fixture(scope="module")
+def cell():
+    robot = Robot("ur3")
+    world = CollisionWorld(robot)
+    world.add("table", box([1.5, 1.5, 0.02]), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.0101])))
+    world.add("pillar", box([0.06, 0.06, 0.6]), pin.SE3(np.eye(3), np.array([0.25, 0.25, 0.3])))
+    return robot, world
+
+
+def hand_at(robot, world, xyz):
+    result = solve_ik(robot, pin.SE3(DOWN, np.array(xyz)), seed=HOME, world=world)
+    assert result.success
+    return result.q
+
+
+def test_planned_paths_are_collision_free_when_rechecked_densely(cell):
+    robot, world = cell
+    start, goal = hand_at(robot, world, [0.35, 0.05, 0.15]), hand_at(robot, world, [0.05, 0.35, 0.15])
+    straight = densify(np.array([start, goal]), 0.005)
+    assert any(world.in_collision(q) for q in straight)  # the pillar is in the way
+    for planner in ("rrtconnect", "rrtstar"):
+        plan = plan_motion(world, start, goal, planner=planner, time_limit_s=5.0)
+        assert plan.success, plan.detail
+        assert np.allclose(plan.path[0], start) and np.allclose(plan.path[-1], goal)
+        dense = densify(plan.path, 0.005)
+        assert not any(world.in_collision(q) for q in dense)
+
+
+def test_planning_from_a_colliding_start_says_so(cell):
+    robot, world = cell
+    folded = np.array([0.0, -1.57, 3.1, 0.0, 0.0, 0.0])
+    plan = plan_motion(world, folded, HOME)
+    assert not plan.success and plan.reason == "invalid_start" and "touches" in plan.detail
+
+
+def test_interpolate_pose_is_a_straight_line_with_slerp():
+    a = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.0]))
+    b = pin.SE3(pin.utils.rotate("z", np.pi / 2), np.array([0.2, 0.0, 0.0]))
+    middle = interpolate_pose(a, b, 0.5)
+    assert np.allclose(middle.translation, [0.1, 0.0, 0.0])  # not the screw motion's arc
+    assert np.allclose(middle.rotation, pin.utils.rotate("z", np.pi / 4))
+
+
+def test_cartesian_pull_follows_a_straight_line_continuously(cell):
+    robot, world = cell
+    start = pin.SE3(DOWN, np.array([0.30, -0.10, 0.15]))
+    end = pin.SE3(DOWN, np.array([0.30, 0.05, 0.15]))
+    seed = solve_ik(robot, start, seed=HOME).q
+    path = cartesian_path(robot, start, end, seed, step=0.002, world=world)
+    assert path.success
+    assert len(path.configurations) == 76
+    for q in path.configurations:
+        p = robot.fk(q).translation
+        assert abs(p[0] - 0.30) < 1e-4 and abs(p[2] - 0.15) < 1e-4
+    assert np.max(np.abs(np.diff(path.configurations, axis=0))) < 0.1
+
+
+def test_ik_sequence_detects_a_discontinuity(cell):
+    robot, _ = cell
+    q = np.array([0.2, -1.3, 1.5, -1.8, -1.57, 0.0])
+    pose = robot.fk(q)
+    flipped = pose * pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))  # the wrist must turn half round
+    result = ik_sequence(robot, [pose, flipped], q)
+    assert not result.success and result.failed_index == 1 and result.reason == "discontinuity"
+    free = ik_sequence(robot, [pose, flipped], q, options=IKOptions(restarts=0, free_axis=True))
+    assert free.success  # with the spin free there is nothing to turn
+
+
+def test_ruckig_trajectories_respect_every_limit_and_pass_the_waypoints():
+    limits = Limits(np.array([1.0, 0.8, 1.2]), np.array([2.0, 1.5, 3.0]), np.array([10.0, 8.0, 20.0]))
+    path = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, -0.3], [1.4, 0.2, 0.4], [2.0, 1.0, 0.4]])
+    for blend in (False, True):
+        trajectory = time_parameterize(path, limits, dt=0.002, blend=blend)
+        dt = np.diff(trajectory.times)
+        assert np.all(np.abs(trajectory.velocities) <= limits.velocity + 1e-9)
+        assert np.all(np.abs(trajectory.accelerations) <= limits.acceleration + 1e-9)
+        jerk = np.diff(trajectory.accelerations, axis=0) / dt[:, None]
+        assert np.all(np.abs(jerk[dt > 1e-4]) <= limits.jerk * 1.001)
+        for waypoint in path:
+            assert np.min(np.linalg.norm(trajectory.positions - waypoint, axis=1)) < 1e-9
+        assert np.allclose(trajectory.positions[-1], path[-1]) and np.allclose(trajectory.velocities[-1], 0.0)
+    stopping = time_parameterize(path, limits, blend=False)
+    blended = time_parameterize(path, limits, blend=True)
+    assert blended.duration < stopping.duration
+    # Stopping at the waypoints keeps the motion on the straight segments the planner checked.
+    first = stopping.positions[stopping.times <= stopping.times[np.argmin(np.linalg.norm(stopping.positions - path[1], axis=1))]]
+    direction = (path[1] - path[0]) / np.linalg.norm(path[1] - path[0])
+    off_line = first - np.outer(first @ direction, direction)
+    assert np.max(np.linalg.norm(off_line, axis=1)) < 1e-9
+
+
+def test_optimisation_planner_meets_the_drawing_constraints(cell):
+    robot, world = cell
+    pen_tip = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.10]))  # the pen sticks out 10 cm past the tcp
+    robot.add_tool_frame("pen_tip", pen_tip * pin.SE3(np.diag([1.0, -1.0, -1.0]), np.zeros(3)))
+    points = np.array([[0.30, y, 0.05] for y in np.linspace(-0.02, 0.02, 5)])
+    normals = np.tile([0.0, 0.2, 1.0], (5, 1))  # a surface tilted about x
+    start = solve_ik(robot, pin.SE3(DOWN, points[0] + [0, 0, 0.10]), seed=HOME).q
+    tolerances = DrawingTolerances(position=0.5e-3, angle=np.radians(10), clearance=0.002)
+    result = optimize_drawing_path(robot, points, normals, start, "pen_tip", world=world, tolerances=tolerances)
+    assert result.success, result.detail
+    for q, point, normal in zip(result.configurations, points, normals):
+        tip = robot.fk(q, "pen_tip")
+        assert np.linalg.norm(tip.translation - point) <= 0.5e-3 + 1e-6
+        assert tip.rotation[:, 2] @ normal / np.linalg.norm(normal) >= np.cos(np.radians(10)) - 1e-6
+        assert world.distance(q, scene_only=True)[0] >= 0.002 - 1e-5
+    steps = np.abs(np.diff(result.configurations, axis=0)).sum(axis=1)
+    assert np.all(steps < 0.2)  # nearest configuration to the previous one: small joint motion
