@@ -84,18 +84,19 @@ def common_grasps(
     held: str | None = None,
     max_joint_step: float = 0.5,
     options: IKOptions = IKOptions(),
-    rng: np.random.Generator | None = None,
+    seed_rng: int = 0,
 ) -> CommonGrasps:
     """Grasps feasible at every one of ``object_poses`` (world frame), ranked by joint travel.
 
     ``held`` names an object attached in ``world``; it is moved to each grasp before testing, so
     it is checked for collisions as held. A jump of more than ``max_joint_step`` (rad) between two
     consecutive poses is a discontinuity: the arm would swing, not follow the sequence.
+    ``seed_rng`` seeds the IK restarts, so a result can be reproduced.
     """
-    rng = rng if rng is not None else np.random.default_rng(0)
     along = IKOptions(**{**options.__dict__, "restarts": 0})  # consecutive poses: the seed is enough
     result = CommonGrasps()
-    for grasp in grasps:
+    for number, grasp in enumerate(grasps):
+        rng = np.random.default_rng((seed_rng, number))  # each grasp's restarts its own: results do not depend on the others
         if held is not None:
             world.regrasp(held, grasp.object_T_tcp.inverse())
         configurations, previous = [], seed

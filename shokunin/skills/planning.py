@@ -23,6 +23,7 @@ from .kinematics import IKOptions, solve_ik
 from .robot import Robot
 
 PLANNERS = {"rrtconnect": og.RRTConnect, "rrtstar": og.RRTstar}
+GOAL_BIAS = 0.2  # RRT*: how often the goal itself is sampled (RRT-Connect grows a tree from it)
 ou.setLogLevel(ou.LOG_WARN)
 
 
@@ -45,11 +46,13 @@ def plan_motion(
     step: float = 1.0,
     simplify: bool = True,
     simplify_s: float = 0.05,
+    verify_resolution: float = 0.005,
 ) -> MotionPlan:
     """A collision-free joint path from ``start`` to ``goal``.
 
     ``resolution`` (rad) is the largest joint move between two checked states along an edge;
-    ``step`` (rad) bounds how far the tree grows at once; shortcutting gets ``simplify_s``.
+    ``step`` (rad) bounds how far the tree grows at once; shortcutting gets ``simplify_s``. The
+    result is re-checked every ``verify_resolution`` rad; a path that fails is planned again.
     """
     robot = world.robot
     began = time.perf_counter()
@@ -85,15 +88,25 @@ def plan_motion(
     setup.setStartAndGoalStates(a, b)
     chosen = PLANNERS[planner](info)
     chosen.setRange(step)
+    if planner == "rrtstar":
+        chosen.setGoalBias(GOAL_BIAS)
     setup.setPlanner(chosen)
-    status = setup.solve(time_limit_s)
-    if not setup.haveExactSolutionPath():
-        return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, str(status))
-    if simplify:
-        setup.simplifySolution(simplify_s)
-    solution = setup.getSolutionPath()
-    path = np.array([[solution.getState(k)[i] for i in range(n)] for k in range(solution.getStateCount())])
-    return MotionPlan(True, path, "ok", time.perf_counter() - began)
+    detail = ""
+    while (left := time_limit_s - (time.perf_counter() - began)) > 0:
+        status = setup.solve(left)
+        if not setup.haveExactSolutionPath():
+            return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, str(status))
+        if simplify:
+            setup.simplifySolution(simplify_s)
+        solution = setup.getSolutionPath()
+        path = np.array([[solution.getState(k)[i] for i in range(n)] for k in range(solution.getStateCount())])
+        # OMPL checks edges at discrete states; re-check the result at a finer step before trusting it.
+        contact = next((c for q in densify(path, verify_resolution) if (c := world.collision(q)) is not None), None)
+        if contact is None:
+            return MotionPlan(True, path, "ok", time.perf_counter() - began)
+        detail = f"a path was refused by the dense re-check ({contact}); planning again"
+        setup.clear()
+    return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, detail)
 
 
 def densify(path: np.ndarray, resolution: float) -> np.ndarray:
