@@ -45,7 +45,7 @@ def test_rrt_star_is_selectable_and_uses_its_time_to_improve_the_path(cell):
     robot, _ = cell
     open_world = CollisionWorld(robot)
     start, goal = hand_at(robot, open_world, [0.35, 0.05, 0.15]), hand_at(robot, open_world, [0.05, 0.35, 0.15])
-    plan = plan_motion(open_world, start, goal, planner="rrtstar", time_limit_s=1.0)
+    plan = plan_motion(open_world, start, goal, planner="rrtstar", time_limit_s=1.0, try_direct=False)
     assert plan.success, plan.detail
     assert plan.planning_s >= 1.0  # an optimising planner runs to its time limit
     assert not any(open_world.in_collision(q) for q in densify(plan.path, 0.002))
@@ -131,3 +131,11 @@ def test_optimisation_planner_meets_the_drawing_constraints(cell):
         assert world.distance(q, scene_only=True)[0] >= 0.002 - 1e-5
     steps = np.abs(np.diff(result.configurations, axis=0)).sum(axis=1)
     assert np.all(steps < 0.2)  # nearest configuration to the previous one: small joint motion
+
+
+def test_a_free_straight_segment_is_returned_without_sampling(cell):
+    robot, world = cell
+    start = hand_at(robot, world, [0.35, 0.05, 0.15])
+    goal = hand_at(robot, world, [0.35, -0.05, 0.20])
+    plan = plan_motion(world, start, goal)
+    assert plan.success and plan.detail == "direct" and len(plan.path) == 2

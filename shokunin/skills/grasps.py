@@ -99,10 +99,10 @@ def common_grasps(
         rng = np.random.default_rng((seed_rng, number))  # each grasp's restarts its own: results do not depend on the others
         if held is not None:
             world.regrasp(held, grasp.object_T_tcp.inverse())
-        configurations, previous = [], seed
+        configurations, previous, guess = [], seed, seed
         for index, pose in enumerate(object_poses):
             first = index == 0  # the first pose picks the IK branch: restarts, collision-aware
-            ik = solve_ik(robot, pose * grasp.object_T_tcp, previous, world=world if first else None, options=options if first else along, rng=rng)
+            ik = solve_ik(robot, pose * grasp.object_T_tcp, guess, world=world if first else None, options=options if first else along, rng=rng)
             rejection = None
             if not ik.success and index > 0:
                 ik = solve_ik(robot, pose * grasp.object_T_tcp, previous, world=None, options=options, rng=rng)
@@ -118,6 +118,7 @@ def common_grasps(
                 result.rejections.append(rejection)
                 break
             configurations.append(ik.q)
+            guess = 2 * ik.q - previous if index > 0 else ik.q  # extrapolated: fewer IK iterations
             previous = ik.q
         else:
             qs = np.array(configurations)

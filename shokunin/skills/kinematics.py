@@ -57,28 +57,31 @@ def pose_error(robot: Robot, q: np.ndarray, target: pin.SE3, frame: str = "tcp",
 
 
 def _descend(robot: Robot, fid: int, target: pin.SE3, q: np.ndarray, options: IKOptions, clamp: bool):
-    """One damped-least-squares descent; returns (q, converged, iterations, position error)."""
+    """One damped-least-squares descent; returns (q, converged, iterations, position error,
+    rotation error) — the errors of the returned ``q`` when it converged."""
     model, data = robot.model, robot.data
     rows = 5 if options.free_axis else 6
-    identity = np.eye(rows)
+    damping = options.damping * np.eye(rows)
+    position_tolerance2, rotation_tolerance2 = options.position_tolerance**2, options.rotation_tolerance**2
     q = q.copy()
     for iteration in range(1, options.max_iterations + 1):
         pin.computeJointJacobians(model, data, q)
         current = pin.updateFramePlacement(model, data, fid)
         to_target = current.actInv(target)
         error = pin.log6(to_target).vector[:rows]  # in the tool frame; [5] is the spin about z
-        position_error = float(np.linalg.norm(error[:3]))
-        if position_error < options.position_tolerance and np.linalg.norm(error[3:]) < options.rotation_tolerance:
-            return q, True, iteration, position_error
+        position_error2 = error[:3] @ error[:3]
+        rotation_error2 = error[3:] @ error[3:]
+        if position_error2 < position_tolerance2 and rotation_error2 < rotation_tolerance2:
+            return q, True, iteration, float(np.sqrt(position_error2)), float(np.sqrt(rotation_error2))
         jacobian = (pin.Jlog6(to_target) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL))[:rows]
-        step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + options.damping * identity, error)
+        step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping, error)
         largest = np.max(np.abs(step))
         if largest > options.max_step:
             step *= options.max_step / largest
         q = pin.integrate(model, q, step)
         if clamp:
             np.clip(q, robot.lower, robot.upper, out=q)
-    return q, False, options.max_iterations, position_error
+    return q, False, options.max_iterations, float(np.sqrt(position_error2)), float(np.sqrt(rotation_error2))
 
 
 def solve_ik(
@@ -99,12 +102,12 @@ def solve_ik(
     collided: tuple[np.ndarray, str] | None = None
     best = (np.inf, first)
     for start in itertools.chain([first], restarts):
-        q, converged, used, error = _descend(robot, fid, target, start, options, clamp=True)
+        q, converged, used, error, rotation_error = _descend(robot, fid, target, start, options, clamp=True)
         iterations += used
         if converged:
             contact = world.collision(q) if world is not None else None
             if contact is None:
-                return IKResult(True, q, OK, *pose_error(robot, q, target, frame, options.free_axis), iterations)
+                return IKResult(True, q, OK, error, rotation_error, iterations)
             collided = collided or (q, str(contact))
         elif error < best[0]:
             best = (error, q)
@@ -112,7 +115,7 @@ def solve_ik(
         q, detail = collided
         return IKResult(False, q, COLLISION, *pose_error(robot, q, target, frame, options.free_axis), iterations, detail)
     # Would the pose be reached without the limits? Then it is the limits, not the reach.
-    q, converged, used, _ = _descend(robot, fid, target, first, options, clamp=False)
+    q, converged, used, _, _ = _descend(robot, fid, target, first, options, clamp=False)
     iterations += used
     reason = JOINT_LIMITS if converged and not robot.within_limits(q) else UNREACHABLE
     q = best[1]

@@ -47,12 +47,15 @@ def plan_motion(
     simplify: bool = True,
     simplify_s: float = 0.05,
     verify_resolution: float = 0.005,
+    try_direct: bool = True,
 ) -> MotionPlan:
     """A collision-free joint path from ``start`` to ``goal``.
 
     ``resolution`` (rad) is the largest joint move between two checked states along an edge;
     ``step`` (rad) bounds how far the tree grows at once; shortcutting gets ``simplify_s``. The
     result is re-checked every ``verify_resolution`` rad; a path that fails is planned again.
+    With ``try_direct`` the straight joint-space segment is checked first (at that resolution)
+    and returned when free (``detail`` says ``direct``), without sampling.
     """
     robot = world.robot
     began = time.perf_counter()
@@ -64,6 +67,8 @@ def plan_motion(
             return MotionPlan(False, np.empty((0, robot.nq)), f"invalid_{name}", time.perf_counter() - began, str(contact))
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r} (known: {', '.join(PLANNERS)})")
+    if try_direct and not any(world.in_collision(q) for q in densify(np.array([start, goal]), verify_resolution)):
+        return MotionPlan(True, np.array([start, goal]), "ok", time.perf_counter() - began, "direct")
     n = robot.nq
     space = ob.RealVectorStateSpace(n)
     bounds = ob.RealVectorBounds(n)
@@ -144,14 +149,16 @@ def ik_sequence(
 ) -> PathResult:
     """Configurations following ``poses`` in order, each IK seeded with the previous solution."""
     configurations, previous = [], np.asarray(seed, dtype=float)
+    guess = previous
     for index, pose in enumerate(poses):
-        ik = solve_ik(robot, pose, previous, frame=frame, world=world, options=options)
+        ik = solve_ik(robot, pose, guess, frame=frame, world=world, options=options)
         if not ik.success:
             return PathResult(False, np.array(configurations), index, ik.reason, ik.detail)
         jump = float(np.max(np.abs(ik.q - previous)))
         if index > 0 and jump > max_joint_step:
             return PathResult(False, np.array(configurations), index, "discontinuity", f"joint step {jump:.3f} rad")
         configurations.append(ik.q)
+        guess = 2 * ik.q - previous if index > 0 else ik.q  # extrapolated along the path: fewer iterations
         previous = ik.q
     return PathResult(True, np.array(configurations), -1, "ok")
 
