@@ -117,3 +117,17 @@ def test_a_grasp_is_rejected_at_the_first_pose_it_cannot_reach():
     assert {(r.grasp, r.pose_index, r.reason) for r in found.rejections if r.grasp in common} == {
         (name, 4, "unreachable") for name in common
     }
+
+
+def test_broadphase_check_agrees_with_checking_every_pair(ur3_world):
+    robot, world = ur3_world
+    world.add("table", box([1.5, 1.5, 0.02]), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.0101])))
+    world.attach("pen", cylinder(0.005, 0.14), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.05])))
+    rng = np.random.default_rng(3)
+    verdicts = []
+    for _ in range(300):
+        q = robot.random_configuration(rng)
+        every_pair = pin.computeCollisions(robot.model, world.data, world.geometry, world.geometry_data, q, False)
+        verdicts.append(every_pair)
+        assert world.in_collision(q) == every_pair
+    assert 0.1 < np.mean(verdicts) < 0.9  # both kinds of configuration were seen

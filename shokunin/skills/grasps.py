@@ -4,8 +4,8 @@ A :class:`Grasp` is where the hand's tcp sits in the object's frame, with the ja
 *common grasp* of a sequence of object poses (a pen along a stroke, a wire through its bends) is
 one that is reachable and collision-free at every pose, so the object need not be regrasped.
 :func:`common_grasps` tests each grasp pose by pose, seeding each IK with the previous solution,
-and rejects a grasp at its first failing pose, with the reason — cheap checks first (IK), the
-collision check only where IK succeeded.
+and rejects a grasp at its first failing pose, with the reason — cheap checks first (IK, batched
+over the surviving grasps), the collision check only where IK succeeded.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from .collision import CollisionWorld
-from .kinematics import COLLISION, IKOptions, solve_ik
+from .kinematics import COLLISION, IKOptions, solve_ik, solve_ik_batch
 from .robot import Robot
 
 
@@ -92,36 +92,79 @@ def common_grasps(
     it is checked for collisions as held. A jump of more than ``max_joint_step`` (rad) between two
     consecutive poses is a discontinuity: the arm would swing, not follow the sequence.
     ``seed_rng`` seeds the IK restarts, so a result can be reproduced.
+
+    The first pose picks each grasp's IK branch: from ``seed``, then from random restarts, the
+    first collision-free solution wins. The later poses follow, each seeded with the grasp's
+    previous solution extrapolated along the sequence. Every stage solves all the grasps still in
+    play at once (:func:`~shokunin.skills.kinematics.solve_ik_batch`), then checks collisions
+    grasp by grasp.
     """
     along = IKOptions(**{**options.__dict__, "restarts": 0})  # consecutive poses: the seed is enough
     result = CommonGrasps()
-    for number, grasp in enumerate(grasps):
-        rng = np.random.default_rng((seed_rng, number))  # each grasp's restarts its own: results do not depend on the others
-        if held is not None:
-            world.regrasp(held, grasp.object_T_tcp.inverse())
-        configurations, previous, guess = [], seed, seed
-        for index, pose in enumerate(object_poses):
-            first = index == 0  # the first pose picks the IK branch: restarts, collision-aware
-            ik = solve_ik(robot, pose * grasp.object_T_tcp, guess, world=world if first else None, options=options if first else along, rng=rng)
+    paths = _first_pose(robot, world, grasps, object_poses[0], seed, held, options, seed_rng, result)
+    for index, pose in enumerate(object_poses[1:], start=1):
+        alive = list(paths)
+        if not alive:
+            break
+        guesses = [2 * paths[n][-1] - paths[n][-2] if len(paths[n]) > 1 else paths[n][-1] for n in alive]
+        solved, converged = solve_ik_batch(robot, [pose * grasps[n].object_T_tcp for n in alive], np.array(guesses), options=along)
+        for number, q, ok in zip(alive, solved, converged):
+            grasp, previous = grasps[number], paths[number][-1]
             rejection = None
-            if not ik.success and index > 0:
-                ik = solve_ik(robot, pose * grasp.object_T_tcp, previous, world=None, options=options, rng=rng)
-                if ik.success:
-                    rejection = Rejection(grasp.name, index, "discontinuity", "reachable only by another IK branch")
-            if not ik.success:
-                rejection = Rejection(grasp.name, index, ik.reason, ik.detail)
-            elif index > 0 and np.max(np.abs(ik.q - previous)) > max_joint_step:
-                rejection = Rejection(grasp.name, index, "discontinuity", f"joint step {np.max(np.abs(ik.q - previous)):.2f} rad")
-            elif (contact := world.collision(ik.q)) is not None:
-                rejection = Rejection(grasp.name, index, COLLISION, str(contact))
-            if rejection is not None:
+            if not ok:
+                retry = solve_ik(robot, pose * grasp.object_T_tcp, previous, options=options, rng=np.random.default_rng((seed_rng, number)))
+                rejection = Rejection(grasp.name, index, *(("discontinuity", "reachable only by another IK branch") if retry.success else (retry.reason, "")))
+            elif np.max(np.abs(q - previous)) > max_joint_step:
+                rejection = Rejection(grasp.name, index, "discontinuity", f"joint step {np.max(np.abs(q - previous)):.2f} rad")
+            else:
+                if held is not None:
+                    world.regrasp(held, grasp.object_T_tcp.inverse())
+                if (contact := world.collision(q)) is not None:
+                    rejection = Rejection(grasp.name, index, COLLISION, str(contact))
+            if rejection is None:
+                paths[number].append(q)
+            else:
                 result.rejections.append(rejection)
-                break
-            configurations.append(ik.q)
-            guess = 2 * ik.q - previous if index > 0 else ik.q  # extrapolated: fewer IK iterations
-            previous = ik.q
-        else:
-            qs = np.array(configurations)
-            result.plans.append(GraspPlan(grasp, qs, float(np.abs(np.diff(qs, axis=0)).sum())))
+                del paths[number]
+    for number, configurations in paths.items():
+        qs = np.array(configurations)
+        result.plans.append(GraspPlan(grasps[number], qs, float(np.abs(np.diff(qs, axis=0)).sum())))
     result.plans.sort(key=lambda plan: plan.joint_travel)
     return result
+
+
+def _first_pose(robot, world, grasps, pose, seed, held, options, seed_rng, result) -> dict[int, list[np.ndarray]]:
+    """Solve the first pose for every grasp: all from ``seed`` at once, then, for the grasps that
+    failed, all their restarts at once; the first collision-free solution of a grasp wins."""
+    along = IKOptions(**{**options.__dict__, "restarts": 0})
+    targets = [pose * grasp.object_T_tcp for grasp in grasps]
+    starts = [[np.asarray(seed, float)] for _ in grasps]
+    for number, grasp_starts in enumerate(starts):
+        rng = np.random.default_rng((seed_rng, number))  # each grasp's restarts its own: results do not depend on the others
+        grasp_starts += [robot.random_configuration(rng) for _ in range(options.restarts)]
+    paths: dict[int, list[np.ndarray]] = {}
+    contacts: dict[int, str] = {}
+    for attempt in range(options.restarts + 1):
+        pending = [n for n in range(len(grasps)) if n not in paths]
+        if not pending:
+            break
+        solved, converged = solve_ik_batch(robot, [targets[n] for n in pending], np.array([starts[n][attempt] for n in pending]), options=along)
+        for number, q, ok in zip(pending, solved, converged):
+            if not ok:
+                continue
+            if held is not None:
+                world.regrasp(held, grasps[number].object_T_tcp.inverse())
+            contact = world.collision(q)
+            if contact is None:
+                paths[number] = [q]
+            else:
+                contacts.setdefault(number, str(contact))
+    for number, grasp in enumerate(grasps):
+        if number in paths:
+            continue
+        if number in contacts:
+            result.rejections.append(Rejection(grasp.name, 0, COLLISION, contacts[number]))
+        else:  # unreachable, or only outside the limits: solve_ik tells which
+            reason = solve_ik(robot, targets[number], seed, options=IKOptions(**{**options.__dict__, "restarts": 0})).reason
+            result.rejections.append(Rejection(grasp.name, 0, reason))
+    return paths

@@ -120,3 +120,53 @@ def solve_ik(
     reason = JOINT_LIMITS if converged and not robot.within_limits(q) else UNREACHABLE
     q = best[1]
     return IKResult(False, q, reason, *pose_error(robot, q, target, frame, options.free_axis), iterations)
+
+
+def solve_ik_batch(
+    robot: Robot,
+    targets: list[pin.SE3],
+    seeds: np.ndarray,
+    frame: str = "tcp",
+    options: IKOptions = IKOptions(),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Seeded descents for many targets at once (no restarts, no collisions): the same damped
+    least squares as :func:`solve_ik`, its linear algebra batched over the targets.
+
+    Returns the configurations (k × nq) and which of them converged within the limits.
+    """
+    model, data = robot.model, robot.data
+    fid = robot.frame_id(frame)
+    rows = 5 if options.free_axis else 6
+    count = len(targets)
+    q = np.clip(np.array(seeds, dtype=float), robot.lower, robot.upper)
+    converged = np.zeros(count, dtype=bool)
+    errors = np.zeros((count, rows))
+    jacobians = np.zeros((count, rows, robot.nq))
+    tolerance = np.array([options.position_tolerance] * 3 + [options.rotation_tolerance] * (rows - 3)) ** 2
+    damping = options.damping * np.eye(rows)
+    for _ in range(options.max_iterations):
+        active = np.flatnonzero(~converged)
+        if not len(active):
+            break
+        for k in active:
+            pin.computeJointJacobians(model, data, q[k])
+            to_target = pin.updateFramePlacement(model, data, fid).actInv(targets[k])
+            errors[k] = pin.log6(to_target).vector[:rows]
+            jacobians[k] = (pin.Jlog6(to_target) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL))[:rows]
+        squared = errors[active] ** 2
+        done = (squared[:, :3].sum(axis=1) < tolerance[0]) & (squared[:, 3:].sum(axis=1) < tolerance[-1])
+        converged[active[done]] = True
+        moving = active[~done]
+        if not len(moving):
+            break
+        J = jacobians[moving]
+        solved = np.linalg.solve(J @ J.transpose(0, 2, 1) + damping, errors[moving][:, :, None])
+        step = (J.transpose(0, 2, 1) @ solved)[:, :, 0]
+        largest = np.abs(step).max(axis=1, keepdims=True)
+        step *= np.minimum(1.0, options.max_step / np.maximum(largest, 1e-12))
+        if model.nq == model.nv:  # revolute and prismatic joints: integrating is adding
+            q[moving] = np.clip(q[moving] + step, robot.lower, robot.upper)
+        else:
+            for k, v in zip(moving, step):
+                q[k] = np.clip(pin.integrate(model, q[k], v), robot.lower, robot.upper)
+    return q, converged
