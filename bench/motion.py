@@ -48,7 +48,7 @@ def drawing_cell() -> tuple[Robot, CollisionWorld]:
     ]  # fmt: skip
     for name, size, offset in tray:
         world.add(name, box(size), pin.SE3(np.eye(3), np.array([*TRAY_AT, 0.0]) + offset))
-    world.attach("pen", cylinder(PEN_RADIUS, PEN_LENGTH), pin.SE3())
+    world.attach("pen", cylinder(PEN_RADIUS, PEN_LENGTH), pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.0, 0.0, PEN_LENGTH / 2])))
     world.allow("pen", "cylinder")  # the pen tip draws on it
     return robot, world
 

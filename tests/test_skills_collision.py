@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.skills.collision import CollisionWorld, box, cylinder
+from shokunin.skills.collision import CollisionWorld, box, cylinder, mesh, mesh_file
 from shokunin.skills.grasps import common_grasps, pen_grasps
 from shokunin.skills.kinematics import solve_ik
 from shokunin.skills.robot import Robot
@@ -75,7 +75,7 @@ def pen_stroke(x0, count=10):
 
 def reason_grasps(robot, wall_x):
     world = CollisionWorld(robot)
-    world.attach("pen", cylinder(0.005, 0.14), pin.SE3())
+    world.attach("pen", cylinder(0.005, 0.14), pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.07])))  # frame at the tip
     if wall_x is not None:
         world.add("wall", box([0.02, 0.6, 0.6]), pin.SE3(np.eye(3), np.array([wall_x, 0.0, 0.3])))
     seed = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
@@ -131,3 +131,67 @@ def test_broadphase_check_agrees_with_checking_every_pair(ur3_world):
         verdicts.append(every_pair)
         assert world.in_collision(q) == every_pair
     assert 0.1 < np.mean(verdicts) < 0.9  # both kinds of configuration were seen
+
+
+def test_a_held_object_collides_with_the_arm_holding_it(ur3_world):
+    robot, world = ur3_world
+    world.attach("plate", box([0.02, 0.02, 0.6]), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.3])))  # reaches back past the wrist
+    q = np.array([0.0, -1.57, 0.0, -1.57, 0.0, 0.0])
+    contact = world.collision(q)
+    assert contact is not None and "plate" in (contact.first, contact.second)
+    other = contact.second if contact.first == "plate" else contact.first
+    assert world.kinds[other] == "arm"
+
+
+def test_scene_only_distance_measures_against_the_scene(ur3_world):
+    robot, world = ur3_world
+    world.add("far_box", box([0.1, 0.1, 0.1]), pin.SE3(np.eye(3), np.array([0.0, 0.8, 0.3])))
+    q = np.array([0.0, -1.57, 0.0, -1.57, 0.0, 0.0])
+    distance, closest = world.distance(q, scene_only=True)
+    assert "far_box" in (closest.first, closest.second) and distance > 0.3
+    assert world.distance(q)[0] < distance  # the arm is nearer to itself than to the box
+
+
+def test_meshes_from_arrays_and_files_collide_like_the_primitive(ur3_world, tmp_path):
+    robot, world = ur3_world
+    q = hand_down(robot, [0.3, 0.1, 0.2])
+    top = fingertip_height(robot, q)
+    corners = np.array([[x, y, z] for x in (-0.1, 0.1) for y in (-0.1, 0.1) for z in (-0.02, 0.0)])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])  # fmt: skip
+    (tmp_path / "slab.stl").write_text(
+        "solid slab\n" + "".join(
+            "facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x} {y} {z}\n" for x, y, z in corners[f] * 1000) + "endloop\nendfacet\n"
+            for f in faces
+        ) + "endsolid slab\n"
+    )
+    for name, shape in (("array_slab", mesh(corners, faces)), ("file_slab", mesh_file(tmp_path / "slab.stl", scale=0.001))):
+        world.add(name, shape, pin.SE3(np.eye(3), np.array([0.3, 0.1, top + 0.0005])))  # top 0.5 mm into the fingers
+        assert world.collision(q) is not None
+        world.remove(name)
+        world.add(name, shape, pin.SE3(np.eye(3), np.array([0.3, 0.1, top - 0.001])))
+        assert world.collision(q) is None
+        assert world.distance(q, scene_only=True)[0] == pytest.approx(0.001, abs=2e-4)
+        world.remove(name)
+
+
+@pytest.mark.parametrize("arm", ["xarm7", "panda"])
+def test_other_arms_get_a_working_collision_world(arm):
+    robot = Robot(arm)
+    world = CollisionWorld(robot)
+    world.add("table", box([1.5, 1.5, 0.02]), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.0101])))
+    rng = np.random.default_rng(5)
+    verdicts = [world.collision(robot.random_configuration(rng)) for _ in range(100)]
+    assert 0.3 < sum(v is None for v in verdicts) / 100 < 1.0
+    assert any(v is not None and "table" in str(v) for v in verdicts)
+
+
+def test_a_pen_turning_a_quarter_round_at_once_is_a_discontinuity():
+    robot = Robot("ur3")
+    world = CollisionWorld(robot)
+    stroke = pen_stroke(0.30, 4)
+    spun = [pose * pin.SE3(pin.utils.rotate("z", np.pi / 2), np.zeros(3)) for pose in pen_stroke(0.30, 4)]
+    seed = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+    found = common_grasps(robot, world, pen_grasps(0.14, 0.01), stroke + spun, seed)
+    assert not found.plans
+    assert any(r.reason == "discontinuity" and r.pose_index == 4 for r in found.rejections)

@@ -59,11 +59,12 @@ def test_planning_from_a_colliding_start_says_so(cell):
 
 
 def test_interpolate_pose_is_a_straight_line_with_slerp():
-    a = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.0]))
-    b = pin.SE3(pin.utils.rotate("z", np.pi / 2), np.array([0.2, 0.0, 0.0]))
+    turn = pin.utils.rotate("x", 0.7)
+    a = pin.SE3(turn, np.array([0.0, 0.0, 0.0]))
+    b = pin.SE3(turn @ pin.utils.rotate("z", np.pi / 2), np.array([0.2, 0.0, 0.0]))
     middle = interpolate_pose(a, b, 0.5)
     assert np.allclose(middle.translation, [0.1, 0.0, 0.0])  # not the screw motion's arc
-    assert np.allclose(middle.rotation, pin.utils.rotate("z", np.pi / 4))
+    assert np.allclose(middle.rotation, turn @ pin.utils.rotate("z", np.pi / 4))  # about a's own z
 
 
 def test_cartesian_pull_follows_a_straight_line_continuously(cell):
@@ -91,27 +92,42 @@ def test_ik_sequence_detects_a_discontinuity(cell):
     assert free.success  # with the spin free there is nothing to turn
 
 
-def test_ruckig_trajectories_respect_every_limit_and_pass_the_waypoints():
+def check_limits(trajectory, limits):
+    dt = np.diff(trajectory.times)
+    assert np.all(np.abs(trajectory.velocities) <= limits.velocity + 1e-9)
+    assert np.all(np.abs(trajectory.accelerations) <= limits.acceleration + 1e-9)
+    jerk = np.diff(trajectory.accelerations, axis=0) / dt[:, None]
+    assert np.all(np.abs(jerk[dt > 1e-4]) <= limits.jerk * 1.001)
+
+
+def test_ruckig_trajectories_respect_every_limit_and_stay_on_the_checked_segments():
     limits = Limits(np.array([1.0, 0.8, 1.2]), np.array([2.0, 1.5, 3.0]), np.array([10.0, 8.0, 20.0]))
     path = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, -0.3], [1.4, 0.2, 0.4], [2.0, 1.0, 0.4]])
-    for blend in (False, True):
-        trajectory = time_parameterize(path, limits, dt=0.002, blend=blend)
-        dt = np.diff(trajectory.times)
-        assert np.all(np.abs(trajectory.velocities) <= limits.velocity + 1e-9)
-        assert np.all(np.abs(trajectory.accelerations) <= limits.acceleration + 1e-9)
-        jerk = np.diff(trajectory.accelerations, axis=0) / dt[:, None]
-        assert np.all(np.abs(jerk[dt > 1e-4]) <= limits.jerk * 1.001)
-        for waypoint in path:
-            assert np.min(np.linalg.norm(trajectory.positions - waypoint, axis=1)) < 1e-9
-        assert np.allclose(trajectory.positions[-1], path[-1]) and np.allclose(trajectory.velocities[-1], 0.0)
-    stopping = time_parameterize(path, limits, blend=False)
-    blended = time_parameterize(path, limits, blend=True)
-    assert blended.duration < stopping.duration
-    # Stopping at the waypoints keeps the motion on the straight segments the planner checked.
-    first = stopping.positions[stopping.times <= stopping.times[np.argmin(np.linalg.norm(stopping.positions - path[1], axis=1))]]
-    direction = (path[1] - path[0]) / np.linalg.norm(path[1] - path[0])
-    off_line = first - np.outer(first @ direction, direction)
-    assert np.max(np.linalg.norm(off_line, axis=1)) < 1e-9
+    trajectory = time_parameterize(path, limits, dt=0.002)
+    check_limits(trajectory, limits)
+    assert np.allclose(np.diff(trajectory.times)[:-1], 0.002)  # every dt, whatever the segments
+    for waypoint in path:  # it stops there (at rest, so the nearest dt sample is within 1e-6)
+        assert np.min(np.linalg.norm(trajectory.positions - waypoint, axis=1)) < 1e-6
+    assert np.allclose(trajectory.positions[-1], path[-1]) and np.allclose(trajectory.velocities[-1], 0.0)
+    for p in trajectory.positions:  # every sample lies on one of the straight segments
+        distances = []
+        for a, b in zip(path[:-1], path[1:]):
+            t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+            distances.append(np.linalg.norm(p - a - t * (b - a)))
+        assert min(distances) < 1e-9
+
+
+def test_dense_paths_are_thinned_within_tolerance_before_timing():
+    limits = Limits(np.full(6, 1.0), np.full(6, 2.0), np.full(6, 10.0))
+    arc = np.array([[np.cos(a), np.sin(a), 0, 0, 0, 0] for a in np.linspace(0, 1.5, 110)])
+    exact = time_parameterize(arc, limits)
+    thinned = time_parameterize(arc, limits, tolerance=1e-2)
+    assert len(thinned.waypoints) < 15 and thinned.duration < exact.duration / 3
+    check_limits(thinned, limits)
+    radius = np.linalg.norm(thinned.positions[:, :2], axis=1)
+    assert np.all(radius >= 1 - 1e-2 - 1e-9) and np.all(radius <= 1 + 1e-9)  # within tolerance of the arc
+    line = np.linspace(np.zeros(6), np.array([1.0, 0.5, 0, 0, 0, 0]), 101)
+    assert len(time_parameterize(line, limits, tolerance=1e-6).waypoints) == 2  # collinear: one segment
 
 
 def test_optimisation_planner_meets_the_drawing_constraints(cell):
@@ -139,3 +155,13 @@ def test_a_free_straight_segment_is_returned_without_sampling(cell):
     goal = hand_at(robot, world, [0.35, -0.05, 0.20])
     plan = plan_motion(world, start, goal)
     assert plan.success and plan.detail == "direct" and len(plan.path) == 2
+
+
+def test_optimisation_planner_reports_a_clearance_it_cannot_keep(cell):
+    robot, world = cell
+    robot.add_tool_frame("pen_tip", pin.SE3(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.10])))
+    point = np.array([[0.30, 0.0, 0.05]])
+    start = solve_ik(robot, pin.SE3(DOWN, point[0] + [0, 0, 0.10]), seed=HOME).q
+    result = optimize_drawing_path(robot, point, np.array([[0.0, 0.0, 1.0]]), start, "pen_tip", world=world,
+                                   tolerances=DrawingTolerances(clearance=0.5))
+    assert not result.success and result.failed_index == 0 and "clearance" in result.detail

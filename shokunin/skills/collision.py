@@ -57,7 +57,8 @@ def mesh(vertices: np.ndarray, triangles: np.ndarray) -> coal.BVHModelOBBRSS:
     """A triangle mesh (vertices in m, N × 3; triangles as vertex indices, M × 3)."""
     model = coal.BVHModelOBBRSS()
     model.beginModel(len(triangles), len(vertices))
-    model.addSubModel(np.asarray(vertices, dtype=float), np.asarray(triangles, dtype=np.int64))
+    model.addVertices(np.asarray(vertices, dtype=float))
+    model.addTriangles(np.asarray(triangles, dtype=np.int64))
     model.endModel()
     return model
 
@@ -77,6 +78,7 @@ class CollisionWorld:
         self.arm_pairs = {tuple(sorted(p)) for p in _pair_names(robot.geometry)}
         self.allowed: set[tuple[str, str]] = set()
         self.adjacent: set[tuple[str, str]] = set()
+        self.shape_offsets: dict[str, pin.SE3] = {}  # held object -> where its shape sits in its frame
         self.rng = np.random.default_rng(seed)
         self._rebuild()
         self._find_adjacent([n for n, k in self.kinds.items() if k == GRIPPER])
@@ -87,15 +89,31 @@ class CollisionWorld:
         """Add a fixed scene object at ``pose`` (world frame)."""
         self._add(name, SCENE, shape, 0, 0, pose)
 
-    def attach(self, name: str, shape, tcp_T_object: pin.SE3) -> None:
-        """Hold an object in the hand: it moves with the tool and collides with arm and scene."""
-        self._add(name, HELD, shape, self.robot.tool_joint, self.robot.frames["tcp"], self._in_tool_joint(tcp_T_object))
+    def attach(self, name: str, shape, tcp_T_object: pin.SE3, object_T_shape: pin.SE3 | None = None) -> None:
+        """Hold an object in the hand: it moves with the tool and collides with arm and scene.
+
+        ``object_T_shape`` places the shape in the object's frame (a pen's frame is at its tip,
+        its cylinder centred half a length up the body).
+        """
+        self.shape_offsets[name] = object_T_shape if object_T_shape is not None else pin.SE3.Identity()
+        placement = self._in_tool_joint(tcp_T_object * self.shape_offsets[name])
+        self._add(name, HELD, shape, self.robot.tool_joint, self.robot.frames["tcp"], placement)
 
     def regrasp(self, name: str, tcp_T_object: pin.SE3) -> None:
         """Move a held object to another place in the hand (another grasp), without rebuilding."""
         if self.kinds.get(name) != HELD:
             raise KeyError(f"{name!r} is not held")
-        self.geometry.geometryObjects[self.geometry.getGeometryId(name)].placement = self._in_tool_joint(tcp_T_object)
+        placement = self._in_tool_joint(tcp_T_object * self.shape_offsets[name])
+        self.geometry.geometryObjects[self.geometry.getGeometryId(name)].placement = placement
+
+    def set_opening(self, opening: float) -> None:
+        """Move the fingers to a jaw opening (m), e.g. the width of what the hand holds."""
+        gripper = self.robot.gripper
+        half = min(max(opening, 0.0), gripper.max_opening) / 2
+        flange = self.robot.model.frames[self.robot.flange_frame].placement
+        for side, name in ((1.0, "hande_finger_left"), (-1.0, "hande_finger_right")):
+            centre = np.array([0.0, side * (half + gripper.finger[1] / 2), gripper.body[2] + gripper.finger[2] / 2])
+            self.geometry.geometryObjects[self.geometry.getGeometryId(name)].placement = flange * pin.SE3(np.eye(3), centre)
 
     def _in_tool_joint(self, tcp_T_object: pin.SE3) -> pin.SE3:
         return self.robot.model.frames[self.robot.frames["tcp"]].placement * tcp_T_object
@@ -106,6 +124,7 @@ class CollisionWorld:
             raise KeyError(f"{name!r} is not a scene object or a held object")
         self.geometry.removeGeometryObject(name)
         del self.kinds[name]
+        self.shape_offsets.pop(name, None)
         self._rebuild()
 
     def allow(self, first: str, second: str) -> None:

@@ -111,14 +111,15 @@ def common_grasps(
         for number, q, ok in zip(alive, solved, converged):
             grasp, previous = grasps[number], paths[number][-1]
             rejection = None
-            if not ok:
+            if not ok:  # the extrapolated seed may have overshot: try from the previous solution
                 retry = solve_ik(robot, pose * grasp.object_T_tcp, previous, options=options, rng=np.random.default_rng((seed_rng, number)))
-                rejection = Rejection(grasp.name, index, *(("discontinuity", "reachable only by another IK branch") if retry.success else (retry.reason, "")))
-            elif np.max(np.abs(q - previous)) > max_joint_step:
+                q = retry.q
+                if not retry.success:
+                    rejection = Rejection(grasp.name, index, retry.reason)
+            if rejection is None and np.max(np.abs(q - previous)) > max_joint_step:
                 rejection = Rejection(grasp.name, index, "discontinuity", f"joint step {np.max(np.abs(q - previous)):.2f} rad")
-            else:
-                if held is not None:
-                    world.regrasp(held, grasp.object_T_tcp.inverse())
+            if rejection is None:
+                _hold(world, held, grasp)
                 if (contact := world.collision(q)) is not None:
                     rejection = Rejection(grasp.name, index, COLLISION, str(contact))
             if rejection is None:
@@ -152,8 +153,7 @@ def _first_pose(robot, world, grasps, pose, seed, held, options, seed_rng, resul
         for number, q, ok in zip(pending, solved, converged):
             if not ok:
                 continue
-            if held is not None:
-                world.regrasp(held, grasps[number].object_T_tcp.inverse())
+            _hold(world, held, grasps[number])
             contact = world.collision(q)
             if contact is None:
                 paths[number] = [q]
@@ -168,3 +168,10 @@ def _first_pose(robot, world, grasps, pose, seed, held, options, seed_rng, resul
             reason = solve_ik(robot, targets[number], seed, options=IKOptions(**{**options.__dict__, "restarts": 0})).reason
             result.rejections.append(Rejection(grasp.name, 0, reason))
     return paths
+
+
+def _hold(world: CollisionWorld, held: str | None, grasp: Grasp) -> None:
+    """Put the held object (if any) in the hand as ``grasp`` holds it, fingers closed on it."""
+    if held is not None:
+        world.regrasp(held, grasp.object_T_tcp.inverse())
+        world.set_opening(grasp.opening)

@@ -4,8 +4,9 @@
 seed (the previous solution along a path, or the current configuration), then from random
 configurations; it can leave the rotation about the tool's z axis free, since a pen or a wire is
 symmetric about its axis and fixing that rotation throws solutions away. A failed result says why:
-``unreachable`` (no configuration reaches the pose), ``joint_limits`` (one does, outside the
-limits) or ``collision`` (every solution found collides).
+``unreachable`` (no configuration was found that reaches the pose), ``joint_limits`` (the
+solver reached it only outside the limits; another in-limits solution may still exist) or
+``collision`` (every solution found collides).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ class IKResult:
     q: np.ndarray | None  # the solution; for a failure the closest attempt
     reason: str  # ok, unreachable, joint_limits or collision
     position_error: float  # m
-    rotation_error: float  # rad (the tool axis' angle when free_axis)
+    rotation_error: float  # rad (the angle between the tool axes when free_axis)
     iterations: int  # over all attempts
     detail: str = ""  # the colliding pair, for a collision
 
@@ -69,11 +70,12 @@ def _descend(robot: Robot, fid: int, target: pin.SE3, q: np.ndarray, options: IK
         current = pin.updateFramePlacement(model, data, fid)
         to_target = current.actInv(target)
         error = pin.log6(to_target).vector[:rows]  # in the tool frame; [5] is the spin about z
+        # d(error)/dq = -Jlog6(to_target^-1) J_local, so the Gauss-Newton step below moves towards 0.
         position_error2 = error[:3] @ error[:3]
         rotation_error2 = error[3:] @ error[3:]
         if position_error2 < position_tolerance2 and rotation_error2 < rotation_tolerance2:
             return q, True, iteration, float(np.sqrt(position_error2)), float(np.sqrt(rotation_error2))
-        jacobian = (pin.Jlog6(to_target) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL))[:rows]
+        jacobian = (pin.Jlog6(to_target.inverse()) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL))[:rows]
         step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping, error)
         largest = np.max(np.abs(step))
         if largest > options.max_step:
@@ -102,12 +104,12 @@ def solve_ik(
     collided: tuple[np.ndarray, str] | None = None
     best = (np.inf, first)
     for start in itertools.chain([first], restarts):
-        q, converged, used, error, rotation_error = _descend(robot, fid, target, start, options, clamp=True)
+        q, converged, used, error, _ = _descend(robot, fid, target, start, options, clamp=True)
         iterations += used
         if converged:
             contact = world.collision(q) if world is not None else None
             if contact is None:
-                return IKResult(True, q, OK, error, rotation_error, iterations)
+                return IKResult(True, q, OK, *pose_error(robot, q, target, frame, options.free_axis), iterations)
             collided = collided or (q, str(contact))
         elif error < best[0]:
             best = (error, q)
@@ -117,7 +119,9 @@ def solve_ik(
     # Would the pose be reached without the limits? Then it is the limits, not the reach.
     q, converged, used, _, _ = _descend(robot, fid, target, first, options, clamp=False)
     iterations += used
-    reason = JOINT_LIMITS if converged and not robot.within_limits(q) else UNREACHABLE
+    if converged and robot.within_limits(q) and (world is None or world.collision(q) is None):
+        return IKResult(True, q, OK, *pose_error(robot, q, target, frame, options.free_axis), iterations)
+    reason = JOINT_LIMITS if converged else UNREACHABLE
     q = best[1]
     return IKResult(False, q, reason, *pose_error(robot, q, target, frame, options.free_axis), iterations)
 
@@ -152,7 +156,7 @@ def solve_ik_batch(
             pin.computeJointJacobians(model, data, q[k])
             to_target = pin.updateFramePlacement(model, data, fid).actInv(targets[k])
             errors[k] = pin.log6(to_target).vector[:rows]
-            jacobians[k] = (pin.Jlog6(to_target) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL))[:rows]
+            jacobians[k] = (pin.Jlog6(to_target.inverse()) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL))[:rows]
         squared = errors[active] ** 2
         done = (squared[:, :3].sum(axis=1) < tolerance[0]) & (squared[:, 3:].sum(axis=1) < tolerance[-1])
         converged[active[done]] = True

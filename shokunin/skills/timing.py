@@ -2,14 +2,12 @@
 and jerk limits per joint.
 
 Ruckig's community build plans through intermediate waypoints only by sending the problem to a
-cloud service, which shokunin never does. Instead the path is chained segment by segment:
-
-- ``blend=False``: the arm stops at every waypoint, and each segment is phase-synchronised, so
-  all joints move in proportion and the motion stays on the straight joint-space segment that the
-  planner checked for collisions. For sparse planner output (RRT waypoints).
-- ``blend=True``: the arm passes through each inner waypoint with a velocity along the path
-  (zero for a joint whose direction reverses there). Faster, but between two waypoints the motion
-  may leave the straight segment slightly; use it on dense paths (IK sequences, tool paths).
+cloud service, which shokunin never does. Instead the path is chained segment by segment: the arm
+stops at each waypoint and every segment is phase-synchronised, so all joints move in proportion
+and the motion stays on the straight joint-space segments (to Ruckig's precision, ~1e-6 rad) the planner checked for
+collisions. Dense paths (IK sequences, tool paths) are first thinned with Douglas–Peucker within
+``tolerance`` (rad), so the arm stops only where the path turns; the motion then stays within
+``tolerance`` of the dense path.
 """
 
 from __future__ import annotations
@@ -17,10 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ruckig import InputParameter, Result, Ruckig, Synchronization
+from ruckig import InputParameter, Result, Ruckig
 from ruckig import Trajectory as RuckigTrajectory
-
-BLEND_SPEED = 0.5  # share of the velocity limit kept through an inner waypoint
 
 
 @dataclass(frozen=True)
@@ -32,63 +28,73 @@ class Limits:
 
 @dataclass(frozen=True)
 class Trajectory:
-    times: np.ndarray  # s, from 0
+    times: np.ndarray  # s, from 0, every dt and the end
     positions: np.ndarray  # k × n
     velocities: np.ndarray
     accelerations: np.ndarray
+    waypoints: np.ndarray  # the waypoints it stops at (the path after thinning)
 
     @property
     def duration(self) -> float:
         return float(self.times[-1])
 
 
-def _waypoint_velocities(path: np.ndarray, limits: Limits, blend: bool) -> np.ndarray:
-    velocities = np.zeros_like(path)
-    if not blend or len(path) < 3:
-        return velocities
-    incoming, outgoing = path[1:-1] - path[:-2], path[2:] - path[1:-1]
-    direction = (incoming + outgoing) / 2
-    keep = np.sign(incoming) == np.sign(outgoing)  # a joint that turns back stops there
-    scale = np.max(np.abs(direction) / limits.velocity, axis=1, keepdims=True)
-    scale[scale == 0] = 1.0
-    velocities[1:-1] = np.where(keep, BLEND_SPEED * direction / scale, 0.0)
-    return velocities
+def thin(path: np.ndarray, tolerance: float) -> np.ndarray:
+    """Douglas–Peucker in joint space: the fewest waypoints whose segments stay within
+    ``tolerance`` (Euclidean, rad) of every dropped waypoint."""
+    keep = np.zeros(len(path), dtype=bool)
+    keep[[0, -1]] = True
+    stack = [(0, len(path) - 1)]
+    while stack:
+        first, last = stack.pop()
+        if last - first < 2:
+            continue
+        chord = path[last] - path[first]
+        length2 = chord @ chord
+        inner = path[first + 1:last] - path[first]
+        along = np.clip(inner @ chord / length2, 0.0, 1.0) if length2 > 0 else np.zeros(len(inner))
+        distances = np.linalg.norm(inner - np.outer(along, chord), axis=1)
+        worst = int(np.argmax(distances))
+        if distances[worst] > tolerance:
+            keep[first + 1 + worst] = True
+            stack += [(first, first + 1 + worst), (first + 1 + worst, last)]
+    return path[keep]
 
 
-def time_parameterize(path: np.ndarray, limits: Limits, dt: float = 0.004, blend: bool = False) -> Trajectory:
+def time_parameterize(path: np.ndarray, limits: Limits, dt: float = 0.004, tolerance: float = 0.0) -> Trajectory:
     """Sample a time-optimal trajectory through ``path`` (k × n waypoints) every ``dt`` s."""
     path = np.asarray(path, dtype=float)
     if path.ndim != 2 or len(path) < 2:
         raise ValueError("a path needs at least two waypoints (k × n)")
-    n = path.shape[1]
-    velocities = _waypoint_velocities(path, limits, blend)
-    otg = Ruckig(n)
-    segment = RuckigTrajectory(n)
-    times, positions, speeds, accelerations = [0.0], [path[0]], [velocities[0]], [np.zeros(n)]
-    start_time, acceleration = 0.0, np.zeros(n)
-    for k in range(len(path) - 1):
-        problem = InputParameter(n)
-        problem.current_position, problem.current_velocity = path[k], velocities[k]
-        problem.current_acceleration = acceleration
-        problem.target_position, problem.target_velocity = path[k + 1], velocities[k + 1]
-        problem.max_velocity, problem.max_acceleration, problem.max_jerk = limits.velocity, limits.acceleration, limits.jerk
-        problem.synchronization = Synchronization.Phase if not blend else Synchronization.Time
+    waypoints = thin(path, tolerance) if tolerance > 0 else path
+    otg = Ruckig(1)
+    segments: list[tuple[RuckigTrajectory, np.ndarray, np.ndarray]] = []
+    for k in range(len(waypoints) - 1):
+        start, change = waypoints[k], waypoints[k + 1] - waypoints[k]
+        moving = np.abs(change) > 0
+        if not moving.any():
+            continue
+        # The segment as one coordinate s from 0 to 1, q = start + s * change: the motion stays on
+        # the straight segment, and each joint's limit bounds s by its share of the change.
+        problem = InputParameter(1)
+        problem.current_position, problem.target_position = [0.0], [1.0]
+        problem.max_velocity = [float(np.min(limits.velocity[moving] / np.abs(change[moving])))]
+        problem.max_acceleration = [float(np.min(limits.acceleration[moving] / np.abs(change[moving])))]
+        problem.max_jerk = [float(np.min(limits.jerk[moving] / np.abs(change[moving])))]
+        segment = RuckigTrajectory(1)
         result = otg.calculate(problem, segment)
-        if result not in (Result.Working, Result.Finished) and not blend:
-            problem.synchronization = Synchronization.Time
-            result = otg.calculate(problem, segment)
         if result not in (Result.Working, Result.Finished):
             raise ValueError(f"Ruckig could not time segment {k} ({result})")
-        for t in np.arange(dt, segment.duration, dt):
-            p, v, a = segment.at_time(t)
-            times.append(start_time + t)
-            positions.append(p)
-            speeds.append(v)
-            accelerations.append(a)
-        p, v, acceleration = (np.array(x) for x in segment.at_time(segment.duration))
-        start_time += segment.duration
-        times.append(start_time)
-        positions.append(p)
-        speeds.append(v)
-        accelerations.append(acceleration)
-    return Trajectory(np.array(times), np.array(positions), np.array(speeds), np.array(accelerations))
+        segments.append((segment, start, change))
+    if not segments:
+        raise ValueError("the path does not move")
+    ends = np.cumsum([segment.duration for segment, _, _ in segments])
+    times = np.append(np.arange(0.0, ends[-1], dt), ends[-1])
+    index = np.minimum(np.searchsorted(ends, times), len(segments) - 1)
+    begins = np.concatenate([[0.0], ends[:-1]])
+    positions, velocities, accelerations = (np.empty((len(times), path.shape[1])) for _ in range(3))
+    for row, (t, i) in enumerate(zip(times, index)):
+        segment, start, change = segments[i]
+        (s,), (ds,), (dds,) = segment.at_time(t - begins[i])
+        positions[row], velocities[row], accelerations[row] = start + s * change, ds * change, dds * change
+    return Trajectory(times, positions, velocities, accelerations, waypoints)
