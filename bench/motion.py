@@ -149,6 +149,10 @@ def main() -> None:
               f"thesis {low:.0f}-{high:.0f} s (x{low / median:.0f}-x{high / median:.0f})")
     rrt_median_s, rrt_p95_s, rrt_success = figures[False]
 
+    goals = {"common grasps < 0.3 s": common_s < 0.3, "RRT-Connect median < 50 ms": rrt_median_s < 0.05,
+             "IK sequence < 0.1 s": sequence_ok and ik_sequence_s < 0.1}  # fmt: skip
+    for goal, met in goals.items():
+        print(f"goal {goal}: {'met' if met else 'MISSED'}")
     result = {
         "ik_median_s": round(ik_median_s, 6),
         "ik_success": round(ik_success, 4),

@@ -195,3 +195,16 @@ def test_a_pen_turning_a_quarter_round_at_once_is_a_discontinuity():
     found = common_grasps(robot, world, pen_grasps(0.14, 0.01), stroke + spun, seed)
     assert not found.plans
     assert any(r.reason == "discontinuity" and r.pose_index == 4 for r in found.rejections)
+
+
+def test_closing_the_fingers_moves_their_geometry(ur3_world):
+    robot, world = ur3_world
+    q = hand_down(robot, [0.3, 0.1, 0.2])
+    tcp = robot.fk(q)
+    world.add("between", box([0.004, 0.02, 0.004]), tcp * pin.SE3(np.eye(3), np.zeros(3)))  # 20 mm wide across the jaw
+    assert world.collision(q) is None  # open 50 mm: the fingers are 15 mm clear on each side
+    world.set_opening(0.010)
+    contact = world.collision(q)
+    assert contact is not None and "hande_finger" in str(contact)
+    world.set_opening(0.050)
+    assert world.collision(q) is None

@@ -79,6 +79,7 @@ class CollisionWorld:
         self.allowed: set[tuple[str, str]] = set()
         self.adjacent: set[tuple[str, str]] = set()
         self.shape_offsets: dict[str, pin.SE3] = {}  # held object -> where its shape sits in its frame
+        self._half_opening = robot.opening / 2
         self.rng = np.random.default_rng(seed)
         self._rebuild()
         self._find_adjacent([n for n, k in self.kinds.items() if k == GRIPPER])
@@ -110,6 +111,9 @@ class CollisionWorld:
         """Move the fingers to a jaw opening (m), e.g. the width of what the hand holds."""
         gripper = self.robot.gripper
         half = min(max(opening, 0.0), gripper.max_opening) / 2
+        if half == self._half_opening:
+            return
+        self._half_opening = half
         flange = self.robot.model.frames[self.robot.flange_frame].placement
         for side, name in ((1.0, "hande_finger_left"), (-1.0, "hande_finger_right")):
             centre = np.array([0.0, side * (half + gripper.finger[1] / 2), gripper.body[2] + gripper.finger[2] / 2])

@@ -98,6 +98,7 @@ class Robot:
                     geom.geometry = geom.geometry.convex
         self.arm = arm
         self.gripper = gripper
+        self.opening = min(max(opening, 0.0), gripper.max_opening)  # jaw opening the finger geometry was built at
         self.model = model
         self.flange_frame = model.getFrameId(spec.flange)
         flange = model.frames[self.flange_frame]
