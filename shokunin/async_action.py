@@ -10,6 +10,7 @@ work becomes FAILURE with its message in the journal; the runner never dies of i
 
 from __future__ import annotations
 
+import abc
 import threading
 from typing import Any
 
@@ -39,13 +40,13 @@ class AsyncAction(Action):
         super().__init__(name)
         self._run: _Run | None = None
 
+    @abc.abstractmethod
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> Any:
         """Do the work on a worker thread and return its result.
 
         ``inputs`` holds every input port's value. Check ``cancel`` often (or wait on it instead
         of sleeping) and return soon after it is set. Do not touch the blackboard here.
         """
-        raise NotImplementedError
 
     def finish(self, result: Any) -> Status:
         """Turn the work's result into a status on the tick thread, writing outputs.

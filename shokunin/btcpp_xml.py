@@ -142,7 +142,8 @@ def _node(element: _Element, problems: list[Problem]) -> Item:
 # -- export -----------------------------------------------------------------------------------
 
 
-def _text(value: object) -> str:
+def attribute_text(value: object) -> str:
+    """A port value as BT.CPP XML attribute text (booleans as true/false, collections as JSON)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (str, int, float)):
@@ -164,9 +165,9 @@ def _attributes(spec: NodeSpec, xml_id: str | None) -> dict[str, str]:
         if spec.type == "Timeout" and port_name == "seconds" and binding.key is None:
             attrs["msec"] = str(max(1, round(binding.literal * 1000)))  # BT.CPP: whole milliseconds
         else:
-            attrs[port_name] = _text(binding.written)
+            attrs[port_name] = attribute_text(binding.written)
     if spec.subtree is not None:
-        attrs.update({key: _text(value) for key, value in spec.subtree.remaps.items()})
+        attrs.update({key: attribute_text(value) for key, value in spec.subtree.remaps.items()})
         if spec.subtree.autoremap:
             attrs["_autoremap"] = "true"
     return attrs
@@ -222,7 +223,7 @@ def _model(types: set[str]) -> list[str]:
             type_text = port.describe()["type"]
             attrs = f" name={quoteattr(port.name)} type={quoteattr(CPP_TYPES.get(type_text, type_text))}"
             if port.default is not REQUIRED and port.default is not None:
-                attrs += f" default={quoteattr(_text(port.default))}"
+                attrs += f" default={quoteattr(attribute_text(port.default))}"
             lines.append(f"      <{kind}{attrs}>{_escape(port.doc)}</{kind}>")
         lines.append(f"    </{tag}>")
     lines.append("  </TreeNodesModel>")

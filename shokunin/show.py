@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import py_trees
 
-from .btcpp_xml import _text, to_xml
+from .btcpp_xml import attribute_text, to_xml
 from .build import build
 from .loader import NodeSpec, TreeSpec
 from .node import RunContext
@@ -19,7 +19,7 @@ def _label(spec: NodeSpec) -> str:
         settings = dict(spec.subtree.remaps)
     else:
         settings = {name: b.written for name, b in spec.ports.items() if b.written is not None}
-    return head + "".join(f"  {name}={_text(value)}" for name, value in settings.items())
+    return head + "".join(f"  {name}={attribute_text(value)}" for name, value in settings.items())
 
 
 def ascii_tree(tree: TreeSpec) -> str:

@@ -6,6 +6,8 @@ SetBlackboard, Sleep) the ports are BT.CPP's, so BT.CPP XML using them runs unch
 
 from __future__ import annotations
 
+import abc
+
 from py_trees.common import Status
 
 from ..blackboard import Binding
@@ -45,8 +47,9 @@ class _Delay(Action):
         super().__init__(name)
         self.end = 0.0
 
+    @abc.abstractmethod
     def duration_s(self) -> float:
-        raise NotImplementedError
+        """How long to stay RUNNING, s."""
 
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
