@@ -1,0 +1,200 @@
+"""The bus: how trees reach drivers, over Eclipse Zenoh (SPEC §8).
+
+Every key is ``shokunin/<cell>/<device>/<topic>``. A driver holds a liveliness token at
+``.../alive``, publishes its state at ``.../state`` and serves each command as a queryable at
+``.../<command>``. Messages are JSON objects; a command's reply is ``{"ok": true, ...}`` or
+``{"ok": false, "error": "..."}``, so a plain zenoh client, written without this module, can read
+states and send commands (docs/bus.md lists the keys and messages).
+
+On one machine, peers listen and connect on ``tcp/127.0.0.1:<port>`` with multicast scouting off,
+so parallel runs never find each other by accident; :func:`free_endpoint` picks a free port.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from .errors import ShokuninError
+
+ROOT = "shokunin"
+DEFAULT_CELL = "sim"
+
+
+class BusError(ShokuninError):
+    """A command that got no reply, an error reply, or a message that is not what it should be."""
+
+
+class CommandError(ShokuninError):
+    """Raised by a command handler to send an error reply (``{"ok": false, "error": ...}``)."""
+
+
+def key(cell: str, device: str, topic: str) -> str:
+    return f"{ROOT}/{cell}/{device}/{topic}"
+
+
+def free_endpoint() -> str:
+    """A loopback TCP endpoint on a port nobody uses now."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+
+
+def open_session(listen: list[str] | tuple[str, ...] = (), connect: list[str] | tuple[str, ...] = ()) -> zenoh.Session:
+    """A zenoh peer on explicit endpoints only: no multicast or gossip scouting."""
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return zenoh.open(config)
+
+
+def decode(payload: Any, where: str) -> dict[str, Any]:
+    """A JSON object from a zenoh payload; BusError naming ``where`` otherwise."""
+    try:
+        message = json.loads(payload.to_string() if payload is not None else "{}")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise BusError(f"{where}: not JSON ({exc})") from None
+    if not isinstance(message, dict):
+        raise BusError(f"{where}: expected a JSON object, got {type(message).__name__}")
+    return message
+
+
+Handler = Callable[[dict[str, Any]], dict[str, Any]]
+
+
+class DriverEndpoint:
+    """A driver's side of the bus: its queryables, its publishers and its liveliness token.
+
+    ``commands`` maps each command to ``handler(request) -> reply fields``; a CommandError or a
+    malformed request becomes an error reply, never a dead driver. The token is declared after
+    the queryables, so a client that sees the driver alive can already reach its commands.
+    """
+
+    def __init__(self, session: zenoh.Session, device: str, commands: dict[str, Handler] | None = None, cell: str = DEFAULT_CELL):
+        self.session, self.device, self.cell = session, device, cell
+        self._publishers: dict[str, Any] = {}
+        self._queryables = [session.declare_queryable(key(cell, device, name), self._answer(name, handler)) for name, handler in (commands or {}).items()]
+        self._token = session.liveliness().declare_token(key(cell, device, "alive"))
+
+    def _answer(self, command: str, handler: Handler) -> Callable[[zenoh.Query], None]:
+        where = f"{self.cell}/{self.device}/{command}"
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                reply = {"ok": True, **(handler(decode(query.payload, where)) or {})}
+            except (CommandError, BusError) as exc:
+                reply = {"ok": False, "error": str(exc)}
+            except Exception as exc:  # noqa: BLE001 - a bug in a handler is reported to the caller
+                reply = {"ok": False, "error": f"{where}: {type(exc).__name__}: {exc}"}
+            query.reply(query.key_expr, json.dumps(reply))
+
+        return on_query
+
+    def publish(self, topic: str, message: dict[str, Any]) -> None:
+        if topic not in self._publishers:
+            self._publishers[topic] = self.session.declare_publisher(key(self.cell, self.device, topic))
+        self._publishers[topic].put(json.dumps(message))
+
+    def close(self) -> None:
+        """Withdraw the driver: its liveliness token disappears for every client."""
+        self._token.undeclare()
+        for entity in [*self._queryables, *self._publishers.values()]:
+            entity.undeclare()
+        self._queryables.clear()
+        self._publishers.clear()
+
+
+@dataclass
+class Latest:
+    """The newest message on a topic and when it arrived (monotonic clock, s)."""
+
+    message: dict[str, Any]
+    received: float
+
+
+class BusClient:
+    """A tree's side of the bus: commands with timeouts, latest states, liveliness of drivers."""
+
+    def __init__(self, session: zenoh.Session, cell: str = DEFAULT_CELL):
+        self.session, self.cell = session, cell
+        self._lock = threading.Lock()
+        self._latest: dict[tuple[str, str], Latest] = {}
+        self._subscribers: dict[tuple[str, str], Any] = {}
+        self._alive: set[str] = set()
+        self._lost_callbacks: list[Callable[[str], None]] = []
+        self._liveliness = session.liveliness().declare_subscriber(key(cell, "*", "alive"), self._on_liveliness, history=True)
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        device = str(sample.key_expr).split("/")[2]
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(device)
+                return
+            self._alive.discard(device)
+            callbacks = list(self._lost_callbacks)
+        for callback in callbacks:
+            callback(device)
+
+    def alive(self, device: str) -> bool:
+        with self._lock:
+            return device in self._alive
+
+    def wait_alive(self, device: str, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while not self.alive(device):
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def on_lost(self, callback: Callable[[str], None]) -> None:
+        """Call ``callback(device)`` (on a zenoh thread) when a driver's liveliness disappears."""
+        with self._lock:
+            self._lost_callbacks.append(callback)
+
+    def request(self, device: str, command: str, message: dict[str, Any] | None = None, timeout_s: float = 1.0) -> dict[str, Any]:
+        """Send a command and wait for its reply; BusError on no reply, an error reply or a bad one."""
+        where = f"{self.cell}/{device}/{command}"
+        replies = self.session.get(key(self.cell, device, command), payload=json.dumps(message or {}), timeout=timeout_s)
+        for reply in replies:
+            if reply.ok is None:
+                raise BusError(f"{where}: {reply.err.payload.to_string()}")
+            answer = decode(reply.ok.payload, where)
+            if answer.get("ok") is not True:
+                raise BusError(f"{where}: {answer.get('error', 'error reply without a message')}")
+            return answer
+        raise BusError(f"{where}: no reply within {timeout_s:g} s" + ("" if self.alive(device) else f" ({device} is not on the bus)"))
+
+    def state(self, device: str, topic: str = "state") -> Latest | None:
+        """The newest message published on ``.../<topic>`` (subscribing on first use), or None."""
+        slot = (device, topic)
+        with self._lock:
+            if slot not in self._subscribers:
+                self._subscribers[slot] = self.session.declare_subscriber(key(self.cell, device, topic), lambda s: self._store(slot, s))
+            return self._latest.get(slot)
+
+    def _store(self, slot: tuple[str, str], sample: zenoh.Sample) -> None:
+        try:
+            message = decode(sample.payload, f"{self.cell}/{slot[0]}/{slot[1]}")
+        except BusError:
+            return  # a malformed state is dropped; the last good one stays
+        with self._lock:
+            self._latest[slot] = Latest(message, time.monotonic())
+
+    def close(self) -> None:
+        with self._lock:
+            subscribers = list(self._subscribers.values())
+            self._subscribers.clear()
+        for subscriber in subscribers:
+            subscriber.undeclare()
+        self._liveliness.undeclare()

@@ -1,0 +1,121 @@
+"""The zenoh bus: commands with replies and timeouts, latest states, liveliness, foreign clients."""
+
+import json
+import time
+
+import pytest
+import zenoh
+
+from shokunin.bus import BusClient, BusError, CommandError, DriverEndpoint, free_endpoint, open_session
+
+
+@pytest.fixture()
+def bus():
+    endpoint = free_endpoint()
+    server = open_session(listen=[endpoint])
+    client_session = open_session(connect=[endpoint])
+    client = BusClient(client_session)
+    yield server, client, endpoint
+    client.close()
+    client_session.close()
+    server.close()
+
+
+def echo_driver(session):
+    def move(request):
+        if "q" not in request:
+            raise CommandError("move needs 'q'")
+        return {"accepted": request["q"]}
+
+    return DriverEndpoint(session, "arm", {"move": move, "crash": lambda request: 1 / 0})
+
+
+def test_a_command_gets_its_reply_and_errors_name_the_command(bus):
+    server, client, _ = bus
+    driver = echo_driver(server)
+    assert client.wait_alive("arm", 5.0)
+    assert client.request("arm", "move", {"q": [0.1, 0.2]}) == {"ok": True, "accepted": [0.1, 0.2]}
+    with pytest.raises(BusError, match="sim/arm/move: move needs 'q'"):
+        client.request("arm", "move", {})
+    with pytest.raises(BusError, match="sim/arm/crash: ZeroDivisionError"):
+        client.request("arm", "crash")
+    assert client.request("arm", "move", {"q": [1]})["accepted"] == [1]  # the driver survived both
+    driver.close()
+
+
+def test_no_reply_is_a_timeout_that_says_whether_the_driver_is_there(bus):
+    _, client, _ = bus
+    started = time.monotonic()
+    with pytest.raises(BusError, match=r"sim/camera/capture: no reply within 0.2 s \(camera is not on the bus\)"):
+        client.request("camera", "capture", timeout_s=0.2)
+    assert time.monotonic() - started < 1.0
+
+
+def test_the_client_keeps_the_latest_state(bus):
+    server, client, _ = bus
+    driver = DriverEndpoint(server, "arm")
+    assert client.state("arm") is None
+    time.sleep(0.3)  # the subscription reaches the publisher
+    for i in range(50):
+        driver.publish("state", {"seq": i})
+    end = time.monotonic() + 5.0
+    while (client.state("arm") is None or client.state("arm").message["seq"] != 49) and time.monotonic() < end:
+        time.sleep(0.01)
+    latest = client.state("arm")
+    assert latest.message == {"seq": 49} and time.monotonic() - latest.received < 5.0
+    driver.close()
+
+
+def test_losing_a_driver_is_noticed_within_200_ms(bus):
+    server, client, _ = bus
+    driver = DriverEndpoint(server, "gripper")
+    assert client.wait_alive("gripper", 5.0)
+    lost = []
+    client.on_lost(lambda device: lost.append((device, time.monotonic())))
+    gone = time.monotonic()
+    driver.close()
+    end = gone + 2.0
+    while not lost and time.monotonic() < end:
+        time.sleep(0.005)
+    assert lost and lost[0][0] == "gripper" and lost[0][1] - gone < 0.2
+    assert not client.alive("gripper")
+
+
+def test_a_plain_zenoh_client_reads_the_state_and_sends_a_command(bus):
+    server, _, endpoint = bus
+    driver = echo_driver(server)
+    config = zenoh.Config()
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    foreign = zenoh.open(config)
+    received = []
+    subscriber = foreign.declare_subscriber("shokunin/sim/arm/state", lambda sample: received.append(json.loads(sample.payload.to_string())))
+    time.sleep(0.3)
+    driver.publish("state", {"q": [0.0, -1.2]})
+    replies = list(foreign.get("shokunin/sim/arm/move", payload=json.dumps({"q": [0.5]}), timeout=2.0))
+    assert json.loads(replies[0].ok.payload.to_string()) == {"ok": True, "accepted": [0.5]}
+    bad = list(foreign.get("shokunin/sim/arm/move", payload="not json", timeout=2.0))
+    assert json.loads(bad[0].ok.payload.to_string())["error"].startswith("sim/arm/move: not JSON")
+    end = time.monotonic() + 5.0
+    while not received and time.monotonic() < end:
+        time.sleep(0.01)
+    assert received == [{"q": [0.0, -1.2]}]
+    subscriber.undeclare()
+    foreign.close()
+    driver.close()
+
+
+def test_two_buses_on_one_machine_do_not_see_each_other():
+    sessions = []
+    try:
+        first, second = free_endpoint(), free_endpoint()
+        a_server, b_server = open_session(listen=[first]), open_session(listen=[second])
+        a_client, b_client = BusClient(open_session(connect=[first])), BusClient(open_session(connect=[second]))
+        sessions += [a_server, b_server, a_client.session, b_client.session]
+        driver = DriverEndpoint(a_server, "arm")  # kept: a dropped token is undeclared
+        assert a_client.wait_alive("arm", 5.0)
+        assert not b_client.wait_alive("arm", 0.5)
+        driver.close()
+    finally:
+        for session in sessions:
+            session.close()
