@@ -1,0 +1,347 @@
+"""Scenes: the robot cell as a YAML file — robot, objects, pens, camera, named regions.
+
+A scene file says what the cell holds and where; planners build their collision world from it,
+and the simulated drivers their *true* world (which the ``scene`` faults make differ from what
+the planners are given). Lengths are metres unless the file says ``units: mm``; angles in
+``rpy`` are degrees (roll, pitch, yaw about fixed x, y, z). The robot's base is the world origin.
+Problems are reported like a tree file's: every one, with file, line and column.
+
+```yaml
+scene: cylinder
+units: mm
+robot: {arm: ur3, gripper_opening: 50}
+objects:
+  - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
+  - {name: surface, cylinder: {radius: 50, length: 50}, pose: {xyz: [360, 0, 25]}, role: surface}
+pens:
+  - {name: black, length: 140, radius: 5, tip_length: 15, pose: {xyz: [200, -250, 9], rpy: [-90, 0, 0]}}
+camera: {width: 1032, height: 772, fx: 1100, fy: 1100, cx: 516, cy: 386, pose: {xyz: [360, 0, 600], rpy: [180, 0, 0]}}
+regions:
+  pen_tray: {box: [160, 200, 50], pose: {xyz: [200, -250, 25]}}
+```
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from .document import Item, read_yaml
+from .errors import LoadError, Location, Problem
+from .loader import PACKAGE_DIR, display_path
+
+SCENES = PACKAGE_DIR / "scenes"
+UNITS = {"m": 1.0, "mm": 0.001}
+ROLES = ("obstacle", "surface")
+SHAPES = ("box", "cylinder", "sphere", "sphere_cap", "mesh")
+ARMS = ("ur3", "xarm7", "panda")
+
+
+@dataclass(frozen=True)
+class Shape:
+    kind: str  # box, cylinder, sphere, sphere_cap or mesh
+    size: dict[str, Any]  # in metres: box {x, y, z}; cylinder {radius, length}; sphere {radius}; sphere_cap {radius, height}; mesh {file, scale}
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    name: str
+    shape: Shape
+    pose: pin.SE3  # world pose of the shape's centre (a cap's base centre, a mesh's origin)
+    role: str = "obstacle"
+
+
+@dataclass(frozen=True)
+class Pen:
+    """A pen: a cylinder with a conical tip; its frame has the origin at the tip, +z along the body."""
+
+    name: str
+    length: float
+    radius: float
+    tip_length: float
+    pose: pin.SE3
+
+
+@dataclass(frozen=True)
+class Camera:
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    pose: pin.SE3  # camera frame: z forward along the optical axis, x right, y down
+
+
+@dataclass
+class Scene:
+    id: str
+    file: Path
+    arm: str = "ur3"
+    gripper_opening: float = 0.05
+    objects: list[SceneObject] = field(default_factory=list)
+    pens: list[Pen] = field(default_factory=list)
+    camera: Camera | None = None
+    regions: dict[str, SceneObject] = field(default_factory=dict)
+
+    @property
+    def surface(self) -> SceneObject | None:
+        """The object to draw on (role ``surface``), as trees read it: ``{scene.surface}``."""
+        return next((o for o in self.objects if o.role == "surface"), None)
+
+    def pen(self, name: str) -> Pen:
+        for pen in self.pens:
+            if pen.name == name:
+                return pen
+        raise KeyError(f"scene {self.id!r} has no pen {name!r} (pens: {', '.join(p.name for p in self.pens)})")
+
+
+def resolve_scene(scene: str | Path) -> Path:
+    """A scene argument — a path, or the name of a shipped scene — as a file path."""
+    path = Path(scene)
+    if path.is_file():
+        return path.resolve()
+    shipped = SCENES / f"{scene}.yaml"
+    if shipped.is_file():
+        return shipped
+    known = ", ".join(sorted(p.stem for p in SCENES.glob("*.yaml")))
+    raise LoadError([Problem(Location(str(scene)), "", f"no such scene file, nor a shipped scene (shipped: {known})")])
+
+
+def load_scene(scene: str | Path) -> Scene:
+    """Read and check a scene file; LoadError lists every problem."""
+    path = resolve_scene(scene)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LoadError([Problem(Location(display_path(path)), "", f"cannot read scene: {exc}")]) from None
+    return _SceneReader(path).read(read_yaml(text, display_path(path)))
+
+
+class _SceneReader:
+    def __init__(self, path: Path):
+        self.path = path
+        self.problems: list[Problem] = []
+        self.scale = 1.0
+
+    def problem(self, item: Item, where: str, message: str) -> None:
+        self.problems.append(Problem(item.loc, where, message))
+
+    def fields(self, item: Item, where: str, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict[str, Item] | None:
+        if not isinstance(item.value, dict):
+            self.problem(item, where, f"expected a mapping with {', '.join(allowed)}")
+            return None
+        for name, value in item.value.items():
+            if name not in allowed:
+                close = difflib.get_close_matches(str(name), allowed, n=1)
+                hint = f" (expected {close[0]})" if close else f" (expected one of: {', '.join(allowed)})"
+                self.problem(Item(None, item.key_loc(name)), where, f"unknown key {name!r}{hint}")
+        for name in required:
+            if name not in item.value:
+                self.problem(item, where, f"missing {name!r}")
+        return {k: v for k, v in item.value.items() if k in allowed}
+
+    def number(self, item: Item, where: str, length: bool = True, positive: bool = False) -> float | None:
+        value = item.value
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            self.problem(item, where, f"expected a number, got {value!r}")
+            return None
+        if positive and value <= 0:
+            self.problem(item, where, f"must be positive, got {value!r}")
+            return None
+        return float(value) * (self.scale if length else 1.0)
+
+    def vector(self, item: Item, where: str, size: int, length: bool = True, positive: bool = False) -> np.ndarray | None:
+        if not isinstance(item.value, list) or len(item.value) != size:
+            self.problem(item, where, f"expected a list of {size} numbers, got {item.plain()!r}")
+            return None
+        values = [self.number(v, where, length, positive) for v in item.value]
+        return None if any(v is None for v in values) else np.array(values)
+
+    def pose(self, item: Item | None, where: str) -> pin.SE3:
+        if item is None:
+            return pin.SE3.Identity()
+        found = self.fields(item, where, ("xyz", "rpy")) or {}
+        xyz = self.vector(found["xyz"], f"{where}.xyz", 3) if "xyz" in found else np.zeros(3)
+        rpy = self.vector(found["rpy"], f"{where}.rpy", 3, length=False) if "rpy" in found else np.zeros(3)
+        if xyz is None or rpy is None:
+            return pin.SE3.Identity()
+        return pin.SE3(pin.rpy.rpyToMatrix(*np.radians(rpy)), xyz)
+
+    def shape(self, found: dict[str, Item], where: str, item: Item) -> Shape | None:
+        kinds = [k for k in SHAPES if k in found]
+        if len(kinds) != 1:
+            self.problem(item, where, f"needs exactly one shape: {', '.join(SHAPES)}")
+            return None
+        kind, spec = kinds[0], found[kinds[0]]
+        at = f"{where}.{kind}"
+        if kind == "box":
+            size = self.vector(spec, at, 3, positive=True)
+            return None if size is None else Shape("box", dict(zip("xyz", size)))
+        if kind == "mesh":
+            mesh = self.fields(spec, at, ("file", "scale"), ("file",))
+            if mesh is None or "file" not in mesh:
+                return None
+            file = (self.path.parent / str(mesh["file"].value)).resolve()
+            if not file.is_file():
+                self.problem(mesh["file"], at, f"mesh file not found: {mesh['file'].value}")
+                return None
+            scale = self.number(mesh["scale"], f"{at}.scale", length=False, positive=True) if "scale" in mesh else 1.0
+            return None if scale is None else Shape("mesh", {"file": file, "scale": scale})
+        keys = {"cylinder": ("radius", "length"), "sphere": ("radius",), "sphere_cap": ("radius", "height")}[kind]
+        sizes = self.fields(spec, at, keys, keys)
+        if sizes is None or any(k not in sizes for k in keys):
+            return None
+        values = {k: self.number(sizes[k], f"{at}.{k}", positive=True) for k in keys}
+        if any(v is None for v in values.values()):
+            return None
+        if kind == "sphere_cap" and values["height"] > 2 * values["radius"]:
+            self.problem(spec, at, "a cap's height cannot exceed its sphere's diameter")
+            return None
+        return Shape(kind, values)
+
+    def placed(self, item: Item, where: str, extra: tuple[str, ...] = ()) -> tuple[dict[str, Item], Shape | None, pin.SE3] | None:
+        found = self.fields(item, where, ("name", "pose", *SHAPES, *extra))
+        if found is None:
+            return None
+        return found, self.shape(found, where, item), self.pose(found.get("pose"), f"{where}.pose")
+
+    def read(self, doc: Item) -> Scene:
+        top = self.fields(doc, "", ("scene", "units", "robot", "objects", "pens", "camera", "regions"), ("scene",)) or {}
+        if "units" in top:
+            if top["units"].value in UNITS:
+                self.scale = UNITS[top["units"].value]
+            else:
+                self.problem(top["units"], "units", f"expected m or mm, got {top['units'].value!r}")
+        scene_id = top["scene"].value if "scene" in top and isinstance(top["scene"].value, str) else self.path.stem
+        scene = Scene(scene_id, self.path)
+        if "robot" in top:
+            robot = self.fields(top["robot"], "robot", ("arm", "gripper_opening")) or {}
+            if "arm" in robot:
+                if robot["arm"].value in ARMS:
+                    scene.arm = robot["arm"].value
+                else:
+                    self.problem(robot["arm"], "robot.arm", f"unknown arm {robot['arm'].value!r} (expected one of: {', '.join(ARMS)})")
+            if "gripper_opening" in robot:
+                scene.gripper_opening = self.number(robot["gripper_opening"], "robot.gripper_opening") or scene.gripper_opening
+        names: set[str] = set()
+        for index, item in enumerate(self.items(top.get("objects"), "objects")):
+            placed = self.placed(item, f"objects[{index}]", ("role",))
+            if placed is None:
+                continue
+            found, shape, pose = placed
+            name = self.name(found, item, f"objects[{index}]", names)
+            role = found["role"].value if "role" in found else "obstacle"
+            if role not in ROLES:
+                self.problem(found["role"], f"objects[{index}].role", f"expected one of {', '.join(ROLES)}, got {role!r}")
+            if shape is not None and name is not None:
+                scene.objects.append(SceneObject(name, shape, pose, role))
+        for index, item in enumerate(self.items(top.get("pens"), "pens")):
+            where = f"pens[{index}]"
+            found = self.fields(item, where, ("name", "length", "radius", "tip_length", "pose"), ("name", "length", "radius"))
+            if found is None:
+                continue
+            name = self.name(found, item, where, names)
+            sizes = {k: self.number(found[k], f"{where}.{k}", positive=True) for k in ("length", "radius") if k in found}
+            tip = self.number(found["tip_length"], f"{where}.tip_length", positive=True) if "tip_length" in found else 0.0
+            if name is not None and len(sizes) == 2 and None not in sizes.values() and tip is not None:
+                scene.pens.append(Pen(name, sizes["length"], sizes["radius"], tip, self.pose(found.get("pose"), f"{where}.pose")))
+        if "camera" in top:
+            scene.camera = self.camera(top["camera"])
+        if "regions" in top:
+            if not isinstance(top["regions"].value, dict):
+                self.problem(top["regions"], "regions", "expected a mapping of region names to shapes and poses")
+            else:
+                for name, item in top["regions"].value.items():
+                    placed = self.placed(item, f"regions.{name}")
+                    if placed is not None and placed[1] is not None:
+                        scene.regions[str(name)] = SceneObject(str(name), placed[1], placed[2], "region")
+        if self.problems:
+            raise LoadError(self.problems)
+        return scene
+
+    def items(self, item: Item | None, where: str) -> list[Item]:
+        if item is None:
+            return []
+        if not isinstance(item.value, list):
+            self.problem(item, where, "expected a list")
+            return []
+        return item.value
+
+    def name(self, found: dict[str, Item], item: Item, where: str, names: set[str]) -> str | None:
+        if "name" not in found or not isinstance(found["name"].value, str) or not found["name"].value:
+            self.problem(item, where, "needs a 'name' (a string)")
+            return None
+        name = found["name"].value
+        if name in names:
+            self.problem(found["name"], where, f"a second object named {name!r}")
+            return None
+        names.add(name)
+        return name
+
+    def camera(self, item: Item) -> Camera | None:
+        keys = ("width", "height", "fx", "fy", "cx", "cy")
+        found = self.fields(item, "camera", (*keys, "pose"), keys)
+        if found is None or any(k not in found for k in keys):
+            return None
+        values = {k: self.number(found[k], f"camera.{k}", length=False, positive=k != "cx" and k != "cy") for k in keys}
+        if any(v is None for v in values.values()):
+            return None
+        return Camera(int(values["width"]), int(values["height"]), values["fx"], values["fy"], values["cx"], values["cy"],
+                      self.pose(found.get("pose"), "camera.pose"))  # fmt: skip
+
+
+def sphere_cap_mesh(radius: float, height: float, rings: int = 16, segments: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles of a closed spherical cap: its base disk at z = 0, its top at z = height."""
+    centre_z = height - radius
+    base_angle = np.arccos(np.clip(-centre_z / radius, -1.0, 1.0))  # polar angle of the base rim
+    vertices = [[0.0, 0.0, height]]
+    for ring in range(1, rings + 1):
+        polar = base_angle * ring / rings
+        for k in range(segments):
+            azimuth = 2 * np.pi * k / segments
+            vertices.append([radius * np.sin(polar) * np.cos(azimuth), radius * np.sin(polar) * np.sin(azimuth), centre_z + radius * np.cos(polar)])
+    vertices.append([0.0, 0.0, 0.0])  # base centre
+    triangles = [[0, 1 + k, 1 + (k + 1) % segments] for k in range(segments)]
+    for ring in range(rings - 1):
+        a, b = 1 + ring * segments, 1 + (ring + 1) * segments
+        for k in range(segments):
+            k1 = (k + 1) % segments
+            triangles += [[a + k, b + k, b + k1], [a + k, b + k1, a + k1]]
+    rim, base = 1 + (rings - 1) * segments, len(vertices) - 1
+    triangles += [[base, rim + (k + 1) % segments, rim + k] for k in range(segments)]
+    return np.array(vertices), np.array(triangles)
+
+
+def collision_shape(shape: Shape):
+    """The coal geometry of a scene shape."""
+    from .skills import collision
+
+    if shape.kind == "box":
+        return collision.box([shape.size["x"], shape.size["y"], shape.size["z"]])
+    if shape.kind == "cylinder":
+        return collision.cylinder(shape.size["radius"], shape.size["length"])
+    if shape.kind == "sphere":
+        return collision.sphere(shape.size["radius"])
+    if shape.kind == "sphere_cap":
+        return collision.mesh(*sphere_cap_mesh(shape.size["radius"], shape.size["height"]))
+    return collision.mesh_file(shape.size["file"], shape.size["scale"])
+
+
+def collision_world(scene: Scene, robot=None):
+    """A planner's collision world of the scene: every object and every pen (a cylinder of its
+    full length, the tip included) as fixed scene geometry."""
+    from .skills.collision import CollisionWorld, cylinder
+    from .skills.robot import Robot
+
+    world = CollisionWorld(robot if robot is not None else Robot(scene.arm, opening=scene.gripper_opening))
+    for obj in scene.objects:
+        world.add(obj.name, collision_shape(obj.shape), obj.pose)
+    for pen in scene.pens:
+        world.add(pen.name, cylinder(pen.radius, pen.length), pen.pose * pin.SE3(np.eye(3), np.array([0.0, 0.0, pen.length / 2])))
+    return world

@@ -1,0 +1,25 @@
+# The drawing cell with the thesis's cylinder, 100 × 100 × 50 mm, standing.
+scene: cylinder
+units: mm
+robot: {arm: ur3, gripper_opening: 50}
+objects:
+  - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
+  - {name: surface, cylinder: {radius: 50, length: 50}, pose: {xyz: [360, 0, 25]}, role: surface}
+  - {name: tray_floor, box: [160, 200, 4], pose: {xyz: [200, -250, 2]}}
+  - {name: tray_wall_near, box: [160, 4, 20], pose: {xyz: [200, -150, 10]}}
+  - {name: tray_wall_far, box: [160, 4, 20], pose: {xyz: [200, -350, 10]}}
+  - {name: tray_wall_left, box: [4, 200, 20], pose: {xyz: [120, -250, 10]}}
+  - {name: tray_wall_right, box: [4, 200, 20], pose: {xyz: [280, -250, 10]}}
+pens:  # lying in the tray along y, tip towards the robot's side; frame: tip at the origin, +z along the body
+  - {name: black, length: 140, radius: 5, tip_length: 15, pose: {xyz: [180, -180, 9], rpy: [90, 0, 0]}}
+  - {name: red, length: 140, radius: 5, tip_length: 15, pose: {xyz: [220, -180, 9], rpy: [90, 0, 0]}}
+camera:  # a structured-light scanner the size of a Photoneo PhoXi M, 600 mm above the surface, looking down
+  width: 1032
+  height: 772
+  fx: 1100
+  fy: 1100
+  cx: 516
+  cy: 386
+  pose: {xyz: [360, 0, 600], rpy: [180, 0, 0]}
+regions:
+  pen_tray: {box: [160, 200, 50], pose: {xyz: [200, -250, 25]}}
