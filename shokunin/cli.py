@@ -34,7 +34,27 @@ def _parse_sets(pairs: list[str]) -> dict:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     tree = load_tree(args.tree, _parse_sets(args.set))
-    return run_tree(tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout).exit_code
+    return run_tree(tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, connect=tuple(args.connect)).exit_code
+
+
+def _cmd_drivers(args: argparse.Namespace) -> int:
+    """Serve the simulated drivers until SIGINT or SIGTERM."""
+    import signal
+    import threading
+
+    from .drivers.host import DriverHost
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    host = DriverHost(args.listen, arm=args.arm, rate=args.rate)
+    print(f"drivers serving on {', '.join(args.listen)}", flush=True)
+    try:
+        while not stop.wait(0.1):
+            pass
+    finally:
+        host.close()
+    return 0
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -105,7 +125,15 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--journal", metavar="FILE", help="write the run journal (JSON Lines)")
     run.add_argument("--tick-hz", type=float, default=50.0, help="tick rate (default 50)")
     run.add_argument("--timeout", type=float, metavar="S", help="halt and exit 4 after S seconds")
+    run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                     help="use drivers served there (e.g. tcp/127.0.0.1:7447) instead of embedded ones")
     run.set_defaults(func=_cmd_run)
+
+    drivers = commands.add_parser("drivers", help="serve the simulated drivers on the bus")
+    drivers.add_argument("--listen", action="append", required=True, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
+    drivers.add_argument("--arm", default="ur3", choices=("ur3", "xarm7", "panda"))
+    drivers.add_argument("--rate", type=float, default=1.0, help="simulated time per real second")
+    drivers.set_defaults(func=_cmd_drivers)
 
     validate = commands.add_parser("validate", help="load and check trees without running them")
     validate.add_argument("trees", nargs="+", metavar="tree")

@@ -33,7 +33,12 @@ StatusListener = Callable[["Node", Status], None]
 class RunContext:
     """What the nodes of one running tree share: blackboard, clock, event sink, wake-up signal."""
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic):
+    def __init__(self, clock: Callable[[], float] = time.monotonic, connect: tuple[str, ...] = ()):
+        self.connect = connect  # bus endpoints of drivers running elsewhere; none: embedded drivers
+        self._bus = None
+        self._host = None
+        self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
+        self._robots: dict[str, Any] = {}
         self.blackboard = Blackboard()
         self.clock = clock
         self.wakeup = threading.Event()  # set by async work that finished, so the runner ticks at once
@@ -41,6 +46,41 @@ class RunContext:
         self.event_listeners: list[Callable[..., None]] = []
         self.figures: dict[str, Any] = {}  # the workflow's results, written into the result event
         self.wake_times: list[float] = []  # clock times at which a node needs a tick (deadlines)
+
+    @property
+    def bus(self):
+        """The bus client of this run: connected to ``connect`` endpoints, or, with none, to
+        simulated drivers started in this process on first use (embedded mode)."""
+        if self._bus is None:
+            from .bus import BusClient, free_endpoint, open_session
+
+            endpoints = list(self.connect)
+            if not endpoints:
+                from .drivers.host import DriverHost
+
+                endpoints = [free_endpoint()]
+                self._host = DriverHost(endpoints)
+            self._bus = BusClient(open_session(connect=endpoints))
+            self._bus.on_lost(self.lost_drivers.append)
+        return self._bus
+
+    def robot(self, arm: str):
+        """The kinematic model of ``arm``, loaded once per run."""
+        if arm not in self._robots:
+            from .skills.robot import Robot
+
+            self._robots[arm] = Robot(arm)
+        return self._robots[arm]
+
+    def close(self) -> None:
+        """Close the bus client and any embedded drivers."""
+        if self._bus is not None:
+            self._bus.close()
+            self._bus.session.close()
+            self._bus = None
+        if self._host is not None:
+            self._host.close()
+            self._host = None
 
     def wake_at(self, when: float) -> None:
         """Ask the runner for a tick at clock time ``when`` (a deadline), even between tick periods."""

@@ -103,6 +103,7 @@ def run_tree(
     tick_hz: float = 50.0,
     timeout_s: float | None = None,
     stream: TextIO | None = None,
+    connect: tuple[str, ...] = (),
 ) -> RunResult:
     """Run ``tree`` to completion; never raises for what happens inside the tree.
 
@@ -110,7 +111,7 @@ def run_tree(
     """
     stream = stream if stream is not None else sys.stdout
     console = Console(stream, live=stream.isatty())
-    context = RunContext()
+    context = RunContext(connect=tuple(connect))
     try:
         journal = Journal(journal_path, clock=context.clock) if journal_path else None
     except OSError as exc:
@@ -155,6 +156,8 @@ def run_tree(
             behaviour_tree.tick()
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 status, message = root.status.name, root.feedback_message
+                if status == "FAILURE" and context.lost_drivers:  # nothing in the tree handled it
+                    status, message = "FAULT", f"driver lost: {', '.join(sorted(set(context.lost_drivers)))}"
                 break
             console.progress(clock() - start, ticks)
             _wait_for_next_tick(context, tick_start + period, deadline, stop_signal)
@@ -179,6 +182,7 @@ def run_tree(
                 behaviour_tree.shutdown()
             except Exception as exc:  # noqa: BLE001
                 message += f"; shutdown failed: {type(exc).__name__}: {exc}"
+        context.close()
         duration = clock() - start
         result = RunResult(status, duration, ticks, message, dict(context.figures), stop_signal[0] if stop_signal else 0)
         if journal is not None:

@@ -1,3 +1,3 @@
 """Actions: behaviours that act, thin layers over a skill or a driver."""
 
-from . import generic  # noqa: F401  (registers the generic leaves)
+from . import generic, motion  # noqa: F401  (registers the leaves)

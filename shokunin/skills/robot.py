@@ -26,17 +26,25 @@ class ArmSpec:
     urdf: str
     srdf: str | None
     flange: str  # frame the gripper is mounted on
+    home: tuple[float, ...] = ()  # a collision-free configuration above the table, rad
     locked_joints: tuple[str, ...] = ()  # joints fixed at their neutral value (a hand we replace)
     dropped_geometry: tuple[str, ...] = ()  # link geometry the Hand-E replaces
 
 
 ARMS = {
-    "ur3": ArmSpec("ur_description/urdf/ur3_robot.urdf", "ur_description/srdf/ur3_gripper.srdf", "tool0"),
-    "xarm7": ArmSpec("xarm_description/urdf/xarm7.urdf", "xarm_description/srdf/xarm7.srdf", "link_eef"),
+    "ur3": ArmSpec(
+        "ur_description/urdf/ur3_robot.urdf", "ur_description/srdf/ur3_gripper.srdf", "tool0",
+        home=(0.0, -1.2, 1.4, -1.8, -1.57, 0.0),
+    ),
+    "xarm7": ArmSpec(
+        "xarm_description/urdf/xarm7.urdf", "xarm_description/srdf/xarm7.srdf", "link_eef",
+        home=(0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0),
+    ),
     "panda": ArmSpec(
         "panda_description/urdf/panda.urdf",
         "panda_description/srdf/panda.srdf",
         "panda_link8",
+        home=(0.0, -0.5, 0.0, -2.2, 0.0, 1.7, 0.8),
         locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
         dropped_geometry=("panda_hand", "panda_leftfinger", "panda_rightfinger"),
     ),
@@ -97,6 +105,7 @@ class Robot:
                     geom.geometry.buildConvexHull(False, "Qt")
                     geom.geometry = geom.geometry.convex
         self.arm = arm
+        self.home = np.array(spec.home)
         self.gripper = gripper
         self.opening = min(max(opening, 0.0), gripper.max_opening)  # jaw opening the finger geometry was built at
         self.model = model

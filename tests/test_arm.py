@@ -1,0 +1,165 @@
+"""The simulated arm driver on the bus, and the MoveJoints action against it."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from shokunin.bus import BusClient, BusError, free_endpoint, open_session
+from shokunin.drivers.host import DriverHost
+from shokunin.loader import load_tree
+from shokunin.runner import run_tree
+from support import Harness, tree_text
+
+HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
+
+
+@pytest.fixture()
+def cell():
+    endpoint = free_endpoint()
+    host = DriverHost([endpoint])
+    session = open_session(connect=[endpoint])
+    client = BusClient(session)
+    assert client.wait_alive("arm", 5.0)
+    client.state("arm")
+    end = time.monotonic() + 5.0
+    while client.state("arm") is None and time.monotonic() < end:
+        time.sleep(0.01)
+    yield host, client
+    client.close()
+    session.close()
+    host.close()
+
+
+def test_state_is_published_at_250_hz_or_more(cell):
+    _, client = cell
+    first = client.state("arm").message["t"]
+    time.sleep(1.0)
+    latest = client.state("arm").message
+    assert latest["q"] == pytest.approx(HOME)
+    assert (latest["t"] - first) >= 0.9  # simulated time runs at real time
+    counted = []
+    session = client.session
+    subscriber = session.declare_subscriber("shokunin/sim/arm/state", lambda sample: counted.append(time.monotonic()))
+    time.sleep(1.0)
+    subscriber.undeclare()
+    assert len(counted) >= 240
+
+
+def test_a_trajectory_is_executed_in_time(cell):
+    _, client = cell
+    times = [0.0, 0.25, 0.5]
+    positions = [HOME, [0.05] + HOME[1:], [0.1] + HOME[1:]]
+    reply = client.request("arm", "move", {"times": times, "positions": positions})
+    started = time.monotonic()
+    while client.state("arm").message["done"] < reply["trajectory"]:
+        assert time.monotonic() - started < 3.0
+        time.sleep(0.005)
+    assert 0.4 < time.monotonic() - started < 1.0
+    assert client.state("arm").message["q"][0] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    "positions,times,message",
+    [
+        ([HOME, [7.0] + HOME[1:]], [0.0, 10.0], "outside the joint limits; nothing moved"),
+        ([HOME, [1.0] + HOME[1:]], [0.0, 0.1], "joint 0 at 10.00 rad/s, over its limit"),
+        ([[0.5] + HOME[1:], [0.6] + HOME[1:]], [0.0, 1.0], "starts 0.5000 rad away from the arm"),
+        ([HOME], [0.0], "at least 2 times"),
+    ],
+)
+def test_bad_trajectories_are_refused_and_nothing_moves(cell, positions, times, message):
+    _, client = cell
+    with pytest.raises(BusError, match=message):
+        client.request("arm", "move", {"times": times, "positions": positions})
+    time.sleep(0.05)
+    assert client.state("arm").message["q"] == pytest.approx(HOME) and not client.state("arm").message["moving"]
+
+
+def test_stop_holds_the_arm_where_it_is(cell):
+    _, client = cell
+    client.request("arm", "move", {"times": [0.0, 2.0], "positions": [HOME, [0.5] + HOME[1:]]})
+    time.sleep(0.3)
+    held = client.request("arm", "stop")["q"]
+    time.sleep(0.2)
+    assert client.state("arm").message["q"] == pytest.approx(held)
+    assert 0.0 < held[0] < 0.5
+
+
+def run_harness(tmp_path, root):
+    h = Harness(tree_text(root), tmp_path)
+    h.now = None
+    h.context.clock = time.monotonic
+    h.tree.setup(timeout=30)
+    return h
+
+
+def tick_until_done(h, limit_s=10.0):
+    end = time.monotonic() + limit_s
+    while h.tick() == Status.RUNNING and time.monotonic() < end:
+        h.context.wakeup.wait(0.01)
+    return h.root.status
+
+
+def test_move_joints_reaches_its_goal_and_halting_stops_the_arm(tmp_path):
+    h = run_harness(tmp_path, """
+        Sequence:
+          children:
+            - MoveJoints: {goal: [0.2, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 1.0}
+            - Timeout:
+                seconds: 0.3
+                child: {MoveJoints: {goal: [1.5, -1.2, 1.4, -1.8, -1.57, 0.0]}}
+        """)
+    try:
+        assert tick_until_done(h) == Status.FAILURE  # the second move timed out
+        assert h.journal == [] or all(event != "error" for event, _ in h.journal)
+        bus = h.context.bus
+        stopped = bus.state("arm").message["q"][0]
+        assert 0.2 < stopped < 1.5
+        time.sleep(0.2)
+        assert bus.state("arm").message["q"][0] == pytest.approx(stopped)  # halted: the arm holds
+        assert not bus.state("arm").message["moving"]
+    finally:
+        h.context.close()
+
+
+def test_a_move_the_driver_refuses_fails_with_its_reason(tmp_path):
+    h = run_harness(tmp_path, "MoveJoints: {goal: [9.0, -1.2, 1.4, -1.8, -1.57, 0.0]}")
+    try:
+        assert tick_until_done(h) == Status.FAILURE
+        assert "outside the joint limits" in h.root.feedback_message
+    finally:
+        h.context.close()
+
+
+def test_killing_the_driver_process_mid_motion_fails_the_run_with_exit_3(tmp_path):
+    endpoint = free_endpoint()
+    drivers = subprocess.Popen([sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert "serving" in drivers.stdout.readline()
+        path = tmp_path / "t.yaml"
+        path.write_text(tree_text("MoveJoints: {goal: [1.5, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 0.3}"))
+        log = tmp_path / "j.jsonl"
+        killed = []
+        threading.Timer(1.0, lambda: (killed.append(time.monotonic()), drivers.send_signal(signal.SIGKILL))).start()
+        started = time.monotonic()
+        result = run_tree(load_tree(path), journal_path=str(log), connect=(endpoint,), stream=open(os.devnull, "w"))
+        assert result.exit_code == 3 and "driver lost: arm" in result.message
+        events = [json.loads(line) for line in Path(log).read_text().splitlines()]
+        failure = [e for e in events if e["event"] == "status" and e["status"] == "FAILURE"][0]
+        assert "arm driver was lost" in failure["message"]
+        noticed_after = failure["t"] - (killed[0] - started)  # the journal's clock starts with the run
+        assert noticed_after < 0.2, noticed_after
+    finally:
+        drivers.kill()
+        drivers.wait()
