@@ -80,9 +80,14 @@ class DriverEndpoint:
     the queryables, so a client that sees the driver alive can already reach its commands.
     """
 
-    def __init__(self, session: zenoh.Session, device: str, commands: dict[str, Handler] | None = None, cell: str = DEFAULT_CELL):
+    def __init__(
+        self, session: zenoh.Session, device: str, commands: dict[str, Handler] | None = None, cell: str = DEFAULT_CELL,
+        faults: Any = None,
+    ):
         self.session, self.device, self.cell = session, device, cell
+        self.faults = faults  # a FaultPlan whose bus faults (delay, drop) apply to these commands
         self._publishers: dict[str, Any] = {}
+        self._publish_lock = threading.Lock()
         self._queryables = [session.declare_queryable(key(cell, device, name), self._answer(name, handler)) for name, handler in (commands or {}).items()]
         self._token = session.liveliness().declare_token(key(cell, device, "alive"))
 
@@ -90,6 +95,8 @@ class DriverEndpoint:
         where = f"{self.cell}/{self.device}/{command}"
 
         def on_query(query: zenoh.Query) -> None:
+            if self.faults is not None and not self._bus_faults():
+                return  # dropped: the caller times out
             try:
                 reply = {"ok": True, **(handler(decode(query.payload, where)) or {})}
             except (CommandError, BusError) as exc:
@@ -100,14 +107,35 @@ class DriverEndpoint:
 
         return on_query
 
+    def _bus_faults(self) -> bool:
+        """Apply the bus faults to a request; False when it is to be dropped."""
+        plan = self.faults
+        with plan.lock:
+            plan.bus_requests += 1
+            count = plan.bus_requests
+        elapsed = time.monotonic() - plan.started
+        fired = plan.fire("bus", elapsed, count)
+        for fault in fired:
+            self.publish("fault", {"driver": "bus", **fault.event()})
+        delays = [f.params["seconds"] for f in plan.of("bus") if f.kind == "delay" and f.active(elapsed)]
+        if delays:
+            time.sleep(max(delays))
+        return not any(f.kind == "drop" for f in fired)
+
     def publish(self, topic: str, message: dict[str, Any]) -> None:
-        if topic not in self._publishers:
-            self._publishers[topic] = self.session.declare_publisher(key(self.cell, self.device, topic))
-        self._publishers[topic].put(json.dumps(message))
+        with self._publish_lock:
+            if topic not in self._publishers:
+                self._publishers[topic] = self.session.declare_publisher(key(self.cell, self.device, topic))
+            publisher = self._publishers[topic]
+        publisher.put(json.dumps(message))
 
     def close(self) -> None:
-        """Withdraw the driver: its liveliness token disappears for every client."""
-        self._token.undeclare()
+        """Withdraw the driver: its liveliness token disappears for every client. Idempotent."""
+        with self._publish_lock:
+            if self._token is None:
+                return
+            token, self._token = self._token, None
+        token.undeclare()
         for entity in [*self._queryables, *self._publishers.values()]:
             entity.undeclare()
         self._queryables.clear()
@@ -132,7 +160,25 @@ class BusClient:
         self._subscribers: dict[tuple[str, str], Any] = {}
         self._alive: set[str] = set()
         self._lost_callbacks: list[Callable[[str], None]] = []
+        self._fault_callbacks: list[Callable[[str, dict[str, Any]], None]] = []
         self._liveliness = session.liveliness().declare_subscriber(key(cell, "*", "alive"), self._on_liveliness, history=True)
+        self._faults = session.declare_subscriber(key(cell, "*", "fault"), self._on_fault)
+
+    def _on_fault(self, sample: zenoh.Sample) -> None:
+        device = str(sample.key_expr).split("/")[2]
+        try:
+            message = decode(sample.payload, f"{self.cell}/{device}/fault")
+        except BusError:
+            return
+        with self._lock:
+            callbacks = list(self._fault_callbacks)
+        for callback in callbacks:
+            callback(device, message)
+
+    def on_fault(self, callback: Callable[[str, dict[str, Any]], None]) -> None:
+        """Call ``callback(device, message)`` (on a zenoh thread) when a driver reports an injected fault."""
+        with self._lock:
+            self._fault_callbacks.append(callback)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         device = str(sample.key_expr).split("/")[2]
@@ -198,3 +244,4 @@ class BusClient:
         for subscriber in subscribers:
             subscriber.undeclare()
         self._liveliness.undeclare()
+        self._faults.undeclare()

@@ -10,6 +10,7 @@ import yaml
 
 from . import registry
 from .errors import LoadError
+from .faults import load_faults
 from .loader import load_tree
 from .runner import EXIT_CODES, run_tree
 from .show import FORMATS, render
@@ -34,7 +35,12 @@ def _parse_sets(pairs: list[str]) -> dict:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     tree = load_tree(args.tree, _parse_sets(args.set))
-    return run_tree(tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, connect=tuple(args.connect)).exit_code
+    faults = load_faults(args.faults) if args.faults else None
+    if faults is not None and args.connect:
+        raise LoadError.single("--faults", "with --connect, give the fault file to `shokunin drivers --faults`")
+    return run_tree(
+        tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, connect=tuple(args.connect), faults=faults
+    ).exit_code
 
 
 def _cmd_drivers(args: argparse.Namespace) -> int:
@@ -47,7 +53,7 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    host = DriverHost(args.listen, arm=args.arm, rate=args.rate)
+    host = DriverHost(args.listen, arm=args.arm, rate=args.rate, faults=load_faults(args.faults) if args.faults else None)
     print(f"drivers serving on {', '.join(args.listen)}", flush=True)
     try:
         while not stop.wait(0.1):
@@ -125,6 +131,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--journal", metavar="FILE", help="write the run journal (JSON Lines)")
     run.add_argument("--tick-hz", type=float, default=50.0, help="tick rate (default 50)")
     run.add_argument("--timeout", type=float, metavar="S", help="halt and exit 4 after S seconds")
+    run.add_argument("--faults", metavar="FILE", help="inject the faults of FILE into the embedded drivers")
     run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                      help="use drivers served there (e.g. tcp/127.0.0.1:7447) instead of embedded ones")
     run.set_defaults(func=_cmd_run)
@@ -133,6 +140,7 @@ def parser() -> argparse.ArgumentParser:
     drivers.add_argument("--listen", action="append", required=True, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     drivers.add_argument("--arm", default="ur3", choices=("ur3", "xarm7", "panda"))
     drivers.add_argument("--rate", type=float, default=1.0, help="simulated time per real second")
+    drivers.add_argument("--faults", metavar="FILE", help="inject the faults of FILE")
     drivers.set_defaults(func=_cmd_drivers)
 
     validate = commands.add_parser("validate", help="load and check trees without running them")

@@ -33,8 +33,9 @@ StatusListener = Callable[["Node", Status], None]
 class RunContext:
     """What the nodes of one running tree share: blackboard, clock, event sink, wake-up signal."""
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic, connect: tuple[str, ...] = ()):
+    def __init__(self, clock: Callable[[], float] = time.monotonic, connect: tuple[str, ...] = (), faults: Any = None):
         self.connect = connect  # bus endpoints of drivers running elsewhere; none: embedded drivers
+        self.faults = faults  # the FaultPlan the embedded drivers inject
         self._bus = None
         self._host = None
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
@@ -59,9 +60,10 @@ class RunContext:
                 from .drivers.host import DriverHost
 
                 endpoints = [free_endpoint()]
-                self._host = DriverHost(endpoints)
+                self._host = DriverHost(endpoints, faults=self.faults)
             self._bus = BusClient(open_session(connect=endpoints))
             self._bus.on_lost(self.lost_drivers.append)
+            self._bus.on_fault(lambda device, message: self.emit("fault", **{"driver": device, **message}))
         return self._bus
 
     def robot(self, arm: str):

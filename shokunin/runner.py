@@ -104,6 +104,7 @@ def run_tree(
     timeout_s: float | None = None,
     stream: TextIO | None = None,
     connect: tuple[str, ...] = (),
+    faults: Any = None,
 ) -> RunResult:
     """Run ``tree`` to completion; never raises for what happens inside the tree.
 
@@ -111,7 +112,7 @@ def run_tree(
     """
     stream = stream if stream is not None else sys.stdout
     console = Console(stream, live=stream.isatty())
-    context = RunContext(connect=tuple(connect))
+    context = RunContext(connect=tuple(connect), faults=faults)
     try:
         journal = Journal(journal_path, clock=context.clock) if journal_path else None
     except OSError as exc:

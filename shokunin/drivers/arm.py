@@ -11,6 +11,8 @@ Bus interface (device ``arm``; docs/bus.md):
   "trajectory": id running or last run, "done": id of the last trajectory finished}``.
 
 Simulated time runs at ``rate`` × real time (1 by default, so a tree sees hardware timing).
+Faults (``shokunin.faults``): ``reject`` refuses the next move, ``stall`` freezes the motion for
+``duration_s`` while the arm still reports moving, ``crash`` ends the driver (its liveliness goes).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..bus import CommandError, DriverEndpoint
+from ..faults import Fault, FaultPlan
 from ..skills.robot import Robot
 
 START_TOLERANCE = 1e-3  # rad: how far a trajectory's first point may be from where the arm is
@@ -30,8 +33,14 @@ START_TOLERANCE = 1e-3  # rad: how far a trajectory's first point may be from wh
 class SimArm:
     """The arm's simulated backend and its bus endpoint; runs its own control thread."""
 
-    def __init__(self, session, robot: Robot, q0: np.ndarray, state_hz: float = 250.0, rate: float = 1.0, cell: str = "sim"):
+    def __init__(
+        self, session, robot: Robot, q0: np.ndarray, state_hz: float = 250.0, rate: float = 1.0, cell: str = "sim",
+        faults: FaultPlan | None = None,
+    ):
         self.robot = robot
+        self.faults = faults if faults is not None else FaultPlan()
+        self.moves = 0  # move commands served, for count-triggered faults
+        self.stall: Fault | None = None
         self.q = np.array(q0, dtype=float)
         self.state_hz, self.rate = state_hz, rate
         self.sim_time = 0.0
@@ -40,11 +49,25 @@ class SimArm:
         self._last_id = 0
         self._done = 0
         self._running = True
-        self.endpoint = DriverEndpoint(session, "arm", {"move": self._move, "stop": self._stop}, cell=cell)
+        self.endpoint = DriverEndpoint(session, "arm", {"move": self._move, "stop": self._stop}, cell=cell, faults=self.faults)
         self._thread = threading.Thread(target=self._loop, name="sim-arm", daemon=True)
         self._thread.start()
 
+    def _fire(self) -> None:
+        """Apply the arm faults due now; each is published (and so journaled) as it fires."""
+        for fault in self.faults.fire("arm", self.sim_time, self.moves):
+            self.endpoint.publish("fault", {"driver": "arm", **fault.event()})
+            if fault.kind == "reject":
+                raise CommandError("move refused: protective stop (injected fault 'reject')")
+            if fault.kind == "stall":
+                self.stall = fault
+            if fault.kind == "crash":
+                self._running = False  # the control loop ends and the driver leaves the bus
+
     def _move(self, request: dict[str, Any]) -> dict[str, Any]:
+        with self._lock:
+            self.moves += 1
+            self._fire()
         try:
             times = np.asarray(request["times"], dtype=float)
             positions = np.asarray(request["positions"], dtype=float)
@@ -80,7 +103,14 @@ class SimArm:
     def _step(self, dt: float) -> dict[str, Any]:
         with self._lock:
             self.sim_time += dt
-            if self._trajectory is not None:
+            try:
+                self._fire()
+            except CommandError:
+                pass  # a reject due by time waits for the next move
+            if self.stall is not None and self.stall.active(self.sim_time) and self._trajectory is not None:
+                number, start, times, positions = self._trajectory
+                self._trajectory = (number, start + dt, times, positions)  # the motion makes no progress
+            elif self._trajectory is not None:
                 number, start, times, positions = self._trajectory
                 elapsed = self.sim_time - start
                 if elapsed >= times[-1]:
@@ -102,11 +132,16 @@ class SimArm:
         period = 1.0 / self.state_hz
         next_wake = time.monotonic()
         while self._running:
-            self.endpoint.publish("state", self._step(period))
+            state = self._step(period)
+            if not self._running:
+                break
+            self.endpoint.publish("state", state)
             next_wake += period / self.rate
             time.sleep(max(0.0, next_wake - time.monotonic()))
+        self.endpoint.close()  # crashed or closed: the liveliness token goes
 
     def close(self) -> None:
         self._running = False
-        self._thread.join(1.0)
+        if threading.current_thread() is not self._thread:
+            self._thread.join(1.0)
         self.endpoint.close()

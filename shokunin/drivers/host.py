@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from ..bus import open_session
+from ..faults import FaultPlan
 from ..skills.robot import Robot
 from .arm import SimArm
 
@@ -11,10 +12,10 @@ from .arm import SimArm
 class DriverHost:
     """The simulated cell's drivers, listening on ``listen`` endpoints."""
 
-    def __init__(self, listen: list[str], arm: str = "ur3", rate: float = 1.0):
+    def __init__(self, listen: list[str], arm: str = "ur3", rate: float = 1.0, faults: FaultPlan | None = None):
         self.session = open_session(listen=listen)
         robot = Robot(arm)
-        self.arm = SimArm(self.session, robot, robot.home, rate=rate)
+        self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
 
     def close(self) -> None:
         self.arm.close()

@@ -1,0 +1,116 @@
+"""Fault files: checked at load with their places, and injected faults that fire and are journaled."""
+
+import io
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from shokunin.bus import BusClient, BusError, free_endpoint, open_session
+from shokunin.cli import main
+from shokunin.drivers.host import DriverHost
+from shokunin.errors import LoadError
+from shokunin.faults import load_faults
+from shokunin.loader import load_tree
+from shokunin.runner import run_tree
+from support import tree_text
+
+MOVE = "MoveJoints: {goal: [0.4, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 1.0}"
+
+
+def faults_file(tmp_path, text):
+    path = tmp_path / "faults.yaml"
+    path.write_text(text)
+    return path
+
+
+def run_with(tmp_path, root, faults_text):
+    tree = tmp_path / "t.yaml"
+    tree.write_text(tree_text(root))
+    log = tmp_path / "j.jsonl"
+    result = run_tree(load_tree(tree), journal_path=str(log), faults=load_faults(faults_file(tmp_path, faults_text)), stream=io.StringIO())
+    return result, [json.loads(line) for line in Path(log).read_text().splitlines()]
+
+
+def test_bad_fault_files_report_every_problem_with_its_place(tmp_path):
+    path = faults_file(tmp_path, (
+        "faults:\n"
+        "  - {driver: amr, kind: crash, when: {after_s: 1}}\n"
+        "  - {driver: arm, kind: explode, when: {count: 1}}\n"
+        "  - {driver: ft, kind: lost_surface, when: {count: 1}}\n"
+        "  - {driver: arm, kind: stall, when: {soon: 1}}\n"
+        "  - {driver: bus, kind: delay, when: {count: 0}}\n"
+        "  - {driver: arm, kind: reject, when: {count: 1}, colour: red}\n"
+    ))  # fmt: skip
+    with pytest.raises(LoadError) as info:
+        load_faults(path)
+    text = str(info.value)
+    for expected in (
+        ":2:14: faults[0]: unknown driver 'amr' (expected arm)",
+        ":3:25: faults[1]: unknown kind 'explode' for arm (expected one of: crash, stall, reject)",
+        ":4:14: faults[2]: driver 'ft' is not simulated yet",
+        ":5:38: faults[3]: 'when' needs exactly one of: after_s, count",
+        ":6:46: faults[4]: count must be a number of at least 1, got 0",
+        ":6:5: faults[4]: bus delay needs 'seconds'",
+        ":7:51: faults[5]: unknown option 'colour' for arm reject",
+    ):
+        assert expected in text, text
+    assert main(["run", str(tmp_path / "none.yaml"), "--faults", str(path)]) == 2
+
+
+def test_a_rejected_move_fails_the_action_and_the_fault_is_journaled(tmp_path):
+    result, events = run_with(tmp_path, MOVE, "faults:\n  - {driver: arm, kind: reject, when: {count: 1}}\n")
+    assert result.status == "FAILURE"
+    failure = next(e for e in events if e["event"] == "status" and e["status"] == "FAILURE")
+    assert "protective stop" in failure["message"]
+    fault = next(e for e in events if e["event"] == "fault")
+    assert (fault["driver"], fault["kind"], fault["trigger"]) == ("arm", "reject", {"count": 1.0})
+
+
+def test_a_crash_mid_motion_ends_the_run_with_exit_3(tmp_path):
+    slow = MOVE.replace("speed: 1.0", "speed: 0.2")
+    result, events = run_with(tmp_path, slow, "faults:\n  - {driver: arm, kind: crash, when: {after_s: 0.8}}\n")
+    assert result.exit_code == 3 and "driver lost: arm" in result.message
+    kinds = [e.get("kind") for e in events if e["event"] == "fault"]
+    assert kinds == ["crash"]
+
+
+def test_a_stall_delays_the_motion_by_its_duration(tmp_path):
+    plain, _ = run_with(tmp_path, MOVE, "faults: []\n")
+    stalled, events = run_with(tmp_path, MOVE, "faults:\n  - {driver: arm, kind: stall, when: {after_s: 0.2}, duration_s: 0.6}\n")
+    assert plain.status == stalled.status == "SUCCESS"
+    assert stalled.duration_s - plain.duration_s == pytest.approx(0.6, abs=0.2)
+    assert any(e["event"] == "fault" and e["kind"] == "stall" for e in events)
+
+
+@pytest.fixture()
+def faulty_cell(tmp_path):
+    def start(text):
+        endpoint = free_endpoint()
+        host = DriverHost([endpoint], faults=load_faults(faults_file(tmp_path, text)))
+        client = BusClient(open_session(connect=[endpoint]))
+        assert client.wait_alive("arm", 5.0)
+        opened.append((host, client))
+        return client
+
+    opened = []
+    yield start
+    for host, client in opened:
+        client.close()
+        client.session.close()
+        host.close()
+
+
+def test_bus_drop_loses_one_reply_and_delay_slows_every_reply(faulty_cell):
+    client = faulty_cell("faults:\n  - {driver: bus, kind: drop, when: {count: 2}}\n"
+                         "  - {driver: bus, kind: delay, when: {count: 3}, seconds: 0.15, duration_s: 60}\n")  # fmt: skip
+    start = time.monotonic()
+    client.request("arm", "stop")
+    assert time.monotonic() - start < 0.1
+    with pytest.raises(BusError, match="no reply within 0.3 s"):
+        client.request("arm", "stop", timeout_s=0.3)
+    for _ in range(2):
+        start = time.monotonic()
+        client.request("arm", "stop")
+        assert time.monotonic() - start >= 0.15
