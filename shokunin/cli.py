@@ -53,7 +53,7 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    host = DriverHost(args.listen, arm=args.arm, rate=args.rate, faults=load_faults(args.faults) if args.faults else None)
+    host = DriverHost(args.listen, scene=args.scene, rate=args.rate, faults=load_faults(args.faults) if args.faults else None)
     print(f"drivers serving on {', '.join(args.listen)}", flush=True)
     try:
         while not stop.wait(0.1):
@@ -138,7 +138,7 @@ def parser() -> argparse.ArgumentParser:
 
     drivers = commands.add_parser("drivers", help="serve the simulated drivers on the bus")
     drivers.add_argument("--listen", action="append", required=True, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
-    drivers.add_argument("--arm", default="ur3", choices=("ur3", "xarm7", "panda"))
+    drivers.add_argument("--scene", default="cylinder", help="scene file or shipped scene: the arm and the true world")
     drivers.add_argument("--rate", type=float, default=1.0, help="simulated time per real second")
     drivers.add_argument("--faults", metavar="FILE", help="inject the faults of FILE")
     drivers.set_defaults(func=_cmd_drivers)

@@ -76,14 +76,6 @@ def test_a_crash_mid_motion_ends_the_run_with_exit_3(tmp_path):
     assert kinds == ["crash"]
 
 
-def test_a_stall_delays_the_motion_by_its_duration(tmp_path):
-    plain, _ = run_with(tmp_path, MOVE, "faults: []\n")
-    stalled, events = run_with(tmp_path, MOVE, "faults:\n  - {driver: arm, kind: stall, when: {after_s: 0.2}, duration_s: 0.6}\n")
-    assert plain.status == stalled.status == "SUCCESS"
-    assert stalled.duration_s - plain.duration_s == pytest.approx(0.6, abs=0.2)
-    assert any(e["event"] == "fault" and e["kind"] == "stall" for e in events)
-
-
 @pytest.fixture()
 def faulty_cell(tmp_path):
     def start(text):
@@ -114,3 +106,17 @@ def test_bus_drop_loses_one_reply_and_delay_slows_every_reply(faulty_cell):
         start = time.monotonic()
         client.request("arm", "stop")
         assert time.monotonic() - start >= 0.15
+
+
+def test_a_stall_freezes_the_motion_for_its_duration_in_simulated_time(faulty_cell):
+    client = faulty_cell("faults:\n  - {driver: arm, kind: stall, when: {count: 1}, duration_s: 0.6}\n")
+    client.state("arm")
+    while client.state("arm") is None:
+        time.sleep(0.01)
+    home = client.state("arm").message["q"]
+    reply = client.request("arm", "move", {"times": [0.0, 0.5], "positions": [home, [home[0] + 0.2, *home[1:]]]})
+    started = client.state("arm").message["t"]
+    while client.state("arm").message["done"] < reply["trajectory"]:
+        time.sleep(0.005)
+    took = client.state("arm").message["t"] - started
+    assert took == pytest.approx(0.5 + 0.6, abs=0.05)  # simulated seconds: the plan plus the stall

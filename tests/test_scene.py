@@ -28,7 +28,8 @@ def test_millimetres_and_degrees_become_metres_and_rotations():
     assert np.allclose(surface.pose.translation, [0.36, 0.0, 0.025])
     pen = scene.pen("black")
     assert pen.length == pytest.approx(0.14) and pen.tip_length == pytest.approx(0.015)
-    assert np.allclose(pen.pose.rotation[:, 2], [0.0, -1.0, 0.0])  # rpy (90, 0, 0): the body runs along -y
+    assert np.allclose(pen.pose.rotation[:, 2], [0.0, -1.0, 0.0])  # rpy (90, 90, 0): the body runs along -y
+    assert np.allclose(pen.pose.rotation[:, 0], [0.0, 0.0, -1.0])  # and its x axis points down
     assert np.allclose(scene.camera.pose.rotation[:, 2], [0.0, 0.0, -1.0])  # looking down
 
 

@@ -5,18 +5,28 @@ from __future__ import annotations
 
 from ..bus import open_session
 from ..faults import FaultPlan
+from ..scene import load_scene
 from ..skills.robot import Robot
 from .arm import SimArm
+from .gripper import SimGripper
+from .world import TrueWorld
+
+DEFAULT_SCENE = "cylinder"
 
 
 class DriverHost:
-    """The simulated cell's drivers, listening on ``listen`` endpoints."""
+    """The simulated cell's drivers, listening on ``listen`` endpoints; the scene gives the arm
+    model and the true world (its pens)."""
 
-    def __init__(self, listen: list[str], arm: str = "ur3", rate: float = 1.0, faults: FaultPlan | None = None):
+    def __init__(self, listen: list[str], scene: str = DEFAULT_SCENE, rate: float = 1.0, faults: FaultPlan | None = None):
+        self.scene = load_scene(scene)
+        self.world = TrueWorld(self.scene)
         self.session = open_session(listen=listen)
-        robot = Robot(arm)
+        robot = Robot(self.scene.arm)
         self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
+        self.gripper = SimGripper(self.session, self.arm, self.world)
 
     def close(self) -> None:
+        self.gripper.close()
         self.arm.close()
         self.session.close()

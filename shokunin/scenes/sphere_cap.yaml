@@ -10,9 +10,9 @@ objects:
   - {name: tray_wall_far, box: [160, 4, 20], pose: {xyz: [200, -350, 10]}}
   - {name: tray_wall_left, box: [4, 200, 20], pose: {xyz: [120, -250, 10]}}
   - {name: tray_wall_right, box: [4, 200, 20], pose: {xyz: [280, -250, 10]}}
-pens:  # lying in the tray along y, tip towards the robot's side; frame: tip at the origin, +z along the body
-  - {name: black, length: 140, radius: 5, tip_length: 15, pose: {xyz: [180, -180, 9], rpy: [90, 0, 0]}}
-  - {name: red, length: 140, radius: 5, tip_length: 15, pose: {xyz: [220, -180, 9], rpy: [90, 0, 0]}}
+pens:  # lying in the tray along -y; frame: tip at the origin, +z along the body, +x down (a hand at angle 0 comes from above)
+  - {name: black, length: 140, radius: 5, tip_length: 15, pose: {xyz: [180, -180, 9], rpy: [90, 90, 0]}}
+  - {name: red, length: 140, radius: 5, tip_length: 15, pose: {xyz: [220, -180, 9], rpy: [90, 90, 0]}}
 camera:  # a structured-light scanner the size of a Photoneo PhoXi M, 600 mm above the surface, looking down
   width: 1032
   height: 772

@@ -1,0 +1,68 @@
+"""The simulated gripper: a Hand-E that opens, and closes on what is between its fingers.
+
+Bus interface (device ``gripper``; docs/bus.md):
+
+- ``open`` ``{}`` → ``{"width": m}``: fully open; a held object is let go where it is.
+- ``close`` ``{}`` → ``{"width": m, "holding": name or null}``: the fingers stop on the pen between
+  them (held from now on at its *true* in-hand pose) or close fully on nothing.
+- state at 50 Hz: ``{"width": m, "holding": name or null, "in_hand": {"xyz": [m], "rpy": [deg]}}``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..bus import DriverEndpoint
+from .arm import SimArm
+from .world import TrueWorld
+
+
+class SimGripper:
+    def __init__(self, session, arm: SimArm, world: TrueWorld, state_hz: float = 50.0, cell: str = "sim"):
+        self.arm, self.world = arm, world
+        self.gripper = arm.robot.gripper
+        self.width = self.gripper.max_opening
+        self.state_hz = state_hz
+        self._running = True
+        self.endpoint = DriverEndpoint(session, "gripper", {"open": self._open, "close": self._close}, cell=cell)
+        self._thread = threading.Thread(target=self._loop, name="sim-gripper", daemon=True)
+        self._thread.start()
+
+    def _tcp(self) -> pin.SE3:
+        with self.arm._lock:
+            q = self.arm.q.copy()
+        return self.arm.robot.fk(q)
+
+    def _open(self, request: dict[str, Any]) -> dict[str, Any]:
+        self.world.release(self._tcp())
+        self.width = self.gripper.max_opening
+        return {"width": self.width}
+
+    def _close(self, request: dict[str, Any]) -> dict[str, Any]:
+        grasped = self.world.grasp(self._tcp(), self.width, self.gripper.pad_depth)
+        self.width = grasped[1] if grasped else 0.0
+        return {"width": self.width, "holding": grasped[0] if grasped else None}
+
+    def state(self) -> dict[str, Any]:
+        with self.world.lock:
+            held, in_hand = self.world.held, self.world.in_hand
+        message: dict[str, Any] = {"width": self.width, "holding": held, "in_hand": None}
+        if in_hand is not None:
+            rpy = np.degrees(pin.rpy.matrixToRpy(in_hand.rotation))
+            message["in_hand"] = {"xyz": in_hand.translation.tolist(), "rpy": rpy.tolist()}
+        return message
+
+    def _loop(self) -> None:
+        while self._running:
+            self.endpoint.publish("state", self.state())
+            time.sleep(1.0 / self.state_hz)
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(1.0)
+        self.endpoint.close()
