@@ -99,7 +99,9 @@ class DriverEndpoint:
                 return  # dropped: the caller times out
             try:
                 reply = {"ok": True, **(handler(decode(query.payload, where)) or {})}
-            except (CommandError, BusError) as exc:
+            except CommandError as exc:
+                reply = {"ok": False, "error": f"{where}: {exc}"}
+            except BusError as exc:  # decode() names the command already
                 reply = {"ok": False, "error": str(exc)}
             except Exception as exc:  # noqa: BLE001 - a bug in a handler is reported to the caller
                 reply = {"ok": False, "error": f"{where}: {type(exc).__name__}: {exc}"}
@@ -124,6 +126,8 @@ class DriverEndpoint:
 
     def publish(self, topic: str, message: dict[str, Any]) -> None:
         with self._publish_lock:
+            if self._token is None:
+                return  # closed: a late handler has nobody to tell
             if topic not in self._publishers:
                 self._publishers[topic] = self.session.declare_publisher(key(self.cell, self.device, topic))
             publisher = self._publishers[topic]
@@ -135,11 +139,12 @@ class DriverEndpoint:
             if self._token is None:
                 return
             token, self._token = self._token, None
+            entities = [*self._queryables, *self._publishers.values()]
+            self._queryables.clear()
+            self._publishers.clear()
         token.undeclare()
-        for entity in [*self._queryables, *self._publishers.values()]:
+        for entity in entities:
             entity.undeclare()
-        self._queryables.clear()
-        self._publishers.clear()
 
 
 @dataclass
@@ -217,7 +222,7 @@ class BusClient:
                 raise BusError(f"{where}: {reply.err.payload.to_string()}")
             answer = decode(reply.ok.payload, where)
             if answer.get("ok") is not True:
-                raise BusError(f"{where}: {answer.get('error', 'error reply without a message')}")
+                raise BusError(str(answer.get("error", f"{where}: error reply without a message")))  # names the command
             return answer
         raise BusError(f"{where}: no reply within {timeout_s:g} s" + ("" if self.alive(device) else f" ({device} is not on the bus)"))
 

@@ -50,6 +50,8 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
 
     from .drivers.host import DriverHost
 
+    if args.rate <= 0:
+        raise LoadError.single("--rate", f"must be positive, got {args.rate}")
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -124,6 +124,10 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
     if driver is None or kind is None:
         problem(entry, "a fault needs 'driver' and 'kind'")
         return None
+    for item in (driver, kind):
+        if not isinstance(item.value, str):
+            problem(item, f"'driver' and 'kind' are names, got {item.plain()!r}")
+            return None
     if driver.value in NOT_SIMULATED_YET:
         known = kind.value in NOT_SIMULATED_YET[driver.value]
         problem(driver, f"driver '{driver.value}' is not simulated yet" + ("" if known else f" (and has no kind {kind.value!r})"))
@@ -147,8 +151,10 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
     else:
         (trigger, value), = when.value.items()
         at = value.value
-        if isinstance(at, bool) or not isinstance(at, (int, float)) or at < (1 if trigger == "count" else 0):
-            problem(value, f"{trigger} must be a number {'of at least 1' if trigger == 'count' else '>= 0'}, got {at!r}")
+        whole = trigger != "count" or isinstance(at, int)
+        if isinstance(at, bool) or not isinstance(at, (int, float)) or not whole or at < (1 if trigger == "count" else 0):
+            expected = "a whole number of at least 1" if trigger == "count" else "a number >= 0"
+            problem(value, f"{trigger} must be {expected}, got {at!r}")
             ok = False
     params: dict[str, float] = {}
     for name, default in kinds[kind.value].items():

@@ -76,13 +76,14 @@ class RunContext:
 
     def close(self) -> None:
         """Close the bus client and any embedded drivers."""
-        if self._bus is not None:
-            self._bus.close()
-            self._bus.session.close()
-            self._bus = None
-        if self._host is not None:
-            self._host.close()
-            self._host = None
+        bus, host, self._bus, self._host = self._bus, self._host, None, None
+        try:
+            if bus is not None:
+                bus.close()
+                bus.session.close()
+        finally:
+            if host is not None:
+                host.close()
 
     def wake_at(self, when: float) -> None:
         """Ask the runner for a tick at clock time ``when`` (a deadline), even between tick periods."""

@@ -228,7 +228,11 @@ class _SceneReader:
                 else:
                     self.problem(robot["arm"], "robot.arm", f"unknown arm {robot['arm'].value!r} (expected one of: {', '.join(ARMS)})")
             if "gripper_opening" in robot:
-                scene.gripper_opening = self.number(robot["gripper_opening"], "robot.gripper_opening") or scene.gripper_opening
+                opening = self.number(robot["gripper_opening"], "robot.gripper_opening")
+                if opening is not None and not 0 <= opening <= 0.05:
+                    self.problem(robot["gripper_opening"], "robot.gripper_opening", "must be between 0 and the Hand-E's 50 mm")
+                elif opening is not None:
+                    scene.gripper_opening = opening
         names: set[str] = set()
         for index, item in enumerate(self.items(top.get("objects"), "objects")):
             placed = self.placed(item, f"objects[{index}]", ("role",))
@@ -249,6 +253,9 @@ class _SceneReader:
             name = self.name(found, item, where, names)
             sizes = {k: self.number(found[k], f"{where}.{k}", positive=True) for k in ("length", "radius") if k in found}
             tip = self.number(found["tip_length"], f"{where}.tip_length", positive=True) if "tip_length" in found else 0.0
+            if tip is not None and "length" in sizes and sizes["length"] is not None and tip >= sizes["length"]:
+                self.problem(found["tip_length"], f"{where}.tip_length", "must be shorter than the pen")
+                tip = None
             if name is not None and len(sizes) == 2 and None not in sizes.values() and tip is not None:
                 scene.pens.append(Pen(name, sizes["length"], sizes["radius"], tip, self.pose(found.get("pose"), f"{where}.pose")))
         if "camera" in top:
@@ -290,6 +297,10 @@ class _SceneReader:
         if found is None or any(k not in found for k in keys):
             return None
         values = {k: self.number(found[k], f"camera.{k}", length=False, positive=k != "cx" and k != "cy") for k in keys}
+        for k in ("width", "height"):
+            if values[k] is not None and not float(values[k]).is_integer():
+                self.problem(found[k], f"camera.{k}", f"must be a whole number of pixels, got {found[k].value!r}")
+                values[k] = None
         if any(v is None for v in values.values()):
             return None
         return Camera(int(values["width"]), int(values["height"]), values["fx"], values["fy"], values["cx"], values["cy"],

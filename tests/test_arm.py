@@ -71,7 +71,7 @@ def test_a_trajectory_is_executed_in_time(cell):
 @pytest.mark.parametrize(
     "positions,times,message",
     [
-        ([HOME, [7.0] + HOME[1:]], [0.0, 10.0], "outside the joint limits; nothing moved"),
+        ([HOME, [7.0] + HOME[1:]], [0.0, 10.0], r"sim/arm/move: point 1 puts joint 0 at 7.000 rad, outside \[-6.283, 6.283\]; nothing moved"),
         ([HOME, [1.0] + HOME[1:]], [0.0, 0.1], "joint 0 at 10.00 rad/s, over its limit"),
         ([[0.5] + HOME[1:], [0.6] + HOME[1:]], [0.0, 1.0], "starts 0.5000 rad away from the arm"),
         ([HOME], [0.0], "at least 2 times"),
@@ -136,7 +136,7 @@ def test_a_move_the_driver_refuses_fails_with_its_reason(tmp_path):
     h = run_harness(tmp_path, "MoveJoints: {goal: [9.0, -1.2, 1.4, -1.8, -1.57, 0.0]}")
     try:
         assert tick_until_done(h) == Status.FAILURE
-        assert "outside the joint limits" in h.root.feedback_message
+        assert "puts joint 0 at" in h.root.feedback_message and "nothing moved" in h.root.feedback_message
     finally:
         h.context.close()
 
@@ -159,7 +159,15 @@ def test_killing_the_driver_process_mid_motion_fails_the_run_with_exit_3(tmp_pat
         failure = [e for e in events if e["event"] == "status" and e["status"] == "FAILURE"][0]
         assert "arm driver was lost" in failure["message"]
         noticed_after = failure["t"] - (killed[0] - started)  # the journal's clock starts with the run
+        print(f"driver loss noticed after {noticed_after * 1000:.0f} ms")
         assert noticed_after < 0.2, noticed_after
     finally:
         drivers.kill()
         drivers.wait()
+
+
+def test_a_non_positive_simulation_rate_is_refused(capsys):
+    from shokunin.cli import main
+
+    assert main(["drivers", "--listen", free_endpoint(), "--rate", "0"]) == 2
+    assert "--rate: must be positive" in capsys.readouterr().err

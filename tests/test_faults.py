@@ -1,6 +1,7 @@
 """Fault files: checked at load with their places, and injected faults that fire and are journaled."""
 
 import io
+import re
 import json
 import time
 from pathlib import Path
@@ -51,7 +52,7 @@ def test_bad_fault_files_report_every_problem_with_its_place(tmp_path):
         ":3:25: faults[1]: unknown kind 'explode' for arm (expected one of: crash, stall, reject)",
         ":4:14: faults[2]: driver 'ft' is not simulated yet",
         ":5:38: faults[3]: 'when' needs exactly one of: after_s, count",
-        ":6:46: faults[4]: count must be a number of at least 1, got 0",
+        ":6:46: faults[4]: count must be a whole number of at least 1, got 0",
         ":6:5: faults[4]: bus delay needs 'seconds'",
         ":7:51: faults[5]: unknown option 'colour' for arm reject",
     ):
@@ -120,3 +121,45 @@ def test_a_stall_freezes_the_motion_for_its_duration_in_simulated_time(faulty_ce
         time.sleep(0.005)
     took = client.state("arm").message["t"] - started
     assert took == pytest.approx(0.5 + 0.6, abs=0.05)  # simulated seconds: the plan plus the stall
+
+
+def test_faults_due_together_all_apply_and_a_timed_reject_waits_for_the_next_move(faulty_cell):
+    client = faulty_cell("faults:\n  - {driver: arm, kind: reject, when: {after_s: 0.1}}\n")
+    time.sleep(0.3)
+    with pytest.raises(BusError, match="sim/arm/move: refused: protective stop"):
+        client.request("arm", "move", {"times": [0, 1], "positions": [[0.0] * 6, [0.0] * 6]})
+
+
+def test_a_crash_and_a_reject_on_the_same_move_both_happen(faulty_cell):
+    client = faulty_cell("faults:\n  - {driver: arm, kind: reject, when: {count: 1}}\n  - {driver: arm, kind: crash, when: {count: 1}}\n")
+    fired = []
+    client.on_fault(lambda device, message: fired.append(message["kind"]))
+    time.sleep(0.2)
+    with pytest.raises(BusError, match="refused: the arm crashed"):
+        client.request("arm", "move", {"times": [0, 1], "positions": [[0.0] * 6, [0.0] * 6]})
+    end = time.monotonic() + 2.0
+    while client.alive("arm") and time.monotonic() < end:
+        time.sleep(0.01)
+    assert not client.alive("arm")
+    time.sleep(0.1)
+    assert sorted(fired) == ["crash", "reject"]
+
+
+def test_bus_faults_count_the_requests_of_every_driver(faulty_cell):
+    client = faulty_cell("faults:\n  - {driver: bus, kind: drop, when: {count: 2}}\n")
+    assert client.wait_alive("gripper", 5.0)
+    client.request("arm", "stop")
+    with pytest.raises(BusError, match="sim/gripper/open: no reply"):
+        client.request("gripper", "open", timeout_s=0.3)
+
+
+@pytest.mark.parametrize(
+    "entry,expected",
+    [
+        ("{driver: [arm], kind: crash, when: {count: 1}}", "'driver' and 'kind' are names, got ['arm']"),
+        ("{driver: arm, kind: crash, when: {count: 2.5}}", "count must be a whole number of at least 1, got 2.5"),
+    ],
+)
+def test_malformed_fault_entries_are_located_errors(tmp_path, entry, expected):
+    with pytest.raises(LoadError, match=re.escape(expected)):
+        load_faults(faults_file(tmp_path, f"faults:\n  - {entry}\n"))

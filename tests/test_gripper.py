@@ -70,3 +70,10 @@ def test_closing_on_nothing_shuts_the_jaw(cell):
     _, client = cell
     assert client.request("gripper", "close") == {"ok": True, "width": 0.0, "holding": None}
     assert client.request("gripper", "open")["width"] == pytest.approx(0.05)
+
+
+def test_closing_again_on_a_held_pen_keeps_holding_it(cell):
+    host, client = cell
+    host.world.held, host.world.in_hand = "black", pin.SE3.Identity()
+    reply = client.request("gripper", "close")
+    assert reply["holding"] == "black" and host.world.held == "black"

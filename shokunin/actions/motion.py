@@ -16,6 +16,7 @@ from ..skills.timing import Limits, time_parameterize
 ACCELERATION = 3.0  # rad/s², per joint, at speed 1 (URDFs carry no acceleration limits)
 JERK = 30.0  # rad/s³
 SAMPLE_S = 0.008  # spacing of the trajectory points sent to the driver
+LATE_S = 2.0  # simulated seconds past its plan after which a motion counts as failed (a stalled arm)
 
 
 @register
@@ -47,13 +48,14 @@ class MoveJoints(AsyncAction):
                         np.full(self.robot.nq, JERK * inputs["speed"]))  # fmt: skip
         trajectory = time_parameterize(np.array([latest["q"], goal]), limits, dt=SAMPLE_S)
         reply = self.bus.request("arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()})
-        deadline = time.monotonic() + trajectory.duration + 2.0
+        deadline = self.bus.state("arm").message["t"] + trajectory.duration + LATE_S  # simulated time, as the driver runs
         while not cancel.wait(0.005):
             if not self.bus.alive("arm"):
                 raise RuntimeError("the arm driver was lost during the motion")
-            if self.bus.state("arm").message["done"] >= reply["trajectory"]:
+            state = self.bus.state("arm").message
+            if state["done"] >= reply["trajectory"]:
                 return True
-            if time.monotonic() > deadline:
+            if state["t"] > deadline:
                 self.bus.request("arm", "stop")
                 raise RuntimeError("the arm did not finish its trajectory in time")
         if self.bus.alive("arm"):

@@ -39,8 +39,11 @@ class SimArm:
     ):
         self.robot = robot
         self.faults = faults if faults is not None else FaultPlan()
+        if rate <= 0:
+            raise ValueError(f"the simulation rate must be positive, got {rate}")
         self.moves = 0  # move commands served, for count-triggered faults
         self.stall: Fault | None = None
+        self._reject_next = False
         self.q = np.array(q0, dtype=float)
         self.state_hz, self.rate = state_hz, rate
         self.sim_time = 0.0
@@ -54,43 +57,54 @@ class SimArm:
         self._thread.start()
 
     def _fire(self) -> None:
-        """Apply the arm faults due now; each is published (and so journaled) as it fires."""
+        """Apply the arm faults due now (caller holds the lock); each is published, and so
+        journaled, as it fires. A reject refuses the next move, whenever it fired."""
         for fault in self.faults.fire("arm", self.sim_time, self.moves):
             self.endpoint.publish("fault", {"driver": "arm", **fault.event()})
             if fault.kind == "reject":
-                raise CommandError("move refused: protective stop (injected fault 'reject')")
-            if fault.kind == "stall":
+                self._reject_next = True
+            elif fault.kind == "stall":
                 self.stall = fault
-            if fault.kind == "crash":
+            elif fault.kind == "crash":
                 self._running = False  # the control loop ends and the driver leaves the bus
 
     def _move(self, request: dict[str, Any]) -> dict[str, Any]:
         with self._lock:
             self.moves += 1
             self._fire()
+            if not self._running:
+                raise CommandError("refused: the arm crashed (injected fault 'crash')")
+            if self._reject_next:
+                self._reject_next = False
+                raise CommandError("refused: protective stop (injected fault 'reject')")
         try:
             times = np.asarray(request["times"], dtype=float)
             positions = np.asarray(request["positions"], dtype=float)
         except (KeyError, TypeError, ValueError) as exc:
             raise CommandError(f"move needs 'times' (s) and 'positions' (rad, one row per time): {exc}") from None
         if positions.ndim != 2 or positions.shape != (len(times), self.robot.nq) or len(times) < 2:
-            raise CommandError(f"move: expected at least 2 times and as many rows of {self.robot.nq} joint positions")
+            raise CommandError(f"expected at least 2 times and as many rows of {self.robot.nq} joint positions")
         if times[0] != 0.0 or np.any(np.diff(times) <= 0):
-            raise CommandError("move: times must start at 0 and increase")
+            raise CommandError("times must start at 0 and increase")
         outside = np.flatnonzero(np.any((positions < self.robot.lower) | (positions > self.robot.upper), axis=1))
         if len(outside):
-            raise CommandError(f"move: point {outside[0]} is outside the joint limits; nothing moved")
+            row = positions[outside[0]]
+            joint = int(np.argmax(np.maximum(self.robot.lower - row, row - self.robot.upper)))
+            raise CommandError(
+                f"point {outside[0]} puts joint {joint} at {row[joint]:.3f} rad, outside "
+                f"[{self.robot.lower[joint]:.3f}, {self.robot.upper[joint]:.3f}]; nothing moved"
+            )
         speeds = np.abs(np.diff(positions, axis=0)) / np.diff(times)[:, None]
         too_fast = np.flatnonzero(np.any(speeds > self.robot.velocity_limit * 1.001, axis=1))
         if len(too_fast):
             joint = int(np.argmax(speeds[too_fast[0]] / self.robot.velocity_limit))
             raise CommandError(
-                f"move: step {too_fast[0]} moves joint {joint} at {speeds[too_fast[0], joint]:.2f} rad/s, "
+                f"step {too_fast[0]} moves joint {joint} at {speeds[too_fast[0], joint]:.2f} rad/s, "
                 f"over its limit of {self.robot.velocity_limit[joint]:.2f}; nothing moved"
             )
         with self._lock:
             if np.max(np.abs(positions[0] - self.q)) > START_TOLERANCE:
-                raise CommandError(f"move: the trajectory starts {np.max(np.abs(positions[0] - self.q)):.4f} rad away from the arm")
+                raise CommandError(f"the trajectory starts {np.max(np.abs(positions[0] - self.q)):.4f} rad away from the arm")
             self._last_id += 1
             self._trajectory = (self._last_id, self.sim_time, times, positions)
             return {"trajectory": self._last_id, "duration_s": float(times[-1])}
@@ -103,10 +117,7 @@ class SimArm:
     def _step(self, dt: float) -> dict[str, Any]:
         with self._lock:
             self.sim_time += dt
-            try:
-                self._fire()
-            except CommandError:
-                pass  # a reject due by time waits for the next move
+            self._fire()
             if self.stall is not None and self.stall.active(self.sim_time) and self._trajectory is not None:
                 number, start, times, positions = self._trajectory
                 self._trajectory = (number, start + dt, times, positions)  # the motion makes no progress

@@ -23,13 +23,13 @@ from .world import TrueWorld
 
 
 class SimGripper:
-    def __init__(self, session, arm: SimArm, world: TrueWorld, state_hz: float = 50.0, cell: str = "sim"):
+    def __init__(self, session, arm: SimArm, world: TrueWorld, state_hz: float = 50.0, cell: str = "sim", faults=None):
         self.arm, self.world = arm, world
         self.gripper = arm.robot.gripper
         self.width = self.gripper.max_opening
         self.state_hz = state_hz
         self._running = True
-        self.endpoint = DriverEndpoint(session, "gripper", {"open": self._open, "close": self._close}, cell=cell)
+        self.endpoint = DriverEndpoint(session, "gripper", {"open": self._open, "close": self._close}, cell=cell, faults=faults)
         self._thread = threading.Thread(target=self._loop, name="sim-gripper", daemon=True)
         self._thread.start()
 
@@ -44,6 +44,8 @@ class SimGripper:
         return {"width": self.width}
 
     def _close(self, request: dict[str, Any]) -> dict[str, Any]:
+        if self.world.held is not None:  # already closed on it
+            return {"width": self.width, "holding": self.world.held}
         grasped = self.world.grasp(self._tcp(), self.width, self.gripper.pad_depth)
         self.width = grasped[1] if grasped else 0.0
         return {"width": self.width, "holding": grasped[0] if grasped else None}

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import time
+
 from ..bus import open_session
 from ..faults import FaultPlan
 from ..scene import load_scene
@@ -21,10 +23,12 @@ class DriverHost:
     def __init__(self, listen: list[str], scene: str = DEFAULT_SCENE, rate: float = 1.0, faults: FaultPlan | None = None):
         self.scene = load_scene(scene)
         self.world = TrueWorld(self.scene)
+        if faults is not None:
+            faults.started = time.monotonic()  # bus faults' after_s counts from the drivers' start
         self.session = open_session(listen=listen)
-        robot = Robot(self.scene.arm)
+        robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
         self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
-        self.gripper = SimGripper(self.session, self.arm, self.world)
+        self.gripper = SimGripper(self.session, self.arm, self.world, faults=faults)
 
     def close(self) -> None:
         self.gripper.close()
