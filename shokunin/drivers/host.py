@@ -10,6 +10,7 @@ from ..faults import FaultPlan
 from ..scene import load_scene
 from ..skills.robot import Robot
 from .arm import SimArm
+from .ft import SimFT
 from .gripper import SimGripper
 from .world import TrueWorld
 
@@ -29,8 +30,10 @@ class DriverHost:
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
         self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
         self.gripper = SimGripper(self.session, self.arm, self.world, faults=faults)
+        self.ft = SimFT(self.session, self.arm, self.world, rate=rate)
 
     def close(self) -> None:
+        self.ft.close()
         self.gripper.close()
         self.arm.close()
         self.session.close()

@@ -1,0 +1,98 @@
+"""The contact model and the simulated F/T sensor: pressing, losing contact and sliding show up
+in the wrench as the thesis describes."""
+
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from shokunin.bus import BusClient, free_endpoint, open_session
+from shokunin.drivers.ft import FRICTION, STIFFNESS
+from shokunin.drivers.host import DriverHost
+from shokunin.skills.contact import contact_force, signed_distance
+from shokunin.skills.kinematics import solve_ik
+
+
+@pytest.mark.parametrize(
+    "kind,size,point,distance,normal",
+    [
+        ("box", {"x": 0.1, "y": 0.1, "z": 0.1}, [0.06, 0.0, 0.0], 0.01, [1, 0, 0]),
+        ("box", {"x": 0.1, "y": 0.1, "z": 0.1}, [0.0, 0.0, 0.049], -0.001, [0, 0, 1]),
+        ("cylinder", {"radius": 0.05, "length": 0.05}, [0.0, 0.052, 0.0], 0.002, [0, 1, 0]),
+        ("cylinder", {"radius": 0.05, "length": 0.05}, [0.0, 0.0, 0.024], -0.001, [0, 0, 1]),
+        ("sphere", {"radius": 0.05}, [0.03, 0.0, 0.04], 0.0, [0.6, 0, 0.8]),
+        ("sphere_cap", {"radius": 0.08, "height": 0.04}, [0.0, 0.0, 0.042], 0.002, [0, 0, 1]),
+    ],
+)
+def test_signed_distance_known_answers(kind, size, point, distance, normal):
+    d, n = signed_distance(kind, size, np.array(point))
+    assert d == pytest.approx(distance, abs=1e-9) and np.allclose(n, normal)
+
+
+def test_contact_force_is_a_spring_with_coulomb_friction():
+    up = np.array([0.0, 0.0, 1.0])
+    assert np.allclose(contact_force(-0.001, up, np.zeros(3), 5000, 0.3), 0.0)  # apart: nothing
+    pressing = contact_force(0.001, up, np.zeros(3), 5000, 0.3)
+    assert np.allclose(pressing, [0, 0, 5.0])
+    sliding = contact_force(0.001, up, np.array([0.1, 0.0, 0.0]), 5000, 0.3)
+    assert np.allclose(sliding, [-1.5, 0.0, 5.0])  # friction against the motion
+
+
+@pytest.fixture()
+def cell():
+    endpoint = free_endpoint()
+    host = DriverHost([endpoint], scene="cylinder")
+    client = BusClient(open_session(connect=[endpoint]))
+    assert client.wait_alive("ft", 5.0)
+    yield host, client
+    client.close()
+    client.session.close()
+    host.close()
+
+
+PEN_IN_HAND = pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, 0.10]))  # tip 10 cm past the tcp, body back through the hand
+
+
+def pen_tip_at(host, xyz):
+    """A configuration putting the held pen's tip at ``xyz``, the pen upright (tip down)."""
+    robot = host.arm.robot
+    pen_pose = pin.SE3(np.eye(3), np.array(xyz))  # pen z (tip to end) up
+    result = solve_ik(robot, pen_pose * PEN_IN_HAND.inverse(), seed=robot.home)
+    assert result.success
+    return result.q
+
+
+def test_pressing_the_surface_pushes_back_along_the_tool_axis_and_losing_it_drops_the_force(cell):
+    host, client = cell
+    host.world.held, host.world.in_hand = "black", PEN_IN_HAND
+    top = host.scene.surface.pose.translation[2] + 0.025
+    pressing = pen_tip_at(host, [0.36, 0.0, top - 0.001])
+    force, torque, contact = host.ft.wrench(pressing, 0.002)
+    assert contact and np.linalg.norm(force) == pytest.approx(STIFFNESS * 0.001, rel=1e-3)
+    assert force[2] == pytest.approx(-STIFFNESS * 0.001, rel=1e-3)  # along the tool axis, towards the flange
+    assert np.linalg.norm(torque) < 1e-3  # pushed along the lever: no torque
+    lifted = pen_tip_at(host, [0.36, 0.0, top + 0.005])
+    force, _, contact = host.ft.wrench(lifted, 0.002)
+    assert not contact and np.allclose(force, 0.0)
+    with host.arm._lock:
+        host.arm.q = pressing
+    time.sleep(0.3)
+    client.state("ft")
+    time.sleep(0.3)
+    measured = np.array(client.state("ft").message["force"])
+    assert np.linalg.norm(measured - [0, 0, -5.0]) < 2.0  # the published wrench, with the sensor's noise
+
+
+def test_sliding_while_pressing_adds_friction_and_a_torque_about_the_sensor(cell):
+    host, _ = cell
+    host.world.held, host.world.in_hand = "black", PEN_IN_HAND
+    top = host.scene.surface.pose.translation[2] + 0.025
+    first = pen_tip_at(host, [0.36, 0.0, top - 0.001])
+    second = pen_tip_at(host, [0.36, 0.002, top - 0.001])  # 2 mm along +y in 2 ms: 1 m/s
+    host.ft.wrench(first, 0.002)
+    force, torque, _ = host.ft.wrench(second, 0.002)
+    flange = host.arm.robot.fk(second, "flange")
+    friction_world = flange.rotation @ force
+    assert friction_world[1] == pytest.approx(-FRICTION * STIFFNESS * 0.001, rel=0.05)  # against the sliding
+    assert np.linalg.norm(torque) > 0.1  # friction at the tip, 0.24 m from the sensor
