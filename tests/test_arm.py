@@ -47,12 +47,13 @@ def test_state_is_published_at_250_hz_or_more(cell):
     latest = client.state("arm").message
     assert latest["q"] == pytest.approx(HOME)
     assert (latest["t"] - first) >= 0.9  # simulated time runs at real time
-    counted = []
+    stamps = []
     session = client.session
-    subscriber = session.declare_subscriber("shokunin/sim/arm/state", lambda sample: counted.append(time.monotonic()))
+    subscriber = session.declare_subscriber("shokunin/sim/arm/state", lambda sample: stamps.append(json.loads(sample.payload.to_string())["t"]))
     time.sleep(1.0)
     subscriber.undeclare()
-    assert len(counted) >= 240
+    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])  # messages per second of simulated time
+    assert rate >= 245, rate
 
 
 def test_a_trajectory_is_executed_in_time(cell):
@@ -151,7 +152,17 @@ def test_killing_the_driver_process_mid_motion_fails_the_run_with_exit_3(tmp_pat
         path.write_text(tree_text("MoveJoints: {goal: [1.5, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 0.3}"))
         log = tmp_path / "j.jsonl"
         killed = []
-        threading.Timer(1.0, lambda: (killed.append(time.monotonic()), drivers.send_signal(signal.SIGKILL))).start()
+        watcher = BusClient(open_session(connect=[endpoint]))
+
+        def kill_mid_motion():  # once the arm is moving, and a little into the motion
+            end = time.monotonic() + 30.0
+            while time.monotonic() < end and not ((s := watcher.state("arm")) and s.message["moving"]):
+                time.sleep(0.01)
+            time.sleep(0.3)
+            killed.append(time.monotonic())
+            drivers.send_signal(signal.SIGKILL)
+
+        threading.Thread(target=kill_mid_motion, daemon=True).start()
         started = time.monotonic()
         result = run_tree(load_tree(path), journal_path=str(log), connect=(endpoint,), stream=open(os.devnull, "w"))
         assert result.exit_code == 3 and "driver lost: arm" in result.message
@@ -161,6 +172,8 @@ def test_killing_the_driver_process_mid_motion_fails_the_run_with_exit_3(tmp_pat
         noticed_after = failure["t"] - (killed[0] - started)  # the journal's clock starts with the run
         print(f"driver loss noticed after {noticed_after * 1000:.0f} ms")
         assert noticed_after < 0.2, noticed_after
+        watcher.close()
+        watcher.session.close()
     finally:
         drivers.kill()
         drivers.wait()

@@ -90,9 +90,46 @@ def test_sliding_while_pressing_adds_friction_and_a_torque_about_the_sensor(cell
     top = host.scene.surface.pose.translation[2] + 0.025
     first = pen_tip_at(host, [0.36, 0.0, top - 0.001])
     second = pen_tip_at(host, [0.36, 0.002, top - 0.001])  # 2 mm along +y in 2 ms: 1 m/s
-    host.ft.wrench(first, 0.002)
-    force, torque, _ = host.ft.wrench(second, 0.002)
+    force, torque, _ = host.ft.wrench(second, 0.002, previous_q=first)
     flange = host.arm.robot.fk(second, "flange")
     friction_world = flange.rotation @ force
     assert friction_world[1] == pytest.approx(-FRICTION * STIFFNESS * 0.001, rel=0.05)  # against the sliding
     assert np.linalg.norm(torque) > 0.1  # friction at the tip, 0.24 m from the sensor
+
+
+def test_force_mode_follows_the_path_holding_the_commanded_force(cell):
+    host, client = cell
+    host.world.held, host.world.in_hand = "black", PEN_IN_HAND
+    top = host.scene.surface.pose.translation[2] + 0.025
+    start = pen_tip_at(host, [0.36, -0.01, top + 0.002])  # 2 mm above the surface
+    with host.arm._lock:
+        host.arm.q = start
+    tcp = host.arm.robot.fk(start)
+    path = [tcp.translation + [0.0, dy, 0.0] for dy in (0.0, 0.01, 0.02)]
+    reply = client.request("arm", "follow", {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(),
+                                             "speed": 0.02, "force": 3.0})  # fmt: skip
+    client.state("arm")
+    forces = []
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end:
+        state = client.state("arm")
+        if state is not None and state.message["done"] >= reply["trajectory"]:
+            break
+        with host.arm._lock:
+            q = host.arm.q.copy()
+        forces.append(-host.ft.wrench(q, 0.002)[0][2])
+        time.sleep(0.02)
+    assert client.state("arm").message["done"] >= reply["trajectory"], client.state("arm").message["error"]
+    settled = forces[len(forces) // 2:]
+    assert np.mean(settled) == pytest.approx(3.0, abs=0.5)  # it found the surface and holds 3 N
+    final_tip = (host.arm.robot.fk(host.arm.q) * PEN_IN_HAND).translation
+    assert final_tip[1] == pytest.approx(0.01, abs=1e-3)  # it followed the path to its end
+    assert final_tip[2] == pytest.approx(top - 3.0 / STIFFNESS, abs=3e-4)  # pressed 0.6 mm in, as the spring says
+
+
+def test_force_mode_refuses_a_path_that_does_not_start_at_the_tool(cell):
+    host, client = cell
+    host.world.held, host.world.in_hand = "black", PEN_IN_HAND
+    with pytest.raises(Exception, match="does not start at the tool"):
+        client.request("arm", "follow", {"positions": [[0.3, 0.0, 0.3], [0.3, 0.1, 0.3]], "orientation": np.eye(3).tolist(),
+                                         "speed": 0.02, "force": 3.0})  # fmt: skip

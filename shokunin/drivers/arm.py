@@ -22,12 +22,17 @@ import time
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ..bus import CommandError, DriverEndpoint
 from ..faults import Fault, FaultPlan
+from ..skills.kinematics import IKOptions, solve_ik
 from ..skills.robot import Robot
 
 START_TOLERANCE = 1e-3  # rad: how far a trajectory's first point may be from where the arm is
+FORCE_HZ = 500.0  # the compliance loop's rate in force mode, simulated time
+ADMITTANCE = 0.02  # m/(N·s): how fast the tool advances per newton of force error
+MAX_ADVANCE = 0.02  # m: how far along the tool axis the compliance may move the tool from the path
 
 
 class SimArm:
@@ -44,6 +49,9 @@ class SimArm:
         self.moves = 0  # move commands served, for count-triggered faults
         self.stall: Fault | None = None
         self._reject_next = False
+        self._error = ""  # why the last force-mode motion stopped early, if it did
+        self.ft = None  # the F/T model, for force mode; set by the driver host
+        self._follow: dict[str, Any] | None = None  # the force-mode motion running
         self.q = np.array(q0, dtype=float)
         self.state_hz, self.rate = state_hz, rate
         self.sim_time = 0.0
@@ -52,7 +60,8 @@ class SimArm:
         self._last_id = 0
         self._done = 0
         self._running = True
-        self.endpoint = DriverEndpoint(session, "arm", {"move": self._move, "stop": self._stop}, cell=cell, faults=self.faults)
+        commands = {"move": self._move, "stop": self._stop, "follow": self._follow_path}
+        self.endpoint = DriverEndpoint(session, "arm", commands, cell=cell, faults=self.faults)
         self._thread = threading.Thread(target=self._loop, name="sim-arm", daemon=True)
         self._thread.start()
 
@@ -112,12 +121,63 @@ class SimArm:
     def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
         with self._lock:
             self._trajectory = None
+            self._follow = None
             return {"q": self.q.tolist()}
+
+    def _follow_path(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Force mode: the tcp follows ``positions`` (m, world, one row a point) with the fixed
+        ``orientation`` (3 × 3 rows) at ``speed`` m/s, while along the tool axis a compliance loop
+        at 500 Hz holds the contact force at ``force`` N (the role of a UR's force mode)."""
+        try:
+            positions = np.asarray(request["positions"], dtype=float)
+            rotation = np.asarray(request["orientation"], dtype=float)
+            speed, force = float(request["speed"]), float(request["force"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CommandError(f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N): {exc}") from None
+        if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) < 2 or rotation.shape != (3, 3):
+            raise CommandError("positions must be k x 3 (k >= 2) and orientation 3 x 3")
+        if speed <= 0 or force < 0:
+            raise CommandError(f"speed must be positive and force not negative (got {speed}, {force})")
+        if self.ft is None:
+            raise CommandError("no force/torque sensor to close the loop on")
+        lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])
+        with self._lock:
+            start = solve_ik(self.robot, pin.SE3(rotation, positions[0]), self.q, options=IKOptions(restarts=0))
+            if not start.success or np.max(np.abs(start.q - self.q)) > 0.05:
+                raise CommandError("the path does not start at the tool's pose (move there first)")
+            self._last_id += 1
+            self._trajectory, self._error = None, ""
+            self._follow = {"id": self._last_id, "positions": positions, "lengths": lengths, "rotation": rotation,
+                            "speed": speed, "force": force, "s": 0.0, "advance": 0.0, "previous": self.q.copy()}  # fmt: skip
+            return {"trajectory": self._last_id, "duration_s": float(lengths[-1] / speed)}
+
+    def _force_step(self, dt: float) -> None:
+        """One compliance step (caller holds the lock): advance along the path, push along the
+        tool axis by the force error, solve IK from the current configuration."""
+        follow = self._follow
+        follow["s"] = min(follow["s"] + follow["speed"] * dt, follow["lengths"][-1])
+        force, _, _ = self.ft.wrench(self.q, dt, follow["previous"])
+        contact = -force[2]  # the surface pushes back towards the flange
+        step = ADMITTANCE * (follow["force"] - contact) * dt
+        follow["advance"] = float(np.clip(follow["advance"] + step, -MAX_ADVANCE, MAX_ADVANCE))
+        point = np.array([np.interp(follow["s"], follow["lengths"], follow["positions"][:, i]) for i in range(3)])
+        target = pin.SE3(follow["rotation"], point + follow["rotation"][:, 2] * follow["advance"])
+        result = solve_ik(self.robot, target, self.q, options=IKOptions(restarts=0, max_iterations=20))
+        if not result.success:
+            self._follow, self._error = None, f"force mode stopped: the path left the arm's reach ({result.reason})"
+            return
+        follow["previous"], self.q = self.q, result.q
+        if follow["s"] >= follow["lengths"][-1]:
+            self._done, self._follow = follow["id"], None
 
     def _step(self, dt: float) -> dict[str, Any]:
         with self._lock:
             self.sim_time += dt
             self._fire()
+            substeps = max(1, round(FORCE_HZ * dt))
+            for _ in range(substeps):
+                if self._follow is not None:
+                    self._force_step(dt / substeps)
             if self.stall is not None and self.stall.active(self.sim_time) and self._trajectory is not None:
                 number, start, times, positions = self._trajectory
                 self._trajectory = (number, start + dt, times, positions)  # the motion makes no progress
@@ -134,9 +194,10 @@ class SimArm:
             return {
                 "t": round(self.sim_time, 6),
                 "q": self.q.tolist(),
-                "moving": self._trajectory is not None,
+                "moving": self._trajectory is not None or self._follow is not None,
                 "trajectory": self._trajectory[0] if self._trajectory else self._last_id,
                 "done": self._done,
+                "error": self._error,
             }
 
     def _loop(self) -> None:

@@ -35,23 +35,25 @@ class SimFT:
         self.state_hz, self.rate = state_hz, rate
         self.rng = np.random.default_rng(seed)
         self.sim_time = 0.0
-        self._previous_tip: np.ndarray | None = None
+        self._previous_q: np.ndarray | None = None
         self._running = True
         self.endpoint = DriverEndpoint(session, "ft", {}, cell=cell)
         self._thread = threading.Thread(target=self._loop, name="sim-ft", daemon=True)
         self._thread.start()
 
-    def wrench(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Noise-free force and torque in the flange frame at configuration ``q``."""
-        flange = self.robot.fk(q, "flange")
+    def _tip(self, q: np.ndarray, in_hand: pin.SE3) -> np.ndarray:
+        return (self.robot.fk(q, "tcp") * in_hand).translation  # a pen's frame has its origin at the tip
+
+    def wrench(self, q: np.ndarray, dt: float, previous_q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Noise-free force and torque in the flange frame at configuration ``q``; the tip's
+        sliding velocity comes from ``previous_q``, ``dt`` s before (none: at rest)."""
         with self.world.lock:
             held, in_hand = self.world.held, self.world.in_hand
         if held is None or self.surface is None:
-            self._previous_tip = None
             return np.zeros(3), np.zeros(3), False
-        tip = (self.robot.fk(q, "tcp") * in_hand).translation  # a pen's frame has its origin at the tip
-        velocity = (tip - self._previous_tip) / dt if self._previous_tip is not None else np.zeros(3)
-        self._previous_tip = tip
+        tip = self._tip(q, in_hand)
+        velocity = (tip - self._tip(previous_q, in_hand)) / dt if previous_q is not None else np.zeros(3)
+        flange = self.robot.fk(q, "flange")
         local = self.surface.pose.actInv(tip)
         distance, normal = signed_distance(self.surface.shape.kind, self.surface.shape.size, local)
         force_world = contact_force(-distance, self.surface.pose.rotation @ normal, velocity, STIFFNESS, FRICTION)
@@ -63,10 +65,11 @@ class SimFT:
         period = 1.0 / self.state_hz
         next_wake = time.monotonic()
         while self._running:
-            with self.arm._lock:
-                q = self.arm.q.copy()
             self.sim_time += period
-            force, torque, contact = self.wrench(q, period)
+            with self.arm._lock:  # the arm's model and data are shared: one thread at a time
+                q = self.arm.q.copy()
+                force, torque, contact = self.wrench(q, period, self._previous_q)
+            self._previous_q = q
             force = force + self.rng.normal(0.0, FORCE_NOISE, 3)
             torque = torque + self.rng.normal(0.0, TORQUE_NOISE, 3)
             self.endpoint.publish("state", {"t": round(self.sim_time, 6), "force": force.tolist(), "torque": torque.tolist(),

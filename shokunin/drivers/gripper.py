@@ -34,9 +34,8 @@ class SimGripper:
         self._thread.start()
 
     def _tcp(self) -> pin.SE3:
-        with self.arm._lock:
-            q = self.arm.q.copy()
-        return self.arm.robot.fk(q)
+        with self.arm._lock:  # the arm's model and data are shared: one thread at a time
+            return self.arm.robot.fk(self.arm.q)
 
     def _open(self, request: dict[str, Any]) -> dict[str, Any]:
         self.world.release(self._tcp())

@@ -31,6 +31,7 @@ class DriverHost:
         self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
         self.gripper = SimGripper(self.session, self.arm, self.world, faults=faults)
         self.ft = SimFT(self.session, self.arm, self.world, rate=rate)
+        self.arm.ft = self.ft  # force mode closes its loop on the same contact model
 
     def close(self) -> None:
         self.ft.close()
