@@ -88,6 +88,7 @@ class DriverEndpoint:
         self.faults = faults  # a FaultPlan whose bus faults (delay, drop) apply to these commands
         self._publishers: dict[str, Any] = {}
         self._publish_lock = threading.Lock()
+        self._closed = False
         self._queryables = [session.declare_queryable(key(cell, device, name), self._answer(name, handler)) for name, handler in (commands or {}).items()]
         self._token = session.liveliness().declare_token(key(cell, device, "alive"))
 
@@ -124,9 +125,17 @@ class DriverEndpoint:
             time.sleep(max(delays))
         return not any(f.kind == "drop" for f in fired)
 
+    def withdraw(self) -> None:
+        """Take the liveliness token away now (a crash): clients see the driver lost before any
+        reply that follows. ``close`` still undeclares the rest."""
+        with self._publish_lock:
+            token, self._token = self._token, None
+        if token is not None:
+            token.undeclare()
+
     def publish(self, topic: str, message: dict[str, Any]) -> None:
         with self._publish_lock:
-            if self._token is None:
+            if self._closed:
                 return  # closed: a late handler has nobody to tell
             if topic not in self._publishers:
                 self._publishers[topic] = self.session.declare_publisher(key(self.cell, self.device, topic))
@@ -135,14 +144,14 @@ class DriverEndpoint:
 
     def close(self) -> None:
         """Withdraw the driver: its liveliness token disappears for every client. Idempotent."""
+        self.withdraw()
         with self._publish_lock:
-            if self._token is None:
+            if self._closed:
                 return
-            token, self._token = self._token, None
+            self._closed = True
             entities = [*self._queryables, *self._publishers.values()]
             self._queryables.clear()
             self._publishers.clear()
-        token.undeclare()
         for entity in entities:
             entity.undeclare()
 

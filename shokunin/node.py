@@ -74,6 +74,10 @@ class RunContext:
             self._robots[arm] = Robot(arm)
         return self._robots[arm]
 
+    @property
+    def uses_bus(self) -> bool:
+        return self._bus is not None
+
     def close(self) -> None:
         """Close the bus client and any embedded drivers."""
         bus, host, self._bus, self._host = self._bus, self._host, None, None

@@ -28,6 +28,7 @@ from .node import Node, RunContext
 
 SETUP_TIMEOUT_S = 30.0  # py_trees' setup of every node (drivers connect there)
 SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
+LOSS_NOTICE_S = 0.2  # a lost driver's liveliness is noticed within this
 EXIT_CODES = {"SUCCESS": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4}  # INTERRUPTED: 128 + signal
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -157,7 +158,7 @@ def run_tree(
             behaviour_tree.tick()
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 status, message = root.status.name, root.feedback_message
-                if status == "FAILURE" and context.lost_drivers:  # nothing in the tree handled it
+                if status == "FAILURE" and _driver_lost(context):  # nothing in the tree handled it
                     status, message = "FAULT", f"driver lost: {', '.join(sorted(set(context.lost_drivers)))}"
                 break
             console.progress(clock() - start, ticks)
@@ -194,6 +195,18 @@ def run_tree(
         for sig, handler in previous.items():  # restored last: a second Ctrl-C cannot lose the result
             signal.signal(sig, handler)
     return result
+
+
+def _driver_lost(context: RunContext) -> bool:
+    """Whether a driver was lost during the run. A tree that failed because a driver went away
+    can finish before the loss notice arrives, so a run that used the bus waits up to
+    LOSS_NOTICE_S (the bound on noticing a loss) for one."""
+    if context.lost_drivers or not context.uses_bus:
+        return bool(context.lost_drivers)
+    end = time.monotonic() + LOSS_NOTICE_S
+    while not context.lost_drivers and time.monotonic() < end:
+        time.sleep(0.005)
+    return bool(context.lost_drivers)
 
 
 def _wait_for_next_tick(context: RunContext, next_tick: float, deadline: float, stop_signal: list[int]) -> None:

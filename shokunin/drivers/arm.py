@@ -75,7 +75,8 @@ class SimArm:
             elif fault.kind == "stall":
                 self.stall = fault
             elif fault.kind == "crash":
-                self._running = False  # the control loop ends and the driver leaves the bus
+                self.endpoint.withdraw()  # gone from the bus at once, before any reply
+                self._running = False  # and the control loop ends
 
     def _move(self, request: dict[str, Any]) -> dict[str, Any]:
         with self._lock:
