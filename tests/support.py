@@ -146,6 +146,13 @@ class Harness:
             self.tree.tick()
         return self.root.status
 
+    def tick_until_done(self, limit_s: float = 10.0) -> Status:
+        """Tick (on the real clock) until the root finishes, waking early when work finishes."""
+        end = time.monotonic() + limit_s
+        while self.tick() == Status.RUNNING and time.monotonic() < end:
+            self.context.wakeup.wait(0.01)
+        return self.root.status
+
     def __getitem__(self, path: str):
         return self.nodes[path]
 

@@ -9,8 +9,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-import py_trees
 import pytest
 from py_trees.common import Status
 
@@ -104,13 +102,6 @@ def run_harness(tmp_path, root):
     return h
 
 
-def tick_until_done(h, limit_s=10.0):
-    end = time.monotonic() + limit_s
-    while h.tick() == Status.RUNNING and time.monotonic() < end:
-        h.context.wakeup.wait(0.01)
-    return h.root.status
-
-
 def test_move_joints_reaches_its_goal_and_halting_stops_the_arm(tmp_path):
     h = run_harness(tmp_path, """
         Sequence:
@@ -121,7 +112,7 @@ def test_move_joints_reaches_its_goal_and_halting_stops_the_arm(tmp_path):
                 child: {MoveJoints: {goal: [1.5, -1.2, 1.4, -1.8, -1.57, 0.0]}}
         """)
     try:
-        assert tick_until_done(h) == Status.FAILURE  # the second move timed out
+        assert h.tick_until_done() == Status.FAILURE  # the second move timed out
         assert h.journal == [] or all(event != "error" for event, _ in h.journal)
         bus = h.context.bus
         stopped = bus.state("arm").message["q"][0]
@@ -136,7 +127,7 @@ def test_move_joints_reaches_its_goal_and_halting_stops_the_arm(tmp_path):
 def test_a_move_the_driver_refuses_fails_with_its_reason(tmp_path):
     h = run_harness(tmp_path, "MoveJoints: {goal: [9.0, -1.2, 1.4, -1.8, -1.57, 0.0]}")
     try:
-        assert tick_until_done(h) == Status.FAILURE
+        assert h.tick_until_done() == Status.FAILURE
         assert "puts joint 0 at" in h.root.feedback_message and "nothing moved" in h.root.feedback_message
     finally:
         h.context.close()

@@ -7,17 +7,10 @@ from py_trees.common import Status
 from support import Harness, SlowWork, tree_text
 
 
-def tick_until_done(h, limit_s=5.0):
-    end = time.monotonic() + limit_s
-    while h.tick() == Status.RUNNING and time.monotonic() < end:
-        h.context.wakeup.wait(0.01)
-    return h.root.status
-
-
 def test_async_action_returns_running_then_writes_its_outputs(tmp_path):
     h = Harness(tree_text("SlowWork: {seconds: 0.05, doubled: '{d}'}"), tmp_path)
     assert h.tick() == Status.RUNNING
-    assert tick_until_done(h) == Status.SUCCESS
+    assert h.tick_until_done() == Status.SUCCESS
     assert h.blackboard["d"] == 0.1
 
 
@@ -51,7 +44,7 @@ def test_reactive_condition_halts_async_work_in_the_same_tick(tmp_path):
 
 def test_an_exception_in_the_work_is_failure_with_its_message(tmp_path):
     h = Harness(tree_text("SlowWork: {seconds: 0.01, fail: true}"), tmp_path)
-    assert tick_until_done(h) == Status.FAILURE
+    assert h.tick_until_done() == Status.FAILURE
     assert h.root.feedback_message == "RuntimeError: planner exploded"
 
 
@@ -61,7 +54,7 @@ def test_async_action_runs_again_after_finishing(tmp_path):
           num_cycles: 2
           child: {SlowWork: {seconds: 0.01}}
         """), tmp_path)
-    assert tick_until_done(h) == Status.SUCCESS
+    assert h.tick_until_done() == Status.SUCCESS
     assert h.events.count(("Repeat/SlowWork", "SUCCESS")) == 2
 
 
@@ -82,7 +75,7 @@ def test_a_worker_that_ignored_a_halt_cannot_finish_the_next_run(tmp_path, monke
 def test_failure_message_is_cleared_when_the_action_runs_again(tmp_path):
     h = Harness(tree_text("SlowWork: {seconds: 0.01, fail: '{fail}'}"), tmp_path)
     h.blackboard["fail"] = True
-    assert tick_until_done(h) == Status.FAILURE
+    assert h.tick_until_done() == Status.FAILURE
     h.blackboard["fail"] = False
-    assert tick_until_done(h) == Status.SUCCESS
+    assert h.tick_until_done() == Status.SUCCESS
     assert h.root.feedback_message == ""

@@ -1,7 +1,6 @@
 """Scene files: the shipped cells, units, shapes, and located errors for bad ones."""
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from shokunin.errors import LoadError

@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.skills.collision import CollisionWorld, box, cylinder
+from shokunin.skills.collision import CollisionWorld, box
 from shokunin.skills.kinematics import IKOptions, solve_ik
 from shokunin.skills.optimize import DrawingTolerances, optimize_drawing_path
 from shokunin.skills.planning import cartesian_path, densify, ik_sequence, interpolate_pose, plan_motion
