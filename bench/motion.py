@@ -20,37 +20,32 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from shokunin.skills.collision import CollisionWorld, box, cylinder
+from shokunin.scene import collision_world, load_scene
+from shokunin.skills.collision import CollisionWorld, cylinder
 from shokunin.skills.grasps import common_grasps, pen_grasps
 from shokunin.skills.kinematics import solve_ik
 from shokunin.skills.planning import ik_sequence, plan_motion
 from shokunin.skills.robot import Robot
 
-HOME = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
-PEN_LENGTH, PEN_RADIUS = 0.14, 0.005
-CYLINDER_AT, CYLINDER_RADIUS, CYLINDER_HEIGHT = np.array([0.36, 0.0]), 0.05, 0.05
-TRAY_AT = np.array([0.20, -0.25])
+SCENE = load_scene("cylinder")  # the shipped drawing cell: table, pen tray, the 100 x 100 x 50 mm cylinder
+PEN = SCENE.pen("black")
+PEN_LENGTH, PEN_RADIUS = PEN.length, PEN.radius
+SURFACE = SCENE.surface
+CYLINDER_AT, CYLINDER_RADIUS = SURFACE.pose.translation[:2], SURFACE.shape.size["radius"]
+CYLINDER_HEIGHT = SURFACE.shape.size["length"]
+TRAY_AT = SCENE.regions["pen_tray"].pose.translation[:2]
 THESIS = {"common_grasps_s": 4.05, "rrt_s": (11.0, 41.0), "ik_sequence_s": 0.9}
 
 
 def drawing_cell() -> tuple[Robot, CollisionWorld]:
-    robot = Robot("ur3")
-    world = CollisionWorld(robot)
-    world.add("table", box([1.2, 1.2, 0.02]), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.0101])))
-    centre = np.array([*CYLINDER_AT, CYLINDER_HEIGHT / 2])
-    world.add("cylinder", cylinder(CYLINDER_RADIUS, CYLINDER_HEIGHT), pin.SE3(np.eye(3), centre))
-    tray = [("tray_floor", [0.16, 0.20, 0.004], [0, 0, 0.002])] + [
-        (f"tray_wall_{i}", size, offset)
-        for i, (size, offset) in enumerate(
-            [([0.16, 0.004, 0.02], [0, 0.1, 0.01]), ([0.16, 0.004, 0.02], [0, -0.1, 0.01]),
-             ([0.004, 0.20, 0.02], [0.08, 0, 0.01]), ([0.004, 0.20, 0.02], [-0.08, 0, 0.01])]
-        )
-    ]  # fmt: skip
-    for name, size, offset in tray:
-        world.add(name, box(size), pin.SE3(np.eye(3), np.array([*TRAY_AT, 0.0]) + offset))
+    """The scene's planner world, with the scene's own pens taken out (the benchmark places
+    pens itself) and one pen held."""
+    world = collision_world(SCENE)
+    for pen in SCENE.pens:
+        world.remove(pen.name)
     world.attach("pen", cylinder(PEN_RADIUS, PEN_LENGTH), pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.0, 0.0, PEN_LENGTH / 2])))
-    world.allow("pen", "cylinder")  # the pen tip draws on it
-    return robot, world
+    world.allow("pen", SURFACE.name)  # the pen tip draws on it
+    return world.robot, world
 
 
 def pen_frame(tip: np.ndarray, axis: np.ndarray, down_side: np.ndarray) -> pin.SE3:
@@ -107,7 +102,7 @@ def main() -> None:
     stroke = stroke_on_cylinder()
     grasps = pen_grasps(PEN_LENGTH, 2 * PEN_RADIUS, angles_deg=tuple(range(-50, 51, 10)))[:62]
     start = time.perf_counter()
-    found = common_grasps(robot, world, grasps, stroke, HOME, held="pen")
+    found = common_grasps(robot, world, grasps, stroke, robot.home, held="pen")
     common_s = time.perf_counter() - start
     reasons: dict[str, int] = {}
     for rejection in found.rejections:
@@ -130,7 +125,7 @@ def main() -> None:
     above = pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.05]))  # 50 mm back along the approach
     goals = []
     for pose in pens_in_tray(rng, args.trials):
-        pregrasp = solve_ik(robot, pose * top_grasp.object_T_tcp * above, seed=HOME, world=world, rng=rng)
+        pregrasp = solve_ik(robot, pose * top_grasp.object_T_tcp * above, seed=robot.home, world=world, rng=rng)
         if pregrasp.success:
             goals.append(pregrasp.q)
     low, high = THESIS["rrt_s"]
@@ -138,7 +133,7 @@ def main() -> None:
     for label, direct in (("planner (direct check first)", True), ("RRT-Connect always", False)):
         times, ok, direct_count = [], 0, 0
         for goal in goals:
-            plan = plan_motion(world, HOME, goal, time_limit_s=5.0, try_direct=direct)
+            plan = plan_motion(world, robot.home, goal, time_limit_s=5.0, try_direct=direct)
             times.append(plan.planning_s)
             ok += plan.success
             direct_count += plan.detail == "direct"

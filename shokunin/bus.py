@@ -113,10 +113,7 @@ class DriverEndpoint:
     def _bus_faults(self) -> bool:
         """Apply the bus faults to a request; False when it is to be dropped."""
         plan = self.faults
-        with plan.lock:
-            plan.bus_requests += 1
-            count = plan.bus_requests
-        elapsed = time.monotonic() - plan.started
+        elapsed, count = plan.count_bus_request()
         fired = plan.fire("bus", elapsed, count)
         for fault in fired:
             self.publish("fault", {"driver": "bus", **fault.event()})

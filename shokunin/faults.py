@@ -78,6 +78,13 @@ class FaultPlan:
         self.started = time.monotonic()  # bus faults' after_s counts from here
         self.bus_requests = 0  # requests served by any driver, for the bus faults' count
 
+    def count_bus_request(self) -> tuple[float, int]:
+        """Count one request to any driver; returns the seconds since the drivers started and
+        the request's number, which the bus faults trigger on."""
+        with self.lock:
+            self.bus_requests += 1
+            return time.monotonic() - self.started, self.bus_requests
+
     def of(self, driver: str) -> list[Fault]:
         return [fault for fault in self.faults if fault.driver == driver]
 

@@ -10,7 +10,7 @@ over the surviving grasps), the collision check only where IK succeeded.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -99,7 +99,7 @@ def common_grasps(
     play at once (:func:`~shokunin.skills.kinematics.solve_ik_batch`), then checks collisions
     grasp by grasp.
     """
-    along = IKOptions(**{**options.__dict__, "restarts": 0})  # consecutive poses: the seed is enough
+    along = replace(options, restarts=0)  # consecutive poses: the seed is enough
     result = CommonGrasps()
     paths = _first_pose(robot, world, grasps, object_poses[0], seed, held, options, seed_rng, result)
     for index, pose in enumerate(object_poses[1:], start=1):
@@ -137,7 +137,7 @@ def common_grasps(
 def _first_pose(robot, world, grasps, pose, seed, held, options, seed_rng, result) -> dict[int, list[np.ndarray]]:
     """Solve the first pose for every grasp: all from ``seed`` at once, then, for the grasps that
     failed, all their restarts at once; the first collision-free solution of a grasp wins."""
-    along = IKOptions(**{**options.__dict__, "restarts": 0})
+    along = replace(options, restarts=0)
     targets = [pose * grasp.object_T_tcp for grasp in grasps]
     starts = [[np.asarray(seed, float)] for _ in grasps]
     for number, grasp_starts in enumerate(starts):
@@ -165,7 +165,7 @@ def _first_pose(robot, world, grasps, pose, seed, held, options, seed_rng, resul
         if number in contacts:
             result.rejections.append(Rejection(grasp.name, 0, COLLISION, contacts[number]))
         else:  # unreachable, or only outside the limits: solve_ik tells which
-            reason = solve_ik(robot, targets[number], seed, options=IKOptions(**{**options.__dict__, "restarts": 0})).reason
+            reason = solve_ik(robot, targets[number], seed, options=along).reason
             result.rejections.append(Rejection(grasp.name, 0, reason))
     return paths
 
