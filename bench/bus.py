@@ -1,10 +1,11 @@
 """Request/reply round trip through shokunin's bus against a raw zenoh ``get`` to the same
-queryable, in one run, and the rate at which a client receives a published state stream.
+queryable, in one run; the rate at which a client receives a published state stream; and the
+simulated camera's capture time at 1032 × 772 (the cylinder scene, through the bus, and the ray
+casting alone).
 
-    python bench/bus.py [--requests 2000]
+    python bench/bus.py [--requests 2000] [--captures 10]
 
-Goal (issue 3): ratio <= 1.3, p50 well under 1 ms on loopback. The camera capture figure of the
-issue arrives with the camera driver.
+Goal (issue 3): ratio <= 1.3, p50 well under 1 ms on loopback.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import time
 import numpy as np
 
 from shokunin.bus import BusClient, DriverEndpoint, free_endpoint, open_session
+from shokunin.drivers.camera import points_from_reply
+from shokunin.drivers.host import DriverHost
 
 
 def percentiles(times: list[float]) -> tuple[float, float]:
@@ -25,6 +28,7 @@ def percentiles(times: list[float]) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--requests", type=int, default=2000)
+    parser.add_argument("--captures", type=int, default=10)
     args = parser.parse_args()
     endpoint = free_endpoint()
     server, client_session = open_session(listen=[endpoint]), open_session(connect=[endpoint])
@@ -65,10 +69,33 @@ def main() -> None:
     driver.close()
     client_session.close()
     server.close()
+    capture_s, cast_s, points = capture_times(args.captures)
+    print(f"camera: capture over the bus {capture_s:.3f} s median ({points} points), ray casting alone {cast_s:.3f} s")
     print("RESULT " + json.dumps({
         "rtt_p50_s": round(p50, 7), "rtt_p99_s": round(p99, 7), "raw_zenoh_p50_s": round(raw_p50, 7),
         "rtt_ratio_vs_raw_zenoh": round(p50 / raw_p50, 3), "state_hz": round(state_hz, 1),
+        "capture_s": round(capture_s, 4), "capture_cast_only_s": round(cast_s, 4), "capture_points": points,
     }))  # fmt: skip
+
+
+def capture_times(captures: int) -> tuple[float, float, int]:
+    """Median seconds of a full-frame capture through the bus, and of the cloud computation alone."""
+    endpoint = free_endpoint()
+    host = DriverHost([endpoint], scene="cylinder")
+    client = BusClient(open_session(connect=[endpoint]))
+    client.wait_alive("camera", 5.0)
+    through_bus, alone, points = [], [], 0
+    for _ in range(captures):
+        start = time.perf_counter()
+        points = len(points_from_reply(client.request("camera", "capture", timeout_s=10.0)))
+        through_bus.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        host.camera.cloud()
+        alone.append(time.perf_counter() - start)
+    client.close()
+    client.session.close()
+    host.close()
+    return float(np.median(through_bus)), float(np.median(alone)), points
 
 
 if __name__ == "__main__":

@@ -69,7 +69,16 @@ def decode(payload: Any, where: str) -> dict[str, Any]:
     return message
 
 
-Handler = Callable[[dict[str, Any]], dict[str, Any]]
+@dataclass
+class Binary:
+    """A command's reply with bulk data: ``data`` is the payload (encoding
+    ``application/octet-stream``), ``fields`` go, with ``"ok": true``, as JSON in the attachment."""
+
+    data: bytes
+    fields: dict[str, Any]
+
+
+Handler = Callable[[dict[str, Any]], "dict[str, Any] | Binary"]
 
 
 class DriverEndpoint:
@@ -99,7 +108,12 @@ class DriverEndpoint:
             if self.faults is not None and not self._bus_faults():
                 return  # dropped: the caller times out
             try:
-                reply = {"ok": True, **(handler(decode(query.payload, where)) or {})}
+                answer = handler(decode(query.payload, where))
+                if isinstance(answer, Binary):
+                    attachment = json.dumps({"ok": True, **answer.fields})
+                    query.reply(query.key_expr, answer.data, encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM, attachment=attachment)
+                    return
+                reply = {"ok": True, **(answer or {})}
             except CommandError as exc:
                 reply = {"ok": False, "error": f"{where}: {exc}"}
             except BusError as exc:  # decode() names the command already
@@ -115,8 +129,8 @@ class DriverEndpoint:
         plan = self.faults
         elapsed, count = plan.count_bus_request()
         fired = plan.fire("bus", elapsed, count)
-        for fault in fired:
-            self.publish("fault", {"driver": "bus", **fault.event()})
+        for fault in [*plan.fire("scene", elapsed, count), *fired]:  # the scene's, at the first request
+            self.publish("fault", {"driver": fault.driver, **fault.event()})
         delays = [f.params["seconds"] for f in plan.of("bus") if f.kind == "delay" and f.active(elapsed)]
         if delays:
             time.sleep(max(delays))
@@ -220,12 +234,17 @@ class BusClient:
             self._lost_callbacks.append(callback)
 
     def request(self, device: str, command: str, message: dict[str, Any] | None = None, timeout_s: float = 1.0) -> dict[str, Any]:
-        """Send a command and wait for its reply; BusError on no reply, an error reply or a bad one."""
+        """Send a command and wait for its reply; BusError on no reply, an error reply or a bad one.
+        A binary reply's fields come with its payload under ``"data"`` (bytes)."""
         where = f"{self.cell}/{device}/{command}"
         replies = self.session.get(key(self.cell, device, command), payload=json.dumps(message or {}), timeout=timeout_s)
         for reply in replies:
             if reply.ok is None:
                 raise BusError(f"{where}: {reply.err.payload.to_string()}")
+            if reply.ok.attachment is not None:  # a binary reply: its fields, and the payload as data
+                answer = decode(reply.ok.attachment, where)
+                answer["data"] = reply.ok.payload.to_bytes()
+                return answer
             answer = decode(reply.ok.payload, where)
             if answer.get("ok") is not True:
                 raise BusError(str(answer.get("error", f"{where}: error reply without a message")))  # names the command

@@ -4,16 +4,21 @@
 faults:
   - {driver: arm, kind: reject, when: {count: 2}}                  # the 2nd move is refused
   - {driver: arm, kind: stall, when: {after_s: 1.0}, duration_s: 0.5}
-  - {driver: arm, kind: crash, when: {after_s: 3.0}}
-  - {driver: bus, kind: delay, when: {count: 1}, seconds: 0.05, duration_s: 2.0}
+  - {driver: ft, kind: lost_surface, when: {stroke: 0, point: 30}}  # a gap where point 30 is drawn
+  - {driver: scene, kind: surface_offset, translation: [0, -0.004, 0]}
+  - {driver: camera, kind: occlusion, when: {capture: 2}}
   - {driver: bus, kind: drop, when: {count: 3}}                    # the 3rd request gets no reply
 ```
 
-``when`` is ``after_s`` (simulated seconds since the driver started) or ``count`` (the n-th
-command the driver serves, 1-based; for ``bus``, the n-th request of any driver). A fault fires
-once, and each firing is published on ``shokunin/<cell>/<device>/fault`` so the run journals it.
-Kinds of drivers that are not simulated yet (ft, camera, bender, scene) are refused at load, like
-unknown ones, rather than silently never firing.
+``when`` is one of: ``after_s`` (simulated seconds since the drivers started), ``count`` (the
+n-th command the driver serves, 1-based: moves for the arm, force-mode paths for the F/T sensor,
+captures for the camera — ``capture`` says the same for it — and any request for ``bus``), or
+``stroke`` with ``point`` (the workflow position: the arm in force mode is following that point
+of that stroke). ``scene`` faults take no ``when``: they are how the true world differs from the
+planners' from the start, and are journaled when the cell serves its first request. Lengths are
+metres, angles degrees. A fault fires once, and each firing is published on
+``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` is not simulated yet:
+its kinds are refused at load, like unknown ones, rather than silently never firing.
 """
 
 from __future__ import annotations
@@ -30,35 +35,63 @@ from .document import Item, read_yaml
 from .errors import LoadError, Location, Problem
 from .loader import display_path
 
-# kind -> its parameters and their defaults (None: required)
-KINDS: dict[str, dict[str, dict[str, float | None]]] = {
-    "arm": {"crash": {}, "stall": {"duration_s": math.inf}, "reject": {}},
-    "bus": {"delay": {"seconds": None, "duration_s": math.inf}, "drop": {}},
+
+@dataclass(frozen=True)
+class Param:
+    """A fault parameter: ``number`` (>= 0), ``angle`` (any sign), ``vector`` (3 numbers) or
+    ``name``; ``default`` None means required."""
+
+    type: str
+    default: Any = None
+
+
+def _number(default=None):
+    return Param("number", default)
+
+
+ZERO3 = (0.0, 0.0, 0.0)
+OFFSET = {"translation": Param("vector", ZERO3), "rpy": Param("vector", ZERO3)}
+KINDS: dict[str, dict[str, dict[str, Param]]] = {
+    "arm": {"crash": {}, "stall": {"duration_s": _number(math.inf)}, "reject": {}},
+    "bus": {"delay": {"seconds": _number(), "duration_s": _number(math.inf)}, "drop": {}},
+    "scene": {"surface_offset": OFFSET, "machine_offset": OFFSET, "pen_offset": {**OFFSET, "pen": Param("name", "")}},
+    "ft": {
+        "lost_surface": {"radius": _number(0.01)},
+        "in_hand_slip": {"angle_deg": Param("angle", 8.0), "duration_s": _number(0.1), "torque_nm": _number(0.6)},
+        "blocked": {"height": _number(0.005)},
+        "noise": {"force_n": _number(2.0), "torque_nm": _number(0.05), "duration_s": _number(math.inf)},
+    },
+    "camera": {
+        "occlusion": {"radius": _number(0.03), "target": Param("vector", ())},
+        "noise": {"sigma_m": _number(0.002), "outliers": _number(0.02), "captures": _number(1)},
+        "drop": {},
+    },
 }
-NOT_SIMULATED_YET = {
-    "scene": ("surface_offset", "pen_offset", "machine_offset"),
-    "ft": ("lost_surface", "in_hand_slip", "blocked", "noise"),
-    "camera": ("occlusion", "noise", "drop"),
-    "bender": ("can_timeout", "can_error_frame", "stall"),
-}
-TRIGGERS = ("after_s", "count")
+NOT_SIMULATED_YET = {"bender": ("can_timeout", "can_error_frame", "stall")}
+TRIGGERS = {"after_s": "after_s", "count": "count", "capture": "count", "stroke": "stroke"}
 
 
 @dataclass
 class Fault:
     driver: str
     kind: str
-    trigger: str  # after_s or count
-    at: float
-    params: dict[str, float]
+    trigger: str  # after_s, count, stroke or start (scene)
+    at: float  # seconds, count or stroke index
+    params: dict[str, Any]
     where: str  # file:line:col of its entry, for the journal
+    point: int = 0  # with a stroke trigger: the point of the stroke
     fired_at: float | None = field(default=None, compare=False)  # simulated time it fired
 
-    def due(self, elapsed_s: float, count: int) -> bool:
-        """Whether the fault fires now (once): at ``elapsed_s`` after the start, or at command ``count``."""
+    def due(self, elapsed_s: float, count: int, position: tuple[int, int] | None = None) -> bool:
+        """Whether the fault fires now (once): at ``elapsed_s`` after the start, at command
+        ``count``, on reaching its stroke's point (``position``), or, for the scene, at the first request."""
         if self.fired_at is not None:
             return False
-        return elapsed_s >= self.at if self.trigger == "after_s" else count >= self.at
+        if self.trigger == "after_s":
+            return elapsed_s >= self.at
+        if self.trigger == "stroke":
+            return position is not None and position[0] == self.at and position[1] >= self.point
+        return count >= (1 if self.trigger == "start" else self.at)
 
     def active(self, elapsed_s: float) -> bool:
         """Whether a fault with a duration is in force at ``elapsed_s``."""
@@ -66,7 +99,9 @@ class Fault:
 
     def event(self) -> dict[str, Any]:
         """The fault as a journal event's fields."""
-        return {"kind": self.kind, "trigger": {self.trigger: self.at}, **self.params, "where": self.where}
+        trigger = {"stroke": int(self.at), "point": self.point} if self.trigger == "stroke" else {self.trigger: self.at}
+        params = {name: list(value) if isinstance(value, tuple) else value for name, value in self.params.items()}
+        return {"kind": self.kind, "trigger": trigger, **params, "where": self.where}
 
 
 class FaultPlan:
@@ -77,6 +112,7 @@ class FaultPlan:
         self.lock = threading.Lock()
         self.started = time.monotonic()  # bus faults' after_s counts from here
         self.bus_requests = 0  # requests served by any driver, for the bus faults' count
+        self.position: tuple[int, int] | None = None  # (stroke, point) the arm follows in force mode, if it does
 
     def count_bus_request(self) -> tuple[float, int]:
         """Count one request to any driver; returns the seconds since the drivers started and
@@ -85,13 +121,13 @@ class FaultPlan:
             self.bus_requests += 1
             return time.monotonic() - self.started, self.bus_requests
 
-    def of(self, driver: str) -> list[Fault]:
-        return [fault for fault in self.faults if fault.driver == driver]
+    def of(self, driver: str, kind: str | None = None) -> list[Fault]:
+        return [fault for fault in self.faults if fault.driver == driver and kind in (None, fault.kind)]
 
     def fire(self, driver: str, elapsed_s: float, count: int) -> list[Fault]:
         """The faults of ``driver`` due now; each is marked fired and returned only once."""
         with self.lock:
-            due = [fault for fault in self.of(driver) if fault.due(elapsed_s, count)]
+            due = [fault for fault in self.of(driver) if fault.due(elapsed_s, count, self.position)]
             for fault in due:
                 fault.fired_at = elapsed_s
         return due
@@ -140,45 +176,86 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
         problem(driver, f"driver '{driver.value}' is not simulated yet" + ("" if known else f" (and has no kind {kind.value!r})"))
         return None
     if driver.value not in KINDS:
-        close = difflib.get_close_matches(str(driver.value), list(KINDS), n=1) or difflib.get_close_matches(
-            str(driver.value), list(NOT_SIMULATED_YET), n=1
-        )
-        problem(driver, f"unknown driver {driver.value!r}" + (f" (expected {close[0]})" if close else ""))
+        close = _closest(str(driver.value), [*KINDS, *NOT_SIMULATED_YET])
+        problem(driver, f"unknown driver {driver.value!r}" + (f" (expected {close})" if close else ""))
         return None
     kinds = KINDS[driver.value]
     if kind.value not in kinds:
         problem(kind, f"unknown kind {kind.value!r} for {driver.value} (expected one of: {', '.join(kinds)})")
         return None
-    ok = True
-    when = fields.get("when")
-    trigger, at = None, None
-    if when is None or not isinstance(when.value, dict) or len(when.value) != 1 or next(iter(when.value)) not in TRIGGERS:
-        problem(when or entry, f"'when' needs exactly one of: {', '.join(TRIGGERS)}")
-        ok = False
-    else:
-        (trigger, value), = when.value.items()
-        at = value.value
-        whole = trigger != "count" or isinstance(at, int)
-        if isinstance(at, bool) or not isinstance(at, (int, float)) or not whole or at < (1 if trigger == "count" else 0):
-            expected = "a whole number of at least 1" if trigger == "count" else "a number >= 0"
-            problem(value, f"{trigger} must be {expected}, got {at!r}")
-            ok = False
-    params: dict[str, float] = {}
-    for name, default in kinds[kind.value].items():
+    when = _trigger(driver.value, fields.get("when"), entry, problem)
+    params = {}
+    for name, param in kinds[kind.value].items():
         item = fields.get(name)
-        if item is None:
-            if default is None:
-                problem(entry, f"{driver.value} {kind.value} needs '{name}'")
-                ok = False
-            else:
-                params[name] = default
-        elif isinstance(item.value, bool) or not isinstance(item.value, (int, float)) or item.value < 0:
-            problem(item, f"'{name}' must be a number >= 0, got {item.value!r}")
-            ok = False
+        if item is None and param.default is None:
+            problem(entry, f"{driver.value} {kind.value} needs '{name}'")
+        elif item is None:
+            params[name] = param.default
         else:
-            params[name] = float(item.value)
-    for name, item in fields.items():
-        if name not in ("driver", "kind", "when", *kinds[kind.value]):
-            problem(Item(None, entry.key_loc(name)), f"unknown option {name!r} for {driver.value} {kind.value}")
-            ok = False
-    return Fault(driver.value, kind.value, trigger, float(at), params, str(entry.loc)) if ok else None
+            params[name] = _parameter(param, name, item, problem)
+    unknown = [name for name in fields if name not in ("driver", "kind", "when", *kinds[kind.value])]
+    for name in unknown:
+        problem(Item(None, entry.key_loc(name)), f"unknown option {name!r} for {driver.value} {kind.value}")
+    if when is None or unknown or len(params) < len(kinds[kind.value]) or any(v is None for v in params.values()):
+        return None
+    trigger, at, point = when
+    return Fault(driver.value, kind.value, trigger, at, params, str(entry.loc), point)
+
+
+def _closest(name: str, options: list[str]) -> str | None:
+    """The option most like ``name`` (a misspelling), preferring one of about its length."""
+    def likeness(option: str) -> tuple[float, int]:
+        return difflib.SequenceMatcher(None, name, option).ratio(), -abs(len(option) - len(name))
+
+    best = max(options, key=likeness)
+    return best if likeness(best)[0] >= 0.6 else None
+
+
+def _trigger(driver: str, when: Item | None, entry: Item, problem) -> tuple[str, float, int] | None:
+    """``(trigger, at, point)`` of a fault's ``when``; None after reporting a problem."""
+    if driver == "scene":
+        if when is not None:
+            problem(when, "scene faults take no 'when': they hold from the start")
+            return None
+        return "start", 0.0, 0
+    names = [name for name in TRIGGERS if name != "capture" or driver == "camera"]
+    value = when.value if when is not None else None
+    if not isinstance(value, dict) or not value or not set(value) <= {*names, "point"}:
+        problem(when or entry, f"'when' needs one of: {', '.join(names)} (with 'point', for a stroke)")
+        return None
+    given = [name for name in names if name in value]
+    if len(given) != 1 or ("point" in value) != (given[0] == "stroke"):
+        problem(when, f"'when' needs exactly one of: {', '.join(names)} ('point' goes with 'stroke')")
+        return None
+    name = given[0]
+    whole = name in ("count", "capture", "stroke")
+    checked = [(name, value[name])] + ([("point", value["point"])] if name == "stroke" else [])
+    for field_name, item in checked:
+        number = item.value
+        least = 1 if field_name in ("count", "capture") else 0
+        if isinstance(number, bool) or not isinstance(number, (int, float)) or (whole and not isinstance(number, int)) or number < least:
+            expected = f"a whole number of at least {least}" if whole else "a number >= 0"
+            problem(item, f"{field_name} must be {expected}, got {number!r}")
+            return None
+    return TRIGGERS[name], float(value[name].value), int(value["point"].value) if name == "stroke" else 0
+
+
+def _parameter(param: Param, name: str, item: Item, problem) -> Any:
+    """A checked parameter value; None after reporting a problem."""
+    value = item.value
+    if param.type == "name":
+        if isinstance(value, str) and value:
+            return value
+        problem(item, f"'{name}' must be a name, got {item.plain()!r}")
+        return None
+    if param.type == "vector":
+        numbers = value if isinstance(value, list) else []
+        if len(numbers) == 3 and all(isinstance(v.value, (int, float)) and not isinstance(v.value, bool) and math.isfinite(v.value) for v in numbers):
+            return tuple(float(v.value) for v in numbers)
+        problem(item, f"'{name}' must be a list of 3 numbers, got {item.plain()!r}")
+        return None
+    signed = param.type == "angle"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) or (not signed and value < 0):
+        problem(item, f"'{name}' must be a number{'' if signed else ' >= 0'}, got {value!r}")
+        return None
+    return float(value)

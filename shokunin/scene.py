@@ -37,7 +37,7 @@ from .loader import PACKAGE_DIR, display_path
 
 SCENES = PACKAGE_DIR / "scenes"
 UNITS = {"m": 1.0, "mm": 0.001}
-ROLES = ("obstacle", "surface")
+ROLES = ("obstacle", "surface", "machine")
 SHAPES = ("box", "cylinder", "sphere", "sphere_cap", "mesh")
 ARMS = ("ur3", "xarm7", "panda")
 

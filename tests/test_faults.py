@@ -8,13 +8,19 @@ from pathlib import Path
 
 import pytest
 
+import numpy as np
+import pinocchio as pin
+
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
 from shokunin.cli import main
 from shokunin.drivers.host import DriverHost
+from shokunin.drivers.world import TrueWorld
 from shokunin.errors import LoadError
 from shokunin.faults import load_faults
 from shokunin.loader import load_tree
 from shokunin.runner import run_tree
+from shokunin.scene import load_scene
+from shokunin.skills.robot import Robot
 from support import tree_text
 
 MOVE = "MoveJoints: {goal: [0.4, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 1.0}"
@@ -39,7 +45,7 @@ def test_bad_fault_files_report_every_problem_with_its_place(tmp_path):
         "faults:\n"
         "  - {driver: amr, kind: crash, when: {after_s: 1}}\n"
         "  - {driver: arm, kind: explode, when: {count: 1}}\n"
-        "  - {driver: ft, kind: lost_surface, when: {count: 1}}\n"
+        "  - {driver: bender, kind: stall, when: {count: 1}}\n"
         "  - {driver: arm, kind: stall, when: {soon: 1}}\n"
         "  - {driver: bus, kind: delay, when: {count: 0}}\n"
         "  - {driver: arm, kind: reject, when: {count: 1}, colour: red}\n"
@@ -50,8 +56,8 @@ def test_bad_fault_files_report_every_problem_with_its_place(tmp_path):
     for expected in (
         ":2:14: faults[0]: unknown driver 'amr' (expected arm)",
         ":3:25: faults[1]: unknown kind 'explode' for arm (expected one of: crash, stall, reject)",
-        ":4:14: faults[2]: driver 'ft' is not simulated yet",
-        ":5:38: faults[3]: 'when' needs exactly one of: after_s, count",
+        ":4:14: faults[2]: driver 'bender' is not simulated yet",
+        ":5:38: faults[3]: 'when' needs one of: after_s, count, stroke",
         ":6:46: faults[4]: count must be a whole number of at least 1, got 0",
         ":6:5: faults[4]: bus delay needs 'seconds'",
         ":7:51: faults[5]: unknown option 'colour' for arm reject",
@@ -158,8 +164,76 @@ def test_bus_faults_count_the_requests_of_every_driver(faulty_cell):
     [
         ("{driver: [arm], kind: crash, when: {count: 1}}", "'driver' and 'kind' are names, got ['arm']"),
         ("{driver: arm, kind: crash, when: {count: 2.5}}", "count must be a whole number of at least 1, got 2.5"),
+        ("{driver: ft, kind: blocked, when: {stroke: 1}}", "'point' goes with 'stroke'"),
+        ("{driver: arm, kind: crash, when: {capture: 1}}", "'when' needs one of: after_s, count, stroke"),
+        ("{driver: scene, kind: surface_offset, when: {count: 1}}", "scene faults take no 'when'"),
+        ("{driver: scene, kind: pen_offset, translation: [0, 1]}", "'translation' must be a list of 3 numbers, got [0, 1]"),
+        ("{driver: ft, kind: in_hand_slip, when: {count: 1}, angle_deg: -5, torque_nm: -1}", "'torque_nm' must be a number >= 0, got -1"),
+        ("{driver: camera, kind: occlusion, when: {capture: 0}}", "capture must be a whole number of at least 1, got 0"),
     ],
 )
 def test_malformed_fault_entries_are_located_errors(tmp_path, entry, expected):
     with pytest.raises(LoadError, match=re.escape(expected)):
         load_faults(faults_file(tmp_path, f"faults:\n  - {entry}\n"))
+
+
+def test_a_fault_at_a_workflow_position_fires_when_force_mode_reaches_that_point(faulty_cell):
+    client = faulty_cell("faults:\n  - {driver: arm, kind: crash, when: {stroke: 2, point: 3}}\n")
+    client.state("arm")
+    while client.state("arm") is None:
+        time.sleep(0.01)
+    robot = Robot("ur3")
+    q = np.array(client.state("arm").message["q"])
+    tcp = robot.fk(q)
+    path = [(tcp.translation + [0.0, 0.005 * k, 0.0]).tolist() for k in range(8)]
+    follow = {"positions": path, "orientation": tcp.rotation.tolist(), "speed": 0.05, "force": 0.0}
+    reply = client.request("arm", "follow", {**follow, "stroke": 1})  # another stroke: nothing happens
+    while client.state("arm").message["done"] < reply["trajectory"]:
+        time.sleep(0.01)
+    assert client.alive("arm")
+    back = robot.fk(np.array(client.state("arm").message["q"]))
+    path = [(back.translation - [0.0, 0.005 * k, 0.0]).tolist() for k in range(8)]
+    client.request("arm", "follow", {**follow, "positions": path, "stroke": 2, "first_point": 1})
+    end = time.monotonic() + 2.0
+    while client.alive("arm") and time.monotonic() < end:
+        time.sleep(0.005)
+    assert not client.alive("arm")
+    tip = robot.fk(np.array(client.state("arm").message["q"])).translation
+    assert np.linalg.norm(tip - path[2]) < 0.003  # it crashed at point 3 of stroke 2: the path's third point
+
+
+def test_scene_faults_make_the_true_world_differ_and_are_journaled_at_the_first_request(tmp_path):
+    result, events = run_with(tmp_path, MOVE, (
+        "faults:\n"
+        "  - {driver: scene, kind: surface_offset, translation: [0, -0.004, 0], rpy: [0, 0, 10]}\n"
+        "  - {driver: scene, kind: pen_offset, pen: red, translation: [0, 0, 0.01]}\n"
+    ))  # fmt: skip
+    assert result.status == "SUCCESS"
+    faults = [e for e in events if e["event"] == "fault"]
+    assert [(f["driver"], f["kind"]) for f in faults] == [("scene", "surface_offset"), ("scene", "pen_offset")]
+    assert faults[0]["translation"] == [0, -0.004, 0] and faults[1]["pen"] == "red"
+
+
+def test_scene_offsets_move_the_true_surface_and_the_grasped_pen(tmp_path):
+    plan = load_faults(faults_file(tmp_path, (
+        "faults:\n"
+        "  - {driver: scene, kind: surface_offset, translation: [0, -0.004, 0], rpy: [0, 0, 10]}\n"
+        "  - {driver: scene, kind: pen_offset, pen: red, translation: [0, 0, 0.01], rpy: [0, 0, 5]}\n"
+    )))  # fmt: skip
+    scene = load_scene("cylinder")
+    world = TrueWorld(scene, plan)
+    planned, true = scene.surface.pose, world.surface.pose
+    assert np.allclose(true.translation - planned.translation, [0, -0.004, 0])
+    assert np.degrees(pin.rpy.matrixToRpy(planned.rotation.T @ true.rotation))[2] == pytest.approx(10.0)
+    across = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0]))  # tcp_T_pen of a grasp across the body
+    for name, moved in (("black", pin.SE3.Identity()), ("red", pin.SE3(pin.utils.rotate("z", np.radians(5)), np.array([0, 0, 0.01])))):
+        tcp = scene.pen(name).pose * across.inverse()
+        assert world.grasp(tcp, 0.05, 0.02)[0] == name
+        assert world.in_hand.isApprox(across * moved, 1e-9)  # settled in the fingers off the planned pose by the fault
+        world.release(tcp)
+
+
+def test_an_offset_of_something_the_scene_lacks_is_a_load_error_naming_the_fault(tmp_path):
+    path = faults_file(tmp_path, "faults:\n  - {driver: scene, kind: machine_offset, translation: [0.01, 0, 0]}\n")
+    with pytest.raises(LoadError, match=r"faults.yaml:2:5: machine_offset: scene 'cylinder' has no object with role 'machine'"):
+        DriverHost([free_endpoint()], faults=load_faults(path))

@@ -10,6 +10,7 @@ import pytest
 from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.drivers.ft import FRICTION, STIFFNESS
 from shokunin.drivers.host import DriverHost
+from shokunin.faults import load_faults
 from shokunin.skills.contact import contact_force, signed_distance
 from shokunin.skills.kinematics import solve_ik
 
@@ -133,3 +134,113 @@ def test_force_mode_refuses_a_path_that_does_not_start_at_the_tool(cell):
     with pytest.raises(Exception, match="does not start at the tool"):
         client.request("arm", "follow", {"positions": [[0.3, 0.0, 0.3], [0.3, 0.1, 0.3]], "orientation": np.eye(3).tolist(),
                                          "speed": 0.02, "force": 3.0})  # fmt: skip
+
+
+# -- injected faults, each a change of the true world where the tip is when it fires ------------
+
+
+def faulty_cell(tmp_path, text):
+    path = tmp_path / "faults.yaml"
+    path.write_text("faults:\n" + text)
+    endpoint = free_endpoint()
+    host = DriverHost([endpoint], scene="cylinder", faults=load_faults(path))
+    client = BusClient(open_session(connect=[endpoint]))
+    assert client.wait_alive("ft", 5.0)
+    return host, client
+
+
+def draw_line(host, client, length=0.03, speed=0.02, force=3.0, stroke=None):
+    """Force-mode a straight line on the cylinder's top along +y, sampling the noise-free wrench
+    (flange frame), contact and the published F/T state as it goes."""
+    host.world.held, host.world.in_hand = "black", PEN_IN_HAND
+    top = host.scene.surface.pose.translation[2] + 0.025
+    start = pen_tip_at(host, [0.36, -0.015, top - force / STIFFNESS])
+    with host.arm._lock:
+        host.arm.q = start
+    tcp = host.arm.robot.fk(start)
+    path = [tcp.translation + [0.0, dy, 0.0] for dy in np.linspace(0.0, length, 16)]  # a point every 2 mm
+    request = {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(), "speed": speed, "force": force}
+    if stroke is not None:
+        request["stroke"] = stroke
+    reply = client.request("arm", "follow", request)
+    samples = []
+    end = time.monotonic() + length / speed + 3.0
+    while time.monotonic() < end:
+        with host.arm._lock:
+            q = host.arm.q.copy()
+            force_now, torque_now, contact = host.ft.wrench(q, 0.002)
+        tip = (host.arm.robot.fk(q) * host.world.in_hand).translation
+        published = client.state("ft")
+        samples.append((tip[1], force_now, torque_now, contact, published.message if published else None))
+        state = client.state("arm")
+        if state is not None and state.message["done"] >= reply["trajectory"] and not state.message["moving"]:
+            break
+        time.sleep(0.01)
+    return samples
+
+
+def close(host, client):
+    client.close()
+    client.session.close()
+    host.close()
+
+
+def test_lost_surface_is_a_gap_where_the_stroke_point_is_and_the_axial_force_drops(tmp_path):
+    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: lost_surface, when: {stroke: 0, point: 5}, radius: 0.004}\n")
+    try:
+        samples = draw_line(host, client)
+    finally:
+        close(host, client)
+    (gap,) = host.world.gaps
+    assert gap.centre[1] == pytest.approx(-0.015 + 5 * 0.002, abs=0.0015)  # where point 5 is
+    inside = [s for s in samples if 0 < s[0] - gap.centre[1] < 0.003]  # past where it fired, still in the gap
+    before = [s for s in samples if s[0] < gap.centre[1] - 0.006]
+    assert inside and not any(s[3] for s in inside)  # no contact in the gap
+    assert all(abs(s[1][2]) < 0.1 for s in inside) and np.mean([-s[1][2] for s in before[3:]]) > 2.0  # the axial force drops
+
+
+def test_blocked_puts_a_wall_ahead_of_the_tip_and_the_lateral_force_rises(tmp_path):
+    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: blocked, when: {count: 1}, height: 0.004}\n")
+    try:
+        samples = draw_line(host, client)
+    finally:
+        close(host, client)
+    assert len(host.world.walls) == 1
+    lateral = [np.linalg.norm(s[1][:2]) for s in samples if s[3]]
+    assert max(lateral) > 3 * np.median(lateral[:5]) and max(lateral) > 5.0  # it runs into the wall
+
+
+def test_in_hand_slip_turns_the_pen_against_the_motion_with_a_torque_about_the_opening_axis(tmp_path):
+    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: in_hand_slip, when: {stroke: 3, point: 4}, angle_deg: 6, duration_s: 0.2}\n")
+    try:
+        before = PEN_IN_HAND
+        samples = draw_line(host, client, stroke=3)
+        after = host.world.in_hand
+    finally:
+        close(host, client)
+    turn = before.rotation.T @ after.rotation
+    assert np.degrees(np.linalg.norm(pin.log3(turn))) == pytest.approx(6.0, abs=0.3)
+    assert np.allclose(np.cross(pin.log3(after.rotation @ before.rotation.T), [0, 1, 0]), 0, atol=1e-6)  # about tcp y
+    tip_shift = (after.translation - before.translation)  # in the tcp frame
+    motion_in_tcp = host.arm.robot.fk(host.arm.q).rotation.T @ np.array([0.0, 1.0, 0.0])
+    assert tip_shift @ motion_in_tcp < 0  # the tip trails the motion
+    torques = [s[4]["torque"][1] for s in samples if s[4] is not None]
+    assert max(abs(t) for t in torques) > 0.4  # the grip's torque about the hand-opening axis, seen on the bus
+
+
+def test_noise_widens_the_published_wrench(tmp_path):
+    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: noise, when: {after_s: 0.2}, force_n: 3.0}\n")
+    try:
+        forces = []
+        end = time.monotonic() + 1.0
+        client.state("ft")
+        while time.monotonic() < end:
+            state = client.state("ft")
+            if state is not None:
+                forces.append((state.message["t"], state.message["force"][0]))
+            time.sleep(0.003)
+    finally:
+        close(host, client)
+    quiet = [f for t, f in forces if t < 0.2]
+    loud = [f for t, f in forces if t > 0.25]
+    assert len(loud) > 20 and np.std(loud) > 4 * max(np.std(quiet), 0.35)

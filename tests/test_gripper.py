@@ -55,7 +55,7 @@ def test_closing_on_a_pen_holds_it_at_its_true_in_hand_pose_and_carries_it(cell)
     reply = client.request("gripper", "close")
     assert reply["holding"] == "black" and reply["width"] == pytest.approx(0.01)
     time.sleep(0.1)
-    in_hand = client.state("gripper").message["in_hand"]
+    in_hand = client.state("gripper").message["true_in_hand"]
     assert np.allclose(in_hand["xyz"], target.actInv(pen.pose).translation, atol=1e-3)  # where it really was
     lifted = solve_ik(robot, pin.SE3(target.rotation, target.translation + [0, 0, 0.05]), seed=ik.q)
     move_to(client, robot, lifted.q)

@@ -47,6 +47,7 @@ class SimArm:
         if rate <= 0:
             raise ValueError(f"the simulation rate must be positive, got {rate}")
         self.moves = 0  # move commands served, for count-triggered faults
+        self.follows = 0  # force-mode paths started, for the F/T sensor's count-triggered faults
         self.stall: Fault | None = None
         self._reject_next = False
         self._error = ""  # why the last force-mode motion stopped early, if it did
@@ -117,24 +118,30 @@ class SimArm:
                 raise CommandError(f"the trajectory starts {np.max(np.abs(positions[0] - self.q)):.4f} rad away from the arm")
             self._last_id += 1
             self._trajectory = (self._last_id, self.sim_time, times, positions)
+            self._follow, self.faults.position = None, None  # a move ends force mode
             return {"trajectory": self._last_id, "duration_s": float(times[-1])}
 
     def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
         with self._lock:
             self._trajectory = None
             self._follow = None
+            self.faults.position = None
             return {"q": self.q.tolist()}
 
     def _follow_path(self, request: dict[str, Any]) -> dict[str, Any]:
         """Force mode: the tcp follows ``positions`` (m, world, one row a point) with the fixed
         ``orientation`` (3 × 3 rows) at ``speed`` m/s, while along the tool axis a compliance loop
-        at 500 Hz holds the contact force at ``force`` N (the role of a UR's force mode)."""
+        at 500 Hz holds the contact force at ``force`` N (the role of a UR's force mode). The
+        path is points ``first_point``… of stroke ``stroke`` of the workflow (default: the n-th
+        path is stroke n − 1, from point 0): the position that faults can trigger on."""
         try:
             positions = np.asarray(request["positions"], dtype=float)
             rotation = np.asarray(request["orientation"], dtype=float)
             speed, force = float(request["speed"]), float(request["force"])
+            stroke, first_point = int(request.get("stroke", self.follows)), int(request.get("first_point", 0))
         except (KeyError, TypeError, ValueError) as exc:
-            raise CommandError(f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N): {exc}") from None
+            raise CommandError(f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N), "
+                               f"and takes 'stroke' and 'first_point' (whole numbers): {exc}") from None  # fmt: skip
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) < 2 or rotation.shape != (3, 3):
             raise CommandError("positions must be k x 3 (k >= 2) and orientation 3 x 3")
         if speed <= 0 or force < 0:
@@ -147,16 +154,31 @@ class SimArm:
             if not start.success or np.max(np.abs(start.q - self.q)) > 0.05:
                 raise CommandError("the path does not start at the tool's pose (move there first)")
             self._last_id += 1
+            self.follows += 1
             self._trajectory, self._error = None, ""
             self._follow = {"id": self._last_id, "positions": positions, "lengths": lengths, "rotation": rotation,
-                            "speed": speed, "force": force, "s": 0.0, "advance": 0.0, "previous": self.q.copy()}  # fmt: skip
+                            "speed": speed, "force": force, "s": 0.0, "advance": 0.0, "previous": self.q.copy(),
+                            "stroke": stroke, "first_point": first_point}  # fmt: skip
+            self.faults.position = (stroke, first_point)
             return {"trajectory": self._last_id, "duration_s": float(lengths[-1] / speed)}
+
+    def heading(self) -> np.ndarray | None:
+        """The unit direction the tcp moves along its force-mode path now (caller holds the
+        lock), or None when not in force mode."""
+        follow = self._follow
+        if follow is None:
+            return None
+        k = min(int(np.searchsorted(follow["lengths"], follow["s"], side="right")), len(follow["positions"]) - 1)
+        step = follow["positions"][k] - follow["positions"][k - 1]
+        return step / np.linalg.norm(step)
 
     def _force_step(self, dt: float) -> None:
         """One compliance step (caller holds the lock): advance along the path, push along the
         tool axis by the force error, solve IK from the current configuration."""
         follow = self._follow
         follow["s"] = min(follow["s"] + follow["speed"] * dt, follow["lengths"][-1])
+        passed = int(np.searchsorted(follow["lengths"], follow["s"], side="right")) - 1
+        self.faults.position = (follow["stroke"], follow["first_point"] + passed)
         force, _, _ = self.ft.wrench(self.q, dt, follow["previous"])
         contact = -force[2]  # the surface pushes back towards the flange
         step = ADMITTANCE * (follow["force"] - contact) * dt
@@ -166,10 +188,12 @@ class SimArm:
         result = solve_ik(self.robot, target, self.q, options=IKOptions(restarts=0, max_iterations=20))
         if not result.success:
             self._follow, self._error = None, f"force mode stopped: the path left the arm's reach ({result.reason})"
+            self.faults.position = None
             return
         follow["previous"], self.q = self.q, result.q
         if follow["s"] >= follow["lengths"][-1]:
             self._done, self._follow = follow["id"], None
+            self.faults.position = None
 
     def _step(self, dt: float) -> dict[str, Any]:
         with self._lock:

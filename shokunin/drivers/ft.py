@@ -6,6 +6,16 @@ torque on the sensor, in the flange frame, about its origin. The contact model
 (``skills/contact.py``) pushes the tip of the pen held (at its true in-hand pose) against the
 scene's true surface: stiffness × penetration along the normal, Coulomb friction against sliding.
 Noise: Gaussian, 0.35 N and 0.007 N·m (the UR e-series' ±1 N / ±0.02 N·m precision at 3σ).
+
+Faults (``shokunin.faults``; ``count`` is the n-th force-mode path), each changing the true world
+where the tip is when it fires, so the wrench shows it the way the thesis describes (§3.5.3):
+
+- ``lost_surface``: a gap of ``radius`` in the surface: the force along the pen axis drops;
+- ``blocked``: a wall ``height`` tall just ahead of the tip: the lateral force rises;
+- ``in_hand_slip``: the pen turns ``angle_deg`` in the fingers over ``duration_s``, against the
+  tip's motion, about the hand-opening axis (tcp y) — the grip's friction torque ``torque_nm``
+  about that axis while it turns, and a changed in-hand pose after;
+- ``noise``: noise of ``force_n`` and ``torque_nm`` (1σ) for ``duration_s``.
 """
 
 from __future__ import annotations
@@ -17,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..bus import DriverEndpoint
+from ..faults import Fault, FaultPlan
 from ..skills.contact import contact_force, signed_distance
 from .arm import SimArm
 from .world import TrueWorld
@@ -28,10 +39,12 @@ FORCE_NOISE, TORQUE_NOISE = 0.35, 0.007
 
 class SimFT:
     def __init__(self, session, arm: SimArm, world: TrueWorld, state_hz: float = 500.0, rate: float = 1.0,
-                 cell: str = "sim", seed: int = 0):  # fmt: skip
+                 cell: str = "sim", seed: int = 0, faults: FaultPlan | None = None):  # fmt: skip
         self.arm, self.world = arm, world
         self.robot = arm.robot
-        self.surface = world.scene.surface
+        self.faults = faults if faults is not None else FaultPlan()
+        self.noise: Fault | None = None
+        self.slip: tuple[Fault, float] | None = None  # the slip in progress and its turning direction
         self.state_hz, self.rate = state_hz, rate
         self.rng = np.random.default_rng(seed)
         self.sim_time = 0.0
@@ -44,22 +57,84 @@ class SimFT:
     def _tip(self, q: np.ndarray, in_hand: pin.SE3) -> np.ndarray:
         return (self.robot.fk(q, "tcp") * in_hand).translation  # a pen's frame has its origin at the tip
 
-    def wrench(self, q: np.ndarray, dt: float, previous_q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Noise-free force and torque in the flange frame at configuration ``q``; the tip's
-        sliding velocity comes from ``previous_q``, ``dt`` s before (none: at rest)."""
+    def _tip_motion(self, q: np.ndarray, dt: float, previous_q: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The held pen's true tip position and velocity, or None when nothing is held."""
         with self.world.lock:
-            held, in_hand = self.world.held, self.world.in_hand
-        if held is None or self.surface is None:
-            return np.zeros(3), np.zeros(3), False
+            in_hand = self.world.in_hand
+        if in_hand is None:
+            return None
         tip = self._tip(q, in_hand)
         velocity = (tip - self._tip(previous_q, in_hand)) / dt if previous_q is not None else np.zeros(3)
+        return tip, velocity
+
+    def wrench(self, q: np.ndarray, dt: float, previous_q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Noise-free force and torque in the flange frame at configuration ``q``; the tip's
+        sliding velocity comes from ``previous_q``, ``dt`` s before (none: at rest). The tip
+        touches the true surface (not where it has a gap) and any wall on it."""
+        motion = self._tip_motion(q, dt, previous_q)
+        surface = self.world.surface
+        if motion is None or surface is None:
+            return np.zeros(3), np.zeros(3), False
+        tip, velocity = motion
+        touched = [] if self.world.in_gap(tip) else [surface]
+        with self.world.lock:
+            touched += self.world.walls
+        force_world, contact = np.zeros(3), False
+        for obj in touched:
+            distance, normal = signed_distance(obj.shape.kind, obj.shape.size, obj.pose.actInv(tip))
+            force_world += contact_force(-distance, obj.pose.rotation @ normal, velocity, STIFFNESS, FRICTION)
+            contact |= bool(distance < 0)
         flange = self.robot.fk(q, "flange")
-        local = self.surface.pose.actInv(tip)
-        distance, normal = signed_distance(self.surface.shape.kind, self.surface.shape.size, local)
-        force_world = contact_force(-distance, self.surface.pose.rotation @ normal, velocity, STIFFNESS, FRICTION)
         force = flange.rotation.T @ force_world
         torque = np.cross(flange.rotation.T @ (tip - flange.translation), force)
-        return force, torque, bool(distance < 0)
+        return force, torque, contact
+
+    def _fire(self, q: np.ndarray, dt: float) -> None:
+        """Apply the F/T faults due now where the tip is (caller holds the arm's lock)."""
+        for fault in self.faults.fire("ft", self.sim_time, self.arm.follows):
+            self.endpoint.publish("fault", {"driver": "ft", **fault.event()})
+            motion = self._tip_motion(q, dt, self._previous_q)
+            if fault.kind == "noise":
+                self.noise = fault
+            elif motion is None:
+                continue  # the rest act on a held pen
+            elif fault.kind == "lost_surface":
+                self.world.add_gap(motion[0], self._surface_normal(motion[0]), fault.params["radius"])
+            elif fault.kind == "blocked":
+                tip = motion[0]
+                up = self._surface_normal(tip)
+                along = self._heading(q, motion[1]) - (self._heading(q, motion[1]) @ up) * up
+                facing = -along / np.linalg.norm(along)  # the face meets the tip
+                self.world.add_wall(tip - facing * 0.001, facing, up, fault.params["height"])
+            elif fault.kind == "in_hand_slip":
+                ahead = self.robot.fk(q).rotation.T @ self._heading(q, motion[1])  # in the tcp frame
+                self.slip = (fault, -1.0 if ahead[0] > 0 else 1.0)  # turning +y moves the tip along +x
+
+    def _heading(self, q: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Where the tip is going: along the force-mode path, else its velocity, else the tcp's x."""
+        heading = self.arm.heading()
+        if heading is None:
+            heading = velocity if np.linalg.norm(velocity) > 1e-9 else self.robot.fk(q).rotation[:, 0]
+        return heading / np.linalg.norm(heading)
+
+    def _surface_normal(self, point: np.ndarray) -> np.ndarray:
+        """The true surface's outward normal (world) nearest ``point``."""
+        surface = self.world.surface
+        _, normal = signed_distance(surface.shape.kind, surface.shape.size, surface.pose.actInv(point))
+        return surface.pose.rotation @ normal
+
+    def _slip_torque(self, period: float) -> np.ndarray:
+        """Turn the pen of a slip in progress by one period's share; the grip's torque about the
+        hand-opening axis (flange y, as tcp y) while it turns."""
+        if self.slip is None:
+            return np.zeros(3)
+        fault, direction = self.slip
+        if not fault.active(self.sim_time):
+            self.slip = None
+            return np.zeros(3)
+        duration = max(fault.params["duration_s"], period)
+        self.world.turn_in_hand(direction * np.radians(fault.params["angle_deg"]) * period / duration)
+        return np.array([0.0, direction * fault.params["torque_nm"], 0.0])
 
     def _loop(self) -> None:
         period = 1.0 / self.state_hz
@@ -68,10 +143,13 @@ class SimFT:
             self.sim_time += period
             with self.arm._lock:  # the arm's model and data are shared: one thread at a time
                 q = self.arm.q.copy()
+                self._fire(q, period)
                 force, torque, contact = self.wrench(q, period, self._previous_q)
             self._previous_q = q
-            force = force + self.rng.normal(0.0, FORCE_NOISE, 3)
-            torque = torque + self.rng.normal(0.0, TORQUE_NOISE, 3)
+            torque = torque + self._slip_torque(period)
+            noisy = self.noise is not None and self.noise.active(self.sim_time)
+            force = force + self.rng.normal(0.0, self.noise.params["force_n"] if noisy else FORCE_NOISE, 3)
+            torque = torque + self.rng.normal(0.0, self.noise.params["torque_nm"] if noisy else TORQUE_NOISE, 3)
             self.endpoint.publish("state", {"t": round(self.sim_time, 6), "force": force.tolist(), "torque": torque.tolist(),
                                             "frame": "flange", "contact": contact})  # fmt: skip
             next_wake += period / self.rate

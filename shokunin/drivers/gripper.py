@@ -5,7 +5,9 @@ Bus interface (device ``gripper``; docs/bus.md):
 - ``open`` ``{}`` → ``{"width": m}``: fully open; a held object is let go where it is.
 - ``close`` ``{}`` → ``{"width": m, "holding": name or null}``: the fingers stop on the pen between
   them (held from now on at its *true* in-hand pose) or close fully on nothing.
-- state at 50 Hz: ``{"width": m, "holding": name or null, "in_hand": {"xyz": [m], "rpy": [deg]}}``.
+- state at 50 Hz: ``{"width": m, "holding": name or null, "true_in_hand": {"xyz": [m], "rpy": [deg]}}``;
+  ``true_in_hand`` is the simulation's truth, for tests and result figures: a real Hand-E reports
+  no such thing, so trees estimate the in-hand pose from the camera.
 """
 
 from __future__ import annotations
@@ -52,10 +54,10 @@ class SimGripper:
     def state(self) -> dict[str, Any]:
         with self.world.lock:
             held, in_hand = self.world.held, self.world.in_hand
-        message: dict[str, Any] = {"width": self.width, "holding": held, "in_hand": None}
+        message: dict[str, Any] = {"width": self.width, "holding": held, "true_in_hand": None}
         if in_hand is not None:
             rpy = np.degrees(pin.rpy.matrixToRpy(in_hand.rotation))
-            message["in_hand"] = {"xyz": in_hand.translation.tolist(), "rpy": rpy.tolist()}
+            message["true_in_hand"] = {"xyz": in_hand.translation.tolist(), "rpy": rpy.tolist()}
         return message
 
     def _loop(self) -> None:

@@ -10,6 +10,7 @@ from ..faults import FaultPlan
 from ..scene import load_scene
 from ..skills.robot import Robot
 from .arm import SimArm
+from .camera import SimCamera
 from .ft import SimFT
 from .gripper import SimGripper
 from .world import TrueWorld
@@ -23,17 +24,20 @@ class DriverHost:
 
     def __init__(self, listen: list[str], scene: str = DEFAULT_SCENE, rate: float = 1.0, faults: FaultPlan | None = None):
         self.scene = load_scene(scene)
-        self.world = TrueWorld(self.scene)
+        self.world = TrueWorld(self.scene, faults)
         if faults is not None:
             faults.started = time.monotonic()  # bus faults' after_s counts from the drivers' start
         self.session = open_session(listen=listen)
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
         self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
         self.gripper = SimGripper(self.session, self.arm, self.world, faults=faults)
-        self.ft = SimFT(self.session, self.arm, self.world, rate=rate)
+        self.ft = SimFT(self.session, self.arm, self.world, rate=rate, faults=faults)
         self.arm.ft = self.ft  # force mode closes its loop on the same contact model
+        self.camera = SimCamera(self.session, self.arm, self.world, self.scene.camera, faults=faults) if self.scene.camera else None
 
     def close(self) -> None:
+        if self.camera is not None:
+            self.camera.close()
         self.ft.close()
         self.gripper.close()
         self.arm.close()

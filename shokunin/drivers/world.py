@@ -1,29 +1,82 @@
 """The simulation's true world: where the objects really are, and what the hand really holds.
 
-Planners are given a scene; the simulated drivers keep this truth, built from the same scene
-(the ``scene`` faults, still to come, will make the two differ). A held object's true pose is
-the hand's pose times its true in-hand pose, fixed when the gripper closed on it.
+Planners are given a scene; the simulated drivers keep this truth, built from the same scene and
+made to differ from it by the ``scene`` faults (a displaced surface or machine, a pen that
+settles in the fingers off its planned pose) and, while drawing, by the ``ft`` faults (a gap in
+the surface, an unexpected wall, a pen turning in the fingers). A held object's true pose is the
+hand's pose times its true in-hand pose, fixed when the gripper closed on it.
 """
 
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
 
-from ..scene import Scene
+from ..errors import LoadError
+from ..faults import Fault, FaultPlan
+from ..scene import Scene, SceneObject, Shape
+
+
+def offset(fault: Fault) -> pin.SE3:
+    """The rigid offset a scene fault gives: ``translation`` (m) and ``rpy`` (deg)."""
+    return pin.SE3(pin.rpy.rpyToMatrix(*np.radians(fault.params["rpy"])), np.array(fault.params["translation"]))
+
+
+@dataclass(frozen=True)
+class Gap:
+    """A section of the true surface the pen cannot touch (a hole, an edge that is not where
+    the planners think): no contact within ``radius`` of the line through ``centre`` along the
+    surface's ``normal`` there, however deep the pen goes."""
+
+    centre: np.ndarray
+    normal: np.ndarray
+    radius: float
+
+    def holds(self, point: np.ndarray) -> bool:
+        offset = point - self.centre
+        return bool(np.linalg.norm(offset - (offset @ self.normal) * self.normal) < self.radius)
 
 
 class TrueWorld:
-    """True poses of the scene's pens, and the one held, if any. Thread-safe."""
+    """True poses of the scene's objects and pens, and the one held, if any. Thread-safe."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, faults: FaultPlan | None = None):
         self.scene = scene
         self.lock = threading.Lock()
+        self.objects = {obj.name: obj for obj in scene.objects}
         self.poses = {pen.name: pen.pose for pen in scene.pens}
+        self.pen_offsets: dict[str, pin.SE3] = {}  # pen -> pen_T_true-pen once grasped
         self.held: str | None = None
         self.in_hand: pin.SE3 | None = None  # tcp_T_object of the held object
+        self.gaps: list[Gap] = []
+        self.walls: list[SceneObject] = []  # unexpected obstacles on the surface
+        for fault in (faults.of("scene") if faults is not None else []):
+            self._apply(fault)
+
+    def _apply(self, fault: Fault) -> None:
+        if fault.kind == "pen_offset":
+            names = [fault.params["pen"]] if fault.params["pen"] else list(self.poses)
+            unknown = [name for name in names if name not in self.poses]
+            if unknown:
+                raise LoadError.single(fault.where, f"pen_offset: scene {self.scene.id!r} has no pen {unknown[0]!r}")
+            self.pen_offsets.update({name: offset(fault) for name in names})
+            return
+        role = {"surface_offset": "surface", "machine_offset": "machine"}[fault.kind]
+        target = next((obj for obj in self.objects.values() if obj.role == role), None)
+        if target is None:
+            raise LoadError.single(fault.where, f"{fault.kind}: scene {self.scene.id!r} has no object with role {role!r}")
+        # the offset moves the object about its own origin, in world axes
+        moved = offset(fault)
+        pose = pin.SE3(moved.rotation @ target.pose.rotation, target.pose.translation + moved.translation)
+        self.objects[target.name] = replace(target, pose=pose)
+
+    @property
+    def surface(self) -> SceneObject | None:
+        """The drawing surface where it really is."""
+        return next((obj for obj in self.objects.values() if obj.role == "surface"), None)
 
     def pose(self, name: str, tcp: pin.SE3) -> pin.SE3:
         """The true world pose of pen ``name``, given the hand's current tcp pose."""
@@ -32,7 +85,8 @@ class TrueWorld:
 
     def grasp(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> tuple[str, float] | None:
         """Close on the pen between the fingers, if one is: it becomes held at its true in-hand
-        pose. Returns its name and the width the fingers stop at."""
+        pose (where it was, moved by its ``pen_offset`` fault if any). Returns its name and the
+        width the fingers stop at."""
         with self.lock:
             for pen in self.scene.pens:
                 if pen.name == self.held:
@@ -45,7 +99,8 @@ class TrueWorld:
                 between = abs(nearest[1]) < max_opening / 2 and abs(nearest[2]) < pad_depth and abs(nearest[0]) < 0.02
                 across = abs(axis[1]) < 0.5  # the body lies across the closing direction
                 if between and across:
-                    self.held, self.in_hand = pen.name, local
+                    self.held = pen.name
+                    self.in_hand = local * self.pen_offsets.get(pen.name, pin.SE3.Identity())
                     return pen.name, 2 * pen.radius
             return None
 
@@ -57,3 +112,30 @@ class TrueWorld:
                 self.poses[name] = tcp * self.in_hand
             self.held, self.in_hand = None, None
             return name
+
+    def turn_in_hand(self, angle: float) -> None:
+        """The held pen turns by ``angle`` (rad) in the fingers, about the axis through the pads
+        (the hand-opening direction, tcp y): an in-hand slip."""
+        with self.lock:
+            if self.in_hand is not None:
+                self.in_hand = pin.SE3(pin.utils.rotate("y", angle), np.zeros(3)) * self.in_hand
+
+    def add_gap(self, centre: np.ndarray, normal: np.ndarray, radius: float) -> None:
+        with self.lock:
+            self.gaps.append(Gap(np.array(centre, dtype=float), np.array(normal, dtype=float), radius))
+
+    def add_wall(self, foot: np.ndarray, facing: np.ndarray, up: np.ndarray, height: float) -> None:
+        """An unexpected wall standing on the surface at ``foot``, its face towards ``facing``
+        (a unit vector along the surface): 20 mm deep, 40 mm wide, ``height`` above the surface
+        and as deep below it, so a pen pressed into the surface meets it too."""
+        across = np.cross(up, facing)
+        rotation = np.column_stack([facing, across, up])  # x: the face's normal, z: up from the surface
+        thickness = 0.02
+        centre = foot - facing * thickness / 2
+        wall = SceneObject(f"wall{len(self.walls)}", Shape("box", {"x": thickness, "y": 0.04, "z": 2 * height}), pin.SE3(rotation, centre))
+        with self.lock:
+            self.walls.append(wall)
+
+    def in_gap(self, point: np.ndarray) -> bool:
+        with self.lock:
+            return any(gap.holds(point) for gap in self.gaps)
