@@ -1,12 +1,17 @@
 """The zenoh bus: commands with replies and timeouts, latest states, liveliness, foreign clients."""
 
 import json
+import subprocess
+import sys
 import time
 
+import numpy as np
 import pytest
 import zenoh
 
 from shokunin.bus import BusClient, BusError, CommandError, DriverEndpoint, free_endpoint, open_session
+from shokunin.drivers.host import DriverHost
+from support import tree_text
 
 
 @pytest.fixture()
@@ -119,3 +124,49 @@ def test_two_buses_on_one_machine_do_not_see_each_other():
     finally:
         for session in sessions:
             session.close()
+
+
+def test_a_plain_zenoh_client_drives_the_simulated_cell(tmp_path):
+    """Without shokunin's helpers: read the arm's state, stop it, take a camera capture."""
+    endpoint = free_endpoint()
+    host = DriverHost([endpoint], scene="cylinder")
+    config = zenoh.Config()
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    foreign = zenoh.open(config)
+    try:
+        states = []
+        subscriber = foreign.declare_subscriber("shokunin/sim/arm/state", lambda sample: states.append(json.loads(sample.payload.to_string())))
+        end = time.monotonic() + 5.0
+        while len(states) < 10 and time.monotonic() < end:
+            time.sleep(0.01)
+        assert len(states[-1]["q"]) == 6 and states[-1]["moving"] is False and states[-1]["t"] > states[0]["t"]
+        (reply,) = foreign.get("shokunin/sim/arm/stop", payload="{}", timeout=2.0)
+        stopped = json.loads(reply.ok.payload.to_string())
+        assert stopped["ok"] is True and np.allclose(stopped["q"], states[-1]["q"])
+        (reply,) = foreign.get("shokunin/sim/camera/capture", payload="{}", timeout=10.0)
+        fields = json.loads(reply.ok.attachment.to_string())
+        assert fields["ok"] is True and fields["encoding"] == "float32-le xyz" and fields["frame"] == "camera"
+        points = np.frombuffer(reply.ok.payload.to_bytes(), dtype="<f4").reshape(-1, 3)
+        assert len(points) == fields["count"] > 500_000
+        assert np.median(points[:, 2]) == pytest.approx(0.6, abs=0.05)  # mostly the table, 0.6 m below the camera
+        subscriber.undeclare()
+    finally:
+        foreign.close()
+        host.close()
+
+
+def test_two_runs_with_embedded_drivers_run_side_by_side(tmp_path):
+    """Each run picks its own free ports: two at once on one machine move their own arms."""
+    runs = []
+    for name, goal in (("a", 0.3), ("b", -0.3)):
+        tree = tmp_path / f"{name}.yaml"
+        tree.write_text(tree_text(f"MoveJoints: {{goal: [{goal}, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 1.0}}"))
+        journal = tmp_path / f"{name}.jsonl"
+        command = [sys.executable, "-m", "shokunin.cli", "run", str(tree), "--journal", str(journal)]
+        runs.append((subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True), journal))
+    for process, journal in runs:
+        output, _ = process.communicate(timeout=120)
+        assert process.returncode == 0, output
+        result = [json.loads(line) for line in journal.read_text().splitlines()][-1]
+        assert result["event"] == "result" and result["status"] == "SUCCESS"
