@@ -40,6 +40,11 @@ def key(cell: str, device: str, topic: str) -> str:
     return f"{ROOT}/{cell}/{device}/{topic}"
 
 
+def client_key(cell: str, client: str) -> str:
+    """The liveliness token of a client session (``client``: its zenoh id)."""
+    return f"{ROOT}/{cell}/clients/{client}"
+
+
 def free_endpoint() -> str:
     """A loopback TCP endpoint on a port nobody uses now."""
     with socket.socket() as probe:
@@ -97,6 +102,7 @@ class DriverEndpoint:
         self.faults = faults  # a FaultPlan whose bus faults (delay, drop) apply to these commands
         self._publishers: dict[str, Any] = {}
         self._publish_lock = threading.Lock()
+        self._watchers: list[Any] = []
         self._closed = False
         self._queryables = [session.declare_queryable(key(cell, device, name), self._answer(name, handler)) for name, handler in (commands or {}).items()]
         self._token = session.liveliness().declare_token(key(cell, device, "alive"))
@@ -108,7 +114,10 @@ class DriverEndpoint:
             if self.faults is not None and not self._bus_faults():
                 return  # dropped: the caller times out
             try:
-                answer = handler(decode(query.payload, where))
+                request = decode(query.payload, where)
+                if query.attachment is not None:  # a shokunin client says who it is
+                    request.setdefault("client", decode(query.attachment, where).get("client"))
+                answer = handler(request)
                 if isinstance(answer, Binary):
                     attachment = json.dumps({"ok": True, **answer.fields})
                     query.reply(query.key_expr, answer.data, encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM, attachment=attachment)
@@ -136,6 +145,15 @@ class DriverEndpoint:
             time.sleep(max(delays))
         return not any(f.kind == "drop" for f in fired)
 
+    def watch_clients(self, on_lost: Callable[[str], None]) -> None:
+        """Call ``on_lost(client id)`` (on a zenoh thread) when a client session leaves the bus."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                on_lost(str(sample.key_expr).rsplit("/", 1)[1])
+
+        self._watchers.append(self.session.liveliness().declare_subscriber(client_key(self.cell, "*"), on_sample))
+
     def withdraw(self) -> None:
         """Take the liveliness token away now (a crash): clients see the driver lost before any
         reply that follows. ``close`` still undeclares the rest."""
@@ -160,9 +178,10 @@ class DriverEndpoint:
             if self._closed:
                 return
             self._closed = True
-            entities = [*self._queryables, *self._publishers.values()]
+            entities = [*self._queryables, *self._publishers.values(), *self._watchers]
             self._queryables.clear()
             self._publishers.clear()
+            self._watchers.clear()
         for entity in entities:
             entity.undeclare()
 
@@ -188,6 +207,9 @@ class BusClient:
         self._fault_callbacks: list[Callable[[str, dict[str, Any]], None]] = []
         self._liveliness = session.liveliness().declare_subscriber(key(cell, "*", "alive"), self._on_liveliness, history=True)
         self._faults = session.declare_subscriber(key(cell, "*", "fault"), self._on_fault)
+        self.id = str(session.info.zid())
+        self._token = session.liveliness().declare_token(client_key(cell, self.id))  # drivers stop what it commanded when it goes
+        self._attachment = json.dumps({"client": self.id})
 
     def _on_fault(self, sample: zenoh.Sample) -> None:
         device = str(sample.key_expr).split("/")[2]
@@ -237,7 +259,8 @@ class BusClient:
         """Send a command and wait for its reply; BusError on no reply, an error reply or a bad one.
         A binary reply's fields come with its payload under ``"data"`` (bytes)."""
         where = f"{self.cell}/{device}/{command}"
-        replies = self.session.get(key(self.cell, device, command), payload=json.dumps(message or {}), timeout=timeout_s)
+        replies = self.session.get(key(self.cell, device, command), payload=json.dumps(message or {}), timeout=timeout_s,
+                                   attachment=self._attachment)  # fmt: skip
         for reply in replies:
             if reply.ok is None:
                 raise BusError(f"{where}: {reply.err.payload.to_string()}")
@@ -275,3 +298,4 @@ class BusClient:
             subscriber.undeclare()
         self._liveliness.undeclare()
         self._faults.undeclare()
+        self._token.undeclare()

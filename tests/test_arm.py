@@ -102,6 +102,41 @@ def run_harness(tmp_path, root):
     return h
 
 
+def test_the_arm_stops_when_the_client_commanding_it_leaves_the_bus(cell):
+    host, watcher = cell
+    commander = BusClient(open_session(connect=[host.endpoints[0]]))
+    assert commander.wait_alive("arm", 5.0)
+    start = watcher.state("arm").message["q"]
+    goal = [start[0] + 1.0, *start[1:]]
+    commander.request("arm", "move", {"times": [0.0, 2.0], "positions": [start, goal]})
+    time.sleep(0.3)
+    assert watcher.state("arm").message["moving"]
+    commander.close()
+    commander.session.close()  # its liveliness token goes with the session
+    left = time.monotonic()
+    while watcher.state("arm").message["moving"] and time.monotonic() - left < 2.0:
+        time.sleep(0.005)
+    assert time.monotonic() - left < 0.2
+    state = watcher.state("arm").message
+    assert "left the bus" in state["error"] and start[0] < state["q"][0] < goal[0] - 0.3
+    time.sleep(0.1)
+    assert watcher.state("arm").message["q"][0] == pytest.approx(state["q"][0])  # it holds
+
+
+def test_another_client_leaving_does_not_stop_the_motion(cell):
+    host, commander = cell
+    bystander = BusClient(open_session(connect=[host.endpoints[0]]))
+    assert bystander.wait_alive("arm", 5.0)
+    start = commander.state("arm").message["q"]
+    reply = commander.request("arm", "move", {"times": [0.0, 0.5], "positions": [start, [start[0] + 0.2, *start[1:]]]})
+    bystander.close()
+    bystander.session.close()
+    end = time.monotonic() + 3.0
+    while commander.state("arm").message["done"] < reply["trajectory"] and time.monotonic() < end:
+        time.sleep(0.01)
+    assert commander.state("arm").message["q"][0] == pytest.approx(start[0] + 0.2)
+
+
 def test_move_joints_reaches_its_goal_and_halting_stops_the_arm(tmp_path):
     h = run_harness(tmp_path, """
         Sequence:

@@ -11,6 +11,10 @@ Bus interface (device ``arm``; docs/bus.md):
   "trajectory": id running or last run, "done": id of the last trajectory finished}``.
 
 Simulated time runs at ``rate`` × real time (1 by default, so a tree sees hardware timing).
+Lost commands: when the client whose motion is running leaves the bus (its session closes or its
+process dies: its liveliness token at ``shokunin/<cell>/clients/<id>`` goes), the arm stops and
+holds, and its state's ``error`` says why.
+
 Faults (``shokunin.faults``): ``reject`` refuses the next move, ``stall`` freezes the motion for
 ``duration_s`` while the arm still reports moving, ``crash`` ends the driver (its liveliness goes).
 """
@@ -63,6 +67,8 @@ class SimArm:
         self._running = True
         commands = {"move": self._move, "stop": self._stop, "follow": self._follow_path}
         self.endpoint = DriverEndpoint(session, "arm", commands, cell=cell, faults=self.faults)
+        self._commander: str | None = None  # the client whose motion is running
+        self.endpoint.watch_clients(self._client_lost)
         self._thread = threading.Thread(target=self._loop, name="sim-arm", daemon=True)
         self._thread.start()
 
@@ -119,7 +125,15 @@ class SimArm:
             self._last_id += 1
             self._trajectory = (self._last_id, self.sim_time, times, positions)
             self._follow, self.faults.position = None, None  # a move ends force mode
+            self._commander, self._error = request.get("client"), ""
             return {"trajectory": self._last_id, "duration_s": float(times[-1])}
+
+    def _client_lost(self, client: str) -> None:
+        """Lost commands: the client whose motion runs has left the bus, so the arm stops."""
+        with self._lock:
+            if client == self._commander and (self._trajectory is not None or self._follow is not None):
+                self._trajectory, self._follow, self.faults.position = None, None, None
+                self._error = "stopped: the client commanding the motion left the bus"
 
     def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
         with self._lock:
@@ -155,7 +169,7 @@ class SimArm:
                 raise CommandError("the path does not start at the tool's pose (move there first)")
             self._last_id += 1
             self.follows += 1
-            self._trajectory, self._error = None, ""
+            self._trajectory, self._error, self._commander = None, "", request.get("client")
             self._follow = {"id": self._last_id, "positions": positions, "lengths": lengths, "rotation": rotation,
                             "speed": speed, "force": force, "s": 0.0, "advance": 0.0, "previous": self.q.copy(),
                             "stroke": stroke, "first_point": first_point}  # fmt: skip

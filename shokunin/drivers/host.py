@@ -23,6 +23,7 @@ class DriverHost:
     model and the true world (its pens)."""
 
     def __init__(self, listen: list[str], scene: str = DEFAULT_SCENE, rate: float = 1.0, faults: FaultPlan | None = None):
+        self.endpoints = list(listen)
         self.scene = load_scene(scene)
         self.world = TrueWorld(self.scene, faults)
         if faults is not None:
