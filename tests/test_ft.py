@@ -229,10 +229,10 @@ def test_in_hand_slip_turns_the_pen_against_the_motion_with_a_torque_about_the_o
 
 
 def test_noise_widens_the_published_wrench(tmp_path):
-    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: noise, when: {after_s: 0.2}, force_n: 3.0}\n")
+    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: noise, when: {after_s: 1.0}, force_n: 3.0}\n")
     try:
         forces = []
-        end = time.monotonic() + 1.0
+        end = time.monotonic() + 1.6
         client.state("ft")
         while time.monotonic() < end:
             state = client.state("ft")
@@ -241,6 +241,6 @@ def test_noise_widens_the_published_wrench(tmp_path):
             time.sleep(0.003)
     finally:
         close(host, client)
-    quiet = [f for t, f in forces if t < 0.2]
-    loud = [f for t, f in forces if t > 0.25]
-    assert len(loud) > 20 and np.std(loud) > 4 * max(np.std(quiet), 0.35)
+    quiet = [f for t, f in forces if t < 1.0]
+    loud = [f for t, f in forces if t > 1.05]
+    assert len(quiet) > 20 and len(loud) > 20 and np.std(loud) > 4 * max(np.std(quiet), 0.35)
