@@ -69,13 +69,18 @@ class Mapping:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v)
+    return v / np.sqrt(v @ v)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors (np.cross costs ~20× more on one pair; this runs per step)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The rotation by the smallest angle taking unit vector ``a`` to unit vector ``b``."""
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+    axis = _cross(a, b)
+    s, c = float(np.sqrt(axis @ axis)), float(np.clip(a @ b, -1.0, 1.0))
     if s < 1e-12:
         if c > 0:
             return np.eye(3)
@@ -153,21 +158,55 @@ def _raycasting(mesh: Mesh) -> o3d.t.geometry.RaycastingScene:
 
 
 def ball_pivoting_mesh(points: np.ndarray, normals: np.ndarray, spacing: float, seed: int = 0) -> Mesh:
-    """A mesh over the points by ball pivoting, with radii of 1.5–4 × the point spacing."""
+    """A mesh over the points by ball pivoting, with radii of 1.5–4 × the point spacing, the
+    points first smoothed onto their local planes (a scanner's depth noise would make it rough)."""
     rng = np.random.default_rng(seed)
     keep = rng.choice(len(points), BP_MAX_POINTS, replace=False) if len(points) > BP_MAX_POINTS else slice(None)
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[keep]))
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(smoothed(points)[keep]))
     cloud.normals = o3d.utility.Vector3dVector(normals[keep])
     step = spacing * (np.sqrt(len(points) / BP_MAX_POINTS) if len(points) > BP_MAX_POINTS else 1.0)
     radii = o3d.utility.DoubleVector([1.5 * step, 2.5 * step, 4.0 * step])
     mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(cloud, radii)
-    mesh.remove_degenerate_triangles()
-    mesh.remove_duplicated_triangles()
-    mesh.remove_non_manifold_edges()
-    mesh.remove_unreferenced_vertices()
+    _make_manifold(mesh, normals[keep])
     if len(mesh.triangles) == 0:
         raise MappingError("ball pivoting found no surface in the point cloud")
     return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+
+
+def smoothed(points: np.ndarray, k: int = 30) -> np.ndarray:
+    """Each point projected onto the PCA plane of its ``k`` nearest neighbours (one MLS step)."""
+    neighbours = points[cKDTree(points).query(points, k=k)[1]]
+    centres = neighbours.mean(axis=1)
+    spread = np.einsum("nki,nkj->nij", neighbours - centres[:, None], neighbours - centres[:, None])
+    normals = np.linalg.eigh(spread)[1][:, :, 0]
+    return points - np.einsum("ni,ni->n", points - centres, normals)[:, None] * normals
+
+
+def _make_manifold(mesh: o3d.geometry.TriangleMesh, normals: np.ndarray, rounds: int = 10) -> None:
+    """Make a reconstructed mesh one oriented manifold piece, as the geodesic solver needs: each
+    face turned to agree with its vertices' (outward) normals, faces dropped where two share a
+    directed edge (a fold) or that pinch a vertex, and only the largest connected piece kept."""
+    triangles = np.asarray(mesh.triangles).copy()
+    vertices = np.asarray(mesh.vertices)
+    a, b, c = (vertices[triangles[:, i]] for i in range(3))
+    facing = np.einsum("ij,ij->i", np.cross(b - a, c - a), normals[triangles].sum(axis=1))
+    triangles[facing < 0] = triangles[facing < 0][:, [0, 2, 1]]
+    mesh.triangles = o3d.utility.Vector3iVector(triangles)
+    for _ in range(rounds):
+        triangles = np.asarray(mesh.triangles)
+        directed = np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+        _, inverse, counts = np.unique(directed, axis=0, return_inverse=True, return_counts=True)
+        folded = (counts[inverse.ravel()] > 1).reshape(3, -1).any(axis=0)
+        pinched = np.asarray(mesh.get_non_manifold_vertices())
+        folded |= np.isin(triangles, pinched).any(axis=1)
+        if not folded.any() and mesh.is_edge_manifold():
+            break
+        mesh.remove_triangles_by_mask(folded)
+        mesh.remove_non_manifold_edges()
+    clusters, sizes, _ = mesh.cluster_connected_triangles()
+    if len(sizes):  # one surface: the largest piece
+        mesh.remove_triangles_by_mask(np.asarray(clusters) != int(np.argmax(sizes)))
+    mesh.remove_unreferenced_vertices()
 
 
 # -- local geometries (EI) --------------------------------------------------------------------
@@ -181,15 +220,17 @@ class LocalFit:
         self.centre = neighbours.mean(axis=0)
         _, _, vt = np.linalg.svd(neighbours - self.centre, full_matrices=False)
         normal = vt[2] if vt[2] @ outward >= 0 else -vt[2]
-        self.frame = np.column_stack([vt[0], np.cross(normal, vt[0]), normal])  # u, v, w
+        self.frame = np.column_stack([vt[0], _cross(normal, vt[0]), normal])  # u, v, w
         local = (neighbours - self.centre) @ self.frame
         u, v, w = local.T
         self.kind = kind
         if kind == "quadratic":
             design = np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u)])
             self.coefficients = np.linalg.lstsq(design, w, rcond=None)[0]
-        elif kind == "bspline":
-            self.spline = SmoothBivariateSpline(u, v, w, kx=3, ky=3, s=len(u) * float(np.var(w - w.mean())) * 0.05 + 1e-16)
+        elif kind == "bspline":  # smoothing set from the noise: the residual of a quadratic fit
+            design = np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u)])
+            residual = w - design @ np.linalg.lstsq(design, w, rcond=None)[0]
+            self.spline = SmoothBivariateSpline(u, v, w, kx=3, ky=3, s=len(u) * max(float(residual @ residual) / len(u), 1e-14))
 
     def height(self, u: float, v: float) -> tuple[float, float, float]:
         """g and its partial derivatives at (u, v)."""
@@ -292,8 +333,9 @@ def map_strokes(strokes: list[Stroke], surface: TargetSurface, method: str, orig
 def _start(surface: TargetSurface, method: str, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if method == "G-RBF":
         return surface.rbf().project(np.asarray(origin, dtype=float))
-    if surface.mesh is not None:
-        return surface.closest_on_mesh(origin)
+    if surface.mesh is not None:  # on the mesh, with the normal of its local plane (not one facet's)
+        point, facet_normal = surface.closest_on_mesh(origin)
+        return point, LocalFit(surface.neighbours(point), facet_normal, "plane").frame[:, 2]
     return LocalFit(surface.neighbours(origin), surface.normal_near(origin), "plane").project(origin)
 
 
@@ -318,25 +360,33 @@ def _walker(surface: TargetSurface, method: str, n0: np.ndarray) -> Walker:
     plane's ``step`` (3D, in the plane at the origin) → the next point and its normal."""
     kind = {"EI-P": "plane", "EI-Q": "quadratic", "EI-B": "bspline", "G-BP": "plane"}.get(method)
 
-    def snapped(point: np.ndarray, step: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
+    last: dict[str, object] = {"stuck": 0}  # a cloud's fit where the last step landed; steps without progress
+
+    def snapped(point: np.ndarray, step: np.ndarray, where: str, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if surface.mesh is not None:
             on, normal = surface.closest_on_mesh(point)
-            if np.linalg.norm(on - point) > max(3 * np.linalg.norm(step), 0.002):
+            # past the surface's border the snap falls back onto the border: no progress, twice
+            # running (once is an edge of a solid being turned)
+            last["stuck"] = last["stuck"] + 1 if np.linalg.norm(on - start) < 0.25 * np.linalg.norm(step) else 0
+            if last["stuck"] >= 2 or np.linalg.norm(on - point) > max(3 * np.linalg.norm(step), 0.002):
                 raise MappingError(f"{where}: the stroke leaves the surface")
             return on, normal
         nearest = surface.tree.query(point)[0]
         if nearest > max(4 * surface.spacing, 0.004):
             raise MappingError(f"{where}: the stroke leaves the point cloud ({nearest * 1000:.1f} mm from its nearest point)")
-        return LocalFit(surface.neighbours(point), surface.normal_near(point), kind).project(point)
+        fit = LocalFit(surface.neighbours(point), surface.normal_near(point), kind)
+        on, normal = fit.project(point)
+        last.update(fit=fit, at=on)
+        return on, normal
 
     def local(position, normal, step, where):
         if method == "G-BP":  # on the reconstructed mesh, with its own normal
-            return snapped(position + minimal_rotation(n0, normal) @ step, step, where)
-        fit = LocalFit(surface.neighbours(position), normal, kind)
+            return snapped(position + minimal_rotation(n0, normal) @ step, step, where, position)
+        fit = last["fit"] if last.get("at") is position else LocalFit(surface.neighbours(position), normal, kind)
         moved = position + minimal_rotation(n0, fit.project(position)[1]) @ step
         if kind != "plane":
             moved = fit.project(moved)[0]  # along the local curved geometry
-        return snapped(moved, step, where)
+        return snapped(moved, step, where, position)
 
     def rbf(position, normal, step, where):
         implicit = surface.rbf()
@@ -369,10 +419,9 @@ def _projective(stroke: Stroke, surface: TargetSurface, s0: np.ndarray, frame: n
             normals.append(hit_normals[j])
     else:
         along = surface.points @ n0
+        planar = cKDTree(surface.points @ frame[:, :2])  # the cloud seen along the projection direction
         for j, start in enumerate(above):
-            offset = surface.points - start
-            radial = np.linalg.norm(offset - np.outer(offset @ n0, n0), axis=1)
-            near = np.flatnonzero(radial < 1.5 * surface.spacing)
+            near = np.array(planar.query_ball_point(start @ frame[:, :2], 1.5 * surface.spacing), dtype=np.int64)
             if len(near) == 0:
                 raise MappingError(f"point {j}: the projection misses the point cloud")
             top = near[np.argmax(along[near])]

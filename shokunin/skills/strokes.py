@@ -95,11 +95,12 @@ def strokes_from_json(doc, where: str) -> list[Stroke]:
 
 def svg_strokes(path: str | Path, step: float = 0.0005, pen: str | None = None) -> list[Stroke]:
     """The paths of an SVG file as strokes, curves sampled every ``step`` (m); the pen is the
-    path's stroke colour (``pen`` overrides). SVG user units are taken as millimetres, y down."""
+    path's stroke colour (``pen`` overrides). Lengths come out in millimetres (a unitless SVG is
+    taken as millimetres), y down in the file and up in the drawing."""
     import svgelements
 
     try:
-        svg = svgelements.SVG.parse(str(path))
+        svg = svgelements.SVG.parse(str(path), ppi=25.4)  # 1 px = 1 mm: physical sizes come out in mm
     except Exception as exc:  # noqa: BLE001 - any parse failure is bad input
         raise StrokeError(f"{path}: cannot read SVG: {exc}") from None
     strokes = []
@@ -112,9 +113,9 @@ def svg_strokes(path: str | Path, step: float = 0.0005, pen: str | None = None) 
             length = sub.length() * 0.001
             if length <= 0:
                 continue
-            positions = np.linspace(0.0, 1.0, max(2, int(np.ceil(length / step)) + 1))
-            points = np.array([[p.x, -p.y] for p in sub.npoint(positions)]) * 0.001
-            strokes.append(Stroke(points, colour))
+            dense = np.linspace(0.0, 1.0, 16 * max(2, int(np.ceil(length / step))) + 1)  # by the curve parameter
+            points = np.asarray(sub.npoint(dense), dtype=float) * [0.001, -0.001]  # mm, y down -> m, y up
+            strokes.append(resample(Stroke(points, colour), step))  # then evenly along the length
     return check(strokes, str(path))
 
 
