@@ -36,7 +36,6 @@ import open3d as o3d
 from scipy.interpolate import SmoothBivariateSpline
 from scipy.spatial import cKDTree
 
-from ..errors import ShokuninError
 from .meshes import Mesh
 from .strokes import Stroke, check
 
@@ -48,7 +47,7 @@ BP_MAX_POINTS = 50_000
 MESH_SAMPLES_PER_M2 = 2.0e6  # a known mesh is sampled this densely for the local fits (2 per mm²)
 
 
-class MappingError(ShokuninError):
+class MappingError(ValueError):
     """A drawing that cannot be mapped with a method, and why."""
 
 

@@ -16,14 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ShokuninError
 
 UNITS = {"m": 1.0, "mm": 0.001}
 MAX_POINTS = 1_000_000
 MAX_EXTENT = 10.0  # m: a drawing larger than this is a mistake of units
 
 
-class StrokeError(ShokuninError):
+class StrokeError(ValueError):
     """Strokes that cannot be drawn: empty, non-finite, oversized or malformed; says where."""
 
 
