@@ -121,8 +121,8 @@ class FaultPlan:
             self.bus_requests += 1
             return time.monotonic() - self.started, self.bus_requests
 
-    def of(self, driver: str, kind: str | None = None) -> list[Fault]:
-        return [fault for fault in self.faults if fault.driver == driver and kind in (None, fault.kind)]
+    def of(self, driver: str) -> list[Fault]:
+        return [fault for fault in self.faults if fault.driver == driver]
 
     def fire(self, driver: str, elapsed_s: float, count: int) -> list[Fault]:
         """The faults of ``driver`` due now; each is marked fired and returned only once."""

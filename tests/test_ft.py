@@ -199,15 +199,15 @@ def test_lost_surface_is_a_gap_where_the_stroke_point_is_and_the_axial_force_dro
     assert all(abs(s[1][2]) < 0.1 for s in inside) and np.mean([-s[1][2] for s in before[3:]]) > 2.0  # the axial force drops
 
 
-def test_blocked_puts_a_wall_ahead_of_the_tip_and_the_lateral_force_rises(tmp_path):
+def test_blocked_puts_a_block_ahead_of_the_tip_and_the_lateral_force_rises(tmp_path):
     host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: blocked, when: {count: 1}, height: 0.004}\n")
     try:
         samples = draw_line(host, client)
     finally:
         close(host, client)
-    assert len(host.world.walls) == 1
+    assert len(host.world.blocks) == 1
     lateral = [np.linalg.norm(s[1][:2]) for s in samples if s[3]]
-    assert max(lateral) > 3 * np.median(lateral[:5]) and max(lateral) > 5.0  # it runs into the wall
+    assert max(lateral) > 3 * np.median(lateral[:5]) and max(lateral) > 5.0  # it runs into the block
 
 
 def test_in_hand_slip_turns_the_pen_against_the_motion_with_a_torque_about_the_opening_axis(tmp_path):

@@ -182,7 +182,7 @@ class SimArm:
         follow = self._follow
         if follow is None:
             return None
-        k = min(int(np.searchsorted(follow["lengths"], follow["s"], side="right")), len(follow["positions"]) - 1)
+        k = min(_passed(follow) + 1, len(follow["positions"]) - 1)
         step = follow["positions"][k] - follow["positions"][k - 1]
         return step / np.linalg.norm(step)
 
@@ -191,8 +191,7 @@ class SimArm:
         tool axis by the force error, solve IK from the current configuration."""
         follow = self._follow
         follow["s"] = min(follow["s"] + follow["speed"] * dt, follow["lengths"][-1])
-        passed = int(np.searchsorted(follow["lengths"], follow["s"], side="right")) - 1
-        self.faults.position = (follow["stroke"], follow["first_point"] + passed)
+        self.faults.position = (follow["stroke"], follow["first_point"] + _passed(follow))
         force, _, _ = self.ft.wrench(self.q, dt, follow["previous"])
         contact = -force[2]  # the surface pushes back towards the flange
         step = ADMITTANCE * (follow["force"] - contact) * dt
@@ -256,3 +255,8 @@ class SimArm:
         if threading.current_thread() is not self._thread:
             self._thread.join(1.0)
         self.endpoint.close()
+
+
+def _passed(follow: dict[str, Any]) -> int:
+    """The index of the last point of a force-mode path the tcp has passed."""
+    return int(np.searchsorted(follow["lengths"], follow["s"], side="right")) - 1

@@ -79,14 +79,14 @@ class SimCamera:
         self._thread.start()
 
     @staticmethod
-    def _link_mesh(geom: pin.GeometryObject) -> tuple[np.ndarray, np.ndarray]:
+    def _link_mesh(geom: pin.GeometryObject) -> Mesh:
         if geom.meshPath.lower().endswith((".stl", ".obj", ".ply", ".dae", ".off")):
             vertices, triangles = read_mesh(geom.meshPath)
             return vertices * geom.meshScale, triangles
         size = geom.geometry.halfSide * 2  # the gripper's boxes
         return shape_mesh(Shape("box", dict(zip("xyz", size))))
 
-    def _meshes(self, occluder: np.ndarray | None) -> list[tuple[np.ndarray, np.ndarray]]:
+    def _meshes(self, occluder: Mesh | None) -> list[Mesh]:
         """Every mesh of the true scene now, in world coordinates."""
         with self.arm._lock:
             q = self.arm.q.copy()
@@ -100,15 +100,12 @@ class SimCamera:
             meshes.append(occluder)
         return meshes
 
-    def _occluder(self, fault: Fault) -> tuple[np.ndarray, np.ndarray]:
+    def _occluder(self, fault: Fault) -> Mesh:
         """A thin opaque disc across the line of sight to the fault's target."""
         target = np.array(fault.params["target"]) if fault.params["target"] else self._default_target()
         sight = self.camera.pose.translation - target
         sight /= np.linalg.norm(sight)
-        z = np.array([0.0, 0.0, 1.0])
-        axis = np.cross(z, sight)
-        angle = np.arccos(np.clip(z @ sight, -1.0, 1.0))
-        rotation = pin.exp3(axis / np.linalg.norm(axis) * angle) if np.linalg.norm(axis) > 1e-9 else (np.eye(3) if sight[2] > 0 else pin.utils.rotate("x", np.pi))
+        rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), sight).matrix()  # the disc's axis along the sight
         disc = shape_mesh(Shape("cylinder", {"radius": fault.params["radius"], "length": 0.001}))
         return placed(disc, pin.SE3(rotation, target + sight * OCCLUDER_STANDOFF))
 

@@ -11,7 +11,7 @@ Faults (``shokunin.faults``; ``count`` is the n-th force-mode path), each changi
 where the tip is when it fires, so the wrench shows it the way the thesis describes (§3.5.3):
 
 - ``lost_surface``: a gap of ``radius`` in the surface: the force along the pen axis drops;
-- ``blocked``: a wall ``height`` tall just ahead of the tip: the lateral force rises;
+- ``blocked``: a block ``height`` tall just ahead of the tip: the lateral force rises;
 - ``in_hand_slip``: the pen turns ``angle_deg`` in the fingers over ``duration_s``, against the
   tip's motion, about the hand-opening axis (tcp y) — the grip's friction torque ``torque_nm``
   about that axis while it turns, and a changed in-hand pose after;
@@ -70,7 +70,7 @@ class SimFT:
     def wrench(self, q: np.ndarray, dt: float, previous_q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
         """Noise-free force and torque in the flange frame at configuration ``q``; the tip's
         sliding velocity comes from ``previous_q``, ``dt`` s before (none: at rest). The tip
-        touches the true surface (not where it has a gap) and any wall on it."""
+        touches the true surface (not where it has a gap) and any block on it."""
         motion = self._tip_motion(q, dt, previous_q)
         surface = self.world.surface
         if motion is None or surface is None:
@@ -78,7 +78,7 @@ class SimFT:
         tip, velocity = motion
         touched = [] if self.world.in_gap(tip) else [surface]
         with self.world.lock:
-            touched += self.world.walls
+            touched += self.world.blocks
         force_world, contact = np.zeros(3), False
         for obj in touched:
             distance, normal = signed_distance(obj.shape.kind, obj.shape.size, obj.pose.actInv(tip))
@@ -91,9 +91,10 @@ class SimFT:
 
     def _fire(self, q: np.ndarray, dt: float) -> None:
         """Apply the F/T faults due now where the tip is (caller holds the arm's lock)."""
-        for fault in self.faults.fire("ft", self.sim_time, self.arm.follows):
+        fired = self.faults.fire("ft", self.sim_time, self.arm.follows)
+        motion = self._tip_motion(q, dt, self._previous_q) if fired else None
+        for fault in fired:
             self.endpoint.publish("fault", {"driver": "ft", **fault.event()})
-            motion = self._tip_motion(q, dt, self._previous_q)
             if fault.kind == "noise":
                 self.noise = fault
             elif motion is None:
@@ -101,11 +102,11 @@ class SimFT:
             elif fault.kind == "lost_surface":
                 self.world.add_gap(motion[0], self._surface_normal(motion[0]), fault.params["radius"])
             elif fault.kind == "blocked":
-                tip = motion[0]
-                up = self._surface_normal(tip)
-                along = self._heading(q, motion[1]) - (self._heading(q, motion[1]) @ up) * up
+                up = self._surface_normal(motion[0])
+                heading = self._heading(q, motion[1])
+                along = heading - (heading @ up) * up
                 facing = -along / np.linalg.norm(along)  # the face meets the tip
-                self.world.add_wall(tip - facing * 0.001, facing, up, fault.params["height"])
+                self.world.add_block(motion[0] - facing * 0.001, facing, up, fault.params["height"])
             elif fault.kind == "in_hand_slip":
                 ahead = self.robot.fk(q).rotation.T @ self._heading(q, motion[1])  # in the tcp frame
                 self.slip = (fault, -1.0 if ahead[0] > 0 else 1.0)  # turning +y moves the tip along +x

@@ -3,7 +3,7 @@
 Planners are given a scene; the simulated drivers keep this truth, built from the same scene and
 made to differ from it by the ``scene`` faults (a displaced surface or machine, a pen that
 settles in the fingers off its planned pose) and, while drawing, by the ``ft`` faults (a gap in
-the surface, an unexpected wall, a pen turning in the fingers). A held object's true pose is the
+the surface, an unexpected block on it, a pen turning in the fingers). A held object's true pose is the
 hand's pose times its true in-hand pose, fixed when the gripper closed on it.
 """
 
@@ -52,7 +52,7 @@ class TrueWorld:
         self.held: str | None = None
         self.in_hand: pin.SE3 | None = None  # tcp_T_object of the held object
         self.gaps: list[Gap] = []
-        self.walls: list[SceneObject] = []  # unexpected obstacles on the surface
+        self.blocks: list[SceneObject] = []  # unexpected obstacles on the surface
         for fault in (faults.of("scene") if faults is not None else []):
             self._apply(fault)
 
@@ -124,17 +124,17 @@ class TrueWorld:
         with self.lock:
             self.gaps.append(Gap(np.array(centre, dtype=float), np.array(normal, dtype=float), radius))
 
-    def add_wall(self, foot: np.ndarray, facing: np.ndarray, up: np.ndarray, height: float) -> None:
-        """An unexpected wall standing on the surface at ``foot``, its face towards ``facing``
+    def add_block(self, foot: np.ndarray, facing: np.ndarray, up: np.ndarray, height: float) -> None:
+        """An unexpected block standing on the surface at ``foot``, its face towards ``facing``
         (a unit vector along the surface): 20 mm deep, 40 mm wide, ``height`` above the surface
         and as deep below it, so a pen pressed into the surface meets it too."""
         across = np.cross(up, facing)
         rotation = np.column_stack([facing, across, up])  # x: the face's normal, z: up from the surface
-        thickness = 0.02
-        centre = foot - facing * thickness / 2
-        wall = SceneObject(f"wall{len(self.walls)}", Shape("box", {"x": thickness, "y": 0.04, "z": 2 * height}), pin.SE3(rotation, centre))
+        depth = 0.02
+        centre = foot - facing * depth / 2
+        block = SceneObject(f"block{len(self.blocks)}", Shape("box", {"x": depth, "y": 0.04, "z": 2 * height}), pin.SE3(rotation, centre))
         with self.lock:
-            self.walls.append(wall)
+            self.blocks.append(block)
 
     def in_gap(self, point: np.ndarray) -> bool:
         with self.lock:

@@ -36,7 +36,7 @@ import open3d as o3d
 from scipy.interpolate import SmoothBivariateSpline
 from scipy.spatial import cKDTree
 
-from .meshes import Mesh
+from .meshes import Mesh, open3d_mesh, raycasting_scene
 from .strokes import Stroke, check
 
 METHODS = ("projective", "EI-P", "EI-Q", "EI-B", "G-RBF", "G-BP", "SI", "II")
@@ -96,14 +96,13 @@ class TargetSurface:
         self.points, self.normals, self.mesh = points, normals, mesh
         self.tree = cKDTree(points)
         self.spacing = float(np.median(self.tree.query(points[:: max(1, len(points) // 2000)], k=2)[0][:, 1]))
-        self._scene = _raycasting(mesh) if mesh is not None else None
+        self._scene = raycasting_scene([mesh]) if mesh is not None else None
         self._bp: TargetSurface | None = None
         self._rbf: ImplicitRBF | None = None
 
     @classmethod
     def from_mesh(cls, mesh: Mesh, seed: int = 0) -> TargetSurface:
-        vertices, triangles = mesh
-        legacy = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
+        legacy = open3d_mesh(mesh)
         area = legacy.get_surface_area()
         o3d.utility.random.seed(seed)
         cloud = legacy.sample_points_uniformly(int(min(max(area * MESH_SAMPLES_PER_M2, 5000), 400_000)), use_triangle_normal=True)
@@ -139,21 +138,14 @@ class TargetSurface:
     @classmethod
     def from_mesh_exact(cls, mesh: Mesh) -> TargetSurface:
         """A mesh surface whose samples are its vertices (a reconstructed, dense mesh)."""
-        vertices, triangles = mesh
-        legacy = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
+        legacy = open3d_mesh(mesh)
         legacy.compute_vertex_normals()
-        return cls(vertices, np.asarray(legacy.vertex_normals), mesh)
+        return cls(mesh[0], np.asarray(legacy.vertex_normals), mesh)
 
     def rbf(self) -> ImplicitRBF:
         if self._rbf is None:
             self._rbf = ImplicitRBF(self.points, self.normals)
         return self._rbf
-
-
-def _raycasting(mesh: Mesh) -> o3d.t.geometry.RaycastingScene:
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(mesh[0].astype(np.float32)), o3d.core.Tensor(mesh[1].astype(np.uint32)))
-    return scene
 
 
 def ball_pivoting_mesh(points: np.ndarray, normals: np.ndarray, spacing: float, seed: int = 0) -> Mesh:
@@ -223,12 +215,11 @@ class LocalFit:
         local = (neighbours - self.centre) @ self.frame
         u, v, w = local.T
         self.kind = kind
-        if kind == "quadratic":
+        if kind in ("quadratic", "bspline"):
             design = np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u)])
             self.coefficients = np.linalg.lstsq(design, w, rcond=None)[0]
-        elif kind == "bspline":  # smoothing set from the noise: the residual of a quadratic fit
-            design = np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u)])
-            residual = w - design @ np.linalg.lstsq(design, w, rcond=None)[0]
+        if kind == "bspline":  # smoothing set from the noise: the residual of the quadratic fit
+            residual = w - design @ self.coefficients
             self.spline = SmoothBivariateSpline(u, v, w, kx=3, ky=3, s=len(u) * max(float(residual @ residual) / len(u), 1e-14))
 
     def height(self, u: float, v: float) -> tuple[float, float, float]:
@@ -315,16 +306,11 @@ def map_strokes(strokes: list[Stroke], surface: TargetSurface, method: str, orig
     position, normal, at = s0, n0, np.zeros(2)
     for index, stroke in enumerate(strokes):
         connector = _straight(at, stroke.points[0], connector_step)
-        path, position, normal = _walk(walker, connector, position, normal, frame, f"the move to stroke {index}")
+        path, normals = _walk(walker, connector, position, normal, frame, f"the move to stroke {index}")
         mapping.connectors.append(path)
-        points, normals = [position], [normal]
-        for j in range(1, len(stroke.points)):
-            step = frame[:, :2] @ (stroke.points[j] - stroke.points[j - 1])
-            position, normal = walker(position, normal, step, f"stroke {index} point {j}")
-            points.append(position)
-            normals.append(normal)
-        mapping.strokes.append(MappedStroke(np.array(points), np.array(normals), stroke.points, stroke.pen))
-        at = stroke.points[-1]
+        points, normals = _walk(walker, stroke.points, path[-1], normals[-1], frame, f"stroke {index}")
+        mapping.strokes.append(MappedStroke(points, normals, stroke.points, stroke.pen))
+        position, normal, at = points[-1], normals[-1], stroke.points[-1]
     mapping.seconds = time.perf_counter() - started
     return mapping
 
@@ -346,12 +332,14 @@ def _straight(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
 Walker = Callable[[np.ndarray, np.ndarray, np.ndarray, str], tuple[np.ndarray, np.ndarray]]
 
 
-def _walk(walker: Walker, path2d: np.ndarray, position, normal, frame, where) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    points = [position]
+def _walk(walker: Walker, path2d: np.ndarray, position, normal, frame, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The points and normals of a 2D path walked on the surface from ``position``."""
+    points, normals = [position], [normal]
     for j in range(1, len(path2d)):
-        position, normal = walker(position, normal, frame[:, :2] @ (path2d[j] - path2d[j - 1]), where)
+        position, normal = walker(position, normal, frame[:, :2] @ (path2d[j] - path2d[j - 1]), f"{where} point {j}")
         points.append(position)
-    return np.array(points), position, normal
+        normals.append(normal)
+    return np.array(points), np.array(normals)
 
 
 def _walker(surface: TargetSurface, method: str, n0: np.ndarray) -> Walker:
@@ -450,7 +438,7 @@ class Unfolding:
         mesh = surface.mesh if surface.mesh is not None else surface.ball_pivoting().mesh
         vertices, triangles = _segment(mesh, s0, frame[:, 2])
         vertices, triangles = _subdivided(vertices, triangles, self.MAX_EDGE)
-        loops = igl.boundary_loop_all(triangles) if hasattr(igl, "boundary_loop_all") else [igl.boundary_loop(triangles)]
+        loops = igl.boundary_loop_all(triangles)
         edges = len(np.unique(np.sort(np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1), axis=0))
         euler = len(np.unique(triangles)) - edges + len(triangles)
         if len(loops) != 1 or euler != 1:
@@ -462,7 +450,7 @@ class Unfolding:
         area_uv = _areas(np.column_stack([uv, np.zeros(len(uv))]), triangles).sum()
         uv = uv * np.sqrt(area_3d / area_uv)
         # the origin's place and the drawing's x axis in the unfolding
-        scene = _raycasting((vertices, triangles))
+        scene = raycasting_scene([(vertices, triangles)])
         found = scene.compute_closest_points(o3d.core.Tensor(np.asarray([s0], dtype=np.float32)))
         face = int(found["primitive_ids"].numpy()[0])
         b = found["primitive_uvs"].numpy()[0].astype(float)
@@ -478,7 +466,7 @@ class Unfolding:
         uv = (uv - origin_uv) @ turn.T
         if (turn @ x_uv)[0] * (turn @ y_uv)[1] - (turn @ x_uv)[1] * (turn @ y_uv)[0] < 0:
             uv[:, 1] = -uv[:, 1]  # the unfolding came out mirrored
-        legacy = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
+        legacy = open3d_mesh((vertices, triangles))
         legacy.compute_vertex_normals()
         self.vertices, self.triangles, self.uv = vertices, triangles, uv
         self.vertex_normals = np.asarray(legacy.vertex_normals)
@@ -546,7 +534,7 @@ def _segment(mesh: Mesh, s0: np.ndarray, n0: np.ndarray, max_angle_deg: float = 
 
 
 def _subdivided(vertices: np.ndarray, triangles: np.ndarray, max_edge: float) -> Mesh:
-    legacy = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
+    legacy = open3d_mesh((vertices, triangles))
     while True:
         v, t = np.asarray(legacy.vertices), np.asarray(legacy.triangles)
         longest = max(np.linalg.norm(v[t[:, i]] - v[t[:, (i + 1) % 3]], axis=1).max() for i in range(3))

@@ -22,6 +22,19 @@ def _legacy(mesh: o3d.geometry.TriangleMesh) -> Mesh:
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.triangles, dtype=np.int64)
 
 
+def open3d_mesh(mesh: Mesh) -> o3d.geometry.TriangleMesh:
+    """The mesh as an Open3D (legacy) triangle mesh, for its algorithms."""
+    return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh[0]), o3d.utility.Vector3iVector(mesh[1]))
+
+
+def raycasting_scene(meshes: list[Mesh]) -> o3d.t.geometry.RaycastingScene:
+    """An Open3D ray-casting scene of the meshes (world frame): rays, closest points."""
+    scene = o3d.t.geometry.RaycastingScene()
+    for vertices, triangles in meshes:
+        scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32)))
+    return scene
+
+
 def read_mesh(path) -> Mesh:
     """A triangle mesh file (STL, OBJ, PLY, OFF, …) as read by Open3D."""
     return _legacy(o3d.io.read_triangle_mesh(str(path)))
@@ -71,8 +84,7 @@ def grid_surface(height, x_range, y_range, step: float) -> Mesh:
     rim = np.concatenate([index[:, 0], index[-1, 1:], index[-2::-1, -1], index[0, -2:0:-1]])
     nxt = np.roll(rim, -1)
     walls = np.vstack([np.column_stack([rim, rim + n, nxt]), np.column_stack([nxt, rim + n, nxt + n])])
-    vertices, triangles = np.vstack([top, bottom]), np.vstack([top_tris, bottom_tris, walls])
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
+    mesh = open3d_mesh((np.vstack([top, bottom]), np.vstack([top_tris, bottom_tris, walls])))
     mesh.remove_degenerate_triangles()
     mesh.remove_unreferenced_vertices()
     return _legacy(mesh)
@@ -130,9 +142,7 @@ class Scanner:
     def scan(self, meshes: list[Mesh], rng: np.random.Generator, depth_sigma: float | None = None,
              outliers: float | None = None) -> np.ndarray:  # fmt: skip
         """The points seen (camera frame, m), n × 3: every pixel ray cast against ``meshes`` (world)."""
-        scene = o3d.t.geometry.RaycastingScene()
-        for vertices, triangles in meshes:
-            scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32)))
+        scene = raycasting_scene(meshes)
         intrinsic = o3d.core.Tensor([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
         rays = scene.create_rays_pinhole(intrinsic, o3d.core.Tensor(self.pose.inverse().homogeneous), self.width, self.height)
         hits = scene.cast_rays(rays)

@@ -21,7 +21,7 @@ import potpourri3d as pp3d
 from scipy.spatial import Delaunay, cKDTree
 
 from .mapping import Mapping
-from .meshes import Mesh
+from .meshes import Mesh, raycasting_scene
 
 INTERIOR = 1e-7  # barycentric margin that keeps inserted points off the faces' edges
 
@@ -32,9 +32,7 @@ class GeodesicMesh:
     def __init__(self, mesh: Mesh, points: np.ndarray):
         vertices, triangles = np.asarray(mesh[0], dtype=float), np.asarray(mesh[1], dtype=np.int64)
         unique, self.index_of = np.unique(np.round(points, 9), axis=0, return_inverse=True)
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32)))
-        found = scene.compute_closest_points(o3d.core.Tensor(unique.astype(np.float32)))
+        found = raycasting_scene([(vertices, triangles)]).compute_closest_points(o3d.core.Tensor(unique.astype(np.float32)))
         faces = found["primitive_ids"].numpy().astype(np.int64)
         uvs = found["primitive_uvs"].numpy().astype(float).clip(INTERIOR, 1.0)
         over = uvs.sum(axis=1) > 1.0 - INTERIOR
@@ -79,12 +77,8 @@ class MappingErrors:
     e_alpha: np.ndarray  # deg
 
     def averages(self) -> dict[str, float]:
-        mean = lambda values: float(np.mean(np.abs(values))) if len(values) else 0.0  # noqa: E731
-        return {"e_l": mean(self.e_l), "e_g": mean(self.e_g), "e_alpha": mean(self.e_alpha)}
-
-
-def _tangents(points: np.ndarray) -> np.ndarray:
-    return np.gradient(points, axis=0)
+        return {name: float(np.mean(np.abs(values))) if len(values) else 0.0
+                for name, values in (("e_l", self.e_l), ("e_g", self.e_g), ("e_alpha", self.e_alpha))}  # fmt: skip
 
 
 def crossings(mapping: Mapping, touch: float = 1e-6) -> list[tuple[int, int, int, int]]:
@@ -112,11 +106,11 @@ def mapping_errors(mapping: Mapping, mesh: Mesh) -> MappingErrors:
             if length > 0:
                 e_l.append((geodesic.distance(offsets[k] + i, offsets[k] + i + 1) - length) / length)
     e_g, e_alpha = [], []
+    tangents = [(np.gradient(s.points, axis=0), np.gradient(s.source, axis=0)) for s in mapping.strokes]  # 3D, 2D
     for a, m, b, n in crossings(mapping):
         first, second = mapping.strokes[a], mapping.strokes[b]
         e_g.append(geodesic.distance(offsets[a] + m, offsets[b] + n) - float(np.linalg.norm(first.source[m] - second.source[n])))
-        e_alpha.append(abs(_angle(_tangents(first.points)[m], _tangents(second.points)[n])
-                           - _angle(_tangents(first.source)[m], _tangents(second.source)[n])))  # fmt: skip
+        e_alpha.append(abs(_angle(tangents[a][0][m], tangents[b][0][n]) - _angle(tangents[a][1][m], tangents[b][1][n])))
     return MappingErrors(np.array(e_l), np.array(e_g), np.array(e_alpha))
 
 
