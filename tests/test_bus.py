@@ -149,7 +149,7 @@ def test_a_plain_zenoh_client_drives_the_simulated_cell(tmp_path):
         assert fields["ok"] is True and fields["encoding"] == "float32-le xyz" and fields["frame"] == "camera"
         points = np.frombuffer(reply.ok.payload.to_bytes(), dtype="<f4").reshape(-1, 3)
         assert len(points) == fields["count"] > 500_000
-        assert np.median(points[:, 2]) == pytest.approx(0.6, abs=0.05)  # mostly the table, 0.6 m below the camera
+        assert np.median(points[:, 2]) == pytest.approx(0.7, abs=0.05)  # mostly the table, 0.7 m below the camera
         subscriber.undeclare()
     finally:
         foreign.close()

@@ -60,10 +60,11 @@ def test_a_capture_is_the_full_frame_cloud_of_the_true_scene_with_scanner_noise(
     assert 0.8 * 1032 * 772 < len(points) <= 1032 * 772  # the table fills the frame; a few are missing
     world = capture_world(host, client)
     top = on_top(world, host)
-    area_px = np.pi * 0.048**2 * (1100 / 0.55) ** 2  # the top face's image area at 0.55 m
+    camera, centre = host.scene.camera.pose.translation, host.scene.surface.pose.translation
+    area_px = np.pi * 0.048**2 * (1100 / (camera[2] - 0.05)) ** 2  # the top face's image area, seen from above
     assert 0.9 * area_px < len(top) < 1.02 * area_px
     assert np.std(top[:, 2]) == pytest.approx(0.0002, rel=0.2)  # the depth noise, 0.2 mm
-    side = np.abs(np.linalg.norm(world[:, :2] - host.scene.surface.pose.translation[:2], axis=1) - 0.05) < 0.001
+    side = np.abs(np.linalg.norm(world[:, :2] - centre[:2], axis=1) - 0.05) < 0.001
     walls = side & (world[:, 2] > 0.005) & (world[:, 2] < 0.045)
     assert walls.sum() < 10, walls.sum()  # the walls are seen at a grazing angle: no points but a stray outlier or two
 
@@ -72,7 +73,9 @@ def test_the_arm_and_the_pen_it_holds_occlude_the_surface(cell):
     host, client = cell
     seen = len(on_top(capture_world(host, client), host))
     robot = host.arm.robot
-    above = pin.SE3(pin.utils.rotate("x", np.pi), host.scene.surface.pose.translation + [0.0, 0.0, 0.25])
+    top = host.scene.surface.pose.translation + [0.0, 0.0, 0.025]
+    sight = host.scene.camera.pose.translation - top
+    above = pin.SE3(pin.utils.rotate("x", np.pi), top + sight * 0.25 / np.linalg.norm(sight))  # on the line of sight
     result = solve_ik(robot, above, robot.home)
     assert result.success
     across = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0]))  # held across the fingers, level
@@ -82,7 +85,7 @@ def test_the_arm_and_the_pen_it_holds_occlude_the_surface(cell):
     world = capture_world(host, client)
     hidden = len(on_top(world, host))
     assert hidden < 0.5 * seen  # the arm reaching over the surface, under the camera, hides most of it
-    beside = solve_ik(robot, pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.25, 0.12, 0.12])), robot.home)
+    beside = solve_ik(robot, pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.25, -0.05, 0.12])), robot.home)
     assert beside.success
     with host.arm._lock:
         host.arm.q = beside.q
@@ -114,11 +117,17 @@ def test_occlusion_noise_and_drop_faults(tmp_path):
     finally:
         shut(host, client)
 
+    camera = host.scene.camera.pose.translation
+    distance = np.linalg.norm(camera - target)
+
     def near(points):
-        return points[np.linalg.norm(points[:, :2] - np.array(target[:2]), axis=1) < 0.01]
+        """The points seen along rays within 10 mm of the target (at its distance)."""
+        rays = (points - camera) / np.linalg.norm(points - camera, axis=1, keepdims=True)
+        return points[np.linalg.norm(np.cross(rays, target - camera), axis=1) < 0.01]
 
     assert np.mean(np.abs(near(clear)[:, 2] - 0.05) < 0.002) > 0.99  # the surface is there (but for an outlier)
-    assert np.mean(near(occluded)[:, 2] > 0.15) > 0.99  # hidden by the disc 15 cm above it
+    depth = np.linalg.norm(near(occluded) - camera, axis=1)
+    assert np.mean(np.abs(depth - (distance - 0.15)) < 0.005) > 0.99  # hidden by the disc 15 cm in front of it
     assert len(on_top(occluded, host)) < len(on_top(clear, host))
     assert np.std(on_top(noisy, host, tolerance=0.01)[:, 2]) == pytest.approx(0.002, rel=0.2)
     assert np.std(on_top(after, host)[:, 2]) == pytest.approx(0.0002, rel=0.2)  # noise for one capture only

@@ -35,7 +35,17 @@ import pinocchio as pin
 from ..bus import Binary, CommandError, DriverEndpoint
 from ..faults import Fault, FaultPlan
 from ..scene import Camera, Shape, sphere_cap_mesh
-from ..skills.meshes import Mesh, Scanner, box_mesh, cylinder_mesh, pen_mesh, placed, read_mesh, sphere_mesh
+from ..skills.meshes import (
+    Mesh,
+    RobotMeshes,
+    Scanner,
+    box_mesh,
+    cylinder_mesh,
+    pen_mesh,
+    placed,
+    read_mesh,
+    sphere_mesh,
+)
 from .arm import SimArm
 from .world import TrueWorld
 
@@ -66,10 +76,7 @@ class SimCamera:
         self.scanner = Scanner(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, camera.pose)
         self.captures = 0
         self.noisy: tuple[Fault, int] | None = None  # a noise fault and the last capture it covers
-        robot = arm.robot
-        self.model, self.geometry = robot.model, robot.geometry
-        self.data, self.geometry_data = robot.model.createData(), pin.GeometryData(robot.geometry)
-        self.link_meshes = [self._link_mesh(g) for g in robot.geometry.geometryObjects]
+        self.robot_meshes = RobotMeshes(arm.robot)
         self.pen_meshes = {pen.name: pen_mesh(pen.length, pen.radius, pen.tip_length) for pen in world.scene.pens}
         self.object_meshes = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
         self._capture_lock = threading.Lock()
@@ -78,23 +85,13 @@ class SimCamera:
         self._thread = threading.Thread(target=self._loop, name="sim-camera", daemon=True)
         self._thread.start()
 
-    @staticmethod
-    def _link_mesh(geom: pin.GeometryObject) -> Mesh:
-        if geom.meshPath.lower().endswith((".stl", ".obj", ".ply", ".dae", ".off")):
-            vertices, triangles = read_mesh(geom.meshPath)
-            return vertices * geom.meshScale, triangles
-        size = geom.geometry.halfSide * 2  # the gripper's boxes
-        return shape_mesh(Shape("box", dict(zip("xyz", size))))
-
     def _meshes(self, occluder: Mesh | None) -> list[Mesh]:
         """Every mesh of the true scene now, in world coordinates."""
         with self.arm._lock:
             q = self.arm.q.copy()
-        pin.framesForwardKinematics(self.model, self.data, q)
-        pin.updateGeometryPlacements(self.model, self.data, self.geometry, self.geometry_data)
-        meshes = [placed(mesh, pose) for mesh, pose in zip(self.link_meshes, self.geometry_data.oMg)]
+        meshes = self.robot_meshes.at(q)
         meshes += [placed(self.object_meshes[name], obj.pose) for name, obj in self.world.objects.items()]
-        tcp = self.data.oMf[self.arm.robot.frames["tcp"]]
+        tcp = self.arm.robot.fk(q)
         meshes += [placed(mesh, self.world.pose(name, tcp)) for name, mesh in self.pen_meshes.items()]
         if occluder is not None:
             meshes.append(occluder)

@@ -13,13 +13,13 @@ objects:
 pens:  # lying in the tray along -y; frame: tip at the origin, +z along the body, +x down (a hand at angle 0 comes from above)
   - {name: black, length: 140, radius: 5, tip_length: 15, pose: {xyz: [180, -180, 9], rpy: [90, 90, 0]}}
   - {name: red, length: 140, radius: 5, tip_length: 15, pose: {xyz: [220, -180, 9], rpy: [90, 90, 0]}}
-camera:  # a structured-light scanner the size of a Photoneo PhoXi M, 600 mm above the surface, looking down
+camera:  # a structured-light scanner the size of a Photoneo PhoXi M, 700 mm above the table, looking down on the surface and the tray
   width: 1032
   height: 772
   fx: 1100
   fy: 1100
   cx: 516
   cy: 386
-  pose: {xyz: [360, 0, 600], rpy: [180, 0, 0]}
+  pose: {xyz: [290, -130, 700], rpy: [180, 0, 0]}
 regions:
   pen_tray: {box: [160, 200, 50], pose: {xyz: [200, -250, 25]}}

@@ -121,6 +121,30 @@ def placed(mesh: Mesh, pose: pin.SE3) -> Mesh:
     return vertices @ pose.rotation.T + pose.translation, triangles
 
 
+class RobotMeshes:
+    """A robot's link and gripper meshes (its visual-resolution URDF meshes, the gripper's boxes),
+    placed for a configuration: what a camera sees of the robot, and what a self filter removes."""
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.data, self.geometry_data = robot.model.createData(), pin.GeometryData(robot.geometry)
+        self.meshes = [self._mesh(geom) for geom in robot.geometry.geometryObjects]
+
+    @staticmethod
+    def _mesh(geom: pin.GeometryObject) -> Mesh:
+        if geom.meshPath.lower().endswith((".stl", ".obj", ".ply", ".dae", ".off")):
+            vertices, triangles = read_mesh(geom.meshPath)
+            return vertices * geom.meshScale, triangles
+        half = geom.geometry.halfSide  # the gripper's boxes
+        return box_mesh(*(2 * half))
+
+    def at(self, q: np.ndarray) -> list[Mesh]:
+        """The meshes in world coordinates at configuration ``q``."""
+        pin.framesForwardKinematics(self.robot.model, self.data, q)
+        pin.updateGeometryPlacements(self.robot.model, self.data, self.robot.geometry, self.geometry_data)
+        return [placed(mesh, pose) for mesh, pose in zip(self.meshes, self.geometry_data.oMg)]
+
+
 @dataclass(frozen=True)
 class Scanner:
     """A structured-light scanner (a PhoXi M by default): pinhole intrinsics, its world pose
