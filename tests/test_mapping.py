@@ -92,6 +92,19 @@ def test_on_a_point_cloud_ei_p_follows_the_scanned_cylinder():
     assert np.all(mapping.strokes[0].normals[:, 2] > 0.5)  # outward, towards the scanner
 
 
+def test_conformal_methods_unroll_a_scanned_cylinder_through_its_image_grid_mesh():
+    import igl
+
+    surface = TargetSurface.from_cloud(surface_cloud("cylinder"), viewpoint=np.array([0.0, 0.0, 0.55]))
+    vertices, triangles = surface.view_mesh()
+    assert len(igl.boundary_loop_all(triangles)) == 1  # one border: a disc, though the scan has gaps
+    assert np.all(np.abs(np.linalg.norm(vertices[:, 1:], axis=1) - 0.05) < 3e-4)  # on the scanned surface
+    mapping = map_strokes([arc_stroke(0.06)], surface, "II", np.array([0.0, 0.0, 0.05]))
+    points = mapping.strokes[0].points
+    assert np.allclose(np.linalg.norm(points[:, 1:], axis=1), 0.05, atol=3e-4)
+    assert np.linalg.norm(np.diff(points, axis=0), axis=1).sum() == pytest.approx(0.06, rel=0.01)  # a cylinder unrolls isometrically
+
+
 def test_failures_name_their_reason(box, cylinder):
     _, surface = box
     long = Stroke(np.array([[0.0, 0.0], [0.3, 0.0]]))

@@ -17,7 +17,8 @@ along ``x_axis`` projected onto the tangent plane; its normal n₀ is the projec
 - ``SI``, ``II`` (§3.4.2): the surface segment around the origin unfolded by LSCM (libigl, two
   boundary vertices pinned at (0, 0) and (1, 0)), scaled to its 3D area and turned to the
   drawing's axes; a point takes the 3D position of its nearest unfolded vertex (SI) or is
-  interpolated in the unfolded triangle that holds it (II). The segment must be a disc.
+  interpolated in the unfolded triangle that holds it (II). The segment must be a disc; a cloud
+  is triangulated over its scanner's image first (Delaunay).
 
 Multi-stroke drawings keep their layout: the walk goes from the origin to the first stroke and
 from each stroke's end to the next one's start along straight 2D connectors, mapped but not drawn.
@@ -92,8 +93,8 @@ def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class TargetSurface:
     """A surface to draw on: a triangle mesh, or a raw point cloud (normals towards ``viewpoint``)."""
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, mesh: Mesh | None = None):
-        self.points, self.normals, self.mesh = points, normals, mesh
+    def __init__(self, points: np.ndarray, normals: np.ndarray, mesh: Mesh | None = None, viewpoint: np.ndarray | None = None):
+        self.points, self.normals, self.mesh, self.viewpoint = points, normals, mesh, viewpoint
         self.tree = cKDTree(points)
         self.spacing = float(np.median(self.tree.query(points[:: max(1, len(points) // 2000)], k=2)[0][:, 1]))
         self._scene = raycasting_scene([mesh]) if mesh is not None else None
@@ -115,7 +116,7 @@ class TargetSurface:
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
         cloud.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=float))
-        return cls(np.asarray(points, dtype=float), np.asarray(cloud.normals), None)
+        return cls(np.asarray(points, dtype=float), np.asarray(cloud.normals), None, np.asarray(viewpoint, dtype=float))
 
     # -- queries -------------------------------------------------------------------------------
 
@@ -141,6 +142,49 @@ class TargetSurface:
         legacy = open3d_mesh(mesh)
         legacy.compute_vertex_normals()
         return cls(mesh[0], np.asarray(legacy.vertex_normals), mesh)
+
+    def view_mesh(self) -> Mesh:
+        """A depth cloud meshed as its scanner saw it (SI, II): the points binned on a grid over
+        their directions from the viewpoint (one cell per point spacing), each cell's mean point a
+        vertex, gaps inside filled by interpolation, two triangles per square of four cells.
+        A scan is a height field over its image, so this is a disc: holes in the mask are
+        filled, and only its largest 4-connected piece, opened to drop one-cell spurs, is kept."""
+        from scipy import ndimage
+        from scipy.interpolate import LinearNDInterpolator
+
+        rays = self.points - self.viewpoint
+        axis = _unit(rays.mean(axis=0))
+        x = _unit(np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0]))
+        depth = rays @ axis
+        image = np.column_stack([rays @ x, rays @ np.cross(axis, x)]) / depth[:, None]
+        pitch = 1.5 * self.spacing / float(np.median(depth))
+        cell = np.floor((image - image.min(axis=0)) / pitch).astype(np.int64)
+        shape = tuple(cell.max(axis=0) + 1)
+        sums, counts = np.zeros((*shape, 3)), np.zeros(shape)
+        np.add.at(sums, (cell[:, 0], cell[:, 1]), smoothed(self.points))
+        np.add.at(counts, (cell[:, 0], cell[:, 1]), 1)
+        seen = counts > 0
+        mask = ndimage.binary_opening(ndimage.binary_fill_holes(seen))
+        labels, count = ndimage.label(mask)
+        if count == 0:
+            raise MappingError("the point cloud covers no area of its scanner's image")
+        mask = labels == 1 + int(np.argmax(ndimage.sum(mask, labels, range(1, count + 1))))
+        grid = np.full((*shape, 3), np.nan)
+        grid[seen] = sums[seen] / counts[seen][:, None]
+        missing = mask & ~seen
+        if missing.any():
+            known = np.argwhere(seen)
+            grid[missing] = LinearNDInterpolator(known, grid[seen])(np.argwhere(missing))
+        mask &= np.isfinite(grid[..., 0])
+        index = np.full(shape, -1)
+        index[mask] = np.arange(mask.sum())
+        i00, i10, i01, i11 = index[:-1, :-1], index[1:, :-1], index[:-1, 1:], index[1:, 1:]
+        square = (i00 >= 0) & (i10 >= 0) & (i01 >= 0) & (i11 >= 0)
+        triangles = np.vstack([np.column_stack([i00[square], i10[square], i11[square]]),
+                               np.column_stack([i00[square], i11[square], i01[square]])])  # fmt: skip
+        mesh = open3d_mesh((grid[mask], triangles))
+        _make_manifold(mesh, -np.tile(axis, (mask.sum(), 1)))  # facing the scanner
+        return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
 
     def rbf(self) -> ImplicitRBF:
         if self._rbf is None:
@@ -435,9 +479,10 @@ class Unfolding:
     def __init__(self, surface: TargetSurface, s0: np.ndarray, frame: np.ndarray):
         import igl
 
-        mesh = surface.mesh if surface.mesh is not None else surface.ball_pivoting().mesh
-        vertices, triangles = _segment(mesh, s0, frame[:, 2])
-        vertices, triangles = _subdivided(vertices, triangles, self.MAX_EDGE)
+        if surface.mesh is not None:
+            vertices, triangles = _subdivided(*_segment(surface.mesh, s0, frame[:, 2]), self.MAX_EDGE)
+        else:  # a scan's grid mesh is as dense as its points already
+            vertices, triangles = _segment(surface.view_mesh(), s0, frame[:, 2])
         loops = igl.boundary_loop_all(triangles)
         edges = len(np.unique(np.sort(np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1), axis=0))
         euler = len(np.unique(triangles)) - edges + len(triangles)
