@@ -38,8 +38,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     faults = load_faults(args.faults) if args.faults else None
     if faults is not None and args.connect:
         raise LoadError.single("--faults", "with --connect, give the fault file to `shokunin drivers --faults`")
+    if args.rate != 1.0 and args.connect:
+        raise LoadError.single("--rate", "with --connect, give the rate to `shokunin drivers --rate`")
     return run_tree(
-        tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, connect=tuple(args.connect), faults=faults
+        tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, connect=tuple(args.connect), faults=faults,
+        rate=args.rate,
     ).exit_code
 
 
@@ -134,6 +137,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--tick-hz", type=float, default=50.0, help="tick rate (default 50)")
     run.add_argument("--timeout", type=float, metavar="S", help="halt and exit 4 after S seconds")
     run.add_argument("--faults", metavar="FILE", help="inject the faults of FILE into the embedded drivers")
+    run.add_argument("--rate", type=float, default=1.0, metavar="R",
+                     help="run the embedded simulation R times faster than real time (default 1)")
     run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                      help="use drivers served there (e.g. tcp/127.0.0.1:7447) instead of embedded ones")
     run.set_defaults(func=_cmd_run)

@@ -17,13 +17,14 @@ Semantics are BehaviorTree.CPP v4's. Where py_trees differs, the node is written
 from __future__ import annotations
 
 from collections.abc import Iterator
+
 import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
 from .blackboard import Binding
 from .node import Node
-from .ports import In
+from .ports import In, Out
 from .registry import register
 
 
@@ -113,6 +114,46 @@ class Repeat(_RunAgain):
     PORTS = (In("num_cycles", int, doc="successful runs in all; -1 = forever; 0 = succeed at once"),)
     again_on = Status.SUCCESS
     count_port = "num_cycles"
+
+
+@register
+class Loop(_OwnTick):
+    """Run the child once for each of ``items`` in order, the item in ``value`` and its place in
+    ``index``; SUCCESS when the child has succeeded for every item (at once for none). A failure
+    fails the loop and keeps its place: run again, it resumes at the item that failed (a regrasp
+    goes on with the stroke it interrupted). BT.CPP's ``LoopNode``, with memory."""
+
+    PORTS = (
+        In("items", list, doc="the items, in order"),
+        Out("value", object, doc="the item the child runs for"),
+        Out("index", int, doc="its place in items, from 0"),
+    )
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+        self.next = 0
+
+    def tick(self) -> Iterator[Behaviour]:
+        items = self.get("items")
+        while True:
+            if self.next >= len(items):
+                self.next = 0
+                self.stop(Status.SUCCESS)
+                break
+            if self.decorated.status != Status.RUNNING:
+                self.set("value", items[self.next])
+                self.set("index", self.next)
+            yield from self.decorated.tick()
+            result = self.decorated.status
+            if result == Status.RUNNING:
+                self.status = Status.RUNNING
+                break
+            if result == Status.FAILURE:
+                self.stop(Status.FAILURE)
+                break
+            self.next += 1
+            self.decorated.stop(Status.INVALID)
+        yield self
 
 
 @register

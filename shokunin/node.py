@@ -33,15 +33,20 @@ StatusListener = Callable[["Node", Status], None]
 class RunContext:
     """What the nodes of one running tree share: blackboard, clock, event sink, wake-up signal."""
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic, connect: tuple[str, ...] = (), faults: Any = None):
+    def __init__(self, clock: Callable[[], float] = time.monotonic, connect: tuple[str, ...] = (), faults: Any = None,
+                 scene: str = "cylinder", rate: float = 1.0):  # fmt: skip
         self.connect = connect  # bus endpoints of drivers running elsewhere; none: embedded drivers
         self.faults = faults  # the FaultPlan the embedded drivers inject
+        self.scene_name = scene  # the cell: the tree's `scene` parameter; the embedded drivers simulate it
+        self._scene = None
+        self.rate = rate  # the embedded simulation's speed, × real time
         self._bus = None
         self._host = None
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
         self._robots: dict[str, Any] = {}
         self.blackboard = Blackboard()
         self.clock = clock
+        self.started = clock()
         self.wakeup = threading.Event()  # set by async work that finished, so the runner ticks at once
         self.status_listeners: list[StatusListener] = []
         self.event_listeners: list[Callable[..., None]] = []
@@ -60,11 +65,20 @@ class RunContext:
                 from .drivers.host import DriverHost
 
                 endpoints = [free_endpoint()]
-                self._host = DriverHost(endpoints, faults=self.faults)
+                self._host = DriverHost(endpoints, scene=self.scene_name, rate=self.rate, faults=self.faults)
             self._bus = BusClient(open_session(connect=endpoints))
             self._bus.on_lost(self.lost_drivers.append)
             self._bus.on_fault(lambda device, message: self.emit("fault", **{"driver": device, **message}))
         return self._bus
+
+    @property
+    def scene(self):
+        """The cell this run works in (objects, pens, camera), loaded once."""
+        if self._scene is None:
+            from .scene import load_scene
+
+            self._scene = load_scene(self.scene_name)
+        return self._scene
 
     def robot(self, arm: str):
         """The kinematic model of ``arm``, loaded once per run."""

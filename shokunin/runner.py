@@ -25,6 +25,7 @@ from .errors import LoadError
 from .journal import Journal
 from .loader import TreeSpec
 from .node import Node, RunContext
+from .scene import DEFAULT_SCENE
 
 SETUP_TIMEOUT_S = 30.0  # py_trees' setup of every node (drivers connect there)
 SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
@@ -106,6 +107,7 @@ def run_tree(
     stream: TextIO | None = None,
     connect: tuple[str, ...] = (),
     faults: Any = None,
+    rate: float = 1.0,
 ) -> RunResult:
     """Run ``tree`` to completion; never raises for what happens inside the tree.
 
@@ -113,7 +115,7 @@ def run_tree(
     """
     stream = stream if stream is not None else sys.stdout
     console = Console(stream, live=stream.isatty())
-    context = RunContext(connect=tuple(connect), faults=faults)
+    context = RunContext(connect=tuple(connect), faults=faults, scene=tree.params.get("scene", DEFAULT_SCENE), rate=rate)
     try:
         journal = Journal(journal_path, clock=context.clock) if journal_path else None
     except OSError as exc:
@@ -192,6 +194,8 @@ def run_tree(
             journal.write("result", **{**result.figures, **fixed, **({"message": message} if message else {})})
             journal.close()
         console.line(f"result: {status} in {duration:.2f} s ({ticks} ticks){' - ' + message if message else ''}")
+        for name, value in result.figures.items():
+            console.line(f"  {name}: {value}")
         for sig, handler in previous.items():  # restored last: a second Ctrl-C cannot lose the result
             signal.signal(sig, handler)
     return result

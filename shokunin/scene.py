@@ -101,6 +101,9 @@ class Scene:
         raise KeyError(f"scene {self.id!r} has no pen {name!r} (pens: {', '.join(p.name for p in self.pens)})")
 
 
+DEFAULT_SCENE = "cylinder"  # the drawing cell of the thesis's cylinder
+
+
 def resolve_scene(scene: str | Path) -> Path:
     """A scene argument — a path, or the name of a shipped scene — as a file path."""
     path = Path(scene)

@@ -244,3 +244,38 @@ def test_autoremap_keeps_literal_remaps_and_underscore_entries_in_the_subtree(tm
     assert h.blackboard["Sequence/s/x"] == 6  # the seeded entry is the subtree's own
     assert h.blackboard["x"] == 2  # the second instance shares x with the parent
     assert h.blackboard["Sequence/s/_scratch"] == 1 and "_scratch" not in h.blackboard
+
+
+def test_loop_runs_its_child_for_each_item_and_resumes_at_the_item_that_failed(tmp_path):
+    h = make(tmp_path, """
+        Sequence:
+          children:
+            - SetBlackboard: {output_key: items, value: [a, b, c]}
+            - Loop:
+                items: "{items}"
+                value: "{item}"
+                index: "{at}"
+                child:
+                  Sequence:
+                    children:
+                      - Increment: {key: runs}
+                      - Compare: {key: item, op: "!=", value: "{stop}"}
+        """)
+    h.context.blackboard.write("stop", "b")
+    assert h.tick() == Status.FAILURE  # failed at b
+    assert (h.blackboard["item"], h.blackboard["at"], h.blackboard["runs"]) == ("b", 1, 2)
+    h.context.blackboard.write("stop", "none")
+    assert h.tick() == Status.SUCCESS  # resumed at b, not at a
+    assert h.blackboard["runs"] == 4 and h.blackboard["item"] == "c"
+    assert h.tick() == Status.SUCCESS and h.blackboard["runs"] == 7  # done: a new run starts over
+
+
+def test_loop_over_no_items_succeeds_without_running_its_child(tmp_path):
+    h = make(tmp_path, """
+        Loop:
+          items: []
+          value: "{item}"
+          child: {Scripted: {script: [FAILURE]}}
+        """)
+    assert h.tick() == Status.SUCCESS
+    assert h["Loop/Scripted"].ticks == 0

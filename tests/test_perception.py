@@ -5,6 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from shokunin.actions.draw import estimation_pose
 from shokunin.drivers.camera import shape_mesh
 from shokunin.scene import load_scene
 from shokunin.skills import perception
@@ -20,7 +21,7 @@ EYE = CAMERA.pose.translation
 FIXTURES = [placed(shape_mesh(o.shape), o.pose) for o in SCENE.objects if o.role != "surface"]
 PEN = SCENE.pens[0]
 PEN_MESH = pen_mesh(PEN.length, PEN.radius, PEN.tip_length)
-SEEDS = (0, 1, 2)
+SEEDS = tuple(range(6))  # enough trials that the comparison of templates is not noise
 
 
 def axis_angle_deg(a: pin.SE3, b: pin.SE3) -> float:
@@ -117,7 +118,7 @@ def test_global_search_finds_a_pen_far_from_any_guess():
 def test_a_model_that_is_not_in_its_cluster_fails_with_the_reason(cells):
     cloud, truth = cells[0]
     parts = perception.clusters(perception.remove_background(cloud, EYE, FIXTURES))
-    surface_mesh, surface_pose, _ = truth["surface"]
+    surface_mesh = truth["surface"][0]
     pen_cluster = perception.cluster_of(parts, PEN_MESH, PEN.pose, "black pen")
     with pytest.raises(perception.PerceptionError, match="surface does not match its cluster"):
         perception.detect(surface_mesh, pen_cluster, PEN.pose, EYE, what="surface")
@@ -129,10 +130,10 @@ def test_a_model_that_is_not_in_its_cluster_fails_with_the_reason(cells):
 def test_in_hand_estimation_corrects_the_pen_pose_by_eq_3_2():
     robot = Robot("ur3")
     links = RobotMeshes(robot)
-    presented = pin.SE3(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]), np.array([0.25, -0.12, 0.32]))
-    q = solve_ik(robot, presented, rng=np.random.default_rng(0)).q
-    tcp = robot.fk(q)
     grasp = next(g for g in pen_grasps(PEN.length, 2 * PEN.radius) if g.name == "z-40mm_a+0")
+    shown = estimation_pose() * grasp.object_T_tcp  # as the draw workflow shows a pen: level, held from below
+    q = solve_ik(robot, shown, robot.home, rng=np.random.default_rng(0)).q
+    tcp = robot.fk(q)
     expected = grasp.object_T_tcp.inverse()
     statics = [placed(shape_mesh(o.shape), o.pose) for o in SCENE.objects]
     for seed in SEEDS:
@@ -141,7 +142,8 @@ def test_in_hand_estimation_corrects_the_pen_pose_by_eq_3_2():
         true = expected * pin.SE3(tilt, np.r_[0.0, 0.0, rng.uniform(-0.01, 0.01)])  # slipped in the fingers
         cloud = SCANNER.to_world(SCANNER.scan(links.at(q) + statics + [placed(PEN_MESH, tcp * true)], rng))
         near_hand = perception.without(perception.crop_around(cloud, tcp, np.full(3, 0.2)), links.at(q))
-        estimate, found = perception.in_hand_pose(PEN_MESH, near_hand, tcp, expected, EYE, seed=seed)
-        assert np.linalg.norm(expected.translation - true.translation) > 0.005  # the error to correct
+        estimate, _ = perception.in_hand_pose(PEN_MESH, near_hand, tcp, expected, EYE, seed=seed, hand=links.at(q))
+        end = np.array([0.0, 0.0, PEN.length])
+        assert np.linalg.norm(expected.act(end) - true.act(end)) > 0.005  # the error to correct, at the pen's end
         assert np.linalg.norm(estimate.translation - true.translation) < 0.003, f"seed {seed}"
         assert axis_angle_deg(estimate, true) < 0.5, f"seed {seed}"

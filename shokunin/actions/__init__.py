@@ -1,3 +1,3 @@
 """Actions: behaviours that act, thin layers over a skill or a driver."""
 
-from . import generic, motion  # noqa: F401  (registers the leaves)
+from . import draw, generic, motion  # noqa: F401  (registers the leaves)

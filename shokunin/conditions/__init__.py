@@ -1,3 +1,3 @@
 """Conditions: behaviours that only test; they never block and never move hardware."""
 
-from . import compare  # noqa: F401  (registers Compare)
+from . import compare, draw  # noqa: F401  (registers the conditions)

@@ -144,18 +144,23 @@ class SimArm:
 
     def _follow_path(self, request: dict[str, Any]) -> dict[str, Any]:
         """Force mode: the tcp follows ``positions`` (m, world, one row a point) with the fixed
-        ``orientation`` (3 × 3 rows) at ``speed`` m/s, while along the tool axis a compliance loop
-        at 500 Hz holds the contact force at ``force`` N (the role of a UR's force mode). The
-        path is points ``first_point``… of stroke ``stroke`` of the workflow (default: the n-th
-        path is stroke n − 1, from point 0): the position that faults can trigger on."""
+        ``orientation`` (3 × 3 rows) at ``speed`` m/s, while along ``axis`` (the direction from
+        the tool to the tip in the tcp frame: a side-held pen's axis; default the tcp's z) a
+        compliance loop at 500 Hz holds the contact force at ``force`` N (the role of a UR's
+        force mode). The path is points ``first_point``… of stroke ``stroke`` of the workflow
+        (default: the n-th path is stroke n − 1, from point 0): the position that faults can
+        trigger on."""
         try:
             positions = np.asarray(request["positions"], dtype=float)
             rotation = np.asarray(request["orientation"], dtype=float)
             speed, force = float(request["speed"]), float(request["force"])
             stroke, first_point = int(request.get("stroke", self.follows)), int(request.get("first_point", 0))
+            axis = np.asarray(request.get("axis", [0.0, 0.0, 1.0]), dtype=float)
         except (KeyError, TypeError, ValueError) as exc:
             raise CommandError(f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N), "
-                               f"and takes 'stroke' and 'first_point' (whole numbers): {exc}") from None  # fmt: skip
+                               f"and takes 'axis' (3) and 'stroke' and 'first_point' (whole numbers): {exc}") from None  # fmt: skip
+        if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
+            raise CommandError(f"axis must be a non-zero 3-vector, got {request.get('axis')!r}")
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) < 2 or rotation.shape != (3, 3):
             raise CommandError("positions must be k x 3 (k >= 2) and orientation 3 x 3")
         if speed <= 0 or force < 0:
@@ -172,6 +177,7 @@ class SimArm:
             self._trajectory, self._error, self._commander = None, "", request.get("client")
             self._follow = {"id": self._last_id, "positions": positions, "lengths": lengths, "rotation": rotation,
                             "speed": speed, "force": force, "s": 0.0, "advance": 0.0, "previous": self.q.copy(),
+                            "axis": axis / np.linalg.norm(axis),
                             "stroke": stroke, "first_point": first_point}  # fmt: skip
             self.faults.position = (stroke, first_point)
             return {"trajectory": self._last_id, "duration_s": float(lengths[-1] / speed)}
@@ -193,11 +199,11 @@ class SimArm:
         follow["s"] = min(follow["s"] + follow["speed"] * dt, follow["lengths"][-1])
         self.faults.position = (follow["stroke"], follow["first_point"] + _passed(follow))
         force, _, _ = self.ft.wrench(self.q, dt, follow["previous"])
-        contact = -force[2]  # the surface pushes back towards the flange
+        contact = -force @ follow["axis"]  # the surface pushes the tip back towards the tool (flange and tcp axes agree)
         step = ADMITTANCE * (follow["force"] - contact) * dt
         follow["advance"] = float(np.clip(follow["advance"] + step, -MAX_ADVANCE, MAX_ADVANCE))
         point = np.array([np.interp(follow["s"], follow["lengths"], follow["positions"][:, i]) for i in range(3)])
-        target = pin.SE3(follow["rotation"], point + follow["rotation"][:, 2] * follow["advance"])
+        target = pin.SE3(follow["rotation"], point + follow["rotation"] @ follow["axis"] * follow["advance"])
         result = solve_ik(self.robot, target, self.q, options=IKOptions(restarts=0, max_iterations=20))
         if not result.success:
             self._follow, self._error = None, f"force mode stopped: the path left the arm's reach ({result.reason})"
@@ -236,6 +242,7 @@ class SimArm:
                 "trajectory": self._trajectory[0] if self._trajectory else self._last_id,
                 "done": self._done,
                 "error": self._error,
+                "path_point": _passed(self._follow) if self._follow is not None else -1,
             }
 
     def _loop(self) -> None:

@@ -6,6 +6,8 @@ torque on the sensor, in the flange frame, about its origin. The contact model
 (``skills/contact.py``) pushes the tip of the pen held (at its true in-hand pose) against the
 scene's true surface: stiffness × penetration along the normal, Coulomb friction against sliding.
 Noise: Gaussian, 0.35 N and 0.007 N·m (the UR e-series' ±1 N / ±0.02 N·m precision at 3σ).
+``trace`` ``{"clear": bool}`` → ``{"points": [[m × 3], ...]}``: the simulation's ground truth of
+what was drawn, the true tip's contact points every 0.5 mm (world), cleared on request.
 
 Faults (``shokunin.faults``; ``count`` is the n-th force-mode path), each changing the true world
 where the tip is when it fires, so the wrench shows it the way the thesis describes (§3.5.3):
@@ -35,6 +37,7 @@ from .world import TrueWorld
 STIFFNESS = 5000.0  # N/m: a pen tip with its spring, against a rigid surface
 FRICTION = 0.3
 FORCE_NOISE, TORQUE_NOISE = 0.35, 0.007
+TRACE_STEP = 0.0005  # m between the recorded contact points of the drawn trace
 
 
 class SimFT:
@@ -50,7 +53,9 @@ class SimFT:
         self.sim_time = 0.0
         self._previous_q: np.ndarray | None = None
         self._running = True
-        self.endpoint = DriverEndpoint(session, "ft", {}, cell=cell)
+        self.trace: list[list[float]] = []  # the true tip's contact points, one every TRACE_STEP
+        self._trace_lock = threading.Lock()
+        self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell)
         self._thread = threading.Thread(target=self._loop, name="sim-ft", daemon=True)
         self._thread.start()
 
@@ -146,7 +151,10 @@ class SimFT:
                 q = self.arm.q.copy()
                 self._fire(q, period)
                 force, torque, contact = self.wrench(q, period, self._previous_q)
+                motion = self._tip_motion(q, period, None) if contact else None
             self._previous_q = q
+            if motion is not None:
+                self._record(motion[0])
             torque = torque + self._slip_torque(period)
             noisy = self.noise is not None and self.noise.active(self.sim_time)
             force = force + self.rng.normal(0.0, self.noise.params["force_n"] if noisy else FORCE_NOISE, 3)
@@ -155,6 +163,20 @@ class SimFT:
                                             "frame": "flange", "contact": contact})  # fmt: skip
             next_wake += period / self.rate
             time.sleep(max(0.0, next_wake - time.monotonic()))
+
+    def _record(self, tip: np.ndarray) -> None:
+        with self._trace_lock:
+            if not self.trace or np.linalg.norm(tip - self.trace[-1]) >= TRACE_STEP:
+                self.trace.append(tip.tolist())
+
+    def _trace(self, request: dict) -> dict:
+        """The simulation's ground truth of what was drawn: the tip's contact points (world, m)
+        since the last ``{"clear": true}``."""
+        with self._trace_lock:
+            points = list(self.trace)
+            if request.get("clear"):
+                self.trace.clear()
+        return {"points": points}
 
     def close(self) -> None:
         self._running = False

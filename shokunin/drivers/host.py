@@ -7,15 +7,13 @@ import time
 
 from ..bus import open_session
 from ..faults import FaultPlan
-from ..scene import load_scene
+from ..scene import DEFAULT_SCENE, load_scene
 from ..skills.robot import Robot
 from .arm import SimArm
 from .camera import SimCamera
 from .ft import SimFT
 from .gripper import SimGripper
 from .world import TrueWorld
-
-DEFAULT_SCENE = "cylinder"
 
 
 class DriverHost:

@@ -48,7 +48,7 @@ class TrueWorld:
         self.lock = threading.Lock()
         self.objects = {obj.name: obj for obj in scene.objects}
         self.poses = {pen.name: pen.pose for pen in scene.pens}
-        self.pen_offsets: dict[str, pin.SE3] = {}  # pen -> pen_T_true-pen once grasped
+        self.pen_offsets: dict[str, pin.SE3] = {}  # pen -> pen_T_true-pen at its first grasp
         self.held: str | None = None
         self.in_hand: pin.SE3 | None = None  # tcp_T_object of the held object
         self.gaps: list[Gap] = []
@@ -85,7 +85,7 @@ class TrueWorld:
 
     def grasp(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> tuple[str, float] | None:
         """Close on the pen between the fingers, if one is: it becomes held at its true in-hand
-        pose (where it was, moved by its ``pen_offset`` fault if any). Returns its name and the
+        pose (where it was, moved by its ``pen_offset`` fault, if any, at its first grasp). Returns its name and the
         width the fingers stop at."""
         with self.lock:
             for pen in self.scene.pens:
@@ -100,7 +100,7 @@ class TrueWorld:
                 across = abs(axis[1]) < 0.5  # the body lies across the closing direction
                 if between and across:
                     self.held = pen.name
-                    self.in_hand = local * self.pen_offsets.get(pen.name, pin.SE3.Identity())
+                    self.in_hand = local * self.pen_offsets.pop(pen.name, pin.SE3.Identity())  # once: the first grasp
                     return pen.name, 2 * pen.radius
             return None
 

@@ -10,9 +10,11 @@ objects:
   - {name: tray_wall_far, box: [160, 4, 20], pose: {xyz: [200, -350, 10]}}
   - {name: tray_wall_left, box: [4, 200, 20], pose: {xyz: [120, -250, 10]}}
   - {name: tray_wall_right, box: [4, 200, 20], pose: {xyz: [280, -250, 10]}}
-pens:  # lying in the tray along -y; frame: tip at the origin, +z along the body, +x down (a hand at angle 0 comes from above)
-  - {name: black, length: 140, radius: 5, tip_length: 15, pose: {xyz: [180, -180, 9], rpy: [90, 90, 0]}}
-  - {name: red, length: 140, radius: 5, tip_length: 15, pose: {xyz: [220, -180, 9], rpy: [90, 90, 0]}}
+  - {name: tray_rail_near, box: [152, 10, 10], pose: {xyz: [200, -190, 9]}}  # the pens rest on two rails,
+  - {name: tray_rail_far, box: [152, 10, 10], pose: {xyz: [200, -310, 9]}}   # so the fingers reach under them
+pens:  # lying on the tray's rails along -y; frame: tip at the origin, +z along the body, +x down (a hand at angle 0 comes from above)
+  - {name: black, length: 140, radius: 5, tip_length: 15, pose: {xyz: [180, -180, 19], rpy: [90, 90, 0]}}
+  - {name: red, length: 140, radius: 5, tip_length: 15, pose: {xyz: [220, -180, 19], rpy: [90, 90, 0]}}
 camera:  # a structured-light scanner the size of a Photoneo PhoXi M, 700 mm above the table, looking down on the surface and the tray
   width: 1032
   height: 772

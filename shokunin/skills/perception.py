@@ -22,7 +22,9 @@ import numpy as np
 import open3d as o3d
 import pinocchio as pin
 
-from .meshes import Mesh, raycasting_scene
+from .meshes import Mesh, placed, raycasting_scene
+
+o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)  # RANSAC's "too few correspondences" is not news
 
 VOXEL = 0.002  # m: the template's and the global search's resolution
 MIN_FITNESS = 0.5  # share of template points that must find the cloud for a registration to count
@@ -92,9 +94,10 @@ def cluster_of(found: list[np.ndarray], mesh: Mesh, nominal: pin.SE3, what: str 
 
 
 def view_template(mesh: Mesh, pose: pin.SE3, camera: np.ndarray, count: int = 8000, even: bool = False,
-                  seed: int = 0) -> np.ndarray:  # fmt: skip
+                  seed: int = 0, occluders: list[Mesh] = ()) -> np.ndarray:  # fmt: skip
     """The model's partial view from ``camera`` (world position), the model placed at ``pose``:
-    points in the model frame, sampled by eq. 3.1 (or evenly over the visible faces)."""
+    points in the model frame, sampled by eq. 3.1 (or evenly over the visible faces), without
+    those the model itself or the ``occluders`` (world meshes: the hand holding it) hide."""
     vertices, triangles = mesh
     a, b, c = (vertices[triangles[:, i]] for i in range(3))
     cross = np.cross(b - a, c - a)
@@ -112,25 +115,28 @@ def view_template(mesh: Mesh, pose: pin.SE3, camera: np.ndarray, count: int = 80
     flip = r1 + r2 > 1
     r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
     points = a[faces] + r1[:, None] * (b[faces] - a[faces]) + r2[:, None] * (c[faces] - a[faces])
-    return points[~_hidden(mesh, points, eye)]
+    blockers = [mesh] + [placed(occluder, pose.inverse()) for occluder in occluders]
+    return points[~_hidden(blockers, points, eye)]
 
 
-def _hidden(mesh: Mesh, points: np.ndarray, eye: np.ndarray) -> np.ndarray:
-    """Whether each point (model frame) is hidden from ``eye`` by the model itself."""
+def _hidden(meshes: list[Mesh], points: np.ndarray, eye: np.ndarray) -> np.ndarray:
+    """Whether each point is hidden from ``eye`` by the meshes (all in one frame)."""
     directions = points - eye
     distances = np.linalg.norm(directions, axis=1)
     rays = np.hstack([np.tile(eye, (len(points), 1)), directions / distances[:, None]]).astype(np.float32)
-    hit = raycasting_scene([mesh]).cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    hit = raycasting_scene(meshes).cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
     return hit < distances - 1e-4
 
 
 def register(template: np.ndarray, observed: np.ndarray, initial: pin.SE3 | None = None, voxel: float = VOXEL,
-             seed: int = 0, global_search: bool = True) -> Registration:  # fmt: skip
+             seed: int = 0, global_search: bool = True, max_shift: float = np.inf) -> Registration:  # fmt: skip
     """The pose placing ``template`` (model frame) on ``observed`` (world): a global search (RANSAC
     on FPFH features of both, ``voxel``-sampled) and the ``initial`` guess, each refined by
     point-to-point ICP from coarse to fine (16 mm to 1 mm correspondences at 2 mm voxels) against the full cloud (a sampled target locks onto its
     own grid; point-to-plane slides along flat faces and pens), the best kept. A rival must beat
-    the guess's fitness by 0.02 to win: on a symmetric model a near tie is the same pose."""
+    the guess's fitness by 0.02 to win: on a symmetric model a near tie is the same pose; and it
+    must lie within ``max_shift`` of the guess (an object does not jump: a far match is another
+    object's, or a merged cluster's)."""
     registration = o3d.pipelines.registration
     source, target = _cloud(template, voxel), _cloud(observed)
     starts = [initial.homogeneous] if initial is not None else []
@@ -152,7 +158,8 @@ def register(template: np.ndarray, observed: np.ndarray, initial: pin.SE3 | None
     best = None
     for start in starts:
         refined = _icp(source, target, start, voxel)
-        if best is None or refined.fitness > best.fitness + 0.02:
+        moved = np.linalg.norm(np.asarray(refined.transformation)[:3, 3] - initial.translation) if initial is not None else 0.0
+        if best is None or (refined.fitness > best.fitness + 0.02 and moved <= max_shift):
             best = refined
     matrix = np.asarray(best.transformation)
     return Registration(pin.SE3(matrix[:3, :3].copy(), matrix[:3, 3].copy()), float(best.fitness), float(best.inlier_rmse))
@@ -170,15 +177,17 @@ def _icp(source, target, start: np.ndarray, voxel: float):
 
 
 def detect(mesh: Mesh, observed: np.ndarray, nominal: pin.SE3, camera: np.ndarray, even: bool = False,
-           seed: int = 0, what: str = "object") -> Registration:  # fmt: skip
+           seed: int = 0, what: str = "object", occluders: list[Mesh] = ()) -> Registration:  # fmt: skip
     """The pose of a model in its cluster: registered with the template seen from ``camera`` at
-    its ``nominal`` pose, then refined once more with the template seen at the found pose (what is
-    visible moves with the object). Fails when too little of the template finds the cloud."""
+    its ``nominal`` pose (within a quarter of its size of it), then refined once more with the
+    template seen at the found pose (what is visible moves with the object). Fails when too
+    little of the template finds the cloud."""
     size = float(np.linalg.norm(mesh[0].max(axis=0) - mesh[0].min(axis=0)))
     voxel = min(VOXEL, size / 50)
-    found = register(view_template(mesh, nominal, camera, even=even, seed=seed), observed, nominal, voxel, seed)
-    found = register(view_template(mesh, found.pose, camera, even=even, seed=seed + 1), observed, found.pose, voxel,
-                     seed, global_search=False)  # fmt: skip
+    found = register(view_template(mesh, nominal, camera, even=even, seed=seed, occluders=occluders), observed, nominal,
+                     voxel, seed, max_shift=size / 4)  # fmt: skip
+    found = register(view_template(mesh, found.pose, camera, even=even, seed=seed + 1, occluders=occluders), observed,
+                     found.pose, voxel, seed, global_search=False)  # fmt: skip
     if found.fitness < MIN_FITNESS:
         raise PerceptionError(f"the {what} does not match its cluster: {found.fitness:.0%} of its template within "
                               f"{voxel * 1e3:.1f} mm (need {MIN_FITNESS:.0%})")  # fmt: skip
@@ -192,10 +201,11 @@ def crop_around(points: np.ndarray, pose: pin.SE3, half_size: np.ndarray) -> np.
 
 
 def in_hand_pose(mesh: Mesh, observed: np.ndarray, tcp: pin.SE3, expected: pin.SE3, camera: np.ndarray,
-                 seed: int = 0) -> tuple[pin.SE3, Registration]:  # fmt: skip
+                 seed: int = 0, hand: list[Mesh] = ()) -> tuple[pin.SE3, Registration]:  # fmt: skip
     """The held pen's in-hand pose ``tcp_T_pen`` from the cloud around the hand (cropped and the
-    robot itself filtered out: :func:`crop_around`, :func:`without`), the pen registered from where it should be (``tcp · expected``), corrected by
+    robot itself filtered out: :func:`crop_around`, :func:`without`; ``hand``, the robot's
+    meshes, hide part of the template as they hide part of the pen), the pen registered from where it should be (``tcp · expected``), corrected by
     eq. 3.2: the registration's correction Δ = world_T_real · world_T_sim⁻¹ applied to the
     expected pose, ``hand_T_real = tcp⁻¹ · Δ · tcp · hand_T_sim = tcp⁻¹ · world_T_real``."""
-    found = detect(mesh, observed, tcp * expected, camera, seed=seed, what="held pen")
+    found = detect(mesh, observed, tcp * expected, camera, seed=seed, what="held pen", occluders=hand)
     return tcp.inverse() * found.pose, found

@@ -1,0 +1,613 @@
+"""The draw workflow's actions (thesis Fig. 3.3): thin layers that call the draw skills and the
+motion skills and run the result on the cell's drivers over the bus.
+
+Blackboard entries they share: ``surface`` (its detected pose) and ``pens`` (name → pose) from
+:class:`DetectObjects`; ``jobs`` (one per pen, in drawing order) and ``goal`` from
+:class:`MapStrokes`; per pen ``grasps`` (common grasps, best first), ``in_hand`` (the estimated
+``tcp_T_pen``); per stroke ``progress`` (stroke → next point) and ``slip`` (the last slippage).
+Figures for the ``result`` event go into ``context.figures``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from py_trees.common import Status
+
+from ..async_action import AsyncAction
+from ..drivers.camera import points_from_reply, shape_mesh
+from ..node import Action
+from ..ports import In, InOut, Out
+from ..registry import register
+from ..scene import collision_world
+from ..skills import drawing, perception
+from ..skills.collision import cylinder
+from ..skills.grasps import Grasp, common_grasps, pen_grasps
+from ..skills.mapping import TargetSurface, map_strokes
+from ..skills.meshes import RobotMeshes, pen_mesh, placed
+from ..skills.planning import cartesian_path, plan_motion
+from ..skills.strokes import Stroke, fit, load_strokes, resample, text_strokes
+from ..skills.timing import Limits, time_parameterize
+from .motion import ACCELERATION, JERK, LATE_S, SAMPLE_S
+
+ESTIMATION_CENTRE = np.array([0.29, -0.13, 0.32])  # m: where a held pen is shown to the camera, 38 cm below it
+APPROACH = 0.05  # m: the hand's pre-grasp stand-off along its approach axis
+LIFT = 0.06  # m: how high a picked pen is lifted before moving on
+MOTION_SPEED = 0.5  # share of the joint velocity limits for free motions
+PATH_TOLERANCE = 0.002  # rad: dense paths are thinned to this, so the arm stops only where they turn
+
+
+@dataclass
+class StrokeJob:
+    """One stroke to draw: its pen poses (world) and the goal points they came from."""
+
+    index: int  # in the drawing
+    pen: str
+    poses: list[pin.SE3]
+    goal: np.ndarray  # the mapped points, n × 3
+
+
+@dataclass
+class PenGrasp:
+    """A common grasp of a pen and the configurations that realise it on each leg of the job."""
+
+    grasp: Grasp
+    tray_q: np.ndarray  # at the pen's pose in the tray
+    show_q: np.ndarray  # at the in-hand estimation pose
+    stroke_q: dict[int, np.ndarray]  # stroke index -> at its first point: the IK branch to draw it in
+    joint_travel: float
+
+
+@dataclass
+class PenJob:
+    """A pen and the strokes it draws, in order."""
+
+    pen: str
+    strokes: list[StrokeJob] = field(default_factory=list)
+
+
+# -- running motions on the arm ------------------------------------------------------------------
+
+
+def _arm_state(bus, cancel: threading.Event) -> dict[str, Any]:
+    end = time.monotonic() + 2.0
+    while (latest := bus.state("arm")) is None:
+        if time.monotonic() > end or cancel.is_set():
+            raise RuntimeError("no state from the arm driver")
+        time.sleep(0.005)
+    return latest.message
+
+
+def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float = MOTION_SPEED) -> bool:
+    """Time a joint path from where the arm is (Ruckig, through every waypoint) and have the arm
+    run it; False when cancelled (the arm stops), RuntimeError when the arm is lost or stalls."""
+    if not bus.wait_alive("arm", 2.0):
+        raise RuntimeError("the arm driver is not on the bus")
+    q = np.asarray(_arm_state(bus, cancel)["q"])
+    waypoints = np.vstack([q, path]) if np.max(np.abs(path[0] - q)) > 1e-6 else np.asarray(path)
+    if len(waypoints) < 2 or np.max(np.abs(waypoints[-1] - q)) < 1e-6 and len(waypoints) == 2:
+        return True
+    limits = Limits(robot.velocity_limit * speed, np.full(robot.nq, ACCELERATION * speed), np.full(robot.nq, JERK * speed))
+    trajectory = time_parameterize(waypoints, limits, dt=SAMPLE_S, tolerance=PATH_TOLERANCE)
+    reply = bus.request("arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()})
+    return _wait_done(bus, reply["trajectory"], trajectory.duration, cancel)
+
+
+def _wait_done(bus, trajectory: int, duration: float, cancel: threading.Event, watch=None) -> bool:
+    deadline = bus.state("arm").message["t"] + duration + LATE_S
+    while not cancel.wait(0.004):
+        if not bus.alive("arm"):
+            raise RuntimeError("the arm driver was lost during the motion")
+        state = bus.state("arm").message
+        if state["done"] >= trajectory:
+            return True
+        if state.get("error"):
+            raise RuntimeError(state["error"])
+        if watch is not None and watch(state):
+            bus.request("arm", "stop")
+            return False
+        if state["t"] > deadline:
+            bus.request("arm", "stop")
+            raise RuntimeError("the arm did not finish its motion in time")
+    if bus.alive("arm"):
+        bus.request("arm", "stop")
+    return False
+
+
+def _planner_world(scene, robot, held: str | None = None, in_hand: pin.SE3 | None = None):
+    """The scene's collision world; a held pen moves from the scene into the hand."""
+    world = collision_world(scene, robot)
+    if held is not None:
+        pen = scene.pen(held)
+        world.remove(held)
+        world.attach(held, cylinder(pen.radius, pen.length), in_hand, pin.SE3(np.eye(3), np.array([0.0, 0.0, pen.length / 2])))
+        for obj in scene.objects:  # the pen lies on the tray and its tip draws on the surface
+            world.allow(held, obj.name)
+    return world
+
+
+class _DrawAction(AsyncAction):
+    """Shared set-up: the bus, the scene and the arm model."""
+
+    def setup(self, **kwargs: Any) -> None:
+        self.bus = self.context.bus
+        self.scene = self.context.scene
+        self.robot = self.context.robot(self.scene.arm)
+
+    def q(self, cancel: threading.Event) -> np.ndarray:
+        return np.asarray(_arm_state(self.bus, cancel)["q"])
+
+    def add_time(self, figure: str, since: float) -> None:
+        """Add the seconds since ``since`` to a time figure of the result."""
+        figures = self.context.figures
+        figures[figure] = round(figures.get(figure, 0.0) + time.perf_counter() - since, 3)
+
+    def capture(self) -> np.ndarray:
+        """A capture of the scene's camera, in world coordinates."""
+        pose = self.scene.camera.pose
+        return points_from_reply(self.bus.request("camera", "capture", timeout_s=10.0)) @ pose.rotation.T + pose.translation
+
+
+# -- perception ----------------------------------------------------------------------------------
+
+
+@register
+class DetectObjects(_DrawAction):
+    """Capture the cell and find the drawing surface and the pens (§3.5.1): background removal
+    (the table, the fixed objects, the robot itself), DBSCAN, RANSAC/FPFH + ICP with eq. 3.1 templates from each
+    object's scene pose. Fails naming the object it cannot find."""
+
+    PORTS = (
+        Out("surface", pin.SE3, "the surface's detected pose (world)"),
+        Out("pens", dict, "pen name -> detected pose (world)"),
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+        camera = self.scene.camera
+        if camera is None:
+            raise RuntimeError(f"scene {self.scene.name!r} has no camera to detect objects with")
+        cloud = self.capture()
+        surface = self.scene.surface
+        fixtures = [placed(shape_mesh(o.shape), o.pose) for o in self.scene.objects if o is not surface]
+        robot = RobotMeshes(self.robot).at(self.q(cancel))  # the arm in view is not an object either
+        parts = perception.clusters(perception.remove_background(cloud, camera.pose.translation, fixtures + robot))
+        surface_mesh = shape_mesh(surface.shape)
+        found = perception.detect(surface_mesh, perception.cluster_of(parts, surface_mesh, surface.pose, "surface"),
+                                  surface.pose, camera.pose.translation, what="surface")  # fmt: skip
+        pens = {}
+        for pen in self.scene.pens:
+            mesh = pen_mesh(pen.length, pen.radius, pen.tip_length)
+            cluster = perception.cluster_of(parts, mesh, pen.pose, f"{pen.name} pen")
+            pens[pen.name] = perception.detect(mesh, cluster, pen.pose, camera.pose.translation, what=f"{pen.name} pen").pose
+        figures = self.context.figures
+        figures["surface_found_mm"] = round(float(np.linalg.norm(found.pose.translation - surface.pose.translation)) * 1e3, 2)
+        for pen in self.scene.pens:  # each detection: how far from its scene pose it was found
+            off = float(np.linalg.norm(pens[pen.name].translation - pen.pose.translation)) * 1e3
+            figures.setdefault(f"{pen.name}_found_mm", []).append(round(off, 2))
+        return {"surface": found.pose, "pens": pens}
+
+
+@register
+class EstimateInHand(_DrawAction):
+    """Show the held pen to the camera and estimate its in-hand pose (§3.5.3): the cloud cropped
+    around the gripper (its pose from FK), the robot filtered out, the pen registered from where
+    the grasp says it is, corrected by eq. 3.2. ``error_mm``: how far the tip is from the plan."""
+
+    PORTS = (
+        In("pen", str, doc="the pen held"),
+        In("grasps", list, doc="common grasps, the one held first"),
+        Out("in_hand", pin.SE3, "the estimated tcp_T_pen"),
+        Out("error_mm", float, "tip distance between the estimate and the grasp's plan, mm"),
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+        pen = self.scene.pen(inputs["pen"])
+        expected = inputs["grasps"][0].grasp.object_T_tcp.inverse()
+        q = self.q(cancel)
+        tcp = self.robot.fk(q)
+        camera = self.scene.camera
+        cloud = self.capture()
+        near = perception.crop_around(cloud, tcp, np.full(3, pen.length + 0.03))
+        links = RobotMeshes(self.robot).at(q)
+        estimate, _ = perception.in_hand_pose(pen_mesh(pen.length, pen.radius, pen.tip_length), perception.without(near, links),
+                                              tcp, expected, camera.pose.translation, hand=links)  # fmt: skip
+        error = float(np.linalg.norm(estimate.translation - expected.translation)) * 1e3
+        self.context.figures.setdefault("in_hand_error_mm", []).append(round(error, 2))
+        return {"in_hand": estimate, "error_mm": error}
+
+
+# -- strokes -------------------------------------------------------------------------------------
+
+
+def drawing_strokes(drawing: str, size: float, step: float) -> list[Stroke]:
+    """The drawing a tree names: ``circle``, ``text:WORDS`` (each letter its own pen, in turn),
+    or a stroke file (JSON or SVG); fitted into ``size`` × ``size`` m, resampled at ``step``."""
+    if drawing == "circle":
+        angles = np.linspace(0.0, 2 * np.pi, 181)
+        strokes = [Stroke(np.column_stack([np.cos(angles), np.sin(angles)]))]
+    elif drawing.startswith("text:"):
+        strokes = text_strokes(drawing[5:])
+    else:
+        strokes = load_strokes(Path(drawing))
+    return [resample(s, step) for s in fit(strokes, size, size)]
+
+
+@register
+class MapStrokes(_DrawAction):
+    """Map the drawing onto the detected surface (§3.4, ``method``), centred at the top of the
+    surface, and plan the pen poses along every stroke; the strokes grouped by pen in the order
+    the drawing first uses them (a pen is picked once)."""
+
+    PORTS = (
+        In("drawing", str, "circle", "circle, text:WORDS, or a JSON/SVG stroke file"),
+        In("size", float, 0.06, "the drawing is fitted into size x size, m"),
+        In("step", float, 0.002, "resampling step, m"),
+        In("method", str, "EI-P", "mapping method (projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II)"),
+        In("pens", dict, doc="pen name -> pose: the pens there are"),
+        In("surface", pin.SE3, doc="the surface's detected pose"),
+        Out("jobs", list, "one PenJob per pen, in drawing order"),
+        Out("goal", list, "the mapped points of every stroke (world), for scoring"),
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+        started = time.perf_counter()
+        strokes = drawing_strokes(inputs["drawing"], inputs["size"], inputs["step"])
+        mesh = placed(shape_mesh(self.scene.surface.shape), inputs["surface"])
+        top = mesh[0][np.argmax(mesh[0][:, 2])]
+        origin = np.array([*inputs["surface"].translation[:2], top[2]])
+        mapping = map_strokes(strokes, TargetSurface.from_mesh(mesh), inputs["method"], origin)
+        names = list(inputs["pens"])
+        reach = inputs["surface"].translation[:2] / np.linalg.norm(inputs["surface"].translation[:2])
+        across = np.array([-reach[1], reach[0], 0.0])  # the pen's x axis: across the arm's reach
+        jobs: dict[str, PenJob] = {}
+        for index, (stroke, mapped) in enumerate(zip(strokes, mapping.strokes)):
+            pen = stroke.pen if stroke.pen in inputs["pens"] else names[index % len(names)] if stroke.pen else names[0]
+            job = jobs.setdefault(pen, PenJob(pen))
+            job.strokes.append(StrokeJob(index, pen, drawing.pen_poses(mapped.points, mapped.normals, across), mapped.points))
+        self.context.figures.update(strokes=len(strokes), mapping_s=round(mapping.seconds, 3), mapping_method=inputs["method"])
+        self.add_time("planning_s", started)
+        return {"jobs": list(jobs.values()), "goal": [m.points for m in mapping.strokes]}
+
+
+# -- grasps and pen handling -----------------------------------------------------------------------
+
+
+def estimation_pose() -> pin.SE3:
+    """Where a held pen is shown to the camera: level, along world x, its x axis up, so a hand
+    at grasp angle 0 holds it from below and the camera sees it whole."""
+    return pin.SE3(np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]]), ESTIMATION_CENTRE - [0.07, 0.0, 0.0])
+
+
+@register
+class ReasonGrasps(_DrawAction):
+    """The common grasps of a pen (§3.5.2): the pre-annotated side grasps feasible — IK within
+    limits, collision free, continuous — at its pose in the tray, at the estimation pose and
+    along all its strokes; best (least joint travel) first. FAILURE when there is none."""
+
+    PORTS = (
+        In("job", PenJob, doc="the pen and its strokes"),
+        In("pens", dict, doc="pen name -> pose"),
+        Out("grasps", list, "PenGrasps, best first"),
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any] | bool:
+        started = time.perf_counter()
+        job, pens = inputs["job"], inputs["pens"]
+        pen = self.scene.pen(job.pen)
+        candidates = pen_grasps(pen.length, 2 * pen.radius)
+        world = _planner_world(self.scene, self.robot, job.pen, candidates[0].object_T_tcp.inverse())
+        seed = self.q(cancel)
+        # each leg is its own motion (RRT-Connect joins them): feasible at the tray, at the
+        # estimation pose, and continuously along each stroke; common to all of them
+        legs = [[pens[job.pen]], [estimation_pose()]] + [stroke.poses[:: max(1, len(stroke.poses) // 12)] for stroke in job.strokes]
+        found = [common_grasps(self.robot, world, candidates, leg, seed, held=job.pen) for leg in legs]
+        by_leg = [{plan.grasp.name: plan for plan in leg.plans} for leg in found]
+        common = [plan.grasp.name for plan in found[0].plans if all(plan.grasp.name in leg for leg in by_leg[1:])]
+        plans = [PenGrasp(by_leg[0][name].grasp, by_leg[0][name].configurations[0], by_leg[1][name].configurations[0],
+                          {stroke.index: leg[name].configurations[0] for stroke, leg in zip(job.strokes, by_leg[2:])},
+                          sum(leg[name].joint_travel for leg in by_leg)) for name in common]  # fmt: skip
+        plans.sort(key=lambda plan: plan.joint_travel)
+        self.context.figures.setdefault("common_grasps", []).append(len(plans))
+        self.add_time("planning_s", started)
+        if not plans:
+            feasible = ", ".join(f"{len(leg.plans)}" for leg in found)
+            self.feedback_message = f"no common grasp for the {job.pen} pen (feasible per leg: {feasible})"
+            return False
+        return {"grasps": plans}
+
+
+def _approach(grasp_tcp: pin.SE3) -> pin.SE3:
+    return grasp_tcp * pin.SE3(np.eye(3), np.array([0.0, 0.0, -APPROACH]))
+
+
+@register
+class PickPen(_DrawAction):
+    """Pick the pen with the first of ``grasps``: RRT-Connect to the pre-grasp, straight in,
+    close, straight up. FAILURE (naming why) when a motion cannot be planned or the gripper
+    closes on nothing."""
+
+    PORTS = (
+        In("job", PenJob, doc="the pen to pick"),
+        In("pens", dict, doc="pen name -> pose"),
+        In("grasps", list, doc="common grasps, the one to use first"),
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+        job, plan = inputs["job"], inputs["grasps"][0]
+        grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
+        world = collision_world(self.scene, self.robot)
+        start = self.q(cancel)
+        self.bus.request("gripper", "open")
+        pre = cartesian_path(self.robot, grasp_tcp, _approach(grasp_tcp), plan.tray_q)
+        if not pre.success:
+            raise RuntimeError(f"no straight approach to the {job.pen} pen: {pre.reason}")
+        motion = plan_motion(world, start, pre.configurations[-1])
+        if not motion.success:
+            raise RuntimeError(f"no path to the {job.pen} pen's pre-grasp: {motion.reason}")
+        if not run_path(self.bus, self.robot, motion.path, cancel) or not run_path(self.bus, self.robot, pre.configurations[::-1], cancel):
+            return False
+        closed = self.bus.request("gripper", "close")
+        if closed.get("holding") != job.pen:
+            raise RuntimeError(f"the gripper closed on {closed.get('holding')!r}, not the {job.pen} pen")
+        up = cartesian_path(self.robot, grasp_tcp, pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp, plan.tray_q)
+        return up.success and run_path(self.bus, self.robot, up.configurations, cancel)
+
+
+@register
+class ShowPen(_DrawAction):
+    """Move the held pen to the in-hand estimation pose (RRT-Connect), in the camera's view."""
+
+    PORTS = (In("job", PenJob, doc="the pen held"), In("grasps", list, doc="the grasp held first"))
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+        job, plan = inputs["job"], inputs["grasps"][0]
+        world = _planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
+        motion = plan_motion(world, self.q(cancel), plan.show_q)
+        if not motion.success:
+            raise RuntimeError(f"no path to the in-hand estimation pose: {motion.reason}")
+        return run_path(self.bus, self.robot, motion.path, cancel)
+
+
+@register
+class ReturnPen(_DrawAction):
+    """Put the held pen back where it was picked from (RRT-Connect above it, straight down, open,
+    straight up), and go home, out of the camera's view."""
+
+    PORTS = (In("job", PenJob, doc="the pen held"), In("pens", dict, doc="pen name -> pose"),
+             In("grasps", list, doc="the grasp held first"))  # fmt: skip
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+        job, plan = inputs["job"], inputs["grasps"][0]
+        grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
+        above = pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp
+        world = _planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
+        down = cartesian_path(self.robot, above, grasp_tcp, plan.tray_q)
+        if not down.success:
+            raise RuntimeError(f"no straight way down to put the {job.pen} pen back: {down.reason}")
+        motion = plan_motion(world, self.q(cancel), down.configurations[0])
+        if not motion.success:
+            raise RuntimeError(f"no path back to the {job.pen} pen's place: {motion.reason}")
+        if not run_path(self.bus, self.robot, motion.path, cancel) or not run_path(self.bus, self.robot, down.configurations, cancel):
+            return False
+        self.bus.request("gripper", "open")
+        if not run_path(self.bus, self.robot, down.configurations[::-1], cancel):
+            return False
+        home = plan_motion(collision_world(self.scene, self.robot), self.q(cancel), self.robot.home)
+        return home.success and run_path(self.bus, self.robot, home.path, cancel)  # out of the camera's view
+
+
+# -- drawing -------------------------------------------------------------------------------------
+
+
+@register
+class PlanStroke(_DrawAction):
+    """The drawing motion for a stroke from its next point (``progress``), the pen held at the
+    estimated ``in_hand`` pose (§3.5.2's IK sequence). FAILURE — the grasp cannot draw it — when
+    a point is out of reach, off the joint limits, in collision or discontinuous. A stroke
+    already drawn to its end plans nothing (``motion`` None) and succeeds."""
+
+    PORTS = (
+        In("stroke", StrokeJob, doc="the stroke"),
+        In("in_hand", pin.SE3, doc="the estimated tcp_T_pen"),
+        In("grasps", list, doc="common grasps, the one held first: its IK branch seeds the plan"),
+        In("progress", dict, {}, "stroke index -> next point to draw"),
+        Out("motion", object, "the StrokeMotion, or None when nothing is left"),
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any] | bool:
+        stroke = inputs["stroke"]
+        first = inputs["progress"].get(stroke.index, 0)
+        if first >= len(stroke.poses) - 1:
+            return {"motion": None}
+        started = time.perf_counter()
+        world = _planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
+        try:
+            seed = inputs["grasps"][0].stroke_q[stroke.index]
+            motion = drawing.stroke_motion(self.robot, world, stroke.poses, inputs["in_hand"], first, seed)
+        except drawing.DrawingInfeasible as exc:
+            self.feedback_message = f"stroke {stroke.index} {exc}"
+            return False
+        finally:
+            self.add_time("planning_s", started)
+        self.context.figures.setdefault("first_drawing_motion_s", round(self.context.clock() - self.context.started, 3))
+        return {"motion": motion}
+
+
+@register
+class DrawStroke(_DrawAction):
+    """Draw a planned stroke under force control: move above its first point, then the arm's
+    force mode along the path holding ``force`` N along the pen, while the F/T sensor is watched
+    for slippage (Algorithm 2's lost surface, in-hand slip, blocked surface). On slippage the arm
+    stops and the action fails with ``slip`` = {kind, point, force (world)}; done, the stroke's
+    ``progress`` is its end. Without ``force_control`` the path is run as planned, unwatched."""
+
+    PORTS = (
+        In("stroke", StrokeJob, doc="the stroke"),
+        In("motion", object, doc="its StrokeMotion (None: nothing left)"),
+        In("in_hand", pin.SE3, doc="the estimated tcp_T_pen"),
+        In("force", float, 3.0, "contact force along the pen, N"),
+        In("speed", float, 0.02, "drawing speed, m/s"),
+        In("force_control", bool, True, "press and watch the wrench; false: follow the planned path only"),
+        InOut("progress", dict, {}, "stroke index -> next point to draw"),
+        Out("slip", object, "the slippage that stopped the stroke, or None"),
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+        try:
+            return self._draw(inputs, cancel)
+        except RuntimeError as exc:  # say which stroke was interrupted
+            motion = inputs["motion"]
+            raise RuntimeError(f"stroke {inputs['stroke'].index} from point {motion.first if motion else '-'}: {exc}") from exc
+
+    def _draw(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+        stroke, motion = inputs["stroke"], inputs["motion"]
+        progress = dict(inputs["progress"])
+        if motion is None:
+            return {"slip": None, "progress": progress}
+        world = _planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
+        approach = plan_motion(world, self.q(cancel), motion.hover_q)
+        if not approach.success:
+            raise RuntimeError(f"no path above stroke {stroke.index} point {motion.first}: {approach.reason}")
+        if not run_path(self.bus, self.robot, approach.path, cancel):
+            return {"slip": None, "progress": progress}
+        force = inputs["force"] if inputs["force_control"] else 0.0
+        started = time.perf_counter()
+        reply = self.bus.request("arm", "follow", {
+            "positions": motion.positions.tolist(), "orientation": motion.orientation.tolist(), "speed": inputs["speed"],
+            "force": force, "axis": motion.axis.tolist(), "stroke": stroke.index,
+            "first_point": motion.first - 1})  # fmt: skip  (the path's point 0 is the hover above the first)
+        q = self.q(cancel)
+        tcp_in_flange = self.robot.fk(q, "flange").actInv(self.robot.fk(q).translation)
+        watcher = _SlipWatch(self.bus, inputs["in_hand"], force, tcp_in_flange) if inputs["force_control"] else None
+        duration = float(reply["duration_s"])
+        done = _wait_done(self.bus, reply["trajectory"], duration + 1.0, cancel, watcher)
+        self.add_time("drawing_s", started)
+        self._lift(motion, cancel)
+        if done:
+            progress[stroke.index] = len(stroke.poses)
+            return {"slip": None, "progress": progress}
+        if watcher is None or watcher.kind is None:
+            return {"slip": None, "progress": progress}  # halted
+        point = max(motion.first - 1 + watcher.point, motion.first)
+        tcp = self.robot.fk(self.q(cancel))
+        self.feedback_message = f"{watcher.kind} at stroke {stroke.index} point {point}"
+        return {"slip": {"kind": watcher.kind, "point": point, "force": (tcp.rotation @ watcher.force).tolist()},
+                "progress": progress}  # fmt: skip
+
+    def _lift(self, motion: drawing.StrokeMotion, cancel: threading.Event) -> None:
+        """Take the pen off the surface, straight back up to the hover height."""
+        q = self.q(cancel)
+        here = self.robot.fk(q)
+        up = motion.hover.translation - motion.positions[1]  # hover over the first point, as far up from wherever the pen is
+        lift = cartesian_path(self.robot, here, pin.SE3(here.rotation, here.translation + up), q)
+        if lift.success:
+            run_path(self.bus, self.robot, lift.configurations, cancel)
+
+    def finish(self, result: Any) -> Status:
+        super().finish(result)
+        return Status.FAILURE if result["slip"] is not None else Status.SUCCESS
+
+
+class _SlipWatch:
+    """Watches the F/T state during force mode: once the contact force has been reached, the
+    first slippage :func:`drawing.slippage` sees on two readings running stops the stroke."""
+
+    def __init__(self, bus, in_hand: pin.SE3, force: float, tcp_in_flange: np.ndarray):
+        self.bus, self.in_hand, self.commanded, self.tcp_in_flange = bus, in_hand, force, tcp_in_flange
+        self.touched, self.suspect = False, 0
+        self.kind: str | None = None
+        self.point, self.force = -1, np.zeros(3)
+
+    def __call__(self, arm_state: dict[str, Any]) -> bool:
+        latest = self.bus.state("ft")
+        if latest is None:
+            return False
+        force, torque = np.asarray(latest.message["force"]), np.asarray(latest.message["torque"])
+        along = float(force @ self.in_hand.rotation[:, 2])
+        if not self.touched:
+            self.touched = along > 0.8 * self.commanded
+            return False
+        kind = drawing.slippage(force, torque, self.in_hand, self.commanded, self.tcp_in_flange)
+        self.suspect = self.suspect + 1 if kind else 0
+        if self.suspect >= 2:
+            self.kind, self.point, self.force = kind, int(arm_state.get("path_point", -1)), force
+            return True
+        return False
+
+
+@register
+class ResumeAfterSlip(Action):
+    """Where to draw on after a slippage (Algorithm 2, or the appendix's ``lift`` strategy):
+    writes the stroke's next point to ``progress`` and a ``recovery`` event (``skip_forward`` or
+    ``skip_backward``); when no point qualifies the rest of the stroke is given up
+    (``skip_rest``). Always SUCCESS: the tree re-plans from the new point."""
+
+    PORTS = (
+        In("stroke", StrokeJob, doc="the stroke"),
+        In("slip", dict, doc="{kind, point, force}"),
+        In("strategy", str, "search", "search (Algorithm 2) or lift (skip ahead by `step` points)"),
+        In("step", int, 5, "points skipped by the lift strategy"),
+        InOut("progress", dict, {}, "stroke index -> next point to draw"),
+    )
+
+    def update(self) -> Status:
+        stroke, slip = self.get("stroke"), self.get("slip")
+        kind, failed = slip["kind"], int(slip["point"])
+        if self.get("strategy") == "lift":
+            resume = drawing.skip_point(failed, len(stroke.poses), self.get("step"))
+        else:
+            resume = drawing.resume_point(kind, failed, stroke.poses, np.asarray(slip["force"]))
+        if resume is None:
+            resume, recovery = len(stroke.poses), "skip_rest"
+        else:
+            recovery = "skip_forward" if resume > failed else "skip_backward"
+        progress = dict(self.get("progress"))
+        progress[stroke.index] = resume
+        self.set("progress", progress)
+        self.context.emit("recovery", node=self.path, kind=recovery, slip=kind, stroke=stroke.index, failed_point=failed,
+                          resume_point=resume)  # fmt: skip
+        counts = self.context.figures.setdefault("recoveries", {})
+        counts[recovery] = counts.get(recovery, 0) + 1
+        return Status.SUCCESS
+
+
+@register
+class InvalidateGrasp(Action):
+    """Regrasp (Fig. 3.3): drop the grasp in use from ``grasps`` and write a ``regrasp``
+    recovery event; FAILURE when none is left (the pen must be put down and picked again)."""
+
+    PORTS = (InOut("grasps", list, doc="common grasps, the one in use first"), In("reason", str, "", "why, for the journal"))
+
+    def update(self) -> Status:
+        grasps = list(self.get("grasps"))
+        dropped = grasps.pop(0) if grasps else None
+        self.set("grasps", grasps)
+        self.context.emit("recovery", node=self.path, kind="regrasp", grasp=dropped.grasp.name if dropped else None,
+                          left=len(grasps), reason=self.get("reason"))  # fmt: skip
+        counts = self.context.figures.setdefault("recoveries", {})
+        counts["regrasp"] = counts.get("regrasp", 0) + 1
+        return Status.SUCCESS if grasps else Status.FAILURE
+
+
+@register
+class ScoreDrawing(_DrawAction):
+    """The result figures (Fig. 3.22): the true trace the pen tip drew (the simulation's
+    ground truth) against the goal — its length, the share of the goal drawn within 2 mm, the
+    registration fitness and RMSE — written to the ``result`` event."""
+
+    PORTS = (In("goal", list, doc="the mapped strokes (world points)"), In("tolerance", float, 0.002, "m"))
+
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+        trace = np.asarray(self.bus.request("ft", "trace", {"clear": True})["points"]).reshape(-1, 3)
+        score = drawing.score_trace(trace, inputs["goal"], inputs["tolerance"])
+        self.context.figures.update(
+            goal_length_mm=round(score.goal_length * 1e3, 1), drawn_length_mm=round(score.drawn_length * 1e3, 1),
+            coverage=round(score.coverage, 3), trace_fitness=round(score.fitness, 3), trace_rmse_mm=round(score.rmse * 1e3, 3),
+            trace_points=len(trace))  # fmt: skip
+        return True

@@ -1,0 +1,159 @@
+"""Planning and judging a drawing (thesis §3.5.2–3.5.3, Algorithm 2, Fig. 3.22): pen poses along
+mapped strokes, the drawing motion for a pen held at a known in-hand pose, what a wrench says
+about slippage, where to resume after it, and the drawn trace scored against the goal.
+
+Frames: a pen's origin is its tip, +z along the body (tip to end). Drawing, the pen stands on
+the surface along its outward normal; the tcp follows ``pen_pose · tcp_T_pen⁻¹``.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+import pinocchio as pin
+
+from .collision import CollisionWorld
+from .kinematics import IKOptions
+from .planning import ik_sequence
+
+CONTACT_LIFT = 0.002  # m: the force-mode path runs this far above the surface; the compliance presses down to it
+LOST_SHARE = 0.3  # force along the pen below this share of the commanded force: the surface is lost
+SLIP_TORQUE = 0.3  # N·m about the hand-opening axis: the pen turns in the fingers
+BLOCKED_FORCE = 3.0  # N across the pen (friction is ~1 N at 3 N): the tip runs into something
+
+
+def pen_poses(points: np.ndarray, normals: np.ndarray, reference: np.ndarray) -> list[pin.SE3]:
+    """The pen standing on each point along its normal, its x axis as close to ``reference``
+    (world) as the normal allows, so the pen does not spin about itself along a stroke (for
+    the grasps, which hold it from the side, the spin is free to choose)."""
+    poses = []
+    for point, normal in zip(points, normals):
+        z = normal / np.linalg.norm(normal)
+        x = reference - (reference @ z) * z
+        if np.linalg.norm(x) < 1e-6:  # the reference along the normal: any perpendicular will do
+            x = np.cross(z, [0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0])
+        x /= np.linalg.norm(x)
+        poses.append(pin.SE3(np.column_stack([x, np.cross(z, x), z]), np.asarray(point, dtype=float)))
+    return poses
+
+
+@dataclass
+class StrokeMotion:
+    """What the arm runs to draw points ``first``… of a stroke: a tcp path in force mode."""
+
+    first: int  # the stroke's first point drawn
+    hover: pin.SE3  # the tcp above the first point, where the arm moves before force mode
+    hover_q: np.ndarray
+    positions: np.ndarray  # tcp positions of the force-mode path, k × 3: the hover, then the points CONTACT_LIFT above the surface
+    orientation: np.ndarray  # the tcp's rotation on the path
+    axis: np.ndarray  # tool to tip in the tcp frame: the compliance axis
+    configurations: np.ndarray  # the IK of every point, checked for reach, continuity and collisions
+
+
+class DrawingInfeasible(ValueError):
+    """No drawing motion for a stroke with this grasp: where and why."""
+
+
+def stroke_motion(robot, world: CollisionWorld | None, poses: list[pin.SE3], tcp_T_pen: pin.SE3, first: int,
+                  seed: np.ndarray, hover: float = 0.02) -> StrokeMotion:  # fmt: skip
+    """The drawing motion for pen poses ``first``… of a stroke, the pen held at ``tcp_T_pen``:
+    each tcp pose solved in order (IK seeded by the last, within reach, continuous, collision
+    free with the pen held); the tcp's orientation is the first point's (the arm's force mode
+    holds one orientation). Raises :class:`DrawingInfeasible` naming the point and the reason."""
+    pen_T_tcp = tcp_T_pen.inverse()
+    tcp_poses = [pose * pen_T_tcp for pose in poses[first:]]
+    if len(tcp_poses) < 2:
+        raise DrawingInfeasible(f"point {first}: fewer than two points left to draw")
+    orientation = tcp_poses[0].rotation
+    lift = poses[first].rotation[:, 2]  # away from the surface
+    fixed = [pin.SE3(orientation, pose.translation + CONTACT_LIFT * lift) for pose in tcp_poses]
+    above = pin.SE3(orientation, fixed[0].translation + hover * lift)
+    sequence = ik_sequence(robot, [above, *fixed], seed, world=world, options=IKOptions(restarts=4))
+    if not sequence.success:
+        point = first + max(sequence.failed_index - 1, 0)
+        raise DrawingInfeasible(f"point {point}: {sequence.reason}{' (' + sequence.detail + ')' if sequence.detail else ''}")
+    axis = tcp_T_pen.rotation @ np.array([0.0, 0.0, -1.0])
+    return StrokeMotion(first, above, sequence.configurations[0], np.array([p.translation for p in [above, *fixed]]),
+                        orientation, axis, sequence.configurations[1:])  # fmt: skip
+
+
+def slippage(force: np.ndarray, torque: np.ndarray, tcp_T_pen: pin.SE3, commanded: float, tcp_in_flange: np.ndarray) -> str | None:
+    """What a wrench (flange frame, whose axes are the tcp's; torque about the flange) says
+    while drawing, after contact was made: ``lost_surface`` (the force along the pen drops),
+    ``in_hand_slip`` (a torque about the hand-opening axis, tcp y, taken at the fingers, where
+    the push along the pen has no lever), ``blocked`` (a force across the pen), or None."""
+    axis = tcp_T_pen.rotation[:, 2]  # the pen's body direction, tip to end, in the tcp frame
+    along = float(force @ axis)  # the surface pushes the tip back up the pen
+    at_fingers = torque - np.cross(tcp_in_flange, force)
+    if abs(at_fingers[1]) > SLIP_TORQUE:
+        return "in_hand_slip"
+    if np.linalg.norm(force - along * axis) > BLOCKED_FORCE:
+        return "blocked"
+    if along < LOST_SHARE * commanded:
+        return "lost_surface"
+    return None
+
+
+def resume_point(kind: str, failed: int, poses: list[pin.SE3], force_dir: np.ndarray | None = None,
+                 back: int = 10, turn_deg: float = 10.0) -> int | None:  # fmt: skip
+    """Algorithm 2: where to resume a stroke after a slippage at point ``failed``.
+
+    A lost surface searches forward for the first point where the pen's x axis has turned more
+    than ``turn_deg`` (the surface bends there, so the pen meets it again); an in-hand slip or a
+    block searches backward ``back`` points, then forward, for a point whose pen x axis lies
+    within ``turn_deg`` of the measured force direction ``force_dir`` (world) — a pose that
+    takes the push along the pen instead of across the fingers. None: nowhere to resume."""
+    x = np.array([pose.rotation[:, 0] for pose in poses])
+    threshold = np.cos(np.radians(turn_deg))
+    if kind == "lost_surface":
+        for j in range(failed + 1, len(poses)):
+            if x[failed] @ x[j] < threshold:
+                return j
+        return None
+    if force_dir is None or np.linalg.norm(force_dir) < 1e-9:
+        return None
+    direction = force_dir / np.linalg.norm(force_dir)
+    for j in [*range(failed - 1, max(failed - back, 0) - 1, -1), *range(failed + 1, len(poses))]:
+        if x[j] @ direction > threshold:
+            return j
+    return None
+
+
+def skip_point(failed: int, count: int, step: int = 5) -> int | None:
+    """The appendix's alternative: lift, move on ``step`` points, draw again from there."""
+    return failed + step if failed + step < count - 1 else None
+
+
+@dataclass
+class TraceScore:
+    """The drawn trace against the goal (Fig. 3.22)."""
+
+    goal_length: float  # m
+    drawn_length: float  # m of the goal within ``tolerance`` of the trace
+    coverage: float  # drawn_length / goal_length
+    fitness: float  # ICP: share of trace points within ``tolerance`` of the goal
+    rmse: float  # m, of those
+
+
+def score_trace(trace: np.ndarray, goal_strokes: list[np.ndarray], tolerance: float = 0.002) -> TraceScore:
+    """How much of the goal the trace drew: each goal segment counts when its midpoint lies
+    within ``tolerance`` of a trace point; and how well the trace lies on the goal (Open3D's
+    registration evaluation, in place: the drawing's error, not an offset fitted afterwards)."""
+    segments = [(a, b) for stroke in goal_strokes for a, b in itertools.pairwise(stroke)]
+    goal_length = float(sum(np.linalg.norm(b - a) for a, b in segments))
+    if len(trace) == 0:
+        return TraceScore(goal_length, 0.0, 0.0, 0.0, 0.0)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(trace)
+    mids = np.array([(a + b) / 2 for a, b in segments])
+    near = tree.query(mids)[0] <= tolerance
+    drawn = float(sum(np.linalg.norm(b - a) for (a, b), ok in zip(segments, near) if ok))
+    dense = [a + t[:, None] * (b - a) for a, b in segments for t in [np.linspace(0, 1, max(2, int(np.linalg.norm(b - a) / 2e-4)))]]
+    goal = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.vstack(dense)))
+    drawn_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(trace, dtype=float)))
+    fit = o3d.pipelines.registration.evaluate_registration(drawn_cloud, goal, tolerance)
+    return TraceScore(goal_length, drawn, drawn / goal_length if goal_length else 0.0, float(fit.fitness), float(fit.inlier_rmse))

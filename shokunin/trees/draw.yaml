@@ -1,0 +1,115 @@
+tree: draw
+description: >
+  Draw on a 3D surface with pens picked from a tray (thesis Fig. 3.3): detect the pens and the
+  surface, map the strokes, reason common grasps, pick a pen (RRT-Connect), show it to the
+  camera and estimate its in-hand pose, plan the drawing motion with that pose, draw under force
+  control; next stroke, next pen. The closed loops are the Retry and Fallback nodes: re-plan
+  after a slippage from where Algorithm 2 resumes, regrasp when a stroke cannot be drawn with
+  the grasp held, pick again when no grasp is left.
+params:
+  scene: cylinder            # the cell (shokunin/scenes); the embedded drivers simulate it
+  drawing: circle            # circle, text:WORDS (a pen per letter, in turn) or a JSON/SVG stroke file
+  size: 0.06                 # m: the drawing is fitted into size x size
+  method: EI-P               # stroke mapping: projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II
+  strategy: search           # after a slippage: search (Algorithm 2) or lift (the appendix: skip ahead)
+  force_control: true        # false: follow the planned path without pressing or watching the wrench
+  force_n: 3.0               # N along the pen while drawing
+  speed: 0.02                # m/s along the stroke
+  max_in_hand_error_mm: 15.0 # a pen further than this off its grasp is grasped again
+  regrasps: 4                # grasps tried per pick
+  recoveries: 6              # slippage recoveries per stroke
+subtrees:
+  draw_stroke:
+    root:
+      Retry:
+        name: re-plan after slippage
+        num_attempts: ${recoveries}
+        child:
+          Fallback:
+            children:
+              - Sequence:
+                  name: plan and draw
+                  children:
+                    - SetBlackboard: {output_key: slip, value: null}
+                    - PlanStroke: {stroke: "{stroke}", in_hand: "{in_hand}", grasps: "{grasps}", progress: "{progress}", motion: "{motion}"}
+                    - DrawStroke:
+                        stroke: "{stroke}"
+                        motion: "{motion}"
+                        in_hand: "{in_hand}"
+                        force: ${force_n}
+                        speed: ${speed}
+                        force_control: ${force_control}
+                        progress: "{progress}"
+                        slip: "{slip}"
+              - Sequence:
+                  name: skip along the stroke
+                  children:
+                    - Slipped: {slip: "{slip}"}
+                    - ResumeAfterSlip: {stroke: "{stroke}", slip: "{slip}", strategy: "${strategy}", progress: "{progress}"}
+                    - AlwaysFailure
+  draw_with_pen:
+    root:
+      Sequence:
+        children:
+          - Retry:
+              name: pick again
+              num_attempts: 2
+              child:
+                Sequence:
+                  children:
+                    - ReasonGrasps: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
+                    - Retry:
+                        name: regrasp
+                        num_attempts: ${regrasps}
+                        child:
+                          Fallback:
+                            children:
+                              - Sequence:
+                                  name: pick, check and draw
+                                  children:
+                                    - PickPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
+                                    - ShowPen: {job: "{job}", grasps: "{grasps}"}
+                                    - EstimateInHand: {pen: "{job.pen}", grasps: "{grasps}", in_hand: "{in_hand}", error_mm: "{in_hand_error_mm}"}
+                                    - Compare: {key: in_hand_error_mm, op: "<=", value: "${max_in_hand_error_mm}"}
+                                    - Loop:
+                                        name: next stroke
+                                        items: "{job.strokes}"
+                                        value: "{stroke}"
+                                        child:
+                                          SubTree: {id: draw_stroke, _autoremap: true}
+                              - Sequence:
+                                  name: next grasp
+                                  children:
+                                    - Fallback:
+                                        children:
+                                          - Inverter:
+                                              child:
+                                                HoldingPen: {pen: "{job.pen}"}
+                                          - Sequence:
+                                              children:
+                                                - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
+                                                - DetectObjects: {surface: "{surface}", pens: "{pens}"}  # where the pen lies now
+                                    - InvalidateGrasp: {grasps: "{grasps}", reason: "the grasp cannot draw the strokes"}
+                                    - AlwaysFailure
+          - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
+root:
+  Sequence:
+    name: draw
+    children:
+      - SetBlackboard: {output_key: progress, value: {}}  # stroke -> next point to draw
+      - DetectObjects: {surface: "{surface}", pens: "{pens}"}
+      - MapStrokes:
+          drawing: ${drawing}
+          size: ${size}
+          method: ${method}
+          pens: "{pens}"
+          surface: "{surface}"
+          jobs: "{jobs}"
+          goal: "{goal}"
+      - Loop:
+          name: next pen
+          items: "{jobs}"
+          value: "{job}"
+          child:
+            SubTree: {id: draw_with_pen, _autoremap: true}
+      - ScoreDrawing: {goal: "{goal}"}

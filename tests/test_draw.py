@@ -1,0 +1,171 @@
+"""The draw workflow: its skills on hand-built cases, and the whole tree on the simulated cell —
+the default run, and injected faults that its loops must recover from (or fail cleanly on)."""
+
+import io
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from shokunin.bus import BusClient, free_endpoint, open_session
+from shokunin.faults import load_faults
+from shokunin.loader import load_tree
+from shokunin.runner import run_tree
+from shokunin.skills import drawing
+
+RATE = 4.0  # the simulation runs 4 × real time in these tests
+TCP_IN_FLANGE = np.array([0.0, 0.0, 0.142])
+
+
+def flat_stroke(count: int = 50) -> list[pin.SE3]:
+    points = np.column_stack([np.linspace(0, 0.049, count), np.zeros(count), np.zeros(count)])
+    return drawing.pen_poses(points, np.tile([0.0, 0.0, 1.0], (count, 1)), np.array([0.0, 1.0, 0.0]))
+
+
+def test_pen_poses_stand_on_the_points_along_the_normals_without_spinning():
+    poses = flat_stroke()
+    assert all(np.allclose(p.rotation[:, 2], [0, 0, 1]) for p in poses)
+    assert all(np.allclose(p.rotation[:, 0], [0, 1, 0]) for p in poses)  # the reference, not a spin
+    assert np.allclose(poses[7].translation, [7 * 0.001, 0, 0])
+
+
+def test_the_wrench_tells_the_three_slippages_apart():
+    in_hand = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0]))  # a side grasp: the pen along tcp x
+    axis = in_hand.rotation[:, 2]  # tip to end, tcp frame
+    pressing = 3.0 * axis  # the surface pushes the tip up the pen
+    lever = np.cross(TCP_IN_FLANGE, pressing)  # its moment about the flange, none about the fingers
+    assert drawing.slippage(pressing, lever, in_hand, 3.0, TCP_IN_FLANGE) is None
+    assert drawing.slippage(0.2 * axis, np.cross(TCP_IN_FLANGE, 0.2 * axis), in_hand, 3.0, TCP_IN_FLANGE) == "lost_surface"
+    turning = lever + np.array([0.0, 0.6, 0.0])
+    assert drawing.slippage(pressing, turning, in_hand, 3.0, TCP_IN_FLANGE) == "in_hand_slip"
+    across = pressing + np.array([0.0, 4.0, 0.0])
+    assert drawing.slippage(across, np.cross(TCP_IN_FLANGE, across), in_hand, 3.0, TCP_IN_FLANGE) == "blocked"
+
+
+def test_algorithm_2_skips_forward_to_where_the_surface_turns_and_back_to_a_pose_that_takes_the_push():
+    flat = flat_stroke(30)
+    bent = drawing.pen_poses(np.zeros((20, 3)), np.tile([1.0, 0.0, 0.0], (20, 1)), np.array([0.0, 0.0, -1.0]))  # over an edge
+    poses = flat + bent
+    assert drawing.resume_point("lost_surface", 10, poses) == 30  # the first point past the edge
+    assert drawing.resume_point("lost_surface", 35, poses) is None  # nothing turns after it
+    push = bent[0].rotation[:, 0]  # the force points like the pen's x axis past the edge
+    assert drawing.resume_point("in_hand_slip", 33, poses, push) == 32  # backward first
+    assert drawing.resume_point("blocked", 20, poses, push) == 30  # none behind within m = 10: forward
+    assert drawing.skip_point(10, 50) == 15 and drawing.skip_point(47, 50) is None
+
+
+def test_the_trace_score_counts_the_goal_drawn_within_the_tolerance():
+    goal = [np.column_stack([np.linspace(0, 0.1, 51), np.zeros(51), np.zeros(51)])]
+    half = np.column_stack([np.linspace(0, 0.05, 200), np.full(200, 0.0005), np.zeros(200)])  # 0.5 mm off, half of it
+    score = drawing.score_trace(half, goal)
+    assert score.goal_length == pytest.approx(0.1)
+    assert score.coverage == pytest.approx(0.5, abs=0.03)
+    assert score.fitness == 1.0 and score.rmse == pytest.approx(0.0005, abs=1e-4)
+    assert drawing.score_trace(half + [0.0, 0.01, 0.0], goal).coverage == 0.0  # 10 mm off: nothing drawn
+    assert drawing.score_trace(np.zeros((0, 3)), goal).coverage == 0.0
+
+
+# -- the whole tree on the simulated cell --------------------------------------------------------
+
+
+def run_draw(tmp_path, overrides=None, faults: str = "", connect=()):
+    log = tmp_path / "journal.jsonl"
+    plan = None
+    if faults:
+        (tmp_path / "faults.yaml").write_text("faults:\n" + faults)
+        plan = load_faults(tmp_path / "faults.yaml")
+    result = run_tree(load_tree("draw", overrides or {}), journal_path=str(log), stream=io.StringIO(), faults=plan,
+                      rate=RATE, connect=connect, timeout_s=240)  # fmt: skip
+    events = [json.loads(line) for line in Path(log).read_text().splitlines()]
+    return result, events
+
+
+def recoveries(events):
+    return [e for e in events if e["event"] == "recovery"]
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    return run_draw(tmp_path_factory.mktemp("draw"))
+
+
+def test_the_default_run_draws_the_circle_on_the_cylinder(default_run):
+    result, events = default_run
+    assert result.status == "SUCCESS", result.message
+    figures = events[-1]
+    assert figures["event"] == "result" and figures["strokes"] == 1
+    assert figures["goal_length_mm"] == pytest.approx(np.pi * 60, rel=0.01)  # a 60 mm circle
+    assert figures["coverage"] >= 0.95 and figures["trace_fitness"] >= 0.95
+    assert figures["trace_rmse_mm"] < 1.0  # the tip presses 0.6 mm into the spring of its contact
+    assert figures["in_hand_error_mm"][0] < 2.0 and figures["common_grasps"][0] > 0
+    assert recoveries(events) == []  # nothing went wrong, nothing was recovered
+    picked = [e["t"] for e in events if e.get("node", "").endswith("PickPen") and e["status"] == "SUCCESS"]
+    returned = [e["t"] for e in events if e.get("node", "").endswith("Sequence/ReturnPen") and e["status"] == "SUCCESS"]
+    assert len(picked) == 1 and len(returned) == 1 and returned[0] > picked[0]
+
+
+def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_lift_strategy(tmp_path):
+    """Thesis Fig. 3.28: on a surface that does not bend after the gap, Algorithm 2's forward
+    search finds nowhere to resume and gives up the rest of the stroke; the appendix's
+    alternative lifts, moves on and draws the rest."""
+    gap = "  - {driver: ft, kind: lost_surface, when: {stroke: 0, point: 40}, radius: 0.004}\n"
+    (tmp_path / "search").mkdir()
+    (tmp_path / "lift").mkdir()
+    searched, search_events = run_draw(tmp_path / "search", faults=gap)
+    lifted, lift_events = run_draw(tmp_path / "lift", {"strategy": "lift"}, faults=gap)
+    assert searched.status == "SUCCESS" and lifted.status == "SUCCESS", (searched.message, lifted.message)
+    assert [(e["kind"], e["slip"]) for e in recoveries(search_events)] == [("skip_rest", "lost_surface")]
+    assert recoveries(lift_events) and all(e["kind"] == "skip_forward" for e in recoveries(lift_events))
+    assert 38 <= recoveries(lift_events)[0]["failed_point"] <= 44  # where the gap is
+    search_coverage, lift_coverage = search_events[-1]["coverage"], lift_events[-1]["coverage"]
+    assert search_coverage < 0.6 and 0.85 < lift_coverage < 1.0, (search_coverage, lift_coverage)
+
+
+def test_an_in_hand_pen_offset_beyond_the_threshold_makes_the_tree_grasp_again(tmp_path):
+    result, events = run_draw(tmp_path, {"max_in_hand_error_mm": 5.0},
+                              faults="  - {driver: scene, kind: pen_offset, pen: black, translation: [0, 0, 0.008]}\n")  # fmt: skip
+    assert result.status == "SUCCESS", result.message
+    assert [e["kind"] for e in recoveries(events)] == ["regrasp"], recoveries(events)
+    first, second = events[-1]["in_hand_error_mm"]
+    assert 7.0 < first and second < 2.0  # seen off by 8 mm, grasped again, seen where the grasp says
+    assert events[-1]["coverage"] >= 0.95
+
+
+def test_a_camera_drop_fails_the_run_with_a_clear_message(tmp_path):
+    result, events = run_draw(tmp_path, faults="  - {driver: camera, kind: drop, when: {count: 1}}\n")
+    assert result.exit_code == 1
+    failed = [e for e in events if e["event"] == "status" and e["status"] == "FAILURE" and "message" in e]
+    assert "DetectObjects" in failed[0]["node"] and "frame dropped" in failed[0]["message"]
+
+
+def test_killing_the_drivers_mid_stroke_exits_3_naming_the_stroke(tmp_path):
+    endpoint = free_endpoint()
+    drivers = subprocess.Popen([sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--rate", str(RATE)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert "serving" in drivers.stdout.readline()
+        watcher = BusClient(open_session(connect=[endpoint]))
+
+        def kill_while_drawing():
+            end = time.monotonic() + 200.0
+            while time.monotonic() < end and not ((s := watcher.state("arm")) and s.message.get("path_point", -1) >= 5):
+                time.sleep(0.01)
+            drivers.send_signal(signal.SIGKILL)
+
+        threading.Thread(target=kill_while_drawing, daemon=True).start()
+        result, events = run_draw(tmp_path, connect=(endpoint,))
+        assert result.exit_code == 3, result.message
+        failure = next(e for e in events if e["event"] == "status" and e["status"] == "FAILURE" and "message" in e)
+        assert failure["node"].endswith("DrawStroke") and "stroke 0" in failure["message"], failure
+        watcher.close()
+        watcher.session.close()
+    finally:
+        drivers.kill()
+        drivers.wait()
