@@ -120,7 +120,9 @@ def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_l
     (tmp_path / "lift").mkdir()
     searched, search_events = run_draw(tmp_path / "search", faults=gap)
     lifted, lift_events = run_draw(tmp_path / "lift", {"strategy": "lift"}, faults=gap)
-    assert searched.status == "SUCCESS" and lifted.status == "SUCCESS", (searched.message, lifted.message)
+    assert lifted.status == "SUCCESS", lifted.message
+    failed = [e["message"] for e in search_events if e["event"] == "status" and e.get("node") == "draw/ScoreDrawing" and "message" in e]
+    assert searched.status == "FAILURE" and "of the goal (need 50%)" in failed[0], failed  # too little drawn: exit 1
     assert [(e["kind"], e["slip"]) for e in recoveries(search_events)] == [("skip_rest", "lost_surface")]
     assert recoveries(lift_events) and all(e["kind"] == "skip_forward" for e in recoveries(lift_events))
     assert 38 <= recoveries(lift_events)[0]["failed_point"] <= 44  # where the gap is
@@ -169,3 +171,26 @@ def test_killing_the_drivers_mid_stroke_exits_3_naming_the_stroke(tmp_path):
     finally:
         drivers.kill()
         drivers.wait()
+
+
+def test_draw_in_four_colours_picks_each_pen_in_turn_and_returns_it(tmp_path):
+    result, events = run_draw(tmp_path, {"drawing": "text:DRAW"})
+    assert result.status == "SUCCESS", result.message
+    picked = [e for e in events if e.get("node", "").endswith("PickPen") and e["status"] == "SUCCESS"]
+    returned = [e for e in events if e.get("node", "").endswith("draw_with_pen/Sequence/ReturnPen") and e["status"] == "SUCCESS"]
+    assert len(returned) == 4 and len(picked) >= 4  # a regrasp picks a pen again
+    assert events[-1]["strokes"] > 4 and events[-1]["coverage"] >= 0.9, events[-1]
+    starts = [e["t"] for e in picked]
+    assert all(any(s < r["t"] for s in starts) for r in returned) and sorted(starts) == starts
+
+
+def test_force_noise_is_no_slippage_and_a_refused_move_is_grasped_again(tmp_path):
+    (tmp_path / "noise").mkdir()
+    (tmp_path / "reject").mkdir()
+    noisy, noise_events = run_draw(tmp_path / "noise", faults="  - {driver: ft, kind: noise, when: {count: 1}, force_n: 2.0, torque_nm: 0.05}\n")
+    assert noisy.status == "SUCCESS", noisy.message  # the watch averages the wrench: 2 N of noise is not a slippage
+    assert noise_events[-1]["coverage"] >= 0.95 and "recoveries" not in noise_events[-1]
+    refused, reject_events = run_draw(tmp_path / "reject", faults="  - {driver: arm, kind: reject, when: {count: 1}}\n")
+    messages = [e.get("message", "") for e in reject_events if e["event"] == "status" and e["status"] == "FAILURE"]
+    assert any("refused" in m or "reject" in m for m in messages), messages  # the refusal is in the journal, named
+    assert refused.status == "SUCCESS", refused.message  # and the regrasp loop picks again

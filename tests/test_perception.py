@@ -68,7 +68,7 @@ def test_background_removal_leaves_one_cluster_per_object(cells):
     foreground = perception.remove_background(cloud, EYE, FIXTURES)
     assert len(foreground) < 0.1 * len(cloud)  # the table and the tray were most of the view
     parts = perception.clusters(foreground)
-    assert len(parts) == 3
+    assert len(parts) == 1 + len(SCENE.pens)  # the surface and each pen
     for name, (mesh, nominal, true) in truth.items():
         cluster = perception.cluster_of(parts, mesh, nominal, name)
         near = perception.without(cluster, [placed(mesh, true)], 0.002)

@@ -12,7 +12,7 @@ from shokunin.skills.collision import mesh
 def test_the_shipped_scenes_load_with_the_thesis_surfaces(name, kind):
     scene = load_scene(name)
     assert scene.arm == "ur3" and scene.surface.shape.kind == kind
-    assert {p.name for p in scene.pens} == {"black", "red"}
+    assert {"black", "red"} <= {p.name for p in scene.pens}
     assert (scene.camera.width, scene.camera.height) == (1032, 772)
     assert "pen_tray" in scene.regions
     world = collision_world(scene)

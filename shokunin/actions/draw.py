@@ -225,14 +225,15 @@ class EstimateInHand(_DrawAction):
 # -- strokes -------------------------------------------------------------------------------------
 
 
-def drawing_strokes(drawing: str, size: float, step: float) -> list[Stroke]:
-    """The drawing a tree names: ``circle``, ``text:WORDS`` (each letter its own pen, in turn),
-    or a stroke file (JSON or SVG); fitted into ``size`` × ``size`` m, resampled at ``step``."""
+def drawing_strokes(drawing: str, size: float, step: float, pens: list[str]) -> list[Stroke]:
+    """The drawing a tree names: ``circle``, ``text:WORDS`` (each letter the next of ``pens``,
+    in turn), or a stroke file (JSON or SVG); fitted into ``size`` × ``size`` m, resampled at
+    ``step``."""
     if drawing == "circle":
         angles = np.linspace(0.0, 2 * np.pi, 181)
         strokes = [Stroke(np.column_stack([np.cos(angles), np.sin(angles)]))]
     elif drawing.startswith("text:"):
-        strokes = text_strokes(drawing[5:])
+        strokes = text_strokes(drawing[5:], pens=pens)
     else:
         strokes = load_strokes(Path(drawing))
     return [resample(s, step) for s in fit(strokes, size, size)]
@@ -257,7 +258,7 @@ class MapStrokes(_DrawAction):
 
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
         started = time.perf_counter()
-        strokes = drawing_strokes(inputs["drawing"], inputs["size"], inputs["step"])
+        strokes = drawing_strokes(inputs["drawing"], inputs["size"], inputs["step"], list(inputs["pens"]))
         mesh = placed(shape_mesh(self.scene.surface.shape), inputs["surface"])
         top = mesh[0][np.argmax(mesh[0][:, 2])]
         origin = np.array([*inputs["surface"].translation[:2], top[2]])
@@ -515,23 +516,30 @@ class DrawStroke(_DrawAction):
 
 
 class _SlipWatch:
-    """Watches the F/T state during force mode: once the contact force has been reached, the
-    first slippage :func:`drawing.slippage` sees on two readings running stops the stroke."""
+    """Watches the F/T state during force mode, averaged over the last ``WINDOW`` readings (the
+    sensor's noise would otherwise look like slippage): once the tool is past the descent to the
+    first point and the contact force has been reached, the first slippage
+    :func:`drawing.slippage` sees on two readings running stops the stroke."""
+
+    WINDOW = 10
 
     def __init__(self, bus, in_hand: pin.SE3, force: float, tcp_in_flange: np.ndarray):
         self.bus, self.in_hand, self.commanded, self.tcp_in_flange = bus, in_hand, force, tcp_in_flange
         self.touched, self.suspect = False, 0
         self.kind: str | None = None
         self.point, self.force = -1, np.zeros(3)
+        self.readings: list[np.ndarray] = []
 
     def __call__(self, arm_state: dict[str, Any]) -> bool:
         latest = self.bus.state("ft")
         if latest is None:
             return False
-        force, torque = np.asarray(latest.message["force"]), np.asarray(latest.message["torque"])
+        self.readings = [*self.readings[-self.WINDOW + 1 :], np.concatenate([latest.message["force"], latest.message["torque"]])]
+        mean = np.mean(self.readings, axis=0)
+        force, torque = mean[:3], mean[3:]
         along = float(force @ self.in_hand.rotation[:, 2])
-        if not self.touched:
-            self.touched = along > 0.8 * self.commanded
+        if not self.touched:  # judged only on the stroke itself, pressed as commanded (not on the way down)
+            self.touched = arm_state.get("path_point", -1) >= 1 and len(self.readings) == self.WINDOW and along > 0.8 * self.commanded
             return False
         kind = drawing.slippage(force, torque, self.in_hand, self.commanded, self.tcp_in_flange)
         self.suspect = self.suspect + 1 if kind else 0
@@ -599,9 +607,14 @@ class InvalidateGrasp(Action):
 class ScoreDrawing(_DrawAction):
     """The result figures (Fig. 3.22): the true trace the pen tip drew (the simulation's
     ground truth) against the goal — its length, the share of the goal drawn within 2 mm, the
-    registration fitness and RMSE — written to the ``result`` event."""
+    registration fitness and RMSE — written to the ``result`` event; FAILURE when less than
+    ``min_coverage`` of the goal was drawn (strokes given up after slippage count as done)."""
 
-    PORTS = (In("goal", list, doc="the mapped strokes (world points)"), In("tolerance", float, 0.002, "m"))
+    PORTS = (
+        In("goal", list, doc="the mapped strokes (world points)"),
+        In("tolerance", float, 0.002, "m"),
+        In("min_coverage", float, 0.5, "FAILURE when less of the goal than this was drawn"),
+    )
 
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
         trace = np.asarray(self.bus.request("ft", "trace", {"clear": True})["points"]).reshape(-1, 3)
@@ -610,4 +623,7 @@ class ScoreDrawing(_DrawAction):
             goal_length_mm=round(score.goal_length * 1e3, 1), drawn_length_mm=round(score.drawn_length * 1e3, 1),
             coverage=round(score.coverage, 3), trace_fitness=round(score.fitness, 3), trace_rmse_mm=round(score.rmse * 1e3, 3),
             trace_points=len(trace))  # fmt: skip
+        if score.coverage < inputs["min_coverage"]:
+            self.feedback_message = f"drew {score.coverage:.0%} of the goal (need {inputs['min_coverage']:.0%})"
+            return False
         return True

@@ -15,6 +15,8 @@ objects:
 pens:  # lying on the tray's rails along -y; frame: tip at the origin, +z along the body, +x down (a hand at angle 0 comes from above)
   - {name: black, length: 140, radius: 5, tip_length: 15, pose: {xyz: [180, -180, 19], rpy: [90, 90, 0]}}
   - {name: red, length: 140, radius: 5, tip_length: 15, pose: {xyz: [220, -180, 19], rpy: [90, 90, 0]}}
+  - {name: blue, length: 140, radius: 5, tip_length: 15, pose: {xyz: [260, -180, 19], rpy: [90, 90, 0]}}
+  - {name: green, length: 140, radius: 5, tip_length: 15, pose: {xyz: [140, -180, 19], rpy: [90, 90, 0]}}
 camera:  # a structured-light scanner the size of a Photoneo PhoXi M, 700 mm above the table, looking down on the surface and the tray
   width: 1032
   height: 772

@@ -18,6 +18,7 @@ params:
   max_in_hand_error_mm: 15.0 # a pen further than this off its grasp is grasped again
   regrasps: 4                # grasps tried per pick
   recoveries: 6              # slippage recoveries per stroke
+  min_coverage: 0.5          # the run fails when less of the goal than this was drawn
 subtrees:
   draw_stroke:
     root:
@@ -112,4 +113,4 @@ root:
           value: "{job}"
           child:
             SubTree: {id: draw_with_pen, _autoremap: true}
-      - ScoreDrawing: {goal: "{goal}"}
+      - ScoreDrawing: {goal: "{goal}", min_coverage: "${min_coverage}"}
