@@ -128,6 +128,29 @@ def test_force_mode_follows_the_path_holding_the_commanded_force(cell):
     assert final_tip[2] == pytest.approx(top - 3.0 / STIFFNESS, abs=3e-4)  # pressed 0.6 mm in, as the spring says
 
 
+def test_force_mode_turns_the_tool_through_the_orientations_given_per_point(cell):
+    host, client = cell
+    host.world.held, host.world.in_hand = "black", PEN_IN_HAND
+    top = host.scene.surface.pose.translation[2] + 0.025
+    start = pen_tip_at(host, [0.36, -0.01, top + 0.002])
+    with host.arm._lock:
+        host.arm.q = start
+    tcp = host.arm.robot.fk(start)
+    turns = [tcp.rotation @ pin.utils.rotate("z", np.radians(angle)) for angle in (0.0, 10.0, 20.0)]  # about the tool axis
+    path = [tcp.translation + [0.0, dy, 0.0] for dy in (0.0, 0.01, 0.02)]
+    reply = client.request("arm", "follow", {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(),
+                                             "orientations": [r.tolist() for r in turns], "speed": 0.02, "force": 3.0})  # fmt: skip
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end and not ((s := client.state("arm")) and s.message["done"] >= reply["trajectory"]):
+        time.sleep(0.02)
+    assert client.state("arm").message["done"] >= reply["trajectory"], client.state("arm").message["error"]
+    final = host.arm.robot.fk(host.arm.q).rotation
+    assert np.degrees(np.linalg.norm(pin.log3(turns[-1].T @ final))) < 0.5  # it ends turned 20°, as the last point says
+    with pytest.raises(Exception, match="one 3 x 3 rotation per point"):
+        client.request("arm", "follow", {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(),
+                                         "orientations": [turns[0].tolist()], "speed": 0.02, "force": 3.0})  # fmt: skip
+
+
 def test_force_mode_refuses_a_path_that_does_not_start_at_the_tool(cell):
     host, client = cell
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND

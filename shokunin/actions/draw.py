@@ -480,7 +480,8 @@ class DrawStroke(_DrawAction):
         force = inputs["force"] if inputs["force_control"] else 0.0
         started = time.perf_counter()
         reply = self.bus.request("arm", "follow", {
-            "positions": motion.positions.tolist(), "orientation": motion.orientation.tolist(), "speed": inputs["speed"],
+            "positions": motion.positions.tolist(), "orientation": motion.orientations[0].tolist(),
+            "orientations": motion.orientations.tolist(), "speed": inputs["speed"],
             "force": force, "axis": motion.axis.tolist(), "stroke": stroke.index,
             "first_point": motion.first - 1})  # fmt: skip  (the path's point 0 is the hover above the first)
         q = self.q(cancel)

@@ -144,7 +144,8 @@ class SimArm:
 
     def _follow_path(self, request: dict[str, Any]) -> dict[str, Any]:
         """Force mode: the tcp follows ``positions`` (m, world, one row a point) with the fixed
-        ``orientation`` (3 × 3 rows) at ``speed`` m/s, while along ``axis`` (the direction from
+        ``orientation`` (3 × 3 rows), or turning through ``orientations`` (one a point), at
+        ``speed`` m/s, while along ``axis`` (the direction from
         the tool to the tip in the tcp frame: a side-held pen's axis; default the tcp's z) a
         compliance loop at 500 Hz holds the contact force at ``force`` N (the role of a UR's
         force mode). The path is points ``first_point``… of stroke ``stroke`` of the workflow
@@ -156,11 +157,16 @@ class SimArm:
             speed, force = float(request["speed"]), float(request["force"])
             stroke, first_point = int(request.get("stroke", self.follows)), int(request.get("first_point", 0))
             axis = np.asarray(request.get("axis", [0.0, 0.0, 1.0]), dtype=float)
+            turns = np.asarray(request["orientations"], dtype=float) if "orientations" in request else None
         except (KeyError, TypeError, ValueError) as exc:
             raise CommandError(f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N), "
                                f"and takes 'axis' (3) and 'stroke' and 'first_point' (whole numbers): {exc}") from None  # fmt: skip
         if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
             raise CommandError(f"axis must be a non-zero 3-vector, got {request.get('axis')!r}")
+        if turns is not None and (turns.shape != (len(positions), 3, 3) or not np.isfinite(turns).all()):
+            raise CommandError(f"orientations must be one 3 x 3 rotation per point ({len(positions)}), got shape {turns.shape}")
+        if turns is not None:
+            rotation = turns[0]
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) < 2 or rotation.shape != (3, 3):
             raise CommandError("positions must be k x 3 (k >= 2) and orientation 3 x 3")
         if speed <= 0 or force < 0:
@@ -177,7 +183,7 @@ class SimArm:
             self._trajectory, self._error, self._commander = None, "", request.get("client")
             self._follow = {"id": self._last_id, "positions": positions, "lengths": lengths, "rotation": rotation,
                             "speed": speed, "force": force, "s": 0.0, "advance": 0.0, "previous": self.q.copy(),
-                            "axis": axis / np.linalg.norm(axis),
+                            "axis": axis / np.linalg.norm(axis), "orientations": turns,
                             "stroke": stroke, "first_point": first_point}  # fmt: skip
             self.faults.position = (stroke, first_point)
             return {"trajectory": self._last_id, "duration_s": float(lengths[-1] / speed)}
@@ -203,7 +209,8 @@ class SimArm:
         step = ADMITTANCE * (follow["force"] - contact) * dt
         follow["advance"] = float(np.clip(follow["advance"] + step, -MAX_ADVANCE, MAX_ADVANCE))
         point = np.array([np.interp(follow["s"], follow["lengths"], follow["positions"][:, i]) for i in range(3)])
-        target = pin.SE3(follow["rotation"], point + follow["rotation"] @ follow["axis"] * follow["advance"])
+        rotation = _orientation_at(follow)
+        target = pin.SE3(rotation, point + rotation @ follow["axis"] * follow["advance"])
         result = solve_ik(self.robot, target, self.q, options=IKOptions(restarts=0, max_iterations=20))
         if not result.success:
             self._follow, self._error = None, f"force mode stopped: the path left the arm's reach ({result.reason})"
@@ -262,6 +269,18 @@ class SimArm:
         if threading.current_thread() is not self._thread:
             self._thread.join(1.0)
         self.endpoint.close()
+
+
+def _orientation_at(follow: dict[str, Any]) -> np.ndarray:
+    """The tcp's rotation where the path is now: fixed, or turned between the points'
+    ``orientations`` in proportion to the way along the segment (geodesic interpolation)."""
+    turns = follow["orientations"]
+    if turns is None:
+        return follow["rotation"]
+    k = min(_passed(follow), len(turns) - 2)
+    span = follow["lengths"][k + 1] - follow["lengths"][k]
+    share = float(np.clip((follow["s"] - follow["lengths"][k]) / span, 0.0, 1.0)) if span > 0 else 1.0
+    return turns[k] @ pin.exp3(share * pin.log3(turns[k].T @ turns[k + 1]))
 
 
 def _passed(follow: dict[str, Any]) -> int:

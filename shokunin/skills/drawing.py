@@ -48,7 +48,7 @@ class StrokeMotion:
     hover: pin.SE3  # the tcp above the first point, where the arm moves before force mode
     hover_q: np.ndarray
     positions: np.ndarray  # tcp positions of the force-mode path, k × 3: the hover, then the points CONTACT_LIFT above the surface
-    orientation: np.ndarray  # the tcp's rotation on the path
+    orientations: np.ndarray  # the tcp's rotation at each point of the path, k × 3 × 3
     axis: np.ndarray  # tool to tip in the tcp frame: the compliance axis
     configurations: np.ndarray  # the IK of every point, checked for reach, continuity and collisions
 
@@ -61,23 +61,22 @@ def stroke_motion(robot, world: CollisionWorld | None, poses: list[pin.SE3], tcp
                   seed: np.ndarray, hover: float = 0.02) -> StrokeMotion:  # fmt: skip
     """The drawing motion for pen poses ``first``… of a stroke, the pen held at ``tcp_T_pen``:
     each tcp pose solved in order (IK seeded by the last, within reach, continuous, collision
-    free with the pen held); the tcp's orientation is the first point's (the arm's force mode
-    holds one orientation). Raises :class:`DrawingInfeasible` naming the point and the reason."""
+    free with the pen held), the pen along the normal at each point. Raises :class:`DrawingInfeasible` naming the point and the reason."""
     pen_T_tcp = tcp_T_pen.inverse()
     tcp_poses = [pose * pen_T_tcp for pose in poses[first:]]
     if len(tcp_poses) < 2:
         raise DrawingInfeasible(f"point {first}: fewer than two points left to draw")
-    orientation = tcp_poses[0].rotation
-    lift = poses[first].rotation[:, 2]  # away from the surface
-    fixed = [pin.SE3(orientation, pose.translation + CONTACT_LIFT * lift) for pose in tcp_poses]
-    above = pin.SE3(orientation, fixed[0].translation + hover * lift)
+    # each point with its own tcp orientation (the pen along the normal there), lifted off the surface
+    fixed = [pin.SE3(tcp.rotation, tcp.translation + CONTACT_LIFT * pose.rotation[:, 2]) for tcp, pose in zip(tcp_poses, poses[first:])]
+    above = pin.SE3(fixed[0].rotation, fixed[0].translation + hover * poses[first].rotation[:, 2])
     sequence = ik_sequence(robot, [above, *fixed], seed, world=world, options=IKOptions(restarts=4))
     if not sequence.success:
         point = first + max(sequence.failed_index - 1, 0)
         raise DrawingInfeasible(f"point {point}: {sequence.reason}{' (' + sequence.detail + ')' if sequence.detail else ''}")
     axis = tcp_T_pen.rotation @ np.array([0.0, 0.0, -1.0])
-    return StrokeMotion(first, above, sequence.configurations[0], np.array([p.translation for p in [above, *fixed]]),
-                        orientation, axis, sequence.configurations[1:])  # fmt: skip
+    path = [above, *fixed]
+    return StrokeMotion(first, above, sequence.configurations[0], np.array([p.translation for p in path]),
+                        np.array([p.rotation for p in path]), axis, sequence.configurations[1:])  # fmt: skip
 
 
 def slippage(force: np.ndarray, torque: np.ndarray, tcp_T_pen: pin.SE3, commanded: float, tcp_in_flange: np.ndarray) -> str | None:
