@@ -2,6 +2,7 @@
 the default run, and injected faults that its loops must recover from (or fail cleanly on)."""
 
 import io
+import itertools
 import json
 import signal
 import subprocess
@@ -180,8 +181,9 @@ def test_draw_in_four_colours_picks_each_pen_in_turn_and_returns_it(tmp_path):
     returned = [e for e in events if e.get("node", "").endswith("draw_with_pen/Sequence/ReturnPen") and e["status"] == "SUCCESS"]
     assert len(returned) == 4 and len(picked) >= 4  # a regrasp picks a pen again
     assert events[-1]["strokes"] > 4 and events[-1]["coverage"] >= 0.9, events[-1]
-    starts = [e["t"] for e in picked]
-    assert all(any(s < r["t"] for s in starts) for r in returned) and sorted(starts) == starts
+    starts, ends = [e["t"] for e in picked], [e["t"] for e in returned]
+    for put_back, next_back in itertools.pairwise(ends):  # one pen at a time: the next is picked after the last is back
+        assert any(put_back < start < next_back for start in starts)
 
 
 def test_force_noise_and_a_refused_move_end_with_a_status_and_a_reason(tmp_path):

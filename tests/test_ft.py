@@ -208,12 +208,18 @@ def close(host, client):
     host.close()
 
 
-def test_lost_surface_is_a_gap_where_the_stroke_point_is_and_the_axial_force_drops(tmp_path):
-    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: lost_surface, when: {stroke: 0, point: 5}, radius: 0.004}\n")
+def line_with_fault(tmp_path, fault: str, **line):
+    """A force-mode line drawn on a cell with ``fault`` injected: the host (its true world
+    after the line) and the samples."""
+    host, client = faulty_cell(tmp_path, fault)
     try:
-        samples = draw_line(host, client)
+        return host, draw_line(host, client, **line)
     finally:
         close(host, client)
+
+
+def test_lost_surface_is_a_gap_where_the_stroke_point_is_and_the_axial_force_drops(tmp_path):
+    host, samples = line_with_fault(tmp_path, "  - {driver: ft, kind: lost_surface, when: {stroke: 0, point: 5}, radius: 0.004}\n")
     (gap,) = host.world.gaps
     assert gap.centre[1] == pytest.approx(-0.015 + 5 * 0.002, abs=0.0015)  # where point 5 is
     inside = [s for s in samples if 0 < s[0] - gap.centre[1] < 0.003]  # past where it fired, still in the gap
@@ -223,24 +229,16 @@ def test_lost_surface_is_a_gap_where_the_stroke_point_is_and_the_axial_force_dro
 
 
 def test_blocked_puts_a_block_ahead_of_the_tip_and_the_lateral_force_rises(tmp_path):
-    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: blocked, when: {count: 1}, height: 0.004}\n")
-    try:
-        samples = draw_line(host, client)
-    finally:
-        close(host, client)
+    host, samples = line_with_fault(tmp_path, "  - {driver: ft, kind: blocked, when: {count: 1}, height: 0.004}\n")
     assert len(host.world.blocks) == 1
     lateral = [np.linalg.norm(s[1][:2]) for s in samples if s[3]]
     assert max(lateral) > 3 * np.median(lateral[:5]) and max(lateral) > 5.0  # it runs into the block
 
 
 def test_in_hand_slip_turns_the_pen_against_the_motion_with_a_torque_about_the_opening_axis(tmp_path):
-    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: in_hand_slip, when: {stroke: 3, point: 4}, angle_deg: 6, duration_s: 0.2}\n")
-    try:
-        before = PEN_IN_HAND
-        samples = draw_line(host, client, stroke=3)
-        after = host.world.in_hand
-    finally:
-        close(host, client)
+    fault = "  - {driver: ft, kind: in_hand_slip, when: {stroke: 3, point: 4}, angle_deg: 6, duration_s: 0.2}\n"
+    host, samples = line_with_fault(tmp_path, fault, stroke=3)
+    before, after = PEN_IN_HAND, host.world.in_hand
     turn = before.rotation.T @ after.rotation
     assert np.degrees(np.linalg.norm(pin.log3(turn))) == pytest.approx(6.0, abs=0.3)
     assert np.allclose(np.cross(pin.log3(after.rotation @ before.rotation.T), [0, 1, 0]), 0, atol=1e-6)  # about tcp y

@@ -10,6 +10,7 @@ Figures for the ``result`` event go into ``context.figures``.
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from dataclasses import dataclass, field
@@ -33,24 +34,21 @@ from ..skills.mapping import TargetSurface, map_strokes
 from ..skills.meshes import RobotMeshes, pen_mesh, placed
 from ..skills.planning import cartesian_path, plan_motion
 from ..skills.strokes import Stroke, fit, load_strokes, resample, text_strokes
-from ..skills.timing import Limits, time_parameterize
-from .motion import ACCELERATION, JERK, LATE_S, SAMPLE_S
+from .motion import arm_state, run_path, wait_done
 
 ESTIMATION_CENTRE = np.array([0.29, -0.13, 0.32])  # m: where a held pen is shown to the camera, 38 cm below it
 APPROACH = 0.05  # m: the hand's pre-grasp stand-off along its approach axis
 LIFT = 0.06  # m: how high a picked pen is lifted before moving on
 MOTION_SPEED = 0.5  # share of the joint velocity limits for free motions
-PATH_TOLERANCE = 0.002  # rad: dense paths are thinned to this, so the arm stops only where they turn
 
 
 @dataclass
 class StrokeJob:
-    """One stroke to draw: its pen poses (world) and the goal points they came from."""
+    """One stroke to draw: its pen poses (world)."""
 
     index: int  # in the drawing
     pen: str
-    poses: list[pin.SE3]
-    goal: np.ndarray  # the mapped points, n × 3
+    poses: list[pin.SE3]  # the pen standing on each mapped point
 
 
 @dataclass
@@ -70,54 +68,6 @@ class PenJob:
 
     pen: str
     strokes: list[StrokeJob] = field(default_factory=list)
-
-
-# -- running motions on the arm ------------------------------------------------------------------
-
-
-def _arm_state(bus, cancel: threading.Event) -> dict[str, Any]:
-    end = time.monotonic() + 2.0
-    while (latest := bus.state("arm")) is None:
-        if time.monotonic() > end or cancel.is_set():
-            raise RuntimeError("no state from the arm driver")
-        time.sleep(0.005)
-    return latest.message
-
-
-def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float = MOTION_SPEED) -> bool:
-    """Time a joint path from where the arm is (Ruckig, through every waypoint) and have the arm
-    run it; False when cancelled (the arm stops), RuntimeError when the arm is lost or stalls."""
-    if not bus.wait_alive("arm", 2.0):
-        raise RuntimeError("the arm driver is not on the bus")
-    q = np.asarray(_arm_state(bus, cancel)["q"])
-    waypoints = np.vstack([q, path]) if np.max(np.abs(path[0] - q)) > 1e-6 else np.asarray(path)
-    if len(waypoints) < 2 or np.max(np.abs(waypoints[-1] - q)) < 1e-6 and len(waypoints) == 2:
-        return True
-    limits = Limits(robot.velocity_limit * speed, np.full(robot.nq, ACCELERATION * speed), np.full(robot.nq, JERK * speed))
-    trajectory = time_parameterize(waypoints, limits, dt=SAMPLE_S, tolerance=PATH_TOLERANCE)
-    reply = bus.request("arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()})
-    return _wait_done(bus, reply["trajectory"], trajectory.duration, cancel)
-
-
-def _wait_done(bus, trajectory: int, duration: float, cancel: threading.Event, watch=None) -> bool:
-    deadline = bus.state("arm").message["t"] + duration + LATE_S
-    while not cancel.wait(0.004):
-        if not bus.alive("arm"):
-            raise RuntimeError("the arm driver was lost during the motion")
-        state = bus.state("arm").message
-        if state["done"] >= trajectory:
-            return True
-        if state.get("error"):
-            raise RuntimeError(state["error"])
-        if watch is not None and watch(state):
-            bus.request("arm", "stop")
-            return False
-        if state["t"] > deadline:
-            bus.request("arm", "stop")
-            raise RuntimeError("the arm did not finish its motion in time")
-    if bus.alive("arm"):
-        bus.request("arm", "stop")
-    return False
 
 
 def _planner_world(scene, robot, held: str | None = None, in_hand: pin.SE3 | None = None):
@@ -141,7 +91,16 @@ class _DrawAction(AsyncAction):
         self.robot = self.context.robot(self.scene.arm)
 
     def q(self, cancel: threading.Event) -> np.ndarray:
-        return np.asarray(_arm_state(self.bus, cancel)["q"])
+        return np.asarray(arm_state(self.bus, cancel)["q"])
+
+    def move(self, path: np.ndarray, cancel: threading.Event) -> bool:
+        """Run a joint path at the free-motion speed."""
+        return run_path(self.bus, self.robot, path, cancel, MOTION_SPEED)
+
+    @functools.cached_property
+    def links(self) -> RobotMeshes:
+        """The robot's meshes (read once, when first needed): the self filter."""
+        return RobotMeshes(self.robot)
 
     def add_time(self, figure: str, since: float) -> None:
         """Add the seconds since ``since`` to a time figure of the result."""
@@ -175,7 +134,7 @@ class DetectObjects(_DrawAction):
         cloud = self.capture()
         surface = self.scene.surface
         fixtures = [placed(shape_mesh(o.shape), o.pose) for o in self.scene.objects if o is not surface]
-        robot = RobotMeshes(self.robot).at(self.q(cancel))  # the arm in view is not an object either
+        robot = self.links.at(self.q(cancel))  # the arm in view is not an object either
         parts = perception.clusters(perception.remove_background(cloud, camera.pose.translation, fixtures + robot))
         surface_mesh = shape_mesh(surface.shape)
         found = perception.detect(surface_mesh, perception.cluster_of(parts, surface_mesh, surface.pose, "surface"),
@@ -214,7 +173,7 @@ class EstimateInHand(_DrawAction):
         camera = self.scene.camera
         cloud = self.capture()
         near = perception.crop_around(cloud, tcp, np.full(3, pen.length + 0.03))
-        links = RobotMeshes(self.robot).at(q)
+        links = self.links.at(q)
         estimate, _ = perception.in_hand_pose(pen_mesh(pen.length, pen.radius, pen.tip_length), perception.without(near, links),
                                               tcp, expected, camera.pose.translation, hand=links)  # fmt: skip
         error = float(np.linalg.norm(estimate.translation - expected.translation)) * 1e3
@@ -270,7 +229,7 @@ class MapStrokes(_DrawAction):
         for index, (stroke, mapped) in enumerate(zip(strokes, mapping.strokes)):
             pen = stroke.pen if stroke.pen in inputs["pens"] else names[index % len(names)] if stroke.pen else names[0]
             job = jobs.setdefault(pen, PenJob(pen))
-            job.strokes.append(StrokeJob(index, pen, drawing.pen_poses(mapped.points, mapped.normals, across), mapped.points))
+            job.strokes.append(StrokeJob(index, pen, drawing.pen_poses(mapped.points, mapped.normals, across)))
         self.context.figures.update(strokes=len(strokes), mapping_s=round(mapping.seconds, 3), mapping_method=inputs["method"])
         self.add_time("planning_s", started)
         return {"jobs": list(jobs.values()), "goal": [m.points for m in mapping.strokes]}
@@ -351,13 +310,13 @@ class PickPen(_DrawAction):
         motion = plan_motion(world, start, pre.configurations[-1])
         if not motion.success:
             raise RuntimeError(f"no path to the {job.pen} pen's pre-grasp: {motion.reason}")
-        if not run_path(self.bus, self.robot, motion.path, cancel) or not run_path(self.bus, self.robot, pre.configurations[::-1], cancel):
+        if not self.move(motion.path, cancel) or not self.move(pre.configurations[::-1], cancel):
             return False
         closed = self.bus.request("gripper", "close")
         if closed.get("holding") != job.pen:
             raise RuntimeError(f"the gripper closed on {closed.get('holding')!r}, not the {job.pen} pen")
         up = cartesian_path(self.robot, grasp_tcp, pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp, plan.tray_q)
-        return up.success and run_path(self.bus, self.robot, up.configurations, cancel)
+        return up.success and self.move(up.configurations, cancel)
 
 
 @register
@@ -372,7 +331,7 @@ class ShowPen(_DrawAction):
         motion = plan_motion(world, self.q(cancel), plan.show_q)
         if not motion.success:
             raise RuntimeError(f"no path to the in-hand estimation pose: {motion.reason}")
-        return run_path(self.bus, self.robot, motion.path, cancel)
+        return self.move(motion.path, cancel)
 
 
 @register
@@ -394,13 +353,13 @@ class ReturnPen(_DrawAction):
         motion = plan_motion(world, self.q(cancel), down.configurations[0])
         if not motion.success:
             raise RuntimeError(f"no path back to the {job.pen} pen's place: {motion.reason}")
-        if not run_path(self.bus, self.robot, motion.path, cancel) or not run_path(self.bus, self.robot, down.configurations, cancel):
+        if not self.move(motion.path, cancel) or not self.move(down.configurations, cancel):
             return False
         self.bus.request("gripper", "open")
-        if not run_path(self.bus, self.robot, down.configurations[::-1], cancel):
+        if not self.move(down.configurations[::-1], cancel):
             return False
         home = plan_motion(collision_world(self.scene, self.robot), self.q(cancel), self.robot.home)
-        return home.success and run_path(self.bus, self.robot, home.path, cancel)  # out of the camera's view
+        return home.success and self.move(home.path, cancel)  # out of the camera's view
 
 
 # -- drawing -------------------------------------------------------------------------------------
@@ -475,7 +434,7 @@ class DrawStroke(_DrawAction):
         approach = plan_motion(world, self.q(cancel), motion.hover_q)
         if not approach.success:
             raise RuntimeError(f"no path above stroke {stroke.index} point {motion.first}: {approach.reason}")
-        if not run_path(self.bus, self.robot, approach.path, cancel):
+        if not self.move(approach.path, cancel):
             return {"slip": None, "progress": progress}
         force = inputs["force"] if inputs["force_control"] else 0.0
         started = time.perf_counter()
@@ -488,7 +447,7 @@ class DrawStroke(_DrawAction):
         tcp_in_flange = self.robot.fk(q, "flange").actInv(self.robot.fk(q).translation)
         watcher = _SlipWatch(self.bus, inputs["in_hand"], force, tcp_in_flange) if inputs["force_control"] else None
         duration = float(reply["duration_s"])
-        done = _wait_done(self.bus, reply["trajectory"], duration + 1.0, cancel, watcher)
+        done = wait_done(self.bus, reply["trajectory"], duration + 1.0, cancel, watcher)
         self.add_time("drawing_s", started)
         self._lift(motion, cancel)
         if done:
@@ -506,10 +465,10 @@ class DrawStroke(_DrawAction):
         """Take the pen off the surface, straight back up to the hover height."""
         q = self.q(cancel)
         here = self.robot.fk(q)
-        up = motion.hover.translation - motion.positions[1]  # hover over the first point, as far up from wherever the pen is
+        up = motion.positions[0] - motion.positions[1]  # as high above wherever the pen is as the hover was over the first point
         lift = cartesian_path(self.robot, here, pin.SE3(here.rotation, here.translation + up), q)
         if lift.success:
-            run_path(self.bus, self.robot, lift.configurations, cancel)
+            self.move(lift.configurations, cancel)
 
     def finish(self, result: Any) -> Status:
         super().finish(result)
@@ -550,6 +509,13 @@ class _SlipWatch:
         return False
 
 
+def _recovery(node: Action, kind: str, **details: Any) -> None:
+    """A ``recovery`` journal event, counted by kind in the result's ``recoveries``."""
+    node.context.emit("recovery", node=node.path, kind=kind, **details)
+    counts = node.context.figures.setdefault("recoveries", {})
+    counts[kind] = counts.get(kind, 0) + 1
+
+
 @register
 class ResumeAfterSlip(Action):
     """Where to draw on after a slippage (Algorithm 2, or the appendix's ``lift`` strategy):
@@ -579,10 +545,7 @@ class ResumeAfterSlip(Action):
         progress = dict(self.get("progress"))
         progress[stroke.index] = resume
         self.set("progress", progress)
-        self.context.emit("recovery", node=self.path, kind=recovery, slip=kind, stroke=stroke.index, failed_point=failed,
-                          resume_point=resume)  # fmt: skip
-        counts = self.context.figures.setdefault("recoveries", {})
-        counts[recovery] = counts.get(recovery, 0) + 1
+        _recovery(self, recovery, slip=kind, stroke=stroke.index, failed_point=failed, resume_point=resume)
         return Status.SUCCESS
 
 
@@ -597,10 +560,7 @@ class InvalidateGrasp(Action):
         grasps = list(self.get("grasps"))
         dropped = grasps.pop(0) if grasps else None
         self.set("grasps", grasps)
-        self.context.emit("recovery", node=self.path, kind="regrasp", grasp=dropped.grasp.name if dropped else None,
-                          left=len(grasps), reason=self.get("reason"))  # fmt: skip
-        counts = self.context.figures.setdefault("recoveries", {})
-        counts["regrasp"] = counts.get("regrasp", 0) + 1
+        _recovery(self, "regrasp", grasp=dropped.grasp.name if dropped else None, left=len(grasps), reason=self.get("reason"))
         return Status.SUCCESS if grasps else Status.FAILURE
 
 

@@ -17,6 +17,7 @@ ACCELERATION = 3.0  # rad/s², per joint, at speed 1 (URDFs carry no acceleratio
 JERK = 30.0  # rad/s³
 SAMPLE_S = 0.008  # spacing of the trajectory points sent to the driver
 LATE_S = 2.0  # simulated seconds past its plan after which a motion counts as failed (a stalled arm)
+PATH_TOLERANCE = 0.002  # rad: dense paths are thinned to this, so the arm stops only where they turn
 
 
 @register
@@ -38,34 +39,58 @@ class MoveJoints(AsyncAction):
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
         if not 0 < inputs["speed"] <= 1:
             raise ValueError(f"speed must be in (0, 1], got {inputs['speed']}")
-        if not self.bus.wait_alive("arm", 2.0):
-            raise RuntimeError("the arm driver is not on the bus")
-        latest = self._wait_state(cancel)
         goal = np.asarray(inputs["goal"], dtype=float)
         if goal.shape != (self.robot.nq,):
             raise ValueError(f"goal needs {self.robot.nq} joint positions, got {len(goal)}")
-        limits = Limits(self.robot.velocity_limit * inputs["speed"], np.full(self.robot.nq, ACCELERATION * inputs["speed"]),
-                        np.full(self.robot.nq, JERK * inputs["speed"]))  # fmt: skip
-        trajectory = time_parameterize(np.array([latest["q"], goal]), limits, dt=SAMPLE_S)
-        reply = self.bus.request("arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()})
-        deadline = self.bus.state("arm").message["t"] + trajectory.duration + LATE_S  # simulated time, as the driver runs
-        while not cancel.wait(0.005):
-            if not self.bus.alive("arm"):
-                raise RuntimeError("the arm driver was lost during the motion")
-            state = self.bus.state("arm").message
-            if state["done"] >= reply["trajectory"]:
-                return True
-            if state["t"] > deadline:
-                self.bus.request("arm", "stop")
-                raise RuntimeError("the arm did not finish its trajectory in time")
-        if self.bus.alive("arm"):
-            self.bus.request("arm", "stop")  # halted: the arm holds where it is
-        return False
+        return run_path(self.bus, self.robot, goal[None], cancel, inputs["speed"])
 
-    def _wait_state(self, cancel: threading.Event) -> dict[str, Any]:
-        end = time.monotonic() + 2.0
-        while (latest := self.bus.state("arm")) is None:
-            if time.monotonic() > end or cancel.is_set():
-                raise RuntimeError("no state from the arm driver")
-            time.sleep(0.005)
-        return latest.message
+
+def arm_state(bus, cancel: threading.Event) -> dict[str, Any]:
+    """The arm's latest state, waiting up to 2 s for the first."""
+    end = time.monotonic() + 2.0
+    while (latest := bus.state("arm")) is None:
+        if time.monotonic() > end or cancel.is_set():
+            raise RuntimeError("no state from the arm driver")
+        time.sleep(0.005)
+    return latest.message
+
+
+def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float) -> bool:
+    """Time a joint path from where the arm is through every waypoint (Ruckig, at ``speed`` ×
+    the joint limits; dense paths thinned to PATH_TOLERANCE) and have the arm run it. False
+    when cancelled (the arm stops); RuntimeError when the arm is lost or stalls."""
+    if not bus.wait_alive("arm", 2.0):
+        raise RuntimeError("the arm driver is not on the bus")
+    q = np.asarray(arm_state(bus, cancel)["q"])
+    waypoints = np.vstack([q, path])
+    moving = np.max(np.abs(waypoints[1:] - waypoints[:-1]), axis=1) > 1e-6
+    if not moving.any():
+        return True
+    limits = Limits(robot.velocity_limit * speed, np.full(robot.nq, ACCELERATION * speed), np.full(robot.nq, JERK * speed))
+    trajectory = time_parameterize(waypoints, limits, dt=SAMPLE_S, tolerance=PATH_TOLERANCE)
+    reply = bus.request("arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()})
+    return wait_done(bus, reply["trajectory"], trajectory.duration, cancel)
+
+
+def wait_done(bus, trajectory: int, duration: float, cancel: threading.Event, watch=None) -> bool:
+    """Wait for the arm to finish ``trajectory`` (``duration`` s of simulated time, LATE_S of
+    grace). False when cancelled or when ``watch(state)`` says stop (the arm stops either
+    way); RuntimeError when the arm is lost, stalls, or reports why its force mode stopped."""
+    deadline = bus.state("arm").message["t"] + duration + LATE_S
+    while not cancel.wait(0.004):
+        if not bus.alive("arm"):
+            raise RuntimeError("the arm driver was lost during the motion")
+        state = bus.state("arm").message
+        if state["done"] >= trajectory:
+            return True
+        if state["trajectory"] == trajectory and state.get("error"):
+            raise RuntimeError(state["error"])
+        if watch is not None and watch(state):
+            bus.request("arm", "stop")
+            return False
+        if state["t"] > deadline:
+            bus.request("arm", "stop")
+            raise RuntimeError("the arm did not finish its trajectory in time")
+    if bus.alive("arm"):
+        bus.request("arm", "stop")
+    return False

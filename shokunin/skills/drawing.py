@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 import pinocchio as pin
+from scipy.spatial import cKDTree
 
 from .collision import CollisionWorld
 from .kinematics import IKOptions
@@ -45,8 +46,7 @@ class StrokeMotion:
     """What the arm runs to draw points ``first``… of a stroke: a tcp path in force mode."""
 
     first: int  # the stroke's first point drawn
-    hover: pin.SE3  # the tcp above the first point, where the arm moves before force mode
-    hover_q: np.ndarray
+    hover_q: np.ndarray  # the arm above the first point, where it moves before force mode
     positions: np.ndarray  # tcp positions of the force-mode path, k × 3: the hover, then the points CONTACT_LIFT above the surface
     orientations: np.ndarray  # the tcp's rotation at each point of the path, k × 3 × 3
     axis: np.ndarray  # tool to tip in the tcp frame: the compliance axis
@@ -61,7 +61,8 @@ def stroke_motion(robot, world: CollisionWorld | None, poses: list[pin.SE3], tcp
                   seed: np.ndarray, hover: float = 0.02) -> StrokeMotion:  # fmt: skip
     """The drawing motion for pen poses ``first``… of a stroke, the pen held at ``tcp_T_pen``:
     each tcp pose solved in order (IK seeded by the last, within reach, continuous, collision
-    free with the pen held), the pen along the normal at each point. Raises :class:`DrawingInfeasible` naming the point and the reason."""
+    free with the pen held), the pen along the normal at each point. Raises
+    :class:`DrawingInfeasible` naming the point and the reason."""
     pen_T_tcp = tcp_T_pen.inverse()
     tcp_poses = [pose * pen_T_tcp for pose in poses[first:]]
     if len(tcp_poses) < 2:
@@ -69,13 +70,13 @@ def stroke_motion(robot, world: CollisionWorld | None, poses: list[pin.SE3], tcp
     # each point with its own tcp orientation (the pen along the normal there), lifted off the surface
     fixed = [pin.SE3(tcp.rotation, tcp.translation + CONTACT_LIFT * pose.rotation[:, 2]) for tcp, pose in zip(tcp_poses, poses[first:])]
     above = pin.SE3(fixed[0].rotation, fixed[0].translation + hover * poses[first].rotation[:, 2])
-    sequence = ik_sequence(robot, [above, *fixed], seed, world=world, options=IKOptions(restarts=4))
+    path = [above, *fixed]
+    sequence = ik_sequence(robot, path, seed, world=world, options=IKOptions(restarts=4))
     if not sequence.success:
         point = first + max(sequence.failed_index - 1, 0)
         raise DrawingInfeasible(f"point {point}: {sequence.reason}{' (' + sequence.detail + ')' if sequence.detail else ''}")
     axis = tcp_T_pen.rotation @ np.array([0.0, 0.0, -1.0])
-    path = [above, *fixed]
-    return StrokeMotion(first, above, sequence.configurations[0], np.array([p.translation for p in path]),
+    return StrokeMotion(first, sequence.configurations[0], np.array([p.translation for p in path]),
                         np.array([p.rotation for p in path]), axis, sequence.configurations[1:])  # fmt: skip
 
 
@@ -133,7 +134,7 @@ class TraceScore:
     goal_length: float  # m
     drawn_length: float  # m of the goal within ``tolerance`` of the trace
     coverage: float  # drawn_length / goal_length
-    fitness: float  # ICP: share of trace points within ``tolerance`` of the goal
+    fitness: float  # share of trace points within ``tolerance`` of the goal
     rmse: float  # m, of those
 
 
@@ -145,8 +146,6 @@ def score_trace(trace: np.ndarray, goal_strokes: list[np.ndarray], tolerance: fl
     goal_length = float(sum(np.linalg.norm(b - a) for a, b in segments))
     if len(trace) == 0:
         return TraceScore(goal_length, 0.0, 0.0, 0.0, 0.0)
-    from scipy.spatial import cKDTree
-
     tree = cKDTree(trace)
     mids = np.array([(a + b) / 2 for a, b in segments])
     near = tree.query(mids)[0] <= tolerance
