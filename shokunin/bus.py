@@ -138,7 +138,7 @@ class DriverEndpoint:
         plan = self.faults
         elapsed, count = plan.count_bus_request()
         fired = plan.fire("bus", elapsed, count)
-        for fault in [*plan.fire("scene", elapsed, count), *fired]:  # the scene's, at the first request
+        for fault in [*plan.fire("scene", elapsed, count, trigger="start"), *fired]:  # the scene's, at the first request
             self.publish("fault", {"driver": fault.driver, **fault.event()})
         delays = [f.params["seconds"] for f in plan.of("bus") if f.kind == "delay" and f.active(elapsed)]
         if delays:

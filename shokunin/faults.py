@@ -14,8 +14,10 @@ faults:
 n-th command the driver serves, 1-based: moves for the arm, force-mode paths for the F/T sensor,
 captures for the camera — ``capture`` says the same for it — and any request for ``bus``), or
 ``stroke`` with ``point`` (the workflow position: the arm in force mode is following that point
-of that stroke). ``scene`` faults take no ``when``: they are how the true world differs from the
-planners' from the start, and are journaled when the cell serves its first request. Lengths are
+of that stroke). ``scene`` faults without ``when`` are how the true world differs from the
+planners' from the start, and are journaled when the cell serves its first request; with a
+``stroke`` trigger an object moves then, after the camera saw it — what a calibration or model
+error looks like to a drawing planned from what was seen. Lengths are
 metres, angles degrees. A fault fires once, and each firing is published on
 ``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` is not simulated yet:
 its kinds are refused at load, like unknown ones, rather than silently never firing.
@@ -124,10 +126,12 @@ class FaultPlan:
     def of(self, driver: str) -> list[Fault]:
         return [fault for fault in self.faults if fault.driver == driver]
 
-    def fire(self, driver: str, elapsed_s: float, count: int) -> list[Fault]:
-        """The faults of ``driver`` due now; each is marked fired and returned only once."""
+    def fire(self, driver: str, elapsed_s: float, count: int, trigger: str | None = None) -> list[Fault]:
+        """The faults of ``driver`` (with ``trigger``, only those triggered so) due now; each is
+        marked fired and returned only once."""
         with self.lock:
-            due = [fault for fault in self.of(driver) if fault.due(elapsed_s, count, self.position)]
+            due = [fault for fault in self.of(driver)
+                   if trigger in (None, fault.trigger) and fault.due(elapsed_s, count, self.position)]  # fmt: skip
             for fault in due:
                 fault.fired_at = elapsed_s
         return due
@@ -183,6 +187,9 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
     if kind.value not in kinds:
         problem(kind, f"unknown kind {kind.value!r} for {driver.value} (expected one of: {', '.join(kinds)})")
         return None
+    if driver.value == "scene" and kind.value == "pen_offset" and "when" in fields:
+        problem(fields["when"], "pen_offset takes no 'when': a pen settles in the fingers when it is grasped")
+        return None
     when = _trigger(driver.value, fields.get("when"), entry, problem)
     params = {}
     for name, param in kinds[kind.value].items():
@@ -213,12 +220,9 @@ def _closest(name: str, options: list[str]) -> str | None:
 
 def _trigger(driver: str, when: Item | None, entry: Item, problem) -> tuple[str, float, int] | None:
     """``(trigger, at, point)`` of a fault's ``when``; None after reporting a problem."""
-    if driver == "scene":
-        if when is not None:
-            problem(when, "scene faults take no 'when': they hold from the start")
-            return None
+    if driver == "scene" and when is None:
         return "start", 0.0, 0
-    names = [name for name in TRIGGERS if name != "capture" or driver == "camera"]
+    names = ["stroke"] if driver == "scene" else [name for name in TRIGGERS if name != "capture" or driver == "camera"]
     value = when.value if when is not None else None
     if not isinstance(value, dict) or not value or not set(value) <= {*names, "point"}:
         problem(when or entry, f"'when' needs one of: {', '.join(names)} (with 'point', for a stroke)")

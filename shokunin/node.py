@@ -34,10 +34,11 @@ class RunContext:
     """What the nodes of one running tree share: blackboard, clock, event sink, wake-up signal."""
 
     def __init__(self, clock: Callable[[], float] = time.monotonic, connect: tuple[str, ...] = (), faults: Any = None,
-                 scene: str = "cylinder", rate: float = 1.0):  # fmt: skip
+                 scene: str = "cylinder", rate: float = 1.0, arm: str | None = None):  # fmt: skip
         self.connect = connect  # bus endpoints of drivers running elsewhere; none: embedded drivers
         self.faults = faults  # the FaultPlan the embedded drivers inject
         self.scene_name = scene  # the cell: the tree's `scene` parameter; the embedded drivers simulate it
+        self.arm = arm  # the tree's `robot` parameter: another arm on the cell's base (None: the scene's)
         self._scene = None
         self.rate = rate  # the embedded simulation's speed, × real time
         self._bus = None
@@ -65,7 +66,7 @@ class RunContext:
                 from .drivers.host import DriverHost
 
                 endpoints = [free_endpoint()]
-                self._host = DriverHost(endpoints, scene=self.scene_name, rate=self.rate, faults=self.faults)
+                self._host = DriverHost(endpoints, scene=self.scene_name, rate=self.rate, faults=self.faults, arm=self.arm)
             self._bus = BusClient(open_session(connect=endpoints))
             self._bus.on_lost(self.lost_drivers.append)
             self._bus.on_fault(lambda device, message: self.emit("fault", **{"driver": device, **message}))
@@ -77,7 +78,7 @@ class RunContext:
         if self._scene is None:
             from .scene import load_scene
 
-            self._scene = load_scene(self.scene_name)
+            self._scene = load_scene(self.scene_name, self.arm)
         return self._scene
 
     def robot(self, arm: str):

@@ -25,7 +25,7 @@ from .errors import LoadError
 from .journal import Journal
 from .loader import TreeSpec
 from .node import Node, RunContext
-from .scene import DEFAULT_SCENE
+from .scene import ARMS, DEFAULT_SCENE
 
 SETUP_TIMEOUT_S = 30.0  # py_trees' setup of every node (drivers connect there)
 SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
@@ -111,11 +111,16 @@ def run_tree(
 ) -> RunResult:
     """Run ``tree`` to completion; never raises for what happens inside the tree.
 
-    Raises LoadError only when the journal file cannot be opened (bad input, nothing has run).
+    Raises LoadError only for bad input, before anything has run: the journal file cannot be
+    opened, or the tree's ``robot`` parameter names no known arm.
     """
+    arm = tree.params.get("robot") or None
+    if arm is not None and arm not in ARMS:
+        raise LoadError.single("tree parameter 'robot'", f"unknown arm {arm!r} (expected one of: {', '.join(ARMS)})")
     stream = stream if stream is not None else sys.stdout
     console = Console(stream, live=stream.isatty())
-    context = RunContext(connect=tuple(connect), faults=faults, scene=tree.params.get("scene", DEFAULT_SCENE), rate=rate)
+    context = RunContext(connect=tuple(connect), faults=faults, scene=tree.params.get("scene", DEFAULT_SCENE), rate=rate,
+                         arm=arm)  # fmt: skip
     try:
         journal = Journal(journal_path, clock=context.clock) if journal_path else None
     except OSError as exc:

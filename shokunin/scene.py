@@ -116,14 +116,20 @@ def resolve_scene(scene: str | Path) -> Path:
     raise LoadError([Problem(Location(str(scene)), "", f"no such scene file, nor a shipped scene (shipped: {known})")])
 
 
-def load_scene(scene: str | Path) -> Scene:
-    """Read and check a scene file; LoadError lists every problem."""
+def load_scene(scene: str | Path, arm: str | None = None) -> Scene:
+    """Read and check a scene file; LoadError lists every problem. ``arm`` puts another of
+    ``ARMS`` on the cell's base than the scene names (a tree's ``robot`` parameter)."""
+    if arm is not None and arm not in ARMS:
+        raise LoadError.single("robot", f"unknown arm {arm!r} (expected one of: {', '.join(ARMS)})")
     path = resolve_scene(scene)
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise LoadError([Problem(Location(display_path(path)), "", f"cannot read scene: {exc}")]) from None
-    return _SceneReader(path).read(read_yaml(text, display_path(path)))
+    loaded = _SceneReader(path).read(read_yaml(text, display_path(path)))
+    if arm is not None:
+        loaded.arm = arm
+    return loaded
 
 
 class _SceneReader:

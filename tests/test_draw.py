@@ -16,6 +16,7 @@ import pinocchio as pin
 import pytest
 
 from shokunin.bus import BusClient, free_endpoint, open_session
+from shokunin.errors import LoadError
 from shokunin.faults import load_faults
 from shokunin.loader import load_tree
 from shokunin.runner import run_tree
@@ -50,13 +51,23 @@ def test_the_wrench_tells_the_three_slippages_apart():
     assert drawing.slippage(across, np.cross(TCP_IN_FLANGE, across), in_hand, 3.0, TCP_IN_FLANGE) == "blocked"
 
 
+def test_the_pens_tilt_about_the_axis_a_surface_bends_around_and_stand_across_the_reach_on_a_flat_top():
+    turn = np.radians(np.linspace(-25, 25, 40))
+    lying = np.column_stack([np.zeros(40), np.sin(turn), np.cos(turn)])  # the top of a cylinder lying along x
+    at = np.array([0.36, 0.0, 0.05])
+    assert np.allclose(drawing.pen_reference(lying, at), [1.0, 0.0, 0.0], atol=1e-9)  # away from the base
+    assert np.allclose(drawing.pen_reference(np.tile([0.0, 0.0, 1.0], (40, 1)), at), [0.0, 1.0, 0.0])  # across the reach
+    edge = np.array([[0.0, 0.0, 1.0]] * 20 + [[0.0, 1.0, 0.0]] * 20)  # over a box edge along x
+    assert np.allclose(np.abs(drawing.pen_reference(edge, at)), [1.0, 0.0, 0.0], atol=1e-9)
+
+
 def test_algorithm_2_skips_forward_to_where_the_surface_turns_and_back_to_a_pose_that_takes_the_push():
     flat = flat_stroke(30)
-    bent = drawing.pen_poses(np.zeros((20, 3)), np.tile([1.0, 0.0, 0.0], (20, 1)), np.array([0.0, 0.0, -1.0]))  # over an edge
-    poses = flat + bent
+    bent = drawing.pen_poses(np.zeros((20, 3)), np.tile([1.0, 0.0, 0.0], (20, 1)), np.array([0.0, 1.0, 0.0]))  # over an edge
+    poses = flat + bent  # the pen's x axis stays along y: only its main axis (z) turns at the edge
     assert drawing.resume_point("lost_surface", 10, poses) == 30  # the first point past the edge
     assert drawing.resume_point("lost_surface", 35, poses) is None  # nothing turns after it
-    push = bent[0].rotation[:, 0]  # the force points like the pen's x axis past the edge
+    push = bent[0].rotation[:, 2]  # the surface past the edge pushes up the pen's main axis there
     assert drawing.resume_point("in_hand_slip", 33, poses, push) == 32  # backward first
     assert drawing.resume_point("blocked", 20, poses, push) == 30  # none behind within m = 10: forward
     assert drawing.skip_point(10, 50) == 15 and drawing.skip_point(47, 50) is None
@@ -202,3 +213,27 @@ def test_force_noise_and_a_refused_move_end_with_a_status_and_a_reason(tmp_path)
     messages = [e.get("message", "") for e in reject_events if e["event"] == "status" and e["status"] == "FAILURE"]
     assert any("refused" in m or "reject" in m for m in messages), messages  # the refusal is in the journal, named
     assert refused.status == "SUCCESS", refused.message  # and the regrasp loop picks again
+
+
+def test_without_force_control_a_surface_off_its_detected_pose_loses_part_of_the_stroke(tmp_path):
+    """Thesis Fig. 3.18: the cylinder's top tilts 2° once drawing starts (after the camera saw
+    it level — what a calibration error looks like). Followed as planned, the pen loses the
+    surface where it has dropped away; under force control it stays on it all the way round."""
+    tilt = "  - {driver: scene, kind: surface_offset, rpy: [2, 0, 0], when: {stroke: 0, point: 0}}\n"
+    (tmp_path / "force").mkdir()
+    (tmp_path / "position").mkdir()
+    pressed, force_events = run_draw(tmp_path / "force", faults=tilt)
+    followed, position_events = run_draw(tmp_path / "position", {"force_control": False, "min_coverage": 0.0}, faults=tilt)
+    assert pressed.status == "SUCCESS" and followed.status == "SUCCESS", (pressed.message, followed.message)
+    assert any(e["event"] == "fault" and e["kind"] == "surface_offset" for e in position_events)  # the tilt happened
+    with_force, without = force_events[-1]["coverage"], position_events[-1]["coverage"]
+    assert with_force >= 0.95 and without <= 0.9, (with_force, without)  # a section of the circle is lost (1.0 vs 0.85 here)
+
+
+def test_another_arm_on_the_cells_base_draws_the_circle_and_an_unknown_one_is_named(tmp_path):
+    (tmp_path / "xarm7").mkdir()
+    result, events = run_draw(tmp_path / "xarm7", {"robot": "xarm7"})
+    assert result.status == "SUCCESS", result.message
+    assert events[-1]["robot"] == "xarm7" and events[-1]["coverage"] >= 0.95, events[-1]
+    with pytest.raises(LoadError, match="tree parameter 'robot': unknown arm 'ur5'"):  # bad input: exit 2, nothing run
+        run_draw(tmp_path, {"robot": "ur5"})

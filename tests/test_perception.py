@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.actions.draw import estimation_pose
+from shokunin.skills.drawing import estimation_pose
 from shokunin.drivers.camera import shape_mesh
 from shokunin.scene import load_scene
 from shokunin.skills import perception

@@ -29,14 +29,13 @@ from ..registry import register
 from ..scene import collision_world
 from ..skills import drawing, perception
 from ..skills.collision import cylinder
-from ..skills.grasps import Grasp, common_grasps, pen_grasps
+from ..skills.grasps import pen_grasps
 from ..skills.mapping import TargetSurface, map_strokes
 from ..skills.meshes import RobotMeshes, pen_mesh, placed
 from ..skills.planning import cartesian_path, plan_motion
 from ..skills.strokes import Stroke, fit, load_strokes, resample, text_strokes
 from .motion import arm_state, run_path, wait_done
 
-ESTIMATION_CENTRE = np.array([0.29, -0.13, 0.32])  # m: where a held pen is shown to the camera, 38 cm below it
 APPROACH = 0.05  # m: the hand's pre-grasp stand-off along its approach axis
 LIFT = 0.06  # m: how high a picked pen is lifted before moving on
 MOTION_SPEED = 0.5  # share of the joint velocity limits for free motions
@@ -52,17 +51,6 @@ class StrokeJob:
 
 
 @dataclass
-class PenGrasp:
-    """A common grasp of a pen and the configurations that realise it on each leg of the job."""
-
-    grasp: Grasp
-    tray_q: np.ndarray  # at the pen's pose in the tray
-    show_q: np.ndarray  # at the in-hand estimation pose
-    stroke_q: dict[int, np.ndarray]  # stroke index -> at its first point: the IK branch to draw it in
-    joint_travel: float
-
-
-@dataclass
 class PenJob:
     """A pen and the strokes it draws, in order."""
 
@@ -70,7 +58,7 @@ class PenJob:
     strokes: list[StrokeJob] = field(default_factory=list)
 
 
-def _planner_world(scene, robot, held: str | None = None, in_hand: pin.SE3 | None = None):
+def planner_world(scene, robot, held: str | None = None, in_hand: pin.SE3 | None = None):
     """The scene's collision world; a held pen moves from the scene into the hand."""
     world = collision_world(scene, robot)
     if held is not None:
@@ -145,6 +133,7 @@ class DetectObjects(_DrawAction):
             cluster = perception.cluster_of(parts, mesh, pen.pose, f"{pen.name} pen")
             pens[pen.name] = perception.detect(mesh, cluster, pen.pose, camera.pose.translation, what=f"{pen.name} pen").pose
         figures = self.context.figures
+        figures["robot"] = self.scene.arm
         figures["surface_found_mm"] = round(float(np.linalg.norm(found.pose.translation - surface.pose.translation)) * 1e3, 2)
         for pen in self.scene.pens:  # each detection: how far from its scene pose it was found
             off = float(np.linalg.norm(pens[pen.name].translation - pen.pose.translation)) * 1e3
@@ -223,13 +212,12 @@ class MapStrokes(_DrawAction):
         origin = np.array([*inputs["surface"].translation[:2], top[2]])
         mapping = map_strokes(strokes, TargetSurface.from_mesh(mesh), inputs["method"], origin)
         names = list(inputs["pens"])
-        reach = inputs["surface"].translation[:2] / np.linalg.norm(inputs["surface"].translation[:2])
-        across = np.array([-reach[1], reach[0], 0.0])  # the pen's x axis: across the arm's reach
         jobs: dict[str, PenJob] = {}
         for index, (stroke, mapped) in enumerate(zip(strokes, mapping.strokes)):
             pen = stroke.pen if stroke.pen in inputs["pens"] else names[index % len(names)] if stroke.pen else names[0]
             job = jobs.setdefault(pen, PenJob(pen))
-            job.strokes.append(StrokeJob(index, pen, drawing.pen_poses(mapped.points, mapped.normals, across)))
+            reference = drawing.pen_reference(mapped.normals, inputs["surface"].translation)
+            job.strokes.append(StrokeJob(index, pen, drawing.pen_poses(mapped.points, mapped.normals, reference)))
         self.context.figures.update(strokes=len(strokes), mapping_s=round(mapping.seconds, 3), mapping_method=inputs["method"])
         self.add_time("planning_s", started)
         return {"jobs": list(jobs.values()), "goal": [m.points for m in mapping.strokes]}
@@ -238,17 +226,12 @@ class MapStrokes(_DrawAction):
 # -- grasps and pen handling -----------------------------------------------------------------------
 
 
-def estimation_pose() -> pin.SE3:
-    """Where a held pen is shown to the camera: level, along world x, its x axis up, so a hand
-    at grasp angle 0 holds it from below and the camera sees it whole."""
-    return pin.SE3(np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]]), ESTIMATION_CENTRE - [0.07, 0.0, 0.0])
-
-
 @register
 class ReasonGrasps(_DrawAction):
-    """The common grasps of a pen (§3.5.2): the pre-annotated side grasps feasible — IK within
-    limits, collision free, continuous — at its pose in the tray, at the estimation pose and
-    along all its strokes; best (least joint travel) first. FAILURE when there is none."""
+    """The common grasps of a pen (§3.5.2, :func:`drawing.pen_job_grasps`): the pre-annotated
+    side grasps feasible at its pose in the tray, at the estimation pose and along all its
+    strokes; best (least joint travel) first. FAILURE when there is none, saying how many each
+    leg allows."""
 
     PORTS = (
         In("job", PenJob, doc="the pen and its strokes"),
@@ -261,22 +244,13 @@ class ReasonGrasps(_DrawAction):
         job, pens = inputs["job"], inputs["pens"]
         pen = self.scene.pen(job.pen)
         candidates = pen_grasps(pen.length, 2 * pen.radius)
-        world = _planner_world(self.scene, self.robot, job.pen, candidates[0].object_T_tcp.inverse())
-        seed = self.q(cancel)
-        # each leg is its own motion (RRT-Connect joins them): feasible at the tray, at the
-        # estimation pose, and continuously along each stroke; common to all of them
-        legs = [[pens[job.pen]], [estimation_pose()]] + [stroke.poses[:: max(1, len(stroke.poses) // 12)] for stroke in job.strokes]
-        found = [common_grasps(self.robot, world, candidates, leg, seed, held=job.pen) for leg in legs]
-        by_leg = [{plan.grasp.name: plan for plan in leg.plans} for leg in found]
-        common = [plan.grasp.name for plan in found[0].plans if all(plan.grasp.name in leg for leg in by_leg[1:])]
-        plans = [PenGrasp(by_leg[0][name].grasp, by_leg[0][name].configurations[0], by_leg[1][name].configurations[0],
-                          {stroke.index: leg[name].configurations[0] for stroke, leg in zip(job.strokes, by_leg[2:])},
-                          sum(leg[name].joint_travel for leg in by_leg)) for name in common]  # fmt: skip
-        plans.sort(key=lambda plan: plan.joint_travel)
+        world = planner_world(self.scene, self.robot, job.pen, candidates[0].object_T_tcp.inverse())
+        strokes = {stroke.index: stroke.poses for stroke in job.strokes}
+        plans, per_leg = drawing.pen_job_grasps(self.robot, world, candidates, pens[job.pen], strokes, self.q(cancel), job.pen)
         self.context.figures.setdefault("common_grasps", []).append(len(plans))
         self.add_time("planning_s", started)
         if not plans:
-            feasible = ", ".join(f"{len(leg.plans)}" for leg in found)
+            feasible = ", ".join(str(count) for count in per_leg)
             self.feedback_message = f"no common grasp for the {job.pen} pen (feasible per leg: {feasible})"
             return False
         return {"grasps": plans}
@@ -327,7 +301,7 @@ class ShowPen(_DrawAction):
 
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
         job, plan = inputs["job"], inputs["grasps"][0]
-        world = _planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
+        world = planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
         motion = plan_motion(world, self.q(cancel), plan.show_q)
         if not motion.success:
             raise RuntimeError(f"no path to the in-hand estimation pose: {motion.reason}")
@@ -346,7 +320,7 @@ class ReturnPen(_DrawAction):
         job, plan = inputs["job"], inputs["grasps"][0]
         grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
         above = pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp
-        world = _planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
+        world = planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
         down = cartesian_path(self.robot, above, grasp_tcp, plan.tray_q)
         if not down.success:
             raise RuntimeError(f"no straight way down to put the {job.pen} pen back: {down.reason}")
@@ -377,6 +351,7 @@ class PlanStroke(_DrawAction):
         In("in_hand", pin.SE3, doc="the estimated tcp_T_pen"),
         In("grasps", list, doc="common grasps, the one held first: its IK branch seeds the plan"),
         In("progress", dict, {}, "stroke index -> next point to draw"),
+        In("force_control", bool, True, "plan for force control (the tip above the surface, pressed down) or position control (pressed in)"),
         Out("motion", object, "the StrokeMotion, or None when nothing is left"),
     )
 
@@ -386,10 +361,11 @@ class PlanStroke(_DrawAction):
         if first >= len(stroke.poses) - 1:
             return {"motion": None}
         started = time.perf_counter()
-        world = _planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
+        world = planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
         try:
             seed = inputs["grasps"][0].stroke_q[stroke.index]
-            motion = drawing.stroke_motion(self.robot, world, stroke.poses, inputs["in_hand"], first, seed)
+            lift = drawing.CONTACT_LIFT if inputs["force_control"] else -drawing.PEN_PRESS
+            motion = drawing.stroke_motion(self.robot, world, stroke.poses, inputs["in_hand"], first, seed, lift)
         except drawing.DrawingInfeasible as exc:
             self.feedback_message = f"stroke {stroke.index} {exc}"
             return False
@@ -430,7 +406,7 @@ class DrawStroke(_DrawAction):
         progress = dict(inputs["progress"])
         if motion is None:
             return {"slip": None, "progress": progress}
-        world = _planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
+        world = planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
         approach = plan_motion(world, self.q(cancel), motion.hover_q)
         if not approach.success:
             raise RuntimeError(f"no path above stroke {stroke.index} point {motion.first}: {approach.reason}")
@@ -440,8 +416,8 @@ class DrawStroke(_DrawAction):
         started = time.perf_counter()
         reply = self.bus.request("arm", "follow", {
             "positions": motion.positions.tolist(), "orientation": motion.orientations[0].tolist(),
-            "orientations": motion.orientations.tolist(), "speed": inputs["speed"],
-            "force": force, "axis": motion.axis.tolist(), "stroke": stroke.index,
+            "orientations": motion.orientations.tolist(), "speed": inputs["speed"], "force": force,
+            "compliant": inputs["force_control"], "axis": motion.axis.tolist(), "stroke": stroke.index,
             "first_point": motion.first - 1})  # fmt: skip  (the path's point 0 is the hover above the first)
         q = self.q(cancel)
         tcp_in_flange = self.robot.fk(q, "flange").actInv(self.robot.fk(q).translation)

@@ -148,7 +148,8 @@ class SimArm:
         ``speed`` m/s, while along ``axis`` (the direction from
         the tool to the tip in the tcp frame: a side-held pen's axis; default the tcp's z) a
         compliance loop at 500 Hz holds the contact force at ``force`` N (the role of a UR's
-        force mode). The path is points ``first_point``… of stroke ``stroke`` of the workflow
+        force mode); with ``compliant`` false the path is followed as planned (position control,
+        ``force`` unused). The path is points ``first_point``… of stroke ``stroke`` of the workflow
         (default: the n-th path is stroke n − 1, from point 0): the position that faults can
         trigger on."""
         try:
@@ -158,9 +159,12 @@ class SimArm:
             stroke, first_point = int(request.get("stroke", self.follows)), int(request.get("first_point", 0))
             axis = np.asarray(request.get("axis", [0.0, 0.0, 1.0]), dtype=float)
             turns = np.asarray(request["orientations"], dtype=float) if "orientations" in request else None
+            compliant = request.get("compliant", True)
+            if not isinstance(compliant, bool):
+                raise TypeError(f"compliant must be true or false, got {compliant!r}")
         except (KeyError, TypeError, ValueError) as exc:
             raise CommandError(f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N), "
-                               f"and takes 'axis' (3) and 'stroke' and 'first_point' (whole numbers): {exc}") from None  # fmt: skip
+                               f"and takes 'axis' (3), 'compliant' (bool), 'stroke' and 'first_point' (whole numbers): {exc}") from None  # fmt: skip
         if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
             raise CommandError(f"axis must be a non-zero 3-vector, got {request.get('axis')!r}")
         if turns is not None and (turns.shape != (len(positions), 3, 3) or not np.isfinite(turns).all()):
@@ -183,7 +187,7 @@ class SimArm:
             self._trajectory, self._error, self._commander = None, "", request.get("client")
             self._follow = {"id": self._last_id, "positions": positions, "lengths": lengths, "rotation": rotation,
                             "speed": speed, "force": force, "s": 0.0, "advance": 0.0, "previous": self.q.copy(),
-                            "axis": axis / np.linalg.norm(axis), "orientations": turns,
+                            "axis": axis / np.linalg.norm(axis), "orientations": turns, "compliant": compliant,
                             "stroke": stroke, "first_point": first_point}  # fmt: skip
             self.faults.position = (stroke, first_point)
             return {"trajectory": self._last_id, "duration_s": float(lengths[-1] / speed)}
@@ -204,10 +208,11 @@ class SimArm:
         follow = self._follow
         follow["s"] = min(follow["s"] + follow["speed"] * dt, follow["lengths"][-1])
         self.faults.position = (follow["stroke"], follow["first_point"] + _passed(follow))
-        force, _, _ = self.ft.wrench(self.q, dt, follow["previous"])
-        contact = -force @ follow["axis"]  # the surface pushes the tip back towards the tool (flange and tcp axes agree)
-        step = ADMITTANCE * (follow["force"] - contact) * dt
-        follow["advance"] = float(np.clip(follow["advance"] + step, -MAX_ADVANCE, MAX_ADVANCE))
+        if follow["compliant"]:
+            force, _, _ = self.ft.wrench(self.q, dt, follow["previous"])
+            contact = -force @ follow["axis"]  # the surface pushes the tip back towards the tool (flange and tcp axes agree)
+            step = ADMITTANCE * (follow["force"] - contact) * dt
+            follow["advance"] = float(np.clip(follow["advance"] + step, -MAX_ADVANCE, MAX_ADVANCE))
         point = np.array([np.interp(follow["s"], follow["lengths"], follow["positions"][:, i]) for i in range(3)])
         rotation = _orientation_at(follow)
         target = pin.SE3(rotation, point + rotation @ follow["axis"] * follow["advance"])

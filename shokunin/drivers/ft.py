@@ -95,7 +95,11 @@ class SimFT:
         return force, torque, contact
 
     def _fire(self, q: np.ndarray, dt: float) -> None:
-        """Apply the F/T faults due now where the tip is (caller holds the arm's lock)."""
+        """Apply the F/T faults due now where the tip is, and the scene faults triggered by the
+        stroke drawn (caller holds the arm's lock)."""
+        for fault in self.faults.fire("scene", self.sim_time, 0, trigger="stroke"):  # an object moves now
+            self.world.apply(fault)
+            self.endpoint.publish("fault", {"driver": "scene", **fault.event()})
         fired = self.faults.fire("ft", self.sim_time, self.arm.follows)
         motion = self._tip_motion(q, dt, self._previous_q) if fired else None
         for fault in fired:

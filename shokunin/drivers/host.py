@@ -20,9 +20,10 @@ class DriverHost:
     """The simulated cell's drivers, listening on ``listen`` endpoints; the scene gives the arm
     model and the true world (its pens)."""
 
-    def __init__(self, listen: list[str], scene: str = DEFAULT_SCENE, rate: float = 1.0, faults: FaultPlan | None = None):
+    def __init__(self, listen: list[str], scene: str = DEFAULT_SCENE, rate: float = 1.0, faults: FaultPlan | None = None,
+                 arm: str | None = None):  # fmt: skip
         self.endpoints = list(listen)
-        self.scene = load_scene(scene)
+        self.scene = load_scene(scene, arm)
         self.world = TrueWorld(self.scene, faults)
         if faults is not None:
             faults.started = time.monotonic()  # bus faults' after_s counts from the drivers' start

@@ -54,9 +54,11 @@ class TrueWorld:
         self.gaps: list[Gap] = []
         self.blocks: list[SceneObject] = []  # unexpected obstacles on the surface
         for fault in (faults.of("scene") if faults is not None else []):
-            self._apply(fault)
+            if fault.trigger == "start":  # the others move an object later (the F/T sensor's loop fires them)
+                self.apply(fault)
 
-    def _apply(self, fault: Fault) -> None:
+    def apply(self, fault: Fault) -> None:
+        """Make the true world differ from the scene by a ``scene`` fault, now."""
         if fault.kind == "pen_offset":
             names = [fault.params["pen"]] if fault.params["pen"] else list(self.poses)
             unknown = [name for name in names if name not in self.poses]
@@ -70,8 +72,9 @@ class TrueWorld:
             raise LoadError.single(fault.where, f"{fault.kind}: scene {self.scene.id!r} has no object with role {role!r}")
         # the offset moves the object about its own origin, in world axes
         moved = offset(fault)
-        pose = pin.SE3(moved.rotation @ target.pose.rotation, target.pose.translation + moved.translation)
-        self.objects[target.name] = replace(target, pose=pose)
+        with self.lock:
+            pose = pin.SE3(moved.rotation @ target.pose.rotation, target.pose.translation + moved.translation)
+            self.objects = {**self.objects, target.name: replace(target, pose=pose)}  # readers keep the dict they took
 
     @property
     def surface(self) -> SceneObject | None:

@@ -17,13 +17,34 @@ import pinocchio as pin
 from scipy.spatial import cKDTree
 
 from .collision import CollisionWorld
+from .grasps import Grasp, common_grasps
 from .kinematics import IKOptions
 from .planning import ik_sequence
 
+HOVER = 0.02  # m: a stroke starts and ends this far above the surface along the pen
 CONTACT_LIFT = 0.002  # m: the force-mode path runs this far above the surface; the compliance presses down to it
+PEN_PRESS = 0.0006  # m: a path without force control runs the tip this deep into the surface, on the pen's spring
 LOST_SHARE = 0.3  # force along the pen below this share of the commanded force: the surface is lost
 SLIP_TORQUE = 0.3  # N·m about the hand-opening axis: the pen turns in the fingers
 BLOCKED_FORCE = 3.0  # N across the pen (friction is ~1 N at 3 N): the tip runs into something
+BENDS = 0.005  # mean squared sine of the normals' turn (about 4°): the surface bends along the stroke
+ESTIMATION_CENTRE = np.array([0.29, -0.13, 0.32])  # m: where a held pen is shown to the camera, 38 cm below it
+
+
+def pen_reference(normals: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The x axis for the pens along a stroke with these ``normals``: the axis the normals turn
+    about where the surface bends one way (a lying cylinder's axis, a box edge), so the pen tilts
+    about its own x and a side grasp's hand, which sits on the pen's -x side, stays beside it and
+    clear of the surface; elsewhere (a flat top, a dome) across the arm's reach at ``at`` (the
+    base at the origin). Pointing away from the base: the hand is on the base's side."""
+    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    spread, axes = np.linalg.eigh(n.T @ n / len(n))  # ascending: axes[:, 0] is the one most across every normal
+    reach = np.array([*at[:2], 0.0]) / np.linalg.norm(at[:2])
+    if spread[1] > BENDS and spread[0] < 0.3 * spread[1]:
+        axis = axes[:, 0]
+    else:
+        axis = np.array([-reach[1], reach[0], 0.0])
+    return axis if axis @ reach >= 0 else -axis
 
 
 def pen_poses(points: np.ndarray, normals: np.ndarray, reference: np.ndarray) -> list[pin.SE3]:
@@ -41,13 +62,71 @@ def pen_poses(points: np.ndarray, normals: np.ndarray, reference: np.ndarray) ->
     return poses
 
 
+def estimation_pose() -> pin.SE3:
+    """Where a held pen is shown to the camera: level, along world x, its x axis up, so a hand
+    at grasp angle 0 holds it from below and the camera sees it whole."""
+    return pin.SE3(np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]]), ESTIMATION_CENTRE - [0.07, 0.0, 0.0])
+
+
+@dataclass
+class PenGrasp:
+    """A common grasp of a pen and the configurations that realise it on each leg of the job."""
+
+    grasp: Grasp
+    tray_q: np.ndarray  # at the pen's pose in the tray
+    show_q: np.ndarray  # at the in-hand estimation pose
+    stroke_q: dict[int, np.ndarray]  # stroke index -> at its first point: the IK branch to draw it in
+    joint_travel: float
+
+
+def hovering(pose: pin.SE3, height: float = HOVER) -> pin.SE3:
+    """The pen ``height`` above a pose on the surface, along its normal: where a stroke starts."""
+    return pin.SE3(pose.rotation, pose.translation + height * pose.rotation[:, 2])
+
+
+def key_poses(poses: list[pin.SE3], max_step: float = 0.01, max_turn_deg: float = 5.0) -> list[pin.SE3]:
+    """The poses of a stroke a grasp is checked at: the first, the last, and in between each
+    pose that has moved ``max_step`` m or turned ``max_turn_deg`` from the last one kept — dense
+    where the surface bends, so that IK continuity between them means the arm follows."""
+    kept = [poses[0]]
+    for pose in poses[1:-1]:
+        moved = np.linalg.norm(pose.translation - kept[-1].translation)
+        turned = np.degrees(np.linalg.norm(pin.log3(kept[-1].rotation.T @ pose.rotation)))
+        if moved >= max_step or turned >= max_turn_deg:
+            kept.append(pose)
+    return [*kept, poses[-1]] if len(poses) > 1 else kept
+
+
+def pen_job_grasps(robot, world: CollisionWorld, candidates: list[Grasp], pen_pose: pin.SE3,
+                   strokes: dict[int, list[pin.SE3]], seed: np.ndarray, held: str) -> tuple[list[PenGrasp], list[int]]:  # fmt: skip
+    """The common grasps of a pen's job (§3.5.2): feasible — IK within limits, collision free
+    with the pen ``held`` in ``world``, continuous — at its pose in the tray, at the estimation
+    pose and along each stroke (above its first point, then its :func:`key_poses`); best first:
+    the least joint travel along the legs and between them (a grasp whose IK branch flips
+    between two legs leaves RRT-Connect a long way round, or none).
+    Each leg is a motion of its own (RRT-Connect joins them), so each is checked on its own.
+    Also returns how many grasps each leg allows, to say which leg leaves none."""
+    legs = [[pen_pose], [estimation_pose()]] + [[hovering(poses[0]), *key_poses(poses)] for poses in strokes.values()]
+    found = [common_grasps(robot, world, candidates, leg, seed, held=held) for leg in legs]
+    by_leg = [{plan.grasp.name: plan for plan in leg.plans} for leg in found]
+    common = [plan.grasp.name for plan in found[0].plans if all(plan.grasp.name in leg for leg in by_leg[1:])]
+    plans = []
+    for name in common:
+        chain = [np.asarray(seed), *(leg[name].configurations[0] for leg in by_leg)]  # the moves between the legs
+        travel = sum(leg[name].joint_travel for leg in by_leg) + float(np.abs(np.diff(chain, axis=0)).sum())
+        plans.append(PenGrasp(by_leg[0][name].grasp, by_leg[0][name].configurations[0], by_leg[1][name].configurations[0],
+                              {index: leg[name].configurations[0] for index, leg in zip(strokes, by_leg[2:])}, travel))  # fmt: skip
+    plans.sort(key=lambda plan: plan.joint_travel)
+    return plans, [len(leg.plans) for leg in found]
+
+
 @dataclass
 class StrokeMotion:
     """What the arm runs to draw points ``first``… of a stroke: a tcp path in force mode."""
 
     first: int  # the stroke's first point drawn
     hover_q: np.ndarray  # the arm above the first point, where it moves before force mode
-    positions: np.ndarray  # tcp positions of the force-mode path, k × 3: the hover, then the points CONTACT_LIFT above the surface
+    positions: np.ndarray  # tcp positions of the force-mode path, k × 3: the hover, then the points (CONTACT_LIFT above the surface)
     orientations: np.ndarray  # the tcp's rotation at each point of the path, k × 3 × 3
     axis: np.ndarray  # tool to tip in the tcp frame: the compliance axis
     configurations: np.ndarray  # the IK of every point, checked for reach, continuity and collisions
@@ -58,18 +137,19 @@ class DrawingInfeasible(ValueError):
 
 
 def stroke_motion(robot, world: CollisionWorld | None, poses: list[pin.SE3], tcp_T_pen: pin.SE3, first: int,
-                  seed: np.ndarray, hover: float = 0.02) -> StrokeMotion:  # fmt: skip
+                  seed: np.ndarray, lift: float = CONTACT_LIFT) -> StrokeMotion:  # fmt: skip
     """The drawing motion for pen poses ``first``… of a stroke, the pen held at ``tcp_T_pen``:
     each tcp pose solved in order (IK seeded by the last, within reach, continuous, collision
-    free with the pen held), the pen along the normal at each point. Raises
+    free with the pen held), the pen along the normal at each point, its tip ``lift`` above the
+    surface (force control presses it down; negative: pressed in, for position control). Raises
     :class:`DrawingInfeasible` naming the point and the reason."""
     pen_T_tcp = tcp_T_pen.inverse()
     tcp_poses = [pose * pen_T_tcp for pose in poses[first:]]
     if len(tcp_poses) < 2:
         raise DrawingInfeasible(f"point {first}: fewer than two points left to draw")
     # each point with its own tcp orientation (the pen along the normal there), lifted off the surface
-    fixed = [pin.SE3(tcp.rotation, tcp.translation + CONTACT_LIFT * pose.rotation[:, 2]) for tcp, pose in zip(tcp_poses, poses[first:])]
-    above = pin.SE3(fixed[0].rotation, fixed[0].translation + hover * poses[first].rotation[:, 2])
+    fixed = [pin.SE3(tcp.rotation, tcp.translation + lift * pose.rotation[:, 2]) for tcp, pose in zip(tcp_poses, poses[first:])]
+    above = hovering(poses[first]) * pen_T_tcp
     path = [above, *fixed]
     sequence = ik_sequence(robot, path, seed, world=world, options=IKOptions(restarts=4))
     if not sequence.success:
@@ -101,12 +181,13 @@ def resume_point(kind: str, failed: int, poses: list[pin.SE3], force_dir: np.nda
                  back: int = 10, turn_deg: float = 10.0) -> int | None:  # fmt: skip
     """Algorithm 2: where to resume a stroke after a slippage at point ``failed``.
 
-    A lost surface searches forward for the first point where the pen's x axis has turned more
-    than ``turn_deg`` (the surface bends there, so the pen meets it again); an in-hand slip or a
-    block searches backward ``back`` points, then forward, for a point whose pen x axis lies
+    The thesis's x is the pen's main axis (here the pen frame's z, along the normal). A lost
+    surface searches forward for the first point where the main axis has turned more than
+    ``turn_deg`` (the surface bends there, so the pen meets it again); an in-hand slip or a
+    block searches backward ``back`` points, then forward, for a point whose main axis lies
     within ``turn_deg`` of the measured force direction ``force_dir`` (world) — a pose that
     takes the push along the pen instead of across the fingers. None: nowhere to resume."""
-    x = np.array([pose.rotation[:, 0] for pose in poses])
+    x = np.array([pose.rotation[:, 2] for pose in poses])
     threshold = np.cos(np.radians(turn_deg))
     if kind == "lost_surface":
         for j in range(failed + 1, len(poses)):

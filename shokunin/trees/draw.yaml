@@ -8,11 +8,12 @@ description: >
   the grasp held, pick again when no grasp is left.
 params:
   scene: cylinder            # the cell (shokunin/scenes); the embedded drivers simulate it
+  robot: ""                  # the arm on the cell's base: ur3, xarm7 or panda ("": the scene's)
   drawing: circle            # circle, text:WORDS (a pen per letter, in turn) or a JSON/SVG stroke file
   size: 0.06                 # m: the drawing is fitted into size x size
   method: EI-P               # stroke mapping: projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II
   strategy: search           # after a slippage: search (Algorithm 2) or lift (the appendix: skip ahead)
-  force_control: true        # false: follow the planned path without pressing or watching the wrench
+  force_control: true        # false: the planned path pressed 0.6 mm in, followed in position control, unwatched
   force_n: 3.0               # N along the pen while drawing
   speed: 0.02                # m/s along the stroke
   max_in_hand_error_mm: 15.0 # a pen further than this off its grasp is grasped again
@@ -32,7 +33,7 @@ subtrees:
                   name: plan and draw
                   children:
                     - SetBlackboard: {output_key: slip, value: null}
-                    - PlanStroke: {stroke: "{stroke}", in_hand: "{in_hand}", grasps: "{grasps}", progress: "{progress}", motion: "{motion}"}
+                    - PlanStroke: {stroke: "{stroke}", in_hand: "{in_hand}", grasps: "{grasps}", progress: "{progress}", force_control: "${force_control}", motion: "{motion}"}
                     - DrawStroke:
                         stroke: "{stroke}"
                         motion: "{motion}"

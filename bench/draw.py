@@ -1,0 +1,170 @@
+"""The draw workflow's planning, beside Table 3.5 of the thesis; and the closed-loop DRAW task.
+
+    python bench/draw.py [--tasks cylinder,helmet,cylinder-cloud,helmet-cloud] [--no-loop]
+
+Tasks (Fig. 3.15): a 40 mm circle of 72 points, mapped by EI-P, on (a) the cylinder mesh (lying,
+as in Table 3.2, across the arm's reach), (b) a non-convex mesh — the helmet, a dome with a groove along its crown (there
+is no Stanford bunny here), (c, d) a simulated scan of each. Each surface rests where the
+cylinder cell's surface stands, 360 mm in front of the UR3, among the cell's tray and pens.
+
+Timed from the strokes to the first executable drawing motion, as the workflow plans: the EI-P
+mapping; the black pen's common grasps (tray, in-hand estimation pose, stroke); then, grasp by
+grasp in order until one works, the pick-up and move-to motions (RRT-Connect from home to the
+pre-grasp, the straight approach and lift, on to the estimation pose and above the stroke's
+first point) and the drawing motion (the IK sequence along the stroke). Printed beside Table 3.5's
+mean totals, ratio = thesis / here; goal (issue 6): under 1 s each.
+
+The closed loop: ``shokunin run draw --rate 4 --set drawing=text:DRAW`` (four pens, four
+colours, on the simulated cell); its coverage, RMSE, recoveries and times.
+
+RESULT carries ``plan_<task>_s``, ``ratio_<task>``, ``draw_coverage``, ``draw_rmse_m``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from shokunin.actions.draw import APPROACH, LIFT, planner_world
+from shokunin.loader import load_tree
+from shokunin.runner import run_tree
+from shokunin.scene import load_scene
+from shokunin.skills import drawing
+from shokunin.skills.collision import mesh as collision_mesh
+from shokunin.skills.grasps import pen_grasps
+from shokunin.skills.mapping import TargetSurface, map_strokes
+from shokunin.skills.meshes import drawing_surface, placed, surface_cloud
+from shokunin.skills.planning import cartesian_path, plan_motion
+from shokunin.skills.robot import Robot
+from shokunin.skills.strokes import Stroke, resample
+
+THESIS_TOTAL_S = {"cylinder": 15.33, "helmet": 43.55, "cylinder-cloud": 15.98, "helmet-cloud": 19.72}  # Table 3.5, mean
+CIRCLE_DIAMETER, CIRCLE_POINTS = 0.04, 72
+SCENE = load_scene("cylinder")
+PEN = "black"
+
+
+def task_surface(task: str, at: np.ndarray) -> tuple[TargetSurface, tuple[np.ndarray, np.ndarray]]:
+    """The surface to map onto and its collision mesh, resting on the table at ``at``; the
+    cylinder lies across the arm's reach (along y: lying along the reach, the UR3 finds no grasp
+    common to the tray, the estimation pose and the stroke)."""
+    name = task.removesuffix("-cloud")
+    pose = pin.SE3(pin.utils.rotate("z", np.pi / 2 if name == "cylinder" else 0.0), at)
+    if task.endswith("-cloud"):
+        points = surface_cloud(name) @ pose.rotation.T + pose.translation  # as scanned from above
+        surface = TargetSurface.from_cloud(points, viewpoint=np.array([*at[:2], points[:, 2].max() + 0.5]))
+        return surface, surface.view_mesh()  # the scan meshed over its image grid: what the planner can avoid
+    mesh = placed(drawing_surface(name), pose)
+    return TargetSurface.from_mesh(mesh), mesh
+
+
+def circle() -> Stroke:
+    angles = np.linspace(0.0, 2 * np.pi, 361)
+    dense = Stroke(CIRCLE_DIAMETER / 2 * np.column_stack([np.cos(angles), np.sin(angles)]))
+    return resample(dense, np.pi * CIRCLE_DIAMETER / CIRCLE_POINTS)
+
+
+def plan_task(task: str, robot: Robot) -> dict[str, float]:
+    """Strokes to the first executable drawing motion; the seconds of each stage."""
+    at = SCENE.surface.pose.translation * [1.0, 1.0, 0.0]
+    surface, obstacle = task_surface(task, at)
+    pen = SCENE.pen(PEN)
+    candidates = pen_grasps(pen.length, 2 * pen.radius)
+    world = planner_world(SCENE, robot, PEN, candidates[0].object_T_tcp.inverse())
+    world.remove("surface")
+    world.add("surface", collision_mesh(*obstacle), pin.SE3.Identity())  # the pen's tip may touch it: allowed by name
+    free = planner_world(SCENE, robot)  # the hand empty, on the way to the pen
+    free.remove("surface")
+    free.add("surface", collision_mesh(*obstacle), pin.SE3.Identity())
+
+    started = time.perf_counter()
+    top = surface.points[np.argmax(surface.points[:, 2])]
+    mapped = map_strokes([circle()], surface, "EI-P", np.array([*at[:2], top[2]])).strokes[0]
+    poses = drawing.pen_poses(mapped.points, mapped.normals, drawing.pen_reference(mapped.normals, at))
+    mapped_s = time.perf_counter()
+    plans, per_leg = drawing.pen_job_grasps(robot, world, candidates, pen.pose, {0: poses}, robot.home, PEN)
+    reasoned_s = time.perf_counter()
+    figures = {"points": len(poses), "common_grasps": len(plans), "mapping_s": mapped_s - started, "reasoning_s": reasoned_s - mapped_s}
+    failures = []
+    for tried, plan in enumerate(plans, start=1):
+        motion, failure = _first_motion(robot, world, free, plan, pen.pose, poses)
+        if motion is not None:
+            done = time.perf_counter()
+            figures.update(grasps_tried=tried, motion_s=motion, drawing_s=done - reasoned_s - motion, total_s=done - started)
+            return figures
+        failures.append(failure)
+    why = "; ".join(failures) if failures else f"no common grasp (feasible: tray {per_leg[0]}, estimation {per_leg[1]}, stroke {per_leg[2]})"
+    figures.update(grasps_tried=len(plans), total_s=float("nan"), failed=why)
+    return figures
+
+
+def _first_motion(robot, world, free, plan, pen_pose, poses) -> tuple[float | None, str]:
+    """The pick-up and move-to motions, then the drawing motion, with one grasp: the seconds the
+    former took (None when any fails) and what failed."""
+    started = time.perf_counter()
+    world.regrasp(PEN, plan.grasp.object_T_tcp.inverse())  # reasoning left the pen at the last grasp it tried
+    grasp_tcp = pen_pose * plan.grasp.object_T_tcp
+    pre = cartesian_path(robot, grasp_tcp, grasp_tcp * pin.SE3(np.eye(3), np.array([0.0, 0.0, -APPROACH])), plan.tray_q)
+    up = cartesian_path(robot, grasp_tcp, pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp, plan.tray_q)
+    if not (pre.success and up.success):
+        return None, f"approach or lift: {pre.reason}, {up.reason}"
+    for name, plan_world, start, goal in (("pick-up", free, robot.home, pre.configurations[-1]),
+                                          ("to the estimation pose", world, up.configurations[-1], plan.show_q)):  # fmt: skip
+        motion = plan_motion(plan_world, start, goal)
+        if not motion.success:
+            return None, f"{name}: {motion.reason}"
+    moved = time.perf_counter() - started
+    try:
+        stroke = drawing.stroke_motion(robot, world, poses, plan.grasp.object_T_tcp.inverse(), 0, plan.stroke_q[0])
+    except drawing.DrawingInfeasible as exc:
+        return None, f"drawing motion: {exc}"
+    started = time.perf_counter()
+    motion = plan_motion(world, plan.show_q, stroke.hover_q)
+    if not motion.success:
+        return None, f"above the stroke: {motion.reason}"
+    return moved + time.perf_counter() - started, ""
+
+
+def closed_loop() -> dict[str, float]:
+    """The DRAW task end to end on the simulated cell."""
+    started = time.perf_counter()
+    result = run_tree(load_tree("draw", {"drawing": "text:DRAW"}), journal_path=None, stream=io.StringIO(), rate=4.0, timeout_s=600)
+    figures = result.figures
+    return {"status": result.status, "wall_s": time.perf_counter() - started, **figures}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", default=",".join(THESIS_TOTAL_S))
+    parser.add_argument("--no-loop", action="store_true", help="skip the closed-loop DRAW run")
+    args = parser.parse_args()
+    robot = Robot(SCENE.arm, opening=SCENE.gripper_opening)
+    result: dict[str, object] = {}
+    print(f"{'task':<16}{'points':>7}{'grasps':>7}{'tried':>6}{'map s':>8}{'reason s':>9}{'motion s':>9}{'draw s':>8}"
+          f"{'total s':>9}{'thesis s':>9}{'ratio':>8}")  # fmt: skip
+    for task in args.tasks.split(","):
+        f = plan_task(task, robot)
+        ratio = THESIS_TOTAL_S[task] / f["total_s"]
+        print(f"{task:<16}{f['points']:>7}{f['common_grasps']:>7}{f['grasps_tried']:>6}{f['mapping_s']:>8.3f}{f['reasoning_s']:>9.3f}"
+              f"{f.get('motion_s', float('nan')):>9.3f}{f.get('drawing_s', float('nan')):>8.3f}{f['total_s']:>9.3f}"
+              f"{THESIS_TOTAL_S[task]:>9.2f}{ratio:>8.1f}" + (f"  {f['failed']}" if "failed" in f else ""))  # fmt: skip
+        result[f"plan_{task.replace('-', '_')}_s"] = round(f["total_s"], 3)
+        result[f"ratio_{task.replace('-', '_')}"] = round(ratio, 1)
+    if not args.no_loop:
+        loop = closed_loop()
+        print(f"\nDRAW closed loop: {loop['status']} in {loop['wall_s']:.0f} s (rate 4): {loop.get('strokes')} strokes, "
+              f"coverage {loop.get('coverage')}, RMSE {loop.get('trace_rmse_mm')} mm, fitness {loop.get('trace_fitness')}, "
+              f"planning {loop.get('planning_s')} s, drawing {loop.get('drawing_s')} s, recoveries {loop.get('recoveries', {})}")  # fmt: skip
+        result["draw_status"] = loop["status"]
+        result["draw_coverage"] = loop.get("coverage")
+        result["draw_rmse_m"] = loop["trace_rmse_mm"] / 1e3 if loop.get("trace_rmse_mm") is not None else None
+    print("RESULT " + json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
