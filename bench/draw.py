@@ -30,7 +30,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from shokunin.actions.draw import APPROACH, LIFT, planner_world
+from shokunin.actions.draw import approach_pose, lifted_pose, planner_world
 from shokunin.loader import load_tree
 from shokunin.runner import run_tree
 from shokunin.scene import load_scene
@@ -64,6 +64,7 @@ def task_surface(task: str, at: np.ndarray) -> tuple[TargetSurface, tuple[np.nda
 
 
 def circle() -> Stroke:
+    """The thesis's circle: 72 points (a 360-gon resampled), not the workflow's 180-gon."""
     angles = np.linspace(0.0, 2 * np.pi, 361)
     dense = Stroke(CIRCLE_DIAMETER / 2 * np.column_stack([np.cos(angles), np.sin(angles)]))
     return resample(dense, np.pi * CIRCLE_DIAMETER / CIRCLE_POINTS)
@@ -76,11 +77,10 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
     pen = SCENE.pen(PEN)
     candidates = pen_grasps(pen.length, 2 * pen.radius)
     world = planner_world(SCENE, robot, PEN, candidates[0].object_T_tcp.inverse())
-    world.remove("surface")
-    world.add("surface", collision_mesh(*obstacle), pin.SE3.Identity())  # the pen's tip may touch it: allowed by name
     free = planner_world(SCENE, robot)  # the hand empty, on the way to the pen
-    free.remove("surface")
-    free.add("surface", collision_mesh(*obstacle), pin.SE3.Identity())
+    for each in (world, free):  # the task's surface for the cell's (the held pen's tip may touch it: allowed by name)
+        each.remove("surface")
+        each.add("surface", collision_mesh(*obstacle), pin.SE3.Identity())
 
     started = time.perf_counter()
     top = surface.points[np.argmax(surface.points[:, 2])]
@@ -109,8 +109,8 @@ def _first_motion(robot, world, free, plan, pen_pose, poses) -> tuple[float | No
     started = time.perf_counter()
     world.regrasp(PEN, plan.grasp.object_T_tcp.inverse())  # reasoning left the pen at the last grasp it tried
     grasp_tcp = pen_pose * plan.grasp.object_T_tcp
-    pre = cartesian_path(robot, grasp_tcp, grasp_tcp * pin.SE3(np.eye(3), np.array([0.0, 0.0, -APPROACH])), plan.tray_q)
-    up = cartesian_path(robot, grasp_tcp, pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp, plan.tray_q)
+    pre = cartesian_path(robot, grasp_tcp, approach_pose(grasp_tcp), plan.tray_q)
+    up = cartesian_path(robot, grasp_tcp, lifted_pose(grasp_tcp), plan.tray_q)
     if not (pre.success and up.success):
         return None, f"approach or lift: {pre.reason}, {up.reason}"
     for name, plan_world, start, goal in (("pick-up", free, robot.home, pre.configurations[-1]),
@@ -134,8 +134,7 @@ def closed_loop() -> dict[str, float]:
     """The DRAW task end to end on the simulated cell."""
     started = time.perf_counter()
     result = run_tree(load_tree("draw", {"drawing": "text:DRAW"}), journal_path=None, stream=io.StringIO(), rate=4.0, timeout_s=600)
-    figures = result.figures
-    return {"status": result.status, "wall_s": time.perf_counter() - started, **figures}
+    return {"status": result.status, "wall_s": time.perf_counter() - started, **result.figures}
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ from .errors import LoadError
 from .journal import Journal
 from .loader import TreeSpec
 from .node import Node, RunContext
-from .scene import ARMS, DEFAULT_SCENE
+from .scene import DEFAULT_SCENE, check_arm
 
 SETUP_TIMEOUT_S = 30.0  # py_trees' setup of every node (drivers connect there)
 SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
@@ -115,8 +115,8 @@ def run_tree(
     opened, or the tree's ``robot`` parameter names no known arm.
     """
     arm = tree.params.get("robot") or None
-    if arm is not None and arm not in ARMS:
-        raise LoadError.single("tree parameter 'robot'", f"unknown arm {arm!r} (expected one of: {', '.join(ARMS)})")
+    if arm is not None:
+        check_arm(arm, "tree parameter 'robot'")
     stream = stream if stream is not None else sys.stdout
     console = Console(stream, live=stream.isatty())
     context = RunContext(connect=tuple(connect), faults=faults, scene=tree.params.get("scene", DEFAULT_SCENE), rate=rate,

@@ -116,11 +116,17 @@ def resolve_scene(scene: str | Path) -> Path:
     raise LoadError([Problem(Location(str(scene)), "", f"no such scene file, nor a shipped scene (shipped: {known})")])
 
 
+def check_arm(arm: str, where: str) -> None:
+    """LoadError, naming ``where`` it was given, unless ``arm`` is one of ``ARMS``."""
+    if arm not in ARMS:
+        raise LoadError.single(where, f"unknown arm {arm!r} (expected one of: {', '.join(ARMS)})")
+
+
 def load_scene(scene: str | Path, arm: str | None = None) -> Scene:
     """Read and check a scene file; LoadError lists every problem. ``arm`` puts another of
     ``ARMS`` on the cell's base than the scene names (a tree's ``robot`` parameter)."""
-    if arm is not None and arm not in ARMS:
-        raise LoadError.single("robot", f"unknown arm {arm!r} (expected one of: {', '.join(ARMS)})")
+    if arm is not None:
+        check_arm(arm, "robot")
     path = resolve_scene(scene)
     try:
         text = path.read_text(encoding="utf-8")

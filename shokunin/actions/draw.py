@@ -256,8 +256,14 @@ class ReasonGrasps(_DrawAction):
         return {"grasps": plans}
 
 
-def _approach(grasp_tcp: pin.SE3) -> pin.SE3:
+def approach_pose(grasp_tcp: pin.SE3) -> pin.SE3:
+    """The pre-grasp: the hand backed off ``APPROACH`` along its approach axis."""
     return grasp_tcp * pin.SE3(np.eye(3), np.array([0.0, 0.0, -APPROACH]))
+
+
+def lifted_pose(grasp_tcp: pin.SE3) -> pin.SE3:
+    """The grasp ``LIFT`` straight up: where a picked pen is lifted to, and a returned one lowered from."""
+    return pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp
 
 
 @register
@@ -278,7 +284,7 @@ class PickPen(_DrawAction):
         world = collision_world(self.scene, self.robot)
         start = self.q(cancel)
         self.bus.request("gripper", "open")
-        pre = cartesian_path(self.robot, grasp_tcp, _approach(grasp_tcp), plan.tray_q)
+        pre = cartesian_path(self.robot, grasp_tcp, approach_pose(grasp_tcp), plan.tray_q)
         if not pre.success:
             raise RuntimeError(f"no straight approach to the {job.pen} pen: {pre.reason}")
         motion = plan_motion(world, start, pre.configurations[-1])
@@ -289,7 +295,7 @@ class PickPen(_DrawAction):
         closed = self.bus.request("gripper", "close")
         if closed.get("holding") != job.pen:
             raise RuntimeError(f"the gripper closed on {closed.get('holding')!r}, not the {job.pen} pen")
-        up = cartesian_path(self.robot, grasp_tcp, pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp, plan.tray_q)
+        up = cartesian_path(self.robot, grasp_tcp, lifted_pose(grasp_tcp), plan.tray_q)
         return up.success and self.move(up.configurations, cancel)
 
 
@@ -319,7 +325,7 @@ class ReturnPen(_DrawAction):
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
         job, plan = inputs["job"], inputs["grasps"][0]
         grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
-        above = pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp
+        above = lifted_pose(grasp_tcp)
         world = planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
         down = cartesian_path(self.robot, above, grasp_tcp, plan.tray_q)
         if not down.success:

@@ -75,7 +75,7 @@ class PenGrasp:
     grasp: Grasp
     tray_q: np.ndarray  # at the pen's pose in the tray
     show_q: np.ndarray  # at the in-hand estimation pose
-    stroke_q: dict[int, np.ndarray]  # stroke index -> at its first point: the IK branch to draw it in
+    stroke_q: dict[int, np.ndarray]  # stroke index -> above its first point: the IK branch to draw it in
     joint_travel: float
 
 
