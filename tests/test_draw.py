@@ -38,6 +38,18 @@ def test_pen_poses_stand_on_the_points_along_the_normals_without_spinning():
     assert np.allclose(poses[7].translation, [7 * 0.001, 0, 0])
 
 
+def test_over_an_edge_the_pen_pivots_on_its_tip_in_small_steps():
+    points = np.array([[0.0, 0.049, 0.1], [0.0, 0.05, 0.099]])  # the last point on a box's top, the first on its side
+    poses = drawing.pen_poses(points, np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]), np.array([1.0, 0.0, 0.0]))
+    assert len(poses) == 2 + 17  # 90° in 5° steps
+    assert np.allclose(poses[0].rotation[:, 2], [0, 0, 1]) and np.allclose(poses[-1].rotation[:, 2], [0, 1, 0])
+    turns = [np.degrees(np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))) for a, b in zip(poses, poses[1:])]
+    assert max(turns) <= 5.0 + 1e-9 and np.allclose([p.rotation[:, 0] for p in poses], [1, 0, 0])  # about the edge only
+    tips = np.array([p.translation for p in poses])
+    assert np.all(np.diff(tips[:, 1]) > 0) and np.all(np.diff(tips[:, 2]) < 0)  # from one point to the next
+    assert len(drawing.pen_poses(points, np.array([[0.0, 0.0, 1.0]] * 2), np.array([1.0, 0.0, 0.0]))) == 2  # nothing turns
+
+
 def test_the_wrench_tells_the_three_slippages_apart():
     in_hand = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0]))  # a side grasp: the pen along tcp x
     axis = in_hand.rotation[:, 2]  # tip to end, tcp frame
@@ -70,7 +82,27 @@ def test_algorithm_2_skips_forward_to_where_the_surface_turns_and_back_to_a_pose
     push = bent[0].rotation[:, 2]  # the surface past the edge pushes up the pen's main axis there
     assert drawing.resume_point("in_hand_slip", 33, poses, push) == 32  # backward first
     assert drawing.resume_point("blocked", 20, poses, push) == 30  # none behind within m = 10: forward
+    assert drawing.resume_point("in_hand_slip", 33, poses, push, first=33) == 34  # nothing this motion drew behind it
+    sliding = pin.utils.rotate("y", np.radians(15)) @ push  # the push tilted by the friction of a sliding tip
+    assert drawing.resume_point("in_hand_slip", 33, poses, sliding) == 32
+    assert drawing.resume_point("in_hand_slip", 33, poses, -push) is None  # no pose takes a pull
     assert drawing.skip_point(10, 50) == 15 and drawing.skip_point(47, 50) is None
+
+
+def test_algorithm_2_turns_the_pen_ahead_of_or_behind_the_plan_until_it_meets_the_plan_again():
+    points = np.column_stack([np.zeros(20), np.linspace(0.0, 0.038, 20), np.full(20, 0.1)])
+    normals = np.array([[0.0, 0.0, 1.0]] * 10 + [[0.0, 1.0, 0.0]] * 10)
+    poses = drawing.pen_poses(points, normals, np.array([1.0, 0.0, 0.0]))  # a pivot of 17 poses after point 9
+    tilt = [np.degrees(np.arccos(np.clip(p.rotation[2, 2], -1, 1))) for p in poses]
+    behind = drawing.resumed_poses(poses, 14, 9)  # blocked at 25° into the turn: turn again from where it began
+    assert [p.translation.tolist() for p in behind] == [p.translation.tolist() for p in poses]  # the points stay
+    behind_tilt = [np.degrees(np.arccos(np.clip(p.rotation[2, 2], -1, 1))) for p in behind]
+    assert np.allclose(behind_tilt[:14], tilt[:14]) and np.allclose(behind_tilt[14:32], tilt[9:27])  # five behind
+    assert np.allclose(behind_tilt[32:], tilt[32:])  # on the side, turned, the plan's own orientations again
+    ahead = drawing.resumed_poses(poses, 8, 12)  # the surface lost before the edge: the pen turns sooner
+    ahead_tilt = [np.degrees(np.arccos(np.clip(p.rotation[2, 2], -1, 1))) for p in ahead]
+    assert np.allclose(ahead_tilt[:8], tilt[:8]) and np.allclose(ahead_tilt[8:27], tilt[12:31])  # four ahead
+    assert np.allclose(ahead_tilt[27:], tilt[27:])
 
 
 def test_the_trace_score_counts_the_goal_drawn_within_the_tolerance():
@@ -237,3 +269,17 @@ def test_another_arm_on_the_cells_base_draws_the_circle_and_an_unknown_one_is_na
     assert events[-1]["robot"] == "xarm7" and events[-1]["coverage"] >= 0.95, events[-1]
     with pytest.raises(LoadError, match="tree parameter 'robot': unknown arm 'ur5'"):  # bad input: exit 2, nothing run
         run_draw(tmp_path, {"robot": "ur5"})
+
+
+def test_a_circle_across_the_box_edge_turns_the_pen_later_when_the_edge_lies_further_than_seen(tmp_path):
+    """Thesis Fig. 3.21(c): a circle across the box's edge, the box 3 mm further along +y than
+    the camera saw it once drawing starts, so the top goes on where the pen was planned to turn
+    over the edge. The pen, tilted on the top, is pushed across its axis; Algorithm 2 turns it
+    again from a pose behind (`skip_backward`) and the force control finds the real edge."""
+    shifted = "  - {driver: scene, kind: surface_offset, translation: [0, 0.003, 0], when: {stroke: 0, point: 0}}\n"
+    result, events = run_draw(tmp_path, {"scene": "box", "origin": [0.0, 0.035, 0.05], "size": 0.04}, faults=shifted)
+    assert result.status == "SUCCESS", result.message
+    found = recoveries(events)
+    assert found and found[0]["kind"] == "skip_backward" and found[0]["slip"] in ("blocked", "in_hand_slip"), found
+    # measured 0.86-1.0 (the thesis's goal, 0.9, is not always met: see docs/draw.md)
+    assert events[-1]["coverage"] >= 0.8, events[-1]

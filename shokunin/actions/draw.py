@@ -13,7 +13,7 @@ from __future__ import annotations
 import functools
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -189,15 +189,16 @@ def drawing_strokes(drawing: str, size: float, step: float, pens: list[str]) -> 
 
 @register
 class MapStrokes(_DrawAction):
-    """Map the drawing onto the detected surface (§3.4, ``method``), centred at the top of the
-    surface, and plan the pen poses along every stroke; the strokes grouped by pen in the order
-    the drawing first uses them (a pen is picked once)."""
+    """Map the drawing onto the detected surface (§3.4, ``method``), centred at ``origin`` (the
+    top of the surface by default), and plan the pen poses along every stroke; the strokes
+    grouped by pen in the order the drawing first uses them (a pen is picked once)."""
 
     PORTS = (
         In("drawing", str, "circle", "circle, text:WORDS, or a JSON/SVG stroke file"),
         In("size", float, 0.06, "the drawing is fitted into size x size, m"),
         In("step", float, 0.002, "resampling step, m"),
         In("method", str, "EI-P", "mapping method (projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II)"),
+        In("origin", list, [], "where the drawing's centre goes: [x, y, z] m in the surface's frame (the surface point nearest it); empty: the top above the surface's centre"),
         In("pens", dict, doc="pen name -> pose: the pens there are"),
         In("surface", pin.SE3, doc="the surface's detected pose"),
         Out("jobs", list, "one PenJob per pen, in drawing order"),
@@ -208,8 +209,12 @@ class MapStrokes(_DrawAction):
         started = time.perf_counter()
         strokes = drawing_strokes(inputs["drawing"], inputs["size"], inputs["step"], list(inputs["pens"]))
         mesh = placed(shape_mesh(self.scene.surface.shape), inputs["surface"])
-        top = mesh[0][np.argmax(mesh[0][:, 2])]
-        origin = np.array([*inputs["surface"].translation[:2], top[2]])
+        if inputs["origin"]:
+            if len(inputs["origin"]) != 3 or not all(isinstance(v, (int, float)) for v in inputs["origin"]):
+                raise ValueError(f"origin must be [x, y, z] m in the surface's frame, got {inputs['origin']!r}")
+            origin = inputs["surface"].act(np.asarray(inputs["origin"], dtype=float))
+        else:
+            origin = np.array([*inputs["surface"].translation[:2], mesh[0][:, 2].max()])
         mapping = map_strokes(strokes, TargetSurface.from_mesh(mesh), inputs["method"], origin)
         names = list(inputs["pens"])
         jobs: dict[str, PenJob] = {}
@@ -440,7 +445,7 @@ class DrawStroke(_DrawAction):
         point = max(motion.first - 1 + watcher.point, motion.first)
         tcp = self.robot.fk(self.q(cancel))
         self.feedback_message = f"{watcher.kind} at stroke {stroke.index} point {point}"
-        return {"slip": {"kind": watcher.kind, "point": point, "force": (tcp.rotation @ watcher.force).tolist()},
+        return {"slip": {"kind": watcher.kind, "point": point, "first": motion.first, "force": (tcp.rotation @ watcher.force).tolist()},
                 "progress": progress}  # fmt: skip
 
     def _lift(self, motion: drawing.StrokeMotion, cancel: threading.Event) -> None:
@@ -500,14 +505,16 @@ def _recovery(node: Action, kind: str, **details: Any) -> None:
 
 @register
 class ResumeAfterSlip(Action):
-    """Where to draw on after a slippage (Algorithm 2, or the appendix's ``lift`` strategy):
-    writes the stroke's next point to ``progress`` and a ``recovery`` event (``skip_forward`` or
-    ``skip_backward``); when no point qualifies the rest of the stroke is given up
-    (``skip_rest``). Always SUCCESS: the tree re-plans from the new point."""
+    """Where to draw on after a slippage. ``search`` (Algorithm 2): the drawing goes on from the
+    failed point with the pen's orientations taken from the point :func:`drawing.resume_point`
+    finds — ahead of the plan (``skip_forward``) or behind it (``skip_backward``) — so the
+    stroke's poses are updated; ``lift`` (the appendix): the failed points are skipped, ``step``
+    ahead (``skip_forward``). When no point qualifies the rest of the stroke is given up
+    (``skip_rest``). Writes a ``recovery`` event; always SUCCESS: the tree re-plans."""
 
     PORTS = (
-        In("stroke", StrokeJob, doc="the stroke"),
-        In("slip", dict, doc="{kind, point, force}"),
+        InOut("stroke", StrokeJob, doc="the stroke; Algorithm 2 updates its poses"),
+        In("slip", dict, doc="{kind, point, first (the motion's first point), force (world)}"),
         In("strategy", str, "search", "search (Algorithm 2) or lift (skip ahead by `step` points)"),
         In("step", int, 5, "points skipped by the lift strategy"),
         InOut("progress", dict, {}, "stroke index -> next point to draw"),
@@ -516,18 +523,24 @@ class ResumeAfterSlip(Action):
     def update(self) -> Status:
         stroke, slip = self.get("stroke"), self.get("slip")
         kind, failed = slip["kind"], int(slip["point"])
-        if self.get("strategy") == "lift":
+        lift = self.get("strategy") == "lift"
+        if lift:
             resume = drawing.skip_point(failed, len(stroke.poses), self.get("step"))
         else:
-            resume = drawing.resume_point(kind, failed, stroke.poses, np.asarray(slip["force"]))
+            resume = drawing.resume_point(kind, failed, stroke.poses, np.asarray(slip["force"]), first=slip.get("first", 0))
+        progress = dict(self.get("progress"))
         if resume is None:
-            resume, recovery = len(stroke.poses), "skip_rest"
+            progress[stroke.index], recovery = len(stroke.poses), "skip_rest"
         else:
             recovery = "skip_forward" if resume > failed else "skip_backward"
-        progress = dict(self.get("progress"))
-        progress[stroke.index] = resume
+            if lift:
+                progress[stroke.index] = resume
+            else:
+                progress[stroke.index] = failed
+                self.set("stroke", replace(stroke, poses=drawing.resumed_poses(stroke.poses, failed, resume)))
         self.set("progress", progress)
-        _recovery(self, recovery, slip=kind, stroke=stroke.index, failed_point=failed, resume_point=resume)
+        _recovery(self, recovery, slip=kind, stroke=stroke.index, failed_point=failed, resume_point=resume,
+                  force_n=[round(f, 2) for f in slip["force"]])  # fmt: skip
         return Status.SUCCESS
 
 

@@ -30,3 +30,13 @@ class HoldingPen(Condition):
         latest = self.context.bus.state("gripper")
         held = latest.message.get("holding") if latest is not None else None
         return held is not None and self.get("pen") in ("", held)
+
+
+@register
+class GraspsLeft(Condition):
+    """SUCCESS while there is a common grasp left to try (``grasps`` not empty)."""
+
+    PORTS = (In("grasps", list, doc="common grasps, the one to use first"),)
+
+    def check(self) -> bool:
+        return bool(self.get("grasps", default=[]))

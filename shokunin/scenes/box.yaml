@@ -1,10 +1,12 @@
-# The drawing cell with the thesis's box, a 100 mm cube.
+# The drawing cell with the thesis's box, a 100 mm cube, on a stand that lifts it clear of the
+# table, so a hand holding a pen level against its side stays above the table (Fig. 3.21).
 scene: box
 units: mm
 robot: {arm: ur3, gripper_opening: 50}
 objects:
   - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
-  - {name: surface, box: [100, 100, 100], pose: {xyz: [360, 0, 50]}, role: surface}
+  - {name: stand, box: [80, 80, 100], pose: {xyz: [420, 0, 50]}}
+  - {name: surface, box: [100, 100, 100], pose: {xyz: [420, 0, 150]}, role: surface}
   - {name: tray_floor, box: [160, 200, 4], pose: {xyz: [200, -250, 2]}}
   - {name: tray_wall_near, box: [160, 4, 20], pose: {xyz: [200, -150, 10]}}
   - {name: tray_wall_far, box: [160, 4, 20], pose: {xyz: [200, -350, 10]}}

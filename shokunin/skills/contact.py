@@ -2,7 +2,8 @@
 
 The simulated F/T sensor pushes a held pen's tip against the *true* surface with this model:
 normal force from penetration (stiffness, N/m), Coulomb friction opposing the tip's sliding. Shapes
-are the scene's primitives, in their own frame: ``box`` (full sizes x, y, z), ``cylinder`` (radius,
+are the scene's primitives, in their own frame: ``box`` (full sizes x, y, z; edges rounded by
+``BOX_EDGE_RADIUS``), ``cylinder`` (radius,
 length along z, centred), ``sphere`` (radius) and ``sphere_cap`` (sphere radius, height; base disk
 at z = 0).
 """
@@ -11,13 +12,17 @@ from __future__ import annotations
 
 import numpy as np
 
+BOX_EDGE_RADIUS = 0.001  # m: a box's edges are broken (rounded), as a machined or folded box's are, so a tip pressed on one is pushed back along its bisector, not by a face it is not on
+
 
 def signed_distance(kind: str, size: dict, point: np.ndarray) -> tuple[float, np.ndarray]:
     """Distance (m; negative inside) from ``point`` (shape frame) to the surface, and the outward
     normal of the nearest surface point."""
     p = np.asarray(point, dtype=float)
     if kind == "box":
-        return _box(p, np.array([size["x"], size["y"], size["z"]]) / 2)
+        half = np.array([size["x"], size["y"], size["z"]]) / 2
+        distance, normal = _box(p, half - BOX_EDGE_RADIUS)  # the box's faces where they are, its edges rounded
+        return distance - BOX_EDGE_RADIUS, normal
     if kind == "sphere":
         return _sphere(p, np.zeros(3), size["radius"])
     if kind == "cylinder":

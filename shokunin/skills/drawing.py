@@ -28,6 +28,8 @@ LOST_SHARE = 0.3  # force along the pen below this share of the commanded force:
 SLIP_TORQUE = 0.3  # N·m about the hand-opening axis: the pen turns in the fingers
 BLOCKED_FORCE = 3.0  # N across the pen (friction is ~1 N at 3 N): the tip runs into something
 BENDS = 0.005  # mean squared sine of the normals' turn (about 4°): the surface bends along the stroke
+PUSH_CONE_DEG = 20.0  # a pose takes a push within this of its axis: wider than the friction cone (atan 0.3 ≈ 17°) that tilts a sliding tip's push
+PIVOT_STEP_DEG = 5.0  # the most a pen turns between two poses of a stroke; more, over an edge, and it pivots on its tip
 ESTIMATION_CENTRE = np.array([0.29, -0.13, 0.32])  # m: where a held pen is shown to the camera, 38 cm below it
 
 
@@ -47,19 +49,32 @@ def pen_reference(normals: np.ndarray, at: np.ndarray) -> np.ndarray:
     return axis if axis @ reach >= 0 else -axis
 
 
-def pen_poses(points: np.ndarray, normals: np.ndarray, reference: np.ndarray) -> list[pin.SE3]:
+def pen_poses(points: np.ndarray, normals: np.ndarray, reference: np.ndarray, max_turn_deg: float = PIVOT_STEP_DEG) -> list[pin.SE3]:
     """The pen standing on each point along its normal, its x axis as close to ``reference``
     (world) as the normal allows, so the pen does not spin about itself along a stroke (for
-    the grasps, which hold it from the side, the spin is free to choose)."""
-    poses = []
-    for point, normal in zip(points, normals):
-        z = normal / np.linalg.norm(normal)
-        x = reference - (reference @ z) * z
-        if np.linalg.norm(x) < 1e-6:  # the reference along the normal: any perpendicular will do
-            x = np.cross(z, [0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0])
-        x /= np.linalg.norm(x)
-        poses.append(pin.SE3(np.column_stack([x, np.cross(z, x), z]), np.asarray(point, dtype=float)))
+    the grasps, which hold it from the side, the spin is free to choose). Where the normal turns
+    more than ``max_turn_deg`` from one point to the next (over an edge) the pen pivots on its
+    tip in steps of at most that much, so the arm turns it instead of jumping."""
+    poses = [_standing(points[0], normals[0], reference)]
+    for point, normal in zip(points[1:], normals[1:]):
+        after = _standing(point, normal, reference)
+        turn = pin.log3(poses[-1].rotation.T @ after.rotation)
+        steps = int(np.ceil(np.degrees(np.linalg.norm(turn)) / max_turn_deg))
+        start = poses[-1]
+        for share in np.arange(1, steps) / steps:  # the tip moves on while it pivots, from one point to the next
+            poses.append(pin.SE3(start.rotation @ pin.exp3(share * turn), (1 - share) * start.translation + share * after.translation))
+        poses.append(after)
     return poses
+
+
+def _standing(point: np.ndarray, normal: np.ndarray, reference: np.ndarray) -> pin.SE3:
+    """The pen standing on ``point`` along ``normal``, its x axis towards ``reference``."""
+    z = normal / np.linalg.norm(normal)
+    x = reference - (reference @ z) * z
+    if np.linalg.norm(x) < 1e-6:  # the reference along the normal: any perpendicular will do
+        x = np.cross(z, [0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    return pin.SE3(np.column_stack([x, np.cross(z, x), z]), np.asarray(point, dtype=float))
 
 
 def estimation_pose() -> pin.SE3:
@@ -178,15 +193,17 @@ def slippage(force: np.ndarray, torque: np.ndarray, tcp_T_pen: pin.SE3, commande
 
 
 def resume_point(kind: str, failed: int, poses: list[pin.SE3], force_dir: np.ndarray | None = None,
-                 back: int = 10, turn_deg: float = 10.0) -> int | None:  # fmt: skip
-    """Algorithm 2: where to resume a stroke after a slippage at point ``failed``.
+                 back: int = 10, turn_deg: float = 10.0, push_deg: float = PUSH_CONE_DEG, first: int = 0) -> int | None:  # fmt: skip
+    """Algorithm 2: where to resume a stroke after a slippage at point ``failed`` of a motion
+    that started at point ``first``.
 
     The thesis's x is the pen's main axis (here the pen frame's z, along the normal). A lost
     surface searches forward for the first point where the main axis has turned more than
     ``turn_deg`` (the surface bends there, so the pen meets it again); an in-hand slip or a
-    block searches backward ``back`` points, then forward, for a point whose main axis lies
-    within ``turn_deg`` of the measured force direction ``force_dir`` (world) — a pose that
-    takes the push along the pen instead of across the fingers. None: nowhere to resume."""
+    block searches backward ``back`` points (not before ``first``: the points this motion drew),
+    then forward, for a point whose main axis lies within ``push_deg`` of the measured force
+    ``force_dir`` (world) — a pose that takes the push along the pen instead of across the
+    fingers. None: nowhere to resume."""
     x = np.array([pose.rotation[:, 2] for pose in poses])
     threshold = np.cos(np.radians(turn_deg))
     if kind == "lost_surface":
@@ -197,10 +214,27 @@ def resume_point(kind: str, failed: int, poses: list[pin.SE3], force_dir: np.nda
     if force_dir is None or np.linalg.norm(force_dir) < 1e-9:
         return None
     direction = force_dir / np.linalg.norm(force_dir)
-    for j in [*range(failed - 1, max(failed - back, 0) - 1, -1), *range(failed + 1, len(poses))]:
-        if x[j] @ direction > threshold:
+    within = np.cos(np.radians(push_deg))
+    for j in [*range(failed - 1, max(failed - back, first) - 1, -1), *range(failed + 1, len(poses))]:
+        if x[j] @ direction > within:
             return j
     return None
+
+
+def resumed_poses(poses: list[pin.SE3], failed: int, resume: int) -> list[pin.SE3]:
+    """Algorithm 2's update: from point ``failed`` on, the pen keeps to the planned points but
+    takes the orientations from point ``resume`` on — later: it turns ahead of the plan (the
+    surface bends sooner than planned); earlier: it repeats a turn already made (the surface
+    bends later) — until they meet the plan's again (where the surface stops bending), the
+    plan's from there on. The force control along the pen finds the surface where it is."""
+    last = len(poses) - 1
+    resumed = list(poses[:failed])
+    for k in range(failed, len(poses)):
+        shifted = poses[min(max(resume + k - failed, 0), last)].rotation
+        if np.degrees(np.linalg.norm(pin.log3(shifted.T @ poses[k].rotation))) < PIVOT_STEP_DEG / 2:
+            return resumed + list(poses[k:])  # back on the plan
+        resumed.append(pin.SE3(shifted, poses[k].translation))
+    return resumed
 
 
 def skip_point(failed: int, count: int, step: int = 5) -> int | None:

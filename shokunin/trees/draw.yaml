@@ -11,8 +11,9 @@ params:
   robot: ""                  # the arm on the cell's base: ur3, xarm7 or panda ("": the scene's)
   drawing: circle            # circle, text:WORDS (a pen per letter, in turn) or a JSON/SVG stroke file
   size: 0.06                 # m: the drawing is fitted into size x size
+  origin: []                 # [x, y, z] m in the surface's frame: the drawing's centre ([]: the top above the surface's centre)
   method: EI-P               # stroke mapping: projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II
-  strategy: search           # after a slippage: search (Algorithm 2) or lift (the appendix: skip ahead)
+  strategy: search           # after a slippage: search (Algorithm 2: the pen turns ahead of or behind the plan) or lift (the appendix: skip ahead)
   force_control: true        # false: the planned path pressed 0.6 mm in, followed in position control, unwatched
   force_n: 3.0               # N along the pen while drawing
   speed: 0.02                # m/s along the stroke
@@ -64,35 +65,38 @@ subtrees:
                         name: regrasp
                         num_attempts: ${regrasps}
                         child:
-                          Fallback:
+                          Sequence:
                             children:
-                              - Sequence:
-                                  name: pick, check and draw
+                              - GraspsLeft: {grasps: "{grasps}"}
+                              - Fallback:
                                   children:
-                                    - PickPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
-                                    - ShowPen: {job: "{job}", grasps: "{grasps}"}
-                                    - EstimateInHand: {pen: "{job.pen}", grasps: "{grasps}", in_hand: "{in_hand}", error_mm: "{in_hand_error_mm}"}
-                                    - Compare: {key: in_hand_error_mm, op: "<=", value: "${max_in_hand_error_mm}"}
-                                    - Loop:
-                                        name: next stroke
-                                        items: "{job.strokes}"
-                                        value: "{stroke}"
-                                        child:
-                                          SubTree: {id: draw_stroke, _autoremap: true}
-                              - Sequence:
-                                  name: next grasp
-                                  children:
-                                    - Fallback:
+                                    - Sequence:
+                                        name: pick, check and draw
                                         children:
-                                          - Inverter:
+                                          - PickPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
+                                          - ShowPen: {job: "{job}", grasps: "{grasps}"}
+                                          - EstimateInHand: {pen: "{job.pen}", grasps: "{grasps}", in_hand: "{in_hand}", error_mm: "{in_hand_error_mm}"}
+                                          - Compare: {key: in_hand_error_mm, op: "<=", value: "${max_in_hand_error_mm}"}
+                                          - Loop:
+                                              name: next stroke
+                                              items: "{job.strokes}"
+                                              value: "{stroke}"
                                               child:
-                                                HoldingPen: {pen: "{job.pen}"}
-                                          - Sequence:
+                                                SubTree: {id: draw_stroke, _autoremap: true}
+                                    - Sequence:
+                                        name: next grasp
+                                        children:
+                                          - Fallback:
                                               children:
-                                                - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
-                                                - DetectObjects: {surface: "{surface}", pens: "{pens}"}  # where the pen lies now
-                                    - InvalidateGrasp: {grasps: "{grasps}", reason: "the grasp cannot draw the strokes"}
-                                    - AlwaysFailure
+                                                - Inverter:
+                                                    child:
+                                                      HoldingPen: {pen: "{job.pen}"}
+                                                - Sequence:
+                                                    children:
+                                                      - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
+                                                      - DetectObjects: {surface: "{surface}", pens: "{pens}"}  # where the pen lies now
+                                          - InvalidateGrasp: {grasps: "{grasps}", reason: "the grasp cannot draw the strokes"}
+                                          - AlwaysFailure
           - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
 root:
   Sequence:
@@ -103,6 +107,7 @@ root:
       - MapStrokes:
           drawing: ${drawing}
           size: ${size}
+          origin: ${origin}
           method: ${method}
           pens: "{pens}"
           surface: "{surface}"
