@@ -43,7 +43,7 @@ def test_over_an_edge_the_pen_pivots_on_its_tip_in_small_steps():
     poses = drawing.pen_poses(points, np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]), np.array([1.0, 0.0, 0.0]))
     assert len(poses) == 2 + 17  # 90° in 5° steps
     assert np.allclose(poses[0].rotation[:, 2], [0, 0, 1]) and np.allclose(poses[-1].rotation[:, 2], [0, 1, 0])
-    turns = [np.degrees(np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))) for a, b in zip(poses, poses[1:])]
+    turns = [np.degrees(np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))) for a, b in itertools.pairwise(poses)]
     assert max(turns) <= 5.0 + 1e-9 and np.allclose([p.rotation[:, 0] for p in poses], [1, 0, 0])  # about the edge only
     tips = np.array([p.translation for p in poses])
     assert np.all(np.diff(tips[:, 1]) > 0) and np.all(np.diff(tips[:, 2]) < 0)  # from one point to the next
