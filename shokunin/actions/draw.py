@@ -527,17 +527,15 @@ class ResumeAfterSlip(Action):
         if lift:
             resume = drawing.skip_point(failed, len(stroke.poses), self.get("step"))
         else:
-            resume = drawing.resume_point(kind, failed, stroke.poses, np.asarray(slip["force"]), first=slip.get("first", 0))
+            resume = drawing.resume_point(kind, failed, stroke.poses, np.asarray(slip["force"]), first=slip["first"])
         progress = dict(self.get("progress"))
         if resume is None:
             progress[stroke.index], recovery = len(stroke.poses), "skip_rest"
-        else:
-            recovery = "skip_forward" if resume > failed else "skip_backward"
-            if lift:
-                progress[stroke.index] = resume
-            else:
-                progress[stroke.index] = failed
-                self.set("stroke", replace(stroke, poses=drawing.resumed_poses(stroke.poses, failed, resume)))
+        elif lift:
+            progress[stroke.index], recovery = resume, "skip_forward"
+        else:  # on from the failed point, the pen turned as at the point found
+            progress[stroke.index], recovery = failed, "skip_forward" if resume > failed else "skip_backward"
+            self.set("stroke", replace(stroke, poses=drawing.resumed_poses(stroke.poses, failed, resume)))
         self.set("progress", progress)
         _recovery(self, recovery, slip=kind, stroke=stroke.index, failed_point=failed, resume_point=resume,
                   force_n=[round(f, 2) for f in slip["force"]])  # fmt: skip
