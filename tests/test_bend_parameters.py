@@ -1,0 +1,110 @@
+"""The wire model and Algorithm 4's coarse-to-fine bending parameterization."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from shokunin.skills import bend_goals, bend_parameters
+from shokunin.skills.wire import Bend, BendingSet
+
+R = 0.005 + 0.00075  # m: r_c 5 mm + r_w 0.75 mm (Table 5.2)
+
+
+def test_a_single_right_angle_bend_is_the_analytic_arc_and_end_point():
+    wire = BendingSet((Bend(0.05, np.pi / 2, 0.0),), 0.1, R).shape(1e-4)
+    on_arc = (wire.s > 0.05) & (wire.s < 0.05 + R * np.pi / 2)
+    centre = np.array([-R, 0.05, 0.0])  # the roller's axis: on the -x side of a wire laid along y
+    assert np.allclose(np.linalg.norm(wire.points[on_arc] - centre, axis=1), R, atol=1e-9)
+    straight_after = 0.1 - 0.05 - R * np.pi / 2
+    assert np.allclose(wire.points[-1], [-R - straight_after, 0.05 + R, 0.0], atol=1e-9)
+    assert np.allclose(wire.frames[-1][:, 1], [-1.0, 0.0, 0.0], atol=1e-9)  # the tangent turned towards -x
+
+
+def test_bends_apart_give_one_shape_in_any_order_and_a_newer_arc_overrides_an_older():
+    bends = [(0.03, 0.8, 0.3), (0.09, 1.2, -0.7), (0.15, 0.5, 2.0)]  # (position, angle, roll)
+    shapes = []
+    for order in itertools.permutations(range(3)):
+        wire = BendingSet((), 0.2, R).shape(1e-4)
+        for k in order:
+            wire = wire.bent(bends[k][0], bends[k][1], bends[k][2], R)
+        shapes.append(wire.points)
+    assert max(np.abs(shape - shapes[0]).max() for shape in shapes) < 1e-9
+    straight = BendingSet((), 0.2, R).shape(1e-4)
+    twice = straight.bent(0.05, 0.6, 0.4, R).bent(0.05, 1.5, 0.4, R)  # pressed again, further
+    once = straight.bent(0.05, 1.5, 0.4, R)
+    assert np.abs(twice.points - once.points).max() < 1e-4  # within a sample: the newer arc took the older's place
+    shifted = straight.bent(0.05, 0.6, 0.4, R).bent(0.052, 1.5, 0.4, R)  # over most of it, 2 mm on
+    assert np.abs(shifted.points - once.points).max() > 1e-3  # its first 2 mm stay as the older arc bent them
+
+
+def test_a_bend_off_the_wire_or_past_half_a_turn_is_refused():
+    wire = BendingSet((), 0.1, R).shape()
+    with pytest.raises(ValueError, match="off the wire"):
+        wire.bent(0.12, 0.5, 0.0, R)
+    with pytest.raises(ValueError, match="bend angle"):
+        wire.bent(0.05, 4.0, 0.0, R)
+
+
+def test_two_overlapping_arcs_merge_into_one_that_keeps_the_wire_direction():
+    pivots = np.array([[0, 0, 0], [0.05, 0, 0], [0.0515, 0.0015, 0.0007], [0.0515, 0.06, 0.004]])  # two corners 2.2 mm apart
+    bending = bend_parameters.arcs_through(pivots, R)
+    assert len(bending.bends) == 1  # their arcs (tangents ~2.5 mm each) overlap: one bend
+    wire = bending.shape(1e-4)
+    goal_out = (pivots[3] - pivots[2]) / np.linalg.norm(pivots[3] - pivots[2])
+    assert wire.frames[-1][:, 1] @ goal_out > np.cos(np.radians(0.1))
+    apart = np.array([[0, 0, 0], [0.05, 0, 0], [0.05, 0.05, 0], [0.05, 0.05, 0.05]])
+    assert len(bend_parameters.arcs_through(apart, R).bends) == 2
+
+
+def test_a_curve_made_of_exact_arcs_is_recovered():
+    truth = BendingSet((Bend(0.03, np.radians(60), 0.0), Bend(0.08, np.radians(90), np.radians(45)),
+                        Bend(0.14, np.radians(30), np.radians(-120))), 0.2, R)  # fmt: skip
+    goal = truth.shape(1e-4).points
+    rough, fine = bend_parameters.parameterize(goal, R)
+    assert len(fine.bending.bends) == 3
+    assert fine.max_error < 2e-5 < rough.max_error  # the refinement finds what the coarse fit approximates
+    for found, true in zip(fine.bending.bends, truth.bends):
+        assert found.position == pytest.approx(true.position, abs=2e-4)
+        assert found.angle == pytest.approx(true.angle, abs=np.radians(0.5))
+    assert np.diff(fine.bending.rolls()) == pytest.approx(np.diff(truth.rolls()), abs=np.radians(0.5))
+
+
+def test_on_a_random_spline_the_fit_stops_near_the_tolerance_and_the_refinement_lowers_the_error():
+    goal = bend_goals.random_spline(3)
+    rough, fine = bend_parameters.parameterize(goal, R, tolerance=5e-4)
+    assert rough.mean_error <= 5e-4 or rough.pivots >= 3  # stopped by ε, or by the error rising (line 12)
+    assert len(rough.bending.bends) <= rough.pivots  # merging only removes bends
+    assert fine.mean_error < 0.7 * rough.mean_error
+    assert not fine.bending.overlaps()  # eq. 5.4d
+    assert all(0.0 <= b.angle <= np.pi for b in fine.bending.bends)
+
+
+def test_uniform_sampling_uses_the_pivots_it_is_given():
+    goal = bend_goals.random_spline(3)
+    fit = bend_parameters.coarse(goal, R, 5e-4, uniform=12)
+    assert fit.pivots == 12 and len(fit.bending.bends) <= 12
+
+
+def test_a_closed_polygon_starts_from_pivots_that_do_not_turn_back():
+    goal = bend_goals.pentagon()
+    rough = bend_parameters.coarse(goal, R, 5e-4)
+    turned = sorted(b.angle for b in rough.bending.bends if b.angle > 0.1)
+    assert turned == pytest.approx([np.radians(72)] * 4, abs=np.radians(1))
+
+
+def test_a_goal_that_is_not_a_curve_is_refused_with_what_is_wrong():
+    with pytest.raises(ValueError, match="k × 3 finite"):
+        bend_parameters.parameterize(np.array([[0, 0, 0], [np.nan, 0, 0]]), R)
+    with pytest.raises(ValueError, match="length"):
+        bend_parameters.parameterize(np.zeros((5, 3)), R)
+
+
+def test_goal_shapes_have_their_sizes_and_random_splines_their_seeds():
+    assert np.linalg.norm(np.diff(bend_goals.pentagon(), axis=0), axis=1).sum() == pytest.approx(0.25, abs=1e-6)
+    assert np.linalg.norm(np.diff(bend_goals.polygon_3d(), axis=0), axis=1).sum() == pytest.approx(0.24, abs=1e-6)
+    a, b = bend_goals.random_spline(5), bend_goals.random_spline(5)
+    assert np.array_equal(a, b) and not np.array_equal(a, bend_goals.random_spline(6))
+    assert np.linalg.norm(np.diff(a, axis=0), axis=1).sum() == pytest.approx(0.2, rel=1e-3)
+    assert bend_goals.tightest_radius(a) >= bend_goals.MIN_SPLINE_RADIUS
+    assert bend_goals.tightest_radius(bend_goals.helix(radius=0.02, pitch=0.0)) == pytest.approx(0.02, rel=0.01)
