@@ -31,6 +31,7 @@ ANGLE_BOUND = np.radians(20.0)  # rad: how far the refinement may move a bend's 
 POSITION_BOUND = 0.02  # m: ... and its position along the wire
 MAX_ITERATIONS = 100
 F_TOLERANCE = 1e-4  # of the objective in mm
+MIN_BEND = np.radians(0.5)  # rad: a pivot turning less than this is no bend (finer than the machine's 2° step)
 MAX_TURN = np.radians(170.0)  # rad: turning more than this at a pivot, the arc's tangents run off to infinity
 
 
@@ -209,6 +210,8 @@ def _bending(corners: list, length: float, radius: float, start: np.ndarray, fir
     frame = np.column_stack([np.cross(first, filled[0] if filled else known), first, filled[0] if filled else known])
     bends, previous = [], frame[:, 2]
     for (incoming, outgoing, position), normal in zip(corners, filled):
+        if _angle(incoming, outgoing) < MIN_BEND:
+            continue  # collinear pivots: nothing to bend
         bends.append(Bend(float(position), _angle(incoming, outgoing), _signed_angle(previous, normal, incoming)))
         previous = normal
     return BendingSet(tuple(bends), float(length), radius, np.asarray(start, dtype=float), frame)

@@ -1,0 +1,145 @@
+"""Table 5.2 and Fig. 5.17 of the thesis: bending parameterization of random 200 mm 3D B-splines,
+uniform sampling against Douglas–Peucker pivots, before (e_c) and after (e_o) the optimal
+refinement; and the sequence planner's time to the first and the first ten feasible orders of
+random bending sets, m = 3…8, θ_max π/4, π/2, π.
+
+    python bench/bend.py [--curves 20] [--sets 10] [--quick]
+
+r_w 0.75 mm, r_c 5 / 7.5 / 10 mm, ε 0.5 mm (Table 5.2). Uniform sampling takes as many interior
+pivots as Douglas–Peucker found on the same curve. Errors: distance from the goal's points (every
+0.1 mm) to the bent wire. RESULT carries ``dp_avg_err_mm_rc5`` and ``dp_max_err_mm_rc5`` (after
+refinement; also rc7.5, rc10), ``dp_m_rc5`` … and the same with ``uniform_``, and the time per fit.
+
+Fig. 5.17's sets (as §5.5.1 draws them): θ_i in [0.2 θ_max, θ_max], α_i in [−π, π], positions at
+random with 5–30 mm of straight between arcs, 30 mm of wire before the first and after the last;
+checked bend by bend in the machine's wire model (2.9 mm wire). RESULT: ``seq_first_s_m<m>`` and
+``seq_ten_s_m<m>`` (mean over the sets and the three θ_max), ``seq_none_m<m>`` (sets with no
+feasible order found within ``SEQUENCE_TIMEOUT``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from shokunin.skills import bend_goals, bend_parameters
+from shokunin.skills.bend_sequence import SequencePlanner
+from shokunin.skills.bender import Bender
+from shokunin.skills.wire import Bend, BendingSet
+
+WIRE_RADIUS = 0.00075
+ROLLERS = (0.005, 0.0075, 0.01)
+TOLERANCE = 5e-4
+# Table 5.2: r_c (mm) -> method -> (m, avg e_c, avg e_o, max e_c, max e_o), mm
+THESIS = {
+    5: {"uniform": (12.90, 0.50, 0.18, 1.81, 0.72), "dp": (11.65, 0.46, 0.18, 1.19, 0.78)},
+    7.5: {"uniform": (13.25, 0.50, 0.19, 1.79, 0.88), "dp": (11.40, 0.48, 0.18, 1.23, 0.75)},
+    10: {"uniform": (11.40, 0.70, 0.19, 2.34, 0.86), "dp": (11.30, 0.52, 0.19, 1.41, 0.86)},
+}
+
+
+SEQUENCE_TIMEOUT = 30.0  # s a set may take to its tenth order
+
+
+def random_bending_set(rng: np.random.Generator, m: int, theta_max: float, radius: float) -> BendingSet:
+    """A random bending set as Fig. 5.17 draws them."""
+    bends, position = [], 0.03
+    for _ in range(m):
+        angle = float(rng.uniform(0.2 * theta_max, theta_max))
+        bends.append(Bend(position, angle, float(rng.uniform(-np.pi, np.pi))))
+        position += angle * radius + float(rng.uniform(0.005, 0.03))
+    return BendingSet(tuple(bends), position + 0.03, radius)
+
+
+def sequence_planning(sets: int, result: dict[str, float]) -> None:
+    """Fig. 5.17: time to the first and the first ten feasible orders."""
+    bender = Bender()
+    rng = np.random.default_rng(0)
+    print(f"\nsequence planning, {sets} random sets per m and θ_max; s to the first / first ten orders (fewer if fewer exist)")
+    print(f"{'m':>3} " + " ".join(f"{name:>22}" for name in ("θmax π/4", "θmax π/2", "θmax π")) + f" {'checked':>8} {'none':>5}")
+    for m in range(3, 9):
+        cells, firsts, tens, checked, none = [], [], [], [], 0
+        for theta_max in (np.pi / 4, np.pi / 2, np.pi):
+            first_s, ten_s = [], []
+            for _ in range(sets):
+                planner = SequencePlanner(random_bending_set(rng, m, theta_max, bender.radius), bender)
+                started, found, first = time.perf_counter(), 0, None
+                while found < 10:
+                    left = SEQUENCE_TIMEOUT - (time.perf_counter() - started)
+                    if left <= 0 or planner.next(timeout=left) is None:
+                        break
+                    found += 1
+                    first = first if first is not None else time.perf_counter() - started
+                if first is None:
+                    none += 1
+                else:
+                    first_s.append(first)
+                ten_s.append(time.perf_counter() - started)
+                checked.append(planner.checked)
+            cells.append(f"{np.mean(first_s) if first_s else float('nan'):8.3f} / {np.mean(ten_s):8.3f}")
+            firsts += first_s
+            tens += ten_s
+        print(f"{m:>3} " + " ".join(f"{cell:>22}" for cell in cells) + f" {np.mean(checked):8.0f} {none:>5}")
+        result[f"seq_first_s_m{m}"] = round(float(np.mean(firsts)), 4) if firsts else None
+        result[f"seq_ten_s_m{m}"] = round(float(np.mean(tens)), 4)
+        result[f"seq_none_m{m}"] = none
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--curves", type=int, default=20, help="random B-splines (seeds 0…)")
+    parser.add_argument("--sets", type=int, default=10, help="random bending sets per m and θ_max")
+    parser.add_argument("--quick", action="store_true", help="3 curves, 2 sets")
+    parser.add_argument("--sequence-only", action="store_true", help="skip Table 5.2")
+    args = parser.parse_args()
+    count = 3 if args.quick else args.curves
+    sets = 2 if args.quick else args.sets
+    result: dict[str, float] = {}
+    if not args.sequence_only:
+        parameterization(count, result)
+    sequence_planning(sets, result)
+    print("RESULT " + json.dumps(result))
+
+
+def parameterization(count: int, result: dict[str, float]) -> None:
+    """Table 5.2 on ``count`` random splines."""
+    goals = [bend_goals.random_spline(seed) for seed in range(count)]
+    print(f"{count} random 200 mm B-splines, r_w {WIRE_RADIUS * 1e3} mm, ε {TOLERANCE * 1e3} mm; errors mm, ± one standard deviation")
+    print(f"{'r_c':>5} {'method':>8} {'n':>12} {'m':>12} {'avg e_c':>12} {'avg e_o':>12} {'max e_c':>12} {'max e_o':>12} {'s/fit':>6}   thesis m, avg e_c, e_o, max e_c, e_o")  # fmt: skip
+    for roller in ROLLERS:
+        radius = roller + WIRE_RADIUS
+        rows: dict[str, list] = {"dp": [], "uniform": []}
+        seconds = {"dp": 0.0, "uniform": 0.0}
+        for goal in goals:
+            started = time.perf_counter()
+            rough = bend_parameters.coarse(goal, radius, TOLERANCE)
+            fine = bend_parameters.refine(goal, rough)
+            seconds["dp"] += time.perf_counter() - started
+            rows["dp"].append((rough.pivots, len(fine.bending.bends), rough.mean_error, fine.mean_error, rough.max_error, fine.max_error))
+            started = time.perf_counter()
+            rough_u = bend_parameters.coarse(goal, radius, TOLERANCE, uniform=rough.pivots)
+            fine_u = bend_parameters.refine(goal, rough_u)
+            seconds["uniform"] += time.perf_counter() - started
+            rows["uniform"].append((rough_u.pivots, len(fine_u.bending.bends), rough_u.mean_error, fine_u.mean_error,
+                                    rough_u.max_error, fine_u.max_error))  # fmt: skip
+        rc = f"{roller * 1e3:g}"
+        for method in ("uniform", "dp"):
+            table = np.array(rows[method], dtype=float)
+            table[:, 2:] *= 1e3
+            means, spreads = table.mean(axis=0), table.std(axis=0)
+            cells = " ".join(f"{mu:6.2f}±{sd:<5.2f}" for mu, sd in zip(means, spreads))
+            thesis = ", ".join(f"{v:.2f}" for v in THESIS[float(rc) if "." in rc else int(rc)][method])
+            print(f"{rc:>5} {method:>8} {cells} {seconds[method] / count:6.2f}   {thesis}")
+            result[f"{method}_m_rc{rc}"] = round(float(means[1]), 2)
+            result[f"{method}_avg_err_mm_rc{rc}"] = round(float(means[3]), 3)
+            result[f"{method}_max_err_mm_rc{rc}"] = round(float(means[5]), 3)
+            result[f"{method}_coarse_avg_err_mm_rc{rc}"] = round(float(means[2]), 3)
+            result[f"{method}_coarse_max_err_mm_rc{rc}"] = round(float(means[4]), 3)
+            result[f"{method}_fit_s_rc{rc}"] = round(seconds[method] / count, 2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,102 @@
+"""The bending machine's wire model and the pruned sequence planner (Algorithms 5–6)."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from shokunin.skills import bend_goals, bend_parameters
+from shokunin.skills.bend_sequence import SequencePlanner, order_costs, step_costs
+from shokunin.skills.bender import BENDING_RADIUS, CENTRE_RADIUS, ORBIT, Bender
+from shokunin.skills.wire import Bend, BendingSet, Wire
+
+BENDER = Bender()
+
+
+def test_a_straight_wire_meets_the_bending_roller_at_the_analytic_start_angle_and_bends_to_start_plus_theta():
+    gamma = np.arccos((CENTRE_RADIUS + 2 * BENDER.wire_radius + BENDING_RADIUS) / ORBIT)
+    found = BENDER.check(Wire.straight(0.2, 1e-3), 0.1, np.pi / 2, 0.0)
+    assert found.feasible, found.reason
+    assert found.start_angle == pytest.approx(gamma, abs=1e-3)
+    assert found.end_angle == pytest.approx(gamma + np.pi / 2, abs=1e-3)
+    low, high = BENDER.roller_range()
+    assert low < 0.0 < gamma < high  # the roller turns both ways from zero, up to the die
+
+
+def test_a_wire_too_short_either_side_of_the_bend_is_refused_with_the_reason():
+    wire = Wire.straight(0.2, 1e-3)
+    assert "reach the die" in BENDER.check(wire, 0.005, 1.0, 0.0).reason
+    assert "bending roller" in BENDER.check(wire, 0.195, 1.0, 0.0).reason
+
+
+def test_a_bend_whose_earlier_bend_hangs_the_wire_down_hits_the_machine_rolled_the_other_way_it_does_not():
+    bent = Wire.straight(0.2, 1e-3).bent(0.13, np.pi / 2, np.pi / 2, BENDER.radius)  # 30 mm on, the wire turns out of plane
+    up, down = BENDER.check(bent, 0.1, np.pi / 2, 0.0), BENDER.check(bent, 0.1, np.pi / 2, np.pi)
+    assert up.feasible and not down.feasible
+    assert "body" in down.reason or "table" in down.reason
+
+
+def test_a_wire_curled_back_runs_into_a_roller_during_the_sweep():
+    curled = Wire.straight(0.2, 1e-3).bent(0.12, 2.5, 0.0, BENDER.radius)
+    found = BENDER.check(curled, 0.1, 2.0, 0.0)
+    assert not found.feasible and "runs into" in found.reason and "°" in found.reason
+
+
+def test_algorithm_6_counts_pick_and_places_and_unstable_bends():
+    assert order_costs((1, 0)) == (0, 0)  # far first: the wire to the hand stays straight (Fig. 5.9(b.ii))
+    assert order_costs((0, 1)) == (1, 1)  # near first: pick and place, and the hand holds across a bend (b.i)
+    assert order_costs((1, 0, 2)) == (2, 1)  # to 2 from 0, over the bent 1: twice
+    assert step_costs((), 3) == (0, 0)
+
+
+def _spread(m: int, length: float = 0.3) -> BendingSet:
+    bends = tuple(Bend(0.03 + 0.035 * i, 0.5, 0.3 * i) for i in range(m))
+    return BendingSet(bends, length, BENDER.radius)
+
+
+def test_orders_come_cheapest_first_and_each_is_returned_once():
+    planner = SequencePlanner(_spread(4), check=lambda order: "")
+    orders = []
+    while (order := planner.next()) is not None:
+        orders.append(order)
+    assert sorted(orders) == sorted(itertools.permutations(range(4)))
+    costs = [order_costs(order) for order in orders]
+    assert costs == sorted(costs) and orders[0] == (3, 2, 1, 0)
+
+
+def test_the_only_feasible_order_is_found_and_no_pruned_prefix_is_checked_again():
+    only = (2, 0, 3, 1)
+    seen: list[tuple[int, ...]] = []
+
+    def check(order: tuple[int, ...]) -> str:
+        seen.append(order)
+        return "" if order == only[: len(order)] else "not this way"
+
+    planner = SequencePlanner(_spread(4), check=check)
+    assert planner.next() == only
+    assert planner.next() is None
+    assert len(seen) == len(set(seen))  # each prefix checked once
+    pruned = [order for order in seen if order != only[: len(order)]]
+    assert not any(other[: len(p)] == p and other != p for p in pruned for other in seen)  # never beyond a pruned prefix
+
+
+def test_a_motion_level_rejection_prunes_every_order_through_it():
+    planner = SequencePlanner(_spread(3), check=lambda order: "")
+    first = planner.next()
+    planner.reject(first[:1])
+    rest = []
+    while (order := planner.next()) is not None:
+        rest.append(order)
+    assert rest and all(order[0] != first[0] for order in rest)
+
+
+def test_the_pentagon_is_bent_far_end_first_and_every_bend_of_the_order_passes_the_machine():
+    _, fine = bend_parameters.parameterize(bend_goals.pentagon(), BENDER.radius)
+    planner = SequencePlanner(fine.bending, BENDER)
+    order = planner.next()
+    assert order == (3, 2, 1, 0) and order_costs(order) == (0, 0)
+    wire, rolls = Wire.straight(fine.bending.length, 1e-3), fine.bending.rolls()
+    for k in order:
+        bend = fine.bending.bends[k]
+        assert BENDER.check(wire, bend.position, bend.angle, rolls[k]).feasible
+        wire = wire.bent(bend.position, bend.angle, rolls[k], BENDER.radius)
