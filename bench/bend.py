@@ -35,9 +35,9 @@ ROLLERS = (0.005, 0.0075, 0.01)
 TOLERANCE = 5e-4
 # Table 5.2: r_c (mm) -> method -> (m, avg e_c, avg e_o, max e_c, max e_o), mm
 THESIS = {
-    5: {"uniform": (12.90, 0.50, 0.18, 1.81, 0.72), "dp": (11.65, 0.46, 0.18, 1.19, 0.78)},
-    7.5: {"uniform": (13.25, 0.50, 0.19, 1.79, 0.88), "dp": (11.40, 0.48, 0.18, 1.23, 0.75)},
-    10: {"uniform": (11.40, 0.70, 0.19, 2.34, 0.86), "dp": (11.30, 0.52, 0.19, 1.41, 0.86)},
+    "5": {"uniform": (12.90, 0.50, 0.18, 1.81, 0.72), "dp": (11.65, 0.46, 0.18, 1.19, 0.78)},
+    "7.5": {"uniform": (13.25, 0.50, 0.19, 1.79, 0.88), "dp": (11.40, 0.48, 0.18, 1.23, 0.75)},
+    "10": {"uniform": (11.40, 0.70, 0.19, 2.34, 0.86), "dp": (11.30, 0.52, 0.19, 1.41, 0.86)},
 }
 
 
@@ -131,7 +131,7 @@ def parameterization(count: int, result: dict[str, float]) -> None:
             table[:, 2:] *= 1e3
             means, spreads = table.mean(axis=0), table.std(axis=0)
             cells = " ".join(f"{mu:6.2f}±{sd:<5.2f}" for mu, sd in zip(means, spreads))
-            thesis = ", ".join(f"{v:.2f}" for v in THESIS[float(rc) if "." in rc else int(rc)][method])
+            thesis = ", ".join(f"{v:.2f}" for v in THESIS[rc][method])
             print(f"{rc:>5} {method:>8} {cells} {seconds[method] / count:6.2f}   {thesis}")
             result[f"{method}_m_rc{rc}"] = round(float(means[1]), 2)
             result[f"{method}_avg_err_mm_rc{rc}"] = round(float(means[3]), 3)

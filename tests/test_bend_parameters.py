@@ -73,7 +73,9 @@ def test_a_curve_made_of_exact_arcs_is_recovered():
 def test_on_a_random_spline_the_fit_stops_near_the_tolerance_and_the_refinement_lowers_the_error():
     goal = bend_goals.random_spline(3)
     rough, fine = bend_parameters.parameterize(goal, R, tolerance=5e-4)
-    assert rough.mean_error <= 5e-4 or rough.pivots >= 3  # stopped by ε, or by the error rising (line 12)
+    assert rough.mean_error <= 5e-4  # this spline's error falls with every pivot until ε stops the loop
+    looser = bend_parameters.coarse(goal, R, tolerance=1e-3)
+    assert looser.pivots < rough.pivots and looser.mean_error <= 1e-3  # it stops as soon as the error is within ε
     assert len(rough.bending.bends) <= rough.pivots  # merging only removes bends
     assert fine.mean_error < 0.7 * rough.mean_error
     assert not fine.bending.overlaps()  # eq. 5.4d

@@ -71,17 +71,15 @@ def arcs_through(pivots: np.ndarray, radius: float, length: float | None = None)
     lengths = np.linalg.norm(directions, axis=1)
     directions = directions / lengths[:, None]
     corners = []  # [incoming, outgoing, position of the arc's start along the wire]
-    along = 0.0  # the wire's length up to the previous pivot, cut by the previous arc
+    along = lengths[0]  # the wire's length up to the next pivot, cut by the previous arc
     for i in range(1, len(pivots) - 1):
         incoming, outgoing = directions[i - 1], directions[i]
         angle = _angle(incoming, outgoing)
         tangent = radius * np.tan(angle / 2)
-        if i == 1:
-            along = lengths[0]
         position = along - tangent
         corners.append([incoming, outgoing, position])
         along = position + angle * radius + lengths[i] - tangent
-    total = length if length is not None else along if corners else lengths[0]
+    total = length if length is not None else along
     merged: list[list] = []
     for corner in corners:
         merged.append(corner)
@@ -103,31 +101,29 @@ def coarse(goal: np.ndarray, radius: float, tolerance: float, uniform: int | Non
     goal = resample(goal, ERROR_STEP)
     length = float(np.linalg.norm(np.diff(goal, axis=0), axis=1).sum())
     if uniform is not None:
-        indices = np.unique(np.round(np.linspace(0, len(goal) - 1, uniform + 2)).astype(int))
-        bending = arcs_through(goal[indices], radius, length)
-        found = errors(goal, bending)
-        return Fit(bending, len(indices) - 2, float(found.mean()), float(found.max()))
+        return _fit(goal, np.unique(np.round(np.linspace(0, len(goal) - 1, uniform + 2)).astype(int)), radius, length)
     pivots = [0, len(goal) - 1]
-    while start > 0 and (_reverses(goal[pivots]) or _deviation(goal, pivots) > start):
-        pivots = sorted({*pivots, _farthest(goal, pivots)})
+    while start > 0 and (_reverses(goal[pivots]) or _farthest(goal, pivots)[1] > start):
+        pivots = sorted({*pivots, _farthest(goal, pivots)[0]})
     best: Fit | None = None
     while best is None or best.mean_error > tolerance:
-        candidate = sorted({*pivots, _farthest(goal, pivots)})
+        candidate = sorted({*pivots, _farthest(goal, pivots)[0]})
         while _reverses(goal[candidate]) and len(candidate) < len(goal):  # a closed goal's first pivots
-            candidate = sorted({*candidate, _farthest(goal, candidate)})
+            candidate = sorted({*candidate, _farthest(goal, candidate)[0]})
         if len(candidate) == len(pivots):
             break  # the polyline passes through every point
-        bending = arcs_through(goal[candidate], radius, length)
-        found = errors(goal, bending)
-        if best is not None and found.mean() > best.mean_error:
+        fit = _fit(goal, candidate, radius, length)
+        if best is not None and fit.mean_error > best.mean_error:
             break  # line 12: more pivots fit worse, the roller's radius caps the curvature
-        pivots = candidate
-        best = Fit(bending, len(pivots) - 2, float(found.mean()), float(found.max()))
-    if best is None:  # a straight goal: no bend
-        bending = arcs_through(goal[pivots], radius, length)
-        found = errors(goal, bending)
-        best = Fit(bending, 0, float(found.mean()), float(found.max()))
-    return best
+        pivots, best = candidate, fit
+    return best if best is not None else _fit(goal, pivots, radius, length)  # None: a goal of two points
+
+
+def _fit(goal: np.ndarray, pivots, radius: float, length: float) -> Fit:
+    """The arcs through the goal's points at indices ``pivots`` (the ends included), and their error."""
+    bending = arcs_through(goal[pivots], radius, length)
+    found = errors(goal, bending)
+    return Fit(bending, len(pivots) - 2, float(found.mean()), float(found.max()))
 
 
 def refine(goal: np.ndarray, fit: Fit) -> Fit:
@@ -229,17 +225,9 @@ def _any_normal(direction: np.ndarray) -> np.ndarray:
     return normal / np.linalg.norm(normal)
 
 
-def _deviation(goal: np.ndarray, pivots: list[int]) -> float:
-    """How far the goal strays from the polyline through the pivots (m)."""
-    k = _farthest(goal, pivots)
-    a = max(p for p in pivots if p <= k)
-    b = min(p for p in pivots if p >= k)
-    return float(_segment_distances(goal[k : k + 1], goal[a], goal[b])[0])
-
-
-def _farthest(goal: np.ndarray, pivots: list[int]) -> int:
+def _farthest(goal: np.ndarray, pivots: list[int]) -> tuple[int, float]:
     """The goal point farthest from the polyline through the pivots (each point against the
-    segment between the pivots around it, as Douglas–Peucker measures)."""
+    segment between the pivots around it, as Douglas–Peucker measures), and how far (m)."""
     best, where = -1.0, pivots[0]
     for a, b in itertools.pairwise(pivots):
         if b - a < 2:
@@ -249,7 +237,7 @@ def _farthest(goal: np.ndarray, pivots: list[int]) -> int:
         k = int(np.argmax(distance))
         if distance[k] > best:
             best, where = float(distance[k]), a + 1 + k
-    return where
+    return where, max(best, 0.0)
 
 
 def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

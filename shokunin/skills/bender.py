@@ -83,10 +83,11 @@ class Bender:
     def check(self, wire: Wire, position: float, angle: float, roll: float) -> BendCheck:
         """Can the machine bend ``wire`` (its shape now) at ``position`` by ``angle`` in the
         plane rolled ``roll``? Checked from the start to the end of the bend."""
-        before = self.placed(wire, position, roll)[wire.s < position]
+        placed = self.placed(wire, position, roll)
+        before = placed[wire.s < position]
         if len(before) == 0 or -before[:, 1].min() < -self.die_centre[1]:
             return BendCheck(False, f"the wire before the bend ({position * 1e3:.1f} mm) is too short to reach the die")
-        start = self.start_angle(self.placed(wire, position, roll)[wire.s > position])
+        start = self.start_angle(placed[wire.s > position])
         if start is None:
             return BendCheck(False, f"the wire beyond {position * 1e3:.1f} mm does not reach the bending roller")
         end = start + angle
