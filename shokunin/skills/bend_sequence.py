@@ -17,6 +17,7 @@ m! of them.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import time
 from collections.abc import Callable, Sequence
@@ -25,6 +26,7 @@ from .bender import Bender
 from .wire import BendingSet, Wire
 
 PLAN_STEP = 1e-3  # m: the wire sampled this finely for the machine's checks
+SHAPES_KEPT = 1024  # wire shapes of recent prefixes kept: a prefix's children start from its shape
 
 
 def step_costs(prefix: Sequence[int], bend: int) -> tuple[int, int]:
@@ -65,6 +67,7 @@ class SequencePlanner:
         self._frontier: list[tuple[int, int, int, tuple[int, ...]]] = [(0, 0, 0, ())]
         self._rolls = bending.rolls()
         self._straight = Wire.straight(bending.length, PLAN_STEP, bending.start, bending.frame)
+        self._shape = functools.lru_cache(maxsize=SHAPES_KEPT)(self._bent)
 
     def next(self, timeout: float | None = None) -> tuple[int, ...] | None:
         """The next feasible order, or None when there is none left (or none was found within
@@ -102,10 +105,13 @@ class SequencePlanner:
 
     def _machine_check(self, order: tuple[int, ...]) -> str:
         """The wire as the bends before the last one left it, the last one checked in the machine."""
-        wire = self._straight
-        for k in order[:-1]:
-            bend = self.bending.bends[k]
-            wire = wire.bent(bend.position, bend.angle, self._rolls[k], self.bending.radius)
         last = self.bending.bends[order[-1]]
-        found = self.bender.check(wire, last.position, last.angle, self._rolls[order[-1]])
+        found = self.bender.check(self._shape(order[:-1]), last.position, last.angle, self._rolls[order[-1]])
         return "" if found.feasible else f"bend {order[-1]}: {found.reason}"
+
+    def _bent(self, prefix: tuple[int, ...]) -> Wire:
+        """The wire after the bends of ``prefix``, in that order."""
+        if not prefix:
+            return self._straight
+        bend = self.bending.bends[prefix[-1]]
+        return self._shape(prefix[:-1]).bent(bend.position, bend.angle, self._rolls[prefix[-1]], self.bending.radius)

@@ -10,6 +10,7 @@ over the surviving grasps), the collision check only where IK succeeded.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -85,13 +86,16 @@ def common_grasps(
     max_joint_step: float = 0.5,
     options: IKOptions = IKOptions(),
     seed_rng: int = 0,
+    before_pose: Callable[[int], None] | None = None,
 ) -> CommonGrasps:
     """Grasps feasible at every one of ``object_poses`` (world frame), ranked by joint travel.
 
     ``held`` names an object attached in ``world``; it is moved to each grasp before testing, so
     it is checked for collisions as held. A jump of more than ``max_joint_step`` (rad) between two
     consecutive poses is a discontinuity: the arm would swing, not follow the sequence.
-    ``seed_rng`` seeds the IK restarts, so a result can be reproduced.
+    ``seed_rng`` seeds the IK restarts, so a result can be reproduced. ``before_pose(k)`` is
+    called before the collision checks at pose k, to set the scene as it is there (a wire's
+    shape changes from bend to bend).
 
     The first pose picks each grasp's IK branch: from ``seed``, then from random restarts, the
     first collision-free solution wins. The later poses follow, each seeded with the grasp's
@@ -101,11 +105,15 @@ def common_grasps(
     """
     along = replace(options, restarts=0)  # consecutive poses: the seed is enough
     result = CommonGrasps()
+    if before_pose is not None:
+        before_pose(0)
     paths = _first_pose(robot, world, grasps, object_poses[0], seed, held, options, seed_rng, result)
     for index, pose in enumerate(object_poses[1:], start=1):
         alive = list(paths)
         if not alive:
             break
+        if before_pose is not None:
+            before_pose(index)
         guesses = [2 * paths[n][-1] - paths[n][-2] if len(paths[n]) > 1 else paths[n][-1] for n in alive]
         solved, converged = solve_ik_batch(robot, [pose * grasps[n].object_T_tcp for n in alive], np.array(guesses), options=along)
         for number, q, ok in zip(alive, solved, converged):
