@@ -1,9 +1,10 @@
-"""Table 5.2 and Fig. 5.17 of the thesis: bending parameterization of random 200 mm 3D B-splines,
-uniform sampling against Douglas–Peucker pivots, before (e_c) and after (e_o) the optimal
-refinement; and the sequence planner's time to the first and the first ten feasible orders of
-random bending sets, m = 3…8, θ_max π/4, π/2, π.
+"""Table 5.2, Fig. 5.17 and Tables 5.3–5.4 of the thesis: bending parameterization of random
+200 mm 3D B-splines, uniform sampling against Douglas–Peucker pivots, before (e_c) and after (e_o)
+the optimal refinement; the sequence planner's time to the first and the first ten feasible
+orders of random bending sets, m = 3…8, θ_max π/4, π/2, π; and the whole task and motion
+planning of three shapes on a 7-DoF and a 6-DoF arm.
 
-    python bench/bend.py [--curves 20] [--sets 10] [--quick]
+    python bench/bend.py [--curves 20] [--sets 10] [--quick] [--parts parameterization sequence planning]
 
 r_w 0.75 mm, r_c 5 / 7.5 / 10 mm, ε 0.5 mm (Table 5.2). Uniform sampling takes as many interior
 pivots as Douglas–Peucker found on the same curve. Errors: distance from the goal's points (every
@@ -15,6 +16,13 @@ random with 5–30 mm of straight between arcs, 30 mm of wire before the first a
 checked bend by bend in the machine's wire model (2.9 mm wire). RESULT: ``seq_first_s_m<m>`` and
 ``seq_ten_s_m<m>`` (mean over the sets and the three θ_max), ``seq_none_m<m>`` (sets with no
 feasible order found within ``SEQUENCE_TIMEOUT``).
+
+Tables 5.3–5.4: the pentagon (50 mm sides), the 3D polygon (40 mm cube edges) and the random 3D
+curve (spline seed 0, 200 mm), fitted with ε 0.5 mm on the machine's rollers (2.9 mm steel wire
+on both arms; the thesis bent 6 mm aluminium with YuMi), a 60 mm handle added, planned by
+:func:`~shokunin.skills.bend_motion.plan_bending` on the xArm7 (standing in for YuMi) and the
+UR3 (for the UR3e), ``PLANNING_TIMEOUT`` each. RESULT: ``total_s_<shape>_<robot>`` (None: no
+solution), ``max_force_n_<shape>_<robot>`` (the best rated common grasp's least bearable load).
 """
 
 from __future__ import annotations
@@ -26,8 +34,10 @@ import time
 import numpy as np
 
 from shokunin.skills import bend_goals, bend_parameters
+from shokunin.skills.bend_motion import BendingCell, plan_bending, with_handle
 from shokunin.skills.bend_sequence import SequencePlanner
 from shokunin.skills.bender import Bender
+from shokunin.skills.robot import Robot
 from shokunin.skills.wire import Bend, BendingSet
 
 WIRE_RADIUS = 0.00075
@@ -42,6 +52,13 @@ THESIS = {
 
 
 SEQUENCE_TIMEOUT = 30.0  # s a set may take to its tenth order
+PLANNING_TIMEOUT = 120.0  # s for one shape on one arm
+SHAPES = {"pentagon": bend_goals.pentagon, "polygon3d": bend_goals.polygon_3d, "curve3d": lambda: bend_goals.random_spline(0)}
+# Tables 5.3 (YuMi) and 5.4 (UR3e): robot -> shape -> (total planning s, max bearable force N); None: no solution
+THESIS_PLANNING = {
+    "xarm7": {"pentagon": (86.65, 27.09), "polygon3d": (112.93, 19.66), "curve3d": (228.40, 6.13)},
+    "ur3": {"pentagon": (50.56, 186.22), "polygon3d": (508.53, None), "curve3d": (None, None)},  # 3D curve: none in 2000 s
+}
 
 
 def random_bending_set(rng: np.random.Generator, m: int, theta_max: float, radius: float) -> BendingSet:
@@ -93,15 +110,48 @@ def main() -> None:
     parser.add_argument("--curves", type=int, default=20, help="random B-splines (seeds 0…)")
     parser.add_argument("--sets", type=int, default=10, help="random bending sets per m and θ_max")
     parser.add_argument("--quick", action="store_true", help="3 curves, 2 sets")
-    parser.add_argument("--sequence-only", action="store_true", help="skip Table 5.2")
+    parts = ("parameterization", "sequence", "planning")
+    parser.add_argument("--parts", nargs="+", choices=parts, default=parts, help="Table 5.2, Fig. 5.17, Tables 5.3-5.4")
     args = parser.parse_args()
     count = 3 if args.quick else args.curves
     sets = 2 if args.quick else args.sets
     result: dict[str, float] = {}
-    if not args.sequence_only:
+    if "parameterization" in args.parts:
         parameterization(count, result)
-    sequence_planning(sets, result)
+    if "sequence" in args.parts:
+        sequence_planning(sets, result)
+    if "planning" in args.parts:
+        task_and_motion_planning(result)
     print("RESULT " + json.dumps(result))
+
+
+def task_and_motion_planning(result: dict[str, float]) -> None:
+    """Tables 5.3–5.4: each shape planned on each arm, beside the thesis's figures."""
+    bender = Bender()
+    bendings = {}
+    for shape, make in SHAPES.items():
+        _, fine = bend_parameters.parameterize(make(), bender.radius, TOLERANCE)
+        bendings[shape] = with_handle(fine.bending)
+    print(f"\ntask and motion planning, {PLANNING_TIMEOUT:.0f} s each; attempts and seconds per stage; thesis total s and force N")
+    print(f"{'robot':>6} {'shape':>10} {'m':>3} {'seq':>11} {'grasps':>15} {'motion':>11} {'total s':>8} {'thesis':>8} {'ratio':>6}"
+          f" {'force N':>8} {'thesis':>7}  primitives")  # fmt: skip
+    for robot in THESIS_PLANNING:
+        cell = BendingCell(Robot(robot), bender)
+        for shape, bending in bendings.items():
+            plan = plan_bending(cell, bending, timeout=PLANNING_TIMEOUT)
+            thesis_s, thesis_force = THESIS_PLANNING[robot][shape]
+            total = plan.total_s if plan.success else None
+            ratio = f"{thesis_s / total:6.0f}" if total and thesis_s else f"{'-':>6}"
+            primitives = " ".join(motion.kind for motion in plan.motions) if plan.success else f"failed: {plan.reason}"
+            print(f"{robot:>6} {shape:>10} {len(bending.bends):>3} {plan.sequence_attempts:>3} {plan.sequence_s:7.2f}"
+                  f" {plan.grasps_common:>3}/{plan.grasps_total:<3} {plan.grasp_s:7.2f} {plan.motion_attempts:>3} {plan.motion_s:7.2f}"
+                  f" {plan.total_s:8.2f} {_or_dash(thesis_s):>8} {ratio} {plan.max_force:8.1f} {_or_dash(thesis_force):>7}  {primitives}")  # fmt: skip
+            result[f"total_s_{shape}_{robot}"] = round(total, 3) if total is not None else None
+            result[f"max_force_n_{shape}_{robot}"] = round(plan.max_force, 2)
+
+
+def _or_dash(value: float | None) -> str:
+    return f"{value:.2f}" if value is not None else "-"
 
 
 def parameterization(count: int, result: dict[str, float]) -> None:
