@@ -127,3 +127,10 @@ def test_a_3d_polygon_needs_pick_and_place_which_lifts_the_wire_over_the_rollers
         assert not any(cell.world.in_collision(q) for q in densify(motion.path, 0.01))
     for q, motion in zip(plan.configurations[1:], plan.motions):
         assert np.allclose(motion.path[-1], q)
+
+
+def test_a_bending_set_without_room_for_the_hand_is_refused_with_the_reason():
+    _, fine = bend_parameters.parameterize(bend_goals.polygon_3d(), BENDER.radius, tolerance=2e-3)
+    cell = BendingCell(Robot("xarm7"), BENDER)
+    with pytest.raises(ValueError, match="lies 30.8 mm along the wire: the hand needs 40 mm of straight before it"):
+        plan_bending(cell, fine.bending)  # the 40 mm edge's arc starts 9.2 mm before its corner; no handle

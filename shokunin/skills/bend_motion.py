@@ -184,8 +184,15 @@ def plan_bending(
     ik: IKOptions = REASONING_IK,
 ) -> BendPlan:
     """Algorithm 5 for ``bending`` (which starts with the handle: see :func:`with_handle`)."""
+    if not bending.bends:
+        raise ValueError("the bending set has no bends to plan")
+    if bending.bends[0].position < HOLD + HANDLE_GAP:
+        raise ValueError(f"the first bend lies {bending.bends[0].position * 1e3:.1f} mm along the wire: the hand needs "
+                         f"{(HOLD + HANDLE_GAP) * 1e3:.0f} mm of straight before it (see with_handle)")  # fmt: skip
     robot = cell.robot
     grasps = grasps if grasps is not None else wire_grasps(2 * cell.bender.wire_radius)
+    if not grasps:
+        raise ValueError("no grasps to reason over")
     planner = SequencePlanner(bending, cell.bender)
     result = BendPlan(False, grasps_total=len(grasps), pruned=planner.invalid)
     began = time.perf_counter()
