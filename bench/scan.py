@@ -1,0 +1,112 @@
+"""Tables 4.2–4.4 of the thesis on held-out synthetic plates: the point completion network's
+Chamfer distance and EMD (single- and multi-view partials of CFP and CLAP test shapes), and the
+scanning loop's average captures to 0.95 coverage and success within 6 views (NBV) / 10 (NBC)
+for the proposed method and the three baselines.
+
+    python bench/scan.py [--shapes 200] [--quick] [--parts pcn nbv nbc]
+
+Shapes are the "test" split (never trained on), shape k of each kind for k < --shapes; every run
+is seeded by (kind, k). As in the thesis, the average captures are over the successful runs.
+CD and EMD are in mm (EMD exact, by assignment, on 2048 points). RESULT carries ``pcn_cd``,
+``pcn_emd`` (CFP single-view, Table 4.2's first row) and per kind and view type; for NBV and NBC
+``nbv_captures_cfp``, ``nbv_success_cfp`` (successes / shapes), … and each baseline's with
+``b1_`` (random icosphere), ``b2_`` (local dimensional information), ``b3_`` (least-confident
+normal) before them; ``decision_s``, the proposed NBC's mean seconds per decision.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+
+from shokunin.skills import pcn, plates, scanning
+
+METHODS = {"proposed": "", "random": "b1_", "dimensional": "b2_", "least_confident": "b3_"}
+KINDS = ("cfp", "clap")
+# Table 4.2: (kind, view type) -> (CD, EMD); Tables 4.3-4.4: mode -> method -> kind -> (captures, successes of 200)
+THESIS_PCN = {("cfp", "single"): (2.62, 6.78), ("cfp", "multi"): (1.75, 4.02), ("clap", "single"): (2.12, 7.53), ("clap", "multi"): (1.81, 6.69)}
+THESIS_SCAN = {
+    "nbv": {"random": {"cfp": (2.88, 199), "clap": (2.24, 200)}, "dimensional": {"cfp": (3.23, 177), "clap": (2.52, 183)},
+            "least_confident": {"cfp": (2.59, 189), "clap": (2.14, 200)}, "proposed": {"cfp": (2.36, 200), "clap": (2.11, 200)}},
+    "nbc": {"random": {"cfp": (7.34, 104), "clap": (3.60, 193)}, "dimensional": {"cfp": (4.20, 178), "clap": (2.66, 197)},
+            "least_confident": {"cfp": (3.89, 179), "clap": (2.61, 195)}, "proposed": {"cfp": (3.43, 197), "clap": (2.45, 200)}},
+}  # fmt: skip
+MAX_VIEWS = {"nbv": 6, "nbc": 10}
+KIND_CODE = {"cfp": 0, "clap": 1}
+
+
+def completion(model: pcn.PCN, shapes: int, result: dict) -> None:
+    """Table 4.2: the network's output against the ground truth, mm."""
+    print(f"\nPCN on {shapes} test shapes per kind (mm)      CD        EMD   thesis CD, EMD")
+    for kind in KINDS:
+        for views in ("single", "multi"):
+            cd, emd = [], []
+            for index in range(shapes):
+                partial, truth = plates.training_pair(kind, "test", index, 0, views == "multi")
+                completed = pcn.complete(model, partial)
+                pair = torch.from_numpy(completed[None]).float(), torch.from_numpy(np.asarray(truth)[None]).float()
+                cd.append(1e3 * float(pcn.chamfer_distance(*pair)[0]))
+                emd.append(1e3 * pcn.earth_movers_distance(completed, truth))
+            thesis = THESIS_PCN[(kind, views)]
+            print(f"  {kind:>4} {views:>6}-view {np.mean(cd):18.2f} {np.mean(emd):10.2f}   {thesis[0]:.2f}, {thesis[1]:.2f}")
+            result[f"pcn_cd_{kind}_{views}"], result[f"pcn_emd_{kind}_{views}"] = round(float(np.mean(cd)), 3), round(float(np.mean(emd)), 3)
+    result["pcn_cd"], result["pcn_emd"] = result["pcn_cd_cfp_single"], result["pcn_emd_cfp_single"]
+
+
+def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
+    """Table 4.3 (NBV) or 4.4 (NBC): captures to 0.95 coverage and successes, per method and kind."""
+    limit = MAX_VIEWS[mode]
+    print(f"\n{mode.upper()} on {shapes} test shapes per kind, success within {limit} views; thesis captures, successes of 200")
+    print(f"{'method':>16} {'kind':>5} {'captures':>9} {'success':>9} {'decision s':>11}   thesis")
+    decisions = []
+    for method, prefix in METHODS.items():
+        for kind in KINDS:
+            runs = []
+            for index in range(shapes):
+                plate = plates.plate(kind, "test", index)
+                rng = np.random.default_rng((KIND_CODE[kind], index))
+                if mode == "nbv":
+                    runs.append(scanning.scan_nbv(plate, method, model, rng, max_views=limit))
+                else:
+                    runs.append(scanning.scan_nbc(scanning.HeldScan(plate), method, model, rng, max_views=limit))
+            done = [run for run in runs if run.success]
+            captures = float(np.mean([run.captures for run in done])) if done else float("nan")
+            seconds = [s for run in runs for s in run.decision_s]
+            if method == "proposed" and mode == "nbc":
+                decisions += seconds
+            thesis = THESIS_SCAN[mode][method][kind]
+            print(f"{method:>16} {kind:>5} {captures:9.2f} {len(done):>4}/{len(runs):<4} {np.mean(seconds) if seconds else 0.0:11.3f}"
+                  f"   {thesis[0]:.2f}, {thesis[1]}/200")  # fmt: skip
+            result[f"{prefix}{mode}_captures_{kind}"] = round(captures, 3)
+            result[f"{prefix}{mode}_success_{kind}"] = f"{len(done)}/{len(runs)}"
+    if decisions:
+        result["decision_s"] = round(float(np.mean(decisions)), 3)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--shapes", type=int, default=200, help="test shapes per kind")
+    parser.add_argument("--quick", action="store_true", help="5 shapes per kind")
+    parts = ("pcn", "nbv", "nbc")
+    parser.add_argument("--parts", nargs="+", choices=parts, default=parts)
+    args = parser.parse_args()
+    shapes = 5 if args.quick else args.shapes
+    torch.set_num_threads(1)
+    model = pcn.load()
+    result: dict = {}
+    began = time.perf_counter()
+    if "pcn" in args.parts:
+        completion(model, shapes, result)
+    for mode in ("nbv", "nbc"):
+        if mode in args.parts:
+            scanning_table(mode, model, shapes, result)
+    print(f"\n{time.perf_counter() - began:.0f} s")
+    print("RESULT " + json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,106 @@
+"""Confidence, Algorithm 3's gain, NBV and NBC (thesis §4.5) and the scanning loop."""
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from shokunin.skills import nbv, plates, scanning
+
+
+def square(size: float = 0.04, step: float = 0.001, z: float = 0.0) -> np.ndarray:
+    xs = np.arange(-size / 2, size / 2 + 1e-9, step)
+    x, y = np.meshgrid(xs, xs)
+    return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, z)])
+
+
+def test_regions_seen_densely_are_confident_and_unseen_ones_are_not_with_the_plane_normal():
+    completed = square()
+    observed = completed[completed[:, 0] < -0.005]  # the left part seen, the right never
+    found = nbv.regions(observed, completed)
+    left, right = found.centres[:, 0] < -0.015, found.centres[:, 0] > 0.005
+    assert left.any() and right.any()
+    assert np.all(found.counts[right] == 0) and np.all(found.confidence[right] == 0.0)
+    # eq. 4.2: the best-covered region has u_max / (u_max - u_min + 1), just under 1
+    assert found.confidence.max() == pytest.approx(found.counts.max() / (found.counts.max() - found.counts.min() + 1))
+    assert np.all(found.confidence[left] > 0.5)
+    assert np.allclose(np.abs(found.normals[:, 2]), 1.0, atol=1e-6)
+    assert not found.complete(threshold=0) and nbv.regions(completed, completed).complete(threshold=10)
+
+
+def test_noise_far_from_the_completed_cloud_does_not_count_as_coverage():
+    completed = square()
+    noise = completed[completed[:, 0] > 0.005] + [0.0, 0.0, 0.02]  # 20 mm above the unseen part
+    found = nbv.regions(np.vstack([completed[completed[:, 0] < -0.005], noise]), completed)
+    assert np.all(found.counts[found.centres[:, 0] > 0.005] == 0)
+
+
+def test_the_gain_sums_one_minus_confidence_over_points_seen_within_psi_near_unconfident_regions():
+    centres = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0]])
+    found = nbv.Regions(centres, np.tile([0.0, 0.0, 1.0], (3, 1)), np.array([0, 5, 10]), np.array([0.0, 0.5, 0.9]))
+    eye = np.array([0.0, 0.0, 0.4])
+    facing = np.array([[0.001, 0.0, 0.0], [-0.002, 0.001, 0.0], [0.0, 0.003, 0.0]])
+    points = np.vstack([facing, [[0.1, 0.001, 0.0]], [[0.004, 0.0, 0.0]]])  # + one near a confident region, one grazing
+    normals = np.vstack([np.tile([0.0, 0.0, -1.0], (3, 1)), [[0.0, 0.0, 1.0]], [[0.0, 1.0, 0.0]]])  # a normal is a line: -z counts
+    assert nbv.gain(found, points, normals, eye) == pytest.approx(3.0)
+    found_half = nbv.Regions(centres, found.normals, found.counts, np.array([0.1, 0.5, 0.9]))
+    assert nbv.gain(found_half, points, normals, eye) == pytest.approx(3 * 0.9)
+
+
+def test_an_occluder_between_the_camera_and_the_target_hides_it():
+    target = o3d.geometry.TriangleMesh.create_box(0.1, 0.1, 0.002).translate([-0.05, -0.05, 0.0])
+    blocker = o3d.geometry.TriangleMesh.create_box(0.2, 0.2, 0.01).translate([-0.1, -0.1, 0.0])
+    camera = plates.Camera(plates.look_at([0.0, 0.0, 0.4], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 40, 30)
+    scene = nbv.PosedMeshes(target, [blocker])
+    lifted, aside = np.eye(4), np.eye(4)
+    lifted[2, 3], aside[:3, 3] = 0.2, [1.0, 0.0, 0.2]
+    hidden, _ = scene.target_hits(camera, [np.eye(4), lifted])
+    seen, normals = scene.target_hits(camera, [np.eye(4), aside])
+    assert len(hidden) == 0 and len(seen) > 50
+    assert np.allclose(seen[:, 2], 0.002, atol=1e-6) and np.allclose(np.abs(normals[:, 2]), 1.0)
+
+
+@pytest.fixture(scope="module")
+def half_seen_plate():
+    """A test CFP whose ground truth is known (the completion an oracle) and half of which was seen."""
+    plate = plates.plate("cfp", "test", 0)
+    truth = plate.ground_truth
+    along = np.linalg.eigh(np.cov((truth - truth.mean(axis=0)).T))[1][:, 2]
+    first = (truth - truth.mean(axis=0)) @ along < 0
+    return plate, truth[first], truth[~first], nbv.regions(truth[first], truth), nbv.reconstruct(truth)
+
+
+def test_nbv_on_a_plate_whose_unseen_half_is_known_picks_a_view_that_sees_it(half_seen_plate):
+    plate, _, unseen, found, omega = half_seen_plate
+    centre = plate.ground_truth.mean(axis=0)
+    start = plates.Camera(plates.look_at(centre + [0.0, 0.0, 0.4], centre))
+    decision = nbv.next_best_view(found, omega, start)
+    assert decision.gain > 0
+    distance = np.linalg.norm(decision.camera.pose[:3, 3] - centre)
+    assert nbv.VIEW_DISTANCE[0] - 1e-3 <= distance <= nbv.VIEW_DISTANCE[1] + 1e-3
+    assert decision.camera.sees(centre[None])[0]
+    captured = plates.partial_view(plate.mesh, decision.camera, np.random.default_rng(0))
+    assert plates.coverage(unseen, captured, thickness=plate.thickness) > 0.5
+
+
+def test_nbc_stays_within_the_joint_limits_collision_free_and_its_view_is_not_hidden_by_the_arm(half_seen_plate):
+    plate, _, unseen, found, omega = half_seen_plate
+    cell = scanning.HeldScan(plate)
+    q = cell.handed_over(np.random.default_rng(3))
+    decision = nbv.next_best_configuration(found, omega, cell.held, q)
+    assert cell.robot.within_limits(decision.q) and not cell.held.world.in_collision(decision.q)
+    points, normals, eye = cell.held.capture(decision.q, omega)  # the arm's links in the way
+    assert decision.gain == pytest.approx(nbv.gain(found, points, normals, eye)) and decision.gain > 0
+
+
+def test_scanning_by_the_dimensional_baseline_covers_a_test_plate_within_six_views_and_coverage_only_grows():
+    run = scanning.scan_nbv(plates.plate("cfp", "test", 1), "dimensional", None, np.random.default_rng(0))
+    assert run.success and run.captures <= 6
+    assert np.all(np.diff(run.coverage) >= -1e-9) and len(run.decision_s) == len(run.coverage) - 1
+
+
+def test_an_unknown_method_or_a_missing_network_is_named():
+    plate = plates.plate("cfp", "test", 0)
+    with pytest.raises(ValueError, match="unknown scanning method 'best'"):
+        scanning.scan_nbv(plate, "best", None, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="the proposed method needs the completion network"):
+        scanning.scan_nbv(plate, "proposed", None, np.random.default_rng(0))
