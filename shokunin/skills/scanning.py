@@ -44,6 +44,9 @@ from .robot import Robot
 
 METHODS = ("proposed", "random", "dimensional", "least_confident")
 TARGET = 0.95  # coverage that counts as scanned (PARAMETERS)
+TERMINATION_COUNT = 20  # the rule's threshold on min U (ours: the thesis gives none): a 10 mm region seen once holds ~100
+FINAL_VOXEL = 0.001  # m: the final cloud thinned to this before its mesh is built
+NEEDS_PCN = ("proposed", "least_confident")
 NBC_CAMERA_EYE = np.array([0.45, 0.0, 0.8])  # m: the fixed scanner, looking down at the plate's start
 NBC_PLATE_CENTRE = np.array([0.45, 0.0, 0.35])
 GRIP_DEPTH = 0.01  # m: the hand holds the plate this far in from its end
@@ -52,11 +55,15 @@ SCANNER_PIXELS = (320, 240)  # the capturing camera: at 0.4 m about 0.9 mm betwe
 
 @dataclass
 class ScanRun:
-    """One plate scanned by one method: coverage after each capture, decision times."""
+    """One plate scanned by one method: coverage after each capture, decision times, whether
+    the termination rule held after each capture (None where the method computes no
+    confidence), and the mesh reconstructed from the final cloud."""
 
     method: str
     coverage: list[float] = field(default_factory=list)
     decision_s: list[float] = field(default_factory=list)
+    rule: list[bool | None] = field(default_factory=list)
+    mesh: o3d.geometry.TriangleMesh | None = None
     target: float = TARGET
 
     @property
@@ -83,10 +90,11 @@ def scan_nbv(plate: Plate, method: str, model: PCN | None, rng: np.random.Genera
         directions.append(_unit(camera.pose[:3, 3] - centre))
         observed = np.vstack(views)
         run.coverage.append(plate.coverage(observed))
-        if run.coverage[-1] >= target or len(views) == max_views:
-            return run
         began = time.perf_counter()
-        camera = _next_camera(method, model, observed, camera, directions, rng)
+        completed, found = _confidence(method, model, observed, run)
+        if run.coverage[-1] >= target or len(views) == max_views:
+            return _finished(run, observed)
+        camera = _next_camera(method, completed, found, observed, camera, directions, rng)
         run.decision_s.append(time.perf_counter() - began)
 
 
@@ -132,33 +140,51 @@ def scan_nbc(cell: HeldScan, method: str, model: PCN | None, rng: np.random.Gene
         view = world_view @ inverse.rotation.T + inverse.translation
         views.append(merge_views([view], rng) if views else view)
         directions.append(_unit(inverse.act(held.camera.pose[:3, 3]) - plate.ground_truth.mean(axis=0)))
-        observed = np.vstack(views) if any(len(v) for v in views) else np.zeros((0, 3))
+        observed = np.vstack(views)
         run.coverage.append(plate.coverage(observed))
-        if run.coverage[-1] >= target or len(views) == max_views:
-            return run
         began = time.perf_counter()
-        q = _next_configuration(method, model, observed, cell, q, directions, rng)
+        completed, found = _confidence(method, model, observed, run)
+        if run.coverage[-1] >= target or len(views) == max_views:
+            return _finished(run, observed)
+        q = _next_configuration(method, completed, found, observed, cell, q, directions, rng)
         run.decision_s.append(time.perf_counter() - began)
 
 
-def _next_camera(method, model, observed, camera, directions, rng) -> Camera:
+def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanRun):
+    """S* aligned to S and its regions, for the methods that use the network (None, None for the
+    others, or when nothing was seen); the termination rule noted on the run."""
+    if method not in NEEDS_PCN or len(observed) == 0:
+        run.rule.append(None)
+        return None, None
+    completed = align(complete(model, observed), observed)
+    found = regions(observed, completed)
+    run.rule.append(found.complete(TERMINATION_COUNT))
+    return completed, found
+
+
+def _finished(run: ScanRun, observed: np.ndarray) -> ScanRun:
+    """The run with the final cloud's mesh (thinned to ``FINAL_VOXEL``)."""
+    if len(observed) >= 4:
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observed)).voxel_down_sample(FINAL_VOXEL)
+        run.mesh = reconstruct(np.asarray(cloud.points))
+    return run
+
+
+def _next_camera(method, completed, found, observed, camera, directions, rng) -> Camera:
     centre = observed.mean(axis=0)
     if method == "proposed":
-        completed = align(complete(model, observed), observed)
-        return next_best_view(regions(observed, completed), reconstruct(completed), camera).camera
-    direction = _baseline_direction(method, model, observed, directions, rng)
+        return next_best_view(found, reconstruct(completed), camera).camera
+    direction = _baseline_direction(method, found, observed, directions, rng)
     return Camera(look_at(centre + CAMERA_DISTANCE * direction, centre), camera.width, camera.height, camera.fov)
 
 
-def _next_configuration(method, model, observed, cell: HeldScan, q, directions, rng) -> np.ndarray:
+def _next_configuration(method, completed, found, observed, cell: HeldScan, q, directions, rng) -> np.ndarray:
     if len(observed) == 0:
         method = "random"  # nothing seen (the arm hid the plate): no cloud to reason on
     if method == "proposed":
-        completed = align(complete(model, observed), observed)
-        found = next_best_configuration(regions(observed, completed), reconstruct(completed), cell.held, q)
-        return found.q
+        return next_best_configuration(found, reconstruct(completed), cell.held, q).q
     for _ in range(10):
-        direction = _baseline_direction(method, model, observed, directions, rng)
+        direction = _baseline_direction(method, found, observed, directions, rng)
         turned = cell.held.turned(q, direction, cell.plate.ground_truth.mean(axis=0))
         if turned is not None:
             return turned
@@ -166,7 +192,7 @@ def _next_configuration(method, model, observed, cell: HeldScan, q, directions, 
     return q
 
 
-def _baseline_direction(method, model, observed, directions, rng) -> np.ndarray:
+def _baseline_direction(method, found, observed, directions, rng) -> np.ndarray:
     """A baseline's viewing direction (unit, from the plate towards the camera)."""
     if method == "random":
         sphere = np.asarray(o3d.geometry.TriangleMesh.create_icosahedron().subdivide_loop(1).vertices)
@@ -174,8 +200,6 @@ def _baseline_direction(method, model, observed, directions, rng) -> np.ndarray:
     if method == "dimensional":
         normal = _least_dimensional(observed)
     else:
-        completed = align(complete(model, observed), observed)
-        found = regions(observed, completed)
         normal = found.normals[int(np.argmin(found.confidence))]
     normal = _unit(normal)
     # Either side of a thin plate shows its mid-surface: take the one farther from the views so far.
