@@ -35,7 +35,7 @@ import pinocchio as pin
 from . import collision as shapes
 from .bend_grasps import RatedGrasp, rate_grasps, wire_grasps
 from .bend_sequence import PLAN_STEP, SequencePlanner
-from .bender import BODY_HALF, BODY_HEIGHT, CENTRE_RADIUS, DIE_RADIUS, PILLAR_HEIGHT, WIRE_HEIGHT, Bender
+from .bender import BODY_HALF, BODY_HEIGHT, CENTRE_RADIUS, DIE_RADIUS, PILLAR_HEIGHT, Bender
 from .collision import CollisionWorld
 from .grasps import Grasp, common_grasps
 from .kinematics import IKOptions, solve_ik
@@ -102,19 +102,11 @@ class BendingCell:
         for index in order:
             bend = bending.bends[index]
             after = wire.bent(bend.position, bend.angle, rolls[index], bending.radius)
-            to_world = self.machine * self._placement(wire, bend.position, rolls[index])
+            to_world = self.machine * pin.SE3(*self.bender.placement(wire, bend.position, rolls[index]))
             before_points, after_points = _apply(to_world, wire.points[beyond]), _apply(to_world, after.points[beyond])
             poses.append(BendingPose(to_world * hold_in_wire, self.pull_direction, before_points, after_points))
             wire = after
         return poses
-
-    def _placement(self, wire: Wire, position: float, roll: float) -> pin.SE3:
-        """The wire's frame in the machine's when it lies there to be bent at ``position``
-        (:meth:`Bender.placed` as a transform)."""
-        point, frame = wire.pose_at(position)
-        c, s = np.cos(roll), np.sin(roll)
-        plane = frame @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-        return pin.SE3(plane.T, np.array([self.bender.radius, 0.0, WIRE_HEIGHT]) - plane.T @ point)
 
     def hold_wire(self, bending: BendingSet) -> None:
         """Put the wire's held straight in the hand (placed per grasp when planning)."""

@@ -72,13 +72,19 @@ class Bender:
         """γ for a straight wire: the bending roller just touches it (Fig. 5.3(b))."""
         return float(np.arccos((CENTRE_RADIUS + 2 * self.wire_radius + BENDING_RADIUS) / ORBIT))
 
-    def placed(self, wire: Wire, position: float, roll: float) -> np.ndarray:
-        """The wire's points in the machine frame when it lies in the machine to be bent at
-        ``position`` in the plane rolled ``roll`` about it (the bend's plane horizontal)."""
+    def placement(self, wire: Wire, position: float, roll: float) -> tuple[np.ndarray, np.ndarray]:
+        """The rotation and translation taking the wire's frame to the machine's when the wire
+        lies in the machine to be bent at ``position`` in the plane rolled ``roll`` about it (the
+        bend's plane horizontal)."""
         point, frame = wire.pose_at(position)
         c, s = np.cos(roll), np.sin(roll)
         plane = frame @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-        return (wire.points - point) @ plane + [self.radius, 0.0, WIRE_HEIGHT]
+        return plane.T, np.array([self.radius, 0.0, WIRE_HEIGHT]) - plane.T @ point
+
+    def placed(self, wire: Wire, position: float, roll: float) -> np.ndarray:
+        """The wire's points in the machine frame when it lies there for that bend."""
+        rotation, translation = self.placement(wire, position, roll)
+        return wire.points @ rotation.T + translation
 
     def check(self, wire: Wire, position: float, angle: float, roll: float) -> BendCheck:
         """Can the machine bend ``wire`` (its shape now) at ``position`` by ``angle`` in the

@@ -138,11 +138,15 @@ class RobotMeshes:
         half = geom.geometry.halfSide  # the gripper's boxes
         return box_mesh(*(2 * half))
 
-    def at(self, q: np.ndarray) -> list[Mesh]:
-        """The meshes in world coordinates at configuration ``q``."""
+    def poses(self, q: np.ndarray) -> list[pin.SE3]:
+        """Where each mesh's frame lies in the world at configuration ``q``."""
         pin.framesForwardKinematics(self.robot.model, self.data, q)
         pin.updateGeometryPlacements(self.robot.model, self.data, self.robot.geometry, self.geometry_data)
-        return [placed(mesh, pose) for mesh, pose in zip(self.meshes, self.geometry_data.oMg)]
+        return list(self.geometry_data.oMg)
+
+    def at(self, q: np.ndarray) -> list[Mesh]:
+        """The meshes in world coordinates at configuration ``q``."""
+        return [placed(mesh, pose) for mesh, pose in zip(self.meshes, self.poses(q))]
 
 
 @dataclass(frozen=True)

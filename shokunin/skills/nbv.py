@@ -32,6 +32,7 @@ from scipy.spatial import cKDTree
 
 from .collision import CollisionWorld
 from .kinematics import IKOptions, solve_ik
+from .meshes import Mesh, RobotMeshes, raycasting_scene
 from .plates import Camera, look_at
 from .robot import Robot
 
@@ -118,13 +119,11 @@ class PosedMeshes:
     plate or the arm's links at every evaluation; and only the rays that hit the target are
     cast against the occluders."""
 
-    def __init__(self, target: o3d.geometry.TriangleMesh, occluders: list[o3d.geometry.TriangleMesh] = ()):
+    def __init__(self, target: Mesh | o3d.geometry.TriangleMesh, occluders: list[Mesh | o3d.geometry.TriangleMesh] = ()):
         self.scenes, self.spheres = [], []
         for mesh in (target, *occluders):
-            scene = o3d.t.geometry.RaycastingScene()
-            scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
-            self.scenes.append(scene)
-            vertices = np.asarray(mesh.vertices)
+            vertices, triangles = _triangles(mesh) if isinstance(mesh, o3d.geometry.TriangleMesh) else mesh
+            self.scenes.append(raycasting_scene([(vertices, triangles)]))
             centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
             self.spheres.append((centre, float(np.linalg.norm(vertices - centre, axis=1).max())))
 
@@ -206,22 +205,15 @@ class HeldPlate:
     def __init__(self, robot: Robot, camera: Camera, hand_T_plate: pin.SE3, world: CollisionWorld | None = None):
         self.robot, self.camera, self.hand_T_plate = robot, camera, hand_T_plate
         self.world = world if world is not None else CollisionWorld(robot)
-        links = [(index, _link_mesh(geometry)) for index, geometry in enumerate(robot.geometry.geometryObjects)]
-        self._links = [(index, mesh) for index, mesh in links if mesh is not None]
-        self._geometry_data = pin.GeometryData(robot.geometry)
+        self.links = RobotMeshes(robot)
         self._scenes: tuple[o3d.geometry.TriangleMesh, PosedMeshes] | None = None
 
     def plate_pose(self, q: np.ndarray) -> pin.SE3:
         return self.robot.fk(q) * self.hand_T_plate
 
-    def occluders(self, q: np.ndarray) -> list[o3d.geometry.TriangleMesh]:
-        """The arm's link meshes placed at ``q`` (world frame)."""
-        return [o3d.geometry.TriangleMesh(mesh).transform(pose) for (_, mesh), pose in zip(self._links, self._link_poses(q))]
-
-    def _link_poses(self, q: np.ndarray) -> list[np.ndarray]:
-        pin.forwardKinematics(self.robot.model, self.robot.data, q)
-        pin.updateGeometryPlacements(self.robot.model, self.robot.data, self.robot.geometry, self._geometry_data)
-        return [self._geometry_data.oMg[index].homogeneous for index, _ in self._links]
+    def occluders(self, q: np.ndarray) -> list[Mesh]:
+        """The arm's link and gripper meshes placed at ``q`` (world frame)."""
+        return self.links.at(q)
 
     def turned(self, q: np.ndarray, direction: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
         """The configuration turning the plate so that ``direction`` (plate frame) faces the
@@ -241,9 +233,10 @@ class HeldPlate:
         in the way, at the optimisers' coarse resolution: points and normals in the plate's
         frame, and the camera's position there."""
         if self._scenes is None or self._scenes[0] is not plate_mesh:
-            self._scenes = (plate_mesh, PosedMeshes(plate_mesh, [mesh for _, mesh in self._links]))
+            self._scenes = (plate_mesh, PosedMeshes(plate_mesh, self.links.meshes))
         pose = self.plate_pose(q)
-        points, normals = self._scenes[1].target_hits(_coarse(self.camera), [pose.homogeneous, *self._link_poses(q)])
+        links = [placement.homogeneous for placement in self.links.poses(q)]
+        points, normals = self._scenes[1].target_hits(_coarse(self.camera), [pose.homogeneous, *links])
         inverse = pose.inverse()
         return points @ inverse.rotation.T + inverse.translation, normals @ inverse.rotation.T, inverse.act(self.camera.pose[:3, 3])
 
@@ -342,14 +335,5 @@ def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(points, dtype=float)))
 
 
-def _link_mesh(geometry: pin.GeometryObject) -> o3d.geometry.TriangleMesh | None:
-    """A link's triangle mesh in its own frame: its mesh file, or the gripper's boxes."""
-    shape = geometry.geometry
-    if geometry.meshPath:
-        mesh = o3d.io.read_triangle_mesh(geometry.meshPath)
-        mesh.scale(float(geometry.meshScale[0]), center=np.zeros(3))
-        return mesh
-    if hasattr(shape, "halfSide"):
-        half = np.asarray(shape.halfSide)
-        return o3d.geometry.TriangleMesh.create_box(*(2 * half)).translate(-half)
-    return None
+def _triangles(mesh: o3d.geometry.TriangleMesh) -> Mesh:
+    return np.asarray(mesh.vertices), np.asarray(mesh.triangles)

@@ -82,19 +82,34 @@ def scan_nbv(plate: Plate, method: str, model: PCN | None, rng: np.random.Genera
     """Scan a plate standing still, the camera moved by ``method``."""
     _check(method, model)
     centre = plate.ground_truth.mean(axis=0)
-    camera = Camera(look_at(centre + CAMERA_DISTANCE * _unit(rng.normal(size=3)), centre), *SCANNER_PIXELS)
+    camera = [Camera(look_at(centre + CAMERA_DISTANCE * _unit(rng.normal(size=3)), centre), *SCANNER_PIXELS)]
+
+    def capture() -> tuple[np.ndarray, np.ndarray]:
+        return partial_view(plate.mesh, camera[0], rng), _unit(camera[0].pose[:3, 3] - centre)
+
+    def decide(completed, found, observed, directions) -> None:
+        camera[0] = _next_camera(method, completed, found, observed, camera[0], directions, rng)
+
+    return _scan(plate, method, model, rng, max_views, target, capture, decide)
+
+
+def _scan(plate: Plate, method: str, model: PCN | None, rng: np.random.Generator, max_views: int, target: float,
+          capture, decide) -> ScanRun:  # fmt: skip
+    """The loop both set-ups share: ``capture()`` gives a view (plate frame) and the direction it
+    was seen from; the view is registered, the coverage measured, and ``decide(completed, found,
+    observed, directions)`` moves the camera or the arm."""
     run, views, directions = ScanRun(method, target=target), [], []
     while True:
-        view = partial_view(plate.mesh, camera, rng)
+        view, direction = capture()
         views.append(merge_views([view], rng) if views else view)
-        directions.append(_unit(camera.pose[:3, 3] - centre))
+        directions.append(direction)
         observed = np.vstack(views)
         run.coverage.append(plate.coverage(observed))
         began = time.perf_counter()
         completed, found = _confidence(method, model, observed, run)
         if run.coverage[-1] >= target or len(views) == max_views:
             return _finished(run, observed)
-        camera = _next_camera(method, completed, found, observed, camera, directions, rng)
+        decide(completed, found, observed, directions)
         run.decision_s.append(time.perf_counter() - began)
 
 
@@ -130,24 +145,20 @@ def scan_nbc(cell: HeldScan, method: str, model: PCN | None, rng: np.random.Gene
     """Scan a plate held by the arm, the arm moved by ``method``; clouds in the plate's frame."""
     _check(method, model)
     held, plate = cell.held, cell.plate
-    q = cell.handed_over(rng)
-    run, views, directions = ScanRun(method, target=target), [], []
-    while True:
-        pose = held.plate_pose(q)
+    q = [cell.handed_over(rng)]
+
+    def capture() -> tuple[np.ndarray, np.ndarray]:
+        pose = held.plate_pose(q[0])
         placed = o3d.geometry.TriangleMesh(plate.mesh).transform(pose.homogeneous)
-        world_view = partial_view(placed, held.camera, rng, occluders=held.occluders(q))
+        world_view = partial_view(placed, held.camera, rng, occluders=held.occluders(q[0]))
         inverse = pose.inverse()
-        view = world_view @ inverse.rotation.T + inverse.translation
-        views.append(merge_views([view], rng) if views else view)
-        directions.append(_unit(inverse.act(held.camera.pose[:3, 3]) - plate.ground_truth.mean(axis=0)))
-        observed = np.vstack(views)
-        run.coverage.append(plate.coverage(observed))
-        began = time.perf_counter()
-        completed, found = _confidence(method, model, observed, run)
-        if run.coverage[-1] >= target or len(views) == max_views:
-            return _finished(run, observed)
-        q = _next_configuration(method, completed, found, observed, cell, q, directions, rng)
-        run.decision_s.append(time.perf_counter() - began)
+        direction = _unit(inverse.act(held.camera.pose[:3, 3]) - plate.ground_truth.mean(axis=0))
+        return world_view @ inverse.rotation.T + inverse.translation, direction
+
+    def decide(completed, found, observed, directions) -> None:
+        q[0] = _next_configuration(method, completed, found, observed, cell, q[0], directions, rng)
+
+    return _scan(plate, method, model, rng, max_views, target, capture, decide)
 
 
 def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanRun):
