@@ -52,13 +52,17 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
     import threading
 
     from .drivers.host import DriverHost
+    from .scene import check_arm
 
     if args.rate <= 0:
         raise LoadError.single("--rate", f"must be positive, got {args.rate}")
+    if args.robot is not None:
+        check_arm(args.robot, "--robot")
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    host = DriverHost(args.listen, scene=args.scene, rate=args.rate, faults=load_faults(args.faults) if args.faults else None)
+    host = DriverHost(args.listen, scene=args.scene, rate=args.rate, faults=load_faults(args.faults) if args.faults else None,
+                      arm=args.robot)  # fmt: skip
     print(f"drivers serving on {', '.join(args.listen)}", flush=True)
     try:
         while not stop.wait(0.1):
@@ -146,6 +150,8 @@ def parser() -> argparse.ArgumentParser:
     drivers = commands.add_parser("drivers", help="serve the simulated drivers on the bus")
     drivers.add_argument("--listen", action="append", required=True, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     drivers.add_argument("--scene", default="cylinder", help="scene file or shipped scene: the arm and the true world")
+    drivers.add_argument("--robot", help="the arm on the scene's base: ur3, xarm7 or panda (default: the scene's; a tree "
+                                          "connecting here sets the same `robot`)")
     drivers.add_argument("--rate", type=float, default=1.0, help="simulated time per real second")
     drivers.add_argument("--faults", metavar="FILE", help="inject the faults of FILE")
     drivers.set_defaults(func=_cmd_drivers)

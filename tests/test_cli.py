@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 import support
+from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.cli import main
 from shokunin.loader import load_tree
 from shokunin.runner import run_tree
@@ -219,3 +220,25 @@ def test_a_fault_names_the_node_in_an_error_event(tmp_path):
     assert main(["run", tree, "--journal", str(log)]) == 3
     errors = [e for e in journal(log) if e["event"] == "error"]
     assert errors[0]["node"] == "Sequence/Compare" and "PortError" in errors[0]["message"]
+
+
+def test_the_drivers_simulate_the_arm_named_and_refuse_an_unknown_one():
+    endpoint = free_endpoint()
+    drivers = subprocess.Popen([sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--robot", "xarm7"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert "serving" in drivers.stdout.readline()
+        client = BusClient(open_session(connect=[endpoint]))
+        assert client.wait_alive("arm", 10.0)
+        deadline = time.monotonic() + 10.0
+        while (state := client.state("arm")) is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(state.message["q"]) == 7  # the xArm7, not the cell's UR3
+        client.close()
+        client.session.close()
+    finally:
+        drivers.kill()
+        drivers.wait()
+    refused = subprocess.run([sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--robot", "ur5"],
+                             check=False, capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert refused.returncode == 2 and "--robot: unknown arm 'ur5'" in refused.stderr, refused.stderr

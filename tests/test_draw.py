@@ -262,6 +262,18 @@ def test_without_force_control_a_surface_off_its_detected_pose_loses_part_of_the
     assert with_force >= 0.95 and without <= 0.9, (with_force, without)  # a section of the circle is lost (1.0 vs 0.85 here)
 
 
+def test_the_strokes_map_onto_the_cameras_points_of_the_surface_and_an_unknown_target_is_named(tmp_path):
+    (tmp_path / "cloud").mkdir()
+    result, events = run_draw(tmp_path / "cloud", {"target": "cloud"})
+    assert result.status == "SUCCESS", result.message
+    figures = events[-1]
+    assert figures["mapping_target"] == "cloud" and figures["coverage"] >= 0.95 and figures["trace_rmse_mm"] < 1.0, figures
+    (tmp_path / "voxels").mkdir()
+    result, events = run_draw(tmp_path / "voxels", {"target": "voxels"})
+    failed = [e["message"] for e in events if e["event"] == "status" and e.get("node") == "draw/MapStrokes" and "message" in e]
+    assert result.exit_code == 1 and "target must be mesh or cloud" in failed[0], failed
+
+
 def test_another_arm_on_the_cells_base_draws_the_circle_and_an_unknown_one_is_named(tmp_path):
     (tmp_path / "xarm7").mkdir()
     result, events = run_draw(tmp_path / "xarm7", {"robot": "xarm7"})

@@ -113,6 +113,7 @@ class DetectObjects(_DrawAction):
     PORTS = (
         Out("surface", pin.SE3, "the surface's detected pose (world)"),
         Out("pens", dict, "pen name -> detected pose (world)"),
+        Out("surface_points", np.ndarray, "the capture's points of the surface (world, n x 3)"),
     )
 
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
@@ -125,8 +126,8 @@ class DetectObjects(_DrawAction):
         robot = self.links.at(self.q(cancel))  # the arm in view is not an object either
         parts = perception.clusters(perception.remove_background(cloud, camera.pose.translation, fixtures + robot))
         surface_mesh = shape_mesh(surface.shape)
-        found = perception.detect(surface_mesh, perception.cluster_of(parts, surface_mesh, surface.pose, "surface"),
-                                  surface.pose, camera.pose.translation, what="surface")  # fmt: skip
+        surface_points = perception.cluster_of(parts, surface_mesh, surface.pose, "surface")
+        found = perception.detect(surface_mesh, surface_points, surface.pose, camera.pose.translation, what="surface")
         pens = {}
         for pen in self.scene.pens:
             mesh = pen_mesh(pen.length, pen.radius, pen.tip_length)
@@ -138,7 +139,7 @@ class DetectObjects(_DrawAction):
         for pen in self.scene.pens:  # each detection: how far from its scene pose it was found
             off = float(np.linalg.norm(pens[pen.name].translation - pen.pose.translation)) * 1e3
             figures.setdefault(f"{pen.name}_found_mm", []).append(round(off, 2))
-        return {"surface": found.pose, "pens": pens}
+        return {"surface": found.pose, "pens": pens, "surface_points": surface_points}
 
 
 @register
@@ -191,7 +192,9 @@ def drawing_strokes(drawing: str, size: float, step: float, pens: list[str]) -> 
 class MapStrokes(_DrawAction):
     """Map the drawing onto the detected surface (§3.4, ``method``), centred at ``origin`` (the
     top of the surface by default), and plan the pen poses along every stroke; the strokes
-    grouped by pen in the order the drawing first uses them (a pen is picked once)."""
+    grouped by pen in the order the drawing first uses them (a pen is picked once). The target
+    is the surface's model at its detected pose (``mesh``) or the camera's points of it
+    (``cloud``: the thesis's point-cloud targets; what was measured, not what was modelled)."""
 
     PORTS = (
         In("drawing", str, "circle", "circle, text:WORDS, or a JSON/SVG stroke file"),
@@ -201,6 +204,8 @@ class MapStrokes(_DrawAction):
         In("origin", list, [], "where the drawing's centre goes: [x, y, z] m in the surface's frame (the surface point nearest it); empty: the top above the surface's centre"),
         In("pens", dict, doc="pen name -> pose: the pens there are"),
         In("surface", pin.SE3, doc="the surface's detected pose"),
+        In("target", str, "mesh", "map onto the surface's model at its detected pose (mesh) or onto its captured points (cloud)"),
+        In("surface_points", np.ndarray, None, "the surface's captured points (world), for target cloud"),
         Out("jobs", list, "one PenJob per pen, in drawing order"),
         Out("goal", list, "the mapped points of every stroke (world), for scoring"),
     )
@@ -209,13 +214,19 @@ class MapStrokes(_DrawAction):
         started = time.perf_counter()
         strokes = drawing_strokes(inputs["drawing"], inputs["size"], inputs["step"], list(inputs["pens"]))
         mesh = placed(shape_mesh(self.scene.surface.shape), inputs["surface"])
+        if inputs["target"] == "mesh":
+            target = TargetSurface.from_mesh(mesh)
+        elif inputs["target"] == "cloud" and inputs["surface_points"] is not None:
+            target = TargetSurface.from_cloud(inputs["surface_points"], self.scene.camera.pose.translation)
+        else:
+            raise ValueError(f"target must be mesh or cloud (with the surface's captured points), got {inputs['target']!r}")
         if inputs["origin"]:
             if len(inputs["origin"]) != 3 or not all(isinstance(v, (int, float)) for v in inputs["origin"]):
                 raise ValueError(f"origin must be [x, y, z] m in the surface's frame, got {inputs['origin']!r}")
             origin = inputs["surface"].act(np.asarray(inputs["origin"], dtype=float))
         else:
             origin = np.array([*inputs["surface"].translation[:2], mesh[0][:, 2].max()])
-        mapping = map_strokes(strokes, TargetSurface.from_mesh(mesh), inputs["method"], origin)
+        mapping = map_strokes(strokes, target, inputs["method"], origin)
         names = list(inputs["pens"])
         jobs: dict[str, PenJob] = {}
         for index, (stroke, mapped) in enumerate(zip(strokes, mapping.strokes)):
@@ -223,7 +234,8 @@ class MapStrokes(_DrawAction):
             job = jobs.setdefault(pen, PenJob(pen))
             reference = drawing.pen_reference(mapped.normals, inputs["surface"].translation)
             job.strokes.append(StrokeJob(index, pen, drawing.pen_poses(mapped.points, mapped.normals, reference)))
-        self.context.figures.update(strokes=len(strokes), mapping_s=round(mapping.seconds, 3), mapping_method=inputs["method"])
+        self.context.figures.update(strokes=len(strokes), mapping_s=round(mapping.seconds, 3), mapping_method=inputs["method"],
+                                    mapping_target=inputs["target"])
         self.add_time("planning_s", started)
         return {"jobs": list(jobs.values()), "goal": [m.points for m in mapping.strokes]}
 

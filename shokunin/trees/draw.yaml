@@ -13,6 +13,7 @@ params:
   size: 0.06                 # m: the drawing is fitted into size x size
   origin: []                 # [x, y, z] m in the surface's frame: the drawing's centre ([]: the top above the surface's centre)
   method: EI-P               # stroke mapping: projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II
+  target: mesh               # map onto the surface's model at its detected pose (mesh) or onto the camera's points of it (cloud)
   strategy: search           # after a slippage: search (Algorithm 2: the pen turns ahead of or behind the plan) or lift (the appendix: skip ahead)
   force_control: true        # false: the planned path pressed 0.6 mm in, followed in position control, unwatched
   force_n: 3.0               # N along the pen while drawing
@@ -103,14 +104,16 @@ root:
     name: draw
     children:
       - SetBlackboard: {output_key: progress, value: {}}  # stroke -> next point to draw
-      - DetectObjects: {surface: "{surface}", pens: "{pens}"}
+      - DetectObjects: {surface: "{surface}", pens: "{pens}", surface_points: "{surface_points}"}
       - MapStrokes:
           drawing: ${drawing}
           size: ${size}
           origin: ${origin}
           method: ${method}
+          target: ${target}
           pens: "{pens}"
           surface: "{surface}"
+          surface_points: "{surface_points}"
           jobs: "{jobs}"
           goal: "{goal}"
       - Loop:
