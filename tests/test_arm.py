@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from py_trees.common import Status
 
+from shokunin.actions.motion import wait_done
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
 from shokunin.drivers.host import DriverHost
 from shokunin.loader import load_tree
@@ -92,6 +93,20 @@ def test_stop_holds_the_arm_where_it_is(cell):
     time.sleep(0.2)
     assert client.state("arm").message["q"] == pytest.approx(held)
     assert 0.0 < held[0] < 0.5
+
+
+def test_a_watch_that_raises_stops_the_arm_before_the_error_goes_on(cell):
+    _, client = cell
+    reply = client.request("arm", "move", {"times": [0.0, 2.0], "positions": [HOME, [0.5] + HOME[1:]]})
+
+    def broken(state):
+        raise ValueError("the watch broke")
+
+    with pytest.raises(ValueError, match="the watch broke"):
+        wait_done(client, reply["trajectory"], 2.0, threading.Event(), broken)
+    time.sleep(0.1)
+    state = client.state("arm").message
+    assert not state["moving"] and state["q"][0] < 0.1  # stopped at once, not left to run to 0.5 rad
 
 
 def run_harness(tmp_path, root):

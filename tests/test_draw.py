@@ -23,6 +23,7 @@ from shokunin.runner import run_tree
 from shokunin.skills import drawing
 
 RATE = 4.0  # the simulation runs 4 × real time in these tests
+BOX_EDGE = {"scene": "box", "origin": [0.0, 0.035, 0.05], "size": 0.04}  # thesis Fig. 3.21: a 40 mm circle across the box's +y edge
 TCP_IN_FLANGE = np.array([0.0, 0.0, 0.142])
 
 
@@ -158,13 +159,19 @@ def test_the_default_run_draws_the_circle_on_the_cylinder(default_run):
 def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_lift_strategy(tmp_path):
     """Thesis Fig. 3.28: on a surface that does not bend after the gap, Algorithm 2's forward
     search finds nowhere to resume and gives up the rest of the stroke; the appendix's
-    alternative lifts, moves on and draws the rest."""
+    alternative lifts, moves on and draws the rest; search-lift tries Algorithm 2 first and
+    lifts where it is trapped."""
     gap = "  - {driver: ft, kind: lost_surface, when: {stroke: 0, point: 40}, radius: 0.004}\n"
-    (tmp_path / "search").mkdir()
-    (tmp_path / "lift").mkdir()
-    searched, search_events = run_draw(tmp_path / "search", faults=gap)
+    for strategy in ("search", "lift", "search-lift"):
+        (tmp_path / strategy).mkdir()
+    searched, search_events = run_draw(tmp_path / "search", {"strategy": "search"}, faults=gap)
     lifted, lift_events = run_draw(tmp_path / "lift", {"strategy": "lift"}, faults=gap)
+    both, both_events = run_draw(tmp_path / "search-lift", {"strategy": "search-lift"}, faults=gap)
     assert lifted.status == "SUCCESS", lifted.message
+    assert both.status == "SUCCESS", both.message
+    first = recoveries(both_events)[0]
+    assert (first["kind"], first["slip"], first["strategy"]) == ("skip_forward", "lost_surface", "lift"), first  # search found nowhere
+    assert both_events[-1]["coverage"] > 0.85, both_events[-1]
     failed = [e["message"] for e in search_events if e["event"] == "status" and e.get("node") == "draw/ScoreDrawing" and "message" in e]
     assert searched.status == "FAILURE" and "of the goal (need 50%)" in failed[0], failed  # too little drawn: exit 1
     assert [(e["kind"], e["slip"]) for e in recoveries(search_events)] == [("skip_rest", "lost_surface")]
@@ -268,10 +275,10 @@ def test_the_strokes_map_onto_the_cameras_points_of_the_surface_and_an_unknown_t
     assert result.status == "SUCCESS", result.message
     figures = events[-1]
     assert figures["mapping_target"] == "cloud" and figures["coverage"] >= 0.95 and figures["trace_rmse_mm"] < 1.0, figures
-    (tmp_path / "voxels").mkdir()
-    result, events = run_draw(tmp_path / "voxels", {"target": "voxels"})
-    failed = [e["message"] for e in events if e["event"] == "status" and e.get("node") == "draw/MapStrokes" and "message" in e]
-    assert result.exit_code == 1 and "target must be mesh or cloud" in failed[0], failed
+    with pytest.raises(LoadError, match="target 'voxels' is not one of mesh, cloud"):  # bad input: exit 2, nothing run
+        load_tree("draw", {"target": "voxels"})
+    with pytest.raises(LoadError, match="strategy 'jump' is not one of search, lift, search-lift"):
+        load_tree("draw", {"strategy": "jump"})
 
 
 def test_another_arm_on_the_cells_base_draws_the_circle_and_an_unknown_one_is_named(tmp_path):
@@ -289,9 +296,38 @@ def test_a_circle_across_the_box_edge_turns_the_pen_later_when_the_edge_lies_fur
     over the edge. The pen, tilted on the top, is pushed across its axis; Algorithm 2 turns it
     again from a pose behind (`skip_backward`) and the force control finds the real edge."""
     shifted = "  - {driver: scene, kind: surface_offset, translation: [0, 0.003, 0], when: {stroke: 0, point: 0}}\n"
-    result, events = run_draw(tmp_path, {"scene": "box", "origin": [0.0, 0.035, 0.05], "size": 0.04}, faults=shifted)
+    result, events = run_draw(tmp_path, BOX_EDGE, faults=shifted)
     assert result.status == "SUCCESS", result.message
     found = recoveries(events)
     assert found and found[0]["kind"] == "skip_backward" and found[0]["slip"] in ("blocked", "in_hand_slip"), found
-    # measured 0.86-1.0 (the thesis's goal, 0.9, is not always met: see docs/draw.md)
+    # measured 0.84-0.86: what a trace on the true box can reach of a goal mapped on the box as seen
+    # (the thesis's goal, 0.9, cannot be met with this displacement: see docs/draw.md)
     assert events[-1]["coverage"] >= 0.8, events[-1]
+
+
+def test_a_circle_across_the_box_edge_skips_forward_when_the_edge_lies_before_where_it_was_seen(tmp_path):
+    """Thesis Fig. 3.21(b): the box 3 mm back along -y, so the top ends before the planned
+    edge: the surface is lost and Algorithm 2 skips forward to where the pen turns; the pen
+    turned over the planned edge is then blocked again and again at the same point, where
+    Algorithm 2 alone gives up the rest of the stroke and search-lift skips on."""
+    back = "  - {driver: scene, kind: surface_offset, translation: [0, -0.003, 0], when: {stroke: 0, point: 0}}\n"
+    for strategy in ("search", "search-lift"):
+        (tmp_path / strategy).mkdir()
+    searched, search_events = run_draw(tmp_path / "search", {**BOX_EDGE, "strategy": "search"}, faults=back)
+    both, both_events = run_draw(tmp_path / "search-lift", BOX_EDGE, faults=back)
+    first = recoveries(both_events)[0]
+    assert (first["kind"], first["slip"], first["strategy"]) == ("skip_forward", "lost_surface", "search"), first
+    assert searched.status == "FAILURE" and recoveries(search_events)[-1]["kind"] == "skip_rest"
+    assert both.status == "SUCCESS", both.message
+    assert any(r["strategy"] == "lift" for r in recoveries(both_events))  # trapped, it skipped on
+    assert both_events[-1]["coverage"] > search_events[-1]["coverage"] + 0.3, (both_events[-1], search_events[-1])
+
+
+def test_a_circle_across_the_box_edge_is_drawn_when_the_box_has_turned(tmp_path):
+    """Thesis Fig. 3.21(d): the box turned 5° about z once drawing starts, so one crossing of
+    the edge lies further than seen and the other before it."""
+    turned = "  - {driver: scene, kind: surface_offset, rpy: [0, 0, 5], when: {stroke: 0, point: 0}}\n"
+    result, events = run_draw(tmp_path, BOX_EDGE, faults=turned)
+    assert result.status == "SUCCESS", result.message
+    first = recoveries(events)[0]
+    assert (first["kind"], first["slip"]) in (("skip_backward", "blocked"), ("skip_backward", "in_hand_slip"), ("skip_forward", "lost_surface"))

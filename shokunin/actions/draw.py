@@ -22,6 +22,7 @@ import pinocchio as pin
 from py_trees.common import Status
 
 from ..async_action import AsyncAction
+from ..blackboard import Binding
 from ..drivers.camera import points_from_reply, shape_mesh
 from ..node import Action
 from ..ports import In, InOut, Out
@@ -48,6 +49,7 @@ class StrokeJob:
     index: int  # in the drawing
     pen: str
     poses: list[pin.SE3]  # the pen standing on each mapped point
+    searched_from: tuple[int, ...] = ()  # the points Algorithm 2 resumed from after a slippage
 
 
 @dataclass
@@ -210,16 +212,20 @@ class MapStrokes(_DrawAction):
         Out("goal", list, "the mapped points of every stroke (world), for scoring"),
     )
 
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        return _check_choice(ports, "target", ("mesh", "cloud"))
+
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
         started = time.perf_counter()
         strokes = drawing_strokes(inputs["drawing"], inputs["size"], inputs["step"], list(inputs["pens"]))
         mesh = placed(shape_mesh(self.scene.surface.shape), inputs["surface"])
         if inputs["target"] == "mesh":
             target = TargetSurface.from_mesh(mesh)
-        elif inputs["target"] == "cloud" and inputs["surface_points"] is not None:
+        elif inputs["surface_points"] is not None:
             target = TargetSurface.from_cloud(inputs["surface_points"], self.scene.camera.pose.translation)
         else:
-            raise ValueError(f"target must be mesh or cloud (with the surface's captured points), got {inputs['target']!r}")
+            raise ValueError("target cloud needs the surface's captured points (surface_points)")
         if inputs["origin"]:
             if len(inputs["origin"]) != 3 or not all(isinstance(v, (int, float)) for v in inputs["origin"]):
                 raise ValueError(f"origin must be [x, y, z] m in the surface's frame, got {inputs['origin']!r}")
@@ -508,6 +514,14 @@ class _SlipWatch:
         return False
 
 
+def _check_choice(ports: dict[str, Binding], port: str, choices: tuple[str, ...]) -> list[str]:
+    """A load-time check that a port given as a literal is one of ``choices``."""
+    binding = ports.get(port)
+    if binding is not None and binding.key is None and binding.literal not in choices:
+        return [f"{port} {binding.literal!r} is not one of {', '.join(choices)}"]
+    return []
+
+
 def _recovery(node: Action, kind: str, **details: Any) -> None:
     """A ``recovery`` journal event, counted by kind in the result's ``recoveries``."""
     node.context.emit("recovery", node=node.path, kind=kind, **details)
@@ -521,25 +535,34 @@ class ResumeAfterSlip(Action):
     failed point with the pen's orientations taken from the point :func:`drawing.resume_point`
     finds — ahead of the plan (``skip_forward``) or behind it (``skip_backward``) — so the
     stroke's poses are updated; ``lift`` (the appendix): the failed points are skipped, ``step``
-    ahead (``skip_forward``). When no point qualifies the rest of the stroke is given up
+    ahead (``skip_forward``); ``search-lift``: Algorithm 2, and the appendix's skip where it is
+    trapped (the appendix's remark) — it finds nowhere to resume, or the pen slips again at a
+    point it already resumed from. When no point qualifies the rest of the stroke is given up
     (``skip_rest``). Writes a ``recovery`` event; always SUCCESS: the tree re-plans."""
+
+    STRATEGIES = ("search", "lift", "search-lift")
 
     PORTS = (
         InOut("stroke", StrokeJob, doc="the stroke; Algorithm 2 updates its poses"),
         In("slip", dict, doc="{kind, point, first (the motion's first point), force (world)}"),
-        In("strategy", str, "search", "search (Algorithm 2) or lift (skip ahead by `step` points)"),
+        In("strategy", str, "search-lift", "search (Algorithm 2), lift (skip ahead by `step` points), or search-lift (Algorithm 2, lift where it is trapped)"),
         In("step", int, 5, "points skipped by the lift strategy"),
         InOut("progress", dict, {}, "stroke index -> next point to draw"),
     )
 
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        return _check_choice(ports, "strategy", cls.STRATEGIES)
+
     def update(self) -> Status:
-        stroke, slip = self.get("stroke"), self.get("slip")
+        stroke, slip, strategy = self.get("stroke"), self.get("slip"), self.get("strategy")
         kind, failed = slip["kind"], int(slip["point"])
-        lift = self.get("strategy") == "lift"
+        lift = strategy == "lift"
+        resume = None if lift else drawing.resume_point(kind, failed, stroke.poses, np.asarray(slip["force"]), first=slip["first"])
+        if strategy == "search-lift" and (resume is None or failed in stroke.searched_from):
+            lift = True
         if lift:
             resume = drawing.skip_point(failed, len(stroke.poses), self.get("step"))
-        else:
-            resume = drawing.resume_point(kind, failed, stroke.poses, np.asarray(slip["force"]), first=slip["first"])
         progress = dict(self.get("progress"))
         if resume is None:
             progress[stroke.index], recovery = len(stroke.poses), "skip_rest"
@@ -547,10 +570,11 @@ class ResumeAfterSlip(Action):
             progress[stroke.index], recovery = resume, "skip_forward"
         else:  # on from the failed point, the pen turned as at the point found
             progress[stroke.index], recovery = failed, "skip_forward" if resume > failed else "skip_backward"
-            self.set("stroke", replace(stroke, poses=drawing.resumed_poses(stroke.poses, failed, resume)))
+            self.set("stroke", replace(stroke, poses=drawing.resumed_poses(stroke.poses, failed, resume),
+                                       searched_from=(*stroke.searched_from, failed)))  # fmt: skip
         self.set("progress", progress)
         _recovery(self, recovery, slip=kind, stroke=stroke.index, failed_point=failed, resume_point=resume,
-                  force_n=[round(f, 2) for f in slip["force"]])  # fmt: skip
+                  strategy="lift" if lift else "search", force_n=[round(f, 2) for f in slip["force"]])  # fmt: skip
         return Status.SUCCESS
 
 

@@ -77,20 +77,23 @@ def wait_done(bus, trajectory: int, duration: float, cancel: threading.Event, wa
     grace). False when cancelled or when ``watch(state)`` says stop (the arm stops either
     way); RuntimeError when the arm is lost, stalls, or reports why its force mode stopped."""
     deadline = bus.state("arm").message["t"] + duration + LATE_S
-    while not cancel.wait(0.004):
-        if not bus.alive("arm"):
-            raise RuntimeError("the arm driver was lost during the motion")
-        state = bus.state("arm").message
-        if state["done"] >= trajectory:
-            return True
-        if state["trajectory"] == trajectory and state.get("error"):
-            raise RuntimeError(state["error"])
-        if watch is not None and watch(state):
+    try:
+        while not cancel.wait(0.004):
+            if not bus.alive("arm"):
+                raise RuntimeError("the arm driver was lost during the motion")
+            state = bus.state("arm").message
+            if state["done"] >= trajectory:
+                return True
+            if state["trajectory"] == trajectory and state.get("error"):
+                raise RuntimeError(state["error"])
+            if watch is not None and watch(state):
+                break
+            if state["t"] > deadline:
+                raise RuntimeError("the arm did not finish its trajectory in time")
+    except Exception:
+        if bus.alive("arm"):  # whatever went wrong here, the arm does not go on alone
             bus.request("arm", "stop")
-            return False
-        if state["t"] > deadline:
-            bus.request("arm", "stop")
-            raise RuntimeError("the arm did not finish its trajectory in time")
+        raise
     if bus.alive("arm"):
         bus.request("arm", "stop")
     return False

@@ -14,7 +14,7 @@ params:
   origin: []                 # [x, y, z] m in the surface's frame: the drawing's centre ([]: the top above the surface's centre)
   method: EI-P               # stroke mapping: projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II
   target: mesh               # map onto the surface's model at its detected pose (mesh) or onto the camera's points of it (cloud)
-  strategy: search           # after a slippage: search (Algorithm 2: the pen turns ahead of or behind the plan) or lift (the appendix: skip ahead)
+  strategy: search-lift      # after a slippage: search (Algorithm 2: the pen turns ahead of or behind the plan), lift (the appendix: skip ahead) or search-lift (Algorithm 2; lift where it is trapped)
   force_control: true        # false: the planned path pressed 0.6 mm in, followed in position control, unwatched
   force_n: 3.0               # N along the pen while drawing
   speed: 0.02                # m/s along the stroke
