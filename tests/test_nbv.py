@@ -59,6 +59,12 @@ def test_an_occluder_between_the_camera_and_the_target_hides_it():
     assert np.allclose(seen[:, 2], 0.002, atol=1e-6) and np.allclose(np.abs(normals[:, 2]), 1.0)
 
 
+def test_the_best_of_several_starts_is_feasible_even_when_an_infeasible_start_scores_better():
+    constraints = [{"type": "ineq", "fun": lambda x: x[0] - 1.0}]
+    x, value = nbv._best_of(lambda x: float(x[0] ** 2), [np.array([0.0]), np.array([2.0])], constraints, None)
+    assert x[0] == pytest.approx(1.0, abs=1e-3) and value == pytest.approx(1.0, abs=1e-2)
+
+
 @pytest.fixture(scope="module")
 def half_seen_plate():
     """A test CFP whose ground truth is known (the completion an oracle) and half of which was seen."""
@@ -77,19 +83,24 @@ def test_nbv_on_a_plate_whose_unseen_half_is_known_picks_a_view_that_sees_it(hal
     assert decision.gain > 0
     distance = np.linalg.norm(decision.camera.pose[:3, 3] - centre)
     assert nbv.VIEW_DISTANCE[0] - 1e-3 <= distance <= nbv.VIEW_DISTANCE[1] + 1e-3
-    assert decision.camera.sees(centre[None])[0]
+    assert decision.camera.sees(found.centres).all()  # the whole plate in the image, not just its centre
     captured = plates.partial_view(plate.mesh, decision.camera, np.random.default_rng(0))
     assert plates.coverage(unseen, captured, thickness=plate.thickness) > 0.5
 
 
 def test_nbc_stays_within_the_joint_limits_collision_free_and_its_view_is_not_hidden_by_the_arm(half_seen_plate):
-    plate, _, unseen, found, omega = half_seen_plate
+    plate, _, _, found, omega = half_seen_plate
     cell = scanning.HeldScan(plate)
     q = cell.handed_over(np.random.default_rng(3))
     decision = nbv.next_best_configuration(found, omega, cell.held, q)
     assert cell.robot.within_limits(decision.q) and not cell.held.world.in_collision(decision.q)
     points, normals, eye = cell.held.capture(decision.q, omega)  # the arm's links in the way
     assert decision.gain == pytest.approx(nbv.gain(found, points, normals, eye)) and decision.gain > 0
+    pose = cell.held.plate_pose(decision.q)
+    placed = found.centres @ pose.rotation.T + pose.translation
+    assert cell.held.camera.sees(placed).all()  # not a piece of the plate brought up to the lens
+    distance = np.linalg.norm(placed.mean(axis=0) - cell.held.camera.pose[:3, 3])
+    assert nbv.VIEW_DISTANCE[0] - 1e-3 <= distance <= nbv.VIEW_DISTANCE[1] + 1e-3
 
 
 def test_scanning_by_the_dimensional_baseline_covers_a_test_plate_within_six_views_and_coverage_only_grows():

@@ -12,9 +12,10 @@ for every region not yet confident (c ≤ 0.2), each captured point within r of 
 normal (as a line) lies within ψ̄ of the line of sight, weighted 1 − c: looking at the regions
 the network had to guess pays most.
 
-NBV maximises the gain over the camera's position and rotation with the plate in the field of
-view; NBC over the arm's joints within their limits, the plate carried by the hand and the arm's
-own links occluding it (eq. 4.4f), the camera fixed. Both start COBYLA from the best few of a
+NBV maximises the gain over the camera's position and rotation with the whole of S* in the
+image and the camera within the scanner's range; NBC over the arm's joints within their limits,
+the plate carried by the hand and the arm's own links occluding it (eq. 4.4f), the camera fixed,
+under the same two constraints. Both start COBYLA from the best few of a
 set of candidate views, as the objective is flat where no low-confidence region is in sight.
 """
 
@@ -170,7 +171,9 @@ class Decision:
 
 def next_best_view(found: Regions, omega: o3d.geometry.TriangleMesh, camera: Camera, distance: float = 0.4) -> Decision:
     """Eq. 4.3: the camera pose (x, y, z and a rotation vector) whose simulated capture of Ω gains
-    most, S* kept in the field of view and the camera within the scanner's range."""
+    most, all of S*'s regions in the image (the gain, a count of points, grows as the camera
+    nears, so with only S*'s centre in view the optimum crops the plate) and the camera within
+    the scanner's range."""
     began = time.perf_counter()
     target = found.centres.mean(axis=0)
     evaluations = 0
@@ -188,7 +191,7 @@ def next_best_view(found: Regions, omega: o3d.geometry.TriangleMesh, camera: Cam
         return -gain(found, points, normals, candidate.pose[:3, 3])
 
     constraints = [
-        {"type": "ineq", "fun": lambda x: camera.fov / 2 - _off_axis(view(x), target)},
+        {"type": "ineq", "fun": lambda x: _in_image(view(x), found.centres)},
         {"type": "ineq", "fun": lambda x: np.linalg.norm(x[:3] - target) - VIEW_DISTANCE[0]},
         {"type": "ineq", "fun": lambda x: VIEW_DISTANCE[1] - np.linalg.norm(x[:3] - target)},
     ]
@@ -225,7 +228,8 @@ class HeldPlate:
         turn = pin.exp3(_rotation_between(current.rotation @ direction, towards / np.linalg.norm(towards)))
         rotation = turn @ current.rotation
         plate = pin.SE3(rotation, middle - rotation @ centre)
-        ik = solve_ik(self.robot, plate * self.hand_T_plate.inverse(), q, world=self.world, options=IKOptions(restarts=4))
+        ik = solve_ik(self.robot, plate * self.hand_T_plate.inverse(), q, world=self.world, options=IKOptions(restarts=4),
+                      rng=np.random.default_rng(0))  # restarts drawn the same each time: a decision repeats
         return ik.q if ik.success else None
 
     def capture(self, q: np.ndarray, plate_mesh: o3d.geometry.TriangleMesh):
@@ -243,11 +247,18 @@ class HeldPlate:
 
 def next_best_configuration(found: Regions, omega: o3d.geometry.TriangleMesh, held: HeldPlate, q: np.ndarray) -> Decision:
     """Eq. 4.4: the joint angles, within their limits and collision-free, whose simulated capture
-    of Ω (in the plate's frame, like ``found``) with the arm occluding it gains most."""
+    of Ω (in the plate's frame, like ``found``) with the arm occluding it gains most; all of S*'s
+    regions in the image and the plate within the scanner's range, as for NBV (else the arm
+    brings a piece of the plate up to the lens, where the most points are)."""
     began = time.perf_counter()
     robot = held.robot
     evaluations = 0
     centre = found.centres.mean(axis=0)
+    lens = held.camera.pose[:3, 3]
+
+    def regions_at(x: np.ndarray) -> np.ndarray:
+        pose = held.plate_pose(x)
+        return found.centres @ pose.rotation.T + pose.translation
 
     def objective(x: np.ndarray) -> float:
         nonlocal evaluations
@@ -257,7 +268,11 @@ def next_best_configuration(found: Regions, omega: o3d.geometry.TriangleMesh, he
         points, normals, eye = held.capture(x, omega)
         return -gain(found, points, normals, eye)
 
-    constraints = [{"type": "ineq", "fun": lambda x: held.camera.fov / 2 - _off_axis(held.camera, held.plate_pose(x).act(centre))}]
+    constraints = [
+        {"type": "ineq", "fun": lambda x: _in_image(held.camera, regions_at(x))},
+        {"type": "ineq", "fun": lambda x: np.linalg.norm(held.plate_pose(x).act(centre) - lens) - VIEW_DISTANCE[0]},
+        {"type": "ineq", "fun": lambda x: VIEW_DISTANCE[1] - np.linalg.norm(held.plate_pose(x).act(centre) - lens)},
+    ]
     bounds = list(zip(robot.lower, robot.upper))
     starts = [q] + _turned_configurations(held, found, q)
     x, value = _best_of(objective, starts, constraints, bounds)
@@ -273,14 +288,20 @@ def _turned_configurations(held: HeldPlate, found: Regions, q: np.ndarray) -> li
 
 
 def _best_of(objective: Callable[[np.ndarray], float], starts: list[np.ndarray], constraints, bounds) -> tuple[np.ndarray, float]:
-    """COBYLA from the best ``STARTS`` of ``starts`` (by their objective); the best result."""
-    scored = sorted(((objective(x), i) for i, x in enumerate(starts)), key=lambda pair: pair[0])
-    best_x, best = starts[scored[0][1]], scored[0][0]
-    for _, index in scored[:STARTS]:
+    """COBYLA from the best ``STARTS`` of ``starts`` (feasible ones first, then by their
+    objective); the best feasible result, or the best start if none is feasible."""
+
+    def feasible(x: np.ndarray) -> bool:
+        return all(c["fun"](x) >= -1e-6 for c in constraints)
+
+    scored = sorted((not feasible(x), objective(x), i) for i, x in enumerate(starts))
+    infeasible, best, first = scored[0]
+    best_x = starts[first]
+    for _, _, index in scored[:STARTS]:
         found = minimize(objective, starts[index], method="COBYLA", constraints=constraints, bounds=bounds,
                          options={"maxiter": MAX_ITERATIONS, "rhobeg": 0.1})  # fmt: skip
-        if found.fun < best and all(c["fun"](found.x) >= -1e-6 for c in constraints):
-            best_x, best = found.x, float(found.fun)
+        if feasible(found.x) and (infeasible or found.fun < best):
+            best_x, best, infeasible = found.x, float(found.fun), False
     return np.asarray(best_x, dtype=float), best
 
 
@@ -309,10 +330,14 @@ def _camera_like(camera: Camera, position: np.ndarray, rotation: np.ndarray) -> 
     return Camera(pose, camera.width, camera.height, camera.fov, camera.near, camera.far)
 
 
-def _off_axis(camera: Camera, point: np.ndarray) -> float:
-    """The angle between the camera's optical axis and the direction to ``point`` (rad)."""
-    towards = point - camera.pose[:3, 3]
-    return float(np.arccos(np.clip(towards @ camera.pose[:3, 2] / max(np.linalg.norm(towards), 1e-12), -1.0, 1.0)))
+def _in_image(camera: Camera, points: np.ndarray) -> float:
+    """How far inside the image's edges the worst of ``points`` lies (the sine of an angle,
+    roughly; below 0 when one is outside): a smooth constraint for COBYLA."""
+    local = (points - camera.pose[:3, 3]) @ camera.pose[:3, :3]
+    half_x = np.tan(camera.fov / 2)
+    half_y = half_x * camera.height / camera.width
+    margin = np.minimum(half_x * local[:, 2] - np.abs(local[:, 0]), half_y * local[:, 2] - np.abs(local[:, 1]))
+    return float(np.min(margin / np.maximum(np.linalg.norm(local, axis=1), 1e-12)))
 
 
 def _up(direction: np.ndarray) -> np.ndarray:
