@@ -296,13 +296,20 @@ def test_a_circle_across_the_box_edge_turns_the_pen_later_when_the_edge_lies_fur
     over the edge. The pen, tilted on the top, is pushed across its axis; Algorithm 2 turns it
     again from a pose behind (`skip_backward`) and the force control finds the real edge."""
     shifted = "  - {driver: scene, kind: surface_offset, translation: [0, 0.003, 0], when: {stroke: 0, point: 0}}\n"
-    result, events = run_draw(tmp_path, BOX_EDGE, faults=shifted)
+    for strategy in ("search-lift", "lift"):
+        (tmp_path / strategy).mkdir()
+    result, events = run_draw(tmp_path / "search-lift", BOX_EDGE, faults=shifted)
     assert result.status == "SUCCESS", result.message
     found = recoveries(events)
     assert found and found[0]["kind"] == "skip_backward" and found[0]["slip"] in ("blocked", "in_hand_slip"), found
     # measured 0.84-0.86: what a trace on the true box can reach of a goal mapped on the box as seen
     # (the thesis's goal, 0.9, cannot be met with this displacement: see docs/draw.md)
     assert events[-1]["coverage"] >= 0.8, events[-1]
+    # thesis Fig. 3.28(a): the appendix's alternative on the same error only ever skips ahead
+    lifted, lift_events = run_draw(tmp_path / "lift", {**BOX_EDGE, "strategy": "lift"}, faults=shifted)
+    assert lifted.status == "SUCCESS", lifted.message
+    skips = [(r["kind"], r["strategy"]) for r in recoveries(lift_events) if "slip" in r]  # (a regrasp may come between)
+    assert skips and set(skips) == {("skip_forward", "lift")}, skips
 
 
 def test_a_circle_across_the_box_edge_skips_forward_when_the_edge_lies_before_where_it_was_seen(tmp_path):

@@ -92,3 +92,13 @@ def test_ik_failures_say_why():
     target = robot.fk(q)
     robot.lower[0], robot.upper[0] = -0.2, 0.2  # the base may no longer turn to 1.0 rad
     assert solve_ik(robot, target, seed=q, options=IKOptions(restarts=3)).reason == "joint_limits"
+
+
+def test_whole_turns_bring_a_configuration_nearest_another_without_leaving_the_limits(ur3):
+    q = np.array([4.07, 3.94, -1.27, 3.53, 0.67, -4.43])  # an IK branch a whole turn away on four joints
+    reference = np.array([-0.63, -0.81, 2.27, -2.87, 1.78, -0.93])
+    turned = ur3.nearest_turns(q, reference)[0]
+    assert np.allclose(turned, [4.07 - 2 * np.pi, 3.94 - 2 * np.pi, -1.27, 3.53 - 2 * np.pi, 0.67, -4.43 + 2 * np.pi])
+    assert ur3.fk(turned).isApprox(ur3.fk(q), 1e-9)  # the same pose
+    path = np.array([q, q + [0.0, 0.0, 0.0, 0.0, 0.0, 4.5]])  # its last joint then runs to 0.07: 6.35, past 2π, once turned...
+    assert ur3.nearest_turns(path, reference)[:, 5] == pytest.approx(path[:, 5])  # ... so that joint is left as it was

@@ -118,7 +118,8 @@ def pen_job_grasps(robot, world: CollisionWorld, candidates: list[Grasp], pen_po
     with the pen ``held`` in ``world``, continuous — at its pose in the tray, at the estimation
     pose and along each stroke (above its first point, then its :func:`key_poses`); best first:
     the least joint travel along the legs and between them (a grasp whose IK branch flips
-    between two legs leaves RRT-Connect a long way round, or none).
+    between two legs leaves RRT-Connect a long way round, or none). Each leg's configuration is
+    turned by whole turns of its joints towards the last leg's (the same pose, a shorter way).
     Each leg is a motion of its own (RRT-Connect joins them), so each is checked on its own.
     Also returns how many grasps each leg allows, to say which leg leaves none."""
     legs = [[pen_pose], [estimation_pose()]] + [[hovering(poses[0]), *key_poses(poses)] for poses in strokes.values()]
@@ -127,10 +128,11 @@ def pen_job_grasps(robot, world: CollisionWorld, candidates: list[Grasp], pen_po
     common = [plan.grasp.name for plan in found[0].plans if all(plan.grasp.name in leg for leg in by_leg[1:])]
     plans = []
     for name in common:
-        chain = [np.asarray(seed), *(leg[name].configurations[0] for leg in by_leg)]  # the moves between the legs
+        chain = [np.asarray(seed)]  # the moves between the legs
+        for leg in by_leg:
+            chain.append(robot.nearest_turns(leg[name].configurations, chain[-1])[0])
         travel = sum(leg[name].joint_travel for leg in by_leg) + float(np.abs(np.diff(chain, axis=0)).sum())
-        plans.append(PenGrasp(by_leg[0][name].grasp, by_leg[0][name].configurations[0], by_leg[1][name].configurations[0],
-                              {index: leg[name].configurations[0] for index, leg in zip(strokes, by_leg[2:])}, travel))  # fmt: skip
+        plans.append(PenGrasp(by_leg[0][name].grasp, chain[1], chain[2], dict(zip(strokes, chain[3:])), travel))
     plans.sort(key=lambda plan: plan.joint_travel)
     return plans, [len(leg.plans) for leg in found]
 

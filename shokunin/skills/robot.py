@@ -157,6 +157,15 @@ class Robot:
     def within_limits(self, q: np.ndarray, margin: float = 0.0) -> bool:
         return bool(np.all(q >= self.lower + margin) and np.all(q <= self.upper - margin))
 
+    def nearest_turns(self, path: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """``path`` (configurations, one a row) with each joint turned by the whole turns that
+        bring its first row nearest ``reference``, where the limits allow along all of it: the
+        same poses (every joint of these arms is revolute), a shorter way to them."""
+        path = np.atleast_2d(path)
+        shifted = path + 2 * np.pi * np.round((np.asarray(reference) - path[0]) / (2 * np.pi))
+        allowed = np.all((shifted >= self.lower) & (shifted <= self.upper), axis=0)
+        return np.where(allowed, shifted, path)
+
     def random_configuration(self, rng: np.random.Generator, span: float = np.pi) -> np.ndarray:
         """A uniform sample within the joint limits, each joint kept within ±``span`` of zero."""
         return rng.uniform(np.maximum(self.lower, -span), np.minimum(self.upper, span))
