@@ -76,9 +76,10 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
     surface, obstacle = task_surface(task, at)
     pen = SCENE.pen(PEN)
     candidates = pen_grasps(pen.length, 2 * pen.radius)
-    world = planner_world(SCENE, robot, PEN, candidates[0].object_T_tcp.inverse())
+    world = planner_world(SCENE, robot, PEN, candidates[0].object_T_tcp.inverse(), touching=True)  # poses on the surface
+    moving = planner_world(SCENE, robot, PEN, candidates[0].object_T_tcp.inverse())  # the pen held clear of it
     free = planner_world(SCENE, robot)  # the hand empty, on the way to the pen
-    for each in (world, free):  # the task's surface for the cell's (the held pen's tip may touch it: allowed by name)
+    for each in (world, moving, free):  # the task's surface for the cell's (where the tip may touch it, allowed by name)
         each.remove("surface")
         each.add("surface", collision_mesh(*obstacle), pin.SE3.Identity())
 
@@ -92,7 +93,7 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
     figures = {"points": len(poses), "common_grasps": len(plans), "mapping_s": mapped_s - started, "reasoning_s": reasoned_s - mapped_s}
     failures = []
     for tried, plan in enumerate(plans, start=1):
-        motion, failure = _first_motion(robot, world, free, plan, pen.pose, poses)
+        motion, failure = _first_motion(robot, world, moving, free, plan, pen.pose, poses)
         if motion is not None:
             done = time.perf_counter()
             figures.update(grasps_tried=tried, motion_s=motion, drawing_s=done - reasoned_s - motion, total_s=done - started)
@@ -103,18 +104,19 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
     return figures
 
 
-def _first_motion(robot, world, free, plan, pen_pose, poses) -> tuple[float | None, str]:
+def _first_motion(robot, world, moving, free, plan, pen_pose, poses) -> tuple[float | None, str]:
     """The pick-up and move-to motions, then the drawing motion, with one grasp: the seconds the
     former took (None when any fails) and what failed."""
     started = time.perf_counter()
-    world.regrasp(PEN, plan.grasp.object_T_tcp.inverse())  # reasoning left the pen at the last grasp it tried
+    for each in (world, moving):  # reasoning left the pen at the last grasp it tried
+        each.regrasp(PEN, plan.grasp.object_T_tcp.inverse())
     grasp_tcp = pen_pose * plan.grasp.object_T_tcp
     pre = cartesian_path(robot, grasp_tcp, approach_pose(grasp_tcp), plan.tray_q)
     up = cartesian_path(robot, grasp_tcp, lifted_pose(grasp_tcp), plan.tray_q)
     if not (pre.success and up.success):
         return None, f"approach or lift: {pre.reason}, {up.reason}"
     for name, plan_world, start, goal in (("pick-up", free, robot.home, pre.configurations[-1]),
-                                          ("to the estimation pose", world, up.configurations[-1], plan.show_q)):  # fmt: skip
+                                          ("to the estimation pose", moving, up.configurations[-1], plan.show_q)):  # fmt: skip
         motion = plan_motion(plan_world, start, goal)
         if not motion.success:
             return None, f"{name}: {motion.reason}"
@@ -124,7 +126,7 @@ def _first_motion(robot, world, free, plan, pen_pose, poses) -> tuple[float | No
     except drawing.DrawingInfeasible as exc:
         return None, f"drawing motion: {exc}"
     started = time.perf_counter()
-    motion = plan_motion(world, plan.show_q, stroke.hover_q)
+    motion = plan_motion(moving, plan.show_q, stroke.hover_q)
     if not motion.success:
         return None, f"above the stroke: {motion.reason}"
     return moved + time.perf_counter() - started, ""

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from py_trees.common import Status
 
-from shokunin.actions.motion import wait_done
+from shokunin.actions.motion import halt, wait_done
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
 from shokunin.drivers.host import DriverHost
 from shokunin.loader import load_tree
@@ -107,6 +107,15 @@ def test_a_watch_that_raises_stops_the_arm_before_the_error_goes_on(cell):
     time.sleep(0.1)
     state = client.state("arm").message
     assert not state["moving"] and state["q"][0] < 0.1  # stopped at once, not left to run to 0.5 rad
+
+
+def test_halting_returns_once_the_state_shows_the_arm_held(cell):
+    _, client = cell
+    client.request("arm", "move", {"times": [0.0, 2.0], "positions": [HOME, [0.5] + HOME[1:]]})
+    time.sleep(0.3)
+    halt(client)
+    state = client.state("arm").message  # read at once: a move planned from it starts where the arm is
+    assert not state["moving"] and state["q"] == pytest.approx(client.request("arm", "stop")["q"], abs=1e-12)
 
 
 def run_harness(tmp_path, root):

@@ -15,12 +15,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from shokunin.actions.draw import planner_world
 from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.errors import LoadError
 from shokunin.faults import load_faults
 from shokunin.loader import load_tree
 from shokunin.runner import run_tree
+from shokunin.scene import load_scene
 from shokunin.skills import drawing
+from shokunin.skills.grasps import pen_grasps
+from shokunin.skills.kinematics import IKOptions, solve_ik
+from shokunin.skills.robot import Robot
 
 RATE = 4.0  # the simulation runs 4 × real time in these tests
 BOX_EDGE = {"scene": "box", "origin": [0.0, 0.035, 0.05], "size": 0.04}  # thesis Fig. 3.21: a 40 mm circle across the box's +y edge
@@ -72,6 +77,24 @@ def test_the_pens_tilt_about_the_axis_a_surface_bends_around_and_stand_across_th
     assert np.allclose(drawing.pen_reference(np.tile([0.0, 0.0, 1.0], (40, 1)), at), [0.0, 1.0, 0.0])  # across the reach
     edge = np.array([[0.0, 0.0, 1.0]] * 20 + [[0.0, 1.0, 0.0]] * 20)  # over a box edge along x
     assert np.allclose(np.abs(drawing.pen_reference(edge, at)), [1.0, 0.0, 0.0], atol=1e-9)
+
+
+def test_a_held_pen_may_touch_the_drawing_surface_only_where_poses_are_drawn_on_it():
+    scene = load_scene("cylinder")
+    robot = Robot(scene.arm, opening=scene.gripper_opening)
+    top = scene.surface.pose.translation + [0.02, 0.01, 0.025]  # on the standing cylinder's top face, off its axis (coal's GJK missed a coaxial overlap)
+    upright = drawing.pen_poses(np.array([top - [0.0, 0.0, 0.001]]), np.array([[0.0, 0.0, 1.0]]), np.array([1.0, 0.0, 0.0]))[0]
+    for grasp in pen_grasps(scene.pen("black").length, 2 * scene.pen("black").radius):  # the first that reaches it
+        in_hand = grasp.object_T_tcp.inverse()
+        drawing_world = planner_world(scene, robot, "black", in_hand, touching=True)
+        ik = solve_ik(robot, upright * in_hand.inverse(), robot.home, world=drawing_world, options=IKOptions(restarts=4))
+        if ik.success:
+            break
+    assert ik.success and drawing_world.collision(ik.q) is None  # drawing, the tip 1 mm into the surface may touch it
+    moving_world = planner_world(scene, robot, "black", in_hand)
+    q = ik.q
+    contact = moving_world.collision(q)
+    assert contact is not None and "surface" in str(contact), contact  # a free motion keeps the pen clear
 
 
 def test_algorithm_2_skips_forward_to_where_the_surface_turns_and_back_to_a_pose_that_takes_the_push():
@@ -231,6 +254,7 @@ def test_draw_in_four_colours_picks_each_pen_in_turn_and_returns_it(tmp_path):
     returned = [e for e in events if e.get("node", "").endswith("draw_with_pen/Sequence/ReturnPen") and e["status"] == "SUCCESS"]
     assert len(returned) == 4 and len(picked) >= 4  # a regrasp picks a pen again
     assert events[-1]["strokes"] > 4 and events[-1]["coverage"] >= 0.9, events[-1]
+    assert events[-1]["trace_fitness"] >= 0.98, events[-1]  # the tip touches the cylinder only where it draws
     starts, ends = [e["t"] for e in picked], [e["t"] for e in returned]
     for put_back, next_back in itertools.pairwise(ends):  # one pen at a time: the next is picked after the last is back
         assert any(put_back < start < next_back for start in starts)

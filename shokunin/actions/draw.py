@@ -60,15 +60,18 @@ class PenJob:
     strokes: list[StrokeJob] = field(default_factory=list)
 
 
-def planner_world(scene, robot, held: str | None = None, in_hand: pin.SE3 | None = None):
-    """The scene's collision world; a held pen moves from the scene into the hand."""
+def planner_world(scene, robot, held: str | None = None, in_hand: pin.SE3 | None = None, touching: bool = False):
+    """The scene's collision world; a held pen moves from the scene into the hand. The pen may
+    touch the tray it lies on, and with ``touching`` the drawing surface (poses drawn on it);
+    a free motion keeps it clear of the surface."""
     world = collision_world(scene, robot)
     if held is not None:
         pen = scene.pen(held)
         world.remove(held)
         world.attach(held, cylinder(pen.radius, pen.length), in_hand, pin.SE3(np.eye(3), np.array([0.0, 0.0, pen.length / 2])))
-        for obj in scene.objects:  # the pen lies on the tray and its tip draws on the surface
-            world.allow(held, obj.name)
+        for obj in scene.objects:
+            if touching or obj is not scene.surface:
+                world.allow(held, obj.name)
     return world
 
 
@@ -267,7 +270,7 @@ class ReasonGrasps(_DrawAction):
         job, pens = inputs["job"], inputs["pens"]
         pen = self.scene.pen(job.pen)
         candidates = pen_grasps(pen.length, 2 * pen.radius)
-        world = planner_world(self.scene, self.robot, job.pen, candidates[0].object_T_tcp.inverse())
+        world = planner_world(self.scene, self.robot, job.pen, candidates[0].object_T_tcp.inverse(), touching=True)
         strokes = {stroke.index: stroke.poses for stroke in job.strokes}
         plans, per_leg = drawing.pen_job_grasps(self.robot, world, candidates, pens[job.pen], strokes, self.q(cancel), job.pen)
         self.context.figures.setdefault("common_grasps", []).append(len(plans))
@@ -390,7 +393,7 @@ class PlanStroke(_DrawAction):
         if first >= len(stroke.poses) - 1:
             return {"motion": None}
         started = time.perf_counter()
-        world = planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
+        world = planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"], touching=True)
         try:
             seed = inputs["grasps"][0].stroke_q[stroke.index]
             lift = drawing.CONTACT_LIFT if inputs["force_control"] else -drawing.PEN_PRESS
@@ -454,7 +457,7 @@ class DrawStroke(_DrawAction):
         duration = float(reply["duration_s"])
         done = wait_done(self.bus, reply["trajectory"], duration + 1.0, cancel, watcher)
         self.add_time("drawing_s", started)
-        self._lift(motion, cancel)
+        self._lift(inputs["in_hand"], cancel)
         if done:
             progress[stroke.index] = len(stroke.poses)
             return {"slip": None, "progress": progress}
@@ -466,12 +469,13 @@ class DrawStroke(_DrawAction):
         return {"slip": {"kind": watcher.kind, "point": point, "first": motion.first, "force": (tcp.rotation @ watcher.force).tolist()},
                 "progress": progress}  # fmt: skip
 
-    def _lift(self, motion: drawing.StrokeMotion, cancel: threading.Event) -> None:
-        """Take the pen off the surface, straight back up to the hover height."""
+    def _lift(self, in_hand: pin.SE3, cancel: threading.Event) -> None:
+        """Take the pen off the surface: back along itself, as far as a stroke starts above its
+        first point (straight up would drag a pen tilted over an edge along the face beside it)."""
         q = self.q(cancel)
         here = self.robot.fk(q)
-        up = motion.positions[0] - motion.positions[1]  # as high above wherever the pen is as the hover was over the first point
-        lift = cartesian_path(self.robot, here, pin.SE3(here.rotation, here.translation + up), q)
+        back = here.rotation @ in_hand.rotation[:, 2] * drawing.HOVER  # the pen's axis points from the tip to its end
+        lift = cartesian_path(self.robot, here, pin.SE3(here.rotation, here.translation + back), q)
         if lift.success:
             self.move(lift.configurations, cancel)
 

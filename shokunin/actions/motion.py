@@ -92,8 +92,20 @@ def wait_done(bus, trajectory: int, duration: float, cancel: threading.Event, wa
                 raise RuntimeError("the arm did not finish its trajectory in time")
     except Exception:
         if bus.alive("arm"):  # whatever went wrong here, the arm does not go on alone
-            bus.request("arm", "stop")
+            halt(bus)
         raise
     if bus.alive("arm"):
-        bus.request("arm", "stop")
+        halt(bus)
     return False
+
+
+def halt(bus, wait_s: float = 1.0) -> None:
+    """Stop the arm and wait until its state shows it held (a move planned from a state read
+    before the stop would start where the arm no longer is)."""
+    held = np.asarray(bus.request("arm", "stop")["q"])
+    end = time.monotonic() + wait_s
+    while time.monotonic() < end:
+        state = bus.state("arm").message
+        if not state["moving"] and np.allclose(state["q"], held, atol=1e-9):
+            return
+        time.sleep(0.002)
