@@ -24,9 +24,10 @@ import numpy as np
 import torch
 
 from shokunin.skills import pcn, plates, scanning
+from shokunin.skills.robot import Robot
 
 METHODS = {"proposed": "", "random": "b1_", "dimensional": "b2_", "least_confident": "b3_"}
-KINDS = ("cfp", "clap")
+KINDS = plates.KINDS
 # Table 4.2: (kind, view type) -> (CD, EMD); Tables 4.3-4.4: mode -> method -> kind -> (captures, successes of 200)
 THESIS_PCN = {("cfp", "single"): (2.62, 6.78), ("cfp", "multi"): (1.75, 4.02), ("clap", "single"): (2.12, 7.53), ("clap", "multi"): (1.81, 6.69)}
 THESIS_SCAN = {
@@ -36,7 +37,6 @@ THESIS_SCAN = {
             "least_confident": {"cfp": (3.89, 179), "clap": (2.61, 195)}, "proposed": {"cfp": (3.43, 197), "clap": (2.45, 200)}},
 }  # fmt: skip
 MAX_VIEWS = {"nbv": 6, "nbc": 10}
-KIND_CODE = {"cfp": 0, "clap": 1}
 
 
 def completion(model: pcn.PCN, shapes: int, result: dict) -> None:
@@ -63,16 +63,17 @@ def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None
     print(f"\n{mode.upper()} on {shapes} test shapes per kind, success within {limit} views; thesis captures, successes of 200")
     print(f"{'method':>16} {'kind':>5} {'captures':>9} {'success':>9} {'decision s':>11}   thesis")
     decisions = []
+    arm = Robot("xarm7")  # the one HeldScan would load per run; nothing changes it
     for method, prefix in METHODS.items():
         for kind in KINDS:
             runs = []
             for index in range(shapes):
                 plate = plates.plate(kind, "test", index)
-                rng = np.random.default_rng((KIND_CODE[kind], index))
+                rng = np.random.default_rng((KINDS.index(kind), index))
                 if mode == "nbv":
                     runs.append(scanning.scan_nbv(plate, method, model, rng, max_views=limit))
                 else:
-                    runs.append(scanning.scan_nbc(scanning.HeldScan(plate), method, model, rng, max_views=limit))
+                    runs.append(scanning.scan_nbc(scanning.HeldScan(plate, arm), method, model, rng, max_views=limit))
             done = [run for run in runs if run.success]
             captures = float(np.mean([run.captures for run in done])) if done else float("nan")
             seconds = [s for run in runs for s in run.decision_s]

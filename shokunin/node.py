@@ -145,6 +145,14 @@ class Node:
         """Load-time checks beyond port types (thresholds against children, ranges); messages."""
         return []
 
+    @staticmethod
+    def check_choice(ports: dict[str, Binding], port: str, choices) -> list[str]:
+        """For :meth:`check_ports`: a port given as a literal must be one of ``choices``."""
+        binding = ports.get(port)
+        if binding is not None and binding.key is None and binding.literal not in choices:
+            return [f"{port} {binding.literal!r} is not one of {', '.join(choices)}"]
+        return []
+
     def bind(self, path: str, bindings: dict[str, Binding], context: RunContext) -> None:
         """Attach the node to its tree: its path, port values and shared context."""
         self.path = path

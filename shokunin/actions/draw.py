@@ -217,7 +217,7 @@ class MapStrokes(_DrawAction):
 
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
-        return _check_choice(ports, "target", ("mesh", "cloud"))
+        return cls.check_choice(ports, "target", ("mesh", "cloud"))
 
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
         started = time.perf_counter()
@@ -518,14 +518,6 @@ class _SlipWatch:
         return False
 
 
-def _check_choice(ports: dict[str, Binding], port: str, choices: tuple[str, ...]) -> list[str]:
-    """A load-time check that a port given as a literal is one of ``choices``."""
-    binding = ports.get(port)
-    if binding is not None and binding.key is None and binding.literal not in choices:
-        return [f"{port} {binding.literal!r} is not one of {', '.join(choices)}"]
-    return []
-
-
 def _recovery(node: Action, kind: str, **details: Any) -> None:
     """A ``recovery`` journal event, counted by kind in the result's ``recoveries``."""
     node.context.emit("recovery", node=node.path, kind=kind, **details)
@@ -556,7 +548,7 @@ class ResumeAfterSlip(Action):
 
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
-        return _check_choice(ports, "strategy", cls.STRATEGIES)
+        return cls.check_choice(ports, "strategy", cls.STRATEGIES)
 
     def update(self) -> Status:
         stroke, slip, strategy = self.get("stroke"), self.get("slip"), self.get("strategy")

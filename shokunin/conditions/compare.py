@@ -32,10 +32,7 @@ class Compare(Condition):
 
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
-        op = ports["op"]
-        if op.key is None and op.literal not in OPERATORS:
-            return [f"op {op.literal!r} is not one of {' '.join(OPERATORS)}"]
-        return []
+        return cls.check_choice(ports, "op", OPERATORS)
 
     def check(self) -> bool:
         missing = object()

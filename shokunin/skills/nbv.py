@@ -21,7 +21,6 @@ set of candidate views, as the objective is flat where no low-confidence region 
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -34,7 +33,7 @@ from scipy.spatial import cKDTree
 from .collision import CollisionWorld
 from .kinematics import IKOptions, solve_ik
 from .meshes import Mesh, RobotMeshes, raycasting_scene
-from .plates import Camera, look_at
+from .plates import CAMERA_DISTANCE, PSI, Camera, look_at
 from .robot import Robot
 
 KEY_VOXEL = 0.01  # m: one key region per voxel of S*
@@ -44,7 +43,6 @@ NORMAL_RADIUS = 0.015  # m, and at most NORMAL_NEIGHBOURS points, for a region's
 NORMAL_NEIGHBOURS = 200
 ICP_DISTANCE = 0.02  # m: the largest correspondence when aligning S* to S
 DENOISE_DISTANCE = 0.005  # m: observed points farther than this from S* are noise, not counted
-PSI = np.radians(75.0)  # ψ̄: a point counts as seen when its normal is within this of the line of sight
 VIEW_DISTANCE = (0.25, 0.6)  # m: the scanner's working range
 STARTS = 2  # COBYLA runs from the best this many candidate views
 DECISION_PIXELS = (100, 75)  # a simulated capture's resolution (enough to count points per 10 mm region)
@@ -81,11 +79,12 @@ def regions(observed: np.ndarray, completed: np.ndarray, voxel: float = KEY_VOXE
         raise ValueError(f"confidence needs points in both clouds (observed {len(observed)}, completed {len(completed)})")
     completed_cloud = _cloud(completed)
     centres = np.asarray(completed_cloud.voxel_down_sample(voxel).points)
-    near = cKDTree(completed).query(observed)[0] <= DENOISE_DISTANCE
+    tree = cKDTree(completed)
+    near = tree.query(observed)[0] <= DENOISE_DISTANCE
     counts = np.array([len(hits) for hits in cKDTree(observed[near]).query_ball_point(centres, radius)]) if near.any() else np.zeros(len(centres), int)
     confidence = (counts - counts.min()) / (counts.max() - counts.min() + 1)
     completed_cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS, max_nn=NORMAL_NEIGHBOURS))
-    normals = np.asarray(completed_cloud.normals)[cKDTree(completed).query(centres)[1]]
+    normals = np.asarray(completed_cloud.normals)[tree.query(centres)[1]]
     return Regions(centres, normals, counts, confidence)
 
 
@@ -160,23 +159,19 @@ class PosedMeshes:
 
 @dataclass(frozen=True)
 class Decision:
-    """What the optimiser chose: a camera pose (NBV) or joint angles (NBC), its gain, effort."""
+    """What the optimiser chose: a camera pose (NBV) or joint angles (NBC), and its gain."""
 
     camera: Camera
     q: np.ndarray | None
     gain: float
-    evaluations: int
-    seconds: float
 
 
-def next_best_view(found: Regions, omega: o3d.geometry.TriangleMesh, camera: Camera, distance: float = 0.4) -> Decision:
+def next_best_view(found: Regions, omega: o3d.geometry.TriangleMesh, camera: Camera, distance: float = CAMERA_DISTANCE) -> Decision:
     """Eq. 4.3: the camera pose (x, y, z and a rotation vector) whose simulated capture of Ω gains
     most, all of S*'s regions in the image (the gain, a count of points, grows as the camera
     nears, so with only S*'s centre in view the optimum crops the plate) and the camera within
     the scanner's range."""
-    began = time.perf_counter()
     target = found.centres.mean(axis=0)
-    evaluations = 0
     scene = PosedMeshes(omega)
     coarse = _coarse(camera)
 
@@ -184,8 +179,6 @@ def next_best_view(found: Regions, omega: o3d.geometry.TriangleMesh, camera: Cam
         return _camera_like(like, x[:3], pin.exp3(x[3:]))
 
     def objective(x: np.ndarray) -> float:
-        nonlocal evaluations
-        evaluations += 1
         candidate = view(x, coarse)
         points, normals = scene.target_hits(candidate, [np.eye(4)])
         return -gain(found, points, normals, candidate.pose[:3, 3])
@@ -198,7 +191,7 @@ def next_best_view(found: Regions, omega: o3d.geometry.TriangleMesh, camera: Cam
     starts = [_pose_vector(look_at(target + distance * d, target, _up(d))) for d in _directions(found)]
     x, value = _best_of(objective, starts, constraints, None)
     chosen = view(x)
-    return Decision(chosen, None, -value, evaluations, time.perf_counter() - began)
+    return Decision(chosen, None, -value)
 
 
 class HeldPlate:
@@ -250,9 +243,7 @@ def next_best_configuration(found: Regions, omega: o3d.geometry.TriangleMesh, he
     of Ω (in the plate's frame, like ``found``) with the arm occluding it gains most; all of S*'s
     regions in the image and the plate within the scanner's range, as for NBV (else the arm
     brings a piece of the plate up to the lens, where the most points are)."""
-    began = time.perf_counter()
     robot = held.robot
-    evaluations = 0
     centre = found.centres.mean(axis=0)
     lens = held.camera.pose[:3, 3]
 
@@ -261,8 +252,6 @@ def next_best_configuration(found: Regions, omega: o3d.geometry.TriangleMesh, he
         return found.centres @ pose.rotation.T + pose.translation
 
     def objective(x: np.ndarray) -> float:
-        nonlocal evaluations
-        evaluations += 1
         if not robot.within_limits(x) or held.world.in_collision(x):
             return 0.0
         points, normals, eye = held.capture(x, omega)
@@ -276,7 +265,7 @@ def next_best_configuration(found: Regions, omega: o3d.geometry.TriangleMesh, he
     bounds = list(zip(robot.lower, robot.upper))
     starts = [q] + _turned_configurations(held, found, q)
     x, value = _best_of(objective, starts, constraints, bounds)
-    return Decision(held.camera, x, -value, evaluations, time.perf_counter() - began)
+    return Decision(held.camera, x, -value)
 
 
 def _turned_configurations(held: HeldPlate, found: Regions, q: np.ndarray) -> list[np.ndarray]:

@@ -48,7 +48,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, cKDTree
 from scipy.spatial.transform import Rotation
 
-from .meshes import Mesh
+from .meshes import Mesh, _legacy, open3d_mesh, raycasting_scene
 
 KINDS = ("cfp", "clap")
 SPLITS = ("train", "test")
@@ -240,19 +240,16 @@ def raycast(meshes: Sequence[o3d.geometry.TriangleMesh | Mesh], camera: Camera) 
     the camera's range and which mesh each belongs to."""
     if not meshes:
         raise ValueError("raycast needs at least one mesh")
-    scene = o3d.t.geometry.RaycastingScene()
-    ids = [scene.add_triangles(*_tensors(mesh)) for mesh in meshes]
+    scene = raycasting_scene([_legacy(m) if isinstance(m, o3d.geometry.TriangleMesh) else m for m in meshes])  # geometry i is mesh i
     rays = camera.rays()
     result = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
     t = result["t_hit"].numpy().astype(np.float64)
     depth = t * np.einsum("ij,j->i", rays[:, 3:], camera.pose[:3, 2])
     hit = np.isfinite(t) & (camera.near <= depth) & (depth <= camera.far)
-    lookup = np.full(max(ids, default=0) + 1, -1, dtype=np.int64)
-    lookup[ids] = np.arange(len(ids))
     points = rays[hit, :3] + t[hit, None] * rays[hit, 3:]
     normals = result["primitive_normals"].numpy()[hit].astype(np.float64)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    return Hits(points, normals, lookup[result["geometry_ids"].numpy()[hit].astype(np.int64)])
+    return Hits(points, normals, result["geometry_ids"].numpy()[hit].astype(np.int64))
 
 
 def visible_mask(hits: Hits, camera: Camera, psi: float = PSI, mesh: int = 0) -> np.ndarray:
@@ -485,12 +482,12 @@ def _plate(kind: str, middle: np.ndarray, triangles: np.ndarray, thickness: floa
     centred, the mid-surface Poisson-disk sampled."""
     n = len(middle)
     middle = middle - (middle.min(axis=0) + middle.max(axis=0)) / 2
-    midsurface = _open3d(middle, triangles)
+    midsurface = open3d_mesh((middle, triangles)).compute_vertex_normals()
     offset = np.asarray(midsurface.vertex_normals) * thickness / 2
     edges = _edges(triangles, boundary=True)
     walls = np.vstack([np.column_stack([edges[:, 0], edges[:, 0] + n, edges[:, 1]]),
                        np.column_stack([edges[:, 1], edges[:, 0] + n, edges[:, 1] + n])])  # fmt: skip
-    mesh = _open3d(np.vstack([middle + offset, middle - offset]), np.vstack([triangles, triangles[:, ::-1] + n, walls]))
+    mesh = open3d_mesh((np.vstack([middle + offset, middle - offset]), np.vstack([triangles, triangles[:, ::-1] + n, walls]))).compute_vertex_normals()
     o3d.utility.random.seed(int(rng.integers(2**31 - 1)))
     truth = np.asarray(midsurface.sample_points_poisson_disk(GROUND_TRUTH_POINTS).points)
     return Plate(kind, mesh, _frozen(truth), float(thickness), float(length), float(width), midsurface)
@@ -502,11 +499,6 @@ def _edges(triangles: np.ndarray, boundary: bool = False) -> np.ndarray:
     directed = np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
     undirected, first, counts = np.unique(np.sort(directed, axis=1), axis=0, return_index=True, return_counts=True)
     return directed[first[counts == 1]] if boundary else undirected
-
-
-def _open3d(vertices: np.ndarray, triangles: np.ndarray) -> o3d.geometry.TriangleMesh:
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
-    return mesh.compute_vertex_normals()
 
 
 def _kept(points: np.ndarray, missing: float, patch_radius: float, rng: np.random.Generator) -> np.ndarray:
@@ -528,15 +520,6 @@ def _pixel_directions(width: int, height: int, fov: float) -> np.ndarray:
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     directions.flags.writeable = False
     return directions
-
-
-def _tensors(mesh: o3d.geometry.TriangleMesh | Mesh) -> tuple[o3d.core.Tensor, o3d.core.Tensor]:
-    if isinstance(mesh, o3d.geometry.TriangleMesh):
-        vertices, triangles = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
-    else:
-        vertices, triangles = mesh
-    return (o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.ascontiguousarray(triangles, dtype=np.uint32)))  # fmt: skip
 
 
 def _rigid(pose: np.ndarray, name: str) -> np.ndarray:

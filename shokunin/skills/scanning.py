@@ -254,5 +254,5 @@ def _unit(v: np.ndarray) -> np.ndarray:
 def _check(method: str, model: PCN | None) -> None:
     if method not in METHODS:
         raise ValueError(f"unknown scanning method {method!r} (known: {', '.join(METHODS)})")
-    if method in ("proposed", "least_confident") and model is None:
+    if method in NEEDS_PCN and model is None:
         raise ValueError(f"the {method} method needs the completion network (model)")
