@@ -20,7 +20,7 @@ feasible order found within ``SEQUENCE_TIMEOUT``).
 Tables 5.3–5.4: the pentagon (50 mm sides), the 3D polygon (40 mm cube edges) and the random 3D
 curve (spline seed 0, 200 mm), fitted with ε 0.5 mm on the machine's rollers (2.9 mm steel wire
 on both arms; the thesis bent 6 mm aluminium with YuMi), a 60 mm handle added, planned by
-:func:`~shokunin.skills.bend_motion.plan_bending` on the xArm7 (standing in for YuMi) and the
+:func:`~shokunin.skills.bend.motion.plan_bending` on the xArm7 (standing in for YuMi) and the
 UR3 (for the UR3e), ``PLANNING_TIMEOUT`` each. RESULT: ``total_s_<shape>_<robot>`` (None: no
 solution), ``max_force_n_<shape>_<robot>`` (the best rated common grasp's least bearable load).
 """
@@ -33,12 +33,13 @@ import time
 
 import numpy as np
 
-from shokunin.skills import bend_goals, bend_parameters
-from shokunin.skills.bend_motion import BendingCell, plan_bending, with_handle
-from shokunin.skills.bend_sequence import SequencePlanner
-from shokunin.skills.bender import Bender
-from shokunin.skills.robot import Robot
-from shokunin.skills.wire import Bend, BendingSet
+from shokunin.skills.bend import goals as bend_goals
+from shokunin.skills.bend import parameters as bend_parameters
+from shokunin.skills.bend.bender import Bender
+from shokunin.skills.bend.motion import BendingCell, plan_bending, with_handle
+from shokunin.skills.bend.sequence import SequencePlanner
+from shokunin.skills.bend.wire import Bend, BendingSet
+from shokunin.skills.motion.robot import Robot
 
 WIRE_RADIUS = 0.00075
 ROLLERS = (0.005, 0.0075, 0.01)
@@ -53,11 +54,19 @@ THESIS = {
 
 SEQUENCE_TIMEOUT = 30.0  # s a set may take to its tenth order
 PLANNING_TIMEOUT = 120.0  # s for one shape on one arm
-SHAPES = {"pentagon": bend_goals.pentagon, "polygon3d": bend_goals.polygon_3d, "curve3d": lambda: bend_goals.random_spline(0)}
+SHAPES = {
+    "pentagon": bend_goals.pentagon,
+    "polygon3d": bend_goals.polygon_3d,
+    "curve3d": lambda: bend_goals.random_spline(0),
+}
 # Tables 5.3 (YuMi) and 5.4 (UR3e): robot -> shape -> (total planning s, max bearable force N); None: no solution
 THESIS_PLANNING = {
     "xarm7": {"pentagon": (86.65, 27.09), "polygon3d": (112.93, 19.66), "curve3d": (228.40, 6.13)},
-    "ur3": {"pentagon": (50.56, 186.22), "polygon3d": (508.53, None), "curve3d": (None, None)},  # 3D curve: none in 2000 s
+    "ur3": {
+        "pentagon": (50.56, 186.22),
+        "polygon3d": (508.53, None),
+        "curve3d": (None, None),
+    },  # 3D curve: none in 2000 s
 }
 
 
@@ -75,8 +84,15 @@ def sequence_planning(sets: int, result: dict[str, float]) -> None:
     """Fig. 5.17: time to the first and the first ten feasible orders."""
     bender = Bender()
     rng = np.random.default_rng(0)
-    print(f"\nsequence planning, {sets} random sets per m and θ_max; s to the first / first ten orders (fewer if fewer exist)")
-    print(f"{'m':>3} " + " ".join(f"{name:>22}" for name in ("θmax π/4", "θmax π/2", "θmax π")) + f" {'checked':>8} {'none':>5}")
+    print(
+        f"\nsequence planning, {sets} random sets per m and θ_max; "
+        "s to the first / first ten orders (fewer if fewer exist)"
+    )
+    print(
+        f"{'m':>3} "
+        + " ".join(f"{name:>22}" for name in ("θmax π/4", "θmax π/2", "θmax π"))
+        + f" {'checked':>8} {'none':>5}"
+    )
     for m in range(3, 9):
         cells, firsts, tens, checked, none = [], [], [], [], 0
         for theta_max in (np.pi / 4, np.pi / 2, np.pi):
@@ -132,9 +148,14 @@ def task_and_motion_planning(result: dict[str, float]) -> None:
     for shape, make in SHAPES.items():
         _, fine = bend_parameters.parameterize(make(), bender.radius, TOLERANCE)
         bendings[shape] = with_handle(fine.bending)
-    print(f"\ntask and motion planning, {PLANNING_TIMEOUT:.0f} s each; attempts and seconds per stage; thesis total s and force N")
-    print(f"{'robot':>6} {'shape':>10} {'m':>3} {'seq':>11} {'grasps':>15} {'motion':>11} {'total s':>8} {'thesis':>8} {'ratio':>6}"
-          f" {'force N':>8} {'thesis':>7}  primitives")  # fmt: skip
+    print(
+        f"\ntask and motion planning, {PLANNING_TIMEOUT:.0f} s each; "
+        "attempts and seconds per stage; thesis total s and force N"
+    )
+    print(
+        f"{'robot':>6} {'shape':>10} {'m':>3} {'seq':>11} {'grasps':>15} {'motion':>11} {'total s':>8} {'thesis':>8} {'ratio':>6}"  # noqa: E501 (a table row)
+        f" {'force N':>8} {'thesis':>7}  primitives"
+    )
     for robot in THESIS_PLANNING:
         cell = BendingCell(Robot(robot), bender)
         for shape, bending in bendings.items():
@@ -143,9 +164,11 @@ def task_and_motion_planning(result: dict[str, float]) -> None:
             total = plan.total_s if plan.success else None
             ratio = f"{thesis_s / total:6.0f}" if total and thesis_s else f"{'-':>6}"
             primitives = " ".join(motion.kind for motion in plan.motions) if plan.success else f"failed: {plan.reason}"
-            print(f"{robot:>6} {shape:>10} {len(bending.bends):>3} {plan.sequence_attempts:>3} {plan.sequence_s:7.2f}"
-                  f" {plan.grasps_common:>3}/{plan.grasps_total:<3} {plan.grasp_s:7.2f} {plan.motion_attempts:>3} {plan.motion_s:7.2f}"
-                  f" {plan.total_s:8.2f} {_or_dash(thesis_s):>8} {ratio} {plan.max_force:8.1f} {_or_dash(thesis_force):>7}  {primitives}")  # fmt: skip
+            print(
+                f"{robot:>6} {shape:>10} {len(bending.bends):>3} {plan.sequence_attempts:>3} {plan.sequence_s:7.2f}"
+                f" {plan.grasps_common:>3}/{plan.grasps_total:<3} {plan.grasp_s:7.2f} {plan.motion_attempts:>3} {plan.motion_s:7.2f}"  # noqa: E501 (a table row)
+                f" {plan.total_s:8.2f} {_or_dash(thesis_s):>8} {ratio} {plan.max_force:8.1f} {_or_dash(thesis_force):>7}  {primitives}"  # noqa: E501 (a table row)
+            )
             result[f"total_s_{shape}_{robot}"] = round(total, 3) if total is not None else None
             result[f"max_force_n_{shape}_{robot}"] = round(plan.max_force, 2)
 
@@ -157,8 +180,13 @@ def _or_dash(value: float | None) -> str:
 def parameterization(count: int, result: dict[str, float]) -> None:
     """Table 5.2 on ``count`` random splines."""
     goals = [bend_goals.random_spline(seed) for seed in range(count)]
-    print(f"{count} random 200 mm B-splines, r_w {WIRE_RADIUS * 1e3} mm, ε {TOLERANCE * 1e3} mm; errors mm, ± one standard deviation")
-    print(f"{'r_c':>5} {'method':>8} {'n':>12} {'m':>12} {'avg e_c':>12} {'avg e_o':>12} {'max e_c':>12} {'max e_o':>12} {'s/fit':>6}   thesis m, avg e_c, e_o, max e_c, e_o")  # fmt: skip
+    print(
+        f"{count} random 200 mm B-splines, r_w {WIRE_RADIUS * 1e3} mm, ε {TOLERANCE * 1e3} mm; "
+        "errors mm, ± one standard deviation"
+    )
+    print(
+        f"{'r_c':>5} {'method':>8} {'n':>12} {'m':>12} {'avg e_c':>12} {'avg e_o':>12} {'max e_c':>12} {'max e_o':>12} {'s/fit':>6}   thesis m, avg e_c, e_o, max e_c, e_o"  # noqa: E501 (a table row)
+    )
     for roller in ROLLERS:
         radius = roller + WIRE_RADIUS
         rows: dict[str, list] = {"dp": [], "uniform": []}
@@ -168,13 +196,30 @@ def parameterization(count: int, result: dict[str, float]) -> None:
             rough = bend_parameters.coarse(goal, radius, TOLERANCE)
             fine = bend_parameters.refine(goal, rough)
             seconds["dp"] += time.perf_counter() - started
-            rows["dp"].append((rough.pivots, len(fine.bending.bends), rough.mean_error, fine.mean_error, rough.max_error, fine.max_error))
+            rows["dp"].append(
+                (
+                    rough.pivots,
+                    len(fine.bending.bends),
+                    rough.mean_error,
+                    fine.mean_error,
+                    rough.max_error,
+                    fine.max_error,
+                )
+            )
             started = time.perf_counter()
             rough_u = bend_parameters.coarse(goal, radius, TOLERANCE, uniform=rough.pivots)
             fine_u = bend_parameters.refine(goal, rough_u)
             seconds["uniform"] += time.perf_counter() - started
-            rows["uniform"].append((rough_u.pivots, len(fine_u.bending.bends), rough_u.mean_error, fine_u.mean_error,
-                                    rough_u.max_error, fine_u.max_error))  # fmt: skip
+            rows["uniform"].append(
+                (
+                    rough_u.pivots,
+                    len(fine_u.bending.bends),
+                    rough_u.mean_error,
+                    fine_u.mean_error,
+                    rough_u.max_error,
+                    fine_u.max_error,
+                )
+            )
         rc = f"{roller * 1e3:g}"
         for method in ("uniform", "dp"):
             table = np.array(rows[method], dtype=float)

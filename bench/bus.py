@@ -50,11 +50,15 @@ def main() -> None:
         json.loads(reply.ok.payload.to_string())
         raw.append(time.perf_counter() - start)
     (p50, p99), (raw_p50, raw_p99) = percentiles(ours), percentiles(raw)
-    print(f"request/reply: shokunin p50 {p50 * 1e6:.0f} us, p99 {p99 * 1e6:.0f} us; "
-          f"raw zenoh p50 {raw_p50 * 1e6:.0f} us, p99 {raw_p99 * 1e6:.0f} us; ratio {p50 / raw_p50:.2f} (goal <= 1.3)")
+    print(
+        f"request/reply: shokunin p50 {p50 * 1e6:.0f} us, p99 {p99 * 1e6:.0f} us; "
+        f"raw zenoh p50 {raw_p50 * 1e6:.0f} us, p99 {raw_p99 * 1e6:.0f} us; ratio {p50 / raw_p50:.2f} (goal <= 1.3)"
+    )
 
     received = []
-    subscriber = client_session.declare_subscriber("shokunin/sim/arm/state", lambda sample: received.append(time.monotonic()))
+    subscriber = client_session.declare_subscriber(
+        "shokunin/sim/arm/state", lambda sample: received.append(time.monotonic())
+    )
     client.state("arm")
     time.sleep(0.3)
     count, start = 5000, time.monotonic()
@@ -63,7 +67,10 @@ def main() -> None:
     time.sleep(0.5)
     arrived = [t for t in received if t >= start]
     state_hz = (len(arrived) - 1) / (arrived[-1] - arrived[0]) if len(arrived) > 1 else 0.0
-    print(f"state stream: {len(arrived)} of {count} received at {state_hz:.0f} Hz; latest seq {client.state('arm').message['seq']}")
+    print(
+        f"state stream: {len(arrived)} of {count} received at {state_hz:.0f} Hz; "
+        f"latest seq {client.state('arm').message['seq']}"
+    )
     subscriber.undeclare()
     client.close()
     driver.close()
@@ -71,11 +78,21 @@ def main() -> None:
     server.close()
     capture_s, cast_s, points = capture_times(args.captures)
     print(f"camera: capture over the bus {capture_s:.3f} s median ({points} points), ray casting alone {cast_s:.3f} s")
-    print("RESULT " + json.dumps({
-        "rtt_p50_s": round(p50, 7), "rtt_p99_s": round(p99, 7), "raw_zenoh_p50_s": round(raw_p50, 7),
-        "rtt_ratio_vs_raw_zenoh": round(p50 / raw_p50, 3), "state_hz": round(state_hz, 1),
-        "capture_s": round(capture_s, 4), "capture_cast_only_s": round(cast_s, 4), "capture_points": points,
-    }))  # fmt: skip
+    print(
+        "RESULT "
+        + json.dumps(
+            {
+                "rtt_p50_s": round(p50, 7),
+                "rtt_p99_s": round(p99, 7),
+                "raw_zenoh_p50_s": round(raw_p50, 7),
+                "rtt_ratio_vs_raw_zenoh": round(p50 / raw_p50, 3),
+                "state_hz": round(state_hz, 1),
+                "capture_s": round(capture_s, 4),
+                "capture_cast_only_s": round(cast_s, 4),
+                "capture_points": points,
+            }
+        )
+    )
 
 
 def capture_times(captures: int) -> tuple[float, float, int]:

@@ -3,8 +3,8 @@
     python bench/draw.py [--tasks cylinder,helmet,cylinder-cloud,helmet-cloud] [--no-loop]
 
 Tasks (Fig. 3.15): a 40 mm circle of 72 points, mapped by EI-P, on (a) the cylinder mesh (lying,
-as in Table 3.2, across the arm's reach), (b) a non-convex mesh — the helmet, a dome with a groove along its crown (there
-is no Stanford bunny here), (c, d) a simulated scan of each. Each surface rests where the
+as in Table 3.2, across the arm's reach), (b) a non-convex mesh — the helmet, a dome with a
+groove along its crown (there is no Stanford bunny here), (c, d) a simulated scan of each. Each surface rests where the
 cylinder cell's surface stands, 360 mm in front of the UR3, among the cell's tray and pens.
 
 Timed from the strokes to the first executable drawing motion, as the workflow plans: the EI-P
@@ -30,18 +30,20 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from shokunin.actions.draw import approach_pose, lifted_pose, planner_world
-from shokunin.loader import load_tree
-from shokunin.runner import run_tree
+from shokunin.actions.draw.common import planner_world
+from shokunin.actions.draw.pens import approach_pose, lifted_pose
+from shokunin.cell import Cell
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
 from shokunin.scene import load_scene
-from shokunin.skills import drawing
-from shokunin.skills.collision import mesh as collision_mesh
-from shokunin.skills.grasps import pen_grasps
-from shokunin.skills.mapping import TargetSurface, map_strokes
-from shokunin.skills.meshes import drawing_surface, placed, surface_cloud
-from shokunin.skills.planning import cartesian_path, plan_motion
-from shokunin.skills.robot import Robot
-from shokunin.skills.strokes import Stroke, resample
+from shokunin.skills.draw import drawing
+from shokunin.skills.draw.mapping import TargetSurface, map_strokes
+from shokunin.skills.draw.strokes import Stroke, resample
+from shokunin.skills.geometry.meshes import drawing_surface, placed, surface_cloud
+from shokunin.skills.motion.collision import mesh as collision_mesh
+from shokunin.skills.motion.grasps import pen_grasps
+from shokunin.skills.motion.planning import cartesian_path, plan_motion
+from shokunin.skills.motion.robot import Robot
 
 THESIS_TOTAL_S = {"cylinder": 15.33, "helmet": 43.55, "cylinder-cloud": 15.98, "helmet-cloud": 19.72}  # Table 3.5, mean
 CIRCLE_DIAMETER, CIRCLE_POINTS = 0.04, 72
@@ -76,10 +78,16 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
     surface, obstacle = task_surface(task, at)
     pen = SCENE.pen(PEN)
     candidates = pen_grasps(pen.length, 2 * pen.radius)
-    world = planner_world(SCENE, robot, PEN, candidates[0].object_T_tcp.inverse(), touching=True)  # poses on the surface
+    world = planner_world(
+        SCENE, robot, PEN, candidates[0].object_T_tcp.inverse(), touching=True
+    )  # poses on the surface
     moving = planner_world(SCENE, robot, PEN, candidates[0].object_T_tcp.inverse())  # the pen held clear of it
     free = planner_world(SCENE, robot)  # the hand empty, on the way to the pen
-    for each in (world, moving, free):  # the task's surface for the cell's (where the tip may touch it, allowed by name)
+    for each in (
+        world,
+        moving,
+        free,
+    ):  # the task's surface for the cell's (where the tip may touch it, allowed by name)
         each.remove("surface")
         each.add("surface", collision_mesh(*obstacle), pin.SE3.Identity())
 
@@ -90,16 +98,27 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
     mapped_s = time.perf_counter()
     plans, per_leg = drawing.pen_job_grasps(robot, world, candidates, pen.pose, {0: poses}, robot.home, PEN)
     reasoned_s = time.perf_counter()
-    figures = {"points": len(poses), "common_grasps": len(plans), "mapping_s": mapped_s - started, "reasoning_s": reasoned_s - mapped_s}
+    figures = {
+        "points": len(poses),
+        "common_grasps": len(plans),
+        "mapping_s": mapped_s - started,
+        "reasoning_s": reasoned_s - mapped_s,
+    }
     failures = []
     for tried, plan in enumerate(plans, start=1):
         motion, failure = _first_motion(robot, world, moving, free, plan, pen.pose, poses)
         if motion is not None:
             done = time.perf_counter()
-            figures.update(grasps_tried=tried, motion_s=motion, drawing_s=done - reasoned_s - motion, total_s=done - started)
+            figures.update(
+                grasps_tried=tried, motion_s=motion, drawing_s=done - reasoned_s - motion, total_s=done - started
+            )
             return figures
         failures.append(failure)
-    why = "; ".join(failures) if failures else f"no common grasp (feasible: tray {per_leg[0]}, estimation {per_leg[1]}, stroke {per_leg[2]})"
+    why = (
+        "; ".join(failures)
+        if failures
+        else f"no common grasp (feasible: tray {per_leg[0]}, estimation {per_leg[1]}, stroke {per_leg[2]})"
+    )
     figures.update(grasps_tried=len(plans), total_s=float("nan"), failed=why)
     return figures
 
@@ -115,8 +134,10 @@ def _first_motion(robot, world, moving, free, plan, pen_pose, poses) -> tuple[fl
     up = cartesian_path(robot, grasp_tcp, lifted_pose(grasp_tcp), plan.tray_q)
     if not (pre.success and up.success):
         return None, f"approach or lift: {pre.reason}, {up.reason}"
-    for name, plan_world, start, goal in (("pick-up", free, robot.home, pre.configurations[-1]),
-                                          ("to the estimation pose", moving, up.configurations[-1], plan.show_q)):  # fmt: skip
+    for name, plan_world, start, goal in (
+        ("pick-up", free, robot.home, pre.configurations[-1]),
+        ("to the estimation pose", moving, up.configurations[-1], plan.show_q),
+    ):
         motion = plan_motion(plan_world, start, goal)
         if not motion.success:
             return None, f"{name}: {motion.reason}"
@@ -135,7 +156,10 @@ def _first_motion(robot, world, moving, free, plan, pen_pose, poses) -> tuple[fl
 def closed_loop() -> dict[str, float]:
     """The DRAW task end to end on the simulated cell."""
     started = time.perf_counter()
-    result = run_tree(load_tree("draw", {"drawing": "text:DRAW"}), journal_path=None, stream=io.StringIO(), rate=4.0, timeout_s=600)
+    tree = load_tree("draw", {"drawing": "text:DRAW"})
+    result = run_tree(
+        tree, journal_path=None, stream=io.StringIO(), resources=Cell.for_tree(tree, rate=4.0), timeout_s=600
+    )
     return {"status": result.status, "wall_s": time.perf_counter() - started, **result.figures}
 
 
@@ -146,21 +170,28 @@ def main() -> None:
     args = parser.parse_args()
     robot = Robot(SCENE.arm, opening=SCENE.gripper_opening)
     result: dict[str, object] = {}
-    print(f"{'task':<16}{'points':>7}{'grasps':>7}{'tried':>6}{'map s':>8}{'reason s':>9}{'motion s':>9}{'draw s':>8}"
-          f"{'total s':>9}{'thesis s':>9}{'ratio':>8}")  # fmt: skip
+    print(
+        f"{'task':<16}{'points':>7}{'grasps':>7}{'tried':>6}{'map s':>8}{'reason s':>9}{'motion s':>9}{'draw s':>8}"
+        f"{'total s':>9}{'thesis s':>9}{'ratio':>8}"
+    )
     for task in args.tasks.split(","):
         f = plan_task(task, robot)
         ratio = THESIS_TOTAL_S[task] / f["total_s"]
-        print(f"{task:<16}{f['points']:>7}{f['common_grasps']:>7}{f['grasps_tried']:>6}{f['mapping_s']:>8.3f}{f['reasoning_s']:>9.3f}"
-              f"{f.get('motion_s', float('nan')):>9.3f}{f.get('drawing_s', float('nan')):>8.3f}{f['total_s']:>9.3f}"
-              f"{THESIS_TOTAL_S[task]:>9.2f}{ratio:>8.1f}" + (f"  {f['failed']}" if "failed" in f else ""))  # fmt: skip
+        print(
+            f"{task:<16}{f['points']:>7}{f['common_grasps']:>7}{f['grasps_tried']:>6}{f['mapping_s']:>8.3f}{f['reasoning_s']:>9.3f}"
+            f"{f.get('motion_s', float('nan')):>9.3f}{f.get('drawing_s', float('nan')):>8.3f}{f['total_s']:>9.3f}"
+            f"{THESIS_TOTAL_S[task]:>9.2f}{ratio:>8.1f}" + (f"  {f['failed']}" if "failed" in f else "")
+        )
         result[f"plan_{task.replace('-', '_')}_s"] = round(f["total_s"], 3)
         result[f"ratio_{task.replace('-', '_')}"] = round(ratio, 1)
     if not args.no_loop:
         loop = closed_loop()
-        print(f"\nDRAW closed loop: {loop['status']} in {loop['wall_s']:.0f} s (rate 4): {loop.get('strokes')} strokes, "
-              f"coverage {loop.get('coverage')}, RMSE {loop.get('trace_rmse_mm')} mm, fitness {loop.get('trace_fitness')}, "
-              f"planning {loop.get('planning_s')} s, drawing {loop.get('drawing_s')} s, recoveries {loop.get('recoveries', {})}")  # fmt: skip
+        print(
+            f"\nDRAW closed loop: {loop['status']} in {loop['wall_s']:.0f} s (rate 4): {loop.get('strokes')} strokes, "
+            f"coverage {loop.get('coverage')}, RMSE {loop.get('trace_rmse_mm')} mm, "
+            f"fitness {loop.get('trace_fitness')}, planning {loop.get('planning_s')} s, "
+            f"drawing {loop.get('drawing_s')} s, recoveries {loop.get('recoveries', {})}"
+        )
         result["draw_status"] = loop["status"]
         result["draw_coverage"] = loop.get("coverage")
         result["draw_rmse_m"] = loop["trace_rmse_mm"] / 1e3 if loop.get("trace_rmse_mm") is not None else None

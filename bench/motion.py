@@ -21,11 +21,11 @@ import numpy as np
 import pinocchio as pin
 
 from shokunin.scene import collision_world, load_scene
-from shokunin.skills.collision import CollisionWorld, cylinder
-from shokunin.skills.grasps import common_grasps, pen_grasps
-from shokunin.skills.kinematics import solve_ik
-from shokunin.skills.planning import ik_sequence, plan_motion
-from shokunin.skills.robot import Robot
+from shokunin.skills.motion.collision import CollisionWorld, cylinder
+from shokunin.skills.motion.grasps import common_grasps, pen_grasps
+from shokunin.skills.motion.kinematics import solve_ik
+from shokunin.skills.motion.planning import ik_sequence, plan_motion
+from shokunin.skills.motion.robot import Robot
 
 SCENE = load_scene("cylinder")  # the shipped drawing cell: table, pen tray, the 100 x 100 x 50 mm cylinder
 PEN = SCENE.pen("black")
@@ -43,7 +43,12 @@ def drawing_cell() -> tuple[Robot, CollisionWorld]:
     world = collision_world(SCENE)
     for pen in SCENE.pens:
         world.remove(pen.name)
-    world.attach("pen", cylinder(PEN_RADIUS, PEN_LENGTH), pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.0, 0.0, PEN_LENGTH / 2])))
+    world.attach(
+        "pen",
+        cylinder(PEN_RADIUS, PEN_LENGTH),
+        pin.SE3.Identity(),
+        pin.SE3(np.eye(3), np.array([0.0, 0.0, PEN_LENGTH / 2])),
+    )
     world.allow("pen", SURFACE.name)  # the pen tip draws on it
     return world.robot, world
 
@@ -107,18 +112,24 @@ def main() -> None:
     reasons: dict[str, int] = {}
     for rejection in found.rejections:
         reasons[rejection.reason] = reasons.get(rejection.reason, 0) + 1
-    print(f"common grasps: {len(grasps)} grasps x {len(stroke)} poses in {common_s:.3f} s -> {len(found.plans)} common, "
-          f"rejected {reasons}; thesis {THESIS['common_grasps_s']} s (x{THESIS['common_grasps_s'] / common_s:.1f})")
+    print(
+        f"common grasps: {len(grasps)} grasps x {len(stroke)} poses in {common_s:.3f} s -> {len(found.plans)} common, "
+        f"rejected {reasons}; thesis {THESIS['common_grasps_s']} s (x{THESIS['common_grasps_s'] / common_s:.1f})"
+    )
 
     ik_sequence_s, sequence_ok = float("nan"), False
     if found.plans:
         best = found.plans[0]
         world.regrasp("pen", best.grasp.object_T_tcp.inverse())
         start = time.perf_counter()
-        sequence = ik_sequence(robot, [pose * best.grasp.object_T_tcp for pose in stroke], best.configurations[0], world=world)
+        sequence = ik_sequence(
+            robot, [pose * best.grasp.object_T_tcp for pose in stroke], best.configurations[0], world=world
+        )
         ik_sequence_s, sequence_ok = time.perf_counter() - start, sequence.success
-        print(f"IK sequence ({len(stroke)} poses, collision-checked): {ik_sequence_s * 1e3:.1f} ms, ok={sequence_ok}; "
-              f"thesis {THESIS['ik_sequence_s']} s (x{THESIS['ik_sequence_s'] / ik_sequence_s:.0f})")
+        print(
+            f"IK sequence ({len(stroke)} poses, collision-checked): {ik_sequence_s * 1e3:.1f} ms, ok={sequence_ok}; "
+            f"thesis {THESIS['ik_sequence_s']} s (x{THESIS['ik_sequence_s'] / ik_sequence_s:.0f})"
+        )
 
     world.remove("pen")  # picking up: the hand is empty
     top_grasp = pen_grasps(PEN_LENGTH, 2 * PEN_RADIUS, offsets=(0.0,), angles_deg=(0,), flips=False)[0]
@@ -139,13 +150,18 @@ def main() -> None:
             direct_count += plan.detail == "direct"
         median, p95 = statistics.median(times), float(np.percentile(times, 95))
         figures[direct] = (median, p95, ok / max(len(goals), 1))
-        print(f"pick-up motions, {label} ({len(goals)} reachable of {args.trials} pens, {direct_count} direct): "
-              f"median {median * 1e3:.1f} ms, p95 {p95 * 1e3:.1f} ms, success {ok}/{len(goals)}; "
-              f"thesis {low:.0f}-{high:.0f} s (x{low / median:.0f}-x{high / median:.0f})")
+        print(
+            f"pick-up motions, {label} ({len(goals)} reachable of {args.trials} pens, {direct_count} direct): "
+            f"median {median * 1e3:.1f} ms, p95 {p95 * 1e3:.1f} ms, success {ok}/{len(goals)}; "
+            f"thesis {low:.0f}-{high:.0f} s (x{low / median:.0f}-x{high / median:.0f})"
+        )
     rrt_median_s, rrt_p95_s, rrt_success = figures[False]
 
-    goals = {"common grasps < 0.3 s": common_s < 0.3, "RRT-Connect median < 50 ms": rrt_median_s < 0.05,
-             "IK sequence < 0.1 s": sequence_ok and ik_sequence_s < 0.1}  # fmt: skip
+    goals = {
+        "common grasps < 0.3 s": common_s < 0.3,
+        "RRT-Connect median < 50 ms": rrt_median_s < 0.05,
+        "IK sequence < 0.1 s": sequence_ok and ik_sequence_s < 0.1,
+    }
     for goal, met in goals.items():
         print(f"goal {goal}: {'met' if met else 'MISSED'}")
     result = {

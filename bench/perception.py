@@ -23,8 +23,8 @@ import pinocchio as pin
 
 from shokunin.drivers.camera import shape_mesh
 from shokunin.scene import load_scene
-from shokunin.skills import perception
-from shokunin.skills.meshes import Scanner, pen_mesh, placed
+from shokunin.skills.draw import perception
+from shokunin.skills.geometry.meshes import Scanner, pen_mesh, placed
 
 
 def main() -> None:
@@ -51,26 +51,39 @@ def main() -> None:
             cluster = perception.cluster_of(parts, mesh, nominal, name)
             for template in ("uneven", "even"):
                 start = time.perf_counter()
-                found = perception.detect(mesh, cluster, nominal, camera.pose.translation, even=template == "even", seed=trial)
+                found = perception.detect(
+                    mesh, cluster, nominal, camera.pose.translation, even=template == "even", seed=trial
+                )
                 elapsed = time.perf_counter() - start
                 error = found.pose.translation - true[name].translation
                 symmetry = true[name].rotation[:, 2]  # the pen's axis, the standing cylinder's
                 along = abs(float(error @ symmetry))
                 across = float(np.linalg.norm(error - error @ symmetry * symmetry))
                 axis = float(np.degrees(np.arccos(np.clip(found.pose.rotation[:, 2] @ symmetry, -1, 1))))
-                rows.setdefault((name, template), []).append((np.linalg.norm(error), along, across, axis, found.fitness, elapsed))
-    print(f"{'object':<8} {'template':<8} {'mean mm':>8} {'max mm':>7} {'along':>6} {'across':>7} {'axis °':>7} "
-          f"{'fitness':>8} {'time s':>7}")  # fmt: skip
+                rows.setdefault((name, template), []).append(
+                    (np.linalg.norm(error), along, across, axis, found.fitness, elapsed)
+                )
+    print(
+        f"{'object':<8} {'template':<8} {'mean mm':>8} {'max mm':>7} {'along':>6} {'across':>7} {'axis °':>7} "
+        f"{'fitness':>8} {'time s':>7}"
+    )
     result = {}
     for (name, template), values in rows.items():
         position, along, across, axis, fitness, elapsed = np.array(values).T
-        print(f"{name:<8} {template:<8} {position.mean() * 1e3:8.2f} {position.max() * 1e3:7.2f} {along.mean() * 1e3:6.2f} "
-              f"{across.mean() * 1e3:7.2f} {axis.mean():7.3f} {fitness.mean():8.2f} {elapsed.mean():7.2f}")  # fmt: skip
+        print(
+            f"{name:<8} {template:<8} {position.mean() * 1e3:8.2f} {position.max() * 1e3:7.2f} {along.mean() * 1e3:6.2f} "  # noqa: E501 (a table row)
+            f"{across.mean() * 1e3:7.2f} {axis.mean():7.3f} {fitness.mean():8.2f} {elapsed.mean():7.2f}"
+        )
         key = f"{name}_{template}"
-        result |= {f"{key}_mm": round(position.mean() * 1e3, 3), f"{key}_max_mm": round(position.max() * 1e3, 3),
-                   f"{key}_along_mm": round(along.mean() * 1e3, 3), f"{key}_across_mm": round(across.mean() * 1e3, 3),
-                   f"{key}_axis_deg": round(axis.mean(), 4), f"{key}_fitness": round(fitness.mean(), 3),
-                   f"{key}_s": round(elapsed.mean(), 3)}  # fmt: skip
+        result |= {
+            f"{key}_mm": round(position.mean() * 1e3, 3),
+            f"{key}_max_mm": round(position.max() * 1e3, 3),
+            f"{key}_along_mm": round(along.mean() * 1e3, 3),
+            f"{key}_across_mm": round(across.mean() * 1e3, 3),
+            f"{key}_axis_deg": round(axis.mean(), 4),
+            f"{key}_fitness": round(fitness.mean(), 3),
+            f"{key}_s": round(elapsed.mean(), 3),
+        }
 
     def mean_error(template: str) -> float:
         return float(np.mean([v[0] for (_, t), values in rows.items() if t == template for v in values]))

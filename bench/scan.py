@@ -23,19 +23,32 @@ import time
 import numpy as np
 import torch
 
-from shokunin.skills import pcn, plates, scanning
-from shokunin.skills.robot import Robot
+from shokunin.skills.motion.robot import Robot
+from shokunin.skills.scan import pcn, plates, scanning
 
 METHODS = {"proposed": "", "random": "b1_", "dimensional": "b2_", "least_confident": "b3_"}
 KINDS = plates.KINDS
 # Table 4.2: (kind, view type) -> (CD, EMD); Tables 4.3-4.4: mode -> method -> kind -> (captures, successes of 200)
-THESIS_PCN = {("cfp", "single"): (2.62, 6.78), ("cfp", "multi"): (1.75, 4.02), ("clap", "single"): (2.12, 7.53), ("clap", "multi"): (1.81, 6.69)}
+THESIS_PCN = {
+    ("cfp", "single"): (2.62, 6.78),
+    ("cfp", "multi"): (1.75, 4.02),
+    ("clap", "single"): (2.12, 7.53),
+    ("clap", "multi"): (1.81, 6.69),
+}
 THESIS_SCAN = {
-    "nbv": {"random": {"cfp": (2.88, 199), "clap": (2.24, 200)}, "dimensional": {"cfp": (3.23, 177), "clap": (2.52, 183)},
-            "least_confident": {"cfp": (2.59, 189), "clap": (2.14, 200)}, "proposed": {"cfp": (2.36, 200), "clap": (2.11, 200)}},
-    "nbc": {"random": {"cfp": (7.34, 104), "clap": (3.60, 193)}, "dimensional": {"cfp": (4.20, 178), "clap": (2.66, 197)},
-            "least_confident": {"cfp": (3.89, 179), "clap": (2.61, 195)}, "proposed": {"cfp": (3.43, 197), "clap": (2.45, 200)}},
-}  # fmt: skip
+    "nbv": {
+        "random": {"cfp": (2.88, 199), "clap": (2.24, 200)},
+        "dimensional": {"cfp": (3.23, 177), "clap": (2.52, 183)},
+        "least_confident": {"cfp": (2.59, 189), "clap": (2.14, 200)},
+        "proposed": {"cfp": (2.36, 200), "clap": (2.11, 200)},
+    },
+    "nbc": {
+        "random": {"cfp": (7.34, 104), "clap": (3.60, 193)},
+        "dimensional": {"cfp": (4.20, 178), "clap": (2.66, 197)},
+        "least_confident": {"cfp": (3.89, 179), "clap": (2.61, 195)},
+        "proposed": {"cfp": (3.43, 197), "clap": (2.45, 200)},
+    },
+}
 MAX_VIEWS = {"nbv": 6, "nbc": 10}
 
 
@@ -52,15 +65,23 @@ def completion(model: pcn.PCN, shapes: int, result: dict) -> None:
                 cd.append(1e3 * float(pcn.chamfer_distance(*pair)[0]))
                 emd.append(1e3 * pcn.earth_movers_distance(completed, truth))
             thesis = THESIS_PCN[(kind, views)]
-            print(f"  {kind:>4} {views:>6}-view {np.mean(cd):18.2f} {np.mean(emd):10.2f}   {thesis[0]:.2f}, {thesis[1]:.2f}")
-            result[f"pcn_cd_{kind}_{views}"], result[f"pcn_emd_{kind}_{views}"] = round(float(np.mean(cd)), 3), round(float(np.mean(emd)), 3)
+            print(
+                f"  {kind:>4} {views:>6}-view {np.mean(cd):18.2f} {np.mean(emd):10.2f}   {thesis[0]:.2f}, {thesis[1]:.2f}"  # noqa: E501 (a table row)
+            )
+            result[f"pcn_cd_{kind}_{views}"], result[f"pcn_emd_{kind}_{views}"] = (
+                round(float(np.mean(cd)), 3),
+                round(float(np.mean(emd)), 3),
+            )
     result["pcn_cd"], result["pcn_emd"] = result["pcn_cd_cfp_single"], result["pcn_emd_cfp_single"]
 
 
 def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
     """Table 4.3 (NBV) or 4.4 (NBC): captures to 0.95 coverage and successes, per method and kind."""
     limit = MAX_VIEWS[mode]
-    print(f"\n{mode.upper()} on {shapes} test shapes per kind, success within {limit} views; thesis captures, successes of 200")
+    print(
+        f"\n{mode.upper()} on {shapes} test shapes per kind, success within {limit} views; "
+        "thesis captures, successes of 200"
+    )
     print(f"{'method':>16} {'kind':>5} {'captures':>9} {'success':>9} {'decision s':>11}   thesis")
     decisions = []
     arm = Robot("xarm7")  # the one HeldScan would load per run; nothing changes it
@@ -80,8 +101,10 @@ def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None
             if method == "proposed" and mode == "nbc":
                 decisions += seconds
             thesis = THESIS_SCAN[mode][method][kind]
-            print(f"{method:>16} {kind:>5} {captures:9.2f} {len(done):>4}/{len(runs):<4} {np.mean(seconds) if seconds else 0.0:11.3f}"
-                  f"   {thesis[0]:.2f}, {thesis[1]}/200")  # fmt: skip
+            print(
+                f"{method:>16} {kind:>5} {captures:9.2f} {len(done):>4}/{len(runs):<4} {np.mean(seconds) if seconds else 0.0:11.3f}"  # noqa: E501 (a table row)
+                f"   {thesis[0]:.2f}, {thesis[1]}/200"
+            )
             result[f"{prefix}{mode}_captures_{kind}"] = round(captures, 3)
             result[f"{prefix}{mode}_success_{kind}"] = f"{len(done)}/{len(runs)}"
     if decisions:

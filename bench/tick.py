@@ -21,10 +21,10 @@ from pathlib import Path
 import py_trees
 import yaml
 
-from shokunin.build import build
-from shokunin.journal import Journal
-from shokunin.loader import load_tree
-from shokunin.node import RunContext
+from shokunin.runtime.build import build
+from shokunin.runtime.context import RunContext
+from shokunin.runtime.journal import Journal
+from shokunin.runtime.loader import load_tree
 
 GROUPS, SUBGROUPS, LEAVES = 9, 10, 10
 
@@ -50,13 +50,21 @@ def plain_py_trees() -> py_trees.behaviour.Behaviour:
         kind = py_trees.behaviours.Running if leaf_name(g, s, n) == "AlwaysRunning" else py_trees.behaviours.Success
         return kind(name=f"leaf{n}")
 
-    return py_trees.composites.Sequence("root", memory=False, children=[
-        py_trees.composites.Sequence(f"g{g}", memory=False, children=[
-            py_trees.composites.Sequence(f"s{s}", memory=False, children=[leaf(g, s, n) for n in range(LEAVES)])
-            for s in range(SUBGROUPS)
-        ])
-        for g in range(GROUPS)
-    ])  # fmt: skip
+    return py_trees.composites.Sequence(
+        "root",
+        memory=False,
+        children=[
+            py_trees.composites.Sequence(
+                f"g{g}",
+                memory=False,
+                children=[
+                    py_trees.composites.Sequence(f"s{s}", memory=False, children=[leaf(g, s, n) for n in range(LEAVES)])
+                    for s in range(SUBGROUPS)
+                ],
+            )
+            for g in range(GROUPS)
+        ],
+    )
 
 
 def per_tick_s(tree: py_trees.trees.BehaviourTree, ticks: int) -> float:
@@ -89,7 +97,9 @@ def main() -> None:
         build_s = time.perf_counter() - start
         journaled = RunContext()
         journal = Journal(Path(folder) / "journal.jsonl")
-        journaled.status_listeners.append(lambda node, status: journal.write("status", node=node.path, status=status.name))
+        journaled.status_listeners.append(
+            lambda node, status: journal.write("status", node=node.path, status=status.name)
+        )
         trees = {
             "py_trees": py_trees.trees.BehaviourTree(plain_py_trees()),
             "shokunin": py_trees.trees.BehaviourTree(shokunin_root),
@@ -107,8 +117,10 @@ def main() -> None:
     median = {name: statistics.median(times) for name, times in rounds.items()}
     ratio = median["shokunin"] / median["py_trees"]
     ratio_journal = median["shokunin+journal"] / median["py_trees"]
-    print(f"per tick: py_trees {median['py_trees'] * 1e3:.3f} ms, shokunin {median['shokunin'] * 1e3:.3f} ms "
-          f"-> ratio {ratio:.3f} (goal <= 1.3); with journal {ratio_journal:.3f}")
+    print(
+        f"per tick: py_trees {median['py_trees'] * 1e3:.3f} ms, shokunin {median['shokunin'] * 1e3:.3f} ms "
+        f"-> ratio {ratio:.3f} (goal <= 1.3); with journal {ratio_journal:.3f}"
+    )
     print(f"load {load_s:.3f} s (goal < 0.5 s), build {build_s:.3f} s")
     result = {
         "nodes": nodes,

@@ -1,16 +1,16 @@
 """Trains the scan workflow's PCN on synthetic curved flat plates (thesis §4.4, Tables 4.1–4.2).
 
-Training pairs come from ``shokunin.skills.plates.training_pair("cfp", "train", shape, view, multi)``:
+Training pairs come from ``shokunin.skills.scan.plates.training_pair("cfp", "train", shape, view, multi)``:
 for every shape and view one single-view and one multi-view pair, the thesis's even mix (Table
 4.1). They are generated once and cached in an .npz (``--cache``; the name carries a hash of
 plates.py, so a changed generator makes a new cache), and a rerun skips generation.
-Adam minimises ``shokunin.skills.pcn.training_loss`` (Chamfer distances and a sliced Wasserstein
+Adam minimises ``shokunin.skills.scan.pcn.training_loss`` (Chamfer distances and a sliced Wasserstein
 term, millimetres), the learning rate cosine-annealed to 1 % over the run. At the end the held-out
 "test" shapes are completed, CFP and CLAP, single- and multi-view apart, as in Table 4.2: the
 Chamfer distance over all of them and the exact EMD over the first ``--emd-pairs`` of each (an
 exact EMD of 2048 points takes seconds).
 
-The weights (``shokunin.skills.pcn.save``) and a JSON beside them (the command, the model's config,
+The weights (``shokunin.skills.scan.pcn.save``) and a JSON beside them (the command, the model's config,
 the arguments, the metrics, the wall time) are written to ``--out``. The defaults made the shipped
 weights: python scripts/train_pcn.py
 """
@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from shokunin.skills import pcn, plates
+from shokunin.skills.scan import pcn, plates
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -48,14 +48,26 @@ def arguments(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--batch", type=int, default=16, help="pairs per Adam step")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam's initial learning rate")
     parser.add_argument("--seed", type=int, default=0, help="seeds the initial weights, the batches and the resampling")
-    parser.add_argument("--test-shapes", type=int, default=50, help="held-out shapes per kind (one view each, both types)")
-    parser.add_argument("--emd-pairs", type=int, default=8, help="test pairs per kind and type whose exact EMD is taken")
+    parser.add_argument(
+        "--test-shapes", type=int, default=50, help="held-out shapes per kind (one view each, both types)"
+    )
+    parser.add_argument(
+        "--emd-pairs", type=int, default=8, help="test pairs per kind and type whose exact EMD is taken"
+    )
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--workers", type=int, default=2, help="processes generating pairs")
-    parser.add_argument("--cache", type=Path, default=Path("build/pcn"),
-                        help="folder for the generated pairs (relative to the repository)")
-    parser.add_argument("--out", type=Path, default=Path("shokunin/data") / pcn.WEIGHTS,
-                        help="weights file (relative to the repository)")
+    parser.add_argument(
+        "--cache",
+        type=Path,
+        default=Path("build/pcn"),
+        help="folder for the generated pairs (relative to the repository)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("shokunin/data") / pcn.WEIGHTS,
+        help="weights file (relative to the repository)",
+    )
     args = parser.parse_args(argv)
     for name in ("shapes", "views", "epochs", "batch", "test_shapes", "threads", "workers"):
         if getattr(args, name) < 1:
@@ -75,7 +87,7 @@ class Pairs:
         return len(self.complete)
 
     def partial(self, i: int) -> np.ndarray:
-        return self.points[self.offsets[i]:self.offsets[i + 1]]
+        return self.points[self.offsets[i] : self.offsets[i + 1]]
 
     def batch(self, index: np.ndarray, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         """Partials resampled to the PCN's input size and their complete clouds, (B, 2048, 3) each."""
@@ -85,8 +97,11 @@ class Pairs:
 
 def _shape_pairs(job: tuple[str, str, int, int]) -> list[tuple[np.ndarray, np.ndarray, bool]]:
     kind, split, index, views = job
-    return [(*plates.training_pair(kind, split, index, view, multi), multi)
-            for view in range(views) for multi in (False, True)]
+    return [
+        (*plates.training_pair(kind, split, index, view, multi), multi)
+        for view in range(views)
+        for multi in (False, True)
+    ]
 
 
 def dataset(kind: str, split: str, shapes: int, views: int, cache: Path, workers: int) -> Pairs:
@@ -101,7 +116,9 @@ def dataset(kind: str, split: str, shapes: int, views: int, cache: Path, workers
     jobs = [(kind, split, index, views) for index in range(shapes)]
     pairs = []
     with Pool(workers) if workers > 1 else nullcontext() as pool:
-        for done, group in enumerate(pool.imap(_shape_pairs, jobs, chunksize=8) if pool else map(_shape_pairs, jobs), 1):
+        for done, group in enumerate(
+            pool.imap(_shape_pairs, jobs, chunksize=8) if pool else map(_shape_pairs, jobs), 1
+        ):
             pairs += group
             if done % 200 == 0:
                 print(f"  {kind} {split}: {done}/{shapes} shapes, {time.perf_counter() - start:.0f} s", flush=True)
@@ -130,7 +147,7 @@ def train(model: pcn.PCN, pairs: Pairs, epochs: int, batch: int, lr: float, rng:
         start, total = time.perf_counter(), 0.0
         order = rng.permutation(len(pairs))
         for step in range(per_epoch):
-            partial, complete = pairs.batch(order[step * batch:(step + 1) * batch], rng)
+            partial, complete = pairs.batch(order[step * batch : (step + 1) * batch], rng)
             loss = pcn.training_loss(*model(partial), complete).mean()
             optimiser.zero_grad()
             loss.backward()
@@ -139,8 +156,11 @@ def train(model: pcn.PCN, pairs: Pairs, epochs: int, batch: int, lr: float, rng:
             total += loss.item()
         losses.append(total / per_epoch)
         seconds = time.perf_counter() - start
-        print(f"epoch {epoch + 1}/{epochs}: loss {losses[-1]:.3f} mm, {seconds:.0f} s ({seconds / per_epoch:.2f} s/batch)",
-              flush=True)
+        print(
+            f"epoch {epoch + 1}/{epochs}: loss {losses[-1]:.3f} mm, {seconds:.0f} s "
+            f"({seconds / per_epoch:.2f} s/batch)",
+            flush=True,
+        )
     return losses
 
 
@@ -160,8 +180,12 @@ def evaluate(model: pcn.PCN, pairs: Pairs, emd_pairs: int, seed: int) -> dict[st
         fine = torch.cat(fine)
         complete = torch.from_numpy(pairs.complete[index])
         emd = [pcn.earth_movers_distance(f.numpy(), c.numpy()) for f, c in zip(fine[:emd_pairs], complete[:emd_pairs])]
-        metrics[name] = {"pairs": len(index), "cd_mm": 1e3 * pcn.chamfer_distance(fine, complete).mean().item(),
-                         "emd_pairs": len(emd), "emd_mm": 1e3 * float(np.mean(emd)) if emd else None}
+        metrics[name] = {
+            "pairs": len(index),
+            "cd_mm": 1e3 * pcn.chamfer_distance(fine, complete).mean().item(),
+            "emd_pairs": len(emd),
+            "emd_mm": 1e3 * float(np.mean(emd)) if emd else None,
+        }
     return metrics
 
 
@@ -184,10 +208,16 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"test {kind} {name}-view: CD {m['cd_mm']:.2f} mm ({m['pairs']} pairs), {emd}", flush=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     pcn.save(model, out)
-    record = {"command": shlex.join(["python", "scripts/train_pcn.py", *(sys.argv[1:] if argv is None else argv)]),
-              "config": model.config, "arguments": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-              "train_pairs": len(pairs), "epoch_loss_mm": losses, "test": metrics,
-              "wall_time_s": round(time.perf_counter() - start, 1), "torch": torch.__version__}
+    record = {
+        "command": shlex.join(["python", "scripts/train_pcn.py", *(sys.argv[1:] if argv is None else argv)]),
+        "config": model.config,
+        "arguments": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+        "train_pairs": len(pairs),
+        "epoch_loss_mm": losses,
+        "test": metrics,
+        "wall_time_s": round(time.perf_counter() - start, 1),
+        "torch": torch.__version__,
+    }
     out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
     print(f"saved {out} ({record['wall_time_s']:.0f} s in all)", flush=True)
     return record

@@ -22,7 +22,7 @@ from typing import Any
 
 import zenoh
 
-from .errors import ShokuninError
+from shokunin.runtime.errors import ShokuninError
 
 ROOT = "shokunin"
 DEFAULT_CELL = "sim"
@@ -95,7 +95,11 @@ class DriverEndpoint:
     """
 
     def __init__(
-        self, session: zenoh.Session, device: str, commands: dict[str, Handler] | None = None, cell: str = DEFAULT_CELL,
+        self,
+        session: zenoh.Session,
+        device: str,
+        commands: dict[str, Handler] | None = None,
+        cell: str = DEFAULT_CELL,
         faults: Any = None,
     ):
         self.session, self.device, self.cell = session, device, cell
@@ -104,7 +108,10 @@ class DriverEndpoint:
         self._publish_lock = threading.Lock()
         self._watchers: list[Any] = []
         self._closed = False
-        self._queryables = [session.declare_queryable(key(cell, device, name), self._answer(name, handler)) for name, handler in (commands or {}).items()]
+        self._queryables = [
+            session.declare_queryable(key(cell, device, name), self._answer(name, handler))
+            for name, handler in (commands or {}).items()
+        ]
         self._token = session.liveliness().declare_token(key(cell, device, "alive"))
 
     def _answer(self, command: str, handler: Handler) -> Callable[[zenoh.Query], None]:
@@ -120,7 +127,12 @@ class DriverEndpoint:
                 answer = handler(request)
                 if isinstance(answer, Binary):
                     attachment = json.dumps({"ok": True, **answer.fields})
-                    query.reply(query.key_expr, answer.data, encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM, attachment=attachment)
+                    query.reply(
+                        query.key_expr,
+                        answer.data,
+                        encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
+                        attachment=attachment,
+                    )
                     return
                 reply = {"ok": True, **(answer or {})}
             except CommandError as exc:
@@ -138,7 +150,10 @@ class DriverEndpoint:
         plan = self.faults
         elapsed, count = plan.count_bus_request()
         fired = plan.fire("bus", elapsed, count)
-        for fault in [*plan.fire("scene", elapsed, count, trigger="start"), *fired]:  # the scene's, at the first request
+        for fault in [
+            *plan.fire("scene", elapsed, count, trigger="start"),
+            *fired,
+        ]:  # the scene's, at the first request
             self.publish("fault", {"driver": fault.driver, **fault.event()})
         delays = [f.params["seconds"] for f in plan.of("bus") if f.kind == "delay" and f.active(elapsed)]
         if delays:
@@ -205,10 +220,14 @@ class BusClient:
         self._alive: set[str] = set()
         self._lost_callbacks: list[Callable[[str], None]] = []
         self._fault_callbacks: list[Callable[[str, dict[str, Any]], None]] = []
-        self._liveliness = session.liveliness().declare_subscriber(key(cell, "*", "alive"), self._on_liveliness, history=True)
+        self._liveliness = session.liveliness().declare_subscriber(
+            key(cell, "*", "alive"), self._on_liveliness, history=True
+        )
         self._faults = session.declare_subscriber(key(cell, "*", "fault"), self._on_fault)
         self.id = str(session.info.zid())
-        self._token = session.liveliness().declare_token(client_key(cell, self.id))  # drivers stop what it commanded when it goes
+        self._token = session.liveliness().declare_token(
+            client_key(cell, self.id)
+        )  # drivers stop what it commanded when it goes
         self._attachment = json.dumps({"client": self.id})
 
     def _on_fault(self, sample: zenoh.Sample) -> None:
@@ -255,12 +274,18 @@ class BusClient:
         with self._lock:
             self._lost_callbacks.append(callback)
 
-    def request(self, device: str, command: str, message: dict[str, Any] | None = None, timeout_s: float = 1.0) -> dict[str, Any]:
+    def request(
+        self, device: str, command: str, message: dict[str, Any] | None = None, timeout_s: float = 1.0
+    ) -> dict[str, Any]:
         """Send a command and wait for its reply; BusError on no reply, an error reply or a bad one.
         A binary reply's fields come with its payload under ``"data"`` (bytes)."""
         where = f"{self.cell}/{device}/{command}"
-        replies = self.session.get(key(self.cell, device, command), payload=json.dumps(message or {}), timeout=timeout_s,
-                                   attachment=self._attachment)  # fmt: skip
+        replies = self.session.get(
+            key(self.cell, device, command),
+            payload=json.dumps(message or {}),
+            timeout=timeout_s,
+            attachment=self._attachment,
+        )
         for reply in replies:
             if reply.ok is None:
                 raise BusError(f"{where}: {reply.err.payload.to_string()}")
@@ -272,14 +297,19 @@ class BusClient:
             if answer.get("ok") is not True:
                 raise BusError(str(answer.get("error", f"{where}: error reply without a message")))  # names the command
             return answer
-        raise BusError(f"{where}: no reply within {timeout_s:g} s" + ("" if self.alive(device) else f" ({device} is not on the bus)"))
+        raise BusError(
+            f"{where}: no reply within {timeout_s:g} s"
+            + ("" if self.alive(device) else f" ({device} is not on the bus)")
+        )
 
     def state(self, device: str, topic: str = "state") -> Latest | None:
         """The newest message published on ``.../<topic>`` (subscribing on first use), or None."""
         slot = (device, topic)
         with self._lock:
             if slot not in self._subscribers:
-                self._subscribers[slot] = self.session.declare_subscriber(key(self.cell, device, topic), lambda s: self._store(slot, s))
+                self._subscribers[slot] = self.session.declare_subscriber(
+                    key(self.cell, device, topic), lambda s: self._store(slot, s)
+                )
             return self._latest.get(slot)
 
     def _store(self, slot: tuple[str, str], sample: zenoh.Sample) -> None:

@@ -8,12 +8,14 @@ import sys
 
 import yaml
 
-from . import registry
-from .errors import LoadError
-from .faults import load_faults
-from .loader import load_tree
-from .runner import EXIT_CODES, run_tree
-from .show import FORMATS, render
+from shokunin.cell import Cell
+from shokunin.faults import load_faults
+from shokunin.runtime import registry
+from shokunin.runtime.context import DEFAULT_SEED
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import EXIT_CODES, run_tree
+from shokunin.runtime.show import FORMATS, render
 
 EXIT_BAD_INPUT = EXIT_CODES["BAD_INPUT"]
 
@@ -40,9 +42,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise LoadError.single("--faults", "with --connect, give the fault file to `shokunin drivers --faults`")
     if args.rate != 1.0 and args.connect:
         raise LoadError.single("--rate", "with --connect, give the rate to `shokunin drivers --rate`")
+    cell = Cell.for_tree(tree, connect=tuple(args.connect), faults=faults, rate=args.rate)
     return run_tree(
-        tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, connect=tuple(args.connect), faults=faults,
-        rate=args.rate,
+        tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, resources=cell, seed=args.seed
     ).exit_code
 
 
@@ -51,8 +53,8 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from .drivers.host import DriverHost
-    from .scene import check_arm
+    from shokunin.drivers.host import DriverHost
+    from shokunin.scene import check_arm
 
     if args.rate <= 0:
         raise LoadError.single("--rate", f"must be positive, got {args.rate}")
@@ -61,8 +63,14 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    host = DriverHost(args.listen, scene=args.scene, rate=args.rate, faults=load_faults(args.faults) if args.faults else None,
-                      arm=args.robot)  # fmt: skip
+    host = DriverHost(
+        args.listen,
+        scene=args.scene,
+        rate=args.rate,
+        faults=load_faults(args.faults) if args.faults else None,
+        arm=args.robot,
+        seed=args.seed,
+    )
     print(f"drivers serving on {', '.join(args.listen)}", flush=True)
     try:
         while not stop.wait(0.1):
@@ -106,7 +114,9 @@ def nodes_markdown(nodes: list[dict]) -> str:
                 lines += ["", "| port | direction | type | default | meaning |", "| --- | --- | --- | --- | --- |"]
                 for port in node["ports"]:
                     default = "required" if port["required"] else f"`{json.dumps(port['default'])}`"
-                    lines.append(f"| `{port['name']}` | {port['direction']} | {port['type']} | {default} | {port['doc']} |")
+                    lines.append(
+                        f"| `{port['name']}` | {port['direction']} | {port['type']} | {default} | {port['doc']} |"
+                    )
     return "\n".join(lines) + "\n"
 
 
@@ -141,19 +151,39 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--tick-hz", type=float, default=50.0, help="tick rate (default 50)")
     run.add_argument("--timeout", type=float, metavar="S", help="halt and exit 4 after S seconds")
     run.add_argument("--faults", metavar="FILE", help="inject the faults of FILE into the embedded drivers")
-    run.add_argument("--rate", type=float, default=1.0, metavar="R",
-                     help="run the embedded simulation R times faster than real time (default 1)")
-    run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                     help="use drivers served there (e.g. tcp/127.0.0.1:7447) instead of embedded ones")
+    run.add_argument(
+        "--rate",
+        type=float,
+        default=1.0,
+        metavar="R",
+        help="run the embedded simulation R times faster than real time (default 1)",
+    )
+    run.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="use drivers served there (e.g. tcp/127.0.0.1:7447) instead of embedded ones",
+    )
+    run.add_argument(
+        "--seed",
+        type=int,
+        default=DEFAULT_SEED,
+        help=f"seed of every random generator of the run (default {DEFAULT_SEED}; in the journal's start event)",
+    )
     run.set_defaults(func=_cmd_run)
 
     drivers = commands.add_parser("drivers", help="serve the simulated drivers on the bus")
     drivers.add_argument("--listen", action="append", required=True, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     drivers.add_argument("--scene", default="cylinder", help="scene file or shipped scene: the arm and the true world")
-    drivers.add_argument("--robot", help="the arm on the scene's base: ur3, xarm7 or panda (default: the scene's; a tree "
-                                          "connecting here sets the same `robot`)")
+    drivers.add_argument(
+        "--robot",
+        help="the arm on the scene's base: ur3, xarm7 or panda (default: the scene's; a tree "
+        "connecting here sets the same `robot`)",
+    )
     drivers.add_argument("--rate", type=float, default=1.0, help="simulated time per real second")
     drivers.add_argument("--faults", metavar="FILE", help="inject the faults of FILE")
+    drivers.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the simulated sensors' noise")
     drivers.set_defaults(func=_cmd_drivers)
 
     validate = commands.add_parser("validate", help="load and check trees without running them")

@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .document import Item, read_yaml
-from .errors import LoadError, Location, Problem
-from .loader import display_path
+from shokunin.runtime.document import Item, read_yaml
+from shokunin.runtime.errors import LoadError, Location, Problem
+from shokunin.runtime.loader import display_path
 
 
 @dataclass(frozen=True)
@@ -130,8 +130,11 @@ class FaultPlan:
         """The faults of ``driver`` (with ``trigger``, only those triggered so) due now; each is
         marked fired and returned only once."""
         with self.lock:
-            due = [fault for fault in self.of(driver)
-                   if trigger in (None, fault.trigger) and fault.due(elapsed_s, count, self.position)]  # fmt: skip
+            due = [
+                fault
+                for fault in self.of(driver)
+                if trigger in (None, fault.trigger) and fault.due(elapsed_s, count, self.position)
+            ]
             for fault in due:
                 fault.fired_at = elapsed_s
         return due
@@ -177,7 +180,10 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
             return None
     if driver.value in NOT_SIMULATED_YET:
         known = kind.value in NOT_SIMULATED_YET[driver.value]
-        problem(driver, f"driver '{driver.value}' is not simulated yet" + ("" if known else f" (and has no kind {kind.value!r})"))
+        problem(
+            driver,
+            f"driver '{driver.value}' is not simulated yet" + ("" if known else f" (and has no kind {kind.value!r})"),
+        )
         return None
     if driver.value not in KINDS:
         close = _closest(str(driver.value), [*KINDS, *NOT_SIMULATED_YET])
@@ -211,6 +217,7 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
 
 def _closest(name: str, options: list[str]) -> str | None:
     """The option most like ``name`` (a misspelling), preferring one of about its length."""
+
     def likeness(option: str) -> tuple[float, int]:
         return difflib.SequenceMatcher(None, name, option).ratio(), -abs(len(option) - len(name))
 
@@ -237,7 +244,12 @@ def _trigger(driver: str, when: Item | None, entry: Item, problem) -> tuple[str,
     for field_name, item in checked:
         number = item.value
         least = 1 if field_name in ("count", "capture") else 0
-        if isinstance(number, bool) or not isinstance(number, (int, float)) or (whole and not isinstance(number, int)) or number < least:
+        if (
+            isinstance(number, bool)
+            or not isinstance(number, (int, float))
+            or (whole and not isinstance(number, int))
+            or number < least
+        ):
             expected = f"a whole number of at least {least}" if whole else "a number >= 0"
             problem(item, f"{field_name} must be {expected}, got {number!r}")
             return None
@@ -254,12 +266,20 @@ def _parameter(param: Param, name: str, item: Item, problem) -> Any:
         return None
     if param.type == "vector":
         numbers = value if isinstance(value, list) else []
-        if len(numbers) == 3 and all(isinstance(v.value, (int, float)) and not isinstance(v.value, bool) and math.isfinite(v.value) for v in numbers):
+        if len(numbers) == 3 and all(
+            isinstance(v.value, (int, float)) and not isinstance(v.value, bool) and math.isfinite(v.value)
+            for v in numbers
+        ):
             return tuple(float(v.value) for v in numbers)
         problem(item, f"'{name}' must be a list of 3 numbers, got {item.plain()!r}")
         return None
     signed = param.type == "angle"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) or (not signed and value < 0):
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or math.isnan(value)
+        or (not signed and value < 0)
+    ):
         problem(item, f"'{name}' must be a number{'' if signed else ' >= 0'}, got {value!r}")
         return None
     return float(value)

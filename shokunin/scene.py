@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .document import Item, read_yaml
-from .errors import LoadError, Location, Problem
-from .loader import PACKAGE_DIR, display_path
+from shokunin.runtime.document import Item, read_yaml
+from shokunin.runtime.errors import LoadError, Location, Problem
+from shokunin.runtime.loader import PACKAGE_DIR, display_path
 
 SCENES = PACKAGE_DIR / "scenes"
 UNITS = {"m": 1.0, "mm": 0.001}
@@ -45,7 +45,9 @@ ARMS = ("ur3", "xarm7", "panda")
 @dataclass(frozen=True)
 class Shape:
     kind: str  # box, cylinder, sphere, sphere_cap or mesh
-    size: dict[str, Any]  # in metres: box {x, y, z}; cylinder {radius, length}; sphere {radius}; sphere_cap {radius, height}; mesh {file, scale}
+    size: dict[
+        str, Any
+    ]  # m: box {x, y, z}; cylinder {radius, length}; sphere {radius}; sphere_cap {radius, height}; mesh {file, scale}
 
 
 @dataclass(frozen=True)
@@ -147,11 +149,13 @@ class _SceneReader:
     def problem(self, item: Item, where: str, message: str) -> None:
         self.problems.append(Problem(item.loc, where, message))
 
-    def fields(self, item: Item, where: str, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict[str, Item] | None:
+    def fields(
+        self, item: Item, where: str, allowed: tuple[str, ...], required: tuple[str, ...] = ()
+    ) -> dict[str, Item] | None:
         if not isinstance(item.value, dict):
             self.problem(item, where, f"expected a mapping with {', '.join(allowed)}")
             return None
-        for name, value in item.value.items():
+        for name in item.value:
             if name not in allowed:
                 close = difflib.get_close_matches(str(name), allowed, n=1)
                 hint = f" (expected {close[0]})" if close else f" (expected one of: {', '.join(allowed)})"
@@ -171,7 +175,9 @@ class _SceneReader:
             return None
         return float(value) * (self.scale if length else 1.0)
 
-    def vector(self, item: Item, where: str, size: int, length: bool = True, positive: bool = False) -> np.ndarray | None:
+    def vector(
+        self, item: Item, where: str, size: int, length: bool = True, positive: bool = False
+    ) -> np.ndarray | None:
         if not isinstance(item.value, list) or len(item.value) != size:
             self.problem(item, where, f"expected a list of {size} numbers, got {item.plain()!r}")
             return None
@@ -220,14 +226,18 @@ class _SceneReader:
             return None
         return Shape(kind, values)
 
-    def placed(self, item: Item, where: str, extra: tuple[str, ...] = ()) -> tuple[dict[str, Item], Shape | None, pin.SE3] | None:
+    def placed(
+        self, item: Item, where: str, extra: tuple[str, ...] = ()
+    ) -> tuple[dict[str, Item], Shape | None, pin.SE3] | None:
         found = self.fields(item, where, ("name", "pose", *SHAPES, *extra))
         if found is None:
             return None
         return found, self.shape(found, where, item), self.pose(found.get("pose"), f"{where}.pose")
 
     def read(self, doc: Item) -> Scene:
-        top = self.fields(doc, "", ("scene", "units", "robot", "objects", "pens", "camera", "regions"), ("scene",)) or {}
+        top = (
+            self.fields(doc, "", ("scene", "units", "robot", "objects", "pens", "camera", "regions"), ("scene",)) or {}
+        )
         if "units" in top:
             if top["units"].value in UNITS:
                 self.scale = UNITS[top["units"].value]
@@ -241,11 +251,17 @@ class _SceneReader:
                 if robot["arm"].value in ARMS:
                     scene.arm = robot["arm"].value
                 else:
-                    self.problem(robot["arm"], "robot.arm", f"unknown arm {robot['arm'].value!r} (expected one of: {', '.join(ARMS)})")
+                    self.problem(
+                        robot["arm"],
+                        "robot.arm",
+                        f"unknown arm {robot['arm'].value!r} (expected one of: {', '.join(ARMS)})",
+                    )
             if "gripper_opening" in robot:
                 opening = self.number(robot["gripper_opening"], "robot.gripper_opening")
                 if opening is not None and not 0 <= opening <= 0.05:
-                    self.problem(robot["gripper_opening"], "robot.gripper_opening", "must be between 0 and the Hand-E's 50 mm")
+                    self.problem(
+                        robot["gripper_opening"], "robot.gripper_opening", "must be between 0 and the Hand-E's 50 mm"
+                    )
                 elif opening is not None:
                     scene.gripper_opening = opening
         names: set[str] = set()
@@ -257,22 +273,32 @@ class _SceneReader:
             name = self.name(found, item, f"objects[{index}]", names)
             role = found["role"].value if "role" in found else "obstacle"
             if role not in ROLES:
-                self.problem(found["role"], f"objects[{index}].role", f"expected one of {', '.join(ROLES)}, got {role!r}")
+                self.problem(
+                    found["role"], f"objects[{index}].role", f"expected one of {', '.join(ROLES)}, got {role!r}"
+                )
             if shape is not None and name is not None:
                 scene.objects.append(SceneObject(name, shape, pose, role))
         for index, item in enumerate(self.items(top.get("pens"), "pens")):
             where = f"pens[{index}]"
-            found = self.fields(item, where, ("name", "length", "radius", "tip_length", "pose"), ("name", "length", "radius"))
+            found = self.fields(
+                item, where, ("name", "length", "radius", "tip_length", "pose"), ("name", "length", "radius")
+            )
             if found is None:
                 continue
             name = self.name(found, item, where, names)
-            sizes = {k: self.number(found[k], f"{where}.{k}", positive=True) for k in ("length", "radius") if k in found}
-            tip = self.number(found["tip_length"], f"{where}.tip_length", positive=True) if "tip_length" in found else 0.0
+            sizes = {
+                k: self.number(found[k], f"{where}.{k}", positive=True) for k in ("length", "radius") if k in found
+            }
+            tip = (
+                self.number(found["tip_length"], f"{where}.tip_length", positive=True) if "tip_length" in found else 0.0
+            )
             if tip is not None and "length" in sizes and sizes["length"] is not None and tip >= sizes["length"]:
                 self.problem(found["tip_length"], f"{where}.tip_length", "must be shorter than the pen")
                 tip = None
             if name is not None and len(sizes) == 2 and None not in sizes.values() and tip is not None:
-                scene.pens.append(Pen(name, sizes["length"], sizes["radius"], tip, self.pose(found.get("pose"), f"{where}.pose")))
+                scene.pens.append(
+                    Pen(name, sizes["length"], sizes["radius"], tip, self.pose(found.get("pose"), f"{where}.pose"))
+                )
         if "camera" in top:
             scene.camera = self.camera(top["camera"])
         if "regions" in top:
@@ -318,8 +344,15 @@ class _SceneReader:
                 values[k] = None
         if any(v is None for v in values.values()):
             return None
-        return Camera(int(values["width"]), int(values["height"]), values["fx"], values["fy"], values["cx"], values["cy"],
-                      self.pose(found.get("pose"), "camera.pose"))  # fmt: skip
+        return Camera(
+            int(values["width"]),
+            int(values["height"]),
+            values["fx"],
+            values["fy"],
+            values["cx"],
+            values["cy"],
+            self.pose(found.get("pose"), "camera.pose"),
+        )
 
 
 def sphere_cap_mesh(radius: float, height: float, rings: int = 16, segments: int = 48) -> tuple[np.ndarray, np.ndarray]:
@@ -331,7 +364,13 @@ def sphere_cap_mesh(radius: float, height: float, rings: int = 16, segments: int
         polar = base_angle * ring / rings
         for k in range(segments):
             azimuth = 2 * np.pi * k / segments
-            vertices.append([radius * np.sin(polar) * np.cos(azimuth), radius * np.sin(polar) * np.sin(azimuth), centre_z + radius * np.cos(polar)])
+            vertices.append(
+                [
+                    radius * np.sin(polar) * np.cos(azimuth),
+                    radius * np.sin(polar) * np.sin(azimuth),
+                    centre_z + radius * np.cos(polar),
+                ]
+            )
     vertices.append([0.0, 0.0, 0.0])  # base centre
     triangles = [[0, 1 + k, 1 + (k + 1) % segments] for k in range(segments)]
     for ring in range(rings - 1):
@@ -346,7 +385,7 @@ def sphere_cap_mesh(radius: float, height: float, rings: int = 16, segments: int
 
 def collision_shape(shape: Shape):
     """The coal geometry of a scene shape."""
-    from .skills import collision
+    from shokunin.skills.motion import collision
 
     if shape.kind == "box":
         return collision.box([shape.size["x"], shape.size["y"], shape.size["z"]])
@@ -362,12 +401,16 @@ def collision_shape(shape: Shape):
 def collision_world(scene: Scene, robot=None):
     """A planner's collision world of the scene: every object and every pen (a cylinder of its
     full length, the tip included) as fixed scene geometry."""
-    from .skills.collision import CollisionWorld, cylinder
-    from .skills.robot import Robot
+    from shokunin.skills.motion.collision import CollisionWorld, cylinder
+    from shokunin.skills.motion.robot import Robot
 
     world = CollisionWorld(robot if robot is not None else Robot(scene.arm, opening=scene.gripper_opening))
     for obj in scene.objects:
         world.add(obj.name, collision_shape(obj.shape), obj.pose)
     for pen in scene.pens:
-        world.add(pen.name, cylinder(pen.radius, pen.length), pen.pose * pin.SE3(np.eye(3), np.array([0.0, 0.0, pen.length / 2])))
+        world.add(
+            pen.name,
+            cylinder(pen.radius, pen.length),
+            pen.pose * pin.SE3(np.eye(3), np.array([0.0, 0.0, pen.length / 2])),
+        )
     return world

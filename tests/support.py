@@ -13,13 +13,13 @@ from pathlib import Path
 import py_trees
 from py_trees.common import Status
 
-from shokunin.async_action import AsyncAction
-from shokunin.build import build
-from shokunin.loader import load_tree
-from shokunin.node import Action, RunContext
-from shokunin.ports import In, Out
-from shokunin.registry import node_class, register
-
+from shokunin.runtime.async_action import AsyncAction
+from shokunin.runtime.build import build
+from shokunin.runtime.context import RunContext
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.node import Action
+from shokunin.runtime.ports import In, InOut, Out
+from shokunin.runtime.registry import node_class, register
 
 if node_class("Scripted") is None:
 
@@ -80,7 +80,6 @@ if node_class("Scripted") is None:
                 with SlowWork.lock:
                     SlowWork.active.discard(self.path)
 
-
     @register
     class FileSize(Action):
         """Test leaf: writes the size of the file at ``path`` (a Path port) to ``size``."""
@@ -91,15 +90,18 @@ if node_class("Scripted") is None:
             self.set("size", self.get("path").stat().st_size)
             return Status.SUCCESS
 
-
     @register
     class Figure(Action):
         """Test leaf: records ``value`` as the run's figure ``figure``; SUCCESS."""
 
-        PORTS = (In("figure", str, doc="figure name"), In("value", object, doc="figure value"))
+        PORTS = (
+            In("figure", str, doc="figure name"),
+            In("value", object, doc="figure value"),
+            InOut("figures", dict, "{figures}", "the run's figures"),
+        )
 
         def update(self) -> Status:
-            self.context.figures[self.get("figure")] = self.get("value")
+            self.set("figures", {**self.get("figures", {}), self.get("figure"): self.get("value")})
             return Status.SUCCESS
 
     @register
@@ -127,12 +129,12 @@ def tree_text(root: str, extra: str = "") -> str:
 class Harness:
     """A loaded and built tree, ticked by hand, on a clock the test moves."""
 
-    def __init__(self, text: str, folder: Path, overrides: dict | None = None, name: str = "tree.yaml"):
+    def __init__(self, text: str, folder: Path, overrides: dict | None = None, name: str = "tree.yaml", resources=None):
         path = folder / name
         path.write_text(text)
         self.now = 0.0
         self.spec = load_tree(path, overrides)
-        self.context = RunContext(clock=lambda: self.now)
+        self.context = RunContext(resources, clock=lambda: self.now)
         self.root = build(self.spec, self.context)
         self.tree = py_trees.trees.BehaviourTree(self.root)
         self.nodes = {node.path: node for node in self.root.iterate()}

@@ -11,13 +11,14 @@ from pathlib import Path
 
 import pytest
 from py_trees.common import Status
+from support import Harness, tree_text
 
 from shokunin.actions.motion import halt, wait_done
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
+from shokunin.cell import Cell
 from shokunin.drivers.host import DriverHost
-from shokunin.loader import load_tree
-from shokunin.runner import run_tree
-from support import Harness, tree_text
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
 
 HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
 
@@ -48,7 +49,9 @@ def test_state_is_published_at_250_hz_or_more(cell):
     assert (latest["t"] - first) >= 0.9  # simulated time runs at real time
     stamps = []
     session = client.session
-    subscriber = session.declare_subscriber("shokunin/sim/arm/state", lambda sample: stamps.append(json.loads(sample.payload.to_string())["t"]))
+    subscriber = session.declare_subscriber(
+        "shokunin/sim/arm/state", lambda sample: stamps.append(json.loads(sample.payload.to_string())["t"])
+    )
     time.sleep(1.0)
     subscriber.undeclare()
     rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])  # messages per second of simulated time
@@ -71,7 +74,11 @@ def test_a_trajectory_is_executed_in_time(cell):
 @pytest.mark.parametrize(
     "positions,times,message",
     [
-        ([HOME, [7.0] + HOME[1:]], [0.0, 10.0], r"sim/arm/move: point 1 puts joint 0 at 7.000 rad, outside \[-6.283, 6.283\]; nothing moved"),
+        (
+            [HOME, [7.0] + HOME[1:]],
+            [0.0, 10.0],
+            r"sim/arm/move: point 1 puts joint 0 at 7.000 rad, outside \[-6.283, 6.283\]; nothing moved",
+        ),
         ([HOME, [1.0] + HOME[1:]], [0.0, 0.1], "joint 0 at 10.00 rad/s, over its limit"),
         ([[0.5] + HOME[1:], [0.6] + HOME[1:]], [0.0, 1.0], "starts 0.5000 rad away from the arm"),
         ([HOME], [0.0], "at least 2 times"),
@@ -119,7 +126,7 @@ def test_halting_returns_once_the_state_shows_the_arm_held(cell):
 
 
 def run_harness(tmp_path, root):
-    h = Harness(tree_text(root), tmp_path)
+    h = Harness(tree_text(root), tmp_path, resources=Cell())
     h.now = None
     h.context.clock = time.monotonic
     h.tree.setup(timeout=30)
@@ -162,25 +169,28 @@ def test_another_client_leaving_does_not_stop_the_motion(cell):
 
 
 def test_move_joints_reaches_its_goal_and_halting_stops_the_arm(tmp_path):
-    h = run_harness(tmp_path, """
+    h = run_harness(
+        tmp_path,
+        """
         Sequence:
           children:
             - MoveJoints: {goal: [0.2, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 1.0}
             - Timeout:
                 seconds: 0.3
                 child: {MoveJoints: {goal: [1.5, -1.2, 1.4, -1.8, -1.57, 0.0]}}
-        """)
+        """,
+    )
     try:
         assert h.tick_until_done() == Status.FAILURE  # the second move timed out
         assert h.journal == [] or all(event != "error" for event, _ in h.journal)
-        bus = h.context.bus
+        bus = h.context.resources.bus
         stopped = bus.state("arm").message["q"][0]
         assert 0.2 < stopped < 1.5
         time.sleep(0.2)
         assert bus.state("arm").message["q"][0] == pytest.approx(stopped)  # halted: the arm holds
         assert not bus.state("arm").message["moving"]
     finally:
-        h.context.close()
+        h.context.resources.close()
 
 
 def test_a_move_the_driver_refuses_fails_with_its_reason(tmp_path):
@@ -189,13 +199,17 @@ def test_a_move_the_driver_refuses_fails_with_its_reason(tmp_path):
         assert h.tick_until_done() == Status.FAILURE
         assert "puts joint 0 at" in h.root.feedback_message and "nothing moved" in h.root.feedback_message
     finally:
-        h.context.close()
+        h.context.resources.close()
 
 
 def test_killing_the_driver_process_mid_motion_fails_the_run_with_exit_3(tmp_path):
     endpoint = free_endpoint()
-    drivers = subprocess.Popen([sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    drivers = subprocess.Popen(
+        [sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert "serving" in drivers.stdout.readline()
         path = tmp_path / "t.yaml"
@@ -214,7 +228,13 @@ def test_killing_the_driver_process_mid_motion_fails_the_run_with_exit_3(tmp_pat
 
         threading.Thread(target=kill_mid_motion, daemon=True).start()
         started = time.monotonic()
-        result = run_tree(load_tree(path), journal_path=str(log), connect=(endpoint,), stream=open(os.devnull, "w"))
+        tree = load_tree(path)
+        result = run_tree(
+            tree,
+            journal_path=str(log),
+            resources=Cell.for_tree(tree, connect=(endpoint,)),
+            stream=open(os.devnull, "w"),
+        )
         assert result.exit_code == 3 and "driver lost: arm" in result.message
         events = [json.loads(line) for line in Path(log).read_text().splitlines()]
         failure = [e for e in events if e["event"] == "status" and e["status"] == "FAILURE"][0]

@@ -3,7 +3,6 @@
 import time
 
 from py_trees.common import Status
-
 from support import Harness, SlowWork, tree_text
 
 
@@ -27,12 +26,15 @@ def test_halt_returns_only_after_the_work_has_stopped(tmp_path):
 
 
 def test_reactive_condition_halts_async_work_in_the_same_tick(tmp_path):
-    h = Harness(tree_text("""
+    h = Harness(
+        tree_text("""
         ReactiveSequence:
           children:
             - Compare: {key: go, op: "==", value: true}
             - SlowWork: {name: plan, seconds: 30}
-        """), tmp_path)
+        """),
+        tmp_path,
+    )
     h.blackboard["go"] = True
     h.tick()
     time.sleep(0.05)
@@ -49,11 +51,14 @@ def test_an_exception_in_the_work_is_failure_with_its_message(tmp_path):
 
 
 def test_async_action_runs_again_after_finishing(tmp_path):
-    h = Harness(tree_text("""
+    h = Harness(
+        tree_text("""
         Repeat:
           num_cycles: 2
           child: {SlowWork: {seconds: 0.01}}
-        """), tmp_path)
+        """),
+        tmp_path,
+    )
     assert h.tick_until_done() == Status.SUCCESS
     assert h.events.count(("Repeat/SlowWork", "SUCCESS")) == 2
 

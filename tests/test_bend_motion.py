@@ -4,12 +4,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.skills import bend_goals, bend_parameters
-from shokunin.skills.bend_grasps import bearable_force, wire_grasps
-from shokunin.skills.bend_motion import HELD_WIRE, HOLD, LIFT, BendingCell, plan_bending, with_handle
-from shokunin.skills.bender import WIRE_HEIGHT, Bender
-from shokunin.skills.planning import densify
-from shokunin.skills.robot import Robot
+from shokunin.skills.bend import goals as bend_goals
+from shokunin.skills.bend import parameters as bend_parameters
+from shokunin.skills.bend.bender import WIRE_HEIGHT, Bender
+from shokunin.skills.bend.grasps import bearable_force, wire_grasps
+from shokunin.skills.bend.motion import HELD_WIRE, HOLD, LIFT, BendingCell, plan_bending, with_handle
+from shokunin.skills.motion.planning import densify
+from shokunin.skills.motion.robot import Robot
 
 BENDER = Bender()
 

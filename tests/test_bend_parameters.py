@@ -5,8 +5,9 @@ import itertools
 import numpy as np
 import pytest
 
-from shokunin.skills import bend_goals, bend_parameters
-from shokunin.skills.wire import Bend, BendingSet
+from shokunin.skills.bend import goals as bend_goals
+from shokunin.skills.bend import parameters as bend_parameters
+from shokunin.skills.bend.wire import Bend, BendingSet
 
 R = 0.005 + 0.00075  # m: r_c 5 mm + r_w 0.75 mm (Table 5.2)
 
@@ -47,7 +48,9 @@ def test_a_bend_off_the_wire_or_past_half_a_turn_is_refused():
 
 
 def test_two_overlapping_arcs_merge_into_one_that_keeps_the_wire_direction():
-    pivots = np.array([[0, 0, 0], [0.05, 0, 0], [0.0515, 0.0015, 0.0007], [0.0515, 0.06, 0.004]])  # two corners 2.2 mm apart
+    pivots = np.array(
+        [[0, 0, 0], [0.05, 0, 0], [0.0515, 0.0015, 0.0007], [0.0515, 0.06, 0.004]]
+    )  # two corners 2.2 mm apart
     bending = bend_parameters.arcs_through(pivots, R)
     assert len(bending.bends) == 1  # their arcs (tangents ~2.5 mm each) overlap: one bend
     wire = bending.shape(1e-4)
@@ -58,8 +61,15 @@ def test_two_overlapping_arcs_merge_into_one_that_keeps_the_wire_direction():
 
 
 def test_a_curve_made_of_exact_arcs_is_recovered():
-    truth = BendingSet((Bend(0.03, np.radians(60), 0.0), Bend(0.08, np.radians(90), np.radians(45)),
-                        Bend(0.14, np.radians(30), np.radians(-120))), 0.2, R)  # fmt: skip
+    truth = BendingSet(
+        (
+            Bend(0.03, np.radians(60), 0.0),
+            Bend(0.08, np.radians(90), np.radians(45)),
+            Bend(0.14, np.radians(30), np.radians(-120)),
+        ),
+        0.2,
+        R,
+    )
     goal = truth.shape(1e-4).points
     rough, fine = bend_parameters.parameterize(goal, R)
     assert len(fine.bending.bends) == 3

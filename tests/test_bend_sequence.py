@@ -5,10 +5,11 @@ import itertools
 import numpy as np
 import pytest
 
-from shokunin.skills import bend_goals, bend_parameters
-from shokunin.skills.bend_sequence import SequencePlanner, order_costs, step_costs
-from shokunin.skills.bender import BENDING_RADIUS, CENTRE_RADIUS, ORBIT, Bender
-from shokunin.skills.wire import Bend, BendingSet, Wire
+from shokunin.skills.bend import goals as bend_goals
+from shokunin.skills.bend import parameters as bend_parameters
+from shokunin.skills.bend.bender import BENDING_RADIUS, CENTRE_RADIUS, ORBIT, Bender
+from shokunin.skills.bend.sequence import SequencePlanner, order_costs, step_costs
+from shokunin.skills.bend.wire import Bend, BendingSet, Wire
 
 BENDER = Bender()
 
@@ -30,7 +31,9 @@ def test_a_wire_too_short_either_side_of_the_bend_is_refused_with_the_reason():
 
 
 def test_a_bend_whose_earlier_bend_hangs_the_wire_down_hits_the_machine_rolled_the_other_way_it_does_not():
-    bent = Wire.straight(0.2, 1e-3).bent(0.13, np.pi / 2, np.pi / 2, BENDER.radius)  # 30 mm on, the wire turns out of plane
+    bent = Wire.straight(0.2, 1e-3).bent(
+        0.13, np.pi / 2, np.pi / 2, BENDER.radius
+    )  # 30 mm on, the wire turns out of plane
     up, down = BENDER.check(bent, 0.1, np.pi / 2, 0.0), BENDER.check(bent, 0.1, np.pi / 2, np.pi)
     assert up.feasible and not down.feasible
     assert "body" in down.reason or "table" in down.reason
@@ -77,7 +80,9 @@ def test_the_only_feasible_order_is_found_and_no_pruned_prefix_is_checked_again(
     assert planner.next() is None
     assert len(seen) == len(set(seen))  # each prefix checked once
     pruned = [order for order in seen if order != only[: len(order)]]
-    assert not any(other[: len(p)] == p and other != p for p in pruned for other in seen)  # never beyond a pruned prefix
+    assert not any(
+        other[: len(p)] == p and other != p for p in pruned for other in seen
+    )  # never beyond a pruned prefix
 
 
 def test_a_motion_level_rejection_prunes_every_order_through_it():

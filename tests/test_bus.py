@@ -8,10 +8,10 @@ import time
 import numpy as np
 import pytest
 import zenoh
+from support import tree_text
 
 from shokunin.bus import BusClient, BusError, CommandError, DriverEndpoint, free_endpoint, open_session
 from shokunin.drivers.host import DriverHost
-from support import tree_text
 
 
 @pytest.fixture()
@@ -94,7 +94,9 @@ def test_a_plain_zenoh_client_reads_the_state_and_sends_a_command(bus):
     config.insert_json5("connect/endpoints", json.dumps([endpoint]))
     foreign = zenoh.open(config)
     received = []
-    subscriber = foreign.declare_subscriber("shokunin/sim/arm/state", lambda sample: received.append(json.loads(sample.payload.to_string())))
+    subscriber = foreign.declare_subscriber(
+        "shokunin/sim/arm/state", lambda sample: received.append(json.loads(sample.payload.to_string()))
+    )
     time.sleep(0.3)
     driver.publish("state", {"q": [0.0, -1.2]})
     replies = list(foreign.get("shokunin/sim/arm/move", payload=json.dumps({"q": [0.5]}), timeout=2.0))
@@ -136,7 +138,9 @@ def test_a_plain_zenoh_client_drives_the_simulated_cell(tmp_path):
     foreign = zenoh.open(config)
     try:
         states = []
-        subscriber = foreign.declare_subscriber("shokunin/sim/arm/state", lambda sample: states.append(json.loads(sample.payload.to_string())))
+        subscriber = foreign.declare_subscriber(
+            "shokunin/sim/arm/state", lambda sample: states.append(json.loads(sample.payload.to_string()))
+        )
         end = time.monotonic() + 5.0
         while len(states) < 10 and time.monotonic() < end:
             time.sleep(0.01)

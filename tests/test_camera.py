@@ -9,7 +9,7 @@ from shokunin.bus import BusClient, BusError, free_endpoint, open_session
 from shokunin.drivers.camera import points_from_reply
 from shokunin.drivers.host import DriverHost
 from shokunin.faults import load_faults
-from shokunin.skills.kinematics import solve_ik
+from shokunin.skills.motion.kinematics import solve_ik
 
 
 def open_cell(tmp_path, faults=""):
@@ -79,7 +79,7 @@ def test_the_arm_and_the_pen_it_holds_occlude_the_surface(cell):
     result = solve_ik(robot, above, robot.home)
     assert result.success
     across = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0]))  # held across the fingers, level
-    with host.arm._lock:
+    with host.arm.lock:
         host.arm.q = result.q
     host.world.held, host.world.in_hand = "black", across
     world = capture_world(host, client)
@@ -87,7 +87,7 @@ def test_the_arm_and_the_pen_it_holds_occlude_the_surface(cell):
     assert hidden < 0.5 * seen  # the arm reaching over the surface, under the camera, hides most of it
     beside = solve_ik(robot, pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.25, -0.05, 0.12])), robot.home)
     assert beside.success
-    with host.arm._lock:
+    with host.arm.lock:
         host.arm.q = beside.q
     world = capture_world(host, client)
     tip = (robot.fk(beside.q) * host.world.in_hand).translation
@@ -102,11 +102,14 @@ def test_the_arm_and_the_pen_it_holds_occlude_the_surface(cell):
 
 def test_occlusion_noise_and_drop_faults(tmp_path):
     target = [0.36, 0.0, 0.05]
-    host, client = open_cell(tmp_path, (
-        f"  - {{driver: camera, kind: occlusion, when: {{capture: 2}}, radius: 0.02, target: {target}}}\n"
-        "  - {driver: camera, kind: noise, when: {capture: 3}, sigma_m: 0.002, outliers: 0.0}\n"
-        "  - {driver: camera, kind: drop, when: {count: 4}}\n"
-    ))  # fmt: skip
+    host, client = open_cell(
+        tmp_path,
+        (
+            f"  - {{driver: camera, kind: occlusion, when: {{capture: 2}}, radius: 0.02, target: {target}}}\n"
+            "  - {driver: camera, kind: noise, when: {capture: 3}, sigma_m: 0.002, outliers: 0.0}\n"
+            "  - {driver: camera, kind: drop, when: {count: 4}}\n"
+        ),
+    )
     try:
         clear = capture_world(host, client)
         occluded = capture_world(host, client)

@@ -10,13 +10,13 @@ import time
 from pathlib import Path
 
 import pytest
-
 import support
+from support import tree_text
+
 from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.cli import main
-from shokunin.loader import load_tree
-from shokunin.runner import run_tree
-from support import tree_text
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
 
 TESTS = Path(__file__).parent
 CLI = "import sys, support; from shokunin.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -53,8 +53,16 @@ def test_run_exit_codes_and_result_event(tmp_path, root, args, code, status):
 
 def test_a_node_that_raises_is_named_in_the_result(tmp_path):
     log = tmp_path / "j.jsonl"
-    main(["run", write(tmp_path, "Sequence: {children: [{SetBlackboard: {output_key: n, value: x}}, {Increment: {key: n}}]}"),
-          "--journal", str(log)])
+    main(
+        [
+            "run",
+            write(
+                tmp_path, "Sequence: {children: [{SetBlackboard: {output_key: n, value: x}}, {Increment: {key: n}}]}"
+            ),
+            "--journal",
+            str(log),
+        ]
+    )
     assert journal(log)[-1]["message"].startswith("Sequence/Increment: PortError:")
 
 
@@ -66,8 +74,12 @@ def test_bad_input_exits_2_with_the_error(tmp_path, capsys):
 
 
 def test_set_overrides_reach_the_tree(tmp_path):
-    tree = write(tmp_path, "Sequence: {children: [{SetBlackboard: {output_key: n, value: '${n}'}}, {Compare: {key: n, op: '==', value: 2}}]}",
-                 "params: {n: 1}\n")
+    tree = write(
+        tmp_path,
+        "Sequence: {children: [{SetBlackboard: {output_key: n, value: '${n}'}},"
+        " {Compare: {key: n, op: '==', value: 2}}]}",
+        "params: {n: 1}\n",
+    )
     assert main(["run", tree]) == 1
     assert main(["run", tree, "--set", "n=2"]) == 0
 
@@ -83,7 +95,10 @@ def spawn(tmp_path, tree, log):
     env = dict(os.environ, PYTHONPATH=str(TESTS))
     return subprocess.Popen(
         [sys.executable, "-c", CLI, "run", tree, "--journal", str(log)],
-        cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
     )
 
 
@@ -115,7 +130,10 @@ def test_a_signal_halts_the_tree_and_still_writes_the_result(tmp_path, signum):
 
 def test_sigkill_leaves_a_journal_whose_every_line_parses(tmp_path):
     log = tmp_path / "j.jsonl"
-    tree = write(tmp_path, "Repeat: {num_cycles: -1, child: {Sequence: {children: [{Increment: {key: n}}, {Log: {message: tick}}]}}}")
+    tree = write(
+        tmp_path,
+        "Repeat: {num_cycles: -1, child: {Sequence: {children: [{Increment: {key: n}}, {Log: {message: tick}}]}}}",
+    )
     process = spawn(tmp_path, tree, log)
     wait_for(log, lambda e: e.get("event") == "log")
     time.sleep(0.3)
@@ -129,7 +147,9 @@ def test_sigkill_leaves_a_journal_whose_every_line_parses(tmp_path):
 
 def test_validate_prints_every_error_one_a_line(tmp_path, capsys):
     good = write(tmp_path, "AlwaysSuccess", name="good.yaml")
-    bad = write(tmp_path, "Sequence: {children: [{Wait: {}}, {Retry: {attempts: 1, child: AlwaysSuccess}}]}", name="bad.yaml")
+    bad = write(
+        tmp_path, "Sequence: {children: [{Wait: {}}, {Retry: {attempts: 1, child: AlwaysSuccess}}]}", name="bad.yaml"
+    )
     assert main(["validate", good]) == 0
     assert main(["validate", good, bad]) == 2
     lines = capsys.readouterr().out.splitlines()
@@ -141,7 +161,7 @@ def test_show_formats(tmp_path, capsys):
     tree = write(tmp_path, "Sequence: {name: top, children: [{Retry: {num_attempts: 2, child: AlwaysSuccess}}]}")
     assert main(["show", tree]) == 0
     ascii_text = capsys.readouterr().out
-    assert "Sequence \"top\"" in ascii_text and "└── Retry  num_attempts=2" in ascii_text
+    assert 'Sequence "top"' in ascii_text and "└── Retry  num_attempts=2" in ascii_text
     assert main(["show", tree, "--format", "dot"]) == 0
     assert "top -> Retry" in capsys.readouterr().out
     assert main(["show", tree, "--format", "btcpp-xml"]) == 0
@@ -152,14 +172,34 @@ def test_nodes_lists_every_node_with_its_ports(capsys):
     assert main(["nodes", "--json"]) == 0
     nodes = {n["type"]: n for n in json.loads(capsys.readouterr().out)}
     spec_nodes = {
-        "Sequence", "ReactiveSequence", "Fallback", "ReactiveFallback", "Parallel", "Retry", "Repeat", "Timeout",
-        "Inverter", "ForceSuccess", "ForceFailure", "RunOnce", "SubTree", "AlwaysSuccess", "AlwaysFailure",
-        "AlwaysRunning", "Wait", "Sleep", "SetBlackboard", "Increment", "Compare", "Log",
-    }  # fmt: skip
+        "Sequence",
+        "ReactiveSequence",
+        "Fallback",
+        "ReactiveFallback",
+        "Parallel",
+        "Retry",
+        "Repeat",
+        "Timeout",
+        "Inverter",
+        "ForceSuccess",
+        "ForceFailure",
+        "RunOnce",
+        "SubTree",
+        "AlwaysSuccess",
+        "AlwaysFailure",
+        "AlwaysRunning",
+        "Wait",
+        "Sleep",
+        "SetBlackboard",
+        "Increment",
+        "Compare",
+        "Log",
+    }
     assert spec_nodes <= set(nodes)
     assert nodes["Compare"]["kind"] == "condition"
     assert {p["name"]: (p["direction"], p["type"], p["default"]) for p in nodes["Parallel"]["ports"]} == {
-        "success_count": ("in", "int", -1), "failure_count": ("in", "int", 1),
+        "success_count": ("in", "int", -1),
+        "failure_count": ("in", "int", 1),
     }
     assert all(n["doc"] for n in nodes.values())
     assert main(["nodes"]) == 0
@@ -174,7 +214,9 @@ class FakeTerminal(io.StringIO):
 @pytest.mark.parametrize("stream_class,live", [(io.StringIO, False), (FakeTerminal, True)])
 def test_progress_line_only_on_a_terminal(tmp_path, stream_class, live):
     stream = stream_class()
-    spec = load_tree(write(tmp_path, "Sequence: {children: [{Wait: {name: settle, seconds: 0.3}}, {Log: {message: done}}]}"))
+    spec = load_tree(
+        write(tmp_path, "Sequence: {children: [{Wait: {name: settle, seconds: 0.3}}, {Log: {message: done}}]}")
+    )
     assert run_tree(spec, stream=stream).status == "SUCCESS"
     out = stream.getvalue()
     assert ("running: Sequence/settle" in out) is live
@@ -184,7 +226,8 @@ def test_progress_line_only_on_a_terminal(tmp_path, stream_class, live):
 
 def test_figures_cannot_overwrite_the_result_fields(tmp_path):
     log = tmp_path / "j.jsonl"
-    tree = write(tmp_path, "Sequence: {children: [{Figure: {figure: status, value: great}}, {Figure: {figure: strokes, value: 3}}]}")
+    figures = "Sequence: {children: [{Figure: {figure: status, value: great}}, {Figure: {figure: strokes, value: 3}}]}"
+    tree = write(tmp_path, figures, extra="result: [figures]\n")
     assert main(["run", tree, "--journal", str(log)]) == 0
     result = journal(log)[-1]
     assert (result["status"], result["strokes"]) == ("SUCCESS", 3)
@@ -216,7 +259,11 @@ def test_deadlines_do_not_wait_for_the_next_tick_period(tmp_path, root, args, st
 
 def test_a_fault_names_the_node_in_an_error_event(tmp_path):
     log = tmp_path / "j.jsonl"
-    tree = write(tmp_path, "Sequence: {children: [{SetBlackboard: {output_key: op, value: '=~'}}, {Compare: {key: op, op: '{op}', value: 1}}]}")
+    tree = write(
+        tmp_path,
+        "Sequence: {children: [{SetBlackboard: {output_key: op, value: '=~'}},"
+        " {Compare: {key: op, op: '{op}', value: 1}}]}",
+    )
     assert main(["run", tree, "--journal", str(log)]) == 3
     errors = [e for e in journal(log) if e["event"] == "error"]
     assert errors[0]["node"] == "Sequence/Compare" and "PortError" in errors[0]["message"]
@@ -224,8 +271,12 @@ def test_a_fault_names_the_node_in_an_error_event(tmp_path):
 
 def test_the_drivers_simulate_the_arm_named_and_refuse_an_unknown_one():
     endpoint = free_endpoint()
-    drivers = subprocess.Popen([sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--robot", "xarm7"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    drivers = subprocess.Popen(
+        [sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--robot", "xarm7"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert "serving" in drivers.stdout.readline()
         client = BusClient(open_session(connect=[endpoint]))
@@ -239,6 +290,11 @@ def test_the_drivers_simulate_the_arm_named_and_refuse_an_unknown_one():
     finally:
         drivers.kill()
         drivers.wait()
-    refused = subprocess.run([sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--robot", "ur5"],
-                             check=False, capture_output=True, text=True, timeout=60)  # fmt: skip
+    refused = subprocess.run(
+        [sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--robot", "ur5"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert refused.returncode == 2 and "--robot: unknown arm 'ur5'" in refused.stderr, refused.stderr

@@ -2,9 +2,9 @@
 
 import pytest
 from py_trees.common import Status
-
-from shokunin.errors import LoadError
 from support import Harness, tree_text
+
+from shokunin.runtime.errors import LoadError
 
 
 def make(tmp_path, root, extra=""):
@@ -26,37 +26,48 @@ def test_retry_reruns_a_failed_child_within_the_same_tick(tmp_path):
 
 
 def test_retry_fails_when_its_attempts_are_used_up(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Retry:
           num_attempts: 3
           child: {Scripted: {script: [FAILURE]}}
-        """)
+        """,
+    )
     assert h.tick() == Status.FAILURE
     assert h["Retry/Scripted"].ticks == 3
     assert h.events.count(("Retry/Scripted", "FAILURE")) == 3  # one journal event per attempt
 
 
 def test_retry_passes_running_through_and_keeps_counting(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Retry:
           num_attempts: 2
           child: {Scripted: {script: [RUNNING, FAILURE]}}
-        """)
+        """,
+    )
     assert [h.tick(), h.tick(), h.tick()] == [Status.RUNNING, Status.RUNNING, Status.FAILURE]
 
 
 def test_retry_forever_makes_one_attempt_per_tick(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Retry:
           num_attempts: -1
           child: {Scripted: {script: [FAILURE]}}
-        """)
+        """,
+    )
     assert h.tick(5) == Status.RUNNING
     assert h["Retry/Scripted"].ticks == 5
 
 
 def test_repeat_runs_a_successful_child_num_cycles_times_and_stops_on_failure(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Sequence:
           children:
             - Repeat:
@@ -65,7 +76,8 @@ def test_repeat_runs_a_successful_child_num_cycles_times_and_stops_on_failure(tm
             - Repeat:
                 num_cycles: 3
                 child: {AlwaysFailure: {}}
-        """)
+        """,
+    )
     assert h.tick() == Status.FAILURE
     assert h.blackboard["n"] == 4
     assert h.events.count(("Sequence/Repeat#2/AlwaysFailure", "FAILURE")) == 1
@@ -77,7 +89,9 @@ def test_counts_below_minus_one_are_load_errors(tmp_path, decorator, port):
         make(tmp_path, f"{decorator}: {{{port}: -2, child: AlwaysSuccess}}")
 
 
-@pytest.mark.parametrize("decorator,port,expected", [("Retry", "num_attempts", "FAILURE"), ("Repeat", "num_cycles", "SUCCESS")])
+@pytest.mark.parametrize(
+    "decorator,port,expected", [("Retry", "num_attempts", "FAILURE"), ("Repeat", "num_cycles", "SUCCESS")]
+)
 def test_zero_runs_finish_at_once_without_ticking_the_child(tmp_path, decorator, port, expected):
     h = make(tmp_path, f"{decorator}: {{{port}: 0, child: {{Scripted: {{script: [SUCCESS]}}}}}}")
     assert h.tick() == Status[expected]
@@ -85,11 +99,14 @@ def test_zero_runs_finish_at_once_without_ticking_the_child(tmp_path, decorator,
 
 
 def test_timeout_halts_its_child_and_fails(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Timeout:
           seconds: 2
           child: {Scripted: {script: [RUNNING]}}
-        """)
+        """,
+    )
     assert h.tick() == Status.RUNNING
     h.now = 1.0
     assert h.tick() == Status.RUNNING
@@ -169,12 +186,16 @@ subtrees:
 
 
 def test_subtree_remaps_entries_to_the_parent_and_keeps_the_rest_private(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Sequence:
           children:
             - SubTree: {id: bump, name: first, target: "{count}"}
             - SubTree: {id: bump, name: second, target: "{count}"}
-        """, SUBTREES)
+        """,
+        SUBTREES,
+    )
     assert h.tick() == Status.SUCCESS
     assert h.blackboard["count"] == 2
     assert h.blackboard["Sequence/first/private"] == 1
@@ -189,17 +210,22 @@ def test_subtree_literal_remap_seeds_the_subtree_entry(tmp_path):
 
 
 def test_subtree_autoremap_and_root_entries(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Sequence:
           children:
             - SetBlackboard: {output_key: target, value: 10}
             - SubTree: {id: bump, _autoremap: true}
             - SubTree: {id: reader, name: r}
-        """, SUBTREES + """
+        """,
+        SUBTREES
+        + """
   reader:
     root:
       SetBlackboard: {output_key: copy, value: "{@target}"}
-""")
+""",
+    )
     assert h.tick() == Status.SUCCESS
     assert h.blackboard["target"] == 11
     assert h.blackboard["private"] == 1  # autoremap shares every entry with the parent
@@ -212,26 +238,33 @@ def test_subtree_remap_of_an_entry_it_does_not_use_is_an_error(tmp_path):
 
 
 def test_literal_remaps_are_set_once_when_the_tree_is_built(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Repeat:
           num_cycles: 3
           child: {SubTree: {id: counter, c: 10}}
-        """, """
+        """,
+        """
         subtrees:
           counter: {root: {Increment: {key: c}}}
-        """)
+        """,
+    )
     assert h.tick() == Status.SUCCESS
     assert h.blackboard["Repeat/counter/c"] == 13  # as BT.CPP: not reset to 10 on every start
 
 
 def test_autoremap_keeps_literal_remaps_and_underscore_entries_in_the_subtree(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Sequence:
           children:
             - SetBlackboard: {output_key: x, value: 1}
             - SubTree: {id: s, _autoremap: true, x: 5}
             - SubTree: {id: s, name: again, _autoremap: true}
-        """, """
+        """,
+        """
         subtrees:
           s:
             root:
@@ -239,7 +272,8 @@ def test_autoremap_keeps_literal_remaps_and_underscore_entries_in_the_subtree(tm
                 children:
                   - Increment: {key: x}
                   - Increment: {key: _scratch}
-        """)
+        """,
+    )
     assert h.tick() == Status.SUCCESS
     assert h.blackboard["Sequence/s/x"] == 6  # the seeded entry is the subtree's own
     assert h.blackboard["x"] == 2  # the second instance shares x with the parent
@@ -247,7 +281,9 @@ def test_autoremap_keeps_literal_remaps_and_underscore_entries_in_the_subtree(tm
 
 
 def test_loop_runs_its_child_for_each_item_and_resumes_at_the_item_that_failed(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Sequence:
           children:
             - SetBlackboard: {output_key: items, value: [a, b, c]}
@@ -260,7 +296,8 @@ def test_loop_runs_its_child_for_each_item_and_resumes_at_the_item_that_failed(t
                     children:
                       - Increment: {key: runs}
                       - Compare: {key: item, op: "!=", value: "{stop}"}
-        """)
+        """,
+    )
     h.context.blackboard.write("stop", "b")
     assert h.tick() == Status.FAILURE  # failed at b
     assert (h.blackboard["item"], h.blackboard["at"], h.blackboard["runs"]) == ("b", 1, 2)
@@ -271,11 +308,14 @@ def test_loop_runs_its_child_for_each_item_and_resumes_at_the_item_that_failed(t
 
 
 def test_loop_over_no_items_succeeds_without_running_its_child(tmp_path):
-    h = make(tmp_path, """
+    h = make(
+        tmp_path,
+        """
         Loop:
           items: []
           value: "{item}"
           child: {Scripted: {script: [FAILURE]}}
-        """)
+        """,
+    )
     assert h.tick() == Status.SUCCESS
     assert h["Loop/Scripted"].ticks == 0

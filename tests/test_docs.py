@@ -4,16 +4,18 @@ import io
 from pathlib import Path
 
 from shokunin.cli import nodes_markdown
-from shokunin.loader import load_tree
-from shokunin.registry import catalogue
-from shokunin.runner import run_tree
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.registry import catalogue
+from shokunin.runtime.runner import run_tree
 
 ROOT = Path(__file__).parent.parent
 
 
 def test_node_catalogue_doc_is_the_generated_one():
     built_in = [node for node in catalogue() if node["module"].startswith("shokunin.")]
-    assert (ROOT / "docs" / "nodes.md").read_text() == nodes_markdown(built_in), "run: shokunin nodes --markdown > docs/nodes.md"
+    assert (ROOT / "docs" / "nodes.md").read_text() == nodes_markdown(built_in), (
+        "run: shokunin nodes --markdown > docs/nodes.md"
+    )
 
 
 def test_readme_commands_are_what_ci_runs():

@@ -15,20 +15,25 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.actions.draw import planner_world
+from shokunin.actions.draw.common import planner_world
 from shokunin.bus import BusClient, free_endpoint, open_session
-from shokunin.errors import LoadError
+from shokunin.cell import Cell
 from shokunin.faults import load_faults
-from shokunin.loader import load_tree
-from shokunin.runner import run_tree
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
 from shokunin.scene import load_scene
-from shokunin.skills import drawing
-from shokunin.skills.grasps import pen_grasps
-from shokunin.skills.kinematics import IKOptions, solve_ik
-from shokunin.skills.robot import Robot
+from shokunin.skills.draw import drawing
+from shokunin.skills.motion.grasps import pen_grasps
+from shokunin.skills.motion.kinematics import IKOptions, solve_ik
+from shokunin.skills.motion.robot import Robot
 
 RATE = 4.0  # the simulation runs 4 × real time in these tests
-BOX_EDGE = {"scene": "box", "origin": [0.0, 0.035, 0.05], "size": 0.04}  # thesis Fig. 3.21: a 40 mm circle across the box's +y edge
+BOX_EDGE = {
+    "scene": "box",
+    "origin": [0.0, 0.035, 0.05],
+    "size": 0.04,
+}  # thesis Fig. 3.21: a 40 mm circle across the box's +y edge
 TCP_IN_FLANGE = np.array([0.0, 0.0, 0.142])
 
 
@@ -53,16 +58,22 @@ def test_over_an_edge_the_pen_pivots_on_its_tip_in_small_steps():
     assert max(turns) <= 5.0 + 1e-9 and np.allclose([p.rotation[:, 0] for p in poses], [1, 0, 0])  # about the edge only
     tips = np.array([p.translation for p in poses])
     assert np.all(np.diff(tips[:, 1]) > 0) and np.all(np.diff(tips[:, 2]) < 0)  # from one point to the next
-    assert len(drawing.pen_poses(points, np.array([[0.0, 0.0, 1.0]] * 2), np.array([1.0, 0.0, 0.0]))) == 2  # nothing turns
+    assert (
+        len(drawing.pen_poses(points, np.array([[0.0, 0.0, 1.0]] * 2), np.array([1.0, 0.0, 0.0]))) == 2
+    )  # nothing turns
 
 
 def test_the_wrench_tells_the_three_slippages_apart():
-    in_hand = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0]))  # a side grasp: the pen along tcp x
+    in_hand = pin.SE3(
+        pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0])
+    )  # a side grasp: the pen along tcp x
     axis = in_hand.rotation[:, 2]  # tip to end, tcp frame
     pressing = 3.0 * axis  # the surface pushes the tip up the pen
     lever = np.cross(TCP_IN_FLANGE, pressing)  # its moment about the flange, none about the fingers
     assert drawing.slippage(pressing, lever, in_hand, 3.0, TCP_IN_FLANGE) is None
-    assert drawing.slippage(0.2 * axis, np.cross(TCP_IN_FLANGE, 0.2 * axis), in_hand, 3.0, TCP_IN_FLANGE) == "lost_surface"
+    assert (
+        drawing.slippage(0.2 * axis, np.cross(TCP_IN_FLANGE, 0.2 * axis), in_hand, 3.0, TCP_IN_FLANGE) == "lost_surface"
+    )
     turning = lever + np.array([0.0, 0.6, 0.0])
     assert drawing.slippage(pressing, turning, in_hand, 3.0, TCP_IN_FLANGE) == "in_hand_slip"
     across = pressing + np.array([0.0, 4.0, 0.0])
@@ -74,7 +85,9 @@ def test_the_pens_tilt_about_the_axis_a_surface_bends_around_and_stand_across_th
     lying = np.column_stack([np.zeros(40), np.sin(turn), np.cos(turn)])  # the top of a cylinder lying along x
     at = np.array([0.36, 0.0, 0.05])
     assert np.allclose(drawing.pen_reference(lying, at), [1.0, 0.0, 0.0], atol=1e-9)  # away from the base
-    assert np.allclose(drawing.pen_reference(np.tile([0.0, 0.0, 1.0], (40, 1)), at), [0.0, 1.0, 0.0])  # across the reach
+    assert np.allclose(
+        drawing.pen_reference(np.tile([0.0, 0.0, 1.0], (40, 1)), at), [0.0, 1.0, 0.0]
+    )  # across the reach
     edge = np.array([[0.0, 0.0, 1.0]] * 20 + [[0.0, 1.0, 0.0]] * 20)  # over a box edge along x
     assert np.allclose(np.abs(drawing.pen_reference(edge, at)), [1.0, 0.0, 0.0], atol=1e-9)
 
@@ -82,12 +95,20 @@ def test_the_pens_tilt_about_the_axis_a_surface_bends_around_and_stand_across_th
 def test_a_held_pen_may_touch_the_drawing_surface_only_where_poses_are_drawn_on_it():
     scene = load_scene("cylinder")
     robot = Robot(scene.arm, opening=scene.gripper_opening)
-    top = scene.surface.pose.translation + [0.02, 0.01, 0.025]  # on the standing cylinder's top face, off its axis (coal's GJK missed a coaxial overlap)
-    upright = drawing.pen_poses(np.array([top - [0.0, 0.0, 0.001]]), np.array([[0.0, 0.0, 1.0]]), np.array([1.0, 0.0, 0.0]))[0]
+    top = scene.surface.pose.translation + [
+        0.02,
+        0.01,
+        0.025,
+    ]  # on the standing cylinder's top face, off its axis (coal's GJK missed a coaxial overlap)
+    upright = drawing.pen_poses(
+        np.array([top - [0.0, 0.0, 0.001]]), np.array([[0.0, 0.0, 1.0]]), np.array([1.0, 0.0, 0.0])
+    )[0]
     for grasp in pen_grasps(scene.pen("black").length, 2 * scene.pen("black").radius):  # the first that reaches it
         in_hand = grasp.object_T_tcp.inverse()
         drawing_world = planner_world(scene, robot, "black", in_hand, touching=True)
-        ik = solve_ik(robot, upright * in_hand.inverse(), robot.home, world=drawing_world, options=IKOptions(restarts=4))
+        ik = solve_ik(
+            robot, upright * in_hand.inverse(), robot.home, world=drawing_world, options=IKOptions(restarts=4)
+        )
         if ik.success:
             break
     assert ik.success and drawing_world.collision(ik.q) is None  # drawing, the tip 1 mm into the surface may touch it
@@ -99,7 +120,9 @@ def test_a_held_pen_may_touch_the_drawing_surface_only_where_poses_are_drawn_on_
 
 def test_algorithm_2_skips_forward_to_where_the_surface_turns_and_back_to_a_pose_that_takes_the_push():
     flat = flat_stroke(30)
-    bent = drawing.pen_poses(np.zeros((20, 3)), np.tile([1.0, 0.0, 0.0], (20, 1)), np.array([0.0, 1.0, 0.0]))  # over an edge
+    bent = drawing.pen_poses(
+        np.zeros((20, 3)), np.tile([1.0, 0.0, 0.0], (20, 1)), np.array([0.0, 1.0, 0.0])
+    )  # over an edge
     poses = flat + bent  # the pen's x axis stays along y: only its main axis (z) turns at the edge
     assert drawing.resume_point("lost_surface", 10, poses) == 30  # the first point past the edge
     assert drawing.resume_point("lost_surface", 35, poses) is None  # nothing turns after it
@@ -143,14 +166,15 @@ def test_the_trace_score_counts_the_goal_drawn_within_the_tolerance():
 # -- the whole tree on the simulated cell --------------------------------------------------------
 
 
-def run_draw(tmp_path, overrides=None, faults: str = "", connect=()):
+def run_draw(tmp_path, overrides=None, faults: str = "", connect=(), seed: int = 0):
     log = tmp_path / "journal.jsonl"
     plan = None
     if faults:
         (tmp_path / "faults.yaml").write_text("faults:\n" + faults)
         plan = load_faults(tmp_path / "faults.yaml")
-    result = run_tree(load_tree("draw", overrides or {}), journal_path=str(log), stream=io.StringIO(), faults=plan,
-                      rate=RATE, connect=connect, timeout_s=240)  # fmt: skip
+    tree = load_tree("draw", overrides or {})
+    cell = Cell.for_tree(tree, faults=plan, rate=RATE, connect=connect)
+    result = run_tree(tree, journal_path=str(log), stream=io.StringIO(), resources=cell, timeout_s=240, seed=seed)
     events = [json.loads(line) for line in Path(log).read_text().splitlines()]
     return result, events
 
@@ -193,9 +217,15 @@ def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_l
     assert lifted.status == "SUCCESS", lifted.message
     assert both.status == "SUCCESS", both.message
     first = recoveries(both_events)[0]
-    assert (first["kind"], first["slip"], first["strategy"]) == ("skip_forward", "lost_surface", "lift"), first  # search found nowhere
+    assert (first["kind"], first["slip"], first["strategy"]) == ("skip_forward", "lost_surface", "lift"), (
+        first
+    )  # search found nowhere
     assert both_events[-1]["coverage"] > 0.85, both_events[-1]
-    failed = [e["message"] for e in search_events if e["event"] == "status" and e.get("node") == "draw/ScoreDrawing" and "message" in e]
+    failed = [
+        e["message"]
+        for e in search_events
+        if e["event"] == "status" and e.get("node") == "draw/ScoreDrawing" and "message" in e
+    ]
     assert searched.status == "FAILURE" and "of the goal (need 50%)" in failed[0], failed  # too little drawn: exit 1
     assert [(e["kind"], e["slip"]) for e in recoveries(search_events)] == [("skip_rest", "lost_surface")]
     assert recoveries(lift_events) and all(e["kind"] == "skip_forward" for e in recoveries(lift_events))
@@ -205,13 +235,63 @@ def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_l
 
 
 def test_an_in_hand_pen_offset_beyond_the_threshold_makes_the_tree_grasp_again(tmp_path):
-    result, events = run_draw(tmp_path, {"max_in_hand_error_mm": 5.0},
-                              faults="  - {driver: scene, kind: pen_offset, pen: black, translation: [0, 0, 0.008]}\n")  # fmt: skip
+    result, events = run_draw(
+        tmp_path,
+        {"max_in_hand_error_mm": 5.0},
+        faults="  - {driver: scene, kind: pen_offset, pen: black, translation: [0, 0, 0.008]}\n",
+    )
     assert result.status == "SUCCESS", result.message
     assert [e["kind"] for e in recoveries(events)] == ["regrasp"], recoveries(events)
     first, second = events[-1]["in_hand_error_mm"]
     assert 7.0 < first and second < 2.0  # seen off by 8 mm, grasped again, seen where the grasp says
     assert events[-1]["coverage"] >= 0.95
+
+
+def test_a_stroke_the_first_grasp_cannot_plan_is_drawn_with_the_next_after_one_plan_attempt(tmp_path, monkeypatch):
+    """A plan failure is not a slippage: the tree drops the grasp at once (a ``regrasp``), it does
+    not re-plan the same stroke with the same grasp."""
+    plan = drawing.stroke_motion
+    calls = []
+
+    def unreachable_with_the_first_grasp(robot, world, poses, in_hand, first, seed, *args, **kwargs):
+        calls.append(np.array(seed))
+        if len(calls) == 1:
+            raise drawing.DrawingInfeasible("point 0 is out of reach")
+        return plan(robot, world, poses, in_hand, first, seed, *args, **kwargs)
+
+    monkeypatch.setattr(drawing, "stroke_motion", unreachable_with_the_first_grasp)
+    result, events = run_draw(tmp_path)
+    assert result.status == "SUCCESS", result.message
+    plans = [
+        e["status"]
+        for e in events
+        if e["event"] == "status" and e["node"].endswith("/PlanStroke") and e["status"] != "RUNNING"
+    ]
+    assert plans[:2] == ["FAILURE", "SUCCESS"], plans  # one attempt with the first grasp, then the next grasp's
+    assert [e["kind"] for e in recoveries(events)] == ["regrasp"], recoveries(events)
+    assert len(calls) == 2 and not np.allclose(calls[0], calls[1])  # planned from the second grasp's IK branch
+    assert events[-1]["coverage"] >= 0.95
+
+
+def test_two_runs_with_the_same_seed_give_the_same_journal(default_run, tmp_path):
+    """Every random generator of a run (IK restarts, OMPL, the camera's and the F/T sensor's noise)
+    is drawn from the run's seed: the same seed, the same statuses and detections; another seed,
+    other detections."""
+    seen = {}
+    for seed in (0, 1):
+        (tmp_path / str(seed)).mkdir()
+        seen[seed] = run_draw(tmp_path / str(seed), seed=seed)
+    seen["default"] = default_run
+    statuses, detections = {}, {}
+    for name, (result, events) in seen.items():
+        assert events[0]["event"] == "start" and events[0]["seed"] == (1 if name == 1 else 0)
+        statuses[name] = [(e["node"], e["status"]) for e in events if e["event"] == "status"] + [result.status]
+        detections[name] = {
+            k: v for k, v in events[-1].items() if k.endswith(("_found_mm", "in_hand_error_mm", "common_grasps"))
+        }
+    assert statuses[0] == statuses["default"]
+    assert detections[0] == detections["default"] and len(detections[0]) >= 4, detections
+    assert detections[1]["surface_found_mm"] != detections[0]["surface_found_mm"]  # the camera's noise follows the seed
 
 
 def test_a_camera_drop_fails_the_run_with_a_clear_message(tmp_path):
@@ -223,8 +303,12 @@ def test_a_camera_drop_fails_the_run_with_a_clear_message(tmp_path):
 
 def test_killing_the_drivers_mid_stroke_exits_3_naming_the_stroke(tmp_path):
     endpoint = free_endpoint()
-    drivers = subprocess.Popen([sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--rate", str(RATE)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    drivers = subprocess.Popen(
+        [sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--rate", str(RATE)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert "serving" in drivers.stdout.readline()
         watcher = BusClient(open_session(connect=[endpoint]))
@@ -251,7 +335,9 @@ def test_draw_in_four_colours_picks_each_pen_in_turn_and_returns_it(tmp_path):
     result, events = run_draw(tmp_path, {"drawing": "text:DRAW"})
     assert result.status == "SUCCESS", result.message
     picked = [e for e in events if e.get("node", "").endswith("PickPen") and e["status"] == "SUCCESS"]
-    returned = [e for e in events if e.get("node", "").endswith("draw_with_pen/Sequence/ReturnPen") and e["status"] == "SUCCESS"]
+    returned = [
+        e for e in events if e.get("node", "").endswith("draw_with_pen/Sequence/ReturnPen") and e["status"] == "SUCCESS"
+    ]
     assert len(returned) == 4 and len(picked) >= 4  # a regrasp picks a pen again
     assert events[-1]["strokes"] > 4 and events[-1]["coverage"] >= 0.9, events[-1]
     assert events[-1]["trace_fitness"] >= 0.98, events[-1]  # the tip touches the cylinder only where it draws
@@ -263,7 +349,9 @@ def test_draw_in_four_colours_picks_each_pen_in_turn_and_returns_it(tmp_path):
 def test_force_noise_and_a_refused_move_end_with_a_status_and_a_reason(tmp_path):
     (tmp_path / "noise").mkdir()
     (tmp_path / "reject").mkdir()
-    noisy, noise_events = run_draw(tmp_path / "noise", faults="  - {driver: ft, kind: noise, when: {count: 1}, force_n: 2.0, torque_nm: 0.05}\n")
+    noisy, noise_events = run_draw(
+        tmp_path / "noise", faults="  - {driver: ft, kind: noise, when: {count: 1}, force_n: 2.0, torque_nm: 0.05}\n"
+    )
     # 2 N of noise (six times the sensor's): drawn in full, or a false slippage gives up part of
     # the stroke and the run fails saying how much it drew — a status and a reason, never a hang
     figures = noise_events[-1]
@@ -286,11 +374,16 @@ def test_without_force_control_a_surface_off_its_detected_pose_loses_part_of_the
     (tmp_path / "force").mkdir()
     (tmp_path / "position").mkdir()
     pressed, force_events = run_draw(tmp_path / "force", faults=tilt)
-    followed, position_events = run_draw(tmp_path / "position", {"force_control": False, "min_coverage": 0.0}, faults=tilt)
+    followed, position_events = run_draw(
+        tmp_path / "position", {"force_control": False, "min_coverage": 0.0}, faults=tilt
+    )
     assert pressed.status == "SUCCESS" and followed.status == "SUCCESS", (pressed.message, followed.message)
     assert any(e["event"] == "fault" and e["kind"] == "surface_offset" for e in position_events)  # the tilt happened
     with_force, without = force_events[-1]["coverage"], position_events[-1]["coverage"]
-    assert with_force >= 0.95 and without <= 0.9, (with_force, without)  # a section of the circle is lost (1.0 vs 0.85 here)
+    assert with_force >= 0.95 and without <= 0.9, (
+        with_force,
+        without,
+    )  # a section of the circle is lost (1.0 vs 0.85 here)
 
 
 def test_the_strokes_map_onto_the_cameras_points_of_the_surface_and_an_unknown_target_is_named(tmp_path):
@@ -298,7 +391,9 @@ def test_the_strokes_map_onto_the_cameras_points_of_the_surface_and_an_unknown_t
     result, events = run_draw(tmp_path / "cloud", {"target": "cloud"})
     assert result.status == "SUCCESS", result.message
     figures = events[-1]
-    assert figures["mapping_target"] == "cloud" and figures["coverage"] >= 0.95 and figures["trace_rmse_mm"] < 1.0, figures
+    assert figures["mapping_target"] == "cloud" and figures["coverage"] >= 0.95 and figures["trace_rmse_mm"] < 1.0, (
+        figures
+    )
     with pytest.raises(LoadError, match="target 'voxels' is not one of mesh, cloud"):  # bad input: exit 2, nothing run
         load_tree("draw", {"target": "voxels"})
     with pytest.raises(LoadError, match="strategy 'jump' is not one of search, lift, search-lift"):
@@ -361,4 +456,8 @@ def test_a_circle_across_the_box_edge_is_drawn_when_the_box_has_turned(tmp_path)
     result, events = run_draw(tmp_path, BOX_EDGE, faults=turned)
     assert result.status == "SUCCESS", result.message
     first = recoveries(events)[0]
-    assert (first["kind"], first["slip"]) in (("skip_backward", "blocked"), ("skip_backward", "in_hand_slip"), ("skip_forward", "lost_surface"))
+    assert (first["kind"], first["slip"]) in (
+        ("skip_backward", "blocked"),
+        ("skip_backward", "in_hand_slip"),
+        ("skip_forward", "lost_surface"),
+    )

@@ -1,27 +1,27 @@
 """Fault files: checked at load with their places, and injected faults that fire and are journaled."""
 
 import io
-import re
 import json
+import re
 import time
 from pathlib import Path
 
-import pytest
-
 import numpy as np
 import pinocchio as pin
+import pytest
+from support import tree_text
 
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
+from shokunin.cell import Cell
 from shokunin.cli import main
 from shokunin.drivers.host import DriverHost
 from shokunin.drivers.world import TrueWorld
-from shokunin.errors import LoadError
 from shokunin.faults import load_faults
-from shokunin.loader import load_tree
-from shokunin.runner import run_tree
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
 from shokunin.scene import load_scene
-from shokunin.skills.robot import Robot
-from support import tree_text
+from shokunin.skills.motion.robot import Robot
 
 MOVE = "MoveJoints: {goal: [0.4, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 1.0}"
 
@@ -36,20 +36,25 @@ def run_with(tmp_path, root, faults_text):
     tree = tmp_path / "t.yaml"
     tree.write_text(tree_text(root))
     log = tmp_path / "j.jsonl"
-    result = run_tree(load_tree(tree), journal_path=str(log), faults=load_faults(faults_file(tmp_path, faults_text)), stream=io.StringIO())
+    spec = load_tree(tree)
+    cell = Cell.for_tree(spec, faults=load_faults(faults_file(tmp_path, faults_text)))
+    result = run_tree(spec, journal_path=str(log), resources=cell, stream=io.StringIO())
     return result, [json.loads(line) for line in Path(log).read_text().splitlines()]
 
 
 def test_bad_fault_files_report_every_problem_with_its_place(tmp_path):
-    path = faults_file(tmp_path, (
-        "faults:\n"
-        "  - {driver: amr, kind: crash, when: {after_s: 1}}\n"
-        "  - {driver: arm, kind: explode, when: {count: 1}}\n"
-        "  - {driver: bender, kind: stall, when: {count: 1}}\n"
-        "  - {driver: arm, kind: stall, when: {soon: 1}}\n"
-        "  - {driver: bus, kind: delay, when: {count: 0}}\n"
-        "  - {driver: arm, kind: reject, when: {count: 1}, colour: red}\n"
-    ))  # fmt: skip
+    path = faults_file(
+        tmp_path,
+        (
+            "faults:\n"
+            "  - {driver: amr, kind: crash, when: {after_s: 1}}\n"
+            "  - {driver: arm, kind: explode, when: {count: 1}}\n"
+            "  - {driver: bender, kind: stall, when: {count: 1}}\n"
+            "  - {driver: arm, kind: stall, when: {soon: 1}}\n"
+            "  - {driver: bus, kind: delay, when: {count: 0}}\n"
+            "  - {driver: arm, kind: reject, when: {count: 1}, colour: red}\n"
+        ),
+    )
     with pytest.raises(LoadError) as info:
         load_faults(path)
     text = str(info.value)
@@ -102,8 +107,10 @@ def faulty_cell(tmp_path):
 
 
 def test_bus_drop_loses_one_reply_and_delay_slows_every_reply(faulty_cell):
-    client = faulty_cell("faults:\n  - {driver: bus, kind: drop, when: {count: 2}}\n"
-                         "  - {driver: bus, kind: delay, when: {count: 3}, seconds: 0.15, duration_s: 60}\n")  # fmt: skip
+    client = faulty_cell(
+        "faults:\n  - {driver: bus, kind: drop, when: {count: 2}}\n"
+        "  - {driver: bus, kind: delay, when: {count: 3}, seconds: 0.15, duration_s: 60}\n"
+    )
     start = time.monotonic()
     client.request("arm", "stop")
     assert time.monotonic() - start < 0.1
@@ -137,7 +144,9 @@ def test_faults_due_together_all_apply_and_a_timed_reject_waits_for_the_next_mov
 
 
 def test_a_crash_and_a_reject_on_the_same_move_both_happen(faulty_cell):
-    client = faulty_cell("faults:\n  - {driver: arm, kind: reject, when: {count: 1}}\n  - {driver: arm, kind: crash, when: {count: 1}}\n")
+    client = faulty_cell(
+        "faults:\n  - {driver: arm, kind: reject, when: {count: 1}}\n  - {driver: arm, kind: crash, when: {count: 1}}\n"
+    )
     fired = []
     client.on_fault(lambda device, message: fired.append(message["kind"]))
     time.sleep(0.2)
@@ -168,9 +177,18 @@ def test_bus_faults_count_the_requests_of_every_driver(faulty_cell):
         ("{driver: arm, kind: crash, when: {capture: 1}}", "'when' needs one of: after_s, count, stroke"),
         ("{driver: scene, kind: surface_offset, when: {count: 1}}", "'when' needs one of: stroke"),
         ("{driver: scene, kind: pen_offset, when: {stroke: 0, point: 1}}", "pen_offset takes no 'when'"),
-        ("{driver: scene, kind: pen_offset, translation: [0, 1]}", "'translation' must be a list of 3 numbers, got [0, 1]"),
-        ("{driver: ft, kind: in_hand_slip, when: {count: 1}, angle_deg: -5, torque_nm: -1}", "'torque_nm' must be a number >= 0, got -1"),
-        ("{driver: camera, kind: occlusion, when: {capture: 0}}", "capture must be a whole number of at least 1, got 0"),
+        (
+            "{driver: scene, kind: pen_offset, translation: [0, 1]}",
+            "'translation' must be a list of 3 numbers, got [0, 1]",
+        ),
+        (
+            "{driver: ft, kind: in_hand_slip, when: {count: 1}, angle_deg: -5, torque_nm: -1}",
+            "'torque_nm' must be a number >= 0, got -1",
+        ),
+        (
+            "{driver: camera, kind: occlusion, when: {capture: 0}}",
+            "capture must be a whole number of at least 1, got 0",
+        ),
     ],
 )
 def test_malformed_fault_entries_are_located_errors(tmp_path, entry, expected):
@@ -204,11 +222,15 @@ def test_a_fault_at_a_workflow_position_fires_when_force_mode_reaches_that_point
 
 
 def test_scene_faults_make_the_true_world_differ_and_are_journaled_at_the_first_request(tmp_path):
-    result, events = run_with(tmp_path, MOVE, (
-        "faults:\n"
-        "  - {driver: scene, kind: surface_offset, translation: [0, -0.004, 0], rpy: [0, 0, 10]}\n"
-        "  - {driver: scene, kind: pen_offset, pen: red, translation: [0, 0, 0.01]}\n"
-    ))  # fmt: skip
+    result, events = run_with(
+        tmp_path,
+        MOVE,
+        (
+            "faults:\n"
+            "  - {driver: scene, kind: surface_offset, translation: [0, -0.004, 0], rpy: [0, 0, 10]}\n"
+            "  - {driver: scene, kind: pen_offset, pen: red, translation: [0, 0, 0.01]}\n"
+        ),
+    )
     assert result.status == "SUCCESS"
     faults = [e for e in events if e["event"] == "fault"]
     assert [(f["driver"], f["kind"]) for f in faults] == [("scene", "surface_offset"), ("scene", "pen_offset")]
@@ -216,18 +238,28 @@ def test_scene_faults_make_the_true_world_differ_and_are_journaled_at_the_first_
 
 
 def test_scene_offsets_move_the_true_surface_and_the_grasped_pen(tmp_path):
-    plan = load_faults(faults_file(tmp_path, (
-        "faults:\n"
-        "  - {driver: scene, kind: surface_offset, translation: [0, -0.004, 0], rpy: [0, 0, 10]}\n"
-        "  - {driver: scene, kind: pen_offset, pen: red, translation: [0, 0, 0.01], rpy: [0, 0, 5]}\n"
-    )))  # fmt: skip
+    plan = load_faults(
+        faults_file(
+            tmp_path,
+            (
+                "faults:\n"
+                "  - {driver: scene, kind: surface_offset, translation: [0, -0.004, 0], rpy: [0, 0, 10]}\n"
+                "  - {driver: scene, kind: pen_offset, pen: red, translation: [0, 0, 0.01], rpy: [0, 0, 5]}\n"
+            ),
+        )
+    )
     scene = load_scene("cylinder")
     world = TrueWorld(scene, plan)
     planned, true = scene.surface.pose, world.surface.pose
     assert np.allclose(true.translation - planned.translation, [0, -0.004, 0])
     assert np.degrees(pin.rpy.matrixToRpy(planned.rotation.T @ true.rotation))[2] == pytest.approx(10.0)
-    across = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0]))  # tcp_T_pen of a grasp across the body
-    for name, moved in (("black", pin.SE3.Identity()), ("red", pin.SE3(pin.utils.rotate("z", np.radians(5)), np.array([0, 0, 0.01])))):
+    across = pin.SE3(
+        pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0])
+    )  # tcp_T_pen of a grasp across the body
+    for name, moved in (
+        ("black", pin.SE3.Identity()),
+        ("red", pin.SE3(pin.utils.rotate("z", np.radians(5)), np.array([0, 0, 0.01]))),
+    ):
         tcp = scene.pen(name).pose * across.inverse()
         assert world.grasp(tcp, 0.05, 0.02)[0] == name
         assert world.in_hand.isApprox(across * moved, 1e-9)  # settled in the fingers off the planned pose by the fault
@@ -236,5 +268,7 @@ def test_scene_offsets_move_the_true_surface_and_the_grasped_pen(tmp_path):
 
 def test_an_offset_of_something_the_scene_lacks_is_a_load_error_naming_the_fault(tmp_path):
     path = faults_file(tmp_path, "faults:\n  - {driver: scene, kind: machine_offset, translation: [0.01, 0, 0]}\n")
-    with pytest.raises(LoadError, match=r"faults.yaml:2:5: machine_offset: scene 'cylinder' has no object with role 'machine'"):
+    with pytest.raises(
+        LoadError, match=r"faults.yaml:2:5: machine_offset: scene 'cylinder' has no object with role 'machine'"
+    ):
         DriverHost([free_endpoint()], faults=load_faults(path))

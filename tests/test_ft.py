@@ -11,8 +11,8 @@ from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.drivers.ft import FRICTION, STIFFNESS
 from shokunin.drivers.host import DriverHost
 from shokunin.faults import load_faults
-from shokunin.skills.contact import contact_force, signed_distance
-from shokunin.skills.kinematics import solve_ik
+from shokunin.skills.geometry.contact import contact_force, signed_distance
+from shokunin.skills.motion.kinematics import solve_ik
 
 
 @pytest.mark.parametrize(
@@ -52,7 +52,9 @@ def cell():
     host.close()
 
 
-PEN_IN_HAND = pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, 0.10]))  # tip 10 cm past the tcp, body back through the hand
+PEN_IN_HAND = pin.SE3(
+    pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, 0.10])
+)  # tip 10 cm past the tcp, body back through the hand
 
 
 def pen_tip_at(host, xyz):
@@ -76,7 +78,7 @@ def test_pressing_the_surface_pushes_back_along_the_tool_axis_and_losing_it_drop
     lifted = pen_tip_at(host, [0.36, 0.0, top + 0.005])
     force, _, contact = host.ft.wrench(lifted, 0.002)
     assert not contact and np.allclose(force, 0.0)
-    with host.arm._lock:
+    with host.arm.lock:
         host.arm.q = pressing
     time.sleep(0.3)
     client.state("ft")
@@ -103,12 +105,15 @@ def test_force_mode_follows_the_path_holding_the_commanded_force(cell):
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND
     top = host.scene.surface.pose.translation[2] + 0.025
     start = pen_tip_at(host, [0.36, -0.01, top + 0.002])  # 2 mm above the surface
-    with host.arm._lock:
+    with host.arm.lock:
         host.arm.q = start
     tcp = host.arm.robot.fk(start)
     path = [tcp.translation + [0.0, dy, 0.0] for dy in (0.0, 0.01, 0.02)]
-    reply = client.request("arm", "follow", {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(),
-                                             "speed": 0.02, "force": 3.0})  # fmt: skip
+    reply = client.request(
+        "arm",
+        "follow",
+        {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(), "speed": 0.02, "force": 3.0},
+    )
     client.state("arm")
     forces = []
     end = time.monotonic() + 5.0
@@ -116,12 +121,12 @@ def test_force_mode_follows_the_path_holding_the_commanded_force(cell):
         state = client.state("arm")
         if state is not None and state.message["done"] >= reply["trajectory"]:
             break
-        with host.arm._lock:
+        with host.arm.lock:
             q = host.arm.q.copy()
         forces.append(-host.ft.wrench(q, 0.002)[0][2])
         time.sleep(0.02)
     assert client.state("arm").message["done"] >= reply["trajectory"], client.state("arm").message["error"]
-    settled = forces[len(forces) // 2:]
+    settled = forces[len(forces) // 2 :]
     assert np.mean(settled) == pytest.approx(3.0, abs=0.5)  # it found the surface and holds 3 N
     final_tip = (host.arm.robot.fk(host.arm.q) * PEN_IN_HAND).translation
     assert final_tip[1] == pytest.approx(0.01, abs=1e-3)  # it followed the path to its end
@@ -133,13 +138,24 @@ def test_force_mode_turns_the_tool_through_the_orientations_given_per_point(cell
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND
     top = host.scene.surface.pose.translation[2] + 0.025
     start = pen_tip_at(host, [0.36, -0.01, top + 0.002])
-    with host.arm._lock:
+    with host.arm.lock:
         host.arm.q = start
     tcp = host.arm.robot.fk(start)
-    turns = [tcp.rotation @ pin.utils.rotate("z", np.radians(angle)) for angle in (0.0, 10.0, 20.0)]  # about the tool axis
+    turns = [
+        tcp.rotation @ pin.utils.rotate("z", np.radians(angle)) for angle in (0.0, 10.0, 20.0)
+    ]  # about the tool axis
     path = [tcp.translation + [0.0, dy, 0.0] for dy in (0.0, 0.01, 0.02)]
-    reply = client.request("arm", "follow", {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(),
-                                             "orientations": [r.tolist() for r in turns], "speed": 0.02, "force": 3.0})  # fmt: skip
+    reply = client.request(
+        "arm",
+        "follow",
+        {
+            "positions": [p.tolist() for p in path],
+            "orientation": tcp.rotation.tolist(),
+            "orientations": [r.tolist() for r in turns],
+            "speed": 0.02,
+            "force": 3.0,
+        },
+    )
     end = time.monotonic() + 5.0
     while time.monotonic() < end and not ((s := client.state("arm")) and s.message["done"] >= reply["trajectory"]):
         time.sleep(0.02)
@@ -147,16 +163,33 @@ def test_force_mode_turns_the_tool_through_the_orientations_given_per_point(cell
     final = host.arm.robot.fk(host.arm.q).rotation
     assert np.degrees(np.linalg.norm(pin.log3(turns[-1].T @ final))) < 0.5  # it ends turned 20°, as the last point says
     with pytest.raises(Exception, match="one 3 x 3 rotation per point"):
-        client.request("arm", "follow", {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(),
-                                         "orientations": [turns[0].tolist()], "speed": 0.02, "force": 3.0})  # fmt: skip
+        client.request(
+            "arm",
+            "follow",
+            {
+                "positions": [p.tolist() for p in path],
+                "orientation": tcp.rotation.tolist(),
+                "orientations": [turns[0].tolist()],
+                "speed": 0.02,
+                "force": 3.0,
+            },
+        )
 
 
 def test_force_mode_refuses_a_path_that_does_not_start_at_the_tool(cell):
     host, client = cell
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND
     with pytest.raises(Exception, match="does not start at the tool"):
-        client.request("arm", "follow", {"positions": [[0.3, 0.0, 0.3], [0.3, 0.1, 0.3]], "orientation": np.eye(3).tolist(),
-                                         "speed": 0.02, "force": 3.0})  # fmt: skip
+        client.request(
+            "arm",
+            "follow",
+            {
+                "positions": [[0.3, 0.0, 0.3], [0.3, 0.1, 0.3]],
+                "orientation": np.eye(3).tolist(),
+                "speed": 0.02,
+                "force": 3.0,
+            },
+        )
 
 
 # -- injected faults, each a change of the true world where the tip is when it fires ------------
@@ -178,18 +211,23 @@ def draw_line(host, client, length=0.03, speed=0.02, force=3.0, stroke=None):
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND
     top = host.scene.surface.pose.translation[2] + 0.025
     start = pen_tip_at(host, [0.36, -0.015, top - force / STIFFNESS])
-    with host.arm._lock:
+    with host.arm.lock:
         host.arm.q = start
     tcp = host.arm.robot.fk(start)
     path = [tcp.translation + [0.0, dy, 0.0] for dy in np.linspace(0.0, length, 16)]  # a point every 2 mm
-    request = {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(), "speed": speed, "force": force}
+    request = {
+        "positions": [p.tolist() for p in path],
+        "orientation": tcp.rotation.tolist(),
+        "speed": speed,
+        "force": force,
+    }
     if stroke is not None:
         request["stroke"] = stroke
     reply = client.request("arm", "follow", request)
     samples = []
     end = time.monotonic() + length / speed + 3.0
     while time.monotonic() < end:
-        with host.arm._lock:
+        with host.arm.lock:
             q = host.arm.q.copy()
             force_now, torque_now, contact = host.ft.wrench(q, 0.002)
         tip = (host.arm.robot.fk(q) * host.world.in_hand).translation
@@ -219,13 +257,17 @@ def line_with_fault(tmp_path, fault: str, **line):
 
 
 def test_lost_surface_is_a_gap_where_the_stroke_point_is_and_the_axial_force_drops(tmp_path):
-    host, samples = line_with_fault(tmp_path, "  - {driver: ft, kind: lost_surface, when: {stroke: 0, point: 5}, radius: 0.004}\n")
+    host, samples = line_with_fault(
+        tmp_path, "  - {driver: ft, kind: lost_surface, when: {stroke: 0, point: 5}, radius: 0.004}\n"
+    )
     (gap,) = host.world.gaps
     assert gap.centre[1] == pytest.approx(-0.015 + 5 * 0.002, abs=0.0015)  # where point 5 is
     inside = [s for s in samples if 0 < s[0] - gap.centre[1] < 0.003]  # past where it fired, still in the gap
     before = [s for s in samples if s[0] < gap.centre[1] - 0.006]
     assert inside and not any(s[3] for s in inside)  # no contact in the gap
-    assert all(abs(s[1][2]) < 0.1 for s in inside) and np.mean([-s[1][2] for s in before[3:]]) > 2.0  # the axial force drops
+    assert (
+        all(abs(s[1][2]) < 0.1 for s in inside) and np.mean([-s[1][2] for s in before[3:]]) > 2.0
+    )  # the axial force drops
 
 
 def test_blocked_puts_a_block_ahead_of_the_tip_and_the_lateral_force_rises(tmp_path):
@@ -242,7 +284,7 @@ def test_in_hand_slip_turns_the_pen_against_the_motion_with_a_torque_about_the_o
     turn = before.rotation.T @ after.rotation
     assert np.degrees(np.linalg.norm(pin.log3(turn))) == pytest.approx(6.0, abs=0.3)
     assert np.allclose(np.cross(pin.log3(after.rotation @ before.rotation.T), [0, 1, 0]), 0, atol=1e-6)  # about tcp y
-    tip_shift = (after.translation - before.translation)  # in the tcp frame
+    tip_shift = after.translation - before.translation  # in the tcp frame
     motion_in_tcp = host.arm.robot.fk(host.arm.q).rotation.T @ np.array([0.0, 1.0, 0.0])
     assert tip_shift @ motion_in_tcp < 0  # the tip trails the motion
     torques = [s[4]["torque"][1] for s in samples if s[4] is not None]

@@ -9,9 +9,9 @@ import pytest
 from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.drivers.host import DriverHost
 from shokunin.scene import collision_world
-from shokunin.skills.grasps import pen_grasps
-from shokunin.skills.kinematics import solve_ik
-from shokunin.skills.timing import Limits, time_parameterize
+from shokunin.skills.motion.grasps import pen_grasps
+from shokunin.skills.motion.kinematics import solve_ik
+from shokunin.skills.motion.timing import Limits, time_parameterize
 
 
 @pytest.fixture()
@@ -34,7 +34,9 @@ def move_to(client, robot, goal):
     start = np.array(client.state("arm").message["q"])
     limits = Limits(robot.velocity_limit, np.full(robot.nq, 3.0), np.full(robot.nq, 30.0))
     trajectory = time_parameterize(np.array([start, goal]), limits, dt=0.008)
-    reply = client.request("arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()})
+    reply = client.request(
+        "arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()}
+    )
     while client.state("arm").message["done"] < reply["trajectory"]:
         time.sleep(0.005)
 
@@ -66,7 +68,9 @@ def test_closing_on_a_pen_holds_it_at_its_true_in_hand_pose_and_carries_it(cell)
     assert host.world.pose("black", tcp).translation[2] == pytest.approx(pen.pose.translation[2] + 0.05, abs=1e-3)
     client.request("gripper", "open")
     assert host.world.held is None
-    assert host.world.pose("black", robot.fk(robot.home)).translation[2] == pytest.approx(pen.pose.translation[2] + 0.05, abs=1e-3)
+    assert host.world.pose("black", robot.fk(robot.home)).translation[2] == pytest.approx(
+        pen.pose.translation[2] + 0.05, abs=1e-3
+    )
 
 
 def test_closing_on_nothing_shuts_the_jaw(cell):

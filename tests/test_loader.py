@@ -2,10 +2,10 @@
 
 import pytest
 from py_trees.common import Status
-
-from shokunin.errors import LoadError
-from shokunin.loader import PACKAGE_DIR, load_tree
 from support import Harness, tree_text
+
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.loader import PACKAGE_DIR, load_tree
 
 
 def load_text(tmp_path, text, overrides=None, name="tree.yaml"):
@@ -21,19 +21,27 @@ def problems(tmp_path, text, overrides=None):
 
 
 def test_parameter_keeps_its_type_when_alone_and_is_text_inside_a_string(tmp_path):
-    h = Harness(tree_text("""
+    h = Harness(
+        tree_text(
+            """
         Sequence:
           children:
             - SetBlackboard: {output_key: n, value: "${n}"}
             - SetBlackboard: {output_key: label, value: "n=${n} cost $$5"}
-        """, "params: {n: 3}\n"), tmp_path)
+        """,
+            "params: {n: 3}\n",
+        ),
+        tmp_path,
+    )
     h.tick()
     assert h.blackboard["n"] == 3
     assert h.blackboard["label"] == "n=3 cost $5"
 
 
 def test_set_override_is_parsed_as_a_yaml_scalar_and_wins(tmp_path):
-    spec = load_text(tmp_path, tree_text("Retry: {num_attempts: '${n}', child: AlwaysSuccess}", "params: {n: 3}\n"), {"n": 7})
+    spec = load_text(
+        tmp_path, tree_text("Retry: {num_attempts: '${n}', child: AlwaysSuccess}", "params: {n: 3}\n"), {"n": 7}
+    )
     assert spec.root.ports["num_attempts"].literal == 7
     assert spec.params == {"n": 7}
 
@@ -45,13 +53,16 @@ def test_unknown_parameters_are_errors(tmp_path):
 
 
 def test_dotted_references_read_fields_of_mappings(tmp_path):
-    h = Harness(tree_text("""
+    h = Harness(
+        tree_text("""
         Sequence:
           children:
             - SetBlackboard: {output_key: pose, value: {x: 0.25, frame: {name: world}}}
             - SetBlackboard: {output_key: x, value: "{pose.x}"}
             - SetBlackboard: {output_key: frame, value: "{pose.frame.name}"}
-        """), tmp_path)
+        """),
+        tmp_path,
+    )
     assert h.tick() == Status.SUCCESS
     assert (h.blackboard["x"], h.blackboard["frame"]) == (0.25, "world")
 
@@ -64,21 +75,30 @@ def test_double_braces_are_literal_and_a_lone_brace_is_an_error(tmp_path):
 
 
 def test_error_names_file_line_column_node_path_and_the_expected_option(tmp_path):
-    text = "tree: t\nroot:\n  Sequence:\n    name: draw-all\n    children:\n      - Retry:\n          attempts: 3\n          child: AlwaysSuccess\n"
+    text = (
+        "tree: t\nroot:\n  Sequence:\n    name: draw-all\n    children:\n"
+        "      - Retry:\n          attempts: 3\n          child: AlwaysSuccess\n"
+    )
     found = problems(tmp_path, text)
     assert f"{tmp_path / 'tree.yaml'}:7:11: draw-all/Retry: unknown option 'attempts' (expected num_attempts)" in found
-    assert any(p.startswith(f"{tmp_path / 'tree.yaml'}:6:9: draw-all/Retry: missing required port 'num_attempts'") for p in found)
+    assert any(
+        p.startswith(f"{tmp_path / 'tree.yaml'}:6:9: draw-all/Retry: missing required port 'num_attempts'")
+        for p in found
+    )
 
 
 def test_every_problem_is_reported_not_only_the_first(tmp_path):
-    found = problems(tmp_path, tree_text("""
+    found = problems(
+        tmp_path,
+        tree_text("""
         Sequence:
           children:
             - Sequnce: {children: [AlwaysSuccess]}
             - Retry: {num_attempts: three, child: AlwaysSuccess}
             - Wait: {}
             - Log: {message: hi, colour: red}
-        """))
+        """),
+    )
     assert len(found) == 4
     assert "unknown node type 'Sequnce' (expected Sequence)" in found[0]
     assert "port 'num_attempts': expected int, got str 'three'" in found[1]
@@ -94,7 +114,10 @@ def test_every_problem_is_reported_not_only_the_first(tmp_path):
         ("- a\n- b\n", "a tree file is a mapping"),
         ("tree: t\n", "'root' (the tree's top node) is required"),
         ("tree: t\nroot: AlwaysSuccess\nroots: 1\n", "unknown top-level key 'roots' (expected root)"),
-        ("tree: t\nroot:\n  Sequence: {children: [AlwaysSuccess]}\n  Fallback: {children: [AlwaysSuccess]}\n", "one-key mapping"),
+        (
+            "tree: t\nroot:\n  Sequence: {children: [AlwaysSuccess]}\n  Fallback: {children: [AlwaysSuccess]}\n",
+            "one-key mapping",
+        ),
         ("tree: t\nroot: [AlwaysSuccess]\n", "one-key mapping"),
         ("tree: t\nroot: {Sequence: [AlwaysSuccess]}\n", "options must be a mapping"),
         ("tree: t\nroot: {Log: {message: a, message: b}}\n", "duplicate key 'message'"),
@@ -112,8 +135,8 @@ def test_every_problem_is_reported_not_only_the_first(tmp_path):
         ("tree: t\nroot: &a {Sequence: {children: [*a]}}\n", "recursive YAML alias"),
         ("tree: t\nroot: {Log: {message: !!int abc}}\n", "bad scalar"),
         ("tree: t\nroot: {Log: {name: a/b, message: x}}\n", "without '/'"),
-        ("tree: t\nroot: {SubTree: {file: \"a\\0b.yaml\"}}\n", "not a usable subtree file name"),
-        ("tree: t\nroot: {FileSize: {path: \"a\\0b\"}}\n", "not a usable path"),
+        ('tree: t\nroot: {SubTree: {file: "a\\0b.yaml"}}\n', "not a usable subtree file name"),
+        ('tree: t\nroot: {FileSize: {path: "a\\0b"}}\n', "not a usable path"),
         ("tree: t\nparams: {p: [1, 2]}\nroot: {Log: {message: 'p=${p}'}}\n", "parameter 'p' is a list or mapping"),
         ("tree: t\nroot: {Log: {message: '${nope}'}}\n", "unknown parameter 'nope'"),
         ("tree: t\nroot: {SubTree: {id: t}}\n", "subtree 't' includes itself (t -> t)"),
@@ -128,21 +151,31 @@ def test_bad_input_is_a_clear_load_error(tmp_path, text, expected):
 def test_subtree_files_and_paths_resolve_against_their_own_folder(tmp_path):
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "data.txt").write_text("12345")
-    (tmp_path / "sub" / "inner.yaml").write_text(tree_text("FileSize: {path: data.txt, size: '{size}'}").replace("tree: t", "tree: inner"))
-    (tmp_path / "sub" / "outer.yaml").write_text(tree_text("SubTree: {file: inner.yaml, size: '{size}'}").replace("tree: t", "tree: outer"))
-    h = Harness(tree_text("""
+    (tmp_path / "sub" / "inner.yaml").write_text(
+        tree_text("FileSize: {path: data.txt, size: '{size}'}").replace("tree: t", "tree: inner")
+    )
+    (tmp_path / "sub" / "outer.yaml").write_text(
+        tree_text("SubTree: {file: inner.yaml, size: '{size}'}").replace("tree: t", "tree: outer")
+    )
+    h = Harness(
+        tree_text(
+            """
         Sequence:
           children:
             - SubTree: {id: measure, size: "{bytes}"}
-        """, "subtrees:\n  measure: {file: sub/outer.yaml}\n"), tmp_path)
+        """,
+            "subtrees:\n  measure: {file: sub/outer.yaml}\n",
+        ),
+        tmp_path,
+    )
     assert h.tick() == Status.SUCCESS
     assert h.blackboard["bytes"] == 5
-    assert list(h.nodes) [0] == "Sequence/measure/inner/FileSize"
+    assert list(h.nodes)[0] == "Sequence/measure/inner/FileSize"
 
 
 def test_relative_paths_fall_back_to_the_package_and_set_paths_to_the_working_folder(tmp_path, monkeypatch):
-    spec = load_text(tmp_path, tree_text("FileSize: {path: registry.py}"))
-    assert spec.root.ports["path"].literal == PACKAGE_DIR / "registry.py"
+    spec = load_text(tmp_path, tree_text("FileSize: {path: cli.py}"))
+    assert spec.root.ports["path"].literal == PACKAGE_DIR / "cli.py"
     (tmp_path / "here").mkdir()
     (tmp_path / "here" / "f.txt").write_text("x")
     monkeypatch.chdir(tmp_path / "here")
@@ -151,11 +184,17 @@ def test_relative_paths_fall_back_to_the_package_and_set_paths_to_the_working_fo
 
 
 def test_a_subtree_that_includes_itself_is_an_error(tmp_path):
-    found = problems(tmp_path, tree_text("SubTree: {id: a}", """
+    found = problems(
+        tmp_path,
+        tree_text(
+            "SubTree: {id: a}",
+            """
         subtrees:
           a: {root: {Sequence: {children: [{SubTree: {id: b}}]}}}
           b: {root: {SubTree: {id: a}}}
-        """))
+        """,
+        ),
+    )
     assert any("subtree 'a' includes itself (t -> a -> b -> a)" in p for p in found), found
 
 
@@ -166,28 +205,41 @@ def test_a_file_that_includes_itself_is_an_error(tmp_path):
 
 
 def test_unknown_subtree_id_and_missing_file(tmp_path):
-    found = problems(tmp_path, tree_text("""
+    found = problems(
+        tmp_path,
+        tree_text(
+            """
         Sequence:
           children:
             - SubTree: {id: pik}
             - SubTree: {file: nope.yaml}
-        """, "subtrees:\n  pick: {root: AlwaysSuccess}\n"))
+        """,
+            "subtrees:\n  pick: {root: AlwaysSuccess}\n",
+        ),
+    )
     assert any("unknown subtree id 'pik' (expected pick)" in p for p in found)
     assert any("subtree file not found: nope.yaml" in p for p in found)
 
 
 def test_sibling_names_are_made_unique_in_paths(tmp_path):
     spec = load_text(tmp_path, tree_text("Sequence: {children: [AlwaysSuccess, AlwaysSuccess, AlwaysSuccess]}"))
-    assert [c.path for c in spec.root.children] == ["Sequence/AlwaysSuccess", "Sequence/AlwaysSuccess#2", "Sequence/AlwaysSuccess#3"]
+    assert [c.path for c in spec.root.children] == [
+        "Sequence/AlwaysSuccess",
+        "Sequence/AlwaysSuccess#2",
+        "Sequence/AlwaysSuccess#3",
+    ]
 
 
 def test_a_wrong_type_on_the_blackboard_is_caught_when_read(tmp_path):
-    h = Harness(tree_text("""
+    h = Harness(
+        tree_text("""
         Sequence:
           children:
             - SetBlackboard: {output_key: n, value: text}
             - Increment: {key: n}
-        """), tmp_path)
+        """),
+        tmp_path,
+    )
     with pytest.raises(Exception, match="port 'key' expects float, entry 'n' holds str"):
         h.tick()
 
@@ -205,36 +257,44 @@ def test_a_billion_laughs_file_is_refused_quickly(tmp_path):
 
 
 def test_yaml_merge_keys_may_be_overridden(tmp_path):
-    h = Harness(tree_text("""
+    h = Harness(
+        tree_text("""
         Sequence:
           children:
             - SetBlackboard: &w {output_key: a, value: 1}
             - SetBlackboard: {<<: *w, output_key: b}
-        """), tmp_path)
+        """),
+        tmp_path,
+    )
     h.tick()
     assert (h.blackboard["a"], h.blackboard["b"]) == (1, 1)
 
 
 def test_list_parameters_and_overrides_keep_their_type(tmp_path):
-    h = Harness(tree_text("SetBlackboard: {output_key: p, value: '${p}'}", "params: {p: [0, 1]}\n"), tmp_path, {"p": [2, 3]})
+    h = Harness(
+        tree_text("SetBlackboard: {output_key: p, value: '${p}'}", "params: {p: [0, 1]}\n"), tmp_path, {"p": [2, 3]}
+    )
     h.tick()
     assert h.blackboard["p"] == [2, 3]
 
 
 def test_parameters_of_an_included_file_are_known_before_the_subtree(tmp_path):
     (tmp_path / "sub.yaml").write_text("tree: sub\nparams: {greeting: hello}\nroot: {Log: {message: '${greeting}'}}\n")
-    spec = load_text(tmp_path, tree_text("""
+    spec = load_text(
+        tmp_path,
+        tree_text("""
         Sequence:
           children:
             - Log: {message: "${greeting} first"}
             - SubTree: {file: sub.yaml}
-        """))
+        """),
+    )
     assert spec.root.children[0].ports["message"].literal == "hello first"
 
 
 def test_a_port_may_not_take_the_name_of_a_node_option():
-    from shokunin.node import Action
-    from shokunin.ports import In
+    from shokunin.runtime.node import Action
+    from shokunin.runtime.ports import In
 
     with pytest.raises(TypeError, match="port names must be unique and not \\['name'\\]"):
         type("Clash", (Action,), {"PORTS": (In("name", str),)})

@@ -8,15 +8,22 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shokunin.build import build
-from shokunin.errors import LoadError
-from shokunin.loader import load_tree
-from shokunin.node import RunContext
-from shokunin.registry import catalogue
+from shokunin.runtime.build import build
+from shokunin.runtime.context import RunContext
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.registry import catalogue
 
 NODES = catalogue()
 NODE_TYPES = [n["type"] for n in NODES] + ["Sequnce", "Nope"]
-PORT_NAMES = sorted({p["name"] for n in NODES for p in n["ports"]}) + ["name", "children", "child", "id", "file", "bogus"]
+PORT_NAMES = sorted({p["name"] for n in NODES for p in n["ports"]}) + [
+    "name",
+    "children",
+    "child",
+    "id",
+    "file",
+    "bogus",
+]
 
 VALID = """tree: demo
 params:
@@ -57,7 +64,11 @@ VALID_XML = """<root BTCPP_format="4" main_tree_to_execute="Main">
 """
 
 # SHOKUNIN_FUZZ_EXAMPLES=5000 runs a longer search than CI's default.
-FUZZ = settings(max_examples=int(os.environ.get("SHOKUNIN_FUZZ_EXAMPLES", 150)), deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FUZZ = settings(
+    max_examples=int(os.environ.get("SHOKUNIN_FUZZ_EXAMPLES", 150)),
+    deadline=2000,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
 
 
 def check_loads_or_reports(path, text, overrides=None):
@@ -89,11 +100,11 @@ def mutations(draw, source):
         op = draw(st.sampled_from(["delete", "insert", "replace", "duplicate"]))
         chunk = draw(st.text(alphabet=" \n:{}[]-,\"'$#&*!<>/=0123456789abcxyz", min_size=1, max_size=6))
         if op == "delete":
-            text = text[:i] + text[i + draw(st.integers(1, 20)):]
+            text = text[:i] + text[i + draw(st.integers(1, 20)) :]
         elif op == "insert":
             text = text[:i] + chunk + text[i:]
         elif op == "replace":
-            text = text[:i] + chunk + text[i + len(chunk):]
+            text = text[:i] + chunk + text[i + len(chunk) :]
         else:
             j = draw(st.integers(i, min(len(text), i + 80)))
             text = text[:j] + text[i:j] + text[j:]
@@ -113,14 +124,20 @@ def test_mutated_xml_tree(tmp_path, text):
 
 
 scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(-5, 5), st.floats(allow_nan=True), st.text(max_size=12),
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 5),
+    st.floats(allow_nan=True),
+    st.text(max_size=12),
     st.sampled_from(["{count}", "{a.b}", "${n}", "${zz}", "{{", "{", "-1", "==", "3", "bump", "t.yaml"]),
-)  # fmt: skip
+)
 
 
 def node_trees():
     def extend(children):
-        options = st.dictionaries(st.sampled_from(PORT_NAMES), st.one_of(scalars, children, st.lists(children, max_size=3)), max_size=4)
+        options = st.dictionaries(
+            st.sampled_from(PORT_NAMES), st.one_of(scalars, children, st.lists(children, max_size=3)), max_size=4
+        )
         return st.one_of(
             st.dictionaries(st.sampled_from(NODE_TYPES), options, min_size=1, max_size=2),
             st.sampled_from(NODE_TYPES),
@@ -133,5 +150,7 @@ def node_trees():
 @FUZZ
 @given(node_trees(), st.dictionaries(st.sampled_from(["n", "m", "zz"]), scalars, max_size=2))
 def test_random_node_structures(tmp_path, root, overrides):
-    text = yaml.safe_dump({"tree": "fuzz", "params": {"n": 3, "m": "x"}, "subtrees": {"bump": {"root": root}}, "root": root})
+    text = yaml.safe_dump(
+        {"tree": "fuzz", "params": {"n": 3, "m": "x"}, "subtrees": {"bump": {"root": root}}, "root": root}
+    )
     check_loads_or_reports(tmp_path / "t.yaml", text, overrides)

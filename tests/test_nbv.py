@@ -4,7 +4,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from shokunin.skills import nbv, plates, scanning
+from shokunin.skills.scan import nbv, plates, scanning
 
 
 def square(size: float = 0.04, step: float = 0.001, z: float = 0.0) -> np.ndarray:
@@ -40,7 +40,9 @@ def test_the_gain_sums_one_minus_confidence_over_points_seen_within_psi_near_unc
     eye = np.array([0.0, 0.0, 0.4])
     facing = np.array([[0.001, 0.0, 0.0], [-0.002, 0.001, 0.0], [0.0, 0.003, 0.0]])
     points = np.vstack([facing, [[0.1, 0.001, 0.0]], [[0.004, 0.0, 0.0]]])  # + one near a confident region, one grazing
-    normals = np.vstack([np.tile([0.0, 0.0, -1.0], (3, 1)), [[0.0, 0.0, 1.0]], [[0.0, 1.0, 0.0]]])  # a normal is a line: -z counts
+    normals = np.vstack(
+        [np.tile([0.0, 0.0, -1.0], (3, 1)), [[0.0, 0.0, 1.0]], [[0.0, 1.0, 0.0]]]
+    )  # a normal is a line: -z counts
     assert nbv.gain(found, points, normals, eye) == pytest.approx(3.0)
     found_half = nbv.Regions(centres, found.normals, found.counts, np.array([0.1, 0.5, 0.9]))
     assert nbv.gain(found_half, points, normals, eye) == pytest.approx(3 * 0.9)

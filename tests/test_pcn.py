@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from shokunin.skills import pcn
+from shokunin.skills.scan import pcn
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -138,9 +138,15 @@ def test_prepare_resamples_to_the_input_size():
     resampled = pcn.prepare(small, rng=np.random.default_rng(0))
     assert resampled.shape == (2048, 3) and resampled.dtype == np.float32
     assert len(np.unique(resampled, axis=0)) == 300  # every point kept, some repeated
-    assert np.array_equal(pcn.prepare(large, rng=np.random.default_rng(9)), pcn.prepare(large, rng=np.random.default_rng(9)))
+    assert np.array_equal(
+        pcn.prepare(large, rng=np.random.default_rng(9)), pcn.prepare(large, rng=np.random.default_rng(9))
+    )
     assert pcn.prepare(small[:1], points=4).shape == (4, 3)
-    for bad, message in ((np.zeros((0, 3)), "empty"), (np.zeros((10, 2)), "k × 3"), (np.full((5, 3), np.nan), "finite")):
+    for bad, message in (
+        (np.zeros((0, 3)), "empty"),
+        (np.zeros((10, 2)), "k × 3"),
+        (np.full((5, 3), np.nan), "finite"),
+    ):
         with pytest.raises(ValueError, match=message):
             pcn.prepare(bad)
 
@@ -166,11 +172,35 @@ def test_adam_steps_lower_the_loss():
 def test_training_script_end_to_end(tmp_path):
     train_pcn = _script()
     out = tmp_path / "pcn.pt"
-    record = train_pcn.main(["--shapes", "2", "--views", "1", "--epochs", "2", "--batch", "2", "--test-shapes", "1",
-                             "--emd-pairs", "0", "--workers", "1", "--threads", "1", "--cache", str(tmp_path), "--out", str(out)])
+    record = train_pcn.main(
+        [
+            "--shapes",
+            "2",
+            "--views",
+            "1",
+            "--epochs",
+            "2",
+            "--batch",
+            "2",
+            "--test-shapes",
+            "1",
+            "--emd-pairs",
+            "0",
+            "--workers",
+            "1",
+            "--threads",
+            "1",
+            "--cache",
+            str(tmp_path),
+            "--out",
+            str(out),
+        ]
+    )
     assert record["train_pairs"] == 4 and len(record["epoch_loss_mm"]) == 2
     assert set(record["test"]) == {"cfp", "clap"} and record["test"]["cfp"]["multi"]["pairs"] == 1
-    assert json.loads(out.with_suffix(".json").read_text())["command"].startswith("python scripts/train_pcn.py --shapes 2")
+    assert json.loads(out.with_suffix(".json").read_text())["command"].startswith(
+        "python scripts/train_pcn.py --shapes 2"
+    )
     assert pcn.load(out).config == pcn.PCN().config
     assert len(list(tmp_path.glob("cfp-train-2x1-*.npz"))) == 1  # cached for a rerun
 
@@ -200,17 +230,22 @@ def test_saved_weights_load_offline_and_complete(tmp_path, offline):
         pcn.load(tmp_path / "missing.pt")
 
 
-@pytest.mark.skipif(not pcn.weights_path().is_file(),
-                    reason=f"no shipped weights yet: make {pcn.weights_path().name} with `{pcn.TRAIN_COMMAND}`")
+@pytest.mark.skipif(
+    not pcn.weights_path().is_file(),
+    reason=f"no shipped weights yet: make {pcn.weights_path().name} with `{pcn.TRAIN_COMMAND}`",
+)
 def test_shipped_weights_complete_a_held_out_plate(offline):
-    from shokunin.skills.plates import training_pair
+    from shokunin.skills.scan.plates import training_pair
 
     model = pcn.load()
     partial, truth = training_pair("cfp", "test", 0, 0, False)
     completed = pcn.complete(model, partial)
     assert completed.shape == (2048, 3)
     assert np.linalg.norm(completed.mean(axis=0) - truth.mean(axis=0)) < 0.02  # m: in the partial's (world) frame
-    chamfer = lambda cloud: pcn.chamfer_distance(torch.as_tensor(cloud)[None].float(), torch.from_numpy(truth)[None].float())
+
+    def chamfer(cloud):
+        return pcn.chamfer_distance(torch.as_tensor(cloud)[None].float(), torch.from_numpy(truth)[None].float())
+
     assert chamfer(completed).item() < 0.008  # m; Table 4.2's single-view CFP: 2.62 mm
     with torch.no_grad():
         coarse, fine = model(torch.from_numpy(pcn.prepare(partial, rng=np.random.default_rng(0)))[None])

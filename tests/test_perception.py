@@ -5,14 +5,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.skills.drawing import estimation_pose
 from shokunin.drivers.camera import shape_mesh
 from shokunin.scene import load_scene
-from shokunin.skills import perception
-from shokunin.skills.grasps import pen_grasps
-from shokunin.skills.kinematics import solve_ik
-from shokunin.skills.meshes import RobotMeshes, Scanner, pen_mesh, placed
-from shokunin.skills.robot import Robot
+from shokunin.skills.draw import perception
+from shokunin.skills.draw.drawing import estimation_pose
+from shokunin.skills.geometry.meshes import RobotMeshes, Scanner, pen_mesh, placed
+from shokunin.skills.motion.grasps import pen_grasps
+from shokunin.skills.motion.kinematics import solve_ik
+from shokunin.skills.motion.robot import Robot
 
 SCENE = load_scene("cylinder")
 CAMERA = SCENE.camera
@@ -138,7 +138,9 @@ def test_in_hand_estimation_corrects_the_pen_pose_by_eq_3_2():
     statics = [placed(shape_mesh(o.shape), o.pose) for o in SCENE.objects]
     for seed in SEEDS:
         rng = np.random.default_rng(seed)
-        tilt = pin.utils.rotate("x", np.radians(rng.uniform(-10, 10))) @ pin.utils.rotate("y", np.radians(rng.uniform(-10, 10)))
+        tilt = pin.utils.rotate("x", np.radians(rng.uniform(-10, 10))) @ pin.utils.rotate(
+            "y", np.radians(rng.uniform(-10, 10))
+        )
         true = expected * pin.SE3(tilt, np.r_[0.0, 0.0, rng.uniform(-0.01, 0.01)])  # slipped in the fingers
         cloud = SCANNER.to_world(SCANNER.scan(links.at(q) + statics + [placed(PEN_MESH, tcp * true)], rng))
         near_hand = perception.without(perception.crop_around(cloud, tcp, np.full(3, 0.2)), links.at(q))

@@ -8,9 +8,9 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from shokunin.skills import plates
-from shokunin.skills.meshes import box_mesh
-from shokunin.skills.plates import Camera, coverage, look_at, merge_views, partial_view, raycast, visible
+from shokunin.skills.geometry.meshes import box_mesh
+from shokunin.skills.scan import plates
+from shokunin.skills.scan.plates import Camera, coverage, look_at, merge_views, partial_view, raycast, visible
 
 MM = 1e-3
 DOWN = np.array([0.0, 1.0, 0.0])  # an `up` for cameras above the plate looking down z
@@ -92,8 +92,9 @@ def test_shapes_are_deterministic_and_the_splits_differ():
     assert np.allclose(np.asarray(plates.plate("clap", "train", 3).mesh.vertices), np.asarray(again.mesh.vertices))
 
 
-@pytest.mark.parametrize("args, named", [(("cpf", "train", 0), "'cpf'"), (("cfp", "tets", 0), "'tets'"),
-                                         (("cfp", "train", -1), "-1")])  # fmt: skip
+@pytest.mark.parametrize(
+    "args, named", [(("cpf", "train", 0), "'cpf'"), (("cfp", "tets", 0), "'tets'"), (("cfp", "train", -1), "-1")]
+)
 def test_bad_dataset_names_are_refused_by_name(args, named):
     with pytest.raises(ValueError, match=named):
         plates.plate(*args)
@@ -127,8 +128,18 @@ def test_look_at_and_the_frustum():
         look_at(np.ones(3), np.ones(3))
     camera = Camera(pose)
     half = np.tan(camera.fov / 2) * 0.4  # half the view's width on the table
-    points = np.array([[0, 0, 0], [0, 0, 0.5], [0.99 * half, 0, 0], [1.01 * half, 0, 0], [0, 0.74 * half, 0],
-                       [0, 0.76 * half, 0], [0, 0, -1.5], [0, 0, -1.7]])  # fmt: skip
+    points = np.array(
+        [
+            [0, 0, 0],
+            [0, 0, 0.5],
+            [0.99 * half, 0, 0],
+            [1.01 * half, 0, 0],
+            [0, 0.74 * half, 0],
+            [0, 0.76 * half, 0],
+            [0, 0, -1.5],
+            [0, 0, -1.7],
+        ]
+    )
     assert camera.sees(points).tolist() == [True, False, True, False, True, False, True, False]
     with pytest.raises(ValueError, match="rigid"):
         Camera(np.diag([2.0, 1.0, 1.0, 1.0]))
@@ -187,15 +198,16 @@ def test_the_scanners_disturbances(cfps):
     clean = visible(raycast([plate.mesh], camera), camera)
     exact = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.0, outliers=0.0, noise=0.0)
     assert np.array_equal(exact, clean)
-    scattered = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.2, outliers=0.0, noise=0.0,
-                             patch_radius=0.0)  # fmt: skip
+    scattered = partial_view(
+        plate.mesh, camera, np.random.default_rng(0), missing=0.2, outliers=0.0, noise=0.0, patch_radius=0.0
+    )
     assert len(scattered) == pytest.approx(0.8 * len(clean), rel=0.06)
     patchy = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.2, outliers=0.0, noise=0.0)
     lost = clean[cKDTree(patchy).query(clean)[0] > 1e-9]
     assert 0.2 * len(clean) <= len(lost) <= 0.3 * len(clean)
     assert np.median(cKDTree(lost).query(lost, k=2)[0][:, 1]) < 2 * np.median(cKDTree(clean).query(clean, k=2)[0][:, 1])
     strays = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.0, outliers=0.05, noise=0.0)
-    extra = strays[len(clean):]
+    extra = strays[len(clean) :]
     assert len(extra) == pytest.approx(0.05 * len(clean), rel=0.4)
     off = scene(plate.mesh).compute_distance(o3d.core.Tensor(extra.astype(np.float32))).numpy()
     assert np.median(off) > 2 * MM and off.max() < plates.OUTLIER_SPAN + 1 * MM

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from shokunin.errors import LoadError
+from shokunin.runtime.errors import LoadError
 from shokunin.scene import collision_world, load_scene, sphere_cap_mesh
-from shokunin.skills.collision import mesh
+from shokunin.skills.motion.collision import mesh
 
 
 @pytest.mark.parametrize("name,kind", [("cylinder", "cylinder"), ("box", "box"), ("sphere_cap", "sphere_cap")])

@@ -4,10 +4,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.skills.collision import CollisionWorld, box, cylinder, mesh, mesh_file
-from shokunin.skills.grasps import common_grasps, pen_grasps
-from shokunin.skills.kinematics import solve_ik
-from shokunin.skills.robot import Robot
+from shokunin.skills.motion.collision import CollisionWorld, box, cylinder, mesh, mesh_file
+from shokunin.skills.motion.grasps import common_grasps, pen_grasps
+from shokunin.skills.motion.kinematics import solve_ik
+from shokunin.skills.motion.robot import Robot
 
 DOWN = np.diag([1.0, -1.0, -1.0])  # tool z pointing down
 
@@ -75,11 +75,15 @@ def pen_stroke(x0, count=10):
 
 def reason_grasps(robot, wall_x):
     world = CollisionWorld(robot)
-    world.attach("pen", cylinder(0.005, 0.14), pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.07])))  # frame at the tip
+    world.attach(
+        "pen", cylinder(0.005, 0.14), pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.07]))
+    )  # frame at the tip
     if wall_x is not None:
         world.add("wall", box([0.02, 0.6, 0.6]), pin.SE3(np.eye(3), np.array([wall_x, 0.0, 0.3])))
     seed = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
-    return world, common_grasps(robot, world, pen_grasps(length=0.14, diameter=0.01), pen_stroke(0.30), seed, held="pen")
+    return world, common_grasps(
+        robot, world, pen_grasps(length=0.14, diameter=0.01), pen_stroke(0.30), seed, held="pen"
+    )
 
 
 def test_common_grasps_known_answer_with_a_wall_on_one_side():
@@ -135,7 +139,9 @@ def test_broadphase_check_agrees_with_checking_every_pair(ur3_world):
 
 def test_a_held_object_collides_with_the_arm_holding_it(ur3_world):
     robot, world = ur3_world
-    world.attach("plate", box([0.02, 0.02, 0.6]), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.3])))  # reaches back past the wrist
+    world.attach(
+        "plate", box([0.02, 0.02, 0.6]), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.3]))
+    )  # reaches back past the wrist
     q = np.array([0.0, -1.57, 0.0, -1.57, 0.0, 0.0])
     contact = world.collision(q)
     assert contact is not None and "plate" in (contact.first, contact.second)
@@ -157,15 +163,36 @@ def test_meshes_from_arrays_and_files_collide_like_the_primitive(ur3_world, tmp_
     q = hand_down(robot, [0.3, 0.1, 0.2])
     top = fingertip_height(robot, q)
     corners = np.array([[x, y, z] for x in (-0.1, 0.1) for y in (-0.1, 0.1) for z in (-0.02, 0.0)])
-    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])  # fmt: skip
-    (tmp_path / "slab.stl").write_text(
-        "solid slab\n" + "".join(
-            "facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x} {y} {z}\n" for x, y, z in corners[f] * 1000) + "endloop\nendfacet\n"
-            for f in faces
-        ) + "endsolid slab\n"
+    faces = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
     )
-    for name, shape in (("array_slab", mesh(corners, faces)), ("file_slab", mesh_file(tmp_path / "slab.stl", scale=0.001))):
+    (tmp_path / "slab.stl").write_text(
+        "solid slab\n"
+        + "".join(
+            "facet normal 0 0 0\nouter loop\n"
+            + "".join(f"vertex {x} {y} {z}\n" for x, y, z in corners[f] * 1000)
+            + "endloop\nendfacet\n"
+            for f in faces
+        )
+        + "endsolid slab\n"
+    )
+    for name, shape in (
+        ("array_slab", mesh(corners, faces)),
+        ("file_slab", mesh_file(tmp_path / "slab.stl", scale=0.001)),
+    ):
         world.add(name, shape, pin.SE3(np.eye(3), np.array([0.3, 0.1, top + 0.0005])))  # top 0.5 mm into the fingers
         assert world.collision(q) is not None
         world.remove(name)

@@ -4,8 +4,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.skills.kinematics import IKOptions, solve_ik
-from shokunin.skills.robot import Robot
+from shokunin.skills.motion.kinematics import IKOptions, solve_ik
+from shokunin.skills.motion.robot import Robot
 
 UR3_DH = [  # (d, a, alpha), Universal Robots' published UR3 parameters, m / rad
     (0.1519, 0.0, np.pi / 2),
@@ -21,7 +21,9 @@ def dh_flange(q):
     pose = np.eye(4)
     for theta, (d, a, alpha) in zip(q, UR3_DH):
         ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
-        pose = pose @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
+        pose = pose @ np.array(
+            [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]]
+        )
     return pose
 
 
@@ -100,5 +102,7 @@ def test_whole_turns_bring_a_configuration_nearest_another_without_leaving_the_l
     turned = ur3.nearest_turns(q, reference)[0]
     assert np.allclose(turned, [4.07 - 2 * np.pi, 3.94 - 2 * np.pi, -1.27, 3.53 - 2 * np.pi, 0.67, -4.43 + 2 * np.pi])
     assert ur3.fk(turned).isApprox(ur3.fk(q), 1e-9)  # the same pose
-    path = np.array([q, q + [0.0, 0.0, 0.0, 0.0, 0.0, 4.5]])  # its last joint then runs to 0.07: 6.35, past 2π, once turned...
+    path = np.array(
+        [q, q + [0.0, 0.0, 0.0, 0.0, 0.0, 4.5]]
+    )  # its last joint then runs to 0.07: 6.35, past 2π, once turned...
     assert ur3.nearest_turns(path, reference)[:, 5] == pytest.approx(path[:, 5])  # ... so that joint is left as it was

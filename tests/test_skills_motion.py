@@ -4,12 +4,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.skills.collision import CollisionWorld, box
-from shokunin.skills.kinematics import IKOptions, solve_ik
-from shokunin.skills.optimize import DrawingTolerances, optimize_drawing_path
-from shokunin.skills.planning import cartesian_path, densify, ik_sequence, interpolate_pose, plan_motion
-from shokunin.skills.robot import Robot
-from shokunin.skills.timing import Limits, time_parameterize
+from shokunin.skills.motion.collision import CollisionWorld, box
+from shokunin.skills.motion.kinematics import IKOptions, solve_ik
+from shokunin.skills.motion.optimize import DrawingTolerances, optimize_drawing_path
+from shokunin.skills.motion.planning import cartesian_path, densify, ik_sequence, interpolate_pose, plan_motion
+from shokunin.skills.motion.robot import Robot
+from shokunin.skills.motion.timing import Limits, time_parameterize
 
 HOME = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
 DOWN = np.diag([1.0, -1.0, -1.0])
@@ -162,6 +162,13 @@ def test_optimisation_planner_reports_a_clearance_it_cannot_keep(cell):
     robot.add_tool_frame("pen_tip", pin.SE3(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.10])))
     point = np.array([[0.30, 0.0, 0.05]])
     start = solve_ik(robot, pin.SE3(DOWN, point[0] + [0, 0, 0.10]), seed=HOME).q
-    result = optimize_drawing_path(robot, point, np.array([[0.0, 0.0, 1.0]]), start, "pen_tip", world=world,
-                                   tolerances=DrawingTolerances(clearance=0.5))
+    result = optimize_drawing_path(
+        robot,
+        point,
+        np.array([[0.0, 0.0, 1.0]]),
+        start,
+        "pen_tip",
+        world=world,
+        tolerances=DrawingTolerances(clearance=0.5),
+    )
     assert not result.success and result.failed_index == 0 and "clearance" in result.detail

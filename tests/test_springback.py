@@ -5,7 +5,7 @@ pressed and a released cloud and says "not measurable" when the wire is occluded
 import numpy as np
 import pytest
 
-from shokunin.skills.springback import OUTLIER, SpringbackError, SpringbackModel, measure_springback
+from shokunin.skills.bend.springback import OUTLIER, SpringbackError, SpringbackModel, measure_springback
 
 A_TRUE = 0.03  # steel-like: 4.9° of springback at a 13° bend, 9.5° at 165°
 B_TRUE = np.radians(4.5)
@@ -31,7 +31,10 @@ def fitted(pairs, ridge=1e-3) -> SpringbackModel:
 def test_estimates_converge_to_the_wire_under_noise():
     rng = np.random.default_rng(7)
     model = SpringbackModel()
-    measured = lambda theta: true_springback(theta) + rng.normal(0.0, NOISE)
+
+    def measured(theta):
+        return true_springback(theta) + rng.normal(0.0, NOISE)
+
     commanded = model.first_bend(GOALS[0], measured)
     assert len(commanded) == 2 and model.ready and model.a == 0.0  # one pair: a constant springback
     assert commanded[1] == pytest.approx(GOALS[0] + model.b)
@@ -104,10 +107,17 @@ SPRINGBACK = np.radians(5.0)
 def captures():
     """A primitive at the nominal bend; pressed (roller 1° past nominal) and released clouds, 0.1 mm noise."""
     rng = np.random.default_rng(3)
-    noisy = lambda points: points + rng.normal(0.0, 1e-4, points.shape)
+
+    def noisy(points):
+        return points + rng.normal(0.0, 1e-4, points.shape)
+
     pressed_angle = BETA + np.radians(1.0)
-    return (bent(wire_surface(rng, 2000), BETA), noisy(bent(wire_surface(rng, 1500), pressed_angle)),
-            noisy(bent(wire_surface(rng, 1500), pressed_angle - SPRINGBACK)), rng)  # fmt: skip
+    return (
+        bent(wire_surface(rng, 2000), BETA),
+        noisy(bent(wire_surface(rng, 1500), pressed_angle)),
+        noisy(bent(wire_surface(rng, 1500), pressed_angle - SPRINGBACK)),
+        rng,
+    )
 
 
 def test_measured_springback_matches_the_release(captures):

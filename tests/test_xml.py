@@ -4,11 +4,11 @@ import xml.etree.ElementTree as ET
 
 import pytest
 from py_trees.common import Status
-
-from shokunin.btcpp_xml import to_xml
-from shokunin.errors import LoadError
-from shokunin.loader import load_tree
 from support import Harness, tree_text
+
+from shokunin.runtime.btcpp_xml import to_xml
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.loader import load_tree
 
 GROOT_TREE = """<?xml version="1.0" encoding="UTF-8"?>
 <root BTCPP_format="4" main_tree_to_execute="Main">
@@ -54,7 +54,9 @@ def test_a_btcpp_v4_tree_runs_unchanged(tmp_path):
 
 def test_xml_errors_carry_line_numbers_and_all_are_reported(tmp_path):
     path = tmp_path / "bad.xml"
-    path.write_text(GROOT_TREE.replace('<AlwaysSuccess/>', '<AlwaysSucess/>').replace('num_attempts="5"', 'num_attempts="five"'))
+    path.write_text(
+        GROOT_TREE.replace("<AlwaysSuccess/>", "<AlwaysSucess/>").replace('num_attempts="5"', 'num_attempts="five"')
+    )
     with pytest.raises(LoadError) as info:
         load_tree(path)
     text = str(info.value)
@@ -68,12 +70,32 @@ def test_xml_errors_carry_line_numbers_and_all_are_reported(tmp_path):
         ("<root><BehaviorTree ID='A'><Sequence></BehaviorTree></root>", "XML syntax: mismatched tag"),
         ("<tree/>", "expected <root"),
         ("<root BTCPP_format='3'><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree></root>", "BTCPP_format '3'"),
-        ("<root><BehaviorTree ID='A'><Inverter><AlwaysSuccess/><AlwaysSuccess/></Inverter></BehaviorTree></root>", "takes exactly one child"),
-        ("<root><BehaviorTree ID='A'><Timeout msec='soon'><AlwaysSuccess/></Timeout></BehaviorTree></root>", "msec must be a positive number"),
-        ("<root><BehaviorTree ID='A'><Timeout msec='-5'><AlwaysSuccess/></Timeout></BehaviorTree></root>", "msec must be a positive number"),
-        ("<root><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree><BehaviorTree ID='A'><AlwaysFailure/></BehaviorTree></root>", "a second <BehaviorTree> with ID 'A'"),
-        ("<root><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree><BehaviorTree ID='B'><AlwaysSuccess/></BehaviorTree></root>", "several trees \\(A, B\\) and no main_tree_to_execute"),
-        ("<root><BehaviorTree ID='A'><Sequence><SubTree ID='A'/></Sequence></BehaviorTree></root>", "subtree 'A' includes itself"),
+        (
+            "<root><BehaviorTree ID='A'><Inverter><AlwaysSuccess/><AlwaysSuccess/></Inverter></BehaviorTree></root>",
+            "takes exactly one child",
+        ),
+        (
+            "<root><BehaviorTree ID='A'><Timeout msec='soon'><AlwaysSuccess/></Timeout></BehaviorTree></root>",
+            "msec must be a positive number",
+        ),
+        (
+            "<root><BehaviorTree ID='A'><Timeout msec='-5'><AlwaysSuccess/></Timeout></BehaviorTree></root>",
+            "msec must be a positive number",
+        ),
+        (
+            "<root><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree>"
+            "<BehaviorTree ID='A'><AlwaysFailure/></BehaviorTree></root>",
+            "a second <BehaviorTree> with ID 'A'",
+        ),
+        (
+            "<root><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree>"
+            "<BehaviorTree ID='B'><AlwaysSuccess/></BehaviorTree></root>",
+            "several trees \\(A, B\\) and no main_tree_to_execute",
+        ),
+        (
+            "<root><BehaviorTree ID='A'><Sequence><SubTree ID='A'/></Sequence></BehaviorTree></root>",
+            "subtree 'A' includes itself",
+        ),
         ("<root><include path='x.xml'/></root>", "<include> is not supported"),
     ],
 )
@@ -84,7 +106,8 @@ def test_bad_xml_is_a_clear_load_error(tmp_path, text, expected):
         load_tree(path)
 
 
-YAML_TREE = tree_text("""
+YAML_TREE = tree_text(
+    """
     Sequence:
       name: draw-all
       children:
@@ -99,7 +122,8 @@ YAML_TREE = tree_text("""
         - Timeout: {seconds: 1.5, child: {Wait: {seconds: 0.25}}}
         - Parallel: {success_count: 1, children: [AlwaysSuccess, AlwaysRunning]}
         - Compare: {key: n, op: "!=", value: 2}
-    """, """
+    """,
+    """
     subtrees:
       pick:
         root:
@@ -107,12 +131,19 @@ YAML_TREE = tree_text("""
             children:
               - Increment: {key: count, by: 2}
               - SetBlackboard: {output_key: target, value: "{count}"}
-    """)
+    """,
+)
 
 
 def structure(spec):
     return [
-        (n.type, n.name, n.path, {k: (b.key, b.literal) for k, b in n.ports.items()}, n.subtree.remaps if n.subtree else None)
+        (
+            n.type,
+            n.name,
+            n.path,
+            {k: (b.key, b.literal) for k, b in n.ports.items()},
+            n.subtree.remaps if n.subtree else None,
+        )
         for n in spec.root.walk()
     ]
 
@@ -140,13 +171,15 @@ def test_export_keeps_apart_subtrees_that_share_an_id(tmp_path):
     (tmp_path / "a" / "x.yaml").write_text("tree: part\nroot: {Increment: {key: n}}\n")
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "x.yaml").write_text("tree: part\nroot: {Timeout: {seconds: 0.0004, child: AlwaysSuccess}}\n")
-    (tmp_path / "main.yaml").write_text(tree_text("""
+    (tmp_path / "main.yaml").write_text(
+        tree_text("""
         Sequence:
           children:
             - SubTree: {file: a/x.yaml, name: one}
             - SubTree: {file: b/x.yaml, name: two}
             - SubTree: {file: a/x.yaml, name: three}
-        """).replace("tree: t", "tree: part"))
+        """).replace("tree: t", "tree: part")
+    )
     xml_text = to_xml(load_tree(tmp_path / "main.yaml"))
     root = ET.fromstring(xml_text)
     assert [bt.get("ID") for bt in root.findall("BehaviorTree")] == ["part", "part_2", "part_3"]
@@ -154,5 +187,12 @@ def test_export_keeps_apart_subtrees_that_share_an_id(tmp_path):
     assert root.find(".//Timeout").get("msec") == "1"  # whole milliseconds, never 0
     (tmp_path / "main.xml").write_text(xml_text)
     assert [n.type for n in load_tree(tmp_path / "main.xml").root.walk()] == [
-        "Sequence", "SubTree", "Increment", "SubTree", "Timeout", "AlwaysSuccess", "SubTree", "Increment",
+        "Sequence",
+        "SubTree",
+        "Increment",
+        "SubTree",
+        "Timeout",
+        "AlwaysSuccess",
+        "SubTree",
+        "Increment",
     ]

@@ -1,3 +1,2 @@
-"""Actions: behaviours that act, thin layers over a skill or a driver."""
-
-from . import draw, generic, motion  # noqa: F401  (registers the leaves)
+"""Actions: behaviours that act, thin layers over a skill or a driver. Registered through the
+``shokunin.nodes`` entry points (pyproject.toml), like any plug-in's nodes."""

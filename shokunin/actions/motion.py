@@ -8,10 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from ..async_action import AsyncAction
-from ..ports import In
-from ..registry import register
-from ..skills.timing import Limits, time_parameterize
+from shokunin.cell import cell_of
+from shokunin.runtime.async_action import AsyncAction
+from shokunin.runtime.ports import In
+from shokunin.runtime.registry import register
+from shokunin.skills.motion.timing import Limits, time_parameterize
 
 ACCELERATION = 3.0  # rad/s², per joint, at speed 1 (URDFs carry no acceleration limits)
 JERK = 30.0  # rad/s³
@@ -33,8 +34,9 @@ class MoveJoints(AsyncAction):
     )
 
     def setup(self, **kwargs: Any) -> None:
-        self.bus = self.context.bus  # connects, or starts the embedded drivers, before the first tick
-        self.robot = self.context.robot(self.get("arm"))
+        cell = cell_of(self)
+        self.bus = cell.bus  # connects, or starts the embedded drivers, before the first tick
+        self.robot = cell.robot(self.get("arm"))
 
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
         if not 0 < inputs["speed"] <= 1:
@@ -66,7 +68,9 @@ def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float
     moving = np.max(np.abs(waypoints[1:] - waypoints[:-1]), axis=1) > 1e-6
     if not moving.any():
         return True
-    limits = Limits(robot.velocity_limit * speed, np.full(robot.nq, ACCELERATION * speed), np.full(robot.nq, JERK * speed))
+    limits = Limits(
+        robot.velocity_limit * speed, np.full(robot.nq, ACCELERATION * speed), np.full(robot.nq, JERK * speed)
+    )
     trajectory = time_parameterize(waypoints, limits, dt=SAMPLE_S, tolerance=PATH_TOLERANCE)
     reply = bus.request("arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()})
     return wait_done(bus, reply["trajectory"], trajectory.duration, cancel)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from ..node import Condition
-from ..ports import In
-from ..registry import register
+from shokunin.actions.draw.common import StrokeJob
+from shokunin.cell import cell_of
+from shokunin.runtime.node import Condition
+from shokunin.runtime.ports import In
+from shokunin.runtime.registry import register
 
 
 @register
@@ -18,16 +20,32 @@ class Slipped(Condition):
 
 
 @register
+class StrokeDrawn(Condition):
+    """SUCCESS when ``progress`` has reached the stroke's end: drawn, or its rest given up after
+    a slippage (``skip_rest``)."""
+
+    PORTS = (
+        In("stroke", StrokeJob, doc="the stroke"),
+        In("progress", dict, {}, "stroke index -> next point to draw"),
+    )
+
+    def check(self) -> bool:
+        stroke = self.get("stroke")
+        return self.get("progress").get(stroke.index, 0) >= len(stroke.poses)
+
+
+@register
 class HoldingPen(Condition):
     """SUCCESS when the gripper's last state says it holds a pen (``pen``: that one)."""
 
     PORTS = (In("pen", str, "", "the pen that must be held; empty: any"),)
 
     def setup(self, **kwargs) -> None:
-        self.context.bus.state("gripper")  # subscribe now: the first tick finds a state
+        self.bus = cell_of(self).bus
+        self.bus.state("gripper")  # subscribe now: the first tick finds a state
 
     def check(self) -> bool:
-        latest = self.context.bus.state("gripper")
+        latest = self.bus.state("gripper")
         held = latest.message.get("holding") if latest is not None else None
         return held is not None and self.get("pen") in ("", held)
 

@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..bus import CommandError, DriverEndpoint
-from ..faults import Fault, FaultPlan
-from ..skills.kinematics import IKOptions, solve_ik
-from ..skills.robot import Robot
+from shokunin.bus import CommandError, DriverEndpoint
+from shokunin.faults import Fault, FaultPlan
+from shokunin.skills.motion.kinematics import IKOptions, solve_ik
+from shokunin.skills.motion.robot import Robot
 
 START_TOLERANCE = 1e-3  # rad: how far a trajectory's first point may be from where the arm is
 FORCE_HZ = 500.0  # the compliance loop's rate in force mode, simulated time
@@ -43,7 +43,13 @@ class SimArm:
     """The arm's simulated backend and its bus endpoint; runs its own control thread."""
 
     def __init__(
-        self, session, robot: Robot, q0: np.ndarray, state_hz: float = 250.0, rate: float = 1.0, cell: str = "sim",
+        self,
+        session,
+        robot: Robot,
+        q0: np.ndarray,
+        state_hz: float = 250.0,
+        rate: float = 1.0,
+        cell: str = "sim",
         faults: FaultPlan | None = None,
     ):
         self.robot = robot
@@ -60,7 +66,7 @@ class SimArm:
         self.q = np.array(q0, dtype=float)
         self.state_hz, self.rate = state_hz, rate
         self.sim_time = 0.0
-        self._lock = threading.Lock()
+        self.lock = threading.Lock()  # guards the state and the model's data: the F/T loop steps under it too
         self._trajectory: tuple[int, float, np.ndarray, np.ndarray] | None = None  # id, start time, times, positions
         self._last_id = 0
         self._done = 0
@@ -71,6 +77,11 @@ class SimArm:
         self.endpoint.watch_clients(self._client_lost)
         self._thread = threading.Thread(target=self._loop, name="sim-arm", daemon=True)
         self._thread.start()
+
+    def configuration(self) -> np.ndarray:
+        """The joint positions now (a copy, read under the lock)."""
+        with self.lock:
+            return self.q.copy()
 
     def _fire(self) -> None:
         """Apply the arm faults due now (caller holds the lock); each is published, and so
@@ -86,7 +97,7 @@ class SimArm:
                 self._running = False  # and the control loop ends
 
     def _move(self, request: dict[str, Any]) -> dict[str, Any]:
-        with self._lock:
+        with self.lock:
             self.moves += 1
             self._fire()
             if not self._running:
@@ -119,9 +130,11 @@ class SimArm:
                 f"step {too_fast[0]} moves joint {joint} at {speeds[too_fast[0], joint]:.2f} rad/s, "
                 f"over its limit of {self.robot.velocity_limit[joint]:.2f}; nothing moved"
             )
-        with self._lock:
+        with self.lock:
             if np.max(np.abs(positions[0] - self.q)) > START_TOLERANCE:
-                raise CommandError(f"the trajectory starts {np.max(np.abs(positions[0] - self.q)):.4f} rad away from the arm")
+                raise CommandError(
+                    f"the trajectory starts {np.max(np.abs(positions[0] - self.q)):.4f} rad away from the arm"
+                )
             self._last_id += 1
             self._trajectory = (self._last_id, self.sim_time, times, positions)
             self._follow, self.faults.position = None, None  # a move ends force mode
@@ -130,13 +143,13 @@ class SimArm:
 
     def _client_lost(self, client: str) -> None:
         """Lost commands: the client whose motion runs has left the bus, so the arm stops."""
-        with self._lock:
+        with self.lock:
             if client == self._commander and (self._trajectory is not None or self._follow is not None):
                 self._trajectory, self._follow, self.faults.position = None, None, None
                 self._error = "stopped: the client commanding the motion left the bus"
 
     def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
-        with self._lock:
+        with self.lock:
             self._trajectory = None
             self._follow = None
             self.faults.position = None
@@ -163,12 +176,16 @@ class SimArm:
             if not isinstance(compliant, bool):
                 raise TypeError(f"compliant must be true or false, got {compliant!r}")
         except (KeyError, TypeError, ValueError) as exc:
-            raise CommandError(f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N), "
-                               f"and takes 'axis' (3), 'compliant' (bool), 'stroke' and 'first_point' (whole numbers): {exc}") from None  # fmt: skip
+            raise CommandError(
+                f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N), "
+                f"and takes 'axis' (3), 'compliant' (bool), 'stroke' and 'first_point' (whole numbers): {exc}"
+            ) from None
         if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
             raise CommandError(f"axis must be a non-zero 3-vector, got {request.get('axis')!r}")
         if turns is not None and (turns.shape != (len(positions), 3, 3) or not np.isfinite(turns).all()):
-            raise CommandError(f"orientations must be one 3 x 3 rotation per point ({len(positions)}), got shape {turns.shape}")
+            raise CommandError(
+                f"orientations must be one 3 x 3 rotation per point ({len(positions)}), got shape {turns.shape}"
+            )
         if turns is not None:
             rotation = turns[0]
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) < 2 or rotation.shape != (3, 3):
@@ -178,17 +195,29 @@ class SimArm:
         if self.ft is None:
             raise CommandError("no force/torque sensor to close the loop on")
         lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])
-        with self._lock:
+        with self.lock:
             start = solve_ik(self.robot, pin.SE3(rotation, positions[0]), self.q, options=IKOptions(restarts=0))
             if not start.success or np.max(np.abs(start.q - self.q)) > 0.05:
                 raise CommandError("the path does not start at the tool's pose (move there first)")
             self._last_id += 1
             self.follows += 1
             self._trajectory, self._error, self._commander = None, "", request.get("client")
-            self._follow = {"id": self._last_id, "positions": positions, "lengths": lengths, "rotation": rotation,
-                            "speed": speed, "force": force, "s": 0.0, "advance": 0.0, "previous": self.q.copy(),
-                            "axis": axis / np.linalg.norm(axis), "orientations": turns, "compliant": compliant,
-                            "stroke": stroke, "first_point": first_point}  # fmt: skip
+            self._follow = {
+                "id": self._last_id,
+                "positions": positions,
+                "lengths": lengths,
+                "rotation": rotation,
+                "speed": speed,
+                "force": force,
+                "s": 0.0,
+                "advance": 0.0,
+                "previous": self.q.copy(),
+                "axis": axis / np.linalg.norm(axis),
+                "orientations": turns,
+                "compliant": compliant,
+                "stroke": stroke,
+                "first_point": first_point,
+            }
             self.faults.position = (stroke, first_point)
             return {"trajectory": self._last_id, "duration_s": float(lengths[-1] / speed)}
 
@@ -210,7 +239,9 @@ class SimArm:
         self.faults.position = (follow["stroke"], follow["first_point"] + _passed(follow))
         if follow["compliant"]:
             force, _, _ = self.ft.wrench(self.q, dt, follow["previous"])
-            contact = -force @ follow["axis"]  # the surface pushes the tip back towards the tool (flange and tcp axes agree)
+            contact = (
+                -force @ follow["axis"]
+            )  # the surface pushes the tip back towards the tool (flange and tcp axes agree)
             step = ADMITTANCE * (follow["force"] - contact) * dt
             follow["advance"] = float(np.clip(follow["advance"] + step, -MAX_ADVANCE, MAX_ADVANCE))
         point = np.array([np.interp(follow["s"], follow["lengths"], follow["positions"][:, i]) for i in range(3)])
@@ -227,7 +258,7 @@ class SimArm:
             self.faults.position = None
 
     def _step(self, dt: float) -> dict[str, Any]:
-        with self._lock:
+        with self.lock:
             self.sim_time += dt
             self._fire()
             substeps = max(1, round(FORCE_HZ * dt))

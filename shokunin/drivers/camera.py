@@ -32,10 +32,12 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..bus import Binary, CommandError, DriverEndpoint
-from ..faults import Fault, FaultPlan
-from ..scene import Camera, Shape, sphere_cap_mesh
-from ..skills.meshes import (
+from shokunin.bus import Binary, CommandError, DriverEndpoint
+from shokunin.drivers.arm import SimArm
+from shokunin.drivers.world import TrueWorld
+from shokunin.faults import Fault, FaultPlan
+from shokunin.scene import Camera, Shape, sphere_cap_mesh
+from shokunin.skills.geometry.meshes import (
     Mesh,
     RobotMeshes,
     Scanner,
@@ -46,8 +48,6 @@ from ..skills.meshes import (
     read_mesh,
     sphere_mesh,
 )
-from .arm import SimArm
-from .world import TrueWorld
 
 OCCLUDER_STANDOFF = 0.15  # m in front of the target
 
@@ -68,8 +68,16 @@ def shape_mesh(shape: Shape) -> Mesh:
 
 
 class SimCamera:
-    def __init__(self, session, arm: SimArm, world: TrueWorld, camera: Camera, cell: str = "sim", seed: int = 0,
-                 faults: FaultPlan | None = None):  # fmt: skip
+    def __init__(
+        self,
+        session,
+        arm: SimArm,
+        world: TrueWorld,
+        camera: Camera,
+        cell: str = "sim",
+        seed: int = 0,
+        faults: FaultPlan | None = None,
+    ):
         self.arm, self.world, self.camera = arm, world, camera
         self.faults = faults if faults is not None else FaultPlan()
         self.rng = np.random.default_rng(seed)
@@ -77,6 +85,7 @@ class SimCamera:
         self.captures = 0
         self.noisy: tuple[Fault, int] | None = None  # a noise fault and the last capture it covers
         self.robot_meshes = RobotMeshes(arm.robot)
+        self.kinematics = arm.robot.model.createData()  # this driver's own: the arm's is the arm thread's
         self.pen_meshes = {pen.name: pen_mesh(pen.length, pen.radius, pen.tip_length) for pen in world.scene.pens}
         self.object_meshes = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
         self._capture_lock = threading.Lock()
@@ -87,11 +96,10 @@ class SimCamera:
 
     def _meshes(self, occluder: Mesh | None) -> list[Mesh]:
         """Every mesh of the true scene now, in world coordinates."""
-        with self.arm._lock:
-            q = self.arm.q.copy()
+        q = self.arm.configuration()
         meshes = self.robot_meshes.at(q)
         meshes += [placed(self.object_meshes[name], obj.pose) for name, obj in self.world.objects.items()]
-        tcp = self.arm.robot.fk(q)
+        tcp = self.arm.robot.fk(q, data=self.kinematics)
         meshes += [placed(mesh, self.world.pose(name, tcp)) for name, mesh in self.pen_meshes.items()]
         if occluder is not None:
             meshes.append(occluder)
@@ -102,7 +110,9 @@ class SimCamera:
         target = np.array(fault.params["target"]) if fault.params["target"] else self._default_target()
         sight = self.camera.pose.translation - target
         sight /= np.linalg.norm(sight)
-        rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), sight).matrix()  # the disc's axis along the sight
+        rotation = pin.Quaternion.FromTwoVectors(
+            np.array([0.0, 0.0, 1.0]), sight
+        ).matrix()  # the disc's axis along the sight
         disc = shape_mesh(Shape("cylinder", {"radius": fault.params["radius"], "length": 0.001}))
         return placed(disc, pin.SE3(rotation, target + sight * OCCLUDER_STANDOFF))
 
@@ -110,8 +120,7 @@ class SimCamera:
         with self.world.lock:
             held, in_hand = self.world.held, self.world.in_hand
         if held is not None:
-            with self.arm._lock:
-                return (self.arm.robot.fk(self.arm.q) * in_hand).translation
+            return (self.arm.robot.fk(self.arm.configuration(), data=self.kinematics) * in_hand).translation
         surface = self.world.surface
         return surface.pose.translation if surface is not None else np.zeros(3)
 
@@ -128,13 +137,25 @@ class SimCamera:
                 if fault.kind == "noise":
                     self.noisy = (fault, self.captures + int(fault.params["captures"]) - 1)
             noise = self.noisy[0] if self.noisy is not None and self.captures <= self.noisy[1] else None
-            points = self.cloud(self._occluder(occlusion) if occlusion is not None else None,
-                                noise.params["sigma_m"] if noise else None, noise.params["outliers"] if noise else None)  # fmt: skip
-            fields = {"count": len(points), "encoding": "float32-le xyz", "frame": "camera", "width": self.camera.width,
-                      "height": self.camera.height, "t": round(self.arm.sim_time, 6), "capture": self.captures}  # fmt: skip
+            points = self.cloud(
+                self._occluder(occlusion) if occlusion is not None else None,
+                noise.params["sigma_m"] if noise else None,
+                noise.params["outliers"] if noise else None,
+            )
+            fields = {
+                "count": len(points),
+                "encoding": "float32-le xyz",
+                "frame": "camera",
+                "width": self.camera.width,
+                "height": self.camera.height,
+                "t": round(self.arm.sim_time, 6),
+                "capture": self.captures,
+            }
             return Binary(points.astype("<f4").tobytes(), fields)
 
-    def cloud(self, occluder: Mesh | None = None, depth_sigma: float | None = None, outliers: float | None = None) -> np.ndarray:
+    def cloud(
+        self, occluder: Mesh | None = None, depth_sigma: float | None = None, outliers: float | None = None
+    ) -> np.ndarray:
         """The points seen now (camera frame, m), ``count`` × 3."""
         return self.scanner.scan(self._meshes(occluder), self.rng, depth_sigma, outliers)
 
@@ -157,4 +178,3 @@ def points_from_reply(reply: dict[str, Any]) -> np.ndarray:
     if len(points) != reply["count"]:
         raise ValueError(f"the reply says {reply['count']} points but carries {len(points)}")
     return points.astype(np.float64)
-

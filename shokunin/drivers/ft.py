@@ -28,11 +28,11 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from ..bus import DriverEndpoint
-from ..faults import Fault, FaultPlan
-from ..skills.contact import contact_force, signed_distance
-from .arm import SimArm
-from .world import TrueWorld
+from shokunin.bus import DriverEndpoint
+from shokunin.drivers.arm import SimArm
+from shokunin.drivers.world import TrueWorld
+from shokunin.faults import Fault, FaultPlan
+from shokunin.skills.geometry.contact import contact_force, signed_distance
 
 STIFFNESS = 5000.0  # N/m: a pen tip with its spring, against a rigid surface
 FRICTION = 0.3
@@ -41,8 +41,17 @@ TRACE_STEP = 0.0005  # m between the recorded contact points of the drawn trace
 
 
 class SimFT:
-    def __init__(self, session, arm: SimArm, world: TrueWorld, state_hz: float = 500.0, rate: float = 1.0,
-                 cell: str = "sim", seed: int = 0, faults: FaultPlan | None = None):  # fmt: skip
+    def __init__(
+        self,
+        session,
+        arm: SimArm,
+        world: TrueWorld,
+        state_hz: float = 500.0,
+        rate: float = 1.0,
+        cell: str = "sim",
+        seed: int = 0,
+        faults: FaultPlan | None = None,
+    ):
         self.arm, self.world = arm, world
         self.robot = arm.robot
         self.faults = faults if faults is not None else FaultPlan()
@@ -62,7 +71,9 @@ class SimFT:
     def _tip(self, q: np.ndarray, in_hand: pin.SE3) -> np.ndarray:
         return (self.robot.fk(q, "tcp") * in_hand).translation  # a pen's frame has its origin at the tip
 
-    def _tip_motion(self, q: np.ndarray, dt: float, previous_q: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+    def _tip_motion(
+        self, q: np.ndarray, dt: float, previous_q: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         """The held pen's true tip position and velocity, or None when nothing is held."""
         with self.world.lock:
             in_hand = self.world.in_hand
@@ -72,7 +83,9 @@ class SimFT:
         velocity = (tip - self._tip(previous_q, in_hand)) / dt if previous_q is not None else np.zeros(3)
         return tip, velocity
 
-    def wrench(self, q: np.ndarray, dt: float, previous_q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
+    def wrench(
+        self, q: np.ndarray, dt: float, previous_q: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
         """Noise-free force and torque in the flange frame at configuration ``q``; the tip's
         sliding velocity comes from ``previous_q``, ``dt`` s before (none: at rest). The tip
         touches the true surface (not where it has a gap) and any block on it."""
@@ -151,7 +164,7 @@ class SimFT:
         next_wake = time.monotonic()
         while self._running:
             self.sim_time += period
-            with self.arm._lock:  # the arm's model and data are shared: one thread at a time
+            with self.arm.lock:  # the arm's model and data are shared: one thread at a time
                 q = self.arm.q.copy()
                 self._fire(q, period)
                 force, torque, contact = self.wrench(q, period, self._previous_q)
@@ -163,8 +176,16 @@ class SimFT:
             noisy = self.noise is not None and self.noise.active(self.sim_time)
             force = force + self.rng.normal(0.0, self.noise.params["force_n"] if noisy else FORCE_NOISE, 3)
             torque = torque + self.rng.normal(0.0, self.noise.params["torque_nm"] if noisy else TORQUE_NOISE, 3)
-            self.endpoint.publish("state", {"t": round(self.sim_time, 6), "force": force.tolist(), "torque": torque.tolist(),
-                                            "frame": "flange", "contact": contact})  # fmt: skip
+            self.endpoint.publish(
+                "state",
+                {
+                    "t": round(self.sim_time, 6),
+                    "force": force.tolist(),
+                    "torque": torque.tolist(),
+                    "frame": "flange",
+                    "contact": contact,
+                },
+            )
             next_wake += period / self.rate
             time.sleep(max(0.0, next_wake - time.monotonic()))
 

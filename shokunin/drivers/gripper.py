@@ -19,25 +19,27 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..bus import DriverEndpoint
-from .arm import SimArm
-from .world import TrueWorld
+from shokunin.bus import DriverEndpoint
+from shokunin.drivers.arm import SimArm
+from shokunin.drivers.world import TrueWorld
 
 
 class SimGripper:
     def __init__(self, session, arm: SimArm, world: TrueWorld, state_hz: float = 50.0, cell: str = "sim", faults=None):
         self.arm, self.world = arm, world
         self.gripper = arm.robot.gripper
+        self.kinematics = arm.robot.model.createData()  # this driver's own: the arm's is the arm thread's
         self.width = self.gripper.max_opening
         self.state_hz = state_hz
         self._running = True
-        self.endpoint = DriverEndpoint(session, "gripper", {"open": self._open, "close": self._close}, cell=cell, faults=faults)
+        self.endpoint = DriverEndpoint(
+            session, "gripper", {"open": self._open, "close": self._close}, cell=cell, faults=faults
+        )
         self._thread = threading.Thread(target=self._loop, name="sim-gripper", daemon=True)
         self._thread.start()
 
     def _tcp(self) -> pin.SE3:
-        with self.arm._lock:  # the arm's model and data are shared: one thread at a time
-            return self.arm.robot.fk(self.arm.q)
+        return self.arm.robot.fk(self.arm.configuration(), data=self.kinematics)
 
     def _open(self, request: dict[str, Any]) -> dict[str, Any]:
         self.world.release(self._tcp())

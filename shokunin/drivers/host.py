@@ -5,23 +5,31 @@ from __future__ import annotations
 
 import time
 
-from ..bus import open_session
-from ..faults import FaultPlan
-from ..scene import DEFAULT_SCENE, load_scene
-from ..skills.robot import Robot
-from .arm import SimArm
-from .camera import SimCamera
-from .ft import SimFT
-from .gripper import SimGripper
-from .world import TrueWorld
+from shokunin.bus import open_session
+from shokunin.drivers.arm import SimArm
+from shokunin.drivers.camera import SimCamera
+from shokunin.drivers.ft import SimFT
+from shokunin.drivers.gripper import SimGripper
+from shokunin.drivers.world import TrueWorld
+from shokunin.faults import FaultPlan
+from shokunin.runtime.context import DEFAULT_SEED
+from shokunin.scene import DEFAULT_SCENE, load_scene
+from shokunin.skills.motion.robot import Robot
 
 
 class DriverHost:
     """The simulated cell's drivers, listening on ``listen`` endpoints; the scene gives the arm
-    model and the true world (its pens)."""
+    model and the true world (its pens); the sensors' noise is drawn from ``seed``."""
 
-    def __init__(self, listen: list[str], scene: str = DEFAULT_SCENE, rate: float = 1.0, faults: FaultPlan | None = None,
-                 arm: str | None = None):  # fmt: skip
+    def __init__(
+        self,
+        listen: list[str],
+        scene: str = DEFAULT_SCENE,
+        rate: float = 1.0,
+        faults: FaultPlan | None = None,
+        arm: str | None = None,
+        seed: int = DEFAULT_SEED,
+    ):
         self.endpoints = list(listen)
         self.scene = load_scene(scene, arm)
         self.world = TrueWorld(self.scene, faults)
@@ -31,9 +39,13 @@ class DriverHost:
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
         self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
         self.gripper = SimGripper(self.session, self.arm, self.world, faults=faults)
-        self.ft = SimFT(self.session, self.arm, self.world, rate=rate, faults=faults)
+        self.ft = SimFT(self.session, self.arm, self.world, rate=rate, faults=faults, seed=seed)
         self.arm.ft = self.ft  # force mode closes its loop on the same contact model
-        self.camera = SimCamera(self.session, self.arm, self.world, self.scene.camera, faults=faults) if self.scene.camera else None
+        self.camera = (
+            SimCamera(self.session, self.arm, self.world, self.scene.camera, faults=faults, seed=seed)
+            if self.scene.camera
+            else None
+        )
 
     def close(self) -> None:
         if self.camera is not None:

@@ -15,9 +15,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pinocchio as pin
 
-from ..errors import LoadError
-from ..faults import Fault, FaultPlan
-from ..scene import Scene, SceneObject, Shape
+from shokunin.faults import Fault, FaultPlan
+from shokunin.runtime.errors import LoadError
+from shokunin.scene import Scene, SceneObject, Shape
 
 
 def offset(fault: Fault) -> pin.SE3:
@@ -53,7 +53,7 @@ class TrueWorld:
         self.in_hand: pin.SE3 | None = None  # tcp_T_object of the held object
         self.gaps: list[Gap] = []
         self.blocks: list[SceneObject] = []  # unexpected obstacles on the surface
-        for fault in (faults.of("scene") if faults is not None else []):
+        for fault in faults.of("scene") if faults is not None else []:
             if fault.trigger == "start":  # the others move an object later (the F/T sensor's loop fires them)
                 self.apply(fault)
 
@@ -69,7 +69,9 @@ class TrueWorld:
         role = {"surface_offset": "surface", "machine_offset": "machine"}[fault.kind]
         target = next((obj for obj in self.objects.values() if obj.role == role), None)
         if target is None:
-            raise LoadError.single(fault.where, f"{fault.kind}: scene {self.scene.id!r} has no object with role {role!r}")
+            raise LoadError.single(
+                fault.where, f"{fault.kind}: scene {self.scene.id!r} has no object with role {role!r}"
+            )
         # the offset moves the object about its own origin, in world axes
         moved = offset(fault)
         with self.lock:
@@ -135,7 +137,11 @@ class TrueWorld:
         rotation = np.column_stack([facing, across, up])  # x: the face's normal, z: up from the surface
         depth = 0.02
         centre = foot - facing * depth / 2
-        block = SceneObject(f"block{len(self.blocks)}", Shape("box", {"x": depth, "y": 0.04, "z": 2 * height}), pin.SE3(rotation, centre))
+        block = SceneObject(
+            f"block{len(self.blocks)}",
+            Shape("box", {"x": depth, "y": 0.04, "z": 2 * height}),
+            pin.SE3(rotation, centre),
+        )
         with self.lock:
             self.blocks.append(block)
 

@@ -22,35 +22,42 @@ params:
   regrasps: 4                # grasps tried per pick
   recoveries: 6              # slippage recoveries per stroke
   min_coverage: 0.5          # the run fails when less of the goal than this was drawn
+result: [figures]            # the draw nodes' figures (their `figures` port) go into the result event
 subtrees:
   draw_stroke:
     root:
-      Retry:
-        name: re-plan after slippage
-        num_attempts: ${recoveries}
-        child:
-          Fallback:
-            children:
-              - Sequence:
-                  name: plan and draw
+      Sequence:
+        children:
+          - Retry:
+              name: re-plan after slippage
+              num_attempts: ${recoveries}
+              child:
+                Fallback:
                   children:
-                    - SetBlackboard: {output_key: slip, value: null}
-                    - PlanStroke: {stroke: "{stroke}", in_hand: "{in_hand}", grasps: "{grasps}", progress: "{progress}", force_control: "${force_control}", motion: "{motion}"}
-                    - DrawStroke:
-                        stroke: "{stroke}"
-                        motion: "{motion}"
-                        in_hand: "{in_hand}"
-                        force: ${force_n}
-                        speed: ${speed}
-                        force_control: ${force_control}
-                        progress: "{progress}"
-                        slip: "{slip}"
-              - Sequence:
-                  name: skip along the stroke
-                  children:
-                    - Slipped: {slip: "{slip}"}
-                    - ResumeAfterSlip: {stroke: "{stroke}", slip: "{slip}", strategy: "${strategy}", progress: "{progress}"}
-                    - AlwaysFailure
+                    - Sequence:
+                        name: plan and draw
+                        children:
+                          - SetBlackboard: {output_key: slip, value: null}
+                          - PlanStroke: {stroke: "{stroke}", in_hand: "{in_hand}", grasps: "{grasps}", progress: "{progress}", force_control: "${force_control}", motion: "{motion}"}
+                          - DrawStroke:
+                              stroke: "{stroke}"
+                              motion: "{motion}"
+                              in_hand: "{in_hand}"
+                              force: ${force_n}
+                              speed: ${speed}
+                              force_control: ${force_control}
+                              progress: "{progress}"
+                              slip: "{slip}"
+                    - Inverter:
+                        name: no slippage  # the plan or a motion failed: no re-plan helps, leave the loop
+                        child:
+                          Slipped: {slip: "{slip}"}
+                    - Sequence:
+                        name: skip along the stroke
+                        children:
+                          - ResumeAfterSlip: {stroke: "{stroke}", slip: "{slip}", strategy: "${strategy}", progress: "{progress}"}
+                          - AlwaysFailure
+          - StrokeDrawn: {stroke: "{stroke}", progress: "{progress}"}  # else the grasp cannot draw it: regrasp
   draw_with_pen:
     root:
       Sequence:
@@ -103,6 +110,7 @@ root:
   Sequence:
     name: draw
     children:
+      - SetBlackboard: {output_key: figures, value: {}}  # the run's result: every draw node adds its own figures
       - SetBlackboard: {output_key: progress, value: {}}  # stroke -> next point to draw
       - DetectObjects: {surface: "{surface}", pens: "{pens}", surface_points: "{surface_points}"}
       - MapStrokes:

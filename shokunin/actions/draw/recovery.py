@@ -1,0 +1,121 @@
+"""The draw tree's recoveries (thesis Fig. 3.3, Algorithm 2): where to draw on after a slippage,
+and dropping a grasp that cannot draw the strokes. Each writes a ``recovery`` journal event."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+
+from shokunin.actions.draw.common import StrokeJob
+from shokunin.actions.figures import FIGURES, Figures, record
+from shokunin.runtime.blackboard import Binding
+from shokunin.runtime.node import Action
+from shokunin.runtime.ports import In, InOut
+from shokunin.runtime.registry import register
+from shokunin.skills.draw import drawing
+
+
+def _recovery(node: Action, kind: str, **details: Any) -> None:
+    """A ``recovery`` journal event, counted by kind in the result's ``recoveries``."""
+    node.context.emit("recovery", node=node.path, kind=kind, **details)
+    counted = Figures()
+    counted.count("recoveries", kind)
+    record(node, counted)
+
+
+@register
+class ResumeAfterSlip(Action):
+    """Where to draw on after a slippage. ``search`` (Algorithm 2): the drawing goes on from the
+    failed point with the pen's orientations taken from the point :func:`drawing.resume_point`
+    finds — ahead of the plan (``skip_forward``) or behind it (``skip_backward``) — so the
+    stroke's poses are updated; ``lift`` (the appendix): the failed points are skipped, ``step``
+    ahead (``skip_forward``); ``search-lift``: Algorithm 2, and the appendix's skip where it is
+    trapped (the appendix's remark) — it finds nowhere to resume, or the pen slips again at a
+    point it already resumed from. When no point qualifies the rest of the stroke is given up
+    (``skip_rest``). Writes a ``recovery`` event; always SUCCESS: the tree re-plans."""
+
+    STRATEGIES = ("search", "lift", "search-lift")
+
+    PORTS = (
+        InOut("stroke", StrokeJob, doc="the stroke; Algorithm 2 updates its poses"),
+        In("slip", dict, doc="{kind, point, first (the motion's first point), force (world)}"),
+        In(
+            "strategy",
+            str,
+            "search-lift",
+            "search (Algorithm 2), lift (skip ahead by `step` points), "
+            "or search-lift (Algorithm 2, lift where it is trapped)",
+        ),
+        In("step", int, 5, "points skipped by the lift strategy"),
+        InOut("progress", dict, {}, "stroke index -> next point to draw"),
+        FIGURES,
+    )
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        return cls.check_choice(ports, "strategy", cls.STRATEGIES)
+
+    def update(self) -> Status:
+        stroke, slip, strategy = self.get("stroke"), self.get("slip"), self.get("strategy")
+        kind, failed = slip["kind"], int(slip["point"])
+        lift = strategy == "lift"
+        resume = (
+            None
+            if lift
+            else drawing.resume_point(kind, failed, stroke.poses, np.asarray(slip["force"]), first=slip["first"])
+        )
+        if strategy == "search-lift" and (resume is None or failed in stroke.searched_from):
+            lift = True
+        if lift:
+            resume = drawing.skip_point(failed, len(stroke.poses), self.get("step"))
+        progress = dict(self.get("progress"))
+        if resume is None:
+            progress[stroke.index], recovery = len(stroke.poses), "skip_rest"
+        elif lift:
+            progress[stroke.index], recovery = resume, "skip_forward"
+        else:  # on from the failed point, the pen turned as at the point found
+            progress[stroke.index], recovery = failed, "skip_forward" if resume > failed else "skip_backward"
+            self.set(
+                "stroke",
+                replace(
+                    stroke,
+                    poses=drawing.resumed_poses(stroke.poses, failed, resume),
+                    searched_from=(*stroke.searched_from, failed),
+                ),
+            )
+        self.set("progress", progress)
+        _recovery(
+            self,
+            recovery,
+            slip=kind,
+            stroke=stroke.index,
+            failed_point=failed,
+            resume_point=resume,
+            strategy="lift" if lift else "search",
+            force_n=[round(f, 2) for f in slip["force"]],
+        )
+        return Status.SUCCESS
+
+
+@register
+class InvalidateGrasp(Action):
+    """Regrasp (Fig. 3.3): drop the grasp in use from ``grasps`` and write a ``regrasp``
+    recovery event; FAILURE when none is left (the pen must be put down and picked again)."""
+
+    PORTS = (
+        InOut("grasps", list, doc="common grasps, the one in use first"),
+        In("reason", str, "", "why, for the journal"),
+        FIGURES,
+    )
+
+    def update(self) -> Status:
+        grasps = list(self.get("grasps"))
+        dropped = grasps.pop(0) if grasps else None
+        self.set("grasps", grasps)
+        _recovery(
+            self, "regrasp", grasp=dropped.grasp.name if dropped else None, left=len(grasps), reason=self.get("reason")
+        )
+        return Status.SUCCESS if grasps else Status.FAILURE

@@ -1,0 +1,52 @@
+"""The slip monitor: judges the F/T readings while a stroke is drawn (thesis §3.5.2's lost
+surface, in-hand slip and blocked surface)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from shokunin.skills.draw import drawing
+
+
+class SlipWatch:
+    """Watches the F/T state during force mode, averaged over the last ``WINDOW`` readings (the
+    sensor's noise would otherwise look like slippage): once the tool is past the descent to the
+    first point and the contact force has been reached, the first slippage
+    :func:`drawing.slippage` sees on two readings running stops the stroke."""
+
+    WINDOW = 10
+
+    def __init__(self, bus, in_hand: pin.SE3, force: float, tcp_in_flange: np.ndarray):
+        self.bus, self.in_hand, self.commanded, self.tcp_in_flange = bus, in_hand, force, tcp_in_flange
+        self.touched, self.suspect = False, 0
+        self.kind: str | None = None
+        self.point, self.force = -1, np.zeros(3)
+        self.readings: list[np.ndarray] = []
+
+    def __call__(self, arm_state: dict[str, Any]) -> bool:
+        latest = self.bus.state("ft")
+        if latest is None:
+            return False
+        self.readings = [
+            *self.readings[-self.WINDOW + 1 :],
+            np.concatenate([latest.message["force"], latest.message["torque"]]),
+        ]
+        mean = np.mean(self.readings, axis=0)
+        force, torque = mean[:3], mean[3:]
+        along = float(force @ self.in_hand.rotation[:, 2])
+        if not self.touched:  # judged only on the stroke itself, pressed as commanded (not on the way down)
+            self.touched = (
+                arm_state.get("path_point", -1) >= 1
+                and len(self.readings) == self.WINDOW
+                and along > 0.8 * self.commanded
+            )
+            return False
+        kind = drawing.slippage(force, torque, self.in_hand, self.commanded, self.tcp_in_flange)
+        self.suspect = self.suspect + 1 if kind else 0
+        if self.suspect >= 2:
+            self.kind, self.point, self.force = kind, int(arm_state.get("path_point", -1)), force
+            return True
+        return False

@@ -1,0 +1,71 @@
+"""A workflow's figures (strokes drawn, coverage, planning time…) travel through the tree: each
+node that measures something has an InOut port ``figures``, remapped by default to the entry
+``{figures}``, and the tree names that entry in its ``result`` list, so the runner writes it into
+the ``result`` event whatever the outcome.
+
+An asynchronous action measures on its worker thread, where the blackboard is out of reach, so it
+notes what it measured in a :class:`Figures` and the node merges that into the entry on the tick
+thread when the work ends.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from shokunin.runtime.ports import InOut
+
+FIGURES = InOut("figures", dict, "{figures}", "the run's figures (the tree's result): this node adds its own")
+
+
+class Figures:
+    """What a node measured, as operations replayed in order onto the run's figures."""
+
+    def __init__(self) -> None:
+        self._operations: list[tuple[str, str, Any]] = []
+
+    def set(self, **values: Any) -> None:
+        """Set figures (the latest value wins)."""
+        self._operations += [("set", name, value) for name, value in values.items()]
+
+    def first(self, name: str, value: Any) -> None:
+        """Set a figure unless a value is there already (the first time something happened)."""
+        self._operations.append(("first", name, value))
+
+    def append(self, name: str, value: Any) -> None:
+        """Add a value to a list figure (one per detection, per pen…)."""
+        self._operations.append(("append", name, value))
+
+    def add(self, name: str, amount: float, digits: int = 3) -> None:
+        """Add to a summed figure (seconds spent planning…), rounded to ``digits``."""
+        self._operations.append(("add", name, (amount, digits)))
+
+    def count(self, name: str, key: str) -> None:
+        """Count one more ``key`` in a mapping figure (recoveries by kind)."""
+        self._operations.append(("count", name, key))
+
+    def __bool__(self) -> bool:
+        return bool(self._operations)
+
+    def merged(self, figures: dict[str, Any]) -> dict[str, Any]:
+        """A new figures mapping: ``figures`` with these operations applied."""
+        merged = dict(figures)
+        for operation, name, value in self._operations:
+            if operation == "set":
+                merged[name] = value
+            elif operation == "first":
+                merged.setdefault(name, value)
+            elif operation == "append":
+                merged[name] = [*merged.get(name, []), value]
+            elif operation == "add":
+                amount, digits = value
+                merged[name] = round(merged.get(name, 0.0) + amount, digits)
+            else:
+                counts = dict(merged.get(name, {}))
+                counts[value] = counts.get(value, 0) + 1
+                merged[name] = counts
+        return merged
+
+
+def record(node, figures: Figures) -> None:
+    """Merge ``figures`` into the node's ``figures`` entry (on the tick thread)."""
+    node.set("figures", figures.merged(node.get("figures", {})))

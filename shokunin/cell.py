@@ -1,0 +1,126 @@
+"""The robot cell as a tree's resources: the bus client, the scene and the robot models that the
+workflow nodes use (:class:`shokunin.runtime.context.Resources`).
+
+The tree chooses its cell: its ``scene`` parameter names the scene file (the arm, the objects,
+the camera) and ``robot`` may put another arm on the scene's base. With no ``connect`` endpoints
+the cell's simulated drivers are started in this process on first use (embedded mode), so a tree
+that never touches a device starts none.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from shokunin.runtime.context import DEFAULT_SEED, EventSink
+from shokunin.runtime.errors import ShokuninError
+from shokunin.runtime.loader import TreeSpec
+from shokunin.scene import DEFAULT_SCENE, check_arm
+
+
+class Cell:
+    """A tree's robot cell: devices on the bus (embedded simulation, or ``connect`` endpoints
+    where drivers are served), the scene it works in, and robot models loaded once a run."""
+
+    def __init__(
+        self,
+        scene: str = DEFAULT_SCENE,
+        arm: str | None = None,
+        connect: tuple[str, ...] = (),
+        faults: Any = None,
+        rate: float = 1.0,
+    ):
+        if arm is not None:
+            check_arm(arm, "tree parameter 'robot'")
+        self.scene_name = scene
+        self.arm = arm  # another arm on the scene's base (None: the scene's)
+        self.connect = tuple(connect)  # bus endpoints of drivers running elsewhere; none: embedded drivers
+        self.faults = faults  # the FaultPlan the embedded drivers inject
+        self.rate = rate  # the embedded simulation's speed, × real time
+        self.seed = DEFAULT_SEED
+        self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
+        self._emit: EventSink = lambda event, **fields: None
+        self._bus = None
+        self._host = None
+        self._scene = None
+        self._robots: dict[str, Any] = {}
+
+    @classmethod
+    def for_tree(cls, tree: TreeSpec, **options: Any) -> Cell:
+        """The cell a tree names with its ``scene`` and ``robot`` parameters."""
+        return cls(scene=tree.params.get("scene") or DEFAULT_SCENE, arm=tree.params.get("robot") or None, **options)
+
+    # -- Resources ------------------------------------------------------------------------------
+
+    def open(self, emit: EventSink, seed: int) -> None:
+        from shokunin.skills.motion.planning import seed_planners
+
+        self._emit, self.seed = emit, seed
+        seed_planners(seed)
+
+    def lost(self, wait_s: float) -> list[str]:
+        end = time.monotonic() + wait_s
+        while not self.lost_drivers and self._bus is not None and time.monotonic() < end:
+            time.sleep(0.005)
+        return list(self.lost_drivers)
+
+    def close(self) -> None:
+        """Close the bus client and any embedded drivers."""
+        bus, host, self._bus, self._host = self._bus, self._host, None, None
+        try:
+            if bus is not None:
+                bus.close()
+                bus.session.close()
+        finally:
+            if host is not None:
+                host.close()
+
+    # -- what the nodes use ---------------------------------------------------------------------
+
+    @property
+    def bus(self):
+        """The bus client of this run: connected to ``connect`` endpoints, or, with none, to
+        simulated drivers started in this process on first use (embedded mode)."""
+        if self._bus is None:
+            from shokunin.bus import BusClient, free_endpoint, open_session
+
+            endpoints = list(self.connect)
+            if not endpoints:
+                from shokunin.drivers.host import DriverHost
+
+                endpoints = [free_endpoint()]
+                self._host = DriverHost(
+                    endpoints, scene=self.scene_name, rate=self.rate, faults=self.faults, arm=self.arm, seed=self.seed
+                )
+            self._bus = BusClient(open_session(connect=endpoints))
+            self._bus.on_lost(self.lost_drivers.append)
+            self._bus.on_fault(lambda device, message: self._emit("fault", **{"driver": device, **message}))
+        return self._bus
+
+    @property
+    def scene(self):
+        """The cell this run works in (objects, pens, camera), loaded once."""
+        if self._scene is None:
+            from shokunin.scene import load_scene
+
+            self._scene = load_scene(self.scene_name, self.arm)
+        return self._scene
+
+    def robot(self, arm: str):
+        """The kinematic model of ``arm``, loaded once per run."""
+        if arm not in self._robots:
+            from shokunin.skills.motion.robot import Robot
+
+            self._robots[arm] = Robot(arm)
+        return self._robots[arm]
+
+
+def cell_of(node) -> Cell:
+    """The robot cell of the tree ``node`` runs in; a clear error when the tree was run without one."""
+    resources = node.context.resources
+    if not isinstance(resources, Cell):
+        raise ShokuninError(
+            f"{node.path or type(node).__name__}: this node needs the robot cell, but the tree runs with "
+            f"{type(resources).__name__} (give run_tree resources=Cell.for_tree(tree))"
+        )
+    return resources

@@ -1,0 +1,99 @@
+"""Actions whose work takes longer than a tick: planning, motion, capture.
+
+The tick thread must never block, so an :class:`AsyncAction` reads its inputs on the tick thread,
+hands them to :meth:`AsyncAction.work` on a worker thread and returns RUNNING until the work is
+done; its outputs are written back on the tick thread by :meth:`AsyncAction.finish`, so the
+blackboard is only ever touched by one thread. Halting sets the work's ``cancel`` event and
+waits for the work to return: when ``halt`` returns, the work has stopped. An exception in the
+work becomes FAILURE with its message in the journal; the runner never dies of it.
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+from typing import Any
+
+from py_trees.common import Status
+
+from shokunin.runtime.node import Action
+
+
+class _Run:
+    """One run of the work: its thread, its cancel event, and where its outcome lands.
+
+    Each run has its own, so a worker that outlived a halt can only ever report to its own run.
+    """
+
+    def __init__(self) -> None:
+        self.cancel = threading.Event()
+        self.outcome: tuple[bool, Any] | None = None
+        self.thread: threading.Thread | None = None
+
+
+class AsyncAction(Action):
+    """Base of long-running actions; subclasses implement :meth:`work` (and maybe :meth:`finish`)."""
+
+    HALT_TIMEOUT_S = 5.0  # work that ignores ``cancel`` longer than this is reported in the journal
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self._run: _Run | None = None
+
+    @abc.abstractmethod
+    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> Any:
+        """Do the work on a worker thread and return its result.
+
+        ``inputs`` holds every input port's value. Check ``cancel`` often (or wait on it instead
+        of sleeping) and return soon after it is set. Do not touch the blackboard here.
+        """
+
+    def finish(self, result: Any) -> Status:
+        """Turn the work's result into a status on the tick thread, writing outputs.
+
+        By default ``False`` is FAILURE, a dict is written to the output ports of its keys, and
+        anything else is SUCCESS.
+        """
+        if result is False:
+            return Status.FAILURE
+        if isinstance(result, dict):
+            for port, value in result.items():
+                self.set(port, value)
+        return Status.SUCCESS
+
+    def initialise(self) -> None:
+        self.feedback_message = ""
+        inputs = {port.name: self.get(port.name) for port in self.PORTS if port.reads}
+        run = self._run = _Run()
+        run.thread = threading.Thread(target=self._work, args=(run, inputs), name=self.path, daemon=True)
+        run.thread.start()
+
+    def _work(self, run: _Run, inputs: dict[str, Any]) -> None:
+        outcome: tuple[bool, Any] = (False, RuntimeError("work ended without a result"))
+        try:
+            outcome = (True, self.work(inputs, run.cancel))
+        except BaseException as exc:  # noqa: BLE001 - whatever ends the work is the action's FAILURE
+            outcome = (False, exc)
+        finally:
+            run.outcome = outcome
+            self.context.wakeup.set()
+
+    def update(self) -> Status:
+        run = self._run
+        if run is None or run.outcome is None:
+            return Status.RUNNING
+        ok, value = run.outcome
+        if not ok:
+            self.feedback_message = f"{type(value).__name__}: {value}"
+            return Status.FAILURE
+        return self.finish(value)
+
+    def terminate(self, new_status: Status) -> None:
+        run, self._run = self._run, None
+        if new_status == Status.INVALID and run is not None and run.thread is not None and run.thread.is_alive():
+            run.cancel.set()
+            run.thread.join(self.HALT_TIMEOUT_S)
+            if run.thread.is_alive():
+                self.context.emit(
+                    "error", node=self.path, message=f"work still running {self.HALT_TIMEOUT_S} s after halt"
+                )

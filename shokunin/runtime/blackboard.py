@@ -1,0 +1,55 @@
+"""The blackboard of one running tree.
+
+BehaviorTree.CPP gives each SubTree its own blackboard and remaps chosen entries to the parent's.
+That wiring never changes while a tree runs, so shokunin resolves it when the tree loads: every
+port ends up bound to an absolute key (``grasp`` at the root, ``draw-all/pick_pen/grasp`` for an
+entry private to a subtree instance) and a read at run time is one dictionary lookup. Dotted
+references (``{scene.surface}``) read a field of the entry: a mapping key or an attribute.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from shokunin.runtime.errors import PortError
+
+
+@dataclass(frozen=True)
+class Binding:
+    """What one port of one node is set to: a literal, or an absolute key plus fields."""
+
+    literal: Any = None
+    key: str | None = None
+    fields: tuple[str, ...] = ()
+    written: Any = None  # the value as written in the tree, for show and export
+
+
+class Blackboard:
+    """Entries of one tree, keyed by absolute name."""
+
+    def __init__(self) -> None:
+        self.entries: dict[str, Any] = {}
+
+    def read(self, key: str, fields: tuple[str, ...] = ()) -> Any:
+        try:
+            value = self.entries[key]
+        except KeyError:
+            raise PortError(f"blackboard entry '{key}' is not set") from None
+        for field in fields:
+            if isinstance(value, Mapping):
+                if field not in value:
+                    raise PortError(f"blackboard entry '{key}' has no field '{field}'")
+                value = value[field]
+            elif hasattr(value, field):
+                value = getattr(value, field)
+            else:
+                raise PortError(f"blackboard entry '{key}' ({type(value).__name__}) has no field '{field}'")
+        return value
+
+    def has(self, key: str) -> bool:
+        return key in self.entries
+
+    def write(self, key: str, value: Any) -> None:
+        self.entries[key] = value

@@ -1,0 +1,256 @@
+"""Decorator nodes: one child, and a rule that changes how it runs or what it returns.
+
+Semantics are BehaviorTree.CPP v4's. Where py_trees differs, the node is written here:
+
+- ``Retry`` and ``Repeat`` re-run the child within the same tick, as BT.CPP does (py_trees'
+  ``Retry``/``Repeat`` return RUNNING between attempts and count differently). With ``-1``
+  (forever) one attempt is made per tick, so a child that always fails at once cannot hang the
+  runner inside a single tick.
+- ``Timeout`` takes seconds (BT.CPP XML's ``msec`` is converted on import) and halts its child.
+- ``RunOnce`` with ``then_skip`` returns SUCCESS where BT.CPP returns SKIPPED, a status py_trees
+  does not have.
+
+``Inverter``, ``ForceSuccess`` and ``ForceFailure`` are py_trees' ``Inverter``,
+``FailureIsSuccess`` and ``SuccessIsFailure``, which already match BT.CPP.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import py_trees
+from py_trees.behaviour import Behaviour
+from py_trees.common import Status
+
+from shokunin.runtime.blackboard import Binding
+from shokunin.runtime.node import Node
+from shokunin.runtime.ports import In, Out
+from shokunin.runtime.registry import register
+
+
+class Decorator(Node):
+    """Mixin of decorator nodes: exactly one child."""
+
+    KIND = "decorator"
+    CHILDREN = (1, 1)
+
+
+class _OwnTick(Decorator, py_trees.decorators.Decorator):
+    """Base of decorators whose ``tick`` decides the status itself (py_trees' Decorator calls
+    ``update`` after one child tick, which cannot express a re-run or a deadline)."""
+
+    def update(self) -> Status:
+        return self.status
+
+
+def _count_problems(ports: dict[str, Binding], port: str) -> list[str]:
+    value = ports[port].literal
+    if ports[port].key is None and value < -1:
+        return [f"{port} must be 0 or more, or -1 for forever (got {value})"]
+    return []
+
+
+class _RunAgain(_OwnTick):
+    """Shared loop of Retry and Repeat: re-run the child while it returns ``again_on``."""
+
+    again_on: Status
+    count_port: str
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+        self.runs = 0
+        self.limit = 0
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        return _count_problems(ports, cls.count_port)
+
+    def initialise(self) -> None:
+        self.runs = 0
+        self.limit = self.get(self.count_port)
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        if self.limit == 0:  # as BT.CPP: no run at all, and the result a last run would have had
+            self.stop(self.again_on)
+            yield self
+            return
+        while True:
+            yield from self.decorated.tick()
+            result = self.decorated.status
+            if result == Status.RUNNING:
+                self.status = Status.RUNNING
+                break
+            if result != self.again_on:
+                self.stop(result)
+                break
+            self.runs += 1
+            if self.limit != -1 and self.runs >= self.limit:
+                self.stop(result)
+                break
+            self.decorated.stop(Status.INVALID)  # BT.CPP resets the child between runs
+            if self.limit == -1:  # forever: one run per tick
+                self.status = Status.RUNNING
+                break
+        yield self
+
+
+@register
+class Retry(_RunAgain):
+    """Run the child again when it fails, up to ``num_attempts`` runs in all (-1: forever);
+    SUCCESS as soon as it succeeds, FAILURE when the attempts are used up."""
+
+    PORTS = (In("num_attempts", int, doc="runs in all, the first included; -1 = forever; 0 = fail at once"),)
+    again_on = Status.FAILURE
+    count_port = "num_attempts"
+
+
+@register
+class Repeat(_RunAgain):
+    """Run the child again when it succeeds, ``num_cycles`` times in all (-1: forever);
+    FAILURE as soon as it fails."""
+
+    PORTS = (In("num_cycles", int, doc="successful runs in all; -1 = forever; 0 = succeed at once"),)
+    again_on = Status.SUCCESS
+    count_port = "num_cycles"
+
+
+@register
+class Loop(_OwnTick):
+    """Run the child once for each of ``items`` in order, the item in ``value`` and its place in
+    ``index``; SUCCESS when the child has succeeded for every item (at once for none). A failure
+    fails the loop and keeps its place: run again, it resumes at the item that failed (a regrasp
+    goes on with the stroke it interrupted). BT.CPP's ``LoopNode``, with memory."""
+
+    PORTS = (
+        In("items", list, doc="the items, in order"),
+        Out("value", object, doc="the item the child runs for"),
+        Out("index", int, doc="its place in items, from 0"),
+    )
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+        self.next = 0
+
+    def tick(self) -> Iterator[Behaviour]:
+        items = self.get("items")
+        while True:
+            if self.next >= len(items):
+                self.next = 0
+                self.stop(Status.SUCCESS)
+                break
+            if self.decorated.status != Status.RUNNING:
+                self.set("value", items[self.next])
+                self.set("index", self.next)
+            yield from self.decorated.tick()
+            result = self.decorated.status
+            if result == Status.RUNNING:
+                self.status = Status.RUNNING
+                break
+            if result == Status.FAILURE:
+                self.stop(Status.FAILURE)
+                break
+            self.next += 1
+            self.decorated.stop(Status.INVALID)
+        yield self
+
+
+@register
+class Timeout(_OwnTick):
+    """Halt the child and fail when it has been running for ``seconds``."""
+
+    PORTS = (In("seconds", float, doc="longest time the child may run, s"),)
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+        self.deadline = 0.0
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        seconds = ports["seconds"]
+        if seconds.key is None and seconds.literal <= 0:
+            return [f"seconds must be positive (got {seconds.literal})"]
+        return []
+
+    def initialise(self) -> None:
+        self.feedback_message = ""
+        self.deadline = self.context.clock() + self.get("seconds")
+        self.context.wake_at(self.deadline)
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        if self.context.clock() >= self.deadline:
+            self.feedback_message = f"timed out after {self.get('seconds'):g} s"
+            self.stop(Status.FAILURE)  # py_trees' Decorator.stop halts the running child
+        else:
+            yield from self.decorated.tick()
+            if self.decorated.status == Status.RUNNING:
+                self.status = Status.RUNNING
+            else:
+                self.stop(self.decorated.status)
+        yield self
+
+
+@register
+class Inverter(Decorator, py_trees.decorators.Inverter):
+    """SUCCESS becomes FAILURE and FAILURE becomes SUCCESS; RUNNING passes through."""
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+
+
+@register
+class ForceSuccess(Decorator, py_trees.decorators.FailureIsSuccess):
+    """SUCCESS whenever the child finishes; RUNNING passes through."""
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+
+
+@register
+class ForceFailure(Decorator, py_trees.decorators.SuccessIsFailure):
+    """FAILURE whenever the child finishes; RUNNING passes through."""
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+
+
+@register
+class RunOnce(_OwnTick):
+    """Run the child to completion once; afterwards return SUCCESS (``then_skip``, BT.CPP's
+    SKIPPED) or the status the child finished with."""
+
+    PORTS = (In("then_skip", bool, True, "after the first run, succeed instead of repeating the result"),)
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+        self.result: Status | None = None
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.result is not None:
+            self.stop(Status.SUCCESS if self.get("then_skip") else self.result)
+        else:
+            yield from self.decorated.tick()
+            if self.decorated.status == Status.RUNNING:
+                self.status = Status.RUNNING
+            else:
+                self.result = self.decorated.status
+                self.stop(self.result)
+        yield self
+
+
+@register
+class SubTree(Decorator, py_trees.decorators.Decorator):
+    """An instance of a tree defined elsewhere (``id`` or ``file``), with its own blackboard
+    scope; remapped entries are the parent's, literal remaps set the subtree's entries once,
+    when the tree is built."""
+
+    KIND = "subtree"
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+
+    def update(self) -> Status:
+        return self.decorated.status

@@ -1,0 +1,56 @@
+"""The run journal: JSON Lines, one event a line, each written whole and at once.
+
+Every event is encoded first and handed to the kernel in one ``write`` on a file opened for
+appending, so a run killed at any moment (SIGKILL included) leaves a file whose every line
+parses: nothing sits in a user-space buffer, and no line is written in pieces.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+
+def _clean(value: Any) -> Any:
+    """Non-finite floats become null, so every line is strict JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+class Journal:
+    """Appends events to a JSON Lines file; ``t`` counts seconds from the journal's start."""
+
+    def __init__(self, path: str | Path, clock=time.monotonic):
+        self.path = Path(path)
+        self.clock = clock
+        self.start = clock()
+        self._lock = threading.Lock()
+        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+
+    def write(self, event: str, /, **fields: Any) -> None:
+        """Append one event; ``t`` and ``event`` are the journal's own and win over ``fields``."""
+        record = {"t": round(self.clock() - self.start, 6), "event": event}
+        record.update((k, v) for k, v in fields.items() if k not in record)
+        data = (json.dumps(_clean(record), default=str, allow_nan=False) + "\n").encode()
+        with self._lock:
+            if self._fd is None:
+                return
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self._fd, view) :]
+
+    def close(self) -> None:
+        with self._lock:
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None

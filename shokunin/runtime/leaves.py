@@ -1,0 +1,127 @@
+"""Generic leaves every tree may use; the control-node tests are written with them.
+
+Where BehaviorTree.CPP has a built-in of the same name (AlwaysSuccess, AlwaysFailure,
+SetBlackboard, Sleep) the ports are BT.CPP's, so BT.CPP XML using them runs unchanged.
+"""
+
+from __future__ import annotations
+
+import abc
+
+from py_trees.common import Status
+
+from shokunin.runtime.blackboard import Binding
+from shokunin.runtime.node import Action
+from shokunin.runtime.ports import In, InOut, Out
+from shokunin.runtime.registry import register
+
+
+@register
+class AlwaysSuccess(Action):
+    """Return SUCCESS."""
+
+    def update(self) -> Status:
+        return Status.SUCCESS
+
+
+@register
+class AlwaysFailure(Action):
+    """Return FAILURE."""
+
+    def update(self) -> Status:
+        return Status.FAILURE
+
+
+@register
+class AlwaysRunning(Action):
+    """Return RUNNING, forever (until halted)."""
+
+    def update(self) -> Status:
+        return Status.RUNNING
+
+
+class _Delay(Action):
+    """RUNNING until a duration, read when the node starts, has passed on the run's clock."""
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.end = 0.0
+
+    @abc.abstractmethod
+    def duration_s(self) -> float:
+        """How long to stay RUNNING, s."""
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        port = cls.PORTS[0].name
+        if ports[port].key is None and ports[port].literal < 0:
+            return [f"{port} must not be negative (got {ports[port].literal})"]
+        return []
+
+    def initialise(self) -> None:
+        self.end = self.context.clock() + self.duration_s()
+        self.context.wake_at(self.end)
+
+    def update(self) -> Status:
+        return Status.SUCCESS if self.context.clock() >= self.end else Status.RUNNING
+
+
+@register
+class Wait(_Delay):
+    """RUNNING until ``seconds`` have passed since the node started, then SUCCESS."""
+
+    PORTS = (In("seconds", float, doc="how long to wait, s"),)
+
+    def duration_s(self) -> float:
+        return self.get("seconds")
+
+
+@register
+class Sleep(_Delay):
+    """BT.CPP's Sleep: RUNNING until ``msec`` milliseconds have passed, then SUCCESS."""
+
+    PORTS = (In("msec", int, doc="how long to sleep, ms"),)
+
+    def duration_s(self) -> float:
+        return self.get("msec") / 1000.0
+
+
+@register
+class SetBlackboard(Action):
+    """Write ``value`` into the entry ``output_key`` (a name, subject to SubTree remapping)."""
+
+    PORTS = (
+        In("value", object, doc="value to write; a {key} copies another entry"),
+        Out("output_key", object, doc="entry to write", bare_key=True),
+    )
+
+    def update(self) -> Status:
+        self.set("output_key", self.get("value"))
+        return Status.SUCCESS
+
+
+@register
+class Increment(Action):
+    """Add ``by`` to the number in entry ``key``; a missing entry counts from 0."""
+
+    PORTS = (
+        InOut("key", float, doc="entry holding the number", bare_key=True),
+        In("by", float, 1.0, "amount to add"),
+    )
+
+    def update(self) -> Status:
+        by = self.get("by")
+        current = self.get("key", default=0)
+        self.set("key", current + int(by) if isinstance(current, int) and by.is_integer() else current + by)
+        return Status.SUCCESS
+
+
+@register
+class Log(Action):
+    """Write ``message`` to the journal (event ``log``) and the console; SUCCESS."""
+
+    PORTS = (In("message", str, doc="text to log"),)
+
+    def update(self) -> Status:
+        self.context.emit("log", node=self.path, message=self.get("message"))
+        return Status.SUCCESS

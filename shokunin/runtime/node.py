@@ -1,0 +1,140 @@
+"""The base of every shokunin behaviour, on top of py_trees.
+
+Every node is a py_trees behaviour and keeps py_trees' lifecycle: ``initialise`` when it starts,
+``update`` on each tick, ``terminate`` when it stops (``INVALID`` meaning it was halted). This
+module adds what BehaviorTree.CPP users expect and py_trees leaves out:
+
+- ports declared on the class (``PORTS``) and bound when the tree loads; ``get`` and ``set``
+  read and write them, whether they hold a literal or a blackboard entry;
+- a path from the root, naming the node in errors and in the journal;
+- status changes reported as they happen, so the journal has one event per change, in order,
+  including the halts that py_trees performs without ticking the node.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import py_trees
+from py_trees.common import Status
+
+from shokunin.runtime.blackboard import Binding, Blackboard
+from shokunin.runtime.context import RunContext
+from shokunin.runtime.errors import PortError
+from shokunin.runtime.ports import Port, accepts, type_name
+
+_NO_DEFAULT: Any = object()
+
+
+class Node:
+    """Mixin for all shokunin behaviours; combine with a py_trees class (``Node`` first)."""
+
+    KIND: ClassVar[str] = ""
+    PORTS: ClassVar[tuple[Port, ...]] = ()
+    PORT_MAP: ClassVar[dict[str, Port]] = {}
+    CHILDREN: ClassVar[tuple[int, int | None]] = (0, 0)  # fewest and most children (None: no limit)
+
+    path: str = ""
+    context: RunContext
+    _bindings: dict[str, Binding] = {}
+    _blackboard: Blackboard
+    _observer: Callable[[Node, Status], None] | None = None
+    _status: Status = Status.INVALID
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.PORT_MAP = {port.name: port for port in cls.PORTS}
+        reserved = set(cls.PORT_MAP) & {"name", "children", "child"}
+        if reserved or len(cls.PORT_MAP) != len(cls.PORTS):
+            raise TypeError(f"{cls.__name__}: port names must be unique and not {sorted(reserved) or 'repeated'}")
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        """Load-time checks beyond port types (thresholds against children, ranges); messages."""
+        return []
+
+    @staticmethod
+    def check_choice(ports: dict[str, Binding], port: str, choices) -> list[str]:
+        """For :meth:`check_ports`: a port given as a literal must be one of ``choices``."""
+        binding = ports.get(port)
+        if binding is not None and binding.key is None and binding.literal not in choices:
+            return [f"{port} {binding.literal!r} is not one of {', '.join(choices)}"]
+        return []
+
+    def bind(self, path: str, bindings: dict[str, Binding], context: RunContext) -> None:
+        """Attach the node to its tree: its path, port values and shared context."""
+        self.path = path
+        self._bindings = bindings
+        self.context = context
+        self._blackboard = context.blackboard
+        self._observer = context._status_changed
+
+    @property
+    def status(self) -> Status:
+        return self._status
+
+    @status.setter
+    def status(self, value: Status) -> None:
+        if value is not self._status:
+            self._status = value
+            if self._observer is not None:
+                self._observer(self, value)
+
+    def get(self, port: str, default: Any = _NO_DEFAULT) -> Any:
+        """Read an input port: its literal, or its blackboard entry checked against the port type.
+
+        ``default`` is returned when the entry is not set; without it a missing entry is a PortError.
+        """
+        binding = self._bindings[port]
+        if binding.key is None:
+            return binding.literal
+        try:
+            value = self._blackboard.read(binding.key, binding.fields)
+        except PortError as exc:
+            if default is not _NO_DEFAULT:
+                return default
+            raise PortError(f"{self.path}: port '{port}': {exc}") from None
+        expected = self.PORT_MAP[port].type
+        if not accepts(value, expected):
+            raise PortError(
+                f"{self.path}: port '{port}' expects {type_name(expected)}, "
+                f"entry '{binding.key}' holds {type(value).__name__} {value!r}"
+            )
+        return value
+
+    def set(self, port: str, value: Any) -> None:
+        """Write an output port to its blackboard entry (a no-op when the port is not connected)."""
+        binding = self._bindings[port]
+        if binding.key is None:
+            return
+        expected = self.PORT_MAP[port].type
+        if not accepts(value, expected):
+            raise PortError(f"{self.path}: port '{port}' expects {type_name(expected)}, got {type(value).__name__}")
+        self._blackboard.write(binding.key, value)
+
+
+class Action(Node, py_trees.behaviour.Behaviour):
+    """A leaf that acts: subclasses implement ``update`` (and ``initialise``/``terminate``)."""
+
+    KIND = "action"
+
+    def __init__(self, name: str):
+        super().__init__(name=name)
+
+
+class Condition(Node, py_trees.behaviour.Behaviour):
+    """A leaf that only tests: it never returns RUNNING, never blocks, never moves hardware."""
+
+    KIND = "condition"
+
+    def __init__(self, name: str):
+        super().__init__(name=name)
+
+    @abc.abstractmethod
+    def check(self) -> bool:
+        """True for SUCCESS, False for FAILURE."""
+
+    def update(self) -> Status:
+        return Status.SUCCESS if self.check() else Status.FAILURE

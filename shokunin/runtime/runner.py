@@ -1,0 +1,231 @@
+"""Ticking a tree until it finishes, with the journal, signals, a timeout and exit codes.
+
+The loop ticks at ``tick_hz`` and wakes early when asynchronous work finishes. It ends when the
+root returns SUCCESS or FAILURE, when the run times out, when SIGINT/SIGTERM arrives, or when a
+node raises (a bug or a fault no tree handled). In every case the tree is halted first, so
+running actions stop their work, and a ``result`` event is written before the journal closes.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import py_trees
+from py_trees.common import Status
+
+from shokunin.runtime.build import build
+from shokunin.runtime.context import DEFAULT_SEED, Resources, RunContext
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.journal import Journal
+from shokunin.runtime.loader import TreeSpec
+from shokunin.runtime.node import Node
+
+SETUP_TIMEOUT_S = 30.0  # py_trees' setup of every node (drivers connect there)
+SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
+LOSS_NOTICE_S = 0.2  # a lost driver's liveliness is noticed within this
+EXIT_CODES = {"SUCCESS": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4}  # INTERRUPTED: 128 + signal
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@dataclass
+class RunResult:
+    status: str  # SUCCESS, FAILURE, TIMEOUT, FAULT or INTERRUPTED
+    duration_s: float
+    ticks: int
+    message: str = ""
+    figures: dict[str, Any] = field(default_factory=dict)
+    signal: int = 0  # the signal that interrupted the run, if any
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signal if self.status == "INTERRUPTED" else EXIT_CODES[self.status]
+
+
+def _failing_node(exc: BaseException) -> str:
+    """The path of the deepest shokunin node whose code raised ``exc``."""
+    path = ""
+    for frame, _ in traceback.walk_tb(exc.__traceback__):
+        owner = frame.f_locals.get("self")
+        if isinstance(owner, Node) and owner.path:
+            path = owner.path
+    return path
+
+
+class Console:
+    """Run output for a person: plain lines, plus a live status line on a terminal."""
+
+    def __init__(self, stream: TextIO, live: bool):
+        self.stream = stream
+        self.live = live
+        self.running: dict[str, None] = {}
+        self.last_draw = 0.0
+        self.drawn = False
+
+    def line(self, text: str) -> None:
+        if self.drawn:
+            self.stream.write("\r\033[K")
+            self.drawn = False
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def status(self, node: Node, status: Status) -> None:
+        if status == Status.RUNNING and not node.children:
+            self.running[node.path] = None
+        else:
+            self.running.pop(node.path, None)
+
+    def event(self, event: str, **fields: Any) -> None:
+        if event == "log":
+            self.line(f"{fields['node']}: {fields['message']}")
+        elif event in ("fault", "recovery", "error"):
+            details = " ".join(f"{k}={v}" for k, v in fields.items())
+            self.line(f"{event}: {details}")
+
+    def progress(self, elapsed: float, ticks: int) -> None:
+        now = time.monotonic()
+        if not self.live or now - self.last_draw < 0.1:
+            return
+        self.last_draw = now
+        running = ", ".join(list(self.running)[-2:]) or "-"
+        self.stream.write(f"\r\033[K{elapsed:7.1f} s  tick {ticks}  running: {running}"[:200])
+        self.stream.flush()
+        self.drawn = True
+
+
+def run_tree(
+    tree: TreeSpec,
+    journal_path: str | None = None,
+    tick_hz: float = 50.0,
+    timeout_s: float | None = None,
+    stream: TextIO | None = None,
+    resources: Resources | None = None,
+    seed: int = DEFAULT_SEED,
+) -> RunResult:
+    """Run ``tree`` to completion with ``resources`` (devices and models its nodes use; none for
+    a tree of generic nodes); never raises for what happens inside the tree.
+
+    Raises LoadError only for bad input, before anything has run: the journal file cannot be
+    opened. The result's figures are the tree's ``result`` entries of the blackboard.
+    """
+    stream = stream if stream is not None else sys.stdout
+    console = Console(stream, live=stream.isatty())
+    context = RunContext(resources, seed=seed)
+    try:
+        journal = Journal(journal_path, clock=context.clock) if journal_path else None
+    except OSError as exc:
+        raise LoadError.single(f"--journal {journal_path}", f"cannot write the journal: {exc.strerror}") from None
+    if journal is not None:
+
+        def journal_status(node: Node, status: Status) -> None:
+            fields = {"message": node.feedback_message} if status == Status.FAILURE and node.feedback_message else {}
+            journal.write("status", node=node.path, status=status.name, **fields)
+
+        context.status_listeners.append(journal_status)
+        context.event_listeners.append(journal.write)
+    context.status_listeners.append(console.status)
+    context.event_listeners.append(console.event)
+
+    # The handler only records the signal: taking any lock here (Event.set) can deadlock with the
+    # main thread it interrupted. The wait below polls in short slices instead.
+    stop_signal: list[int] = []
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, lambda signum, _frame: stop_signal.append(signum)) for sig in _SIGNALS}
+
+    clock = context.clock
+    start = clock()
+    deadline = start + timeout_s if timeout_s is not None else math.inf
+    period = 1.0 / tick_hz
+    ticks = 0
+    status, message = "FAULT", ""
+    root = None
+    behaviour_tree = None
+    try:
+        if journal is not None:
+            journal.write("start", tree=tree.id, file=str(tree.file), params=tree.params, seed=seed)
+        console.line(f"running tree '{tree.id}' ({tree.file.name})")
+        context.resources.open(context.emit, seed)
+        root = build(tree, context)
+        behaviour_tree = py_trees.trees.BehaviourTree(root)
+        behaviour_tree.setup(timeout=SETUP_TIMEOUT_S)
+        while True:
+            tick_start = clock()
+            context.wakeup.clear()
+            ticks += 1
+            behaviour_tree.tick()
+            if root.status in (Status.SUCCESS, Status.FAILURE):
+                status, message = root.status.name, root.feedback_message
+                lost = context.resources.lost(LOSS_NOTICE_S) if status == "FAILURE" else []
+                if lost:  # nothing in the tree handled it
+                    status, message = "FAULT", f"driver lost: {', '.join(sorted(set(lost)))}"
+                break
+            console.progress(clock() - start, ticks)
+            _wait_for_next_tick(context, tick_start + period, deadline, stop_signal)
+            if stop_signal:
+                status, message = "INTERRUPTED", f"stopped by {signal.Signals(stop_signal[0]).name}"
+                break
+            if clock() >= deadline:
+                status, message = "TIMEOUT", f"still running after {timeout_s:g} s"
+                break
+    except Exception as exc:  # noqa: BLE001 - a node that raised ends the run, reported, not crashed
+        node = _failing_node(exc)
+        status, message = "FAULT", f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
+        context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
+    finally:
+        if root is not None and root.status == Status.RUNNING:
+            try:
+                root.stop(Status.INVALID)  # halt: running actions stop their work
+            except Exception as exc:  # noqa: BLE001
+                message += f"; halting failed: {type(exc).__name__}: {exc}"
+        if behaviour_tree is not None:
+            try:
+                behaviour_tree.shutdown()
+            except Exception as exc:  # noqa: BLE001
+                message += f"; shutdown failed: {type(exc).__name__}: {exc}"
+        try:
+            context.resources.close()
+        except Exception as exc:  # noqa: BLE001
+            message += f"; closing the resources failed: {type(exc).__name__}: {exc}"
+        duration = clock() - start
+        result = RunResult(
+            status, duration, ticks, message, _figures(tree, context), stop_signal[0] if stop_signal else 0
+        )
+        if journal is not None:
+            fixed = {"status": status, "duration_s": round(duration, 6), "ticks": ticks}
+            journal.write("result", **{**result.figures, **fixed, **({"message": message} if message else {})})
+            journal.close()
+        console.line(f"result: {status} in {duration:.2f} s ({ticks} ticks){' - ' + message if message else ''}")
+        for name, value in result.figures.items():
+            console.line(f"  {name}: {value}")
+        for sig, handler in previous.items():  # restored last: a second Ctrl-C cannot lose the result
+            signal.signal(sig, handler)
+    return result
+
+
+def _figures(tree: TreeSpec, context: RunContext) -> dict[str, Any]:
+    """The tree's ``result`` entries, as the nodes left them: a mapping's items, or the entry
+    itself under its name."""
+    figures: dict[str, Any] = {}
+    for key in tree.result:
+        if context.blackboard.has(key):
+            value = context.blackboard.read(key)
+            figures.update(value if isinstance(value, dict) else {key: value})
+    return figures
+
+
+def _wait_for_next_tick(context: RunContext, next_tick: float, deadline: float, stop_signal: list[int]) -> None:
+    """Sleep until the next tick is due, a node's deadline comes, async work finishes or a signal arrives."""
+    now = context.clock()
+    context.wake_times = [t for t in context.wake_times if t > now]
+    wake = min([next_tick, deadline, *context.wake_times])
+    while not stop_signal:
+        remaining = wake - context.clock()
+        if remaining <= 0 or context.wakeup.wait(min(remaining, SIGNAL_POLL_S)):
+            return

@@ -1,0 +1,345 @@
+"""Combined task and motion planning for bending (thesis §5.4, Fig. 5.7, Algorithm 5): an arm
+holding a wire feeds it to the bending machine bend by bend.
+
+The cell: the arm's base on the table at the world origin, the machine standing on the table at
+``machine`` (its frame as in :mod:`~shokunin.skills.bend.bender`). The wire carries a straight
+``HANDLE`` before its first bend; the hand holds it ``HOLD`` from its start with one grasp for the
+whole sequence (a *common grasp*). At each bend the wire lies in the machine as the bends made so
+far have shaped it, which fixes the hand's pose (a *bending pose*). Between two bends the arm
+re-poses the wire by one of two primitives:
+
+- *pulling* (the thesis's name): when the stretch between the bend just made and the next one
+  is straight and the next lies nearer the hand, the hand feeds the wire on between the rollers
+  and turns it about its axis, a straight tool path (IK-continuous);
+- *pick-and-place*: otherwise it lifts the wire out of the rollers, moves it (RRT-Connect) and
+  lowers it into place.
+
+:func:`plan_bending` is Algorithm 5: orders from the sequence planner, cheapest first; the common
+grasps of an order's bending poses (the wire as it lies at each checked against the arm and the
+hand), rated by the load along the die's tangent they bear (eq. 5.5); the primitives planned
+grasp by grasp, best rated first. An order with no common grasp, or whose motion fails for every
+grasp, has its failing prefix pruned from the sequence planner.
+
+Left out here: the bending roller's own sweep is not an obstacle for the arm, and while the wire
+is lifted and carried only its held straight is checked, not the bent part beyond the rollers.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pinocchio as pin
+
+from shokunin.skills.bend.bender import BODY_HALF, BODY_HEIGHT, CENTRE_RADIUS, DIE_RADIUS, PILLAR_HEIGHT, Bender
+from shokunin.skills.bend.grasps import RatedGrasp, rate_grasps, wire_grasps
+from shokunin.skills.bend.sequence import PLAN_STEP, SequencePlanner
+from shokunin.skills.bend.wire import BendingSet, Wire
+from shokunin.skills.motion import collision as shapes
+from shokunin.skills.motion.collision import CollisionWorld
+from shokunin.skills.motion.grasps import Grasp, common_grasps
+from shokunin.skills.motion.kinematics import IKOptions, solve_ik
+from shokunin.skills.motion.planning import cartesian_path, plan_motion
+from shokunin.skills.motion.robot import Robot
+
+HANDLE = 0.06  # m of straight wire before the first bend, for the hand
+HOLD = 0.01  # m from the wire's start: where the hand holds it
+FINGER_ZONE = 0.015  # m either side of the holding point where the fingers close on the wire
+HANDLE_GAP = 0.03  # m: the held straight, as checked in motion, ends this short of the first bend
+LIFT = 0.03  # m: the wire lifted this high clears the rollers' tops
+TUBE_STEP = 0.004  # m between the rings of the wire's collision tube
+WIRE_SCENE, HELD_WIRE = "wire", "held_wire"
+REASONING_IK = IKOptions(restarts=4)  # the first bending pose: from home, then a few random restarts per grasp
+MACHINE = pin.SE3(
+    np.eye(3), np.array([0.25, 0.25, BODY_HEIGHT])
+)  # the machine's frame in the world: ahead and to the side of the arm
+
+
+def with_handle(bending: BendingSet, length: float = HANDLE) -> BendingSet:
+    """The bending set with ``length`` m of straight wire added before its start."""
+    bends = tuple(replace(bend, position=bend.position + length) for bend in bending.bends)
+    start = bending.start - length * bending.frame[:, 1]
+    return BendingSet(bends, bending.length + length, bending.radius, start, bending.frame)
+
+
+@dataclass(frozen=True)
+class BendingPose:
+    """Where the wire lies while the machine makes one bend: the holding point's frame (world),
+    the die's tangent along which the rollers pull the wire, and the wire before and after
+    (beyond the fingers)."""
+
+    hold: pin.SE3
+    pull: np.ndarray
+    before: np.ndarray  # the wire's points (world, k × 3), as it enters the bend
+    after: np.ndarray  # ... and as the bend leaves it
+
+
+class BendingCell:
+    """The arm, the machine and the table as one collision world, for one wire."""
+
+    def __init__(self, robot: Robot, bender: Bender | None = None, machine: pin.SE3 = MACHINE, seed: int = 0):
+        self.robot, self.bender, self.machine = robot, bender if bender is not None else Bender(), machine
+        bender = self.bender
+        self.world = CollisionWorld(robot, seed)
+        self.world.add("table", shapes.box((2.0, 2.0, 0.02)), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.011])))
+        self.world.add(
+            "machine_body",
+            shapes.box((2 * BODY_HALF, 2 * BODY_HALF, BODY_HEIGHT)),
+            machine * _at(0.0, 0.0, -BODY_HEIGHT / 2),
+        )
+        self.world.add(
+            "centre_roller", shapes.cylinder(CENTRE_RADIUS, PILLAR_HEIGHT), machine * _at(0.0, 0.0, PILLAR_HEIGHT / 2)
+        )
+        die = bender.die_centre
+        self.world.add(
+            "die", shapes.cylinder(DIE_RADIUS, PILLAR_HEIGHT), machine * _at(die[0], die[1], PILLAR_HEIGHT / 2)
+        )
+        self._held = False
+
+    @property
+    def pull_direction(self) -> np.ndarray:
+        """The die's tangent in the world: the rollers pull the wire along the machine's +y."""
+        return self.machine.rotation[:, 1].copy()
+
+    def poses(self, bending: BendingSet, order: tuple[int, ...]) -> list[BendingPose]:
+        """The bending poses of ``order`` (bends of ``bending``, which starts with the handle)."""
+        wire = Wire.straight(bending.length, PLAN_STEP, bending.start, bending.frame)
+        rolls = bending.rolls()
+        hold_in_wire = pin.SE3(bending.frame, bending.start + HOLD * bending.frame[:, 1])
+        beyond = wire.s > HOLD + FINGER_ZONE
+        poses = []
+        for index in order:
+            bend = bending.bends[index]
+            after = wire.bent(bend.position, bend.angle, rolls[index], bending.radius)
+            to_world = self.machine * pin.SE3(*self.bender.placement(wire, bend.position, rolls[index]))
+            before_points, after_points = _apply(to_world, wire.points[beyond]), _apply(to_world, after.points[beyond])
+            poses.append(BendingPose(to_world * hold_in_wire, self.pull_direction, before_points, after_points))
+            wire = after
+        return poses
+
+    def hold_wire(self, bending: BendingSet) -> None:
+        """Put the wire's held straight in the hand (placed per grasp when planning)."""
+        if self._held:
+            self.world.remove(HELD_WIRE)
+        end = bending.bends[0].position - HANDLE_GAP if bending.bends else bending.length
+        radius = self.bender.wire_radius
+        # The shape's axis (z) along the wire's y, from its start (HOLD behind the holding point) to ``end``.
+        along = pin.SE3(pin.utils.rotate("x", -np.pi / 2), np.array([0.0, (end / 2) - HOLD, 0.0]))
+        self.world.attach(HELD_WIRE, shapes.cylinder(radius, end), pin.SE3.Identity(), along)
+        self._held = True
+
+    def show_wire(self, pose: BendingPose | None) -> None:
+        """The wire as it lies at ``pose`` (entering and leaving the bend) as an obstacle for the
+        arm and the hand, apart from where the fingers hold it; None takes it away."""
+        if WIRE_SCENE in self.world.kinds:
+            self.world.remove(WIRE_SCENE)
+        if pose is None:
+            return
+        tubes = [_tube(points, self.bender.wire_radius) for points in (pose.before, pose.after)]
+        vertices = np.vstack([tubes[0][0], tubes[1][0]])
+        triangles = np.vstack([tubes[0][1], tubes[1][1] + len(tubes[0][0])])
+        self.world.add(WIRE_SCENE, shapes.mesh(vertices, triangles), pin.SE3.Identity())
+        if (HELD_WIRE, WIRE_SCENE) not in self.world.allowed:
+            self.world.allow(WIRE_SCENE, HELD_WIRE)  # the same wire: the held part runs into the rest
+
+
+@dataclass
+class Motion:
+    """One primitive between two bends: ``kind`` pulling or pick-and-place, joint path."""
+
+    kind: str
+    path: np.ndarray
+
+
+@dataclass
+class BendPlan:
+    """What :func:`plan_bending` found, with the figures of Tables 5.3–5.4."""
+
+    success: bool
+    reason: str = ""
+    order: tuple[int, ...] = ()
+    grasp: RatedGrasp | None = None
+    configurations: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))  # one per bend
+    motions: list[Motion] = field(default_factory=list)
+    sequence_attempts: int = 0
+    sequence_s: float = 0.0
+    grasps_total: int = 0
+    grasps_common: int = 0  # of the order that succeeded (or of the last tried)
+    grasp_s: float = 0.0
+    motion_attempts: int = 0
+    motion_s: float = 0.0
+    max_force: float = 0.0  # N: the best rated grasp's least bearable load, over the orders tried
+    pruned: dict[tuple[int, ...], str] = field(default_factory=dict)  # prefixes ruled out, and why
+
+    @property
+    def total_s(self) -> float:
+        return self.sequence_s + self.grasp_s + self.motion_s
+
+
+def plan_bending(
+    cell: BendingCell,
+    bending: BendingSet,
+    grasps: list[Grasp] | None = None,
+    timeout: float = 60.0,
+    motion_time_s: float = 1.0,
+    ik: IKOptions = REASONING_IK,
+) -> BendPlan:
+    """Algorithm 5 for ``bending`` (which starts with the handle: see :func:`with_handle`)."""
+    if not bending.bends:
+        raise ValueError("the bending set has no bends to plan")
+    if bending.bends[0].position < HOLD + HANDLE_GAP:
+        raise ValueError(
+            f"the first bend lies {bending.bends[0].position * 1e3:.1f} mm along the wire: the hand needs "
+            f"{(HOLD + HANDLE_GAP) * 1e3:.0f} mm of straight before it (see with_handle)"
+        )
+    robot = cell.robot
+    grasps = grasps if grasps is not None else wire_grasps(2 * cell.bender.wire_radius)
+    if not grasps:
+        raise ValueError("no grasps to reason over")
+    planner = SequencePlanner(bending, cell.bender)
+    result = BendPlan(False, grasps_total=len(grasps), pruned=planner.invalid)
+    began = time.perf_counter()
+    cell.hold_wire(bending)
+    while (left := timeout - (time.perf_counter() - began)) > 0:
+        clock = time.perf_counter()
+        order = planner.next(timeout=left)
+        result.sequence_s += time.perf_counter() - clock
+        if order is None:
+            result.reason = "timed out" if planner.timed_out else "no feasible bending order left"
+            break
+        result.sequence_attempts += 1
+        clock = time.perf_counter()
+        poses = cell.poses(bending, order)
+        common = common_grasps(
+            robot,
+            cell.world,
+            grasps,
+            [pose.hold for pose in poses],
+            robot.home,
+            held=HELD_WIRE,
+            max_joint_step=np.inf,
+            options=ik,
+            before_pose=lambda k, poses=poses: cell.show_wire(poses[k]),
+        )
+        cell.show_wire(None)
+        rated = rate_grasps(robot, common.plans, [pose.pull for pose in poses])
+        result.grasp_s += time.perf_counter() - clock
+        result.grasps_common = len(rated)
+        if not rated:
+            deepest = max(r.pose_index for r in common.rejections)
+            planner.reject(order[: deepest + 1], f"no common grasp reaches bend {order[deepest]}")
+            continue
+        result.max_force = max(result.max_force, rated[0].force)
+        clock = time.perf_counter()
+        reached = 0
+        for grasp in rated:
+            if time.perf_counter() - began > timeout:
+                break
+            result.motion_attempts += 1
+            motions, configurations, failed = _primitives(cell, order, poses, grasp, motion_time_s)
+            if failed < 0:
+                result.motion_s += time.perf_counter() - clock
+                result.success, result.order, result.grasp = True, order, grasp
+                result.configurations, result.motions = configurations, motions
+                return result
+            reached = max(reached, failed)
+        result.motion_s += time.perf_counter() - clock
+        planner.reject(order[: reached + 2], f"no motion from bend {order[reached]} to bend {order[reached + 1]}")
+    result.reason = result.reason or "timed out"
+    return result
+
+
+def _primitives(
+    cell: BendingCell, order: tuple[int, ...], poses: list[BendingPose], grasp: RatedGrasp, time_s: float
+) -> tuple[list[Motion], np.ndarray, int]:
+    """The motions between successive bending poses holding with ``grasp``; the index of the
+    transition that failed, or −1."""
+    robot, world = cell.robot, cell.world
+    tcp_in_hold = grasp.plan.grasp.object_T_tcp
+    world.regrasp(HELD_WIRE, tcp_in_hold.inverse())
+    world.set_opening(grasp.plan.grasp.opening)
+    q = grasp.plan.configurations[0]
+    configurations, motions = [q], []
+    for k in range(len(poses) - 1):
+        here, there = poses[k].hold * tcp_in_hold, poses[k + 1].hold * tcp_in_hold
+        if _pulls(order, k):
+            path = cartesian_path(robot, here, there, q, world=world)
+            if not path.success:
+                return motions, np.array(configurations), k
+            motion = Motion("pulling", path.configurations)
+        else:
+            motion = _pick_and_place(cell, q, here, there, grasp.plan.configurations[k + 1], time_s)
+            if motion is None:
+                return motions, np.array(configurations), k
+        q = motion.path[-1]
+        motions.append(motion)
+        configurations.append(q)
+    return motions, np.array(configurations), -1
+
+
+def _pulls(order: tuple[int, ...], k: int) -> bool:
+    """Whether the wire can be fed on between the rollers from the k-th bend of ``order`` to the
+    next: the next lies nearer the hand than every bend made, so the wire from the hand
+    through the rollers to the bend just made is straight."""
+    return order[k + 1] < order[k] == min(order[: k + 1])
+
+
+def _pick_and_place(
+    cell: BendingCell, q: np.ndarray, here: pin.SE3, there: pin.SE3, goal: np.ndarray, time_s: float
+) -> Motion | None:
+    """Lift the wire out of the rollers, carry it, lower it: None if any leg fails."""
+    robot, world = cell.robot, cell.world
+    up = cell.machine.rotation[:, 2] * LIFT
+    raised_here, raised_there = (
+        pin.SE3(here.rotation, here.translation + up),
+        pin.SE3(there.rotation, there.translation + up),
+    )
+    lift = cartesian_path(robot, here, raised_here, q, world=world)
+    if not lift.success:
+        return None
+    above = solve_ik(robot, raised_there, goal, world=world, options=IKOptions(restarts=0))
+    if not above.success:
+        return None
+    lower = cartesian_path(robot, raised_there, there, above.q, world=world)
+    if not lower.success:
+        return None
+    carry = plan_motion(world, lift.configurations[-1], above.q, time_limit_s=time_s)
+    if not carry.success:
+        return None
+    return Motion("pick_and_place", np.vstack([lift.configurations, carry.path[1:], lower.configurations[1:]]))
+
+
+def _at(x: float, y: float, z: float) -> pin.SE3:
+    return pin.SE3(np.eye(3), np.array([x, y, z]))
+
+
+def _apply(transform: pin.SE3, points: np.ndarray) -> np.ndarray:
+    return points @ transform.rotation.T + transform.translation
+
+
+def _tube(points: np.ndarray, radius: float, sides: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """A closed-ended triangle tube of ``radius`` around a polyline (vertices, triangles)."""
+    step = max(1, round(TUBE_STEP / PLAN_STEP))
+    centres = points[::step] if (len(points) - 1) % step == 0 else np.vstack([points[::step], points[-1:]])
+    tangents = np.gradient(centres, axis=0)
+    tangents /= np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-12)
+    rings = []
+    for centre, tangent in zip(centres, tangents):
+        helper = np.array([1.0, 0.0, 0.0]) if abs(tangent[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        u = np.cross(tangent, helper)
+        u /= np.linalg.norm(u)
+        v = np.cross(tangent, u)
+        angles = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
+        rings.append(centre + radius * (np.cos(angles)[:, None] * u + np.sin(angles)[:, None] * v))
+    vertices = np.vstack(rings + [centres[:1], centres[-1:]])
+    triangles = []
+    for i in range(len(centres) - 1):
+        for j in range(sides):
+            a, b = i * sides + j, i * sides + (j + 1) % sides
+            triangles += [(a, b, a + sides), (b, b + sides, a + sides)]
+    first, last = len(vertices) - 2, len(vertices) - 1
+    end = (len(centres) - 1) * sides
+    for j in range(sides):
+        triangles += [(first, (j + 1) % sides, j), (last, end + j, end + (j + 1) % sides)]
+    return vertices, np.array(triangles)

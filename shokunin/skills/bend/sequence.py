@@ -1,0 +1,119 @@
+"""Bending sequence planning (thesis §5.4.1, Algorithms 5–6): in which order to make the bends.
+
+Bends are numbered by position along the wire from where the robot holds it (index 0 nearest).
+Orders are ranked by the pick-and-places they need, then by their unstable bends (Algorithm 6):
+bending one farther than the last means the robot must lift the wire and place it again (its
+stretch to the next bend is no longer straight), twice if an earlier bend lies between them; a
+bend farther than one already made is unstable (the wire between the hand and the rollers is
+bent, so the roller's friction and the hand's pull are not in line). A bend checked in the wire
+model (:class:`~shokunin.skills.bend.bender.Bender`) that the machine cannot make invalidates its
+order's prefix, and no order through that prefix is tried again (Algorithm 5's pruning); the
+motion planner feeds its failures back the same way (``reject``).
+
+The orders are searched best first: a prefix's counts only grow as it is extended, so expanding
+the cheapest prefix (ties: the longest) yields whole orders cheapest first without listing all
+m! of them.
+"""
+
+from __future__ import annotations
+
+import functools
+import heapq
+import time
+from collections.abc import Callable, Sequence
+
+from shokunin.skills.bend.bender import Bender
+from shokunin.skills.bend.wire import BendingSet, Wire
+
+PLAN_STEP = 1e-3  # m: the wire sampled this finely for the machine's checks
+SHAPES_KEPT = 1024  # wire shapes of recent prefixes kept: a prefix's children start from its shape
+
+
+def step_costs(prefix: Sequence[int], bend: int) -> tuple[int, int]:
+    """What making ``bend`` after ``prefix`` adds to (N_pnp, N_unstable) (Algorithm 6)."""
+    if not prefix:
+        return 0, 0
+    last, earlier = prefix[-1], prefix[:-1]
+    pnp = 0
+    if bend > last:
+        pnp += 1
+        if any(min(last, bend) < k < max(last, bend) for k in earlier):
+            pnp += 1
+    return pnp, int(bend > min(prefix))
+
+
+def order_costs(order: Sequence[int]) -> tuple[int, int]:
+    """(N_pnp, N_unstable) of a whole order."""
+    pnp = unstable = 0
+    for i, bend in enumerate(order):
+        p, u = step_costs(order[:i], bend)
+        pnp, unstable = pnp + p, unstable + u
+    return pnp, unstable
+
+
+class SequencePlanner:
+    """Feasible bending orders of a :class:`BendingSet`, cheapest first, one per :meth:`next`.
+
+    ``check(order)`` says why the last bend of ``order`` cannot be made after the others ("" if
+    it can); by default the machine's wire model decides. Each prefix is checked once."""
+
+    def __init__(
+        self, bending: BendingSet, bender: Bender | None = None, check: Callable[[tuple[int, ...]], str] | None = None
+    ):
+        self.bending = bending
+        self.bender = bender if bender is not None else Bender()
+        self.check = check if check is not None else self._machine_check
+        self.invalid: dict[tuple[int, ...], str] = {}  # pruned prefix -> why
+        self.checked = 0  # prefixes checked
+        self.timed_out = False
+        self._frontier: list[tuple[int, int, int, tuple[int, ...]]] = [(0, 0, 0, ())]
+        self._rolls = bending.rolls()
+        self._straight = Wire.straight(bending.length, PLAN_STEP, bending.start, bending.frame)
+        self._shape = functools.lru_cache(maxsize=SHAPES_KEPT)(self._bent)
+
+    def next(self, timeout: float | None = None) -> tuple[int, ...] | None:
+        """The next feasible order, or None when there is none left (or none was found within
+        ``timeout`` s: then ``timed_out`` is set and a later call goes on where this one stopped)."""
+        m = len(self.bending.bends)
+        deadline = None if timeout is None else time.perf_counter() + timeout
+        self.timed_out = False
+        while self._frontier:
+            if deadline is not None and time.perf_counter() > deadline:
+                self.timed_out = True
+                return None
+            pnp, unstable, _, prefix = heapq.heappop(self._frontier)
+            if self._pruned(prefix):
+                continue
+            if prefix:
+                self.checked += 1
+                reason = self.check(prefix)
+                if reason:
+                    self.invalid[prefix] = reason
+                    continue
+            if len(prefix) == m:
+                return prefix
+            for bend in range(m):
+                if bend not in prefix:
+                    p, u = step_costs(prefix, bend)
+                    heapq.heappush(self._frontier, (pnp + p, unstable + u, -(len(prefix) + 1), (*prefix, bend)))
+        return None
+
+    def reject(self, prefix: Sequence[int], reason: str = "rejected by the motion planner") -> None:
+        """Prune ``prefix``: no order through it is returned again."""
+        self.invalid[tuple(prefix)] = reason
+
+    def _pruned(self, prefix: tuple[int, ...]) -> bool:
+        return any(prefix[:k] in self.invalid for k in range(1, len(prefix) + 1))
+
+    def _machine_check(self, order: tuple[int, ...]) -> str:
+        """The wire as the bends before the last one left it, the last one checked in the machine."""
+        last = self.bending.bends[order[-1]]
+        found = self.bender.check(self._shape(order[:-1]), last.position, last.angle, self._rolls[order[-1]])
+        return "" if found.feasible else f"bend {order[-1]}: {found.reason}"
+
+    def _bent(self, prefix: tuple[int, ...]) -> Wire:
+        """The wire after the bends of ``prefix``, in that order."""
+        if not prefix:
+            return self._straight
+        bend = self.bending.bends[prefix[-1]]
+        return self._shape(prefix[:-1]).bent(bend.position, bend.angle, self._rolls[prefix[-1]], self.bending.radius)

@@ -1,0 +1,138 @@
+"""A wire as a polyline with frames, and the bends that shape it (thesis §5.3).
+
+A bend wraps the wire around the bending machine's centre roller: starting ``position`` m along
+the wire, an arc of the roller's effective radius r = r_c + r_w (eq. 5.1e) through ``angle``
+rad, in a plane ``twist`` rad about the wire from the previous bend's plane (eq. 5.1). A bent
+wire's shape is its straight wire with the bends applied; where a newer arc overlaps an older one
+it overrides it (the wire winds around the roller wherever it is pressed), and the wire beyond
+the arc moves with it as a rigid body.
+
+Frames: each sample carries the wire's material frame, columns x, y (the tangent, the wire's
+axial direction) and z. A bend's plane is the material frame rolled about y by the bend's
+*roll* (the sum of the twists up to it); the arc turns the tangent y about that plane's normal
+z, towards -x. Rolls, unlike twists, do not depend on the other bends, so a set of bends gives
+the same shape in any order, as long as their arcs do not overlap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Bend:
+    """One bending action: where the arc starts along the wire (m), how far it turns (rad,
+    0…π) and its plane's twist about the wire from the previous bend's plane (rad)."""
+
+    position: float
+    angle: float
+    twist: float
+
+
+@dataclass(frozen=True)
+class BendingSet:
+    """A wire of ``length`` m with ``bends`` in order along it, laid from ``start`` (a point)
+    with ``frame`` (3 × 3, columns x, y: the first straight's direction, z: the first bend's
+    plane normal): what the parameterization gives and the planners order."""
+
+    bends: tuple[Bend, ...]
+    length: float
+    radius: float  # m: the effective bend radius r_c + r_w
+    start: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    frame: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def rolls(self) -> np.ndarray:
+        """Each bend's plane about the wire from the start frame's z (rad): the twists summed."""
+        return np.cumsum([bend.twist for bend in self.bends])
+
+    def overlaps(self) -> list[int]:
+        """Indices i whose arc runs into bend i + 1's (or past the wire's end, for the last)."""
+        ends = [bend.position + bend.angle * self.radius for bend in self.bends]
+        starts = [bend.position for bend in self.bends[1:]] + [self.length]
+        return [i for i, (end, start) in enumerate(zip(ends, starts)) if end > start + 1e-12]
+
+    def shape(self, step: float = 1e-4) -> Wire:
+        """The bent wire, sampled every ``step`` m."""
+        wire = Wire.straight(self.length, step, self.start, self.frame)
+        for bend, roll in zip(self.bends, self.rolls()):
+            wire = wire.bent(bend.position, bend.angle, roll, self.radius)
+        return wire
+
+
+@dataclass(frozen=True)
+class Wire:
+    """Samples along a wire: arc length ``s`` (m, increasing from 0), ``points`` (n × 3) and
+    material ``frames`` (n × 3 × 3, columns x, y = tangent, z)."""
+
+    s: np.ndarray
+    points: np.ndarray
+    frames: np.ndarray
+
+    @classmethod
+    def straight(
+        cls, length: float, step: float = 1e-4, start: np.ndarray | None = None, frame: np.ndarray | None = None
+    ) -> Wire:
+        """A straight wire from ``start`` (default the origin) along ``frame``'s y (default the
+        identity), sampled at most ``step`` m apart."""
+        if length <= 0 or step <= 0:
+            raise ValueError(f"a wire needs a positive length and step (got {length}, {step})")
+        s = np.linspace(0.0, length, int(np.ceil(length / step - 1e-9)) + 1)
+        start = np.zeros(3) if start is None else np.asarray(start, dtype=float)
+        frame = np.eye(3) if frame is None else np.asarray(frame, dtype=float)
+        return cls(s, start + s[:, None] * frame[:, 1], np.repeat(frame[None], len(s), axis=0))
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def pose_at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Point and material frame ``s`` m along the wire (exact on straights; on arcs, to the
+        sample spacing)."""
+        k = int(np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2))
+        frame = self.frames[k]
+        return self.points[k] + (s - self.s[k]) * frame[:, 1], frame
+
+    def bent(self, position: float, angle: float, roll: float, radius: float) -> Wire:
+        """This wire with the stretch from ``position`` wound around a roller of ``radius`` by
+        ``angle`` in the plane rolled ``roll`` about the wire (what was there before is
+        overridden); the rest of the wire, beyond the arc, moves with its end."""
+        if not 0.0 <= position < self.length:
+            raise ValueError(f"a bend at {position * 1e3:.1f} mm lies off the wire (0 to {self.length * 1e3:.1f} mm)")
+        if not 0.0 <= angle <= np.pi + 1e-9:
+            raise ValueError(f"a bend angle must lie in [0, π] rad, got {angle:.3f}")
+        end = min(position + angle * radius, self.length)
+        p0, frame0 = self.pose_at(position)
+        plane = frame0 @ _roll(roll)  # x towards the side opposite the roller, y along, z the plane normal
+        centre = p0 - radius * plane[:, 0]
+        inside = (self.s > position) & (self.s <= end)
+        beyond = self.s > end
+        points, frames = self.points.copy(), self.frames.copy()
+        turns = (self.s[inside] - position) / radius
+        points[inside] = centre + radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
+        frames[inside] = plane @ _about_z(turns) @ _roll(-roll)
+        if beyond.any():
+            old_point, old_frame = self.pose_at(end)
+            turn = (end - position) / radius
+            new_frame = plane @ _about_z(np.array([turn]))[0] @ _roll(-roll)
+            new_point = centre + radius * (np.cos(turn) * plane[:, 0] + np.sin(turn) * plane[:, 1])
+            u, _, vt = np.linalg.svd(new_frame @ old_frame.T)
+            rotation = u @ vt  # the nearest rotation: rounding errors do not compound from bend to bend
+            points[beyond] = new_point + (points[beyond] - old_point) @ rotation.T
+            frames[beyond] = rotation @ frames[beyond]
+        return Wire(self.s, points, frames)
+
+
+def _roll(angle: float) -> np.ndarray:
+    """Rotation about y (the wire) by ``angle``."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _about_z(angles: np.ndarray) -> np.ndarray:
+    """Rotations about z by each of ``angles`` (k × 3 × 3): turning y towards -x."""
+    c, s = np.cos(angles), np.sin(angles)
+    out = np.zeros((len(angles), 3, 3))
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1], out[:, 2, 2] = c, -s, s, c, 1.0
+    return out

@@ -1,0 +1,208 @@
+"""Triangle meshes of the cell's shapes and of the thesis's drawing surfaces, and a structured-light
+scanner that ray casts them (Open3D), for the simulated camera and for the surfaces' point clouds.
+
+A mesh is a pair ``(vertices n × 3, triangles m × 3)`` in metres. The drawing surfaces follow
+Table 3.2 of the thesis: a 100 mm cube, a cylinder lying on its side (radius 50 mm, 100 mm long,
+its upper half: 100 × 100 × 50 mm), a hemisphere (radius 50 mm: 100 × 100 × 50 mm), and a
+non-convex helmet (166 × 199 × 72 mm, a dome with a groove along its crown).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+import pinocchio as pin
+
+Mesh = tuple[np.ndarray, np.ndarray]
+
+
+def _legacy(mesh: o3d.geometry.TriangleMesh) -> Mesh:
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.triangles, dtype=np.int64)
+
+
+def open3d_mesh(mesh: Mesh) -> o3d.geometry.TriangleMesh:
+    """The mesh as an Open3D (legacy) triangle mesh, for its algorithms."""
+    return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh[0]), o3d.utility.Vector3iVector(mesh[1]))
+
+
+def raycasting_scene(meshes: list[Mesh]) -> o3d.t.geometry.RaycastingScene:
+    """An Open3D ray-casting scene of the meshes (world frame): rays, closest points."""
+    scene = o3d.t.geometry.RaycastingScene()
+    for vertices, triangles in meshes:
+        scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32)))
+    return scene
+
+
+def read_mesh(path) -> Mesh:
+    """A triangle mesh file (STL, OBJ, PLY, OFF, …) as read by Open3D."""
+    return _legacy(o3d.io.read_triangle_mesh(str(path)))
+
+
+def box_mesh(x: float, y: float, z: float) -> Mesh:
+    """A box centred at the origin."""
+    vertices, triangles = _legacy(o3d.geometry.TriangleMesh.create_box(x, y, z))
+    return vertices - np.array([x, y, z]) / 2, triangles
+
+
+def cylinder_mesh(radius: float, length: float, resolution: int = 96) -> Mesh:
+    """A closed cylinder along z, centred at the origin."""
+    return _legacy(o3d.geometry.TriangleMesh.create_cylinder(radius, length, resolution=resolution))
+
+
+def sphere_mesh(radius: float, resolution: int = 48) -> Mesh:
+    return _legacy(o3d.geometry.TriangleMesh.create_sphere(radius, resolution=resolution))
+
+
+def pen_mesh(length: float, radius: float, tip_length: float) -> Mesh:
+    """A pen in its frame: the cone's apex at the origin (the tip), the body along +z."""
+    cone_v, cone_t = _legacy(o3d.geometry.TriangleMesh.create_cone(radius, max(tip_length, 1e-4), resolution=32))
+    cone_v = cone_v * [1.0, -1.0, -1.0] + [0.0, 0.0, tip_length]  # turned about x: apex at z = 0
+    body = length - tip_length
+    body_v, body_t = cylinder_mesh(radius, body, resolution=32)
+    body_v = body_v + [0.0, 0.0, tip_length + body / 2]
+    return np.vstack([cone_v, body_v]), np.vstack([cone_t, body_t + len(cone_v)])
+
+
+def grid_surface(height, x_range, y_range, step: float) -> Mesh:
+    """The closed solid under ``z = height(x, y) >= 0`` over a rectangle (where ``height`` is
+    NaN there is no solid): its top as a regular grid of ``step``, a flat bottom at z = 0, and walls."""
+    xs = np.arange(x_range[0], x_range[1] + step / 2, step)
+    ys = np.arange(y_range[0], y_range[1] + step / 2, step)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    gz = np.nan_to_num(height(gx, gy), nan=0.0).clip(min=0.0)
+    nx, ny = gz.shape
+    top = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+    bottom = top * [1.0, 1.0, 0.0]
+    index = np.arange(nx * ny).reshape(nx, ny)
+    a, b, c, d = index[:-1, :-1].ravel(), index[1:, :-1].ravel(), index[1:, 1:].ravel(), index[:-1, 1:].ravel()
+    quads = np.column_stack([a, b, c, d])
+    top_tris = np.vstack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    n = nx * ny
+    bottom_tris = top_tris[:, ::-1] + n
+    rim = np.concatenate([index[:, 0], index[-1, 1:], index[-2::-1, -1], index[0, -2:0:-1]])
+    nxt = np.roll(rim, -1)
+    walls = np.vstack([np.column_stack([rim, rim + n, nxt]), np.column_stack([nxt, rim + n, nxt + n])])
+    mesh = open3d_mesh((np.vstack([top, bottom]), np.vstack([top_tris, bottom_tris, walls])))
+    mesh.remove_degenerate_triangles()
+    mesh.remove_unreferenced_vertices()
+    return _legacy(mesh)
+
+
+def drawing_surface(name: str) -> Mesh:
+    """The thesis's test surfaces (Table 3.2), resting on z = 0, centred on the z axis."""
+    if name == "box":
+        vertices, triangles = box_mesh(0.1, 0.1, 0.1)
+        return vertices + [0.0, 0.0, 0.05], triangles
+    if name == "cylinder":  # lying along x, its upper half
+        r = 0.05
+        return grid_surface(lambda x, y: np.sqrt(np.maximum(r**2 - y**2, 0.0)), (-0.05, 0.05), (-r, r), 0.001)
+    if name == "sphere":
+        r = 0.05
+        return grid_surface(lambda x, y: np.sqrt(np.maximum(r**2 - x**2 - y**2, 0.0)), (-r, r), (-r, r), 0.001)
+    if name == "helmet":  # a dome 166 × 199 × 72 mm with a 40 mm wide, 12 mm deep groove along its crown
+        a, b, h = 0.083, 0.0995, 0.072
+
+        def height(x, y):
+            dome = h * np.sqrt(np.maximum(1.0 - (x / a) ** 2 - (y / b) ** 2, 0.0))
+            groove = 0.012 * np.exp(-((x / 0.014) ** 2)) * (dome / h)
+            return dome - groove
+
+        return grid_surface(height, (-a, a), (-b, b), 0.002)
+    raise ValueError(f"unknown drawing surface {name!r} (box, cylinder, sphere, helmet)")
+
+
+SURFACES = ("box", "cylinder", "sphere", "helmet")
+
+
+def placed(mesh: Mesh, pose: pin.SE3) -> Mesh:
+    vertices, triangles = mesh
+    return vertices @ pose.rotation.T + pose.translation, triangles
+
+
+class RobotMeshes:
+    """A robot's link and gripper meshes (its visual-resolution URDF meshes, the gripper's boxes),
+    placed for a configuration: what a camera sees of the robot, and what a self filter removes."""
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.data, self.geometry_data = robot.model.createData(), pin.GeometryData(robot.geometry)
+        self.meshes = [self._mesh(geom) for geom in robot.geometry.geometryObjects]
+
+    @staticmethod
+    def _mesh(geom: pin.GeometryObject) -> Mesh:
+        if geom.meshPath.lower().endswith((".stl", ".obj", ".ply", ".dae", ".off")):
+            vertices, triangles = read_mesh(geom.meshPath)
+            return vertices * geom.meshScale, triangles
+        half = geom.geometry.halfSide  # the gripper's boxes
+        return box_mesh(*(2 * half))
+
+    def poses(self, q: np.ndarray) -> list[pin.SE3]:
+        """Where each mesh's frame lies in the world at configuration ``q``."""
+        pin.framesForwardKinematics(self.robot.model, self.data, q)
+        pin.updateGeometryPlacements(self.robot.model, self.data, self.robot.geometry, self.geometry_data)
+        return list(self.geometry_data.oMg)
+
+    def at(self, q: np.ndarray) -> list[Mesh]:
+        """The meshes in world coordinates at configuration ``q``."""
+        return [placed(mesh, pose) for mesh, pose in zip(self.meshes, self.poses(q))]
+
+
+@dataclass(frozen=True)
+class Scanner:
+    """A structured-light scanner (a PhoXi M by default): pinhole intrinsics, its world pose
+    (z along the optical axis, x right, y down) and what it returns from a surface."""
+
+    width: int = 1032
+    height: int = 772
+    fx: float = 1100.0
+    fy: float = 1100.0
+    cx: float = 516.0
+    cy: float = 386.0
+    pose: pin.SE3 = pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, 0.6]))
+    grazing_deg: float = 80.0  # no point where a surface is seen further than this off its normal
+    missing: float = 0.005  # share of points lost at random
+    depth_sigma: float = 0.0002  # m, 1σ along the ray
+    outliers: float = 0.001  # share of points scattered along their rays
+    outlier_span: float = 0.05  # m
+
+    def scan(
+        self,
+        meshes: list[Mesh],
+        rng: np.random.Generator,
+        depth_sigma: float | None = None,
+        outliers: float | None = None,
+    ) -> np.ndarray:
+        """The points seen (camera frame, m), n × 3: every pixel ray cast against ``meshes`` (world)."""
+        scene = raycasting_scene(meshes)
+        intrinsic = o3d.core.Tensor([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+        rays = scene.create_rays_pinhole(
+            intrinsic, o3d.core.Tensor(self.pose.inverse().homogeneous), self.width, self.height
+        )
+        hits = scene.cast_rays(rays)
+        rays = rays.numpy().reshape(-1, 6)  # float32
+        t_hit = hits["t_hit"].numpy().reshape(-1)
+        lengths = np.sqrt(np.einsum("ij,ij->i", rays[:, 3:], rays[:, 3:]))
+        cosines = np.abs(np.einsum("ij,ij->i", hits["primitive_normals"].numpy().reshape(-1, 3), rays[:, 3:])) / lengths
+        kept = np.isfinite(t_hit) & (cosines > np.cos(np.radians(self.grazing_deg)))
+        kept &= rng.random(len(t_hit), dtype=np.float32) > self.missing
+        directions = rays[kept, 3:] / lengths[kept, None]
+        depth = t_hit[kept].astype(np.float64) * lengths[kept]  # t_hit is in units of the ray's length
+        depth += rng.normal(0.0, self.depth_sigma if depth_sigma is None else depth_sigma, len(depth))
+        stray = rng.random(len(depth)) < (self.outliers if outliers is None else outliers)
+        depth[stray] += rng.uniform(-self.outlier_span, self.outlier_span, int(stray.sum()))
+        world = rays[kept, :3] + directions * depth[:, None]
+        return (world - self.pose.translation) @ self.pose.rotation  # into the camera frame
+
+    def to_world(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.pose.rotation.T + self.pose.translation
+
+
+def surface_cloud(name: str, seed: int = 0, distance: float = 0.5) -> np.ndarray:
+    """A simulated scanner's point cloud (world frame) of a drawing surface seen from ``distance``
+    above its top, without the table: what a raw point-cloud surface looks like."""
+    vertices, triangles = drawing_surface(name)
+    top = vertices[:, 2].max()
+    scanner = Scanner(pose=pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, top + distance])), outliers=0.0)
+    return scanner.to_world(scanner.scan([(vertices, triangles)], np.random.default_rng(seed)))

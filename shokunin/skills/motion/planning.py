@@ -1,0 +1,197 @@
+"""Motion: sampling-based joint-space planning (OMPL) and tool paths followed by IK.
+
+:func:`plan_motion` connects two configurations with OMPL's RRT-Connect (or RRT*) through the
+collision world, then shortcuts and smooths the path. :func:`ik_sequence` follows a sequence of
+tool poses, seeding each IK with the previous solution and refusing jumps (a discontinuity means
+the arm would swing through another IK branch, not follow the path); :func:`cartesian_path` is
+that for a straight tool motion, such as the bending workflow's pulling primitive.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+from shokunin.skills.motion.collision import CollisionWorld
+from shokunin.skills.motion.kinematics import IKOptions, solve_ik
+from shokunin.skills.motion.robot import Robot
+
+PLANNERS = {"rrtconnect": og.RRTConnect, "rrtstar": og.RRTstar}
+GOAL_BIAS = 0.2  # RRT*: how often the goal itself is sampled (RRT-Connect grows a tree from it)
+ou.setLogLevel(ou.LOG_WARN)
+
+
+def seed_planners(seed: int) -> None:
+    """Seed OMPL's samplers, so that a run's plans repeat: planners made after this call draw the
+    same states (OMPL warns when reseeded after its first sampler; here that is what is wanted)."""
+    ou.setLogLevel(ou.LOG_NONE)
+    try:
+        ou.RNG.setSeed(seed + 1)  # OMPL reads a seed of 0 as "draw one"
+    finally:
+        ou.setLogLevel(ou.LOG_WARN)
+
+
+@dataclass(frozen=True)
+class MotionPlan:
+    success: bool
+    path: np.ndarray  # waypoints, k × nq (empty on failure)
+    reason: str  # ok, invalid_start, invalid_goal, timeout
+    planning_s: float
+    detail: str = ""
+
+
+def plan_motion(
+    world: CollisionWorld,
+    start: np.ndarray,
+    goal: np.ndarray,
+    planner: str = "rrtconnect",
+    time_limit_s: float = 2.0,
+    resolution: float = 0.02,
+    step: float = 1.0,
+    simplify: bool = True,
+    simplify_s: float = 0.05,
+    verify_resolution: float = 0.005,
+    try_direct: bool = True,
+) -> MotionPlan:
+    """A collision-free joint path from ``start`` to ``goal``.
+
+    ``resolution`` (rad) is the largest joint move between two checked states along an edge;
+    ``step`` (rad) bounds how far the tree grows at once; shortcutting gets ``simplify_s``. The
+    result is re-checked every ``verify_resolution`` rad; a path that fails is planned again.
+    With ``try_direct`` the straight joint-space segment is checked first (at that resolution)
+    and returned when free (``detail`` says ``direct``), without sampling.
+    """
+    robot = world.robot
+    began = time.perf_counter()
+    for name, q in (("start", start), ("goal", goal)):
+        if not robot.within_limits(q):
+            return MotionPlan(
+                False, np.empty((0, robot.nq)), f"invalid_{name}", time.perf_counter() - began, "outside joint limits"
+            )
+        contact = world.collision(q)
+        if contact is not None:
+            return MotionPlan(
+                False, np.empty((0, robot.nq)), f"invalid_{name}", time.perf_counter() - began, str(contact)
+            )
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r} (known: {', '.join(PLANNERS)})")
+    if try_direct and not any(world.in_collision(q) for q in densify(np.array([start, goal]), verify_resolution)):
+        return MotionPlan(True, np.array([start, goal]), "ok", time.perf_counter() - began, "direct")
+    n = robot.nq
+    space = ob.RealVectorStateSpace(n)
+    bounds = ob.RealVectorBounds(n)
+    for i in range(n):
+        bounds.setLow(i, float(robot.lower[i]))
+        bounds.setHigh(i, float(robot.upper[i]))
+    space.setBounds(bounds)
+    setup = og.SimpleSetup(space)
+    q = np.empty(n)
+
+    def valid(state) -> bool:
+        for i in range(n):
+            q[i] = state[i]
+        return not world.in_collision(q)  # a Python bool: OMPL's binding rejects numpy's
+
+    setup.setStateValidityChecker(valid)
+    info = setup.getSpaceInformation()
+    info.setStateValidityCheckingResolution(resolution / space.getMaximumExtent())
+    a, b = space.allocState(), space.allocState()
+    for i in range(n):
+        a[i], b[i] = float(start[i]), float(goal[i])
+    setup.setStartAndGoalStates(a, b)
+    chosen = PLANNERS[planner](info)
+    chosen.setRange(step)
+    if planner == "rrtstar":
+        chosen.setGoalBias(GOAL_BIAS)
+    setup.setPlanner(chosen)
+    detail = ""
+    while (left := time_limit_s - (time.perf_counter() - began)) > 0:
+        status = setup.solve(left)
+        if not setup.haveExactSolutionPath():
+            return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, str(status))
+        if simplify:
+            setup.simplifySolution(simplify_s)
+        solution = setup.getSolutionPath()
+        path = np.array([[solution.getState(k)[i] for i in range(n)] for k in range(solution.getStateCount())])
+        # OMPL checks edges at discrete states; re-check the result at a finer step before trusting it.
+        contact = next((c for q in densify(path, verify_resolution) if (c := world.collision(q)) is not None), None)
+        if contact is None:
+            return MotionPlan(True, path, "ok", time.perf_counter() - began)
+        detail = f"a path was refused by the dense re-check ({contact}); planning again"
+        setup.clear()
+    return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, detail)
+
+
+def densify(path: np.ndarray, resolution: float) -> np.ndarray:
+    """The path with states inserted so no joint moves more than ``resolution`` between two."""
+    out = [path[0]]
+    for a, b in zip(path[:-1], path[1:]):
+        count = max(1, int(np.ceil(np.max(np.abs(b - a)) / resolution)))
+        out.extend(a + (b - a) * t for t in np.linspace(0, 1, count + 1)[1:])
+    return np.array(out)
+
+
+def interpolate_pose(a: pin.SE3, b: pin.SE3, t: float) -> pin.SE3:
+    """Straight-line translation and SLERP rotation between two poses, ``t`` in [0, 1]."""
+    rotation = a.rotation @ pin.exp3(t * pin.log3(a.rotation.T @ b.rotation))
+    return pin.SE3(rotation, (1 - t) * a.translation + t * b.translation)
+
+
+@dataclass(frozen=True)
+class PathResult:
+    success: bool
+    configurations: np.ndarray  # one per pose reached (all of them on success)
+    failed_index: int  # -1 on success
+    reason: str  # ok, unreachable, joint_limits, collision or discontinuity
+    detail: str = ""
+
+
+def ik_sequence(
+    robot: Robot,
+    poses: list[pin.SE3],
+    seed: np.ndarray,
+    frame: str = "tcp",
+    world: CollisionWorld | None = None,
+    max_joint_step: float = 0.3,
+    options: IKOptions = IKOptions(restarts=0),
+) -> PathResult:
+    """Configurations following ``poses`` in order, each IK seeded with the previous solution."""
+    configurations, previous = [], np.asarray(seed, dtype=float)
+    guess = previous
+    for index, pose in enumerate(poses):
+        ik = solve_ik(robot, pose, guess, frame=frame, world=world, options=options)
+        if not ik.success:
+            return PathResult(False, np.array(configurations), index, ik.reason, ik.detail)
+        jump = float(np.max(np.abs(ik.q - previous)))
+        if index > 0 and jump > max_joint_step:
+            return PathResult(False, np.array(configurations), index, "discontinuity", f"joint step {jump:.3f} rad")
+        configurations.append(ik.q)
+        guess = 2 * ik.q - previous if index > 0 else ik.q  # extrapolated along the path: fewer iterations
+        previous = ik.q
+    return PathResult(True, np.array(configurations), -1, "ok")
+
+
+def cartesian_path(
+    robot: Robot,
+    start: pin.SE3,
+    end: pin.SE3,
+    seed: np.ndarray,
+    step: float = 0.002,
+    frame: str = "tcp",
+    world: CollisionWorld | None = None,
+    max_joint_step: float = 0.1,
+    options: IKOptions = IKOptions(restarts=0),
+) -> PathResult:
+    """Follow the straight tool motion from ``start`` to ``end`` in steps of at most ``step`` m
+    (and 2° of rotation), checking IK continuity (and collisions, with ``world``)."""
+    distance = np.linalg.norm(end.translation - start.translation)
+    angle = np.linalg.norm(pin.log3(start.rotation.T @ end.rotation))
+    count = max(1, int(np.ceil(max(distance / step, angle / np.radians(2.0)) - 1e-9)))  # 0.15/0.002 is 75, not 76
+    poses = [interpolate_pose(start, end, t) for t in np.linspace(0.0, 1.0, count + 1)]
+    return ik_sequence(robot, poses, seed, frame, world, max_joint_step, options)

@@ -1,0 +1,288 @@
+"""The scanning loop, in skills (thesis Fig. 4.2 and §4.6.2's protocol): capture, complete,
+decide, move, repeat, until the views cover the plate.
+
+Two set-ups, as the thesis evaluates them:
+
+- **NBV**: the plate stands still (its own frame is the world) and the camera goes where the
+  method says, 0.4 m from the plate;
+- **NBC**: the xArm7 holds the plate by one end in front of a fixed camera above the table and
+  moves it; the arm's links occlude the plate; clouds are registered into the plate's frame by
+  the arm's kinematics (with a registration error per view, as AR markers on the hand give).
+
+Each decision is made by one of four methods (§4.6.2):
+
+- ``proposed``: the PCN completes the merged cloud, confidence and COBYLA on Algorithm 3's gain
+  (:func:`~shokunin.skills.scan.nbv.next_best_view` / :func:`~shokunin.skills.scan.nbv.next_best_configuration`);
+- ``random`` (baseline 1): a direction drawn from a level-1 icosphere's vertices;
+- ``dimensional`` (baseline 2, after Kobayashi et al.): the normal at the observed point whose
+  neighbourhood is most one-sided (the edge of what was seen), from local PCA of the cloud alone;
+- ``least_confident`` (baseline 3): the normal of the PCN-confidence region least confident.
+
+A baseline's direction becomes a camera looking along it at the plate (NBV), or the plate turned
+so that the direction faces the camera, solved by IK (NBC; the thesis computed its baselines'
+NBCs so too). Coverage is measured against the ground truth after every capture; a run succeeds
+when it reaches ``target`` within ``max_views`` captures.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import open3d as o3d
+import pinocchio as pin
+from scipy.spatial import cKDTree
+
+from shokunin.skills.motion import collision as shapes
+from shokunin.skills.motion.collision import CollisionWorld
+from shokunin.skills.motion.kinematics import solve_ik
+from shokunin.skills.motion.robot import Robot
+from shokunin.skills.scan.nbv import (
+    RADIUS,
+    HeldPlate,
+    align,
+    next_best_configuration,
+    next_best_view,
+    reconstruct,
+    regions,
+)
+from shokunin.skills.scan.pcn import PCN, complete
+from shokunin.skills.scan.plates import CAMERA_DISTANCE, Camera, Plate, look_at, merge_views, partial_view
+
+METHODS = ("proposed", "random", "dimensional", "least_confident")
+TARGET = 0.95  # coverage that counts as scanned (PARAMETERS)
+TERMINATION_COUNT = (
+    20  # the rule's threshold on min U (ours: the thesis gives none): a 10 mm region seen once holds ~100
+)
+FINAL_VOXEL = 0.001  # m: the final cloud thinned to this before its mesh is built
+NEEDS_PCN = ("proposed", "least_confident")
+NBC_CAMERA_EYE = np.array([0.45, 0.0, 0.8])  # m: the fixed scanner, looking down at the plate's start
+NBC_PLATE_CENTRE = np.array([0.45, 0.0, 0.35])
+GRIP_DEPTH = 0.01  # m: the hand holds the plate this far in from its end
+SCANNER_PIXELS = (
+    320,
+    240,
+)  # the capturing camera: at 0.4 m about 0.9 mm between pixels, below the 1 mm coverage tolerance
+
+
+@dataclass
+class ScanRun:
+    """One plate scanned by one method: coverage after each capture, decision times, whether
+    the termination rule held after each capture (None where the method computes no
+    confidence), and the mesh reconstructed from the final cloud."""
+
+    method: str
+    coverage: list[float] = field(default_factory=list)
+    decision_s: list[float] = field(default_factory=list)
+    rule: list[bool | None] = field(default_factory=list)
+    mesh: o3d.geometry.TriangleMesh | None = None
+    target: float = TARGET
+
+    @property
+    def captures(self) -> int:
+        """Captures until the target coverage (all of them if never reached)."""
+        reached = [i for i, c in enumerate(self.coverage) if c >= self.target]
+        return reached[0] + 1 if reached else len(self.coverage)
+
+    @property
+    def success(self) -> bool:
+        return any(c >= self.target for c in self.coverage)
+
+
+def scan_nbv(
+    plate: Plate, method: str, model: PCN | None, rng: np.random.Generator, max_views: int = 6, target: float = TARGET
+) -> ScanRun:
+    """Scan a plate standing still, the camera moved by ``method``."""
+    _check(method, model)
+    centre = plate.ground_truth.mean(axis=0)
+    camera = [Camera(look_at(centre + CAMERA_DISTANCE * _unit(rng.normal(size=3)), centre), *SCANNER_PIXELS)]
+
+    def capture() -> tuple[np.ndarray, np.ndarray]:
+        return partial_view(plate.mesh, camera[0], rng), _unit(camera[0].pose[:3, 3] - centre)
+
+    def decide(completed, found, observed, directions) -> None:
+        camera[0] = _next_camera(method, completed, found, observed, camera[0], directions, rng)
+
+    return _scan(plate, method, model, rng, max_views, target, capture, decide)
+
+
+def _scan(
+    plate: Plate,
+    method: str,
+    model: PCN | None,
+    rng: np.random.Generator,
+    max_views: int,
+    target: float,
+    capture,
+    decide,
+) -> ScanRun:
+    """The loop both set-ups share: ``capture()`` gives a view (plate frame) and the direction it
+    was seen from; the view is registered, the coverage measured, and ``decide(completed, found,
+    observed, directions)`` moves the camera or the arm."""
+    run, views, directions = ScanRun(method, target=target), [], []
+    while True:
+        view, direction = capture()
+        views.append(merge_views([view], rng) if views else view)
+        directions.append(direction)
+        observed = np.vstack(views)
+        run.coverage.append(plate.coverage(observed))
+        began = time.perf_counter()
+        completed, found = _confidence(method, model, observed, run)
+        if run.coverage[-1] >= target or len(views) == max_views:
+            return _finished(run, observed)
+        decide(completed, found, observed, directions)
+        run.decision_s.append(time.perf_counter() - began)
+
+
+class HeldScan:
+    """The NBC cell: an xArm7 holding a plate by one end under a fixed camera."""
+
+    def __init__(self, plate: Plate, robot: Robot | None = None):
+        self.plate = plate
+        self.robot = robot if robot is not None else Robot("xarm7")
+        self.hand_T_plate = _grip(plate)
+        world = CollisionWorld(self.robot)
+        world.add("table", shapes.box((2.0, 2.0, 0.02)), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.011])))
+        vertices, triangles = np.asarray(plate.mesh.vertices), np.asarray(plate.mesh.triangles)
+        world.attach("plate", shapes.mesh(vertices, triangles), self.hand_T_plate)
+        camera = Camera(look_at(NBC_CAMERA_EYE, NBC_PLATE_CENTRE, np.array([1.0, 0.0, 0.0])), *SCANNER_PIXELS)
+        self.held = HeldPlate(self.robot, camera, self.hand_T_plate, world)
+
+    def handed_over(self, rng: np.random.Generator) -> np.ndarray:
+        """A configuration holding the plate at a random turn under the camera (a human hands it
+        over), collision-free and with the plate in view."""
+        centre = self.plate.ground_truth.mean(axis=0)
+        for _ in range(50):
+            turn = pin.exp3(_unit(rng.normal(size=3)) * rng.uniform(0.0, np.pi))
+            plate = pin.SE3(turn, NBC_PLATE_CENTRE - turn @ centre)
+            ik = solve_ik(
+                self.robot, plate * self.hand_T_plate.inverse(), self.robot.home, world=self.held.world, rng=rng
+            )
+            if ik.success and self.held.camera.sees(plate.act(centre)[None])[0]:
+                return ik.q
+        raise RuntimeError("no configuration found that holds the plate in the camera's view")
+
+
+def scan_nbc(
+    cell: HeldScan,
+    method: str,
+    model: PCN | None,
+    rng: np.random.Generator,
+    max_views: int = 10,
+    target: float = TARGET,
+) -> ScanRun:
+    """Scan a plate held by the arm, the arm moved by ``method``; clouds in the plate's frame."""
+    _check(method, model)
+    held, plate = cell.held, cell.plate
+    q = [cell.handed_over(rng)]
+
+    def capture() -> tuple[np.ndarray, np.ndarray]:
+        pose = held.plate_pose(q[0])
+        placed = o3d.geometry.TriangleMesh(plate.mesh).transform(pose.homogeneous)
+        world_view = partial_view(placed, held.camera, rng, occluders=held.occluders(q[0]))
+        inverse = pose.inverse()
+        direction = _unit(inverse.act(held.camera.pose[:3, 3]) - plate.ground_truth.mean(axis=0))
+        return world_view @ inverse.rotation.T + inverse.translation, direction
+
+    def decide(completed, found, observed, directions) -> None:
+        q[0] = _next_configuration(method, completed, found, observed, cell, q[0], directions, rng)
+
+    return _scan(plate, method, model, rng, max_views, target, capture, decide)
+
+
+def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanRun):
+    """S* aligned to S and its regions, for the methods that use the network (None, None for the
+    others, or when nothing was seen); the termination rule noted on the run."""
+    if method not in NEEDS_PCN or len(observed) == 0:
+        run.rule.append(None)
+        return None, None
+    completed = align(complete(model, observed), observed)
+    found = regions(observed, completed)
+    run.rule.append(found.complete(TERMINATION_COUNT))
+    return completed, found
+
+
+def _finished(run: ScanRun, observed: np.ndarray) -> ScanRun:
+    """The run with the final cloud's mesh (thinned to ``FINAL_VOXEL``)."""
+    if len(observed) >= 4:
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observed)).voxel_down_sample(FINAL_VOXEL)
+        run.mesh = reconstruct(np.asarray(cloud.points))
+    return run
+
+
+def _next_camera(method, completed, found, observed, camera, directions, rng) -> Camera:
+    centre = observed.mean(axis=0)
+    if method == "proposed":
+        return next_best_view(found, reconstruct(completed), camera).camera
+    direction = _baseline_direction(method, found, observed, directions, rng)
+    return Camera(look_at(centre + CAMERA_DISTANCE * direction, centre), camera.width, camera.height, camera.fov)
+
+
+def _next_configuration(method, completed, found, observed, cell: HeldScan, q, directions, rng) -> np.ndarray:
+    if len(observed) == 0:
+        method = "random"  # nothing seen (the arm hid the plate): no cloud to reason on
+    if method == "proposed":
+        return next_best_configuration(found, reconstruct(completed), cell.held, q).q
+    for _ in range(10):
+        direction = _baseline_direction(method, found, observed, directions, rng)
+        turned = cell.held.turned(q, direction, cell.plate.ground_truth.mean(axis=0))
+        if turned is not None:
+            return turned
+        method = "random"  # the arm cannot turn that way: draw another
+    return q
+
+
+def _baseline_direction(method, found, observed, directions, rng) -> np.ndarray:
+    """A baseline's viewing direction (unit, from the plate towards the camera)."""
+    if method == "random":
+        sphere = np.asarray(o3d.geometry.TriangleMesh.create_icosahedron().subdivide_loop(1).vertices)
+        return _unit(sphere[rng.integers(len(sphere))])
+    if method == "dimensional":
+        normal = _least_dimensional(observed)
+    else:
+        normal = found.normals[int(np.argmin(found.confidence))]
+    normal = _unit(normal)
+    # Either side of a thin plate shows its mid-surface: take the one farther from the views so far.
+    return max((normal, -normal), key=lambda d: min(np.arccos(np.clip(d @ v, -1, 1)) for v in directions))
+
+
+def _least_dimensional(observed: np.ndarray, radius: float = RADIUS) -> np.ndarray:
+    """Baseline 2: local PCA of the cloud; a point whose neighbours lie to one side (its
+    neighbourhood's centroid far from it: the edge of what was seen) is least confident; its
+    normal, the neighbourhood's least principal axis."""
+    tree = cKDTree(observed)
+    sample = observed[:: max(1, len(observed) // 500)]
+    worst, normal = -1.0, np.array([0.0, 0.0, 1.0])
+    for point, neighbours in zip(sample, tree.query_ball_point(sample, radius)):
+        if len(neighbours) < 5:
+            continue
+        local = observed[neighbours]
+        one_sided = np.linalg.norm(local.mean(axis=0) - point) / radius
+        if one_sided > worst:
+            _, vectors = np.linalg.eigh(np.cov((local - local.mean(axis=0)).T))
+            worst, normal = one_sided, vectors[:, 0]
+    return normal
+
+
+def _grip(plate: Plate) -> pin.SE3:
+    """hand_T_plate for a hand holding the plate by one end: the fingers close across its
+    thickness, the plate running on along the tool axis."""
+    points = plate.ground_truth
+    centre = points.mean(axis=0)
+    _, vectors = np.linalg.eigh(np.cov((points - centre).T))
+    along, normal = vectors[:, 2], vectors[:, 0]
+    end = points[np.argmin((points - centre) @ along)]
+    tcp_in_plate = pin.SE3(np.column_stack([np.cross(normal, along), normal, along]), end + GRIP_DEPTH * along)
+    return tcp_in_plate.inverse()
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return np.asarray(v, dtype=float) / np.linalg.norm(v)
+
+
+def _check(method: str, model: PCN | None) -> None:
+    if method not in METHODS:
+        raise ValueError(f"unknown scanning method {method!r} (known: {', '.join(METHODS)})")
+    if method in NEEDS_PCN and model is None:
+        raise ValueError(f"the {method} method needs the completion network (model)")

@@ -1,0 +1,86 @@
+"""Which way the imports run (SPEC §1): the runtime knows no cell; skills are plain Python.
+
+Read from the source (every import statement, also those inside functions), and checked again
+by importing: what a module pulls in at run time is what a user pays for.
+"""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).parent.parent / "shokunin"
+CELL = (
+    "shokunin.skills",
+    "shokunin.drivers",
+    "shokunin.scene",
+    "shokunin.bus",
+    "shokunin.cell",
+    "shokunin.actions",
+    "shokunin.conditions",
+    "shokunin.faults",
+    "shokunin.cli",
+)
+RULES = {  # folder -> the modules its files may not import
+    "runtime": CELL + ("zenoh", "pinocchio", "open3d", "torch"),
+    "skills": (
+        "py_trees",
+        "zenoh",
+        "shokunin.runtime",
+        "shokunin.actions",
+        "shokunin.conditions",
+        "shokunin.drivers",
+        "shokunin.bus",
+        "shokunin.cell",
+        "shokunin.scene",
+        "shokunin.cli",
+    ),
+    "drivers": ("py_trees", "shokunin.runtime.node", "shokunin.actions", "shokunin.conditions", "shokunin.cell"),
+}
+
+
+def imported(path: Path) -> list[str]:
+    names = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f"{path}: relative import of {node.module}"
+            names.append(node.module or "")
+        elif isinstance(node, ast.Import):
+            names += [alias.name for alias in node.names]
+    return names
+
+
+@pytest.mark.parametrize("folder", sorted(RULES))
+def test_each_layer_imports_only_what_lies_below_it(folder):
+    for path in sorted((PACKAGE / folder).rglob("*.py")):
+        for name in imported(path):
+            banned = [b for b in RULES[folder] if name == b or name.startswith(b + ".")]
+            assert not banned, f"{path.relative_to(PACKAGE.parent)} imports {name}"
+
+
+def test_a_rule_would_catch_a_bad_import(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("def f():\n    from shokunin.drivers.host import DriverHost\n")
+    assert "shokunin.drivers.host" in imported(bad)
+
+
+def loaded_by(modules: list[str], prefixes: tuple[str, ...]) -> list[str]:
+    code = (
+        f"import sys; import {', '.join(modules)}; print(sorted(m for m in sys.modules if m.startswith({prefixes!r})))"
+    )
+    return eval(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
+
+
+def test_the_runtime_loads_nothing_of_the_cell_even_with_every_node_registered():
+    from shokunin.runtime import registry
+
+    runtime = [f"shokunin.runtime.{p.stem}" for p in (PACKAGE / "runtime").glob("*.py") if p.stem != "__init__"]
+    assert loaded_by(runtime, CELL + ("zenoh", "pinocchio", "open3d", "torch")) == []
+    assert registry.node_class("DrawStroke") is not None  # the cell's nodes come in through the entry points
+
+
+def test_importing_every_skill_loads_neither_py_trees_nor_zenoh():
+    skills = [".".join(p.relative_to(PACKAGE.parent).with_suffix("").parts) for p in (PACKAGE / "skills").rglob("*.py")]
+    assert loaded_by([m.removesuffix(".__init__") for m in skills], ("py_trees", "zenoh", "shokunin.runtime")) == []
