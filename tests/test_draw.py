@@ -265,7 +265,7 @@ def test_a_stroke_the_first_grasp_cannot_plan_is_drawn_with_the_next_after_one_p
     plans = [
         e["status"]
         for e in events
-        if e["event"] == "status" and e["node"].endswith("/PlanStroke") and e["status"] != "RUNNING"
+        if e["event"] == "status" and e["node"].endswith("/PlanStroke") and e["status"] in ("SUCCESS", "FAILURE")
     ]
     assert plans[:2] == ["FAILURE", "SUCCESS"], plans  # one attempt with the first grasp, then the next grasp's
     assert [e["kind"] for e in recoveries(events)] == ["regrasp"], recoveries(events)
