@@ -81,7 +81,7 @@ def test_a_rejected_move_fails_the_action_and_the_fault_is_journaled(tmp_path):
 
 
 def test_a_crash_ends_the_run_with_exit_3_and_is_journaled(tmp_path):
-    # (a driver process killed in mid-motion: tests/test_arm.py)
+    # (a driver process killed in mid-motion: tests/drivers/test_arm.py)
     result, events = run_with(tmp_path, MOVE, "faults:\n  - {driver: arm, kind: crash, when: {count: 1}}\n")
     assert result.exit_code == 3 and "driver lost: arm" in result.message
     kinds = [e.get("kind") for e in events if e["event"] == "fault"]

@@ -16,7 +16,7 @@ import torch
 
 from shokunin.skills.scan import pcn
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _script():

@@ -18,7 +18,7 @@ from shokunin.cli import main
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
 
-TESTS = Path(__file__).parent
+TESTS = Path(__file__).parent.parent  # support.py: the test nodes
 CLI = "import sys, support; from shokunin.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
