@@ -23,7 +23,8 @@ class Binding:
     literal: Any = None
     key: str | None = None
     fields: tuple[str, ...] = ()
-    written: Any = None  # the value as written in the tree, for show and export
+    written: Any = None  # the value as written in the tree (or the default remap), for show and export
+    given: bool = False  # whether the tree sets the port (else it holds the port's default)
 
 
 class Blackboard:

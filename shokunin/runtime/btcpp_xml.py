@@ -22,9 +22,10 @@ from typing import TYPE_CHECKING
 from xml.sax.saxutils import quoteattr
 
 from shokunin.runtime import registry
+from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.document import MAX_DEPTH, Item
 from shokunin.runtime.errors import LoadError, Location, Problem
-from shokunin.runtime.ports import REQUIRED
+from shokunin.runtime.ports import REQUIRED, Port, convert_text
 
 if TYPE_CHECKING:
     from shokunin.runtime.loader import NodeSpec, TreeSpec
@@ -175,7 +176,25 @@ def attribute_text(value: object) -> str:
         return str(value)
     if isinstance(value, Path):
         return str(value)
-    return json.dumps(value)
+    return json.dumps(value)  # JSON is YAML: read back as the same value (null, lists, mappings)
+
+
+def _port_text(binding: Binding, port: Port) -> str:
+    """A port's value as attribute text that reads back as the same value: a reference or a
+    string as written (its ``{{`` escapes kept), other literals as JSON with their braces escaped.
+    A string for an ``any`` port is quoted where the reader would parse it as something else."""
+    written = binding.written
+    if isinstance(written, str) and (binding.key is not None or port.type is not object or _reads_as_text(binding)):
+        return written
+    text = json.dumps(binding.literal) if isinstance(written, str) else attribute_text(written)
+    return text.replace("{", "{{").replace("}", "}}")
+
+
+def _reads_as_text(binding: Binding) -> bool:
+    try:
+        return convert_text(binding.literal, object) == binding.literal
+    except ValueError:
+        return False
 
 
 def _attributes(spec: NodeSpec, xml_id: str | None) -> dict[str, str]:
@@ -185,12 +204,12 @@ def _attributes(spec: NodeSpec, xml_id: str | None) -> dict[str, str]:
     if spec.name != (spec.subtree.id if spec.subtree else spec.type):
         attrs["name"] = spec.name
     for port_name, binding in spec.ports.items():
-        if binding.written is None:
+        if not binding.given:
             continue
         if spec.type == "Timeout" and port_name == "seconds" and binding.key is None:
             attrs["msec"] = str(max(1, round(binding.literal * 1000)))  # BT.CPP: whole milliseconds
         else:
-            attrs[port_name] = attribute_text(binding.written)
+            attrs[port_name] = _port_text(binding, spec.cls.PORT_MAP[port_name])
     if spec.subtree is not None:
         attrs.update({key: attribute_text(value) for key, value in spec.subtree.remaps.items()})
         if spec.subtree.autoremap:

@@ -491,10 +491,10 @@ class _Loader:
                 if fields and port.writes:
                     self.problem(item.loc, path, f"{what} writes, so it cannot name a field ({value})")
                     return None
-                return Binding(key=scope.resolve(name), fields=fields, written=value)
+                return Binding(key=scope.resolve(name), fields=fields, written=value, given=True)
             if port.bare_key:
                 if _KEY_NAME.fullmatch(value):
-                    return Binding(key=scope.resolve(value), written=value)
+                    return Binding(key=scope.resolve(value), written=value, given=True)
                 self.problem(item.loc, path, f"{what} names a blackboard entry; {value!r} is not a valid name")
                 return None
         if port.writes:
@@ -520,7 +520,8 @@ class _Loader:
             literal = self.find_path(literal, base, port, item.loc, path, what)
             if literal is None:
                 return None
-        return Binding(literal=literal, written=item.value if isinstance(item.value, str) else item.plain())
+        written = item.value if isinstance(item.value, str) else item.plain()
+        return Binding(literal=literal, written=written, given=True)
 
     def find_path(self, text: str, base: Path, port: Port, loc: Location, path: str, what: str) -> Path | None:
         try:

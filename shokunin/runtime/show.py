@@ -18,7 +18,7 @@ def _label(spec: NodeSpec) -> str:
         head += f" -> {spec.subtree.file or spec.subtree.id}"
         settings = dict(spec.subtree.remaps)
     else:
-        settings = {name: b.written for name, b in spec.ports.items() if b.written is not None}
+        settings = {name: b.written for name, b in spec.ports.items() if b.given}
     return head + "".join(f"  {name}={attribute_text(value)}" for name, value in settings.items())
 
 

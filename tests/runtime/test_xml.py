@@ -8,7 +8,7 @@ from support import Harness, tree_text
 
 from shokunin.runtime.btcpp_xml import to_xml
 from shokunin.runtime.errors import LoadError
-from shokunin.runtime.loader import load_tree
+from shokunin.runtime.loader import BUILTIN_TREES, load_tree
 
 GROOT_TREE = """<?xml version="1.0" encoding="UTF-8"?>
 <root BTCPP_format="4" main_tree_to_execute="Main">
@@ -196,3 +196,26 @@ def test_export_keeps_apart_subtrees_that_share_an_id(tmp_path):
         "SubTree",
         "Increment",
     ]
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in BUILTIN_TREES.glob("*.yaml")))
+def test_every_built_in_tree_loads_back_from_its_export(tmp_path, name):
+    spec = load_tree(name)
+    (tmp_path / f"{name}.xml").write_text(to_xml(spec))
+    assert structure(load_tree(tmp_path / f"{name}.xml")) == structure(spec)
+
+
+def test_literal_null_and_mappings_survive_the_export(tmp_path):
+    (tmp_path / "t.yaml").write_text(
+        tree_text("""
+        Sequence:
+          children:
+            - SetBlackboard: {output_key: a, value: null}
+            - SetBlackboard: {output_key: b, value: {x: [1, 2]}}
+            - SetBlackboard: {output_key: c, value: "{{literal}}"}
+        """)
+    )
+    spec = load_tree(tmp_path / "t.yaml")
+    (tmp_path / "t.xml").write_text(to_xml(spec))
+    back = load_tree(tmp_path / "t.xml")
+    assert [n.ports["value"].literal for n in back.root.children] == [None, {"x": [1, 2]}, "{literal}"]
