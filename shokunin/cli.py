@@ -12,7 +12,7 @@ from shokunin.cell import Cell
 from shokunin.faults import load_faults
 from shokunin.runtime import registry
 from shokunin.runtime.context import DEFAULT_SEED
-from shokunin.runtime.errors import LoadError
+from shokunin.runtime.errors import LoadError, ShokuninError
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import EXIT_CODES, run_tree
 from shokunin.runtime.show import FORMATS, render
@@ -94,7 +94,12 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    sys.stdout.write(render(load_tree(args.tree, _parse_sets(args.set)), args.format))
+    shown = render(load_tree(args.tree, _parse_sets(args.set)), args.format)
+    if isinstance(shown, bytes):  # an SVG or PNG drawing
+        sys.stdout.flush()
+        sys.stdout.buffer.write(shown)
+    else:
+        sys.stdout.write(shown)
     return 0
 
 
@@ -139,7 +144,8 @@ def _cmd_nodes(args: argparse.Namespace) -> int:
 
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="shokunin", description="Behavior trees for skilled robot manipulation.")
-    commands = top.add_subparsers(dest="command", required=True)
+    top.add_argument("--version", action="version", version=f"shokunin {_version()}")
+    commands = top.add_subparsers(dest="command")
 
     def with_sets(p: argparse.ArgumentParser) -> None:
         p.add_argument("--set", action="append", default=[], metavar="K=V", help="override a tree parameter")
@@ -193,7 +199,12 @@ def parser() -> argparse.ArgumentParser:
 
     show = commands.add_parser("show", help="print a tree")
     show.add_argument("tree")
-    show.add_argument("--format", choices=FORMATS, default="ascii")
+    show.add_argument(
+        "--format",
+        choices=FORMATS,
+        default="ascii",
+        help="ascii (default), dot (Graphviz text), svg or png (drawn by Graphviz), btcpp-xml (Groot2)",
+    )
     with_sets(show)
     show.set_defaults(func=_cmd_show)
 
@@ -205,14 +216,27 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("shokunin")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown"
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    top = parser()
+    args = top.parse_args(argv)
+    if args.command is None:  # bare `shokunin`: what it can do
+        top.print_help()
+        return 0
     if getattr(args, "tick_hz", 1) <= 0:
         print("--tick-hz must be positive", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
         return args.func(args)
-    except LoadError as exc:
+    except (LoadError, ShokuninError) as exc:  # bad input, or a tool the command needs is missing
         print(exc, file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:  # output piped into `head` and the like

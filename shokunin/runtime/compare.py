@@ -38,7 +38,9 @@ class Compare(Condition):
     def check(self) -> bool:
         missing = object()
         entry = self.get("key", default=missing)
+        self.feedback_message = ""
         if entry is missing:
+            self.feedback_message = f"entry '{self._bindings['key'].written}' is not set"
             return False
         op, value = self.get("op"), self.get("value")
         if op not in OPERATORS:
@@ -51,6 +53,9 @@ class Compare(Condition):
                     f"{self.path}: cannot compare {type(entry).__name__} {entry!r} with text {value!r}"
                 ) from None
         try:
-            return bool(OPERATORS[op](entry, value))
+            holds = bool(OPERATORS[op](entry, value))
         except TypeError as exc:
             raise PortError(f"{self.path}: cannot compare {entry!r} {op} {value!r}: {exc}") from None
+        if not holds:
+            self.feedback_message = f"{entry!r} {op} {value!r} does not hold"
+        return holds

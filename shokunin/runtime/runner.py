@@ -9,6 +9,7 @@ running actions stop their work, and a ``result`` event is written before the jo
 from __future__ import annotations
 
 import math
+import shutil
 import signal
 import sys
 import threading
@@ -58,14 +59,35 @@ def _failing_node(exc: BaseException) -> str:
     return path
 
 
-class Console:
-    """Run output for a person: plain lines, plus a live status line on a terminal."""
+UNITS = {"_mm": "mm", "_m": "m", "_s": "s", "_n": "N", "_deg": "°", "_hz": "Hz"}  # figure name suffix -> unit
+PIPED_PROGRESS_S = 1.0  # without a terminal, a line for a leaf that starts at most this often
 
-    def __init__(self, stream: TextIO, live: bool):
+
+def figure_line(name: str, value: Any) -> str:
+    """A result figure for a person: its name, value and the unit its name ends with."""
+    for suffix, unit in UNITS.items():
+        if name.endswith(suffix):
+            return f"  {name.removesuffix(suffix)}: {value} {unit}"
+    return f"  {name}: {value}"
+
+
+def _short(path: str) -> str:
+    """A node path for a progress line: the node and its parent."""
+    return "/".join(path.split("/")[-2:])
+
+
+class Console:
+    """Run output for a person: plain lines, plus a live status line on a terminal; without a
+    terminal, a line when a leaf starts (at most one every PIPED_PROGRESS_S)."""
+
+    def __init__(self, stream: TextIO, live: bool, clock=time.monotonic):
         self.stream = stream
         self.live = live
+        self.clock, self.started = clock, clock()
+        self.width = shutil.get_terminal_size().columns if live else 0
         self.running: dict[str, None] = {}
         self.last_draw = 0.0
+        self.last_line = -math.inf
         self.drawn = False
 
     def line(self, text: str) -> None:
@@ -78,6 +100,10 @@ class Console:
     def status(self, node: Node, status: Status) -> None:
         if status == Status.RUNNING and not node.children:
             self.running[node.path] = None
+            elapsed = self.clock() - self.started
+            if not self.live and node.path and elapsed - self.last_line >= PIPED_PROGRESS_S:
+                self.last_line = elapsed
+                self.line(f"{elapsed:7.1f} s  {_short(node.path)}")
         else:
             self.running.pop(node.path, None)
 
@@ -93,8 +119,8 @@ class Console:
         if not self.live or now - self.last_draw < 0.1:
             return
         self.last_draw = now
-        running = ", ".join(list(self.running)[-2:]) or "-"
-        self.stream.write(f"\r\033[K{elapsed:7.1f} s  tick {ticks}  running: {running}"[:200])
+        running = ", ".join(_short(path) for path in list(self.running)[-2:]) or "-"
+        self.stream.write(f"\r\033[K{elapsed:7.1f} s  tick {ticks}  running: {running}"[: max(self.width - 1, 20)])
         self.stream.flush()
         self.drawn = True
 
@@ -115,8 +141,15 @@ def run_tree(
     opened. The result's figures are the tree's ``result`` entries of the blackboard.
     """
     stream = stream if stream is not None else sys.stdout
-    console = Console(stream, live=stream.isatty())
     context = RunContext(resources, seed=seed)
+    console = Console(stream, live=stream.isatty(), clock=context.clock)
+    failures: list[tuple[str, str]] = []  # the nodes that failed with a reason, latest last
+
+    def note_failure(node: Node, status: Status) -> None:
+        if status == Status.FAILURE and node.feedback_message:
+            failures.append((node.path, node.feedback_message))
+
+    context.status_listeners.append(note_failure)
     try:
         journal = Journal(journal_path, clock=context.clock) if journal_path else None
     except OSError as exc:
@@ -162,6 +195,8 @@ def run_tree(
             behaviour_tree.tick()
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 status, message = root.status.name, root.feedback_message
+                if status == "FAILURE" and not message and failures:  # say which node failed, and why
+                    message = ": ".join(failures[-1])
                 lost = context.resources.lost(LOSS_NOTICE_S) if status == "FAILURE" else []
                 if lost:  # nothing in the tree handled it
                     status, message = "FAULT", f"driver lost: {', '.join(sorted(set(lost)))}"
@@ -203,7 +238,7 @@ def run_tree(
             journal.close()
         console.line(f"result: {status} in {duration:.2f} s ({ticks} ticks){' - ' + message if message else ''}")
         for name, value in result.figures.items():
-            console.line(f"  {name}: {value}")
+            console.line(figure_line(name, value))
         for sig, handler in previous.items():  # restored last: a second Ctrl-C cannot lose the result
             signal.signal(sig, handler)
     return result

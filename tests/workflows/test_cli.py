@@ -3,6 +3,7 @@
 import io
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -163,7 +164,9 @@ def test_show_formats(tmp_path, capsys):
     ascii_text = capsys.readouterr().out
     assert 'Sequence "top"' in ascii_text and "└── Retry  num_attempts=2" in ascii_text
     assert main(["show", tree, "--format", "dot"]) == 0
-    assert "top -> Retry" in capsys.readouterr().out
+    dot = capsys.readouterr().out
+    assert dot.startswith('digraph "t" {') and "*" not in dot  # the tree's own name, plain labels
+    assert 'n1 [label="top\\n(Sequence)"' in dot and 'n2 [label="Retry"' in dot and "n1 -> n2;" in dot
     assert main(["show", tree, "--format", "btcpp-xml"]) == 0
     assert '<RetryUntilSuccessful num_attempts="2">' in capsys.readouterr().out
 
@@ -298,3 +301,32 @@ def test_the_drivers_simulate_the_arm_named_and_refuse_an_unknown_one():
         timeout=60,
     )
     assert refused.returncode == 2 and "--robot: unknown arm 'ur5'" in refused.stderr, refused.stderr
+
+
+def test_show_draws_svg_through_graphviz_or_says_what_is_missing(tmp_path, capsysbinary, monkeypatch):
+    tree = write(tmp_path, "Sequence: {name: top, children: [AlwaysSuccess]}")
+    if shutil.which("dot"):
+        assert main(["show", tree, "--format", "svg"]) == 0
+        assert b"<svg" in capsysbinary.readouterr().out
+    monkeypatch.setenv("PATH", str(tmp_path))  # no Graphviz here
+    assert main(["show", tree, "--format", "png"]) == 2
+    assert b"apt-get install graphviz" in capsysbinary.readouterr().err
+
+
+def test_version_and_a_bare_command_say_what_shokunin_is(capsys):
+    with pytest.raises(SystemExit) as exited:
+        main(["--version"])
+    assert exited.value.code == 0 and capsys.readouterr().out.startswith("shokunin ")
+    assert main([]) == 0 and "usage: shokunin" in capsys.readouterr().out
+
+
+def test_a_failed_run_says_which_node_failed_and_why_and_figures_carry_their_units(tmp_path, capsys):
+    failing = write(
+        tmp_path,
+        "Sequence: {children: [{Figure: {figure: planning_s, value: 1.5}}, {Compare: {key: n, op: '<', value: 3}}]}",
+        extra="result: [figures]\n",
+    )
+    assert main(["run", failing]) == 1
+    out = capsys.readouterr().out
+    assert "result: FAILURE" in out and "Sequence/Compare: entry 'n' is not set" in out
+    assert "  planning: 1.5 s" in out

@@ -18,7 +18,7 @@ from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import drawing
-from shokunin.skills.draw.mapping import TargetSurface, map_strokes
+from shokunin.skills.draw.mapping import METHODS, TargetSurface, map_strokes
 from shokunin.skills.draw.strokes import Stroke, fit, load_strokes, resample, text_strokes
 from shokunin.skills.geometry.meshes import placed
 
@@ -73,7 +73,12 @@ class MapStrokes(DrawAction):
 
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
-        return cls.check_choice(ports, "target", ("mesh", "cloud"))
+        problems = cls.check_choice(ports, "target", ("mesh", "cloud")) + cls.check_choice(ports, "method", METHODS)
+        drawing = ports["drawing"]
+        if drawing.key is None and drawing.literal != "circle" and not drawing.literal.startswith("text:"):
+            if not Path(drawing.literal).is_file():
+                problems.append(f"drawing {drawing.literal!r} is not circle, text:WORDS, nor a stroke file")
+        return problems
 
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
         started = time.perf_counter()
