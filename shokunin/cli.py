@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import threading
 
 import yaml
 
@@ -51,7 +53,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_drivers(args: argparse.Namespace) -> int:
     """Serve the simulated drivers until SIGINT or SIGTERM."""
     import signal
-    import threading
 
     from shokunin.drivers.host import DriverHost
     from shokunin.scene import check_arm
@@ -244,5 +245,18 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
 
+def console() -> None:
+    """The console script. A halted action whose work ignored its cancel for longer than the halt
+    allows may still be inside a native library (Open3D); letting the interpreter finalise under
+    it aborts the process (exit 134, "terminate called without an active exception") after the
+    result was written, so then the process ends at once with the run's own exit code."""
+    code = main()
+    if threading.active_count() > 1:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()
