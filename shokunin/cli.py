@@ -150,6 +150,16 @@ def parser() -> argparse.ArgumentParser:
 
     def with_sets(p: argparse.ArgumentParser) -> None:
         p.add_argument("--set", action="append", default=[], metavar="K=V", help="override a tree parameter")
+        with_nodes(p)
+
+    def with_nodes(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--nodes",
+            action="append",
+            default=[],
+            metavar="MODULE",
+            help="import MODULE first: its nodes become usable (besides those of installed plug-ins)",
+        )
 
     run = commands.add_parser("run", help="load, validate and tick a tree until it stops")
     run.add_argument("tree", help="a tree file, or a built-in tree's name")
@@ -213,6 +223,7 @@ def parser() -> argparse.ArgumentParser:
     formats = nodes.add_mutually_exclusive_group()
     formats.add_argument("--json", action="store_true", help="print the catalogue as JSON")
     formats.add_argument("--markdown", action="store_true", help="print the catalogue as docs/nodes.md")
+    with_nodes(nodes)
     nodes.set_defaults(func=_cmd_nodes)
     return top
 
@@ -236,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
         print("--tick-hz must be positive", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
+        for module in getattr(args, "nodes", []):
+            registry.load_nodes(module)
         return args.func(args)
     except (LoadError, ShokuninError) as exc:  # bad input, or a tool the command needs is missing
         print(exc, file=sys.stderr)

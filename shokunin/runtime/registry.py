@@ -11,8 +11,11 @@ loader see the same set.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import inspect
+import sys
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Any
 
 from shokunin.runtime.errors import ShokuninError
@@ -51,6 +54,27 @@ def _load_builtins() -> None:
             raise ShokuninError(
                 f"node plug-in {entry.name!r} ({entry.value}) failed to load: {type(exc).__name__}: {exc}"
             ) from exc
+
+
+def load_nodes(module: str) -> None:
+    """Import a module so that its nodes register (``--nodes``: a user's nodes that no entry
+    point names): a module name on the path (``my_robot.nodes``) or a Python file
+    (``nodes/my_nodes.py``); a clear error when it cannot be imported."""
+    _load_builtins()
+    try:
+        if module.endswith(".py"):
+            path = Path(module).resolve()
+            name = f"shokunin_nodes_{path.stem}"  # its own name: a file called json.py shadows nothing
+            spec = importlib.util.spec_from_file_location(name, path)
+            if spec is None or not path.is_file():
+                raise FileNotFoundError(f"no such file: {module}")
+            loaded = importlib.util.module_from_spec(spec)
+            sys.modules[name] = loaded
+            spec.loader.exec_module(loaded)
+        else:
+            importlib.import_module(module)
+    except Exception as exc:  # noqa: BLE001 - named, not a traceback
+        raise ShokuninError(f"--nodes {module}: cannot import it: {type(exc).__name__}: {exc}") from exc
 
 
 def node_class(name: str) -> type | None:
