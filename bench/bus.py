@@ -5,7 +5,7 @@ casting alone).
 
     python bench/bus.py [--requests 2000] [--captures 10]
 
-Goal (issue 3): ratio <= 1.3, p50 well under 1 ms on loopback.
+Goal: ratio <= 1.3, p50 well under 1 ms on loopback.
 """
 
 from __future__ import annotations

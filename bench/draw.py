@@ -12,7 +12,7 @@ mapping; the black pen's common grasps (tray, in-hand estimation pose, stroke); 
 grasp in order until one works, the pick-up and move-to motions (RRT-Connect from home to the
 pre-grasp, the straight approach and lift, on to the estimation pose and above the stroke's
 first point) and the drawing motion (the IK sequence along the stroke). Printed beside Table 3.5's
-mean totals, ratio = thesis / here; goal (issue 6): under 1 s each.
+mean totals, ratio = thesis / here; goal: under 1 s each.
 
 The closed loop: ``shokunin run draw --rate 4 --set drawing=text:DRAW`` (four pens, four
 colours, on the simulated cell); its coverage, RMSE, recoveries and times.

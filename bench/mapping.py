@@ -6,7 +6,7 @@ beside the thesis's figures.
 Surfaces (Table 3.2): the box, cylinder and sphere meshes, and simulated scanner clouds of the
 cylinder and of the helmet; lattices of 18 × 81 points on 80 × 80 mm (14 × 61 on 60 × 60 mm on the
 sphere). Errors on a cloud are measured on its ball-pivoting mesh (the thesis's "(BP)" rows).
-Goal (issue 5): every method at least 20 × faster than the thesis's time, EI-P under 0.5 s on every
+Goal: every method at least 20 × faster than the thesis's time, EI-P under 0.5 s on every
 surface, errors no worse than the thesis's.
 """
 

@@ -6,7 +6,7 @@ The cell: a UR3 with a Hand-E on a table, a pen tray, and the 100 × 100 × 50 m
 draw on. Figures: IK time and success over random reachable poses; common-grasp reasoning of the
 pen grasps over a 110-pose stroke on the cylinder's side; RRT-Connect pick-up motions (with path
 simplification and the planner's dense re-check) from home to random pens in the tray; the IK
-sequence along the stroke. Goals (issue 4): common grasps < 0.3 s, RRT-Connect median < 50 ms,
+sequence along the stroke. Goals: common grasps < 0.3 s, RRT-Connect median < 50 ms,
 IK sequence < 0.1 s.
 """
 

@@ -6,7 +6,7 @@ plain py_trees, and the time to load and validate that YAML.
 The tree: a ReactiveSequence of 9 ReactiveSequences of 10 ReactiveSequences of 10 leaves
 (1,000 nodes); every leaf succeeds but the last, which keeps running, so every tick visits
 every node. The two trees are ticked in alternating rounds and the median round is compared.
-Goal (issue 2): tick ratio shokunin/py_trees <= 1.3, load under 0.5 s.
+Goal: tick ratio shokunin/py_trees <= 1.3, load under 0.5 s.
 """
 
 from __future__ import annotations

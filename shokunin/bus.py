@@ -1,4 +1,4 @@
-"""The bus: how trees reach drivers, over Eclipse Zenoh (SPEC §8).
+"""The bus: how trees reach drivers, over Eclipse Zenoh (docs/bus.md).
 
 Every key is ``shokunin/<cell>/<device>/<topic>``. A driver holds a liveliness token at
 ``.../alive``, publishes its state at ``.../state`` and serves each command as a queryable at

@@ -1,4 +1,4 @@
-"""The ``shokunin`` command: run, validate, show and list nodes (SPEC §4)."""
+"""The ``shokunin`` command: run, validate, show and list nodes (docs/running.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Fault files (SPEC §6): what goes wrong, in which driver, and when.
+"""Fault files (docs/faults.md): what goes wrong, in which driver, and when.
 
 ```yaml
 faults:

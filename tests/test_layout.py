@@ -1,4 +1,4 @@
-"""Which way the imports run (SPEC §1): the runtime knows no cell; skills are plain Python.
+"""Which way the imports run (docs/architecture.md): the runtime knows no cell; skills are plain Python.
 
 Read from the source (every import statement, also those inside functions), and checked again
 by importing: what a module pulls in at run time is what a user pays for.
