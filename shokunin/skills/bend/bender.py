@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shokunin.skills.bend.wire import Wire
+from shokunin.skills.geometry.transforms import rotated
 
 CENTRE_RADIUS = 0.00775  # m: centre and bending rollers
 BENDING_RADIUS = 0.00775
@@ -84,7 +85,7 @@ class Bender:
     def placed(self, wire: Wire, position: float, roll: float) -> np.ndarray:
         """The wire's points in the machine frame when it lies there for that bend."""
         rotation, translation = self.placement(wire, position, roll)
-        return wire.points @ rotation.T + translation
+        return rotated(wire.points, rotation) + translation
 
     def check(self, wire: Wire, position: float, angle: float, roll: float) -> BendCheck:
         """Can the machine bend ``wire`` (its shape now) at ``position`` by ``angle`` in the

@@ -7,6 +7,7 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 from shokunin.skills.bend.parameters import resample
+from shokunin.skills.geometry.transforms import triangle_normals_and_areas
 
 DENSE_STEP = 1e-4  # m between a goal's points
 MIN_SPLINE_RADIUS = 0.01  # m: a random spline bends no tighter than this, so a roller of r ≤ 10 mm can follow it
@@ -66,7 +67,7 @@ def tightest_radius(curve: np.ndarray, span: float = 0.002) -> float:
     k = max(1, round(span / DENSE_STEP))
     a, b, c = curve[: -2 * k], curve[k:-k], curve[2 * k :]
     ab, bc, ca = np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1), np.linalg.norm(a - c, axis=1)
-    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    _, areas = triangle_normals_and_areas(a, b, c)
     with np.errstate(divide="ignore"):
-        radii = ab * bc * ca / (2 * area2)
+        radii = ab * bc * ca / (4 * areas)
     return float(np.min(radii)) if len(radii) else np.inf

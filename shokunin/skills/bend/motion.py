@@ -36,6 +36,7 @@ from shokunin.skills.bend.bender import BODY_HALF, BODY_HEIGHT, CENTRE_RADIUS, D
 from shokunin.skills.bend.grasps import RatedGrasp, rate_grasps, wire_grasps
 from shokunin.skills.bend.sequence import PLAN_STEP, SequencePlanner
 from shokunin.skills.bend.wire import BendingSet, Wire
+from shokunin.skills.geometry.transforms import transformed
 from shokunin.skills.motion import collision as shapes
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.grasps import Grasp, common_grasps
@@ -113,7 +114,10 @@ class BendingCell:
             bend = bending.bends[index]
             after = wire.bent(bend.position, bend.angle, rolls[index], bending.radius)
             to_world = self.machine * pin.SE3(*self.bender.placement(wire, bend.position, rolls[index]))
-            before_points, after_points = _apply(to_world, wire.points[beyond]), _apply(to_world, after.points[beyond])
+            before_points, after_points = (
+                transformed(wire.points[beyond], to_world),
+                transformed(after.points[beyond], to_world),
+            )
             poses.append(BendingPose(to_world * hold_in_wire, self.pull_direction, before_points, after_points))
             wire = after
         return poses
@@ -312,10 +316,6 @@ def _pick_and_place(
 
 def _at(x: float, y: float, z: float) -> pin.SE3:
     return pin.SE3(np.eye(3), np.array([x, y, z]))
-
-
-def _apply(transform: pin.SE3, points: np.ndarray) -> np.ndarray:
-    return points @ transform.rotation.T + transform.translation
 
 
 def _tube(points: np.ndarray, radius: float, sides: int = 6) -> tuple[np.ndarray, np.ndarray]:

@@ -39,6 +39,7 @@ from scipy.spatial import cKDTree
 
 from shokunin.skills.draw.strokes import Stroke, check
 from shokunin.skills.geometry.meshes import Mesh, open3d_mesh, raycasting_scene
+from shokunin.skills.geometry.transforms import rotation_between, triangle_corners, triangle_normals_and_areas, unit
 
 METHODS = ("projective", "EI-P", "EI-Q", "EI-B", "G-RBF", "G-BP", "SI", "II")
 K_NEIGHBOURS = 150  # EI: the local geometry's support (PARAMETERS.md)
@@ -68,26 +69,17 @@ class Mapping:
     connectors: list[np.ndarray] = field(default_factory=list)  # the mapped, undrawn moves between strokes
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.sqrt(v @ v)
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The cross product of two 3-vectors (np.cross costs ~20× more on one pair; this runs per step)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The rotation by the smallest angle taking unit vector ``a`` to unit vector ``b``."""
-    axis = _cross(a, b)
-    s, c = float(np.sqrt(axis @ axis)), float(np.clip(a @ b, -1.0, 1.0))
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
+    """The rotation by the smallest angle taking unit vector ``a`` to unit vector ``b``
+    (:func:`~shokunin.skills.geometry.transforms.rotation_between`); a normal turned over has none."""
+    if a @ b < -1.0 + 1e-12:
         raise MappingError("the surface normal turned over (180° from the drawing plane's)")
-    k = axis / s
-    skew = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * skew + (1 - c) * skew @ skew
+    return rotation_between(a, b)
 
 
 class TargetSurface:
@@ -159,8 +151,8 @@ class TargetSurface:
         from scipy.interpolate import LinearNDInterpolator
 
         rays = self.points - self.viewpoint
-        axis = _unit(rays.mean(axis=0))
-        x = _unit(np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0]))
+        axis = unit(rays.mean(axis=0))
+        x = unit(np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0]))
         depth = rays @ axis
         image = np.column_stack([rays @ x, rays @ np.cross(axis, x)]) / depth[:, None]
         pitch = 1.5 * self.spacing / float(np.median(depth))
@@ -233,8 +225,8 @@ def _make_manifold(mesh: o3d.geometry.TriangleMesh, normals: np.ndarray, rounds:
     directed edge (a fold) or that pinch a vertex, and only the largest connected piece kept."""
     triangles = np.asarray(mesh.triangles).copy()
     vertices = np.asarray(mesh.vertices)
-    a, b, c = (vertices[triangles[:, i]] for i in range(3))
-    facing = np.einsum("ij,ij->i", np.cross(b - a, c - a), normals[triangles].sum(axis=1))
+    faces, _ = triangle_normals_and_areas(*triangle_corners((vertices, triangles)))
+    facing = np.einsum("ij,ij->i", faces, normals[triangles].sum(axis=1))
     triangles[facing < 0] = triangles[facing < 0][:, [0, 2, 1]]
     mesh.triangles = o3d.utility.Vector3iVector(triangles)
     for _ in range(rounds):
@@ -293,7 +285,7 @@ class LocalFit:
         u, v, _ = (point - self.centre) @ self.frame
         g, gu, gv = self.height(u, v)
         on = self.centre + self.frame @ np.array([u, v, g])
-        return on, _unit(self.frame @ np.array([-gu, -gv, 1.0]))
+        return on, unit(self.frame @ np.array([-gu, -gv, 1.0]))
 
 
 # -- the global implicit surface (G-RBF) ------------------------------------------------------
@@ -329,7 +321,7 @@ class ImplicitRBF:
         for _ in range(iterations):
             value, gradient = self.value_and_gradient(x)
             x = x - value * gradient / (gradient @ gradient)
-        return x, _unit(self.value_and_gradient(x)[1])
+        return x, unit(self.value_and_gradient(x)[1])
 
 
 # -- mapping ----------------------------------------------------------------------------------
@@ -356,7 +348,7 @@ def map_strokes(
     u0 = x_axis - (x_axis @ n0) * n0
     if np.linalg.norm(u0) < 1e-9:
         raise MappingError("x_axis is along the surface normal at the origin: the drawing has no orientation")
-    frame = np.column_stack([_unit(u0), np.cross(n0, _unit(u0)), n0])  # the drawing plane: x, y, normal
+    frame = np.column_stack([unit(u0), np.cross(n0, unit(u0)), n0])  # the drawing plane: x, y, normal
     if method == "projective":
         mapped = [_projective(stroke, surface, s0, frame) for stroke in strokes]
         return Mapping(method, mapped, time.perf_counter() - started)
@@ -521,8 +513,9 @@ class Unfolding:
         loop = np.asarray(loops[0])
         pinned = np.array([loop[0], loop[len(loop) // 2]], dtype=np.int64)
         uv, _ = igl.lscm(vertices, triangles, pinned, np.array([[0.0, 0.0], [1.0, 0.0]]))
-        area_3d = _areas(vertices, triangles).sum()
-        area_uv = _areas(np.column_stack([uv, np.zeros(len(uv))]), triangles).sum()
+        flat = np.column_stack([uv, np.zeros(len(uv))])
+        area_3d = triangle_normals_and_areas(*triangle_corners((vertices, triangles)))[1].sum()
+        area_uv = triangle_normals_and_areas(*triangle_corners((flat, triangles)))[1].sum()
         uv = uv * np.sqrt(area_3d / area_uv)
         # the origin's place and the drawing's x axis in the unfolding
         scene = raycasting_scene([(vertices, triangles)])
@@ -570,25 +563,19 @@ class Unfolding:
                 bary = np.array([1 - l1 - l2, l1, l2])
                 if np.all(bary >= -1e-9):
                     points.append(bary @ self.vertices[corners])
-                    normals.append(_unit(bary @ self.vertex_normals[corners]))
+                    normals.append(unit(bary @ self.vertex_normals[corners]))
                     break
             else:
                 raise MappingError(f"point {j}: the stroke leaves the unfolded surface")
         return MappedStroke(np.array(points), np.array(normals), stroke.points, stroke.pen)
 
 
-def _areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    a, b, c = (vertices[triangles[:, i]] for i in range(3))
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-
-
 def _segment(mesh: Mesh, s0: np.ndarray, n0: np.ndarray, max_angle_deg: float = 70.0) -> Mesh:
     """The faces joined by edges to the one under ``s0`` whose normals stay within
     ``max_angle_deg`` of n₀: the part of the surface the drawing faces."""
     vertices, triangles = mesh
-    a, b, c = (vertices[triangles[:, i]] for i in range(3))
-    normals = np.cross(b - a, c - a)
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    a, b, c = triangle_corners(mesh)
+    normals, _ = triangle_normals_and_areas(a, b, c)
     facing = normals @ n0 > np.cos(np.radians(max_angle_deg))
     start = int(np.argmin(np.linalg.norm((a + b + c) / 3 - s0, axis=1) + np.where(facing, 0.0, np.inf)))
     by_edge: dict[tuple[int, int], list[int]] = {}

@@ -23,6 +23,7 @@ import open3d as o3d
 import pinocchio as pin
 
 from shokunin.skills.geometry.meshes import Mesh, placed, raycasting_scene
+from shokunin.skills.geometry.transforms import in_frame, triangle_corners, triangle_normals_and_areas
 
 o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)  # RANSAC's "too few correspondences" is not news
 
@@ -112,11 +113,8 @@ def view_template(
     """The model's partial view from ``camera`` (world position), the model placed at ``pose``:
     points in the model frame, sampled by eq. 3.1 (or evenly over the visible faces), without
     those the model itself or the ``occluders`` (world meshes: the hand holding it) hide."""
-    vertices, triangles = mesh
-    a, b, c = (vertices[triangles[:, i]] for i in range(3))
-    cross = np.cross(b - a, c - a)
-    area = 0.5 * np.linalg.norm(cross, axis=1)
-    normals = cross / np.maximum(2 * area[:, None], 1e-300)
+    a, b, c = triangle_corners(mesh)
+    normals, area = triangle_normals_and_areas(a, b, c)
     eye = pose.actInv(np.asarray(camera, dtype=float))  # the camera in the model frame
     view = (a + b + c) / 3 - eye
     view /= np.linalg.norm(view, axis=1, keepdims=True)
@@ -124,7 +122,7 @@ def view_template(
     density = 1.0 / (1.0 + np.exp(np.pi / 2 - theta)) - 0.5  # eq. 3.1; ≤ 0 for back faces
     weights = np.where(density > 0, 1.0 if even else density, 0.0) * area
     rng = np.random.default_rng(seed)
-    faces = rng.choice(len(triangles), size=count, p=weights / weights.sum())
+    faces = rng.choice(len(area), size=count, p=weights / weights.sum())
     r1, r2 = rng.random(count), rng.random(count)
     flip = r1 + r2 > 1
     r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
@@ -258,8 +256,7 @@ def detect(
 
 def crop_around(points: np.ndarray, pose: pin.SE3, half_size: np.ndarray) -> np.ndarray:
     """The points inside a box of ``half_size`` (along its frame's axes) at ``pose``, e.g. around the gripper."""
-    local = (points - pose.translation) @ pose.rotation
-    return points[np.all(np.abs(local) <= half_size, axis=1)]
+    return points[np.all(np.abs(in_frame(points, pose)) <= half_size, axis=1)]
 
 
 def in_hand_pose(

@@ -15,6 +15,8 @@ import numpy as np
 import open3d as o3d
 import pinocchio as pin
 
+from shokunin.skills.geometry.transforms import transformed
+
 Mesh = tuple[np.ndarray, np.ndarray]
 
 
@@ -117,8 +119,9 @@ SURFACES = ("box", "cylinder", "sphere", "helmet")
 
 
 def placed(mesh: Mesh, pose: pin.SE3) -> Mesh:
+    """The mesh (in its frame) placed at ``pose`` (world_T_frame)."""
     vertices, triangles = mesh
-    return vertices @ pose.rotation.T + pose.translation, triangles
+    return transformed(vertices, pose), triangles
 
 
 class RobotMeshes:
@@ -196,7 +199,7 @@ class Scanner:
         return (world - self.pose.translation) @ self.pose.rotation  # into the camera frame
 
     def to_world(self, points: np.ndarray) -> np.ndarray:
-        return points @ self.pose.rotation.T + self.pose.translation
+        return transformed(points, self.pose)
 
 
 def surface_cloud(name: str, seed: int = 0, distance: float = 0.5) -> np.ndarray:
