@@ -39,7 +39,9 @@ from shokunin.scene import load_scene
 from shokunin.skills.draw import drawing
 from shokunin.skills.draw.mapping import TargetSurface, map_strokes
 from shokunin.skills.draw.strokes import Stroke, resample
-from shokunin.skills.geometry.meshes import drawing_surface, placed, surface_cloud
+from shokunin.skills.geometry.meshes import drawing_surface, placed
+from shokunin.skills.geometry.scanner import surface_cloud
+from shokunin.skills.geometry.transforms import transformed
 from shokunin.skills.motion.collision import mesh as collision_mesh
 from shokunin.skills.motion.grasps import pen_grasps
 from shokunin.skills.motion.planning import cartesian_path, plan_motion
@@ -58,7 +60,7 @@ def task_surface(task: str, at: np.ndarray) -> tuple[TargetSurface, tuple[np.nda
     name = task.removesuffix("-cloud")
     pose = pin.SE3(pin.utils.rotate("z", np.pi / 2 if name == "cylinder" else 0.0), at)
     if task.endswith("-cloud"):
-        points = surface_cloud(name) @ pose.rotation.T + pose.translation  # as scanned from above
+        points = transformed(surface_cloud(name), pose)  # as scanned from above
         surface = TargetSurface.from_cloud(points, viewpoint=np.array([*at[:2], points[:, 2].max() + 0.5]))
         return surface, surface.view_mesh()  # the scan meshed over its image grid: what the planner can avoid
     mesh = placed(drawing_surface(name), pose)

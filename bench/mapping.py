@@ -20,7 +20,8 @@ import numpy as np
 from shokunin.skills.draw.mapping import METHODS, MappingError, TargetSurface, ball_pivoting_mesh, map_strokes
 from shokunin.skills.draw.stroke_metrics import mapping_errors
 from shokunin.skills.draw.strokes import lattice
-from shokunin.skills.geometry.meshes import drawing_surface, surface_cloud
+from shokunin.skills.geometry.meshes import drawing_surface
+from shokunin.skills.geometry.scanner import surface_cloud
 
 # Table 3.3: surface -> method -> (time s, e_l, e_g mm, e_alpha deg); None where the thesis has no figure
 THESIS = {

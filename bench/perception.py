@@ -24,7 +24,8 @@ import pinocchio as pin
 from shokunin.drivers.camera import shape_mesh
 from shokunin.scene import load_scene
 from shokunin.skills.draw import perception
-from shokunin.skills.geometry.meshes import Scanner, pen_mesh, placed
+from shokunin.skills.geometry.meshes import pen_mesh, placed
+from shokunin.skills.geometry.scanner import Scanner
 
 
 def main() -> None:
@@ -33,7 +34,7 @@ def main() -> None:
     args = parser.parse_args()
     scene = load_scene("cylinder")
     camera = scene.camera
-    scanner = Scanner(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, camera.pose)
+    scanner = Scanner(camera)
     fixtures = [placed(shape_mesh(o.shape), o.pose) for o in scene.objects if o.role != "surface"]
     models = {"surface": (shape_mesh(scene.surface.shape), scene.surface.pose)}
     models |= {pen.name: (pen_mesh(pen.length, pen.radius, pen.tip_length), pen.pose) for pen in scene.pens}
@@ -45,7 +46,7 @@ def main() -> None:
             turn = pin.utils.rotate("z", np.radians(rng.uniform(-5, 5)))
             true[name] = pin.SE3(turn @ nominal.rotation, nominal.translation + np.r_[rng.uniform(-0.005, 0.005, 2), 0])
         meshes = fixtures + [placed(mesh, true[name]) for name, (mesh, _) in models.items()]
-        cloud = scanner.to_world(scanner.scan(meshes, rng))
+        cloud = camera.to_world(scanner.scan(meshes, rng))
         parts = perception.clusters(perception.remove_background(cloud, camera.pose.translation, fixtures))
         for name, (mesh, nominal) in models.items():
             cluster = perception.cluster_of(parts, mesh, nominal, name)

@@ -34,6 +34,7 @@ import pinocchio as pin
 from shokunin.runtime.document import Item, read_yaml
 from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.loader import PACKAGE_DIR, display_path
+from shokunin.skills.geometry.camera import Camera  # the scene's camera: pose world_T_camera, z ahead, x right, y down
 
 SCENES = PACKAGE_DIR / "scenes"
 UNITS = {"m": 1.0, "mm": 0.001}
@@ -67,17 +68,6 @@ class Pen:
     radius: float
     tip_length: float
     pose: pin.SE3
-
-
-@dataclass(frozen=True)
-class Camera:
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    pose: pin.SE3  # camera frame: z forward along the optical axis, x right, y down
 
 
 @dataclass

@@ -7,7 +7,8 @@ import pytest
 from shokunin.skills.draw.mapping import METHODS, MappedStroke, Mapping, MappingError, TargetSurface, map_strokes
 from shokunin.skills.draw.stroke_metrics import GeodesicMesh, mapping_errors
 from shokunin.skills.draw.strokes import Stroke, lattice, resample
-from shokunin.skills.geometry.meshes import drawing_surface, surface_cloud
+from shokunin.skills.geometry.meshes import drawing_surface
+from shokunin.skills.geometry.scanner import surface_cloud
 
 
 @pytest.fixture(scope="module")

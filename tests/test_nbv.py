@@ -2,8 +2,10 @@
 
 import numpy as np
 import open3d as o3d
+import pinocchio as pin
 import pytest
 
+from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.scan import nbv, plates, scanning
 
 
@@ -51,12 +53,11 @@ def test_the_gain_sums_one_minus_confidence_over_points_seen_within_psi_near_unc
 def test_an_occluder_between_the_camera_and_the_target_hides_it():
     target = o3d.geometry.TriangleMesh.create_box(0.1, 0.1, 0.002).translate([-0.05, -0.05, 0.0])
     blocker = o3d.geometry.TriangleMesh.create_box(0.2, 0.2, 0.01).translate([-0.1, -0.1, 0.0])
-    camera = plates.Camera(plates.look_at([0.0, 0.0, 0.4], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 40, 30)
+    camera = Camera.from_fov(look_at([0.0, 0.0, 0.4], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 40, 30)
     scene = nbv.PosedMeshes(target, [blocker])
-    lifted, aside = np.eye(4), np.eye(4)
-    lifted[2, 3], aside[:3, 3] = 0.2, [1.0, 0.0, 0.2]
-    hidden, _ = scene.target_hits(camera, [np.eye(4), lifted])
-    seen, normals = scene.target_hits(camera, [np.eye(4), aside])
+    lifted, aside = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.2])), pin.SE3(np.eye(3), np.array([1.0, 0.0, 0.2]))
+    hidden, _ = scene.target_hits(camera, [pin.SE3.Identity(), lifted])
+    seen, normals = scene.target_hits(camera, [pin.SE3.Identity(), aside])
     assert len(hidden) == 0 and len(seen) > 50
     assert np.allclose(seen[:, 2], 0.002, atol=1e-6) and np.allclose(np.abs(normals[:, 2]), 1.0)
 
@@ -80,10 +81,10 @@ def half_seen_plate():
 def test_nbv_on_a_plate_whose_unseen_half_is_known_picks_a_view_that_sees_it(half_seen_plate):
     plate, _, unseen, found, omega = half_seen_plate
     centre = plate.ground_truth.mean(axis=0)
-    start = plates.Camera(plates.look_at(centre + [0.0, 0.0, 0.4], centre))
+    start = Camera.from_fov(look_at(centre + [0.0, 0.0, 0.4], centre))
     decision = nbv.next_best_view(found, omega, start)
     assert decision.gain > 0
-    distance = np.linalg.norm(decision.camera.pose[:3, 3] - centre)
+    distance = np.linalg.norm(decision.camera.pose.translation - centre)
     assert nbv.VIEW_DISTANCE[0] - 1e-3 <= distance <= nbv.VIEW_DISTANCE[1] + 1e-3
     assert decision.camera.sees(found.centres).all()  # the whole plate in the image, not just its centre
     captured = plates.partial_view(plate.mesh, decision.camera, np.random.default_rng(0))
@@ -101,7 +102,7 @@ def test_nbc_stays_within_the_joint_limits_collision_free_and_its_view_is_not_hi
     pose = cell.held.plate_pose(decision.q)
     placed = found.centres @ pose.rotation.T + pose.translation
     assert cell.held.camera.sees(placed).all()  # not a piece of the plate brought up to the lens
-    distance = np.linalg.norm(placed.mean(axis=0) - cell.held.camera.pose[:3, 3])
+    distance = np.linalg.norm(placed.mean(axis=0) - cell.held.camera.pose.translation)
     assert nbv.VIEW_DISTANCE[0] - 1e-3 <= distance <= nbv.VIEW_DISTANCE[1] + 1e-3
 
 

@@ -9,14 +9,15 @@ from shokunin.drivers.camera import shape_mesh
 from shokunin.scene import load_scene
 from shokunin.skills.draw import perception
 from shokunin.skills.draw.drawing import estimation_pose
-from shokunin.skills.geometry.meshes import RobotMeshes, Scanner, pen_mesh, placed
+from shokunin.skills.geometry.meshes import RobotMeshes, pen_mesh, placed
+from shokunin.skills.geometry.scanner import Scanner
 from shokunin.skills.motion.grasps import pen_grasps
 from shokunin.skills.motion.kinematics import solve_ik
 from shokunin.skills.motion.robot import Robot
 
 SCENE = load_scene("cylinder")
 CAMERA = SCENE.camera
-SCANNER = Scanner(CAMERA.width, CAMERA.height, CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy, CAMERA.pose)
+SCANNER = Scanner(CAMERA)
 EYE = CAMERA.pose.translation
 FIXTURES = [placed(shape_mesh(o.shape), o.pose) for o in SCENE.objects if o.role != "surface"]
 PEN = SCENE.pens[0]
@@ -42,7 +43,7 @@ def scan_cell(seed: int):
     objects |= {pen.name: (pen_mesh(pen.length, pen.radius, pen.tip_length), pen.pose) for pen in SCENE.pens}
     truth = {name: (mesh, nominal, jittered(nominal, rng)) for name, (mesh, nominal) in objects.items()}
     meshes = FIXTURES + [placed(mesh, true) for mesh, _, true in truth.values()]
-    return SCANNER.to_world(SCANNER.scan(meshes, rng)), truth
+    return CAMERA.to_world(SCANNER.scan(meshes, rng)), truth
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +110,7 @@ def test_global_search_finds_a_pen_far_from_any_guess():
     rng = np.random.default_rng(7)
     nominal = pin.SE3(pin.utils.rotate("z", np.radians(20)) @ PEN.pose.rotation, np.array([0.36, 0.0, 0.005]))
     true = pin.SE3(pin.utils.rotate("z", np.radians(70)) @ nominal.rotation, nominal.translation + [0.03, -0.04, 0.0])
-    cloud = SCANNER.to_world(SCANNER.scan([placed(PEN_MESH, true)], rng))
+    cloud = CAMERA.to_world(SCANNER.scan([placed(PEN_MESH, true)], rng))
     found = perception.register(perception.view_template(PEN_MESH, nominal, EYE), cloud)
     assert np.linalg.norm(found.pose.translation - true.translation) < 0.003
     assert axis_angle_deg(found.pose, true) < 1.0
@@ -142,7 +143,7 @@ def test_in_hand_estimation_corrects_the_pen_pose_by_eq_3_2():
             "y", np.radians(rng.uniform(-10, 10))
         )
         true = expected * pin.SE3(tilt, np.r_[0.0, 0.0, rng.uniform(-0.01, 0.01)])  # slipped in the fingers
-        cloud = SCANNER.to_world(SCANNER.scan(links.at(q) + statics + [placed(PEN_MESH, tcp * true)], rng))
+        cloud = CAMERA.to_world(SCANNER.scan(links.at(q) + statics + [placed(PEN_MESH, tcp * true)], rng))
         near_hand = perception.without(perception.crop_around(cloud, tcp, np.full(3, 0.2)), links.at(q))
         estimate, _ = perception.in_hand_pose(PEN_MESH, near_hand, tcp, expected, EYE, seed=seed, hand=links.at(q))
         end = np.array([0.0, 0.0, PEN.length])

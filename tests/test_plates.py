@@ -4,13 +4,16 @@ disturbances, registration errors, coverage, and the training pairs' determinism
 
 import numpy as np
 import open3d as o3d
+import pinocchio as pin
 import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.geometry.meshes import box_mesh
+from shokunin.skills.geometry.raycast import raycast
 from shokunin.skills.scan import plates
-from shokunin.skills.scan.plates import Camera, coverage, look_at, merge_views, partial_view, raycast, visible
+from shokunin.skills.scan.plates import coverage, merge_views, partial_view, visible
 
 MM = 1e-3
 DOWN = np.array([0.0, 1.0, 0.0])  # an `up` for cameras above the plate looking down z
@@ -33,7 +36,7 @@ def thicknesses(plate: plates.Plate) -> np.ndarray:
 
 def above(distance: float = 0.4, **kwargs) -> Camera:
     """A camera ``distance`` above the origin looking down, world y up in its image."""
-    return Camera(look_at(np.array([0.0, 0.0, distance]), np.zeros(3), DOWN), **kwargs)
+    return Camera.from_fov(look_at(np.array([0.0, 0.0, distance]), np.zeros(3), DOWN), **kwargs)
 
 
 @pytest.fixture(scope="module")
@@ -119,14 +122,16 @@ def test_ground_truth_is_2048_poisson_disk_points_of_the_mid_surface(cfps, claps
 
 def test_look_at_and_the_frustum():
     pose = look_at(np.array([0.0, 0.0, 0.4]), np.zeros(3), DOWN)
-    assert np.allclose(pose[:3, :3], [[1, 0, 0], [0, -1, 0], [0, 0, -1]])  # columns x right, y down, z ahead
-    assert np.isclose(np.linalg.det(pose[:3, :3]), 1.0)
-    side = look_at(np.array([1.0, 0.0, 0.0]), np.zeros(3))  # looking along -x, z up: right is +y, down is -z
+    assert np.allclose(pose.rotation, [[1, 0, 0], [0, -1, 0], [0, 0, -1]])  # columns x right, y down, z ahead
+    assert np.isclose(np.linalg.det(pose.rotation), 1.0)
+    side = look_at(np.array([1.0, 0.0, 0.0]), np.zeros(3)).rotation  # looking along -x, z up: right is +y, down is -z
     assert np.allclose(side[:3, 1], [0, 0, -1]) and np.allclose(side[:3, 0], [0, 1, 0])
-    assert np.allclose(look_at(np.zeros(3), np.array([0.0, 0.0, -1.0]))[:3, 2], [0, 0, -1])  # up along the sight
+    assert np.allclose(
+        look_at(np.zeros(3), np.array([0.0, 0.0, -1.0])).rotation[:3, 2], [0, 0, -1]
+    )  # up along the sight
     with pytest.raises(ValueError, match="own position"):
         look_at(np.ones(3), np.ones(3))
-    camera = Camera(pose)
+    camera = Camera.from_fov(pose)
     half = np.tan(camera.fov / 2) * 0.4  # half the view's width on the table
     points = np.array(
         [
@@ -142,36 +147,36 @@ def test_look_at_and_the_frustum():
     )
     assert camera.sees(points).tolist() == [True, False, True, False, True, False, True, False]
     with pytest.raises(ValueError, match="rigid"):
-        Camera(np.diag([2.0, 1.0, 1.0, 1.0]))
+        Camera.from_fov(pin.SE3(np.diag([2.0, 1.0, 1.0]), np.zeros(3)))
 
 
 def test_raycast_hits_what_the_camera_sees_with_pixels_right_and_down():
-    camera = Camera(look_at(np.array([0.0, 0.0, 0.4]), np.zeros(3), DOWN))
+    camera = Camera.from_fov(look_at(np.array([0.0, 0.0, 0.4]), np.zeros(3), DOWN))
     vertices, triangles = box_mesh(0.05, 0.05, 0.01)
     right = (vertices + [0.05, 0.0, 0.0], triangles)  # camera x is world x
     hits = raycast([right], camera)
     assert len(hits.points) > 100 and camera.sees(hits.points).all() and (hits.mesh == 0).all()
     top = hits.normals[:, 2] > 1 - 1e-6
     assert top.mean() > 0.9 and np.allclose(hits.points[top, 2], 0.005, atol=1e-6)  # the top, and a little side
-    pixels = hits.points - camera.pose[:3, 3]
-    assert (pixels @ camera.pose[:3, 0] > 0).all()  # in the image's right half
+    pixels = hits.points - camera.pose.translation
+    assert (pixels @ camera.pose.rotation[:3, 0] > 0).all()  # in the image's right half
     assert camera.rays().shape == (camera.width * camera.height, 6)
-    beyond = Camera(camera.pose, far=0.3)
+    beyond = Camera.from_fov(camera.pose, far=0.3)
     assert len(raycast([right], beyond).points) == 0
 
 
 def test_visibility_within_psi_edge_on_and_face_on(cfps):
     plate = cfps[1]
-    tilted = Camera(look_at(np.array([0.25, 0.1, 0.3]), np.zeros(3)))
+    tilted = Camera.from_fov(look_at(np.array([0.25, 0.1, 0.3]), np.zeros(3)))
     hits = raycast([plate.mesh], tilted)
     psi = np.radians(60.0)
     seen = plates.visible_mask(hits, tilted, psi)
-    sight = hits.points - tilted.pose[:3, 3]
+    sight = hits.points - tilted.pose.translation
     angle = np.arccos(np.abs(np.einsum("ij,ij->i", sight, hits.normals)) / np.linalg.norm(sight, axis=1))
     assert (angle[seen] <= psi + 1e-9).all() and (~seen).any()  # some hits are too oblique, and dropped
     assert len(visible(hits, tilted, np.radians(75.0))) > len(visible(hits, tilted, np.radians(45.0)))
     face_on = visible(raycast([plate.mesh], above()), above())
-    edge = Camera(look_at(np.array([0.0, 0.4, 0.0]), np.zeros(3)))  # along the width: the 1–3 mm edge
+    edge = Camera.from_fov(look_at(np.array([0.0, 0.4, 0.0]), np.zeros(3)))  # along the width: the 1–3 mm edge
     edge_on = visible(raycast([plate.mesh], edge), edge)
     assert len(face_on) > 500 and len(edge_on) < 0.25 * len(face_on)
 
@@ -213,7 +218,7 @@ def test_the_scanners_disturbances(cfps):
     assert np.median(off) > 2 * MM and off.max() < plates.OUTLIER_SPAN + 1 * MM
     noisy = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.0, outliers=0.0, noise=0.4 * MM)
     shift = noisy - clean
-    along = np.einsum("ij,ij->i", shift, _unit(clean - camera.pose[:3, 3]))
+    along = np.einsum("ij,ij->i", shift, _unit(clean - camera.pose.translation))
     assert np.std(along) == pytest.approx(0.4 * MM, rel=0.1)
     assert np.allclose(np.linalg.norm(shift, axis=1), np.abs(along))  # along the lines of sight
     again = partial_view(plate.mesh, camera, np.random.default_rng(5))

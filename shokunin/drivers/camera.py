@@ -40,7 +40,6 @@ from shokunin.scene import Camera, Shape, sphere_cap_mesh
 from shokunin.skills.geometry.meshes import (
     Mesh,
     RobotMeshes,
-    Scanner,
     box_mesh,
     cylinder_mesh,
     pen_mesh,
@@ -48,6 +47,8 @@ from shokunin.skills.geometry.meshes import (
     read_mesh,
     sphere_mesh,
 )
+from shokunin.skills.geometry.scanner import Scanner
+from shokunin.skills.geometry.transforms import rotation_between, unit
 
 OCCLUDER_STANDOFF = 0.15  # m in front of the target
 
@@ -81,7 +82,7 @@ class SimCamera:
         self.arm, self.world, self.camera = arm, world, camera
         self.faults = faults if faults is not None else FaultPlan()
         self.rng = np.random.default_rng(seed)
-        self.scanner = Scanner(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, camera.pose)
+        self.scanner = Scanner(camera)
         self.captures = 0
         self.noisy: tuple[Fault, int] | None = None  # a noise fault and the last capture it covers
         self.robot_meshes = RobotMeshes(arm.robot)
@@ -108,11 +109,8 @@ class SimCamera:
     def _occluder(self, fault: Fault) -> Mesh:
         """A thin opaque disc across the line of sight to the fault's target."""
         target = np.array(fault.params["target"]) if fault.params["target"] else self._default_target()
-        sight = self.camera.pose.translation - target
-        sight /= np.linalg.norm(sight)
-        rotation = pin.Quaternion.FromTwoVectors(
-            np.array([0.0, 0.0, 1.0]), sight
-        ).matrix()  # the disc's axis along the sight
+        sight = unit(self.camera.pose.translation - target)
+        rotation = rotation_between(np.array([0.0, 0.0, 1.0]), sight)  # the disc's axis along the sight
         disc = shape_mesh(Shape("cylinder", {"radius": fault.params["radius"], "length": 0.001}))
         return placed(disc, pin.SE3(rotation, target + sight * OCCLUDER_STANDOFF))
 

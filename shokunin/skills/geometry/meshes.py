@@ -1,5 +1,5 @@
-"""Triangle meshes of the cell's shapes and of the thesis's drawing surfaces, and a structured-light
-scanner that ray casts them (Open3D), for the simulated camera and for the surfaces' point clouds.
+"""Triangle meshes of the cell's shapes, of the robot and of the thesis's drawing surfaces, placed
+in the world, and as Open3D sees them (its meshes, its ray-casting scenes).
 
 A mesh is a pair ``(vertices n × 3, triangles m × 3)`` in metres. The drawing surfaces follow
 Table 3.2 of the thesis: a 100 mm cube, a cylinder lying on its side (radius 50 mm, 100 mm long,
@@ -8,8 +8,6 @@ non-convex helmet (166 × 199 × 72 mm, a dome with a groove along its crown).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
@@ -22,6 +20,11 @@ Mesh = tuple[np.ndarray, np.ndarray]
 
 def _legacy(mesh: o3d.geometry.TriangleMesh) -> Mesh:
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.triangles, dtype=np.int64)
+
+
+def as_mesh(mesh: Mesh | o3d.geometry.TriangleMesh) -> Mesh:
+    """A mesh as a ``(vertices, triangles)`` pair, whether it is one or an Open3D (legacy) mesh."""
+    return _legacy(mesh) if isinstance(mesh, o3d.geometry.TriangleMesh) else mesh
 
 
 def open3d_mesh(mesh: Mesh) -> o3d.geometry.TriangleMesh:
@@ -150,62 +153,3 @@ class RobotMeshes:
     def at(self, q: np.ndarray) -> list[Mesh]:
         """The meshes in world coordinates at configuration ``q``."""
         return [placed(mesh, pose) for mesh, pose in zip(self.meshes, self.poses(q))]
-
-
-@dataclass(frozen=True)
-class Scanner:
-    """A structured-light scanner (a PhoXi M by default): pinhole intrinsics, its world pose
-    (z along the optical axis, x right, y down) and what it returns from a surface."""
-
-    width: int = 1032
-    height: int = 772
-    fx: float = 1100.0
-    fy: float = 1100.0
-    cx: float = 516.0
-    cy: float = 386.0
-    pose: pin.SE3 = pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, 0.6]))
-    grazing_deg: float = 80.0  # no point where a surface is seen further than this off its normal
-    missing: float = 0.005  # share of points lost at random
-    depth_sigma: float = 0.0002  # m, 1σ along the ray
-    outliers: float = 0.001  # share of points scattered along their rays
-    outlier_span: float = 0.05  # m
-
-    def scan(
-        self,
-        meshes: list[Mesh],
-        rng: np.random.Generator,
-        depth_sigma: float | None = None,
-        outliers: float | None = None,
-    ) -> np.ndarray:
-        """The points seen (camera frame, m), n × 3: every pixel ray cast against ``meshes`` (world)."""
-        scene = raycasting_scene(meshes)
-        intrinsic = o3d.core.Tensor([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-        rays = scene.create_rays_pinhole(
-            intrinsic, o3d.core.Tensor(self.pose.inverse().homogeneous), self.width, self.height
-        )
-        hits = scene.cast_rays(rays)
-        rays = rays.numpy().reshape(-1, 6)  # float32
-        t_hit = hits["t_hit"].numpy().reshape(-1)
-        lengths = np.sqrt(np.einsum("ij,ij->i", rays[:, 3:], rays[:, 3:]))
-        cosines = np.abs(np.einsum("ij,ij->i", hits["primitive_normals"].numpy().reshape(-1, 3), rays[:, 3:])) / lengths
-        kept = np.isfinite(t_hit) & (cosines > np.cos(np.radians(self.grazing_deg)))
-        kept &= rng.random(len(t_hit), dtype=np.float32) > self.missing
-        directions = rays[kept, 3:] / lengths[kept, None]
-        depth = t_hit[kept].astype(np.float64) * lengths[kept]  # t_hit is in units of the ray's length
-        depth += rng.normal(0.0, self.depth_sigma if depth_sigma is None else depth_sigma, len(depth))
-        stray = rng.random(len(depth)) < (self.outliers if outliers is None else outliers)
-        depth[stray] += rng.uniform(-self.outlier_span, self.outlier_span, int(stray.sum()))
-        world = rays[kept, :3] + directions * depth[:, None]
-        return (world - self.pose.translation) @ self.pose.rotation  # into the camera frame
-
-    def to_world(self, points: np.ndarray) -> np.ndarray:
-        return transformed(points, self.pose)
-
-
-def surface_cloud(name: str, seed: int = 0, distance: float = 0.5) -> np.ndarray:
-    """A simulated scanner's point cloud (world frame) of a drawing surface seen from ``distance``
-    above its top, without the table: what a raw point-cloud surface looks like."""
-    vertices, triangles = drawing_surface(name)
-    top = vertices[:, 2].max()
-    scanner = Scanner(pose=pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, top + distance])), outliers=0.0)
-    return scanner.to_world(scanner.scan([(vertices, triangles)], np.random.default_rng(seed)))

@@ -30,11 +30,14 @@ import pinocchio as pin
 from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
-from shokunin.skills.geometry.meshes import Mesh, RobotMeshes, raycasting_scene
+from shokunin.skills.geometry.camera import Camera, look_at
+from shokunin.skills.geometry.meshes import Mesh, RobotMeshes
+from shokunin.skills.geometry.raycast import PosedMeshes
+from shokunin.skills.geometry.transforms import rotated, rotation_between, transformed, unit
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.robot import Robot
-from shokunin.skills.scan.plates import CAMERA_DISTANCE, PSI, Camera, look_at
+from shokunin.skills.scan.plates import CAMERA_DISTANCE, PSI
 
 KEY_VOXEL = 0.01  # m: one key region per voxel of S*
 RADIUS = 0.01  # m: r, neighbours counted around a region's centre
@@ -70,7 +73,7 @@ def align(completed: np.ndarray, observed: np.ndarray, max_distance: float = ICP
     found = o3d.pipelines.registration.registration_icp(
         source, target, max_distance, np.eye(4), o3d.pipelines.registration.TransformationEstimationPointToPoint()
     )
-    return completed @ found.transformation[:3, :3].T + found.transformation[:3, 3]
+    return transformed(completed, pin.SE3(found.transformation))
 
 
 def regions(observed: np.ndarray, completed: np.ndarray, voxel: float = KEY_VOXEL, radius: float = RADIUS) -> Regions:
@@ -132,52 +135,6 @@ def reconstruct(points: np.ndarray) -> o3d.geometry.TriangleMesh:
     return mesh
 
 
-class PosedMeshes:
-    """A target mesh and occluders, each fixed in its own frame, ray cast at any poses: the rays
-    move into each mesh's frame instead of a scene being rebuilt, since the optimisers move the
-    plate or the arm's links at every evaluation; and only the rays that hit the target are
-    cast against the occluders."""
-
-    def __init__(
-        self, target: Mesh | o3d.geometry.TriangleMesh, occluders: list[Mesh | o3d.geometry.TriangleMesh] = ()
-    ):
-        self.scenes, self.spheres = [], []
-        for mesh in (target, *occluders):
-            vertices, triangles = _triangles(mesh) if isinstance(mesh, o3d.geometry.TriangleMesh) else mesh
-            self.scenes.append(raycasting_scene([(vertices, triangles)]))
-            centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
-            self.spheres.append((centre, float(np.linalg.norm(vertices - centre, axis=1).max())))
-
-    def target_hits(self, camera: Camera, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """The camera's first hits on the target at ``poses[0]`` not hidden by an occluder at
-        ``poses[k]`` (4 × 4, world): points and unit normals (world)."""
-        rays = camera.rays()
-        t, normals = self._cast(0, rays, poses[0])
-        depth = t * (rays[:, 3:] @ camera.pose[:3, 2])
-        hit = np.flatnonzero(np.isfinite(t) & (camera.near <= depth) & (depth <= camera.far))
-        for index in range(1, len(self.scenes)):
-            centre, radius = self.spheres[index]
-            centre = poses[index][:3, :3] @ centre + poses[index][:3, 3]
-            to_centre = centre - rays[hit, :3]
-            along = np.einsum("ij,ij->i", to_centre, rays[hit, 3:])
-            crossing = (np.einsum("ij,ij->i", to_centre, to_centre) - along**2 <= radius**2) & (along + radius > 0)
-            if not crossing.any():
-                continue  # no ray to the target passes near this occluder
-            blocker, _ = self._cast(index, rays[hit[crossing]], poses[index])
-            hidden = np.zeros(len(hit), dtype=bool)
-            hidden[crossing] = blocker < t[hit[crossing]]
-            hit = hit[~hidden]
-        return rays[hit, :3] + t[hit, None] * rays[hit, 3:], normals[hit]
-
-    def _cast(self, index: int, rays: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rotation, translation = pose[:3, :3], pose[:3, 3]
-        local = np.empty((len(rays), 6), dtype=np.float32)
-        local[:, :3], local[:, 3:] = (rays[:, :3] - translation) @ rotation, rays[:, 3:] @ rotation
-        result = self.scenes[index].cast_rays(o3d.core.Tensor(local))
-        normals = result["primitive_normals"].numpy().astype(np.float64) @ rotation.T
-        return result["t_hit"].numpy().astype(np.float64), normals
-
-
 @dataclass(frozen=True)
 class Decision:
     """What the optimiser chose: a camera pose (NBV) or joint angles (NBC), and its gain."""
@@ -199,12 +156,12 @@ def next_best_view(
     coarse = _coarse(camera)
 
     def view(x: np.ndarray, like: Camera = camera) -> Camera:
-        return _camera_like(like, x[:3], pin.exp3(x[3:]))
+        return like.at(pin.SE3(pin.exp3(x[3:]), x[:3]))
 
     def objective(x: np.ndarray) -> float:
         candidate = view(x, coarse)
-        points, normals = scene.target_hits(candidate, [np.eye(4)])
-        return -gain(found, points, normals, candidate.pose[:3, 3])
+        points, normals = scene.target_hits(candidate, [pin.SE3.Identity()])
+        return -gain(found, points, normals, candidate.pose.translation)
 
     constraints = [
         {"type": "ineq", "fun": lambda x: _in_image(view(x), found.centres)},
@@ -240,8 +197,7 @@ class HeldPlate:
         collision-free."""
         current = self.plate_pose(q)
         middle = current.act(centre)
-        towards = self.camera.pose[:3, 3] - middle
-        turn = pin.exp3(_rotation_between(current.rotation @ direction, towards / np.linalg.norm(towards)))
+        turn = rotation_between(current.rotation @ direction, unit(self.camera.pose.translation - middle))
         rotation = turn @ current.rotation
         plate = pin.SE3(rotation, middle - rotation @ centre)
         ik = solve_ik(
@@ -261,13 +217,12 @@ class HeldPlate:
         if self._scenes is None or self._scenes[0] is not plate_mesh:
             self._scenes = (plate_mesh, PosedMeshes(plate_mesh, self.links.meshes))
         pose = self.plate_pose(q)
-        links = [placement.homogeneous for placement in self.links.poses(q)]
-        points, normals = self._scenes[1].target_hits(_coarse(self.camera), [pose.homogeneous, *links])
+        points, normals = self._scenes[1].target_hits(_coarse(self.camera), [pose, *self.links.poses(q)])
         inverse = pose.inverse()
         return (
-            points @ inverse.rotation.T + inverse.translation,
-            normals @ inverse.rotation.T,
-            inverse.act(self.camera.pose[:3, 3]),
+            transformed(points, inverse),
+            rotated(normals, inverse.rotation),
+            inverse.act(self.camera.pose.translation),
         )
 
 
@@ -280,11 +235,10 @@ def next_best_configuration(
     brings a piece of the plate up to the lens, where the most points are)."""
     robot = held.robot
     centre = found.centres.mean(axis=0)
-    lens = held.camera.pose[:3, 3]
+    lens = held.camera.pose.translation
 
     def regions_at(x: np.ndarray) -> np.ndarray:
-        pose = held.plate_pose(x)
-        return found.centres @ pose.rotation.T + pose.translation
+        return transformed(found.centres, held.plate_pose(x))
 
     def objective(x: np.ndarray) -> float:
         if not robot.within_limits(x) or held.world.in_collision(x):
@@ -347,50 +301,24 @@ def _directions(found: Regions) -> list[np.ndarray]:
     return [d * sign for d in low for sign in (1.0, -1.0)] + list(sphere)
 
 
-def _pose_vector(pose: np.ndarray) -> np.ndarray:
-    return np.concatenate([pose[:3, 3], pin.log3(pose[:3, :3])])
+def _pose_vector(pose: pin.SE3) -> np.ndarray:
+    return np.concatenate([pose.translation, pin.log3(pose.rotation)])
 
 
 def _coarse(camera: Camera) -> Camera:
     """The camera at ``DECISION_PIXELS``, for the optimisers' simulated captures."""
-    return Camera(camera.pose, *DECISION_PIXELS, camera.fov, camera.near, camera.far)
-
-
-def _camera_like(camera: Camera, position: np.ndarray, rotation: np.ndarray) -> Camera:
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = rotation, position
-    return Camera(pose, camera.width, camera.height, camera.fov, camera.near, camera.far)
+    return camera.resized(*DECISION_PIXELS)
 
 
 def _in_image(camera: Camera, points: np.ndarray) -> float:
     """How far inside the image's edges the worst of ``points`` lies (the sine of an angle,
     roughly; below 0 when one is outside): a smooth constraint for COBYLA."""
-    local = (points - camera.pose[:3, 3]) @ camera.pose[:3, :3]
-    half_x = np.tan(camera.fov / 2)
-    half_y = half_x * camera.height / camera.width
-    margin = np.minimum(half_x * local[:, 2] - np.abs(local[:, 0]), half_y * local[:, 2] - np.abs(local[:, 1]))
-    return float(np.min(margin / np.maximum(np.linalg.norm(local, axis=1), 1e-12)))
+    return float(np.min(camera.image_margins(points)))
 
 
 def _up(direction: np.ndarray) -> np.ndarray:
     return np.array([0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The rotation vector turning unit ``a`` onto unit ``b`` the short way."""
-    axis = np.cross(a, b)
-    sine, cosine = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
-    if sine < 1e-9:
-        if cosine > 0:
-            return np.zeros(3)
-        other = np.cross(a, _up(a))
-        return np.pi * other / np.linalg.norm(other)
-    return axis / sine * np.arctan2(sine, cosine)
-
-
 def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(points, dtype=float)))
-
-
-def _triangles(mesh: o3d.geometry.TriangleMesh) -> Mesh:
-    return np.asarray(mesh.vertices), np.asarray(mesh.triangles)

@@ -20,8 +20,9 @@ plate's *mid-surface*, so that a single view of one face can cover the plate (Ta
 single-view coverage reaches 0.96). The scanner's points lie on the faces, h/2 off the
 mid-surface; :meth:`Plate.coverage` allows for that.
 
-The scanner is a pinhole depth camera ray cast with Open3D (eq. 4.3e, f(x, Ω)): the first hit of
-each pixel's ray among several meshes (the plate and occluders such as the robot's links). A
+The scanner is a pinhole depth camera (:class:`~shokunin.skills.geometry.camera.Camera`, made from
+a field of view) ray cast with Open3D (eq. 4.3e, f(x, Ω); :func:`~shokunin.skills.geometry.raycast.raycast`):
+the first hit of each pixel's ray among several meshes (the plate and occluders such as the robot's links). A
 plate point is captured when the acute angle between its normal, as a line, and the line of sight
 is within ψ̄ (Fig. 4.4b, Algorithm 3). The partial view then loses points (missing data, at random
 or in patches: shiny metal), gains outliers (wrong depths along their rays) and Gaussian depth
@@ -29,9 +30,9 @@ noise (Fig. 4.4c). Several views merged, each with a random registration error, 
 multi-view cloud. All randomness comes from a passed ``np.random.Generator``; shapes of the
 dataset are seeded from (kind, split, index) so that train and test never share one.
 
-Everything is in metres and radians; clouds are n × 3 world-frame points; poses are 4 × 4
-``world_T_frame``; meshes are Open3D (legacy) triangle meshes or the ``(vertices, triangles)``
-pairs of :mod:`.meshes`.
+Everything is in metres and radians; clouds are n × 3 world-frame points; poses are ``pin.SE3``
+``world_T_frame`` (a camera's: z along the optical axis, x right, y down); meshes are Open3D
+(legacy) triangle meshes or the ``(vertices, triangles)`` pairs of :mod:`.meshes`.
 """
 
 from __future__ import annotations
@@ -42,13 +43,17 @@ from functools import lru_cache
 
 import numpy as np
 import open3d as o3d
+import pinocchio as pin
 from scipy.interpolate import BSpline, RBFInterpolator
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, cKDTree
 from scipy.spatial.transform import Rotation
 
-from shokunin.skills.geometry.meshes import Mesh, _legacy, open3d_mesh, raycasting_scene
+from shokunin.skills.geometry.camera import Camera, look_at
+from shokunin.skills.geometry.meshes import Mesh, open3d_mesh
+from shokunin.skills.geometry.raycast import Hits, raycast
+from shokunin.skills.geometry.transforms import rigid, rotated, transformed, unit
 
 KINDS = ("cfp", "clap")
 SPLITS = ("train", "test")
@@ -92,8 +97,6 @@ TRAINING_RESOLUTION = (320, 240)  # a training camera's pixels: about 1 mm apart
 TRAINING_DISTANCE = (CAMERA_DISTANCE - 0.05, CAMERA_DISTANCE + 0.05)  # m: a training camera from the plate
 TRAINING_SHIFT = 0.05  # m: a training plate's centre lies within this of the world origin (each axis)
 MIN_VIEW_POINTS = 100  # a training view showing fewer plate points is taken again from elsewhere
-UP = np.array([0.0, 0.0, 1.0])  # world up, for look_at
-UP.flags.writeable = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,12 +112,12 @@ class Plate:
     width: float = 0.0  # m: the blank's width (a CLAP's element diameter)
     midsurface: o3d.geometry.TriangleMesh | None = None  # the thin surface the ground truth samples
 
-    def transformed(self, pose: np.ndarray) -> Plate:
-        """The plate moved by ``pose`` (4 × 4), with its own copies of the meshes."""
-        pose = _rigid(pose, "pose")
-        mesh = o3d.geometry.TriangleMesh(self.mesh).transform(pose)
-        mid = None if self.midsurface is None else o3d.geometry.TriangleMesh(self.midsurface).transform(pose)
-        truth = _frozen(_turned(self.ground_truth, pose[:3, :3]) + pose[:3, 3])
+    def transformed(self, pose: pin.SE3) -> Plate:
+        """The plate moved by ``pose``, with its own copies of the meshes."""
+        matrix = rigid(pose, "pose").homogeneous
+        mesh = o3d.geometry.TriangleMesh(self.mesh).transform(matrix)
+        mid = None if self.midsurface is None else o3d.geometry.TriangleMesh(self.midsurface).transform(matrix)
+        truth = _frozen(transformed(self.ground_truth, pose))
         return Plate(self.kind, mesh, truth, self.thickness, self.length, self.width, mid)
 
     def coverage(self, observed: np.ndarray, tolerance: float = COVERAGE_TOLERANCE) -> float:
@@ -163,102 +166,14 @@ def clap(rng: np.random.Generator, element: str | None = None) -> Plate:
 def plate(kind: str, split: str, index: int) -> Plate:
     """Shape ``index`` of a dataset split ("train" or "test"), the same every call (a copy the
     caller may move); its generator is seeded from (kind, split, index), so the splits share no shape."""
-    return _shape(kind, split, index).transformed(np.eye(4))
-
-
-@dataclass(frozen=True, eq=False)
-class Camera:
-    """A pinhole depth camera: ``pose`` world_T_camera with z the optical axis, x right, y down;
-    square pixels; ``fov`` the horizontal field of view; hits only between ``near`` and ``far``
-    along the optical axis."""
-
-    pose: np.ndarray
-    width: int = 200
-    height: int = 150
-    fov: float = np.radians(40.0)
-    near: float = 0.05  # m
-    far: float = 2.0  # m
-
-    def __post_init__(self):
-        object.__setattr__(self, "pose", _rigid(self.pose, "camera pose"))
-        if int(self.width) != self.width or int(self.height) != self.height or min(self.width, self.height) < 1:
-            raise ValueError(f"a camera is at least 1 × 1 whole pixels, got {self.width} × {self.height}")
-        if not 0.0 < self.fov < np.pi:
-            raise ValueError(f"a camera's field of view is in (0, π) rad, got {self.fov}")
-        if not 0.0 < self.near < self.far:
-            raise ValueError(f"a camera's range needs 0 < near < far, got {self.near}, {self.far}")
-
-    @property
-    def focal(self) -> float:
-        """The focal length in pixels."""
-        return self.width / 2 / np.tan(self.fov / 2)
-
-    def sees(self, points: np.ndarray) -> np.ndarray:
-        """Which ``points`` (world, n × 3) lie inside the view frustum: bool (n,)."""
-        local = _turned(_points(points, "points") - self.pose[:3, 3], self.pose[:3, :3].T)
-        z = local[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u, v = self.focal * local[:, 0] / z, self.focal * local[:, 1] / z
-        return (self.near <= z) & (z <= self.far) & (np.abs(u) <= self.width / 2) & (np.abs(v) <= self.height / 2)
-
-    def rays(self) -> np.ndarray:
-        """Each pixel's ray through its centre, row by row: origin and unit direction (world), n × 6."""
-        directions = _turned(_pixel_directions(int(self.width), int(self.height), float(self.fov)), self.pose[:3, :3])
-        return np.column_stack([np.broadcast_to(self.pose[:3, 3], directions.shape), directions])
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
-    """The pose (4 × 4) of a camera at ``eye`` looking at ``target``, ``up`` up in its image
-    (another axis is taken when ``up`` is along the line of sight)."""
-    eye, target = np.asarray(eye, dtype=float), np.asarray(target, dtype=float)
-    z = target - eye
-    if np.linalg.norm(z) < 1e-9:
-        raise ValueError(f"a camera cannot look at its own position {eye}")
-    z /= np.linalg.norm(z)
-    for candidate in (np.asarray(up, dtype=float), np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
-        down = -(candidate - (candidate @ z) * z)
-        if np.linalg.norm(down) > 1e-6 * max(np.linalg.norm(candidate), 1e-12):
-            break
-    y = down / np.linalg.norm(down)
-    pose = np.eye(4)
-    pose[:3, :3] = np.column_stack([np.cross(y, z), y, z])
-    pose[:3, 3] = eye
-    return pose
-
-
-@dataclass(frozen=True, eq=False)
-class Hits:
-    """A ray cast's first hits, one per pixel that hit something."""
-
-    points: np.ndarray  # (k, 3) world
-    normals: np.ndarray  # (k, 3) unit, the hit triangles' (outward for a closed mesh)
-    mesh: np.ndarray  # (k,) index into the meshes cast against
-
-
-def raycast(meshes: Sequence[o3d.geometry.TriangleMesh | Mesh], camera: Camera) -> Hits:
-    """Every pixel's ray of ``camera`` cast against ``meshes`` (world): the first hits within
-    the camera's range and which mesh each belongs to."""
-    if not meshes:
-        raise ValueError("raycast needs at least one mesh")
-    scene = raycasting_scene(
-        [_legacy(m) if isinstance(m, o3d.geometry.TriangleMesh) else m for m in meshes]
-    )  # geometry i is mesh i
-    rays = camera.rays()
-    result = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
-    t = result["t_hit"].numpy().astype(np.float64)
-    depth = t * np.einsum("ij,j->i", rays[:, 3:], camera.pose[:3, 2])
-    hit = np.isfinite(t) & (camera.near <= depth) & (depth <= camera.far)
-    points = rays[hit, :3] + t[hit, None] * rays[hit, 3:]
-    normals = result["primitive_normals"].numpy()[hit].astype(np.float64)
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    return Hits(points, normals, result["geometry_ids"].numpy()[hit].astype(np.int64))
+    return _shape(kind, split, index).transformed(pin.SE3.Identity())
 
 
 def visible_mask(hits: Hits, camera: Camera, psi: float = PSI, mesh: int = 0) -> np.ndarray:
     """Which hits are on mesh ``mesh`` and seen within ψ̄ of their normal (as a line): bool (k,)."""
     if not 0.0 <= psi <= np.pi / 2:
         raise ValueError(f"the visibility threshold ψ̄ is in [0, π/2] rad, got {psi}")
-    sight = hits.points - camera.pose[:3, 3]
+    sight = hits.points - camera.pose.translation
     cosine = np.abs(np.einsum("ij,ij->i", sight, hits.normals)) / np.linalg.norm(sight, axis=1)
     return (hits.mesh == mesh) & (cosine >= np.cos(psi))
 
@@ -292,8 +207,7 @@ def partial_view(
     points = visible(raycast([mesh, *occluders], camera), camera, psi)
     points = points[_kept(points, missing, patch_radius, rng)]
     stray = rng.choice(len(points), size=rng.binomial(len(points), outliers)) if len(points) else np.zeros(0, int)
-    sight = points - camera.pose[:3, 3]
-    sight /= np.linalg.norm(sight, axis=1, keepdims=True)
+    sight = unit(points - camera.pose.translation)
     depth = np.concatenate([np.zeros(len(points)), rng.uniform(-outlier_span, outlier_span, len(stray))])
     depth += rng.normal(0.0, noise, len(depth))
     return np.vstack([points, points[stray]]) + np.vstack([sight, sight[stray]]) * depth[:, None]
@@ -313,10 +227,10 @@ def merge_views(
     merged = []
     for view in views:
         view = _points(view, "a view")
-        axis, shift = _unit(rng.normal(size=3)), _unit(rng.normal(size=3)) * translation_error
+        axis, shift = unit(rng.normal(size=3)), unit(rng.normal(size=3)) * translation_error
         centre = view.mean(axis=0) if len(view) else np.zeros(3)
         turn = Rotation.from_rotvec(axis * rotation_error).as_matrix()
-        merged.append(view + shift if rotation_error == 0 else _turned(view - centre, turn) + centre + shift)
+        merged.append(view + shift if rotation_error == 0 else rotated(view - centre, turn) + centre + shift)
     return np.vstack(merged) if merged else np.zeros((0, 3))
 
 
@@ -347,12 +261,11 @@ def training_pair(kind: str, split: str, index: int, view: int, multi: bool) -> 
     if int(view) != view or view < 0:
         raise ValueError(f"a view index is a whole number ≥ 0, got {view!r}")
     rng = np.random.default_rng((KINDS.index(kind), SPLITS.index(split), int(index), int(view), int(bool(multi)), 1))
-    pose = np.eye(4)
-    pose[:3, :3] = Rotation.random(random_state=rng).as_matrix()
-    pose[:3, 3] = rng.uniform(-TRAINING_SHIFT, TRAINING_SHIFT, 3)
+    turn = Rotation.random(random_state=rng).as_matrix()
+    pose = pin.SE3(turn, rng.uniform(-TRAINING_SHIFT, TRAINING_SHIFT, 3))
     placed = shape.transformed(pose)
     count = int(rng.integers(MULTI_VIEWS[0], MULTI_VIEWS[1] + 1)) if multi else 1
-    views = [_training_view(placed, pose[:3, 3], rng) for _ in range(count)]
+    views = [_training_view(placed, pose.translation, rng) for _ in range(count)]
     if multi:
         partial = merge_views(views, rng, rng.uniform(0.0, ROTATION_ERROR), rng.uniform(0.0, TRANSLATION_ERROR))
     else:
@@ -365,8 +278,8 @@ def _training_view(placed: Plate, centre: np.ndarray, rng: np.random.Generator) 
     plate too little."""
     for _ in range(50):
         aim = centre + rng.uniform(-0.01, 0.01, 3)
-        eye = aim + _unit(rng.normal(size=3)) * rng.uniform(*TRAINING_DISTANCE)
-        camera = Camera(look_at(eye, aim, _unit(rng.normal(size=3))), *TRAINING_RESOLUTION)
+        eye = aim + unit(rng.normal(size=3)) * rng.uniform(*TRAINING_DISTANCE)
+        camera = Camera.from_fov(look_at(eye, aim, unit(rng.normal(size=3))), *TRAINING_RESOLUTION)
         psi = rng.uniform(*TRAINING_PSI)
         patches = rng.uniform(0.002, 0.005) if rng.random() < 0.5 else 0.0
         points = partial_view(
@@ -418,9 +331,9 @@ def _bent_centreline(rng: np.random.Generator, along: np.ndarray, degree: int) -
         if turns.max() <= (along[1] - along[0]) / MIN_BEND_RADIUS:
             break
     widths = np.empty_like(tangents)  # rotation-minimising: the width direction carried along by projection
-    widths[0] = _unit(np.array([0.0, 1.0, 0.0]) - tangents[0, 1] * tangents[0])
+    widths[0] = unit(np.array([0.0, 1.0, 0.0]) - tangents[0, 1] * tangents[0])
     for i in range(1, len(along)):
-        widths[i] = _unit(widths[i - 1] - (widths[i - 1] @ tangents[i]) * tangents[i])
+        widths[i] = unit(widths[i - 1] - (widths[i - 1] @ tangents[i]) * tangents[i])
     normals = np.cross(tangents, widths)
     twist_keys = rng.uniform(-1.0, 1.0, count) * rng.uniform(0.0, CFP_TWIST) / 2
     twist = BSpline(knots, twist_keys - twist_keys.mean(), degree)(along / length)[:, None]
@@ -551,29 +464,6 @@ def _kept(points: np.ndarray, missing: float, patch_radius: float, rng: np.rando
     return kept
 
 
-@lru_cache(maxsize=8)
-def _pixel_directions(width: int, height: int, fov: float) -> np.ndarray:
-    focal = width / 2 / np.tan(fov / 2)
-    u, v = np.meshgrid(np.arange(width) + 0.5 - width / 2, np.arange(height) + 0.5 - height / 2)
-    directions = np.column_stack([u.ravel() / focal, v.ravel() / focal, np.ones(u.size)])
-    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    directions.flags.writeable = False
-    return directions
-
-
-def _rigid(pose: np.ndarray, name: str) -> np.ndarray:
-    pose = np.array(pose, dtype=float)
-    if (
-        pose.shape != (4, 4)
-        or not np.allclose(pose[3], [0.0, 0.0, 0.0, 1.0])
-        or not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-6)
-        or np.linalg.det(pose[:3, :3]) < 0
-    ):
-        raise ValueError(f"the {name} is a 4 × 4 rigid transform (rotation and translation), got {pose.tolist()}")
-    pose.flags.writeable = False
-    return pose
-
-
 def _points(points: np.ndarray, name: str) -> np.ndarray:
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -585,12 +475,3 @@ def _frozen(points: np.ndarray) -> np.ndarray:
     points = np.array(points, dtype=float)
     points.flags.writeable = False
     return points
-
-
-def _turned(points: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """``points @ rotation.T`` without BLAS, which is slower for n × 3 on busy cores."""
-    return np.einsum("ij,nj->ni", rotation, points)
-
-
-def _unit(vector: np.ndarray) -> np.ndarray:
-    return vector / np.linalg.norm(vector)

@@ -34,6 +34,8 @@ import open3d as o3d
 import pinocchio as pin
 from scipy.spatial import cKDTree
 
+from shokunin.skills.geometry.camera import Camera, look_at
+from shokunin.skills.geometry.transforms import transformed, unit
 from shokunin.skills.motion import collision as shapes
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.kinematics import solve_ik
@@ -48,7 +50,7 @@ from shokunin.skills.scan.nbv import (
     regions,
 )
 from shokunin.skills.scan.pcn import PCN, complete
-from shokunin.skills.scan.plates import CAMERA_DISTANCE, Camera, Plate, look_at, merge_views, partial_view
+from shokunin.skills.scan.plates import CAMERA_DISTANCE, Plate, merge_views, partial_view
 
 METHODS = ("proposed", "random", "dimensional", "least_confident")
 TARGET = 0.95  # coverage that counts as scanned (PARAMETERS)
@@ -96,10 +98,10 @@ def scan_nbv(
     """Scan a plate standing still, the camera moved by ``method``."""
     _check(method, model)
     centre = plate.ground_truth.mean(axis=0)
-    camera = [Camera(look_at(centre + CAMERA_DISTANCE * _unit(rng.normal(size=3)), centre), *SCANNER_PIXELS)]
+    camera = [Camera.from_fov(look_at(centre + CAMERA_DISTANCE * unit(rng.normal(size=3)), centre), *SCANNER_PIXELS)]
 
     def capture() -> tuple[np.ndarray, np.ndarray]:
-        return partial_view(plate.mesh, camera[0], rng), _unit(camera[0].pose[:3, 3] - centre)
+        return partial_view(plate.mesh, camera[0], rng), unit(camera[0].pose.translation - centre)
 
     def decide(completed, found, observed, directions) -> None:
         camera[0] = _next_camera(method, completed, found, observed, camera[0], directions, rng)
@@ -146,7 +148,7 @@ class HeldScan:
         world.add("table", shapes.box((2.0, 2.0, 0.02)), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.011])))
         vertices, triangles = np.asarray(plate.mesh.vertices), np.asarray(plate.mesh.triangles)
         world.attach("plate", shapes.mesh(vertices, triangles), self.hand_T_plate)
-        camera = Camera(look_at(NBC_CAMERA_EYE, NBC_PLATE_CENTRE, np.array([1.0, 0.0, 0.0])), *SCANNER_PIXELS)
+        camera = Camera.from_fov(look_at(NBC_CAMERA_EYE, NBC_PLATE_CENTRE, np.array([1.0, 0.0, 0.0])), *SCANNER_PIXELS)
         self.held = HeldPlate(self.robot, camera, self.hand_T_plate, world)
 
     def handed_over(self, rng: np.random.Generator) -> np.ndarray:
@@ -154,7 +156,7 @@ class HeldScan:
         over), collision-free and with the plate in view."""
         centre = self.plate.ground_truth.mean(axis=0)
         for _ in range(50):
-            turn = pin.exp3(_unit(rng.normal(size=3)) * rng.uniform(0.0, np.pi))
+            turn = pin.exp3(unit(rng.normal(size=3)) * rng.uniform(0.0, np.pi))
             plate = pin.SE3(turn, NBC_PLATE_CENTRE - turn @ centre)
             ik = solve_ik(
                 self.robot, plate * self.hand_T_plate.inverse(), self.robot.home, world=self.held.world, rng=rng
@@ -182,8 +184,8 @@ def scan_nbc(
         placed = o3d.geometry.TriangleMesh(plate.mesh).transform(pose.homogeneous)
         world_view = partial_view(placed, held.camera, rng, occluders=held.occluders(q[0]))
         inverse = pose.inverse()
-        direction = _unit(inverse.act(held.camera.pose[:3, 3]) - plate.ground_truth.mean(axis=0))
-        return world_view @ inverse.rotation.T + inverse.translation, direction
+        direction = unit(inverse.act(held.camera.pose.translation) - plate.ground_truth.mean(axis=0))
+        return transformed(world_view, inverse), direction
 
     def decide(completed, found, observed, directions) -> None:
         q[0] = _next_configuration(method, completed, found, observed, cell, q[0], directions, rng)
@@ -216,7 +218,7 @@ def _next_camera(method, completed, found, observed, camera, directions, rng) ->
     if method == "proposed":
         return next_best_view(found, reconstruct(completed), camera).camera
     direction = _baseline_direction(method, found, observed, directions, rng)
-    return Camera(look_at(centre + CAMERA_DISTANCE * direction, centre), camera.width, camera.height, camera.fov)
+    return camera.at(look_at(centre + CAMERA_DISTANCE * direction, centre))
 
 
 def _next_configuration(method, completed, found, observed, cell: HeldScan, q, directions, rng) -> np.ndarray:
@@ -237,12 +239,12 @@ def _baseline_direction(method, found, observed, directions, rng) -> np.ndarray:
     """A baseline's viewing direction (unit, from the plate towards the camera)."""
     if method == "random":
         sphere = np.asarray(o3d.geometry.TriangleMesh.create_icosahedron().subdivide_loop(1).vertices)
-        return _unit(sphere[rng.integers(len(sphere))])
+        return unit(sphere[rng.integers(len(sphere))])
     if method == "dimensional":
         normal = _least_dimensional(observed)
     else:
         normal = found.normals[int(np.argmin(found.confidence))]
-    normal = _unit(normal)
+    normal = unit(normal)
     # Either side of a thin plate shows its mid-surface: take the one farther from the views so far.
     return max((normal, -normal), key=lambda d: min(np.arccos(np.clip(d @ v, -1, 1)) for v in directions))
 
@@ -275,10 +277,6 @@ def _grip(plate: Plate) -> pin.SE3:
     end = points[np.argmin((points - centre) @ along)]
     tcp_in_plate = pin.SE3(np.column_stack([np.cross(normal, along), normal, along]), end + GRIP_DEPTH * along)
     return tcp_in_plate.inverse()
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return np.asarray(v, dtype=float) / np.linalg.norm(v)
 
 
 def _check(method: str, model: PCN | None) -> None:
