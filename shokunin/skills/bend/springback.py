@@ -33,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
-from scipy.spatial.transform import Rotation
+
+from shokunin.skills.geometry.transforms import rotation_between
 
 OUTLIER = np.radians(10.0)  # rad: a measurement this far from the prediction is rejected
 MIN_POINTS = 30  # cloud points within reach of the primitive needed to fit it
@@ -189,7 +190,7 @@ def measure_springback(
                 f"{name} cloud: the fitted primitive finds the cloud at {fitness:.0%} "
                 f"of its points, under {min_fitness:.0%} (occluded)",
             )
-        rotations.append(rotation if axis is None else _swing(rotation, axis))
+        rotations.append(rotation if axis is None else rotation_between(axis, rotation @ axis))  # its swing
     pressed, released = rotations
     cosine = (np.trace(pressed.T @ released) - 1.0) / 2.0
     return SpringbackMeasurement(float(np.arccos(np.clip(cosine, -1.0, 1.0))), "")
@@ -219,13 +220,3 @@ def _straight_axis(points: np.ndarray, tolerance: float) -> np.ndarray | None:
     direction = np.linalg.svd(centred, full_matrices=False)[2][0]
     off_line = centred - np.outer(centred @ direction, direction)
     return direction if np.linalg.norm(off_line, axis=1).max() <= tolerance else None
-
-
-def _swing(rotation: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """The least rotation taking ``axis`` where ``rotation`` takes it: ``rotation`` less its roll about ``axis``."""
-    turned = rotation @ axis
-    normal = np.cross(axis, turned)
-    sine = np.linalg.norm(normal)
-    if sine == 0.0:
-        return np.eye(3)
-    return Rotation.from_rotvec(normal / sine * np.arctan2(sine, axis @ turned)).as_matrix()
