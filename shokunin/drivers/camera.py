@@ -86,7 +86,6 @@ class SimCamera:
         self.captures = 0
         self.noisy: tuple[Fault, int] | None = None  # a noise fault and the last capture it covers
         self.robot_meshes = RobotMeshes(arm.robot)
-        self.kinematics = arm.robot.model.createData()  # this driver's own: the arm's is the arm thread's
         self.pen_meshes = {pen.name: pen_mesh(pen.length, pen.radius, pen.tip_length) for pen in world.scene.pens}
         self.object_meshes = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
         self._capture_lock = threading.Lock()
@@ -100,7 +99,7 @@ class SimCamera:
         q = self.arm.configuration()
         meshes = self.robot_meshes.at(q)
         meshes += [placed(self.object_meshes[name], obj.pose) for name, obj in self.world.objects.items()]
-        tcp = self.arm.robot.fk(q, data=self.kinematics)
+        tcp = self.arm.robot.fk(q)
         meshes += [placed(mesh, self.world.pose(name, tcp)) for name, mesh in self.pen_meshes.items()]
         if occluder is not None:
             meshes.append(occluder)
@@ -118,7 +117,7 @@ class SimCamera:
         with self.world.lock:
             held, in_hand = self.world.held, self.world.in_hand
         if held is not None:
-            return (self.arm.robot.fk(self.arm.configuration(), data=self.kinematics) * in_hand).translation
+            return (self.arm.robot.fk(self.arm.configuration()) * in_hand).translation
         surface = self.world.surface
         return surface.pose.translation if surface is not None else np.zeros(3)
 

@@ -28,7 +28,6 @@ class SimGripper:
     def __init__(self, session, arm: SimArm, world: TrueWorld, state_hz: float = 50.0, cell: str = "sim", faults=None):
         self.arm, self.world = arm, world
         self.gripper = arm.robot.gripper
-        self.kinematics = arm.robot.model.createData()  # this driver's own: the arm's is the arm thread's
         self.width = self.gripper.max_opening
         self.state_hz = state_hz
         self._running = True
@@ -39,7 +38,7 @@ class SimGripper:
         self._thread.start()
 
     def _tcp(self) -> pin.SE3:
-        return self.arm.robot.fk(self.arm.configuration(), data=self.kinematics)
+        return self.arm.robot.fk(self.arm.configuration())
 
     def _open(self, request: dict[str, Any]) -> dict[str, Any]:
         self.world.release(self._tcp())

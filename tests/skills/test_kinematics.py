@@ -1,5 +1,8 @@
 """Robot models, forward kinematics against the UR3's published DH parameters, Jacobians and IK."""
 
+import sys
+import threading
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -106,3 +109,29 @@ def test_whole_turns_bring_a_configuration_nearest_another_without_leaving_the_l
         [q, q + [0.0, 0.0, 0.0, 0.0, 0.0, 4.5]]
     )  # its last joint then runs to 0.07: 6.35, past 2π, once turned...
     assert ur3.nearest_turns(path, reference)[:, 5] == pytest.approx(path[:, 5])  # ... so that joint is left as it was
+
+
+def test_threads_computing_kinematics_on_one_robot_share_no_buffers():
+    """Pinocchio computes in a data object; each thread has its own, so a driver's thread and a
+    planner's worker never read each other's half-done forward kinematics."""
+    robot = Robot("ur3")
+    configurations = [robot.home, robot.home + 0.4]
+    expected = [robot.fk(q).homogeneous for q in configurations]
+    wrong = []
+
+    def compute(k: int) -> None:
+        for _ in range(3000):
+            if not np.allclose(robot.fk(configurations[k]).homogeneous, expected[k]):
+                wrong.append(k)
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # threads switch between any two Pinocchio calls
+    try:
+        threads = [threading.Thread(target=compute, args=(k,)) for k in (0, 1)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert wrong == []

@@ -9,6 +9,7 @@ starting point of a :class:`~shokunin.skills.motion.collision.CollisionWorld`. U
 from __future__ import annotations
 
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -127,7 +128,8 @@ class Robot:
             geometry, gripper, opening, self.tool_joint, self.flange_frame, flange.placement
         )
         self.geometry = geometry
-        self.data = model.createData()
+        self._local = threading.local()  # each thread's own Pinocchio data: threads share no buffers
+        self._frames_added = 0
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.velocity_limit = model.velocityLimit.copy()
@@ -146,8 +148,17 @@ class Robot:
                     name, self.tool_joint, self.frames["tcp"], tcp.placement * tcp_T_frame, pin.FrameType.OP_FRAME
                 )
             )
-            self.data = self.model.createData()
+            self._frames_added += 1  # every thread's data is made anew for the larger model
         return self.frames[name]
+
+    @property
+    def data(self) -> pin.Data:
+        """This thread's Pinocchio data of the model: a driver's thread, a planner's worker and
+        the tick thread may compute kinematics on one robot at once without sharing buffers."""
+        local = self._local
+        if getattr(local, "frames_added", -1) != self._frames_added:
+            local.data, local.frames_added = self.model.createData(), self._frames_added
+        return local.data
 
     @property
     def nq(self) -> int:
@@ -156,11 +167,10 @@ class Robot:
     def frame_id(self, frame: str) -> int:
         return self.frames[frame] if frame in self.frames else self.model.getFrameId(frame)
 
-    def fk(self, q: np.ndarray, frame: str = "tcp", data: pin.Data | None = None) -> pin.SE3:
-        """Pose of ``frame`` in the world at configuration ``q``. Pinocchio computes in ``data``
-        (default: the model's own); a thread of its own passes its own (``model.createData()``)."""
+    def fk(self, q: np.ndarray, frame: str = "tcp") -> pin.SE3:
+        """Pose of ``frame`` in the world at configuration ``q``."""
         fid = self.frame_id(frame)
-        data = self.data if data is None else data
+        data = self.data
         pin.forwardKinematics(self.model, data, q)
         return pin.updateFramePlacement(self.model, data, fid).copy()
 
