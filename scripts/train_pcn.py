@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from shokunin.skills.geometry import camera, raycast, transforms
 from shokunin.skills.scan import pcn, plates
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,7 +108,9 @@ def _shape_pairs(job: tuple[str, str, int, int]) -> list[tuple[np.ndarray, np.nd
 def dataset(kind: str, split: str, shapes: int, views: int, cache: Path, workers: int) -> Pairs:
     """The pairs of shapes 0 … shapes − 1, from the cache or generated (one shape per job, so that
     a worker builds each plate once for all its views) and cached."""
-    source = hashlib.sha256(Path(plates.__file__).read_bytes()).hexdigest()[:10]  # a changed generator, a new cache
+    generator = [plates, camera, raycast, transforms]  # the modules that make the training clouds
+    digest = hashlib.sha256(b"".join(Path(module.__file__).read_bytes() for module in generator))
+    source = digest.hexdigest()[:10]  # a changed generator, a new cache
     path = cache / f"{kind}-{split}-{shapes}x{views}-{source}.npz"
     if path.is_file():
         with np.load(path) as stored:
