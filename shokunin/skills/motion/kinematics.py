@@ -88,6 +88,13 @@ def _descend(robot: Robot, fid: int, target: pin.SE3, q: np.ndarray, options: IK
     return q, False, options.max_iterations, float(np.sqrt(position_error2)), float(np.sqrt(rotation_error2))
 
 
+def _random_configurations(robot: Robot, rng: np.random.Generator | None):
+    """Random configurations within the limits, from ``rng`` or, without one, a fixed seed."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    while True:
+        yield robot.random_configuration(rng)
+
+
 def solve_ik(
     robot: Robot,
     target: pin.SE3,
@@ -100,9 +107,9 @@ def solve_ik(
     """A collision-free configuration (when ``world`` is given) within limits reaching ``target``.
     The random restarts come from ``rng``; without one they are drawn the same on every call."""
     fid = robot.frame_id(frame)
-    rng = rng if rng is not None else np.random.default_rng(0)
-    first = np.clip(seed, robot.lower, robot.upper) if seed is not None else robot.random_configuration(rng)
-    restarts = (robot.random_configuration(rng) for _ in range(options.restarts))  # drawn only when needed
+    draws = _random_configurations(robot, rng)  # a generator is made only when a draw is needed (24 µs)
+    first = np.clip(seed, robot.lower, robot.upper) if seed is not None else next(draws)
+    restarts = itertools.islice(draws, options.restarts)
     iterations = 0
     collided: tuple[np.ndarray, str] | None = None
     best = (np.inf, first)
