@@ -26,14 +26,12 @@ def test_node_catalogue_doc_is_the_generated_one():
 
 
 def test_readme_commands_are_what_ci_runs():
-    """Each step of the README's two set-up commands is a line of .ci/run (pip quietly there)."""
+    """.ci/run runs the README's two set-up commands as they are written."""
     readme = (ROOT / "README.md").read_text()
     commands = readme.split("## Set up", 1)[1].split("```\n", 2)[1].strip().splitlines()
-    quiet = re.compile(r"\$SUDO | -qq| --quiet")  # CI's steps are quiet and sudo-aware
-    ci = [quiet.sub("", line) for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert len(commands) == 2 and "shokunin run draw" in commands[0] and commands[1].endswith("python -m pytest -q")
-    for step in (step.strip() for command in commands for step in command.split("&&")):
-        assert step in ci, f"README step not a line of .ci/run: {step}"
+    assert all(command in ci for command in commands), commands
 
 
 def snippets() -> list[tuple[str, str]]:
