@@ -243,6 +243,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:  # bare `shokunin`: what it can do
         top.print_help()
         return 0
+    if not 0 <= getattr(args, "seed", 0) < 2**32 - 1:
+        print("--seed must be a whole number from 0 to 2**32 - 2", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if getattr(args, "tick_hz", 1) <= 0:
         print("--tick-hz must be positive", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -143,11 +143,11 @@ def run_tree(
     stream = stream if stream is not None else sys.stdout
     context = RunContext(resources, seed=seed)
     console = Console(stream, live=stream.isatty(), clock=context.clock)
-    failures: list[tuple[str, str]] = []  # the nodes that failed with a reason, latest last
+    failures: list[tuple[str, str]] = []  # the latest node that failed with a reason
 
     def note_failure(node: Node, status: Status) -> None:
         if status == Status.FAILURE and node.feedback_message:
-            failures.append((node.path, node.feedback_message))
+            failures[:] = [(node.path, node.feedback_message)]
 
     context.status_listeners.append(note_failure)
     try:

@@ -330,3 +330,8 @@ def test_a_failed_run_says_which_node_failed_and_why_and_figures_carry_their_uni
     out = capsys.readouterr().out
     assert "result: FAILURE" in out and "Sequence/Compare: entry 'n' is not set" in out
     assert "  planning: 1.5 s" in out
+
+
+def test_a_seed_out_of_range_is_bad_input(tmp_path, capsys):
+    assert main(["run", write(tmp_path, "AlwaysSuccess"), "--seed", "-1"]) == 2
+    assert "--seed must be a whole number" in capsys.readouterr().err
