@@ -29,12 +29,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.runtime.document import Item, read_yaml
 from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.loader import PACKAGE_DIR, display_path
 from shokunin.skills.geometry.camera import Camera  # the scene's camera: pose world_T_camera, z ahead, x right, y down
+
+pin = lazy.load("pinocchio")
 
 SCENES = PACKAGE_DIR / "scenes"
 UNITS = {"m": 1.0, "mm": 0.001}

@@ -84,3 +84,43 @@ def test_the_runtime_loads_nothing_of_the_cell_even_with_every_node_registered()
 def test_importing_every_skill_loads_neither_py_trees_nor_zenoh():
     skills = [".".join(p.relative_to(PACKAGE.parent).with_suffix("").parts) for p in (PACKAGE / "skills").rglob("*.py")]
     assert loaded_by([m.removesuffix(".__init__") for m in skills], ("py_trees", "zenoh", "shokunin.runtime")) == []
+
+
+HEAVY = ("pinocchio", "coal", "open3d", "torch")
+
+
+def test_validating_showing_and_listing_nodes_imports_no_heavy_library():
+    """Node metadata is known without them (shokunin/lazy.py): they load when a tree is run."""
+    from shokunin.runtime.loader import BUILTIN_TREES
+
+    commands = [["nodes"], ["nodes", "--json"]] + [
+        command
+        for tree in sorted(str(p) for p in BUILTIN_TREES.glob("*.yaml"))
+        for command in (["validate", tree], ["show", tree], ["show", tree, "--format", "btcpp-xml"])
+    ]
+    code = f"""
+import contextlib, io, sys, types
+from shokunin.cli import main
+for command in {commands!r}:
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(command) == 0, command
+imported = [m for m in {HEAVY!r} if type(sys.modules.get(m)) is types.ModuleType]  # not a lazy module
+print(imported + [m for m in sys.modules if m.startswith(("scipy.spatial", "scipy.interpolate", "scipy.optimize"))])
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert eval(run.stdout) == []
+
+
+def test_running_a_tree_loads_its_nodes_libraries_first(tmp_path):
+    tree = tmp_path / "t.yaml"
+    tree.write_text("tree: t\nroot: AlwaysSuccess\n")
+    code = f"""
+import sys, types
+from shokunin.cli import main
+assert main(["run", {str(tree)!r}]) == 0
+print([m for m in ("pinocchio", "open3d") if type(sys.modules.get(m)) is not types.ModuleType])
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert eval(run.stdout.splitlines()[-1]) == []

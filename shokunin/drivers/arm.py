@@ -26,12 +26,14 @@ import time
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.bus import CommandError, DriverEndpoint
 from shokunin.faults import Fault, FaultPlan
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.robot import Robot
+
+pin = lazy.load("pinocchio")
 
 START_TOLERANCE = 1e-3  # rad: how far a trajectory's first point may be from where the arm is
 FORCE_HZ = 500.0  # the compliance loop's rate in force mode, simulated time

@@ -30,8 +30,8 @@ import time
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.bus import Binary, CommandError, DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
@@ -49,6 +49,8 @@ from shokunin.skills.geometry.meshes import (
 )
 from shokunin.skills.geometry.scanner import Scanner
 from shokunin.skills.geometry.transforms import rotation_between, unit
+
+pin = lazy.load("pinocchio")
 
 OCCLUDER_STANDOFF = 0.15  # m in front of the target
 

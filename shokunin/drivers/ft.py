@@ -26,13 +26,15 @@ import threading
 import time
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.bus import DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
 from shokunin.skills.geometry.contact import contact_force, signed_distance
+
+pin = lazy.load("pinocchio")
 
 STIFFNESS = 5000.0  # N/m: a pen tip with its spring, against a rigid surface
 FRICTION = 0.3

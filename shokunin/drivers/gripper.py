@@ -17,11 +17,13 @@ import time
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.bus import DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
+
+pin = lazy.load("pinocchio")
 
 
 class SimGripper:

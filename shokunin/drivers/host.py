@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 
+from shokunin import lazy
 from shokunin.bus import open_session
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.camera import SimCamera
@@ -30,6 +31,7 @@ class DriverHost:
         arm: str | None = None,
         seed: int = DEFAULT_SEED,
     ):
+        lazy.load_all()  # before the drivers' threads start (shokunin.lazy)
         self.endpoints = list(listen)
         self.scene = load_scene(scene, arm)
         self.world = TrueWorld(self.scene, faults)

@@ -13,11 +13,13 @@ import threading
 from dataclasses import dataclass, replace
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import Scene, SceneObject, Shape
+
+pin = lazy.load("pinocchio")
 
 
 def offset(fault: Fault) -> pin.SE3:

@@ -8,6 +8,8 @@ when the tree loads, or to a ``{key}`` blackboard entry, read or written while t
 
 from __future__ import annotations
 
+import functools
+import importlib
 import math
 import pathlib
 from dataclasses import dataclass
@@ -29,7 +31,9 @@ REQUIRED: Any = _Required()
 class Port:
     """One declared port of a node.
 
-    ``direction`` is ``in``, ``out`` or ``inout``. ``bare_key`` ports name a blackboard entry even
+    ``direction`` is ``in``, ``out`` or ``inout``. ``type`` is a class, or the dotted name of a class
+    in a heavy library (``"pinocchio.SE3"``), imported only when a value is first checked, so that
+    the catalogue and the loader do not import it. ``bare_key`` ports name a blackboard entry even
     when written without braces (``SetBlackboard output_key: x``), as BehaviorTree.CPP allows.
     Path-typed inputs are resolved against the tree file's folder, then the package, at load.
     """
@@ -81,6 +85,8 @@ def InOut(name: str, type: Any, default: Any = REQUIRED, doc: str = "", bare_key
 
 
 def type_name(t: Any) -> str:
+    if isinstance(t, str):
+        return t.rpartition(".")[2]
     if t is object:
         return "any"
     if t is pathlib.Path:
@@ -159,4 +165,11 @@ def accepts(value: Any, t: Any) -> bool:
         return isinstance(value, (int, float)) and not isinstance(value, bool)
     if t is int:
         return isinstance(value, int) and not isinstance(value, bool)
-    return isinstance(value, t)
+    return isinstance(value, named_type(t) if isinstance(t, str) else t)
+
+
+@functools.cache
+def named_type(name: str) -> type:
+    """The class a dotted port type names, imported now."""
+    module, _, attribute = name.rpartition(".")
+    return getattr(importlib.import_module(module), attribute)

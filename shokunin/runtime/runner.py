@@ -21,6 +21,7 @@ from typing import Any, TextIO
 import py_trees
 from py_trees.common import Status
 
+from shokunin import lazy
 from shokunin.runtime.build import build
 from shokunin.runtime.context import DEFAULT_SEED, Resources, RunContext
 from shokunin.runtime.errors import LoadError
@@ -184,6 +185,7 @@ def run_tree(
         if journal is not None:
             journal.write("start", tree=tree.id, file=str(tree.file), params=tree.params, seed=seed)
         console.line(f"running tree '{tree.id}' ({tree.file.name})")
+        lazy.load_all()  # the nodes' libraries, before any thread of theirs starts (shokunin.lazy)
         context.resources.open(context.emit, seed)
         root = build(tree, context)
         behaviour_tree = py_trees.trees.BehaviourTree(root)

@@ -298,3 +298,15 @@ def test_a_port_may_not_take_the_name_of_a_node_option():
 
     with pytest.raises(TypeError, match="port names must be unique and not \\['name'\\]"):
         type("Clash", (Action,), {"PORTS": (In("name", str),)})
+
+
+def test_a_port_type_named_by_its_dotted_path_is_checked_as_the_class():
+    from fractions import Fraction
+
+    from shokunin.runtime.ports import accepts, convert, type_name
+
+    assert type_name("fractions.Fraction") == "Fraction"
+    assert accepts(Fraction(1, 2), "fractions.Fraction")
+    assert not accepts(0.5, "fractions.Fraction")
+    with pytest.raises(ValueError, match="expected Fraction, got list"):  # a literal is never one
+        convert([1, 2], "fractions.Fraction")

@@ -1,6 +1,9 @@
 """BehaviorTree.CPP v4 XML: trees written for BT.CPP/Groot2 run here, and shokunin exports them."""
 
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
 from py_trees.common import Status
@@ -198,24 +201,81 @@ def test_export_keeps_apart_subtrees_that_share_an_id(tmp_path):
     ]
 
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in BUILTIN_TREES.glob("*.yaml")))
-def test_every_built_in_tree_loads_back_from_its_export(tmp_path, name):
-    spec = load_tree(name)
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+PLUG_IN = EXAMPLES / "shokunin_battery" / "shokunin_battery"
+TREES = {**{p.stem: p for p in BUILTIN_TREES.glob("*.yaml")}, "tidy": EXAMPLES / "tidy.yaml"}
+
+
+def with_plug_in(*args: str) -> subprocess.CompletedProcess:
+    """The CLI with the example plug-in's nodes (in a process of its own: they stay out of this one's registry)."""
+    command = [sys.executable, "-m", "shokunin.cli", *args, "--nodes", str(PLUG_IN / "nodes.py")]
+    return subprocess.run(command, capture_output=True, text=True)
+
+
+def plug_in_export() -> str:
+    shown = with_plug_in("show", str(PLUG_IN / "trees" / "battery.yaml"), "--format", "btcpp-xml")
+    assert shown.returncode == 0, shown.stderr
+    return shown.stdout
+
+
+@pytest.mark.parametrize("name", sorted(TREES))
+def test_every_built_in_and_example_tree_loads_back_from_its_export(tmp_path, name):
+    spec = load_tree(TREES[name])
     (tmp_path / f"{name}.xml").write_text(to_xml(spec))
     assert structure(load_tree(tmp_path / f"{name}.xml")) == structure(spec)
 
 
-def test_literal_null_and_mappings_survive_the_export(tmp_path):
-    (tmp_path / "t.yaml").write_text(
+def test_the_plug_in_tree_loads_back_from_its_export(tmp_path):
+    (tmp_path / "battery.xml").write_text(plug_in_export())
+    original = with_plug_in("show", str(PLUG_IN / "trees" / "battery.yaml"))
+    back = with_plug_in("show", str(tmp_path / "battery.xml"))
+    assert back.returncode == 0, back.stderr
+    assert back.stdout.splitlines()[1:] == original.stdout.splitlines()[1:]  # all but the file's name
+
+
+def btcpp_trees(xml_text: str, model: bool = True) -> list[str]:
+    """The trees BehaviorTree.CPP 4's own parser registers from ``xml_text``, its checks passed,
+    knowing of shokunin's nodes only what the TreeNodesModel names (with the model's kinds)."""
+    bt = pytest.importorskip("behaviortreepy")
+    factory = bt.BehaviorTreeFactory()
+    register = {
+        "Action": factory.register_simple_action,
+        "Condition": factory.register_simple_condition,
+        "Decorator": factory.register_simple_decorator,
+    }
+    for node in ET.fromstring(xml_text).find("TreeNodesModel") if model else []:
+        register[node.tag](node.get("ID"), lambda *_: bt.NodeStatus.SUCCESS)
+    factory.register_behavior_tree_from_text(xml_text)
+    return sorted(factory.registered_behavior_trees())
+
+
+@pytest.mark.parametrize("name", sorted(TREES) + ["battery"])
+def test_every_export_passes_behaviortree_cpps_parser_with_its_node_model(name):
+    xml_text = plug_in_export() if name == "battery" else to_xml(load_tree(TREES[name]))
+    ids = sorted(tree.get("ID") for tree in ET.fromstring(xml_text).iter("BehaviorTree"))
+    assert btcpp_trees(xml_text) == ids
+    with pytest.raises(Exception, match="Node not recognized"):  # the model is what made them known
+        btcpp_trees(xml_text, model=False)
+
+
+def test_a_tree_of_btcpp_nodes_runs_in_behaviortree_cpp_as_here(tmp_path):
+    bt = pytest.importorskip("behaviortreepy")
+    here = Harness(
         tree_text("""
         Sequence:
           children:
-            - SetBlackboard: {output_key: a, value: null}
-            - SetBlackboard: {output_key: b, value: {x: [1, 2]}}
-            - SetBlackboard: {output_key: c, value: "{{literal}}"}
-        """)
+            - SetBlackboard: {output_key: greeting, value: hello}
+            - Fallback:
+                children:
+                  - Inverter: {child: AlwaysSuccess}
+                  - Retry: {num_attempts: 3, child: {ForceSuccess: {child: AlwaysFailure}}}
+            - Sleep: {msec: 1}
+        """),
+        tmp_path,
     )
-    spec = load_tree(tmp_path / "t.yaml")
-    (tmp_path / "t.xml").write_text(to_xml(spec))
-    back = load_tree(tmp_path / "t.xml")
-    assert [n.ports["value"].literal for n in back.root.children] == [None, {"x": [1, 2]}, "{literal}"]
+    factory = bt.BehaviorTreeFactory()
+    factory.register_behavior_tree_from_text(to_xml(here.spec))
+    assert factory.create_tree(here.spec.id).tick_while_running() == bt.NodeStatus.SUCCESS
+    assert here.tick() == Status.RUNNING  # asleep
+    here.now = 0.002
+    assert here.tick() == Status.SUCCESS

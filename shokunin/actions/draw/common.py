@@ -9,9 +9,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 from py_trees.common import Status
 
+from shokunin import lazy
 from shokunin.actions.figures import Figures, record
 from shokunin.actions.motion import arm_state, run_path
 from shokunin.cell import cell_of
@@ -20,6 +20,8 @@ from shokunin.runtime.async_action import AsyncAction
 from shokunin.scene import collision_world
 from shokunin.skills.geometry.meshes import RobotMeshes
 from shokunin.skills.motion.collision import cylinder
+
+pin = lazy.load("pinocchio")
 
 MOTION_SPEED = 0.5  # share of the joint velocity limits for free motions
 

@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.actions.draw.common import DrawAction, PenJob, StrokeJob
 from shokunin.actions.figures import FIGURES
 from shokunin.drivers.camera import shape_mesh
@@ -21,6 +21,8 @@ from shokunin.skills.draw import drawing
 from shokunin.skills.draw.mapping import METHODS, TargetSurface, map_strokes
 from shokunin.skills.draw.strokes import Stroke, fit, load_strokes, resample, text_strokes
 from shokunin.skills.geometry.meshes import placed
+
+pin = lazy.load("pinocchio")
 
 
 def drawing_strokes(drawing: str, size: float, step: float, pens: list[str]) -> list[Stroke]:
@@ -58,7 +60,7 @@ class MapStrokes(DrawAction):
             "empty: the top above the surface's centre",
         ),
         In("pens", dict, doc="pen name -> pose: the pens there are"),
-        In("surface", pin.SE3, doc="the surface's detected pose"),
+        In("surface", "pinocchio.SE3", doc="the surface's detected pose"),
         In(
             "target",
             str,

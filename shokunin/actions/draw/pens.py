@@ -8,8 +8,8 @@ import time
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.actions.draw.common import DrawAction, PenJob, planner_world
 from shokunin.actions.figures import FIGURES
 from shokunin.runtime.ports import In, Out
@@ -18,6 +18,8 @@ from shokunin.scene import collision_world
 from shokunin.skills.draw import drawing
 from shokunin.skills.motion.grasps import pen_grasps
 from shokunin.skills.motion.planning import cartesian_path, plan_motion
+
+pin = lazy.load("pinocchio")
 
 APPROACH = 0.05  # m: the hand's pre-grasp stand-off along its approach axis
 LIFT = 0.06  # m: how high a picked pen is lifted before moving on

@@ -7,8 +7,8 @@ import threading
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.actions.draw.common import DrawAction
 from shokunin.actions.figures import FIGURES
 from shokunin.drivers.camera import shape_mesh
@@ -16,6 +16,8 @@ from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import perception
 from shokunin.skills.geometry.meshes import pen_mesh, placed
+
+pin = lazy.load("pinocchio")
 
 
 @register
@@ -25,7 +27,7 @@ class DetectObjects(DrawAction):
     object's scene pose. Fails naming the object it cannot find."""
 
     PORTS = (
-        Out("surface", pin.SE3, "the surface's detected pose (world)"),
+        Out("surface", "pinocchio.SE3", "the surface's detected pose (world)"),
         Out("pens", dict, "pen name -> detected pose (world)"),
         Out("surface_points", np.ndarray, "the capture's points of the surface (world, n x 3)"),
         FIGURES,
@@ -67,7 +69,7 @@ class EstimateInHand(DrawAction):
     PORTS = (
         In("pen", str, doc="the pen held"),
         In("grasps", list, doc="common grasps, the one held first"),
-        Out("in_hand", pin.SE3, "the estimated tcp_T_pen"),
+        Out("in_hand", "pinocchio.SE3", "the estimated tcp_T_pen"),
         Out("error_mm", float, "tip distance between the estimate and the grasp's plan, mm"),
         FIGURES,
     )

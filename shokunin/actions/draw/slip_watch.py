@@ -6,9 +6,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.draw import drawing
+
+pin = lazy.load("pinocchio")
 
 
 class SlipWatch:

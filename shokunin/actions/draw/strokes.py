@@ -7,9 +7,9 @@ import threading
 import time
 from typing import Any
 
-import pinocchio as pin
 from py_trees.common import Status
 
+from shokunin import lazy
 from shokunin.actions.draw.common import DrawAction, StrokeJob, planner_world
 from shokunin.actions.draw.slip_watch import SlipWatch
 from shokunin.actions.figures import FIGURES
@@ -18,6 +18,8 @@ from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import drawing
 from shokunin.skills.motion.planning import cartesian_path, plan_motion
+
+pin = lazy.load("pinocchio")
 
 
 @register
@@ -29,7 +31,7 @@ class PlanStroke(DrawAction):
 
     PORTS = (
         In("stroke", StrokeJob, doc="the stroke"),
-        In("in_hand", pin.SE3, doc="the estimated tcp_T_pen"),
+        In("in_hand", "pinocchio.SE3", doc="the estimated tcp_T_pen"),
         In("grasps", list, doc="common grasps, the one held first: its IK branch seeds the plan"),
         In("progress", dict, {}, "stroke index -> next point to draw"),
         In(
@@ -73,7 +75,7 @@ class DrawStroke(DrawAction):
     PORTS = (
         In("stroke", StrokeJob, doc="the stroke"),
         In("motion", object, doc="its StrokeMotion (None: nothing left)"),
-        In("in_hand", pin.SE3, doc="the estimated tcp_T_pen"),
+        In("in_hand", "pinocchio.SE3", doc="the estimated tcp_T_pen"),
         In("force", float, 3.0, "contact force along the pen, N"),
         In("speed", float, 0.02, "drawing speed, m/s"),
         In("force_control", bool, True, "press and watch the wrench; false: follow the planned path only"),

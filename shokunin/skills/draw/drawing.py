@@ -12,14 +12,16 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
-import pinocchio as pin
-from scipy.spatial import cKDTree
+import scipy
 
+from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.grasps import Grasp, common_grasps
 from shokunin.skills.motion.kinematics import IKOptions
 from shokunin.skills.motion.planning import ik_sequence
+
+o3d = lazy.load("open3d")
+pin = lazy.load("pinocchio")
 
 HOVER = 0.02  # m: a stroke starts and ends this far above the surface along the pen
 CONTACT_LIFT = 0.002  # m: the force-mode path runs this far above the surface; the compliance presses down to it
@@ -308,7 +310,7 @@ def score_trace(trace: np.ndarray, goal_strokes: list[np.ndarray], tolerance: fl
     goal_length = float(sum(np.linalg.norm(b - a) for a, b in segments))
     if len(trace) == 0:
         return TraceScore(goal_length, 0.0, 0.0, 0.0, 0.0)
-    tree = cKDTree(trace)
+    tree = scipy.spatial.cKDTree(trace)
     mids = np.array([(a + b) / 2 for a, b in segments])
     near = tree.query(mids)[0] <= tolerance
     drawn = float(sum(np.linalg.norm(b - a) for (a, b), ok in zip(segments, near) if ok))

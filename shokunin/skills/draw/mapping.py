@@ -33,13 +33,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import open3d as o3d
-from scipy.interpolate import SmoothBivariateSpline
-from scipy.spatial import cKDTree
+import scipy
 
+from shokunin import lazy
 from shokunin.skills.draw.strokes import Stroke, check
 from shokunin.skills.geometry.meshes import Mesh, open3d_mesh, raycasting_scene
 from shokunin.skills.geometry.transforms import rotation_between, triangle_corners, triangle_normals_and_areas, unit
+
+o3d = lazy.load("open3d")
 
 METHODS = ("projective", "EI-P", "EI-Q", "EI-B", "G-RBF", "G-BP", "SI", "II")
 K_NEIGHBOURS = 150  # EI: the local geometry's support (PARAMETERS.md)
@@ -89,7 +90,7 @@ class TargetSurface:
         self, points: np.ndarray, normals: np.ndarray, mesh: Mesh | None = None, viewpoint: np.ndarray | None = None
     ):
         self.points, self.normals, self.mesh, self.viewpoint = points, normals, mesh, viewpoint
-        self.tree = cKDTree(points)
+        self.tree = scipy.spatial.cKDTree(points)
         self.spacing = float(np.median(self.tree.query(points[:: max(1, len(points) // 2000)], k=2)[0][:, 1]))
         self._scene = raycasting_scene([mesh]) if mesh is not None else None
         self._bp: TargetSurface | None = None
@@ -212,7 +213,7 @@ def ball_pivoting_mesh(points: np.ndarray, normals: np.ndarray, spacing: float, 
 
 def smoothed(points: np.ndarray, k: int = 30) -> np.ndarray:
     """Each point projected onto the PCA plane of its ``k`` nearest neighbours (one MLS step)."""
-    neighbours = points[cKDTree(points).query(points, k=k)[1]]
+    neighbours = points[scipy.spatial.cKDTree(points).query(points, k=k)[1]]
     centres = neighbours.mean(axis=1)
     spread = np.einsum("nki,nkj->nij", neighbours - centres[:, None], neighbours - centres[:, None])
     normals = np.linalg.eigh(spread)[1][:, :, 0]
@@ -266,7 +267,7 @@ class LocalFit:
             self.coefficients = np.linalg.lstsq(design, w, rcond=None)[0]
         if kind == "bspline":  # smoothing set from the noise: the residual of the quadratic fit
             residual = w - design @ self.coefficients
-            self.spline = SmoothBivariateSpline(
+            self.spline = scipy.interpolate.SmoothBivariateSpline(
                 u, v, w, kx=3, ky=3, s=len(u) * max(float(residual @ residual) / len(u), 1e-14)
             )
 
@@ -465,7 +466,7 @@ def _projective(stroke: Stroke, surface: TargetSurface, s0: np.ndarray, frame: n
             normals.append(hit_normals[j])
     else:
         along = surface.points @ n0
-        planar = cKDTree(surface.points @ frame[:, :2])  # the cloud seen along the projection direction
+        planar = scipy.spatial.cKDTree(surface.points @ frame[:, :2])  # the cloud seen along the projection direction
         for j, start in enumerate(above):
             near = np.array(planar.query_ball_point(start @ frame[:, :2], 1.5 * surface.spacing), dtype=np.int64)
             if len(near) == 0:
@@ -540,8 +541,8 @@ class Unfolding:
         legacy.compute_vertex_normals()
         self.vertices, self.triangles, self.uv = vertices, triangles, uv
         self.vertex_normals = np.asarray(legacy.vertex_normals)
-        self.uv_tree = cKDTree(uv)
-        self.face_tree = cKDTree(uv[triangles].mean(axis=1))
+        self.uv_tree = scipy.spatial.cKDTree(uv)
+        self.face_tree = scipy.spatial.cKDTree(uv[triangles].mean(axis=1))
 
     def map(self, stroke: Stroke, interpolate: bool) -> MappedStroke:
         points, normals = [], []

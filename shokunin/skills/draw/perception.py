@@ -19,13 +19,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.geometry.meshes import Mesh, placed, raycasting_scene
 from shokunin.skills.geometry.transforms import in_frame, triangle_corners, triangle_normals_and_areas
 
-o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)  # RANSAC's "too few correspondences" is not news
+o3d = lazy.load("open3d")
+pin = lazy.load("pinocchio")
+
 
 VOXEL = 0.002  # m: the template's and the global search's resolution
 MIN_FITNESS = 0.5  # share of template points that must find the cloud for a registration to count
@@ -166,21 +167,23 @@ def register(
             cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel, max_nn=30))
         feature = o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100)
         o3d.utility.random.seed(seed)
-        coarse = registration.registration_ransac_based_on_feature_matching(
-            source,
-            sampled,
-            registration.compute_fpfh_feature(source, feature),
-            registration.compute_fpfh_feature(sampled, feature),
-            True,
-            1.5 * voxel,
-            registration.TransformationEstimationPointToPoint(False),
-            3,
-            [
-                registration.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-                registration.CorrespondenceCheckerBasedOnDistance(1.5 * voxel),
-            ],
-            registration.RANSACConvergenceCriteria(100_000, 0.999),
-        )
+        quiet = o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error)
+        with quiet:  # RANSAC's "too few correspondences" is not news
+            coarse = registration.registration_ransac_based_on_feature_matching(
+                source,
+                sampled,
+                registration.compute_fpfh_feature(source, feature),
+                registration.compute_fpfh_feature(sampled, feature),
+                True,
+                1.5 * voxel,
+                registration.TransformationEstimationPointToPoint(False),
+                3,
+                [
+                    registration.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+                    registration.CorrespondenceCheckerBasedOnDistance(1.5 * voxel),
+                ],
+                registration.RANSACConvergenceCriteria(100_000, 0.999),
+            )
         starts.append(coarse.transformation)
     best = None
     for start in starts:

@@ -16,12 +16,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
-import potpourri3d as pp3d
-from scipy.spatial import Delaunay, cKDTree
+import scipy
 
+from shokunin import lazy
 from shokunin.skills.draw.mapping import Mapping
 from shokunin.skills.geometry.meshes import Mesh, raycasting_scene
+
+o3d = lazy.load("open3d")
+pp3d = lazy.load("potpourri3d")
 
 INTERIOR = 1e-7  # barycentric margin that keeps inserted points off the faces' edges
 
@@ -55,7 +57,7 @@ class GeodesicMesh:
             vertex_of[members] = ids[3:]
             count += len(members)
             new_vertices.append(positions)
-            pieces = Delaunay(local).simplices
+            pieces = scipy.spatial.Delaunay(local).simplices
             u, v = local[pieces[:, 1]] - local[pieces[:, 0]], local[pieces[:, 2]] - local[pieces[:, 0]]
             flipped = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0] < 0  # keep the face's orientation
             pieces[flipped] = pieces[flipped][:, [0, 2, 1]]
@@ -93,7 +95,7 @@ def crossings(mapping: Mapping, touch: float = 1e-6) -> list[tuple[int, int, int
     that touch or cross (closer than ``touch``)."""
     found = []
     for a, first in enumerate(mapping.strokes):
-        tree = cKDTree(first.source)
+        tree = scipy.spatial.cKDTree(first.source)
         for b in range(a + 1, len(mapping.strokes)):
             distances, nearest = tree.query(mapping.strokes[b].source)
             n = int(np.argmin(distances))

@@ -21,9 +21,11 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.geometry.transforms import in_frame, rigid, rotated, transformed
+
+pin = lazy.load("pinocchio")
 
 UP = np.array([0.0, 0.0, 1.0])  # world up, for look_at
 UP.flags.writeable = False
@@ -41,7 +43,7 @@ class Camera:
     fy: float
     cx: float
     cy: float
-    pose: pin.SE3 = field(default_factory=pin.SE3.Identity)
+    pose: pin.SE3 = field(default_factory=lambda: pin.SE3.Identity())
     near: float = 0.0  # m
     far: float = np.inf  # m
 

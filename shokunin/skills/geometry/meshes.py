@@ -10,10 +10,12 @@ non-convex helmet (166 × 199 × 72 mm, a dome with a groove along its crown).
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.geometry.transforms import transformed
+
+o3d = lazy.load("open3d")
+pin = lazy.load("pinocchio")
 
 Mesh = tuple[np.ndarray, np.ndarray]
 

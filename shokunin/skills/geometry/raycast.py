@@ -15,12 +15,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.geometry.camera import Camera
 from shokunin.skills.geometry.meshes import Mesh, as_mesh, raycasting_scene
 from shokunin.skills.geometry.transforms import in_frame, rotated
+
+o3d = lazy.load("open3d")
+pin = lazy.load("pinocchio")
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,5 +1,5 @@
-"""A structured-light scanner (a PhoXi M by default) on the one camera model and ray caster: what
-the simulated camera driver returns, and the drawing surfaces' raw point clouds.
+"""A structured-light scanner on the one camera model and ray caster: what the simulated camera
+driver returns, and the drawing surfaces' raw point clouds (seen by a PhoXi M).
 
 Its camera (:class:`~shokunin.skills.geometry.camera.Camera`: pose world_T_camera, z along the
 optical axis, x right, y down) casts Open3D's pinhole rays (unit depth, float32) at the meshes
@@ -13,22 +13,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.geometry.camera import Camera
 from shokunin.skills.geometry.meshes import Mesh, drawing_surface
 from shokunin.skills.geometry.raycast import raycast
 
-PHOXI_M = Camera(
-    1032, 772, 1100.0, 1100.0, 516.0, 386.0, pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, 0.6]))
-)
+pin = lazy.load("pinocchio")
+
+PHOXI_M = (1032, 772, 1100.0, 1100.0, 516.0, 386.0)  # a PhoXi M's width, height, fx, fy, cx, cy (pixels)
 
 
 @dataclass(frozen=True)
 class Scanner:
     """A structured-light scanner: its ``camera`` and what it returns from a surface."""
 
-    camera: Camera = PHOXI_M
+    camera: Camera
     grazing_deg: float = 80.0  # no point where a surface is seen further than this off its normal
     missing: float = 0.005  # share of points lost at random
     depth_sigma: float = 0.0002  # m, 1σ along the ray
@@ -62,5 +62,5 @@ def surface_cloud(name: str, seed: int = 0, distance: float = 0.5) -> np.ndarray
     above its top, without the table: what a raw point-cloud surface looks like."""
     vertices, triangles = drawing_surface(name)
     top = vertices[:, 2].max()
-    camera = PHOXI_M.at(pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, top + distance])))
+    camera = Camera(*PHOXI_M, pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, top + distance])))
     return camera.to_world(Scanner(camera, outliers=0.0).scan([(vertices, triangles)], np.random.default_rng(seed)))

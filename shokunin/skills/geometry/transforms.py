@@ -11,7 +11,10 @@ so the same points and rotation give the same numbers whichever way the rotation
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
+
+from shokunin import lazy
+
+pin = lazy.load("pinocchio")
 
 
 def unit(v: np.ndarray) -> np.ndarray:

@@ -17,11 +17,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import coal
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.motion.robot import Robot
+
+coal = lazy.load("coal")
+pin = lazy.load("pinocchio")
 
 ARM, GRIPPER, HELD, SCENE = "arm", "gripper", "held", "scene"
 ADJACENT_SAMPLES = 64

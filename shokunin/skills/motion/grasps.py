@@ -14,11 +14,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.kinematics import COLLISION, IKOptions, solve_ik, solve_ik_batch
 from shokunin.skills.motion.robot import Robot
+
+pin = lazy.load("pinocchio")
 
 
 @dataclass(frozen=True)

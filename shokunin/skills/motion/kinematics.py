@@ -15,10 +15,12 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
+from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.robot import Robot
+
+pin = lazy.load("pinocchio")
 
 OK, UNREACHABLE, JOINT_LIMITS, COLLISION = "ok", "unreachable", "joint_limits", "collision"
 

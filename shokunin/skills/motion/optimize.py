@@ -13,12 +13,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
-from scipy.optimize import minimize
+import scipy
 
+from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.planning import PathResult
 from shokunin.skills.motion.robot import Robot
+
+pin = lazy.load("pinocchio")
 
 
 @dataclass(frozen=True)
@@ -83,7 +85,7 @@ def optimize_drawing_path(
             constraints.append(
                 {"type": "ineq", "fun": lambda q: world.distance(q, scene_only=True)[0] - tolerances.clearance}
             )
-        solution = minimize(
+        solution = scipy.optimize.minimize(
             lambda q, a=anchor: float((q - a) @ (q - a)),
             anchor,
             jac=lambda q, a=anchor: 2.0 * (q - a),

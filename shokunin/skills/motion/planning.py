@@ -13,14 +13,16 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.robot import Robot
+
+pin = lazy.load("pinocchio")
 
 PLANNERS = {"rrtconnect": og.RRTConnect, "rrtstar": og.RRTstar}
 GOAL_BIAS = 0.2  # RRT*: how often the goal itself is sampled (RRT-Connect grows a tree from it)

@@ -13,9 +13,12 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-import coal
 import numpy as np
-import pinocchio as pin
+
+from shokunin import lazy
+
+coal = lazy.load("coal")
+pin = lazy.load("pinocchio")
 
 DATA_PACKAGE = "example-robot-data"
 
@@ -174,9 +177,9 @@ class Robot:
         pin.forwardKinematics(self.model, data, q)
         return pin.updateFramePlacement(self.model, data, fid).copy()
 
-    def jacobian(self, q: np.ndarray, frame: str = "tcp", reference=pin.LOCAL_WORLD_ALIGNED) -> np.ndarray:
-        """6 × nq Jacobian of ``frame`` (linear rows first)."""
-        return pin.computeFrameJacobian(self.model, self.data, q, self.frame_id(frame), reference)
+    def jacobian(self, q: np.ndarray, frame: str = "tcp") -> np.ndarray:
+        """6 × nq Jacobian of ``frame`` (linear rows first), in the world's axes at the frame's origin."""
+        return pin.computeFrameJacobian(self.model, self.data, q, self.frame_id(frame), pin.LOCAL_WORLD_ALIGNED)
 
     def within_limits(self, q: np.ndarray, margin: float = 0.0) -> bool:
         return bool(np.all(q >= self.lower + margin) and np.all(q <= self.upper - margin))
