@@ -22,7 +22,7 @@ from typing import Any
 
 import zenoh
 
-from shokunin.runtime.errors import ShokuninError
+from shokunin.runtime.errors import DeviceFault, ShokuninError
 
 ROOT = "shokunin"
 DEFAULT_CELL = "sim"
@@ -33,7 +33,16 @@ class BusError(ShokuninError):
 
 
 class CommandError(ShokuninError):
-    """Raised by a command handler to send an error reply (``{"ok": false, "error": ...}``)."""
+    """Raised by a command handler to send an error reply (``{"ok": false, "error": ...}``);
+    ``transient``: the same request may succeed if sent again (a dropped camera frame)."""
+
+    def __init__(self, message: str, transient: bool = False):
+        super().__init__(message)
+        self.transient = transient
+
+
+IDEMPOTENT = frozenset({"state", "stop", "capture"})  # commands sent again when their reply is lost
+TRIES = 3  # sends of an idempotent command before its device counts as failed
 
 
 def key(cell: str, device: str, topic: str) -> str:
@@ -136,7 +145,7 @@ class DriverEndpoint:
                     return
                 reply = {"ok": True, **(answer or {})}
             except CommandError as exc:
-                reply = {"ok": False, "error": f"{where}: {exc}"}
+                reply = {"ok": False, "error": f"{where}: {exc}", **({"transient": True} if exc.transient else {})}
             except BusError as exc:  # decode() names the command already
                 reply = {"ok": False, "error": str(exc)}
             except Exception as exc:  # noqa: BLE001 - a bug in a handler is reported to the caller
@@ -277,9 +286,36 @@ class BusClient:
     def request(
         self, device: str, command: str, message: dict[str, Any] | None = None, timeout_s: float = 1.0
     ) -> dict[str, Any]:
-        """Send a command and wait for its reply; BusError on no reply, an error reply or a bad one.
-        A binary reply's fields come with its payload under ``"data"`` (bytes)."""
+        """Send a command and wait for its reply. A binary reply's fields come with its payload
+        under ``"data"`` (bytes).
+
+        An idempotent command (:data:`IDEMPOTENT`) whose reply is lost, or that gets a transient
+        error, is sent again, :data:`TRIES` times in all. DeviceFault when the device is not on
+        the bus or an idempotent command gets no reply at all; BusError for an error reply, a bad
+        one, or no reply to a command that is not sent twice (a ``move``: the device's state
+        tells what became of it)."""
         where = f"{self.cell}/{device}/{command}"
+        tries = TRIES if command in IDEMPOTENT else 1
+        for attempt in range(1, tries + 1):
+            answer = self._ask(device, command, message, timeout_s, where)
+            if answer is None and not self.alive(device):
+                raise DeviceFault(device, f"{command}: no reply, and {device} is not on the bus")
+            if answer is None:
+                if attempt == tries and tries > 1:
+                    raise DeviceFault(device, f"{command}: no reply to {tries} requests of {timeout_s:g} s")
+                continue
+            if answer.get("ok") is True:
+                return answer
+            if not self.alive(device):  # it answered as it went (a crash)
+                raise DeviceFault(device, str(answer.get("error", f"{where}: lost")))
+            if not (answer.get("transient") and attempt < tries):
+                raise BusError(str(answer.get("error", f"{where}: error reply without a message")))  # names the command
+        raise BusError(f"{where}: no reply within {timeout_s:g} s (not sent again: the device's state tells)")
+
+    def _ask(
+        self, device: str, command: str, message: dict[str, Any] | None, timeout_s: float, where: str
+    ) -> dict[str, Any] | None:
+        """One query: its decoded reply, or None when none came in time."""
         replies = self.session.get(
             key(self.cell, device, command),
             payload=json.dumps(message or {}),
@@ -288,19 +324,13 @@ class BusClient:
         )
         for reply in replies:
             if reply.ok is None:
-                raise BusError(f"{where}: {reply.err.payload.to_string()}")
+                return {"ok": False, "error": f"{where}: {reply.err.payload.to_string()}"}
             if reply.ok.attachment is not None:  # a binary reply: its fields, and the payload as data
                 answer = decode(reply.ok.attachment, where)
                 answer["data"] = reply.ok.payload.to_bytes()
                 return answer
-            answer = decode(reply.ok.payload, where)
-            if answer.get("ok") is not True:
-                raise BusError(str(answer.get("error", f"{where}: error reply without a message")))  # names the command
-            return answer
-        raise BusError(
-            f"{where}: no reply within {timeout_s:g} s"
-            + ("" if self.alive(device) else f" ({device} is not on the bus)")
-        )
+            return decode(reply.ok.payload, where)
+        return None
 
     def state(self, device: str, topic: str = "state") -> Latest | None:
         """The newest message published on ``.../<topic>`` (subscribing on first use), or None."""

@@ -8,8 +8,10 @@ from typing import Any
 
 import numpy as np
 
+from shokunin.bus import BusError
 from shokunin.cell import cell_of
 from shokunin.runtime.async_action import AsyncAction
+from shokunin.runtime.errors import DeviceFault
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
 from shokunin.skills.motion.timing import Limits, time_parameterize
@@ -19,6 +21,7 @@ JERK = 30.0  # rad/s³
 SAMPLE_S = 0.008  # spacing of the trajectory points sent to the driver
 LATE_S = 2.0  # simulated seconds past its plan after which a motion counts as failed (a stalled arm)
 PATH_TOLERANCE = 0.002  # rad: dense paths are thinned to this, so the arm stops only where they turn
+STATE_STALE_S = 2.0  # s: an arm state older than this means its driver stopped publishing (it publishes at 250 Hz)
 
 
 @register
@@ -48,12 +51,15 @@ class MoveJoints(AsyncAction):
 
 
 def arm_state(bus, cancel: threading.Event) -> dict[str, Any]:
-    """The arm's latest state, waiting up to 2 s for the first."""
+    """The arm's latest state, waiting up to 2 s for the first; DeviceFault when it is older than
+    STATE_STALE_S (the driver stopped publishing)."""
     end = time.monotonic() + 2.0
     while (latest := bus.state("arm")) is None:
         if time.monotonic() > end or cancel.is_set():
-            raise RuntimeError("no state from the arm driver")
+            raise DeviceFault("arm", "no state from the arm driver")
         time.sleep(0.005)
+    if time.monotonic() - latest.received > STATE_STALE_S:
+        raise DeviceFault("arm", f"no state for {time.monotonic() - latest.received:.1f} s")
     return latest.message
 
 
@@ -62,7 +68,7 @@ def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float
     the joint limits; dense paths thinned to PATH_TOLERANCE) and have the arm run it. False
     when cancelled (the arm stops); RuntimeError when the arm is lost or stalls."""
     if not bus.wait_alive("arm", 2.0):
-        raise RuntimeError("the arm driver is not on the bus")
+        raise DeviceFault("arm", "the arm driver is not on the bus")
     q = np.asarray(arm_state(bus, cancel)["q"])
     waypoints = np.vstack([q, path])
     moving = np.max(np.abs(waypoints[1:] - waypoints[:-1]), axis=1) > 1e-6
@@ -72,20 +78,27 @@ def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float
         robot.velocity_limit * speed, np.full(robot.nq, ACCELERATION * speed), np.full(robot.nq, JERK * speed)
     )
     trajectory = time_parameterize(waypoints, limits, dt=SAMPLE_S, tolerance=PATH_TOLERANCE)
-    reply = bus.request("arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()})
+    try:
+        reply = bus.request(
+            "arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()}
+        )
+    except BusError:  # refused, or its reply lost: whether it moves is not known, so it stops
+        halt(bus)
+        raise
     return wait_done(bus, reply["trajectory"], trajectory.duration, cancel)
 
 
 def wait_done(bus, trajectory: int, duration: float, cancel: threading.Event, watch=None) -> bool:
     """Wait for the arm to finish ``trajectory`` (``duration`` s of simulated time, LATE_S of
     grace). False when cancelled or when ``watch(state)`` says stop (the arm stops either
-    way); RuntimeError when the arm is lost, stalls, or reports why its force mode stopped."""
+    way); DeviceFault when the arm is lost or its state stops; RuntimeError when it stalls or
+    reports why its force mode stopped."""
     deadline = bus.state("arm").message["t"] + duration + LATE_S
     try:
         while not cancel.wait(0.004):
             if not bus.alive("arm"):
-                raise RuntimeError("the arm driver was lost during the motion")
-            state = bus.state("arm").message
+                raise DeviceFault("arm", "the arm driver was lost during the motion")
+            state = arm_state(bus, cancel)
             if state["done"] >= trajectory:
                 return True
             if state["trajectory"] == trajectory and state.get("error"):

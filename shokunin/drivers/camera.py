@@ -130,7 +130,7 @@ class SimCamera:
             for fault in self.faults.fire("camera", self.arm.sim_time, self.captures):
                 self.endpoint.publish("fault", {"driver": "camera", **fault.event()})
                 if fault.kind == "drop":
-                    raise CommandError("no pattern decoded: frame dropped (injected fault 'drop')")
+                    raise CommandError("no pattern decoded: frame dropped (injected fault 'drop')", transient=True)
                 if fault.kind == "occlusion":
                     occlusion = fault
                 if fault.kind == "noise":

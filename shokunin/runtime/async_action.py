@@ -5,7 +5,9 @@ hands them to :meth:`AsyncAction.work` on a worker thread and returns RUNNING un
 done; its outputs are written back on the tick thread by :meth:`AsyncAction.finish`, so the
 blackboard is only ever touched by one thread. Halting sets the work's ``cancel`` event and
 waits for the work to return: when ``halt`` returns, the work has stopped. An exception in the
-work becomes FAILURE with its message in the journal; the runner never dies of it.
+work becomes FAILURE with its message in the journal; the runner never dies of it. A
+:class:`~shokunin.runtime.errors.DeviceFault` is raised again on the tick thread instead: no
+Fallback tries around a lost device, the run ends.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 
 from py_trees.common import Status
 
+from shokunin.runtime.errors import DeviceFault
 from shokunin.runtime.node import Action
 
 
@@ -83,6 +86,10 @@ class AsyncAction(Action):
         if run is None or run.outcome is None:
             return Status.RUNNING
         ok, value = run.outcome
+        if not ok and isinstance(value, DeviceFault):
+            raise value
+        if not ok and (lost := self.context.resources.lost(0.0)):  # whatever it says, a device went
+            raise DeviceFault(lost[0], f"lost while {self.path} ran ({type(value).__name__}: {value})") from value
         if not ok:
             self.feedback_message = f"{type(value).__name__}: {value}"
             return Status.FAILURE

@@ -56,5 +56,11 @@ class PortError(ShokuninError):
     """A port could not be read or written at run time (missing entry, wrong type)."""
 
 
-class RuntimeFault(ShokuninError):
-    """A fault the tree could not handle (a driver lost, a safety stop): the run ends, exit 3."""
+class DeviceFault(ShokuninError):
+    """A device is lost or cannot be trusted (it does not answer, its state stopped): not a task's
+    FAILURE for a Fallback or a Retry to try around. Raised in a node, it ends the run (FAULT,
+    exit 3) and the tree is halted."""
+
+    def __init__(self, device: str, message: str):
+        self.device = device
+        super().__init__(f"{device}: {message}")

@@ -24,7 +24,7 @@ from py_trees.common import Status
 from shokunin import lazy
 from shokunin.runtime.build import build
 from shokunin.runtime.context import DEFAULT_SEED, Resources, RunContext
-from shokunin.runtime.errors import LoadError
+from shokunin.runtime.errors import DeviceFault, LoadError
 from shokunin.runtime.journal import Journal
 from shokunin.runtime.loader import TreeSpec
 from shokunin.runtime.node import Node
@@ -48,6 +48,10 @@ class RunResult:
     @property
     def exit_code(self) -> int:
         return 128 + self.signal if self.status == "INTERRUPTED" else EXIT_CODES[self.status]
+
+
+def _lost_message(lost: list[str]) -> str:
+    return f"driver lost: {', '.join(sorted(set(lost)))}"
 
 
 def _failing_node(exc: BaseException) -> str:
@@ -193,15 +197,17 @@ def run_tree(
         while True:
             tick_start = clock()
             context.wakeup.clear()
+            if lost := context.resources.lost(0.0):  # a lost device ends the run: nothing ticks on without it
+                status, message = "FAULT", _lost_message(lost)
+                break
             ticks += 1
             behaviour_tree.tick()
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 status, message = root.status.name, root.feedback_message
                 if status == "FAILURE" and not message and failures:  # say which node failed, and why
                     message = ": ".join(failures[-1])
-                lost = context.resources.lost(LOSS_NOTICE_S) if status == "FAILURE" else []
-                if lost:  # nothing in the tree handled it
-                    status, message = "FAULT", f"driver lost: {', '.join(sorted(set(lost)))}"
+                if status == "FAILURE" and (lost := context.resources.lost(LOSS_NOTICE_S)):
+                    status, message = "FAULT", _lost_message(lost)
                 break
             console.progress(clock() - start, ticks)
             _wait_for_next_tick(context, tick_start + period, deadline, stop_signal)
@@ -211,6 +217,11 @@ def run_tree(
             if clock() >= deadline:
                 status, message = "TIMEOUT", f"still running after {timeout_s:g} s"
                 break
+    except DeviceFault as exc:
+        node = _failing_node(exc)
+        lost = context.resources.lost(LOSS_NOTICE_S)
+        status, message = "FAULT", _lost_message(lost) if lost else f"{node + ': ' if node else ''}{exc}"
+        context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # noqa: BLE001 - a node that raised ends the run, reported, not crashed
         node = _failing_node(exc)
         status, message = "FAULT", f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
@@ -226,6 +237,7 @@ def run_tree(
                 behaviour_tree.shutdown()
             except Exception as exc:  # noqa: BLE001
                 message += f"; shutdown failed: {type(exc).__name__}: {exc}"
+        lost = context.resources.lost(0.0) if status == "FAULT" else []
         try:
             context.resources.close()
         except Exception as exc:  # noqa: BLE001
@@ -235,7 +247,12 @@ def run_tree(
             status, duration, ticks, message, _figures(tree, context), stop_signal[0] if stop_signal else 0
         )
         if journal is not None:
-            fixed = {"status": status, "duration_s": round(duration, 6), "ticks": ticks}
+            fixed = {
+                "status": status,
+                "duration_s": round(duration, 6),
+                "ticks": ticks,
+                **({"lost": sorted(set(lost))} if lost else {}),
+            }
             journal.write("result", **{**result.figures, **fixed, **({"message": message} if message else {})})
             journal.close()
         console.line(f"result: {status} in {duration:.2f} s ({ticks} ticks){' - ' + message if message else ''}")

@@ -202,7 +202,7 @@ def test_a_move_the_driver_refuses_fails_with_its_reason(tmp_path):
         h.context.resources.close()
 
 
-def test_killing_the_driver_process_mid_motion_fails_the_run_with_exit_3(tmp_path):
+def test_killing_the_driver_process_mid_motion_ends_the_run_at_once_with_exit_3(tmp_path):
     endpoint = free_endpoint()
     drivers = subprocess.Popen(
         [sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint],
@@ -237,11 +237,10 @@ def test_killing_the_driver_process_mid_motion_fails_the_run_with_exit_3(tmp_pat
         )
         assert result.exit_code == 3 and "driver lost: arm" in result.message
         events = [json.loads(line) for line in Path(log).read_text().splitlines()]
-        failure = [e for e in events if e["event"] == "status" and e["status"] == "FAILURE"][0]
-        assert "arm driver was lost" in failure["message"]
-        noticed_after = failure["t"] - (killed[0] - started)  # the journal's clock starts with the run
-        print(f"driver loss noticed after {noticed_after * 1000:.0f} ms")
-        assert noticed_after < 0.2, noticed_after
+        assert [e for e in events if e.get("status") == "FAILURE"] == []  # not a task failure
+        ended_after = events[-1]["t"] - (killed[0] - started)  # the journal's clock starts with the run
+        print(f"run ended {ended_after * 1000:.0f} ms after the drivers were killed")
+        assert "arm" in events[-1]["lost"] and ended_after < 1.0, ended_after
         watcher.close()
         watcher.session.close()
     finally:

@@ -12,6 +12,7 @@ from support import tree_text
 
 from shokunin.bus import BusClient, BusError, CommandError, DriverEndpoint, free_endpoint, open_session
 from shokunin.drivers.host import DriverHost
+from shokunin.runtime.errors import DeviceFault
 
 
 @pytest.fixture()
@@ -48,12 +49,10 @@ def test_a_command_gets_its_reply_and_errors_name_the_command(bus):
     driver.close()
 
 
-def test_no_reply_is_a_timeout_that_says_whether_the_driver_is_there(bus):
+def test_no_reply_from_a_device_not_on_the_bus_is_a_device_fault(bus):
     _, client, _ = bus
-    started = time.monotonic()
-    with pytest.raises(BusError, match=r"sim/camera/capture: no reply within 0.2 s \(camera is not on the bus\)"):
+    with pytest.raises(DeviceFault, match="camera: capture: no reply, and camera is not on the bus"):
         client.request("camera", "capture", timeout_s=0.2)
-    assert time.monotonic() - started < 1.0
 
 
 def test_the_client_keeps_the_latest_state(bus):

@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.bus import BusClient, BusError, free_endpoint, open_session
+from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.drivers.camera import points_from_reply
 from shokunin.drivers.host import DriverHost
 from shokunin.faults import load_faults
@@ -114,8 +114,7 @@ def test_occlusion_noise_and_drop_faults(tmp_path):
         clear = capture_world(host, client)
         occluded = capture_world(host, client)
         noisy = capture_world(host, client)
-        with pytest.raises(BusError, match="frame dropped"):
-            client.request("camera", "capture", timeout_s=10.0)
+        retried = client.request("camera", "capture", timeout_s=10.0)  # its frame dropped, the capture is sent again
         after = capture_world(host, client)
     finally:
         shut(host, client)
@@ -134,3 +133,4 @@ def test_occlusion_noise_and_drop_faults(tmp_path):
     assert len(on_top(occluded, host)) < len(on_top(clear, host))
     assert np.std(on_top(noisy, host, tolerance=0.01)[:, 2]) == pytest.approx(0.002, rel=0.2)
     assert np.std(on_top(after, host)[:, 2]) == pytest.approx(0.0002, rel=0.2)  # noise for one capture only
+    assert retried["capture"] == 5 and retried["count"] > 0

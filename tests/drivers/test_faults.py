@@ -17,7 +17,7 @@ from shokunin.cli import main
 from shokunin.drivers.host import DriverHost
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import load_faults
-from shokunin.runtime.errors import LoadError
+from shokunin.runtime.errors import DeviceFault, LoadError
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
 from shokunin.scene import load_scene
@@ -114,12 +114,46 @@ def test_bus_drop_loses_one_reply_and_delay_slows_every_reply(faulty_cell):
     start = time.monotonic()
     client.request("arm", "stop")
     assert time.monotonic() - start < 0.1
-    with pytest.raises(BusError, match="no reply within 0.3 s"):
-        client.request("arm", "stop", timeout_s=0.3)
+    start = time.monotonic()
+    client.request("arm", "stop", timeout_s=0.3)  # its reply lost, sent again (idempotent): the 3rd is answered
+    assert time.monotonic() - start >= 0.15
     for _ in range(2):
         start = time.monotonic()
         client.request("arm", "stop")
         assert time.monotonic() - start >= 0.15
+
+
+def test_a_move_whose_reply_is_lost_is_not_sent_again(faulty_cell):
+    client = faulty_cell("faults:\n  - {driver: bus, kind: drop, when: {count: 2}}\n")
+    q = client.request("arm", "stop")["q"]
+    before = client.state("arm") or time.sleep(0.1) or client.state("arm")
+    with pytest.raises(BusError, match="no reply within 0.3 s \\(not sent again"):
+        client.request("arm", "move", {"times": [0.0, 0.5], "positions": [q, [q[0] + 0.2, *q[1:]]]}, timeout_s=0.3)
+    time.sleep(0.1)
+    assert client.state("arm").message["trajectory"] == before.message["trajectory"]  # it never reached the arm
+
+
+def test_an_idempotent_command_without_any_reply_is_a_device_fault(faulty_cell):
+    client = faulty_cell(
+        "".join(f"  - {{driver: bus, kind: drop, when: {{count: {n}}}}}\n" for n in (1, 2, 3)).join(["faults:\n", ""])
+    )
+    with pytest.raises(DeviceFault, match="arm: stop: no reply to 3 requests of 0.2 s"):
+        client.request("arm", "stop", timeout_s=0.2)
+    client.request("arm", "stop")  # the 4th is answered
+
+
+@pytest.mark.parametrize("when", ["{count: 1}", "{after_s: 0.3}"])  # on the move itself, or during it
+def test_a_lost_driver_ends_the_run_and_no_fallback_tries_around_it(tmp_path, when):
+    root = f"""
+    Fallback:
+      children:
+        - {MOVE}
+        - Log: {{message: went on without the arm}}
+    """
+    result, events = run_with(tmp_path, root, f"faults:\n  - {{driver: arm, kind: crash, when: {when}}}\n")
+    assert result.exit_code == 3 and "arm" in result.message  # "driver lost: arm", or gone before it was seen
+    assert [e for e in events if e["event"] == "log"] == []
+    assert [e["node"] for e in events if e.get("status") == "FAILURE"] == []  # a lost device is not a failed task
 
 
 def test_a_stall_freezes_the_motion_for_its_duration_in_simulated_time(faulty_cell):
@@ -150,7 +184,7 @@ def test_a_crash_and_a_reject_on_the_same_move_both_happen(faulty_cell):
     fired = []
     client.on_fault(lambda device, message: fired.append(message["kind"]))
     time.sleep(0.2)
-    with pytest.raises(BusError, match="refused: the arm crashed"):
+    with pytest.raises(DeviceFault, match="refused: the arm crashed"):  # it answered as it went
         client.request("arm", "move", {"times": [0, 1], "positions": [[0.0] * 6, [0.0] * 6]})
     end = time.monotonic() + 2.0
     while client.alive("arm") and time.monotonic() < end:
