@@ -13,6 +13,7 @@ so parallel runs never find each other by accident; :func:`free_endpoint` picks 
 from __future__ import annotations
 
 import json
+import queue
 import socket
 import threading
 import time
@@ -42,6 +43,7 @@ class CommandError(ShokuninError):
 
 
 IDEMPOTENT = frozenset({"state", "stop", "capture"})  # commands sent again when their reply is lost
+MAX_REQUEST_BYTES = 4_000_000  # a larger request is refused unread: decoding it would hold up the driver
 TRIES = 3  # sends of an idempotent command before its device counts as failed
 
 
@@ -72,10 +74,15 @@ def open_session(listen: list[str] | tuple[str, ...] = (), connect: list[str] | 
     return zenoh.open(config)
 
 
+def _not_json(constant: str) -> None:
+    raise ValueError(f"{constant} is not a JSON number")
+
+
 def decode(payload: Any, where: str) -> dict[str, Any]:
-    """A JSON object from a zenoh payload; BusError naming ``where`` otherwise."""
+    """A JSON object from a zenoh payload (strict JSON: no NaN or Infinity); BusError naming
+    ``where`` otherwise."""
     try:
-        message = json.loads(payload.to_string() if payload is not None else "{}")
+        message = json.loads(payload.to_string() if payload is not None else "{}", parse_constant=_not_json)
     except (ValueError, UnicodeDecodeError) as exc:
         raise BusError(f"{where}: not JSON ({exc})") from None
     if not isinstance(message, dict):
@@ -99,8 +106,10 @@ class DriverEndpoint:
     """A driver's side of the bus: its queryables, its publishers and its liveliness token.
 
     ``commands`` maps each command to ``handler(request) -> reply fields``; a CommandError or a
-    malformed request becomes an error reply, never a dead driver. The token is declared after
-    the queryables, so a client that sees the driver alive can already reach its commands.
+    malformed request becomes an error reply, never a dead driver. The ``background`` commands
+    (long checks: a large move) are answered in order on a worker thread of their own, so that
+    they never hold up the others (a stop). The token is declared after the queryables, so a
+    client that sees the driver alive can already reach its commands.
     """
 
     def __init__(
@@ -110,13 +119,19 @@ class DriverEndpoint:
         commands: dict[str, Handler] | None = None,
         cell: str = DEFAULT_CELL,
         faults: Any = None,
+        background: frozenset[str] = frozenset(),
     ):
         self.session, self.device, self.cell = session, device, cell
         self.faults = faults  # a FaultPlan whose bus faults (delay, drop) apply to these commands
+        self.background = background
         self._publishers: dict[str, Any] = {}
         self._publish_lock = threading.Lock()
         self._watchers: list[Any] = []
         self._closed = False
+        self._queue: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self._worker = threading.Thread(target=self._serve_background, name=f"{device}-commands", daemon=True)
+        if background:
+            self._worker.start()
         self._queryables = [
             session.declare_queryable(key(cell, device, name), self._answer(name, handler))
             for name, handler in (commands or {}).items()
@@ -129,30 +144,56 @@ class DriverEndpoint:
         def on_query(query: zenoh.Query) -> None:
             if self.faults is not None and not self._bus_faults():
                 return  # dropped: the caller times out
+            received = time.monotonic()
+            if command in self.background:
+                self._queue.put(lambda: serve(query, received))
+            else:
+                serve(query, received)
+
+        def serve(query: zenoh.Query, received: float) -> None:
             try:
-                request = decode(query.payload, where)
-                if query.attachment is not None:  # a shokunin client says who it is
-                    request.setdefault("client", decode(query.attachment, where).get("client"))
-                answer = handler(request)
-                if isinstance(answer, Binary):
-                    attachment = json.dumps({"ok": True, **answer.fields})
-                    query.reply(
-                        query.key_expr,
-                        answer.data,
-                        encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
-                        attachment=attachment,
-                    )
-                    return
-                reply = {"ok": True, **(answer or {})}
-            except CommandError as exc:
-                reply = {"ok": False, "error": f"{where}: {exc}", **({"transient": True} if exc.transient else {})}
-            except BusError as exc:  # decode() names the command already
-                reply = {"ok": False, "error": str(exc)}
-            except Exception as exc:  # noqa: BLE001 - a bug in a handler is reported to the caller
-                reply = {"ok": False, "error": f"{where}: {type(exc).__name__}: {exc}"}
-            query.reply(query.key_expr, json.dumps(reply))
+                self._serve(query, handler, where, received)
+            finally:
+                query.drop()  # the query ends: its reply goes now, also from the worker thread
 
         return on_query
+
+    def _serve(self, query: zenoh.Query, handler: Handler, where: str, received: float) -> None:
+        """Answer one query: the handler's reply, or an error reply saying what was wrong."""
+        try:
+            size = len(query.payload) if query.payload is not None else 0
+            if size > MAX_REQUEST_BYTES:
+                raise CommandError(f"a request of {size} bytes, over the limit of {MAX_REQUEST_BYTES}; nothing done")
+            request = decode(query.payload, where)
+            if query.attachment is not None:  # a shokunin client says who it is
+                request.setdefault("client", decode(query.attachment, where).get("client"))
+            request["received_s"] = received  # when it arrived (monotonic clock): what came before a stop
+            answer = handler(request)
+            if isinstance(answer, Binary):
+                attachment = json.dumps({"ok": True, **answer.fields})
+                query.reply(
+                    query.key_expr,
+                    answer.data,
+                    encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
+                    attachment=attachment,
+                )
+                return
+            reply = {"ok": True, **(answer or {})}
+        except CommandError as exc:
+            reply = {"ok": False, "error": f"{where}: {exc}", **({"transient": True} if exc.transient else {})}
+        except BusError as exc:  # decode() names the command already
+            reply = {"ok": False, "error": str(exc)}
+        except Exception as exc:  # noqa: BLE001 - a bug in a handler is reported to the caller
+            reply = {"ok": False, "error": f"{where}: {type(exc).__name__}: {exc}"}
+        try:
+            text = json.dumps(reply, allow_nan=False)
+        except ValueError:  # a reply never carries a non-finite number
+            text = json.dumps({"ok": False, "error": f"{where}: the reply held a non-finite number"})
+        query.reply(query.key_expr, text)
+
+    def _serve_background(self) -> None:
+        while (job := self._queue.get()) is not None:
+            job()
 
     def _bus_faults(self) -> bool:
         """Apply the bus faults to a request; False when it is to be dropped."""
@@ -193,7 +234,7 @@ class DriverEndpoint:
             if topic not in self._publishers:
                 self._publishers[topic] = self.session.declare_publisher(key(self.cell, self.device, topic))
             publisher = self._publishers[topic]
-        publisher.put(json.dumps(message))
+        publisher.put(json.dumps(message, allow_nan=False))  # ValueError rather than NaN on the bus
 
     def close(self) -> None:
         """Withdraw the driver: its liveliness token disappears for every client. Idempotent."""
@@ -208,6 +249,9 @@ class DriverEndpoint:
             self._watchers.clear()
         for entity in entities:
             entity.undeclare()
+        if self._worker.is_alive():
+            self._queue.put(None)
+            self._worker.join(5.0)
 
 
 @dataclass

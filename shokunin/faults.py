@@ -100,9 +100,12 @@ class Fault:
         return self.fired_at is not None and elapsed_s < self.fired_at + self.params.get("duration_s", 0.0)
 
     def event(self) -> dict[str, Any]:
-        """The fault as a journal event's fields."""
+        """The fault as a journal event's fields (strict JSON: an endless ``duration_s`` is null)."""
         trigger = {"stroke": int(self.at), "point": self.point} if self.trigger == "stroke" else {self.trigger: self.at}
-        params = {name: list(value) if isinstance(value, tuple) else value for name, value in self.params.items()}
+        params = {
+            name: list(value) if isinstance(value, tuple) else None if value == math.inf else value
+            for name, value in self.params.items()
+        }
         return {"kind": self.kind, "trigger": trigger, **params, "where": self.where}
 
 

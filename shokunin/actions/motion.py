@@ -36,6 +36,13 @@ class MoveJoints(AsyncAction):
         In("arm", str, "ur3", "the arm model whose limits apply"),
     )
 
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        goal = ports.get("goal")
+        if goal is not None and goal.key is None and not _finite_numbers(goal.literal):
+            return [f"goal must be finite joint positions (rad), got {goal.literal!r}"]
+        return []
+
     def setup(self, **kwargs: Any) -> None:
         cell = cell_of(self)
         self.bus = cell.bus  # connects, or starts the embedded drivers, before the first tick
@@ -44,10 +51,18 @@ class MoveJoints(AsyncAction):
     def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
         if not 0 < inputs["speed"] <= 1:
             raise ValueError(f"speed must be in (0, 1], got {inputs['speed']}")
+        if not _finite_numbers(inputs["goal"]) or len(inputs["goal"]) != self.robot.nq:
+            raise ValueError(f"goal must be {self.robot.nq} finite joint positions (rad), got {inputs['goal']!r}")
         goal = np.asarray(inputs["goal"], dtype=float)
-        if goal.shape != (self.robot.nq,):
-            raise ValueError(f"goal needs {self.robot.nq} joint positions, got {len(goal)}")
+        if not self.robot.within_limits(goal):
+            raise ValueError(f"goal {goal.round(3).tolist()} is outside the joint limits")
         return run_path(self.bus, self.robot, goal[None], cancel, inputs["speed"])
+
+
+def _finite_numbers(values: Any) -> bool:
+    return isinstance(values, list) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in values
+    )
 
 
 def arm_state(bus, cancel: threading.Event) -> dict[str, Any]:
@@ -67,6 +82,8 @@ def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float
     """Time a joint path from where the arm is through every waypoint (Ruckig, at ``speed`` ×
     the joint limits; dense paths thinned to PATH_TOLERANCE) and have the arm run it. False
     when cancelled (the arm stops); RuntimeError when the arm is lost or stalls."""
+    if not np.isfinite(path).all():
+        raise ValueError("the path holds a non-finite joint position")
     if not bus.wait_alive("arm", 2.0):
         raise DeviceFault("arm", "the arm driver is not on the bus")
     q = np.asarray(arm_state(bus, cancel)["q"])

@@ -3,10 +3,16 @@
 Bus interface (device ``arm``; docs/bus.md):
 
 - ``move`` ``{"times": [s...], "positions": [[rad...]...]}`` → ``{"trajectory": id, "duration_s": T}``.
-  The first point must be the arm's current configuration (within 1 mrad); every point within
-  the joint limits and every step within the velocity limits, else an error reply and nothing
-  moves. A new move replaces the one running.
-- ``stop`` ``{}`` → ``{"q": [...]}``: the arm holds where it is.
+  The first point must be the arm's current configuration (within 1 mrad); every number finite,
+  at most MAX_POINTS rows, every point within the joint limits, every step within the velocity
+  limits and MAX_ACCELERATION, else an error reply and nothing moves. A new move replaces the one
+  running.
+- ``stop`` ``{}`` → ``{"q": [...]}``: the arm holds where it is, and a move or path that arrived
+  before it and is still being checked is refused: a stop always wins. Moves and paths are
+  checked on a thread of their own, so a stop never waits behind one.
+- ``follow``: force mode along a Cartesian path (:meth:`SimArm._follow_path`), at most
+  MAX_TOOL_SPEED and MAX_FORCE; it stops, saying why in the state's ``error``, where a step would
+  turn a joint faster than its limit.
 - state, at ``state_hz`` of simulated time: ``{"t": s, "q": [...], "moving": bool,
   "trajectory": id running or last run, "done": id of the last trajectory finished}``.
 
@@ -36,6 +42,10 @@ from shokunin.skills.motion.robot import Robot
 pin = lazy.load("pinocchio")
 
 START_TOLERANCE = 1e-3  # rad: how far a trajectory's first point may be from where the arm is
+MAX_POINTS = 50_000  # rows of one move or force-mode path (400 s of the planner's 8 ms samples)
+MAX_ACCELERATION = 15.0  # rad/s², per joint, between two steps of a move (the planner's is 3)
+MAX_TOOL_SPEED = 0.25  # m/s along a force-mode path: ISO 10218's reduced speed (drawing runs at 0.02)
+MAX_FORCE = 50.0  # N: the most contact force a force-mode path may hold
 FORCE_HZ = 500.0  # the compliance loop's rate in force mode, simulated time
 ADMITTANCE = 0.02  # m/(N·s): how fast the tool advances per newton of force error
 MAX_ADVANCE = 0.02  # m: how far along the tool axis the compliance may move the tool from the path
@@ -59,6 +69,7 @@ class SimArm:
         if rate <= 0:
             raise ValueError(f"the simulation rate must be positive, got {rate}")
         self.moves = 0  # move commands served, for count-triggered faults
+        self.stopped_at = -np.inf  # when the last stop was served (monotonic clock)
         self.follows = 0  # force-mode paths started, for the F/T sensor's count-triggered faults
         self.stall: Fault | None = None
         self._reject_next = False
@@ -74,7 +85,9 @@ class SimArm:
         self._done = 0
         self._running = True
         commands = {"move": self._move, "stop": self._stop, "follow": self._follow_path}
-        self.endpoint = DriverEndpoint(session, "arm", commands, cell=cell, faults=self.faults)
+        self.endpoint = DriverEndpoint(
+            session, "arm", commands, cell=cell, faults=self.faults, background=frozenset({"move", "follow"})
+        )
         self._commander: str | None = None  # the client whose motion is running
         self.endpoint.watch_clients(self._client_lost)
         self._thread = threading.Thread(target=self._loop, name="sim-arm", daemon=True)
@@ -99,6 +112,8 @@ class SimArm:
                 self._running = False  # and the control loop ends
 
     def _move(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Check every number of the trajectory before anything moves (finite, bounded in size,
+        within the position, velocity and acceleration limits); a stop served meanwhile wins."""
         with self.lock:
             self.moves += 1
             self._fire()
@@ -107,32 +122,10 @@ class SimArm:
             if self._reject_next:
                 self._reject_next = False
                 raise CommandError("refused: protective stop (injected fault 'reject')")
-        try:
-            times = np.asarray(request["times"], dtype=float)
-            positions = np.asarray(request["positions"], dtype=float)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise CommandError(f"move needs 'times' (s) and 'positions' (rad, one row per time): {exc}") from None
-        if positions.ndim != 2 or positions.shape != (len(times), self.robot.nq) or len(times) < 2:
-            raise CommandError(f"expected at least 2 times and as many rows of {self.robot.nq} joint positions")
-        if times[0] != 0.0 or np.any(np.diff(times) <= 0):
-            raise CommandError("times must start at 0 and increase")
-        outside = np.flatnonzero(np.any((positions < self.robot.lower) | (positions > self.robot.upper), axis=1))
-        if len(outside):
-            row = positions[outside[0]]
-            joint = int(np.argmax(np.maximum(self.robot.lower - row, row - self.robot.upper)))
-            raise CommandError(
-                f"point {outside[0]} puts joint {joint} at {row[joint]:.3f} rad, outside "
-                f"[{self.robot.lower[joint]:.3f}, {self.robot.upper[joint]:.3f}]; nothing moved"
-            )
-        speeds = np.abs(np.diff(positions, axis=0)) / np.diff(times)[:, None]
-        too_fast = np.flatnonzero(np.any(speeds > self.robot.velocity_limit * 1.001, axis=1))
-        if len(too_fast):
-            joint = int(np.argmax(speeds[too_fast[0]] / self.robot.velocity_limit))
-            raise CommandError(
-                f"step {too_fast[0]} moves joint {joint} at {speeds[too_fast[0], joint]:.2f} rad/s, "
-                f"over its limit of {self.robot.velocity_limit[joint]:.2f}; nothing moved"
-            )
+        times, positions = self._checked_trajectory(request)
         with self.lock:
+            if self._stopped_since(request):
+                raise CommandError("refused: a stop came after this move; nothing moved")
             if np.max(np.abs(positions[0] - self.q)) > START_TOLERANCE:
                 raise CommandError(
                     f"the trajectory starts {np.max(np.abs(positions[0] - self.q)):.4f} rad away from the arm"
@@ -143,6 +136,52 @@ class SimArm:
             self._commander, self._error = request.get("client"), ""
             return {"trajectory": self._last_id, "duration_s": float(times[-1])}
 
+    def _checked_trajectory(self, request: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """A move's times and positions, every number checked; CommandError naming the first fault."""
+        try:
+            times = np.asarray(request["times"], dtype=float)
+            positions = np.asarray(request["positions"], dtype=float)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CommandError(f"move needs 'times' (s) and 'positions' (rad, one row per time): {exc}") from None
+        if times.ndim != 1 or positions.shape != (len(times), self.robot.nq) or not 2 <= len(times) <= MAX_POINTS:
+            raise CommandError(
+                f"expected 2 to {MAX_POINTS} times and as many rows of {self.robot.nq} joint positions; nothing moved"
+            )
+        if not (np.isfinite(times).all() and np.isfinite(positions).all()):
+            raise CommandError("times and positions must be finite numbers; nothing moved")
+        if times[0] != 0.0 or np.any(np.diff(times) <= 0):
+            raise CommandError("times must start at 0 and increase; nothing moved")
+        outside = np.flatnonzero(np.any((positions < self.robot.lower) | (positions > self.robot.upper), axis=1))
+        if len(outside):
+            row = positions[outside[0]]
+            joint = int(np.argmax(np.maximum(self.robot.lower - row, row - self.robot.upper)))
+            raise CommandError(
+                f"point {outside[0]} puts joint {joint} at {row[joint]:.3f} rad, outside "
+                f"[{self.robot.lower[joint]:.3f}, {self.robot.upper[joint]:.3f}]; nothing moved"
+            )
+        steps = np.diff(times)
+        velocities = np.diff(positions, axis=0) / steps[:, None]
+        too_fast = np.flatnonzero(np.any(np.abs(velocities) > self.robot.velocity_limit * 1.001, axis=1))
+        if len(too_fast):
+            joint = int(np.argmax(np.abs(velocities[too_fast[0]]) / self.robot.velocity_limit))
+            raise CommandError(
+                f"step {too_fast[0]} moves joint {joint} at {abs(velocities[too_fast[0], joint]):.2f} rad/s, "
+                f"over its limit of {self.robot.velocity_limit[joint]:.2f}; nothing moved"
+            )
+        accelerations = np.abs(np.diff(velocities, axis=0)) / ((steps[1:] + steps[:-1]) / 2)[:, None]
+        jerky = np.flatnonzero(np.any(accelerations > MAX_ACCELERATION, axis=1))
+        if len(jerky):
+            joint = int(np.argmax(accelerations[jerky[0]]))
+            raise CommandError(
+                f"point {jerky[0] + 1} accelerates joint {joint} at {accelerations[jerky[0], joint]:.1f} rad/s², "
+                f"over {MAX_ACCELERATION:g}; nothing moved"
+            )
+        return times, positions
+
+    def _stopped_since(self, request: dict[str, Any]) -> bool:
+        """Whether a stop was served after ``request`` arrived (caller holds the lock)."""
+        return self.stopped_at >= request.get("received_s", time.monotonic())
+
     def _client_lost(self, client: str) -> None:
         """Lost commands: the client whose motion runs has left the bus, so the arm stops."""
         with self.lock:
@@ -151,7 +190,10 @@ class SimArm:
                 self._error = "stopped: the client commanding the motion left the bus"
 
     def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Hold where the arm is; a move or path that came before and is still being checked is
+        refused (a stop wins)."""
         with self.lock:
+            self.stopped_at = time.monotonic()
             self._trajectory = None
             self._follow = None
             self.faults.position = None
@@ -184,20 +226,31 @@ class SimArm:
             ) from None
         if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
             raise CommandError(f"axis must be a non-zero 3-vector, got {request.get('axis')!r}")
-        if turns is not None and (turns.shape != (len(positions), 3, 3) or not np.isfinite(turns).all()):
+        if positions.ndim != 2 or positions.shape[1] != 3 or not 2 <= len(positions) <= MAX_POINTS:
+            raise CommandError(f"positions must be k x 3, 2 <= k <= {MAX_POINTS}; nothing moved")
+        if not np.isfinite(positions).all():
+            raise CommandError("positions must be finite numbers; nothing moved")
+        if turns is not None and turns.shape != (len(positions), 3, 3):
             raise CommandError(
                 f"orientations must be one 3 x 3 rotation per point ({len(positions)}), got shape {turns.shape}"
             )
+        if turns is None and rotation.shape != (3, 3):
+            raise CommandError(f"orientation must be 3 x 3, got shape {rotation.shape}; nothing moved")
+        if not _rotations(rotation if turns is None else turns):
+            raise CommandError("orientation(s) must be rotation matrices (orthonormal, determinant 1); nothing moved")
         if turns is not None:
             rotation = turns[0]
-        if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) < 2 or rotation.shape != (3, 3):
-            raise CommandError("positions must be k x 3 (k >= 2) and orientation 3 x 3")
-        if speed <= 0 or force < 0:
-            raise CommandError(f"speed must be positive and force not negative (got {speed}, {force})")
+        if not (0 < speed <= MAX_TOOL_SPEED and 0 <= force <= MAX_FORCE):
+            raise CommandError(
+                f"speed must be in (0, {MAX_TOOL_SPEED}] m/s and force in [0, {MAX_FORCE:g}] N "
+                f"(got {speed}, {force}); nothing moved"
+            )
         if self.ft is None:
             raise CommandError("no force/torque sensor to close the loop on")
         lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])
         with self.lock:
+            if self._stopped_since(request):
+                raise CommandError("refused: a stop came after this path; nothing moved")
             start = solve_ik(self.robot, pin.SE3(rotation, positions[0]), self.q, options=IKOptions(restarts=0))
             if not start.success or np.max(np.abs(start.q - self.q)) > 0.05:
                 raise CommandError("the path does not start at the tool's pose (move there first)")
@@ -253,6 +306,15 @@ class SimArm:
         if not result.success:
             self._follow, self._error = None, f"force mode stopped: the path left the arm's reach ({result.reason})"
             self.faults.position = None
+            return
+        speeds = np.abs(result.q - self.q) / dt
+        if np.any(speeds > self.robot.velocity_limit * 1.001):  # a jump to another IK branch, or a path too fast
+            joint = int(np.argmax(speeds / self.robot.velocity_limit))
+            self._follow, self.faults.position = None, None
+            self._error = (
+                f"force mode stopped: joint {joint} would turn at {speeds[joint]:.2f} rad/s, "
+                f"over its limit of {self.robot.velocity_limit[joint]:.2f}"
+            )
             return
         follow["previous"], self.q = self.q, result.q
         if follow["s"] >= follow["lengths"][-1]:
@@ -324,3 +386,12 @@ def _orientation_at(follow: dict[str, Any]) -> np.ndarray:
 def _passed(follow: dict[str, Any]) -> int:
     """The index of the last point of a force-mode path the tcp has passed."""
     return int(np.searchsorted(follow["lengths"], follow["s"], side="right")) - 1
+
+
+def _rotations(matrices: np.ndarray) -> bool:
+    """Whether ``matrices`` (3 x 3, or k x 3 x 3) are all finite rotations."""
+    r = np.asarray(matrices).reshape(-1, 3, 3)
+    if not np.isfinite(r).all():
+        return False
+    orthonormal = np.allclose(np.einsum("kij,kil->kjl", r, r), np.eye(3), atol=1e-6)
+    return bool(orthonormal and np.all(np.linalg.det(r) > 0))

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -9,6 +10,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from py_trees.common import Status
 from support import Harness, tree_text
@@ -17,6 +19,7 @@ from shokunin.actions.motion import halt, wait_done
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
 from shokunin.cell import Cell
 from shokunin.drivers.host import DriverHost
+from shokunin.runtime.errors import LoadError
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
 
@@ -81,7 +84,7 @@ def test_a_trajectory_is_executed_in_time(cell):
         ),
         ([HOME, [1.0] + HOME[1:]], [0.0, 0.1], "joint 0 at 10.00 rad/s, over its limit"),
         ([[0.5] + HOME[1:], [0.6] + HOME[1:]], [0.0, 1.0], "starts 0.5000 rad away from the arm"),
-        ([HOME], [0.0], "at least 2 times"),
+        ([HOME], [0.0], "expected 2 to 50000 times"),
     ],
 )
 def test_bad_trajectories_are_refused_and_nothing_moves(cell, positions, times, message):
@@ -193,13 +196,102 @@ def test_move_joints_reaches_its_goal_and_halting_stops_the_arm(tmp_path):
         h.context.resources.close()
 
 
-def test_a_move_the_driver_refuses_fails_with_its_reason(tmp_path):
+def test_move_joints_refuses_a_goal_outside_the_limits_before_anything_moves(tmp_path):
     h = run_harness(tmp_path, "MoveJoints: {goal: [9.0, -1.2, 1.4, -1.8, -1.57, 0.0]}")
     try:
         assert h.tick_until_done() == Status.FAILURE
-        assert "puts joint 0 at" in h.root.feedback_message and "nothing moved" in h.root.feedback_message
+        assert "is outside the joint limits" in h.root.feedback_message
+        bus, end = h.context.resources.bus, time.monotonic() + 5.0
+        while bus.state("arm") is None and time.monotonic() < end:
+            time.sleep(0.01)
+        assert bus.state("arm").message["q"] == pytest.approx(HOME)
     finally:
         h.context.resources.close()
+
+
+@pytest.mark.parametrize("goal", ["[.nan, -1.2, 1.4, -1.8, -1.57, 0.0]", "[.inf, -1.2, 1.4, -1.8, -1.57, 0.0]"])
+def test_a_non_finite_goal_is_refused_when_the_tree_loads(tmp_path, goal):
+    (tmp_path / "t.yaml").write_text(tree_text(f"MoveJoints: {{goal: {goal}}}"))
+    with pytest.raises(LoadError, match="goal must be finite joint positions"):
+        load_tree(tmp_path / "t.yaml")
+
+
+def _finite_only(constant):
+    raise ValueError(f"{constant} on the bus")
+
+
+def ask(session, command: str, payload) -> dict:
+    """A command sent by a plain zenoh client (no BusClient), its reply parsed as strict JSON."""
+    replies = list(session.get(f"shokunin/sim/arm/{command}", payload=payload, timeout=10.0))
+    return json.loads(replies[0].ok.payload.to_string(), parse_constant=_finite_only)
+
+
+NAN_ROW = json.dumps({"times": [0.0, 1.0], "positions": [HOME, [float("nan")] * 6]})
+STEPS = [HOME, [0.01] + HOME[1:], [0.01] + HOME[1:]]  # 1 rad/s, then at rest 10 ms later: 100 rad/s²
+
+
+@pytest.mark.parametrize(
+    "command,payload,message",
+    [
+        ("move", NAN_ROW, "sim/arm/move: not JSON \\(NaN is not a JSON number\\)"),
+        ("move", f'{{"times": [0, Infinity], "positions": [{HOME}, {HOME}]}}', "Infinity is not a JSON number"),
+        ("move", f'{{"times": [0, 1e400], "positions": [{HOME}, {HOME}]}}', "must be finite numbers; nothing moved"),
+        ("move", json.dumps({"times": [0.0, 0.01, 0.02], "positions": STEPS}), "accelerates joint 0 at 100.0 rad/s²"),
+        (
+            "move",
+            json.dumps({"times": [i * 0.01 for i in range(50_001)], "positions": [HOME] * 50_001}),
+            "expected 2 to 50000 times",
+        ),
+        ("move", " " * 4_000_001, "a request of 4000001 bytes, over the limit"),
+        (
+            "follow",
+            json.dumps(
+                {"positions": [[0.3, 0, 0.2], [0.5, 0, 0.2]], "orientation": np.eye(3).tolist(), "speed": 20.0}
+                | {"force": 0.0, "compliant": False}
+            ),
+            r"speed must be in \(0, 0.25\] m/s",
+        ),
+        (
+            "follow",
+            json.dumps(
+                {"positions": [[0.3, 0, 0.2], [0.5, 0, 0.2]], "orientation": (2 * np.eye(3)).tolist(), "speed": 0.1}
+                | {"force": 1.0}
+            ),
+            "must be rotation matrices",
+        ),
+    ],
+)
+def test_a_plain_client_cannot_make_the_arm_do_what_is_not_safe(cell, command, payload, message):
+    _, client = cell
+    reply = ask(client.session, command, payload)
+    assert reply["ok"] is False and re.search(message, reply["error"]), reply
+    time.sleep(0.05)
+    state = client.state("arm").message
+    assert state["q"] == pytest.approx(HOME) and not state["moving"]
+
+
+def test_a_stop_is_not_held_up_by_a_move_being_checked_and_wins_over_it(cell):
+    host, client = cell
+    checking, release = threading.Event(), threading.Event()
+    check = host.arm._checked_trajectory
+
+    def slow_check(request):  # a move as long to check as a large one: held until the stop is answered
+        checking.set()
+        release.wait(10.0)
+        return check(request)
+
+    host.arm._checked_trajectory = slow_check
+    move = {"times": [0.0, 2.0], "positions": [HOME, [0.5] + HOME[1:]]}
+    replies = []
+    sender = threading.Thread(target=lambda: replies.append(ask(client.session, "move", json.dumps(move))))
+    sender.start()
+    assert checking.wait(10.0)
+    stopped = ask(client.session, "stop", "{}")  # answered while the move is being checked
+    release.set()
+    sender.join(10.0)
+    assert stopped["ok"] and replies[0]["error"].endswith("refused: a stop came after this move; nothing moved")
+    time.sleep(0.05)
+    assert not client.state("arm").message["moving"]
 
 
 def test_killing_the_driver_process_mid_motion_ends_the_run_at_once_with_exit_3(tmp_path):
