@@ -140,8 +140,11 @@ class DriverEndpoint:
 
     def _answer(self, command: str, handler: Handler) -> Callable[[zenoh.Query], None]:
         where = f"{self.cell}/{self.device}/{command}"
+        exact = key(self.cell, self.device, command)
 
         def on_query(query: zenoh.Query) -> None:
+            if str(query.key_expr) != exact:
+                return  # a wildcard query (discovery: shokunin/sim/**) actuates nothing and gets no reply
             if self.faults is not None and not self._bus_faults():
                 return  # dropped: the caller times out
             received = time.monotonic()

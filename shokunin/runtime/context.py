@@ -15,11 +15,11 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
+from py_trees.common import Status
+
 from shokunin.runtime.blackboard import Blackboard
 
 if TYPE_CHECKING:
-    from py_trees.common import Status
-
     from shokunin.runtime.node import Node
 
 DEFAULT_SEED = 0  # a run's seed unless told otherwise: two runs alike give the same journal
@@ -71,6 +71,7 @@ class RunContext:
         self.status_listeners: list[Callable[[Node, Status], None]] = []
         self.event_listeners: list[EventSink] = []
         self.wake_times: list[float] = []  # clock times at which a node needs a tick (deadlines)
+        self.last_failure: tuple[str, str] | None = None  # the latest leaf (or Timeout) that failed saying why
 
     def wake_at(self, when: float) -> None:
         """Ask the runner for a tick at clock time ``when`` (a deadline), even between tick periods."""
@@ -82,5 +83,7 @@ class RunContext:
             listener(event, **fields)
 
     def _status_changed(self, node: Node, status: Status) -> None:
+        if status == Status.FAILURE and node.feedback_message and (not node.children or node.FAILS_ON_ITS_OWN):
+            self.last_failure = (node.path, node.feedback_message)
         for listener in self.status_listeners:
             listener(node, status)

@@ -162,6 +162,8 @@ class Timeout(_OwnTick):
 
     PORTS = (In("seconds", float, doc="longest time the child may run, s"),)
 
+    FAILS_ON_ITS_OWN = True  # the time ran out
+
     def __init__(self, name: str, child: Behaviour):
         super().__init__(name=name, child=child)
         self.deadline = 0.0

@@ -35,6 +35,7 @@ class Node:
     PORTS: ClassVar[tuple[Port, ...]] = ()
     PORT_MAP: ClassVar[dict[str, Port]] = {}
     CHILDREN: ClassVar[tuple[int, int | None]] = (0, 0)  # fewest and most children (None: no limit)
+    FAILS_ON_ITS_OWN: ClassVar[bool] = False  # a decorator whose failure is its own, not its child's passed on
 
     path: str = ""
     context: RunContext

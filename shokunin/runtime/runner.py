@@ -148,13 +148,6 @@ def run_tree(
     stream = stream if stream is not None else sys.stdout
     context = RunContext(resources, seed=seed)
     console = Console(stream, live=stream.isatty(), clock=context.clock)
-    failures: list[tuple[str, str]] = []  # the latest node that failed with a reason
-
-    def note_failure(node: Node, status: Status) -> None:
-        if status == Status.FAILURE and node.feedback_message:
-            failures[:] = [(node.path, node.feedback_message)]
-
-    context.status_listeners.append(note_failure)
     try:
         journal = Journal(journal_path, clock=context.clock) if journal_path else None
     except OSError as exc:
@@ -204,8 +197,8 @@ def run_tree(
             behaviour_tree.tick()
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 status, message = root.status.name, root.feedback_message
-                if status == "FAILURE" and not message and failures:  # say which node failed, and why
-                    message = ": ".join(failures[-1])
+                if status == "FAILURE" and not message and context.last_failure:  # say which node failed, and why
+                    message = ": ".join(context.last_failure)
                 if status == "FAILURE" and (lost := context.resources.lost(LOSS_NOTICE_S)):
                     status, message = "FAULT", _lost_message(lost)
                 break

@@ -36,6 +36,19 @@ def echo_driver(session):
     return DriverEndpoint(session, "arm", {"move": move, "crash": lambda request: 1 / 0})
 
 
+def test_a_wildcard_query_runs_no_command(bus):
+    server, client, _ = bus
+    served = []
+    driver = DriverEndpoint(server, "gripper", {"open": lambda r: served.append("open"), "close": lambda r: {}})
+    assert client.wait_alive("gripper", 5.0)
+    for pattern in ("shokunin/sim/**", "shokunin/sim/gripper/*", "shokunin/*/gripper/open"):
+        assert list(client.session.get(pattern, timeout=0.5)) == []
+    assert served == []
+    client.request("gripper", "open")  # its exact key
+    assert served == ["open"]
+    driver.close()
+
+
 def test_a_command_gets_its_reply_and_errors_name_the_command(bus):
     server, client, _ = bus
     driver = echo_driver(server)

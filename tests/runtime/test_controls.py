@@ -270,3 +270,17 @@ def test_compare_reads_text_numbers_as_numbers(tmp_path, value, expected):
     h = make(tmp_path, f"Compare: {{key: n, op: '<', value: {value!r}}}")
     h.blackboard["n"] = 2
     assert h.tick() == expected
+
+
+def test_the_context_keeps_the_latest_node_that_failed_and_why(tmp_path):
+    h = Harness(
+        tree_text("""
+        Fallback:
+          children:
+            - Compare: {key: missing, op: "==", value: 1}
+            - AlwaysSuccess
+        """),
+        tmp_path,
+    )
+    assert h.tick() == Status.SUCCESS
+    assert h.context.last_failure == ("Fallback/Compare", "entry 'missing' is not set")

@@ -242,6 +242,8 @@ def test_an_in_hand_pen_offset_beyond_the_threshold_makes_the_tree_grasp_again(t
     )
     assert result.status == "SUCCESS", result.message
     assert [e["kind"] for e in recoveries(events)] == ["regrasp"], recoveries(events)
+    cause = recoveries(events)[0]["cause"]  # what failed in the branch it recovers from
+    assert cause["node"].endswith("/Compare") and "<= 5.0 does not hold" in cause["message"], cause
     first, second = events[-1]["in_hand_error_mm"]
     assert 7.0 < first and second < 2.0  # seen off by 8 mm, grasped again, seen where the grasp says
     assert events[-1]["coverage"] >= 0.95
@@ -269,6 +271,8 @@ def test_a_stroke_the_first_grasp_cannot_plan_is_drawn_with_the_next_after_one_p
     ]
     assert plans[:2] == ["FAILURE", "SUCCESS"], plans  # one attempt with the first grasp, then the next grasp's
     assert [e["kind"] for e in recoveries(events)] == ["regrasp"], recoveries(events)
+    cause = recoveries(events)[0]["cause"]
+    assert cause["node"].endswith("/PlanStroke") and "point 0 is out of reach" in cause["message"], cause
     assert len(calls) == 2 and not np.allclose(calls[0], calls[1])  # planned from the second grasp's IK branch
     assert events[-1]["coverage"] >= 0.95
 

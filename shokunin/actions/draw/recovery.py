@@ -19,8 +19,11 @@ from shokunin.skills.draw import drawing
 
 
 def _recovery(node: Action, kind: str, **details: Any) -> None:
-    """A ``recovery`` journal event, counted by kind in the result's ``recoveries``."""
-    node.context.emit("recovery", node=node.path, kind=kind, **details)
+    """A ``recovery`` journal event, counted by kind in the result's ``recoveries``; its ``cause``
+    is the failure it recovers from (the latest node that failed, and why)."""
+    failed = node.context.last_failure
+    cause = {"cause": {"node": failed[0], "message": failed[1]}} if failed else {}
+    node.context.emit("recovery", node=node.path, kind=kind, **details, **cause)
     counted = Figures()
     counted.count("recoveries", kind)
     record(node, counted)
