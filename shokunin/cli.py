@@ -143,6 +143,21 @@ def _cmd_nodes(args: argparse.Namespace) -> int:
     return 0
 
 
+def positive(most: float):
+    """An argument type: a finite number in (0, ``most``]; anything else is exit 2 with a message."""
+
+    def number(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not 0 < value <= most:  # false for NaN too
+            raise argparse.ArgumentTypeError(f"must be a finite number above 0 and at most {most:g}, got {text}")
+        return value
+
+    return number
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="shokunin", description="Behavior trees for skilled robot manipulation.")
     top.add_argument("--version", action="version", version=f"shokunin {_version()}")
@@ -165,12 +180,12 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("tree", help="a tree file, or a built-in tree's name")
     with_sets(run)
     run.add_argument("--journal", metavar="FILE", help="write the run journal (JSON Lines)")
-    run.add_argument("--tick-hz", type=float, default=50.0, help="tick rate (default 50)")
-    run.add_argument("--timeout", type=float, metavar="S", help="halt and exit 4 after S seconds")
+    run.add_argument("--tick-hz", type=positive(1000.0), default=50.0, help="tick rate, up to 1000 (default 50)")
+    run.add_argument("--timeout", type=positive(1e9), metavar="S", help="halt and exit 4 after S seconds")
     run.add_argument("--faults", metavar="FILE", help="inject the faults of FILE into the embedded drivers")
     run.add_argument(
         "--rate",
-        type=float,
+        type=positive(1000.0),
         default=1.0,
         metavar="R",
         help="run the embedded simulation R times faster than real time (default 1)",
@@ -198,7 +213,7 @@ def parser() -> argparse.ArgumentParser:
         help="the arm on the scene's base: ur3, xarm7 or panda (default: the scene's; a tree "
         "connecting here sets the same `robot`)",
     )
-    drivers.add_argument("--rate", type=float, default=1.0, help="simulated time per real second")
+    drivers.add_argument("--rate", type=positive(1000.0), default=1.0, help="simulated time per real second")
     drivers.add_argument("--faults", metavar="FILE", help="inject the faults of FILE")
     drivers.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the simulated sensors' noise")
     drivers.set_defaults(func=_cmd_drivers)
@@ -245,9 +260,6 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if not 0 <= getattr(args, "seed", 0) < 2**32 - 1:
         print("--seed must be a whole number from 0 to 2**32 - 2", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if getattr(args, "tick_hz", 1) <= 0:
-        print("--tick-hz must be positive", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
         for module in getattr(args, "nodes", []):

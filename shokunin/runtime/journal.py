@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from shokunin.runtime.errors import ShokuninError
+
 
 def _clean(value: Any) -> Any:
     """Non-finite floats become null, so every line is strict JSON."""
@@ -27,15 +29,26 @@ def _clean(value: Any) -> Any:
     return value
 
 
+class JournalError(ShokuninError):
+    """The journal cannot be written (the disk is full): the run stops, exit 3."""
+
+
 class Journal:
-    """Appends events to a JSON Lines file; ``t`` counts seconds from the journal's start."""
+    """Appends events to a JSON Lines file; ``t`` counts seconds from the journal's start.
+
+    A file that exists is appended to, never truncated: one run's events follow another's, each
+    from its ``start``. A write that fails (ENOSPC, EIO) takes back what it wrote of its line, so
+    the file keeps every whole line it had and no torn one, and raises :class:`JournalError`;
+    later writes do nothing, and ``error`` says why, for the runner to stop the run.
+    """
 
     def __init__(self, path: str | Path, clock=time.monotonic):
         self.path = Path(path)
         self.clock = clock
         self.start = clock()
+        self.error: JournalError | None = None
         self._lock = threading.Lock()
-        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
 
     def write(self, event: str, /, **fields: Any) -> None:
         """Append one event; ``t`` and ``event`` are the journal's own and win over ``fields``."""
@@ -43,11 +56,24 @@ class Journal:
         record.update((k, v) for k, v in fields.items() if k not in record)
         data = (json.dumps(_clean(record), default=str, allow_nan=False) + "\n").encode()
         with self._lock:
-            if self._fd is None:
+            if self._fd is None or self.error is not None:
                 return
+            end = os.lseek(self._fd, 0, os.SEEK_END)
             view = memoryview(data)
-            while view:
-                view = view[os.write(self._fd, view) :]
+            try:
+                while view:
+                    view = view[os.write(self._fd, view) :]
+            except OSError as exc:
+                self._take_back(end)
+                self.error = JournalError(f"cannot write the journal {self.path}: {exc.strerror or exc}")
+                raise self.error from None
+
+    def _take_back(self, end: int) -> None:
+        """Cut the file back to ``end``, where the failed line began (a device file has no end to cut)."""
+        try:
+            os.ftruncate(self._fd, end)
+        except OSError:
+            pass
 
     def close(self) -> None:
         with self._lock:

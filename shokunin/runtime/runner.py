@@ -25,7 +25,7 @@ from shokunin import lazy
 from shokunin.runtime.build import build
 from shokunin.runtime.context import DEFAULT_SEED, Resources, RunContext
 from shokunin.runtime.errors import DeviceFault, LoadError
-from shokunin.runtime.journal import Journal
+from shokunin.runtime.journal import Journal, JournalError
 from shokunin.runtime.loader import TreeSpec
 from shokunin.runtime.node import Node
 
@@ -195,6 +195,8 @@ def run_tree(
                 break
             ticks += 1
             behaviour_tree.tick()
+            if journal is not None and journal.error is not None:  # written from another thread: the run stops
+                raise journal.error
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 status, message = root.status.name, root.feedback_message
                 if status == "FAILURE" and not message and context.last_failure:  # say which node failed, and why
@@ -210,6 +212,8 @@ def run_tree(
             if clock() >= deadline:
                 status, message = "TIMEOUT", f"still running after {timeout_s:g} s"
                 break
+    except JournalError as exc:
+        status, message = "FAULT", str(exc)
     except DeviceFault as exc:
         node = _failing_node(exc)
         lost = context.resources.lost(LOSS_NOTICE_S)

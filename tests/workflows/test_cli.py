@@ -1,5 +1,6 @@
 """The shokunin command: exit codes, journal, signals, validate, show and nodes."""
 
+import errno
 import io
 import json
 import os
@@ -335,3 +336,53 @@ def test_a_failed_run_says_which_node_failed_and_why_and_figures_carry_their_uni
 def test_a_seed_out_of_range_is_bad_input(tmp_path, capsys):
     assert main(["run", write(tmp_path, "AlwaysSuccess"), "--seed", "-1"]) == 2
     assert "--seed must be a whole number" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--tick-hz", "--timeout", "--rate"])
+@pytest.mark.parametrize("value", ["nan", "inf", "0", "-1", "fast"])
+def test_a_bad_number_for_a_run_option_is_bad_input_not_a_hang(tmp_path, capsys, flag, value):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["run", write(tmp_path, "AlwaysSuccess"), flag, value])
+    assert exit_info.value.code == 2
+    assert f"argument {flag}:" in capsys.readouterr().err
+
+
+def test_a_journal_is_appended_to_never_truncated(tmp_path):
+    log = tmp_path / "j.jsonl"
+    tree = write(tmp_path, "AlwaysSuccess")
+    assert main(["run", tree, "--journal", str(log)]) == 0
+    assert main(["run", tree, "--journal", str(log)]) == 0
+    assert [e["event"] for e in journal(log)].count("start") == 2 and journal(log)[-1]["event"] == "result"
+
+
+def test_a_journal_that_cannot_be_written_stops_the_run_with_one_clear_message(tmp_path, capsys):
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full here")
+    assert main(["run", write(tmp_path, "Wait: {seconds: 30}"), "--journal", "/dev/full"]) == 3
+    out = capsys.readouterr()
+    assert "result: FAULT" in out.out and "cannot write the journal /dev/full: No space left on device" in out.out
+    assert "Traceback" not in out.out + out.err
+
+
+def test_a_disk_that_fills_mid_run_leaves_every_whole_line_and_no_torn_one(tmp_path, monkeypatch):
+    import shokunin.runtime.journal as journal_module
+
+    log = tmp_path / "j.jsonl"
+    real_write, written = os.write, []
+
+    def filling_disk(fd, data):  # 600 bytes fit, the write that crosses them is cut short, then ENOSPC
+        room = 600 - sum(written)
+        if room <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        written.append(real_write(fd, bytes(data[:room])))
+        return written[-1]
+
+    monkeypatch.setattr(journal_module.os, "write", filling_disk)
+    code = main(
+        ["run", write(tmp_path, "Repeat: {num_cycles: -1, child: {Wait: {seconds: 0.001}}}"), "--journal", str(log)]
+    )
+    monkeypatch.undo()
+    assert code == 3
+    text = log.read_text()
+    assert text.endswith("\n") and all(json.loads(line) for line in text.splitlines())  # whole lines only
+    assert journal(log)[0]["event"] == "start"
