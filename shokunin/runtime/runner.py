@@ -8,6 +8,7 @@ running actions stop their work, and a ``result`` event is written before the jo
 
 from __future__ import annotations
 
+import ctypes
 import math
 import shutil
 import signal
@@ -15,6 +16,7 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
@@ -31,6 +33,7 @@ from shokunin.runtime.node import Node
 
 SETUP_TIMEOUT_S = 30.0  # py_trees' setup of every node (drivers connect there)
 SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
+STUCK_GRACE_S = 1.0  # how long a tick may go on after a stop or the deadline before it is broken off
 LOSS_NOTICE_S = 0.2  # a lost driver's liveliness is noticed within this
 EXIT_CODES = {"SUCCESS": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4}  # INTERRUPTED: 128 + signal
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -178,6 +181,7 @@ def run_tree(
     status, message = "FAULT", ""
     root = None
     behaviour_tree = None
+    watchdog = _Watchdog(lambda: bool(stop_signal) or clock() >= deadline)
     try:
         if journal is not None:
             journal.write("start", tree=tree.id, file=str(tree.file), params=tree.params, seed=seed)
@@ -212,6 +216,13 @@ def run_tree(
             if clock() >= deadline:
                 status, message = "TIMEOUT", f"still running after {timeout_s:g} s"
                 break
+    except _Stuck:
+        status, message = (
+            ("INTERRUPTED", f"stopped by {signal.Signals(stop_signal[0]).name}")
+            if stop_signal
+            else ("TIMEOUT", f"still running after {timeout_s:g} s")
+        )
+        message += f" (a tick did not return within {STUCK_GRACE_S:g} s)"
     except JournalError as exc:
         status, message = "FAULT", str(exc)
     except DeviceFault as exc:
@@ -224,6 +235,10 @@ def run_tree(
         status, message = "FAULT", f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
         context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
     finally:
+        try:
+            watchdog.disarm()
+        except _Stuck:  # it fired just as the loop ended: the run ends as it was ending anyway
+            pass
         if root is not None and root.status == Status.RUNNING:
             try:
                 root.stop(Status.INVALID)  # halt: running actions stop their work
@@ -269,6 +284,50 @@ def _figures(tree: TreeSpec, context: RunContext) -> dict[str, Any]:
             value = context.blackboard.read(key)
             figures.update(value if isinstance(value, dict) else {key: value})
     return figures
+
+
+class _Stuck(BaseException):
+    """Raised in the runner's thread by :class:`_Watchdog`: a stop or the deadline came and the
+    tick did not return. A BaseException, so that no node's ``except Exception`` holds it."""
+
+
+class _Watchdog:
+    """Ends a run whose tick does not return when it is asked to stop (a signal, ``--timeout``):
+    a Repeat of a billion cycles, a node looping. STUCK_GRACE_S after ``stopping()`` became true,
+    if the runner has not disarmed it, it raises :class:`_Stuck` in the runner's thread
+    (``PyThreadState_SetAsyncExc``). Python code notices it at once; a node blocked inside one
+    C call notices it when the call returns."""
+
+    def __init__(self, stopping: Callable[[], bool]):
+        self.stopping = stopping
+        self._target = threading.get_ident()
+        self._lock = threading.Lock()
+        self._armed = True
+        self._done = threading.Event()
+        threading.Thread(target=self._watch, name="tick-watchdog", daemon=True).start()
+
+    def _watch(self) -> None:
+        asked = None
+        while not self._done.wait(SIGNAL_POLL_S):
+            if asked is None and self.stopping():
+                asked = time.monotonic()
+            if asked is not None and time.monotonic() - asked > STUCK_GRACE_S:
+                with self._lock:
+                    if self._armed:
+                        ctypes.pythonapi.PyThreadState_SetAsyncExc(
+                            ctypes.c_ulong(self._target), ctypes.py_object(_Stuck)
+                        )
+                        self._armed = False
+                return
+
+    def disarm(self) -> None:
+        """Called by the runner's thread when its loop is over: nothing more is raised, and a
+        raise not yet delivered is taken back."""
+        with self._lock:
+            fired, self._armed = not self._armed, False
+        self._done.set()
+        if fired:
+            ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._target), None)
 
 
 def _wait_for_next_tick(context: RunContext, next_tick: float, deadline: float, stop_signal: list[int]) -> None:

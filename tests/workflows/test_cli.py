@@ -386,3 +386,33 @@ def test_a_disk_that_fills_mid_run_leaves_every_whole_line_and_no_torn_one(tmp_p
     text = log.read_text()
     assert text.endswith("\n") and all(json.loads(line) for line in text.splitlines())  # whole lines only
     assert journal(log)[0]["event"] == "start"
+
+
+NEVER_RETURNS = "Repeat: {num_cycles: 1000000000, child: AlwaysSuccess}"  # one tick of a billion cycles
+
+
+def test_timeout_ends_a_run_whose_tick_never_returns(tmp_path):
+    run = subprocess.run(
+        [sys.executable, "-m", "shokunin.cli", "run", write(tmp_path, NEVER_RETURNS), "--timeout", "0.5"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 4, run.stdout + run.stderr
+    assert "still running after 0.5 s (a tick did not return within 1 s)" in run.stdout
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_ends_a_run_whose_tick_never_returns(tmp_path, sig):
+    process = subprocess.Popen(
+        [sys.executable, "-m", "shokunin.cli", "run", write(tmp_path, NEVER_RETURNS), "--journal", str(tmp_path / "j")],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert "running tree" in process.stdout.readline()
+    time.sleep(0.5)  # inside the tick
+    process.send_signal(sig)
+    out, _ = process.communicate(timeout=120)
+    assert process.returncode == 128 + sig, out
+    assert f"stopped by {sig.name} (a tick did not return" in out
+    assert journal(tmp_path / "j")[-1]["status"] == "INTERRUPTED"
