@@ -8,12 +8,11 @@ import os
 import sys
 import threading
 
-import yaml
-
 from shokunin.cell import Cell
 from shokunin.faults import load_faults
 from shokunin.runtime import registry
 from shokunin.runtime.context import DEFAULT_SEED
+from shokunin.runtime.document import read_yaml
 from shokunin.runtime.errors import LoadError, ShokuninError
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import EXIT_CODES, run_tree
@@ -29,16 +28,16 @@ def _parse_sets(pairs: list[str]) -> dict:
         key, sep, text = pair.partition("=")
         if not sep or not key:
             raise LoadError.single(f"--set {pair}", "expected --set NAME=VALUE")
-        try:
-            value = yaml.safe_load(text) if text else ""
-        except yaml.YAMLError as exc:
+        try:  # through the tree files' own guards: aliases, depth, size
+            value = read_yaml(text, f"--set {key}").plain() if text.strip() else text
+        except LoadError as exc:
             raise LoadError.single(f"--set {pair}", f"value is not valid YAML: {exc}") from None
         overrides[key] = value
     return overrides
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    tree = load_tree(args.tree, _parse_sets(args.set))
+    tree = load_tree(args.tree, _parse_sets(args.set), args.subtrees)
     faults = load_faults(args.faults) if args.faults else None
     if faults is not None and args.connect:
         raise LoadError.single("--faults", "with --connect, give the fault file to `shokunin drivers --faults`")
@@ -85,7 +84,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     code = 0
     for tree_arg in args.trees:
         try:
-            tree = load_tree(tree_arg, _parse_sets(args.set))
+            tree = load_tree(tree_arg, _parse_sets(args.set), args.subtrees)
         except LoadError as exc:
             print(exc)
             code = EXIT_BAD_INPUT
@@ -95,7 +94,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    shown = render(load_tree(args.tree, _parse_sets(args.set)), args.format)
+    shown = render(load_tree(args.tree, _parse_sets(args.set), args.subtrees), args.format)
     if isinstance(shown, bytes):  # an SVG or PNG drawing
         sys.stdout.flush()
         sys.stdout.buffer.write(shown)
@@ -165,6 +164,13 @@ def parser() -> argparse.ArgumentParser:
 
     def with_sets(p: argparse.ArgumentParser) -> None:
         p.add_argument("--set", action="append", default=[], metavar="K=V", help="override a tree parameter")
+        p.add_argument(
+            "--subtrees",
+            action="append",
+            default=[],
+            metavar="DIR",
+            help="a folder subtree files may also come from (besides the tree's own and the built-in trees)",
+        )
         with_nodes(p)
 
     def with_nodes(p: argparse.ArgumentParser) -> None:

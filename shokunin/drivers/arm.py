@@ -11,8 +11,9 @@ Bus interface (device ``arm``; docs/bus.md):
   before it and is still being checked is refused: a stop always wins. Moves and paths are
   checked on a thread of their own, so a stop never waits behind one.
 - ``follow``: force mode along a Cartesian path (:meth:`SimArm._follow_path`), at most
-  MAX_TOOL_SPEED and MAX_FORCE; it stops, saying why in the state's ``error``, where a step would
-  turn a joint faster than its limit.
+  MAX_TOOL_SPEED and MAX_FORCE; a step that would turn a joint faster than its limit is slowed
+  to it, and one JUMP times faster or more (another IK branch) stops the arm, saying why in the
+  state's ``error``.
 - state, at ``state_hz`` of simulated time: ``{"t": s, "q": [...], "moving": bool,
   "trajectory": id running or last run, "done": id of the last trajectory finished}``.
 
@@ -46,6 +47,7 @@ MAX_POINTS = 50_000  # rows of one move or force-mode path (400 s of the planner
 MAX_ACCELERATION = 15.0  # rad/s², per joint, between two steps of a move (the planner's is 3)
 MAX_TOOL_SPEED = 0.25  # m/s along a force-mode path: ISO 10218's reduced speed (drawing runs at 0.02)
 MAX_FORCE = 50.0  # N: the most contact force a force-mode path may hold
+JUMP = 3.0  # × a joint's velocity limit: a force-mode step this fast is a jump, and stops the arm
 FORCE_HZ = 500.0  # the compliance loop's rate in force mode, simulated time
 ADMITTANCE = 0.02  # m/(N·s): how fast the tool advances per newton of force error
 MAX_ADVANCE = 0.02  # m: how far along the tool axis the compliance may move the tool from the path
@@ -307,16 +309,19 @@ class SimArm:
             self._follow, self._error = None, f"force mode stopped: the path left the arm's reach ({result.reason})"
             self.faults.position = None
             return
-        speeds = np.abs(result.q - self.q) / dt
-        if np.any(speeds > self.robot.velocity_limit * 1.001):  # a jump to another IK branch, or a path too fast
-            joint = int(np.argmax(speeds / self.robot.velocity_limit))
+        step = result.q - self.q
+        over = float(np.max(np.abs(step) / (self.robot.velocity_limit * dt)))
+        if over > JUMP:  # another IK branch, or a path far too fast: stop rather than fling the arm
+            joint = int(np.argmax(np.abs(step) / self.robot.velocity_limit))
             self._follow, self.faults.position = None, None
             self._error = (
-                f"force mode stopped: joint {joint} would turn at {speeds[joint]:.2f} rad/s, "
-                f"over its limit of {self.robot.velocity_limit[joint]:.2f}"
+                f"force mode stopped: joint {joint} would turn at {abs(step[joint]) / dt:.1f} rad/s, "
+                f"{over:.0f} x its limit of {self.robot.velocity_limit[joint]:.2f}"
             )
             return
-        follow["previous"], self.q = self.q, result.q
+        if over > 1.0:  # a little too fast: the joints go at their limits, the tool lags a step behind
+            step = step / over
+        follow["previous"], self.q = self.q, self.q + step
         if follow["s"] >= follow["lengths"][-1]:
             self._done, self._follow = follow["id"], None
             self.faults.position = None

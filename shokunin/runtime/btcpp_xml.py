@@ -77,8 +77,13 @@ def _parse(text: str, file: str) -> _Element:
         if len(stack) > MAX_DEPTH:
             raise LoadError([Problem(element.loc, "", f"XML nested deeper than {MAX_DEPTH} levels")])
 
+    def doctype(name: str, *_: object) -> None:  # entities are BT.CPP's neither: no expansion, no external file
+        loc = Location(file, parser.CurrentLineNumber, parser.CurrentColumnNumber + 1)
+        raise LoadError([Problem(loc, "", "a DOCTYPE (entities, DTD) is not allowed in a tree file")])
+
     parser.StartElementHandler = start
     parser.EndElementHandler = lambda tag: stack.pop()
+    parser.StartDoctypeDeclHandler = doctype
     try:
         parser.Parse(text, True)
     except xml.parsers.expat.ExpatError as exc:

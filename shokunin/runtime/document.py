@@ -17,7 +17,9 @@ import yaml
 from shokunin.runtime.errors import LoadError, Location, Problem
 
 MAX_DEPTH = 200  # deeper nesting than any real tree; guards the recursive stages after this one
-MAX_ITEMS = 200_000  # values after alias expansion; a "billion laughs" file stops here
+MAX_ITEMS = 200_000  # values after alias expansion beyond twice the file's own: a "billion laughs" stops here
+MAX_BYTES = 10_000_000  # a tree file or value larger than this is refused unread
+_PLAIN_TAGS = ("tag:yaml.org,2002:seq", "tag:yaml.org,2002:map")
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when the wheel has it: 10x faster
 
 
@@ -57,7 +59,10 @@ def _location(file: str, mark: Any) -> Location:
 
 
 def read_yaml(text: str, file: str) -> Item:
-    """Parse one YAML document into Items; duplicate keys and recursive aliases are errors."""
+    """Parse one YAML document into Items; duplicate keys, recursive aliases, tags that are not
+    YAML's own and text over MAX_BYTES are errors."""
+    if len(text) > MAX_BYTES:
+        raise LoadError([Problem(Location(file), "", f"{len(text)} characters, over the limit of {MAX_BYTES}")])
     try:
         root = yaml.compose(text, Loader=_YAML_LOADER)
     except yaml.MarkedYAMLError as exc:
@@ -88,7 +93,9 @@ class _YamlConverter:
         self.file = file
         self.problems = problems
         self.constructor = yaml.constructor.SafeConstructor()
-        self.count = 0
+        self.count = 0  # values made, an alias's as often as it is used
+        self.nodes: set[int] = set()  # the document's own nodes
+        self.expanded = False  # aliases made too many values: the rest is not converted
 
     def error(self, node: Any, message: str) -> Item:
         loc = _location(self.file, node.start_mark)
@@ -102,9 +109,12 @@ class _YamlConverter:
         if depth > MAX_DEPTH:
             return self.error(node, f"nesting deeper than {MAX_DEPTH} levels")
         self.count += 1
-        if self.count > MAX_ITEMS:
-            if self.count == MAX_ITEMS + 1:
-                self.error(node, f"the document expands to more than {MAX_ITEMS} values (aliases used too often?)")
+        self.nodes.add(id(node))
+        if self.expanded:
+            return Item(None, loc)
+        if self.count > MAX_ITEMS and self.count > 2 * len(self.nodes):
+            self.expanded = True
+            self.error(node, f"aliases expand the document to more than {MAX_ITEMS} values")
             return Item(None, loc)
         inner = open_nodes | {id(node)}
         if isinstance(node, yaml.ScalarNode):
@@ -112,6 +122,8 @@ class _YamlConverter:
                 return Item(self.constructor.construct_object(node, deep=True), loc)
             except (yaml.YAMLError, ValueError, TypeError, OverflowError) as exc:
                 return self.error(node, f"bad scalar {node.value!r}: {exc}")
+        if node.tag not in _PLAIN_TAGS:  # a tag PyYAML's safe loader would drop on a list or a mapping
+            return self.error(node, f"YAML tag {node.tag!r} is not allowed in a tree file")
         if isinstance(node, yaml.SequenceNode):
             return Item([self.convert(child, inner, depth + 1) for child in node.value], loc)
         own_pairs = sum(1 for key, _ in node.value if key.tag != "tag:yaml.org,2002:merge")
@@ -124,7 +136,7 @@ class _YamlConverter:
         key_locs: dict[Any, Location] = {}
         merged: set[Any] = set()
         for index, (key_node, value_node) in enumerate(node.value):
-            if self.count > MAX_ITEMS:
+            if self.expanded:
                 break
             if not isinstance(key_node, yaml.ScalarNode):
                 self.error(key_node, "a mapping key must be a plain scalar")

@@ -25,7 +25,7 @@ from typing import Any
 from shokunin.runtime import registry
 from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.btcpp_xml import read_xml
-from shokunin.runtime.document import MAX_DEPTH, Item, read_yaml, wrap
+from shokunin.runtime.document import MAX_BYTES, MAX_DEPTH, Item, read_yaml, wrap
 from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.ports import Port, convert, convert_text, type_name
 
@@ -106,6 +106,25 @@ class _Param:
     origin: str
 
 
+class _Siblings:
+    """The names taken among one node's children: a second ``name`` becomes ``name#2``."""
+
+    def __init__(self) -> None:
+        self.taken: set[str] = set()
+        self.next: dict[str, int] = {}  # the number to try next for a name (so n siblings cost n, not n²)
+
+    def claim(self, name: str) -> str:
+        unique, count = name, self.next.get(name, 1)
+        if count > 1:
+            unique = f"{name}#{count}"
+        while unique in self.taken:
+            count += 1
+            unique = f"{name}#{count}"
+        self.taken.add(unique)
+        self.next[name] = count + 1
+        return unique
+
+
 class _Scope:
     """The blackboard scope of the root tree or of one SubTree instance."""
 
@@ -158,9 +177,14 @@ def resolve_tree(tree: str | Path) -> Path:
     )
 
 
-def load_tree(tree: str | Path, overrides: dict[str, Any] | None = None) -> TreeSpec:
-    """Load, resolve and check a tree; raises LoadError listing every problem found."""
-    return _Loader(overrides or {}).load(resolve_tree(tree))
+def load_tree(
+    tree: str | Path, overrides: dict[str, Any] | None = None, subtree_roots: tuple[str | Path, ...] = ()
+) -> TreeSpec:
+    """Load, resolve and check a tree; raises LoadError listing every problem found.
+
+    Subtree files are read only from inside the tree's folder, the package's trees and
+    ``subtree_roots``: a tree cannot make the loader read, and quote, any other file."""
+    return _Loader(overrides or {}, subtree_roots).load(resolve_tree(tree))
 
 
 def _is_file(path: Path) -> bool:
@@ -178,7 +202,8 @@ def _suggest(word: str, options: list[str]) -> str:
 
 
 class _Loader:
-    def __init__(self, overrides: dict[str, Any]):
+    def __init__(self, overrides: dict[str, Any], subtree_roots: tuple[str | Path, ...] = ()):
+        self.subtree_roots = [Path(root).resolve() for root in subtree_roots]
         self.problems: list[Problem] = []
         self.sources: dict[Path, _Source | None] = {}
         self.params: dict[str, _Param] = {}
@@ -204,7 +229,7 @@ class _Loader:
                 read_problems = len(self.problems)
                 self.node_count = 0
                 root = self.node(
-                    source.root, _Scope("", {}, None, False), "", source, [(source.file, source.id)], 0, set()
+                    source.root, _Scope("", {}, None, False), "", source, [(source.file, source.id)], 0, _Siblings()
                 )
                 if set(self.params) == known:
                     break
@@ -224,7 +249,12 @@ class _Loader:
         self.sources[file] = None  # a file that includes itself finds None while it is read
         display = display_path(file)
         try:
-            text = file.read_text(encoding="utf-8")
+            with file.open("rb") as stream:
+                data = stream.read(MAX_BYTES + 1)  # never more: a huge file (or /dev/zero) is refused unread
+            if len(data) > MAX_BYTES:
+                self.problem(used_at, "", f"tree file {display} is larger than {MAX_BYTES // 1_000_000} MB")
+                return None
+            text = data.decode("utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             self.problem(used_at, "", f"cannot read tree file {display}: {exc}")
             return None
@@ -338,7 +368,7 @@ class _Loader:
         source: _Source,
         stack: list[tuple[Path, str]],
         depth: int,
-        sibling_names: set[str],
+        sibling_names: _Siblings,
     ) -> NodeSpec | None:
         where = parent_path
         if depth > MAX_DEPTH:
@@ -384,12 +414,7 @@ class _Loader:
         if node_type == "SubTree":
             default_name = _subtree_default_name(opts)
         name = self.node_name(opts.get("name"), default_name, source, where)
-        unique = name
-        count = 1
-        while unique in sibling_names:
-            count += 1
-            unique = f"{name}#{count}"
-        sibling_names.add(unique)
+        unique = sibling_names.claim(name)
         path = f"{parent_path}/{unique}" if parent_path else unique
 
         head = "" if name == node_type else f"{node_type}: "  # the path names the type already
@@ -431,8 +456,8 @@ class _Loader:
                 else:
                     child_items = [opts[key]]
         ports = self.bind_ports(cls, head, options, path, loc, scope, source)
-        names: set[str] = set()
-        children = [self.node(c, scope, path, source, stack, depth + 1, names) for c in child_items]
+        siblings = _Siblings()
+        children = [self.node(c, scope, path, source, stack, depth + 1, siblings) for c in child_items]
         if len(child_items) < least or (most is not None and len(child_items) > most):
             if most == 1:
                 self.problem(loc, path, f"{node_type} takes exactly one child (option 'child')")
@@ -603,7 +628,7 @@ class _Loader:
                 ok = False
             else:
                 inner.remaps[key] = scope.resolve(key if ref.group(1) == "=" else ref.group(1))
-        child = self.node(body_item, inner, path, body_source, stack + [identity], depth + 1, set())
+        child = self.node(body_item, inner, path, body_source, stack + [identity], depth + 1, _Siblings())
         for key in written:
             if key not in inner.used:
                 self.problem(
@@ -671,6 +696,13 @@ class _Loader:
                 loc, path, f"subtree file not found: {text} (looked in {', '.join(display_path(t) for t in tried)})"
             )
             return None
+        *_, top = self._chain(source)
+        roots = [top.file.parent, BUILTIN_TREES, *self.subtree_roots]
+        if not any(file.is_relative_to(root) for root in roots):
+            self.problem(
+                loc, path, f"subtree file {text} is outside the tree's folder and the subtree roots (--subtrees DIR)"
+            )
+            return None
         included = self.read_source(file, loc, source)
         if included is None or included.root is None:
             return None
@@ -690,17 +722,17 @@ def _subtree_default_name(opts: dict[str, Item]) -> str:
     return "SubTree"
 
 
+_BRACES = re.compile(r"\{\{|\}\}|\{")
+
+
 def _unescape_braces(text: str) -> str | None:
     """``{{`` and ``}}`` become braces; a lone ``{`` is a mistake (None)."""
-    out: list[str] = []
-    i = 0
-    while i < len(text):
-        if text.startswith("{{", i) or text.startswith("}}", i):
-            out.append(text[i])
-            i += 2
-        elif text[i] == "{":
+    if "{" not in text and "}}" not in text:
+        return text
+    out, last = [], 0
+    for match in _BRACES.finditer(text):
+        if match.group() == "{":
             return None
-        else:
-            out.append(text[i])
-            i += 1
-    return "".join(out)
+        out += [text[last : match.start()], match.group()[0]]
+        last = match.end()
+    return "".join(out) + text[last:]

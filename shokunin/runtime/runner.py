@@ -53,8 +53,10 @@ class RunResult:
         return 128 + self.signal if self.status == "INTERRUPTED" else EXIT_CODES[self.status]
 
 
-def _lost_message(lost: list[str]) -> str:
-    return f"driver lost: {', '.join(sorted(set(lost)))}"
+def _lost_message(lost: list[str], root: Node | None) -> str:
+    """``driver lost: arm`` and what was running then (the leaves that are halted)."""
+    running = [n.path for n in root.iterate() if n.status == Status.RUNNING and not n.children] if root else []
+    return f"driver lost: {', '.join(sorted(set(lost)))}" + (f" while {', '.join(running)} ran" if running else "")
 
 
 def _failing_node(exc: BaseException) -> str:
@@ -195,7 +197,7 @@ def run_tree(
             tick_start = clock()
             context.wakeup.clear()
             if lost := context.resources.lost(0.0):  # a lost device ends the run: nothing ticks on without it
-                status, message = "FAULT", _lost_message(lost)
+                status, message = "FAULT", _lost_message(lost, root)
                 break
             ticks += 1
             behaviour_tree.tick()
@@ -206,7 +208,7 @@ def run_tree(
                 if status == "FAILURE" and not message and context.last_failure:  # say which node failed, and why
                     message = ": ".join(context.last_failure)
                 if status == "FAILURE" and (lost := context.resources.lost(LOSS_NOTICE_S)):
-                    status, message = "FAULT", _lost_message(lost)
+                    status, message = "FAULT", _lost_message(lost, root)
                 break
             console.progress(clock() - start, ticks)
             _wait_for_next_tick(context, tick_start + period, deadline, stop_signal)
@@ -228,7 +230,7 @@ def run_tree(
     except DeviceFault as exc:
         node = _failing_node(exc)
         lost = context.resources.lost(LOSS_NOTICE_S)
-        status, message = "FAULT", _lost_message(lost) if lost else f"{node + ': ' if node else ''}{exc}"
+        status, message = "FAULT", _lost_message(lost, root) if lost else f"{node + ': ' if node else ''}{exc}"
         context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # noqa: BLE001 - a node that raised ends the run, reported, not crashed
         node = _failing_node(exc)

@@ -302,6 +302,7 @@ def test_killing_the_driver_process_mid_motion_ends_the_run_at_once_with_exit_3(
         stderr=subprocess.PIPE,
         text=True,
     )
+    watcher = None
     try:
         assert "serving" in drivers.stdout.readline()
         path = tmp_path / "t.yaml"
@@ -333,9 +334,10 @@ def test_killing_the_driver_process_mid_motion_ends_the_run_at_once_with_exit_3(
         ended_after = events[-1]["t"] - (killed[0] - started)  # the journal's clock starts with the run
         print(f"run ended {ended_after * 1000:.0f} ms after the drivers were killed")
         assert "arm" in events[-1]["lost"] and ended_after < 1.0, ended_after
-        watcher.close()
-        watcher.session.close()
     finally:
+        if watcher is not None:  # closed even when an assertion failed: its zenoh threads would outlive the tests
+            watcher.close()
+            watcher.session.close()
         drivers.kill()
         drivers.wait()
 
@@ -343,5 +345,32 @@ def test_killing_the_driver_process_mid_motion_ends_the_run_at_once_with_exit_3(
 def test_a_non_positive_simulation_rate_is_refused(capsys):
     from shokunin.cli import main
 
-    assert main(["drivers", "--listen", free_endpoint(), "--rate", "0"]) == 2
-    assert "--rate: must be positive" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["drivers", "--listen", free_endpoint(), "--rate", "0"])
+    assert exit_info.value.code == 2
+    assert "argument --rate: must be a finite number above 0" in capsys.readouterr().err
+
+
+def test_a_force_mode_step_that_would_jump_to_another_ik_branch_stops_the_arm(cell, monkeypatch):
+    import dataclasses
+
+    import shokunin.drivers.arm as arm_module
+
+    host, client = cell
+    pose = host.arm.robot.fk(np.array(HOME))
+    path = [pose.translation.tolist(), (pose.translation + [0.0, 0.02, 0.0]).tolist()]
+    request = {"positions": path, "orientation": pose.rotation.tolist(), "speed": 0.01, "force": 0.0}
+    reply = client.request("arm", "follow", {**request, "compliant": False})
+    solve = arm_module.solve_ik
+
+    def another_branch(*args, **kwargs):  # every step lands a whole radian away on joint 0
+        result = solve(*args, **kwargs)
+        return dataclasses.replace(result, q=result.q + np.eye(6)[0])
+
+    monkeypatch.setattr(arm_module, "solve_ik", another_branch)
+    end = time.monotonic() + 5.0
+    while not client.state("arm").message["error"] and time.monotonic() < end:
+        time.sleep(0.01)
+    state = client.state("arm").message
+    assert "force mode stopped: joint 0 would turn at" in state["error"] and not state["moving"], state
+    assert state["trajectory"] == reply["trajectory"] and abs(state["q"][0] - HOME[0]) < 0.01  # it never jumped

@@ -1,5 +1,7 @@
 """Loading YAML trees: parameters, ports, references, subtrees, and clear errors for bad input."""
 
+import re
+
 import pytest
 from py_trees.common import Status
 from support import Harness, tree_text
@@ -253,7 +255,7 @@ def test_a_billion_laughs_file_is_refused_quickly(tmp_path):
     lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 9)]
     lines.append("root: {SetBlackboard: {output_key: v, value: *a8}}")
     found = problems(tmp_path, "\n".join(lines) + "\n")
-    assert any("expands to more than" in p for p in found)
+    assert any("aliases expand the document to more than" in p for p in found)
 
 
 def test_yaml_merge_keys_may_be_overridden(tmp_path):
@@ -310,3 +312,74 @@ def test_a_port_type_named_by_its_dotted_path_is_checked_as_the_class():
     assert not accepts(0.5, "fractions.Fraction")
     with pytest.raises(ValueError, match="expected Fraction, got list"):  # a literal is never one
         convert([1, 2], "fractions.Fraction")
+
+
+def test_a_subtree_file_outside_the_trees_folder_is_not_read_unless_its_root_is_named(tmp_path):
+    (tmp_path / "trees").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "part.yaml").write_text("tree: part\nroot: AlwaysSuccess\n")
+    main = tmp_path / "trees" / "main.yaml"
+    for file in ("../elsewhere/part.yaml", "/etc/passwd"):
+        main.write_text(tree_text(f"SubTree: {{file: {file}}}"))
+        with pytest.raises(LoadError) as info:
+            load_tree(main)
+        assert "is outside the tree's folder and the subtree roots" in str(info.value)
+        assert "root:" not in str(info.value)  # nothing of the file is quoted
+    main.write_text(tree_text("SubTree: {file: ../elsewhere/part.yaml}"))
+    assert load_tree(main, subtree_roots=(tmp_path / "elsewhere",)).root.children[0].type == "AlwaysSuccess"
+
+
+def test_a_tree_file_over_the_size_limit_is_refused_unread(tmp_path):
+    from shokunin.runtime.document import MAX_BYTES
+
+    path = tmp_path / "huge.yaml"
+    path.write_text("tree: t\nroot: AlwaysSuccess\n" + "#" * MAX_BYTES)
+    with pytest.raises(LoadError, match="is larger than 10 MB"):
+        load_tree(path)
+
+
+def test_a_large_tree_without_aliases_is_not_mistaken_for_an_alias_bomb(tmp_path):
+    values = ", ".join("0" for _ in range(250_000))  # more values than MAX_ITEMS, none repeated by an alias
+    spec = load_text(tmp_path, f"tree: t\nparams: {{xs: [{values}]}}\nroot: AlwaysSuccess\n")
+    assert len(spec.params["xs"]) == 250_000
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("tree: t\nroot: !custom {Sequence: {children: [AlwaysSuccess]}}\n", ":2:7: YAML tag '!custom' is not allowed"),
+        ("tree: t\nparams: {xs: !!set {a: null}}\nroot: AlwaysSuccess\n", ":2:14: YAML tag 'tag:yaml.org,2002:set'"),
+        (
+            '<!DOCTYPE root SYSTEM "x.dtd"><root BTCPP_format="4"><BehaviorTree ID="t">'
+            '<Log message="&secret;"/></BehaviorTree></root>',
+            r"tree.xml:1:\d+: a DOCTYPE \(entities, DTD\) is not allowed",
+        ),
+    ],
+)
+def test_tags_and_entities_that_would_be_dropped_are_errors_with_their_place(tmp_path, text, message):
+    with pytest.raises(LoadError, match=message):
+        load_text(tmp_path, text, name="tree.xml" if text.startswith("<") else "tree.yaml")
+
+
+@pytest.mark.parametrize(
+    "value,message",
+    [
+        ("&a [*a]", "recursive YAML alias"),
+        ("[" * 30_000 + "]" * 30_000, "nesting deeper than 200 levels|YAML"),
+        ('&a ["x","x","x","x","x","x","x","x","x"]', None),  # one alias level: fine
+        (
+            "".join(f"- &l{i} [" + ", ".join([f"*l{i - 1}"] * 9) + "]\n" for i in range(1, 10)).join(["- &l0 x\n", ""]),
+            "aliases expand the document",
+        ),
+    ],
+)
+def test_set_values_go_through_the_tree_files_guards(tmp_path, capsys, value, message):
+    from shokunin.cli import main
+
+    (tmp_path / "t.yaml").write_text("tree: t\nparams: {x: 0}\nroot: AlwaysSuccess\n")
+    code = main(["validate", str(tmp_path / "t.yaml"), "--set", f"x={value}"])
+    if message is None:
+        assert code == 0
+    else:
+        out = capsys.readouterr()
+        assert code == 2 and re.search(message, out.out + out.err)

@@ -298,14 +298,21 @@ def test_two_runs_with_the_same_seed_give_the_same_journal(default_run, tmp_path
     assert detections[1]["surface_found_mm"] != detections[0]["surface_found_mm"]  # the camera's noise follows the seed
 
 
-def test_a_camera_drop_fails_the_run_with_a_clear_message(tmp_path):
-    result, events = run_draw(tmp_path, faults="  - {driver: camera, kind: drop, when: {count: 1}}\n")
-    assert result.exit_code == 1
-    failed = [e for e in events if e["event"] == "status" and e["status"] == "FAILURE" and "message" in e]
-    assert "DetectObjects" in failed[0]["node"] and "frame dropped" in failed[0]["message"]
+def test_a_dropped_camera_frame_is_captured_again_and_detection_goes_on(tmp_path):
+    (tmp_path / "detect.yaml").write_text(
+        "tree: detect\nroot:\n  Sequence:\n    children:\n"
+        "      - SetBlackboard: {output_key: figures, value: {}}\n      - DetectObjects\n"
+    )
+    (tmp_path / "faults.yaml").write_text("faults:\n  - {driver: camera, kind: drop, when: {count: 1}}\n")
+    tree = load_tree(tmp_path / "detect.yaml")
+    cell = Cell.for_tree(tree, faults=load_faults(tmp_path / "faults.yaml"), rate=RATE)
+    result = run_tree(tree, journal_path=str(tmp_path / "j.jsonl"), stream=io.StringIO(), resources=cell, timeout_s=120)
+    events = [json.loads(line) for line in (tmp_path / "j.jsonl").read_text().splitlines()]
+    assert result.status == "SUCCESS", result.message
+    assert [(e["driver"], e["kind"]) for e in events if e["event"] == "fault"] == [("camera", "drop")]
 
 
-def test_killing_the_drivers_mid_stroke_exits_3_naming_the_stroke(tmp_path):
+def test_killing_the_drivers_mid_stroke_ends_the_run_at_once_naming_what_was_running(tmp_path):
     endpoint = free_endpoint()
     drivers = subprocess.Popen(
         [sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--rate", str(RATE)],
@@ -313,6 +320,7 @@ def test_killing_the_drivers_mid_stroke_exits_3_naming_the_stroke(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
+    watcher = None
     try:
         assert "serving" in drivers.stdout.readline()
         watcher = BusClient(open_session(connect=[endpoint]))
@@ -326,11 +334,13 @@ def test_killing_the_drivers_mid_stroke_exits_3_naming_the_stroke(tmp_path):
         threading.Thread(target=kill_while_drawing, daemon=True).start()
         result, events = run_draw(tmp_path, connect=(endpoint,))
         assert result.exit_code == 3, result.message
-        failure = next(e for e in events if e["event"] == "status" and e["status"] == "FAILURE" and "message" in e)
-        assert failure["node"].endswith("DrawStroke") and "stroke 0" in failure["message"], failure
-        watcher.close()
-        watcher.session.close()
+        assert result.message.startswith("driver lost: arm") and "while " in result.message, result.message
+        assert "/DrawStroke" in result.message and "arm" in events[-1]["lost"], result.message  # what it was doing
+        assert [e for e in events if e.get("status") == "FAILURE"] == []  # no Fallback tried around the loss
     finally:
+        if watcher is not None:  # closed even when an assertion failed: its zenoh threads would outlive the tests
+            watcher.close()
+            watcher.session.close()
         drivers.kill()
         drivers.wait()
 

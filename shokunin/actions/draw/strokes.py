@@ -125,7 +125,11 @@ class DrawStroke(DrawAction):
         tcp_in_flange = self.robot.fk(q, "flange").actInv(self.robot.fk(q).translation)
         watcher = SlipWatch(self.bus, inputs["in_hand"], force, tcp_in_flange) if inputs["force_control"] else None
         duration = float(reply["duration_s"])
-        done = wait_done(self.bus, reply["trajectory"], duration + 1.0, cancel, watcher)
+        try:
+            done = wait_done(self.bus, reply["trajectory"], duration + 1.0, cancel, watcher)
+        except RuntimeError:  # the arm stopped force mode (a jump, out of reach): the pen comes off first
+            self._lift(inputs["in_hand"], cancel)
+            raise
         self.add_time("drawing_s", started)
         self._lift(inputs["in_hand"], cancel)
         if done:

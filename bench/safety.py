@@ -1,0 +1,161 @@
+"""How fast the cell fails closed: a lost driver ends the run, a stop wins over a large move,
+SIGTERM ends a tick that never returns; and how long large trees take to validate.
+
+    python bench/safety.py [--losses 5] [--stops 20]
+
+- ``lost_to_exit_s`` (p99 of ``--losses`` runs; goal < 1 s): ``shokunin drivers`` in a process of
+  its own is SIGKILLed in the middle of a MoveJoints run with ``--connect``; from the kill until
+  ``run_tree`` has returned (exit 3).
+- ``stop_latency_s`` (p99; goal < 50 ms): a ``stop`` sent while a move of 35,000 points (3.4 MB)
+  is being received and checked, from sending it until the arm's state shows it standing, against
+  ``stop_idle_s``, the same stop with nothing else in flight (``stop_ratio``).
+- ``sigterm_to_exit_s`` (goal < 3 s): SIGTERM to ``shokunin run`` during a tick of a billion
+  cycles, until the process has exited.
+- ``validate_1mb_s``, ``validate_5mb_s`` (goals < 1 s, < 5 s): loading a tree file of that size
+  (a Sequence of Log leaves).
+- ``rtt_ratio_secure``: not measured: authenticated, encrypted sessions are not built yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from shokunin.bus import BusClient, free_endpoint, open_session
+from shokunin.cell import Cell
+from shokunin.drivers.host import DriverHost
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
+
+HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
+CLI = [sys.executable, "-m", "shokunin.cli"]
+
+
+def p99(values: list[float]) -> float:
+    return round(float(np.percentile(values, 99)), 4)
+
+
+def lost_to_exit(folder: Path) -> float:
+    endpoint = free_endpoint()
+    drivers = subprocess.Popen([*CLI, "drivers", "--listen", endpoint], stdout=subprocess.PIPE, text=True)
+    drivers.stdout.readline()  # serving
+    tree_file = folder / "move.yaml"
+    tree_file.write_text("tree: move\nroot: {MoveJoints: {goal: [1.5, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 0.3}}\n")
+    watcher = BusClient(open_session(connect=[endpoint]))
+    killed: list[float] = []
+
+    def kill_mid_motion() -> None:
+        while not ((state := watcher.state("arm")) and state.message["moving"]):
+            time.sleep(0.005)
+        time.sleep(0.3)
+        killed.append(time.monotonic())
+        drivers.send_signal(signal.SIGKILL)
+
+    threading.Thread(target=kill_mid_motion, daemon=True).start()
+    tree = load_tree(tree_file)
+    result = run_tree(tree, resources=Cell.for_tree(tree, connect=(endpoint,)), stream=io.StringIO())
+    ended = time.monotonic()
+    drivers.wait()
+    watcher.close()
+    assert result.exit_code == 3, result.message
+    return ended - killed[0]
+
+
+def ask(session, command: str, payload: str) -> None:
+    list(session.get(f"shokunin/sim/arm/{command}", payload=payload, timeout=10.0))
+
+
+def stop_latency(client: BusClient, large: str | None) -> float:
+    """From sending a stop (while ``large`` is being sent, if given) until the state shows the arm standing."""
+    sender = threading.Thread(target=ask, args=(client.session, "move", large)) if large else None
+    if sender is not None:
+        sender.start()
+        time.sleep(0.002)
+    sent = time.monotonic()
+    ask(client.session, "stop", "{}")
+    while True:
+        state = client.state("arm")
+        if state is not None and state.received > sent and not state.message["moving"]:
+            break
+        time.sleep(0.0005)
+    latency = time.monotonic() - sent
+    if sender is not None:
+        sender.join()
+    ask(client.session, "stop", "{}")  # the large move stands still at HOME: nothing to undo
+    return latency
+
+
+def sigterm_to_exit(folder: Path) -> float:
+    tree = folder / "never.yaml"
+    tree.write_text("tree: never\nroot: {Repeat: {num_cycles: 1000000000, child: AlwaysSuccess}}\n")
+    process = subprocess.Popen([*CLI, "run", str(tree)], stdout=subprocess.PIPE, text=True)
+    process.stdout.readline()  # running tree
+    time.sleep(0.5)
+    sent = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    process.communicate(timeout=60)
+    return time.monotonic() - sent
+
+
+def validate_time(folder: Path, megabytes: float) -> float:
+    leaf = '    - Log: {message: "a line of the tree, long enough to weigh something"}\n'
+    count = int(megabytes * 1e6 / len(leaf))
+    path = folder / f"big{megabytes:g}.yaml"
+    path.write_text("tree: big\nroot:\n  Sequence:\n   children:\n" + leaf.replace("    -", "   -") * count)
+    start = time.perf_counter()
+    load_tree(path)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--losses", type=int, default=5)
+    parser.add_argument("--stops", type=int, default=20)
+    args = parser.parse_args()
+    result: dict[str, float | None] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        result["lost_to_exit_s"] = p99([lost_to_exit(folder) for _ in range(args.losses)])
+
+        endpoint = free_endpoint()
+        host = DriverHost([endpoint])
+        client = BusClient(open_session(connect=[endpoint]))
+        client.wait_alive("arm", 5.0)
+        client.state("arm")
+        rows = 35_000
+        large = json.dumps({"times": [i * 0.008 for i in range(rows)], "positions": [HOME] * rows})
+        idle, loaded = [], []
+        for _ in range(args.stops):  # alternating, so both see the same machine
+            idle.append(stop_latency(client, None))
+            loaded.append(stop_latency(client, large))
+        client.close()
+        client.session.close()
+        host.close()
+        result["stop_idle_s"], result["stop_latency_s"] = p99(idle), p99(loaded)
+        result["stop_ratio"] = round(result["stop_latency_s"] / result["stop_idle_s"], 2)
+
+        result["sigterm_to_exit_s"] = round(sigterm_to_exit(folder), 3)
+        result["validate_1mb_s"] = round(validate_time(folder, 1.0), 3)
+        result["validate_5mb_s"] = round(validate_time(folder, 5.0), 3)
+    result["rtt_ratio_secure"] = None
+    width = max(map(len, result))
+    for name, value in result.items():
+        print(f"{name:<{width}}  {value}")
+    print("RESULT " + json.dumps(result))
+    sys.stdout.flush()
+    os._exit(0)  # the killed drivers' sessions may leave zenoh threads behind
+
+
+if __name__ == "__main__":
+    main()
