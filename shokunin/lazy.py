@@ -1,8 +1,9 @@
-"""Heavy libraries (Pinocchio, coal, OMPL, Open3D, SciPy) load on first use, not on import.
+"""Heavy libraries (Pinocchio, coal, Open3D) load on first use, not on import.
 
 Every module a node module imports takes its heavy libraries from :func:`load`, so that listing
 the nodes, validating or showing a tree knows every node's ports without importing them
-(``shokunin validate`` starts in a fraction of a second instead of seconds). Running a tree calls
+(``shokunin validate`` starts in a fraction of a second instead of seconds; SciPy's submodules
+load lazily by themselves, OMPL imports fast). Running a tree calls
 :func:`load_all` first, in the main thread, before any driver or worker thread starts: Python's
 lazy modules are not thread-safe before 3.12, and a run should not pay for an import mid-tick.
 """
