@@ -6,7 +6,7 @@ SIGTERM ends a tick that never returns; and how long large trees take to validat
 - ``lost_to_exit_s`` (p99 of ``--losses`` runs; goal < 1 s): ``shokunin drivers`` in a process of
   its own is SIGKILLed in the middle of a MoveJoints run with ``--connect``; from the kill until
   ``run_tree`` has returned (exit 3).
-- ``stop_latency_s`` (p99; goal < 50 ms): a ``stop`` sent while a move of 35,000 points (3.4 MB)
+- ``stop_latency_s`` (p99; goal < 50 ms): a ``stop`` sent while a move of 35,000 points (1.6 MB)
   is being received and checked, from sending it until the arm's state shows it standing, against
   ``stop_idle_s``, the same stop with nothing else in flight (``stop_ratio``).
 - ``sigterm_to_exit_s`` (goal < 3 s): SIGTERM to ``shokunin run`` during a tick of a billion

@@ -35,11 +35,13 @@ class BusError(ShokuninError):
 
 class CommandError(ShokuninError):
     """Raised by a command handler to send an error reply (``{"ok": false, "error": ...}``);
-    ``transient``: the same request may succeed if sent again (a dropped camera frame)."""
+    ``transient``: the same request may succeed if sent again (a dropped camera frame); ``lost``:
+    the device is going away (a crash), which the client must not learn only from its liveliness,
+    whose notice may come after the reply."""
 
-    def __init__(self, message: str, transient: bool = False):
+    def __init__(self, message: str, transient: bool = False, lost: bool = False):
         super().__init__(message)
-        self.transient = transient
+        self.transient, self.lost = transient, lost
 
 
 IDEMPOTENT = frozenset({"state", "stop", "capture"})  # commands sent again when their reply is lost
@@ -183,7 +185,8 @@ class DriverEndpoint:
                 return
             reply = {"ok": True, **(answer or {})}
         except CommandError as exc:
-            reply = {"ok": False, "error": f"{where}: {exc}", **({"transient": True} if exc.transient else {})}
+            flags = {name: True for name in ("transient", "lost") if getattr(exc, name)}
+            reply = {"ok": False, "error": f"{where}: {exc}", **flags}
         except BusError as exc:  # decode() names the command already
             reply = {"ok": False, "error": str(exc)}
         except Exception as exc:  # noqa: BLE001 - a bug in a handler is reported to the caller
@@ -345,18 +348,18 @@ class BusClient:
         tries = TRIES if command in IDEMPOTENT else 1
         for attempt in range(1, tries + 1):
             answer = self._ask(device, command, message, timeout_s, where)
-            if answer is None and not self.alive(device):
-                raise DeviceFault(device, f"{command}: no reply, and {device} is not on the bus")
             if answer is None:
-                if attempt == tries and tries > 1:
-                    raise DeviceFault(device, f"{command}: no reply to {tries} requests of {timeout_s:g} s")
+                if not self.alive(device):
+                    raise DeviceFault(device, f"{command}: no reply, and {device} is not on the bus")
                 continue
             if answer.get("ok") is True:
                 return answer
-            if not self.alive(device):  # it answered as it went (a crash)
+            if answer.get("lost") or not self.alive(device):  # it answered as it went (a crash)
                 raise DeviceFault(device, str(answer.get("error", f"{where}: lost")))
             if not (answer.get("transient") and attempt < tries):
                 raise BusError(str(answer.get("error", f"{where}: error reply without a message")))  # names the command
+        if tries > 1:
+            raise DeviceFault(device, f"{command}: no reply to {tries} requests of {timeout_s:g} s")
         raise BusError(f"{where}: no reply within {timeout_s:g} s (not sent again: the device's state tells)")
 
     def _ask(

@@ -38,10 +38,13 @@ class MoveJoints(AsyncAction):
 
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
-        goal = ports.get("goal")
+        problems = []
+        goal, speed = ports.get("goal"), ports.get("speed")
         if goal is not None and goal.key is None and not _finite_numbers(goal.literal):
-            return [f"goal must be finite joint positions (rad), got {goal.literal!r}"]
-        return []
+            problems.append(f"goal must be finite joint positions (rad), got {goal.literal!r}")
+        if speed is not None and speed.key is None and not 0 < speed.literal <= 1:  # false for NaN too
+            problems.append(f"speed must be in (0, 1], got {speed.literal}")
+        return problems
 
     def setup(self, **kwargs: Any) -> None:
         cell = cell_of(self)

@@ -120,7 +120,7 @@ class SimArm:
             self.moves += 1
             self._fire()
             if not self._running:
-                raise CommandError("refused: the arm crashed (injected fault 'crash')")
+                raise CommandError("refused: the arm crashed (injected fault 'crash')", lost=True)
             if self._reject_next:
                 self._reject_next = False
                 raise CommandError("refused: protective stop (injected fault 'reject')")

@@ -114,9 +114,8 @@ class _Siblings:
         self.next: dict[str, int] = {}  # the number to try next for a name (so n siblings cost n, not n²)
 
     def claim(self, name: str) -> str:
-        unique, count = name, self.next.get(name, 1)
-        if count > 1:
-            unique = f"{name}#{count}"
+        count = self.next.get(name, 1)
+        unique = name if count == 1 else f"{name}#{count}"
         while unique in self.taken:
             count += 1
             unique = f"{name}#{count}"

@@ -216,6 +216,13 @@ def test_a_non_finite_goal_is_refused_when_the_tree_loads(tmp_path, goal):
         load_tree(tmp_path / "t.yaml")
 
 
+@pytest.mark.parametrize("speed", ["0", "-0.5", "1.5"])  # NaN: refused as a number already
+def test_a_speed_out_of_range_is_refused_when_the_tree_loads(tmp_path, speed):
+    (tmp_path / "t.yaml").write_text(tree_text(f"MoveJoints: {{goal: {HOME}, speed: {speed}}}"))
+    with pytest.raises(LoadError, match=r"speed must be in \(0, 1\]"):
+        load_tree(tmp_path / "t.yaml")
+
+
 def _finite_only(constant):
     raise ValueError(f"{constant} on the bus")
 

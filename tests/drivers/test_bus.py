@@ -36,6 +36,20 @@ def echo_driver(session):
     return DriverEndpoint(session, "arm", {"move": move, "crash": lambda request: 1 / 0})
 
 
+def test_a_reply_saying_the_device_goes_is_a_device_fault_before_its_liveliness_goes(bus):
+    server, client, _ = bus
+
+    def crash(request):
+        raise CommandError("refused: crashed", lost=True)
+
+    driver = DriverEndpoint(server, "arm", {"move": crash})
+    assert client.wait_alive("arm", 5.0)
+    with pytest.raises(DeviceFault, match="arm: sim/arm/move: refused: crashed"):
+        client.request("arm", "move")
+    assert client.alive("arm")  # its token is still there: the reply alone said so
+    driver.close()
+
+
 def test_a_wildcard_query_runs_no_command(bus):
     server, client, _ = bus
     served = []
