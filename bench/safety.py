@@ -13,7 +13,9 @@ SIGTERM ends a tick that never returns; and how long large trees take to validat
   cycles, until the process has exited.
 - ``validate_1mb_s``, ``validate_5mb_s`` (goals < 1 s, < 5 s): loading a tree file of that size
   (a Sequence of Log leaves).
-- ``rtt_ratio_secure``: not measured: authenticated, encrypted sessions are not built yet.
+- ``rtt_ratio_secure`` (goal <= 1.3): the median round trip of a small command over a session
+  with mutual TLS, passwords and access control (``shokunin certs``' files), against the same
+  over plain TCP (``rtt_plain_s``, ``rtt_secure_s``), ``--requests`` of each, alternating.
 """
 
 from __future__ import annotations
@@ -32,11 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from shokunin.bus import BusClient, free_endpoint, open_session
+from shokunin.bus import BusClient, DriverEndpoint, free_endpoint, open_session
 from shokunin.cell import Cell
 from shokunin.drivers.host import DriverHost
+from shokunin.pki import make_cell_keys
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
+from shokunin.security import load_security
 
 HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
 CLI = [sys.executable, "-m", "shokunin.cli"]
@@ -118,10 +122,38 @@ def validate_time(folder: Path, megabytes: float) -> float:
     return time.perf_counter() - start
 
 
+def round_trips(folder: Path, requests: int) -> tuple[float, float]:
+    """Median seconds of an echo command over plain TCP and over the secured bus, alternating."""
+    keys = make_cell_keys(folder / "keys")
+    pairs = []
+    for scheme, drivers, runner in [("tcp", None, None), ("tls", "drivers.yaml", "runner.yaml")]:
+        endpoint = free_endpoint().replace("tcp/127.0.0.1", f"{scheme}/localhost")
+        server = open_session(listen=[endpoint], security=drivers and load_security(keys / drivers))
+        client = BusClient(open_session(connect=[endpoint], security=runner and load_security(keys / runner)))
+        driver = DriverEndpoint(server, "arm", {"echo": lambda request: {"echo": request["q"]}})
+        client.wait_alive("arm", 10.0)
+        pairs.append((server, driver, client))
+    message = {"q": HOME}
+    times: list[list[float]] = [[], []]
+    for index in range(requests + 100):  # the first 100 warm up
+        for (_, _, client), spent in zip(pairs, times, strict=True):
+            start = time.perf_counter()
+            client.request("arm", "echo", message)
+            if index >= 100:
+                spent.append(time.perf_counter() - start)
+    for server, driver, client in pairs:
+        client.close()
+        client.session.close()
+        driver.close()
+        server.close()
+    return float(np.median(times[0])), float(np.median(times[1]))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--losses", type=int, default=5)
     parser.add_argument("--stops", type=int, default=20)
+    parser.add_argument("--requests", type=int, default=1000)
     args = parser.parse_args()
     result: dict[str, float | None] = {}
     with tempfile.TemporaryDirectory() as folder:
@@ -148,7 +180,9 @@ def main() -> None:
         result["sigterm_to_exit_s"] = round(sigterm_to_exit(folder), 3)
         result["validate_1mb_s"] = round(validate_time(folder, 1.0), 3)
         result["validate_5mb_s"] = round(validate_time(folder, 5.0), 3)
-    result["rtt_ratio_secure"] = None
+        plain, secure = round_trips(folder, args.requests)
+    result["rtt_plain_s"], result["rtt_secure_s"] = round(plain, 6), round(secure, 6)
+    result["rtt_ratio_secure"] = round(secure / plain, 2)
     width = max(map(len, result))
     for name, value in result.items():
         print(f"{name:<{width}}  {value}")

@@ -24,6 +24,7 @@ from typing import Any
 import zenoh
 
 from shokunin.runtime.errors import DeviceFault, ShokuninError
+from shokunin.security import BusSecurity, check_endpoints
 
 ROOT = "shokunin"
 DEFAULT_CELL = "sim"
@@ -37,16 +38,18 @@ class CommandError(ShokuninError):
     """Raised by a command handler to send an error reply (``{"ok": false, "error": ...}``);
     ``transient``: the same request may succeed if sent again (a dropped camera frame); ``lost``:
     the device is going away (a crash), which the client must not learn only from its liveliness,
-    whose notice may come after the reply."""
+    whose notice may come after the reply; ``held_by``: another client holds the device's lease."""
 
-    def __init__(self, message: str, transient: bool = False, lost: bool = False):
+    def __init__(self, message: str, transient: bool = False, lost: bool = False, held_by: str | None = None):
         super().__init__(message)
-        self.transient, self.lost = transient, lost
+        self.transient, self.lost, self.held_by = transient, lost, held_by
 
 
 IDEMPOTENT = frozenset({"state", "stop", "capture"})  # commands sent again when their reply is lost
 MAX_REQUEST_BYTES = 4_000_000  # a larger request is refused unread: decoding it would hold up the driver
 TRIES = 3  # sends of an idempotent command before its device counts as failed
+UNLEASED = frozenset({"stop", "release"})  # commands anyone may send: a stop must never wait on a lease
+CLIENT_CHECK_S = 0.5  # how long a driver asks the bus whether a new client's liveliness token is there
 
 
 def key(cell: str, device: str, topic: str) -> str:
@@ -65,15 +68,27 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
-def open_session(listen: list[str] | tuple[str, ...] = (), connect: list[str] | tuple[str, ...] = ()) -> zenoh.Session:
-    """A zenoh peer on explicit endpoints only: no multicast or gossip scouting."""
+def open_session(
+    listen: list[str] | tuple[str, ...] = (),
+    connect: list[str] | tuple[str, ...] = (),
+    security: BusSecurity | None = None,
+) -> zenoh.Session:
+    """A zenoh peer on explicit endpoints only: no multicast or gossip scouting; with
+    ``security``, mutual TLS, passwords and access control (:mod:`shokunin.security`)."""
+    check_endpoints([*listen, *connect], security, "--listen/--connect")
     config = zenoh.Config()
+    if security is not None:
+        security.apply(config)
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    return zenoh.open(config)
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:  # an endpoint taken or malformed, a certificate that does not load
+        where = f" (security file {security.source})" if security is not None else ""
+        raise BusError(f"cannot open the bus session{where}: {exc}") from None
 
 
 def _not_json(constant: str) -> None:
@@ -112,6 +127,12 @@ class DriverEndpoint:
     (long checks: a large move) are answered in order on a worker thread of their own, so that
     they never hold up the others (a stop). The token is declared after the queryables, so a
     client that sees the driver alive can already reach its commands.
+
+    The lease: the first client on the bus (its liveliness token at ``.../clients/<id>``) to
+    command the device holds it until it sends ``release`` or its token goes; meanwhile another
+    client's commands are refused with the holder's id, except those of :data:`UNLEASED` (anyone
+    may stop a device). A request that names no client on the bus is served only while nobody
+    holds the device, and holds nothing.
     """
 
     def __init__(
@@ -134,9 +155,17 @@ class DriverEndpoint:
         self._worker = threading.Thread(target=self._serve_background, name=f"{device}-commands", daemon=True)
         if background:
             self._worker.start()
+        self._lease_lock = threading.Lock()
+        self.holder: str | None = None  # the client holding the lease
+        self._clients: set[str] = set()  # client sessions whose liveliness tokens are on the bus
+        self._client_lost_callbacks: list[Callable[[str], None]] = []
+        self._watchers.append(
+            session.liveliness().declare_subscriber(client_key(cell, "*"), self._on_client, history=True)
+        )
+        commands = {**(commands or {}), "release": self._release}
         self._queryables = [
             session.declare_queryable(key(cell, device, name), self._answer(name, handler))
-            for name, handler in (commands or {}).items()
+            for name, handler in commands.items()
         ]
         self._token = session.liveliness().declare_token(key(cell, device, "alive"))
 
@@ -157,13 +186,13 @@ class DriverEndpoint:
 
         def serve(query: zenoh.Query, received: float) -> None:
             try:
-                self._serve(query, handler, where, received)
+                self._serve(query, command, handler, where, received)
             finally:
                 query.drop()  # the query ends: its reply goes now, also from the worker thread
 
         return on_query
 
-    def _serve(self, query: zenoh.Query, handler: Handler, where: str, received: float) -> None:
+    def _serve(self, query: zenoh.Query, command: str, handler: Handler, where: str, received: float) -> None:
         """Answer one query: the handler's reply, or an error reply saying what was wrong."""
         try:
             size = len(query.payload) if query.payload is not None else 0
@@ -173,6 +202,8 @@ class DriverEndpoint:
             if query.attachment is not None:  # a shokunin client says who it is
                 request.setdefault("client", decode(query.attachment, where).get("client"))
             request["received_s"] = received  # when it arrived (monotonic clock): what came before a stop
+            if command not in UNLEASED:
+                self._take_lease(request.get("client"))
             answer = handler(request)
             if isinstance(answer, Binary):
                 attachment = json.dumps({"ok": True, **answer.fields})
@@ -186,7 +217,8 @@ class DriverEndpoint:
             reply = {"ok": True, **(answer or {})}
         except CommandError as exc:
             flags = {name: True for name in ("transient", "lost") if getattr(exc, name)}
-            reply = {"ok": False, "error": f"{where}: {exc}", **flags}
+            holder = {"held_by": exc.held_by} if exc.held_by else {}
+            reply = {"ok": False, "error": f"{where}: {exc}", **flags, **holder}
         except BusError as exc:  # decode() names the command already
             reply = {"ok": False, "error": str(exc)}
         except Exception as exc:  # noqa: BLE001 - a bug in a handler is reported to the caller
@@ -216,14 +248,52 @@ class DriverEndpoint:
             time.sleep(max(delays))
         return not any(f.kind == "drop" for f in fired)
 
+    def _take_lease(self, client: Any) -> None:
+        """Let ``client``'s request through, taking the lease when it is free and the client is
+        on the bus; CommandError naming the holder when another client holds it."""
+        on_bus = isinstance(client, str) and self._on_bus(client)
+        with self._lease_lock:
+            if self.holder is None and on_bus:
+                self.holder = client
+            holder = self.holder
+        if holder is not None and holder != client:
+            raise CommandError(f"refused: client {holder} holds {self.device}; nothing done", held_by=holder)
+
+    def _on_bus(self, client: str) -> bool:
+        """Whether the client's liveliness token is on the bus; a client first heard of is asked for."""
+        with self._lease_lock:
+            if client in self._clients:
+                return True
+        if "*" in client or "$" in client or "/" in client:
+            return False  # not a zenoh id: it would match other clients' tokens
+        replies = self.session.liveliness().get(client_key(self.cell, client), timeout=CLIENT_CHECK_S)
+        return any(reply.ok is not None for reply in replies)
+
+    def _on_client(self, sample: zenoh.Sample) -> None:
+        client = str(sample.key_expr).rsplit("/", 1)[1]
+        with self._lease_lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._clients.add(client)
+                return
+            self._clients.discard(client)
+            if self.holder == client:
+                self.holder = None  # a lease ends with its holder's session
+            callbacks = list(self._client_lost_callbacks)
+        for callback in callbacks:
+            callback(client)
+
+    def _release(self, request: dict[str, Any]) -> dict[str, Any]:
+        """``release``: the caller's lease ends (nothing happens if it holds none)."""
+        with self._lease_lock:
+            released = self.holder is not None and self.holder == request.get("client")
+            if released:
+                self.holder = None
+        return {"released": released}
+
     def watch_clients(self, on_lost: Callable[[str], None]) -> None:
         """Call ``on_lost(client id)`` (on a zenoh thread) when a client session leaves the bus."""
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.DELETE:
-                on_lost(str(sample.key_expr).rsplit("/", 1)[1])
-
-        self._watchers.append(self.session.liveliness().declare_subscriber(client_key(self.cell, "*"), on_sample))
+        with self._lease_lock:
+            self._client_lost_callbacks.append(on_lost)
 
     def withdraw(self) -> None:
         """Take the liveliness token away now (a crash): clients see the driver lost before any
@@ -341,9 +411,9 @@ class BusClient:
 
         An idempotent command (:data:`IDEMPOTENT`) whose reply is lost, or that gets a transient
         error, is sent again, :data:`TRIES` times in all. DeviceFault when the device is not on
-        the bus or an idempotent command gets no reply at all; BusError for an error reply, a bad
-        one, or no reply to a command that is not sent twice (a ``move``: the device's state
-        tells what became of it)."""
+        the bus, another client holds its lease, or an idempotent command gets no reply at all;
+        BusError for an error reply, a bad one, or no reply to a command that is not sent twice
+        (a ``move``: the device's state tells what became of it)."""
         where = f"{self.cell}/{device}/{command}"
         tries = TRIES if command in IDEMPOTENT else 1
         for attempt in range(1, tries + 1):
@@ -354,7 +424,7 @@ class BusClient:
                 continue
             if answer.get("ok") is True:
                 return answer
-            if answer.get("lost") or not self.alive(device):  # it answered as it went (a crash)
+            if answer.get("lost") or answer.get("held_by") or not self.alive(device):  # a crash, or not ours
                 raise DeviceFault(device, str(answer.get("error", f"{where}: lost")))
             if not (answer.get("transient") and attempt < tries):
                 raise BusError(str(answer.get("error", f"{where}: error reply without a message")))  # names the command

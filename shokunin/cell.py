@@ -29,6 +29,7 @@ class Cell:
         connect: tuple[str, ...] = (),
         faults: Any = None,
         rate: float = 1.0,
+        security: Any = None,
     ):
         if arm is not None:
             check_arm(arm, "tree parameter 'robot'")
@@ -37,6 +38,7 @@ class Cell:
         self.connect = tuple(connect)  # bus endpoints of drivers running elsewhere; none: embedded drivers
         self.faults = faults  # the FaultPlan the embedded drivers inject
         self.rate = rate  # the embedded simulation's speed, × real time
+        self.security = security  # the BusSecurity of the connection to ``connect`` (shokunin.security)
         self.seed = DEFAULT_SEED
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
         self._emit: EventSink = lambda event, **fields: None
@@ -92,7 +94,7 @@ class Cell:
                 self._host = DriverHost(
                     endpoints, scene=self.scene_name, rate=self.rate, faults=self.faults, arm=self.arm, seed=self.seed
                 )
-            self._bus = BusClient(open_session(connect=endpoints))
+            self._bus = BusClient(open_session(connect=endpoints, security=self.security if self.connect else None))
             self._bus.on_lost(self.lost_drivers.append)
             self._bus.on_fault(lambda device, message: self._emit("fault", **{"driver": device, **message}))
         return self._bus

@@ -17,6 +17,7 @@ from shokunin.runtime.errors import LoadError, ShokuninError
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import EXIT_CODES, run_tree
 from shokunin.runtime.show import FORMATS, render
+from shokunin.security import is_loopback, load_security
 
 EXIT_BAD_INPUT = EXIT_CODES["BAD_INPUT"]
 
@@ -43,7 +44,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise LoadError.single("--faults", "with --connect, give the fault file to `shokunin drivers --faults`")
     if args.rate != 1.0 and args.connect:
         raise LoadError.single("--rate", "with --connect, give the rate to `shokunin drivers --rate`")
-    cell = Cell.for_tree(tree, connect=tuple(args.connect), faults=faults, rate=args.rate)
+    if args.security and not args.connect:
+        raise LoadError.single("--security", "is for --connect: embedded drivers share this process, not a network")
+    security = load_security(args.security) if args.security else None
+    cell = Cell.for_tree(tree, connect=tuple(args.connect), faults=faults, rate=args.rate, security=security)
     return run_tree(
         tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, resources=cell, seed=args.seed
     ).exit_code
@@ -60,6 +64,14 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
         raise LoadError.single("--rate", f"must be positive, got {args.rate}")
     if args.robot is not None:
         check_arm(args.robot, "--robot")
+    security = load_security(args.security) if args.security else None
+    open_to = [endpoint for endpoint in args.listen if not is_loopback(endpoint)]
+    if open_to and security is None and not args.insecure:
+        raise LoadError.single(
+            "--listen",
+            f"{', '.join(open_to)} can be reached from other machines: give --security FILE "
+            "(docs/bus.md#security; `shokunin certs DIR` makes one) or, on a network you trust, --insecure",
+        )
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -70,6 +82,7 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
         faults=load_faults(args.faults) if args.faults else None,
         arm=args.robot,
         seed=args.seed,
+        security=security,
     )
     print(f"drivers serving on {', '.join(args.listen)}", flush=True)
     try:
@@ -77,6 +90,17 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
             pass
     finally:
         host.close()
+    return 0
+
+
+def _cmd_certs(args: argparse.Namespace) -> int:
+    """Make a cell's keys and security files (shokunin.pki)."""
+    try:
+        from shokunin.pki import PEERS, make_cell_keys
+    except ImportError as exc:
+        raise ShokuninError(f"shokunin certs needs {exc.name}: pip install 'shokunin[secure]'") from None
+    folder = make_cell_keys(args.folder, tuple(args.peer or PEERS), tuple(args.host or ("localhost", "127.0.0.1")))
+    print(f"wrote the cell's CA, certificates, passwords and security files to {folder}")
     return 0
 
 
@@ -209,6 +233,9 @@ def parser() -> argparse.ArgumentParser:
         default=DEFAULT_SEED,
         help=f"seed of every random generator of the run (default {DEFAULT_SEED}; in the journal's start event)",
     )
+    run.add_argument(
+        "--security", metavar="FILE", help="with --connect: TLS, password and access control (docs/bus.md)"
+    )
     run.set_defaults(func=_cmd_run)
 
     drivers = commands.add_parser("drivers", help="serve the simulated drivers on the bus")
@@ -222,7 +249,22 @@ def parser() -> argparse.ArgumentParser:
     drivers.add_argument("--rate", type=positive(1000.0), default=1.0, help="simulated time per real second")
     drivers.add_argument("--faults", metavar="FILE", help="inject the faults of FILE")
     drivers.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the simulated sensors' noise")
+    drivers.add_argument("--security", metavar="FILE", help="TLS, passwords and access control (docs/bus.md)")
+    drivers.add_argument(
+        "--insecure", action="store_true", help="listen beyond this machine without --security (a trusted network)"
+    )
     drivers.set_defaults(func=_cmd_drivers)
+
+    certs = commands.add_parser("certs", help="make a cell's CA, certificates, passwords and security files")
+    certs.add_argument("folder", help="where to write them (ca.pem, <peer>.pem/.key/.password/.yaml, users.txt)")
+    certs.add_argument("--peer", action="append", metavar="NAME", help="a peer (default: drivers, runner, viewer)")
+    certs.add_argument(
+        "--host",
+        action="append",
+        metavar="NAME",
+        help="a name or address peers listen on, checked by TLS (default: localhost, 127.0.0.1)",
+    )
+    certs.set_defaults(func=_cmd_certs)
 
     validate = commands.add_parser("validate", help="load and check trees without running them")
     validate.add_argument("trees", nargs="+", metavar="tree")

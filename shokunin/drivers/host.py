@@ -15,12 +15,14 @@ from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultPlan
 from shokunin.runtime.context import DEFAULT_SEED
 from shokunin.scene import DEFAULT_SCENE, load_scene
+from shokunin.security import BusSecurity
 from shokunin.skills.motion.robot import Robot
 
 
 class DriverHost:
     """The simulated cell's drivers, listening on ``listen`` endpoints; the scene gives the arm
-    model and the true world (its pens); the sensors' noise is drawn from ``seed``."""
+    model and the true world (its pens); the sensors' noise is drawn from ``seed``; ``security``:
+    who may reach them (shokunin.security)."""
 
     def __init__(
         self,
@@ -30,6 +32,7 @@ class DriverHost:
         faults: FaultPlan | None = None,
         arm: str | None = None,
         seed: int = DEFAULT_SEED,
+        security: BusSecurity | None = None,
     ):
         lazy.load_all()  # before the drivers' threads start (shokunin.lazy)
         self.endpoints = list(listen)
@@ -37,7 +40,7 @@ class DriverHost:
         self.world = TrueWorld(self.scene, faults)
         if faults is not None:
             faults.started = time.monotonic()  # bus faults' after_s counts from the drivers' start
-        self.session = open_session(listen=listen)
+        self.session = open_session(listen=listen, security=security)
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
         self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
         self.gripper = SimGripper(self.session, self.arm, self.world, faults=faults)

@@ -57,9 +57,9 @@ class PortError(ShokuninError):
 
 
 class DeviceFault(ShokuninError):
-    """A device is lost or cannot be trusted (it does not answer, its state stopped): not a task's
-    FAILURE for a Fallback or a Retry to try around. Raised in a node, it ends the run (FAULT,
-    exit 3) and the tree is halted."""
+    """A device is lost, cannot be trusted (it does not answer, its state stopped) or is held by
+    another client (its lease, docs/bus.md): not a task's FAILURE for a Fallback or a Retry to
+    try around. Raised in a node, it ends the run (FAULT, exit 3) and the tree is halted."""
 
     def __init__(self, device: str, message: str):
         self.device = device

@@ -200,3 +200,50 @@ def test_two_runs_with_embedded_drivers_run_side_by_side(tmp_path):
         assert process.returncode == 0, output
         result = [json.loads(line) for line in journal.read_text().splitlines()][-1]
         assert result["event"] == "result" and result["status"] == "SUCCESS"
+
+
+def test_the_first_client_to_command_a_device_holds_it_until_it_leaves(bus):
+    server, _, endpoint = bus
+    served = []
+    driver = DriverEndpoint(server, "arm", {"move": lambda r: served.append(r.get("client")), "stop": lambda r: {}})
+    first, second = (BusClient(open_session(connect=[endpoint])) for _ in range(2))
+    assert first.wait_alive("arm", 5.0) and second.wait_alive("arm", 5.0)
+    first.request("arm", "move")
+    with pytest.raises(DeviceFault, match=f"refused: client {first.id} holds arm; nothing done"):
+        second.request("arm", "move")
+    second.request("arm", "stop")  # anyone may stop a device
+    reply = json.loads(
+        next(iter(second.session.get("shokunin/sim/arm/move", payload="{}", timeout=5.0))).ok.payload.to_string()
+    )
+    assert reply["ok"] is False and reply["held_by"] == first.id  # a plain client is told who holds it
+    first.close()
+    first.session.close()  # its liveliness token goes, and the lease with it
+    deadline = time.monotonic() + 10.0
+    while driver.holder is not None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    second.request("arm", "move")
+    assert served == [first.id, second.id]
+    second.close()
+    second.session.close()
+    driver.close()
+
+
+def test_a_plain_client_on_the_bus_holds_a_device_until_it_releases_it(bus):
+    server, client, _ = bus
+    driver = DriverEndpoint(server, "gripper", {"open": lambda r: {}})
+    plain, me = client.session, "0123456789abcdef"  # a client id of its own, declared as docs/bus.md says
+    token = plain.liveliness().declare_token(f"shokunin/sim/clients/{me}")
+    assert client.wait_alive("gripper", 5.0)
+
+    def ask(command):
+        replies = plain.get(f"shokunin/sim/gripper/{command}", payload=json.dumps({"client": me}), timeout=5.0)
+        return json.loads(next(iter(replies)).ok.payload.to_string())
+
+    assert ask("open")["ok"] and driver.holder == me
+    with pytest.raises(DeviceFault, match=f"client {me} holds gripper"):
+        client.request("gripper", "open")
+    assert ask("release") == {"ok": True, "released": True} and driver.holder is None
+    client.request("gripper", "open")
+    assert driver.holder == client.id
+    token.undeclare()
+    driver.close()
