@@ -20,6 +20,7 @@ MAX_DEPTH = 200  # deeper nesting than any real tree; guards the recursive stage
 MAX_ITEMS = 200_000  # values after alias expansion beyond twice the file's own: a "billion laughs" stops here
 MAX_BYTES = 10_000_000  # a tree file or value larger than this is refused unread
 _PLAIN_TAGS = ("tag:yaml.org,2002:seq", "tag:yaml.org,2002:map")
+_STR_TAG = "tag:yaml.org,2002:str"
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when the wheel has it: 10x faster
 
 
@@ -116,14 +117,16 @@ class _YamlConverter:
             self.expanded = True
             self.error(node, f"aliases expand the document to more than {MAX_ITEMS} values")
             return Item(None, loc)
-        inner = open_nodes | {id(node)}
         if isinstance(node, yaml.ScalarNode):
+            if node.tag == _STR_TAG:  # most scalars of a tree: the text is the value, as PyYAML would make it
+                return Item(node.value, loc)
             try:
                 return Item(self.constructor.construct_object(node, deep=True), loc)
             except (yaml.YAMLError, ValueError, TypeError, OverflowError) as exc:
                 return self.error(node, f"bad scalar {node.value!r}: {exc}")
         if node.tag not in _PLAIN_TAGS:  # a tag PyYAML's safe loader would drop on a list or a mapping
             return self.error(node, f"YAML tag {node.tag!r} is not allowed in a tree file")
+        inner = open_nodes | {id(node)}
         if isinstance(node, yaml.SequenceNode):
             return Item([self.convert(child, inner, depth + 1) for child in node.value], loc)
         own_pairs = sum(1 for key, _ in node.value if key.tag != "tag:yaml.org,2002:merge")

@@ -240,9 +240,9 @@ STEPS = [HOME, [0.01] + HOME[1:], [0.01] + HOME[1:]]  # 1 rad/s, then at rest 10
 @pytest.mark.parametrize(
     "command,payload,message",
     [
-        ("move", NAN_ROW, "sim/arm/move: not JSON \\(NaN is not a JSON number\\)"),
+        ("move", NAN_ROW, "sim/arm/move: not JSON \\(NaN is not a JSON number, at character"),
         ("move", f'{{"times": [0, Infinity], "positions": [{HOME}, {HOME}]}}', "Infinity is not a JSON number"),
-        ("move", f'{{"times": [0, 1e400], "positions": [{HOME}, {HOME}]}}', "must be finite numbers; nothing moved"),
+        ("move", f'{{"times": [0, 1e400], "positions": [{HOME}, {HOME}]}}', "not JSON \\(number is infinity"),
         ("move", json.dumps({"times": [0.0, 0.01, 0.02], "positions": STEPS}), "accelerates joint 0 at 100.0 rad/s²"),
         (
             "move",
