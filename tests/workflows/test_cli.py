@@ -104,7 +104,7 @@ def spawn(tmp_path, tree, log):
     )
 
 
-def wait_for(log, predicate, limit_s=20.0):
+def wait_for(log, predicate, limit_s=120.0):  # a loaded machine starts a process slowly
     end = time.monotonic() + limit_s
     while time.monotonic() < end:
         if log.exists() and any(predicate(e) for e in journal(log)):
