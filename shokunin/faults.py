@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shokunin.runtime.document import Item, read_yaml
-from shokunin.runtime.errors import LoadError, Location, Problem
-from shokunin.runtime.loader import display_path
+from shokunin.runtime.document import Item
+from shokunin.runtime.errors import LoadError, Problem
+from shokunin.runtime.loader import read_yaml_file
 
 
 @dataclass(frozen=True)
@@ -145,12 +145,7 @@ class FaultPlan:
 
 def load_faults(path: str | Path) -> FaultPlan:
     """Read and check a fault file; LoadError lists every problem, with its place."""
-    path = Path(path)
-    display = display_path(path)
-    try:
-        doc = read_yaml(path.read_text(encoding="utf-8"), display)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LoadError([Problem(Location(display), "", f"cannot read fault file: {exc}")]) from None
+    doc = read_yaml_file(Path(path), "fault file")
     problems: list[Problem] = []
     faults: list[Fault] = []
     entries = doc.value.get("faults") if isinstance(doc.value, dict) else None

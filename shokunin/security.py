@@ -28,9 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shokunin.runtime.document import Item, read_yaml
-from shokunin.runtime.errors import LoadError, Location, Problem
-from shokunin.runtime.loader import display_path
+from shokunin.runtime.document import Item
+from shokunin.runtime.errors import LoadError, Problem
+from shokunin.runtime.loader import display_path, read_yaml_file
 
 ROLES = ("command", "watch", "serve")
 FIELDS = ("tls", "user", "password", "password_file", "users", "access")
@@ -138,11 +138,7 @@ def load_security(path: str | Path) -> BusSecurity:
     """Read and check a bus security file; LoadError names each problem and its place. Never
     quotes a password."""
     path = Path(path)
-    display = display_path(path)
-    try:
-        doc = read_yaml(path.read_text(encoding="utf-8"), display)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LoadError([Problem(Location(display), "", f"cannot read the bus security file: {exc}")]) from None
+    doc = read_yaml_file(path, "the bus security file")
     problems: list[Problem] = []
 
     def problem(item: Item, message: str) -> None:
@@ -189,7 +185,7 @@ def load_security(path: str | Path) -> BusSecurity:
     access = _access(fields.get("access"), problem)
     if problems:
         raise LoadError(problems)
-    return BusSecurity(ca, certificate, key, user, password, users, access, display)
+    return BusSecurity(ca, certificate, key, user, password, users, access, display_path(path))
 
 
 def _password(fields: dict[str, Item], folder: Path, doc: Item, problem) -> str | None:

@@ -148,6 +148,16 @@ class _Scope:
         return self.prefix + name
 
 
+def read_yaml_file(path: Path, what: str) -> Item:
+    """A YAML file that is not a tree (``what``: "fault file", "bus security file") as Items;
+    LoadError naming it when it cannot be read."""
+    display = display_path(path)
+    try:
+        return read_yaml(path.read_text(encoding="utf-8"), display)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LoadError([Problem(Location(display), "", f"cannot read {what}: {exc}")]) from None
+
+
 def display_path(path: Path) -> str:
     """A file name for messages: relative to the working folder when inside it."""
     try:
