@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import queue
+import re
 import socket
 import threading
 import time
@@ -50,6 +51,7 @@ IDEMPOTENT = frozenset({"state", "stop", "capture"})  # commands sent again when
 MAX_REQUEST_BYTES = 4_000_000  # a larger request is refused unread: decoding it would hold up the driver
 TRIES = 3  # sends of an idempotent command before its device counts as failed
 UNLEASED = frozenset({"stop", "release"})  # commands anyone may send: a stop must never wait on a lease
+ZENOH_ID = re.compile(r"[0-9a-f]{1,32}")  # how a session's id, and so a client's, is written
 CLIENT_CHECK_S = 0.5  # how long a driver asks the bus whether a new client's liveliness token is there
 
 
@@ -268,8 +270,8 @@ class DriverEndpoint:
         with self._lease_lock:
             if client in self._clients:
                 return True
-        if "*" in client or "$" in client or "/" in client:
-            return False  # not a zenoh id: it would match other clients' tokens
+        if not ZENOH_ID.fullmatch(client):
+            return False  # not a zenoh id (a wildcard would match other clients' tokens): no lease
         replies = self.session.liveliness().get(client_key(self.cell, client), timeout=CLIENT_CHECK_S)
         return any(reply.ok is not None for reply in replies)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import threading
 
@@ -20,6 +21,7 @@ from shokunin.runtime.show import FORMATS, render
 from shokunin.security import is_loopback, load_security
 
 EXIT_BAD_INPUT = EXIT_CODES["BAD_INPUT"]
+PEER_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")  # a peer of `shokunin certs`: its files' names
 
 
 def _parse_sets(pairs: list[str]) -> dict:
@@ -99,7 +101,11 @@ def _cmd_certs(args: argparse.Namespace) -> int:
         from shokunin.pki import PEERS, make_cell_keys
     except ImportError as exc:
         raise ShokuninError(f"shokunin certs needs {exc.name}: pip install 'shokunin[secure]'") from None
-    folder = make_cell_keys(args.folder, tuple(args.peer or PEERS), tuple(args.host or ("localhost", "127.0.0.1")))
+    peers = tuple(args.peer or PEERS)
+    for peer in peers:  # each names files in the folder: nothing may lead out of it
+        if not PEER_NAME.fullmatch(peer):
+            raise LoadError.single("--peer", f"{peer!r}: a peer is named by letters, digits, '_' and '-'")
+    folder = make_cell_keys(args.folder, peers, tuple(args.host or ("localhost", "127.0.0.1")))
     print(f"wrote the cell's CA, certificates, passwords and security files to {folder}")
     return 0
 

@@ -228,3 +228,10 @@ def test_a_commanding_peer_cannot_pose_as_a_device(keys, secure_cell):
         close(runner)
         states.undeclare()
         tokens.undeclare()
+
+
+@pytest.mark.parametrize("peer", ["../outside", "a/b", ""])
+def test_certs_refuses_a_peer_name_that_would_write_outside_its_folder(tmp_path, capsys, peer):
+    assert main(["certs", str(tmp_path / "cell"), "--peer", peer]) == 2
+    assert "a peer is named by letters, digits" in capsys.readouterr().err
+    assert not (tmp_path / "outside.pem").exists() and not (tmp_path / "cell").exists()
