@@ -25,6 +25,7 @@ from typing import Any
 import orjson
 import zenoh
 
+from shokunin.runtime.clock import Clock
 from shokunin.runtime.errors import DeviceFault, ShokuninError
 from shokunin.security import BusSecurity, check_endpoints
 
@@ -149,8 +150,13 @@ class DriverEndpoint:
         cell: str = DEFAULT_CELL,
         faults: Any = None,
         background: frozenset[str] = frozenset(),
+        lossless: bool = False,
     ):
         self.session, self.device, self.cell = session, device, cell
+        # lossless: every message is delivered, the publisher waits rather than drop one (a
+        # simulation in lockstep counts on it); else a slow subscriber loses the oldest states
+        self._congestion = zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP
+        self.sent: dict[str, int] = {}  # messages published, by topic
         self.faults = faults  # a FaultPlan whose bus faults (delay, drop) apply to these commands
         self.background = background
         self._publishers: dict[str, Any] = {}
@@ -301,6 +307,11 @@ class DriverEndpoint:
         with self._lease_lock:
             self._client_lost_callbacks.append(on_lost)
 
+    @property
+    def withdrawn(self) -> bool:
+        """Whether the liveliness token is gone (a crash, or closed)."""
+        return self._token is None
+
     def withdraw(self) -> None:
         """Take the liveliness token away now (a crash): clients see the driver lost before any
         reply that follows. ``close`` still undeclares the rest."""
@@ -313,10 +324,24 @@ class DriverEndpoint:
         with self._publish_lock:
             if self._closed:
                 return  # closed: a late handler has nobody to tell
-            if topic not in self._publishers:
-                self._publishers[topic] = self.session.declare_publisher(key(self.cell, self.device, topic))
-            publisher = self._publishers[topic]
-        publisher.put(json.dumps(message, allow_nan=False))  # ValueError rather than NaN on the bus
+            publisher = self._publisher(topic)
+            text = json.dumps(message, allow_nan=False)  # ValueError rather than NaN on the bus
+            self.sent[topic] = self.sent.get(topic, 0) + 1
+        publisher.put(text)
+
+    def _publisher(self, topic: str) -> Any:
+        """The topic's publisher, declared on first use (caller holds the publish lock)."""
+        if topic not in self._publishers:
+            self._publishers[topic] = self.session.declare_publisher(
+                key(self.cell, self.device, topic), congestion_control=self._congestion
+            )
+        return self._publishers[topic]
+
+    def heard(self, topics: tuple[str, ...] = ("state", "fault")) -> bool:
+        """Whether a subscriber elsewhere matches each of ``topics`` (declaring their publishers)."""
+        with self._publish_lock:
+            publishers = [self._publisher(topic) for topic in topics]
+        return all(publisher.matching_status.matching for publisher in publishers)
 
     def close(self) -> None:
         """Withdraw the driver: its liveliness token disappears for every client. Idempotent."""
@@ -338,20 +363,25 @@ class DriverEndpoint:
 
 @dataclass
 class Latest:
-    """The newest message on a topic and when it arrived (monotonic clock, s)."""
+    """The newest message on a topic and when it arrived (the client's clock, s)."""
 
     message: dict[str, Any]
     received: float
 
 
 class BusClient:
-    """A tree's side of the bus: commands with timeouts, latest states, liveliness of drivers."""
+    """A tree's side of the bus: commands with timeouts, latest states, liveliness of drivers.
+    ``clock``: the run's (shokunin.runtime.clock), which stamps what arrives."""
 
-    def __init__(self, session: zenoh.Session, cell: str = DEFAULT_CELL):
+    def __init__(self, session: zenoh.Session, cell: str = DEFAULT_CELL, clock: Clock | None = None):
         self.session, self.cell = session, cell
+        self.clock = clock or Clock()
         self._lock = threading.Lock()
         self._latest: dict[tuple[str, str], Latest] = {}
-        self._subscribers: dict[tuple[str, str], Any] = {}
+        self.received: dict[tuple[str, str], int] = {}  # messages that arrived, by (device, topic)
+        self._subscribers: dict[tuple[str, str], Any] = {
+            ("*", "state"): session.declare_subscriber(key(cell, "*", "state"), self._on_state)
+        }  # every device's state from the start: none is missed
         self._alive: set[str] = set()
         self._lost_callbacks: list[Callable[[str], None]] = []
         self._fault_callbacks: list[Callable[[str, dict[str, Any]], None]] = []
@@ -367,6 +397,7 @@ class BusClient:
 
     def _on_fault(self, sample: zenoh.Sample) -> None:
         device = str(sample.key_expr).split("/")[2]
+        self._count((device, "fault"))
         try:
             message = decode(sample.payload, f"{self.cell}/{device}/fault")
         except BusError:
@@ -459,22 +490,37 @@ class BusClient:
         return None
 
     def state(self, device: str, topic: str = "state") -> Latest | None:
-        """The newest message published on ``.../<topic>`` (subscribing on first use), or None."""
+        """The newest message published on ``.../<topic>`` (subscribing on first use, but to
+        every state from the start), or None."""
         slot = (device, topic)
         with self._lock:
-            if slot not in self._subscribers:
+            if topic != "state" and slot not in self._subscribers:
                 self._subscribers[slot] = self.session.declare_subscriber(
                     key(self.cell, device, topic), lambda s: self._store(slot, s)
                 )
             return self._latest.get(slot)
 
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        self._store((str(sample.key_expr).split("/")[2], "state"), sample)
+
     def _store(self, slot: tuple[str, str], sample: zenoh.Sample) -> None:
         try:
             message = decode(sample.payload, f"{self.cell}/{slot[0]}/{slot[1]}")
         except BusError:
-            return  # a malformed state is dropped; the last good one stays
+            message = None  # a malformed state is dropped; the last good one stays
         with self._lock:
-            self._latest[slot] = Latest(message, time.monotonic())
+            if message is not None:
+                self._latest[slot] = Latest(message, self.clock.now())
+            self.received[slot] = self.received.get(slot, 0) + 1
+
+    def _count(self, slot: tuple[str, str]) -> None:
+        with self._lock:
+            self.received[slot] = self.received.get(slot, 0) + 1
+
+    def caught_up(self, sent: dict[tuple[str, str], int]) -> bool:
+        """Whether as many messages arrived on each (device, topic) as ``sent`` says were published."""
+        with self._lock:
+            return all(self.received.get(slot, 0) >= count for slot, count in sent.items())
 
     def close(self) -> None:
         with self._lock:

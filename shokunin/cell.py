@@ -12,10 +12,13 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from shokunin.runtime.clock import STEP_S, Clock, SimClock
 from shokunin.runtime.context import DEFAULT_SEED, EventSink
 from shokunin.runtime.errors import ShokuninError
 from shokunin.runtime.loader import TreeSpec
 from shokunin.scene import DEFAULT_SCENE, check_arm
+
+DELIVERY_S = 10.0  # wall seconds the lockstep waits for the bus to deliver what the drivers sent
 
 
 class Cell:
@@ -28,7 +31,7 @@ class Cell:
         arm: str | None = None,
         connect: tuple[str, ...] = (),
         faults: Any = None,
-        rate: float = 1.0,
+        rate: float | None = None,
         security: Any = None,
     ):
         if arm is not None:
@@ -37,7 +40,9 @@ class Cell:
         self.arm = arm  # another arm on the scene's base (None: the scene's)
         self.connect = tuple(connect)  # bus endpoints of drivers running elsewhere; none: embedded drivers
         self.faults = faults  # the FaultPlan the embedded drivers inject
-        self.rate = rate  # the embedded simulation's speed, × real time
+        self.rate = rate  # the embedded simulation's speed, × real time; None: as fast as it computes
+        # the run's clock: the embedded simulation's, or wall time for drivers served apart
+        self.clock = Clock() if connect else SimClock(STEP_S, rate)
         self.security = security  # the BusSecurity of the connection to ``connect`` (shokunin.security)
         self.seed = DEFAULT_SEED
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
@@ -74,6 +79,7 @@ class Cell:
                 bus.close()
                 bus.session.close()
         finally:
+            self.clock.close()  # nothing steps while the drivers close
             if host is not None:
                 host.close()
 
@@ -92,12 +98,33 @@ class Cell:
 
                 endpoints = [free_endpoint()]
                 self._host = DriverHost(
-                    endpoints, scene=self.scene_name, rate=self.rate, faults=self.faults, arm=self.arm, seed=self.seed
+                    endpoints, scene=self.scene_name, clock=self.clock, faults=self.faults, arm=self.arm, seed=self.seed
                 )
-            self._bus = BusClient(open_session(connect=endpoints, security=self.security if self.connect else None))
+            self._bus = BusClient(
+                open_session(connect=endpoints, security=self.security if self.connect else None), clock=self.clock
+            )
+            if self._host is not None and self.rate is None:
+                self._lockstep(self._host, self._bus)
             self._bus.on_lost(self.lost_drivers.append)
             self._bus.on_fault(lambda device, message: self._emit("fault", **{"driver": device, **message}))
         return self._bus
+
+    def _lockstep(self, host, bus) -> None:
+        """In lockstep the run sees, at every instant it wakes at, all that the drivers published
+        until then: the clock waits for the bus to deliver it (shokunin.runtime.clock)."""
+        end = time.monotonic() + DELIVERY_S
+        while not all(driver.endpoint.heard() for driver in host.drivers) and time.monotonic() < end:
+            time.sleep(0.001)  # the drivers' sessions learn of this client's subscribers
+
+        def delivered() -> None:
+            sent, gone = host.sent(), [d.endpoint.device for d in host.drivers if d.endpoint.withdrawn]
+            end = time.monotonic() + DELIVERY_S
+            while not (bus.caught_up(sent) and not any(bus.alive(device) for device in gone)):
+                if time.monotonic() > end:
+                    return  # lost on the way: the run goes on, no longer in lockstep for it
+                time.sleep(0.0001)
+
+        self.clock.settle(delivered)
 
     @property
     def scene(self):

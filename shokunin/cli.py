@@ -44,7 +44,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     faults = load_faults(args.faults) if args.faults else None
     if faults is not None and args.connect:
         raise LoadError.single("--faults", "with --connect, give the fault file to `shokunin drivers --faults`")
-    if args.rate != 1.0 and args.connect:
+    if args.rate is not None and args.connect:
         raise LoadError.single("--rate", "with --connect, give the rate to `shokunin drivers --rate`")
     if args.security and not args.connect:
         raise LoadError.single("--security", "is for --connect: embedded drivers share this process, not a network")
@@ -187,6 +187,11 @@ def positive(most: float):
     return number
 
 
+def rate(text: str) -> float | None:
+    """``--rate``: ``max`` (None: as fast as the computation allows, in lockstep) or a speed."""
+    return None if text == "max" else positive(1000.0)(text)
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="shokunin", description="Behavior trees for skilled robot manipulation.")
     top.add_argument("--version", action="version", version=f"shokunin {_version()}")
@@ -221,10 +226,10 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--faults", metavar="FILE", help="inject the faults of FILE into the embedded drivers")
     run.add_argument(
         "--rate",
-        type=positive(1000.0),
-        default=1.0,
+        type=rate,
         metavar="R",
-        help="run the embedded simulation R times faster than real time (default 1)",
+        help="run the embedded simulation R times faster than real time (1: real time, for watching; "
+        "default max: as fast as it computes, the same run on any machine)",
     )
     run.add_argument(
         "--connect",

@@ -28,11 +28,11 @@ from __future__ import annotations
 import difflib
 import math
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from shokunin.runtime.clock import Clock
 from shokunin.runtime.document import Item
 from shokunin.runtime.errors import LoadError, Problem
 from shokunin.runtime.loader import read_yaml_file
@@ -115,16 +115,21 @@ class FaultPlan:
     def __init__(self, faults: list[Fault] | None = None):
         self.faults = faults or []
         self.lock = threading.Lock()
-        self.started = time.monotonic()  # bus faults' after_s counts from here
+        self.clock = Clock()  # the drivers' (their simulation's), on which bus faults' after_s counts
+        self.started = self.clock.now()
         self.bus_requests = 0  # requests served by any driver, for the bus faults' count
         self.position: tuple[int, int] | None = None  # (stroke, point) the arm follows in force mode, if it does
+
+    def start(self, clock: Clock) -> None:
+        """Count bus faults' ``after_s`` on ``clock``, from now (the drivers' start)."""
+        self.clock, self.started = clock, clock.now()
 
     def count_bus_request(self) -> tuple[float, int]:
         """Count one request to any driver; returns the seconds since the drivers started and
         the request's number, which the bus faults trigger on."""
         with self.lock:
             self.bus_requests += 1
-            return time.monotonic() - self.started, self.bus_requests
+            return self.clock.now() - self.started, self.bus_requests
 
     def of(self, driver: str) -> list[Fault]:
         return [fault for fault in self.faults if fault.driver == driver]

@@ -5,6 +5,7 @@ Imported by the tests, and by the runner's subprocess tests, so it registers its
 
 from __future__ import annotations
 
+import math
 import textwrap
 import threading
 import time
@@ -15,6 +16,7 @@ from py_trees.common import Status
 
 from shokunin.runtime.async_action import AsyncAction
 from shokunin.runtime.build import build
+from shokunin.runtime.clock import Clock
 from shokunin.runtime.context import RunContext
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.node import Action
@@ -126,15 +128,36 @@ def tree_text(root: str, extra: str = "") -> str:
     return f"tree: t\n{textwrap.dedent(extra)}root:\n{textwrap.indent(textwrap.dedent(root), '  ')}"
 
 
+class HandClock(Clock):
+    """A clock that reads what the test set: ``harness.now``."""
+
+    def __init__(self, harness: "Harness"):
+        super().__init__()
+        self.harness = harness
+
+    def now(self) -> float:
+        return self.harness.now
+
+    def sleep_until(self, when: float, event=None, poll_s: float | None = None) -> bool:
+        """Its time moves only when the test says: a wait lasts that long in wall time."""
+        end = time.monotonic() + min(max(0.0, when - self.now()), poll_s if poll_s is not None else math.inf)
+        with self.condition:
+            while not (event is not None and event.is_set()) and (left := end - time.monotonic()) > 0:
+                self.condition.wait(left)
+        return event is not None and event.is_set()
+
+
 class Harness:
-    """A loaded and built tree, ticked by hand, on a clock the test moves."""
+    """A loaded and built tree, ticked by hand, on a clock the test moves; or, with
+    ``resources`` that keep a clock (a Cell), on theirs."""
 
     def __init__(self, text: str, folder: Path, overrides: dict | None = None, name: str = "tree.yaml", resources=None):
         path = folder / name
         path.write_text(text)
         self.now = 0.0
         self.spec = load_tree(path, overrides)
-        self.context = RunContext(resources, clock=lambda: self.now)
+        clock = getattr(resources, "clock", None) or HandClock(self)
+        self.context = RunContext(resources, clock=clock)
         self.root = build(self.spec, self.context)
         self.tree = py_trees.trees.BehaviourTree(self.root)
         self.nodes = {node.path: node for node in self.root.iterate()}
@@ -149,10 +172,12 @@ class Harness:
         return self.root.status
 
     def tick_until_done(self, limit_s: float = 10.0) -> Status:
-        """Tick (on the real clock) until the root finishes, waking early when work finishes."""
+        """Tick until the root finishes (at most ``limit_s`` of wall time), waking early when work
+        finishes; taking part in the clock's time (a Cell's simulation in lockstep waits for it)."""
         end = time.monotonic() + limit_s
-        while self.tick() == Status.RUNNING and time.monotonic() < end:
-            self.context.wakeup.wait(0.01)
+        with self.context.time.participating():
+            while self.tick() == Status.RUNNING and time.monotonic() < end:
+                self.context.time.sleep(0.01, self.context.wakeup)
         return self.root.status
 
     def __getitem__(self, path: str):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import threading
-import time
 from typing import Any
 
 import numpy as np
@@ -11,6 +9,7 @@ import numpy as np
 from shokunin.bus import BusError
 from shokunin.cell import cell_of
 from shokunin.runtime.async_action import AsyncAction
+from shokunin.runtime.clock import Event
 from shokunin.runtime.errors import DeviceFault
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
@@ -51,7 +50,7 @@ class MoveJoints(AsyncAction):
         self.bus = cell.bus  # connects, or starts the embedded drivers, before the first tick
         self.robot = cell.robot(self.get("arm"))
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         if not 0 < inputs["speed"] <= 1:
             raise ValueError(f"speed must be in (0, 1], got {inputs['speed']}")
         if not _finite_numbers(inputs["goal"]) or len(inputs["goal"]) != self.robot.nq:
@@ -68,20 +67,21 @@ def _finite_numbers(values: Any) -> bool:
     )
 
 
-def arm_state(bus, cancel: threading.Event) -> dict[str, Any]:
+def arm_state(bus, cancel: Event) -> dict[str, Any]:
     """The arm's latest state, waiting up to 2 s for the first; DeviceFault when it is older than
-    STATE_STALE_S (the driver stopped publishing)."""
-    end = time.monotonic() + 2.0
+    STATE_STALE_S (the driver stopped publishing). Both on the run's clock."""
+    clock = bus.clock
+    end = clock.now() + 2.0
     while (latest := bus.state("arm")) is None:
-        if time.monotonic() > end or cancel.is_set():
+        if clock.now() > end or cancel.is_set():
             raise DeviceFault("arm", "no state from the arm driver")
-        time.sleep(0.005)
-    if time.monotonic() - latest.received > STATE_STALE_S:
-        raise DeviceFault("arm", f"no state for {time.monotonic() - latest.received:.1f} s")
+        cancel.wait(0.005)
+    if clock.now() - latest.received > STATE_STALE_S:
+        raise DeviceFault("arm", f"no state for {clock.now() - latest.received:.1f} s")
     return latest.message
 
 
-def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float) -> bool:
+def run_path(bus, robot, path: np.ndarray, cancel: Event, speed: float) -> bool:
     """Time a joint path from where the arm is through every waypoint (Ruckig, at ``speed`` ×
     the joint limits; dense paths thinned to PATH_TOLERANCE) and have the arm run it. False
     when cancelled (the arm stops); RuntimeError when the arm is lost or stalls."""
@@ -108,7 +108,7 @@ def run_path(bus, robot, path: np.ndarray, cancel: threading.Event, speed: float
     return wait_done(bus, reply["trajectory"], trajectory.duration, cancel)
 
 
-def wait_done(bus, trajectory: int, duration: float, cancel: threading.Event, watch=None) -> bool:
+def wait_done(bus, trajectory: int, duration: float, cancel: Event, watch=None) -> bool:
     """Wait for the arm to finish ``trajectory`` (``duration`` s of simulated time, LATE_S of
     grace). False when cancelled or when ``watch(state)`` says stop (the arm stops either
     way); DeviceFault when the arm is lost or its state stops; RuntimeError when it stalls or
@@ -140,9 +140,9 @@ def halt(bus, wait_s: float = 1.0) -> None:
     """Stop the arm and wait until its state shows it held (a move planned from a state read
     before the stop would start where the arm no longer is)."""
     held = np.asarray(bus.request("arm", "stop")["q"])
-    end = time.monotonic() + wait_s
-    while time.monotonic() < end:
+    end = bus.clock.now() + wait_s
+    while bus.clock.now() < end:
         state = bus.state("arm").message
         if not state["moving"] and np.allclose(state["q"], held, atol=1e-9):
             return
-        time.sleep(0.002)
+        bus.clock.sleep(0.002)

@@ -37,6 +37,7 @@ import numpy as np
 from shokunin import lazy
 from shokunin.bus import CommandError, DriverEndpoint
 from shokunin.faults import Fault, FaultPlan
+from shokunin.runtime.clock import SimClock
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.robot import Robot
 
@@ -61,15 +62,14 @@ class SimArm:
         session,
         robot: Robot,
         q0: np.ndarray,
+        clock: SimClock,
         state_hz: float = 250.0,
-        rate: float = 1.0,
         cell: str = "sim",
         faults: FaultPlan | None = None,
+        lossless: bool = False,
     ):
         self.robot = robot
         self.faults = faults if faults is not None else FaultPlan()
-        if rate <= 0:
-            raise ValueError(f"the simulation rate must be positive, got {rate}")
         self.moves = 0  # move commands served, for count-triggered faults
         self.stopped_at = -np.inf  # when the last stop was served (monotonic clock)
         self.follows = 0  # force-mode paths started, for the F/T sensor's count-triggered faults
@@ -79,7 +79,7 @@ class SimArm:
         self.ft = None  # the F/T model, for force mode; set by the driver host
         self._follow: dict[str, Any] | None = None  # the force-mode motion running
         self.q = np.array(q0, dtype=float)
-        self.state_hz, self.rate = state_hz, rate
+        self.clock = clock
         self.sim_time = 0.0
         self.lock = threading.Lock()  # guards the state and the model's data: the F/T loop steps under it too
         self._trajectory: tuple[int, float, np.ndarray, np.ndarray] | None = None  # id, start time, times, positions
@@ -88,12 +88,17 @@ class SimArm:
         self._running = True
         commands = {"move": self._move, "stop": self._stop, "follow": self._follow_path}
         self.endpoint = DriverEndpoint(
-            session, "arm", commands, cell=cell, faults=self.faults, background=frozenset({"move", "follow"})
+            session,
+            "arm",
+            commands,
+            cell=cell,
+            faults=self.faults,
+            background=frozenset({"move", "follow"}),
+            lossless=lossless,
         )
         self._commander: str | None = None  # the client whose motion is running
         self.endpoint.watch_clients(self._client_lost)
-        self._thread = threading.Thread(target=self._loop, name="sim-arm", daemon=True)
-        self._thread.start()
+        clock.every(1.0 / state_hz, self._tick)
 
     def configuration(self) -> np.ndarray:
         """The joint positions now (a copy, read under the lock)."""
@@ -355,24 +360,21 @@ class SimArm:
                 "done": self._done,
                 "error": self._error,
                 "path_point": _passed(self._follow) if self._follow is not None else -1,
+                "clock": self.clock.mode,
             }
 
-    def _loop(self) -> None:
-        period = 1.0 / self.state_hz
-        next_wake = time.monotonic()
-        while self._running:
-            state = self._step(period)
-            if not self._running:
-                break
+    def _tick(self, dt: float) -> None:
+        """One step of the simulation's clock: move, then publish the state."""
+        if not self._running:
+            return  # crashed: nothing moves or publishes
+        state = self._step(dt)
+        if self._running:
             self.endpoint.publish("state", state)
-            next_wake += period / self.rate
-            time.sleep(max(0.0, next_wake - time.monotonic()))
-        self.endpoint.close()  # crashed or closed: the liveliness token goes
+        else:
+            self.endpoint.close()  # crashed now: the liveliness token goes
 
     def close(self) -> None:
         self._running = False
-        if threading.current_thread() is not self._thread:
-            self._thread.join(1.0)
         self.endpoint.close()
 
 

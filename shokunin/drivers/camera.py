@@ -26,7 +26,6 @@ the depth noise to ``sigma_m`` and the outliers to ``outliers`` for ``captures``
 from __future__ import annotations
 
 import threading
-import time
 from typing import Any
 
 import numpy as np
@@ -36,6 +35,7 @@ from shokunin.bus import Binary, CommandError, DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
+from shokunin.runtime.clock import SimClock
 from shokunin.scene import Camera, Shape, sphere_cap_mesh
 from shokunin.skills.geometry.meshes import (
     Mesh,
@@ -52,6 +52,7 @@ from shokunin.skills.geometry.transforms import rotation_between, unit
 
 pin = lazy.load("pinocchio")
 
+STATE_PERIOD_S = 0.2  # simulated seconds between two of the camera's states (its capture count)
 OCCLUDER_STANDOFF = 0.15  # m in front of the target
 
 
@@ -77,9 +78,11 @@ class SimCamera:
         arm: SimArm,
         world: TrueWorld,
         camera: Camera,
+        clock: SimClock,
         cell: str = "sim",
         seed: int = 0,
         faults: FaultPlan | None = None,
+        lossless: bool = False,
     ):
         self.arm, self.world, self.camera = arm, world, camera
         self.faults = faults if faults is not None else FaultPlan()
@@ -91,10 +94,10 @@ class SimCamera:
         self.pen_meshes = {pen.name: pen_mesh(pen.length, pen.radius, pen.tip_length) for pen in world.scene.pens}
         self.object_meshes = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
         self._capture_lock = threading.Lock()
-        self._running = True
-        self.endpoint = DriverEndpoint(session, "camera", {"capture": self._capture}, cell=cell, faults=faults)
-        self._thread = threading.Thread(target=self._loop, name="sim-camera", daemon=True)
-        self._thread.start()
+        self.endpoint = DriverEndpoint(
+            session, "camera", {"capture": self._capture}, cell=cell, faults=faults, lossless=lossless
+        )
+        clock.every(STATE_PERIOD_S, self._tick)
 
     def _meshes(self, occluder: Mesh | None) -> list[Mesh]:
         """Every mesh of the true scene now, in world coordinates."""
@@ -158,14 +161,10 @@ class SimCamera:
         """The points seen now (camera frame, m), ``count`` × 3."""
         return self.scanner.scan(self._meshes(occluder), self.rng, depth_sigma, outliers)
 
-    def _loop(self) -> None:
-        while self._running:
-            self.endpoint.publish("state", {"captures": self.captures})
-            time.sleep(0.2)
+    def _tick(self, dt: float) -> None:
+        self.endpoint.publish("state", {"captures": self.captures})
 
     def close(self) -> None:
-        self._running = False
-        self._thread.join(1.0)
         self.endpoint.close()
 
 

@@ -23,7 +23,6 @@ where the tip is when it fires, so the wrench shows it the way the thesis descri
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 
@@ -32,6 +31,7 @@ from shokunin.bus import DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
+from shokunin.runtime.clock import SimClock
 from shokunin.skills.geometry.contact import contact_force, signed_distance
 
 pin = lazy.load("pinocchio")
@@ -48,27 +48,26 @@ class SimFT:
         session,
         arm: SimArm,
         world: TrueWorld,
+        clock: SimClock,
         state_hz: float = 500.0,
-        rate: float = 1.0,
         cell: str = "sim",
         seed: int = 0,
         faults: FaultPlan | None = None,
+        lossless: bool = False,
     ):
         self.arm, self.world = arm, world
         self.robot = arm.robot
         self.faults = faults if faults is not None else FaultPlan()
         self.noise: Fault | None = None
         self.slip: tuple[Fault, float] | None = None  # the slip in progress and its turning direction
-        self.state_hz, self.rate = state_hz, rate
         self.rng = np.random.default_rng(seed)
         self.sim_time = 0.0
         self._previous_q: np.ndarray | None = None
         self._running = True
         self.trace: list[list[float]] = []  # the true tip's contact points, one every TRACE_STEP
         self._trace_lock = threading.Lock()
-        self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell)
-        self._thread = threading.Thread(target=self._loop, name="sim-ft", daemon=True)
-        self._thread.start()
+        self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell, lossless=lossless)
+        clock.every(1.0 / state_hz, self._tick)
 
     def _tip(self, q: np.ndarray, in_hand: pin.SE3) -> np.ndarray:
         return (self.robot.fk(q, "tcp") * in_hand).translation  # a pen's frame has its origin at the tip
@@ -161,35 +160,33 @@ class SimFT:
         self.world.turn_in_hand(direction * np.radians(fault.params["angle_deg"]) * period / duration)
         return np.array([0.0, direction * fault.params["torque_nm"], 0.0])
 
-    def _loop(self) -> None:
-        period = 1.0 / self.state_hz
-        next_wake = time.monotonic()
-        while self._running:
-            self.sim_time += period
-            with self.arm.lock:  # the arm's model and data are shared: one thread at a time
-                q = self.arm.q.copy()
-                self._fire(q, period)
-                force, torque, contact = self.wrench(q, period, self._previous_q)
-                motion = self._tip_motion(q, period, None) if contact else None
-            self._previous_q = q
-            if motion is not None:
-                self._record(motion[0])
-            torque = torque + self._slip_torque(period)
-            noisy = self.noise is not None and self.noise.active(self.sim_time)
-            force = force + self.rng.normal(0.0, self.noise.params["force_n"] if noisy else FORCE_NOISE, 3)
-            torque = torque + self.rng.normal(0.0, self.noise.params["torque_nm"] if noisy else TORQUE_NOISE, 3)
-            self.endpoint.publish(
-                "state",
-                {
-                    "t": round(self.sim_time, 6),
-                    "force": force.tolist(),
-                    "torque": torque.tolist(),
-                    "frame": "flange",
-                    "contact": contact,
-                },
-            )
-            next_wake += period / self.rate
-            time.sleep(max(0.0, next_wake - time.monotonic()))
+    def _tick(self, period: float) -> None:
+        """One step of the simulation's clock: the wrench now, published."""
+        if not self._running:
+            return
+        self.sim_time += period
+        with self.arm.lock:  # the arm's model and data are shared: one thread at a time
+            q = self.arm.q.copy()
+            self._fire(q, period)
+            force, torque, contact = self.wrench(q, period, self._previous_q)
+            motion = self._tip_motion(q, period, None) if contact else None
+        self._previous_q = q
+        if motion is not None:
+            self._record(motion[0])
+        torque = torque + self._slip_torque(period)
+        noisy = self.noise is not None and self.noise.active(self.sim_time)
+        force = force + self.rng.normal(0.0, self.noise.params["force_n"] if noisy else FORCE_NOISE, 3)
+        torque = torque + self.rng.normal(0.0, self.noise.params["torque_nm"] if noisy else TORQUE_NOISE, 3)
+        self.endpoint.publish(
+            "state",
+            {
+                "t": round(self.sim_time, 6),
+                "force": force.tolist(),
+                "torque": torque.tolist(),
+                "frame": "flange",
+                "contact": contact,
+            },
+        )
 
     def _record(self, tip: np.ndarray) -> None:
         with self._trace_lock:
@@ -207,5 +204,4 @@ class SimFT:
 
     def close(self) -> None:
         self._running = False
-        self._thread.join(1.0)
         self.endpoint.close()

@@ -12,8 +12,6 @@ Bus interface (device ``gripper``; docs/bus.md):
 
 from __future__ import annotations
 
-import threading
-import time
 from typing import Any
 
 import numpy as np
@@ -22,22 +20,30 @@ from shokunin import lazy
 from shokunin.bus import DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
+from shokunin.runtime.clock import SimClock
 
 pin = lazy.load("pinocchio")
 
 
 class SimGripper:
-    def __init__(self, session, arm: SimArm, world: TrueWorld, state_hz: float = 50.0, cell: str = "sim", faults=None):
+    def __init__(
+        self,
+        session,
+        arm: SimArm,
+        world: TrueWorld,
+        clock: SimClock,
+        state_hz: float = 50.0,
+        cell: str = "sim",
+        faults=None,
+        lossless: bool = False,
+    ):
         self.arm, self.world = arm, world
         self.gripper = arm.robot.gripper
         self.width = self.gripper.max_opening
-        self.state_hz = state_hz
-        self._running = True
         self.endpoint = DriverEndpoint(
-            session, "gripper", {"open": self._open, "close": self._close}, cell=cell, faults=faults
+            session, "gripper", {"open": self._open, "close": self._close}, cell=cell, faults=faults, lossless=lossless
         )
-        self._thread = threading.Thread(target=self._loop, name="sim-gripper", daemon=True)
-        self._thread.start()
+        clock.every(1.0 / state_hz, self._tick)
 
     def _tcp(self) -> pin.SE3:
         return self.arm.robot.fk(self.arm.configuration())
@@ -63,12 +69,8 @@ class SimGripper:
             message["true_in_hand"] = {"xyz": in_hand.translation.tolist(), "rpy": rpy.tolist()}
         return message
 
-    def _loop(self) -> None:
-        while self._running:
-            self.endpoint.publish("state", self.state())
-            time.sleep(1.0 / self.state_hz)
+    def _tick(self, dt: float) -> None:
+        self.endpoint.publish("state", self.state())
 
     def close(self) -> None:
-        self._running = False
-        self._thread.join(1.0)
         self.endpoint.close()

@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import time
-
 from shokunin import lazy
 from shokunin.bus import open_session
 from shokunin.drivers.arm import SimArm
@@ -13,6 +11,7 @@ from shokunin.drivers.ft import SimFT
 from shokunin.drivers.gripper import SimGripper
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultPlan
+from shokunin.runtime.clock import STEP_S, SimClock
 from shokunin.runtime.context import DEFAULT_SEED
 from shokunin.scene import DEFAULT_SCENE, load_scene
 from shokunin.security import BusSecurity
@@ -22,13 +21,17 @@ from shokunin.skills.motion.robot import Robot
 class DriverHost:
     """The simulated cell's drivers, listening on ``listen`` endpoints; the scene gives the arm
     model and the true world (its pens); the sensors' noise is drawn from ``seed``; ``security``:
-    who may reach them (shokunin.security)."""
+    who may reach them (shokunin.security).
+
+    They step on one simulated clock: ``clock`` (an embedded cell's, in lockstep with its run),
+    or one of their own paced at ``rate`` × real time."""
 
     def __init__(
         self,
         listen: list[str],
         scene: str = DEFAULT_SCENE,
         rate: float = 1.0,
+        clock: SimClock | None = None,
         faults: FaultPlan | None = None,
         arm: str | None = None,
         seed: int = DEFAULT_SEED,
@@ -38,24 +41,32 @@ class DriverHost:
         self.endpoints = list(listen)
         self.scene = load_scene(scene, arm)
         self.world = TrueWorld(self.scene, faults)
+        self.own_clock = clock is None
+        self.clock = clock if clock is not None else SimClock(STEP_S, rate)
         if faults is not None:
-            faults.started = time.monotonic()  # bus faults' after_s counts from the drivers' start
+            faults.start(self.clock)  # bus faults' after_s counts from the drivers' start
         self.session = open_session(listen=listen, security=security)
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
-        self.arm = SimArm(self.session, robot, robot.home, rate=rate, faults=faults)
-        self.gripper = SimGripper(self.session, self.arm, self.world, faults=faults)
-        self.ft = SimFT(self.session, self.arm, self.world, rate=rate, faults=faults, seed=seed)
+        lossless = self.clock.rate is None  # in lockstep, the run counts on every state arriving
+        common = {"faults": faults, "lossless": lossless}
+        self.arm = SimArm(self.session, robot, robot.home, self.clock, **common)
+        self.gripper = SimGripper(self.session, self.arm, self.world, self.clock, **common)
+        self.ft = SimFT(self.session, self.arm, self.world, self.clock, seed=seed, **common)
         self.arm.ft = self.ft  # force mode closes its loop on the same contact model
         self.camera = (
-            SimCamera(self.session, self.arm, self.world, self.scene.camera, faults=faults, seed=seed)
+            SimCamera(self.session, self.arm, self.world, self.scene.camera, self.clock, seed=seed, **common)
             if self.scene.camera
             else None
         )
+        self.drivers = [d for d in (self.arm, self.gripper, self.ft, self.camera) if d is not None]
+
+    def sent(self) -> dict[tuple[str, str], int]:
+        """How many messages each driver published, by (device, topic)."""
+        return {(d.endpoint.device, topic): n for d in self.drivers for topic, n in dict(d.endpoint.sent).items()}
 
     def close(self) -> None:
-        if self.camera is not None:
-            self.camera.close()
-        self.ft.close()
-        self.gripper.close()
-        self.arm.close()
+        if self.own_clock:
+            self.clock.close()  # nothing steps while the drivers close
+        for driver in reversed(self.drivers):
+            driver.close()
         self.session.close()

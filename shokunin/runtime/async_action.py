@@ -13,23 +13,27 @@ Fallback tries around a lost device, the run ends.
 from __future__ import annotations
 
 import abc
+import math
 import threading
 from typing import Any
 
 from py_trees.common import Status
 
+from shokunin.runtime.clock import Clock, Event
 from shokunin.runtime.errors import DeviceFault
 from shokunin.runtime.node import Action
 
 
 class _Run:
-    """One run of the work: its thread, its cancel event, and where its outcome lands.
+    """One run of the work: its thread, its cancel and finished events (on the run's clock), and
+    where its outcome lands.
 
     Each run has its own, so a worker that outlived a halt can only ever report to its own run.
     """
 
-    def __init__(self) -> None:
-        self.cancel = threading.Event()
+    def __init__(self, clock: Clock) -> None:
+        self.cancel = clock.event()
+        self.finished = clock.event()
         self.outcome: tuple[bool, Any] | None = None
         self.thread: threading.Thread | None = None
 
@@ -44,11 +48,12 @@ class AsyncAction(Action):
         self._run: _Run | None = None
 
     @abc.abstractmethod
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> Any:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> Any:
         """Do the work on a worker thread and return its result.
 
-        ``inputs`` holds every input port's value. Check ``cancel`` often (or wait on it instead
-        of sleeping) and return soon after it is set. Do not touch the blackboard here.
+        ``inputs`` holds every input port's value. Check ``cancel`` often (or wait on it,
+        ``cancel.wait(s)``, instead of sleeping: it waits on the run's clock) and return soon
+        after it is set. Do not touch the blackboard here.
         """
 
     def finish(self, result: Any) -> Status:
@@ -67,11 +72,13 @@ class AsyncAction(Action):
     def initialise(self) -> None:
         self.feedback_message = ""
         inputs = {port.name: self.get(port.name) for port in self.PORTS if port.reads}
-        run = self._run = _Run()
+        run = self._run = _Run(self.context.time)
         run.thread = threading.Thread(target=self._work, args=(run, inputs), name=self.path, daemon=True)
+        self.context.time.join()  # counted from now: the clock waits for the work to start
         run.thread.start()
 
     def _work(self, run: _Run, inputs: dict[str, Any]) -> None:
+        self.context.time.adopt()
         outcome: tuple[bool, Any] = (False, RuntimeError("work ended without a result"))
         try:
             outcome = (True, self.work(inputs, run.cancel))
@@ -80,6 +87,8 @@ class AsyncAction(Action):
         finally:
             run.outcome = outcome
             self.context.wakeup.set()
+            run.finished.set()
+            self.context.time.leave()
 
     def update(self) -> Status:
         run = self._run
@@ -97,10 +106,12 @@ class AsyncAction(Action):
 
     def terminate(self, new_status: Status) -> None:
         run, self._run = self._run, None
-        if new_status == Status.INVALID and run is not None and run.thread is not None and run.thread.is_alive():
+        if new_status == Status.INVALID and run is not None and not run.finished.is_set():
             run.cancel.set()
-            run.thread.join(self.HALT_TIMEOUT_S)
-            if run.thread.is_alive():
+            # waiting on the run's clock, so that the work can still move the arm (and stop it);
+            # a bound in wall time all the same, as the work may ignore ``cancel``
+            self.context.time.sleep_until(math.inf, run.finished, poll_s=self.HALT_TIMEOUT_S)
+            if not run.finished.is_set():
                 self.context.emit(
                     "error", node=self.path, message=f"work still running {self.HALT_TIMEOUT_S} s after halt"
                 )

@@ -10,14 +10,13 @@ them; the nodes that need more (a bus client, a scene, a robot model) know the r
 
 from __future__ import annotations
 
-import threading
-import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from py_trees.common import Status
 
 from shokunin.runtime.blackboard import Blackboard
+from shokunin.runtime.clock import Clock
 
 if TYPE_CHECKING:
     from shokunin.runtime.node import Node
@@ -41,6 +40,9 @@ class Resources(Protocol):
     def close(self) -> None:
         """Release every device (stop motions, close connections); called once, at the end."""
 
+    # Optional: ``clock``, the :class:`~shokunin.runtime.clock.Clock` the devices keep (a
+    # simulation's); the run then keeps it too. Without one a run keeps wall time.
+
 
 class NoResources:
     """The resources of a tree that only uses the blackboard and the clock."""
@@ -59,15 +61,14 @@ class RunContext:
     """What the nodes of one running tree share: blackboard, clock, event sink, wake-up signal,
     the run's seed and its :class:`Resources`."""
 
-    def __init__(
-        self, resources: Resources | None = None, clock: Callable[[], float] = time.monotonic, seed: int = DEFAULT_SEED
-    ):
+    def __init__(self, resources: Resources | None = None, clock: Clock | None = None, seed: int = DEFAULT_SEED):
         self.resources: Resources = resources if resources is not None else NoResources()
         self.seed = seed
         self.blackboard = Blackboard()
-        self.clock = clock
-        self.started = clock()
-        self.wakeup = threading.Event()  # set by async work that finished, so the runner ticks at once
+        self.time = clock or getattr(self.resources, "clock", None) or Clock()  # the run's Clock
+        self.clock = self.time.now  # what a node reads the time from (s)
+        self.started = self.clock()
+        self.wakeup = self.time.event()  # set by async work that finished, so the runner ticks at once
         self.status_listeners: list[Callable[[Node, Status], None]] = []
         self.event_listeners: list[EventSink] = []
         self.wake_times: list[float] = []  # clock times at which a node needs a tick (deadlines)

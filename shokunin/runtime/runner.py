@@ -178,15 +178,26 @@ def run_tree(
     clock = context.clock
     start = clock()
     deadline = start + timeout_s if timeout_s is not None else math.inf
+    # a simulated clock stands still while a tick runs: --timeout bounds wall time too
+    wall_limit = timeout_s if timeout_s is not None else math.inf
     period = 1.0 / tick_hz
     ticks = 0
     status, message = "FAULT", ""
     root = None
     behaviour_tree = None
-    watchdog = _Watchdog(lambda: bool(stop_signal) or clock() >= deadline)
+    wall_start = time.monotonic()
+
+    def timed_out() -> bool:
+        return clock() >= deadline or time.monotonic() - wall_start >= wall_limit
+
+    watchdog = _Watchdog(lambda: bool(stop_signal) or timed_out())
+    context.time.join()  # this thread takes part in the run's time (shokunin.runtime.clock)
+    context.time.adopt()
     try:
         if journal is not None:
-            journal.write("start", tree=tree.id, file=str(tree.file), params=tree.params, seed=seed)
+            journal.write(
+                "start", tree=tree.id, file=str(tree.file), params=tree.params, seed=seed, clock=context.time.mode
+            )
         console.line(f"running tree '{tree.id}' ({tree.file.name})")
         lazy.load_all()  # the nodes' libraries, before any thread of theirs starts (shokunin.lazy)
         context.resources.open(context.emit, seed)
@@ -215,7 +226,7 @@ def run_tree(
             if stop_signal:
                 status, message = "INTERRUPTED", f"stopped by {signal.Signals(stop_signal[0]).name}"
                 break
-            if clock() >= deadline:
+            if timed_out():
                 status, message = "TIMEOUT", f"still running after {timeout_s:g} s"
                 break
     except _Stuck:
@@ -251,6 +262,7 @@ def run_tree(
                 behaviour_tree.shutdown()
             except Exception as exc:  # noqa: BLE001
                 message += f"; shutdown failed: {type(exc).__name__}: {exc}"
+        context.time.leave()
         lost = context.resources.lost(0.0) if status == "FAULT" else []
         try:
             context.resources.close()
@@ -264,6 +276,7 @@ def run_tree(
             fixed = {
                 "status": status,
                 "duration_s": round(duration, 6),
+                **({"wall_s": round(time.monotonic() - wall_start, 3)} if context.time.mode != "wall" else {}),
                 "ticks": ticks,
                 **({"lost": sorted(set(lost))} if lost else {}),
             }
@@ -333,11 +346,11 @@ class _Watchdog:
 
 
 def _wait_for_next_tick(context: RunContext, next_tick: float, deadline: float, stop_signal: list[int]) -> None:
-    """Sleep until the next tick is due, a node's deadline comes, async work finishes or a signal arrives."""
+    """Sleep until the next tick is due, a node's deadline comes, async work finishes or a signal
+    arrives, on the run's clock."""
     now = context.clock()
     context.wake_times = [t for t in context.wake_times if t > now]
     wake = min([next_tick, deadline, *context.wake_times])
-    while not stop_signal:
-        remaining = wake - context.clock()
-        if remaining <= 0 or context.wakeup.wait(min(remaining, SIGNAL_POLL_S)):
+    while not stop_signal and context.clock() < wake:
+        if context.time.sleep_until(wake, context.wakeup, poll_s=SIGNAL_POLL_S):
             return

@@ -129,9 +129,7 @@ def test_halting_returns_once_the_state_shows_the_arm_held(cell):
 
 
 def run_harness(tmp_path, root):
-    h = Harness(tree_text(root), tmp_path, resources=Cell())
-    h.now = None
-    h.context.clock = time.monotonic
+    h = Harness(tree_text(root), tmp_path, resources=Cell(rate=1.0))
     h.tree.setup(timeout=30)
     return h
 

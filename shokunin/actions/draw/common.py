@@ -4,7 +4,6 @@ held pen, and :class:`DrawAction`, the base that reaches the cell and notes figu
 from __future__ import annotations
 
 import functools
-import threading
 import time
 from dataclasses import dataclass, field
 
@@ -17,6 +16,7 @@ from shokunin.actions.motion import arm_state, run_path
 from shokunin.cell import cell_of
 from shokunin.drivers.camera import points_from_reply
 from shokunin.runtime.async_action import AsyncAction
+from shokunin.runtime.clock import Event
 from shokunin.scene import collision_world
 from shokunin.skills.geometry.meshes import RobotMeshes
 from shokunin.skills.motion.collision import cylinder
@@ -81,10 +81,10 @@ class DrawAction(AsyncAction):
             record(self, self.measured)
         return status
 
-    def q(self, cancel: threading.Event) -> np.ndarray:
+    def q(self, cancel: Event) -> np.ndarray:
         return np.asarray(arm_state(self.bus, cancel)["q"])
 
-    def move(self, path: np.ndarray, cancel: threading.Event) -> bool:
+    def move(self, path: np.ndarray, cancel: Event) -> bool:
         """Run a joint path at the free-motion speed."""
         return run_path(self.bus, self.robot, path, cancel, MOTION_SPEED)
 
@@ -94,7 +94,8 @@ class DrawAction(AsyncAction):
         return RobotMeshes(self.robot)
 
     def add_time(self, figure: str, since: float) -> None:
-        """Add the seconds since ``since`` (``time.perf_counter``) to a time figure of the result."""
+        """Add the seconds of computation since ``since`` (``time.perf_counter``: wall time, which
+        a simulation in lockstep does not count) to a time figure of the result."""
         self.measured.add(figure, time.perf_counter() - since)
 
     def capture(self) -> np.ndarray:

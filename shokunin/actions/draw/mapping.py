@@ -3,7 +3,6 @@ grouped by pen."""
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from shokunin.actions.draw.common import DrawAction, PenJob, StrokeJob
 from shokunin.actions.figures import FIGURES
 from shokunin.drivers.camera import shape_mesh
 from shokunin.runtime.blackboard import Binding
+from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import drawing
@@ -82,7 +82,7 @@ class MapStrokes(DrawAction):
                 problems.append(f"drawing {drawing.literal!r} is not circle, text:WORDS, nor a stroke file")
         return problems
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         started = time.perf_counter()
         strokes = drawing_strokes(inputs["drawing"], inputs["size"], inputs["step"], list(inputs["pens"]))
         mesh = placed(shape_mesh(self.scene.surface.shape), inputs["surface"])

@@ -3,7 +3,6 @@ putting it back."""
 
 from __future__ import annotations
 
-import threading
 import time
 from typing import Any
 
@@ -12,6 +11,7 @@ import numpy as np
 from shokunin import lazy
 from shokunin.actions.draw.common import DrawAction, PenJob, planner_world
 from shokunin.actions.figures import FIGURES
+from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 from shokunin.scene import collision_world
@@ -39,7 +39,7 @@ class ReasonGrasps(DrawAction):
         FIGURES,
     )
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any] | bool:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
         started = time.perf_counter()
         job, pens = inputs["job"], inputs["pens"]
         pen = self.scene.pen(job.pen)
@@ -80,7 +80,7 @@ class PickPen(DrawAction):
         In("grasps", list, doc="common grasps, the one to use first"),
     )
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         job, plan = inputs["job"], inputs["grasps"][0]
         grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
         world = collision_world(self.scene, self.robot)
@@ -107,7 +107,7 @@ class ShowPen(DrawAction):
 
     PORTS = (In("job", PenJob, doc="the pen held"), In("grasps", list, doc="the grasp held first"))
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         job, plan = inputs["job"], inputs["grasps"][0]
         world = planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
         motion = plan_motion(world, self.q(cancel), plan.show_q)
@@ -127,7 +127,7 @@ class ReturnPen(DrawAction):
         In("grasps", list, doc="the grasp held first"),
     )
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         job, plan = inputs["job"], inputs["grasps"][0]
         grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
         above = lifted_pose(grasp_tcp)

@@ -3,7 +3,6 @@ a held pen's pose in the hand."""
 
 from __future__ import annotations
 
-import threading
 from typing import Any
 
 import numpy as np
@@ -12,6 +11,7 @@ from shokunin import lazy
 from shokunin.actions.draw.common import DrawAction
 from shokunin.actions.figures import FIGURES
 from shokunin.drivers.camera import shape_mesh
+from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import perception
@@ -33,7 +33,7 @@ class DetectObjects(DrawAction):
         FIGURES,
     )
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         camera = self.scene.camera
         if camera is None:
             raise RuntimeError(f"scene {self.scene.name!r} has no camera to detect objects with")
@@ -74,7 +74,7 @@ class EstimateInHand(DrawAction):
         FIGURES,
     )
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         pen = self.scene.pen(inputs["pen"])
         expected = inputs["grasps"][0].grasp.object_T_tcp.inverse()
         q = self.q(cancel)

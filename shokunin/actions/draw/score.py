@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import threading
 from typing import Any
 
 import numpy as np
 
 from shokunin.actions.draw.common import DrawAction
 from shokunin.actions.figures import FIGURES
+from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import drawing
@@ -28,7 +28,7 @@ class ScoreDrawing(DrawAction):
         FIGURES,
     )
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> bool:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         trace = np.asarray(self.bus.request("ft", "trace", {"clear": True})["points"]).reshape(-1, 3)
         score = drawing.score_trace(trace, inputs["goal"], inputs["tolerance"])
         self.measured.set(

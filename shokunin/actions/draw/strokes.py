@@ -3,7 +3,6 @@ drawn under force control while the F/T sensor is watched for slippage."""
 
 from __future__ import annotations
 
-import threading
 import time
 from typing import Any
 
@@ -14,6 +13,7 @@ from shokunin.actions.draw.common import DrawAction, StrokeJob, planner_world
 from shokunin.actions.draw.slip_watch import SlipWatch
 from shokunin.actions.figures import FIGURES
 from shokunin.actions.motion import wait_done
+from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import drawing
@@ -44,7 +44,7 @@ class PlanStroke(DrawAction):
         FIGURES,
     )
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any] | bool:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
         stroke = inputs["stroke"]
         first = inputs["progress"].get(stroke.index, 0)
         if first >= len(stroke.poses) - 1:
@@ -84,7 +84,7 @@ class DrawStroke(DrawAction):
         FIGURES,
     )
 
-    def work(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         try:
             return self._draw(inputs, cancel)
         except RuntimeError as exc:  # say which stroke was interrupted
@@ -93,7 +93,7 @@ class DrawStroke(DrawAction):
                 f"stroke {inputs['stroke'].index} from point {motion.first if motion else '-'}: {exc}"
             ) from exc
 
-    def _draw(self, inputs: dict[str, Any], cancel: threading.Event) -> dict[str, Any]:
+    def _draw(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         stroke, motion = inputs["stroke"], inputs["motion"]
         progress = dict(inputs["progress"])
         if motion is None:
@@ -105,7 +105,7 @@ class DrawStroke(DrawAction):
         if not self.move(approach.path, cancel):
             return {"slip": None, "progress": progress}
         force = inputs["force"] if inputs["force_control"] else 0.0
-        started = time.perf_counter()
+        started = self.context.clock()  # the robot's time (simulated in a simulation), not the computer's
         reply = self.bus.request(
             "arm",
             "follow",
@@ -130,7 +130,7 @@ class DrawStroke(DrawAction):
         except RuntimeError:  # the arm stopped force mode (a jump, out of reach): the pen comes off first
             self._lift(inputs["in_hand"], cancel)
             raise
-        self.add_time("drawing_s", started)
+        self.measured.add("drawing_s", self.context.clock() - started)
         self._lift(inputs["in_hand"], cancel)
         if done:
             progress[stroke.index] = len(stroke.poses)
@@ -150,7 +150,7 @@ class DrawStroke(DrawAction):
             "progress": progress,
         }
 
-    def _lift(self, in_hand: pin.SE3, cancel: threading.Event) -> None:
+    def _lift(self, in_hand: pin.SE3, cancel: Event) -> None:
         """Take the pen off the surface: back along itself, as far as a stroke starts above its
         first point (straight up would drag a pen tilted over an edge along the face beside it)."""
         q = self.q(cancel)
