@@ -131,7 +131,7 @@ def tree_text(root: str, extra: str = "") -> str:
 class HandClock(Clock):
     """A clock that reads what the test set: ``harness.now``."""
 
-    def __init__(self, harness: "Harness"):
+    def __init__(self, harness: Harness):
         super().__init__()
         self.harness = harness
 

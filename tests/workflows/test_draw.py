@@ -28,7 +28,8 @@ from shokunin.skills.motion.grasps import pen_grasps
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.robot import Robot
 
-RATE = 4.0  # the simulation runs 4 × real time in these tests
+RATE = None  # --rate max: the embedded simulation in lockstep with the tree, as fast as it computes
+DRIVERS_RATE = 4.0  # drivers served apart keep wall time: 4 × real time
 BOX_EDGE = {
     "scene": "box",
     "origin": [0.0, 0.035, 0.05],
@@ -188,6 +189,7 @@ def default_run(tmp_path_factory):
     return run_draw(tmp_path_factory.mktemp("draw"))
 
 
+@pytest.mark.slow
 def test_the_default_run_draws_the_circle_on_the_cylinder(default_run):
     result, events = default_run
     assert result.status == "SUCCESS", result.message
@@ -203,6 +205,7 @@ def test_the_default_run_draws_the_circle_on_the_cylinder(default_run):
     assert len(picked) == 1 and len(returned) == 1 and returned[0] > picked[0]
 
 
+@pytest.mark.slow
 def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_lift_strategy(tmp_path):
     """Thesis Fig. 3.28: on a surface that does not bend after the gap, Algorithm 2's forward
     search finds nowhere to resume and gives up the rest of the stroke; the appendix's
@@ -234,6 +237,7 @@ def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_l
     assert search_coverage < 0.6 and 0.85 < lift_coverage < 1.0, (search_coverage, lift_coverage)
 
 
+@pytest.mark.slow
 def test_an_in_hand_pen_offset_beyond_the_threshold_makes_the_tree_grasp_again(tmp_path):
     result, events = run_draw(
         tmp_path,
@@ -249,6 +253,7 @@ def test_an_in_hand_pen_offset_beyond_the_threshold_makes_the_tree_grasp_again(t
     assert events[-1]["coverage"] >= 0.95
 
 
+@pytest.mark.slow
 def test_a_stroke_the_first_grasp_cannot_plan_is_drawn_with_the_next_after_one_plan_attempt(tmp_path, monkeypatch):
     """A plan failure is not a slippage: the tree drops the grasp at once (a ``regrasp``), it does
     not re-plan the same stroke with the same grasp."""
@@ -277,6 +282,7 @@ def test_a_stroke_the_first_grasp_cannot_plan_is_drawn_with_the_next_after_one_p
     assert events[-1]["coverage"] >= 0.95
 
 
+@pytest.mark.slow
 def test_two_runs_with_the_same_seed_give_the_same_journal(default_run, tmp_path):
     """Every random generator of a run (IK restarts, OMPL, the camera's and the F/T sensor's noise)
     is drawn from the run's seed: the same seed, the same statuses and detections; another seed,
@@ -298,6 +304,7 @@ def test_two_runs_with_the_same_seed_give_the_same_journal(default_run, tmp_path
     assert detections[1]["surface_found_mm"] != detections[0]["surface_found_mm"]  # the camera's noise follows the seed
 
 
+@pytest.mark.slow
 def test_a_dropped_camera_frame_is_captured_again_and_detection_goes_on(tmp_path):
     (tmp_path / "detect.yaml").write_text(
         "tree: detect\nroot:\n  Sequence:\n    children:\n"
@@ -312,10 +319,11 @@ def test_a_dropped_camera_frame_is_captured_again_and_detection_goes_on(tmp_path
     assert [(e["driver"], e["kind"]) for e in events if e["event"] == "fault"] == [("camera", "drop")]
 
 
+@pytest.mark.slow
 def test_killing_the_drivers_mid_stroke_ends_the_run_at_once_naming_what_was_running(tmp_path):
     endpoint = free_endpoint()
     drivers = subprocess.Popen(
-        [sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--rate", str(RATE)],
+        [sys.executable, "-m", "shokunin.cli", "drivers", "--listen", endpoint, "--rate", str(DRIVERS_RATE)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -345,6 +353,7 @@ def test_killing_the_drivers_mid_stroke_ends_the_run_at_once_naming_what_was_run
         drivers.wait()
 
 
+@pytest.mark.slow
 def test_draw_in_four_colours_picks_each_pen_in_turn_and_returns_it(tmp_path):
     result, events = run_draw(tmp_path, {"drawing": "text:DRAW"})
     assert result.status == "SUCCESS", result.message
@@ -360,6 +369,7 @@ def test_draw_in_four_colours_picks_each_pen_in_turn_and_returns_it(tmp_path):
         assert any(put_back < start < next_back for start in starts)
 
 
+@pytest.mark.slow
 def test_force_noise_and_a_refused_move_end_with_a_status_and_a_reason(tmp_path):
     (tmp_path / "noise").mkdir()
     (tmp_path / "reject").mkdir()
@@ -380,6 +390,7 @@ def test_force_noise_and_a_refused_move_end_with_a_status_and_a_reason(tmp_path)
     assert refused.status == "SUCCESS", refused.message  # and the regrasp loop picks again
 
 
+@pytest.mark.slow
 def test_without_force_control_a_surface_off_its_detected_pose_loses_part_of_the_stroke(tmp_path):
     """Thesis Fig. 3.18: the cylinder's top tilts 2° once drawing starts (after the camera saw
     it level — what a calibration error looks like). Followed as planned, the pen loses the
@@ -400,6 +411,7 @@ def test_without_force_control_a_surface_off_its_detected_pose_loses_part_of_the
     )  # a section of the circle is lost (1.0 vs 0.85 here)
 
 
+@pytest.mark.slow
 def test_the_strokes_map_onto_the_cameras_points_of_the_surface_and_an_unknown_target_is_named(tmp_path):
     (tmp_path / "cloud").mkdir()
     result, events = run_draw(tmp_path / "cloud", {"target": "cloud"})
@@ -414,6 +426,7 @@ def test_the_strokes_map_onto_the_cameras_points_of_the_surface_and_an_unknown_t
         load_tree("draw", {"strategy": "jump"})
 
 
+@pytest.mark.slow
 def test_another_arm_on_the_cells_base_draws_the_circle_and_an_unknown_one_is_named(tmp_path):
     (tmp_path / "xarm7").mkdir()
     result, events = run_draw(tmp_path / "xarm7", {"robot": "xarm7"})
@@ -423,6 +436,7 @@ def test_another_arm_on_the_cells_base_draws_the_circle_and_an_unknown_one_is_na
         run_draw(tmp_path, {"robot": "ur5"})
 
 
+@pytest.mark.slow
 def test_a_circle_across_the_box_edge_turns_the_pen_later_when_the_edge_lies_further_than_seen(tmp_path):
     """Thesis Fig. 3.21(c): a circle across the box's edge, the box 3 mm further along +y than
     the camera saw it once drawing starts, so the top goes on where the pen was planned to turn
@@ -445,6 +459,7 @@ def test_a_circle_across_the_box_edge_turns_the_pen_later_when_the_edge_lies_fur
     assert skips and set(skips) == {("skip_forward", "lift")}, skips
 
 
+@pytest.mark.slow
 def test_a_circle_across_the_box_edge_skips_forward_when_the_edge_lies_before_where_it_was_seen(tmp_path):
     """Thesis Fig. 3.21(b): the box 3 mm back along -y, so the top ends before the planned
     edge: the surface is lost and Algorithm 2 skips forward to where the pen turns; the pen
@@ -463,6 +478,7 @@ def test_a_circle_across_the_box_edge_skips_forward_when_the_edge_lies_before_wh
     assert both_events[-1]["coverage"] > search_events[-1]["coverage"] + 0.3, (both_events[-1], search_events[-1])
 
 
+@pytest.mark.slow
 def test_a_circle_across_the_box_edge_is_drawn_when_the_box_has_turned(tmp_path):
     """Thesis Fig. 3.21(d): the box turned 5° about z once drawing starts, so one crossing of
     the edge lies further than seen and the other before it."""

@@ -57,14 +57,15 @@ def plan_motion(
     resolution: float = 0.02,
     step: float = 1.0,
     simplify: bool = True,
-    simplify_s: float = 0.05,
     verify_resolution: float = 0.005,
     try_direct: bool = True,
 ) -> MotionPlan:
     """A collision-free joint path from ``start`` to ``goal``.
 
     ``resolution`` (rad) is the largest joint move between two checked states along an edge;
-    ``step`` (rad) bounds how far the tree grows at once; shortcutting gets ``simplify_s``. The
+    ``step`` (rad) bounds how far the tree grows at once; a path is shortened by OMPL's vertex
+    reduction and partial shortcuts, as many tries as it has states (a budget in steps, not
+    seconds: the same plan on a loaded machine). The
     result is re-checked every ``verify_resolution`` rad; a path that fails is planned again.
     With ``try_direct`` the straight joint-space segment is checked first (at that resolution)
     and returned when free (``detail`` says ``direct``), without sampling.
@@ -117,9 +118,12 @@ def plan_motion(
         status = setup.solve(left)
         if not setup.haveExactSolutionPath():
             return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, str(status))
-        if simplify:
-            setup.simplifySolution(simplify_s)
         solution = setup.getSolutionPath()
+        if simplify:
+            shortener = og.PathSimplifier(info)
+            shortener.reduceVertices(solution)
+            shortener.partialShortcutPath(solution)
+            shortener.reduceVertices(solution)
         path = np.array([[solution.getState(k)[i] for i in range(n)] for k in range(solution.getStateCount())])
         # OMPL checks edges at discrete states; re-check the result at a finer step before trusting it.
         contact = next((c for q in densify(path, verify_resolution) if (c := world.collision(q)) is not None), None)

@@ -1,0 +1,57 @@
+"""One simulated clock: with ``--rate max`` two runs with the same seed, scene and faults write
+the same journal, also with a CPU burner beside the second (the wall-clock figures aside)."""
+
+import json
+import multiprocessing
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+WALL_FIGURES = ("wall_s", "planning_s", "mapping_s")  # measured on the computer's clock
+BACK = "faults:\n  - {driver: scene, kind: surface_offset, translation: [0, -0.003, 0], when: {stroke: 0, point: 0}}\n"
+BOX_EDGE = ["--set", "scene=box", "--set", "origin=[0.0, 0.035, 0.05]", "--set", "size=0.04"]
+
+
+def burn(seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pass
+
+
+def journal(tmp_path, name, args):
+    log = tmp_path / f"{name}.jsonl"
+    done = subprocess.run(
+        [sys.executable, "-m", "shokunin.cli", "run", "draw", "--journal", str(log), *args],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    return [{k: v for k, v in event.items() if k not in WALL_FIGURES} for event in events]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["draw", "fig3_21b"])
+def test_two_runs_write_the_same_journal_quiet_or_loaded(tmp_path, case):
+    (tmp_path / "back.yaml").write_text(BACK)
+    args = [] if case == "draw" else [*BOX_EDGE, "--faults", str(tmp_path / "back.yaml")]
+    quiet = journal(tmp_path, "quiet", args)
+    burners = [multiprocessing.Process(target=burn, args=(900.0,), daemon=True) for _ in range(os.cpu_count() or 2)]
+    for burner in burners:
+        burner.start()
+    try:
+        loaded = journal(tmp_path, "loaded", args)
+    finally:
+        for burner in burners:
+            burner.terminate()
+            burner.join()
+    assert quiet[0]["clock"] == "max" and quiet[-1]["status"] == "SUCCESS"
+    if case == "fig3_21b":
+        assert any(e["event"] == "recovery" for e in quiet)  # the loop it proves runs the same way
+    assert len(loaded) == len(quiet)
+    for index, (a, b) in enumerate(zip(quiet, loaded, strict=True)):
+        assert a == b, f"event {index} differs"
