@@ -397,15 +397,16 @@ class BusClient:
 
     def _on_fault(self, sample: zenoh.Sample) -> None:
         device = str(sample.key_expr).split("/")[2]
-        self._count((device, "fault"))
         try:
             message = decode(sample.payload, f"{self.cell}/{device}/fault")
+            with self._lock:
+                callbacks = list(self._fault_callbacks)
+            for callback in callbacks:
+                callback(device, message)
         except BusError:
-            return
-        with self._lock:
-            callbacks = list(self._fault_callbacks)
-        for callback in callbacks:
-            callback(device, message)
+            pass  # a malformed fault report is dropped
+        finally:
+            self._count((device, "fault"))  # counted once told, so that a lockstep run waits for it
 
     def on_fault(self, callback: Callable[[str, dict[str, Any]], None]) -> None:
         """Call ``callback(device, message)`` (on a zenoh thread) when a driver reports an injected fault."""

@@ -106,8 +106,16 @@ class Cell:
             if self._host is not None and self.rate is None:
                 self._lockstep(self._host, self._bus)
             self._bus.on_lost(self.lost_drivers.append)
-            self._bus.on_fault(lambda device, message: self._emit("fault", **{"driver": device, **message}))
+            self._bus.on_fault(self._journal_fault)
         return self._bus
+
+    def _journal_fault(self, device: str, message: dict[str, Any]) -> None:
+        """Journal a fault a driver fired: embedded drivers keep the run's clock, so it is
+        journaled at the instant it fired, not when its message arrived (which varies)."""
+        at_s = message.get("at_s")
+        embedded = self._host is not None and self.faults is not None and isinstance(at_s, int | float)
+        at = self.faults.started + at_s if embedded else None
+        self._emit("fault", at=at, **{"driver": device, **message})
 
     def _lockstep(self, host, bus) -> None:
         """In lockstep the run sees, at every instant it wakes at, all that the drivers published

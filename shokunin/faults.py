@@ -106,7 +106,8 @@ class Fault:
             name: list(value) if isinstance(value, tuple) else None if value == math.inf else value
             for name, value in self.params.items()
         }
-        return {"kind": self.kind, "trigger": trigger, **params, "where": self.where}
+        fired = {"at_s": round(self.fired_at, 6)} if self.fired_at is not None else {}
+        return {"kind": self.kind, "trigger": trigger, **params, "where": self.where, **fired}
 
 
 class FaultPlan:

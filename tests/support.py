@@ -176,8 +176,14 @@ class Harness:
         finishes; taking part in the clock's time (a Cell's simulation in lockstep waits for it)."""
         end = time.monotonic() + limit_s
         with self.context.time.participating():
-            while self.tick() == Status.RUNNING and time.monotonic() < end:
+            while self._tick_clearing_wakeup() == Status.RUNNING and time.monotonic() < end:
                 self.context.time.sleep(0.01, self.context.wakeup)
+        return self.root.status
+
+    def _tick_clearing_wakeup(self) -> Status:
+        """One tick, as the runner's: async work finishing from now on wakes the next."""
+        self.context.wakeup.clear()
+        self.tick()
         return self.root.status
 
     def __getitem__(self, path: str):

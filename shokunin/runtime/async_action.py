@@ -35,6 +35,7 @@ class _Run:
         self.cancel = clock.event()
         self.finished = clock.event()
         self.outcome: tuple[bool, Any] | None = None
+        self.updated = False  # whether the tick that started it (which never sees its outcome) is over
         self.thread: threading.Thread | None = None
 
 
@@ -92,6 +93,9 @@ class AsyncAction(Action):
 
     def update(self) -> Status:
         run = self._run
+        if run is not None and not run.updated:  # quick work is seen done a tick later, never sooner by chance
+            run.updated = True
+            return Status.RUNNING
         if run is None or run.outcome is None:
             return Status.RUNNING
         ok, value = run.outcome

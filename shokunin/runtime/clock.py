@@ -103,6 +103,11 @@ class Clock:
         finally:
             self.leave()
 
+    def quiesce(self, poll_s: float | None = None) -> bool:
+        """Wait until the run's other threads are idle (see SimClock); with ``poll_s``, return
+        after at most that many wall seconds anyway. Whether they are. At once for wall time."""
+        return True
+
     def close(self) -> None:
         """Stop any thread the clock runs; waiters return."""
 
@@ -179,6 +184,28 @@ class SimClock(Clock):
                     self._busy += 1
         return event is not None and event.is_set()
 
+    def quiesce(self, poll_s: float | None = None) -> bool:
+        """Lockstep: wait until every other participant waits for a later instant or for an event
+        not set, or has left. The runner does before it ticks, so that what work woken at the same
+        instant does (finish, or wait again) has happened, whatever the threads' speeds."""
+        if self.rate is not None or not getattr(self._local, "participant", False):
+            return True
+        give_up = time.monotonic() + poll_s if poll_s is not None else math.inf
+        with self.condition:
+            while self._running and not self._quiet():
+                left = give_up - time.monotonic()
+                if left <= 0:
+                    return False
+                self.condition.wait(min(left, POLL_S))
+        return True
+
+    def _quiet(self) -> bool:
+        """Whether the calling participant is the only one busy and no waiter is due (caller holds
+        the condition)."""
+        return self._busy == 1 and all(
+            self._now < when and not (event is not None and event.is_set()) for when, event in self._waits.values()
+        )
+
     def close(self) -> None:
         with self.condition:
             self._running = False
@@ -195,12 +222,13 @@ class SimClock(Clock):
         return target if math.isfinite(target) else None
 
     def _step(self) -> None:
-        """One step of every device, then the clock reads the new instant."""
+        """One step of every device, to the step's instant (which the clock reads meanwhile, so
+        what a device publishes in its step carries it)."""
         self.steps += 1
+        self._now = self.steps * self.step_s
         for every, step in self._devices:
             if self.steps % every == 0:
                 step(every * self.step_s)
-        self._now = self.steps * self.step_s
 
     def _run(self) -> None:
         started, paced_steps = time.monotonic(), 0

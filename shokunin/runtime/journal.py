@@ -50,9 +50,10 @@ class Journal:
         self._lock = threading.Lock()
         self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
 
-    def write(self, event: str, /, **fields: Any) -> None:
-        """Append one event; ``t`` and ``event`` are the journal's own and win over ``fields``."""
-        record = {"t": round(self.clock() - self.start, 6), "event": event}
+    def write(self, event: str, /, at: float | None = None, **fields: Any) -> None:
+        """Append one event that happened now, or at clock time ``at`` (a fault a simulated
+        driver fired); ``t`` and ``event`` are the journal's own and win over ``fields``."""
+        record = {"t": round((self.clock() if at is None else at) - self.start, 6), "event": event}
         record.update((k, v) for k, v in fields.items() if k not in record)
         data = (json.dumps(_clean(record), default=str, allow_nan=False) + "\n").encode()
         with self._lock:

@@ -117,7 +117,7 @@ class Console:
         else:
             self.running.pop(node.path, None)
 
-    def event(self, event: str, **fields: Any) -> None:
+    def event(self, event: str, at: float | None = None, **fields: Any) -> None:
         if event == "log":
             self.line(f"{fields['node']}: {fields['message']}")
         elif event in ("fault", "recovery", "error"):
@@ -222,7 +222,7 @@ def run_tree(
                     status, message = "FAULT", _lost_message(lost, root)
                 break
             console.progress(clock() - start, ticks)
-            _wait_for_next_tick(context, tick_start + period, deadline, stop_signal)
+            _wait_for_next_tick(context, tick_start + period, deadline, lambda: bool(stop_signal) or timed_out())
             if stop_signal:
                 status, message = "INTERRUPTED", f"stopped by {signal.Signals(stop_signal[0]).name}"
                 break
@@ -345,12 +345,15 @@ class _Watchdog:
             ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._target), None)
 
 
-def _wait_for_next_tick(context: RunContext, next_tick: float, deadline: float, stop_signal: list[int]) -> None:
-    """Sleep until the next tick is due, a node's deadline comes, async work finishes or a signal
-    arrives, on the run's clock."""
+def _wait_for_next_tick(context: RunContext, next_tick: float, deadline: float, stopping: Callable[[], bool]) -> None:
+    """Sleep until the next tick is due, a node's deadline comes, async work finishes or the run
+    is stopping, on the run's clock; then until the work woken meanwhile is idle (Clock.quiesce)."""
     now = context.clock()
     context.wake_times = [t for t in context.wake_times if t > now]
     wake = min([next_tick, deadline, *context.wake_times])
-    while not stop_signal and context.clock() < wake:
-        if context.time.sleep_until(wake, context.wakeup, poll_s=SIGNAL_POLL_S):
-            return
+    while not stopping():
+        if context.clock() >= wake or context.wakeup.is_set():
+            if context.time.quiesce(poll_s=SIGNAL_POLL_S):
+                return
+        else:
+            context.time.sleep_until(wake, context.wakeup, poll_s=SIGNAL_POLL_S)

@@ -129,7 +129,7 @@ def test_halting_returns_once_the_state_shows_the_arm_held(cell):
 
 
 def run_harness(tmp_path, root):
-    h = Harness(tree_text(root), tmp_path, resources=Cell(rate=1.0))
+    h = Harness(tree_text(root), tmp_path, resources=Cell())  # in lockstep: the same on a loaded machine
     h.tree.setup(timeout=30)
     return h
 
@@ -187,7 +187,8 @@ def test_move_joints_reaches_its_goal_and_halting_stops_the_arm(tmp_path):
         bus = h.context.resources.bus
         stopped = bus.state("arm").message["q"][0]
         assert 0.2 < stopped < 1.5
-        time.sleep(0.2)
+        with h.context.time.participating():
+            h.context.time.sleep(0.2)  # of simulated time
         assert bus.state("arm").message["q"][0] == pytest.approx(stopped)  # halted: the arm holds
         assert not bus.state("arm").message["moving"]
     finally:
@@ -199,9 +200,9 @@ def test_move_joints_refuses_a_goal_outside_the_limits_before_anything_moves(tmp
     try:
         assert h.tick_until_done() == Status.FAILURE
         assert "is outside the joint limits" in h.root.feedback_message
-        bus, end = h.context.resources.bus, time.monotonic() + 5.0
-        while bus.state("arm") is None and time.monotonic() < end:
-            time.sleep(0.01)
+        bus = h.context.resources.bus
+        with h.context.time.participating():
+            h.context.time.sleep(0.1)  # of simulated time: the arm's states come
         assert bus.state("arm").message["q"] == pytest.approx(HOME)
     finally:
         h.context.resources.close()
