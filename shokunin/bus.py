@@ -151,8 +151,10 @@ class DriverEndpoint:
         faults: Any = None,
         background: frozenset[str] = frozenset(),
         lossless: bool = False,
+        clock: Clock | None = None,
     ):
         self.session, self.device, self.cell = session, device, cell
+        self.clock_mode = (clock or Clock()).mode  # every state says which clock its driver keeps
         # lossless: every message is delivered, the publisher waits rather than drop one (a
         # simulation in lockstep counts on it); else a slow subscriber loses the oldest states
         self._congestion = zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP
@@ -325,6 +327,8 @@ class DriverEndpoint:
             if self._closed:
                 return  # closed: a late handler has nobody to tell
             publisher = self._publisher(topic)
+            if topic == "state":
+                message = {**message, "clock": self.clock_mode}
             text = json.dumps(message, allow_nan=False)  # ValueError rather than NaN on the bus
             self.sent[topic] = self.sent.get(topic, 0) + 1
         publisher.put(text)

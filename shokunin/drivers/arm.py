@@ -79,7 +79,6 @@ class SimArm:
         self.ft = None  # the F/T model, for force mode; set by the driver host
         self._follow: dict[str, Any] | None = None  # the force-mode motion running
         self.q = np.array(q0, dtype=float)
-        self.clock = clock
         self.sim_time = 0.0
         self.lock = threading.Lock()  # guards the state and the model's data: the F/T loop steps under it too
         self._trajectory: tuple[int, float, np.ndarray, np.ndarray] | None = None  # id, start time, times, positions
@@ -95,6 +94,7 @@ class SimArm:
             faults=self.faults,
             background=frozenset({"move", "follow"}),
             lossless=lossless,
+            clock=clock,
         )
         self._commander: str | None = None  # the client whose motion is running
         self.endpoint.watch_clients(self._client_lost)
@@ -360,7 +360,6 @@ class SimArm:
                 "done": self._done,
                 "error": self._error,
                 "path_point": _passed(self._follow) if self._follow is not None else -1,
-                "clock": self.clock.mode,
             }
 
     def _tick(self, dt: float) -> None:

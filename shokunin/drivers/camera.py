@@ -95,7 +95,7 @@ class SimCamera:
         self.object_meshes = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
         self._capture_lock = threading.Lock()
         self.endpoint = DriverEndpoint(
-            session, "camera", {"capture": self._capture}, cell=cell, faults=faults, lossless=lossless
+            session, "camera", {"capture": self._capture}, cell=cell, faults=faults, lossless=lossless, clock=clock
         )
         clock.every(STATE_PERIOD_S, self._tick)
 

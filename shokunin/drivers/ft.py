@@ -66,7 +66,7 @@ class SimFT:
         self._running = True
         self.trace: list[list[float]] = []  # the true tip's contact points, one every TRACE_STEP
         self._trace_lock = threading.Lock()
-        self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell, lossless=lossless)
+        self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell, lossless=lossless, clock=clock)
         clock.every(1.0 / state_hz, self._tick)
 
     def _tip(self, q: np.ndarray, in_hand: pin.SE3) -> np.ndarray:

@@ -41,7 +41,13 @@ class SimGripper:
         self.gripper = arm.robot.gripper
         self.width = self.gripper.max_opening
         self.endpoint = DriverEndpoint(
-            session, "gripper", {"open": self._open, "close": self._close}, cell=cell, faults=faults, lossless=lossless
+            session,
+            "gripper",
+            {"open": self._open, "close": self._close},
+            cell=cell,
+            faults=faults,
+            lossless=lossless,
+            clock=clock,
         )
         clock.every(1.0 / state_hz, self._tick)
 

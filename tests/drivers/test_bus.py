@@ -93,7 +93,7 @@ def test_the_client_keeps_the_latest_state(bus):
     while (client.state("arm") is None or client.state("arm").message["seq"] != 49) and time.monotonic() < end:
         time.sleep(0.01)
     latest = client.state("arm")
-    assert latest.message == {"seq": 49} and time.monotonic() - latest.received < 5.0
+    assert latest.message == {"seq": 49, "clock": "wall"} and time.monotonic() - latest.received < 5.0
     driver.close()
 
 
@@ -132,7 +132,7 @@ def test_a_plain_zenoh_client_reads_the_state_and_sends_a_command(bus):
     end = time.monotonic() + 5.0
     while not received and time.monotonic() < end:
         time.sleep(0.01)
-    assert received == [{"q": [0.0, -1.2]}]
+    assert received == [{"q": [0.0, -1.2], "clock": "wall"}]  # every state says which clock its driver keeps
     subscriber.undeclare()
     foreign.close()
     driver.close()
