@@ -84,3 +84,18 @@ def test_failure_message_is_cleared_when_the_action_runs_again(tmp_path):
     h.blackboard["fail"] = False
     assert h.tick_until_done() == Status.SUCCESS
     assert h.root.feedback_message == ""
+
+
+def test_work_done_before_the_tick_that_started_it_ends_is_seen_done_the_tick_after(tmp_path):
+    """However fast the work, the tick that starts it sees it running: how many ticks a run takes
+    does not depend on the threads' speeds (a lockstep run's journal stays the same)."""
+    h = Harness(tree_text("SlowWork: {seconds: 0.0, doubled: '{d}'}"), tmp_path)
+    start = h.root.initialise
+
+    def start_and_let_it_finish():
+        start()
+        h.root._run.thread.join(5.0)  # the work is over before this tick's update
+
+    h.root.initialise = start_and_let_it_finish
+    assert h.tick() == Status.RUNNING
+    assert h.tick() == Status.SUCCESS and h.blackboard["d"] == 0.0

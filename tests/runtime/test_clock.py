@@ -1,6 +1,7 @@
 """The run's clock: a simulated clock in lockstep with its participants, paced, and the runner,
 Wait and Timeout on it."""
 
+import json
 import random
 import threading
 import time
@@ -10,6 +11,7 @@ from support import tree_text
 
 from shokunin.runtime.clock import SimClock
 from shokunin.runtime.context import NoResources
+from shokunin.runtime.journal import Journal
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
 
@@ -101,6 +103,26 @@ def test_the_timeline_does_not_depend_on_how_long_the_work_takes(lockstep):
     assert timeline(1) == timeline(2)
 
 
+def test_quiesce_returns_once_the_work_woken_at_the_same_instant_is_idle(lockstep):
+    """The runner, woken with a worker, ticks only after the worker's computing: what it sees
+    does not depend on which thread the CPU ran first."""
+    done, seen = [], []
+
+    def worker():
+        lockstep.sleep(0.1)
+        time.sleep(0.05)  # computing, woken at 0.1 s
+        done.append(round(lockstep.now(), 6))
+        lockstep.sleep(1.0)  # and waiting again
+
+    def runner():
+        lockstep.sleep(0.1)
+        assert lockstep.quiesce(poll_s=10.0)
+        seen.append(list(done))
+
+    participants(lockstep, worker, runner)
+    assert seen == [[0.1]]
+
+
 def test_a_paced_clock_keeps_to_its_rate():
     clock = SimClock(0.002, rate=20.0)
     try:
@@ -130,3 +152,15 @@ def test_wait_timeout_and_the_run_timeout_follow_the_simulated_clock(tmp_path):
     result = run_tree(load_tree(tree), journal_path=str(log), timeout_s=30.0, resources=SimulatedOnly())
     assert result.status == "TIMEOUT" and result.duration_s == pytest.approx(30.0, abs=0.03)
     assert '"clock": "max"' in log.read_text().splitlines()[0]
+
+
+def test_a_fault_is_journaled_at_the_instant_it_fired_not_when_its_message_came(tmp_path, lockstep):
+    journal = Journal(tmp_path / "j.jsonl", lockstep.now)
+    with lockstep.participating():
+        lockstep.sleep(0.5)
+        journal.write("fault", at=0.25, kind="noise")  # fired at 0.25 s, told at 0.5 s
+        journal.write("log", message="now")
+    journal.close()
+    lines = [json.loads(line) for line in (tmp_path / "j.jsonl").read_text().splitlines()]
+    assert [(line["event"], line["t"]) for line in lines] == [("fault", 0.25), ("log", 0.5)]
+    assert "at" not in lines[0]
