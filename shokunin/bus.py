@@ -150,14 +150,18 @@ class DriverEndpoint:
         cell: str = DEFAULT_CELL,
         faults: Any = None,
         background: frozenset[str] = frozenset(),
-        lossless: bool = False,
+        lockstep: bool = False,
         clock: Clock | None = None,
     ):
         self.session, self.device, self.cell = session, device, cell
         self.clock_mode = (clock or Clock()).mode  # every state says which clock its driver keeps
-        # lossless: every message is delivered, the publisher waits rather than drop one (a
-        # simulation in lockstep counts on it); else a slow subscriber loses the oldest states
-        self._congestion = zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP
+        # lockstep (a simulation in lockstep with an embedded run): every message is delivered, the
+        # publisher waits rather than drop one, and a state goes out only at flush(), the latest
+        # of each topic, when the run is about to wake (what it can see); else a slow subscriber
+        # loses the oldest states
+        self.lockstep = lockstep
+        self._congestion = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
+        self._pending: dict[str, str] = {}  # in lockstep: the latest state of each topic, not sent yet
         self.sent: dict[str, int] = {}  # messages published, by topic
         self.faults = faults  # a FaultPlan whose bus faults (delay, drop) apply to these commands
         self.background = background
@@ -330,8 +334,24 @@ class DriverEndpoint:
             if topic == "state":
                 message = {**message, "clock": self.clock_mode}
             text = json.dumps(message, allow_nan=False)  # ValueError rather than NaN on the bus
+            if self.lockstep and topic == "state":
+                self._pending[topic] = text
+                return
             self.sent[topic] = self.sent.get(topic, 0) + 1
         publisher.put(text)
+
+    def flush(self) -> None:
+        """Send the latest state held back in lockstep (the simulated clock calls it before the
+        run wakes)."""
+        with self._publish_lock:
+            pending, self._pending = self._pending, {}
+            if self._closed:
+                return
+            for topic in pending:
+                self.sent[topic] = self.sent.get(topic, 0) + 1
+            publishers = [(self._publisher(topic), text) for topic, text in pending.items()]
+        for publisher, text in publishers:
+            publisher.put(text)
 
     def _publisher(self, topic: str) -> Any:
         """The topic's publisher, declared on first use (caller holds the publish lock)."""

@@ -124,7 +124,7 @@ class Cell:
         while not all(driver.endpoint.heard() for driver in host.drivers) and time.monotonic() < end:
             time.sleep(0.001)  # the drivers' sessions learn of this client's subscribers
 
-        def delivered() -> None:
+        def delivered() -> None:  # after the host's flush
             sent, gone = host.sent(), [d.endpoint.device for d in host.drivers if d.endpoint.withdrawn]
             end = time.monotonic() + DELIVERY_S
             while not (bus.caught_up(sent) and not any(bus.alive(device) for device in gone)):

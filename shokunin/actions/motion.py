@@ -18,6 +18,8 @@ from shokunin.skills.motion.timing import Limits, time_parameterize
 ACCELERATION = 3.0  # rad/s², per joint, at speed 1 (URDFs carry no acceleration limits)
 JERK = 30.0  # rad/s³
 SAMPLE_S = 0.008  # spacing of the trajectory points sent to the driver
+WATCH_POLL_S = 0.004  # s: a watched motion (force mode) reads every arm state (250 Hz)
+POLL_S = 0.02  # s: an unwatched one looks for its end at the tick rate (a halt is seen at once)
 LATE_S = 2.0  # simulated seconds past its plan after which a motion counts as failed (a stalled arm)
 PATH_TOLERANCE = 0.002  # rad: dense paths are thinned to this, so the arm stops only where they turn
 STATE_STALE_S = 2.0  # s: an arm state older than this means its driver stopped publishing (it publishes at 250 Hz)
@@ -115,7 +117,7 @@ def wait_done(bus, trajectory: int, duration: float, cancel: Event, watch=None) 
     reports why its force mode stopped."""
     deadline = bus.state("arm").message["t"] + duration + LATE_S
     try:
-        while not cancel.wait(0.004):
+        while not cancel.wait(POLL_S if watch is None else WATCH_POLL_S):
             if not bus.alive("arm"):
                 raise DeviceFault("arm", "the arm driver was lost during the motion")
             state = arm_state(bus, cancel)

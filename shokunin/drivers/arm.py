@@ -66,7 +66,7 @@ class SimArm:
         state_hz: float = 250.0,
         cell: str = "sim",
         faults: FaultPlan | None = None,
-        lossless: bool = False,
+        lockstep: bool = False,
     ):
         self.robot = robot
         self.faults = faults if faults is not None else FaultPlan()
@@ -93,7 +93,7 @@ class SimArm:
             cell=cell,
             faults=self.faults,
             background=frozenset({"move", "follow"}),
-            lossless=lossless,
+            lockstep=lockstep,
             clock=clock,
         )
         self._commander: str | None = None  # the client whose motion is running

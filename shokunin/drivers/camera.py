@@ -82,7 +82,7 @@ class SimCamera:
         cell: str = "sim",
         seed: int = 0,
         faults: FaultPlan | None = None,
-        lossless: bool = False,
+        lockstep: bool = False,
     ):
         self.arm, self.world, self.camera = arm, world, camera
         self.faults = faults if faults is not None else FaultPlan()
@@ -95,7 +95,7 @@ class SimCamera:
         self.object_meshes = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
         self._capture_lock = threading.Lock()
         self.endpoint = DriverEndpoint(
-            session, "camera", {"capture": self._capture}, cell=cell, faults=faults, lossless=lossless, clock=clock
+            session, "camera", {"capture": self._capture}, cell=cell, faults=faults, lockstep=lockstep, clock=clock
         )
         clock.every(STATE_PERIOD_S, self._tick)
 

@@ -33,6 +33,7 @@ from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.clock import SimClock
 from shokunin.skills.geometry.contact import contact_force, signed_distance
+from shokunin.skills.geometry.transforms import cross3
 
 pin = lazy.load("pinocchio")
 
@@ -53,7 +54,7 @@ class SimFT:
         cell: str = "sim",
         seed: int = 0,
         faults: FaultPlan | None = None,
-        lossless: bool = False,
+        lockstep: bool = False,
     ):
         self.arm, self.world = arm, world
         self.robot = arm.robot
@@ -66,7 +67,7 @@ class SimFT:
         self._running = True
         self.trace: list[list[float]] = []  # the true tip's contact points, one every TRACE_STEP
         self._trace_lock = threading.Lock()
-        self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell, lossless=lossless, clock=clock)
+        self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell, lockstep=lockstep, clock=clock)
         clock.every(1.0 / state_hz, self._tick)
 
     def _tip(self, q: np.ndarray, in_hand: pin.SE3) -> np.ndarray:
@@ -105,7 +106,7 @@ class SimFT:
             contact |= bool(distance < 0)
         flange = self.robot.fk(q, "flange")
         force = flange.rotation.T @ force_world
-        torque = np.cross(flange.rotation.T @ (tip - flange.translation), force)
+        torque = cross3(flange.rotation.T @ (tip - flange.translation), force)
         return force, torque, contact
 
     def _fire(self, q: np.ndarray, dt: float) -> None:

@@ -35,7 +35,7 @@ class SimGripper:
         state_hz: float = 50.0,
         cell: str = "sim",
         faults=None,
-        lossless: bool = False,
+        lockstep: bool = False,
     ):
         self.arm, self.world = arm, world
         self.gripper = arm.robot.gripper
@@ -46,7 +46,7 @@ class SimGripper:
             {"open": self._open, "close": self._close},
             cell=cell,
             faults=faults,
-            lossless=lossless,
+            lockstep=lockstep,
             clock=clock,
         )
         clock.every(1.0 / state_hz, self._tick)

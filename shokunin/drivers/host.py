@@ -47,8 +47,8 @@ class DriverHost:
             faults.start(self.clock)  # bus faults' after_s counts from the drivers' start
         self.session = open_session(listen=listen, security=security)
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
-        lossless = self.clock.rate is None  # in lockstep, the run counts on every state arriving
-        common = {"faults": faults, "lossless": lossless}
+        lockstep = self.clock.rate is None  # in lockstep, the run counts on every state arriving (at flush)
+        common = {"faults": faults, "lockstep": lockstep}
         self.arm = SimArm(self.session, robot, robot.home, self.clock, **common)
         self.gripper = SimGripper(self.session, self.arm, self.world, self.clock, **common)
         self.ft = SimFT(self.session, self.arm, self.world, self.clock, seed=seed, **common)
@@ -59,6 +59,13 @@ class DriverHost:
             else None
         )
         self.drivers = [d for d in (self.arm, self.gripper, self.ft, self.camera) if d is not None]
+        if lockstep:
+            self.clock.settle(self.flush)
+
+    def flush(self) -> None:
+        """Send the drivers' latest states, held back in lockstep until the run is about to wake."""
+        for driver in self.drivers:
+            driver.endpoint.flush()
 
     def sent(self) -> dict[tuple[str, str], int]:
         """How many messages each driver published, by (device, topic)."""

@@ -146,8 +146,8 @@ class SimClock(Clock):
             self._devices.append((steps, step))
 
     def settle(self, hook: Callable[[], None]) -> None:
-        """Call ``hook()`` before waiters wake (lockstep): it waits until what the devices sent
-        has arrived (their states on the bus)."""
+        """Call ``hook()`` before waiters wake (lockstep), after the steps that led there, in the
+        order added: the drivers send their latest states, the run waits until they arrived."""
         self._settle.append(hook)
 
     def join(self) -> None:

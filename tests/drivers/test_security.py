@@ -80,7 +80,7 @@ def test_the_runner_commands_and_a_viewer_only_watches(keys, secure_cell):
         while (viewer.state("arm") is None or runner.state("arm") is None) and time.monotonic() < deadline:
             arm.publish("state", {"q": [0.0]})
             time.sleep(0.05)
-        assert viewer.state("arm").message == {"q": [0.0]} == runner.state("arm").message
+        assert viewer.state("arm").message == {"q": [0.0], "clock": "wall"} == runner.state("arm").message
         with pytest.raises(BusError, match="no reply"):
             viewer.request("arm", "move", timeout_s=0.5)
         with pytest.raises(BusError, match="no reply"):

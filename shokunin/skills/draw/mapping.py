@@ -38,7 +38,13 @@ import scipy
 from shokunin import lazy
 from shokunin.skills.draw.strokes import Stroke, check
 from shokunin.skills.geometry.meshes import Mesh, open3d_mesh, raycasting_scene
-from shokunin.skills.geometry.transforms import rotation_between, triangle_corners, triangle_normals_and_areas, unit
+from shokunin.skills.geometry.transforms import (
+    cross3,
+    rotation_between,
+    triangle_corners,
+    triangle_normals_and_areas,
+    unit,
+)
 
 o3d = lazy.load("open3d")
 
@@ -68,11 +74,6 @@ class Mapping:
     strokes: list[MappedStroke]
     seconds: float = 0.0
     connectors: list[np.ndarray] = field(default_factory=list)  # the mapped, undrawn moves between strokes
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The cross product of two 3-vectors (np.cross costs ~20× more on one pair; this runs per step)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -258,7 +259,7 @@ class LocalFit:
         self.centre = neighbours.mean(axis=0)
         _, _, vt = np.linalg.svd(neighbours - self.centre, full_matrices=False)
         normal = vt[2] if vt[2] @ outward >= 0 else -vt[2]
-        self.frame = np.column_stack([vt[0], _cross(normal, vt[0]), normal])  # u, v, w
+        self.frame = np.column_stack([vt[0], cross3(normal, vt[0]), normal])  # u, v, w
         local = (neighbours - self.centre) @ self.frame
         u, v, w = local.T
         self.kind = kind

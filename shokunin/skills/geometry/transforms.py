@@ -25,6 +25,12 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors (np.cross costs ~20× more on one pair; simulations and
+    mappings call this per step or per point)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The rotation (3 × 3) turning direction ``a`` onto direction ``b`` the short way (neither
     need be unit); for opposite directions a half turn about an axis across ``a``."""
