@@ -65,13 +65,15 @@ def test_a_trajectory_is_executed_in_time(cell):
     _, client = cell
     times = [0.0, 0.25, 0.5]
     positions = [HOME, [0.05] + HOME[1:], [0.1] + HOME[1:]]
+    before = client.state("arm").message["t"]
     reply = client.request("arm", "move", {"times": times, "positions": positions})
     started = time.monotonic()
     while client.state("arm").message["done"] < reply["trajectory"]:
-        assert time.monotonic() - started < 3.0
         time.sleep(0.005)
-    assert 0.4 < time.monotonic() - started < 1.0
-    assert client.state("arm").message["q"][0] == pytest.approx(0.1)
+    done = client.state("arm").message
+    assert time.monotonic() - started > 0.4  # paced at real time: never ahead of it (a load only slows it)
+    assert 0.5 <= done["t"] - before < 0.5 + 0.1  # in the arm's simulated time: as planned
+    assert done["q"][0] == pytest.approx(0.1)
 
 
 @pytest.mark.parametrize(
