@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from report import report
 
 from shokunin.bus import BusClient, DriverEndpoint, free_endpoint, open_session
 from shokunin.cell import Cell
@@ -183,10 +184,7 @@ def main() -> None:
         plain, secure = round_trips(folder, args.requests)
     result["rtt_plain_s"], result["rtt_secure_s"] = round(plain, 6), round(secure, 6)
     result["rtt_ratio_secure"] = round(secure / plain, 2)
-    width = max(map(len, result))
-    for name, value in result.items():
-        print(f"{name:<{width}}  {value}")
-    print("RESULT " + json.dumps(result))
+    report(result)
     sys.stdout.flush()
     os._exit(0)  # the killed drivers' sessions may leave zenoh threads behind
 

@@ -27,6 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from report import report
+
 CLI = [sys.executable, "-m", "shokunin.cli"]
 WALL_FIGURES = ("wall_s", "planning_s", "mapping_s")  # measured on the computer's clock, not the simulation's
 BOX_EDGE = ["--set", "scene=box", "--set", "origin=[0.0, 0.035, 0.05]", "--set", "size=0.04"]
@@ -110,10 +112,7 @@ def main() -> None:
             result["suite_loaded_s"] = round(suite_seconds(), 1)
     else:
         result["suite_loaded_s"] = None
-    width = max(map(len, result))
-    for name, value in result.items():
-        print(f"{name:<{width}}  {value}")
-    print("RESULT " + json.dumps(result))
+    report(result)
 
 
 if __name__ == "__main__":

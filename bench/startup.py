@@ -20,7 +20,6 @@ show and nodes under 1 s on a quiet machine.
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import statistics
 import subprocess
@@ -29,6 +28,7 @@ import time
 from importlib import metadata
 
 from packaging.requirements import Requirement  # pip's own parser of requirement strings
+from report import report
 
 COMMANDS = {
     "python_s": ["-c", "pass"],
@@ -88,10 +88,7 @@ def main() -> None:
     result["install_mb"] = round(installed_mb(()), 1)
     result["install_mb_scan"] = round(installed_mb(("scan",)), 1)
     result["install_mb_test"] = round(installed_mb(("test",)), 1)
-    width = max(map(len, result))
-    for name, value in result.items():
-        print(f"{name:<{width}}  {value}")
-    print("RESULT " + json.dumps(result))
+    report(result)
 
 
 if __name__ == "__main__":
