@@ -31,7 +31,9 @@ from shokunin.runtime.journal import Journal, JournalError
 from shokunin.runtime.loader import TreeSpec
 from shokunin.runtime.node import Node
 
-SETUP_TIMEOUT_S = 30.0  # py_trees' setup of every node (drivers connect there)
+# wall s: py_trees' setup of every node, where drivers start or connect; a bound for a device that
+# never answers, not for computing (30 s were exceeded starting the embedded cell on a loaded machine)
+SETUP_TIMEOUT_S = 120.0
 SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
 STUCK_GRACE_S = 1.0  # how long a tick may go on after a stop or the deadline before it is broken off
 LOSS_NOTICE_S = 0.2  # a lost driver's liveliness is noticed within this
