@@ -91,23 +91,28 @@ class SimFT:
         """Noise-free force and torque in the flange frame at configuration ``q``; the tip's
         sliding velocity comes from ``previous_q``, ``dt`` s before (none: at rest). The tip
         touches the true surface (not where it has a gap) and any block on it."""
-        motion = self._tip_motion(q, dt, previous_q)
-        surface = self.world.surface
-        if motion is None or surface is None:
-            return np.zeros(3), np.zeros(3), False
-        tip, velocity = motion
-        touched = [] if self.world.in_gap(tip) else [surface]
         with self.world.lock:
-            touched += self.world.blocks
-        force_world, contact = np.zeros(3), False
+            in_hand, blocks = self.world.in_hand, list(self.world.blocks)
+        surface = self.world.surface
+        if in_hand is None or surface is None:
+            return np.zeros(3), np.zeros(3), False
+        tip = self._tip(q, in_hand)
+        touched = ([] if self.world.in_gap(tip) else [surface]) + blocks
+        contacts = []
         for obj in touched:
             distance, normal = signed_distance(obj.shape.kind, obj.shape.size, obj.pose.actInv(tip))
-            force_world += contact_force(-distance, obj.pose.rotation @ normal, velocity, STIFFNESS, FRICTION)
-            contact |= bool(distance < 0)
+            if distance < 0:  # only a penetration pushes back (contact_force): the rest cost nothing more
+                contacts.append((-distance, obj.pose.rotation @ normal))
+        if not contacts:
+            return np.zeros(3), np.zeros(3), False
+        velocity = (tip - self._tip(previous_q, in_hand)) / dt if previous_q is not None else np.zeros(3)
+        force_world = np.zeros(3)
+        for depth, normal in contacts:
+            force_world += contact_force(depth, normal, velocity, STIFFNESS, FRICTION)
         flange = self.robot.fk(q, "flange")
         force = flange.rotation.T @ force_world
         torque = cross3(flange.rotation.T @ (tip - flange.translation), force)
-        return force, torque, contact
+        return force, torque, True
 
     def _fire(self, q: np.ndarray, dt: float) -> None:
         """Apply the F/T faults due now where the tip is, and the scene faults triggered by the
