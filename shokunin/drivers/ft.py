@@ -82,8 +82,11 @@ class SimFT:
         if in_hand is None:
             return None
         tip = self._tip(q, in_hand)
-        velocity = (tip - self._tip(previous_q, in_hand)) / dt if previous_q is not None else np.zeros(3)
-        return tip, velocity
+        return tip, self._velocity(tip, in_hand, dt, previous_q)
+
+    def _velocity(self, tip: np.ndarray, in_hand: pin.SE3, dt: float, previous_q: np.ndarray | None) -> np.ndarray:
+        """The tip's velocity from where it was at ``previous_q``, ``dt`` s ago (none: at rest)."""
+        return (tip - self._tip(previous_q, in_hand)) / dt if previous_q is not None else np.zeros(3)
 
     def wrench(
         self, q: np.ndarray, dt: float, previous_q: np.ndarray | None = None
@@ -105,7 +108,7 @@ class SimFT:
                 contacts.append((-distance, obj.pose.rotation @ normal))
         if not contacts:
             return np.zeros(3), np.zeros(3), False
-        velocity = (tip - self._tip(previous_q, in_hand)) / dt if previous_q is not None else np.zeros(3)
+        velocity = self._velocity(tip, in_hand, dt, previous_q)
         force_world = np.zeros(3)
         for depth, normal in contacts:
             force_world += contact_force(depth, normal, velocity, STIFFNESS, FRICTION)

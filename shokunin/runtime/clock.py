@@ -74,14 +74,21 @@ class Clock:
     def sleep_until(self, when: float, event: Event | None = None, poll_s: float | None = None) -> bool:
         """Wait until this clock reads ``when`` or ``event`` is set; with ``poll_s``, return
         after at most that many wall seconds anyway. Whether the event is set."""
-        give_up = time.monotonic() + poll_s if poll_s is not None else math.inf
         with self.condition:
-            while not (event is not None and event.is_set()):
-                remaining = min(when - self.now(), give_up - time.monotonic())
-                if remaining <= 0:
-                    break
-                self.condition.wait(min(remaining, POLL_S))
+            self._wait(lambda: (event is not None and event.is_set()) or self.now() >= when, poll_s, when)
         return event is not None and event.is_set()
+
+    def _wait(self, done: Callable[[], bool], poll_s: float | None, when: float = math.inf) -> bool:
+        """Wait on the condition (held by the caller) until ``done()``, looking up every POLL_S
+        and when this clock reads ``when`` (wall time: nobody notifies then); False when
+        ``poll_s`` wall seconds passed first."""
+        give_up = time.monotonic() + poll_s if poll_s is not None else math.inf
+        while not done():
+            left = give_up - time.monotonic()
+            if left <= 0:
+                return False
+            self.condition.wait(min(left, POLL_S, max(when - self.now(), 0.0)))
+        return True
 
     def join(self) -> None:
         """Count one more participant (see SimClock), busy until it waits; the thread that is
@@ -165,7 +172,6 @@ class SimClock(Clock):
 
     def sleep_until(self, when: float, event: Event | None = None, poll_s: float | None = None) -> bool:
         me = threading.get_ident()
-        give_up = time.monotonic() + poll_s if poll_s is not None else math.inf
         with self.condition:
             participant = self.rate is None and getattr(self._local, "participant", False)
             if participant:  # waiting now, for this instant or this event
@@ -173,11 +179,9 @@ class SimClock(Clock):
                 self._waits[me] = (when, event)
                 self.condition.notify_all()
             try:
-                while self._running and not (event is not None and event.is_set()) and self._now < when:
-                    left = give_up - time.monotonic()
-                    if left <= 0:
-                        break
-                    self.condition.wait(min(left, POLL_S))
+                self._wait(
+                    lambda: not self._running or (event is not None and event.is_set()) or self._now >= when, poll_s
+                )
             finally:
                 if participant:
                     del self._waits[me]
@@ -190,14 +194,8 @@ class SimClock(Clock):
         instant does (finish, or wait again) has happened, whatever the threads' speeds."""
         if self.rate is not None or not getattr(self._local, "participant", False):
             return True
-        give_up = time.monotonic() + poll_s if poll_s is not None else math.inf
         with self.condition:
-            while self._running and not self._quiet():
-                left = give_up - time.monotonic()
-                if left <= 0:
-                    return False
-                self.condition.wait(min(left, POLL_S))
-        return True
+            return self._wait(lambda: not self._running or self._quiet(), poll_s)
 
     def _quiet(self) -> bool:
         """Whether the calling participant is the only one busy and no waiter is due (caller holds

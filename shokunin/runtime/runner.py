@@ -180,8 +180,6 @@ def run_tree(
     clock = context.clock
     start = clock()
     deadline = start + timeout_s if timeout_s is not None else math.inf
-    # a simulated clock stands still while a tick runs: --timeout bounds wall time too
-    wall_limit = timeout_s if timeout_s is not None else math.inf
     period = 1.0 / tick_hz
     ticks = 0
     status, message = "FAULT", ""
@@ -189,8 +187,8 @@ def run_tree(
     behaviour_tree = None
     wall_start = time.monotonic()
 
-    def timed_out() -> bool:
-        return clock() >= deadline or time.monotonic() - wall_start >= wall_limit
+    def timed_out() -> bool:  # a simulated clock stands still while a tick runs: --timeout bounds wall time too
+        return clock() >= deadline or time.monotonic() - wall_start >= deadline - start
 
     watchdog = _Watchdog(lambda: bool(stop_signal) or timed_out())
     context.time.join()  # this thread takes part in the run's time (shokunin.runtime.clock)
