@@ -2,7 +2,8 @@
 workflow nodes use (:class:`shokunin.runtime.context.Resources`).
 
 The tree chooses its cell: its ``scene`` parameter names the scene file (the arm, the objects,
-the camera) and ``robot`` may put another arm on the scene's base. With no ``connect`` endpoints
+the camera), ``robot`` may put another arm on the scene's base and ``plate`` another workpiece in
+a scan cell's hand. With no ``connect`` endpoints
 the cell's simulated drivers are started in this process on first use (embedded mode), so a tree
 that never touches a device starts none.
 """
@@ -10,13 +11,14 @@ that never touches a device starts none.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 from shokunin.runtime.clock import STEP_S, Clock, SimClock
 from shokunin.runtime.context import DEFAULT_SEED, EventSink
 from shokunin.runtime.errors import ShokuninError
 from shokunin.runtime.loader import TreeSpec
-from shokunin.scene import DEFAULT_SCENE, check_arm
+from shokunin.scene import DEFAULT_SCENE, check_arm, check_part
 
 DELIVERY_S = 10.0  # wall seconds the lockstep waits for the bus to deliver what the drivers sent
 
@@ -33,9 +35,13 @@ class Cell:
         faults: Any = None,
         rate: float | None = None,
         security: Any = None,
+        part: str | None = None,
     ):
         if arm is not None:
             check_arm(arm, "tree parameter 'robot'")
+        if part:
+            part = check_part(part, "tree parameter 'plate'", Path.cwd())
+        self.part = part or None  # another workpiece in the hand than the scene's (None: the scene's)
         self.scene_name = scene
         self.arm = arm  # another arm on the scene's base (None: the scene's)
         self.connect = tuple(connect)  # bus endpoints of drivers running elsewhere; none: embedded drivers
@@ -55,7 +61,12 @@ class Cell:
     @classmethod
     def for_tree(cls, tree: TreeSpec, **options: Any) -> Cell:
         """The cell a tree names with its ``scene`` and ``robot`` parameters."""
-        return cls(scene=tree.params.get("scene") or DEFAULT_SCENE, arm=tree.params.get("robot") or None, **options)
+        return cls(
+            scene=tree.params.get("scene") or DEFAULT_SCENE,
+            arm=tree.params.get("robot") or None,
+            part=tree.params.get("plate") or None,
+            **options,
+        )
 
     # -- Resources ------------------------------------------------------------------------------
 
@@ -98,7 +109,13 @@ class Cell:
 
                 endpoints = [free_endpoint()]
                 self._host = DriverHost(
-                    endpoints, scene=self.scene_name, clock=self.clock, faults=self.faults, arm=self.arm, seed=self.seed
+                    endpoints,
+                    scene=self.scene_name,
+                    clock=self.clock,
+                    faults=self.faults,
+                    arm=self.arm,
+                    seed=self.seed,
+                    part=self.part,
                 )
             self._bus = BusClient(
                 open_session(connect=endpoints, security=self.security if self.connect else None), clock=self.clock
@@ -140,8 +157,15 @@ class Cell:
         if self._scene is None:
             from shokunin.scene import load_scene
 
-            self._scene = load_scene(self.scene_name, self.arm)
+            self._scene = load_scene(self.scene_name, self.arm, self.part)
         return self._scene
+
+    def simulated_workpiece(self):
+        """The embedded simulation's workpiece in the hand, with its ground truth
+        (:class:`~shokunin.drivers.workpiece.Workpiece`), for a result's figures; None when the
+        drivers are served apart (or real): a tree never decides on it."""
+        _ = self.bus  # the embedded drivers start with the bus
+        return self._host.workpiece if self._host is not None else None
 
     def robot(self, arm: str):
         """The kinematic model of ``arm``, loaded once per run."""

@@ -17,7 +17,8 @@ captures for the camera — ``capture`` says the same for it — and any request
 of that stroke). ``scene`` faults without ``when`` are how the true world differs from the
 planners' from the start, and are journaled when the cell serves its first request; with a
 ``stroke`` trigger an object moves then, after the camera saw it — what a calibration or model
-error looks like to a drawing planned from what was seen. Lengths are
+error looks like to a drawing planned from what was seen. ``plate_slip`` (a scan cell's held
+workpiece turns ``angle_deg`` in the fingers) needs ``when: {capture: n}``: just before that capture. Lengths are
 metres, angles degrees. A fault fires once, and each firing is published on
 ``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` is not simulated yet:
 its kinds are refused at load, like unknown ones, rather than silently never firing.
@@ -56,7 +57,12 @@ OFFSET = {"translation": Param("vector", ZERO3), "rpy": Param("vector", ZERO3)}
 KINDS: dict[str, dict[str, dict[str, Param]]] = {
     "arm": {"crash": {}, "stall": {"duration_s": _number(math.inf)}, "reject": {}},
     "bus": {"delay": {"seconds": _number(), "duration_s": _number(math.inf)}, "drop": {}},
-    "scene": {"surface_offset": OFFSET, "machine_offset": OFFSET, "pen_offset": {**OFFSET, "pen": Param("name", "")}},
+    "scene": {
+        "surface_offset": OFFSET,
+        "machine_offset": OFFSET,
+        "pen_offset": {**OFFSET, "pen": Param("name", "")},
+        "plate_slip": {"angle_deg": Param("angle", 5.0)},
+    },
     "ft": {
         "lost_surface": {"radius": _number(0.01)},
         "in_hand_slip": {"angle_deg": Param("angle", 8.0), "duration_s": _number(0.1), "torque_nm": _number(0.6)},
@@ -200,7 +206,7 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
     if driver.value == "scene" and kind.value == "pen_offset" and "when" in fields:
         problem(fields["when"], "pen_offset takes no 'when': a pen settles in the fingers when it is grasped")
         return None
-    when = _trigger(driver.value, fields.get("when"), entry, problem)
+    when = _trigger(driver.value, kind.value, fields.get("when"), entry, problem)
     params = {}
     for name, param in kinds[kind.value].items():
         item = fields.get(name)
@@ -229,11 +235,17 @@ def _closest(name: str, options: list[str]) -> str | None:
     return best if likeness(best)[0] >= 0.6 else None
 
 
-def _trigger(driver: str, when: Item | None, entry: Item, problem) -> tuple[str, float, int] | None:
+def _trigger(driver: str, kind: str, when: Item | None, entry: Item, problem) -> tuple[str, float, int] | None:
     """``(trigger, at, point)`` of a fault's ``when``; None after reporting a problem."""
-    if driver == "scene" and when is None:
+    slip = driver == "scene" and kind == "plate_slip"  # the workpiece turns in the hand at a capture
+    if driver == "scene" and when is None and not slip:
         return "start", 0.0, 0
-    names = ["stroke"] if driver == "scene" else [name for name in TRIGGERS if name != "capture" or driver == "camera"]
+    if slip:
+        names = ["capture"]
+    elif driver == "scene":
+        names = ["stroke"]
+    else:
+        names = [name for name in TRIGGERS if name != "capture" or driver == "camera"]
     value = when.value if when is not None else None
     if not isinstance(value, dict) or not value or not set(value) <= {*names, "point"}:
         problem(when or entry, f"'when' needs one of: {', '.join(names)} (with 'point', for a stroke)")

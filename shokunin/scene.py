@@ -19,12 +19,18 @@ camera: {width: 1032, height: 772, fx: 1100, fy: 1100, cx: 516, cy: 386, pose: {
 regions:
   pen_tray: {box: [160, 200, 50], pose: {xyz: [200, -250, 25]}}
 ```
+
+A scan cell names the workpiece a person hands to the robot instead: ``held: {name: plate, part:
+cfp:0, material: shiny_metal, at: {xyz: [450, 0, 350]}}`` is in the gripper at the start, held by
+one end, its centre at ``at``; ``part`` is a synthetic test plate (``cfp:K``, ``clap:K``) or a mesh
+file (``.stl``, ``.ply``, ``.obj``, with ``scale``); ``material`` how it looks to the camera
+(:data:`~shokunin.skills.geometry.scanner.MATERIALS`; matte if none).
 """
 
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +78,37 @@ class Pen:
     pose: pin.SE3
 
 
+PART_KINDS = ("cfp", "clap")  # the synthetic test plates a ``part`` may name (shokunin.skills.scan.plates)
+PART_FILES = (".stl", ".ply", ".obj")
+
+
+@dataclass(frozen=True)
+class HeldPart:
+    """The workpiece handed to the robot (a scan cell's plate): in the gripper at the start."""
+
+    name: str
+    part: str  # "cfp:K", "clap:K" or a mesh file's absolute path
+    scale: float = 1.0  # a mesh file's units to metres
+    material: str = ""  # shokunin.skills.geometry.scanner.MATERIALS; "": matte
+    at: np.ndarray = field(default_factory=lambda: np.zeros(3))  # m: where the hand-over holds its centre
+
+
+def check_part(part: str, where: str, base: Path | None = None) -> str:
+    """A ``part`` as a HeldPart keeps it (a mesh file as an absolute path); LoadError naming
+    ``where`` it was given when it is neither a test plate nor a mesh file that exists."""
+    kind, _, index = part.partition(":")
+    if kind in PART_KINDS:
+        if not index.isdigit():
+            raise LoadError.single(where, f"a test plate is {kind}:K with K a whole number ≥ 0, got {part!r}")
+        return f"{kind}:{int(index)}"
+    path = Path(part) if base is None or Path(part).is_absolute() else base / part
+    if path.suffix.lower() not in PART_FILES:
+        raise LoadError.single(where, f"a part is cfp:K, clap:K or a mesh file ({', '.join(PART_FILES)}), got {part!r}")
+    if not path.is_file():
+        raise LoadError.single(where, f"no such mesh file: {part}")
+    return str(path.resolve())
+
+
 @dataclass
 class Scene:
     id: str
@@ -82,6 +119,7 @@ class Scene:
     pens: list[Pen] = field(default_factory=list)
     camera: Camera | None = None
     regions: dict[str, SceneObject] = field(default_factory=dict)
+    held: HeldPart | None = None
 
     @property
     def surface(self) -> SceneObject | None:
@@ -116,11 +154,14 @@ def check_arm(arm: str, where: str) -> None:
         raise LoadError.single(where, f"unknown arm {arm!r} (expected one of: {', '.join(ARMS)})")
 
 
-def load_scene(scene: str | Path, arm: str | None = None) -> Scene:
+def load_scene(scene: str | Path, arm: str | None = None, part: str | None = None) -> Scene:
     """Read and check a scene file; LoadError lists every problem. ``arm`` puts another of
-    ``ARMS`` on the cell's base than the scene names (a tree's ``robot`` parameter)."""
+    ``ARMS`` on the cell's base than the scene names (a tree's ``robot`` parameter), ``part``
+    another workpiece in its hand (a tree's ``plate`` parameter; a relative path from here)."""
     if arm is not None:
         check_arm(arm, "robot")
+    if part:
+        part = check_part(part, "tree parameter 'plate'", Path.cwd())
     path = resolve_scene(scene)
     try:
         text = path.read_text(encoding="utf-8")
@@ -129,6 +170,10 @@ def load_scene(scene: str | Path, arm: str | None = None) -> Scene:
     loaded = _SceneReader(path).read(read_yaml(text, display_path(path)))
     if arm is not None:
         loaded.arm = arm
+    if part:
+        if loaded.held is None:
+            raise LoadError.single("tree parameter 'plate'", f"scene {loaded.id!r} holds no workpiece to replace")
+        loaded.held = replace(loaded.held, part=part, scale=1.0)
     return loaded
 
 
@@ -228,7 +273,10 @@ class _SceneReader:
 
     def read(self, doc: Item) -> Scene:
         top = (
-            self.fields(doc, "", ("scene", "units", "robot", "objects", "pens", "camera", "regions"), ("scene",)) or {}
+            self.fields(
+                doc, "", ("scene", "units", "robot", "objects", "pens", "camera", "regions", "held"), ("scene",)
+            )
+            or {}
         )
         if "units" in top:
             if top["units"].value in UNITS:
@@ -293,6 +341,8 @@ class _SceneReader:
                 )
         if "camera" in top:
             scene.camera = self.camera(top["camera"])
+        if "held" in top:
+            scene.held = self.held(top["held"], names)
         if "regions" in top:
             if not isinstance(top["regions"].value, dict):
                 self.problem(top["regions"], "regions", "expected a mapping of region names to shapes and poses")
@@ -323,6 +373,29 @@ class _SceneReader:
             return None
         names.add(name)
         return name
+
+    def held(self, item: Item, names: set[str]) -> HeldPart | None:
+        found = self.fields(item, "held", ("name", "part", "scale", "material", "at"), ("name", "part", "at"))
+        if found is None or "part" not in found or "at" not in found:
+            return None
+        name = self.name(found, item, "held", names)
+        part = None
+        try:
+            part = check_part(str(found["part"].value), "", self.path.parent)
+        except LoadError as exc:
+            self.problem(found["part"], "held.part", exc.problems[0].message)
+        scale = self.number(found["scale"], "held.scale", length=False, positive=True) if "scale" in found else 1.0
+        material = found["material"].value if "material" in found else ""
+        from shokunin.skills.geometry.scanner import MATERIALS
+
+        if material and material not in MATERIALS:
+            self.problem(found["material"], "held.material", f"unknown material {material!r} ({', '.join(MATERIALS)})")
+            return None
+        at = self.fields(found["at"], "held.at", ("xyz",), ("xyz",))
+        xyz = self.vector(at["xyz"], "held.at.xyz", 3) if at and "xyz" in at else None
+        if name is None or part is None or scale is None or xyz is None:
+            return None
+        return HeldPart(name, part, scale, material, xyz)
 
     def camera(self, item: Item) -> Camera | None:
         keys = ("width", "height", "fx", "fy", "cx", "cy")

@@ -69,3 +69,15 @@ class Figures:
 def record(node, figures: Figures) -> None:
     """Merge ``figures`` into the node's ``figures`` entry (on the tick thread)."""
     node.set("figures", figures.merged(node.get("figures", {})))
+
+
+def recovery(node, kind: str, **details: Any) -> None:
+    """A ``recovery`` journal event (on the tick thread), counted by kind in the result's
+    ``recoveries``; its ``cause`` is the failure it recovers from (the latest node that failed,
+    and why)."""
+    failed = node.context.last_failure
+    cause = {"cause": {"node": failed[0], "message": failed[1]}} if failed else {}
+    node.context.emit("recovery", node=node.path, kind=kind, **details, **cause)
+    counted = Figures()
+    counted.count("recoveries", kind)
+    record(node, counted)

@@ -20,7 +20,12 @@ Faults (``shokunin.faults``; ``count`` or ``capture`` is the n-th capture): ``oc
 opaque disc of ``radius`` on the line of sight, 15 cm in front of ``target`` (a world point; by
 default the held pen's tip, or the drawing surface's centre) for that capture; ``noise`` raises
 the depth noise to ``sigma_m`` and the outliers to ``outliers`` for ``captures`` captures;
-``drop`` fails that capture (no pattern decoded).
+``drop`` fails that capture (no pattern decoded). A ``scene`` ``plate_slip`` at capture n turns
+the held workpiece ``angle_deg`` in the fingers just before it.
+
+A scan cell's workpiece (the scene's ``held``, :mod:`shokunin.drivers.workpiece`) is rendered in
+the hand, as its material looks (shiny metal: seen only within ψ̄ of its normal, specular holes,
+outliers; :class:`~shokunin.skills.geometry.scanner.Material`).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ import numpy as np
 from shokunin import lazy
 from shokunin.bus import Binary, CommandError, DriverEndpoint
 from shokunin.drivers.arm import SimArm
+from shokunin.drivers.workpiece import Workpiece
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.clock import SimClock
@@ -47,7 +53,7 @@ from shokunin.skills.geometry.meshes import (
     read_mesh,
     sphere_mesh,
 )
-from shokunin.skills.geometry.scanner import Scanner
+from shokunin.skills.geometry.scanner import Material, Scanner
 from shokunin.skills.geometry.transforms import rotation_between, unit
 
 pin = lazy.load("pinocchio")
@@ -79,6 +85,7 @@ class SimCamera:
         world: TrueWorld,
         camera: Camera,
         clock: SimClock,
+        workpiece: Workpiece | None = None,
         cell: str = "sim",
         seed: int = 0,
         faults: FaultPlan | None = None,
@@ -93,22 +100,29 @@ class SimCamera:
         self.robot_meshes = RobotMeshes(arm.robot)
         self.pen_meshes = {pen.name: pen_mesh(pen.length, pen.radius, pen.tip_length) for pen in world.scene.pens}
         self.object_meshes = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
+        self.workpiece = workpiece
         self._capture_lock = threading.Lock()
         self.endpoint = DriverEndpoint(
             session, "camera", {"capture": self._capture}, cell=cell, faults=faults, lockstep=lockstep, clock=clock
         )
         clock.every(STATE_PERIOD_S, self._tick)
 
-    def _meshes(self, occluder: Mesh | None) -> list[Mesh]:
-        """Every mesh of the true scene now, in world coordinates."""
+    def _meshes(self, occluder: Mesh | None) -> tuple[list[Mesh], dict[int, Material]]:
+        """Every mesh of the true scene now, in world coordinates, and the materials of those
+        that are not matte, by index."""
         q = self.arm.configuration()
         meshes = self.robot_meshes.at(q)
         meshes += [placed(self.object_meshes[name], obj.pose) for name, obj in self.world.objects.items()]
         tcp = self.arm.robot.fk(q)
         meshes += [placed(mesh, self.world.pose(name, tcp)) for name, mesh in self.pen_meshes.items()]
+        materials = {}
+        if self.workpiece is not None:
+            if self.workpiece.material is not None:
+                materials[len(meshes)] = self.workpiece.material
+            meshes.append(placed(self.workpiece.mesh, self.world.pose(self.workpiece.name, tcp)))
         if occluder is not None:
             meshes.append(occluder)
-        return meshes
+        return meshes, materials
 
     def _occluder(self, fault: Fault) -> Mesh:
         """A thin opaque disc across the line of sight to the fault's target."""
@@ -130,6 +144,9 @@ class SimCamera:
         with self._capture_lock:
             self.captures += 1
             occlusion = None
+            for fault in self.faults.fire("scene", self.arm.sim_time, self.captures, trigger="count"):
+                self.endpoint.publish("fault", {"driver": "scene", **fault.event()})
+                self.world.turn_in_hand(np.radians(fault.params["angle_deg"]))  # plate_slip
             for fault in self.faults.fire("camera", self.arm.sim_time, self.captures):
                 self.endpoint.publish("fault", {"driver": "camera", **fault.event()})
                 if fault.kind == "drop":
@@ -159,7 +176,8 @@ class SimCamera:
         self, occluder: Mesh | None = None, depth_sigma: float | None = None, outliers: float | None = None
     ) -> np.ndarray:
         """The points seen now (camera frame, m), ``count`` × 3."""
-        return self.scanner.scan(self._meshes(occluder), self.rng, depth_sigma, outliers)
+        meshes, materials = self._meshes(occluder)
+        return self.scanner.scan(meshes, self.rng, depth_sigma, outliers, materials)
 
     def _tick(self, dt: float) -> None:
         self.endpoint.publish("state", {"captures": self.captures})

@@ -9,6 +9,7 @@ from shokunin.drivers.arm import SimArm
 from shokunin.drivers.camera import SimCamera
 from shokunin.drivers.ft import SimFT
 from shokunin.drivers.gripper import SimGripper
+from shokunin.drivers.workpiece import hand_over
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultPlan
 from shokunin.runtime.clock import STEP_S, SimClock
@@ -20,7 +21,8 @@ from shokunin.skills.motion.robot import Robot
 
 class DriverHost:
     """The simulated cell's drivers, listening on ``listen`` endpoints; the scene gives the arm
-    model and the true world (its pens); the sensors' noise is drawn from ``seed``; ``security``:
+    model and the true world (its pens, or the workpiece in the hand: ``part`` replaces the
+    scene's); the sensors' noise and the workpiece's grasp are drawn from ``seed``; ``security``:
     who may reach them (shokunin.security).
 
     They step on one simulated clock: ``clock`` (an embedded cell's, in lockstep with its run),
@@ -36,10 +38,11 @@ class DriverHost:
         arm: str | None = None,
         seed: int = DEFAULT_SEED,
         security: BusSecurity | None = None,
+        part: str | None = None,
     ):
         lazy.load_all()  # before the drivers' threads start (shokunin.lazy)
         self.endpoints = list(listen)
-        self.scene = load_scene(scene, arm)
+        self.scene = load_scene(scene, arm, part)
         self.world = TrueWorld(self.scene, faults)
         self.own_clock = clock is None
         self.clock = clock if clock is not None else SimClock(STEP_S, rate)
@@ -47,14 +50,20 @@ class DriverHost:
             faults.start(self.clock)  # bus faults' after_s counts from the drivers' start
         self.session = open_session(listen=listen, security=security)
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
+        self.workpiece = hand_over(self.scene, robot, seed) if self.scene.held is not None else None
+        if self.workpiece is not None:
+            self.world.hold(self.workpiece.name, self.workpiece.in_hand)
+        q0 = self.workpiece.q0 if self.workpiece is not None else robot.home
         lockstep = self.clock.rate is None  # in lockstep, the run counts on every state arriving (at flush)
         common = {"faults": faults, "lockstep": lockstep}
-        self.arm = SimArm(self.session, robot, robot.home, self.clock, **common)
+        self.arm = SimArm(self.session, robot, q0, self.clock, **common)
         self.gripper = SimGripper(self.session, self.arm, self.world, self.clock, **common)
         self.ft = SimFT(self.session, self.arm, self.world, self.clock, seed=seed, **common)
         self.arm.ft = self.ft  # force mode closes its loop on the same contact model
         self.camera = (
-            SimCamera(self.session, self.arm, self.world, self.scene.camera, self.clock, seed=seed, **common)
+            SimCamera(
+                self.session, self.arm, self.world, self.scene.camera, self.clock, self.workpiece, seed=seed, **common
+            )
             if self.scene.camera
             else None
         )

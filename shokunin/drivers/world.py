@@ -85,8 +85,14 @@ class TrueWorld:
         """The drawing surface where it really is."""
         return next((obj for obj in self.objects.values() if obj.role == "surface"), None)
 
+    def hold(self, name: str, in_hand: pin.SE3) -> None:
+        """Start with ``name`` in the gripper at ``in_hand`` (tcp_T_object): a workpiece handed over."""
+        with self.lock:
+            self.held, self.in_hand = name, in_hand
+            self.poses.setdefault(name, None)
+
     def pose(self, name: str, tcp: pin.SE3) -> pin.SE3:
-        """The true world pose of pen ``name``, given the hand's current tcp pose."""
+        """The true world pose of pen or workpiece ``name``, given the hand's current tcp pose."""
         with self.lock:
             return tcp * self.in_hand if name == self.held else self.poses[name]
 
@@ -121,8 +127,8 @@ class TrueWorld:
             return name
 
     def turn_in_hand(self, angle: float) -> None:
-        """The held pen turns by ``angle`` (rad) in the fingers, about the axis through the pads
-        (the hand-opening direction, tcp y): an in-hand slip."""
+        """The held pen or workpiece turns by ``angle`` (rad) in the fingers, about the axis
+        through the pads (the hand-opening direction, tcp y): an in-hand slip."""
         with self.lock:
             if self.in_hand is not None:
                 self.in_hand = pin.SE3(pin.utils.rotate("y", angle), np.zeros(3)) * self.in_hand

@@ -2,6 +2,8 @@
 ground truth on the mid-surface, visibility within ψ̄, occlusion, the frustum, the scanner's
 disturbances, registration errors, coverage, and the training pairs' determinism and frame."""
 
+import dataclasses
+
 import numpy as np
 import open3d as o3d
 import pinocchio as pin
@@ -12,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.geometry.meshes import box_mesh
 from shokunin.skills.geometry.raycast import raycast
+from shokunin.skills.geometry.scanner import SHINY_METAL
 from shokunin.skills.scan import plates
 from shokunin.skills.scan.plates import coverage, merge_views, partial_view, visible
 
@@ -198,25 +201,29 @@ def test_an_occluder_hides_the_plate_behind_it(cfps):
     assert (slope(hidden) > 1.05 * edge).sum() == (slope(clear) > 1.05 * edge).sum()  # the rest is untouched
 
 
+def shiny(**changes) -> plates.Material:
+    return dataclasses.replace(SHINY_METAL, **changes)
+
+
 def test_the_scanners_disturbances(cfps):
     plate, camera = cfps[2], above()
     clean = visible(raycast([plate.mesh], camera), camera)
-    exact = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.0, outliers=0.0, noise=0.0)
+    exact = partial_view(plate.mesh, camera, np.random.default_rng(0), shiny(missing=0.0, outliers=0.0, noise=0.0))
     assert np.array_equal(exact, clean)
     scattered = partial_view(
-        plate.mesh, camera, np.random.default_rng(0), missing=0.2, outliers=0.0, noise=0.0, patch_radius=0.0
+        plate.mesh, camera, np.random.default_rng(0), shiny(missing=0.2, outliers=0.0, noise=0.0, patch_radius=0.0)
     )
     assert len(scattered) == pytest.approx(0.8 * len(clean), rel=0.06)
-    patchy = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.2, outliers=0.0, noise=0.0)
+    patchy = partial_view(plate.mesh, camera, np.random.default_rng(0), shiny(missing=0.2, outliers=0.0, noise=0.0))
     lost = clean[cKDTree(patchy).query(clean)[0] > 1e-9]
     assert 0.2 * len(clean) <= len(lost) <= 0.3 * len(clean)
     assert np.median(cKDTree(lost).query(lost, k=2)[0][:, 1]) < 2 * np.median(cKDTree(clean).query(clean, k=2)[0][:, 1])
-    strays = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.0, outliers=0.05, noise=0.0)
+    strays = partial_view(plate.mesh, camera, np.random.default_rng(0), shiny(missing=0.0, outliers=0.05, noise=0.0))
     extra = strays[len(clean) :]
     assert len(extra) == pytest.approx(0.05 * len(clean), rel=0.4)
     off = scene(plate.mesh).compute_distance(o3d.core.Tensor(extra.astype(np.float32))).numpy()
-    assert np.median(off) > 2 * MM and off.max() < plates.OUTLIER_SPAN + 1 * MM
-    noisy = partial_view(plate.mesh, camera, np.random.default_rng(0), missing=0.0, outliers=0.0, noise=0.4 * MM)
+    assert np.median(off) > 2 * MM and off.max() < SHINY_METAL.outlier_span + 1 * MM
+    noisy = partial_view(plate.mesh, camera, np.random.default_rng(0), shiny(missing=0.0, outliers=0.0, noise=0.4 * MM))
     shift = noisy - clean
     along = np.einsum("ij,ij->i", shift, _unit(clean - camera.pose.translation))
     assert np.std(along) == pytest.approx(0.4 * MM, rel=0.1)

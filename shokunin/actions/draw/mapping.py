@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.actions.draw.common import DrawAction, PenJob, StrokeJob
+from shokunin.actions.cell_action import CellAction
+from shokunin.actions.draw.common import PenJob, StrokeJob
 from shokunin.actions.figures import FIGURES
 from shokunin.drivers.camera import shape_mesh
 from shokunin.runtime.blackboard import Binding
@@ -40,7 +41,7 @@ def drawing_strokes(drawing: str, size: float, step: float, pens: list[str]) -> 
 
 
 @register
-class MapStrokes(DrawAction):
+class MapStrokes(CellAction):
     """Map the drawing onto the detected surface (§3.4, ``method``), centred at ``origin`` (the
     top of the surface by default), and plan the pen poses along every stroke; the strokes
     grouped by pen in the order the drawing first uses them (a pen is picked once). The target

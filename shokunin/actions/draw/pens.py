@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.actions.draw.common import DrawAction, PenJob, planner_world
+from shokunin.actions.cell_action import CellAction
+from shokunin.actions.draw.common import PenJob, planner_world
 from shokunin.actions.figures import FIGURES
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
@@ -26,7 +27,7 @@ LIFT = 0.06  # m: how high a picked pen is lifted before moving on
 
 
 @register
-class ReasonGrasps(DrawAction):
+class ReasonGrasps(CellAction):
     """The common grasps of a pen (§3.5.2, :func:`drawing.pen_job_grasps`): the pre-annotated
     side grasps feasible at its pose in the tray, at the estimation pose and along all its
     strokes; best (least joint travel) first. FAILURE when there is none, saying how many each
@@ -69,7 +70,7 @@ def lifted_pose(grasp_tcp: pin.SE3) -> pin.SE3:
 
 
 @register
-class PickPen(DrawAction):
+class PickPen(CellAction):
     """Pick the pen with the first of ``grasps``: RRT-Connect to the pre-grasp, straight in,
     close, straight up. FAILURE (naming why) when a motion cannot be planned or the gripper
     closes on nothing."""
@@ -102,7 +103,7 @@ class PickPen(DrawAction):
 
 
 @register
-class ShowPen(DrawAction):
+class ShowPen(CellAction):
     """Move the held pen to the in-hand estimation pose (RRT-Connect), in the camera's view."""
 
     PORTS = (In("job", PenJob, doc="the pen held"), In("grasps", list, doc="the grasp held first"))
@@ -117,7 +118,7 @@ class ShowPen(DrawAction):
 
 
 @register
-class ReturnPen(DrawAction):
+class ReturnPen(CellAction):
     """Put the held pen back where it was picked from (RRT-Connect above it, straight down, open,
     straight up), and go home, out of the camera's view."""
 

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.actions.draw.common import DrawAction
+from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES
 from shokunin.drivers.camera import shape_mesh
 from shokunin.runtime.clock import Event
@@ -21,7 +21,7 @@ pin = lazy.load("pinocchio")
 
 
 @register
-class DetectObjects(DrawAction):
+class DetectObjects(CellAction):
     """Capture the cell and find the drawing surface and the pens (§3.5.1): background removal
     (the table, the fixed objects, the robot itself), DBSCAN, RANSAC/FPFH + ICP with eq. 3.1 templates from each
     object's scene pose. Fails naming the object it cannot find."""
@@ -61,7 +61,7 @@ class DetectObjects(DrawAction):
 
 
 @register
-class EstimateInHand(DrawAction):
+class EstimateInHand(CellAction):
     """Show the held pen to the camera and estimate its in-hand pose (§3.5.3): the cloud cropped
     around the gripper (its pose from FK), the robot filtered out, the pen registered from where
     the grasp says it is, corrected by eq. 3.2. ``error_mm``: how far the tip is from the plan."""

@@ -4,29 +4,17 @@ and dropping a grasp that cannot draw the strokes. Each writes a ``recovery`` jo
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 from py_trees.common import Status
 
 from shokunin.actions.draw.common import StrokeJob
-from shokunin.actions.figures import FIGURES, Figures, record
+from shokunin.actions.figures import FIGURES, recovery
 from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import drawing
-
-
-def _recovery(node: Action, kind: str, **details: Any) -> None:
-    """A ``recovery`` journal event, counted by kind in the result's ``recoveries``; its ``cause``
-    is the failure it recovers from (the latest node that failed, and why)."""
-    failed = node.context.last_failure
-    cause = {"cause": {"node": failed[0], "message": failed[1]}} if failed else {}
-    node.context.emit("recovery", node=node.path, kind=kind, **details, **cause)
-    counted = Figures()
-    counted.count("recoveries", kind)
-    record(node, counted)
 
 
 @register
@@ -76,11 +64,11 @@ class ResumeAfterSlip(Action):
             resume = drawing.skip_point(failed, len(stroke.poses), self.get("step"))
         progress = dict(self.get("progress"))
         if resume is None:
-            progress[stroke.index], recovery = len(stroke.poses), "skip_rest"
+            progress[stroke.index], skip = len(stroke.poses), "skip_rest"
         elif lift:
-            progress[stroke.index], recovery = resume, "skip_forward"
+            progress[stroke.index], skip = resume, "skip_forward"
         else:  # on from the failed point, the pen turned as at the point found
-            progress[stroke.index], recovery = failed, "skip_forward" if resume > failed else "skip_backward"
+            progress[stroke.index], skip = failed, "skip_forward" if resume > failed else "skip_backward"
             self.set(
                 "stroke",
                 replace(
@@ -90,9 +78,9 @@ class ResumeAfterSlip(Action):
                 ),
             )
         self.set("progress", progress)
-        _recovery(
+        recovery(
             self,
-            recovery,
+            skip,
             slip=kind,
             stroke=stroke.index,
             failed_point=failed,
@@ -118,7 +106,7 @@ class InvalidateGrasp(Action):
         grasps = list(self.get("grasps"))
         dropped = grasps.pop(0) if grasps else None
         self.set("grasps", grasps)
-        _recovery(
+        recovery(
             self, "regrasp", grasp=dropped.grasp.name if dropped else None, left=len(grasps), reason=self.get("reason")
         )
         return Status.SUCCESS if grasps else Status.FAILURE

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from shokunin.actions.draw.common import DrawAction
+from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In
@@ -15,7 +15,7 @@ from shokunin.skills.draw import drawing
 
 
 @register
-class ScoreDrawing(DrawAction):
+class ScoreDrawing(CellAction):
     """The result figures (Fig. 3.22): the true trace the pen tip drew (the simulation's
     ground truth) against the goal — its length, the share of the goal drawn within 2 mm, the
     registration fitness and RMSE — written to the ``result`` event; FAILURE when less than

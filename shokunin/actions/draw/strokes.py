@@ -9,7 +9,8 @@ from typing import Any
 from py_trees.common import Status
 
 from shokunin import lazy
-from shokunin.actions.draw.common import DrawAction, StrokeJob, planner_world
+from shokunin.actions.cell_action import CellAction
+from shokunin.actions.draw.common import StrokeJob, planner_world
 from shokunin.actions.draw.slip_watch import SlipWatch
 from shokunin.actions.figures import FIGURES
 from shokunin.actions.motion import wait_done
@@ -23,7 +24,7 @@ pin = lazy.load("pinocchio")
 
 
 @register
-class PlanStroke(DrawAction):
+class PlanStroke(CellAction):
     """The drawing motion for a stroke from its next point (``progress``), the pen held at the
     estimated ``in_hand`` pose (§3.5.2's IK sequence). FAILURE — the grasp cannot draw it — when
     a point is out of reach, off the joint limits, in collision or discontinuous. A stroke
@@ -65,7 +66,7 @@ class PlanStroke(DrawAction):
 
 
 @register
-class DrawStroke(DrawAction):
+class DrawStroke(CellAction):
     """Draw a planned stroke under force control: move above its first point, then the arm's
     force mode along the path holding ``force`` N along the pen, while the F/T sensor is watched
     for slippage (Algorithm 2's lost surface, in-hand slip, blocked surface). On slippage the arm

@@ -187,6 +187,17 @@ class HeldPlate:
     def plate_pose(self, q: np.ndarray) -> pin.SE3:
         return self.robot.fk(q) * self.hand_T_plate
 
+    def handed_over(self, centre: np.ndarray, at: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A configuration holding the plate's point ``centre`` (plate frame) at ``at`` (world) at
+        a random turn, as a person hands it over: collision-free, ``at`` in the camera's view."""
+        for _ in range(50):
+            turn = pin.exp3(unit(rng.normal(size=3)) * rng.uniform(0.0, np.pi))
+            plate = pin.SE3(turn, at - turn @ centre)
+            ik = solve_ik(self.robot, plate * self.hand_T_plate.inverse(), self.robot.home, world=self.world, rng=rng)
+            if ik.success and self.camera.sees(plate.act(centre)[None])[0]:
+                return ik.q
+        raise RuntimeError("no configuration found that holds the plate in the camera's view")
+
     def occluders(self, q: np.ndarray) -> list[Mesh]:
         """The arm's link and gripper meshes placed at ``q`` (world frame)."""
         return self.links.at(q)
@@ -233,6 +244,15 @@ def next_best_configuration(
     of Ω (in the plate's frame, like ``found``) with the arm occluding it gains most; all of S*'s
     regions in the image and the plate within the scanner's range, as for NBV (else the arm
     brings a piece of the plate up to the lens, where the most points are)."""
+    return ranked_configurations(found, omega, held, q)[0]
+
+
+def ranked_configurations(
+    found: Regions, omega: o3d.geometry.TriangleMesh, held: HeldPlate, q: np.ndarray
+) -> list[Decision]:
+    """:func:`next_best_configuration`'s candidates, best first: COBYLA's results and the
+    configurations it started from, the feasible ones by their gain, then the others (a
+    decision whose motion fails falls back on the next; the first is the next best)."""
     robot = held.robot
     centre = found.centres.mean(axis=0)
     lens = held.camera.pose.translation
@@ -253,8 +273,7 @@ def next_best_configuration(
     ]
     bounds = list(zip(robot.lower, robot.upper))
     starts = [q] + _turned_configurations(held, found, q)
-    x, value = _best_of(objective, starts, constraints, bounds)
-    return Decision(held.camera, x, -value)
+    return [Decision(held.camera, x, -value) for x, value in _ranked(objective, starts, constraints, bounds)]
 
 
 def _turned_configurations(held: HeldPlate, found: Regions, q: np.ndarray) -> list[np.ndarray]:
@@ -268,17 +287,24 @@ def _turned_configurations(held: HeldPlate, found: Regions, q: np.ndarray) -> li
 def _best_of(
     objective: Callable[[np.ndarray], float], starts: list[np.ndarray], constraints, bounds
 ) -> tuple[np.ndarray, float]:
+    """The best of :func:`_ranked`."""
+    return _ranked(objective, starts, constraints, bounds)[0]
+
+
+def _ranked(
+    objective: Callable[[np.ndarray], float], starts: list[np.ndarray], constraints, bounds
+) -> list[tuple[np.ndarray, float]]:
     """COBYLA from the best ``STARTS`` of ``starts`` (feasible ones first, then by their
-    objective); the best feasible result, or the best start if none is feasible."""
+    objective); the starts and the feasible results, feasible ones first, each by its objective
+    (a start before a result as good)."""
 
     def feasible(x: np.ndarray) -> bool:
         return all(c["fun"](x) >= -1e-6 for c in constraints)
 
     scored = sorted((not feasible(x), objective(x), i) for i, x in enumerate(starts))
-    infeasible, best, first = scored[0]
-    best_x = starts[first]
+    found = [(infeasible, value, np.asarray(starts[i], dtype=float)) for infeasible, value, i in scored]
     for _, _, index in scored[:STARTS]:
-        found = minimize(
+        result = minimize(
             objective,
             starts[index],
             method="COBYLA",
@@ -286,9 +312,10 @@ def _best_of(
             bounds=bounds,
             options={"maxiter": MAX_ITERATIONS, "rhobeg": 0.1},
         )
-        if feasible(found.x) and (infeasible or found.fun < best):
-            best_x, best, infeasible = found.x, float(found.fun), False
-    return np.asarray(best_x, dtype=float), best
+        if feasible(result.x):
+            found.append((False, float(result.fun), np.asarray(result.x, dtype=float)))
+    order = sorted(range(len(found)), key=lambda k: (found[k][0], found[k][1], k))
+    return [(found[k][2], found[k][1]) for k in order]
 
 
 def _directions(found: Regions) -> list[np.ndarray]:

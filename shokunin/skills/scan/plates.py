@@ -53,6 +53,7 @@ from scipy.spatial.transform import Rotation
 from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.geometry.meshes import Mesh, open3d_mesh
 from shokunin.skills.geometry.raycast import Hits, raycast
+from shokunin.skills.geometry.scanner import SHINY_METAL, Material
 from shokunin.skills.geometry.transforms import rigid, rotated, transformed, unit
 
 KINDS = ("cfp", "clap")
@@ -78,12 +79,7 @@ CLAP_STRETCH = (0.85, 1.2)  # a morph that stretches or shrinks an edge of the b
 CLAP_EDGE = 0.0005  # m between outline points of a CLAP blank
 CLAP_FILL = 0.0009  # m between its interior points
 
-PSI = np.radians(75.0)  # rad: the visibility threshold ψ̄ of the thesis's simulation
-MISSING = 0.1  # share of a view's points lost
-PATCH_RADIUS = 0.003  # m: ... in discs this size (specular holes on shiny metal); 0 loses them one by one
-OUTLIERS = 0.02  # outliers added, as a share of the view's points
-OUTLIER_SPAN = 0.02  # m: an outlier lies up to this far along its ray from the surface
-NOISE = 0.0004  # m: 1σ of the Gaussian depth noise along each ray
+PSI = SHINY_METAL.psi  # rad: the visibility threshold ψ̄ of the thesis's simulation (75°)
 ROTATION_ERROR = np.radians(1.0)  # rad: a view's registration error, turned about its centroid ...
 TRANSLATION_ERROR = 0.0015  # m: ... and shifted (AR markers on the hand: a millimetre or two, about a degree)
 CAMERA_DISTANCE = 0.4  # m from the plate (thesis)
@@ -97,6 +93,7 @@ TRAINING_RESOLUTION = (320, 240)  # a training camera's pixels: about 1 mm apart
 TRAINING_DISTANCE = (CAMERA_DISTANCE - 0.05, CAMERA_DISTANCE + 0.05)  # m: a training camera from the plate
 TRAINING_SHIFT = 0.05  # m: a training plate's centre lies within this of the world origin (each axis)
 MIN_VIEW_POINTS = 100  # a training view showing fewer plate points is taken again from elsewhere
+GRIP_DEPTH = 0.01  # m: a hand holds a plate this far in from its end
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,6 +166,38 @@ def plate(kind: str, split: str, index: int) -> Plate:
     return _shape(kind, split, index).transformed(pin.SE3.Identity())
 
 
+def part(spec: str, scale: float = 1.0) -> Plate:
+    """A workpiece to scan: ``cfp:K`` or ``clap:K``, test shape K (the bench's), or a mesh file
+    (.stl, .ply, .obj) in units of ``scale`` m, centred, its ground truth 2048 Poisson-disk points
+    of its surface (a solid, not a thin plate: thickness 0)."""
+    kind, _, index = spec.partition(":")
+    if kind in KINDS and index.isdigit():
+        return plate(kind, "test", int(index))
+    mesh = o3d.io.read_triangle_mesh(spec)
+    if len(mesh.triangles) == 0:
+        raise ValueError(f"{spec}: no triangles in the mesh file")
+    mesh.scale(scale, np.zeros(3))
+    mesh.translate(-mesh.get_axis_aligned_bounding_box().get_center())
+    mesh.compute_vertex_normals()
+    o3d.utility.random.seed(0)
+    truth = np.asarray(mesh.sample_points_poisson_disk(GROUND_TRUTH_POINTS).points)
+    extent = np.sort(mesh.get_axis_aligned_bounding_box().get_extent())
+    return Plate("mesh", mesh, _frozen(truth), 0.0, float(extent[2]), float(extent[1]))
+
+
+def end_grasp(plate: Plate, depth: float = GRIP_DEPTH) -> pin.SE3:
+    """hand_T_plate for a hand holding the plate by one end, ``depth`` in from it: the fingers
+    close across its thickness (its least principal axis), the plate running on along the tool
+    axis (its greatest)."""
+    points = plate.ground_truth
+    centre = points.mean(axis=0)
+    _, vectors = np.linalg.eigh(np.cov((points - centre).T))
+    along, normal = vectors[:, 2], vectors[:, 0]
+    end = points[np.argmin((points - centre) @ along)]
+    tcp_in_plate = pin.SE3(np.column_stack([np.cross(normal, along), normal, along]), end + depth * along)
+    return tcp_in_plate.inverse()
+
+
 def visible_mask(hits: Hits, camera: Camera, psi: float = PSI, mesh: int = 0) -> np.ndarray:
     """Which hits are on mesh ``mesh`` and seen within ψ̄ of their normal (as a line): bool (k,)."""
     if not 0.0 <= psi <= np.pi / 2:
@@ -187,30 +216,17 @@ def partial_view(
     mesh: o3d.geometry.TriangleMesh | Mesh,
     camera: Camera,
     rng: np.random.Generator,
-    psi: float = PSI,
+    material: Material = SHINY_METAL,
     occluders: Sequence[o3d.geometry.TriangleMesh | Mesh] = (),
-    missing: float = MISSING,
-    outliers: float = OUTLIERS,
-    noise: float = NOISE,
-    patch_radius: float = PATCH_RADIUS,
-    outlier_span: float = OUTLIER_SPAN,
 ) -> np.ndarray:
-    """The scanner's cloud of ``mesh`` (world, k × 3) with ``occluders`` in the way: its
-    visible points less a ``missing`` share (in discs of ``patch_radius``, or one by one if 0),
-    plus ``outliers`` (a share of them) moved up to ``outlier_span`` along their rays, all with
-    Gaussian depth noise of σ ``noise``."""
-    for name, share in (("missing", missing), ("outliers", outliers)):
-        if not 0.0 <= share <= 1.0:
-            raise ValueError(f"{name} is a share in [0, 1], got {share}")
-    if noise < 0 or patch_radius < 0 or outlier_span < 0:
-        raise ValueError(f"noise, patch_radius and outlier_span are ≥ 0 m, got {noise}, {patch_radius}, {outlier_span}")
-    points = visible(raycast([mesh, *occluders], camera), camera, psi)
-    points = points[_kept(points, missing, patch_radius, rng)]
-    stray = rng.choice(len(points), size=rng.binomial(len(points), outliers)) if len(points) else np.zeros(0, int)
-    sight = unit(points - camera.pose.translation)
-    depth = np.concatenate([np.zeros(len(points)), rng.uniform(-outlier_span, outlier_span, len(stray))])
-    depth += rng.normal(0.0, noise, len(depth))
-    return np.vstack([points, points[stray]]) + np.vstack([sight, sight[stray]]) * depth[:, None]
+    """The scanner's cloud of ``mesh`` (world, k × 3) with ``occluders`` in the way, as its
+    ``material`` looks (:class:`~shokunin.skills.geometry.scanner.Material`: seen within ψ̄, some
+    points lost, outliers, depth noise)."""
+    hits = raycast([mesh, *occluders], camera)
+    on_plate = hits.mesh == 0
+    points, normals = hits.points[on_plate], hits.normals[on_plate]
+    eye = camera.pose.translation
+    return material.render(points[material.seen(points, normals, eye)], eye, rng)
 
 
 def merge_views(
@@ -282,16 +298,15 @@ def _training_view(placed: Plate, centre: np.ndarray, rng: np.random.Generator) 
         camera = Camera.from_fov(look_at(eye, aim, unit(rng.normal(size=3))), *TRAINING_RESOLUTION)
         psi = rng.uniform(*TRAINING_PSI)
         patches = rng.uniform(0.002, 0.005) if rng.random() < 0.5 else 0.0
-        points = partial_view(
-            placed.mesh,
-            camera,
-            rng,
+        material = Material(
             psi,
             missing=rng.uniform(0.05, 0.2),
-            outliers=rng.uniform(0.0, 0.03),
-            noise=rng.uniform(0.0002, 0.0005),
             patch_radius=patches,
+            outliers=rng.uniform(0.0, 0.03),
+            outlier_span=SHINY_METAL.outlier_span,
+            noise=rng.uniform(0.0002, 0.0005),
         )
+        points = partial_view(placed.mesh, camera, rng, material)
         if len(points) >= MIN_VIEW_POINTS:
             return points
     raise RuntimeError("no camera direction showed the plate in 50 draws")
@@ -451,17 +466,6 @@ def _edges(triangles: np.ndarray, boundary: bool = False) -> np.ndarray:
     directed = np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
     undirected, first, counts = np.unique(np.sort(directed, axis=1), axis=0, return_index=True, return_counts=True)
     return directed[first[counts == 1]] if boundary else undirected
-
-
-def _kept(points: np.ndarray, missing: float, patch_radius: float, rng: np.random.Generator) -> np.ndarray:
-    """Which points survive losing a ``missing`` share, in discs of ``patch_radius`` about
-    random points (the last disc may overshoot) or, if 0, one by one."""
-    if patch_radius == 0 or len(points) == 0:
-        return rng.random(len(points)) >= missing
-    kept, tree, target = np.ones(len(points), bool), cKDTree(points), missing * len(points)
-    while len(points) - kept.sum() < target:
-        kept[tree.query_ball_point(points[rng.choice(np.flatnonzero(kept))], patch_radius)] = False
-    return kept
 
 
 def _points(points: np.ndarray, name: str) -> np.ndarray:

@@ -38,19 +38,19 @@ from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.geometry.transforms import transformed, unit
 from shokunin.skills.motion import collision as shapes
 from shokunin.skills.motion.collision import CollisionWorld
-from shokunin.skills.motion.kinematics import solve_ik
 from shokunin.skills.motion.robot import Robot
 from shokunin.skills.scan.nbv import (
     RADIUS,
     HeldPlate,
+    Regions,
     align,
-    next_best_configuration,
     next_best_view,
+    ranked_configurations,
     reconstruct,
     regions,
 )
 from shokunin.skills.scan.pcn import PCN, complete
-from shokunin.skills.scan.plates import CAMERA_DISTANCE, Plate, merge_views, partial_view
+from shokunin.skills.scan.plates import CAMERA_DISTANCE, Plate, end_grasp, merge_views, partial_view
 
 METHODS = ("proposed", "random", "dimensional", "least_confident")
 TARGET = 0.95  # coverage that counts as scanned (PARAMETERS)
@@ -61,7 +61,6 @@ FINAL_VOXEL = 0.001  # m: the final cloud thinned to this before its mesh is bui
 NEEDS_PCN = ("proposed", "least_confident")
 NBC_CAMERA_EYE = np.array([0.45, 0.0, 0.8])  # m: the fixed scanner, looking down at the plate's start
 NBC_PLATE_CENTRE = np.array([0.45, 0.0, 0.35])
-GRIP_DEPTH = 0.01  # m: the hand holds the plate this far in from its end
 SCANNER_PIXELS = (
     320,
     240,
@@ -143,7 +142,7 @@ class HeldScan:
     def __init__(self, plate: Plate, robot: Robot | None = None):
         self.plate = plate
         self.robot = robot if robot is not None else Robot("xarm7")
-        self.hand_T_plate = _grip(plate)
+        self.hand_T_plate = end_grasp(plate)
         world = CollisionWorld(self.robot)
         world.add("table", shapes.box((2.0, 2.0, 0.02)), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.011])))
         vertices, triangles = np.asarray(plate.mesh.vertices), np.asarray(plate.mesh.triangles)
@@ -154,16 +153,7 @@ class HeldScan:
     def handed_over(self, rng: np.random.Generator) -> np.ndarray:
         """A configuration holding the plate at a random turn under the camera (a human hands it
         over), collision-free and with the plate in view."""
-        centre = self.plate.ground_truth.mean(axis=0)
-        for _ in range(50):
-            turn = pin.exp3(unit(rng.normal(size=3)) * rng.uniform(0.0, np.pi))
-            plate = pin.SE3(turn, NBC_PLATE_CENTRE - turn @ centre)
-            ik = solve_ik(
-                self.robot, plate * self.hand_T_plate.inverse(), self.robot.home, world=self.held.world, rng=rng
-            )
-            if ik.success and self.held.camera.sees(plate.act(centre)[None])[0]:
-                return ik.q
-        raise RuntimeError("no configuration found that holds the plate in the camera's view")
+        return self.held.handed_over(self.plate.ground_truth.mean(axis=0), NBC_PLATE_CENTRE, rng)
 
 
 def scan_nbc(
@@ -222,17 +212,45 @@ def _next_camera(method, completed, found, observed, camera, directions, rng) ->
 
 
 def _next_configuration(method, completed, found, observed, cell: HeldScan, q, directions, rng) -> np.ndarray:
+    centre = cell.plate.ground_truth.mean(axis=0)
+    chosen = next_configurations(method, completed, found, observed, cell.held, centre, q, directions, rng)
+    return chosen[0][0] if chosen else q
+
+
+def next_configurations(
+    method: str,
+    completed: np.ndarray | None,
+    found: Regions | None,
+    observed: np.ndarray,
+    held: HeldPlate,
+    centre: np.ndarray,
+    q: np.ndarray,
+    directions: list[np.ndarray],
+    rng: np.random.Generator,
+    count: int = 1,
+) -> list[tuple[np.ndarray, float | None]]:
+    """Up to ``count`` configurations to capture from next, best first, each with its predicted
+    gain (the proposed method's; None for a baseline): the proposed method's ranked candidates
+    (:func:`~shokunin.skills.scan.nbv.ranked_configurations`), or a baseline's direction turned
+    to face the camera about the plate's point ``centre`` (IK; where it finds none, or for the
+    second and later candidates, a random direction is drawn, at most 10 in all). ``observed``
+    and the completion are in the plate's frame (``held.hand_T_plate``); with nothing observed
+    the choice is random."""
     if len(observed) == 0:
         method = "random"  # nothing seen (the arm hid the plate): no cloud to reason on
     if method == "proposed":
-        return next_best_configuration(found, reconstruct(completed), cell.held, q).q
+        ranked = ranked_configurations(found, reconstruct(completed), held, q)
+        return [(decision.q, decision.gain) for decision in ranked[:count]]
+    chosen: list[tuple[np.ndarray, float | None]] = []
     for _ in range(10):
+        if len(chosen) == count:
+            break
         direction = _baseline_direction(method, found, observed, directions, rng)
-        turned = cell.held.turned(q, direction, cell.plate.ground_truth.mean(axis=0))
+        turned = held.turned(q, direction, centre)
         if turned is not None:
-            return turned
-        method = "random"  # the arm cannot turn that way: draw another
-    return q
+            chosen.append((turned, None))
+        method = "random"  # the arm cannot turn that way, or another candidate: draw another
+    return chosen
 
 
 def _baseline_direction(method, found, observed, directions, rng) -> np.ndarray:
@@ -265,18 +283,6 @@ def _least_dimensional(observed: np.ndarray, radius: float = RADIUS) -> np.ndarr
             _, vectors = np.linalg.eigh(np.cov((local - local.mean(axis=0)).T))
             worst, normal = one_sided, vectors[:, 0]
     return normal
-
-
-def _grip(plate: Plate) -> pin.SE3:
-    """hand_T_plate for a hand holding the plate by one end: the fingers close across its
-    thickness, the plate running on along the tool axis."""
-    points = plate.ground_truth
-    centre = points.mean(axis=0)
-    _, vectors = np.linalg.eigh(np.cov((points - centre).T))
-    along, normal = vectors[:, 2], vectors[:, 0]
-    end = points[np.argmin((points - centre) @ along)]
-    tcp_in_plate = pin.SE3(np.column_stack([np.cross(normal, along), normal, along]), end + GRIP_DEPTH * along)
-    return tcp_in_plate.inverse()
 
 
 def _check(method: str, model: PCN | None) -> None:

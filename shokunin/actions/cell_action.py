@@ -1,0 +1,68 @@
+"""What the workflows' actions share: :class:`CellAction`, the base that reaches the cell (its bus,
+scene and arm model), reads the arm, moves it, captures with the camera and notes figures."""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import numpy as np
+from py_trees.common import Status
+
+from shokunin.actions.figures import Figures, record
+from shokunin.actions.motion import arm_state, run_path
+from shokunin.cell import cell_of
+from shokunin.drivers.camera import points_from_reply
+from shokunin.runtime.async_action import AsyncAction
+from shokunin.runtime.clock import Event
+from shokunin.skills.geometry.meshes import RobotMeshes
+
+MOTION_SPEED = 0.5  # share of the joint velocity limits for free motions
+
+
+class CellAction(AsyncAction):
+    """Base of the workflows' actions: the cell's bus, scene and arm model, set up before the
+    first tick; what the work measures (:attr:`measured`) goes into the run's figures when it ends."""
+
+    def setup(self, **kwargs) -> None:
+        cell = cell_of(self)
+        self.bus = cell.bus
+        self.scene = cell.scene
+        self.robot = cell.robot(self.scene.arm)
+
+    def initialise(self) -> None:
+        self.measured = Figures()  # written by the work, read on the tick thread once it is done
+        super().initialise()
+
+    def update(self) -> Status:
+        status = super().update()
+        if status != Status.RUNNING and self.measured:  # a node that measures has the FIGURES port
+            record(self, self.measured)
+        return status
+
+    def q(self, cancel: Event) -> np.ndarray:
+        return np.asarray(arm_state(self.bus, cancel)["q"])
+
+    def move(self, path: np.ndarray, cancel: Event) -> bool:
+        """Run a joint path at the free-motion speed."""
+        return run_path(self.bus, self.robot, path, cancel, MOTION_SPEED)
+
+    @functools.cached_property
+    def links(self) -> RobotMeshes:
+        """The robot's meshes (read once, when first needed): the self filter."""
+        return RobotMeshes(self.robot)
+
+    def add_time(self, figure: str, since: float) -> None:
+        """Add the seconds of computation since ``since`` (``time.perf_counter``: wall time, which
+        a simulation in lockstep does not count) to a time figure of the result."""
+        self.measured.add(figure, time.perf_counter() - since)
+
+    def capture(self) -> np.ndarray:
+        """A capture of the scene's camera, in world coordinates."""
+        return self.captured()[0]
+
+    def captured(self) -> tuple[np.ndarray, dict]:
+        """A capture of the scene's camera, in world coordinates, and the camera's reply."""
+        reply = self.bus.request("camera", "capture", timeout_s=10.0)
+        pose = self.scene.camera.pose
+        return points_from_reply(reply) @ pose.rotation.T + pose.translation, reply

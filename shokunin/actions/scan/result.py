@@ -1,0 +1,62 @@
+"""The scan's result: the plate's mesh reconstructed from the merged cloud, written with the cloud
+beside it, and how it compares with the simulation's ground truth (sim only)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shokunin import lazy
+from shokunin.actions.cell_action import CellAction
+from shokunin.actions.figures import FIGURES
+from shokunin.runtime.clock import Event
+from shokunin.runtime.ports import In
+from shokunin.runtime.registry import register
+
+o3d = lazy.load("open3d")
+
+FINAL_VOXEL = 0.001  # m: the merged cloud is thinned to this before its mesh is built (shokunin.skills.scan.scanning)
+CHAMFER_SAMPLES = 20_000  # points sampled on the mesh to compare it with the ground truth
+
+
+@register
+class ReconstructMesh(CellAction):
+    """Reconstruct the plate's mesh from the merged cloud (thinned to 1 mm, ball pivoting: a thin
+    plate has no inside) and write it to ``output`` (PLY, STL or OBJ, plate frame: the hand's at the
+    start), the cloud beside it (``<stem>_cloud.ply``). In a simulated cell the result also carries
+    ``coverage_sim`` and ``chamfer_mm_sim``, the mesh's Chamfer distance to the ground truth."""
+
+    PORTS = (
+        In("cloud", np.ndarray, doc="the merged views, plate frame"),
+        In("output", str, "plate.ply", "where the mesh is written (from the working folder); its cloud beside it"),
+        FIGURES,
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        from scipy.spatial import cKDTree
+
+        from shokunin.actions.scan.views import simulated_coverage
+        from shokunin.skills.scan.nbv import reconstruct
+
+        output = Path(inputs["output"])
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(inputs["cloud"])).voxel_down_sample(FINAL_VOXEL)
+        if len(cloud.points) < 4:
+            raise RuntimeError(f"{len(cloud.points)} points are too few to build a mesh of")
+        mesh = reconstruct(np.asarray(cloud.points))
+        beside = output.with_name(f"{output.stem}_cloud.ply")
+        output.parent.mkdir(parents=True, exist_ok=True)
+        if not o3d.io.write_triangle_mesh(str(output), mesh) or not o3d.io.write_point_cloud(str(beside), cloud):
+            raise RuntimeError(f"cannot write the mesh to {output} (a .ply, .stl or .obj file)")
+        self.measured.set(mesh=str(output), cloud=str(beside), mesh_triangles=len(mesh.triangles))
+        workpiece = self.context.resources.simulated_workpiece()
+        if workpiece is not None and len(mesh.triangles):
+            surface = np.asarray(mesh.sample_points_uniformly(CHAMFER_SAMPLES).points)
+            there = cKDTree(workpiece.truth).query(surface)[0].mean()
+            back = cKDTree(surface).query(workpiece.truth)[0].mean()
+            self.measured.set(
+                coverage_sim=round(simulated_coverage(self.context.resources, inputs["cloud"]), 4),
+                chamfer_mm_sim=round(float(there + back) / 2 * 1e3, 3),
+            )
+        return True

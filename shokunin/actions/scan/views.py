@@ -1,0 +1,251 @@
+"""Capturing the held plate and registering its views (thesis §4.6.2): the camera's capture, the
+plate's points in it, and their place in the merged cloud, by the arm's kinematics or, once the
+plate has slipped in the hand, by ICP against the cloud."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+
+from shokunin import lazy
+from shokunin.actions.cell_action import CellAction
+from shokunin.actions.figures import FIGURES, recovery
+from shokunin.drivers.camera import shape_mesh
+from shokunin.runtime.clock import Event
+from shokunin.runtime.node import Action
+from shokunin.runtime.ports import In, InOut, Out
+from shokunin.runtime.registry import register
+from shokunin.skills.geometry.meshes import placed
+from shokunin.skills.geometry.transforms import in_frame, transformed
+
+pin = lazy.load("pinocchio")
+o3d = lazy.load("open3d")
+
+ICP_DISTANCES = (0.03, 0.01, 0.004)  # m: coarse to fine correspondence distances, registering a view on the cloud
+CLUSTER_EPS, CLUSTER_POINTS = 0.005, 10  # m, points: DBSCAN of the plate's points
+MIN_CLUSTER = 30  # points: a smaller cluster is stray points, not the plate
+FIT_DISTANCE = 0.004  # m: a view's point this close to the merged cloud fits it (beyond a plate's thickness)
+ICP_BETTER = 0.3  # a misregistered view fits the cloud this much better after ICP
+
+
+@dataclass(frozen=True)
+class View:
+    """One capture: its points (world) and the arm's configuration it was taken at."""
+
+    points: np.ndarray  # (n, 3) m, world
+    q: np.ndarray  # rad
+    capture: int  # the camera's capture count
+
+
+@register
+class StartScan(Action):
+    """The scan's state before its first view: no points merged, none seen from anywhere, the
+    plate's frame the hand's."""
+
+    PORTS = (
+        Out("cloud", np.ndarray, "the merged views, plate frame: none yet"),
+        Out("directions", list, "the directions the views were seen from: none yet"),
+        Out("hand_T_plate", "pinocchio.SE3", "the plate in the hand: identity"),
+        Out("coverage", object, "the simulation's coverage: None yet"),
+    )
+
+    def update(self) -> Status:
+        self.set("cloud", np.zeros((0, 3)))
+        self.set("directions", [])
+        self.set("hand_T_plate", pin.SE3.Identity())
+        self.set("coverage", None)
+        return Status.SUCCESS
+
+
+@register
+class CaptureView(CellAction):
+    """Capture the cell with the camera (its cloud in the world, by the scene's camera pose) where
+    the arm holds the plate now. FAILURE when the capture fails (a dropped frame: capture again)."""
+
+    PORTS = (Out("view", View, "the capture and the arm's configuration"), FIGURES)
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        if self.scene.camera is None:
+            raise RuntimeError(f"scene {self.scene.id!r} has no camera to scan with")
+        q = self.q(cancel)  # the arm stands still while the tree captures
+        points, reply = self.captured()
+        self.measured.add("captures", 1, digits=0)
+        return {"view": View(points, q, int(reply["capture"]))}
+
+
+@register
+class KeepPlate(CellAction):
+    """The plate's points of a capture, in the hand's frame: those within ``reach`` of the hand
+    (its pose from the arm's kinematics), off the scene's fixed objects and the robot's own links
+    (self filter), thinned to ``voxel``, in clusters (DBSCAN, 5 mm) of 30 points or more: stray
+    points (the table's outliers above it) are no plate. FAILURE when fewer than ``min_points``
+    are left (the arm hid the plate, or it is out of view)."""
+
+    PORTS = (
+        In("view", View, doc="the capture"),
+        In("reach", float, 0.3, "m: the plate lies within this of the hand"),
+        In("voxel", float, 0.001, "m: the kept points are thinned to one a voxel this size"),
+        In("min_points", int, 50, "fewer plate points than this is no view"),
+        Out("points", np.ndarray, "the plate's points, hand frame (n x 3)"),
+        FIGURES,
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
+        from shokunin.skills.draw.perception import clusters, without
+
+        view = inputs["view"]
+        tcp = self.robot.fk(view.q)
+        near = view.points[np.linalg.norm(view.points - tcp.translation, axis=1) <= inputs["reach"]]
+        fixtures = [placed(shape_mesh(obj.shape), obj.pose) for obj in self.scene.objects]
+        kept = without(near, fixtures + self.links.at(view.q)) if len(near) else near
+        if len(kept):
+            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(kept))
+            kept = np.asarray(cloud.voxel_down_sample(inputs["voxel"]).points)
+            parts = [part for part in clusters(kept, CLUSTER_EPS, CLUSTER_POINTS) if len(part) >= MIN_CLUSTER]
+            kept = np.vstack(parts) if parts else np.zeros((0, 3))
+        self.measured.append("plate_points", len(kept))
+        if len(kept) < inputs["min_points"]:
+            least = inputs["min_points"]
+            self.feedback_message = f"only {len(kept)} plate points in capture {view.capture} (< {least})"
+            return False
+        return {"points": in_frame(kept, tcp)}
+
+
+@register
+class RegisterView(CellAction):
+    """Add a view to the merged cloud by the arm's kinematics (the hand's frame, through
+    ``hand_T_plate``), and the direction it was seen from. Checked first against the cloud: the
+    share of its points within 4 mm of the cloud (a thin plate's two faces are as close), as
+    registered and after ICP from there. When it fits less than ``min_fit`` and ICP fits it much
+    better (by 0.3) the plate has moved in the hand, and this fails (with ``mismatch``, ICP's
+    correction) for the fallback to re-register it; a view of new surface fits little either way."""
+
+    PORTS = (
+        In("view", View, doc="the capture (its configuration)"),
+        In("points", np.ndarray, doc="its plate points, hand frame"),
+        In("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand (identity until it slips)"),
+        In("min_fit", float, 0.5, "a view fitting the cloud less (and much better after ICP) is misregistered"),
+        InOut("cloud", np.ndarray, doc="the merged views, plate frame"),
+        InOut("directions", list, doc="the directions each view was seen from, plate frame"),
+        Out("mismatch", "pinocchio.SE3", "ICP's correction of a misregistered view (plate frame)"),
+        Out("coverage", object, "the simulation's coverage of the plate (sim only; None otherwise)"),
+        FIGURES,
+    )
+
+    def setup(self, **kwargs) -> None:
+        super().setup(**kwargs)
+        self.cell = self.context.resources
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
+        hand_T_plate, cloud = inputs["hand_T_plate"], inputs["cloud"]
+        points = transformed(inputs["points"], hand_T_plate.inverse())
+        if len(cloud):
+            correction, before, after = registration_check(points, cloud)
+            turn = float(np.degrees(np.linalg.norm(pin.log3(correction.rotation))))
+            self.measured.append(
+                "registration", {"fit": round(before, 3), "fit_icp": round(after, 3), "turn_deg": round(turn, 2)}
+            )
+            if before < inputs["min_fit"] and after - before > ICP_BETTER:
+                self.feedback_message = (
+                    f"view {inputs['view'].capture} fits the merged cloud {before:.2f} by the arm's kinematics "
+                    f"(< {inputs['min_fit']}), {after:.2f} by ICP ({turn:.1f}°): the plate moved in the hand"
+                )
+                return correction
+        return self.merged(inputs, points, hand_T_plate)
+
+    def finish(self, result: Any) -> Status:
+        if isinstance(result, pin.SE3):  # misregistered: ICP's correction, for the fallback
+            self.set("mismatch", result)
+            return Status.FAILURE
+        return super().finish(result)
+
+    def merged(self, inputs: dict[str, Any], points: np.ndarray, hand_T_plate: pin.SE3) -> dict[str, Any]:
+        """The cloud and the directions with the view (plate frame) added, and the coverage."""
+        plate = self.robot.fk(inputs["view"].q) * hand_T_plate
+        eye = plate.actInv(self.scene.camera.pose.translation)
+        cloud = np.vstack([inputs["cloud"], points]) if len(inputs["cloud"]) else points
+        direction = eye - cloud.mean(axis=0)
+        coverage = simulated_coverage(self.cell, cloud)
+        self.measured.add("views", 1, digits=0)
+        if coverage is not None:
+            self.measured.append("coverage", round(coverage, 4))
+        return {
+            "cloud": cloud,
+            "directions": [*inputs["directions"], direction / np.linalg.norm(direction)],
+            "coverage": coverage,
+        }
+
+
+def registration_check(points: np.ndarray, cloud: np.ndarray) -> tuple[pin.SE3, float, float]:
+    """How well a view registered by the arm's kinematics (``points``, plate frame) fits the
+    merged ``cloud``, and how well it would after ICP: the correction, and the share of the view's
+    points within FIT_DISTANCE of the cloud before and after it."""
+    from scipy.spatial import cKDTree
+
+    correction = icp_correction(points, cloud)
+    tree = cKDTree(cloud)
+    before = float(np.mean(tree.query(points)[0] <= FIT_DISTANCE))
+    after = float(np.mean(tree.query(transformed(points, correction))[0] <= FIT_DISTANCE))
+    return correction, before, after
+
+
+def icp_correction(points: np.ndarray, cloud: np.ndarray) -> pin.SE3:
+    """ICP of ``points`` onto ``cloud`` from where they are, coarse to fine (point to point)."""
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud))
+    estimate = o3d.pipelines.registration.TransformationEstimationPointToPoint()
+    transform = np.eye(4)
+    for distance in ICP_DISTANCES:
+        transform = o3d.pipelines.registration.registration_icp(
+            source, target, distance, transform, estimate
+        ).transformation
+    return pin.SE3(transform)
+
+
+def simulated_coverage(cell, cloud: np.ndarray) -> float | None:
+    """The share of the simulated plate's ground truth the cloud covers (the thesis's measure),
+    when the cell is simulated in this process; None otherwise."""
+    from shokunin.skills.scan.plates import coverage
+
+    workpiece = cell.simulated_workpiece()
+    if workpiece is None:
+        return None
+    return coverage(workpiece.truth, cloud, thickness=workpiece.thickness)
+
+
+@register
+class Reregister(RegisterView):
+    """The fallback when a view disagrees with the merged cloud (the plate slipped in the hand):
+    register it by ICP instead (``mismatch``), and from now on every view, by correcting
+    ``hand_T_plate``. Writes a ``reregister`` recovery event."""
+
+    PORTS = (
+        In("view", View, doc="the capture (its configuration)"),
+        In("points", np.ndarray, doc="its plate points, hand frame"),
+        In("mismatch", "pinocchio.SE3", doc="RegisterView's ICP correction (plate frame)"),
+        InOut("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand, corrected"),
+        InOut("cloud", np.ndarray, doc="the merged views, plate frame"),
+        InOut("directions", list, doc="the directions each view was seen from, plate frame"),
+        Out("coverage", object, "the simulation's coverage of the plate (sim only; None otherwise)"),
+        FIGURES,
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        mismatch, hand_T_plate = inputs["mismatch"], inputs["hand_T_plate"]
+        points = transformed(inputs["points"], hand_T_plate.inverse())
+        moved = transformed(points, mismatch)
+        corrected = hand_T_plate * mismatch.inverse()
+        self.details = {
+            "capture": inputs["view"].capture,
+            "turn_deg": round(float(np.degrees(np.linalg.norm(pin.log3(mismatch.rotation)))), 2),
+            "shift_mm": round(float(np.mean(np.linalg.norm(moved - points, axis=1))) * 1e3, 2),
+        }
+        return {**self.merged(inputs, moved, corrected), "hand_T_plate": corrected}
+
+    def finish(self, result: Any) -> Status:
+        status = super().finish(result)
+        recovery(self, "reregister", **self.details)
+        return status

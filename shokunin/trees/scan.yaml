@@ -1,0 +1,83 @@
+tree: scan
+description: >
+  Scan a thin, shiny metal plate held by the robot with the fewest views (thesis Fig. 4.2, §4.6):
+  capture, keep the plate's points, register them into the plate's frame by the arm's kinematics,
+  complete the shape with the point completion network and rate its confidence; stop when every
+  region is confident, else choose the next best configuration of the arm and move there. The
+  closed loops are the Retry and Fallback nodes: capture again after a dropped frame; register
+  by ICP when the plate has slipped in the hand; fall back on the next-ranked candidate when a
+  configuration cannot be reached, and decide again without the failed ones when none is left.
+params:
+  scene: plate               # the cell (shokunin/scenes); the embedded drivers simulate it
+  robot: ""                  # the arm on the cell's base ("": the scene's, the xArm7)
+  plate: ""                  # the workpiece: cfp:K or clap:K (a test plate) or a mesh file ("": the scene's)
+  method: proposed           # next configuration: proposed (NBC, eq. 4.4), random, dimensional, least_confident
+  max_views: 10              # captures at most (a dropped one is not counted)
+  stop: coverage             # coverage (the simulation's ground truth, the thesis's protocol) or rule (every region holds > min_count points: hardware)
+  min_count: 20              # the termination rule's threshold
+  target: 0.95               # the coverage that counts as scanned (stop: coverage)
+  reach: 0.3                 # m: the plate's points lie within this of the hand
+  min_fit: 0.5               # a view fitting the merged cloud less (ICP: much better) is misregistered: the plate slipped
+  output: plate.ply          # the mesh; the merged cloud beside it (plate_cloud.ply)
+result: [figures]
+subtrees:
+  move_on:
+    root:
+      Retry:
+        name: decide again
+        num_attempts: 3
+        child:
+          Sequence:
+            children:
+              - NextConfiguration: {method: "${method}", cloud: "{cloud}", completed: "{completed}", regions: "{regions}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", failed: "{failed}", candidates: "{candidates}"}
+              - Retry:
+                  name: next candidate
+                  num_attempts: 5
+                  child:
+                    Sequence:
+                      children:
+                        - CandidatesLeft: {candidates: "{candidates}"}
+                        - Fallback:
+                            children:
+                              - MoveToCandidate: {candidates: "{candidates}", completed: "{completed}", hand_T_plate: "{hand_T_plate}"}
+                              - Sequence:
+                                  name: drop the candidate
+                                  children:
+                                    - DropCandidate: {candidates: "{candidates}", failed: "{failed}"}
+                                    - AlwaysFailure
+root:
+  Sequence:
+    name: scan
+    children:
+      - SetBlackboard: {output_key: figures, value: {}}
+      - StartScan: {cloud: "{cloud}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", coverage: "{coverage}"}
+      - ForceSuccess:
+          child:
+            Retry:
+              name: next view
+              num_attempts: ${max_views}
+              child:
+                Sequence:
+                  children:
+                    - SetBlackboard: {output_key: failed, value: []}
+                    - Retry:
+                        name: capture again
+                        num_attempts: 3
+                        child:
+                          CaptureView: {view: "{view}"}
+                    - KeepPlate: {view: "{view}", reach: "${reach}", points: "{points}"}
+                    - Fallback:
+                        children:
+                          - RegisterView: {view: "{view}", points: "{points}", hand_T_plate: "{hand_T_plate}", min_fit: "${min_fit}", cloud: "{cloud}", directions: "{directions}", mismatch: "{mismatch}", coverage: "{coverage}"}
+                          - Reregister: {view: "{view}", points: "{points}", mismatch: "{mismatch}", hand_T_plate: "{hand_T_plate}", cloud: "{cloud}", directions: "{directions}", coverage: "{coverage}"}
+                    - CompleteShape: {cloud: "{cloud}", hand_T_plate: "{hand_T_plate}", completed: "{completed}", regions: "{regions}"}
+                    - Fallback:
+                        children:
+                          - ScanDone: {stop: "${stop}", regions: "{regions}", min_count: "${min_count}", coverage: "{coverage}", target: "${target}"}
+                          - Sequence:
+                              name: move on
+                              children:
+                                - SubTree: {id: move_on, _autoremap: true}
+                                - AlwaysFailure
+      - ReconstructMesh: {cloud: "{cloud}", output: "${output}"}
+      - ScanDone: {stop: "${stop}", regions: "{regions}", min_count: "${min_count}", coverage: "{coverage}", target: "${target}"}
