@@ -73,6 +73,7 @@ KINDS: dict[str, dict[str, dict[str, Param]]] = {
         "occlusion": {"radius": _number(0.03), "target": Param("vector", ())},
         "noise": {"sigma_m": _number(0.002), "outliers": _number(0.02), "captures": _number(1)},
         "drop": {},
+        "crash": {},
     },
 }
 NOT_SIMULATED_YET = {"bender": ("can_timeout", "can_error_frame", "stall")}

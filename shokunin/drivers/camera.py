@@ -20,7 +20,8 @@ Faults (``shokunin.faults``; ``count`` or ``capture`` is the n-th capture): ``oc
 opaque disc of ``radius`` on the line of sight, 15 cm in front of ``target`` (a world point; by
 default the held pen's tip, or the drawing surface's centre) for that capture; ``noise`` raises
 the depth noise to ``sigma_m`` and the outliers to ``outliers`` for ``captures`` captures;
-``drop`` fails that capture (no pattern decoded). A ``scene`` ``plate_slip`` at capture n turns
+``drop`` fails that capture (no pattern decoded); ``crash`` ends the driver at that capture (its
+liveliness goes). A ``scene`` ``plate_slip`` at capture n turns
 the held workpiece ``angle_deg`` in the fingers just before it.
 
 A scan cell's workpiece (the scene's ``held``, :mod:`shokunin.drivers.workpiece`) is rendered in
@@ -149,6 +150,9 @@ class SimCamera:
                 self.world.turn_in_hand(np.radians(fault.params["angle_deg"]))  # plate_slip
             for fault in self.faults.fire("camera", self.arm.sim_time, self.captures):
                 self.endpoint.publish("fault", {"driver": "camera", **fault.event()})
+                if fault.kind == "crash":
+                    self.endpoint.withdraw()  # gone from the bus at once, before any reply
+                    raise CommandError("the camera crashed (injected fault 'crash')", lost=True)
                 if fault.kind == "drop":
                     raise CommandError("no pattern decoded: frame dropped (injected fault 'drop')", transient=True)
                 if fault.kind == "occlusion":

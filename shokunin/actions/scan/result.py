@@ -19,6 +19,7 @@ o3d = lazy.load("open3d")
 
 FINAL_VOXEL = 0.001  # m: the merged cloud is thinned to this before its mesh is built (shokunin.skills.scan.scanning)
 CHAMFER_SAMPLES = 20_000  # points sampled on the mesh to compare it with the ground truth
+MISPLACED = 0.003  # m: a cloud point this far off the true plate's faces is misplaced (a doubled view, outliers)
 
 
 @register
@@ -26,7 +27,8 @@ class ReconstructMesh(CellAction):
     """Reconstruct the plate's mesh from the merged cloud (thinned to 1 mm, ball pivoting: a thin
     plate has no inside) and write it to ``output`` (PLY, STL or OBJ, plate frame: the hand's at the
     start), the cloud beside it (``<stem>_cloud.ply``). In a simulated cell the result also carries
-    ``coverage_sim`` and ``chamfer_mm_sim``, the mesh's Chamfer distance to the ground truth."""
+    ``coverage_sim``, ``chamfer_mm_sim`` (the mesh's Chamfer distance to the ground truth) and
+    ``misplaced_sim`` (the share of the cloud more than 3 mm off the true plate's faces)."""
 
     PORTS = (
         In("cloud", np.ndarray, doc="the merged views, plate frame"),
@@ -55,8 +57,10 @@ class ReconstructMesh(CellAction):
             surface = np.asarray(mesh.sample_points_uniformly(CHAMFER_SAMPLES).points)
             there = cKDTree(workpiece.truth).query(surface)[0].mean()
             back = cKDTree(surface).query(workpiece.truth)[0].mean()
+            off = cKDTree(workpiece.truth).query(np.asarray(cloud.points))[0] > MISPLACED + workpiece.thickness / 2
             self.measured.set(
                 coverage_sim=round(simulated_coverage(self.context.resources, inputs["cloud"]), 4),
                 chamfer_mm_sim=round(float(there + back) / 2 * 1e3, 3),
+                misplaced_sim=round(float(np.mean(off)), 4),
             )
         return True

@@ -27,6 +27,7 @@ o3d = lazy.load("open3d")
 ICP_DISTANCES = (0.03, 0.01, 0.004)  # m: coarse to fine correspondence distances, registering a view on the cloud
 CLUSTER_EPS, CLUSTER_POINTS = 0.005, 10  # m, points: DBSCAN of the plate's points
 MIN_CLUSTER = 30  # points: a smaller cluster is stray points, not the plate
+NORMAL_RADIUS = 0.005  # m: the merged cloud's normals, for point-to-plane ICP
 FIT_DISTANCE = 0.004  # m: a view's point this close to the merged cloud fits it (beyond a plate's thickness)
 ICP_BETTER = 0.3  # a misregistered view fits the cloud this much better after ICP
 
@@ -81,7 +82,8 @@ class KeepPlate(CellAction):
     """The plate's points of a capture, in the hand's frame: those within ``reach`` of the hand
     (its pose from the arm's kinematics), off the scene's fixed objects and the robot's own links
     (self filter), thinned to ``voxel``, in clusters (DBSCAN, 5 mm) of 30 points or more: stray
-    points (the table's outliers above it) are no plate. FAILURE when fewer than ``min_points``
+    points (the table's outliers above it) are no plate; an object in front of the plate within
+    ``reach`` is kept with it. FAILURE when fewer than ``min_points``
     are left (the arm hid the plate, or it is out of view)."""
 
     PORTS = (
@@ -193,10 +195,12 @@ def registration_check(points: np.ndarray, cloud: np.ndarray) -> tuple[pin.SE3, 
 
 
 def icp_correction(points: np.ndarray, cloud: np.ndarray) -> pin.SE3:
-    """ICP of ``points`` onto ``cloud`` from where they are, coarse to fine (point to point)."""
+    """ICP of ``points`` onto ``cloud`` from where they are, coarse to fine, point to plane (a
+    plate's surface slides along itself less than its points do)."""
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud))
-    estimate = o3d.pipelines.registration.TransformationEstimationPointToPoint()
+    target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS, max_nn=30))
+    estimate = o3d.pipelines.registration.TransformationEstimationPointToPlane()
     transform = np.eye(4)
     for distance in ICP_DISTANCES:
         transform = o3d.pipelines.registration.registration_icp(

@@ -1,0 +1,145 @@
+"""The scan workflow: the whole tree on the simulated scan cell (an xArm7 holding a shiny plate
+under a PhoXi M), the default run on a CFP and a CLAP test plate, and injected faults that its
+loops must recover from (or fail cleanly on)."""
+
+import io
+import json
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from shokunin.cell import Cell
+from shokunin.cli import main
+from shokunin.faults import load_faults
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.loader import BUILTIN_TREES, load_tree
+from shokunin.runtime.runner import run_tree
+
+pytestmark = pytest.mark.slow
+
+
+def run_scan(tmp_path, overrides=None, faults: str = "", tree="scan"):
+    tmp_path.mkdir(exist_ok=True)
+    log = tmp_path / "journal.jsonl"
+    plan = None
+    if faults:
+        (tmp_path / "faults.yaml").write_text("faults:\n" + faults)
+        plan = load_faults(tmp_path / "faults.yaml")
+    spec = load_tree(tree, {"output": str(tmp_path / "plate.ply"), **(overrides or {})})
+    cell = Cell.for_tree(spec, faults=plan, rate=None)
+    result = run_tree(spec, journal_path=str(log), stream=io.StringIO(), resources=cell, timeout_s=600, seed=0)
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    return result, events
+
+
+def of(events, kind):
+    return [e for e in events if e["event"] == kind]
+
+
+@pytest.mark.parametrize("plate", ["cfp:1", "clap:1"])
+def test_the_tree_scans_a_held_test_plate_to_095_and_writes_its_mesh(tmp_path, plate):
+    result, events = run_scan(tmp_path, {"plate": plate})
+    assert result.status == "SUCCESS", result.message
+    figures = events[-1]
+    assert figures["coverage_sim"] >= 0.95 and figures["coverage"][-1] == figures["coverage_sim"]
+    assert figures["views"] == figures["captures"] == len(figures["coverage"]) <= 10
+    assert figures["chamfer_mm_sim"] < 3.0  # reported; the faces lie h/2 off the mid-surface truth
+    mesh = o3d.io.read_triangle_mesh(str(tmp_path / "plate.ply"))
+    cloud = o3d.io.read_point_cloud(str(tmp_path / "plate_cloud.ply"))
+    assert len(mesh.triangles) == figures["mesh_triangles"] > 100 and len(cloud.points) > 1000
+    decisions = of(events, "decision")
+    assert len(decisions) == figures["views"] - 1  # one a view, but the last
+    assert all(d["method"] == "proposed" and d["gain"] > 0 and len(d["q"]) == 7 for d in decisions)
+    assert of(events, "recovery") == []
+
+
+def test_dropped_captures_are_taken_again(tmp_path):
+    """The bus sends a capture again twice after a dropped frame (shokunin.bus.TRIES); three in a
+    row fail the capture, and the tree's Retry captures again."""
+    faults = "".join(f"  - {{driver: camera, kind: drop, when: {{capture: {n}}}}}\n" for n in (1, 2, 3))
+    result, events = run_scan(tmp_path, {"plate": "cfp:1"}, faults)
+    assert result.status == "SUCCESS", result.message
+    assert [e["kind"] for e in of(events, "fault")] == ["drop", "drop", "drop"]
+    dropped = [e for e in events if e.get("node", "").endswith("CaptureView") and e.get("status") == "FAILURE"]
+    assert len(dropped) == 1 and "dropped" in dropped[0]["message"]
+    assert events[-1]["captures"] == events[-1]["views"] == 2 and events[-1]["coverage_sim"] >= 0.95
+
+
+def test_a_noisy_capture_is_kept_and_journaled(tmp_path):
+    result, events = run_scan(tmp_path, {"plate": "cfp:1"}, "  - {driver: camera, kind: noise, when: {capture: 2}}\n")
+    assert [e["kind"] for e in of(events, "fault")] == ["noise"]
+    figures = events[-1]
+    assert figures["views"] >= 2 and figures["coverage"][1] > figures["coverage"][0]  # kept: it added to the cloud
+    if result.status == "SUCCESS":
+        assert figures["coverage_sim"] >= 0.95
+    else:  # a clean end, naming why
+        assert result.exit_code == 1 and "coverage" in result.message and figures["views"] == 10
+
+
+def test_an_occluded_capture_is_kept_and_the_scan_goes_on(tmp_path):
+    fault = "  - {driver: camera, kind: occlusion, radius: 0.05, when: {capture: 1}}\n"
+    result, events = run_scan(tmp_path, {"plate": "cfp:1"}, fault)
+    assert result.status == "SUCCESS", result.message
+    assert [e["kind"] for e in of(events, "fault")] == ["occlusion"] and events[-1]["coverage_sim"] >= 0.95
+    assert events[-1]["coverage"][0] < 0.9  # the first view lost what the disc hid (0.87 unhidden)
+
+
+@pytest.mark.parametrize("kind", ["reject", "stall"])
+def test_a_refused_or_stalled_move_falls_back_on_the_next_candidate(tmp_path, kind):
+    fault = "  - {driver: arm, kind: " + kind + (", duration_s: 3" if kind == "stall" else "") + ", when: {count: 1}}\n"
+    result, events = run_scan(tmp_path, {"plate": "cfp:1"}, fault)
+    assert result.status == "SUCCESS", result.message
+    fallbacks = [e for e in of(events, "recovery") if e["kind"] == "next_candidate"]
+    assert len(fallbacks) == 1 and "MoveToCandidate" in fallbacks[0]["cause"]["node"]
+    assert ("refused" if kind == "reject" else "did not finish") in fallbacks[0]["cause"]["message"]
+    assert events[-1]["coverage_sim"] >= 0.95
+
+
+def test_a_lost_camera_ends_the_run_within_200_ms_naming_it(tmp_path):
+    result, events = run_scan(tmp_path, {"plate": "cfp:0"}, "  - {driver: camera, kind: crash, when: {capture: 2}}\n")
+    assert result.exit_code == 3 and "camera" in result.message
+    crash = of(events, "fault")[0]
+    assert crash["kind"] == "crash" and events[-1]["t"] - crash["t"] <= 0.2  # simulated seconds
+
+
+def test_a_plate_slipping_in_the_hand_is_reregistered_by_icp_else_the_mesh_doubles(tmp_path):
+    """Without the check (``min_fit`` 0) the views after the slip are merged where the kinematics
+    put them: the cloud, and the mesh, show the plate twice."""
+    slip = "  - {driver: scene, kind: plate_slip, angle_deg: 6, when: {capture: 2}}\n"
+    result, events = run_scan(tmp_path / "with", {"plate": "cfp:0", "max_views": 4, "stop": "rule"}, slip)
+    unchecked = {"plate": "cfp:0", "max_views": 4, "stop": "rule", "min_fit": 0.0}  # every view is taken as it is
+    _, raw = run_scan(tmp_path / "without", unchecked, slip)
+    reregistered = [e for e in of(events, "recovery") if e["kind"] == "reregister"]
+    assert len(reregistered) == 1 and reregistered[0]["capture"] == 2 and reregistered[0]["turn_deg"] > 3.0
+    assert "moved in the hand" in reregistered[0]["cause"]["message"]
+    assert not [e for e in of(raw, "recovery") if e["kind"] == "reregister"]
+
+    with_figures, without_figures = events[-1], raw[-1]
+    assert without_figures["chamfer_mm_sim"] > 1.5 * with_figures["chamfer_mm_sim"]
+    assert with_figures["misplaced_sim"] < 0.5 * without_figures["misplaced_sim"]  # measured 0.17 and 0.58
+
+
+def test_bad_scan_parameters_are_refused_naming_them(tmp_path, capsys):
+    with pytest.raises(LoadError, match="tree parameter 'plate'.*cfp:K"):
+        Cell.for_tree(load_tree("scan", {"plate": "teapot:3"}))
+    with pytest.raises(LoadError, match="no such mesh file"):
+        Cell.for_tree(load_tree("scan", {"plate": str(tmp_path / "missing.stl")}))
+    assert main(["run", "scan", "--set", "method=best"]) == 2
+    assert "method 'best' is not one of proposed" in capsys.readouterr().err
+
+
+def test_a_users_own_part_is_scanned_from_its_mesh_file(tmp_path):
+    part = o3d.geometry.TriangleMesh.create_box(160.0, 20.0, 3.0)  # mm: a bar, held by one end
+    o3d.io.write_triangle_mesh(str(tmp_path / "bar.stl"), part.compute_triangle_normals())
+    scene = tmp_path / "bar_cell.yaml"
+    shipped = (BUILTIN_TREES.parent / "scenes" / "plate.yaml").read_text()
+    scene.write_text(shipped.replace("part: cfp:0", "part: bar.stl\n  scale: 0.001"))
+    result, events = run_scan(tmp_path, {"scene": str(scene), "max_views": 4})
+    coverage = events[-1]["coverage"]  # of a solid's whole surface: its underside and the held end stay hidden
+    assert len(coverage) == 4 and coverage[-1] > coverage[0] + 0.1 and coverage[-1] > 0.8
+    assert result.status == "FAILURE" and "coverage" in result.message
+    extent = np.sort(
+        o3d.io.read_triangle_mesh(str(tmp_path / "plate.ply")).get_axis_aligned_bounding_box().get_extent()
+    )
+    assert extent[2] == pytest.approx(0.16, abs=0.02)  # the bar's length, as scanned (less what the fingers hide)
