@@ -3,7 +3,13 @@ Chamfer distance and EMD (single- and multi-view partials of CFP and CLAP test s
 scanning loop's average captures to 0.95 coverage and success within 6 views (NBV) / 10 (NBC)
 for the proposed method and the three baselines.
 
-    python bench/scan.py [--shapes 200] [--quick] [--parts pcn nbv nbc]
+    python bench/scan.py [--shapes 200] [--quick] [--parts pcn nbv nbc] [--tree N]
+
+``--tree N`` scans test plates 0…N−1 of each kind through ``shokunin/trees/scan.yaml`` on the
+simulated scan cell (embedded drivers in lockstep, ``stop: coverage``), beside the skill loop
+(:func:`scanning.scan_nbc`) on the same plates: captures, successes, seconds per decision (the
+completion and the next configuration) and wall seconds per scan; RESULT adds
+``tree_captures_cfp``, ``tree_success_cfp``, … and ``tree_scan_s``, ``tree_decision_s``.
 
 Shapes are the "test" split (never trained on), shape k of each kind for k < --shapes; every run
 is seeded by (kind, k). As in the thesis, the average captures are over the successful runs.
@@ -111,12 +117,54 @@ def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None
         result["decision_s"] = round(float(np.mean(decisions)), 3)
 
 
+def tree_table(model: pcn.PCN, shapes: int, result: dict) -> None:
+    """The scan tree on the simulated cell beside the skill loop, on the same test plates."""
+    import io
+    import tempfile
+    from pathlib import Path
+
+    from shokunin.cell import Cell
+    from shokunin.runtime.loader import load_tree
+    from shokunin.runtime.runner import run_tree
+
+    print(f"\nThe scan tree on {shapes} test plates per kind (simulated cell) beside the skill loop")
+    print(f"{'kind':>5} {'tree captures':>14} {'loop captures':>14} {'tree ok':>8} {'decision s':>11} {'scan s':>7}")
+    arm, walls, decisions = Robot("xarm7"), [], []
+    with tempfile.TemporaryDirectory() as folder:
+        for kind in KINDS:
+            tree_runs, loop_runs = [], []
+            for index in range(shapes):
+                spec = load_tree("scan", {"plate": f"{kind}:{index}", "output": str(Path(folder) / "plate.ply")})
+                began = time.perf_counter()
+                run = run_tree(spec, stream=io.StringIO(), resources=Cell.for_tree(spec, rate=None), seed=index)
+                walls.append(time.perf_counter() - began)
+                figures = run.figures
+                decisions += [a + b for a, b in zip(figures.get("completion_s", []), figures.get("decision_s", []))]
+                tree_runs.append((run.status == "SUCCESS", len(figures.get("coverage", []))))
+                rng = np.random.default_rng((KINDS.index(kind), index))
+                held = scanning.HeldScan(plates.plate(kind, "test", index), arm)
+                loop_runs.append(scanning.scan_nbc(held, "proposed", model, rng, max_views=10))
+            ok = [captures for success, captures in tree_runs if success]
+            tree_captures = float(np.mean(ok)) if ok else float("nan")
+            loop_captures = float(np.mean([r.captures for r in loop_runs if r.success] or [np.nan]))
+            print(
+                f"{kind:>5} {tree_captures:14.2f} {loop_captures:14.2f} {len(ok):>4}/{shapes:<3} "
+                f"{np.mean(decisions):11.3f} {np.mean(walls):7.1f}"
+            )
+            result[f"tree_captures_{kind}"] = round(tree_captures, 3)
+            result[f"tree_success_{kind}"] = f"{len(ok)}/{shapes}"
+            result[f"loop_captures_{kind}"] = round(loop_captures, 3)
+    result["tree_scan_s"] = round(float(np.mean(walls)), 2)
+    result["tree_decision_s"] = round(float(np.mean(decisions)), 3) if decisions else None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--shapes", type=int, default=200, help="test shapes per kind")
     parser.add_argument("--quick", action="store_true", help="5 shapes per kind")
     parts = ("pcn", "nbv", "nbc")
     parser.add_argument("--parts", nargs="+", choices=parts, default=parts)
+    parser.add_argument("--tree", type=int, default=0, metavar="N", help="also scan N plates a kind through the tree")
     args = parser.parse_args()
     shapes = 5 if args.quick else args.shapes
     torch.set_num_threads(1)
@@ -128,6 +176,8 @@ def main() -> None:
     for mode in ("nbv", "nbc"):
         if mode in args.parts:
             scanning_table(mode, model, shapes, result)
+    if args.tree:
+        tree_table(model, args.tree, result)
     print(f"\n{time.perf_counter() - began:.0f} s")
     print("RESULT " + json.dumps(result))
 

@@ -39,7 +39,10 @@ class Candidate:
 @functools.cache
 def completion_network():
     """The shipped point completion network, loaded once a process."""
-    import torch
+    try:
+        import torch
+    except ModuleNotFoundError:
+        raise RuntimeError("the scan workflow's network needs PyTorch: pip install -e '.[scan]'") from None
 
     from shokunin.skills.scan import pcn
 
