@@ -20,9 +20,11 @@ regions:
   pen_tray: {box: [160, 200, 50], pose: {xyz: [200, -250, 25]}}
 ```
 
-A scan cell names the workpiece a person hands to the robot instead: ``held: {name: plate, part:
-cfp:0, material: shiny_metal, at: {xyz: [450, 0, 350]}}`` is in the gripper at the start, held by
-one end, its centre at ``at``; ``part`` is a synthetic test plate (``cfp:K``, ``clap:K``) or a mesh
+A scan cell names its workpiece instead: ``held: {name: plate, part: cfp:0, material:
+shiny_metal, at: {xyz: [450, 0, 350]}}`` is in the gripper at the start, held by one end, its
+centre at ``at`` (handed over: the NBC cell); ``placed:`` with the same keys stands still, its
+centre at ``at`` (the NBV cell, whose camera rides on the hand: ``camera: {..., mount: tcp}``, its
+``pose`` then tcp_T_camera). ``part`` is a synthetic test plate (``cfp:K``, ``clap:K``) or a mesh
 file (``.stl``, ``.ply``, ``.obj``, with ``scale``); ``material`` how it looks to the camera
 (:data:`~shokunin.skills.geometry.scanner.MATERIALS`; matte if none).
 """
@@ -83,18 +85,20 @@ PART_FILES = (".stl", ".ply", ".obj")
 
 
 @dataclass(frozen=True)
-class HeldPart:
-    """The workpiece handed to the robot (a scan cell's plate): in the gripper at the start."""
+class Part:
+    """A scan cell's workpiece: handed to the robot (in the gripper at the start) or placed in
+    the cell (standing still, the camera on the hand)."""
 
     name: str
     part: str  # "cfp:K", "clap:K" or a mesh file's absolute path
     scale: float = 1.0  # a mesh file's units to metres
     material: str = ""  # shokunin.skills.geometry.scanner.MATERIALS; "": matte
-    at: np.ndarray = field(default_factory=lambda: np.zeros(3))  # m: where the hand-over holds its centre
+    at: np.ndarray = field(default_factory=lambda: np.zeros(3))  # m: where its centre is at the start
+    held: bool = True  # in the gripper (NBC), or placed (NBV)
 
 
 def check_part(part: str, where: str, base: Path | None = None) -> str:
-    """A ``part`` as a HeldPart keeps it (a mesh file as an absolute path); LoadError naming
+    """A ``part`` as a Part keeps it (a mesh file as an absolute path); LoadError naming
     ``where`` it was given when it is neither a test plate nor a mesh file that exists."""
     kind, _, index = part.partition(":")
     if kind in PART_KINDS:
@@ -119,7 +123,12 @@ class Scene:
     pens: list[Pen] = field(default_factory=list)
     camera: Camera | None = None
     regions: dict[str, SceneObject] = field(default_factory=dict)
-    held: HeldPart | None = None
+    part: Part | None = None
+    camera_on_tcp: bool = False  # the camera rides on the hand: its pose is tcp_T_camera
+
+    def camera_at(self, tcp: pin.SE3) -> Camera:
+        """The camera where it is with the hand at ``tcp`` (world_T_camera)."""
+        return self.camera.at(tcp * self.camera.pose) if self.camera_on_tcp else self.camera
 
     @property
     def surface(self) -> SceneObject | None:
@@ -171,9 +180,9 @@ def load_scene(scene: str | Path, arm: str | None = None, part: str | None = Non
     if arm is not None:
         loaded.arm = arm
     if part:
-        if loaded.held is None:
-            raise LoadError.single("tree parameter 'plate'", f"scene {loaded.id!r} holds no workpiece to replace")
-        loaded.held = replace(loaded.held, part=part, scale=1.0)
+        if loaded.part is None:
+            raise LoadError.single("tree parameter 'plate'", f"scene {loaded.id!r} has no workpiece to replace")
+        loaded.part = replace(loaded.part, part=part, scale=1.0)
     return loaded
 
 
@@ -274,7 +283,10 @@ class _SceneReader:
     def read(self, doc: Item) -> Scene:
         top = (
             self.fields(
-                doc, "", ("scene", "units", "robot", "objects", "pens", "camera", "regions", "held"), ("scene",)
+                doc,
+                "",
+                ("scene", "units", "robot", "objects", "pens", "camera", "regions", "held", "placed"),
+                ("scene",),
             )
             or {}
         )
@@ -341,8 +353,17 @@ class _SceneReader:
                 )
         if "camera" in top:
             scene.camera = self.camera(top["camera"])
-        if "held" in top:
-            scene.held = self.held(top["held"], names)
+        if "held" in top and "placed" in top:
+            self.problem(top["placed"], "placed", "a scene's workpiece is either held or placed, not both")
+        for key in ("held", "placed"):
+            if key in top:
+                scene.part = self.part(top[key], key, names)
+        if "camera" in top and isinstance(top["camera"].value, dict) and "mount" in top["camera"].value:
+            mount = top["camera"].value["mount"]
+            if mount.value == "tcp":
+                scene.camera_on_tcp = True
+            else:
+                self.problem(mount, "camera.mount", f"a camera is fixed (no mount) or on the tcp, got {mount.value!r}")
         if "regions" in top:
             if not isinstance(top["regions"].value, dict):
                 self.problem(top["regions"], "regions", "expected a mapping of region names to shapes and poses")
@@ -374,32 +395,34 @@ class _SceneReader:
         names.add(name)
         return name
 
-    def held(self, item: Item, names: set[str]) -> HeldPart | None:
-        found = self.fields(item, "held", ("name", "part", "scale", "material", "at"), ("name", "part", "at"))
+    def part(self, item: Item, key: str, names: set[str]) -> Part | None:
+        found = self.fields(item, key, ("name", "part", "scale", "material", "at"), ("name", "part", "at"))
         if found is None or "part" not in found or "at" not in found:
             return None
-        name = self.name(found, item, "held", names)
+        name = self.name(found, item, key, names)
         part = None
         try:
             part = check_part(str(found["part"].value), "", self.path.parent)
         except LoadError as exc:
-            self.problem(found["part"], "held.part", exc.problems[0].message)
-        scale = self.number(found["scale"], "held.scale", length=False, positive=True) if "scale" in found else 1.0
+            self.problem(found["part"], f"{key}.part", exc.problems[0].message)
+        scale = self.number(found["scale"], f"{key}.scale", length=False, positive=True) if "scale" in found else 1.0
         material = found["material"].value if "material" in found else ""
         from shokunin.skills.geometry.scanner import MATERIALS
 
         if material and material not in MATERIALS:
-            self.problem(found["material"], "held.material", f"unknown material {material!r} ({', '.join(MATERIALS)})")
+            self.problem(
+                found["material"], f"{key}.material", f"unknown material {material!r} ({', '.join(MATERIALS)})"
+            )
             return None
-        at = self.fields(found["at"], "held.at", ("xyz",), ("xyz",))
-        xyz = self.vector(at["xyz"], "held.at.xyz", 3) if at and "xyz" in at else None
+        at = self.fields(found["at"], f"{key}.at", ("xyz",), ("xyz",))
+        xyz = self.vector(at["xyz"], f"{key}.at.xyz", 3) if at and "xyz" in at else None
         if name is None or part is None or scale is None or xyz is None:
             return None
-        return HeldPart(name, part, scale, material, xyz)
+        return Part(name, part, scale, material, xyz, held=key == "held")
 
     def camera(self, item: Item) -> Camera | None:
         keys = ("width", "height", "fx", "fy", "cx", "cy")
-        found = self.fields(item, "camera", (*keys, "pose"), keys)
+        found = self.fields(item, "camera", (*keys, "pose", "mount"), keys)
         if found is None or any(k not in found for k in keys):
             return None
         values = {k: self.number(found[k], f"camera.{k}", length=False, positive=k != "cx" and k != "cy") for k in keys}

@@ -61,8 +61,9 @@ class CellAction(AsyncAction):
         """A capture of the scene's camera, in world coordinates."""
         return self.captured()[0]
 
-    def captured(self) -> tuple[np.ndarray, dict]:
-        """A capture of the scene's camera, in world coordinates, and the camera's reply."""
+    def captured(self, q: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+        """A capture of the scene's camera, in world coordinates (a camera on the hand where the
+        arm's configuration ``q`` puts it), and the camera's reply."""
         reply = self.bus.request("camera", "capture", timeout_s=10.0)
-        pose = self.scene.camera.pose
+        pose = self.scene.camera.pose if q is None else self.scene.camera_at(self.robot.fk(q)).pose
         return points_from_reply(reply) @ pose.rotation.T + pose.translation, reply

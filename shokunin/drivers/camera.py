@@ -32,6 +32,7 @@ outliers; :class:`~shokunin.skills.geometry.scanner.Material`).
 from __future__ import annotations
 
 import threading
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -95,7 +96,7 @@ class SimCamera:
         self.arm, self.world, self.camera = arm, world, camera
         self.faults = faults if faults is not None else FaultPlan()
         self.rng = np.random.default_rng(seed)
-        self.scanner = Scanner(camera)
+        self.scanner = Scanner(camera)  # moved with the hand at each capture when on the tcp
         self.captures = 0
         self.noisy: tuple[Fault, int] | None = None  # a noise fault and the last capture it covers
         self.robot_meshes = RobotMeshes(arm.robot)
@@ -128,7 +129,7 @@ class SimCamera:
     def _occluder(self, fault: Fault) -> Mesh:
         """A thin opaque disc across the line of sight to the fault's target."""
         target = np.array(fault.params["target"]) if fault.params["target"] else self._default_target()
-        sight = unit(self.camera.pose.translation - target)
+        sight = unit(self.scanner.camera.pose.translation - target)
         rotation = rotation_between(np.array([0.0, 0.0, 1.0]), sight)  # the disc's axis along the sight
         disc = shape_mesh(Shape("cylinder", {"radius": fault.params["radius"], "length": 0.001}))
         return placed(disc, pin.SE3(rotation, target + sight * OCCLUDER_STANDOFF))
@@ -138,12 +139,17 @@ class SimCamera:
             held, in_hand = self.world.held, self.world.in_hand
         if held is not None:
             return (self.arm.robot.fk(self.arm.configuration()) * in_hand).translation
+        if self.workpiece is not None:
+            return self.workpiece.pose.translation
         surface = self.world.surface
         return surface.pose.translation if surface is not None else np.zeros(3)
 
     def _capture(self, request: dict[str, Any]) -> Binary:
         with self._capture_lock:
             self.captures += 1
+            if self.world.scene.camera_on_tcp:
+                tcp = self.arm.robot.fk(self.arm.configuration())
+                self.scanner = replace(self.scanner, camera=self.world.scene.camera_at(tcp))
             occlusion = None
             for fault in self.faults.fire("scene", self.arm.sim_time, self.captures, trigger="count"):
                 self.endpoint.publish("fault", {"driver": "scene", **fault.event()})

@@ -9,7 +9,7 @@ from shokunin.drivers.arm import SimArm
 from shokunin.drivers.camera import SimCamera
 from shokunin.drivers.ft import SimFT
 from shokunin.drivers.gripper import SimGripper
-from shokunin.drivers.workpiece import hand_over
+from shokunin.drivers.workpiece import hand_over, place
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultPlan
 from shokunin.runtime.clock import STEP_S, SimClock
@@ -50,9 +50,12 @@ class DriverHost:
             faults.start(self.clock)  # bus faults' after_s counts from the drivers' start
         self.session = open_session(listen=listen, security=security)
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
-        self.workpiece = hand_over(self.scene, robot, seed) if self.scene.held is not None else None
-        if self.workpiece is not None:
+        part = self.scene.part
+        self.workpiece = None if part is None else (hand_over if part.held else place)(self.scene, robot, seed)
+        if self.workpiece is not None and part.held:
             self.world.hold(self.workpiece.name, self.workpiece.in_hand)
+        elif self.workpiece is not None:
+            self.world.place(self.workpiece.name, self.workpiece.pose)
         q0 = self.workpiece.q0 if self.workpiece is not None else robot.home
         lockstep = self.clock.rate is None  # in lockstep, the run counts on every state arriving (at flush)
         common = {"faults": faults, "lockstep": lockstep}

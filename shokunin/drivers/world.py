@@ -91,6 +91,11 @@ class TrueWorld:
             self.held, self.in_hand = name, in_hand
             self.poses.setdefault(name, None)
 
+    def place(self, name: str, pose: pin.SE3) -> None:
+        """Start with ``name`` standing at ``pose`` (world): a placed workpiece."""
+        with self.lock:
+            self.poses[name] = pose
+
     def pose(self, name: str, tcp: pin.SE3) -> pin.SE3:
         """The true world pose of pen or workpiece ``name``, given the hand's current tcp pose."""
         with self.lock:

@@ -143,3 +143,14 @@ def test_a_users_own_part_is_scanned_from_its_mesh_file(tmp_path):
         o3d.io.read_triangle_mesh(str(tmp_path / "plate.ply")).get_axis_aligned_bounding_box().get_extent()
     )
     assert extent[2] == pytest.approx(0.16, abs=0.02)  # the bar's length, as scanned (less what the fingers hide)
+
+
+def test_nbv_the_arm_carries_the_camera_round_a_plate_on_a_stand(tmp_path):
+    result, events = run_scan(tmp_path, {"scene": "plate_nbv", "plate": "cfp:1"})
+    assert result.status == "SUCCESS", result.message
+    figures = events[-1]
+    assert figures["coverage_sim"] >= 0.95 and figures["views"] >= 2 and figures["chamfer_mm_sim"] < 3.0
+    decisions = of(events, "decision")
+    assert decisions and all(d["gain"] > 0 and d["candidates"] >= 1 for d in decisions)
+    moved = [e for e in events if e.get("node", "").endswith("MoveToCandidate") and e["status"] == "SUCCESS"]
+    assert len(moved) == figures["views"] - 1  # each view after the first from where the arm took the camera

@@ -25,6 +25,8 @@ pin = lazy.load("pinocchio")
 
 METHODS = ("proposed", "random", "dimensional", "least_confident")  # shokunin.skills.scan.scanning.METHODS
 SAME_Q = 0.05  # rad: a candidate this close (every joint) to one that failed is that one again
+ROLLS = np.radians([0.0, 90.0, 180.0, 270.0])  # rad: the camera's turns about its axis tried for a view's IK
+VIEWS_PER_CANDIDATE = 4  # NBV: ranked views tried (by IK) for each candidate kept
 
 
 @dataclass(frozen=True)
@@ -74,9 +76,10 @@ class CompleteShape(CellAction):
         cloud = inputs["cloud"]
         completed = align(complete(completion_network(), cloud), cloud)
         found = regions(cloud, completed)
-        hand = inputs["hand_T_plate"].inverse().translation  # the tcp, plate frame
-        seen = np.linalg.norm(found.centres - hand, axis=1) > inputs["in_hand"]
-        found = Regions(found.centres[seen], found.normals[seen], found.counts[seen], found.confidence[seen])
+        if self.scene.part.held:
+            hand = inputs["hand_T_plate"].inverse().translation  # the tcp, plate frame
+            seen = np.linalg.norm(found.centres - hand, axis=1) > inputs["in_hand"]
+            found = Regions(found.centres[seen], found.normals[seen], found.counts[seen], found.confidence[seen])
         self.measured.append("min_region_count", int(found.counts.min()))
         self.measured.append("completion_s", round(time.perf_counter() - started, 3))
         return {"completed": completed, "regions": found}
@@ -115,26 +118,46 @@ class NextConfiguration(CellAction):
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
         from shokunin.skills.scan import scanning
-        from shokunin.skills.scan.nbv import HeldPlate
+        from shokunin.skills.scan.nbv import HeldPlate, reconstruct
 
         started = time.perf_counter()
         if self.held is None:
             self.held = HeldPlate(self.robot, self.scene.camera, pin.SE3.Identity())
-        self.held.hand_T_plate = inputs["hand_T_plate"]
-        self.held.world = plate_world(self.scene, self.robot, inputs["completed"], inputs["hand_T_plate"])
+        omega = reconstruct(inputs["completed"])
+        world = plate_world(self.scene, self.robot, omega, inputs["hand_T_plate"])
         q, cloud, failed = self.q(cancel), inputs["cloud"], [np.asarray(f) for f in inputs["failed"]]
-        chosen = scanning.next_configurations(
-            inputs["method"],
-            inputs["completed"],
-            inputs["regions"],
-            cloud,
-            self.held,
-            cloud.mean(axis=0),
-            q,
-            inputs["directions"],
-            self.rng,
-            count=inputs["count"] + len(failed),
-        )
+        count, self.unreachable = inputs["count"] + len(failed), 0
+        if self.scene.part.held:  # NBC: the arm turns the plate before the fixed camera
+            if self.held is None:
+                self.held = HeldPlate(self.robot, self.scene.camera, pin.SE3.Identity())
+            self.held.hand_T_plate, self.held.world = inputs["hand_T_plate"], world
+            chosen = scanning.next_configurations(
+                inputs["method"],
+                inputs["completed"],
+                inputs["regions"],
+                cloud,
+                self.held,
+                cloud.mean(axis=0),
+                q,
+                inputs["directions"],
+                self.rng,
+                count=count,
+                omega=omega,
+            )
+        else:  # NBV: the arm carries the camera to the next view
+            camera = self.scene.camera_at(self.robot.fk(q))
+            views = scanning.next_views(
+                inputs["method"],
+                inputs["completed"],
+                inputs["regions"],
+                cloud,
+                camera,
+                inputs["directions"],
+                self.rng,
+                count=VIEWS_PER_CANDIDATE * count,
+                omega=omega,
+            )
+            chosen = self.reachable(views, q, world, count)
         fresh = [(x, gain) for x, gain in chosen if not any(np.max(np.abs(x - f)) < SAME_Q for f in failed)]
         candidates = [Candidate(np.asarray(x), inputs["method"], gain) for x, gain in fresh[: inputs["count"]]]
         seconds = time.perf_counter() - started
@@ -145,6 +168,7 @@ class NextConfiguration(CellAction):
             "gain": None if not candidates or candidates[0].gain is None else round(candidates[0].gain, 2),
             "candidates": len(candidates),
             "excluded": len(chosen) - len(fresh),
+            "unreachable": self.unreachable,
             "seconds": round(seconds, 3),
         }
         if not candidates:
@@ -152,19 +176,44 @@ class NextConfiguration(CellAction):
             return False
         return {"candidates": candidates}
 
+    def reachable(self, views, q: np.ndarray, world, count: int) -> list[tuple[np.ndarray, float | None]]:
+        """The configurations that put the camera (on the hand) at the first ``count`` of ``views``
+        it can reach: IK from ``q``, collision-free, the image turned by a quarter turn at a time
+        about the optical axis until one is found (the view sees the same); a view the arm cannot
+        reach at all is left out (counted)."""
+        from shokunin.skills.motion.kinematics import IKOptions, solve_ik
+
+        camera_T_tcp = self.scene.camera.pose.inverse()
+        reached = []
+        for camera, gain in views:
+            for roll in ROLLS:
+                tcp = camera.pose * pin.SE3(pin.utils.rotate("z", roll), np.zeros(3)) * camera_T_tcp
+                ik = solve_ik(self.robot, tcp, q, world=world, options=IKOptions(restarts=2), rng=self.rng)
+                if ik.success:
+                    reached.append((ik.q, gain))
+                    break
+            else:
+                self.unreachable += 1
+            if len(reached) == count:
+                break
+        return reached
+
     def finish(self, result: Any) -> Status:
         self.context.emit("decision", node=self.path, **self.decision)
         return super().finish(result)
 
 
-def plate_world(scene, robot, completed: np.ndarray, hand_T_plate):
-    """The scene's collision world with the plate in the hand, as Ω (the mesh over S*) shows it."""
+def plate_world(scene, robot, omega, hand_T_plate):
+    """The scene's collision world with the plate, as Ω (the mesh over S*) shows it: in the hand,
+    or standing in the world (a placed plate: the plate's frame is the world's)."""
     from shokunin.skills.motion.collision import mesh
-    from shokunin.skills.scan.nbv import reconstruct
 
-    omega = reconstruct(completed)
     world = collision_world(scene, robot)
-    world.attach("plate", mesh(np.asarray(omega.vertices), np.asarray(omega.triangles)), hand_T_plate)
+    shape = mesh(np.asarray(omega.vertices), np.asarray(omega.triangles))
+    if scene.part.held:
+        world.attach("plate", shape, hand_T_plate)
+    else:
+        world.add("plate", shape, hand_T_plate)
     return world
 
 
@@ -182,9 +231,10 @@ class MoveToCandidate(CellAction):
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         from shokunin.skills.motion.planning import plan_motion
+        from shokunin.skills.scan.nbv import reconstruct
 
         goal = inputs["candidates"][0].q
-        world = plate_world(self.scene, self.robot, inputs["completed"], inputs["hand_T_plate"])
+        world = plate_world(self.scene, self.robot, reconstruct(inputs["completed"]), inputs["hand_T_plate"])
         motion = plan_motion(world, self.q(cancel), goal)
         if not motion.success:
             raise RuntimeError(f"no collision-free motion to the next configuration: {motion.reason}")

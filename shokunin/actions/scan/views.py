@@ -72,15 +72,16 @@ class CaptureView(CellAction):
         if self.scene.camera is None:
             raise RuntimeError(f"scene {self.scene.id!r} has no camera to scan with")
         q = self.q(cancel)  # the arm stands still while the tree captures
-        points, reply = self.captured()
+        points, reply = self.captured(q)
         self.measured.add("captures", 1, digits=0)
         return {"view": View(points, q, int(reply["capture"]))}
 
 
 @register
 class KeepPlate(CellAction):
-    """The plate's points of a capture, in the hand's frame: those within ``reach`` of the hand
-    (its pose from the arm's kinematics), off the scene's fixed objects and the robot's own links
+    """The plate's points of a capture, in the hand's frame (the world's for a placed plate):
+    those within ``reach`` of the hand (its pose from the arm's kinematics; of the plate's place
+    when it is placed), off the scene's fixed objects and the robot's own links
     (self filter), thinned to ``voxel``, in clusters (DBSCAN, 5 mm) of 30 points or more: stray
     points (the table's outliers above it) are no plate; an object in front of the plate within
     ``reach`` is kept with it. FAILURE when fewer than ``min_points``
@@ -99,8 +100,9 @@ class KeepPlate(CellAction):
         from shokunin.skills.draw.perception import clusters, without
 
         view = inputs["view"]
-        tcp = self.robot.fk(view.q)
-        near = view.points[np.linalg.norm(view.points - tcp.translation, axis=1) <= inputs["reach"]]
+        frame = scan_frame(self.scene, self.robot, view.q)
+        centre = frame.translation if self.scene.part.held else self.scene.part.at
+        near = view.points[np.linalg.norm(view.points - centre, axis=1) <= inputs["reach"]]
         fixtures = [placed(shape_mesh(obj.shape), obj.pose) for obj in self.scene.objects]
         kept = without(near, fixtures + self.links.at(view.q)) if len(near) else near
         if len(kept):
@@ -113,7 +115,7 @@ class KeepPlate(CellAction):
             least = inputs["min_points"]
             self.feedback_message = f"only {len(kept)} plate points in capture {view.capture} (< {least})"
             return False
-        return {"points": in_frame(kept, tcp)}
+        return {"points": in_frame(kept, frame)}
 
 
 @register
@@ -166,8 +168,9 @@ class RegisterView(CellAction):
 
     def merged(self, inputs: dict[str, Any], points: np.ndarray, hand_T_plate: pin.SE3) -> dict[str, Any]:
         """The cloud and the directions with the view (plate frame) added, and the coverage."""
-        plate = self.robot.fk(inputs["view"].q) * hand_T_plate
-        eye = plate.actInv(self.scene.camera.pose.translation)
+        q = inputs["view"].q
+        plate = scan_frame(self.scene, self.robot, q) * hand_T_plate
+        eye = plate.actInv(self.scene.camera_at(self.robot.fk(q)).pose.translation)
         cloud = np.vstack([inputs["cloud"], points]) if len(inputs["cloud"]) else points
         direction = eye - cloud.mean(axis=0)
         coverage = simulated_coverage(self.cell, cloud)
@@ -179,6 +182,12 @@ class RegisterView(CellAction):
             "directions": [*inputs["directions"], direction / np.linalg.norm(direction)],
             "coverage": coverage,
         }
+
+
+def scan_frame(scene, robot, q: np.ndarray) -> pin.SE3:
+    """world_T_frame of the frame the views are registered in: the hand's (tcp) at ``q`` when the
+    plate is held (NBC), the world's when it stands still (NBV)."""
+    return robot.fk(q) if scene.part.held else pin.SE3.Identity()
 
 
 def registration_check(points: np.ndarray, cloud: np.ndarray) -> tuple[pin.SE3, float, float]:

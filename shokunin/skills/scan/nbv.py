@@ -151,6 +151,13 @@ def next_best_view(
     most, all of S*'s regions in the image (the gain, a count of points, grows as the camera
     nears, so with only S*'s centre in view the optimum crops the plate) and the camera within
     the scanner's range."""
+    return ranked_views(found, omega, camera, distance)[0]
+
+
+def ranked_views(
+    found: Regions, omega: o3d.geometry.TriangleMesh, camera: Camera, distance: float = CAMERA_DISTANCE
+) -> list[Decision]:
+    """:func:`next_best_view`'s candidates, best first (as :func:`ranked_configurations`)."""
     target = found.centres.mean(axis=0)
     scene = PosedMeshes(omega)
     coarse = _coarse(camera)
@@ -169,9 +176,7 @@ def next_best_view(
         {"type": "ineq", "fun": lambda x: VIEW_DISTANCE[1] - np.linalg.norm(x[:3] - target)},
     ]
     starts = [_pose_vector(look_at(target + distance * d, target, _up(d))) for d in _directions(found)]
-    x, value = _best_of(objective, starts, constraints, None)
-    chosen = view(x)
-    return Decision(chosen, None, -value)
+    return [Decision(view(x), None, -value) for x, value in _ranked(objective, starts, constraints, None)]
 
 
 class HeldPlate:

@@ -44,8 +44,8 @@ from shokunin.skills.scan.nbv import (
     HeldPlate,
     Regions,
     align,
-    next_best_view,
     ranked_configurations,
+    ranked_views,
     reconstruct,
     regions,
 )
@@ -204,11 +204,34 @@ def _finished(run: ScanRun, observed: np.ndarray) -> ScanRun:
 
 
 def _next_camera(method, completed, found, observed, camera, directions, rng) -> Camera:
-    centre = observed.mean(axis=0)
+    return next_views(method, completed, found, observed, camera, directions, rng)[0][0]
+
+
+def next_views(
+    method: str,
+    completed: np.ndarray | None,
+    found: Regions | None,
+    observed: np.ndarray,
+    camera: Camera,
+    directions: list[np.ndarray],
+    rng: np.random.Generator,
+    count: int = 1,
+    omega: o3d.geometry.TriangleMesh | None = None,
+) -> list[tuple[Camera, float | None]]:
+    """Up to ``count`` cameras to capture from next (NBV), best first, each with its predicted
+    gain (None for a baseline): the proposed method's ranked views
+    (:func:`~shokunin.skills.scan.nbv.ranked_views`), or a baseline's direction looked along at
+    the cloud's centre from CAMERA_DISTANCE (the second and later: random directions)."""
     if method == "proposed":
-        return next_best_view(found, reconstruct(completed), camera).camera
-    direction = _baseline_direction(method, found, observed, directions, rng)
-    return camera.at(look_at(centre + CAMERA_DISTANCE * direction, centre))
+        ranked = ranked_views(found, omega if omega is not None else reconstruct(completed), camera)
+        return [(decision.camera, decision.gain) for decision in ranked[:count]]
+    centre = observed.mean(axis=0)
+    chosen: list[tuple[Camera, float | None]] = []
+    for _ in range(count):
+        direction = _baseline_direction(method, found, observed, directions, rng)
+        chosen.append((camera.at(look_at(centre + CAMERA_DISTANCE * direction, centre)), None))
+        method = "random"
+    return chosen
 
 
 def _next_configuration(method, completed, found, observed, cell: HeldScan, q, directions, rng) -> np.ndarray:
@@ -228,6 +251,7 @@ def next_configurations(
     directions: list[np.ndarray],
     rng: np.random.Generator,
     count: int = 1,
+    omega: o3d.geometry.TriangleMesh | None = None,
 ) -> list[tuple[np.ndarray, float | None]]:
     """Up to ``count`` configurations to capture from next, best first, each with its predicted
     gain (the proposed method's; None for a baseline): the proposed method's ranked candidates
@@ -235,11 +259,11 @@ def next_configurations(
     to face the camera about the plate's point ``centre`` (IK; where it finds none, or for the
     second and later candidates, a random direction is drawn, at most 10 in all). ``observed``
     and the completion are in the plate's frame (``held.hand_T_plate``); with nothing observed
-    the choice is random."""
+    the choice is random. ``omega``: Ω, the mesh over the completion, if it is built already."""
     if len(observed) == 0:
         method = "random"  # nothing seen (the arm hid the plate): no cloud to reason on
     if method == "proposed":
-        ranked = ranked_configurations(found, reconstruct(completed), held, q)
+        ranked = ranked_configurations(found, omega if omega is not None else reconstruct(completed), held, q)
         return [(decision.q, decision.gain) for decision in ranked[:count]]
     chosen: list[tuple[np.ndarray, float | None]] = []
     for _ in range(10):
