@@ -6,10 +6,13 @@ for the proposed method and the three baselines.
     python bench/scan.py [--shapes 200] [--quick] [--parts pcn nbv nbc] [--tree N]
 
 ``--tree N`` scans test plates 0…N−1 of each kind through ``shokunin/trees/scan.yaml`` on the
-simulated scan cell (embedded drivers in lockstep, ``stop: coverage``), beside the skill loop
-(:func:`scanning.scan_nbc`) on the same plates: captures, successes, seconds per decision (the
-completion and the next configuration) and wall seconds per scan; RESULT adds
-``tree_captures_cfp``, ``tree_success_cfp``, … and ``tree_scan_s``, ``tree_decision_s``.
+simulated scan cells (embedded drivers in lockstep, ``stop: coverage``; NBC on ``plate``, 10
+views, and NBV on ``plate_nbv``, 6), beside the skill loop (:func:`scanning.scan_nbc`,
+:func:`scanning.scan_nbv`) on the same plates: captures, successes, seconds per decision (the
+completion and the next configuration) and wall seconds per scan (the cell's start included);
+RESULT adds ``tree_captures_cfp``, ``tree_success_cfp``, ``tree_loop_captures_cfp``, … and
+``tree_scan_s``, ``tree_decision_s`` (NBC), the same with ``tree_nbv_`` (NBV). The journals of
+the plates the tree fails on are kept under ``build/scan-tree/``.
 
 Shapes are the "test" split (never trained on), shape k of each kind for k < --shapes; every run
 is seeded by (kind, k). As in the thesis, the average captures are over the successful runs.
@@ -117,9 +120,12 @@ def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None
         result["decision_s"] = round(float(np.mean(decisions)), 3)
 
 
-def tree_table(model: pcn.PCN, shapes: int, result: dict) -> None:
-    """The scan tree on the simulated cell beside the skill loop, on the same test plates."""
+def tree_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
+    """The scan tree on the simulated cell (NBC: scenes/plate.yaml; NBV: plate_nbv.yaml) beside
+    the skill loop, on the same test plates; the journals of the plates it fails on are kept
+    under build/scan-tree/."""
     import io
+    import shutil
     import tempfile
     from pathlib import Path
 
@@ -127,35 +133,61 @@ def tree_table(model: pcn.PCN, shapes: int, result: dict) -> None:
     from shokunin.runtime.loader import load_tree
     from shokunin.runtime.runner import run_tree
 
-    print(f"\nThe scan tree on {shapes} test plates per kind (simulated cell) beside the skill loop")
-    print(f"{'kind':>5} {'tree captures':>14} {'loop captures':>14} {'tree ok':>8} {'decision s':>11} {'scan s':>7}")
+    limit, scene = MAX_VIEWS[mode], {"nbc": "plate", "nbv": "plate_nbv"}[mode]
+    kept = Path("build/scan-tree")
+    print(
+        f"\nThe scan tree ({mode.upper()}, {scene}) on {shapes} test plates per kind beside the skill loop, "
+        f"{limit} views"
+    )
+    print(
+        f"{'kind':>5} {'tree captures':>14} {'loop captures':>14} {'tree ok':>8} {'loop ok':>8} "
+        f"{'decision s':>11} {'scan s':>7}"
+    )
     arm, walls, decisions = Robot("xarm7"), [], []
     with tempfile.TemporaryDirectory() as folder:
         for kind in KINDS:
             tree_runs, loop_runs = [], []
             for index in range(shapes):
-                spec = load_tree("scan", {"plate": f"{kind}:{index}", "output": str(Path(folder) / "plate.ply")})
+                params = {"scene": scene, "plate": f"{kind}:{index}", "max_views": limit}
+                spec = load_tree("scan", {**params, "output": str(Path(folder) / "plate.ply")})
+                journal = Path(folder) / f"{mode}_{kind}_{index}.jsonl"
                 began = time.perf_counter()
-                run = run_tree(spec, stream=io.StringIO(), resources=Cell.for_tree(spec, rate=None), seed=index)
+                run = run_tree(
+                    spec,
+                    journal_path=str(journal),
+                    stream=io.StringIO(),
+                    resources=Cell.for_tree(spec, rate=None),
+                    seed=index,
+                )
                 walls.append(time.perf_counter() - began)
                 figures = run.figures
                 decisions += [a + b for a, b in zip(figures.get("completion_s", []), figures.get("decision_s", []))]
                 tree_runs.append((run.status == "SUCCESS", len(figures.get("coverage", []))))
+                if run.status != "SUCCESS":
+                    kept.mkdir(parents=True, exist_ok=True)
+                    shutil.copy(journal, kept / journal.name)
                 rng = np.random.default_rng((KINDS.index(kind), index))
-                held = scanning.HeldScan(plates.plate(kind, "test", index), arm)
-                loop_runs.append(scanning.scan_nbc(held, "proposed", model, rng, max_views=10))
+                plate = plates.plate(kind, "test", index)
+                if mode == "nbv":
+                    loop_runs.append(scanning.scan_nbv(plate, "proposed", model, rng, max_views=limit))
+                else:
+                    loop_runs.append(
+                        scanning.scan_nbc(scanning.HeldScan(plate, arm), "proposed", model, rng, max_views=limit)
+                    )
             ok = [captures for success, captures in tree_runs if success]
             tree_captures = float(np.mean(ok)) if ok else float("nan")
-            loop_captures = float(np.mean([r.captures for r in loop_runs if r.success] or [np.nan]))
+            loop_ok = [r.captures for r in loop_runs if r.success]
+            loop_captures = float(np.mean(loop_ok)) if loop_ok else float("nan")
             print(
                 f"{kind:>5} {tree_captures:14.2f} {loop_captures:14.2f} {len(ok):>4}/{shapes:<3} "
-                f"{np.mean(decisions):11.3f} {np.mean(walls):7.1f}"
+                f"{len(loop_ok):>4}/{shapes:<3} {np.mean(decisions):11.3f} {np.mean(walls):7.1f}"
             )
-            result[f"tree_captures_{kind}"] = round(tree_captures, 3)
-            result[f"tree_success_{kind}"] = f"{len(ok)}/{shapes}"
-            result[f"loop_captures_{kind}"] = round(loop_captures, 3)
-    result["tree_scan_s"] = round(float(np.mean(walls)), 2)
-    result["tree_decision_s"] = round(float(np.mean(decisions)), 3) if decisions else None
+            prefix = "tree_" if mode == "nbc" else "tree_nbv_"
+            result[f"{prefix}captures_{kind}"] = round(tree_captures, 3)
+            result[f"{prefix}success_{kind}"] = f"{len(ok)}/{shapes}"
+            result[f"{prefix}loop_captures_{kind}"] = round(loop_captures, 3)
+    result[f"{prefix}scan_s"] = round(float(np.mean(walls)), 2)
+    result[f"{prefix}decision_s"] = round(float(np.mean(decisions)), 3) if decisions else None
 
 
 def main() -> None:
@@ -176,8 +208,8 @@ def main() -> None:
     for mode in ("nbv", "nbc"):
         if mode in args.parts:
             scanning_table(mode, model, shapes, result)
-    if args.tree:
-        tree_table(model, args.tree, result)
+    for mode in ("nbc", "nbv") if args.tree else ():
+        tree_table(mode, model, args.tree, result)
     print(f"\n{time.perf_counter() - began:.0f} s")
     print("RESULT " + json.dumps(result))
 
