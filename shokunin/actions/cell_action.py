@@ -25,10 +25,10 @@ class CellAction(AsyncAction):
     first tick; what the work measures (:attr:`measured`) goes into the run's figures when it ends."""
 
     def setup(self, **kwargs) -> None:
-        cell = cell_of(self)
-        self.bus = cell.bus
-        self.scene = cell.scene
-        self.robot = cell.robot(self.scene.arm)
+        self.cell = cell_of(self)
+        self.bus = self.cell.bus
+        self.scene = self.cell.scene
+        self.robot = self.cell.robot(self.scene.arm)
 
     def initialise(self) -> None:
         self.measured = Figures()  # written by the work, read on the tick thread once it is done

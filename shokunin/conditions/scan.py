@@ -25,7 +25,11 @@ class ScanDone(Condition):
 
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
-        return cls.check_choice(ports, "stop", cls.STOPS)
+        return (
+            cls.check_choice(ports, "stop", cls.STOPS)
+            + cls.check_range(ports, "min_count", 0)
+            + cls.check_range(ports, "target", 0.0, 1.0, above=True)
+        )
 
     def check(self) -> bool:
         if self.get("stop") == "coverage":

@@ -14,6 +14,7 @@ module adds what BehaviorTree.CPP users expect and py_trees leaves out:
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -62,6 +63,22 @@ class Node:
         binding = ports.get(port)
         if binding is not None and binding.key is None and binding.literal not in choices:
             return [f"{port} {binding.literal!r} is not one of {', '.join(choices)}"]
+        return []
+
+    @staticmethod
+    def check_range(
+        ports: dict[str, Binding], port: str, low: float, high: float = math.inf, above: bool = False
+    ) -> list[str]:
+        """For :meth:`check_ports`: a port given as a literal must be a finite number in
+        [``low``, ``high``] (above ``low``, with ``above``)."""
+        binding = ports.get(port)
+        if binding is None or binding.key is not None:
+            return []
+        value = binding.literal
+        number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if not number or value > high or value < low or (above and value == low):
+            bound = f"({low}, {high}]" if above else f"[{low}, {high}]"
+            return [f"{port} must be a finite number in {bound}, got {value!r}"]
         return []
 
     def bind(self, path: str, bindings: dict[str, Binding], context: RunContext) -> None:

@@ -29,7 +29,7 @@ subtrees:
         child:
           Sequence:
             children:
-              - NextConfiguration: {method: "${method}", cloud: "{cloud}", completed: "{completed}", regions: "{regions}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", failed: "{failed}", candidates: "{candidates}"}
+              - NextConfiguration: {method: "${method}", cloud: "{cloud}", completed: "{completed}", regions: "{regions}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", failed: "{failed}", candidates: "{candidates}", omega: "{omega}"}
               - Retry:
                   name: next candidate
                   num_attempts: 5
@@ -39,7 +39,7 @@ subtrees:
                         - CandidatesLeft: {candidates: "{candidates}"}
                         - Fallback:
                             children:
-                              - MoveToCandidate: {candidates: "{candidates}", completed: "{completed}", hand_T_plate: "{hand_T_plate}"}
+                              - MoveToCandidate: {candidates: "{candidates}", omega: "{omega}", hand_T_plate: "{hand_T_plate}"}
                               - Sequence:
                                   name: drop the candidate
                                   children:

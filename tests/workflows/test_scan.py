@@ -127,6 +127,9 @@ def test_bad_scan_parameters_are_refused_naming_them(tmp_path, capsys):
         Cell.for_tree(load_tree("scan", {"plate": str(tmp_path / "missing.stl")}))
     assert main(["run", "scan", "--set", "method=best"]) == 2
     assert "method 'best' is not one of proposed" in capsys.readouterr().err
+    for bad, named in (("reach=.nan", "reach"), ("min_fit=2", "min_fit"), ("target=0", "target")):
+        assert main(["run", "scan", "--set", bad]) == 2, bad
+        assert named in capsys.readouterr().err
 
 
 def test_a_users_own_part_is_scanned_from_its_mesh_file(tmp_path):

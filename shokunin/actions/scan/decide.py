@@ -68,6 +68,10 @@ class CompleteShape(CellAction):
         FIGURES,
     )
 
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return cls.check_range(ports, "in_hand", 0.0, 0.2)
+
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         from shokunin.skills.scan.nbv import Regions, align, regions
         from shokunin.skills.scan.pcn import complete
@@ -104,16 +108,17 @@ class NextConfiguration(CellAction):
         In("failed", list, [], "configurations that could not be reached (excluded)"),
         In("count", int, 3, "candidates kept"),
         Out("candidates", list, "Candidates, best first"),
+        Out("omega", object, "Ω, the mesh over S* (plate frame): the plate's collision model"),
         FIGURES,
     )
 
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
-        return cls.check_choice(ports, "method", METHODS)
+        return cls.check_choice(ports, "method", METHODS) + cls.check_range(ports, "count", 1, 50)
 
     def setup(self, **kwargs) -> None:
         super().setup(**kwargs)
-        self.rng = np.random.default_rng((self.context.resources.seed, 22))  # the baselines' draws
+        self.rng = np.random.default_rng((self.cell.seed, 22))  # the baselines' draws
         self.held = None
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
@@ -174,7 +179,7 @@ class NextConfiguration(CellAction):
         if not candidates:
             self.feedback_message = f"no configuration to capture from next ({len(failed)} failed)"
             return False
-        return {"candidates": candidates}
+        return {"candidates": candidates, "omega": omega}
 
     def reachable(self, views, q: np.ndarray, world, count: int) -> list[tuple[np.ndarray, float | None]]:
         """The configurations that put the camera (on the hand) at the first ``count`` of ``views``
@@ -225,16 +230,15 @@ class MoveToCandidate(CellAction):
 
     PORTS = (
         In("candidates", list, doc="Candidates, the one to move to first"),
-        In("completed", np.ndarray, doc="S*, plate frame"),
+        In("omega", object, doc="Ω, the mesh over S* (plate frame), as NextConfiguration built it"),
         In("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand"),
     )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         from shokunin.skills.motion.planning import plan_motion
-        from shokunin.skills.scan.nbv import reconstruct
 
         goal = inputs["candidates"][0].q
-        world = plate_world(self.scene, self.robot, reconstruct(inputs["completed"]), inputs["hand_T_plate"])
+        world = plate_world(self.scene, self.robot, inputs["omega"], inputs["hand_T_plate"])
         motion = plan_motion(world, self.q(cancel), goal)
         if not motion.success:
             raise RuntimeError(f"no collision-free motion to the next configuration: {motion.reason}")

@@ -52,14 +52,14 @@ class ReconstructMesh(CellAction):
         if not o3d.io.write_triangle_mesh(str(output), mesh) or not o3d.io.write_point_cloud(str(beside), cloud):
             raise RuntimeError(f"cannot write the mesh to {output} (a .ply, .stl or .obj file)")
         self.measured.set(mesh=str(output), cloud=str(beside), mesh_triangles=len(mesh.triangles))
-        workpiece = self.context.resources.simulated_workpiece()
+        workpiece = self.cell.simulated_workpiece()
         if workpiece is not None and len(mesh.triangles):
             surface = np.asarray(mesh.sample_points_uniformly(CHAMFER_SAMPLES).points)
             there = cKDTree(workpiece.truth).query(surface)[0].mean()
             back = cKDTree(surface).query(workpiece.truth)[0].mean()
             off = cKDTree(workpiece.truth).query(np.asarray(cloud.points))[0] > MISPLACED + workpiece.thickness / 2
             self.measured.set(
-                coverage_sim=round(simulated_coverage(self.context.resources, inputs["cloud"]), 4),
+                coverage_sim=round(simulated_coverage(self.cell, inputs["cloud"]), 4),
                 chamfer_mm_sim=round(float(there + back) / 2 * 1e3, 3),
                 misplaced_sim=round(float(np.mean(off)), 4),
             )

@@ -4,6 +4,7 @@ plate has slipped in the hand, by ICP against the cloud."""
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -96,6 +97,19 @@ class KeepPlate(CellAction):
         FIGURES,
     )
 
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return (
+            cls.check_range(ports, "reach", 0.0, 2.0, above=True)
+            + cls.check_range(ports, "voxel", 0.0, 0.01, above=True)
+            + cls.check_range(ports, "min_points", 1)
+        )
+
+    @functools.cached_property
+    def fixtures(self) -> list:
+        """The scene's fixed objects' meshes (world), built once."""
+        return [placed(shape_mesh(obj.shape), obj.pose) for obj in self.scene.objects]
+
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
         from shokunin.skills.draw.perception import clusters, without
 
@@ -103,8 +117,7 @@ class KeepPlate(CellAction):
         frame = scan_frame(self.scene, self.robot, view.q)
         centre = frame.translation if self.scene.part.held else self.scene.part.at
         near = view.points[np.linalg.norm(view.points - centre, axis=1) <= inputs["reach"]]
-        fixtures = [placed(shape_mesh(obj.shape), obj.pose) for obj in self.scene.objects]
-        kept = without(near, fixtures + self.links.at(view.q)) if len(near) else near
+        kept = without(near, self.fixtures + self.links.at(view.q)) if len(near) else near
         if len(kept):
             cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(kept))
             kept = np.asarray(cloud.voxel_down_sample(inputs["voxel"]).points)
@@ -139,9 +152,9 @@ class RegisterView(CellAction):
         FIGURES,
     )
 
-    def setup(self, **kwargs) -> None:
-        super().setup(**kwargs)
-        self.cell = self.context.resources
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return cls.check_range(ports, "min_fit", 0.0, 1.0)
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
         hand_T_plate, cloud = inputs["hand_T_plate"], inputs["cloud"]

@@ -57,9 +57,7 @@ class Material:
 
     def seen(self, points: np.ndarray, normals: np.ndarray, eye: np.ndarray) -> np.ndarray:
         """Which hits (world points and their surface normals) the camera at ``eye`` sees: bool (k,)."""
-        sight = points - eye
-        cosine = np.abs(np.einsum("ij,ij->i", sight, normals)) / np.linalg.norm(sight, axis=1)
-        return cosine >= np.cos(self.psi)
+        return within_psi(points, normals, eye, self.psi)
 
     def render(self, points: np.ndarray, eye: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """The points the camera at ``eye`` returns of the visible surface points ``points``
@@ -83,6 +81,14 @@ class Material:
         while len(points) - kept.sum() < target:
             kept[tree.query_ball_point(points[rng.choice(np.flatnonzero(kept))], self.patch_radius)] = False
         return kept
+
+
+def within_psi(points: np.ndarray, normals: np.ndarray, eye: np.ndarray, psi: float) -> np.ndarray:
+    """Which points (world, with their unit surface normals) are seen from ``eye`` within ``psi``
+    of their normal, as a line (either face): bool (k,)."""
+    sight = points - eye
+    cosine = np.abs(np.einsum("ij,ij->i", sight, normals)) / np.linalg.norm(sight, axis=1)
+    return cosine >= np.cos(psi)
 
 
 SHINY_METAL = Material(  # the thesis's simulated metal plates (§4.6.1, Fig. 4.4; PARAMETERS.md)

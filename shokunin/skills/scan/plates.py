@@ -53,7 +53,7 @@ from scipy.spatial.transform import Rotation
 from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.geometry.meshes import Mesh, open3d_mesh
 from shokunin.skills.geometry.raycast import Hits, raycast
-from shokunin.skills.geometry.scanner import SHINY_METAL, Material
+from shokunin.skills.geometry.scanner import SHINY_METAL, Material, within_psi
 from shokunin.skills.geometry.transforms import rigid, rotated, transformed, unit
 
 KINDS = ("cfp", "clap")
@@ -202,9 +202,7 @@ def visible_mask(hits: Hits, camera: Camera, psi: float = PSI, mesh: int = 0) ->
     """Which hits are on mesh ``mesh`` and seen within ψ̄ of their normal (as a line): bool (k,)."""
     if not 0.0 <= psi <= np.pi / 2:
         raise ValueError(f"the visibility threshold ψ̄ is in [0, π/2] rad, got {psi}")
-    sight = hits.points - camera.pose.translation
-    cosine = np.abs(np.einsum("ij,ij->i", sight, hits.normals)) / np.linalg.norm(sight, axis=1)
-    return (hits.mesh == mesh) & (cosine >= np.cos(psi))
+    return (hits.mesh == mesh) & within_psi(hits.points, hits.normals, camera.pose.translation, psi)
 
 
 def visible(hits: Hits, camera: Camera, psi: float = PSI, mesh: int = 0) -> np.ndarray:
