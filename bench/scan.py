@@ -6,10 +6,11 @@ for the proposed method and the three baselines.
     python bench/scan.py [--shapes 200] [--quick] [--parts pcn nbv nbc] [--tree N]
 
 ``--tree N`` scans test plates 0…N−1 of each kind through ``shokunin/trees/scan.yaml`` on the
-simulated scan cells (embedded drivers in lockstep, ``stop: coverage``; NBC on ``plate``, 10
-views, and NBV on ``plate_nbv``, 6), beside the skill loop (:func:`scanning.scan_nbc`,
-:func:`scanning.scan_nbv`) on the same plates: captures, successes, seconds per decision (the
-completion and the next configuration) and wall seconds per scan (the cell's start included);
+simulated scan cells (embedded drivers in lockstep, ``stop: coverage``; NBC, 10 views, on
+``plate_nbc`` and NBV, 6, on ``plate_nbv``: ``mode=nbc`` / ``mode=nbv``), beside the skill loop
+(:func:`scanning.scan_nbc`, :func:`scanning.scan_nbv`) on the same plates: captures, successes,
+seconds per decision (the completion and the next configuration) and wall seconds per scan (the
+cell's start included);
 RESULT adds ``tree_captures_cfp``, ``tree_success_cfp``, ``tree_loop_captures_cfp``, … and
 ``tree_scan_s``, ``tree_decision_s`` (NBC), the same with ``tree_nbv_`` (NBV). The journals of
 the plates the tree fails on are kept under ``build/scan-tree/``.
@@ -121,7 +122,7 @@ def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None
 
 
 def tree_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
-    """The scan tree on the simulated cell (NBC: scenes/plate.yaml; NBV: plate_nbv.yaml) beside
+    """The scan tree on the simulated cell (NBC: scenes/plate_nbc.yaml; NBV: plate_nbv.yaml) beside
     the skill loop, on the same test plates; the journals of the plates it fails on are kept
     under build/scan-tree/."""
     import io
@@ -133,7 +134,7 @@ def tree_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
     from shokunin.runtime.loader import load_tree
     from shokunin.runtime.runner import run_tree
 
-    limit, scene = MAX_VIEWS[mode], {"nbc": "plate", "nbv": "plate_nbv"}[mode]
+    limit, scene = MAX_VIEWS[mode], f"plate_{mode}"
     kept = Path("build/scan-tree")
     print(
         f"\nThe scan tree ({mode.upper()}, {scene}) on {shapes} test plates per kind beside the skill loop, "
@@ -148,7 +149,7 @@ def tree_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
         for kind in KINDS:
             tree_runs, loop_runs = [], []
             for index in range(shapes):
-                params = {"scene": scene, "plate": f"{kind}:{index}", "max_views": limit}
+                params = {"mode": mode, "plate": f"{kind}:{index}", "max_views": limit}
                 spec = load_tree("scan", {**params, "output": str(Path(folder) / "plate.ply")})
                 journal = Path(folder) / f"{mode}_{kind}_{index}.jsonl"
                 began = time.perf_counter()

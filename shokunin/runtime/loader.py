@@ -220,6 +220,11 @@ def _is_file(path: Path) -> bool:
         return False
 
 
+def _names(text: str) -> list[str]:
+    """The parameters ``${name}`` in ``text`` names."""
+    return [match.group(1) for match in _PARAM.finditer(text) if match.group(1) is not None]
+
+
 def _suggest(word: str, options: list[str]) -> str:
     close = difflib.get_close_matches(word, options, n=1)
     if close:
@@ -233,6 +238,7 @@ class _Loader:
         self.problems: list[Problem] = []
         self.sources: dict[Path, _Source | None] = {}
         self.params: dict[str, _Param] = {}
+        self.resolved: set[str] = set()  # parameters whose defaults were substituted
         self.overrides = {
             name: _Param(wrap(value, Location(f"--set {name}")), Path.cwd(), "--set")
             for name, value in overrides.items()
@@ -297,6 +303,8 @@ class _Loader:
         if source is not None:
             for name, item in source.params.items():
                 self.params.setdefault(name, _Param(item, file.parent, display))
+            for name in source.params:
+                self.resolve_default(name)
         return source
 
     def top_level(self, doc: Item, file: Path, display: str, parent: _Source | None) -> _Source | None:
@@ -346,6 +354,29 @@ class _Loader:
 
     def param(self, name: str) -> _Param:
         return self.overrides[name] if name in self.overrides else self.params[name]
+
+    def resolve_default(self, name: str, naming: tuple[str, ...] = ()) -> None:
+        """A parameter's default may name other parameters (``scene: plate_${mode}``): substituted
+        once, from their values as set (``--set`` included), those it names first; a cycle is an
+        error."""
+        if name in self.resolved or name in self.overrides:
+            return
+        param = self.params[name]
+        if name in naming:
+            cycle = " -> ".join((*naming[naming.index(name) :], name))
+            self.problem(param.item.loc, f"params.{name}", f"parameters name each other in a cycle: {cycle}")
+            self.resolved.update(naming)
+            return
+        if isinstance(param.item.value, str) and "$" in param.item.value:
+            for other in _names(param.item.value):
+                if other in self.params:
+                    self.resolve_default(other, (*naming, name))
+            if name in self.resolved:  # a cycle through it was reported
+                return
+            item, _ = self.substitute(param.item, param.base, f"params.{name}")
+            if item is not None:
+                self.params[name] = _Param(item, param.base, param.origin)
+        self.resolved.add(name)
 
     def substitute(self, item: Item, base: Path, path: str) -> tuple[Item | None, Path]:
         """``${name}`` in a string: the parameter's value itself if the string is exactly that,

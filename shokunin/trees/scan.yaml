@@ -8,10 +8,11 @@ description: >
   by ICP when the plate has slipped in the hand; fall back on the next-ranked candidate when a
   configuration cannot be reached, and decide again without the failed ones when none is left.
 params:
-  scene: plate               # the cell (shokunin/scenes); the embedded drivers simulate it
+  mode: nbc                  # nbc: the arm holds the plate under a fixed camera; nbv: the camera on the hand, the plate on a stand
+  scene: plate_${mode}       # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base ("": the scene's, the xArm7)
   plate: ""                  # the workpiece: cfp:K or clap:K (a test plate) or a mesh file ("": the scene's)
-  method: proposed           # next configuration: proposed (NBC, eq. 4.4), random, dimensional, least_confident
+  method: proposed           # next configuration or view: proposed (eq. 4.4 / 4.3), random, dimensional, least_confident
   max_views: 10              # captures at most (a dropped one is not counted)
   stop: coverage             # coverage (the simulation's ground truth, the thesis's protocol) or rule (every region holds > min_count points: hardware)
   min_count: 20              # the termination rule's threshold
@@ -50,7 +51,7 @@ root:
     name: scan
     children:
       - SetBlackboard: {output_key: figures, value: {}}
-      - StartScan: {cloud: "{cloud}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", coverage: "{coverage}"}
+      - StartScan: {mode: "${mode}", cloud: "{cloud}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", coverage: "{coverage}"}
       - ForceSuccess:
           child:
             Retry:

@@ -280,6 +280,25 @@ def test_list_parameters_and_overrides_keep_their_type(tmp_path):
     assert h.blackboard["p"] == [2, 3]
 
 
+def test_a_parameters_default_may_name_another_and_follows_its_override(tmp_path):
+    text = tree_text("Log: {message: '${scene}'}", "params: {mode: nbc, scene: 'plate_${mode}'}\n")
+    assert load_text(tmp_path, text).params["scene"] == "plate_nbc"
+    spec = load_text(tmp_path, text, {"mode": "nbv"})
+    assert spec.params["scene"] == "plate_nbv" and spec.root.ports["message"].literal == "plate_nbv"
+    assert load_text(tmp_path, text, {"mode": "nbv", "scene": "mine"}).params["scene"] == "mine"  # set: as it is
+
+
+def test_parameter_defaults_resolve_in_chains_and_a_cycle_is_an_error(tmp_path):
+    chain = tree_text("Log: {message: hi}", "params: {a: 'x${b}', b: '${c}', c: 1, d: '$${c}'}\n")
+    assert {k: v for k, v in load_text(tmp_path, chain).params.items()} == {"a": "x1", "b": 1, "c": 1, "d": "${c}"}
+    (itself,) = problems(tmp_path, tree_text("Log: {message: hi}", "params: {a: 'x${a}'}\n"))
+    assert "params.a" in itself and "cycle: a -> a" in itself
+    (cycle,) = problems(tmp_path, tree_text("Log: {message: hi}", "params: {a: '${b}', b: 'y${a}'}\n"))
+    assert "cycle: a -> b -> a" in cycle
+    (unknown,) = problems(tmp_path, tree_text("Log: {message: hi}", "params: {a: '${nope}'}\n"))
+    assert "params.a" in unknown and "unknown parameter 'nope'" in unknown
+
+
 def test_parameters_of_an_included_file_are_known_before_the_subtree(tmp_path):
     (tmp_path / "sub.yaml").write_text("tree: sub\nparams: {greeting: hello}\nroot: {Log: {message: '${greeting}'}}\n")
     spec = load_text(

@@ -2,6 +2,7 @@
 under a PhoXi M), the default run on a CFP and a CLAP test plate, and injected faults that its
 loops must recover from (or fail cleanly on)."""
 
+import dataclasses
 import io
 import json
 
@@ -127,16 +128,25 @@ def test_bad_scan_parameters_are_refused_naming_them(tmp_path, capsys):
         Cell.for_tree(load_tree("scan", {"plate": str(tmp_path / "missing.stl")}))
     assert main(["run", "scan", "--set", "method=best"]) == 2
     assert "method 'best' is not one of proposed" in capsys.readouterr().err
-    for bad, named in (("reach=.nan", "reach"), ("min_fit=2", "min_fit"), ("target=0", "target")):
+    for bad, named in (("reach=.nan", "reach"), ("min_fit=2", "min_fit"), ("target=0", "target"), ("mode=nbx", "mode")):
         assert main(["run", "scan", "--set", bad]) == 2, bad
         assert named in capsys.readouterr().err
+
+
+def test_a_mode_the_cell_does_not_fit_fails_before_the_first_capture(tmp_path):
+    result, events = run_scan(tmp_path, {"mode": "nbv", "scene": "plate_nbc"})
+    assert result.status == "FAILURE" and result.exit_code == 1
+    (failed,) = [e for e in events if e.get("node", "").endswith("StartScan")]
+    needs = "mode nbv needs a scene that places a plate (placed:); scene 'plate_nbc' holds its plate"
+    assert failed["message"] == needs
+    assert not [e for e in events if e.get("node", "").endswith("CaptureView")]
 
 
 def test_a_users_own_part_is_scanned_from_its_mesh_file(tmp_path):
     part = o3d.geometry.TriangleMesh.create_box(160.0, 20.0, 3.0)  # mm: a bar, held by one end
     o3d.io.write_triangle_mesh(str(tmp_path / "bar.stl"), part.compute_triangle_normals())
     scene = tmp_path / "bar_cell.yaml"
-    shipped = (BUILTIN_TREES.parent / "scenes" / "plate.yaml").read_text()
+    shipped = (BUILTIN_TREES.parent / "scenes" / "plate_nbc.yaml").read_text()
     scene.write_text(shipped.replace("part: cfp:0", "part: bar.stl\n  scale: 0.001"))
     result, events = run_scan(tmp_path, {"scene": str(scene), "max_views": 4})
     coverage = events[-1]["coverage"]  # of a solid's whole surface: its underside and the held end stay hidden
@@ -149,7 +159,7 @@ def test_a_users_own_part_is_scanned_from_its_mesh_file(tmp_path):
 
 
 def test_nbv_the_arm_carries_the_camera_round_a_plate_on_a_stand(tmp_path):
-    result, events = run_scan(tmp_path, {"scene": "plate_nbv", "plate": "cfp:1"})
+    result, events = run_scan(tmp_path, {"mode": "nbv", "plate": "cfp:1"})
     assert result.status == "SUCCESS", result.message
     figures = events[-1]
     assert figures["coverage_sim"] >= 0.95 and figures["views"] >= 2 and figures["chamfer_mm_sim"] < 3.0
@@ -157,3 +167,32 @@ def test_nbv_the_arm_carries_the_camera_round_a_plate_on_a_stand(tmp_path):
     assert decisions and all(d["gain"] > 0 and d["candidates"] >= 1 for d in decisions)
     moved = [e for e in events if e.get("node", "").endswith("MoveToCandidate") and e["status"] == "SUCCESS"]
     assert len(moved) == figures["views"] - 1  # each view after the first from where the arm took the camera
+
+
+def test_the_tree_and_the_skill_loop_choose_the_same_first_configuration(tmp_path):
+    """The loop's decision step (skills/scan/scanning.py: confidence without the regions in the
+    fingers, Ω in the hand within the cell's collision world, next configurations from the arm's
+    configuration), given the first view the tree registered, ranks the candidates the tree
+    moved by: its actions lose nothing of the skills' decision."""
+    from shokunin.scene import collision_world, load_scene
+    from shokunin.skills.motion.robot import Robot
+    from shokunin.skills.scan import pcn, scanning
+    from shokunin.skills.scan.nbv import HeldPlate
+
+    spec = load_tree("scan", {"plate": "cfp:1", "max_views": 1, "output": str(tmp_path / "plate.ply")})
+    spec = dataclasses.replace(spec, result=("cloud", "directions", "hand_T_plate", "view", "candidates"))
+    state = run_tree(spec, stream=io.StringIO(), resources=Cell.for_tree(spec, rate=None), timeout_s=600).figures
+    cloud, hand_T_plate, q = state["cloud"], state["hand_T_plate"], state["view"].q
+    assert len(cloud) > 1000 and len(state["directions"]) == 1 and len(state["candidates"]) == 3
+
+    scene, robot = load_scene("plate_nbc"), Robot("xarm7")
+    completed, found = scanning.confidence(pcn.load(), cloud, hand_T_plate.inverse().translation)
+    held = HeldPlate(robot, scene.camera, hand_T_plate)
+    world = collision_world(scene, robot)
+    rng = np.random.default_rng(0)  # the proposed method draws nothing
+    chosen = scanning.decide_configurations(
+        "proposed", completed, found, cloud, held, world, q, state["directions"], rng, count=3
+    )
+    assert len(chosen) == 3
+    for (loop_q, loop_gain), tree in zip(chosen, state["candidates"]):
+        assert np.allclose(loop_q, tree.q, atol=1e-9) and loop_gain == pytest.approx(tree.gain)

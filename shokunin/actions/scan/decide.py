@@ -27,6 +27,7 @@ METHODS = ("proposed", "random", "dimensional", "least_confident")  # shokunin.s
 SAME_Q = 0.05  # rad: a candidate this close (every joint) to one that failed is that one again
 ROLLS = np.radians([0.0, 90.0, 180.0, 270.0])  # rad: the camera's turns about its axis tried for a view's IK
 VIEWS_PER_CANDIDATE = 4  # NBV: ranked views tried (by IK) for each candidate kept
+IN_HAND = 0.03  # m: shokunin.skills.scan.scanning.IN_HAND
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ class CompleteShape(CellAction):
     PORTS = (
         In("cloud", np.ndarray, doc="the merged views, plate frame"),
         In("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand"),
-        In("in_hand", float, 0.03, "m: the regions this close to the hand (the tcp) are hidden in the fingers"),
+        In("in_hand", float, IN_HAND, "m: the regions this close to the hand (the tcp) are hidden in the fingers"),
         Out("completed", np.ndarray, "S*, 2048 points, plate frame"),
         Out("regions", object, "S*'s key regions and their confidence (shokunin.skills.scan.nbv.Regions)"),
         FIGURES,
@@ -73,17 +74,11 @@ class CompleteShape(CellAction):
         return cls.check_range(ports, "in_hand", 0.0, 0.2)
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
-        from shokunin.skills.scan.nbv import Regions, align, regions
-        from shokunin.skills.scan.pcn import complete
+        from shokunin.skills.scan.scanning import confidence
 
         started = time.perf_counter()
-        cloud = inputs["cloud"]
-        completed = align(complete(completion_network(), cloud), cloud)
-        found = regions(cloud, completed)
-        if self.scene.part.held:
-            hand = inputs["hand_T_plate"].inverse().translation  # the tcp, plate frame
-            seen = np.linalg.norm(found.centres - hand, axis=1) > inputs["in_hand"]
-            found = Regions(found.centres[seen], found.normals[seen], found.counts[seen], found.confidence[seen])
+        hand = inputs["hand_T_plate"].inverse().translation if self.scene.part.held else None  # the tcp, plate frame
+        completed, found = confidence(completion_network(), inputs["cloud"], hand, inputs["in_hand"])
         self.measured.append("min_region_count", int(found.counts.min()))
         self.measured.append("completion_s", round(time.perf_counter() - started, 3))
         return {"completed": completed, "regions": found}
@@ -126,23 +121,20 @@ class NextConfiguration(CellAction):
         from shokunin.skills.scan.nbv import HeldPlate, reconstruct
 
         started = time.perf_counter()
-        if self.held is None:
-            self.held = HeldPlate(self.robot, self.scene.camera, pin.SE3.Identity())
         omega = reconstruct(inputs["completed"])
-        world = plate_world(self.scene, self.robot, omega, inputs["hand_T_plate"])
         q, cloud, failed = self.q(cancel), inputs["cloud"], [np.asarray(f) for f in inputs["failed"]]
         count, self.unreachable = inputs["count"] + len(failed), 0
         if self.scene.part.held:  # NBC: the arm turns the plate before the fixed camera
             if self.held is None:
                 self.held = HeldPlate(self.robot, self.scene.camera, pin.SE3.Identity())
-            self.held.hand_T_plate, self.held.world = inputs["hand_T_plate"], world
-            chosen = scanning.next_configurations(
+            self.held.hand_T_plate = inputs["hand_T_plate"]
+            chosen = scanning.decide_configurations(
                 inputs["method"],
                 inputs["completed"],
                 inputs["regions"],
                 cloud,
                 self.held,
-                cloud.mean(axis=0),
+                collision_world(self.scene, self.robot),
                 q,
                 inputs["directions"],
                 self.rng,
@@ -162,6 +154,7 @@ class NextConfiguration(CellAction):
                 count=VIEWS_PER_CANDIDATE * count,
                 omega=omega,
             )
+            world = plate_world(self.scene, self.robot, omega, inputs["hand_T_plate"])
             chosen = self.reachable(views, q, world, count)
         fresh = [(x, gain) for x, gain in chosen if not any(np.max(np.abs(x - f)) < SAME_Q for f in failed)]
         candidates = [Candidate(np.asarray(x), inputs["method"], gain) for x, gain in fresh[: inputs["count"]]]
@@ -212,13 +205,12 @@ def plate_world(scene, robot, omega, hand_T_plate):
     """The scene's collision world with the plate, as Ω (the mesh over S*) shows it: in the hand,
     or standing in the world (a placed plate: the plate's frame is the world's)."""
     from shokunin.skills.motion.collision import mesh
+    from shokunin.skills.scan.scanning import holding
 
     world = collision_world(scene, robot)
-    shape = mesh(np.asarray(omega.vertices), np.asarray(omega.triangles))
     if scene.part.held:
-        world.attach("plate", shape, hand_T_plate)
-    else:
-        world.add("plate", shape, hand_T_plate)
+        return holding(world, omega, hand_T_plate)
+    world.add("plate", mesh(np.asarray(omega.vertices), np.asarray(omega.triangles)), hand_T_plate)
     return world
 
 

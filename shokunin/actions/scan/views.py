@@ -14,6 +14,7 @@ from py_trees.common import Status
 from shokunin import lazy
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES, recovery
+from shokunin.cell import cell_of
 from shokunin.drivers.camera import shape_mesh
 from shokunin.runtime.clock import Event
 from shokunin.runtime.node import Action
@@ -42,19 +43,38 @@ class View:
     capture: int  # the camera's capture count
 
 
+MODES = ("nbc", "nbv")  # the arm holds the plate before a fixed camera; the arm carries the camera to a placed plate
+
+
 @register
 class StartScan(Action):
     """The scan's state before its first view: no points merged, none seen from anywhere, the
-    plate's frame the hand's."""
+    plate's frame the hand's. FAILURE, naming why, when the cell does not fit ``mode``: NBC needs
+    a plate held (the scene's ``held:``), NBV one placed (``placed:``)."""
 
     PORTS = (
+        In("mode", str, "nbc", "nbc (the arm holds the plate under a fixed camera) or nbv (the camera on the hand)"),
         Out("cloud", np.ndarray, "the merged views, plate frame: none yet"),
         Out("directions", list, "the directions the views were seen from: none yet"),
         Out("hand_T_plate", "pinocchio.SE3", "the plate in the hand: identity"),
         Out("coverage", object, "the simulation's coverage: None yet"),
     )
 
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return cls.check_choice(ports, "mode", MODES)
+
+    def setup(self, **kwargs) -> None:
+        super().setup(**kwargs)
+        self.scene = cell_of(self).scene
+
     def update(self) -> Status:
+        mode, part = self.get("mode"), self.scene.part
+        if part is None or part.held != (mode == "nbc"):
+            needs = "holds a plate (held:)" if mode == "nbc" else "places a plate (placed:)"
+            has = "has no workpiece" if part is None else f"{'holds' if part.held else 'places'} its plate"
+            self.feedback_message = f"mode {mode} needs a scene that {needs}; scene {self.scene.id!r} {has}"
+            return Status.FAILURE
         self.set("cloud", np.zeros((0, 3)))
         self.set("directions", [])
         self.set("hand_T_plate", pin.SE3.Identity())

@@ -58,6 +58,7 @@ TERMINATION_COUNT = (
     20  # the rule's threshold on min U (ours: the thesis gives none): a 10 mm region seen once holds ~100
 )
 FINAL_VOXEL = 0.001  # m: the final cloud thinned to this before its mesh is built
+IN_HAND = 0.03  # m: S*'s regions this close to the hand (the tcp) are hidden in the fingers
 NEEDS_PCN = ("proposed", "least_confident")
 NBC_CAMERA_EYE = np.array([0.45, 0.0, 0.8])  # m: the fixed scanner, looking down at the plate's start
 NBC_PLATE_CENTRE = np.array([0.45, 0.0, 0.35])
@@ -117,10 +118,12 @@ def _scan(
     target: float,
     capture,
     decide,
+    hand: np.ndarray | None = None,
 ) -> ScanRun:
     """The loop both set-ups share: ``capture()`` gives a view (plate frame) and the direction it
     was seen from; the view is registered, the coverage measured, and ``decide(completed, found,
-    observed, directions)`` moves the camera or the arm."""
+    observed, directions)`` moves the camera or the arm. ``hand``: the tcp in the plate's frame
+    (NBC), whose regions the fingers hide."""
     run, views, directions = ScanRun(method, target=target), [], []
     while True:
         view, direction = capture()
@@ -129,7 +132,7 @@ def _scan(
         observed = np.vstack(views)
         run.coverage.append(plate.coverage(observed))
         began = time.perf_counter()
-        completed, found = _confidence(method, model, observed, run)
+        completed, found = _confidence(method, model, observed, run, hand)
         if run.coverage[-1] >= target or len(views) == max_views:
             return _finished(run, observed)
         decide(completed, found, observed, directions)
@@ -143,12 +146,15 @@ class HeldScan:
         self.plate = plate
         self.robot = robot if robot is not None else Robot("xarm7")
         self.hand_T_plate = end_grasp(plate)
+        camera = Camera.from_fov(look_at(NBC_CAMERA_EYE, NBC_PLATE_CENTRE, np.array([1.0, 0.0, 0.0])), *SCANNER_PIXELS)
+        world = holding(self.world(), plate.mesh, self.hand_T_plate)  # the true plate: to hand it over
+        self.held = HeldPlate(self.robot, camera, self.hand_T_plate, world)
+
+    def world(self) -> CollisionWorld:
+        """The cell's collision world: the arm and the table."""
         world = CollisionWorld(self.robot)
         world.add("table", shapes.box((2.0, 2.0, 0.02)), pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.011])))
-        vertices, triangles = np.asarray(plate.mesh.vertices), np.asarray(plate.mesh.triangles)
-        world.attach("plate", shapes.mesh(vertices, triangles), self.hand_T_plate)
-        camera = Camera.from_fov(look_at(NBC_CAMERA_EYE, NBC_PLATE_CENTRE, np.array([1.0, 0.0, 0.0])), *SCANNER_PIXELS)
-        self.held = HeldPlate(self.robot, camera, self.hand_T_plate, world)
+        return world
 
     def handed_over(self, rng: np.random.Generator) -> np.ndarray:
         """A configuration holding the plate at a random turn under the camera (a human hands it
@@ -180,19 +186,41 @@ def scan_nbc(
     def decide(completed, found, observed, directions) -> None:
         q[0] = _next_configuration(method, completed, found, observed, cell, q[0], directions, rng)
 
-    return _scan(plate, method, model, rng, max_views, target, capture, decide)
+    hand = cell.hand_T_plate.inverse().translation
+    return _scan(plate, method, model, rng, max_views, target, capture, decide, hand)
 
 
-def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanRun):
-    """S* aligned to S and its regions, for the methods that use the network (None, None for the
-    others, or when nothing was seen); the termination rule noted on the run."""
+def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanRun, hand: np.ndarray | None):
+    """:func:`confidence` for the methods that use the network (None, None for the others, or
+    when nothing was seen); the termination rule noted on the run."""
     if method not in NEEDS_PCN or len(observed) == 0:
         run.rule.append(None)
         return None, None
-    completed = align(complete(model, observed), observed)
-    found = regions(observed, completed)
+    completed, found = confidence(model, observed, hand)
     run.rule.append(found.complete(TERMINATION_COUNT))
     return completed, found
+
+
+def confidence(
+    model: PCN, observed: np.ndarray, hand: np.ndarray | None = None, in_hand: float = IN_HAND
+) -> tuple[np.ndarray, Regions]:
+    """S*, the network's completion of ``observed`` aligned to it, and its key regions'
+    confidence; with ``hand`` (the tcp, in the cloud's frame), the regions within ``in_hand`` of
+    it left out: the fingers hide them from every view, so they would never be confident and
+    would draw every decision to the hand."""
+    completed = align(complete(model, observed), observed)
+    found = regions(observed, completed)
+    if hand is not None:
+        seen = np.linalg.norm(found.centres - hand, axis=1) > in_hand
+        found = Regions(found.centres[seen], found.normals[seen], found.counts[seen], found.confidence[seen])
+    return completed, found
+
+
+def holding(world: CollisionWorld, plate_mesh: o3d.geometry.TriangleMesh, hand_T_plate: pin.SE3) -> CollisionWorld:
+    """``world`` with the plate (its mesh in the plate's frame) in the hand."""
+    vertices, triangles = np.asarray(plate_mesh.vertices), np.asarray(plate_mesh.triangles)
+    world.attach("plate", shapes.mesh(vertices, triangles), hand_T_plate)
+    return world
 
 
 def _finished(run: ScanRun, observed: np.ndarray) -> ScanRun:
@@ -235,9 +263,37 @@ def next_views(
 
 
 def _next_configuration(method, completed, found, observed, cell: HeldScan, q, directions, rng) -> np.ndarray:
-    centre = cell.plate.ground_truth.mean(axis=0)
-    chosen = next_configurations(method, completed, found, observed, cell.held, centre, q, directions, rng)
+    world = cell.world()
+    chosen = decide_configurations(method, completed, found, observed, cell.held, world, q, directions, rng, cell.plate)
     return chosen[0][0] if chosen else q
+
+
+def decide_configurations(
+    method: str,
+    completed: np.ndarray | None,
+    found: Regions | None,
+    observed: np.ndarray,
+    held: HeldPlate,
+    world: CollisionWorld,
+    q: np.ndarray,
+    directions: list[np.ndarray],
+    rng: np.random.Generator,
+    plate: Plate | None = None,
+    count: int = 1,
+    omega: o3d.geometry.TriangleMesh | None = None,
+) -> list[tuple[np.ndarray, float | None]]:
+    """An NBC decision (the loop's and the tree's) with what the cell knows of the plate: the
+    cloud's centre, and Ω (the mesh over S*, built here unless given) in the hand as its
+    collision model in ``world`` (the cell's fixed objects); a baseline that completes nothing
+    has no Ω and takes ``plate``'s own mesh (the simulation's: an allowance in its favour).
+    :func:`next_configurations`."""
+    if omega is None and completed is not None:
+        omega = reconstruct(completed)
+    if omega is None and plate is None:
+        raise ValueError(f"the {method} decision needs the completion or the plate's mesh for its collision model")
+    held.world = holding(world, omega if omega is not None else plate.mesh, held.hand_T_plate)
+    centre = observed.mean(axis=0) if len(observed) else np.zeros(3)
+    return next_configurations(method, completed, found, observed, held, centre, q, directions, rng, count, omega)
 
 
 def next_configurations(

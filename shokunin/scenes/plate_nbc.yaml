@@ -2,7 +2,7 @@
 # by one end under a fixed structured-light scanner the size of a Photoneo PhoXi M, and turns it
 # to the views the tree chooses. The plate is handed over: at the start it is in the gripper, its
 # centre 350 mm above the table under the camera, at a grasp the tree does not know.
-scene: plate
+scene: plate_nbc
 units: mm
 robot: {arm: xarm7, gripper_opening: 50}
 objects:
