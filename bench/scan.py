@@ -1,7 +1,9 @@
 """Tables 4.2–4.4 of the thesis on held-out synthetic plates: the point completion network's
 Chamfer distance and EMD (single- and multi-view partials of CFP and CLAP test shapes), and the
 scanning loop's average captures to 0.95 coverage and success within 6 views (NBV) / 10 (NBC)
-for the proposed method and the three baselines.
+for the proposed method and the three baselines, views registered exactly (as the simulated cell
+registers them), and the proposed method again with every view after the first registered 1° and
+1.5 mm off (``reg_`` figures).
 
     python bench/scan.py [--shapes 200] [--quick] [--parts pcn nbv nbc] [--tree N]
 
@@ -21,7 +23,8 @@ CD and EMD are in mm (EMD exact, by assignment, on 2048 points). RESULT carries 
 ``pcn_emd`` (CFP single-view, Table 4.2's first row) and per kind and view type; for NBV and NBC
 ``nbv_captures_cfp``, ``nbv_success_cfp`` (successes / shapes), … and each baseline's with
 ``b1_`` (random icosphere), ``b2_`` (local dimensional information), ``b3_`` (least-confident
-normal) before them; ``decision_s``, the proposed NBC's mean seconds per decision.
+normal) and ``reg_`` (proposed, registration 1° and 1.5 mm off) before them; ``decision_s``, the
+proposed NBC's mean seconds per decision.
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ THESIS_SCAN = {
     },
 }
 MAX_VIEWS = {"nbv": 6, "nbc": 10}
+REGISTRATION_ERROR = (plates.ROTATION_ERROR, plates.TRANSLATION_ERROR)  # the "proposed, reg." row: 1°, 1.5 mm a view
 
 
 def completion(model: pcn.PCN, shapes: int, result: dict) -> None:
@@ -95,24 +99,27 @@ def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None
     print(f"{'method':>16} {'kind':>5} {'captures':>9} {'success':>9} {'decision s':>11}   thesis")
     decisions = []
     arm = Robot("xarm7")  # the one HeldScan would load per run; nothing changes it
-    for method, prefix in METHODS.items():
+    rows = [(method, method, prefix, (0.0, 0.0)) for method, prefix in METHODS.items()]
+    rows.append(("proposed", "proposed, reg.", "reg_", REGISTRATION_ERROR))
+    for method, label, prefix, error in rows:
         for kind in KINDS:
             runs = []
             for index in range(shapes):
                 plate = plates.plate(kind, "test", index)
                 rng = np.random.default_rng((KINDS.index(kind), index))
                 if mode == "nbv":
-                    runs.append(scanning.scan_nbv(plate, method, model, rng, max_views=limit))
+                    runs.append(scanning.scan_nbv(plate, method, model, rng, limit, registration_error=error))
                 else:
-                    runs.append(scanning.scan_nbc(scanning.HeldScan(plate, arm), method, model, rng, max_views=limit))
+                    cell = scanning.HeldScan(plate, arm)
+                    runs.append(scanning.scan_nbc(cell, method, model, rng, limit, registration_error=error))
             done = [run for run in runs if run.success]
             captures = float(np.mean([run.captures for run in done])) if done else float("nan")
             seconds = [s for run in runs for s in run.decision_s]
-            if method == "proposed" and mode == "nbc":
+            if prefix == "" and mode == "nbc":
                 decisions += seconds
             thesis = THESIS_SCAN[mode][method][kind]
             print(
-                f"{method:>16} {kind:>5} {captures:9.2f} {len(done):>4}/{len(runs):<4} {np.mean(seconds) if seconds else 0.0:11.3f}"  # noqa: E501 (a table row)
+                f"{label:>16} {kind:>5} {captures:9.2f} {len(done):>4}/{len(runs):<4} {np.mean(seconds) if seconds else 0.0:11.3f}"  # noqa: E501 (a table row)
                 f"   {thesis[0]:.2f}, {thesis[1]}/200"
             )
             result[f"{prefix}{mode}_captures_{kind}"] = round(captures, 3)

@@ -80,7 +80,7 @@ CLAP_EDGE = 0.0005  # m between outline points of a CLAP blank
 CLAP_FILL = 0.0009  # m between its interior points
 
 PSI = SHINY_METAL.psi  # rad: the visibility threshold ψ̄ of the thesis's simulation (75°)
-ROTATION_ERROR = np.radians(1.0)  # rad: a view's registration error, turned about its centroid ...
+ROTATION_ERROR = np.radians(1.0)  # rad: a training view's misalignment at most, turned about its centroid ...
 TRANSLATION_ERROR = 0.0015  # m: ... and shifted (AR markers on the hand: a millimetre or two, about a degree)
 CAMERA_DISTANCE = 0.4  # m from the plate (thesis)
 COVERAGE_VOXEL = 0.001  # m: the ground truth is voxelised this finely for coverage (PARAMETERS)

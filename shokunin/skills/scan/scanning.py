@@ -7,7 +7,13 @@ Two set-ups, as the thesis evaluates them:
   method says, 0.4 m from the plate;
 - **NBC**: the xArm7 holds the plate by one end in front of a fixed camera above the table and
   moves it; the arm's links occlude the plate; clouds are registered into the plate's frame by
-  the arm's kinematics (with a registration error per view, as AR markers on the hand give).
+  the arm's kinematics.
+
+Views are registered exactly, as the simulated cell registers them (the camera's pose, or the
+arm's kinematics, is known there; the scan tree handles a plate that moves in the hand). A
+``registration_error`` (rad, m) turns and shifts every view after the first by that much, in a
+random direction (:func:`~shokunin.skills.scan.plates.merge_views`), to measure how the
+method bears a registration that is off, as AR markers on the hand would leave it.
 
 Each decision is made by one of four methods (§4.6.2):
 
@@ -93,7 +99,13 @@ class ScanRun:
 
 
 def scan_nbv(
-    plate: Plate, method: str, model: PCN | None, rng: np.random.Generator, max_views: int = 6, target: float = TARGET
+    plate: Plate,
+    method: str,
+    model: PCN | None,
+    rng: np.random.Generator,
+    max_views: int = 6,
+    target: float = TARGET,
+    registration_error: tuple[float, float] = (0.0, 0.0),
 ) -> ScanRun:
     """Scan a plate standing still, the camera moved by ``method``."""
     _check(method, model)
@@ -106,7 +118,7 @@ def scan_nbv(
     def decide(completed, found, observed, directions) -> None:
         camera[0] = _next_camera(method, completed, found, observed, camera[0], directions, rng)
 
-    return _scan(plate, method, model, rng, max_views, target, capture, decide)
+    return _scan(plate, method, model, rng, max_views, target, capture, decide, registration_error)
 
 
 def _scan(
@@ -118,21 +130,21 @@ def _scan(
     target: float,
     capture,
     decide,
-    hand: np.ndarray | None = None,
+    registration_error: tuple[float, float],
 ) -> ScanRun:
     """The loop both set-ups share: ``capture()`` gives a view (plate frame) and the direction it
-    was seen from; the view is registered, the coverage measured, and ``decide(completed, found,
-    observed, directions)`` moves the camera or the arm. ``hand``: the tcp in the plate's frame
-    (NBC), whose regions the fingers hide."""
+    was seen from; the view is registered (off by ``registration_error`` after the first), the
+    coverage measured, and ``decide(completed, found, observed, directions)`` moves the camera
+    or the arm."""
     run, views, directions = ScanRun(method, target=target), [], []
     while True:
         view, direction = capture()
-        views.append(merge_views([view], rng) if views else view)
+        views.append(merge_views([view], rng, *registration_error) if views else view)
         directions.append(direction)
         observed = np.vstack(views)
         run.coverage.append(plate.coverage(observed))
         began = time.perf_counter()
-        completed, found = _confidence(method, model, observed, run, hand)
+        completed, found = _confidence(method, model, observed, run)
         if run.coverage[-1] >= target or len(views) == max_views:
             return _finished(run, observed)
         decide(completed, found, observed, directions)
@@ -169,6 +181,7 @@ def scan_nbc(
     rng: np.random.Generator,
     max_views: int = 10,
     target: float = TARGET,
+    registration_error: tuple[float, float] = (0.0, 0.0),
 ) -> ScanRun:
     """Scan a plate held by the arm, the arm moved by ``method``; clouds in the plate's frame."""
     _check(method, model)
@@ -186,17 +199,17 @@ def scan_nbc(
     def decide(completed, found, observed, directions) -> None:
         q[0] = _next_configuration(method, completed, found, observed, cell, q[0], directions, rng)
 
-    hand = cell.hand_T_plate.inverse().translation
-    return _scan(plate, method, model, rng, max_views, target, capture, decide, hand)
+    return _scan(plate, method, model, rng, max_views, target, capture, decide, registration_error)
 
 
-def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanRun, hand: np.ndarray | None):
+def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanRun):
     """:func:`confidence` for the methods that use the network (None, None for the others, or
-    when nothing was seen); the termination rule noted on the run."""
+    when nothing was seen), every region counted (the thesis's protocol: the scan tree leaves
+    out those in the fingers); the termination rule noted on the run."""
     if method not in NEEDS_PCN or len(observed) == 0:
         run.rule.append(None)
         return None, None
-    completed, found = confidence(model, observed, hand)
+    completed, found = confidence(model, observed)
     run.rule.append(found.complete(TERMINATION_COUNT))
     return completed, found
 
