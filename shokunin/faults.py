@@ -20,8 +20,9 @@ planners' from the start, and are journaled when the cell serves its first reque
 error looks like to a drawing planned from what was seen. ``plate_slip`` (a scan cell's held
 workpiece turns ``angle_deg`` in the fingers) needs ``when: {capture: n}``: just before that capture. Lengths are
 metres, angles degrees. A fault fires once, and each firing is published on
-``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` is not simulated yet:
-its kinds are refused at load, like unknown ones, rather than silently never firing.
+``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` kinds fire in the
+simulated drive (``count``: its n-th set-point); ``can_timeout`` and ``can_error_frame`` are not
+simulated yet: refused at load, like unknown ones, rather than silently never firing.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ KINDS: dict[str, dict[str, dict[str, Param]]] = {
         "blocked": {"height": _number(0.005)},
         "noise": {"force_n": _number(2.0), "torque_nm": _number(0.05), "duration_s": _number(math.inf)},
     },
+    "bender": {"stall": {"duration_s": _number(0.5)}, "heartbeat_lost": {}},
     "camera": {
         "occlusion": {"radius": _number(0.03), "target": Param("vector", ())},
         "noise": {"sigma_m": _number(0.002), "outliers": _number(0.02), "captures": _number(1)},
@@ -76,7 +78,7 @@ KINDS: dict[str, dict[str, dict[str, Param]]] = {
         "crash": {},
     },
 }
-NOT_SIMULATED_YET = {"bender": ("can_timeout", "can_error_frame", "stall")}
+NOT_SIMULATED_YET = {"bender": ("can_timeout", "can_error_frame")}
 TRIGGERS = {"after_s": "after_s", "count": "count", "capture": "count", "stroke": "stroke"}
 
 
@@ -189,20 +191,17 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
         if not isinstance(item.value, str):
             problem(item, f"'driver' and 'kind' are names, got {item.plain()!r}")
             return None
-    if driver.value in NOT_SIMULATED_YET:
-        known = kind.value in NOT_SIMULATED_YET[driver.value]
-        problem(
-            driver,
-            f"driver '{driver.value}' is not simulated yet" + ("" if known else f" (and has no kind {kind.value!r})"),
-        )
+    if kind.value in NOT_SIMULATED_YET.get(driver.value, ()):
+        problem(kind, f"{driver.value} {kind.value} is not simulated yet")
         return None
     if driver.value not in KINDS:
-        close = _closest(str(driver.value), [*KINDS, *NOT_SIMULATED_YET])
+        close = _closest(str(driver.value), list(KINDS))
         problem(driver, f"unknown driver {driver.value!r}" + (f" (expected {close})" if close else ""))
         return None
     kinds = KINDS[driver.value]
     if kind.value not in kinds:
-        problem(kind, f"unknown kind {kind.value!r} for {driver.value} (expected one of: {', '.join(kinds)})")
+        expected = ", ".join([*kinds, *NOT_SIMULATED_YET.get(driver.value, ())])
+        problem(kind, f"unknown kind {kind.value!r} for {driver.value} (expected one of: {expected})")
         return None
     if driver.value == "scene" and kind.value == "pen_offset" and "when" in fields:
         problem(fields["when"], "pen_offset takes no 'when': a pen settles in the fingers when it is grasped")

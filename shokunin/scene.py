@@ -131,6 +131,11 @@ class Scene:
         return self.camera.at(tcp * self.camera.pose) if self.camera_on_tcp else self.camera
 
     @property
+    def machine(self) -> SceneObject | None:
+        """The bending machine (role ``machine``): the cell serves its drive and driver."""
+        return next((o for o in self.objects if o.role == "machine"), None)
+
+    @property
     def surface(self) -> SceneObject | None:
         """The object to draw on (role ``surface``), as trees read it: ``{scene.surface}``."""
         return next((o for o in self.objects if o.role == "surface"), None)

@@ -3,12 +3,16 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from shokunin import lazy
 from shokunin.bus import open_session
 from shokunin.drivers.arm import SimArm
+from shokunin.drivers.bender import Bender
 from shokunin.drivers.camera import SimCamera
 from shokunin.drivers.ft import SimFT
 from shokunin.drivers.gripper import SimGripper
+from shokunin.drivers.stepper_drive import SimDrive
 from shokunin.drivers.workpiece import hand_over, place
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultPlan
@@ -70,9 +74,20 @@ class DriverHost:
             if self.scene.camera
             else None
         )
-        self.drivers = [d for d in (self.arm, self.gripper, self.ft, self.camera) if d is not None]
+        self.drive = self.bender = None
+        if self.scene.machine is not None:  # the bending machine: its drive on a CAN bus of its own, and its driver
+            channel = f"shokunin-bender-{self.session.info.zid()}"
+            where = np.radians(np.random.default_rng((seed, 23)).uniform(-30.0, 30.0))  # as the last run left it
+            self.drive = SimDrive(channel, angle=float(where), faults=faults, report=self._bender_fault)
+            self.clock.every(STEP_S, self.drive.step)
+            self.bender = Bender(self.session, self.clock, channel, **common)
+        self.drivers = [d for d in (self.arm, self.gripper, self.ft, self.camera, self.bender) if d is not None]
         if lockstep:
             self.clock.settle(self.flush)
+
+    def _bender_fault(self, fault) -> None:
+        """A fault the drive fired, on the bus for the run's journal."""
+        self.bender.endpoint.publish("fault", {"driver": "bender", **fault.event()})
 
     def flush(self) -> None:
         """Send the drivers' latest states, held back in lockstep until the run is about to wake."""
@@ -88,4 +103,6 @@ class DriverHost:
             self.clock.close()  # nothing steps while the drivers close
         for driver in reversed(self.drivers):
             driver.close()
+        if self.drive is not None:
+            self.drive.close()
         self.session.close()

@@ -10,8 +10,9 @@ event-timer period (1800h:5, 10 ms), PDOs only while NMT operational, and its he
 1017h ms.
 
 Motion happens in :meth:`SimDrive.step`, on the cell's simulated clock: a trapezoidal profile to
-the target at 6081h/6083h/6084h, the roller following the demand unless it is blocked (a stall),
-when the lag grows past the following error window (6065h): EMCY 8611h, fault reaction, Fault.
+the target at 6081h/6083h/6084h, the roller following the demand unless it is blocked (a stall:
+the steps lost stay lost, and a lag past the following error window, 6065h, is EMCY 8611h,
+fault reaction, Fault).
 Homing (method 19) finds the photo-interrupter's edge at the machine's zero and counts positions
 from there; methods 35 and 37 take the position where the roller stands.
 """
@@ -20,7 +21,9 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from shokunin import lazy
 from shokunin.drivers import cia402
@@ -46,8 +49,21 @@ class SimDrive:
     from the machine's true zero, where the photo-interrupter's edge is) at power-on, where the
     drive counts position 0; :meth:`step` moves it."""
 
-    def __init__(self, channel: str, interface: str = "virtual", node_id: int = NODE_ID, angle: float = 0.0):
+    def __init__(
+        self,
+        channel: str,
+        interface: str = "virtual",
+        node_id: int = NODE_ID,
+        angle: float = 0.0,
+        faults=None,
+        report: Callable[[Any], None] | None = None,
+    ):
         self.lock = threading.RLock()
+        self.faults = faults  # the FaultPlan whose bender faults fire here
+        self.report = report  # told of each fault that fires (the cell journals it)
+        self.elapsed = 0.0  # s: simulated time since power-on
+        self.setpoints = 0  # set-points taken: the faults' count
+        self.blocked_until: float | None = None  # s: a stall's end
         self.angle = angle  # rad: the roller's true angle
         self.origin = angle  # rad: the true angle at which the drive counts 0
         self.demand = 0.0  # counts: the profile's position now (6062h)
@@ -61,6 +77,7 @@ class SimDrive:
         self.homing_failed = False  # statusword bit 13 in homing
         self.lagging = False  # statusword bit 13 in profile position: the following error
         self.blocked = False  # the roller cannot turn (a stall)
+        self.lost_steps = 0.0  # counts the demand ran ahead of the roller while it was blocked
         self.errors: list[int] = []  # 1003h: the latest error code first
         self.braking_from = 0.0  # counts/s: the velocity a quick stop brakes from
         self.sent_status: tuple[int, int] | None = None  # what TPDO1 sent last, and
@@ -183,6 +200,7 @@ class SimDrive:
                     target = self._param(0x607A) + (round(self.demand) if word & cia402.RELATIVE else 0)
                     self.target = float(min(max(target, self._param(0x607D, 1)), self._param(0x607D, 2)))
                     self.setpoint_taken = True
+                    self.setpoints += 1
                 elif not word & cia402.NEW_SETPOINT:
                     self.setpoint_taken = False
             elif self.mode == cia402.HOMING and rising:
@@ -196,13 +214,16 @@ class SimDrive:
         """The profile ends where the roller is: no motion, no homing under way."""
         self.braking_from = self.velocity
         self.demand = self.target = float(self.position())
-        self.velocity, self.homing = 0.0, None
+        self.velocity, self.homing, self.lost_steps = 0.0, None, 0.0
 
     # -- motion ---------------------------------------------------------------------------------
 
     def step(self, dt: float) -> None:
-        """``dt`` s of the drive: the profile, the roller following it, the following error check,
-        homing, and TPDO1 when the status changed or the event timer ran out."""
+        """``dt`` s of the drive: the faults due, the profile, the roller following it, the
+        following error check, homing, and TPDO1 when the status changed or the event timer ran
+        out."""
+        self.elapsed += dt
+        self._inject()
         with self.lock:
             if self.state == State.FAULT_REACTION_ACTIVE:  # the reaction: the motor is stopped
                 self.state = State.FAULT
@@ -255,11 +276,13 @@ class SimDrive:
             self.demand += self.velocity * dt
 
     def _follow(self) -> None:
-        """The roller follows the demand unless blocked; a lag past 6065h is a following error."""
-        if not self.blocked:
-            self.angle = self.origin + self.demand * UNIT
-        lag = abs(self.demand - (self.angle - self.origin) / UNIT)
-        if lag > self._param(0x6065) and self.state == State.OPERATION_ENABLED and not self.lagging:
+        """The roller follows the demand, less the steps lost while it was blocked (its encoder
+        counts where it really is); a lag past 6065h is a following error."""
+        if self.blocked:
+            self.lost_steps = self.demand - (self.angle - self.origin) / UNIT
+        else:
+            self.angle = self.origin + (self.demand - self.lost_steps) * UNIT
+        if abs(self.lost_steps) > self._param(0x6065) and self.state == State.OPERATION_ENABLED and not self.lagging:
             self.lagging = True
             self.fault(EMCY_FOLLOWING_ERROR)
 
@@ -299,7 +322,7 @@ class SimDrive:
 
     def _zero_here(self) -> None:
         self.origin = self.angle
-        self.demand = self.target = 0.0
+        self.demand = self.target = self.lost_steps = 0.0
         self.velocity, self.homing, self.homed = 0.0, None, True
 
     # -- faults and life ------------------------------------------------------------------------
@@ -308,6 +331,23 @@ class SimDrive:
         """The roller stalls (cannot turn) or turns again."""
         with self.lock:
             self.blocked = blocked
+
+    def _inject(self) -> None:
+        """The fault plan's bender faults due now: ``stall`` blocks the roller for its
+        ``duration_s``; ``heartbeat_lost`` silences the heartbeat for good."""
+        if self.blocked_until is not None and self.elapsed >= self.blocked_until:
+            self.block(False)
+            self.blocked_until = None
+        if self.faults is None:
+            return
+        for fault in self.faults.fire("bender", self.elapsed, self.setpoints):
+            if fault.kind == "stall":
+                self.block()
+                self.blocked_until = self.elapsed + fault.params["duration_s"]
+            elif fault.kind == "heartbeat_lost":
+                self.node.nmt.stop_heartbeat()
+            if self.report is not None:
+                self.report(fault)
 
     def close(self) -> None:
         self.node.nmt.stop_heartbeat()

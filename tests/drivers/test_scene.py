@@ -76,5 +76,5 @@ def test_bad_scenes_report_every_problem_with_its_place(tmp_path):
 
 
 def test_an_unknown_scene_names_the_shipped_ones():
-    with pytest.raises(LoadError, match="shipped: box, cylinder, plate_nbc, plate_nbv, sphere_cap"):
+    with pytest.raises(LoadError, match="shipped: bend, box, cylinder, plate_nbc, plate_nbv, sphere_cap"):
         load_scene("teapot")

@@ -1,0 +1,378 @@
+"""The bending machine's driver: the bus device ``bender`` speaking CiA 402 to its stepper drive
+through canopen over python-can — the simulated drive (:mod:`shokunin.drivers.stepper_drive`) on
+a virtual bus, or a real one on SocketCAN. It is the drive's CANopen master: NMT, SDO for
+modes and parameters, RPDO1 for the controlword and target, TPDO1 for the statusword and
+position, the drive's heartbeat and EMCY.
+
+Bus interface (device ``bender``; docs/bus.md, docs/bender.md):
+
+- ``home`` ``{}`` → ``{"motion": id}``: the drive enabled and homed on the photo-interrupter
+  (method 19); the roller's angle counts from the machine's zero from then on.
+- ``bend`` ``{"angle_deg": a, "speed_deg_s": v}`` → ``{"motion": id, "from_deg": a0}``: the
+  roller turned to ``a`` degrees from the zero (within ±ANGLE_LIMIT_DEG; homed first), at ``v``
+  (default DEFAULT_SPEED_DEG_S, at most MAX_SPEED_DEG_S).
+- ``retract`` ``{}`` → ``{"motion": id}``: the roller back to where the last bend began, off the
+  wire, which springs back.
+- ``stop`` ``{}`` → ``{"angle_deg": a}``: quick stop (the drive brakes on its ramp and disables);
+  the motion running fails.
+- ``reset`` ``{}`` → ``{"motion": id}``: a fault reset, then homing again.
+- state at ``state_hz``: ``{"t", "drive": CiA 402 state, "statusword", "angle_deg", "homed",
+  "moving", "motion": id running or last, "done": id finished last, "failed": id, "error": why,
+  "fault": the drive's error code (e.g. "8611h") or null}``.
+
+A motion fails, naming why, on EMCY (a stall's following error: at its next state the driver
+resets the fault and homes again, and says so in ``error``), a homing error, a stop, or a lost heartbeat:
+the drive's heartbeat missing for HEARTBEAT_TIMEOUT_S ends the driver, whose liveliness goes,
+so the run stops naming ``bender``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+from shokunin import lazy
+from shokunin.bus import CommandError, DriverEndpoint
+from shokunin.drivers import cia402
+from shokunin.drivers.cia402 import State
+from shokunin.drivers.stepper_drive import EDS, NODE_ID
+
+can = lazy.load("can")
+canopen = lazy.load("canopen")
+
+COUNTS_PER_DEG = 100  # the drive's position unit: 0.01° of the roller (docs/bender.md)
+ANGLE_LIMIT_DEG = 150.0  # the roller's travel either way from the zero the driver allows (the drive stops at 160°)
+DEFAULT_SPEED_DEG_S = 30.0
+MAX_SPEED_DEG_S = 90.0
+HEARTBEAT_MS = 50  # the drive's heartbeat period the driver sets (1017h)
+HEARTBEAT_TIMEOUT_S = 0.15  # no heartbeat for this long: the drive is lost
+SDO_TIMEOUT_S = 1.0  # an SDO answer later than this: the drive does not answer
+WATCH_S = 0.02  # how often the heartbeat watch looks (wall time)
+EMCY_REASONS = {0x8611: "following error: the roller stalled"}
+
+
+class Bender:
+    """The bender driver on ``session``: CANopen master of the drive ``node_id`` on the CAN bus
+    ``channel`` of ``interface``; publishes on ``clock`` (the cell's, simulated, or wall time for
+    a real drive). ``can_log``: a file python-can's logger writes every frame to (.asc, .blf,
+    .log, .csv…). In ``lockstep`` each state is read from the drive first (an SDO answer comes
+    after every TPDO it sent before it), so the run sees the drive as it is at that instant."""
+
+    def __init__(
+        self,
+        session,
+        clock,
+        channel: str,
+        interface: str = "virtual",
+        node_id: int = NODE_ID,
+        state_hz: float = 50.0,
+        cell: str = "sim",
+        faults=None,
+        lockstep: bool = False,
+        can_log: str | None = None,
+    ):
+        self.clock, self.lockstep = clock, lockstep
+        self.lock = threading.RLock()
+        self.statusword, self.counts = 0, 0  # the drive's, from TPDO1 (or read, in lockstep)
+        self.homed = False
+        self.motion: dict[str, Any] | None = None  # the one running: id, kind, target (counts)
+        self.last_id, self.done, self.failed = 0, 0, 0
+        self.error: str | None = None
+        self.fault_code: int | None = None
+        self.bend_from = 0  # counts: where the last bend began
+        self.heartbeat_at = time.monotonic()
+        self.lost = False
+        self.network = canopen.Network()
+        self.logger = can.Logger(can_log) if can_log else None
+        if self.logger is not None:
+            self.network.listeners.append(self.logger)
+        self.node = self.network.add_node(node_id, canopen.import_od(str(EDS), node_id))
+        self.node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+        self.network.connect(interface=interface, channel=channel, receive_own_messages=self.logger is not None)
+        self.node.tpdo.read(from_od=True)
+        self.node.rpdo.read(from_od=True)
+        self.node.tpdo[1].add_callback(self._status)
+        self.node.nmt.add_heartbeat_callback(self._heartbeat)
+        self.node.emcy.add_callback(self._emcy)
+        self.recover = False  # an EMCY came: reset the drive and home it again, at the next tick
+        try:
+            self.node.sdo[0x1017].raw = HEARTBEAT_MS
+            self.node.nmt.state = "OPERATIONAL"
+            self._read_status()
+        except (canopen.SdoCommunicationError, can.CanError) as exc:
+            self.network.disconnect()
+            where = f"node {node_id} on {interface} {channel}"
+            raise ConnectionError(f"no CANopen drive answers at {where}: {exc}") from None
+        self.heartbeat_at = time.monotonic()
+        self.endpoint = DriverEndpoint(
+            session,
+            "bender",
+            {
+                "home": self._home,
+                "bend": self._bend,
+                "retract": self._retract,
+                "stop": self._stop,
+                "reset": self._reset,
+            },
+            cell=cell,
+            faults=faults,
+            lockstep=lockstep,
+            clock=clock,
+        )
+        self.watch = threading.Thread(target=self._watch, name="bender-heartbeat", daemon=True)
+        self.watch.start()
+        clock.every(1.0 / state_hz, self._tick)
+
+    # -- commands -------------------------------------------------------------------------------
+
+    def _home(self, request: dict[str, Any]) -> dict[str, Any]:
+        return {"motion": self._start_homing()}
+
+    def _bend(self, request: dict[str, Any]) -> dict[str, Any]:
+        angle, speed = request.get("angle_deg"), request.get("speed_deg_s", DEFAULT_SPEED_DEG_S)
+        for name, value in (("angle_deg", angle), ("speed_deg_s", speed)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise CommandError(f"bend: {name} must be a finite number, got {value!r}")
+        if abs(angle) > ANGLE_LIMIT_DEG:
+            raise CommandError(f"bend: angle_deg {angle} is beyond the roller's ±{ANGLE_LIMIT_DEG}°")
+        if not 0 < speed <= MAX_SPEED_DEG_S:
+            raise CommandError(f"bend: speed_deg_s {speed} is not in (0, {MAX_SPEED_DEG_S}]")
+        if not self.homed:
+            raise CommandError("bend: the bender is not homed (home first)")
+        with self.lock:
+            self.bend_from = self.counts
+        return {"motion": self._move(round(angle * COUNTS_PER_DEG), speed, "bend"), "from_deg": self.bend_from / 100}
+
+    def _retract(self, request: dict[str, Any]) -> dict[str, Any]:
+        if not self.homed:
+            raise CommandError("retract: the bender is not homed (home first)")
+        return {"motion": self._move(self.bend_from, DEFAULT_SPEED_DEG_S, "retract")}
+
+    def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
+        self._control(cia402.QUICK_STOP_COMMAND)
+        self._fail("stopped (quick stop)")
+        return {"angle_deg": self.counts / COUNTS_PER_DEG}
+
+    def _reset(self, request: dict[str, Any]) -> dict[str, Any]:
+        self._fault_reset()
+        return {"motion": self._start_homing()}
+
+    # -- CiA 402 --------------------------------------------------------------------------------
+
+    def _sdo(self, index: int, value: int | None = None, subindex: int | None = None) -> int:
+        """Read (or write ``value`` to) an object by SDO; CommandError when the drive refuses or
+        does not answer."""
+        entry = self.node.sdo[index] if subindex is None else self.node.sdo[index][subindex]
+        try:
+            if value is None:
+                return entry.raw
+            entry.raw = value
+            return value
+        except canopen.SdoAbortedError as exc:
+            raise CommandError(f"the drive refused {index:04X}h = {value}: {exc}") from None
+        except (canopen.SdoCommunicationError, can.CanError) as exc:
+            raise CommandError(f"the drive does not answer (SDO {index:04X}h): {exc}") from None
+
+    def _read_status(self) -> None:
+        statusword, counts = self._sdo(0x6041), self._sdo(0x6064)
+        with self.lock:
+            self.statusword, self.counts = statusword, counts
+        self._check_motion()
+
+    def _state(self) -> State:
+        return cia402.state_of(self.statusword)
+
+    def _control(self, word: int, target: int | None = None) -> None:
+        """A controlword (and target) in RPDO1."""
+        rpdo = self.node.rpdo[1]
+        rpdo["Controlword"].raw = word
+        rpdo["Target position"].raw = self.counts if target is None else target
+        rpdo.transmit()
+
+    def _enable(self) -> None:
+        """Through the state machine to operation enabled; CommandError from fault."""
+        self._read_status()
+        state = self._state()
+        if state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            raise CommandError(f"the drive is in fault ({self._fault_name()}): reset it first")
+        path = {
+            State.SWITCH_ON_DISABLED: (cia402.SHUTDOWN, cia402.SWITCH_ON_COMMAND, cia402.ENABLE),
+            State.READY_TO_SWITCH_ON: (cia402.SWITCH_ON_COMMAND, cia402.ENABLE),
+            State.SWITCHED_ON: (cia402.ENABLE,),
+            State.QUICK_STOP_ACTIVE: (cia402.ENABLE,),
+        }.get(state, ())
+        for word in path:
+            self._sdo(0x6040, word)
+        self._read_status()
+        if self._state() != State.OPERATION_ENABLED:
+            raise CommandError(f"the drive did not enable: it is {self._state().title}")
+
+    def _begin(self, kind: str, target: int | None) -> int:
+        with self.lock:
+            if self.motion is not None:
+                self._fail(f"replaced by a {kind}")
+            self.last_id += 1
+            self.motion = {"id": self.last_id, "kind": kind, "target": target}
+            self.error = None
+            return self.last_id
+
+    def _start_homing(self, after_fault: bool = False) -> int:
+        """Homing (method 19) started; its motion's id. ``after_fault``: the driver's own,
+        which keeps the failed motion's error in the state."""
+        self._enable()
+        self._sdo(0x6060, cia402.HOMING)
+        self._sdo(0x6098, 19)
+        with self.lock:
+            self.homed = False
+            error = self.error
+        motion = self._begin("home", None)
+        if after_fault:
+            self.error = error
+        self._sdo(0x6040, cia402.ENABLE | cia402.NEW_SETPOINT)  # starts homing
+        self._sdo(0x6040, cia402.ENABLE)
+        self._read_status()
+        return motion
+
+    def _move(self, target: int, speed_deg_s: float, kind: str) -> int:
+        self._enable()
+        self._sdo(0x6060, cia402.PROFILE_POSITION)
+        self._sdo(0x6081, round(speed_deg_s * COUNTS_PER_DEG))
+        motion = self._begin(kind, target)
+        self._control(cia402.ENABLE | cia402.NEW_SETPOINT, target)
+        if not self._sdo(0x6041) & cia402.SETPOINT_ACKNOWLEDGE:  # answered after the RPDO: taken, or refused
+            self._fail("the drive did not take the set-point")
+            raise CommandError(f"{kind}: the drive did not take the set-point {target / COUNTS_PER_DEG}°")
+        self._control(cia402.ENABLE, target)
+        self._read_status()
+        return motion
+
+    def _fault_reset(self) -> None:
+        self._sdo(0x6040, 0)
+        self._sdo(0x6040, cia402.FAULT_RESET)
+        self._sdo(0x6040, 0)
+        with self.lock:
+            self.fault_code = None
+        self._read_status()
+
+    def _fault_name(self) -> str:
+        code = self.fault_code if self.fault_code is not None else self._sdo(0x603F)
+        return f"{code:04X}h" + (f", {EMCY_REASONS[code]}" if code in EMCY_REASONS else "")
+
+    # -- what the drive says --------------------------------------------------------------------
+
+    def _status(self, tpdo) -> None:
+        """TPDO1 (on the CAN thread): the statusword and position."""
+        with self.lock:
+            self.statusword, self.counts = tpdo["Statusword"].raw, tpdo["Position actual value"].raw
+        self._check_motion()
+
+    def _check_motion(self) -> None:
+        """The running motion done (target reached there; homing attained) or failed (homing
+        error)."""
+        with self.lock:
+            motion, word = self.motion, self.statusword
+            if motion is None or cia402.state_of(word) != State.OPERATION_ENABLED:
+                return
+            reached = word & cia402.TARGET_REACHED
+            if motion["kind"] == "home":
+                if word & cia402.HOMING_ERROR:
+                    self._fail("homing found no photo-interrupter edge")
+                elif reached and word & cia402.HOMING_ATTAINED:
+                    self.homed = True
+                    self.done, self.motion = motion["id"], None
+            elif reached and self.counts == motion["target"]:
+                self.done, self.motion = motion["id"], None
+
+    def _fail(self, why: str) -> None:
+        with self.lock:
+            if self.motion is not None:
+                self.failed, self.motion = self.motion["id"], None
+                self.error = f"{why}"
+
+    def _emcy(self, error) -> None:
+        """EMCY (on the CAN thread): the motion fails; recovery (reset, home) on the worker."""
+        if error.code == 0:
+            return  # error reset
+        with self.lock:
+            self.fault_code = error.code
+            self.homed = False
+        reason = EMCY_REASONS.get(error.code, "drive fault")
+        self._fail(f"EMCY {error.code:04X}h ({reason}); the driver resets the drive and homes it again")
+        self.recover = True
+
+    def _recover(self) -> None:
+        """After an EMCY: a fault reset and homing again (on the clock's thread, never the CAN
+        thread, whose SDO answers it waits for)."""
+        self.recover = False
+        try:
+            self._fault_reset()
+            self._start_homing(after_fault=True)
+        except CommandError as exc:
+            with self.lock:
+                self.error = f"{self.error}; recovery failed: {exc}"
+
+    def _heartbeat(self, state: int) -> None:
+        self.heartbeat_at = time.monotonic()
+
+    def _watch(self) -> None:
+        """The heartbeat consumer: none for HEARTBEAT_TIMEOUT_S and the drive is lost."""
+        while not self.lost:
+            time.sleep(WATCH_S)
+            if time.monotonic() - self.heartbeat_at > HEARTBEAT_TIMEOUT_S and not self.lost:
+                self._lose(f"no heartbeat from the drive (node {self.node.id}) for {HEARTBEAT_TIMEOUT_S} s")
+
+    def _lose(self, why: str) -> None:
+        """The drive is gone: quick stop (if it hears), the motion fails, the driver ends."""
+        with self.lock:
+            self.lost = True
+        try:
+            self._control(cia402.QUICK_STOP_COMMAND)
+        except can.CanError:
+            pass  # nobody to hear it
+        self._fail(why)
+        self.endpoint.publish("state", {**self.state(), "error": why})
+        self.endpoint.flush()
+        self.endpoint.close()  # its liveliness goes: the run stops, naming the bender
+
+    # -- state ----------------------------------------------------------------------------------
+
+    def state(self) -> dict[str, Any]:
+        with self.lock:
+            try:
+                drive = self._state().title
+            except ValueError:
+                drive = f"unknown (statusword {self.statusword:04X}h)"
+            return {
+                "t": round(self.clock.now(), 6),
+                "drive": drive,
+                "statusword": self.statusword,
+                "angle_deg": self.counts / COUNTS_PER_DEG,
+                "homed": self.homed,
+                "moving": self.motion is not None,
+                "motion": self.motion["id"] if self.motion is not None else self.last_id,
+                "done": self.done,
+                "failed": self.failed,
+                "error": self.error,
+                "fault": f"{self.fault_code:04X}h" if self.fault_code is not None else None,
+            }
+
+    def _tick(self, dt: float) -> None:
+        if self.lost:
+            return
+        try:
+            if self.lockstep:
+                self._read_status()
+            if self.recover:
+                self._recover()
+        except CommandError:
+            return  # the heartbeat watch decides whether the drive is gone
+        self.endpoint.publish("state", self.state())
+
+    def close(self) -> None:
+        self.lost = True
+        self.endpoint.close()
+        self.network.disconnect()
+        if self.logger is not None:
+            self.logger.stop()
