@@ -36,6 +36,7 @@ class Cell:
         rate: float | None = None,
         security: Any = None,
         part: str | None = None,
+        can_log: str | None = None,
     ):
         if arm is not None:
             check_arm(arm, "tree parameter 'robot'")
@@ -50,6 +51,7 @@ class Cell:
         # the run's clock: the embedded simulation's, or wall time for drivers served apart
         self.clock = Clock() if connect else SimClock(STEP_S, rate)
         self.security = security  # the BusSecurity of the connection to ``connect`` (shokunin.security)
+        self.can_log = can_log  # a file the embedded bending machine's CAN frames are written to
         self.seed = DEFAULT_SEED
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
         self._emit: EventSink = lambda event, **fields: None
@@ -116,6 +118,7 @@ class Cell:
                     arm=self.arm,
                     seed=self.seed,
                     part=self.part,
+                    can_log=self.can_log,
                 )
             self._bus = BusClient(
                 open_session(connect=endpoints, security=self.security if self.connect else None), clock=self.clock

@@ -48,8 +48,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise LoadError.single("--rate", "with --connect, give the rate to `shokunin drivers --rate`")
     if args.security and not args.connect:
         raise LoadError.single("--security", "is for --connect: embedded drivers share this process, not a network")
+    if args.can_log and args.connect:
+        raise LoadError.single("--can-log", "with --connect, give it to `shokunin drivers --can-log`")
     security = load_security(args.security) if args.security else None
-    cell = Cell.for_tree(tree, connect=tuple(args.connect), faults=faults, rate=args.rate, security=security)
+    cell = Cell.for_tree(
+        tree, connect=tuple(args.connect), faults=faults, rate=args.rate, security=security, can_log=args.can_log
+    )
     return run_tree(
         tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, resources=cell, seed=args.seed
     ).exit_code
@@ -77,6 +81,7 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    can = _can_link(args) if args.can_interface else None
     host = DriverHost(
         args.listen,
         scene=args.scene,
@@ -85,6 +90,8 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
         arm=args.robot,
         seed=args.seed,
         security=security,
+        can=can,
+        can_log=args.can_log,
     )
     print(f"drivers serving on {', '.join(args.listen)}", flush=True)
     try:
@@ -92,6 +99,48 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
             pass
     finally:
         host.close()
+    return 0
+
+
+def _can_link(args: argparse.Namespace):
+    from shokunin.drivers.canbus import CanLink
+
+    link = CanLink(args.can_interface, args.can_channel, args.can_node)
+    return link.check("--can-interface/--can-channel/--can-node")
+
+
+def _cmd_drive_sim(args: argparse.Namespace) -> int:
+    """The bending machine's drive, simulated, as a process of its own on a CAN bus."""
+    import math
+    import signal
+
+    import numpy as np
+
+    from shokunin.drivers.stepper_drive import SimDrive
+    from shokunin.runtime.clock import STEP_S, SimClock
+
+    link = _can_link(args)
+    faults = load_faults(args.faults) if args.faults else None
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    angle = math.radians(np.random.default_rng((args.seed, 23)).uniform(-30.0, 30.0))  # as the last run left it
+
+    def report(fault) -> None:
+        print(f"fault: bender {fault.kind} at {fault.fired_at:.3f} s", flush=True)
+
+    drive = SimDrive(link, angle=angle, faults=faults, report=report)
+    clock = SimClock(STEP_S, args.rate)
+    if faults is not None:
+        faults.start(clock)
+    clock.every(STEP_S, drive.step)
+    print(f"drive serving node {link.node} on {link.interface} {link.channel}", flush=True)
+    try:
+        while not stop.wait(0.1):
+            pass
+    finally:
+        clock.close()
+        drive.close()
     return 0
 
 
@@ -187,6 +236,22 @@ def positive(most: float):
     return number
 
 
+def with_can(command: argparse.ArgumentParser, required: bool) -> None:
+    """The options naming a bending machine's drive on a CAN bus (docs/bender.md)."""
+    from shokunin.drivers.canbus import INTERFACES, MULTICAST_CHANNEL
+
+    command.add_argument(
+        "--can-interface",
+        choices=INTERFACES,
+        default="udp_multicast" if required else None,
+        help="python-can interface of the drive's bus" + ("" if required else " (default: a simulated drive)"),
+    )
+    command.add_argument(
+        "--can-channel", default=MULTICAST_CHANNEL, help=f"e.g. can0, vcan0 or {MULTICAST_CHANNEL} (udp_multicast)"
+    )
+    command.add_argument("--can-node", type=int, default=5, help="the drive's CANopen node id (default 5)")
+
+
 def rate(text: str) -> float | None:
     """``--rate``: ``max`` (None: as fast as the computation allows, in lockstep) or a speed."""
     return None if text == "max" else positive(1000.0)(text)
@@ -247,6 +312,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--security", metavar="FILE", help="with --connect: TLS, password and access control (docs/bus.md)"
     )
+    run.add_argument("--can-log", metavar="FILE", help="record the bending machine's CAN frames (.asc, .blf, .csv…)")
     run.set_defaults(func=_cmd_run)
 
     drivers = commands.add_parser("drivers", help="serve the simulated drivers on the bus")
@@ -264,7 +330,16 @@ def parser() -> argparse.ArgumentParser:
     drivers.add_argument(
         "--insecure", action="store_true", help="listen beyond this machine without --security (a trusted network)"
     )
+    with_can(drivers, required=False)
+    drivers.add_argument("--can-log", metavar="FILE", help="record every CAN frame (.asc, .blf, .log or .csv)")
     drivers.set_defaults(func=_cmd_drivers)
+
+    drive_sim = commands.add_parser("drive-sim", help="serve the bending machine's simulated drive on a CAN bus")
+    with_can(drive_sim, required=True)
+    drive_sim.add_argument("--rate", type=positive(1000.0), default=1.0, help="simulated time per real second")
+    drive_sim.add_argument("--faults", metavar="FILE", help="inject the bender faults of FILE")
+    drive_sim.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of where the roller stands at power-on")
+    drive_sim.set_defaults(func=_cmd_drive_sim)
 
     certs = commands.add_parser("certs", help="make a cell's CA, certificates, passwords and security files")
     certs.add_argument("folder", help="where to write them (ca.pem, <peer>.pem/.key/.password/.yaml, users.txt)")

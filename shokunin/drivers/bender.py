@@ -36,8 +36,9 @@ from typing import Any
 from shokunin import lazy
 from shokunin.bus import CommandError, DriverEndpoint
 from shokunin.drivers import cia402
+from shokunin.drivers.canbus import CanLink
 from shokunin.drivers.cia402 import State
-from shokunin.drivers.stepper_drive import EDS, NODE_ID
+from shokunin.drivers.stepper_drive import EDS
 
 can = lazy.load("can")
 canopen = lazy.load("canopen")
@@ -54,8 +55,8 @@ EMCY_REASONS = {0x8611: "following error: the roller stalled"}
 
 
 class Bender:
-    """The bender driver on ``session``: CANopen master of the drive ``node_id`` on the CAN bus
-    ``channel`` of ``interface``; publishes on ``clock`` (the cell's, simulated, or wall time for
+    """The bender driver on ``session``: CANopen master of the drive at ``link`` (its CAN bus and
+    node id); publishes on ``clock`` (the cell's, simulated, or wall time for
     a real drive). ``can_log``: a file python-can's logger writes every frame to (.asc, .blf,
     .log, .csv…). In ``lockstep`` each state is read from the drive first (an SDO answer comes
     after every TPDO it sent before it), so the run sees the drive as it is at that instant."""
@@ -64,9 +65,7 @@ class Bender:
         self,
         session,
         clock,
-        channel: str,
-        interface: str = "virtual",
-        node_id: int = NODE_ID,
+        link: CanLink,
         state_hz: float = 50.0,
         cell: str = "sim",
         faults=None,
@@ -88,9 +87,9 @@ class Bender:
         self.logger = can.Logger(can_log) if can_log else None
         if self.logger is not None:
             self.network.listeners.append(self.logger)
-        self.node = self.network.add_node(node_id, canopen.import_od(str(EDS), node_id))
+        self.node = self.network.add_node(link.node, canopen.import_od(str(EDS), link.node))
         self.node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
-        self.network.connect(interface=interface, channel=channel, receive_own_messages=self.logger is not None)
+        self.network.connect(**link.options(), receive_own_messages=self.logger is not None)
         self.node.tpdo.read(from_od=True)
         self.node.rpdo.read(from_od=True)
         self.node.tpdo[1].add_callback(self._status)
@@ -103,7 +102,7 @@ class Bender:
             self._read_status()
         except (canopen.SdoCommunicationError, can.CanError) as exc:
             self.network.disconnect()
-            where = f"node {node_id} on {interface} {channel}"
+            where = f"node {link.node} on {link.interface} {link.channel}"
             raise ConnectionError(f"no CANopen drive answers at {where}: {exc}") from None
         self.heartbeat_at = time.monotonic()
         self.endpoint = DriverEndpoint(
@@ -270,7 +269,7 @@ class Bender:
 
     def _check_motion(self) -> None:
         """The running motion done (target reached there; homing attained) or failed (homing
-        error)."""
+        error); either is published at once, outside lockstep (in it, at the next state)."""
         with self.lock:
             motion, word = self.motion, self.statusword
             if motion is None or cia402.state_of(word) != State.OPERATION_ENABLED:
@@ -284,6 +283,9 @@ class Bender:
                     self.done, self.motion = motion["id"], None
             elif reached and self.counts == motion["target"]:
                 self.done, self.motion = motion["id"], None
+            ended = self.motion is None
+        if ended and not self.lockstep and hasattr(self, "endpoint"):
+            self.endpoint.publish("state", self.state())
 
     def _fail(self, why: str) -> None:
         with self.lock:
@@ -362,8 +364,9 @@ class Bender:
         if self.lost:
             return
         try:
-            if self.lockstep:
-                self._read_status()
+            if self.lockstep:  # a barrier: the answer comes after every TPDO sent before it
+                self._sdo(0x6041)
+                self._check_motion()
             if self.recover:
                 self._recover()
         except CommandError:

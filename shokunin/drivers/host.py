@@ -10,6 +10,7 @@ from shokunin.bus import open_session
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.bender import Bender
 from shokunin.drivers.camera import SimCamera
+from shokunin.drivers.canbus import CanLink
 from shokunin.drivers.ft import SimFT
 from shokunin.drivers.gripper import SimGripper
 from shokunin.drivers.stepper_drive import SimDrive
@@ -18,6 +19,7 @@ from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultPlan
 from shokunin.runtime.clock import STEP_S, SimClock
 from shokunin.runtime.context import DEFAULT_SEED
+from shokunin.runtime.errors import LoadError
 from shokunin.scene import DEFAULT_SCENE, load_scene
 from shokunin.security import BusSecurity
 from shokunin.skills.motion.robot import Robot
@@ -27,7 +29,10 @@ class DriverHost:
     """The simulated cell's drivers, listening on ``listen`` endpoints; the scene gives the arm
     model and the true world (its pens, or the workpiece in the hand: ``part`` replaces the
     scene's); the sensors' noise and the workpiece's grasp are drawn from ``seed``; ``security``:
-    who may reach them (shokunin.security).
+    who may reach them (shokunin.security). A scene with a bending machine has its ``bender``
+    driver talk to the drive at ``can`` (a real one, or one ``shokunin drive-sim`` serves), or to
+    a simulated drive of its own on a virtual CAN bus; ``can_log``: a file every CAN frame is
+    written to.
 
     They step on one simulated clock: ``clock`` (an embedded cell's, in lockstep with its run),
     or one of their own paced at ``rate`` × real time."""
@@ -43,6 +48,8 @@ class DriverHost:
         seed: int = DEFAULT_SEED,
         security: BusSecurity | None = None,
         part: str | None = None,
+        can: CanLink | None = None,
+        can_log: str | None = None,
     ):
         lazy.load_all()  # before the drivers' threads start (shokunin.lazy)
         self.endpoints = list(listen)
@@ -75,12 +82,15 @@ class DriverHost:
             else None
         )
         self.drive = self.bender = None
-        if self.scene.machine is not None:  # the bending machine: its drive on a CAN bus of its own, and its driver
-            channel = f"shokunin-bender-{self.session.info.zid()}"
-            where = np.radians(np.random.default_rng((seed, 23)).uniform(-30.0, 30.0))  # as the last run left it
-            self.drive = SimDrive(channel, angle=float(where), faults=faults, report=self._bender_fault)
-            self.clock.every(STEP_S, self.drive.step)
-            self.bender = Bender(self.session, self.clock, channel, **common)
+        if self.scene.machine is not None:  # the bending machine: its driver, and its drive unless one is on `can`
+            if can is None:
+                can = CanLink("virtual", f"shokunin-bender-{self.session.info.zid()}")
+                where = np.radians(np.random.default_rng((seed, 23)).uniform(-30.0, 30.0))  # as the last run left it
+                self.drive = SimDrive(can, angle=float(where), faults=faults, report=self._bender_fault)
+                self.clock.every(STEP_S, self.drive.step)
+            self.bender = Bender(self.session, self.clock, can, can_log=can_log, **common)
+        elif can is not None:
+            raise LoadError.single("--can-interface", f"scene {self.scene.id!r} has no machine (role machine)")
         self.drivers = [d for d in (self.arm, self.gripper, self.ft, self.camera, self.bender) if d is not None]
         if lockstep:
             self.clock.settle(self.flush)

@@ -5,9 +5,9 @@ profile position and homing modes) on a python-can bus, turning the bending roll
 Its object dictionary is the shipped EDS (``shokunin/data/bender_drive.eds``; docs/bender.md):
 positions count 0.01° of the bending roller, velocities 0.01°/s, accelerations 0.01°/s². The
 master writes the controlword and the target position in RPDO1 (``0x200`` + node) or by SDO; the
-drive sends its statusword and position in TPDO1 (``0x180`` + node) when they change and every
-event-timer period (1800h:5, 10 ms), PDOs only while NMT operational, and its heartbeat every
-1017h ms.
+drive sends its statusword and position in TPDO1 (``0x180`` + node) when they change (at most
+once an inhibit time, 1800h:3, 5 ms) and every event-timer period (1800h:5, 10 ms), PDOs only
+while NMT operational, and its heartbeat every 1017h ms.
 
 Motion happens in :meth:`SimDrive.step`, on the cell's simulated clock: a trapezoidal profile to
 the target at 6081h/6083h/6084h, the roller following the demand unless it is blocked (a stall:
@@ -27,13 +27,13 @@ from typing import Any
 
 from shokunin import lazy
 from shokunin.drivers import cia402
+from shokunin.drivers.canbus import CanLink
 from shokunin.drivers.cia402 import State
 
 can = lazy.load("can")
 canopen = lazy.load("canopen")
 
 EDS = Path(__file__).resolve().parent.parent / "data" / "bender_drive.eds"
-NODE_ID = 5  # the drive's CANopen node id (--can-node)
 UNIT = math.radians(0.01)  # rad: one count of position (0.01° of the bending roller)
 SEARCH, HERE = (19,), (35, 37)  # 6098h: to the photo-interrupter (home switch, positive), or the position now
 HOMING_TRAVEL = math.radians(400.0)  # rad: a search that finds no edge in this much travel is a homing error
@@ -44,16 +44,14 @@ SDO_NOT_NOW = 0x08000022  # SDO abort: data cannot be transferred because of the
 
 
 class SimDrive:
-    """The simulated drive at ``node_id`` on the CAN bus ``channel`` of ``interface`` (python-can;
-    ``virtual`` by default: the process's in-memory bus). The roller stands at ``angle`` (rad,
+    """The simulated drive at ``link`` (its CAN bus and node id; python-can's ``virtual``
+    interface: the process's in-memory bus). The roller stands at ``angle`` (rad,
     from the machine's true zero, where the photo-interrupter's edge is) at power-on, where the
     drive counts position 0; :meth:`step` moves it."""
 
     def __init__(
         self,
-        channel: str,
-        interface: str = "virtual",
-        node_id: int = NODE_ID,
+        link: CanLink,
         angle: float = 0.0,
         faults=None,
         report: Callable[[Any], None] | None = None,
@@ -83,13 +81,13 @@ class SimDrive:
         self.sent_status: tuple[int, int] | None = None  # what TPDO1 sent last, and
         self.since_sent = 0.0  # s: how long ago
         self.network = canopen.Network()
-        self.node = canopen.LocalNode(node_id, canopen.import_od(str(EDS), node_id))
+        self.node = canopen.LocalNode(link.node, canopen.import_od(str(EDS), link.node))
         self.network.add_node(self.node)
         self.node.add_read_callback(self._read)
         self.node.add_write_callback(self._written)
         self.node.rpdo.read(from_od=True)
         self.node.tpdo.read(from_od=True)
-        self.network.connect(interface=interface, channel=channel, receive_own_messages=False)
+        self.network.connect(**link.options(), receive_own_messages=False)
         self.node.rpdo.subscribe()
         self.node.rpdo[1].add_callback(self._received)
         self.node.nmt.send_command(0x81)  # reset: the boot-up message
@@ -241,8 +239,9 @@ class SimDrive:
             self._follow()
             status = (self.statusword(), self.position())
             self.since_sent += dt
+            changed = status != self.sent_status and self.since_sent >= self._param(0x1800, 3) / 10_000.0  # inhibit
             due = self.since_sent >= self._param(0x1800, 5) / 1000.0
-        if self.node.nmt.state == "OPERATIONAL" and (status != self.sent_status or due):
+        if self.node.nmt.state == "OPERATIONAL" and (changed or due):
             tpdo = self.node.tpdo[1]
             tpdo["Statusword"].raw, tpdo["Position actual value"].raw = status
             tpdo.transmit()

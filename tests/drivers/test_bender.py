@@ -5,14 +5,21 @@ bad bends move nothing."""
 
 import io
 import json
+import random
+import subprocess
+import sys
 import time
 
+import can
+import canopen
 import pytest
 import zenoh
 
 from shokunin.bus import free_endpoint
 from shokunin.cell import Cell
+from shokunin.drivers import cia402
 from shokunin.drivers.host import DriverHost
+from shokunin.drivers.stepper_drive import EDS
 from shokunin.faults import load_faults
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
@@ -27,7 +34,7 @@ root:
 """
 
 
-def run_machine(tmp_path, leaves: str, faults: str = ""):
+def run_machine(tmp_path, leaves: str, faults: str = "", can_log: str | None = None):
     (tmp_path / "tree.yaml").write_text(TREE % leaves)
     plan = None
     if faults:
@@ -35,7 +42,7 @@ def run_machine(tmp_path, leaves: str, faults: str = ""):
         plan = load_faults(tmp_path / "faults.yaml")
     spec = load_tree(tmp_path / "tree.yaml")
     log = tmp_path / "journal.jsonl"
-    cell = Cell.for_tree(spec, faults=plan, rate=None)
+    cell = Cell.for_tree(spec, faults=plan, rate=None, can_log=can_log)
     result = run_tree(spec, journal_path=str(log), stream=io.StringIO(), resources=cell, timeout_s=120)
     return result, [json.loads(line) for line in log.read_text().splitlines()]
 
@@ -145,3 +152,80 @@ def test_a_lost_heartbeat_ends_the_run_naming_the_bender(tmp_path):
     )
     assert result.status == "FAULT" and result.exit_code == 3
     assert "driver lost: bender" in result.message and "Bend" in result.message
+
+
+def test_the_drive_in_a_process_of_its_own_killed_mid_bend_ends_the_run_naming_the_bender(tmp_path):
+    """drive-sim on python-can's UDP multicast bus, the drivers on it, the run connected to them;
+    the drive's process killed while the roller turns: its heartbeat stops, exit 3."""
+    channel = f"239.74.163.2:{random.randint(40000, 60000)}"
+    can = ["--can-interface", "udp_multicast", "--can-channel", channel]
+    endpoint = free_endpoint()
+    cli = [sys.executable, "-m", "shokunin.cli"]
+    drive = subprocess.Popen([*cli, "drive-sim", *can], stdout=subprocess.PIPE, text=True)
+    drivers = None
+    try:
+        assert "drive serving node 5" in drive.stdout.readline()
+        drivers = subprocess.Popen(
+            [*cli, "drivers", "--listen", endpoint, "--scene", "bend", *can], stdout=subprocess.PIPE, text=True
+        )
+        assert "drivers serving" in drivers.stdout.readline()
+        (tmp_path / "tree.yaml").write_text(TREE % "      - HomeBender\n      - Bend: {angle_deg: 120}\n")
+        journal = tmp_path / "journal.jsonl"
+        run = subprocess.Popen(
+            [*cli, "run", str(tmp_path / "tree.yaml"), "--connect", endpoint, "--journal", str(journal)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        end = time.monotonic() + 60.0
+        while time.monotonic() < end and '"Sequence/Bend", "status": "RUNNING"' not in (
+            journal.read_text() if journal.exists() else ""
+        ):
+            time.sleep(0.05)
+        time.sleep(0.5)  # the roller turning
+        drive.kill()
+        output, _ = run.communicate(timeout=60)
+        assert run.returncode == 3, output
+        result = json.loads(journal.read_text().splitlines()[-1])
+        assert result["status"] == "FAULT" and "driver lost: bender while Sequence/Bend ran" in result["message"]
+    finally:
+        for process in (drive, drivers):
+            if process is not None and process.poll() is None:
+                process.terminate()
+                process.wait(10)
+
+
+def test_a_bends_can_trace_decodes_against_the_eds(tmp_path):
+    """Every frame of a home and a 90° bend, read back from the .asc log, is one of the drive's
+    COB-IDs and decodes by the EDS; the bend is its mode and speed by SDO, the set-point in RPDO1
+    (controlword bit 4 up, acknowledged, then down) and TPDO1's positions rising to the target."""
+    log = tmp_path / "bend.asc"
+    result, _ = run_machine(tmp_path, "      - HomeBender\n      - Bend: {angle_deg: 90}\n", can_log=str(log))
+    assert result.status == "SUCCESS", result.message
+    od = canopen.import_od(str(EDS), 5)
+    frames, writes, rpdos, positions = 0, [], [], []
+    for message in can.ASCReader(str(log)):
+        frames += 1
+        cob, data = message.arbitration_id, bytes(message.data)
+        if cob == 0x605:  # SDO request: expedited download (write) or upload (read)
+            index, subindex = int.from_bytes(data[1:3], "little"), data[3]
+            entry = od[index] if isinstance(od[index], canopen.objectdictionary.ODVariable) else od[index][subindex]
+            if data[0] & 0xE0 == 0x20:
+                writes.append((index, entry.decode_raw(data[4 : 4 + len(entry) // 8])))
+            else:
+                assert data[0] == 0x40, f"SDO request {data.hex()}"
+        elif cob == 0x585:
+            assert data[0] in (0x60, 0x43, 0x47, 0x4B, 0x4F), f"SDO answer {data.hex()}"  # no abort
+        elif cob == 0x205:
+            rpdos.append((int.from_bytes(data[0:2], "little"), int.from_bytes(data[2:6], "little", signed=True)))
+        elif cob == 0x185:
+            positions.append((int.from_bytes(data[0:2], "little"), int.from_bytes(data[2:6], "little", signed=True)))
+        else:
+            assert (cob, len(data)) in ((0x000, 2), (0x705, 1)), f"frame {cob:03X} {data.hex()}"  # NMT, heartbeat
+    assert frames > 100
+    assert (0x6060, cia402.HOMING) in writes and (0x6098, 19) in writes and (0x1017, 50) in writes
+    mode = writes.index((0x6060, cia402.PROFILE_POSITION))
+    assert writes[mode + 1] == (0x6081, 3000)  # 30°/s
+    assert rpdos[-2:] == [(cia402.ENABLE | cia402.NEW_SETPOINT, 9000), (cia402.ENABLE, 9000)]
+    bend = [p for word, p in positions if word & cia402.SETPOINT_ACKNOWLEDGE or p > 0]
+    assert bend == sorted(bend) and bend[-1] == 9000 and positions[-1][0] & cia402.TARGET_REACHED

@@ -10,8 +10,9 @@ import canopen
 import pytest
 
 from shokunin.drivers import cia402
+from shokunin.drivers.canbus import CanLink
 from shokunin.drivers.cia402 import State
-from shokunin.drivers.stepper_drive import EDS, NODE_ID, SimDrive
+from shokunin.drivers.stepper_drive import EDS, SimDrive
 
 DT = 0.002  # s: the cell's step
 
@@ -19,10 +20,10 @@ DT = 0.002  # s: the cell's step
 @pytest.fixture
 def bus():
     """A drive and a master (canopen's RemoteNode from the same EDS) on a virtual bus of their own."""
-    channel = f"drive-{uuid.uuid4().hex}"
-    drive = SimDrive(channel, angle=math.radians(-30.0))
-    network = canopen.Network().connect(interface="virtual", channel=channel, receive_own_messages=False)
-    node = network.add_node(NODE_ID, str(EDS))
+    link = CanLink("virtual", f"drive-{uuid.uuid4().hex}")
+    drive = SimDrive(link, angle=math.radians(-30.0))
+    network = canopen.Network().connect(**link.options(), receive_own_messages=False)
+    node = network.add_node(link.node, str(EDS))
     node.sdo.RESPONSE_TIMEOUT = 5.0  # a loaded machine's threads may be slow; nothing here waits on it otherwise
     yield drive, node
     network.disconnect()

@@ -15,7 +15,7 @@ from shokunin.runtime.errors import DeviceFault
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
 
-POLL_S = 0.02  # s: the bender's state rate (50 Hz); no faster
+POLL_S = 0.005  # s: how often a leaf looks at the bender's state: the drive's TPDO inhibit time, no faster
 STATE_STALE_S = 1.0  # s: a state older than this means the driver stopped publishing
 ANGLE_LIMIT_DEG = 150.0  # shokunin.drivers.bender.ANGLE_LIMIT_DEG
 MAX_SPEED_DEG_S = 90.0  # shokunin.drivers.bender.MAX_SPEED_DEG_S
@@ -29,9 +29,14 @@ class BenderAction(AsyncAction):
     def setup(self, **kwargs: Any) -> None:
         self.bus = cell_of(self).bus  # starts the embedded drivers, or connects, before the first tick
 
-    def state(self) -> dict[str, Any]:
-        latest = self.bus.state("bender")
-        if latest is None or self.bus.clock.now() - latest.received > STATE_STALE_S:
+    def state(self, cancel: Event) -> dict[str, Any]:
+        """The bender's latest state, waiting up to STATE_STALE_S for the first; DeviceFault when
+        there is none or it is older (the driver stopped publishing)."""
+        clock = self.bus.clock
+        end = clock.now() + STATE_STALE_S
+        while (latest := self.bus.state("bender")) is None and clock.now() < end and not cancel.is_set():
+            cancel.wait(POLL_S)
+        if latest is None or clock.now() - latest.received > STATE_STALE_S:
             raise DeviceFault("bender", "no state from the bender driver")
         return latest.message
 
@@ -46,7 +51,7 @@ class BenderAction(AsyncAction):
         while not cancel.wait(POLL_S):
             if not self.bus.alive("bender"):
                 raise DeviceFault("bender", f"the bender driver was lost during {command}")
-            state = self.state()
+            state = self.state(cancel)
             if state["done"] >= motion:
                 return True
             if state["failed"] >= motion:
@@ -94,7 +99,7 @@ class Bend(BenderAction):
         angle, speed = inputs["angle_deg"], inputs["speed_deg_s"]
         if not (math.isfinite(angle) and math.isfinite(speed)):
             raise ValueError(f"bend angle and speed must be finite, got {angle}°, {speed}°/s")
-        travel = abs(angle - self.state()["angle_deg"])
+        travel = abs(angle - self.state(cancel)["angle_deg"])
         return self.run("bend", {"angle_deg": angle, "speed_deg_s": speed}, travel / speed + LATE_S, cancel)
 
 
