@@ -21,8 +21,8 @@ error looks like to a drawing planned from what was seen. ``plate_slip`` (a scan
 workpiece turns ``angle_deg`` in the fingers) needs ``when: {capture: n}``: just before that capture. Lengths are
 metres, angles degrees. A fault fires once, and each firing is published on
 ``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` kinds fire in the
-simulated drive (``count``: its n-th set-point); ``can_timeout`` and ``can_error_frame`` are not
-simulated yet: refused at load, like unknown ones, rather than silently never firing.
+simulated drive (``count``: its n-th set-point); ``can_error_frame`` is not simulated yet:
+refused at load, like unknown ones, rather than silently never firing.
 """
 
 from __future__ import annotations
@@ -70,7 +70,11 @@ KINDS: dict[str, dict[str, dict[str, Param]]] = {
         "blocked": {"height": _number(0.005)},
         "noise": {"force_n": _number(2.0), "torque_nm": _number(0.05), "duration_s": _number(math.inf)},
     },
-    "bender": {"stall": {"duration_s": _number(0.5)}, "heartbeat_lost": {}},
+    "bender": {
+        "stall": {"duration_s": _number(0.5)},
+        "can_timeout": {"duration_s": _number(0.5)},
+        "heartbeat_lost": {},
+    },
     "camera": {
         "occlusion": {"radius": _number(0.03), "target": Param("vector", ())},
         "noise": {"sigma_m": _number(0.002), "outliers": _number(0.02), "captures": _number(1)},
@@ -78,7 +82,7 @@ KINDS: dict[str, dict[str, dict[str, Param]]] = {
         "crash": {},
     },
 }
-NOT_SIMULATED_YET = {"bender": ("can_timeout", "can_error_frame")}
+NOT_SIMULATED_YET = {"bender": ("can_error_frame",)}
 TRIGGERS = {"after_s": "after_s", "count": "count", "capture": "count", "stroke": "stroke"}
 
 

@@ -18,7 +18,8 @@ Bus interface (device ``bender``; docs/bus.md, docs/bender.md):
 - ``reset`` ``{}`` → ``{"motion": id}``: a fault reset, then homing again.
 - state at ``state_hz``: ``{"t", "drive": CiA 402 state, "statusword", "angle_deg", "homed",
   "moving", "motion": id running or last, "done": id finished last, "failed": id, "error": why,
-  "fault": the drive's error code (e.g. "8611h") or null}``.
+  "fault": the drive's error code (e.g. "8611h") or null, "answering": whether the drive answers
+  its SDOs}``.
 
 A motion fails, naming why, on EMCY (a stall's following error: at its next state the driver
 resets the fault and homes again, and says so in ``error``), a homing error, a stop, or a lost heartbeat:
@@ -96,6 +97,7 @@ class Bender:
         self.node.nmt.add_heartbeat_callback(self._heartbeat)
         self.node.emcy.add_callback(self._emcy)
         self.recover = False  # an EMCY came: reset the drive and home it again, at the next tick
+        self.answering = True  # the drive answered its last SDO, or sent a TPDO since (a CAN timeout: not)
         try:
             self.node.sdo[0x1017].raw = HEARTBEAT_MS
             self.node.nmt.state = "OPERATIONAL"
@@ -262,9 +264,10 @@ class Bender:
     # -- what the drive says --------------------------------------------------------------------
 
     def _status(self, tpdo) -> None:
-        """TPDO1 (on the CAN thread): the statusword and position."""
+        """TPDO1 (on the CAN thread): the statusword and position; the drive answers again."""
         with self.lock:
             self.statusword, self.counts = tpdo["Statusword"].raw, tpdo["Position actual value"].raw
+            self.answering = True
         self._check_motion()
 
     def _check_motion(self) -> None:
@@ -358,19 +361,21 @@ class Bender:
                 "failed": self.failed,
                 "error": self.error,
                 "fault": f"{self.fault_code:04X}h" if self.fault_code is not None else None,
+                "answering": self.answering,
             }
 
     def _tick(self, dt: float) -> None:
         if self.lost:
             return
         try:
-            if self.lockstep:  # a barrier: the answer comes after every TPDO sent before it
+            if self.lockstep and self.answering:  # a barrier: the answer comes after every TPDO sent before it
                 self._sdo(0x6041)
                 self._check_motion()
             if self.recover:
                 self._recover()
-        except CommandError:
-            return  # the heartbeat watch decides whether the drive is gone
+        except CommandError:  # the heartbeat watch decides whether the drive is gone
+            with self.lock:
+                self.answering = False
         self.endpoint.publish("state", self.state())
 
     def close(self) -> None:

@@ -80,7 +80,8 @@ class SimDrive:
         self.braking_from = 0.0  # counts/s: the velocity a quick stop brakes from
         self.sent_status: tuple[int, int] | None = None  # what TPDO1 sent last, and
         self.since_sent = 0.0  # s: how long ago
-        self.network = canopen.Network()
+        self.deaf_until: float | None = None  # s: a CAN timeout's end: nothing heard or sent on the bus till then
+        self.network = _DriveNetwork(self)
         self.node = canopen.LocalNode(link.node, canopen.import_od(str(EDS), link.node))
         self.network.add_node(self.node)
         self.node.add_read_callback(self._read)
@@ -241,7 +242,7 @@ class SimDrive:
             self.since_sent += dt
             changed = status != self.sent_status and self.since_sent >= self._param(0x1800, 3) / 10_000.0  # inhibit
             due = self.since_sent >= self._param(0x1800, 5) / 1000.0
-        if self.node.nmt.state == "OPERATIONAL" and (changed or due):
+        if self.node.nmt.state == "OPERATIONAL" and (changed or due) and not self.deaf():
             tpdo = self.node.tpdo[1]
             tpdo["Statusword"].raw, tpdo["Position actual value"].raw = status
             tpdo.transmit()
@@ -331,9 +332,15 @@ class SimDrive:
         with self.lock:
             self.blocked = blocked
 
+    def deaf(self) -> bool:
+        """Whether a CAN timeout is in force: the drive answers no SDO, takes no PDO, sends none."""
+        return self.deaf_until is not None and self.elapsed < self.deaf_until
+
     def _inject(self) -> None:
         """The fault plan's bender faults due now: ``stall`` blocks the roller for its
-        ``duration_s``; ``heartbeat_lost`` silences the heartbeat for good."""
+        ``duration_s``; ``can_timeout`` has the drive deaf and mute on the bus for its
+        ``duration_s`` (the roller goes on with what it was doing); ``heartbeat_lost`` silences
+        the heartbeat for good."""
         if self.blocked_until is not None and self.elapsed >= self.blocked_until:
             self.block(False)
             self.blocked_until = None
@@ -343,6 +350,8 @@ class SimDrive:
             if fault.kind == "stall":
                 self.block()
                 self.blocked_until = self.elapsed + fault.params["duration_s"]
+            elif fault.kind == "can_timeout":
+                self.deaf_until = self.elapsed + fault.params["duration_s"]
             elif fault.kind == "heartbeat_lost":
                 self.node.nmt.stop_heartbeat()
             if self.report is not None:
@@ -351,3 +360,15 @@ class SimDrive:
     def close(self) -> None:
         self.node.nmt.stop_heartbeat()
         self.network.disconnect()
+
+
+class _DriveNetwork(canopen.Network):
+    """The drive's side of the bus: what arrives while it is deaf (a CAN timeout) is lost."""
+
+    def __init__(self, drive: SimDrive):
+        super().__init__()
+        self.drive = drive
+
+    def notify(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if not self.drive.deaf():
+            super().notify(can_id, data, timestamp)

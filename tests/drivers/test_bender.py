@@ -35,6 +35,7 @@ root:
 
 
 def run_machine(tmp_path, leaves: str, faults: str = "", can_log: str | None = None):
+    tmp_path.mkdir(exist_ok=True)
     (tmp_path / "tree.yaml").write_text(TREE % leaves)
     plan = None
     if faults:
@@ -229,3 +230,20 @@ def test_a_bends_can_trace_decodes_against_the_eds(tmp_path):
     assert rpdos[-2:] == [(cia402.ENABLE | cia402.NEW_SETPOINT, 9000), (cia402.ENABLE, 9000)]
     bend = [p for word, p in positions if word & cia402.SETPOINT_ACKNOWLEDGE or p > 0]
     assert bend == sorted(bend) and bend[-1] == 9000 and positions[-1][0] & cia402.TARGET_REACHED
+
+
+def test_a_can_timeout_mid_bend_delays_it_and_one_at_a_command_fails_it_naming_the_drive(tmp_path):
+    bend = "      - HomeBender\n      - Bend: {angle_deg: 90}\n"
+    result, events = run_machine(tmp_path / "mid", bend, "  - {driver: bender, kind: can_timeout, when: {count: 1}}\n")
+    assert result.status == "SUCCESS", result.message  # the roller went on; the drive answers again after 0.5 s
+    (fault,) = [e for e in events if e["event"] == "fault"]
+    assert fault["kind"] == "can_timeout" and fault["duration_s"] == 0.5
+    homed, _, _ = ended(events, "HomeBender")
+    done, _, _ = ended(events, "/Bend")
+    assert done - homed == pytest.approx(3.1, abs=0.1)  # the motion's own time: its end seen when the drive speaks
+    deaf = "  - {driver: bender, kind: can_timeout, when: {after_s: 0.5}, duration_s: 5.0}\n"
+    later = "      - HomeBender\n      - Wait: {seconds: 1.0}\n      - Bend: {angle_deg: 90}\n"
+    result, events = run_machine(tmp_path / "at", later, deaf)
+    assert result.status == "FAILURE" and result.exit_code == 1
+    _, status, message = ended(events, "/Bend")
+    assert status == "FAILURE" and "the drive does not answer" in message

@@ -58,7 +58,8 @@ class BenderAction(AsyncAction):
                 raise RuntimeError(f"bender {command}: {state['error']}")
             if self.bus.clock.now() > deadline:
                 self.quick_stop()
-                raise RuntimeError(f"bender {command}: not done in {within_s:.1f} s (at {state['angle_deg']}°)")
+                why = "" if state["answering"] else "; the drive does not answer on CAN"
+                raise RuntimeError(f"bender {command}: not done in {within_s:.1f} s (at {state['angle_deg']}°{why})")
         self.quick_stop()
         return False
 
