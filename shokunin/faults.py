@@ -21,8 +21,7 @@ error looks like to a drawing planned from what was seen. ``plate_slip`` (a scan
 workpiece turns ``angle_deg`` in the fingers) needs ``when: {capture: n}``: just before that capture. Lengths are
 metres, angles degrees. A fault fires once, and each firing is published on
 ``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` kinds fire in the
-simulated drive (``count``: its n-th set-point); ``can_error_frame`` is not simulated yet:
-refused at load, like unknown ones, rather than silently never firing.
+simulated drive (``count``: its n-th set-point).
 """
 
 from __future__ import annotations
@@ -73,6 +72,7 @@ KINDS: dict[str, dict[str, dict[str, Param]]] = {
     "bender": {
         "stall": {"duration_s": _number(0.5)},
         "can_timeout": {"duration_s": _number(0.5)},
+        "can_error_frame": {"duration_s": _number(0.1)},
         "heartbeat_lost": {},
     },
     "camera": {
@@ -82,7 +82,6 @@ KINDS: dict[str, dict[str, dict[str, Param]]] = {
         "crash": {},
     },
 }
-NOT_SIMULATED_YET = {"bender": ("can_error_frame",)}
 TRIGGERS = {"after_s": "after_s", "count": "count", "capture": "count", "stroke": "stroke"}
 
 
@@ -195,17 +194,13 @@ def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
         if not isinstance(item.value, str):
             problem(item, f"'driver' and 'kind' are names, got {item.plain()!r}")
             return None
-    if kind.value in NOT_SIMULATED_YET.get(driver.value, ()):
-        problem(kind, f"{driver.value} {kind.value} is not simulated yet")
-        return None
     if driver.value not in KINDS:
         close = _closest(str(driver.value), list(KINDS))
         problem(driver, f"unknown driver {driver.value!r}" + (f" (expected {close})" if close else ""))
         return None
     kinds = KINDS[driver.value]
     if kind.value not in kinds:
-        expected = ", ".join([*kinds, *NOT_SIMULATED_YET.get(driver.value, ())])
-        problem(kind, f"unknown kind {kind.value!r} for {driver.value} (expected one of: {expected})")
+        problem(kind, f"unknown kind {kind.value!r} for {driver.value} (expected one of: {', '.join(kinds)})")
         return None
     if driver.value == "scene" and kind.value == "pen_offset" and "when" in fields:
         problem(fields["when"], "pen_offset takes no 'when': a pen settles in the fingers when it is grasped")

@@ -19,7 +19,7 @@ Bus interface (device ``bender``; docs/bus.md, docs/bender.md):
 - state at ``state_hz``: ``{"t", "drive": CiA 402 state, "statusword", "angle_deg", "homed",
   "moving", "motion": id running or last, "done": id finished last, "failed": id, "error": why,
   "fault": the drive's error code (e.g. "8611h") or null, "answering": whether the drive answers
-  its SDOs}``.
+  its SDOs, "can": the controller's error state, ``error-active`` or ``error-passive``}``.
 
 A motion fails, naming why, on EMCY (a stall's following error: at its next state the driver
 resets the fault and homes again, and says so in ``error``), a homing error, a stop, or a lost heartbeat:
@@ -85,6 +85,8 @@ class Bender:
         self.heartbeat_at = time.monotonic()
         self.lost = False
         self.network = canopen.Network()
+        self.controller = ErrorCounter()
+        self.network.listeners.append(self.controller)
         self.logger = can.Logger(can_log) if can_log else None
         if self.logger is not None:
             self.network.listeners.append(self.logger)
@@ -362,6 +364,7 @@ class Bender:
                 "error": self.error,
                 "fault": f"{self.fault_code:04X}h" if self.fault_code is not None else None,
                 "answering": self.answering,
+                "can": self.controller.state(),
             }
 
     def _tick(self, dt: float) -> None:
@@ -384,3 +387,20 @@ class Bender:
         self.network.disconnect()
         if self.logger is not None:
             self.logger.stop()
+
+
+class ErrorCounter(can.Listener):
+    """The bus's health as a CAN controller counts it (ISO 11898-1's receive error counter): an
+    error frame adds 8, a good frame takes 1 off; at 128 or more the controller is error-passive,
+    below it error-active again."""
+
+    PASSIVE = 128
+
+    def __init__(self):
+        self.count = 0
+
+    def on_message_received(self, message) -> None:
+        self.count = min(self.count + 8, 255) if message.is_error_frame else max(self.count - 1, 0)
+
+    def state(self) -> str:
+        return "error-passive" if self.count >= self.PASSIVE else "error-active"

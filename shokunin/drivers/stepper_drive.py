@@ -81,6 +81,7 @@ class SimDrive:
         self.sent_status: tuple[int, int] | None = None  # what TPDO1 sent last, and
         self.since_sent = 0.0  # s: how long ago
         self.deaf_until: float | None = None  # s: a CAN timeout's end: nothing heard or sent on the bus till then
+        self.garbled_until: float | None = None  # s: error frames on the bus till then
         self.network = _DriveNetwork(self)
         self.node = canopen.LocalNode(link.node, canopen.import_od(str(EDS), link.node))
         self.network.add_node(self.node)
@@ -340,7 +341,10 @@ class SimDrive:
         """The fault plan's bender faults due now: ``stall`` blocks the roller for its
         ``duration_s``; ``can_timeout`` has the drive deaf and mute on the bus for its
         ``duration_s`` (the roller goes on with what it was doing); ``heartbeat_lost`` silences
-        the heartbeat for good."""
+        the heartbeat for good; ``can_error_frame`` puts an error frame on the bus every step for
+        its ``duration_s`` (a loose connector, a noisy cable)."""
+        if self.garbled_until is not None and self.elapsed < self.garbled_until:
+            self.network.bus.send(can.Message(is_error_frame=True, arbitration_id=0, is_extended_id=False))
         if self.blocked_until is not None and self.elapsed >= self.blocked_until:
             self.block(False)
             self.blocked_until = None
@@ -352,6 +356,8 @@ class SimDrive:
                 self.blocked_until = self.elapsed + fault.params["duration_s"]
             elif fault.kind == "can_timeout":
                 self.deaf_until = self.elapsed + fault.params["duration_s"]
+            elif fault.kind == "can_error_frame":
+                self.garbled_until = self.elapsed + fault.params["duration_s"]
             elif fault.kind == "heartbeat_lost":
                 self.node.nmt.stop_heartbeat()
             if self.report is not None:

@@ -247,3 +247,18 @@ def test_a_can_timeout_mid_bend_delays_it_and_one_at_a_command_fails_it_naming_t
     assert result.status == "FAILURE" and result.exit_code == 1
     _, status, message = ended(events, "/Bend")
     assert status == "FAILURE" and "the drive does not answer" in message
+
+
+def test_error_frames_make_the_controller_error_passive_until_good_frames_follow(tmp_path):
+    (tmp_path / "tree.yaml").write_text(TREE % "      - HomeBender\n      - Bend: {angle_deg: 90}\n")
+    (tmp_path / "faults.yaml").write_text("faults:\n  - {driver: bender, kind: can_error_frame, when: {count: 1}}\n")
+    spec = load_tree(tmp_path / "tree.yaml")
+    cell = Cell.for_tree(spec, faults=load_faults(tmp_path / "faults.yaml"), rate=None)
+    seen = []
+    cell.bus.session.declare_subscriber(
+        "shokunin/sim/bender/state", lambda sample: seen.append(json.loads(sample.payload.to_string())["can"])
+    )
+    result = run_tree(spec, stream=io.StringIO(), resources=cell, timeout_s=120)
+    assert result.status == "SUCCESS", result.message  # the frames got through
+    passive = seen.index("error-passive")
+    assert "error-active" in seen[passive:] and seen[0] == seen[-1] == "error-active"
