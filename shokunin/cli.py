@@ -61,8 +61,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_drivers(args: argparse.Namespace) -> int:
     """Serve the simulated drivers until SIGINT or SIGTERM."""
-    import signal
-
     from shokunin.drivers.host import DriverHost
     from shokunin.scene import check_arm
 
@@ -78,9 +76,7 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
             f"{', '.join(open_to)} can be reached from other machines: give --security FILE "
             "(docs/bus.md#security; `shokunin certs DIR` makes one) or, on a network you trust, --insecure",
         )
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = _stop_on_signals()
     can = _can_link(args) if args.can_interface else None
     host = DriverHost(
         args.listen,
@@ -93,12 +89,27 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
         can=can,
         can_log=args.can_log,
     )
-    print(f"drivers serving on {', '.join(args.listen)}", flush=True)
+    return _serve(stop, f"drivers serving on {', '.join(args.listen)}", host.close)
+
+
+def _stop_on_signals() -> threading.Event:
+    """An event SIGINT and SIGTERM set (set up before what they stop starts)."""
+    import signal
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def _serve(stop: threading.Event, message: str, close) -> int:
+    """Say ``message`` and serve until ``stop``, then ``close()``."""
+    print(message, flush=True)
     try:
         while not stop.wait(0.1):
             pass
     finally:
-        host.close()
+        close()
     return 0
 
 
@@ -112,7 +123,6 @@ def _can_link(args: argparse.Namespace):
 def _cmd_drive_sim(args: argparse.Namespace) -> int:
     """The bending machine's drive, simulated, as a process of its own on a CAN bus."""
     import math
-    import signal
 
     import numpy as np
 
@@ -121,9 +131,7 @@ def _cmd_drive_sim(args: argparse.Namespace) -> int:
 
     link = _can_link(args)
     faults = load_faults(args.faults) if args.faults else None
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = _stop_on_signals()
     angle = math.radians(np.random.default_rng((args.seed, 23)).uniform(-30.0, 30.0))  # as the last run left it
 
     def report(fault) -> None:
@@ -134,14 +142,12 @@ def _cmd_drive_sim(args: argparse.Namespace) -> int:
     if faults is not None:
         faults.start(clock)
     clock.every(STEP_S, drive.step)
-    print(f"drive serving node {link.node} on {link.interface} {link.channel}", flush=True)
-    try:
-        while not stop.wait(0.1):
-            pass
-    finally:
+
+    def close() -> None:
         clock.close()
         drive.close()
-    return 0
+
+    return _serve(stop, f"drive serving node {link.node} on {link.interface} {link.channel}", close)
 
 
 def _cmd_certs(args: argparse.Namespace) -> int:
