@@ -10,7 +10,7 @@ Bus interface (device ``bender``; docs/bus.md, docs/bender.md):
   (method 19); the roller's angle counts from the machine's zero from then on.
 - ``bend`` ``{"angle_deg": a, "speed_deg_s": v}`` → ``{"motion": id, "from_deg": a0}``: the
   roller turned to ``a`` degrees from the zero (within ±ANGLE_LIMIT_DEG; homed first), at ``v``
-  (default DEFAULT_SPEED_DEG_S, at most MAX_SPEED_DEG_S).
+  (default DEFAULT_SPEED_DEG_S, from MIN_SPEED_DEG_S to MAX_SPEED_DEG_S).
 - ``retract`` ``{}`` → ``{"motion": id}``: the roller back to where the last bend began, off the
   wire, which springs back.
 - ``stop`` ``{}`` → ``{"angle_deg": a}``: quick stop (the drive brakes on its ramp and disables);
@@ -47,11 +47,12 @@ canopen = lazy.load("canopen")
 COUNTS_PER_DEG = 100  # the drive's position unit: 0.01° of the roller (docs/bender.md)
 ANGLE_LIMIT_DEG = 150.0  # the roller's travel either way from the zero the driver allows (the drive stops at 160°)
 DEFAULT_SPEED_DEG_S = 30.0
-MAX_SPEED_DEG_S = 90.0
+MIN_SPEED_DEG_S, MAX_SPEED_DEG_S = 1.0, 90.0
 HEARTBEAT_MS = 50  # the drive's heartbeat period the driver sets (1017h)
 HEARTBEAT_TIMEOUT_S = 0.15  # no heartbeat for this long: the drive is lost
 SDO_TIMEOUT_S = 1.0  # an SDO answer later than this: the drive does not answer
 WATCH_S = 0.02  # how often the heartbeat watch looks (wall time)
+NMT_OPERATIONAL = 5  # a heartbeat's state byte
 EMCY_REASONS = {0x8611: "following error: the roller stalled"}
 
 
@@ -74,7 +75,8 @@ class Bender:
         can_log: str | None = None,
     ):
         self.clock, self.lockstep = clock, lockstep
-        self.lock = threading.RLock()
+        self.lock = threading.RLock()  # the driver's state
+        self.bus_lock = threading.RLock()  # one SDO exchange or RPDO at a time
         self.statusword, self.counts = 0, 0  # the drive's, from TPDO1 (or read, in lockstep)
         self.homed = False
         self.motion: dict[str, Any] | None = None  # the one running: id, kind, target (counts)
@@ -83,6 +85,8 @@ class Bender:
         self.fault_code: int | None = None
         self.bend_from = 0  # counts: where the last bend began
         self.heartbeat_at = time.monotonic()
+        self.beat_operational = False  # a heartbeat said the drive is NMT operational
+        self.left_operational: int | None = None  # the NMT state of a heartbeat after that, not operational
         self.lost = False
         self.network = canopen.Network()
         self.controller = ErrorCounter()
@@ -140,8 +144,8 @@ class Bender:
                 raise CommandError(f"bend: {name} must be a finite number, got {value!r}")
         if abs(angle) > ANGLE_LIMIT_DEG:
             raise CommandError(f"bend: angle_deg {angle} is beyond the roller's ±{ANGLE_LIMIT_DEG}°")
-        if not 0 < speed <= MAX_SPEED_DEG_S:
-            raise CommandError(f"bend: speed_deg_s {speed} is not in (0, {MAX_SPEED_DEG_S}]")
+        if not MIN_SPEED_DEG_S <= speed <= MAX_SPEED_DEG_S:
+            raise CommandError(f"bend: speed_deg_s {speed} is not in [{MIN_SPEED_DEG_S}, {MAX_SPEED_DEG_S}]")
         if not self.homed:
             raise CommandError("bend: the bender is not homed (home first)")
         with self.lock:
@@ -166,8 +170,12 @@ class Bender:
 
     def _sdo(self, index: int, value: int | None = None, subindex: int | None = None) -> int:
         """Read (or write ``value`` to) an object by SDO; CommandError when the drive refuses or
-        does not answer."""
+        does not answer. One at a time: canopen's SDO client is not for several threads."""
         entry = self.node.sdo[index] if subindex is None else self.node.sdo[index][subindex]
+        with self.bus_lock:
+            return self._sdo_now(entry, index, value)
+
+    def _sdo_now(self, entry, index: int, value: int | None) -> int:
         try:
             if value is None:
                 return entry.raw
@@ -189,10 +197,11 @@ class Bender:
 
     def _control(self, word: int, target: int | None = None) -> None:
         """A controlword (and target) in RPDO1."""
-        rpdo = self.node.rpdo[1]
-        rpdo["Controlword"].raw = word
-        rpdo["Target position"].raw = self.counts if target is None else target
-        rpdo.transmit()
+        with self.bus_lock:
+            rpdo = self.node.rpdo[1]
+            rpdo["Controlword"].raw = word
+            rpdo["Target position"].raw = self.counts if target is None else target
+            rpdo.transmit()
 
     def _enable(self) -> None:
         """Through the state machine to operation enabled; CommandError from fault."""
@@ -213,13 +222,38 @@ class Bender:
             raise CommandError(f"the drive did not enable: it is {self._state().title}")
 
     def _begin(self, kind: str, target: int | None) -> int:
+        """A new motion, not armed yet: what the drive said before it took the motion (a homing
+        attained, a target reached) does not end it."""
         with self.lock:
             if self.motion is not None:
                 self._fail(f"replaced by a {kind}")
             self.last_id += 1
-            self.motion = {"id": self.last_id, "kind": kind, "target": target}
+            self.motion = {"id": self.last_id, "kind": kind, "target": target, "armed": False}
             self.error = None
             return self.last_id
+
+    def _arm(self, motion: int) -> None:
+        """The drive took ``motion`` (its answer came after every TPDO it sent before): its
+        status from now on ends it."""
+        with self.lock:
+            if self.motion is not None and self.motion["id"] == motion:
+                self.motion["armed"] = True
+        self._read_status()
+
+    def _started(self, motion: int, start) -> int:
+        """``start()`` the drive on ``motion``; a failure to do so fails the motion (and stops
+        the roller, if the drive hears) before it is raised."""
+        try:
+            start()
+        except Exception:
+            self._fail("the drive did not take it")
+            try:
+                self._control(cia402.QUICK_STOP_COMMAND)
+            except can.CanError:
+                pass
+            raise
+        self._arm(motion)
+        return motion
 
     def _start_homing(self, after_fault: bool = False) -> int:
         """Homing (method 19) started; its motion's id. ``after_fault``: the driver's own,
@@ -233,23 +267,26 @@ class Bender:
         motion = self._begin("home", None)
         if after_fault:
             self.error = error
-        self._sdo(0x6040, cia402.ENABLE | cia402.NEW_SETPOINT)  # starts homing
-        self._sdo(0x6040, cia402.ENABLE)
-        self._read_status()
-        return motion
+
+        def start() -> None:
+            self._sdo(0x6040, cia402.ENABLE | cia402.NEW_SETPOINT)  # starts homing
+            self._sdo(0x6040, cia402.ENABLE)
+
+        return self._started(motion, start)
 
     def _move(self, target: int, speed_deg_s: float, kind: str) -> int:
         self._enable()
         self._sdo(0x6060, cia402.PROFILE_POSITION)
         self._sdo(0x6081, round(speed_deg_s * COUNTS_PER_DEG))
         motion = self._begin(kind, target)
-        self._control(cia402.ENABLE | cia402.NEW_SETPOINT, target)
-        if not self._sdo(0x6041) & cia402.SETPOINT_ACKNOWLEDGE:  # answered after the RPDO: taken, or refused
-            self._fail("the drive did not take the set-point")
-            raise CommandError(f"{kind}: the drive did not take the set-point {target / COUNTS_PER_DEG}°")
-        self._control(cia402.ENABLE, target)
-        self._read_status()
-        return motion
+
+        def start() -> None:
+            self._control(cia402.ENABLE | cia402.NEW_SETPOINT, target)
+            if not self._sdo(0x6041) & cia402.SETPOINT_ACKNOWLEDGE:  # answered after the RPDO: taken, or refused
+                raise CommandError(f"{kind}: the drive did not take the set-point {target / COUNTS_PER_DEG}°")
+            self._control(cia402.ENABLE, target)
+
+        return self._started(motion, start)
 
     def _fault_reset(self) -> None:
         self._sdo(0x6040, 0)
@@ -277,16 +314,16 @@ class Bender:
         error); either is published at once, outside lockstep (in it, at the next state)."""
         with self.lock:
             motion, word = self.motion, self.statusword
-            if motion is None or cia402.state_of(word) != State.OPERATION_ENABLED:
+            if motion is None or not motion["armed"] or cia402.state_of(word) != State.OPERATION_ENABLED:
                 return
-            reached = word & cia402.TARGET_REACHED
+            reached = word & cia402.TARGET_REACHED  # the roller within the position window of the target
             if motion["kind"] == "home":
                 if word & cia402.HOMING_ERROR:
                     self._fail("homing found no photo-interrupter edge")
                 elif reached and word & cia402.HOMING_ATTAINED:
                     self.homed = True
                     self.done, self.motion = motion["id"], None
-            elif reached and self.counts == motion["target"]:
+            elif reached:
                 self.done, self.motion = motion["id"], None
             ended = self.motion is None
         if ended and not self.lockstep and hasattr(self, "endpoint"):
@@ -305,9 +342,12 @@ class Bender:
         with self.lock:
             self.fault_code = error.code
             self.homed = False
-        reason = EMCY_REASONS.get(error.code, "drive fault")
-        self._fail(f"EMCY {error.code:04X}h ({reason}); the driver resets the drive and homes it again")
-        self.recover = True
+        if error.code in EMCY_REASONS:  # a stall: the driver may reset it and home again
+            why = EMCY_REASONS[error.code]
+            self._fail(f"EMCY {error.code:04X}h ({why}); the driver resets the drive and homes it again")
+            self.recover = True
+        else:  # a fault it does not know: the drive stays in fault until someone resets it
+            self._fail(f"EMCY {error.code:04X}h (drive fault): the drive stays in fault until a reset")
 
     def _recover(self) -> None:
         """After an EMCY: a fault reset and homing again (on the clock's thread, never the CAN
@@ -321,14 +361,26 @@ class Bender:
                 self.error = f"{self.error}; recovery failed: {exc}"
 
     def _heartbeat(self, state: int) -> None:
+        """A heartbeat (on the CAN thread). Once the drive has beaten operational, one in another
+        NMT state is a drive that rebooted or was stopped: it takes no PDO, so it is lost."""
         self.heartbeat_at = time.monotonic()
+        if state == NMT_OPERATIONAL:
+            self.beat_operational = True
+        elif self.beat_operational:
+            self.left_operational = state  # the watch ends the driver: not on this thread, which SDO answers need
 
     def _watch(self) -> None:
-        """The heartbeat consumer: none for HEARTBEAT_TIMEOUT_S and the drive is lost."""
+        """The heartbeat consumer: none for HEARTBEAT_TIMEOUT_S, or one out of NMT operational,
+        and the drive is lost."""
         while not self.lost:
             time.sleep(WATCH_S)
-            if time.monotonic() - self.heartbeat_at > HEARTBEAT_TIMEOUT_S and not self.lost:
+            if self.lost:
+                return
+            if time.monotonic() - self.heartbeat_at > HEARTBEAT_TIMEOUT_S:
                 self._lose(f"no heartbeat from the drive (node {self.node.id}) for {HEARTBEAT_TIMEOUT_S} s")
+            elif self.left_operational is not None:
+                state = self.left_operational
+                self._lose(f"the drive (node {self.node.id}) left NMT operational (heartbeat state {state})")
 
     def _lose(self, why: str) -> None:
         """The drive is gone: quick stop (if it hears), the motion fails, the driver ends."""

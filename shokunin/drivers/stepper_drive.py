@@ -125,7 +125,10 @@ class SimDrive:
         return self._param(0x6060)
 
     def at_target(self) -> bool:
-        return self.velocity == 0.0 and abs(self.target - self.demand) < 0.5
+        """Statusword bit 10: the profile at its end, and the roller within the position window
+        (6067h) of the target (not, after steps lost in a stall)."""
+        arrived = self.velocity == 0.0 and abs(self.target - self.demand) < 0.5
+        return arrived and abs(self.position() - self.target) <= self._param(0x6067)
 
     def _param(self, index: int, subindex: int = 0) -> int:
         """A value of the object dictionary, as the master last wrote it (or its default)."""

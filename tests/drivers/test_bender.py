@@ -93,7 +93,7 @@ def test_a_plain_zenoh_client_homes_the_bender_and_bends_90_degrees():
         for bad, why in (
             ({"angle_deg": 400.0}, "beyond the roller's"),
             ({"angle_deg": float("nan")}, "not JSON"),
-            ({"angle_deg": 10.0, "speed_deg_s": 0}, "not in (0"),
+            ({"angle_deg": 10.0, "speed_deg_s": 0.001}, "is not in [1.0, 90.0]"),  # a day for 90°
         ):
             text = json.dumps(bad).replace("NaN", "NaN")
             (reply,) = foreign.get("shokunin/sim/bender/bend", payload=text, timeout=5.0)
@@ -262,3 +262,21 @@ def test_error_frames_make_the_controller_error_passive_until_good_frames_follow
     assert result.status == "SUCCESS", result.message  # the frames got through
     passive = seen.index("error-passive")
     assert "error-active" in seen[passive:] and seen[0] == seen[-1] == "error-active"
+
+
+def test_a_drive_that_leaves_nmt_operational_is_lost():
+    """A drive that reboots (or is stopped) takes no PDO: its heartbeat says so, and the driver
+    leaves the bus."""
+    endpoint = free_endpoint()
+    host = DriverHost([endpoint], scene="bend", rate=4.0)
+    try:
+        end = time.monotonic() + 10.0
+        while not host.bender.beat_operational and time.monotonic() < end:
+            time.sleep(0.01)
+        host.drive.node.nmt.send_command(0x80)  # pre-operational, as after a reset
+        while not host.bender.lost and time.monotonic() < end:
+            time.sleep(0.01)
+        assert host.bender.lost
+        assert host.bender.endpoint._token is None  # its liveliness token is gone
+    finally:
+        host.close()

@@ -180,3 +180,20 @@ def test_a_mode_or_homing_method_the_drive_lacks_is_refused(bus):
             node.sdo[index].raw = value
         assert refused.value.code == 0x06090030
     assert node.sdo[0x6060].raw == 0 and node.sdo[0x6098].raw == 19  # unchanged
+
+
+def test_steps_lost_within_the_following_window_leave_the_target_unreached(bus):
+    drive, node = bus
+    node.sdo[0x6060].raw = cia402.PROFILE_POSITION
+    enable(node)
+    node.sdo[0x607A].raw = 9000
+    node.sdo[0x6040].raw = cia402.ENABLE | cia402.NEW_SETPOINT
+    run(drive, lambda: node.sdo[0x6064].raw > 1000)
+    drive.block()
+    for _ in range(25):  # 50 ms at 30°/s: 1.5° lost, inside the 2° following error window
+        drive.step(DT)
+    drive.block(False)
+    run(drive, lambda: drive.velocity == 0.0 and drive.demand == 9000)
+    word, position = node.sdo[0x6041].raw, node.sdo[0x6064].raw
+    assert state(node) == State.OPERATION_ENABLED and not word & cia402.FOLLOWING_ERROR
+    assert 9000 - position == pytest.approx(150, abs=3) and not word & cia402.TARGET_REACHED  # beyond 6067h

@@ -18,7 +18,7 @@ from shokunin.runtime.registry import register
 POLL_S = 0.005  # s: how often a leaf looks at the bender's state: the drive's TPDO inhibit time, no faster
 STATE_STALE_S = 1.0  # s: a state older than this means the driver stopped publishing
 ANGLE_LIMIT_DEG = 150.0  # shokunin.drivers.bender.ANGLE_LIMIT_DEG
-MAX_SPEED_DEG_S = 90.0  # shokunin.drivers.bender.MAX_SPEED_DEG_S
+MIN_SPEED_DEG_S, MAX_SPEED_DEG_S = 1.0, 90.0  # shokunin.drivers.bender's
 HOME_S = 20.0  # s of simulated time a homing may take (400° at the search speed, and back)
 LATE_S = 2.0  # s past a bend's own time after which it counts as stalled
 
@@ -52,10 +52,12 @@ class BenderAction(AsyncAction):
             if not self.bus.alive("bender"):
                 raise DeviceFault("bender", f"the bender driver was lost during {command}")
             state = self.state(cancel)
-            if state["done"] >= motion:
-                return True
-            if state["failed"] >= motion:
+            if state["failed"] == motion:
                 raise RuntimeError(f"bender {command}: {state['error']}")
+            if state["done"] == motion:
+                return True
+            if max(state["done"], state["failed"]) > motion:  # a later motion ended: this one's end was not seen
+                raise RuntimeError(f"bender {command}: replaced before its end was seen")
             if self.bus.clock.now() > deadline:
                 self.quick_stop()
                 why = "" if state["answering"] else "; the drive does not answer on CAN"
@@ -93,7 +95,7 @@ class Bend(BenderAction):
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
         return cls.check_range(ports, "angle_deg", -ANGLE_LIMIT_DEG, ANGLE_LIMIT_DEG) + cls.check_range(
-            ports, "speed_deg_s", 0.0, MAX_SPEED_DEG_S, above=True
+            ports, "speed_deg_s", MIN_SPEED_DEG_S, MAX_SPEED_DEG_S
         )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
