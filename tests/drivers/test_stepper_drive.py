@@ -49,6 +49,15 @@ def enable(node):
     assert state(node) == State.OPERATION_ENABLED
 
 
+def moving_to_90_degrees(drive, node):
+    """A profile position move to 90° by SDO, stepped until the roller is 10° along."""
+    node.sdo[0x6060].raw = cia402.PROFILE_POSITION
+    enable(node)
+    node.sdo[0x607A].raw = 9000
+    node.sdo[0x6040].raw = cia402.ENABLE | cia402.NEW_SETPOINT
+    run(drive, lambda: node.sdo[0x6064].raw > 1000)
+
+
 def test_the_state_machine_takes_every_commanded_transition_of_the_standard(bus):
     drive, node = bus
     assert state(node) == State.SWITCH_ON_DISABLED  # 0 and 1 at power-on
@@ -145,11 +154,7 @@ def test_homing_finds_the_photo_interrupters_edge_from_either_side(bus, start_de
 
 def test_a_stall_is_a_following_error_emcy_and_fault_until_reset(bus):
     drive, node = bus
-    node.sdo[0x6060].raw = cia402.PROFILE_POSITION
-    enable(node)
-    node.sdo[0x607A].raw = 9000
-    node.sdo[0x6040].raw = cia402.ENABLE | cia402.NEW_SETPOINT
-    run(drive, lambda: node.sdo[0x6064].raw > 1000)
+    moving_to_90_degrees(drive, node)
     drive.block()
     run(drive, lambda: state(node) == State.FAULT)  # its answer came after the EMCY, in order
     (emcy,) = node.emcy.active
@@ -184,11 +189,7 @@ def test_a_mode_or_homing_method_the_drive_lacks_is_refused(bus):
 
 def test_steps_lost_within_the_following_window_leave_the_target_unreached(bus):
     drive, node = bus
-    node.sdo[0x6060].raw = cia402.PROFILE_POSITION
-    enable(node)
-    node.sdo[0x607A].raw = 9000
-    node.sdo[0x6040].raw = cia402.ENABLE | cia402.NEW_SETPOINT
-    run(drive, lambda: node.sdo[0x6064].raw > 1000)
+    moving_to_90_degrees(drive, node)
     drive.block()
     for _ in range(25):  # 50 ms at 30°/s: 1.5° lost, inside the 2° following error window
         drive.step(DT)
