@@ -88,6 +88,7 @@ class Bender:
         self.beat_operational = False  # a heartbeat said the drive is NMT operational
         self.left_operational: int | None = None  # the NMT state of a heartbeat after that, not operational
         self.lost = False
+        self.endpoint: DriverEndpoint | None = None  # on the bus once the drive answered
         self.network = canopen.Network()
         self.controller = ErrorCounter()
         self.network.listeners.append(self.controller)
@@ -150,7 +151,8 @@ class Bender:
             raise CommandError("bend: the bender is not homed (home first)")
         with self.lock:
             self.bend_from = self.counts
-        return {"motion": self._move(round(angle * COUNTS_PER_DEG), speed, "bend"), "from_deg": self.bend_from / 100}
+        motion = self._move(round(angle * COUNTS_PER_DEG), speed, "bend")
+        return {"motion": motion, "from_deg": self.bend_from / COUNTS_PER_DEG}
 
     def _retract(self, request: dict[str, Any]) -> dict[str, Any]:
         if not self.homed:
@@ -221,15 +223,17 @@ class Bender:
         if self._state() != State.OPERATION_ENABLED:
             raise CommandError(f"the drive did not enable: it is {self._state().title}")
 
-    def _begin(self, kind: str, target: int | None) -> int:
+    def _begin(self, kind: str, target: int | None, keep_error: bool = False) -> int:
         """A new motion, not armed yet: what the drive said before it took the motion (a homing
-        attained, a target reached) does not end it."""
+        attained, a target reached) does not end it. ``keep_error``: the state goes on saying
+        why the last one failed (the driver's own homing after a stall)."""
         with self.lock:
             if self.motion is not None:
                 self._fail(f"replaced by a {kind}")
             self.last_id += 1
             self.motion = {"id": self.last_id, "kind": kind, "target": target, "armed": False}
-            self.error = None
+            if not keep_error:
+                self.error = None
             return self.last_id
 
     def _arm(self, motion: int) -> None:
@@ -263,10 +267,7 @@ class Bender:
         self._sdo(0x6098, 19)
         with self.lock:
             self.homed = False
-            error = self.error
-        motion = self._begin("home", None)
-        if after_fault:
-            self.error = error
+        motion = self._begin("home", None, keep_error=after_fault)
 
         def start() -> None:
             self._sdo(0x6040, cia402.ENABLE | cia402.NEW_SETPOINT)  # starts homing
@@ -326,17 +327,18 @@ class Bender:
             elif reached:
                 self.done, self.motion = motion["id"], None
             ended = self.motion is None
-        if ended and not self.lockstep and hasattr(self, "endpoint"):
+        if ended and not self.lockstep and self.endpoint is not None:
             self.endpoint.publish("state", self.state())
 
     def _fail(self, why: str) -> None:
         with self.lock:
             if self.motion is not None:
                 self.failed, self.motion = self.motion["id"], None
-                self.error = f"{why}"
+                self.error = why
 
     def _emcy(self, error) -> None:
-        """EMCY (on the CAN thread): the motion fails; recovery (reset, home) on the worker."""
+        """EMCY (on the CAN thread): the motion fails; a stall's recovery (reset, home) comes at
+        the next tick, on the clock's thread."""
         if error.code == 0:
             return  # error reset
         with self.lock:

@@ -42,10 +42,8 @@ def state_of(statusword: int) -> State:
 
 # Statusword bits besides the state's (CiA 402 Table 30; 12 and 13 depend on the mode)
 VOLTAGE_ENABLED = 1 << 4
-WARNING = 1 << 7
 REMOTE = 1 << 9
 TARGET_REACHED = 1 << 10
-INTERNAL_LIMIT = 1 << 11
 SETPOINT_ACKNOWLEDGE = 1 << 12  # profile position: a new set-point was taken
 HOMING_ATTAINED = 1 << 12  # homing: the home position was found
 FOLLOWING_ERROR = 1 << 13  # profile position: the actual position lags the demand by more than 6065h
@@ -54,7 +52,6 @@ HOMING_ERROR = 1 << 13  # homing: it failed
 # Controlword bits (CiA 402 Table 27)
 SWITCH_ON, ENABLE_VOLTAGE, QUICK_STOP, ENABLE_OPERATION = 1 << 0, 1 << 1, 1 << 2, 1 << 3
 NEW_SETPOINT = 1 << 4  # profile position: take 607Ah on this bit's rising edge; homing: start
-CHANGE_IMMEDIATELY = 1 << 5
 RELATIVE = 1 << 6
 FAULT_RESET = 1 << 7  # on its rising edge
 HALT = 1 << 8

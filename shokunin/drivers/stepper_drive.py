@@ -40,7 +40,6 @@ HOMING_TRAVEL = math.radians(400.0)  # rad: a search that finds no edge in this 
 EMCY_FOLLOWING_ERROR = 0x8611  # CiA 402: following error
 ERROR_REGISTER_GENERIC, ERROR_REGISTER_MANUFACTURER = 0x01, 0x80
 SDO_VALUE_RANGE = 0x06090030  # SDO abort: value range of parameter exceeded
-SDO_NOT_NOW = 0x08000022  # SDO abort: data cannot be transferred because of the present device state
 
 
 class SimDrive:
@@ -70,14 +69,13 @@ class SimDrive:
         self.state = State.SWITCH_ON_DISABLED  # transitions 0 and 1 happen at power-on
         self.controlword = 0
         self.setpoint_taken = False  # statusword bit 12 in profile position
-        self.homing: dict | None = None  # the search under way: direction, speed, phase, travel
+        self.homing: dict | None = None  # the search under way: covered at its start, edge crossed, travel
         self.homed = False  # statusword bit 12 in homing: attained
         self.homing_failed = False  # statusword bit 13 in homing
         self.lagging = False  # statusword bit 13 in profile position: the following error
         self.blocked = False  # the roller cannot turn (a stall)
         self.lost_steps = 0.0  # counts the demand ran ahead of the roller while it was blocked
         self.errors: list[int] = []  # 1003h: the latest error code first
-        self.braking_from = 0.0  # counts/s: the velocity a quick stop brakes from
         self.sent_status: tuple[int, int] | None = None  # what TPDO1 sent last, and
         self.since_sent = 0.0  # s: how long ago
         self.deaf_until: float | None = None  # s: a CAN timeout's end: nothing heard or sent on the bus till then
@@ -189,10 +187,10 @@ class SimDrive:
             previous, self.controlword = self.controlword, word
             before = self.state
             self.state, number = cia402.transition(self.state, word, previous)
-            if number == 15 or (before == State.OPERATION_ENABLED and self.state != before):
-                self._hold()  # a fault reset, or out of operation (5, 8, 9; 11 brakes in step)
-                if self.state == State.QUICK_STOP_ACTIVE:
-                    self.velocity = self.braking_from
+            if number == 11:  # quick stop: no homing goes on; the profile brakes in step
+                self.homing = None
+            elif number == 15 or (before == State.OPERATION_ENABLED and self.state != before):
+                self._hold()  # a fault reset, or out of operation (5, 8, 9)
             if number == 15:
                 self.lagging = False
             if self.state != State.OPERATION_ENABLED:
@@ -215,7 +213,6 @@ class SimDrive:
 
     def _hold(self) -> None:
         """The profile ends where the roller is: no motion, no homing under way."""
-        self.braking_from = self.velocity
         self.demand = self.target = float(self.position())
         self.velocity, self.homing, self.lost_steps = 0.0, None, 0.0
 

@@ -15,7 +15,7 @@ import canopen
 import pytest
 import zenoh
 
-from shokunin.bus import free_endpoint
+from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.cell import Cell
 from shokunin.drivers import cia402
 from shokunin.drivers.host import DriverHost
@@ -269,14 +269,16 @@ def test_a_drive_that_leaves_nmt_operational_is_lost():
     leaves the bus."""
     endpoint = free_endpoint()
     host = DriverHost([endpoint], scene="bend", rate=4.0)
+    client = BusClient(open_session(connect=[endpoint]))
     try:
+        assert client.wait_alive("bender", 10.0)
         end = time.monotonic() + 10.0
         while not host.bender.beat_operational and time.monotonic() < end:
             time.sleep(0.01)
         host.drive.node.nmt.send_command(0x80)  # pre-operational, as after a reset
-        while not host.bender.lost and time.monotonic() < end:
+        while client.alive("bender") and time.monotonic() < end:
             time.sleep(0.01)
-        assert host.bender.lost
-        assert host.bender.endpoint._token is None  # its liveliness token is gone
+        assert not client.alive("bender") and host.bender.lost  # its liveliness is gone
     finally:
+        client.session.close()
         host.close()
