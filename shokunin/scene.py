@@ -27,6 +27,12 @@ centre at ``at`` (the NBV cell, whose camera rides on the hand: ``camera: {..., 
 ``pose`` then tcp_T_camera). ``part`` is a synthetic test plate (``cfp:K``, ``clap:K``) or a mesh
 file (``.stl``, ``.ply``, ``.obj``, with ``scale``); ``material`` how it looks to the camera
 (:data:`~shokunin.skills.geometry.scanner.MATERIALS`; matte if none).
+
+A bend cell has a machine (an object of role ``machine``, a box: its top face is the machine's
+plate, :func:`machine_frame`) and a wire, ``wire: {name: wire, material: steel, diameter: 2.9,
+length: 350, pose: {xyz: [300, -300, 45]}}``: straight, lying where an operator left it for the
+robot, its frame at ``pose`` (its start at the origin, along +y); its ``material`` (``steel`` or
+``aluminium``) fixes how it springs back (:mod:`shokunin.drivers.wire`).
 """
 
 from __future__ import annotations
@@ -49,6 +55,7 @@ pin = lazy.load("pinocchio")
 SCENES = PACKAGE_DIR / "scenes"
 UNITS = {"m": 1.0, "mm": 0.001}
 ROLES = ("obstacle", "surface", "machine")
+WIRE_MATERIALS = ("steel", "aluminium")
 SHAPES = ("box", "cylinder", "sphere", "sphere_cap", "mesh")
 ARMS = ("ur3", "xarm7", "panda")
 
@@ -113,6 +120,17 @@ def check_part(part: str, where: str, base: Path | None = None) -> str:
     return str(path.resolve())
 
 
+@dataclass(frozen=True)
+class WireStock:
+    """A bend cell's wire, straight at the start, lying at ``pose`` (its start, along its y)."""
+
+    name: str
+    material: str  # WIRE_MATERIALS: how it springs back
+    diameter: float  # m
+    length: float  # m
+    pose: pin.SE3
+
+
 @dataclass
 class Scene:
     id: str
@@ -125,6 +143,7 @@ class Scene:
     regions: dict[str, SceneObject] = field(default_factory=dict)
     part: Part | None = None
     camera_on_tcp: bool = False  # the camera rides on the hand: its pose is tcp_T_camera
+    wire: WireStock | None = None  # a bend cell's wire, in the hand at the start
 
     def camera_at(self, tcp: pin.SE3) -> Camera:
         """The camera where it is with the hand at ``tcp`` (world_T_camera)."""
@@ -145,6 +164,12 @@ class Scene:
             if pen.name == name:
                 return pen
         raise KeyError(f"scene {self.id!r} has no pen {name!r} (pens: {', '.join(p.name for p in self.pens)})")
+
+
+def machine_frame(body: SceneObject) -> pin.SE3:
+    """The bending machine's frame (:mod:`shokunin.skills.bend.bender`: the centre roller's axis
+    on the top plate) on its body, a box standing at ``body.pose``: its top face's centre."""
+    return body.pose * pin.SE3(np.eye(3), np.array([0.0, 0.0, body.shape.size["z"] / 2]))
 
 
 DEFAULT_SCENE = "cylinder"  # the drawing cell of the thesis's cylinder
@@ -290,7 +315,7 @@ class _SceneReader:
             self.fields(
                 doc,
                 "",
-                ("scene", "units", "robot", "objects", "pens", "camera", "regions", "held", "placed"),
+                ("scene", "units", "robot", "objects", "pens", "camera", "regions", "held", "placed", "wire"),
                 ("scene",),
             )
             or {}
@@ -333,7 +358,11 @@ class _SceneReader:
                 self.problem(
                     found["role"], f"objects[{index}].role", f"expected one of {', '.join(ROLES)}, got {role!r}"
                 )
-            if shape is not None and name is not None:
+            if role == "machine" and shape is not None and shape.kind != "box":
+                self.problem(
+                    item, f"objects[{index}]", f"a machine's body is a box (its top is the plate), got a {shape.kind}"
+                )
+            elif shape is not None and name is not None:
                 scene.objects.append(SceneObject(name, shape, pose, role))
         for index, item in enumerate(self.items(top.get("pens"), "pens")):
             where = f"pens[{index}]"
@@ -363,6 +392,12 @@ class _SceneReader:
         for key in ("held", "placed"):
             if key in top:
                 scene.part = self.part(top[key], key, names)
+        if "wire" in top:
+            scene.wire = self.wire(top["wire"], names)
+            if scene.wire is not None and scene.machine is None:
+                self.problem(
+                    top["wire"], "wire", "a wire is bent in a machine: the scene has no object of role machine"
+                )
         if "camera" in top and isinstance(top["camera"].value, dict) and "mount" in top["camera"].value:
             mount = top["camera"].value["mount"]
             if mount.value == "tcp":
@@ -424,6 +459,24 @@ class _SceneReader:
         if name is None or part is None or scale is None or xyz is None:
             return None
         return Part(name, part, scale, material, xyz, held=key == "held")
+
+    def wire(self, item: Item, names: set[str]) -> WireStock | None:
+        keys = ("name", "material", "diameter", "length", "pose")
+        found = self.fields(item, "wire", keys, keys)
+        if found is None or any(k not in found for k in keys):
+            return None
+        name = self.name(found, item, "wire", names)
+        material = found["material"].value
+        if material not in WIRE_MATERIALS:
+            self.problem(
+                found["material"], "wire.material", f"expected one of {', '.join(WIRE_MATERIALS)}, got {material!r}"
+            )
+            material = None
+        sizes = {k: self.number(found[k], f"wire.{k}", positive=True) for k in ("diameter", "length")}
+        pose = self.pose(found["pose"], "wire.pose")
+        if None in sizes.values() or name is None or material is None:
+            return None
+        return WireStock(name, material, sizes["diameter"], sizes["length"], pose)
 
     def camera(self, item: Item) -> Camera | None:
         keys = ("width", "height", "fx", "fy", "cx", "cy")

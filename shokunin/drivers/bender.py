@@ -8,9 +8,10 @@ Bus interface (device ``bender``; docs/bus.md, docs/bender.md):
 
 - ``home`` ``{}`` → ``{"motion": id}``: the drive enabled and homed on the photo-interrupter
   (method 19); the roller's angle counts from the machine's zero from then on.
-- ``bend`` ``{"angle_deg": a, "speed_deg_s": v}`` → ``{"motion": id, "from_deg": a0}``: the
-  roller turned to ``a`` degrees from the zero (within ±ANGLE_LIMIT_DEG; homed first), at ``v``
-  (default DEFAULT_SPEED_DEG_S, from MIN_SPEED_DEG_S to MAX_SPEED_DEG_S).
+- ``bend`` ``{"angle_deg": a, "speed_deg_s": v}`` → ``{"motion": id, "from_deg": a0,
+  "angle_deg": a1}``: the roller turned to ``a`` degrees from the zero (within ±ANGLE_LIMIT_DEG;
+  homed first) to the machine's step (STEP_DEG: it goes to ``a1``, the nearest multiple), at
+  ``v`` (default DEFAULT_SPEED_DEG_S, from MIN_SPEED_DEG_S to MAX_SPEED_DEG_S).
 - ``retract`` ``{}`` → ``{"motion": id}``: the roller back to where the last bend began, off the
   wire, which springs back.
 - ``stop`` ``{}`` → ``{"angle_deg": a}``: quick stop (the drive brakes on its ramp and disables);
@@ -45,6 +46,7 @@ can = lazy.load("can")
 canopen = lazy.load("canopen")
 
 COUNTS_PER_DEG = 100  # the drive's position unit: 0.01° of the roller (docs/bender.md)
+STEP_DEG = 2.0  # the machine bends in steps of this (PARAMETERS.md): a bend's angle is rounded to one
 ANGLE_LIMIT_DEG = 150.0  # the roller's travel either way from the zero the driver allows (the drive stops at 160°)
 DEFAULT_SPEED_DEG_S = 30.0
 MIN_SPEED_DEG_S, MAX_SPEED_DEG_S = 1.0, 90.0
@@ -52,6 +54,7 @@ HEARTBEAT_MS = 50  # the drive's heartbeat period the driver sets (1017h)
 HEARTBEAT_TIMEOUT_S = 0.15  # no heartbeat for this long: the drive is lost
 SDO_TIMEOUT_S = 1.0  # an SDO answer later than this: the drive does not answer
 WATCH_S = 0.02  # how often the heartbeat watch looks (wall time)
+STARVED_S = 0.1  # the watch woke this late: the process did not run meanwhile
 NMT_OPERATIONAL = 5  # a heartbeat's state byte
 EMCY_REASONS = {0x8611: "following error: the roller stalled"}
 
@@ -151,8 +154,9 @@ class Bender:
             raise CommandError("bend: the bender is not homed (home first)")
         with self.lock:
             self.bend_from = self.counts
-        motion = self._move(round(angle * COUNTS_PER_DEG), speed, "bend")
-        return {"motion": motion, "from_deg": self.bend_from / COUNTS_PER_DEG}
+        stepped = round(angle / STEP_DEG) * STEP_DEG
+        motion = self._move(round(stepped * COUNTS_PER_DEG), speed, "bend")
+        return {"motion": motion, "from_deg": self.bend_from / COUNTS_PER_DEG, "angle_deg": stepped}
 
     def _retract(self, request: dict[str, Any]) -> dict[str, Any]:
         if not self.homed:
@@ -373,12 +377,19 @@ class Bender:
 
     def _watch(self) -> None:
         """The heartbeat consumer: none for HEARTBEAT_TIMEOUT_S, or one out of NMT operational,
-        and the drive is lost."""
+        and the drive is lost. A stretch in which this process did not run (the watch woke
+        STARVED_S late) does not count: a simulated drive in it did not run either, and a real
+        one's heartbeats wait in the bus's queue."""
+        woke = resumed = time.monotonic()
         while not self.lost:
             time.sleep(WATCH_S)
             if self.lost:
                 return
-            if time.monotonic() - self.heartbeat_at > HEARTBEAT_TIMEOUT_S:
+            now = time.monotonic()
+            if now - woke > STARVED_S:
+                resumed = now
+            woke = now
+            if now - max(self.heartbeat_at, resumed) > HEARTBEAT_TIMEOUT_S:
                 self._lose(f"no heartbeat from the drive (node {self.node.id}) for {HEARTBEAT_TIMEOUT_S} s")
             elif self.left_operational is not None:
                 state = self.left_operational

@@ -26,7 +26,9 @@ the held workpiece ``angle_deg`` in the fingers just before it.
 
 A scan cell's workpiece (the scene's ``held``, :mod:`shokunin.drivers.workpiece`) is rendered in
 the hand, as its material looks (shiny metal: seen only within ψ̄ of its normal, specular holes,
-outliers; :class:`~shokunin.skills.geometry.scanner.Material`).
+outliers; :class:`~shokunin.skills.geometry.scanner.Material`). A bend cell's machine shows its
+rollers, the bending roller where its drive turned it, and its wire (:mod:`shokunin.drivers.wire`)
+as it really is, thin and shiny (``SHINY_WIRE``: sparse, noisy points).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.clock import SimClock
 from shokunin.scene import Camera, Shape, sphere_cap_mesh
+from shokunin.skills.bend.bender import PILLAR_HEIGHT, Bender
 from shokunin.skills.geometry.meshes import (
     Mesh,
     RobotMeshes,
@@ -54,14 +57,16 @@ from shokunin.skills.geometry.meshes import (
     placed,
     read_mesh,
     sphere_mesh,
+    tube_mesh,
 )
-from shokunin.skills.geometry.scanner import Material, Scanner
+from shokunin.skills.geometry.scanner import SHINY_WIRE, Material, Scanner
 from shokunin.skills.geometry.transforms import rotation_between, unit
 
 pin = lazy.load("pinocchio")
 
 STATE_PERIOD_S = 0.2  # simulated seconds between two of the camera's states (its capture count)
 OCCLUDER_STANDOFF = 0.15  # m in front of the target
+WIRE_RING_EVERY = 4  # the wire's tube has a ring every this many of its samples (2 mm)
 
 
 def shape_mesh(shape: Shape) -> Mesh:
@@ -118,6 +123,13 @@ class SimCamera:
         tcp = self.arm.robot.fk(q)
         meshes += [placed(mesh, self.world.pose(name, tcp)) for name, mesh in self.pen_meshes.items()]
         materials = {}
+        wire, machine = self.world.wire, self.world.machine
+        if machine is not None:
+            meshes += roller_meshes(wire.bender if wire is not None else Bender(), self.world.roller, machine)
+        if wire is not None:
+            materials[len(meshes)] = SHINY_WIRE
+            tube = tube_mesh(wire.shape.points, wire.bender.wire_radius, every=WIRE_RING_EVERY)
+            meshes.append(placed(tube, self.world.pose(wire.stock.name, tcp)))
         if self.workpiece is not None:
             if self.workpiece.material is not None:
                 materials[len(meshes)] = self.workpiece.material
@@ -194,6 +206,18 @@ class SimCamera:
 
     def close(self) -> None:
         self.endpoint.close()
+
+
+def roller_meshes(bender: Bender, roller: float, machine: pin.SE3) -> list[Mesh]:
+    """The bending machine's rollers standing on its plate at ``machine`` (world_T_machine), the
+    bending roller at ``roller`` rad."""
+    return [
+        placed(
+            cylinder_mesh(radius, PILLAR_HEIGHT, resolution=32),
+            machine * pin.SE3(np.eye(3), np.array([*centre, PILLAR_HEIGHT / 2])),
+        )
+        for centre, radius in bender.rollers(roller).values()
+    ]
 
 
 def points_from_reply(reply: dict[str, Any]) -> np.ndarray:

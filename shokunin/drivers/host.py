@@ -14,6 +14,7 @@ from shokunin.drivers.canbus import CanLink
 from shokunin.drivers.ft import SimFT
 from shokunin.drivers.gripper import SimGripper
 from shokunin.drivers.stepper_drive import SimDrive
+from shokunin.drivers.wire import TrueWire
 from shokunin.drivers.workpiece import hand_over, place
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultPlan
@@ -63,6 +64,9 @@ class DriverHost:
         robot = Robot(self.scene.arm, opening=self.scene.gripper_opening)
         part = self.scene.part
         self.workpiece = None if part is None else (hand_over if part.held else place)(self.scene, robot, seed)
+        if self.scene.wire is not None:  # a bend cell's wire, where the operator left it
+            self.world.wire = TrueWire(self.scene.wire, np.random.default_rng((seed, 24)))
+            self.world.place(self.scene.wire.name, self.scene.wire.pose)
         if self.workpiece is not None and part.held:
             self.world.hold(self.workpiece.name, self.workpiece.in_hand)
         elif self.workpiece is not None:
@@ -87,13 +91,18 @@ class DriverHost:
                 can = CanLink("virtual", f"shokunin-bender-{self.session.info.zid()}")
                 where = np.radians(np.random.default_rng((seed, 23)).uniform(-30.0, 30.0))  # as the last run left it
                 self.drive = SimDrive(can, angle=float(where), faults=faults, report=self._bender_fault)
-                self.clock.every(STEP_S, self.drive.step)
+                self.clock.every(STEP_S, self._machine_step)
             self.bender = Bender(self.session, self.clock, can, can_log=can_log, **common)
         elif can is not None:
             raise LoadError.single("--can-interface", f"scene {self.scene.id!r} has no machine (role machine)")
         self.drivers = [d for d in (self.arm, self.gripper, self.ft, self.camera, self.bender) if d is not None]
         if lockstep:
             self.clock.settle(self.flush)
+
+    def _machine_step(self, dt: float) -> None:
+        """A step of the drive, whose roller bends the true wire."""
+        self.drive.step(dt)
+        self.world.turn_roller(self.drive.angle, self.arm.robot.fk(self.arm.configuration()))
 
     def _bender_fault(self, fault) -> None:
         """A fault the drive fired, on the bus for the run's journal."""

@@ -17,7 +17,7 @@ import numpy as np
 from shokunin import lazy
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.errors import LoadError
-from shokunin.scene import Scene, SceneObject, Shape
+from shokunin.scene import Scene, SceneObject, Shape, machine_frame
 
 pin = lazy.load("pinocchio")
 
@@ -55,6 +55,8 @@ class TrueWorld:
         self.in_hand: pin.SE3 | None = None  # tcp_T_object of the held object
         self.gaps: list[Gap] = []
         self.blocks: list[SceneObject] = []  # unexpected obstacles on the surface
+        self.roller = 0.0  # rad: the bending machine's roller, as its drive turned it
+        self.wire = None  # a bend cell's TrueWire (shokunin.drivers.wire), held from the start
         for fault in faults.of("scene") if faults is not None else []:
             if fault.trigger == "start":  # the others move an object later (the F/T sensor's loop fires them)
                 self.apply(fault)
@@ -84,6 +86,21 @@ class TrueWorld:
     def surface(self) -> SceneObject | None:
         """The drawing surface where it really is."""
         return next((obj for obj in self.objects.values() if obj.role == "surface"), None)
+
+    @property
+    def machine(self) -> pin.SE3 | None:
+        """The bending machine's frame, where it really is."""
+        body = next((obj for obj in self.objects.values() if obj.role == "machine"), None)
+        return None if body is None else machine_frame(body)
+
+    def turn_roller(self, angle: float, tcp: pin.SE3) -> None:
+        """The bending roller at ``angle`` rad (a step of its drive), with the hand at ``tcp``:
+        it bends the held wire where that lies in the machine."""
+        with self.lock:
+            self.roller = angle
+            if self.wire is not None and self.held == self.wire.stock.name:
+                held_at = float(self.in_hand.actInv(np.zeros(3))[1])  # the tcp, along the wire
+                self.wire.roll(angle, self.machine.actInv(tcp * self.in_hand), held_at)
 
     def hold(self, name: str, in_hand: pin.SE3) -> None:
         """Start with ``name`` in the gripper at ``in_hand`` (tcp_T_object): a workpiece handed over."""

@@ -63,6 +63,15 @@ class Bender:
         x = CENTRE_RADIUS + 2 * self.wire_radius + DIE_RADIUS
         return np.array([x, -np.sqrt(ORBIT**2 - x**2)])
 
+    def rollers(self, roller: float) -> dict[str, tuple[np.ndarray, float]]:
+        """Each roller's centre (machine x, y) and radius, the bending roller at ``roller`` rad
+        from its homed zero; they stand PILLAR_HEIGHT on the top plate."""
+        return {
+            "centre roller": (np.zeros(2), CENTRE_RADIUS),
+            "die": (self.die_centre, DIE_RADIUS),
+            "bending roller": (ORBIT * np.array([np.cos(roller), np.sin(roller)]), BENDING_RADIUS),
+        }
+
     def roller_range(self) -> tuple[float, float]:
         """The bending roller's angles (rad) either side of its homed zero, up to the die."""
         die = np.arctan2(self.die_centre[1], self.die_centre[0])
@@ -143,12 +152,7 @@ class Bender:
         if np.any(over_body & (points[:, 2] < r_w)):
             return "the wire hits the machine's body"
         band = (points[:, 2] > -r_w) & (points[:, 2] < PILLAR_HEIGHT + r_w)
-        rollers = {
-            "centre roller": (np.zeros(2), CENTRE_RADIUS),
-            "die": (self.die_centre, DIE_RADIUS),
-            "bending roller": (ORBIT * np.array([np.cos(roller), np.sin(roller)]), BENDING_RADIUS),
-        }
-        for name, (centre, radius) in rollers.items():
+        for name, (centre, radius) in self.rollers(roller).items():
             inside = band & (np.linalg.norm(points[:, :2] - centre, axis=1) < radius + r_w - CLEARANCE)
             if inside.any():
                 where = s[inside][0]

@@ -36,6 +36,7 @@ from shokunin.skills.bend.bender import BODY_HALF, BODY_HEIGHT, CENTRE_RADIUS, D
 from shokunin.skills.bend.grasps import RatedGrasp, rate_grasps, wire_grasps
 from shokunin.skills.bend.sequence import PLAN_STEP, SequencePlanner
 from shokunin.skills.bend.wire import BendingSet, Wire
+from shokunin.skills.geometry.meshes import tube_mesh
 from shokunin.skills.geometry.transforms import transformed
 from shokunin.skills.motion import collision as shapes
 from shokunin.skills.motion.collision import CollisionWorld
@@ -140,7 +141,10 @@ class BendingCell:
             self.world.remove(WIRE_SCENE)
         if pose is None:
             return
-        tubes = [_tube(points, self.bender.wire_radius) for points in (pose.before, pose.after)]
+        tubes = [
+            tube_mesh(points, self.bender.wire_radius, every=round(TUBE_STEP / PLAN_STEP))
+            for points in (pose.before, pose.after)
+        ]
         vertices = np.vstack([tubes[0][0], tubes[1][0]])
         triangles = np.vstack([tubes[0][1], tubes[1][1] + len(tubes[0][0])])
         self.world.add(WIRE_SCENE, shapes.mesh(vertices, triangles), pin.SE3.Identity())
@@ -316,30 +320,3 @@ def _pick_and_place(
 
 def _at(x: float, y: float, z: float) -> pin.SE3:
     return pin.SE3(np.eye(3), np.array([x, y, z]))
-
-
-def _tube(points: np.ndarray, radius: float, sides: int = 6) -> tuple[np.ndarray, np.ndarray]:
-    """A closed-ended triangle tube of ``radius`` around a polyline (vertices, triangles)."""
-    step = max(1, round(TUBE_STEP / PLAN_STEP))
-    centres = points[::step] if (len(points) - 1) % step == 0 else np.vstack([points[::step], points[-1:]])
-    tangents = np.gradient(centres, axis=0)
-    tangents /= np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-12)
-    rings = []
-    for centre, tangent in zip(centres, tangents):
-        helper = np.array([1.0, 0.0, 0.0]) if abs(tangent[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        u = np.cross(tangent, helper)
-        u /= np.linalg.norm(u)
-        v = np.cross(tangent, u)
-        angles = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
-        rings.append(centre + radius * (np.cos(angles)[:, None] * u + np.sin(angles)[:, None] * v))
-    vertices = np.vstack(rings + [centres[:1], centres[-1:]])
-    triangles = []
-    for i in range(len(centres) - 1):
-        for j in range(sides):
-            a, b = i * sides + j, i * sides + (j + 1) % sides
-            triangles += [(a, b, a + sides), (b, b + sides, a + sides)]
-    first, last = len(vertices) - 2, len(vertices) - 1
-    end = (len(centres) - 1) * sides
-    for j in range(sides):
-        triangles += [(first, (j + 1) % sides, j), (last, end + j, end + (j + 1) % sides)]
-    return vertices, np.array(triangles)

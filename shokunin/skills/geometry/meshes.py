@@ -58,6 +58,33 @@ def cylinder_mesh(radius: float, length: float, resolution: int = 96) -> Mesh:
     return _legacy(o3d.geometry.TriangleMesh.create_cylinder(radius, length, resolution=resolution))
 
 
+def tube_mesh(points: np.ndarray, radius: float, every: int = 1, sides: int = 6) -> Mesh:
+    """A closed-ended tube of ``radius`` around a polyline: a wire. Its rings stand at every
+    ``every``-th point (and the last), ``sides`` vertices round."""
+    centres = points[::every] if (len(points) - 1) % every == 0 else np.vstack([points[::every], points[-1:]])
+    tangents = np.gradient(centres, axis=0)
+    tangents /= np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-12)
+    rings = []
+    angles = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
+    for centre, tangent in zip(centres, tangents):
+        helper = np.array([1.0, 0.0, 0.0]) if abs(tangent[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        u = np.cross(tangent, helper)
+        u /= np.linalg.norm(u)
+        v = np.cross(tangent, u)
+        rings.append(centre + radius * (np.cos(angles)[:, None] * u + np.sin(angles)[:, None] * v))
+    vertices = np.vstack(rings + [centres[:1], centres[-1:]])
+    triangles = []
+    for i in range(len(centres) - 1):
+        for j in range(sides):
+            a, b = i * sides + j, i * sides + (j + 1) % sides
+            triangles += [(a, b, a + sides), (b, b + sides, a + sides)]
+    first, last = len(vertices) - 2, len(vertices) - 1
+    end = (len(centres) - 1) * sides
+    for j in range(sides):
+        triangles += [(first, (j + 1) % sides, j), (last, end + j, end + (j + 1) % sides)]
+    return vertices, np.array(triangles)
+
+
 def sphere_mesh(radius: float, resolution: int = 48) -> Mesh:
     return _legacy(o3d.geometry.TriangleMesh.create_sphere(radius, resolution=resolution))
 

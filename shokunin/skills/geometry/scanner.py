@@ -99,7 +99,15 @@ SHINY_METAL = Material(  # the thesis's simulated metal plates (§4.6.1, Fig. 4.
     outlier_span=0.02,
     noise=0.0004,
 )
-MATERIALS = {"shiny_metal": SHINY_METAL}  # what a scene object's ``material`` may name
+SHINY_WIRE = Material(  # a sleeved steel wire, 2.9 mm across: a few pixels wide, glinting (thesis §5.4.3)
+    psi=np.radians(60.0),
+    missing=0.3,
+    patch_radius=0.002,
+    outliers=0.02,
+    outlier_span=0.01,
+    noise=0.0005,
+)
+MATERIALS = {"shiny_metal": SHINY_METAL, "shiny_wire": SHINY_WIRE}  # what a scene object's ``material`` may name
 
 
 @dataclass(frozen=True)

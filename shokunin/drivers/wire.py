@@ -1,0 +1,153 @@
+"""The simulation's true wire: bent by the bending roller where it lies in the machine, and
+springing back by an amount no planner is told.
+
+The wire is a :class:`~shokunin.skills.bend.wire.Wire` in its own frame (its start at the origin,
+straight along +y), held in the hand at the true world's in-hand pose. At each step of the drive
+the world tells it the bending roller's true angle and where it lies in the machine's frame
+(:mod:`shokunin.skills.bend.bender`).
+
+A press. The roller bends the wire only where the rollers hold it: its axis within ``GROOVE``
+of the line between them (x = r_c + r_w, z = WIRE_HEIGHT, along +y) from the die to the centre
+roller, running away from the hand. The bend starts where it leaves the centre roller (machine
+y = 0), in the machine's horizontal plane. The roller first touches it at γ (where the wire lies,
+:meth:`~shokunin.skills.bend.bender.Bender.start_angle`); at ψ ≥ γ it has wrapped it round the
+centre roller to θ₀ + (ψ − γ), θ₀ being what an earlier press there left (the two-time first
+bend presses the same bend twice). When the roller backs off, the wire springs back with it to
+θ_max − δθ, δθ = a·θ_max + b + noise; once the roller is off it, the bend is made.
+
+a and b are hidden: drawn from the seed within ±``SPREAD`` of the material's (steel fitted to the
+thesis's measurements, 4.9° at a 12.6° bend to 10.5° at 177.7°; aluminium to 3.8–5.9° at 72–90°:
+PARAMETERS.md), with Gaussian noise of ``NOISE`` per bend. Left out: the wire's own weight and
+stiffness while carried, and the hand moving while the roller presses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shokunin import lazy
+from shokunin.scene import WireStock
+from shokunin.skills.bend.bender import WIRE_HEIGHT, Bender
+from shokunin.skills.bend.wire import Wire
+from shokunin.skills.geometry.transforms import transformed
+
+pin = lazy.load("pinocchio")
+
+SPRINGBACK = {  # material -> (a, b rad): the line the hidden one is drawn about
+    "steel": (0.0339, np.radians(4.47)),
+    "aluminium": (0.05, np.radians(0.8)),
+}
+SPREAD = 0.2  # the hidden a and b each lie within this share of the material's
+NOISE = np.radians(0.3)  # rad, 1σ: a bend's springback about the hidden line
+GROOVE = (
+    0.002  # m: the wire within this of the rollers' line lies in the machine (the tapered rollers' tolerance, §5.6)
+)
+SAME_BEND = 0.001  # m: a press this near an earlier bend along the wire presses that bend again
+SAME_PLANE = np.radians(5.0)  # ... in a plane within this of its
+SAMPLE_STEP = 5e-4  # m between the wire's samples
+
+
+@dataclass(frozen=True)
+class TrueBend:
+    """A bend the machine made: where along the wire (m) its arc starts, its plane (the roll of
+    :meth:`Wire.bent`, rad), its angle now, how far the roller wrapped it and what it sprang back
+    (rad)."""
+
+    position: float
+    roll: float
+    angle: float
+    pressed: float
+    springback: float
+
+
+@dataclass
+class _Press:
+    """A bend under the roller: the wire as it was before it (``base``), the angle θ₀ already
+    there, the roller angle γ at first touch, the most it was wrapped to, and, once the roller
+    backs off, the springback drawn for that."""
+
+    position: float
+    roll: float
+    base: Wire
+    before: float
+    contact: float
+    wrapped: float
+    springback: float | None = None
+
+
+class TrueWire:
+    """The wire of ``stock`` as it really is, springing back by hidden a and b drawn from ``rng``."""
+
+    def __init__(self, stock: WireStock, rng: np.random.Generator):
+        self.stock = stock
+        self.bender = Bender(stock.diameter / 2)
+        a, b = SPRINGBACK[stock.material]
+        self.a, self.b = (value * rng.uniform(1 - SPREAD, 1 + SPREAD) for value in (a, b))
+        self.rng = rng
+        self.shape = Wire.straight(stock.length, SAMPLE_STEP)
+        self.bends: list[TrueBend] = []
+        self.press: _Press | None = None
+        self._roller = -np.inf  # rad: the roller's angle at the last step
+
+    def springback(self, angle: float) -> float:
+        """The hidden line's springback of a bend wrapped to ``angle`` (rad), without its noise."""
+        return self.a * angle + self.b
+
+    def roll(self, roller: float, machine_T_wire: pin.SE3, held_at: float) -> None:
+        """The bending roller at ``roller`` rad, the wire lying at ``machine_T_wire`` with the
+        hand holding it ``held_at`` m along."""
+        rising, self._roller = roller > self._roller, roller
+        if self.press is None and rising:
+            self.press = self._touch(roller, machine_T_wire, held_at)
+        press = self.press
+        if press is None:
+            return
+        wrap = press.before + roller - press.contact
+        if wrap >= press.wrapped:  # pressing on
+            press.wrapped, press.springback = wrap, None
+            self.shape = press.base.bent(press.position, wrap, press.roll, self.bender.radius)
+            return
+        if press.springback is None:  # backing off: the springback of the most it was wrapped
+            drawn = self.springback(press.wrapped) + self.rng.normal(0.0, NOISE)
+            press.springback = float(np.clip(drawn, 0.0, press.wrapped - press.before))
+        rest = press.wrapped - press.springback
+        self.shape = press.base.bent(press.position, max(wrap, rest), press.roll, self.bender.radius)
+        if wrap <= rest:  # the roller is off the wire: the bend is made
+            self.bends = [b for b in self.bends if not self._same(b, press.position, press.roll)] + [
+                TrueBend(press.position, press.roll, rest, press.wrapped, press.springback)
+            ]
+            self.press = None
+
+    def _touch(self, roller: float, machine_T_wire: pin.SE3, held_at: float) -> _Press | None:
+        """A press, when the wire lies in the rollers and the roller at ``roller`` touches it."""
+        shape = self.shape
+        placed = transformed(shape.points, machine_T_wire)
+        tangents = machine_T_wire.rotation @ shape.frames[:, :, 1].T  # 3 × n, machine frame
+        line = np.hypot(placed[:, 0] - self.bender.radius, placed[:, 2] - WIRE_HEIGHT)
+        crossing = np.flatnonzero((np.abs(placed[:, 1]) < SAMPLE_STEP) & (line < GROOVE) & (tangents[1] > 0.9))
+        if len(crossing) == 0:
+            return None
+        k = crossing[np.argmin(np.abs(placed[crossing, 1]))]
+        position = float(shape.s[k] - placed[k, 1] / tangents[1, k])  # where the wire crosses y = 0
+        reach = -self.bender.die_centre[1]  # the wire lies in the rollers from the die on
+        held = (shape.s >= position - reach) & (shape.s <= position)
+        if not held_at < position - reach or np.any(line[held] > GROOVE) or np.any(placed[held, 1] > SAMPLE_STEP):
+            return None
+        contact = self.bender.start_angle(placed[shape.s > position])
+        if contact is None or roller < contact:
+            return None
+        frame = machine_T_wire.rotation @ shape.pose_at(position)[1]
+        normal = frame.T @ np.array([0.0, 0.0, 1.0])  # the machine's up in the wire's frame there
+        roll = float(np.arctan2(normal[0], normal[2]))
+        earlier = next((b for b in self.bends if self._same(b, position, roll)), None)
+        before = earlier.angle if earlier is not None else 0.0
+        if earlier is not None:
+            position = earlier.position
+        return _Press(position, roll, shape, before, contact, before)
+
+    @staticmethod
+    def _same(bend: TrueBend, position: float, roll: float) -> bool:
+        turn = np.angle(np.exp(1j * (bend.roll - roll)))
+        return abs(bend.position - position) < SAME_BEND and abs(turn) < SAME_PLANE
