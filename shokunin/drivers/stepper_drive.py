@@ -241,8 +241,10 @@ class SimDrive:
             self._follow()
             status = (self.statusword(), self.position())
             self.since_sent += dt
-            changed = status != self.sent_status and self.since_sent >= self._param(0x1800, 3) / 10_000.0  # inhibit
-            due = self.since_sent >= self._param(0x1800, 5) / 1000.0
+            waited = self.since_sent + 1e-9  # steps summed to a period count as that period
+            changed = status != self.sent_status and waited >= self._param(0x1800, 3) / 10_000.0  # inhibit
+            timer = self._param(0x1800, 5) / 1000.0  # 0: no event timer
+            due = timer > 0 and waited >= timer
         if self.node.nmt.state == "OPERATIONAL" and (changed or due) and not self.deaf():
             tpdo = self.node.tpdo[1]
             tpdo["Statusword"].raw, tpdo["Position actual value"].raw = status
@@ -295,7 +297,8 @@ class SimDrive:
             self._hold()
             self.state = State.FAULT_REACTION_ACTIVE
             register = self.error_register()
-        self.node.emcy.send(code, register)
+        if not self.deaf():  # a drive cut off from the bus sends nothing, its EMCY neither
+            self.node.emcy.send(code, register)
 
     # -- homing ---------------------------------------------------------------------------------
 

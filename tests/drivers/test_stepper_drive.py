@@ -198,3 +198,20 @@ def test_steps_lost_within_the_following_window_leave_the_target_unreached(bus):
     word, position = node.sdo[0x6041].raw, node.sdo[0x6064].raw
     assert state(node) == State.OPERATION_ENABLED and not word & cia402.FOLLOWING_ERROR
     assert 9000 - position == pytest.approx(150, abs=3) and not word & cia402.TARGET_REACHED  # beyond 6067h
+
+
+def test_tpdo1_goes_every_event_timer_period_and_only_on_change_with_the_timer_off(bus):
+    drive, node = bus
+    frames = []
+    node.network.subscribe(0x180 + node.id, lambda can_id, data, timestamp: frames.append(bytes(data)))
+    node.nmt.state = "OPERATIONAL"
+    run(drive, lambda: len(frames) > 0)
+    counted = {}
+    for timer_ms in (10, 0):
+        node.sdo[0x1800][5].raw = timer_ms
+        frames.clear()
+        for _ in range(round(1.0 / DT)):  # a second of the drive standing still
+            drive.step(DT)
+        node.sdo[0x1800][5].raw  # an SDO answer comes after every frame the drive sent before it
+        counted[timer_ms] = len(frames)
+    assert counted[10] == pytest.approx(100, abs=2) and counted[0] == 0
