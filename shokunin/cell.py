@@ -170,6 +170,13 @@ class Cell:
         _ = self.bus  # the embedded drivers start with the bus
         return self._host.workpiece if self._host is not None else None
 
+    def simulated_world(self):
+        """The embedded simulation's true world (:class:`~shokunin.drivers.world.TrueWorld`: a
+        bend cell's true wire), for a result's figures; None when the drivers are served apart
+        (or real): a tree never decides on it."""
+        _ = self.bus  # the embedded drivers start with the bus
+        return self._host.world if self._host is not None else None
+
     def robot(self, arm: str):
         """The kinematic model of ``arm``, loaded once per run."""
         if arm not in self._robots:

@@ -30,7 +30,7 @@ file (``.stl``, ``.ply``, ``.obj``, with ``scale``); ``material`` how it looks t
 
 A bend cell has a machine (an object of role ``machine``, a box: its top face is the machine's
 plate, :func:`machine_frame`) and a wire, ``wire: {name: wire, material: steel, diameter: 2.9,
-length: 350, pose: {xyz: [300, -300, 45]}}``: straight, lying where an operator left it for the
+length: 350, pose: {xyz: [150, -250, 41.45], rpy: [0, 0, -90]}}``: straight, lying where an operator left it for the
 robot, its frame at ``pose`` (its start at the origin, along +y); its ``material`` (``steel`` or
 ``aluminium``) fixes how it springs back (:mod:`shokunin.drivers.wire`).
 """

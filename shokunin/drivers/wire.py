@@ -17,7 +17,8 @@ bend presses the same bend twice). When the roller backs off, the wire springs b
 
 a and b are hidden: drawn from the seed within ±``SPREAD`` of the material's (steel fitted to the
 thesis's measurements, 4.9° at a 12.6° bend to 10.5° at 177.7°; aluminium to 3.8–5.9° at 72–90°:
-PARAMETERS.md), with Gaussian noise of ``NOISE`` per bend. Left out: the wire's own weight and
+PARAMETERS.md), with Gaussian noise of ``NOISE`` per bend. Taken in the fingers, the wire slides
+up to ``GRIP_SLIP`` along itself (seeded), so it is held a little off where the plan held it. Left out: the wire's own weight and
 stiffness while carried, and the hand moving while the roller presses.
 """
 
@@ -47,6 +48,7 @@ GROOVE = (
 SAME_BEND = 0.001  # m: a press this near an earlier bend along the wire presses that bend again
 SAME_PLANE = np.radians(5.0)  # ... in a plane within this of its
 SAMPLE_STEP = 5e-4  # m between the wire's samples
+GRIP_SLIP = 0.003  # m: the most the wire slides along itself as the fingers close on it
 
 
 @dataclass(frozen=True)
@@ -90,6 +92,10 @@ class TrueWire:
         self.bends: list[TrueBend] = []
         self.press: _Press | None = None
         self._roller = -np.inf  # rad: the roller's angle at the last step
+
+    def grip_slip(self) -> float:
+        """How far (m) the wire slides along itself as the fingers close on it: drawn from the seed."""
+        return float(self.rng.uniform(-GRIP_SLIP, GRIP_SLIP))
 
     def springback(self, angle: float) -> float:
         """The hidden line's springback of a bend wrapped to ``angle`` (rad), without its noise."""

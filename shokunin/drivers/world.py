@@ -18,6 +18,7 @@ from shokunin import lazy
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import Scene, SceneObject, Shape, machine_frame
+from shokunin.skills.geometry.transforms import transformed
 
 pin = lazy.load("pinocchio")
 
@@ -120,8 +121,8 @@ class TrueWorld:
 
     def grasp(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> tuple[str, float] | None:
         """Close on the pen between the fingers, if one is: it becomes held at its true in-hand
-        pose (where it was, moved by its ``pen_offset`` fault, if any, at its first grasp). Returns its name and the
-        width the fingers stop at."""
+        pose (where it was, moved by its ``pen_offset`` fault, if any, at its first grasp); or on a
+        bend cell's wire. Returns its name and the width the fingers stop at."""
         with self.lock:
             for pen in self.scene.pens:
                 if pen.name == self.held:
@@ -137,7 +138,23 @@ class TrueWorld:
                     self.held = pen.name
                     self.in_hand = local * self.pen_offsets.pop(pen.name, pin.SE3.Identity())  # once: the first grasp
                     return pen.name, 2 * pen.radius
+            return self._grasp_wire(tcp, max_opening, pad_depth) if self.wire is not None else None
+
+    def _grasp_wire(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> tuple[str, float] | None:
+        """Close on the wire where it lies between the fingers, across them: held from now on,
+        slipped a seeded few millimetres along itself as the fingers closed."""
+        wire = self.wire
+        name = wire.stock.name
+        local = tcp.actInv(self.poses[name])  # the wire's frame in the tcp's
+        points = transformed(wire.shape.points, local)
+        k = int(np.argmin(np.linalg.norm(points, axis=1)))
+        nearest, along = points[k], local.rotation @ wire.shape.frames[k][:, 1]
+        between = abs(nearest[1]) < max_opening / 2 and abs(nearest[2]) < pad_depth and abs(nearest[0]) < 0.02
+        if not (between and abs(along[1]) < 0.5):
             return None
+        self.held = name
+        self.in_hand = local * pin.SE3(np.eye(3), np.array([0.0, wire.grip_slip(), 0.0]))
+        return name, wire.stock.diameter
 
     def release(self, tcp: pin.SE3) -> str | None:
         """Let go: the held pen stays where the hand left it."""

@@ -12,7 +12,7 @@ from shokunin.cell import cell_of
 from shokunin.runtime.async_action import AsyncAction
 from shokunin.runtime.clock import Event
 from shokunin.runtime.errors import DeviceFault
-from shokunin.runtime.ports import In
+from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 
 POLL_S = 0.005  # s: how often a leaf looks at the bender's state: the drive's TPDO inhibit time, no faster
@@ -40,10 +40,10 @@ class BenderAction(AsyncAction):
             raise DeviceFault("bender", "no state from the bender driver")
         return latest.message
 
-    def run(self, command: str, request: dict[str, Any], within_s: float, cancel: Event) -> bool:
+    def run(self, command: str, request: dict[str, Any], within_s: float, cancel: Event) -> dict[str, Any] | None:
         """Send ``command`` and wait for its motion (``within_s`` s of simulated time at most):
-        True when done, False when halted (the roller quick-stops); RuntimeError naming why it
-        failed; DeviceFault when the driver goes."""
+        the command's reply when done, None when halted (the roller quick-stops); RuntimeError
+        naming why it failed; DeviceFault when the driver goes."""
         if not self.bus.wait_alive("bender", 2.0):
             raise DeviceFault("bender", "the bender driver is not on the bus")
         reply = self.bus.request("bender", command, request, timeout_s=5.0)
@@ -55,7 +55,7 @@ class BenderAction(AsyncAction):
             if state["failed"] == motion:
                 raise RuntimeError(f"bender {command}: {state['error']}")
             if state["done"] == motion:
-                return True
+                return reply
             if max(state["done"], state["failed"]) > motion:  # a later motion ended: this one's end was not seen
                 raise RuntimeError(f"bender {command}: replaced before its end was seen")
             if self.bus.clock.now() > deadline:
@@ -63,7 +63,7 @@ class BenderAction(AsyncAction):
                 why = "" if state["answering"] else "; the drive does not answer on CAN"
                 raise RuntimeError(f"bender {command}: not done in {within_s:.1f} s (at {state['angle_deg']}°{why})")
         self.quick_stop()
-        return False
+        return None
 
     def quick_stop(self) -> None:
         try:
@@ -78,18 +78,19 @@ class HomeBender(BenderAction):
     machine's zero from then on."""
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
-        return self.run("home", {}, HOME_S, cancel)
+        return self.run("home", {}, HOME_S, cancel) is not None
 
 
 @register
 class Bend(BenderAction):
     """Turn the bending roller to ``angle_deg`` from the machine's zero at ``speed_deg_s``. FAILURE
     naming why when the roller stalls (the driver resets the drive and homes it again) or the
-    bend is refused."""
+    bend is refused. The machine bends in 2° steps: ``reached_deg`` says where it went."""
 
     PORTS = (
         In("angle_deg", float, doc="the roller's angle to reach, degrees from the machine's zero"),
         In("speed_deg_s", float, 30.0, "the roller's speed, degrees a second"),
+        Out("reached_deg", float, "the angle the roller went to: angle_deg to the machine's 2° step"),
     )
 
     @classmethod
@@ -103,7 +104,8 @@ class Bend(BenderAction):
         if not (math.isfinite(angle) and math.isfinite(speed)):
             raise ValueError(f"bend angle and speed must be finite, got {angle}°, {speed}°/s")
         travel = abs(angle - self.state(cancel)["angle_deg"])
-        return self.run("bend", {"angle_deg": angle, "speed_deg_s": speed}, travel / speed + LATE_S, cancel)
+        reply = self.run("bend", {"angle_deg": angle, "speed_deg_s": speed}, travel / speed + LATE_S, cancel)
+        return False if reply is None else {"reached_deg": float(reply["angle_deg"])}
 
 
 @register
@@ -111,4 +113,4 @@ class ReleaseBender(BenderAction):
     """Turn the roller back to where the last bend began, off the wire (which springs back)."""
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
-        return self.run("retract", {}, 2 * ANGLE_LIMIT_DEG / 30.0 + LATE_S, cancel)
+        return self.run("retract", {}, 2 * ANGLE_LIMIT_DEG / 30.0 + LATE_S, cancel) is not None

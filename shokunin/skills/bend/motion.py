@@ -50,6 +50,8 @@ HOLD = 0.01  # m from the wire's start: where the hand holds it
 FINGER_ZONE = 0.015  # m either side of the holding point where the fingers close on the wire
 HANDLE_GAP = 0.03  # m: the held straight, as checked in motion, ends this short of the first bend
 LIFT = 0.03  # m: the wire lifted this high clears the rollers' tops
+APPROACH = 0.05  # m: the hand comes in to take the wire from this far back along its tool axis
+PICKUP_ROLLS = np.radians(np.arange(0.0, 360.0, 15.0))  # the rolls of the lying wire a grasp is tried at
 TUBE_STEP = 0.004  # m between the rings of the wire's collision tube
 WIRE_SCENE, HELD_WIRE = "wire", "held_wire"
 REASONING_IK = IKOptions(restarts=4)  # the first bending pose: from home, then a few random restarts per grasp
@@ -98,6 +100,12 @@ class BendingCell:
             "die", shapes.cylinder(DIE_RADIUS, PILLAR_HEIGHT), machine * _at(die[0], die[1], PILLAR_HEIGHT / 2)
         )
         self._held = False
+        self._rests: list[str] = []
+
+    def add_rest(self, name: str, shape, pose: pin.SE3) -> None:
+        """An obstacle the straight wire lies on at the start (the held wire may touch it)."""
+        self.world.add(name, shape, pose)
+        self._rests.append(name)
 
     @property
     def pull_direction(self) -> np.ndarray:
@@ -132,6 +140,8 @@ class BendingCell:
         # The shape's axis (z) along the wire's y, from its start (HOLD behind the holding point) to ``end``.
         along = pin.SE3(pin.utils.rotate("x", -np.pi / 2), np.array([0.0, (end / 2) - HOLD, 0.0]))
         self.world.attach(HELD_WIRE, shapes.cylinder(radius, end), pin.SE3.Identity(), along)
+        for rest in self._rests:
+            self.world.allow(rest, HELD_WIRE)
         self._held = True
 
     def show_wire(self, pose: BendingPose | None) -> None:
@@ -161,15 +171,30 @@ class Motion:
 
 
 @dataclass
+class Pickup:
+    """Taking the wire where it lies: the tcp holding it there, its configuration, and the joint
+    path in from its approach (``APPROACH`` back along the tool axis), fingers open."""
+
+    tcp: pin.SE3
+    q: np.ndarray
+    approach: np.ndarray
+
+
+@dataclass
 class BendPlan:
-    """What :func:`plan_bending` found, with the figures of Tables 5.3–5.4."""
+    """What :func:`plan_bending` found, with the figures of Tables 5.3–5.4. Re-planned from the
+    bends made (``done``), its configurations and motions start at the last of them: pose
+    ``first`` of ``order``."""
 
     success: bool
     reason: str = ""
     order: tuple[int, ...] = ()
     grasp: RatedGrasp | None = None
-    configurations: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))  # one per bend
-    motions: list[Motion] = field(default_factory=list)
+    configurations: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))  # one per bend from ``first``
+    motions: list[Motion] = field(default_factory=list)  # from each bending pose (from ``first``) to the next
+    first: int = 0
+    pickup: Pickup | None = None
+    entry: Motion | None = None  # into the first bending pose: from the pickup, or from where the arm holds the wire
     sequence_attempts: int = 0
     sequence_s: float = 0.0
     grasps_total: int = 0
@@ -192,8 +217,17 @@ def plan_bending(
     timeout: float = 60.0,
     motion_time_s: float = 1.0,
     ik: IKOptions = REASONING_IK,
+    lying: pin.SE3 | None = None,
+    done: tuple[int, ...] = (),
+    q_now: np.ndarray | None = None,
+    invalid: dict[tuple[int, ...], str] | None = None,
 ) -> BendPlan:
-    """Algorithm 5 for ``bending`` (which starts with the handle: see :func:`with_handle`)."""
+    """Algorithm 5 for ``bending`` (which starts with the handle: see :func:`with_handle`).
+
+    ``lying``: where the straight wire lies (its start, along its y, world): each grasp must take
+    it there too (:class:`Pickup`). Re-planning mid-way: ``done`` the bends made, the arm at
+    ``q_now`` in the last one's pose, holding the wire with the one grasp of ``grasps``;
+    ``invalid`` the prefixes that failed when executed."""
     if not bending.bends:
         raise ValueError("the bending set has no bends to plan")
     if bending.bends[0].position < HOLD + HANDLE_GAP:
@@ -205,8 +239,9 @@ def plan_bending(
     grasps = grasps if grasps is not None else wire_grasps(2 * cell.bender.wire_radius)
     if not grasps:
         raise ValueError("no grasps to reason over")
-    planner = SequencePlanner(bending, cell.bender)
-    result = BendPlan(False, grasps_total=len(grasps), pruned=planner.invalid)
+    planner = SequencePlanner(bending, cell.bender, done=done, invalid=invalid)
+    first = max(len(done) - 1, 0)
+    result = BendPlan(False, grasps_total=len(grasps), pruned=planner.invalid, first=first)
     began = time.perf_counter()
     cell.hold_wire(bending)
     while (left := timeout - (time.perf_counter() - began)) > 0:
@@ -223,53 +258,73 @@ def plan_bending(
             robot,
             cell.world,
             grasps,
-            [pose.hold for pose in poses],
-            robot.home,
+            [pose.hold for pose in poses[first:]],
+            robot.home if q_now is None else q_now,
             held=HELD_WIRE,
             max_joint_step=np.inf,
             options=ik,
-            before_pose=lambda k, poses=poses: cell.show_wire(poses[k]),
+            before_pose=lambda k, poses=poses: cell.show_wire(poses[first + k]),
         )
         cell.show_wire(None)
-        rated = rate_grasps(robot, common.plans, [pose.pull for pose in poses])
+        rated = rate_grasps(robot, common.plans, [pose.pull for pose in poses[first:]])
         result.grasp_s += time.perf_counter() - clock
         result.grasps_common = len(rated)
         if not rated:
-            deepest = max(r.pose_index for r in common.rejections)
+            deepest = first + max(r.pose_index for r in common.rejections)
             planner.reject(order[: deepest + 1], f"no common grasp reaches bend {order[deepest]}")
             continue
         result.max_force = max(result.max_force, rated[0].force)
         clock = time.perf_counter()
-        reached = 0
+        reached = None  # the furthest transition a grasp's motions got to
         for grasp in rated:
             if time.perf_counter() - began > timeout:
                 break
             result.motion_attempts += 1
-            motions, configurations, failed = _primitives(cell, order, poses, grasp, motion_time_s)
+            pickup = entry = None
+            if lying is not None and not done:
+                taken = _pickup(cell, lying, poses[0], grasp, motion_time_s)
+                if taken is None:
+                    continue  # this grasp cannot take the wire where it lies
+                pickup, entry = taken
+            elif q_now is not None and not done:  # holding the wire, none bent yet
+                entry = _carry(
+                    cell,
+                    q_now,
+                    poses[0].hold * grasp.plan.grasp.object_T_tcp,
+                    grasp.plan.configurations[0],
+                    motion_time_s,
+                )
+                if entry is None:
+                    continue
+            motions, configurations, failed = _primitives(cell, order, poses, grasp, motion_time_s, first)
             if failed < 0:
                 result.motion_s += time.perf_counter() - clock
                 result.success, result.order, result.grasp = True, order, grasp
                 result.configurations, result.motions = configurations, motions
+                result.pickup, result.entry = pickup, entry
                 return result
-            reached = max(reached, failed)
+            reached = failed if reached is None else max(reached, failed)
         result.motion_s += time.perf_counter() - clock
-        planner.reject(order[: reached + 2], f"no motion from bend {order[reached]} to bend {order[reached + 1]}")
+        if reached is None:
+            planner.reject(order[:1], f"no common grasp takes the wire where it lies to bend {order[0]}")
+        else:
+            planner.reject(order[: reached + 2], f"no motion from bend {order[reached]} to bend {order[reached + 1]}")
     result.reason = result.reason or "timed out"
     return result
 
 
 def _primitives(
-    cell: BendingCell, order: tuple[int, ...], poses: list[BendingPose], grasp: RatedGrasp, time_s: float
+    cell: BendingCell, order: tuple[int, ...], poses: list[BendingPose], grasp: RatedGrasp, time_s: float, first: int
 ) -> tuple[list[Motion], np.ndarray, int]:
-    """The motions between successive bending poses holding with ``grasp``; the index of the
-    transition that failed, or −1."""
+    """The motions between successive bending poses, from pose ``first``, holding with
+    ``grasp``; the index of the transition that failed, or −1."""
     robot, world = cell.robot, cell.world
     tcp_in_hold = grasp.plan.grasp.object_T_tcp
     world.regrasp(HELD_WIRE, tcp_in_hold.inverse())
     world.set_opening(grasp.plan.grasp.opening)
     q = grasp.plan.configurations[0]
     configurations, motions = [q], []
-    for k in range(len(poses) - 1):
+    for k in range(first, len(poses) - 1):
         here, there = poses[k].hold * tcp_in_hold, poses[k + 1].hold * tcp_in_hold
         if _pulls(order, k):
             path = cartesian_path(robot, here, there, q, world=world)
@@ -277,13 +332,42 @@ def _primitives(
                 return motions, np.array(configurations), k
             motion = Motion("pulling", path.configurations)
         else:
-            motion = _pick_and_place(cell, q, here, there, grasp.plan.configurations[k + 1], time_s)
+            motion = _pick_and_place(cell, q, here, there, grasp.plan.configurations[k + 1 - first], time_s)
             if motion is None:
                 return motions, np.array(configurations), k
         q = motion.path[-1]
         motions.append(motion)
         configurations.append(q)
     return motions, np.array(configurations), -1
+
+
+def _pickup(
+    cell: BendingCell, lying: pin.SE3, first: BendingPose, grasp: RatedGrasp, time_s: float
+) -> tuple[Pickup, Motion] | None:
+    """Taking the straight wire lying at ``lying`` with ``grasp`` and carrying it to the first
+    bending pose, or None. A straight wire is the same rolled about itself: the grasp takes it
+    at the roll that brings the hand in most from above."""
+    robot, world = cell.robot, cell.world
+    tcp_in_hold = grasp.plan.grasp.object_T_tcp
+    holds = [lying * pin.SE3(pin.utils.rotate("y", roll), np.array([0.0, HOLD, 0.0])) for roll in PICKUP_ROLLS]
+    hold = min(holds, key=lambda h: (h * tcp_in_hold).rotation[2, 2])  # the tool axis most downward
+    tcp = hold * tcp_in_hold
+    world.regrasp(HELD_WIRE, tcp_in_hold.inverse())
+    world.set_opening(grasp.plan.grasp.opening)
+    there = first.hold * tcp_in_hold
+    taken = solve_ik(robot, tcp, grasp.plan.configurations[0], world=world, options=REASONING_IK)
+    if not taken.success:
+        return None
+    back = pin.SE3(tcp.rotation, tcp.translation - APPROACH * tcp.rotation[:, 2])
+    world.set_opening(robot.gripper.max_opening)
+    approach = cartesian_path(robot, tcp, back, taken.q, world=world)
+    world.set_opening(grasp.plan.grasp.opening)
+    if not approach.success:
+        return None
+    motion = _pick_and_place(cell, taken.q, tcp, there, grasp.plan.configurations[0], time_s)
+    if motion is None:
+        return None
+    return Pickup(tcp, taken.q, approach.configurations[::-1]), motion
 
 
 def _pulls(order: tuple[int, ...], k: int) -> bool:
@@ -299,23 +383,30 @@ def _pick_and_place(
     """Lift the wire out of the rollers, carry it, lower it: None if any leg fails."""
     robot, world = cell.robot, cell.world
     up = cell.machine.rotation[:, 2] * LIFT
-    raised_here, raised_there = (
-        pin.SE3(here.rotation, here.translation + up),
-        pin.SE3(there.rotation, there.translation + up),
-    )
-    lift = cartesian_path(robot, here, raised_here, q, world=world)
+    lift = cartesian_path(robot, here, pin.SE3(here.rotation, here.translation + up), q, world=world)
     if not lift.success:
         return None
-    above = solve_ik(robot, raised_there, goal, world=world, options=IKOptions(restarts=0))
+    carry = _carry(cell, lift.configurations[-1], there, goal, time_s)
+    if carry is None:
+        return None
+    return Motion("pick_and_place", np.vstack([lift.configurations, carry.path[1:]]))
+
+
+def _carry(cell: BendingCell, q: np.ndarray, there: pin.SE3, goal: np.ndarray, time_s: float) -> Motion | None:
+    """From ``q`` (the wire clear of the rollers) to above ``there`` (RRT-Connect) and down into
+    it: None if either leg fails."""
+    robot, world = cell.robot, cell.world
+    raised = pin.SE3(there.rotation, there.translation + cell.machine.rotation[:, 2] * LIFT)
+    above = solve_ik(robot, raised, goal, world=world, options=IKOptions(restarts=0))
     if not above.success:
         return None
-    lower = cartesian_path(robot, raised_there, there, above.q, world=world)
+    lower = cartesian_path(robot, raised, there, above.q, world=world)
     if not lower.success:
         return None
-    carry = plan_motion(world, lift.configurations[-1], above.q, time_limit_s=time_s)
+    carry = plan_motion(world, q, above.q, time_limit_s=time_s)
     if not carry.success:
         return None
-    return Motion("pick_and_place", np.vstack([lift.configurations, carry.path[1:], lower.configurations[1:]]))
+    return Motion("pick_and_place", np.vstack([carry.path, lower.configurations[1:]]))
 
 
 def _at(x: float, y: float, z: float) -> pin.SE3:

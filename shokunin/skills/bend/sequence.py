@@ -55,18 +55,26 @@ class SequencePlanner:
     """Feasible bending orders of a :class:`BendingSet`, cheapest first, one per :meth:`next`.
 
     ``check(order)`` says why the last bend of ``order`` cannot be made after the others ("" if
-    it can); by default the machine's wire model decides. Each prefix is checked once."""
+    it can); by default the machine's wire model decides. Each prefix is checked once. Orders
+    start with ``done`` (bends already made) and run through no prefix of ``invalid``."""
 
     def __init__(
-        self, bending: BendingSet, bender: Bender | None = None, check: Callable[[tuple[int, ...]], str] | None = None
+        self,
+        bending: BendingSet,
+        bender: Bender | None = None,
+        check: Callable[[tuple[int, ...]], str] | None = None,
+        done: tuple[int, ...] = (),
+        invalid: dict[tuple[int, ...], str] | None = None,
     ):
         self.bending = bending
         self.bender = bender if bender is not None else Bender()
         self.check = check if check is not None else self._machine_check
-        self.invalid: dict[tuple[int, ...], str] = {}  # pruned prefix -> why
+        self.invalid: dict[tuple[int, ...], str] = dict(invalid or {})  # pruned prefix -> why
         self.checked = 0  # prefixes checked
         self.timed_out = False
-        self._frontier: list[tuple[int, int, int, tuple[int, ...]]] = [(0, 0, 0, ())]
+        # orders go on from ``done``, the bends made already (re-planning mid-way)
+        self._frontier: list[tuple[int, int, int, tuple[int, ...]]] = [(*order_costs(done), -len(done), tuple(done))]
+        self._done = tuple(done)
         self._rolls = bending.rolls()
         self._straight = Wire.straight(bending.length, PLAN_STEP, bending.start, bending.frame)
         self._shape = functools.lru_cache(maxsize=SHAPES_KEPT)(self._bent)
@@ -84,7 +92,7 @@ class SequencePlanner:
             pnp, unstable, _, prefix = heapq.heappop(self._frontier)
             if self._pruned(prefix):
                 continue
-            if prefix:
+            if len(prefix) > len(self._done):  # the bends made were checked when they were planned
                 self.checked += 1
                 reason = self.check(prefix)
                 if reason:

@@ -41,6 +41,8 @@ MIN_POINTS = 30  # cloud points within reach of the primitive needed to fit it
 MIN_FITNESS = 0.5  # share of the primitive's points that must find the cloud after the fit
 REACH = 0.015  # m: how far a cloud point may lie from the primitive's nominal pose and still count
 TOLERANCE = 0.003  # m: a fitted primitive point matches the cloud within this (about a sleeved wire's diameter)
+MAX_TURN = np.radians(20.0)  # rad: a turn about the bend's axis is sought within this either way
+TURN_GRID = np.radians(0.5)  # rad: ... first on a grid this fine
 
 
 class SpringbackError(ValueError):
@@ -150,6 +152,7 @@ def measure_springback(
     min_fitness: float = MIN_FITNESS,
     reach: float = REACH,
     tolerance: float = TOLERANCE,
+    pivot: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> SpringbackMeasurement:
     """The springback between two captures of the bent wire (Fig. 5.13(c)).
 
@@ -164,6 +167,12 @@ def measure_springback(
     fitted rotation is then reduced to its swing, the least rotation that turns the axis the way
     the fit turned it, before δθ is taken.
 
+    With the bend's ``pivot`` (a point on the centre roller's axis and its direction: the wire
+    past the bend turns about it as it springs back), each fit is that one turn instead
+    (:func:`fit_turn`), and δθ the difference of the two turns. A free rigid fit of a thin
+    wire's sparse points slides along the wire and rolls about it; one turn about a known axis
+    is pinned down by a straight stretch a few centimetres long.
+
     Not measurable (``angle`` None, ``reason`` says which cloud and why) when a cloud has fewer
     than ``min_points`` points within ``reach`` of the primitive, or when after the fit fewer than
     ``min_fitness`` of the primitive's points lie within ``tolerance`` of the cloud (the wire is
@@ -173,7 +182,7 @@ def measure_springback(
     if not primitive.has_points():
         raise ValueError("the wire primitive has no points")
     axis = _straight_axis(np.asarray(primitive.points), tolerance)
-    rotations = []
+    turns, rotations = [], []
     for name, points in (("pressed", pressed_cloud), ("released", released_cloud)):
         cloud = _point_cloud(points)
         near = int(np.count_nonzero(np.asarray(cloud.compute_point_cloud_distance(primitive)) <= reach))
@@ -183,17 +192,66 @@ def measure_springback(
                 f"{name} cloud: {near} points within {reach * 1e3:g} mm of the "
                 f"primitive, fewer than {min_points} (occluded)",
             )
-        rotation, fitness = _fit_rotation(primitive, cloud, reach, tolerance)
+        if pivot is not None:
+            turn, fitness = fit_turn(np.asarray(primitive.points), np.asarray(cloud.points), pivot, reach, tolerance)
+            turns.append(turn)
+        else:
+            rotation, fitness = _fit_rotation(primitive, cloud, reach, tolerance)
+            rotations.append(rotation if axis is None else rotation_between(axis, rotation @ axis))  # its swing
         if fitness < min_fitness:
             return SpringbackMeasurement(
                 None,
                 f"{name} cloud: the fitted primitive finds the cloud at {fitness:.0%} "
                 f"of its points, under {min_fitness:.0%} (occluded)",
             )
-        rotations.append(rotation if axis is None else rotation_between(axis, rotation @ axis))  # its swing
+    if pivot is not None:
+        return SpringbackMeasurement(abs(turns[0] - turns[1]), "")
     pressed, released = rotations
     cosine = (np.trace(pressed.T @ released) - 1.0) / 2.0
     return SpringbackMeasurement(float(np.arccos(np.clip(cosine, -1.0, 1.0))), "")
+
+
+def fit_turn(
+    primitive: np.ndarray,
+    cloud: np.ndarray,
+    pivot: tuple[np.ndarray, np.ndarray],
+    reach: float = REACH,
+    tolerance: float = TOLERANCE,
+    span: float = MAX_TURN,
+) -> tuple[float, float]:
+    """The turn (rad, within ±``span``) of the primitive about the ``pivot`` axis that best lays it
+    on the cloud's points within ``reach`` of it: least mean squared distance from those points
+    to the turned primitive, each counted up to ``tolerance`` (an outlier weighs no more than a
+    miss), on a TURN_GRID grid and then refined. Returns the turn and the share of the
+    primitive's points then within ``tolerance`` of the cloud."""
+    from scipy.optimize import minimize_scalar
+    from scipy.spatial import cKDTree
+
+    point, direction = np.asarray(pivot[0], dtype=float), np.asarray(pivot[1], dtype=float)
+    direction = direction / np.linalg.norm(direction)
+    steps = np.linspace(0.0, 1.0, 5)[:-1]
+    dense = np.vstack([a + steps[:, None] * (b - a) for a, b in zip(primitive[:-1], primitive[1:])] + [primitive[-1:]])
+    seen = cloud[cKDTree(primitive).query(cloud)[0] <= reach]
+
+    def turned(angle: float) -> np.ndarray:
+        return (dense - point) @ _about(direction, angle).T + point
+
+    def cost(angle: float) -> float:
+        return float(np.mean(np.minimum(cKDTree(turned(angle)).query(seen)[0], tolerance) ** 2))
+
+    grid = np.arange(-span, span + TURN_GRID / 2, TURN_GRID)
+    best = grid[int(np.argmin([cost(angle) for angle in grid]))]
+    angle = float(
+        minimize_scalar(cost, bounds=(best - TURN_GRID, best + TURN_GRID), method="bounded", options={"xatol": 1e-5}).x
+    )
+    fitness = float(np.mean(cKDTree(seen).query(turned(angle)[::4])[0] <= tolerance)) if len(seen) else 0.0
+    return angle, fitness
+
+
+def _about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """The rotation by ``angle`` about the unit ``axis``."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * k @ k
 
 
 def _point_cloud(points: np.ndarray) -> o3d.geometry.PointCloud:

@@ -1,0 +1,295 @@
+"""One bend of the bend tree (thesis Fig. 5.13): into the bending pose, the angle the springback
+model says to command, the bend, a capture while the roller presses and one after release, the
+springback measured from the two and the model updated (or the update skipped, and why); a
+stalled bend retried once after the drive is reset and homed, else a safe stop."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+
+from shokunin import lazy
+from shokunin.actions.bend.job import BendJob
+from shokunin.actions.cell_action import CellAction
+from shokunin.actions.figures import FIGURES, recovery
+from shokunin.runtime.clock import Event
+from shokunin.runtime.errors import DeviceFault
+from shokunin.runtime.node import Action, Condition
+from shokunin.runtime.ports import In, Out
+from shokunin.runtime.registry import register
+
+pin = lazy.load("pinocchio")
+
+ROLLER_CLEARANCE = 0.002  # m: a cloud point this near a roller is the roller's
+PLATE_CLEARANCE = 0.01  # m: ... and this near the machine's top plate, the plate's
+WIRE_REACH = 0.015  # m: a cloud point this far from the wire's primitive is not the wire
+
+
+@register
+class MoveToBend(CellAction):
+    """Move the arm holding the wire into the bending pose of ``step``: the plan's motion from
+    the pickup or the last bend (pulling the wire on between the rollers, or a pick-and-place).
+    FAILURE naming why when the arm refuses or stalls (the tree prunes that step and re-plans)."""
+
+    PORTS = (In("job", BendJob, doc="the plan"), In("step", int, doc="the step of the order"))
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        plan, step = inputs["job"].plan, inputs["step"]
+        if step == plan.first and plan.entry is not None:
+            motion = plan.entry
+        elif step > plan.first:
+            motion = plan.motions[step - 1 - plan.first]
+        else:
+            raise RuntimeError(f"the plan has no motion into step {step} (it starts at step {plan.first})")
+        return self.move(motion.path, cancel)
+
+
+@register
+class PredictBend(Action):
+    """The roller angle for ``step``'s bend: where the bending roller touches the wire, plus the
+    angle to bend it to, the goal's corrected by the springback model (θ with θ − f(θ) = θ_goal,
+    eq. 5.6) once it has a measurement and ``compensate`` is on, else the goal's own."""
+
+    PORTS = (
+        In("job", BendJob, doc="the plan"),
+        In("step", int, doc="the step of the order"),
+        In("springback", object, doc="the springback model"),
+        In("compensate", bool, True, "correct the angle for the springback"),
+        Out("roller_deg", float, "the roller's angle to bend to, degrees from the machine's zero"),
+        Out("touch_deg", float, "where the roller touches the wire, degrees"),
+        Out("unmodelled", bool, "bent without a model: the two-time first bend presses again once it has one"),
+    )
+
+    def update(self) -> Status:
+        job, model = self.get("job"), self.get("springback")
+        step = self.get("step")
+        goal = job.bending.bends[job.bend_at(step)].angle
+        compensated = self.get("compensate") and model.ready
+        angle = model.corrected_angle(goal) if compensated else goal
+        touch = job.touch(step)
+        self.set("roller_deg", float(np.degrees(touch + angle)))
+        self.set("touch_deg", float(np.degrees(touch)))
+        self.set("unmodelled", bool(self.get("compensate") and not model.ready))
+        return Status.SUCCESS
+
+
+@register
+class SecondPressDue(Condition):
+    """The two-time first bend (§5.4.3): SUCCESS when this bend was pressed without a model and the
+    model now has one, so it is pressed again to the corrected angle."""
+
+    PORTS = (In("unmodelled", bool, doc="the bend was pressed without a model"), In("springback", object))
+
+    def check(self) -> bool:
+        return bool(self.get("unmodelled") and self.get("springback").ready)
+
+
+@register
+class CaptureWire(CellAction):
+    """Capture the cell (world frame) with the arm where it stands: the wire, to measure its
+    springback or its shape. FAILURE when the frame is dropped."""
+
+    PORTS = (Out("cloud", np.ndarray, "the capture, world frame (n x 3)"), FIGURES)
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        self.measured.add("captures", 1, digits=0)
+        return {"cloud": self.capture()}
+
+
+@register
+class FitSpringback(CellAction):
+    """The springback of ``step``'s bend from the capture while the roller pressed and the one
+    after release (Fig. 5.13(c)): the wire's points past the bend (off the rollers and the plate),
+    the primitive of the straight stretch there as the plan has it fitted to each by a turn about
+    the centre roller's axis, δθ the difference of the turns. Writes the measurement, or why there
+    is none (the wire occluded, a capture lost, no straight stretch to fit)."""
+
+    PORTS = (
+        In("job", BendJob, doc="the plan"),
+        In("step", int, doc="the step of the order"),
+        In("pressed", object, doc="the capture while the roller pressed (None: lost)"),
+        In("released", object, doc="the capture after release (None: lost)"),
+        In("reached_deg", float, doc="the roller angle the bend went to"),
+        In("touch_deg", float, doc="where the roller touched the wire"),
+        In("machine", "pinocchio.SE3", doc="the machine's frame, as detected"),
+        Out("measurement", object, "the springback seen, or why not (shokunin.skills.bend.springback)"),
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        from shokunin.skills.bend.springback import SpringbackMeasurement, measure_springback
+        from shokunin.skills.geometry.transforms import transformed
+
+        job, step = inputs["job"], inputs["step"]
+        wrapped = np.radians(inputs["reached_deg"] - inputs["touch_deg"])
+        in_world = job.wire_in_world(self.robot.fk(self.q(cancel)))
+        primitive, rest = (transformed(points, in_world) for points in job.segment(step, wrapped))
+        if len(primitive) < 10:
+            return {"measurement": SpringbackMeasurement(None, "no straight stretch past the bend to fit")}
+        clouds = []
+        for name, roller in (("pressed", inputs["reached_deg"]), ("released", 0.0)):  # released: back at its zero
+            cloud = inputs[name]
+            if cloud is None:
+                return {"measurement": SpringbackMeasurement(None, f"the {name} capture was lost")}
+            clouds.append(off_machine(cloud, job, inputs["machine"], np.radians(roller), primitive, rest))
+        machine = inputs["machine"]
+        pivot = (machine.translation, machine.rotation[:, 2])  # the centre roller's axis: the wire turns about it
+        return {"measurement": measure_springback(primitive, *clouds, pivot=pivot)}
+
+
+def off_machine(
+    cloud: np.ndarray, job: BendJob, machine: pin.SE3, roller: float, near: np.ndarray, other: np.ndarray | None = None
+) -> np.ndarray:
+    """The capture's points within WIRE_REACH of ``near`` (the wire's primitive) and nearer it
+    than the ``other`` parts of the wire, less those on the machine's rollers (the bending
+    roller at ``roller`` rad) and its top plate."""
+    from scipy.spatial import cKDTree
+
+    from shokunin.skills.bend.bender import PILLAR_HEIGHT
+    from shokunin.skills.geometry.transforms import transformed
+
+    distance = cKDTree(near).query(cloud)[0]
+    keep = distance < WIRE_REACH
+    if other is not None and len(other):
+        keep &= distance < cKDTree(other).query(cloud)[0]
+    cloud = cloud[keep]
+    local = transformed(cloud, machine.inverse())
+    keep = local[:, 2] > PLATE_CLEARANCE
+    band = local[:, 2] < PILLAR_HEIGHT + ROLLER_CLEARANCE
+    for centre, radius in job.cell.bender.rollers(roller).values():
+        keep &= ~(band & (np.linalg.norm(local[:, :2] - centre, axis=1) < radius + ROLLER_CLEARANCE))
+    return cloud[keep]
+
+
+@register
+class UpdateSpringback(Action):
+    """Feed the measured springback to the model (ridge regression, eq. 5.7) with the angle the
+    roller bent the wire to. FAILURE, naming why, when there is no measurement (the tree skips
+    the update); one more than 10° off the prediction is an outlier: journaled as a
+    ``springback_outlier`` recovery and not used."""
+
+    PORTS = (
+        In("measurement", object, doc="the springback seen, or why not"),
+        In("springback", object, doc="the springback model: updated"),
+        In("reached_deg", float, doc="the roller angle the bend went to"),
+        In("touch_deg", float, doc="where the roller touched the wire"),
+        FIGURES,
+    )
+
+    def update(self) -> Status:
+        measurement, model = self.get("measurement"), self.get("springback")
+        if not measurement.measurable:
+            self.feedback_message = measurement.reason
+            return Status.FAILURE
+        angle = float(np.radians(self.get("reached_deg") - self.get("touch_deg")))
+        if not model.update(angle, measurement.angle):
+            predicted = np.degrees(model.predict(angle))
+            recovery(
+                self,
+                "springback_outlier",
+                measured_deg=round(float(np.degrees(measurement.angle)), 2),
+                predicted_deg=round(float(predicted), 2),
+            )
+        return Status.SUCCESS
+
+
+@register
+class SkipSpringbackUpdate(Action):
+    """The springback could not be measured: the model stays as it was, and the next bend is
+    compensated with it; a ``springback_update_skipped`` recovery names why."""
+
+    PORTS = (In("measurement", object, doc="why the springback was not measured"), FIGURES)
+
+    def update(self) -> Status:
+        recovery(self, "springback_update_skipped", reason=self.get("measurement").reason)
+        return Status.SUCCESS
+
+
+@register
+class RecoverBender(CellAction):
+    """The bend failed (a stall, the drive not answering): reset the drive's fault and home it,
+    so the bend can be retried; a ``bend_retried`` recovery names why it failed."""
+
+    PORTS = (FIGURES,)
+
+    def initialise(self) -> None:
+        recovery(self, "bend_retried")
+        super().initialise()
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        from shokunin.actions.bend.machine import HOME_S
+
+        end = self.bus.clock.now() + HOME_S
+        while not cancel.wait(0.05):  # the driver may be re-homing the drive of itself (a stall)
+            state = self.bus.state("bender")
+            if state is not None and state.message["homed"] and not state.message["moving"]:
+                return True
+            if self.bus.clock.now() > end:
+                break
+        reply = self.bus.request("bender", "reset", timeout_s=5.0)
+        while not cancel.wait(0.05):
+            state = self.bus.state("bender")
+            if state is not None and state.message["done"] >= reply["motion"]:
+                return bool(state.message["homed"])
+            if state is not None and state.message["failed"] >= reply["motion"]:
+                raise RuntimeError(f"the bender could not be reset: {state.message['error']}")
+        return False
+
+
+@register
+class SafeStop(CellAction):
+    """The bend failed again: stop the roller, journal the wire's state (the bends made, the one
+    that failed) and end the run as a fault (exit 3), with the reason."""
+
+    PORTS = (In("job", BendJob, doc="the plan"), In("step", int, doc="the step that failed"))
+
+    def initialise(self) -> None:
+        job, step = self.get("job"), self.get("step")
+        failed = self.context.last_failure
+        self.why = failed[1] if failed else "the bend failed"
+        self.context.emit("wire_state", node=self.path, bends_made=list(job.done), failed_bend=job.bend_at(step))
+        super().initialise()
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        self.bus.request("bender", "stop")
+        raise DeviceFault("bender", f"bend {inputs['job'].bend_at(inputs['step'])} failed twice: {self.why}")
+
+
+@register
+class MarkBent(CellAction):
+    """``step``'s bend is made: it joins the bends done, and the result gets its row: the goal,
+    the angle bent to, the springback measured (None where skipped) and, in a simulated cell,
+    the true one."""
+
+    PORTS = (
+        In("job", BendJob, doc="the plan"),
+        In("step", int, doc="the step of the order"),
+        In("measurement", object, doc="the springback seen, or why not"),
+        In("reached_deg", float, doc="the roller angle the bend went to"),
+        In("touch_deg", float, doc="where the roller touched the wire"),
+        In("springback", object, doc="the springback model"),
+        FIGURES,
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        job, step, measurement, model = inputs["job"], inputs["step"], inputs["measurement"], inputs["springback"]
+        index = job.bend_at(step)
+        job.done.append(index)
+        row = {
+            "bend": index,
+            "goal_deg": round(float(np.degrees(job.bending.bends[index].angle)), 2),
+            "commanded_deg": round(inputs["reached_deg"] - inputs["touch_deg"], 2),
+            "springback_deg": round(float(np.degrees(measurement.angle)), 2) if measurement.measurable else None,
+            "model": [round(model.a, 4), round(float(np.degrees(model.b)), 3)],
+        }
+        world = self.cell.simulated_world()
+        wire = world.wire if world is not None else None
+        if wire is not None and len(wire.bends) == len(job.done):  # the true wire took this bend: the latest
+            true = wire.bends[-1]
+            row.update(
+                true_springback_deg=round(float(np.degrees(true.springback)), 2),
+                true_angle_deg=round(float(np.degrees(true.angle)), 2),
+            )
+        self.measured.append("bends_made", row)
+        return True

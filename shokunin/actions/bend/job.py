@@ -1,0 +1,118 @@
+"""What the bend tree knows of its work: the goal, the bending set fitted to it, the plan, and the
+wire as the plan has it at each step: the shape it should have, where it lies in the world for
+the hand's pose, the roller angle at which the bending roller touches it. Shared by the bend
+workflow's actions through the blackboard entry ``job``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shokunin import lazy
+
+pin = lazy.load("pinocchio")
+
+SHAPES = ("pentagon", "polygon3d", "curve3d", "helix", "spiral")  # shokunin.skills.bend.goals, by name
+SEGMENT = (0.008, 0.1)  # m past a bend's arc: the straight stretch its springback is measured on, at most
+
+
+def goal_curve(shape: str):
+    """The goal's dense points (m, k × 3): a named shape, or a file of k × 3 points in mm
+    (``.npy``, or text: ``.csv``, ``.txt``, one point a line). ValueError naming what is wrong."""
+    from pathlib import Path
+
+    from shokunin.skills.bend import goals
+
+    named = {
+        "pentagon": goals.pentagon,
+        "polygon3d": goals.polygon_3d,
+        "curve3d": lambda: goals.random_spline(0),
+        "helix": goals.helix,
+        "spiral": goals.spiral,
+    }
+    if shape in named:
+        return named[shape]()
+    path = Path(shape)
+    if path.suffix not in (".npy", ".csv", ".txt"):
+        raise ValueError(f"shape {shape!r} is neither one of {', '.join(SHAPES)} nor a .npy, .csv or .txt file")
+    if not path.is_file():
+        raise ValueError(f"shape: no such curve file: {shape}")
+    try:
+        delimiter = "," if path.suffix == ".csv" else None
+        points = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter=delimiter)
+    except ValueError as exc:
+        raise ValueError(f"shape {shape}: not a table of numbers ({exc})") from None
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2 or not np.isfinite(points).all():
+        raise ValueError(f"shape {shape}: a curve is k × 3 finite points (mm), k ≥ 2; got shape {points.shape}")
+    from shokunin.skills.bend.goals import DENSE_STEP
+    from shokunin.skills.bend.parameters import resample
+
+    return resample(points * 1e-3, DENSE_STEP)
+
+
+@dataclass
+class BendJob:
+    """The goal (dense points, its own frame), the bending set fitted to it with the handle and
+    the wire's whole length, the cell it was planned in and its plan; the bends made so far."""
+
+    goal: np.ndarray
+    bending: object  # shokunin.skills.bend.wire.BendingSet
+    cell: object  # shokunin.skills.bend.motion.BendingCell, around the detected machine
+    plan: object  # shokunin.skills.bend.motion.BendPlan
+    done: list[int] = field(default_factory=list)  # bends made, in order
+    invalid: dict = field(default_factory=dict)  # prefixes whose motion failed when run, and why
+
+    @property
+    def steps(self) -> list[int]:
+        return list(range(len(self.bending.bends)))
+
+    def bend_at(self, step: int) -> int:
+        """The bend made at ``step`` of the order."""
+        return self.plan.order[step]
+
+    def shape(self, prefix) -> object:
+        """The wire as planned after the bends of ``prefix``, in that order."""
+        from shokunin.skills.bend.sequence import PLAN_STEP
+        from shokunin.skills.bend.wire import Wire
+
+        bending = self.bending
+        wire = Wire.straight(bending.length, PLAN_STEP, bending.start, bending.frame)
+        rolls = bending.rolls()
+        for index in prefix:
+            bend = bending.bends[index]
+            wire = wire.bent(bend.position, bend.angle, rolls[index], bending.radius)
+        return wire
+
+    def touch(self, step: int) -> float:
+        """The roller angle (rad) at which the bending roller touches the wire at ``step``, as
+        the plan has the wire then."""
+        index = self.bend_at(step)
+        bend = self.bending.bends[index]
+        found = self.cell.bender.check(
+            self.shape(self.plan.order[:step]), bend.position, bend.angle, self.bending.rolls()[index]
+        )
+        return found.start_angle if np.isfinite(found.start_angle) else self.cell.bender.straight_start_angle()
+
+    def wire_in_world(self, tcp: pin.SE3) -> pin.SE3:
+        """The plan's wire frame in the world with the hand at ``tcp``: where the goal's points lie."""
+        from shokunin.skills.bend.motion import HOLD
+
+        bending = self.bending
+        hold_in_wire = pin.SE3(bending.frame, bending.start + HOLD * bending.frame[:, 1])
+        return tcp * self.plan.grasp.plan.grasp.object_T_tcp.inverse() * hold_in_wire.inverse()
+
+    def segment(self, step: int, wrapped: float) -> tuple[np.ndarray, np.ndarray]:
+        """The straight stretch of wire past the bend of ``step`` (from SEGMENT[0] past its arc to
+        the next bend, SEGMENT[1] at most), as the plan has it wrapped to ``wrapped`` rad, in the
+        plan's wire frame: the primitive its springback is measured on (the bends beyond were
+        made as they were, not as planned); and the rest of the wire."""
+        index = self.bend_at(step)
+        bend = self.bending.bends[index]
+        radius = self.bending.radius
+        wire = self.shape(self.plan.order[:step]).bent(bend.position, wrapped, self.bending.rolls()[index], radius)
+        end = bend.position + wrapped * radius
+        stop = min([b.position for b in self.bending.bends if b.position > end] + [end + SEGMENT[1]])
+        keep = (wire.s >= end + SEGMENT[0]) & (wire.s <= stop)
+        return wire.points[keep], wire.points[(wire.s < end + SEGMENT[0] / 2) | (wire.s > stop)]

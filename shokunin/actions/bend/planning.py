@@ -1,0 +1,284 @@
+"""The bend tree's planning (thesis Fig. 5.7): the goal, the machine found by the camera, the
+parameterization (Algorithm 4) and the task and motion plan (Algorithm 5), re-planned from the
+bends made when a motion fails as it runs; and taking the wire where it lies."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from shokunin import lazy
+from shokunin.actions.bend.job import SHAPES, BendJob, goal_curve
+from shokunin.actions.cell_action import CellAction
+from shokunin.actions.figures import FIGURES, recovery
+from shokunin.runtime.clock import Event
+from shokunin.runtime.node import Action
+from shokunin.runtime.ports import In, InOut, Out
+from shokunin.runtime.registry import register
+
+pin = lazy.load("pinocchio")
+o3d = lazy.load("open3d")
+
+SEGMENT_REACH = 0.1  # m: the machine's points lie within this of its nominal frame (sideways)
+MACHINE_ICP = (0.01, 0.004, 0.002)  # m: coarse to fine correspondence distances, fitting the machine's model
+MODEL_STEP = 0.002  # m between the machine model's points
+MIN_MACHINE_FIT = 0.5  # share of the model's points the fitted cloud must find
+TOLERANCE = 5e-4  # m: ε, the parameterization's mean error (Table 5.2)
+PLANNING_TIMEOUT_S = 120.0
+
+
+@register
+class StartBend(Action):
+    """The bend's goal and what is known before any bend: ``shape`` (a named goal or a curve
+    file) as dense points; the springback model, empty. FAILURE naming why when the cell has no
+    bending machine or no wire, or the wire is too short for the goal and the hand's handle. A
+    shape that is neither a name nor a readable curve file is refused when the tree loads."""
+
+    PORTS = (
+        In("shape", str, "pentagon", f"{', '.join(SHAPES)}, or a curve file (k x 3 points, mm: .npy, .csv, .txt)"),
+        Out("goal", np.ndarray, "the goal's dense points (m, its own frame)"),
+        Out("springback", object, "the springback model (shokunin.skills.bend.springback), nothing measured yet"),
+    )
+
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        binding = ports.get("shape")
+        if binding is None or binding.key is not None:
+            return []
+        try:
+            goal_curve(str(binding.literal))
+        except ValueError as exc:
+            return [str(exc)]
+        return []
+
+    def setup(self, **kwargs) -> None:
+        from shokunin.cell import cell_of
+
+        super().setup(**kwargs)
+        self.scene = cell_of(self).scene
+
+    def update(self):
+        from py_trees.common import Status
+
+        from shokunin.skills.bend.motion import HANDLE
+        from shokunin.skills.bend.springback import SpringbackModel
+
+        scene = self.scene
+        if scene.machine is None or scene.wire is None:
+            self.feedback_message = f"scene {scene.id!r} has no bending machine and wire to bend (scenes/bend.yaml)"
+            return Status.FAILURE
+        goal = goal_curve(self.get("shape"))
+        length = float(np.linalg.norm(np.diff(goal, axis=0), axis=1).sum())
+        if length + HANDLE > scene.wire.length:
+            self.feedback_message = (
+                f"the goal needs {length * 1e3:.0f} mm of wire and the hand {HANDLE * 1e3:.0f} mm: "
+                f"the wire is {scene.wire.length * 1e3:.0f} mm"
+            )
+            return Status.FAILURE
+        self.set("goal", goal)
+        self.set("springback", SpringbackModel())
+        return Status.SUCCESS
+
+
+@register
+class DetectMachine(CellAction):
+    """Find the bending machine with the camera (as the thesis's scanner does): the capture's
+    points about the machine's place in the scene, fitted by ICP with its model (the top plate
+    and the three rollers, the bending roller at its zero: home it first). ``machine`` is its
+    frame where it really stands; the result notes how far that is from the scene's. FAILURE
+    naming why when too little of the machine is seen."""
+
+    PORTS = (Out("machine", "pinocchio.SE3", "the machine's frame (world), as detected"), FIGURES)
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        from shokunin.scene import machine_frame
+        from shokunin.skills.geometry.transforms import transformed
+
+        nominal = machine_frame(self.scene.machine)
+        cloud = transformed(self.capture(), nominal.inverse())  # machine frame, as the scene has it
+        near = (np.abs(cloud[:, :2]).max(axis=1) < SEGMENT_REACH) & (cloud[:, 2] > -0.01) & (cloud[:, 2] < 0.05)
+        seen = _cloud(cloud[near])
+        model = _cloud(machine_model(self.scene.wire.diameter / 2))
+        registration = o3d.pipelines.registration
+        estimate = registration.TransformationEstimationPointToPoint()
+        transformation, result = np.eye(4), None
+        for distance in MACHINE_ICP:
+            result = registration.registration_icp(model, seen, distance, transformation, estimate)
+            transformation = result.transformation
+        if result.fitness < MIN_MACHINE_FIT:
+            raise RuntimeError(
+                f"the machine is not where the scene has it: its model finds {result.fitness:.0%} of its "
+                f"points in the capture ({int(near.sum())} points near it)"
+            )
+        found = nominal * pin.SE3(np.asarray(transformation)[:3, :3].copy(), np.asarray(transformation)[:3, 3].copy())
+        moved = nominal.actInv(found.translation)
+        turned = np.degrees(np.linalg.norm(pin.log3(nominal.rotation.T @ found.rotation)))
+        self.measured.set(
+            machine_offset_mm=[round(float(v) * 1e3, 2) for v in moved],
+            machine_turn_deg=round(float(turned), 2),
+            machine_fit_rmse_mm=round(float(result.inlier_rmse) * 1e3, 3),
+        )
+        return {"machine": found}
+
+
+def machine_model(wire_radius: float) -> np.ndarray:
+    """Points on what the camera above sees of the machine (machine frame): its top plate outside
+    the rollers, and the rollers' tops and sides, the bending roller at its zero."""
+    from shokunin.skills.bend.bender import BODY_HALF, PILLAR_HEIGHT, Bender
+
+    grid = np.arange(-BODY_HALF, BODY_HALF + 1e-9, MODEL_STEP)
+    x, y = np.meshgrid(grid, grid)
+    plate = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    rollers = Bender(wire_radius).rollers(0.0).values()
+    for centre, radius in rollers:
+        plate = plate[np.linalg.norm(plate[:, :2] - centre, axis=1) > radius]
+    parts = [plate]
+    for centre, radius in rollers:
+        r = np.arange(0.0, radius, MODEL_STEP)
+        angles = np.linspace(0.0, 2 * np.pi, 48, endpoint=False)
+        rings = [(centre + ri * np.column_stack([np.cos(angles), np.sin(angles)])) for ri in r]
+        top = np.vstack(rings)
+        parts.append(np.column_stack([top, np.full(len(top), PILLAR_HEIGHT)]))
+        heights = np.arange(0.0, PILLAR_HEIGHT, MODEL_STEP)
+        side = centre + radius * np.column_stack([np.cos(angles), np.sin(angles)])
+        parts.append(np.column_stack([np.tile(side, (len(heights), 1)), np.repeat(heights, len(side))]))
+    return np.vstack(parts)
+
+
+def _cloud(points: np.ndarray):
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=float)))
+
+
+def bending_cell(scene, robot, machine: pin.SE3):
+    """The planners' cell: the arm, the machine where it was detected, the table, and the wire's
+    rest (which the held wire may touch)."""
+    from shokunin.scene import collision_shape
+    from shokunin.skills.bend.bender import Bender
+    from shokunin.skills.bend.motion import BendingCell
+
+    cell = BendingCell(robot, Bender(scene.wire.diameter / 2), machine)
+    for obj in scene.objects:
+        if obj.role == "obstacle" and obj.name != "table":
+            cell.add_rest(obj.name, collision_shape(obj.shape), obj.pose)
+    return cell
+
+
+@register
+class PlanBending(CellAction):
+    """Algorithm 4 and 5: the goal parameterized (coarse to fine, ε 0.5 mm) for the machine's
+    roller and the wire, the hand's straight handle added before it and the wire's length after;
+    then bending orders, common grasps rated by the load they bear, and the motions (pulling, or
+    pick-and-place), with taking the wire where it lies. The result notes each stage's seconds
+    (Tables 5.3–5.4). FAILURE naming why when no plan is found."""
+
+    PORTS = (
+        In("goal", np.ndarray, doc="the goal's dense points"),
+        In("machine", "pinocchio.SE3", doc="the machine's frame, as detected"),
+        In("timeout_s", float, PLANNING_TIMEOUT_S, "s the planner may take"),
+        Out("job", BendJob, "the plan and what it was planned for"),
+        Out("steps", list, "the bends' places in the order, 0 to m - 1"),
+        FIGURES,
+    )
+
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return cls.check_range(ports, "timeout_s", 0.0, above=True)
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        from shokunin.skills.bend import parameters
+        from shokunin.skills.bend.motion import plan_bending, with_handle
+        from shokunin.skills.bend.wire import BendingSet
+
+        started = time.perf_counter()
+        cell = bending_cell(self.scene, self.robot, inputs["machine"])
+        _, fine = parameters.parameterize(inputs["goal"], cell.bender.radius, TOLERANCE)
+        handled = with_handle(fine.bending)
+        bending = BendingSet(
+            handled.bends, self.scene.wire.length, handled.radius, handled.start, handled.frame
+        )  # the wire as long as it is: its tail beyond the goal
+        self.measured.set(parameterize_s=round(time.perf_counter() - started, 3), bends=len(bending.bends))
+        self.measured.set(fit_mean_error_mm=round(fine.mean_error * 1e3, 3))
+        plan = plan_bending(cell, bending, timeout=inputs["timeout_s"], lying=self.scene.wire.pose)
+        self._note(plan)
+        if not plan.success:
+            raise RuntimeError(f"no bending plan: {plan.reason}")
+        job = BendJob(inputs["goal"], bending, cell, plan)
+        return {"job": job, "steps": job.steps}
+
+    def _note(self, plan) -> None:
+        self.measured.add("sequence_s", plan.sequence_s)
+        self.measured.add("grasp_s", plan.grasp_s)
+        self.measured.add("motion_s", plan.motion_s)
+        self.measured.set(
+            order=list(plan.order),
+            wire_grasp=plan.grasp.plan.grasp.name if plan.grasp else None,
+            motions=[motion.kind for motion in plan.motions],
+        )
+
+
+@register
+class Replan(PlanBending):
+    """A motion failed as it ran: that bend after the bends made is pruned (fed to the sequence
+    planner, Algorithm 5) and the rest planned again from where the arm holds the wire now, with
+    the grasp it holds. A ``replan`` recovery event names the pruned prefix. FAILURE naming why
+    when nothing is left to plan."""
+
+    PORTS = (
+        InOut("job", BendJob, doc="the plan that failed; the new one"),
+        In("step", int, doc="the step whose motion failed"),
+        In("timeout_s", float, PLANNING_TIMEOUT_S, "s the planner may take"),
+        FIGURES,
+    )
+
+    def initialise(self) -> None:
+        job, step = self.get("job"), self.get("step")
+        pruned = tuple(job.plan.order[: step + 1])
+        job.invalid[pruned] = (self.context.last_failure or ("", "the motion failed"))[1]
+        recovery(self, "replan", pruned=list(pruned), done=list(job.done))
+        super().initialise()
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        from shokunin.skills.bend.motion import plan_bending
+
+        job = inputs["job"]
+        plan = plan_bending(
+            job.cell,
+            job.bending,
+            grasps=[job.plan.grasp.plan.grasp],
+            timeout=inputs["timeout_s"],
+            done=tuple(job.done),
+            q_now=self.q(cancel),
+            invalid=job.invalid,
+        )
+        self._note(plan)
+        if not plan.success:
+            raise RuntimeError(f"no plan from the {len(job.done)} bends made: {plan.reason}")
+        job.plan = plan
+        return {"job": job}
+
+
+@register
+class PickWire(CellAction):
+    """Take the wire where it lies with the plan's grasp: to its approach (RRT-Connect), in with
+    the fingers open, close. FAILURE naming why when the motion fails or the fingers close on no
+    wire."""
+
+    PORTS = (In("job", BendJob, doc="the plan"),)
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        from shokunin.scene import collision_world
+        from shokunin.skills.motion.planning import plan_motion
+
+        pickup = inputs["job"].plan.pickup
+        self.bus.request("gripper", "open")
+        motion = plan_motion(collision_world(self.scene, self.robot), self.q(cancel), pickup.approach[0])
+        if not motion.success:
+            raise RuntimeError(f"no path to the wire's approach: {motion.reason}")
+        if not self.move(motion.path, cancel) or not self.move(pickup.approach, cancel):
+            return False
+        closed = self.bus.request("gripper", "close")
+        if closed.get("holding") != self.scene.wire.name:
+            raise RuntimeError(f"the gripper closed on {closed.get('holding')!r}, not the wire")
+        return True

@@ -1,0 +1,73 @@
+"""The bend's result (thesis §5.5.2): the wire's final shape as the camera sees it against the
+goal, the ICP RMSE between them; in a simulated cell, the true wire's beside it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from shokunin import lazy
+from shokunin.actions.bend.bending import off_machine
+from shokunin.actions.bend.job import BendJob
+from shokunin.actions.cell_action import CellAction
+from shokunin.actions.figures import FIGURES
+from shokunin.runtime.clock import Event
+from shokunin.runtime.ports import In, Out
+from shokunin.runtime.registry import register
+
+pin = lazy.load("pinocchio")
+o3d = lazy.load("open3d")
+
+SHAPE_ICP = (0.01, 0.005, 0.003)  # m: coarse to fine correspondence distances, fitting the goal to the wire
+GOAL_STEP = 0.001  # m between the goal's points fitted
+
+
+@register
+class FinalShape(CellAction):
+    """Capture the bent wire where the arm holds it and fit the goal's points to it by ICP (from
+    where the plan says the wire lies): ``rmse_mm``, the thesis's measure, and the share of the
+    goal the capture covers. In a simulated cell the result also carries ``rmse_mm_true_sim``,
+    the goal fitted the same way to the true wire."""
+
+    PORTS = (
+        In("job", BendJob, doc="the plan"),
+        In("cloud", np.ndarray, doc="the final capture, world frame"),
+        In("machine", "pinocchio.SE3", doc="the machine's frame, as detected"),
+        Out("rmse_mm", float, "the ICP RMSE between the goal and the wire as seen, mm"),
+        FIGURES,
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        from shokunin.skills.geometry.transforms import transformed
+
+        job = inputs["job"]
+        tcp = self.robot.fk(self.q(cancel))
+        start = job.wire_in_world(tcp)
+        goal = job.goal[:: max(1, round(GOAL_STEP / 1e-4))]
+        planned = transformed(job.shape(job.done).points, start)
+        seen = off_machine(inputs["cloud"], job, inputs["machine"], 0.0, planned)
+        rmse, covered = fit_rmse(goal, seen, start)
+        self.measured.set(rmse_mm=round(rmse * 1e3, 3), goal_seen=round(covered, 3), wire_points=len(seen))
+        world = self.cell.simulated_world()
+        if world is not None and world.wire is not None:
+            true = transformed(world.wire.shape.points, world.pose(world.wire.stock.name, tcp))
+            self.measured.set(rmse_mm_true_sim=round(fit_rmse(goal, true, start)[0] * 1e3, 3))
+        return {"rmse_mm": round(rmse * 1e3, 3)}
+
+
+def fit_rmse(goal: np.ndarray, points: np.ndarray, start: pin.SE3) -> tuple[float, float]:
+    """The goal (its frame) fitted to ``points`` (world) by point-to-point ICP from ``start``: the
+    RMSE of its points that found the wire (m) and their share."""
+    if len(points) < 10:
+        raise RuntimeError(f"{len(points)} points of the wire seen: too few to fit the goal to")
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(goal))
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    registration = o3d.pipelines.registration
+    transformation, result = start.homogeneous, None
+    for distance in SHAPE_ICP:
+        result = registration.registration_icp(
+            source, target, distance, transformation, registration.TransformationEstimationPointToPoint()
+        )
+        transformation = result.transformation
+    return float(result.inlier_rmse), float(result.fitness)

@@ -1,0 +1,116 @@
+tree: bend
+description: >
+  Bend a wire into a 3D shape with the arm and the bending machine (thesis Fig. 5.7, 5.13): home
+  the machine and find it with the camera, parameterize the goal into bends (Algorithm 4), plan
+  their order, the grasp and the arm's motions (Algorithm 5), take the wire; then bend by bend:
+  into the bending pose, the angle the springback model says, the bend, a capture while the
+  roller presses and one after release, and the model updated from the springback seen. The
+  closed loops are the Retry and Fallback nodes: a motion that fails as it runs prunes that bend
+  after the bends made and re-plans; an occluded or unfittable springback skips the update and
+  keeps the latest model; a stalled bend is retried once after the drive is reset and homed, else
+  the run stops safely (exit 3); the first bend is pressed twice, once measured and once corrected.
+params:
+  scene: bend                # the cell (shokunin/scenes); the embedded drivers simulate it
+  robot: ""                  # the arm on the cell's base: xarm7 (the scene's) or ur3
+  shape: pentagon            # pentagon, polygon3d, curve3d, helix, spiral, or a curve file (k x 3 points, mm)
+  compensate: true           # false: every bend to the goal's angle, the springback measured but not corrected for
+  speed_deg_s: 30.0          # the bending roller's speed
+  replans: 3                 # re-plans after a motion fails as it runs
+  max_rmse_mm: 1.5           # the run fails when the wire, as seen, is further than this from the goal (ICP RMSE)
+  planning_timeout_s: 120.0  # s the planner may take
+result: [figures]
+subtrees:
+  press:
+    root:
+      Fallback:
+        children:
+          - Retry:
+              name: bend again after a stall
+              num_attempts: 2
+              child:
+                Fallback:
+                  children:
+                    - Bend: {angle_deg: "{roller_deg}", speed_deg_s: "${speed_deg_s}", reached_deg: "{reached_deg}"}
+                    - Sequence: {children: [RecoverBender, AlwaysFailure]}
+          - SafeStop: {job: "{job}", step: "{step}"}
+  bend_step:
+    root:
+      Sequence:
+        children:
+          - Retry:
+              name: re-plan after a failed motion
+              num_attempts: ${replans}
+              child:
+                Fallback:
+                  children:
+                    - MoveToBend: {job: "{job}", step: "{step}"}
+                    - Sequence:
+                        name: prune and re-plan
+                        children:
+                          - Replan: {job: "{job}", step: "{step}", timeout_s: "${planning_timeout_s}"}
+                          - AlwaysFailure
+          - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{unmodelled}"}
+          - SubTree: {id: press, _autoremap: true}
+          - SubTree: {id: capture, _autoremap: true, cloud: "{pressed}"}
+          - ReleaseBender
+          - SubTree: {id: capture, _autoremap: true, cloud: "{released}"}
+          - Fallback:
+              children:
+                - Sequence:
+                    name: measure springback and update the model
+                    children:
+                      - FitSpringback: {job: "{job}", step: "{step}", pressed: "{pressed}", released: "{released}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", machine: "{machine}", measurement: "{measurement}"}
+                      - UpdateSpringback: {measurement: "{measurement}", springback: "{springback}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}"}
+                - SkipSpringbackUpdate: {measurement: "{measurement}"}
+          - Fallback:
+              name: the two-time first bend
+              children:
+                - Inverter:
+                    child:
+                      SecondPressDue: {unmodelled: "{unmodelled}", springback: "{springback}"}
+                - Sequence:
+                    name: press again, corrected
+                    children:
+                      - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{again}"}
+                      - SubTree: {id: press, _autoremap: true}
+                      - ReleaseBender
+          - MarkBent: {job: "{job}", step: "{step}", measurement: "{measurement}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", springback: "{springback}"}
+  capture:
+    root:
+      Sequence:
+        children:
+          - SetBlackboard: {output_key: cloud, value: null}
+          - ForceSuccess:
+              child:
+                Retry:
+                  name: capture again
+                  num_attempts: 3
+                  child:
+                    CaptureWire: {cloud: "{cloud}"}
+root:
+  Sequence:
+    name: bend
+    children:
+      - SetBlackboard: {output_key: figures, value: {}}
+      - StartBend: {shape: "${shape}", goal: "{goal}", springback: "{springback}"}
+      - HomeBender
+      - Retry:
+          name: capture again
+          num_attempts: 3
+          child:
+            DetectMachine: {machine: "{machine}"}
+      - PlanBending: {goal: "{goal}", machine: "{machine}", timeout_s: "${planning_timeout_s}", job: "{job}", steps: "{steps}"}
+      - PickWire: {job: "{job}"}
+      - Loop:
+          name: next bend
+          items: "{steps}"
+          value: "{step}"
+          child:
+            SubTree: {id: bend_step, _autoremap: true}
+      - Retry:
+          name: capture again
+          num_attempts: 3
+          child:
+            CaptureWire: {cloud: "{final}"}
+      - FinalShape: {job: "{job}", cloud: "{final}", machine: "{machine}", rmse_mm: "{rmse_mm}"}
+      - Compare: {key: rmse_mm, op: "<=", value: "${max_rmse_mm}"}
