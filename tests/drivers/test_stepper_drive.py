@@ -212,6 +212,6 @@ def test_tpdo1_goes_every_event_timer_period_and_only_on_change_with_the_timer_o
         frames.clear()
         for _ in range(round(1.0 / DT)):  # a second of the drive standing still
             drive.step(DT)
-        node.sdo[0x1800][5].raw  # an SDO answer comes after every frame the drive sent before it
+        assert node.sdo[0x1800][5].raw == timer_ms  # its answer comes after every frame the drive sent before it
         counted[timer_ms] = len(frames)
     assert counted[10] == pytest.approx(100, abs=2) and counted[0] == 0
