@@ -200,7 +200,9 @@ class PlanBending(CellAction):
         )  # the wire as long as it is: its tail beyond the goal
         self.measured.set(parameterize_s=round(time.perf_counter() - started, 3), bends=len(bending.bends))
         self.measured.set(fit_mean_error_mm=round(fine.mean_error * 1e3, 3))
-        plan = plan_bending(cell, bending, timeout=inputs["timeout_s"], lying=self.scene.wire.pose)
+        plan = plan_bending(
+            cell, bending, timeout=inputs["timeout_s"], lying=self.scene.wire.pose, q_start=self.q(cancel)
+        )
         self._note(plan)
         if not plan.success:
             raise RuntimeError(f"no bending plan: {plan.reason}")
@@ -261,22 +263,16 @@ class Replan(PlanBending):
 
 @register
 class PickWire(CellAction):
-    """Take the wire where it lies with the plan's grasp: to its approach (RRT-Connect), in with
-    the fingers open, close. FAILURE naming why when the motion fails or the fingers close on no
+    """Take the wire where it lies with the plan's grasp: to its approach (the plan's RRT-Connect
+    path), in with the fingers open, close. FAILURE naming why when the motion fails or the fingers close on no
     wire."""
 
     PORTS = (In("job", BendJob, doc="the plan"),)
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
-        from shokunin.scene import collision_world
-        from shokunin.skills.motion.planning import plan_motion
-
         pickup = inputs["job"].plan.pickup
         self.bus.request("gripper", "open")
-        motion = plan_motion(collision_world(self.scene, self.robot), self.q(cancel), pickup.approach[0])
-        if not motion.success:
-            raise RuntimeError(f"no path to the wire's approach: {motion.reason}")
-        if not self.move(motion.path, cancel) or not self.move(pickup.approach, cancel):
+        if not self.move(pickup.reach, cancel) or not self.move(pickup.approach, cancel):
             return False
         closed = self.bus.request("gripper", "close")
         if closed.get("holding") != self.scene.wire.name:

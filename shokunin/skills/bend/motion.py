@@ -26,7 +26,9 @@ is lifted and carried only its held straight is checked, not the bent part beyon
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -51,6 +53,7 @@ FINGER_ZONE = 0.015  # m either side of the holding point where the fingers clos
 HANDLE_GAP = 0.03  # m: the held straight, as checked in motion, ends this short of the first bend
 LIFT = 0.03  # m: the wire lifted this high clears the rollers' tops
 APPROACH = 0.05  # m: the hand comes in to take the wire from this far back along its tool axis
+REACH_TIME_S = 5.0  # s RRT-Connect may take from the arm's start to a grasp's approach
 PICKUP_ROLLS = np.radians(np.arange(0.0, 360.0, 15.0))  # the rolls of the lying wire a grasp is tried at
 TUBE_STEP = 0.004  # m between the rings of the wire's collision tube
 WIRE_SCENE, HELD_WIRE = "wire", "held_wire"
@@ -131,8 +134,19 @@ class BendingCell:
             wire = after
         return poses
 
+    @contextlib.contextmanager
+    def empty_hand(self) -> Iterator[None]:
+        """The cell with nothing in the hand, for the while: before the wire is taken."""
+        self.world.remove(HELD_WIRE)
+        self._held = False
+        try:
+            yield
+        finally:
+            self.hold_wire(self._bending)
+
     def hold_wire(self, bending: BendingSet) -> None:
         """Put the wire's held straight in the hand (placed per grasp when planning)."""
+        self._bending = bending
         if self._held:
             self.world.remove(HELD_WIRE)
         end = bending.bends[0].position - HANDLE_GAP if bending.bends else bending.length
@@ -172,11 +186,13 @@ class Motion:
 
 @dataclass
 class Pickup:
-    """Taking the wire where it lies: the tcp holding it there, its configuration, and the joint
-    path in from its approach (``APPROACH`` back along the tool axis), fingers open."""
+    """Taking the wire where it lies: the tcp holding it there, its configuration, the joint path
+    from where the arm starts to its approach (``APPROACH`` back along the tool axis), and in
+    from there, fingers open."""
 
     tcp: pin.SE3
     q: np.ndarray
+    reach: np.ndarray
     approach: np.ndarray
 
 
@@ -218,6 +234,7 @@ def plan_bending(
     motion_time_s: float = 1.0,
     ik: IKOptions = REASONING_IK,
     lying: pin.SE3 | None = None,
+    q_start: np.ndarray | None = None,
     done: tuple[int, ...] = (),
     q_now: np.ndarray | None = None,
     invalid: dict[tuple[int, ...], str] | None = None,
@@ -225,9 +242,10 @@ def plan_bending(
     """Algorithm 5 for ``bending`` (which starts with the handle: see :func:`with_handle`).
 
     ``lying``: where the straight wire lies (its start, along its y, world): each grasp must take
-    it there too (:class:`Pickup`). Re-planning mid-way: ``done`` the bends made, the arm at
-    ``q_now`` in the last one's pose, holding the wire with the one grasp of ``grasps``;
-    ``invalid`` the prefixes that failed when executed."""
+    it there too (:class:`Pickup`), the arm coming from ``q_start`` (default: home).
+    Re-planning mid-way: ``done`` the bends made, the arm at ``q_now`` in the last one's pose
+    (or, with none made, holding the wire anywhere), holding it with the one grasp of
+    ``grasps``; ``invalid`` the prefixes that failed when executed."""
     if not bending.bends:
         raise ValueError("the bending set has no bends to plan")
     if bending.bends[0].position < HOLD + HANDLE_GAP:
@@ -282,7 +300,8 @@ def plan_bending(
             result.motion_attempts += 1
             pickup = entry = None
             if lying is not None and not done:
-                taken = _pickup(cell, lying, poses[0], grasp, motion_time_s)
+                start = robot.home if q_start is None else q_start
+                taken = _pickup(cell, lying, start, poses[0], grasp, motion_time_s)
                 if taken is None:
                     continue  # this grasp cannot take the wire where it lies
                 pickup, entry = taken
@@ -342,7 +361,7 @@ def _primitives(
 
 
 def _pickup(
-    cell: BendingCell, lying: pin.SE3, first: BendingPose, grasp: RatedGrasp, time_s: float
+    cell: BendingCell, lying: pin.SE3, start: np.ndarray, first: BendingPose, grasp: RatedGrasp, time_s: float
 ) -> tuple[Pickup, Motion] | None:
     """Taking the straight wire lying at ``lying`` with ``grasp`` and carrying it to the first
     bending pose, or None. A straight wire is the same rolled about itself: the grasp takes it
@@ -361,13 +380,18 @@ def _pickup(
     back = pin.SE3(tcp.rotation, tcp.translation - APPROACH * tcp.rotation[:, 2])
     world.set_opening(robot.gripper.max_opening)
     approach = cartesian_path(robot, tcp, back, taken.q, world=world)
-    world.set_opening(grasp.plan.grasp.opening)
     if not approach.success:
+        return None
+    with cell.empty_hand():
+        reach = plan_motion(world, start, approach.configurations[-1], time_limit_s=REACH_TIME_S)
+    world.regrasp(HELD_WIRE, tcp_in_hold.inverse())
+    world.set_opening(grasp.plan.grasp.opening)
+    if not reach.success:
         return None
     motion = _pick_and_place(cell, taken.q, tcp, there, grasp.plan.configurations[0], time_s)
     if motion is None:
         return None
-    return Pickup(tcp, taken.q, approach.configurations[::-1]), motion
+    return Pickup(tcp, taken.q, reach.path, approach.configurations[::-1]), motion
 
 
 def _pulls(order: tuple[int, ...], k: int) -> bool:

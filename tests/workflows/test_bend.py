@@ -1,0 +1,140 @@
+"""The bend tree end to end on the simulated cell: the pentagon bent within the RMSE goal, the
+springback model learning the hidden springback, the two-time first bend; the closed loops under
+faults (a springback capture occluded or dropped, the roller stalled once and twice, the drive
+not answering, its heartbeat lost, the machine displaced, a pick-and-place refused); and without
+compensation the same plan bent measurably worse."""
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+from shokunin.cell import Cell
+from shokunin.faults import load_faults
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
+
+RMSE_GOAL_MM = 1.5
+
+
+def bend(tmp_path, faults: str = "", **params):
+    """Run the shipped bend tree (embedded drivers, lockstep); its result, its journal's events
+    and the simulation's true wire."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    plan = None
+    if faults:
+        (tmp_path / "faults.yaml").write_text("faults:\n" + faults)
+        plan = load_faults(tmp_path / "faults.yaml")
+    spec = load_tree("bend", params)
+    cell = Cell.for_tree(spec, faults=plan, rate=None)
+    wire = cell.simulated_world().wire
+    log = tmp_path / "journal.jsonl"
+    result = run_tree(spec, journal_path=str(log), stream=io.StringIO(), resources=cell, timeout_s=600)
+    return result, [json.loads(line) for line in log.read_text().splitlines()], wire
+
+
+def figures(events) -> dict:
+    """The run's figures: the result event's fields."""
+    return [e for e in events if e["event"] == "result"][-1]
+
+
+def recoveries(events, kind: str) -> list[dict]:
+    return [e for e in events if e["event"] == "recovery" and e["kind"] == kind]
+
+
+@pytest.fixture(scope="module")
+def pentagon(tmp_path_factory):
+    return bend(tmp_path_factory.mktemp("pentagon"))
+
+
+def test_the_pentagon_is_bent_end_to_end_within_the_rmse_goal(pentagon):
+    result, events, wire = pentagon
+    assert result.status == "SUCCESS", result.message
+    found = figures(events)
+    assert found["rmse_mm"] < RMSE_GOAL_MM and found["rmse_mm_true_sim"] < RMSE_GOAL_MM
+    assert [row["bend"] for row in found["bends_made"]] == found["order"] and len(found["order"]) == 4
+    assert len(wire.bends) == 4  # the true wire took every bend
+    for true in wire.bends:  # each within a degree and a half of the goal's 72°
+        assert abs(np.degrees(true.angle) - 72.0) < 1.5
+    assert not recoveries(events, "springback_update_skipped")
+
+
+def test_the_first_bend_is_pressed_twice_and_the_model_learns_the_hidden_springback(pentagon):
+    _, events, wire = pentagon
+    rows = figures(events)["bends_made"]
+    first = [e for e in events if e["event"] == "status" and e["status"] == "SUCCESS" and e["node"].endswith("/Bend")]
+    assert "press again, corrected" in first[1]["node"]  # the two-time first bend: measured, then corrected
+    assert rows[0]["commanded_deg"] > rows[0]["goal_deg"] + 2.0
+    for row in rows[1:]:  # measured within half a degree of the true (the first's measure is of its first press)
+        assert row["springback_deg"] == pytest.approx(row["true_springback_deg"], abs=0.5)
+    a, b = rows[-1]["model"]
+    at = np.radians(rows[-1]["commanded_deg"])
+    learnt = a * at + np.radians(b)
+    assert learnt == pytest.approx(wire.springback(at), abs=np.radians(0.5))  # the hidden line, where it bends
+
+
+def test_without_compensation_the_same_plan_is_bent_measurably_worse(pentagon, tmp_path):
+    result, events, _ = bend(tmp_path, compensate=False, max_rmse_mm=100.0)
+    assert result.status == "SUCCESS", result.message
+    found, compensated = figures(events), figures(pentagon[1])
+    assert found["order"] == compensated["order"]
+    assert all(row["commanded_deg"] == pytest.approx(row["goal_deg"], abs=1.0) for row in found["bends_made"])
+    assert found["rmse_mm_true_sim"] > 2 * compensated["rmse_mm_true_sim"] + 1.0
+
+
+def test_springback_captures_occluded_or_dropped_skip_or_retry_and_a_stall_is_retried(tmp_path):
+    """Captures: 1 finds the machine, 2 and 3 are the first bend's, 4 and 5 the second's. The second
+    bend's pressed capture is occluded (its update skipped, naming why), the third's dropped
+    (captured again); the roller stalls at the fourth bend's press (reset, homed, bent again)."""
+    faults = (
+        "  - {driver: camera, kind: occlusion, when: {count: 4}, radius: 0.08, target: [0.25, 0.25, 0.12]}\n"
+        "  - {driver: camera, kind: drop, when: {count: 6}}\n"
+        "  - {driver: bender, kind: stall, when: {count: 5}, duration_s: 0.5}\n"
+    )
+    result, events, wire = bend(tmp_path, faults)
+    assert result.status == "SUCCESS", result.message
+    (skipped,) = recoveries(events, "springback_update_skipped")
+    assert "occluded" in skipped["reason"]
+    rows = figures(events)["bends_made"]
+    assert rows[1]["springback_deg"] is None and all(row["springback_deg"] is not None for row in rows[2:])
+    assert [e["kind"] for e in events if e["event"] == "fault"] == ["occlusion", "drop", "stall"]
+    (retried,) = recoveries(events, "bend_retried")
+    assert "EMCY 8611h" in retried["cause"]["message"]
+    assert len(wire.bends) == 4 and figures(events)["rmse_mm_true_sim"] < RMSE_GOAL_MM
+
+
+def test_a_bend_that_stalls_twice_stops_the_run_safely_naming_the_bender(tmp_path):
+    faults = (
+        "  - {driver: bender, kind: stall, when: {count: 3}, duration_s: 0.5}\n"
+        "  - {driver: bender, kind: stall, when: {count: 4}, duration_s: 0.5}\n"
+    )
+    result, events, wire = bend(tmp_path, faults)
+    assert result.status == "FAULT" and result.exit_code == 3
+    assert "failed twice" in result.message and "EMCY 8611h" in result.message
+    (state,) = [e for e in events if e["event"] == "wire_state"]
+    assert len(state["bends_made"]) == 1  # the first bend made, the second stopped
+    assert len(recoveries(events, "bend_retried")) == 1
+
+
+def test_a_lost_heartbeat_ends_the_bend_naming_the_bender(tmp_path):
+    result, _, _ = bend(tmp_path, "  - {driver: bender, kind: heartbeat_lost, when: {count: 1}}\n")
+    assert result.status == "FAULT" and result.exit_code == 3
+    assert "driver lost: bender" in result.message
+
+
+def test_a_displaced_machine_is_found_and_bent_in_and_a_refused_pick_and_place_is_re_planned(tmp_path):
+    faults = (
+        "  - {driver: scene, kind: machine_offset, translation: [0.004, -0.003, 0.0], rpy: [0, 0, 2]}\n"
+        "  - {driver: arm, kind: reject, when: {count: 3}}\n"  # the carry from the rest into the machine
+        "  - {driver: bender, kind: can_timeout, when: {count: 4}, duration_s: 0.3}\n"
+    )
+    result, events, wire = bend(tmp_path, faults)
+    assert result.status == "SUCCESS", result.message
+    found = figures(events)
+    assert found["machine_offset_mm"] == pytest.approx([4.0, -3.0, 0.0], abs=0.5)
+    assert found["machine_turn_deg"] == pytest.approx(2.0, abs=0.3)
+    (replanned,) = recoveries(events, "replan")
+    assert len(replanned["pruned"]) == 1 and replanned["done"] == []
+    assert "protective stop" in replanned["cause"]["message"]
+    assert len(wire.bends) == 4 and found["rmse_mm_true_sim"] < RMSE_GOAL_MM
