@@ -5,6 +5,7 @@ orders of random bending sets, m = 3…8, θ_max π/4, π/2, π; and the whole t
 planning of three shapes on a 7-DoF and a 6-DoF arm.
 
     python bench/bend.py [--curves 20] [--sets 10] [--quick] [--parts parameterization sequence planning]
+    python bench/bend.py --tree [--shapes pentagon polygon3d curve3d]
 
 r_w 0.75 mm, r_c 5 / 7.5 / 10 mm, ε 0.5 mm (Table 5.2). Uniform sampling takes as many interior
 pivots as Douglas–Peucker found on the same curve. Errors: distance from the goal's points (every
@@ -23,6 +24,13 @@ on both arms; the thesis bent 6 mm aluminium with YuMi), a 60 mm handle added, p
 :func:`~shokunin.skills.bend.motion.plan_bending` on the xArm7 (standing in for YuMi) and the
 UR3 (for the UR3e), ``PLANNING_TIMEOUT`` each. RESULT: ``total_s_<shape>_<robot>`` (None: no
 solution), ``max_force_n_<shape>_<robot>`` (the best rated common grasp's least bearable load).
+
+``--tree``: the pentagon, the 3D polygon and the 3D curve bent through the shipped bend tree on
+the simulated cell (Fig. 5.22), on both arms, with compensation; on the xArm7 also without it
+and with active measurement off. RESULT: ``rmse_mm_<shape>_<robot>`` (the camera's ICP RMSE),
+``rmse_true_mm_<shape>_<robot>`` (the true wire's, sim only), ``planning_s_<shape>_<robot>``,
+``rmse_uncompensated_mm_<shape>``, ``updates_skipped_<shape>``, ``updates_recovered_active_<shape>``
+and ``updates_skipped_passive_<shape>`` (active measurement off).
 """
 
 from __future__ import annotations
@@ -128,7 +136,16 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="3 curves, 2 sets")
     parts = ("parameterization", "sequence", "planning")
     parser.add_argument("--parts", nargs="+", choices=parts, default=parts, help="Table 5.2, Fig. 5.17, Tables 5.3-5.4")
+    parser.add_argument(
+        "--tree", action="store_true", help="instead: the shapes bent through the bend tree (Fig. 5.22)"
+    )
+    parser.add_argument("--shapes", nargs="+", choices=list(SHAPES), default=list(SHAPES), help="with --tree")
     args = parser.parse_args()
+    if args.tree:
+        result = {}
+        bend_tree(args.shapes, result)
+        print("RESULT " + json.dumps(result))
+        return
     count = 3 if args.quick else args.curves
     sets = 2 if args.quick else args.sets
     result: dict[str, float] = {}
@@ -171,6 +188,77 @@ def task_and_motion_planning(result: dict[str, float]) -> None:
             )
             result[f"total_s_{shape}_{robot}"] = round(total, 3) if total is not None else None
             result[f"max_force_n_{shape}_{robot}"] = round(plan.max_force, 2)
+
+
+TREE_ROBOTS = ("xarm7", "ur3")
+
+
+def run_bend_tree(shape: str, **params) -> tuple[str, dict, float]:
+    """The shipped bend tree on the embedded simulated cell (lockstep): its status, its figures
+    and its simulated seconds."""
+    import io
+    import tempfile
+
+    from shokunin.cell import Cell
+    from shokunin.runtime.loader import load_tree
+    from shokunin.runtime.runner import run_tree
+
+    spec = load_tree("bend", {"shape": shape, **params})
+    with tempfile.TemporaryDirectory() as folder:
+        journal = f"{folder}/journal.jsonl"
+        outcome = run_tree(
+            spec, journal_path=journal, stream=io.StringIO(), resources=Cell.for_tree(spec, rate=None), timeout_s=1800
+        )
+        with open(journal) as lines:
+            events = [json.loads(line) for line in lines]
+    found = events[-1]
+    found["recovered"] = sum(1 for e in events if e.get("kind") == "springback_reposed")
+    found["skipped"] = sum(1 for e in events if e.get("kind") == "springback_update_skipped")
+    return outcome.status, found, float(found["t"])
+
+
+def bend_tree(shapes: list[str], result: dict) -> None:
+    """Fig. 5.22 and Tables 5.3–5.4 through the tree: each shape bent on each arm, planning and
+    (simulated) execution seconds, each bend's commanded angle and springback measured against
+    the true one; the final RMSE with compensation, without it (the xArm7), and the updates that
+    active measurement recovered against skipping alone (active measurement off)."""
+    print("the bend tree on the simulated cell; seconds: planning wall time, execution simulated time")
+    print(
+        f"{'robot':>6} {'shape':>10} {'status':>8} {'plan s':>7} {'run s':>7} {'rmse mm':>8} {'true':>6}"
+        "  bends: commanded°:springback° measured/true"
+    )
+    for shape in shapes:
+        for robot in TREE_ROBOTS:
+            status, found, seconds = run_bend_tree(shape, robot=robot)
+            planning = sum(found.get(k, 0.0) for k in ("parameterize_s", "sequence_s", "grasp_s", "motion_s"))
+            rows = " ".join(
+                f"{row['commanded_deg']:.1f}:"
+                + ("×" if row["springback_deg"] is None else f"{row['springback_deg']:.1f}")
+                + f"/{row.get('true_springback_deg', float('nan')):.1f}"
+                for row in found.get("bends_made", [])
+            )
+            print(
+                f"{robot:>6} {shape:>10} {status:>8} {planning:7.2f} {seconds:7.1f}"
+                f" {found.get('rmse_mm', float('nan')):8.3f} {found.get('rmse_mm_true_sim', float('nan')):6.3f}  {rows}"
+            )
+            result[f"rmse_mm_{shape}_{robot}"] = found.get("rmse_mm")
+            result[f"rmse_true_mm_{shape}_{robot}"] = found.get("rmse_mm_true_sim")
+            result[f"planning_s_{shape}_{robot}"] = round(planning, 3)
+            result[f"status_{shape}_{robot}"] = status
+            if robot == TREE_ROBOTS[0]:
+                result[f"updates_skipped_{shape}"] = found["skipped"]
+                result[f"updates_recovered_active_{shape}"] = found["recovered"]
+        _, plain, _ = run_bend_tree(shape, compensate=False, max_rmse_mm=1000.0)
+        _, passive, _ = run_bend_tree(shape, active=False)
+        result[f"rmse_uncompensated_mm_{shape}"] = plain.get("rmse_mm")
+        result[f"rmse_uncompensated_true_mm_{shape}"] = plain.get("rmse_mm_true_sim")
+        result[f"updates_skipped_passive_{shape}"] = passive["skipped"]
+        print(
+            f"{'xarm7':>6} {shape:>10}  without compensation: rmse {plain.get('rmse_mm', float('nan')):.3f} mm"
+            f" (true {plain.get('rmse_mm_true_sim', float('nan')):.3f});"
+            f" updates skipped {result[f'updates_skipped_{shape}']} with active measurement"
+            f" ({result[f'updates_recovered_active_{shape}']} recovered by it), {passive['skipped']} without"
+        )
 
 
 def _or_dash(value: float | None) -> str:

@@ -6,14 +6,15 @@ description: >
   into the bending pose, the angle the springback model says, the bend, a capture while the
   roller presses and one after release, and the model updated from the springback seen. The
   closed loops are the Retry and Fallback nodes: a motion that fails as it runs prunes that bend
-  after the bends made and re-plans; an occluded or unfittable springback skips the update and
-  keeps the latest model; a stalled bend is retried once after the drive is reset and homed, else
+  after the bends made and re-plans; an occluded or unfittable springback is looked at again
+  from a re-posed wire (active measurement) or skips the update and keeps the latest model; a stalled bend is retried once after the drive is reset and homed, else
   the run stops safely (exit 3); the first bend is pressed twice, once measured and once corrected.
 params:
   scene: bend                # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base: xarm7 (the scene's) or ur3
   shape: pentagon            # pentagon, polygon3d, curve3d, helix, spiral, or a curve file (k x 3 points, mm)
   compensate: true           # false: every bend to the goal's angle, the springback measured but not corrected for
+  active: true               # an occluded capture after release: re-pose the wire for another view before skipping the update
   speed_deg_s: 30.0          # the bending roller's speed
   replans: 3                 # re-plans after a motion fails as it runs
   max_rmse_mm: 1.5           # the run fails when the wire, as seen, is further than this from the goal (ICP RMSE)
@@ -61,6 +62,13 @@ subtrees:
                     children:
                       - FitSpringback: {job: "{job}", step: "{step}", pressed: "{pressed}", released: "{released}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", machine: "{machine}", measurement: "{measurement}"}
                       - UpdateSpringback: {measurement: "{measurement}", springback: "{springback}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}"}
+                - Sequence:
+                    name: measure after re-posing
+                    children:
+                      - RePoseHelps: {measurement: "{measurement}", active: "${active}"}
+                      - CaptureReposed: {job: "{job}", machine: "{machine}", cloud: "{reposed}"}
+                      - FitSpringback: {job: "{job}", step: "{step}", pressed: "{pressed}", released: "{reposed}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", machine: "{machine}", measurement: "{measurement}"}
+                      - UpdateSpringback: {measurement: "{measurement}", springback: "{springback}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", reposed: true}
                 - SkipSpringbackUpdate: {measurement: "{measurement}"}
           - Fallback:
               name: the two-time first bend

@@ -86,11 +86,12 @@ def test_without_compensation_the_same_plan_is_bent_measurably_worse(pentagon, t
 def test_springback_captures_occluded_or_dropped_skip_or_retry_and_a_stall_is_retried(tmp_path):
     """Captures: 1 finds the machine, 2 and 3 are the first bend's, 4 and 5 the second's. The second
     bend's pressed capture is occluded (its update skipped, naming why), the third's dropped
-    (captured again); the roller stalls at the fourth bend's press (reset, homed, bent again)."""
+    (captured again); the roller stalls at the fourth bend's press, the drive's 9th set-point
+    (each press and release is one, the first bend pressed twice): reset, homed, bent again."""
     faults = (
         "  - {driver: camera, kind: occlusion, when: {count: 4}, radius: 0.08, target: [0.25, 0.25, 0.12]}\n"
         "  - {driver: camera, kind: drop, when: {count: 6}}\n"
-        "  - {driver: bender, kind: stall, when: {count: 5}, duration_s: 0.5}\n"
+        "  - {driver: bender, kind: stall, when: {count: 9}, duration_s: 0.5}\n"
     )
     result, events, wire = bend(tmp_path, faults)
     assert result.status == "SUCCESS", result.message
@@ -106,8 +107,8 @@ def test_springback_captures_occluded_or_dropped_skip_or_retry_and_a_stall_is_re
 
 def test_a_bend_that_stalls_twice_stops_the_run_safely_naming_the_bender(tmp_path):
     faults = (
-        "  - {driver: bender, kind: stall, when: {count: 3}, duration_s: 0.5}\n"
-        "  - {driver: bender, kind: stall, when: {count: 4}, duration_s: 0.5}\n"
+        "  - {driver: bender, kind: stall, when: {count: 5}, duration_s: 0.5}\n"  # the second bend's press
+        "  - {driver: bender, kind: stall, when: {count: 6}, duration_s: 0.5}\n"  # ... and its retry
     )
     result, events, wire = bend(tmp_path, faults)
     assert result.status == "FAULT" and result.exit_code == 3
@@ -127,7 +128,7 @@ def test_a_displaced_machine_is_found_and_bent_in_and_a_refused_pick_and_place_i
     faults = (
         "  - {driver: scene, kind: machine_offset, translation: [0.004, -0.003, 0.0], rpy: [0, 0, 2]}\n"
         "  - {driver: arm, kind: reject, when: {count: 3}}\n"  # the carry from the rest into the machine
-        "  - {driver: bender, kind: can_timeout, when: {count: 4}, duration_s: 0.3}\n"
+        "  - {driver: bender, kind: can_timeout, when: {count: 7}, duration_s: 0.3}\n"  # the third bend's press
     )
     result, events, wire = bend(tmp_path, faults)
     assert result.status == "SUCCESS", result.message
@@ -138,3 +139,20 @@ def test_a_displaced_machine_is_found_and_bent_in_and_a_refused_pick_and_place_i
     assert len(replanned["pruned"]) == 1 and replanned["done"] == []
     assert "protective stop" in replanned["cause"]["message"]
     assert len(wire.bends) == 4 and found["rmse_mm_true_sim"] < RMSE_GOAL_MM
+
+
+def test_an_occluded_capture_after_release_is_looked_at_again_from_a_re_posed_wire(tmp_path):
+    """The second bend's capture after release (the 5th) hidden: the wire is lifted out of the
+    rollers and carried aside for another view, which measures the springback; with active
+    measurement off, the same occlusion skips the update."""
+    occluded = "  - {driver: camera, kind: occlusion, when: {count: 5}, radius: 0.05, target: [0.25, 0.25, 0.12]}\n"
+    result, events, _ = bend(tmp_path / "active", occluded)
+    assert result.status == "SUCCESS", result.message
+    (reposed,) = recoveries(events, "springback_reposed")
+    rows = figures(events)["bends_made"]
+    assert rows[1]["springback_deg"] == pytest.approx(rows[1]["true_springback_deg"], abs=0.5)
+    assert not recoveries(events, "springback_update_skipped")
+    result, events, _ = bend(tmp_path / "passive", occluded, active=False)
+    assert result.status == "SUCCESS", result.message
+    (skipped,) = recoveries(events, "springback_update_skipped")
+    assert skipped["reason"].startswith("released cloud") and not recoveries(events, "springback_reposed")

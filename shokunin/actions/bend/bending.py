@@ -25,6 +25,10 @@ pin = lazy.load("pinocchio")
 ROLLER_CLEARANCE = 0.002  # m: a cloud point this near a roller is the roller's
 PLATE_CLEARANCE = 0.01  # m: ... and this near the machine's top plate, the plate's
 WIRE_REACH = 0.015  # m: a cloud point this far from the wire's primitive is not the wire
+REPOSE_SHIFT = 0.06  # m: active measurement carries the lifted wire this far to one side
+REPOSE_SIDES = tuple(
+    np.array(side, dtype=float) for side in ([-1, 0, 0], [0, -1, 0], [1, 0, 0], [0, 1, 0])
+)  # machine axes
 
 
 @register
@@ -146,20 +150,89 @@ def off_machine(
     roller at ``roller`` rad) and its top plate."""
     from scipy.spatial import cKDTree
 
-    from shokunin.skills.bend.bender import PILLAR_HEIGHT
-    from shokunin.skills.geometry.transforms import transformed
-
     distance = cKDTree(near).query(cloud)[0]
     keep = distance < WIRE_REACH
     if other is not None and len(other):
         keep &= distance < cKDTree(other).query(cloud)[0]
-    cloud = cloud[keep]
+    return off_rollers(cloud[keep], job, machine, roller)
+
+
+def off_rollers(cloud: np.ndarray, job: BendJob, machine: pin.SE3, roller: float) -> np.ndarray:
+    """The capture's points less those on the machine's rollers (the bending roller at
+    ``roller`` rad) and its top plate."""
+    from shokunin.skills.bend.bender import PILLAR_HEIGHT
+    from shokunin.skills.geometry.transforms import transformed
+
     local = transformed(cloud, machine.inverse())
     keep = local[:, 2] > PLATE_CLEARANCE
     band = local[:, 2] < PILLAR_HEIGHT + ROLLER_CLEARANCE
     for centre, radius in job.cell.bender.rollers(roller).values():
         keep &= ~(band & (np.linalg.norm(local[:, :2] - centre, axis=1) < radius + ROLLER_CLEARANCE))
     return cloud[keep]
+
+
+@register
+class RePoseHelps(Condition):
+    """Active measurement (beyond the thesis, §5.6): SUCCESS when ``active`` and the springback
+    was not seen because the capture after release missed the wire, which a view from elsewhere
+    may see (the pressed state is gone once the roller let go)."""
+
+    PORTS = (
+        In("measurement", object, doc="the springback seen, or why not"),
+        In("active", bool, True, "re-pose the wire for another view before skipping the update"),
+    )
+
+    def check(self) -> bool:
+        return bool(self.get("active")) and self.get("measurement").reason.startswith("released cloud")
+
+
+@register
+class CaptureReposed(CellAction):
+    """Active measurement: lift the wire out of the rollers (30 mm) and carry it REPOSE_SHIFT to
+    one side (the first side with a straight, collision-free path), capture there, and put it
+    back. The capture comes back as the camera would have seen the wire in the bending pose
+    (moved back with the hand, the machine's own points dropped first), for FitSpringback.
+    FAILURE naming why when no side can be reached or the capture fails."""
+
+    PORTS = (
+        In("job", BendJob, doc="the plan"),
+        In("machine", "pinocchio.SE3", doc="the machine's frame, as detected"),
+        Out("cloud", np.ndarray, "the capture from the re-posed wire, as if in the bending pose (world)"),
+        FIGURES,
+    )
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
+        from shokunin.skills.bend.motion import LIFT
+        from shokunin.skills.geometry.transforms import transformed
+        from shokunin.skills.motion.planning import cartesian_path
+
+        job, machine = inputs["job"], inputs["machine"]
+        q = self.q(cancel)
+        here = self.robot.fk(q)
+        up = machine.rotation[:, 2] * LIFT
+        raised = pin.SE3(here.rotation, here.translation + up)
+        lift = cartesian_path(self.robot, here, raised, q, world=job.cell.world)
+        if not lift.success:
+            raise RuntimeError(f"the wire cannot be lifted out of the rollers: {lift.reason}")
+        for side in REPOSE_SIDES:
+            there = pin.SE3(here.rotation, raised.translation + machine.rotation @ side * REPOSE_SHIFT)
+            carry = cartesian_path(self.robot, raised, there, lift.configurations[-1], world=job.cell.world)
+            if carry.success:
+                break
+        else:
+            raise RuntimeError("no side to re-pose the wire to within a small motion")
+        path = np.vstack([lift.configurations, carry.configurations[1:]])
+        if not self.move(path, cancel):
+            return False
+        try:
+            cloud = off_rollers(self.capture(), job, machine, 0.0)
+        finally:
+            back = self.move(path[::-1], cancel)
+        self.measured.add("captures", 1, digits=0)
+        if not back:
+            return False
+        moved = here * self.robot.fk(path[-1]).inverse()  # the wire, from the re-posed hand back to the bending pose
+        return {"cloud": transformed(cloud, moved)}
 
 
 @register
@@ -174,6 +247,7 @@ class UpdateSpringback(Action):
         In("springback", object, doc="the springback model: updated"),
         In("reached_deg", float, doc="the roller angle the bend went to"),
         In("touch_deg", float, doc="where the roller touched the wire"),
+        In("reposed", bool, False, "the released capture was taken re-posed (active measurement): journaled"),
         FIGURES,
     )
 
@@ -182,6 +256,8 @@ class UpdateSpringback(Action):
         if not measurement.measurable:
             self.feedback_message = measurement.reason
             return Status.FAILURE
+        if self.get("reposed"):
+            recovery(self, "springback_reposed", measured_deg=round(float(np.degrees(measurement.angle)), 2))
         angle = float(np.radians(self.get("reached_deg") - self.get("touch_deg")))
         if not model.update(angle, measurement.angle):
             predicted = np.degrees(model.predict(angle))

@@ -103,9 +103,10 @@ class DetectMachine(CellAction):
         model = _cloud(machine_model(self.scene.wire.diameter / 2))
         registration = o3d.pipelines.registration
         estimate = registration.TransformationEstimationPointToPoint()
+        criteria = registration.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=200)
         transformation, result = np.eye(4), None
         for distance in MACHINE_ICP:
-            result = registration.registration_icp(model, seen, distance, transformation, estimate)
+            result = registration.registration_icp(model, seen, distance, transformation, estimate, criteria)
             transformation = result.transformation
         if result.fitness < MIN_MACHINE_FIT:
             raise RuntimeError(

@@ -19,15 +19,16 @@ from shokunin.runtime.registry import register
 pin = lazy.load("pinocchio")
 o3d = lazy.load("open3d")
 
-SHAPE_ICP = (0.01, 0.005, 0.003)  # m: coarse to fine correspondence distances, fitting the goal to the wire
+SHAPE_ICP = (0.02, 0.01, 0.005, 0.003)  # m: coarse to fine correspondence distances, fitting the goal to the wire
+MATCHED = 0.003  # m: a goal point this near the wire after the fit is matched
 GOAL_STEP = 0.001  # m between the goal's points fitted
 
 
 @register
 class FinalShape(CellAction):
     """Capture the bent wire where the arm holds it and fit the goal's points to it by ICP (from
-    where the plan says the wire lies): ``rmse_mm``, the thesis's measure, and the share of the
-    goal the capture covers. In a simulated cell the result also carries ``rmse_mm_true_sim``,
+    where the plan says the wire lies): ``rmse_mm``, the thesis's measure (over every goal point),
+    and the share of the goal the capture covers. In a simulated cell the result also carries ``rmse_mm_true_sim``,
     the goal fitted the same way to the true wire."""
 
     PORTS = (
@@ -57,17 +58,24 @@ class FinalShape(CellAction):
 
 
 def fit_rmse(goal: np.ndarray, points: np.ndarray, start: pin.SE3) -> tuple[float, float]:
-    """The goal (its frame) fitted to ``points`` (world) by point-to-point ICP from ``start``: the
-    RMSE of its points that found the wire (m) and their share."""
+    """The goal (its frame) fitted to ``points`` (world) by point-to-point ICP from ``start``,
+    coarse to fine: the RMSE (m) of every goal point's distance to the nearest of ``points`` (a
+    stretch bent wrong, or not seen, counts in full), and the share within MATCHED."""
+    from scipy.spatial import cKDTree
+
+    from shokunin.skills.geometry.transforms import transformed
+
     if len(points) < 10:
         raise RuntimeError(f"{len(points)} points of the wire seen: too few to fit the goal to")
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(goal))
     target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     registration = o3d.pipelines.registration
-    transformation, result = start.homogeneous, None
+    criteria = registration.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=200)
+    transformation = start.homogeneous
     for distance in SHAPE_ICP:
-        result = registration.registration_icp(
-            source, target, distance, transformation, registration.TransformationEstimationPointToPoint()
-        )
-        transformation = result.transformation
-    return float(result.inlier_rmse), float(result.fitness)
+        transformation = registration.registration_icp(
+            source, target, distance, transformation, registration.TransformationEstimationPointToPoint(), criteria
+        ).transformation
+    fitted = pin.SE3(np.asarray(transformation)[:3, :3].copy(), np.asarray(transformation)[:3, 3].copy())
+    distance = cKDTree(points).query(transformed(goal, fitted))[0]
+    return float(np.sqrt(np.mean(distance**2))), float(np.mean(distance <= MATCHED))
