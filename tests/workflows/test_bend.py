@@ -100,7 +100,7 @@ def test_springback_captures_occluded_or_dropped_skip_or_retry_and_a_stall_is_re
     rows = figures(events)["bends_made"]
     assert rows[1]["springback_deg"] is None and all(row["springback_deg"] is not None for row in rows[2:])
     assert [e["kind"] for e in events if e["event"] == "fault"] == ["occlusion", "drop", "stall"]
-    (retried,) = recoveries(events, "bend_retried")
+    (retried,) = recoveries(events, "bender_reset")
     assert "EMCY 8611h" in retried["cause"]["message"]
     assert len(wire.bends) == 4 and figures(events)["rmse_mm_true_sim"] < RMSE_GOAL_MM
 
@@ -115,7 +115,7 @@ def test_a_bend_that_stalls_twice_stops_the_run_safely_naming_the_bender(tmp_pat
     assert "failed twice" in result.message and "EMCY 8611h" in result.message
     (state,) = [e for e in events if e["event"] == "wire_state"]
     assert len(state["bends_made"]) == 1  # the first bend made, the second stopped
-    assert len(recoveries(events, "bend_retried")) == 1
+    assert len(recoveries(events, "bender_reset")) == 2  # after each failed press: the drive is left homed
 
 
 def test_a_lost_heartbeat_ends_the_bend_naming_the_bender(tmp_path):

@@ -16,7 +16,7 @@ from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES, recovery
 from shokunin.runtime.clock import Event
 from shokunin.runtime.errors import DeviceFault
-from shokunin.runtime.node import Action, Condition
+from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 
@@ -77,17 +77,6 @@ class PredictBend(Action):
         self.set("touch_deg", float(np.degrees(touch)))
         self.set("unmodelled", bool(self.get("compensate") and not model.ready))
         return Status.SUCCESS
-
-
-@register
-class SecondPressDue(Condition):
-    """The two-time first bend (§5.4.3): SUCCESS when this bend was pressed without a model and the
-    model now has one, so it is pressed again to the corrected angle."""
-
-    PORTS = (In("unmodelled", bool, doc="the bend was pressed without a model"), In("springback", object))
-
-    def check(self) -> bool:
-        return bool(self.get("unmodelled") and self.get("springback").ready)
 
 
 @register
@@ -169,21 +158,6 @@ def off_rollers(cloud: np.ndarray, job: BendJob, machine: pin.SE3, roller: float
     for centre, radius in job.cell.bender.rollers(roller).values():
         keep &= ~(band & (np.linalg.norm(local[:, :2] - centre, axis=1) < radius + ROLLER_CLEARANCE))
     return cloud[keep]
-
-
-@register
-class RePoseHelps(Condition):
-    """Active measurement (beyond the thesis, §5.6): SUCCESS when ``active`` and the springback
-    was not seen because the capture after release missed the wire, which a view from elsewhere
-    may see (the pressed state is gone once the roller let go)."""
-
-    PORTS = (
-        In("measurement", object, doc="the springback seen, or why not"),
-        In("active", bool, True, "re-pose the wire for another view before skipping the update"),
-    )
-
-    def check(self) -> bool:
-        return bool(self.get("active")) and self.get("measurement").reason.startswith("released cloud")
 
 
 @register
@@ -285,12 +259,13 @@ class SkipSpringbackUpdate(Action):
 @register
 class RecoverBender(CellAction):
     """The bend failed (a stall, the drive not answering): reset the drive's fault and home it,
-    so the bend can be retried; a ``bend_retried`` recovery names why it failed."""
+    so the bend can be retried (or the run stopped with the drive homed); a ``bender_reset``
+    recovery names why it failed."""
 
     PORTS = (FIGURES,)
 
     def initialise(self) -> None:
-        recovery(self, "bend_retried")
+        recovery(self, "bender_reset")
         super().initialise()
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:

@@ -6,6 +6,7 @@ workflow's actions through the blackboard entry ``job``."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -17,11 +18,21 @@ SHAPES = ("pentagon", "polygon3d", "curve3d", "helix", "spiral")  # shokunin.ski
 SEGMENT = (0.008, 0.1)  # m past a bend's arc: the straight stretch its springback is measured on, at most
 
 
+def check_shape(shape: str) -> None:
+    """ValueError, naming what is wrong, when ``shape`` is neither a named goal nor a curve file
+    that exists (read when the tree runs: :func:`goal_curve`)."""
+    path = Path(shape)
+    if shape in SHAPES:
+        return
+    if path.suffix not in (".npy", ".csv", ".txt"):
+        raise ValueError(f"shape {shape!r} is neither one of {', '.join(SHAPES)} nor a .npy, .csv or .txt file")
+    if not path.is_file():
+        raise ValueError(f"shape: no such curve file: {shape}")
+
+
 def goal_curve(shape: str):
     """The goal's dense points (m, k × 3): a named shape, or a file of k × 3 points in mm
     (``.npy``, or text: ``.csv``, ``.txt``, one point a line). ValueError naming what is wrong."""
-    from pathlib import Path
-
     from shokunin.skills.bend import goals
 
     named = {
@@ -31,13 +42,10 @@ def goal_curve(shape: str):
         "helix": goals.helix,
         "spiral": goals.spiral,
     }
+    check_shape(shape)
     if shape in named:
         return named[shape]()
     path = Path(shape)
-    if path.suffix not in (".npy", ".csv", ".txt"):
-        raise ValueError(f"shape {shape!r} is neither one of {', '.join(SHAPES)} nor a .npy, .csv or .txt file")
-    if not path.is_file():
-        raise ValueError(f"shape: no such curve file: {shape}")
     try:
         delimiter = "," if path.suffix == ".csv" else None
         points = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter=delimiter)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.actions.bend.job import SHAPES, BendJob, goal_curve
+from shokunin.actions.bend.job import SHAPES, BendJob, check_shape, goal_curve
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES, recovery
 from shokunin.runtime.clock import Event
@@ -48,7 +48,7 @@ class StartBend(Action):
         if binding is None or binding.key is not None:
             return []
         try:
-            goal_curve(str(binding.literal))
+            check_shape(str(binding.literal))
         except ValueError as exc:
             return [str(exc)]
         return []
@@ -69,7 +69,11 @@ class StartBend(Action):
         if scene.machine is None or scene.wire is None:
             self.feedback_message = f"scene {scene.id!r} has no bending machine and wire to bend (scenes/bend.yaml)"
             return Status.FAILURE
-        goal = goal_curve(self.get("shape"))
+        try:
+            goal = goal_curve(self.get("shape"))
+        except ValueError as exc:  # a curve file that is not k x 3 points
+            self.feedback_message = str(exc)
+            return Status.FAILURE
         length = float(np.linalg.norm(np.diff(goal, axis=0), axis=1).sum())
         if length + HANDLE > scene.wire.length:
             self.feedback_message = (
