@@ -29,6 +29,11 @@ REPOSE_SHIFT = 0.06  # m: active measurement carries the lifted wire this far to
 REPOSE_SIDES = tuple(
     np.array(side, dtype=float) for side in ([-1, 0, 0], [0, -1, 0], [1, 0, 0], [0, 1, 0])
 )  # machine axes
+JOB = In("job", BendJob, doc="the plan")
+STEP = In("step", int, doc="the step of the order")
+REACHED = In("reached_deg", float, doc="the roller angle the bend went to")
+TOUCH = In("touch_deg", float, doc="where the roller touched the wire")
+MACHINE = In("machine", "pinocchio.SE3", doc="the machine's frame, as detected")
 
 
 @register
@@ -37,7 +42,7 @@ class MoveToBend(CellAction):
     the pickup or the last bend (pulling the wire on between the rollers, or a pick-and-place).
     FAILURE naming why when the arm refuses or stalls (the tree prunes that step and re-plans)."""
 
-    PORTS = (In("job", BendJob, doc="the plan"), In("step", int, doc="the step of the order"))
+    PORTS = (JOB, STEP)
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         plan, step = inputs["job"].plan, inputs["step"]
@@ -57,8 +62,8 @@ class PredictBend(Action):
     eq. 5.6) once it has a measurement and ``compensate`` is on, else the goal's own."""
 
     PORTS = (
-        In("job", BendJob, doc="the plan"),
-        In("step", int, doc="the step of the order"),
+        JOB,
+        STEP,
         In("springback", object, doc="the springback model"),
         In("compensate", bool, True, "correct the angle for the springback"),
         Out("roller_deg", float, "the roller's angle to bend to, degrees from the machine's zero"),
@@ -100,13 +105,13 @@ class FitSpringback(CellAction):
     is none (the wire occluded, a capture lost, no straight stretch to fit)."""
 
     PORTS = (
-        In("job", BendJob, doc="the plan"),
-        In("step", int, doc="the step of the order"),
+        JOB,
+        STEP,
         In("pressed", object, doc="the capture while the roller pressed (None: lost)"),
         In("released", object, doc="the capture after release (None: lost)"),
-        In("reached_deg", float, doc="the roller angle the bend went to"),
-        In("touch_deg", float, doc="where the roller touched the wire"),
-        In("machine", "pinocchio.SE3", doc="the machine's frame, as detected"),
+        REACHED,
+        TOUCH,
+        MACHINE,
         Out("measurement", object, "the springback seen, or why not (shokunin.skills.bend.springback)"),
     )
 
@@ -169,8 +174,8 @@ class CaptureReposed(CellAction):
     FAILURE naming why when no side can be reached or the capture fails."""
 
     PORTS = (
-        In("job", BendJob, doc="the plan"),
-        In("machine", "pinocchio.SE3", doc="the machine's frame, as detected"),
+        JOB,
+        MACHINE,
         Out("cloud", np.ndarray, "the capture from the re-posed wire, as if in the bending pose (world)"),
         FIGURES,
     )
@@ -219,8 +224,8 @@ class UpdateSpringback(Action):
     PORTS = (
         In("measurement", object, doc="the springback seen, or why not"),
         In("springback", object, doc="the springback model: updated"),
-        In("reached_deg", float, doc="the roller angle the bend went to"),
-        In("touch_deg", float, doc="where the roller touched the wire"),
+        REACHED,
+        TOUCH,
         In("reposed", bool, False, "the released capture was taken re-posed (active measurement): journaled"),
         FIGURES,
     )
@@ -293,7 +298,7 @@ class SafeStop(CellAction):
     """The bend failed again: stop the roller, journal the wire's state (the bends made, the one
     that failed) and end the run as a fault (exit 3), with the reason."""
 
-    PORTS = (In("job", BendJob, doc="the plan"), In("step", int, doc="the step that failed"))
+    PORTS = (JOB, In("step", int, doc="the step that failed"))
 
     def initialise(self) -> None:
         job, step = self.get("job"), self.get("step")
@@ -314,11 +319,11 @@ class MarkBent(CellAction):
     the true one."""
 
     PORTS = (
-        In("job", BendJob, doc="the plan"),
-        In("step", int, doc="the step of the order"),
+        JOB,
+        STEP,
         In("measurement", object, doc="the springback seen, or why not"),
-        In("reached_deg", float, doc="the roller angle the bend went to"),
-        In("touch_deg", float, doc="where the roller touched the wire"),
+        REACHED,
+        TOUCH,
         In("springback", object, doc="the springback model"),
         FIGURES,
     )
