@@ -30,7 +30,10 @@ the simulated cell (Fig. 5.22), on both arms, with compensation; on the xArm7 al
 and with active measurement off. RESULT: ``rmse_mm_<shape>_<robot>`` (the camera's ICP RMSE),
 ``rmse_true_mm_<shape>_<robot>`` (the true wire's, sim only), ``planning_s_<shape>_<robot>``,
 ``rmse_uncompensated_mm_<shape>``, ``updates_skipped_<shape>``, ``updates_recovered_active_<shape>``
-and ``updates_skipped_passive_<shape>`` (active measurement off).
+and ``updates_skipped_passive_<shape>`` (active measurement off); held compliant (the tree's
+default) against held fast, the same plan: ``drag_n_<hold>_<shape>`` (the most pull on the hand
+read while a roller pressed), ``slipped_mm_<hold>_<shape>`` (the wire slid in the fingers by the
+end, sim only), ``rmse_mm_<hold>_<shape>`` and ``rmse_true_mm_<hold>_<shape>``.
 """
 
 from __future__ import annotations
@@ -220,8 +223,9 @@ def run_bend_tree(shape: str, **params) -> tuple[str, dict, float]:
 def bend_tree(shapes: list[str], result: dict) -> None:
     """Fig. 5.22 and Tables 5.3–5.4 through the tree: each shape bent on each arm, planning and
     (simulated) execution seconds, each bend's commanded angle and springback measured against
-    the true one; the final RMSE with compensation, without it (the xArm7), and the updates that
-    active measurement recovered against skipping alone (active measurement off)."""
+    the true one; the final RMSE with compensation, without it (the xArm7), the updates that
+    active measurement recovered against skipping alone (active measurement off), and the drag
+    and the RMSE held compliant against held fast."""
     print("the bend tree on the simulated cell; seconds: planning wall time, execution simulated time")
     print(
         f"{'robot':>6} {'shape':>10} {'status':>8} {'plan s':>7} {'run s':>7} {'rmse mm':>8} {'true':>6}"
@@ -248,8 +252,10 @@ def bend_tree(shapes: list[str], result: dict) -> None:
             if robot == TREE_ROBOTS[0]:
                 result[f"updates_skipped_{shape}"] = found["skipped"]
                 result[f"updates_recovered_active_{shape}"] = found["recovered"]
+                compliant = found
         _, plain, _ = run_bend_tree(shape, compensate=False, max_rmse_mm=1000.0)
         _, passive, _ = run_bend_tree(shape, active=False)
+        _, rigid, _ = run_bend_tree(shape, compliant=False, max_rmse_mm=1000.0)
         result[f"rmse_uncompensated_mm_{shape}"] = plain.get("rmse_mm")
         result[f"rmse_uncompensated_true_mm_{shape}"] = plain.get("rmse_mm_true_sim")
         result[f"updates_skipped_passive_{shape}"] = passive["skipped"]
@@ -259,6 +265,18 @@ def bend_tree(shapes: list[str], result: dict) -> None:
             f" updates skipped {result[f'updates_skipped_{shape}']} with active measurement"
             f" ({result[f'updates_recovered_active_{shape}']} recovered by it), {passive['skipped']} without"
         )
+        for name, run in (("compliant", compliant), ("rigid", rigid)):
+            rows = run.get("bends_made", [])
+            result[f"drag_n_{name}_{shape}"] = max((abs(row["drag_n"]) for row in rows), default=None)
+            result[f"slipped_mm_{name}_{shape}"] = rows[-1]["slipped_mm_sim"] if rows else None
+            result[f"rmse_mm_{name}_{shape}"] = run.get("rmse_mm")
+            result[f"rmse_true_mm_{name}_{shape}"] = run.get("rmse_mm_true_sim")
+            drag, slid = result[f"drag_n_{name}_{shape}"], result[f"slipped_mm_{name}_{shape}"]
+            print(
+                f"{'xarm7':>6} {shape:>10}  held {name:>9}: drag at most {_or_dash(drag)} N,"
+                f" slid {_or_dash(slid)} mm in the fingers,"
+                f" rmse {_or_dash(run.get('rmse_mm'))} mm (true {_or_dash(run.get('rmse_mm_true_sim'))})"
+            )
 
 
 def _or_dash(value: float | None) -> str:

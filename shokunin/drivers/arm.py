@@ -14,6 +14,11 @@ Bus interface (device ``arm``; docs/bus.md):
   MAX_TOOL_SPEED and MAX_FORCE; a step that would turn a joint faster than its limit is slowed
   to it, and one JUMP times faster or more (another IK branch) stops the arm, saying why in the
   state's ``error``.
+- ``comply`` ``{"axis": [x, y, z], "stiffness_n_m": k}`` → ``{"complying": true}``: hold where
+  the arm stands, yielding along the unit ``axis`` (world) to what pulls the tool, at ``k``
+  (MIN_STIFFNESS to MAX_STIFFNESS): admittance, staying where the pull left it once it stops;
+  refused while the arm moves, and a move or path is refused while it complies. ``stiffen``
+  ``{}`` ends it.
 - state, at ``state_hz`` of simulated time: ``{"t": s, "q": [...], "moving": bool,
   "trajectory": id running or last run, "done": id of the last trajectory finished}``.
 
@@ -48,6 +53,7 @@ MAX_POINTS = 50_000  # rows of one move or force-mode path (400 s of the planner
 MAX_ACCELERATION = 15.0  # rad/s², per joint, between two steps of a move (the planner's is 3)
 MAX_TOOL_SPEED = 0.25  # m/s along a force-mode path: ISO 10218's reduced speed (drawing runs at 0.02)
 MAX_FORCE = 50.0  # N: the most contact force a force-mode path may hold
+MIN_STIFFNESS, MAX_STIFFNESS = 50.0, 20_000.0  # N/m a compliant hold may yield at
 JUMP = 3.0  # × a joint's velocity limit: a force-mode step this fast is a jump, and stops the arm
 FORCE_HZ = 500.0  # the compliance loop's rate in force mode, simulated time
 ADMITTANCE = 0.02  # m/(N·s): how fast the tool advances per newton of force error
@@ -85,7 +91,15 @@ class SimArm:
         self._last_id = 0
         self._done = 0
         self._running = True
-        commands = {"move": self._move, "stop": self._stop, "follow": self._follow_path}
+        self.world = None  # the true world, whose pulls a compliant hold yields to; set by the driver host
+        self._compliance: dict[str, Any] | None = None  # the hold yielding along an axis: its anchor, axis, stiffness
+        commands = {
+            "move": self._move,
+            "stop": self._stop,
+            "follow": self._follow_path,
+            "comply": self._comply,
+            "stiffen": self._stiffen,
+        }
         self.endpoint = DriverEndpoint(
             session,
             "arm",
@@ -133,6 +147,8 @@ class SimArm:
         with self.lock:
             if self._stopped_since(request):
                 raise CommandError("refused: a stop came after this move; nothing moved")
+            if self._compliance is not None:
+                raise CommandError("refused: the arm holds compliant (stiffen first)")
             if np.max(np.abs(positions[0] - self.q)) > START_TOLERANCE:
                 raise CommandError(
                     f"the trajectory starts {np.max(np.abs(positions[0] - self.q)):.4f} rad away from the arm"
@@ -196,6 +212,48 @@ class SimArm:
                 self._trajectory, self._follow, self.faults.position = None, None, None
                 self._error = "stopped: the client commanding the motion left the bus"
 
+    def _comply(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Hold where the arm stands, yielding along ``axis`` (world, a unit vector) to what pulls
+        the tool at ``stiffness_n_m``: admittance, as the bend tree holds a wire the rollers drag."""
+        axis, stiffness = request.get("axis"), request.get("stiffness_n_m")
+        if not (isinstance(axis, list) and len(axis) == 3 and all(_finite(v) for v in axis)):
+            raise CommandError(f"comply: axis must be 3 finite numbers, got {axis!r}")
+        if not _finite(stiffness) or not MIN_STIFFNESS <= stiffness <= MAX_STIFFNESS:
+            raise CommandError(
+                f"comply: stiffness_n_m must lie in [{MIN_STIFFNESS}, {MAX_STIFFNESS}], got {stiffness!r}"
+            )
+        direction = np.array(axis, dtype=float)
+        if not 0.99 < np.linalg.norm(direction) < 1.01:
+            raise CommandError(f"comply: axis must be a unit vector, got length {np.linalg.norm(direction):.3f}")
+        with self.lock:
+            if self._trajectory is not None or self._follow is not None:
+                raise CommandError("comply: the arm is moving")
+            self._compliance = {"anchor": self.robot.fk(self.q), "axis": direction / np.linalg.norm(direction)}
+        if self.world is not None:
+            with self.world.lock:
+                self.world.compliance, self.world.yielded = (self._compliance["axis"], float(stiffness)), 0.0
+        return {"complying": True}
+
+    def _stiffen(self, request: dict[str, Any]) -> dict[str, Any]:
+        """End a compliant hold: the arm holds where it stands."""
+        with self.lock:
+            self._compliance = None
+        if self.world is not None:
+            with self.world.lock:
+                self.world.compliance = None
+        return {"complying": False}
+
+    def _yield(self) -> None:
+        """One step of a compliant hold (caller holds the lock): the tool where the pull it
+        yielded to puts it, along the hold's axis from its anchor."""
+        hold = self._compliance
+        with self.world.lock:
+            yielded = self.world.yielded
+        target = pin.SE3(hold["anchor"].rotation, hold["anchor"].translation + hold["axis"] * yielded)
+        result = solve_ik(self.robot, target, self.q, options=IKOptions(restarts=0, max_iterations=20))
+        if result.success:
+            self.q = result.q
+
     def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
         """Hold where the arm is; a move or path that came before and is still being checked is
         refused (a stop wins)."""
@@ -258,6 +316,8 @@ class SimArm:
         with self.lock:
             if self._stopped_since(request):
                 raise CommandError("refused: a stop came after this path; nothing moved")
+            if self._compliance is not None:
+                raise CommandError("refused: the arm holds compliant (stiffen first)")
             start = solve_ik(self.robot, pin.SE3(rotation, positions[0]), self.q, options=IKOptions(restarts=0))
             if not start.success or np.max(np.abs(start.q - self.q)) > 0.05:
                 raise CommandError("the path does not start at the tool's pose (move there first)")
@@ -339,6 +399,8 @@ class SimArm:
             for _ in range(substeps):
                 if self._follow is not None:
                     self._force_step(dt / substeps)
+            if self._compliance is not None and self.world is not None:
+                self._yield()
             if self.stall is not None and self.stall.active(self.sim_time) and self._trajectory is not None:
                 number, start, times, positions = self._trajectory
                 self._trajectory = (number, start + dt, times, positions)  # the motion makes no progress
@@ -387,6 +449,10 @@ def _orientation_at(follow: dict[str, Any]) -> np.ndarray:
     span = follow["lengths"][k + 1] - follow["lengths"][k]
     share = float(np.clip((follow["s"] - follow["lengths"][k]) / span, 0.0, 1.0)) if span > 0 else 1.0
     return turns[k] @ pin.exp3(share * pin.log3(turns[k].T @ turns[k + 1]))
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
 
 
 def _passed(follow: dict[str, Any]) -> int:

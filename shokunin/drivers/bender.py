@@ -87,7 +87,7 @@ class Bender:
         self.error: str | None = None
         self.fault_code: int | None = None
         self.bend_from = 0  # counts: where the last bend began
-        self.heartbeat_at = time.monotonic()
+        self.heartbeat_at = clock.now()  # on the driver's clock: the cell's simulated one, or real time
         self.beat_operational = False  # a heartbeat said the drive is NMT operational
         self.left_operational: int | None = None  # the NMT state of a heartbeat after that, not operational
         self.lost = False
@@ -116,7 +116,7 @@ class Bender:
             self.network.disconnect()
             where = f"node {link.node} on {link.interface} {link.channel}"
             raise ConnectionError(f"no CANopen drive answers at {where}: {exc}") from None
-        self.heartbeat_at = time.monotonic()
+        self.heartbeat_at = clock.now()
         self.endpoint = DriverEndpoint(
             session,
             "bender",
@@ -132,8 +132,8 @@ class Bender:
             lockstep=lockstep,
             clock=clock,
         )
-        self.watch = threading.Thread(target=self._watch, name="bender-heartbeat", daemon=True)
-        self.watch.start()
+        if not lockstep:  # in lockstep each state's barrier checks it (_tick)
+            threading.Thread(target=self._watch, name="bender-heartbeat", daemon=True).start()
         clock.every(1.0 / state_hz, self._tick)
 
     # -- commands -------------------------------------------------------------------------------
@@ -369,31 +369,36 @@ class Bender:
     def _heartbeat(self, state: int) -> None:
         """A heartbeat (on the CAN thread). Once the drive has beaten operational, one in another
         NMT state is a drive that rebooted or was stopped: it takes no PDO, so it is lost."""
-        self.heartbeat_at = time.monotonic()
+        self.heartbeat_at = self.clock.now()
         if state == NMT_OPERATIONAL:
             self.beat_operational = True
         elif self.beat_operational:
             self.left_operational = state  # the watch ends the driver: not on this thread, which SDO answers need
 
     def _watch(self) -> None:
-        """The heartbeat consumer: none for HEARTBEAT_TIMEOUT_S, or one out of NMT operational,
-        and the drive is lost. A stretch in which this process did not run (the watch woke
-        STARVED_S late) does not count: a simulated drive in it did not run either, and a real
-        one's heartbeats wait in the bus's queue."""
-        woke = resumed = time.monotonic()
+        """The heartbeat consumer, on the driver's clock every WATCH_S of real time. A stretch in
+        which this process did not run (the watch woke STARVED_S late) does not count: a
+        simulated drive in it did not run either, and a real one's heartbeats wait in the bus's
+        queue."""
+        woke = resumed = self.clock.now()
         while not self.lost:
             time.sleep(WATCH_S)
             if self.lost:
                 return
-            now = time.monotonic()
+            now = self.clock.now()
             if now - woke > STARVED_S:
                 resumed = now
             woke = now
-            if now - max(self.heartbeat_at, resumed) > HEARTBEAT_TIMEOUT_S:
-                self._lose(f"no heartbeat from the drive (node {self.node.id}) for {HEARTBEAT_TIMEOUT_S} s")
-            elif self.left_operational is not None:
-                state = self.left_operational
-                self._lose(f"the drive (node {self.node.id}) left NMT operational (heartbeat state {state})")
+            self._check_heartbeat(now - max(self.heartbeat_at, resumed))
+
+    def _check_heartbeat(self, silent_s: float) -> None:
+        """None for HEARTBEAT_TIMEOUT_S (``silent_s`` since the last), or one out of NMT
+        operational, and the drive is lost."""
+        if silent_s > HEARTBEAT_TIMEOUT_S:
+            self._lose(f"no heartbeat from the drive (node {self.node.id}) for {HEARTBEAT_TIMEOUT_S} s")
+        elif self.left_operational is not None:
+            state = self.left_operational
+            self._lose(f"the drive (node {self.node.id}) left NMT operational (heartbeat state {state})")
 
     def _lose(self, why: str) -> None:
         """The drive is gone: quick stop (if it hears), the motion fails, the driver ends."""
@@ -436,9 +441,13 @@ class Bender:
         if self.lost:
             return
         try:
-            if self.lockstep and self.answering:  # a barrier: the answer comes after every TPDO sent before it
+            if self.lockstep and self.answering:  # a barrier: the answer comes after every frame sent before it
                 self._sdo(0x6041)
                 self._check_motion()
+            if self.lockstep:
+                self._check_heartbeat(self.clock.now() - self.heartbeat_at)
+                if self.lost:
+                    return
             if self.recover:
                 self._recover()
         except CommandError:  # the heartbeat watch decides whether the drive is gone

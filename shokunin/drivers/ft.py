@@ -1,4 +1,5 @@
-"""The simulated wrist force/torque sensor: the wrench of a held pen's tip on the true surface.
+"""The simulated wrist force/torque sensor: the wrench of a held pen's tip on the true surface, or
+of the bending machine's rollers pulling the held wire (:meth:`TrueWorld.turn_roller`).
 
 Bus interface (device ``ft``; docs/bus.md): state at ``state_hz`` (500) of simulated time,
 ``{"t": s, "force": [N], "torque": [N·m], "frame": "flange", "contact": bool}``: force and
@@ -95,8 +96,12 @@ class SimFT:
         sliding velocity comes from ``previous_q``, ``dt`` s before (none: at rest). The tip
         touches the true surface (not where it has a gap) and any block on it."""
         with self.world.lock:
-            in_hand, blocks = self.world.in_hand, list(self.world.blocks)
+            in_hand, blocks, drag = self.world.in_hand, list(self.world.blocks), self.world.drag
         surface = self.world.surface
+        if drag is not None:  # a bend cell: the rollers pull the held wire along the die, at the tcp
+            flange, tcp = self.robot.fk(q, "flange"), self.robot.fk(q)
+            force = flange.rotation.T @ drag
+            return force, cross3(flange.rotation.T @ (tcp.translation - flange.translation), force), False
         if in_hand is None or surface is None:
             return np.zeros(3), np.zeros(3), False
         tip = self._tip(q, in_hand)

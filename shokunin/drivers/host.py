@@ -78,6 +78,7 @@ class DriverHost:
         self.gripper = SimGripper(self.session, self.arm, self.world, self.clock, **common)
         self.ft = SimFT(self.session, self.arm, self.world, self.clock, seed=seed, **common)
         self.arm.ft = self.ft  # force mode closes its loop on the same contact model
+        self.arm.world = self.world  # a compliant hold yields to the true world's pulls
         self.camera = (
             SimCamera(
                 self.session, self.arm, self.world, self.scene.camera, self.clock, self.workpiece, seed=seed, **common

@@ -7,7 +7,7 @@ positions count 0.01° of the bending roller, velocities 0.01°/s, accelerations
 master writes the controlword and the target position in RPDO1 (``0x200`` + node) or by SDO; the
 drive sends its statusword and position in TPDO1 (``0x180`` + node) when they change (at most
 once an inhibit time, 1800h:3, 5 ms) and every event-timer period (1800h:5, 10 ms), PDOs only
-while NMT operational, and its heartbeat every 1017h ms.
+while NMT operational, and its heartbeat every 1017h ms of its own clock.
 
 Motion happens in :meth:`SimDrive.step`, on the cell's simulated clock: a trapezoidal profile to
 the target at 6081h/6083h/6084h, the roller following the demand unless it is blocked (a stall:
@@ -224,6 +224,7 @@ class SimDrive:
         out."""
         self.elapsed += dt
         self._inject()
+        self.network.step(dt)
         with self.lock:
             if self.state == State.FAULT_REACTION_ACTIVE:  # the reaction: the motor is stopped
                 self.state = State.FAULT
@@ -372,12 +373,49 @@ class SimDrive:
 
 
 class _DriveNetwork(canopen.Network):
-    """The drive's side of the bus: what arrives while it is deaf (a CAN timeout) is lost."""
+    """The drive's side of the bus: what arrives while it is deaf (a CAN timeout) is lost; its
+    periodic frames (the heartbeat, 1017h) go on the drive's clock, not in wall time."""
 
     def __init__(self, drive: SimDrive):
         super().__init__()
         self.drive = drive
+        self.periodic: list[_Periodic] = []
 
     def notify(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if not self.drive.deaf():
             super().notify(can_id, data, timestamp)
+
+    def send_periodic(self, can_id: int, data: bytes, period: float, remote: bool = False) -> _Periodic:
+        task = _Periodic(can_id, bytes(data), period)
+        self.periodic.append(task)
+        return task
+
+    def step(self, dt: float) -> None:
+        """``dt`` s of the drive's clock: the periodic frames due."""
+        for task in list(self.periodic):
+            if task.stopped:
+                self.periodic.remove(task)
+            elif task.due(dt):
+                self.send_message(task.can_id, task.data)
+
+
+class _Periodic:
+    """A frame sent every ``period`` s of the drive's clock: canopen's periodic task, whose
+    ``update`` and ``stop`` it answers."""
+
+    def __init__(self, can_id: int, data: bytes, period: float):
+        self.can_id, self.data, self.period = can_id, data, period
+        self.waited, self.stopped = period, False  # the first goes at once
+
+    def due(self, dt: float) -> bool:
+        self.waited += dt
+        if self.waited + 1e-9 < self.period:
+            return False
+        self.waited = 0.0
+        return True
+
+    def update(self, data: bytes) -> None:
+        self.data = bytes(data)
+
+    def stop(self) -> None:
+        self.stopped = True

@@ -13,14 +13,16 @@ y = 0), in the machine's horizontal plane. The roller first touches it at γ (wh
 :meth:`~shokunin.skills.bend.bender.Bender.start_angle`); at ψ ≥ γ it has wrapped it round the
 centre roller to θ₀ + (ψ − γ), θ₀ being what an earlier press there left (the two-time first
 bend presses the same bend twice). When the roller backs off, the wire springs back with it to
-θ_max − δθ, δθ = a·θ_max + b + noise; once the roller is off it, the bend is made.
+θ_max − δθ, δθ = a·θ_max + b + noise; once the roller is off it, the bend is made. While they wrap
+it, the rollers pull the wire through towards the bend, ``DRAG`` a radian (the thesis's largest
+error, §5.6): the arc forms that much nearer the hand, and the hand yields or the wire slides in
+its fingers (:meth:`~shokunin.drivers.world.TrueWorld.turn_roller`).
 
 a and b are hidden: drawn from the seed within ±``SPREAD`` of the material's (steel fitted to the
 thesis's measurements, 4.9° at a 12.6° bend to 10.5° at 177.7°; aluminium to 3.8–5.9° at 72–90°:
 PARAMETERS.md), with Gaussian noise of ``NOISE`` per bend. Taken in the fingers, the wire slides
 up to ``GRIP_SLIP`` along itself (seeded), so it is held a little off where the plan held it.
-Left out: the wire's own weight and stiffness while carried, and the hand moving while the
-roller presses.
+Left out: the wire's own weight and stiffness while carried.
 """
 
 from __future__ import annotations
@@ -46,10 +48,14 @@ NOISE = np.radians(0.3)  # rad, 1σ: a bend's springback about the hidden line
 GROOVE = (
     0.002  # m: the wire within this of the rollers' line lies in the machine (the tapered rollers' tolerance, §5.6)
 )
-SAME_BEND = 0.001  # m: a press this near an earlier bend along the wire presses that bend again
+SAME_BEND = 0.001  # m: a press this near an earlier bend's arc along the wire presses that bend again
 SAME_PLANE = np.radians(5.0)  # ... in a plane within this of its
 SAMPLE_STEP = 5e-4  # m between the wire's samples
 GRIP_SLIP = 0.003  # m: the most the wire slides along itself as the fingers close on it
+# m of wire the rollers pull through towards the bend per radian they wrap it: a pentagon held
+# fast slides 2.5 mm in all and still bends within 1.5 mm, as the thesis's did (§5.5.2; its 3.3 mm,
+# §5.6, came from one pose that let the rollers pull the robot)
+DRAG = 0.0005
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,7 @@ class _Press:
     contact: float
     wrapped: float
     springback: float | None = None
+    dragged: float = 0.0  # m the rollers pulled the wire through towards the bend
 
 
 class TrueWire:
@@ -102,30 +109,35 @@ class TrueWire:
         """The hidden line's springback of a bend wrapped to ``angle`` (rad), without its noise."""
         return self.a * angle + self.b
 
-    def roll(self, roller: float, machine_T_wire: pin.SE3, held_at: float) -> None:
+    def roll(self, roller: float, machine_T_wire: pin.SE3, held_at: float) -> float:
         """The bending roller at ``roller`` rad, the wire lying at ``machine_T_wire`` with the
-        hand holding it ``held_at`` m along."""
+        hand holding it ``held_at`` m along. Returns how far (m) the rollers pulled the wire
+        through towards the bend this step: the hand yields that much, or the wire slides in
+        its fingers (the world decides which)."""
         rising, self._roller = roller > self._roller, roller
         if self.press is None and rising:
             self.press = self._touch(roller, machine_T_wire, held_at)
         press = self.press
         if press is None:
-            return
+            return 0.0
         wrap = press.before + roller - press.contact
-        if wrap >= press.wrapped:  # pressing on
-            press.wrapped, press.springback = wrap, None
-            self.shape = press.base.bent(press.position, wrap, press.roll, self.bender.radius)
-            return
+        if wrap >= press.wrapped:  # pressing on: the rollers wrap it further, and pull it through
+            pulled = DRAG * (wrap - press.wrapped)
+            press.wrapped, press.springback, press.dragged = wrap, None, press.dragged + pulled
+            self.shape = press.base.bent(press.position - press.dragged, wrap, press.roll, self.bender.radius)
+            return pulled
         if press.springback is None:  # backing off: the springback of the most it was wrapped
             drawn = self.springback(press.wrapped) + self.rng.normal(0.0, NOISE)
             press.springback = float(np.clip(drawn, 0.0, press.wrapped - press.before))
         rest = press.wrapped - press.springback
-        self.shape = press.base.bent(press.position, max(wrap, rest), press.roll, self.bender.radius)
+        start = press.position - press.dragged  # the wire came through: the bend lies that much nearer the hand
+        self.shape = press.base.bent(start, max(wrap, rest), press.roll, self.bender.radius)
         if wrap <= rest:  # the roller is off the wire: the bend is made
             self.bends = [b for b in self.bends if not self._same(b, press.position, press.roll)] + [
-                TrueBend(press.position, press.roll, rest, press.wrapped, press.springback)
+                TrueBend(start, press.roll, rest, press.wrapped, press.springback)
             ]
             self.press = None
+        return 0.0
 
     def _touch(self, roller: float, machine_T_wire: pin.SE3, held_at: float) -> _Press | None:
         """A press, when the wire lies in the rollers and the roller at ``roller`` touches it."""
@@ -154,7 +166,10 @@ class TrueWire:
             position = earlier.position
         return _Press(position, roll, shape, before, contact, before)
 
-    @staticmethod
-    def _same(bend: TrueBend, position: float, roll: float) -> bool:
+    def _same(self, bend: TrueBend, position: float, roll: float) -> bool:
+        """Whether a press crossing the rollers at ``position`` in plane ``roll`` presses ``bend``
+        again: it lies on that bend's arc (the drag moved the arc nearer the hand than the plan
+        put it, so the crossing need not be where the arc starts)."""
         turn = np.angle(np.exp(1j * (bend.roll - roll)))
-        return abs(bend.position - position) < SAME_BEND and abs(turn) < SAME_PLANE
+        on_arc = bend.position - SAME_BEND < position < bend.position + bend.angle * self.bender.radius + SAME_BEND
+        return on_arc and abs(turn) < SAME_PLANE

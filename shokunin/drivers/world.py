@@ -22,6 +22,8 @@ from shokunin.skills.geometry.transforms import transformed
 
 pin = lazy.load("pinocchio")
 
+GRIP_FRICTION = 30.0  # N: the most the fingers' friction holds a wire against a pull along it
+
 
 def offset(fault: Fault) -> pin.SE3:
     """The rigid offset a scene fault gives: ``translation`` (m) and ``rpy`` (deg)."""
@@ -57,7 +59,11 @@ class TrueWorld:
         self.gaps: list[Gap] = []
         self.blocks: list[SceneObject] = []  # unexpected obstacles on the surface
         self.roller = 0.0  # rad: the bending machine's roller, as its drive turned it
-        self.wire = None  # a bend cell's TrueWire (shokunin.drivers.wire), held from the start
+        self.wire = None  # a bend cell's TrueWire (shokunin.drivers.wire)
+        self.compliance: tuple[np.ndarray, float] | None = None  # the arm yields along this axis (world) at N/m
+        self.yielded = 0.0  # m the arm has yielded along it to the wire's drag
+        self.slipped = 0.0  # m the wire has slid in the fingers, pulled by the rollers
+        self.drag: np.ndarray | None = None  # N (world): the rollers' pull on the held wire, as the hand bears it
         for fault in faults.of("scene") if faults is not None else []:
             if fault.trigger == "start":  # the others move an object later (the F/T sensor's loop fires them)
                 self.apply(fault)
@@ -96,12 +102,28 @@ class TrueWorld:
 
     def turn_roller(self, angle: float, tcp: pin.SE3) -> None:
         """The bending roller at ``angle`` rad (a step of its drive), with the hand at ``tcp``:
-        it bends the held wire where that lies in the machine."""
+        it bends the held wire where that lies in the machine, pulling it through towards the
+        bend. An arm that yields along the die's tangent (``compliance``) follows the pull,
+        bearing stiffness × the way it yielded, and stays there once the roller lets go (the wire
+        stays where the rollers left it); one that
+        holds fast has the wire slide in its fingers, bearing the grip's friction, GRIP_FRICTION."""
         with self.lock:
             self.roller = angle
-            if self.wire is not None and self.held == self.wire.stock.name:
-                held_at = float(self.in_hand.actInv(np.zeros(3))[1])  # the tcp, along the wire
-                self.wire.roll(angle, self.machine.actInv(tcp * self.in_hand), held_at)
+            if self.wire is None or self.held != self.wire.stock.name:
+                return
+            held_at = float(self.in_hand.actInv(np.zeros(3))[1])  # the tcp, along the wire
+            machine = self.machine
+            pulled = self.wire.roll(angle, machine.actInv(tcp * self.in_hand), held_at)
+            tangent = machine.rotation[:, 1]
+            if self.wire.press is None:  # let go: nothing pulls; a yielding hand stays where the pull left it
+                self.drag = None
+            elif pulled and self.compliance is not None:
+                self.yielded += pulled
+                self.drag = tangent * self.compliance[1] * self.yielded
+            elif pulled:
+                self.in_hand = self.in_hand * pin.SE3(np.eye(3), np.array([0.0, pulled, 0.0]))
+                self.slipped += pulled
+                self.drag = tangent * GRIP_FRICTION
 
     def hold(self, name: str, in_hand: pin.SE3) -> None:
         """Start with ``name`` in the gripper at ``in_hand`` (tcp_T_object): a workpiece handed over."""

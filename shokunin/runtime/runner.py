@@ -55,9 +55,12 @@ class RunResult:
         return 128 + self.signal if self.status == "INTERRUPTED" else EXIT_CODES[self.status]
 
 
-def _lost_message(lost: list[str], root: Node | None) -> str:
-    """``driver lost: arm`` and what was running then (the leaves that are halted)."""
+def _lost_message(lost: list[str], root: Node | None, failed: tuple[str, str] | None = None) -> str:
+    """``driver lost: arm`` and what was running then: the leaves that are halted, or the leaf
+    that failed as the device went (``failed``, when the tree ended on it)."""
     running = [n.path for n in root.iterate() if n.status == Status.RUNNING and not n.children] if root else []
+    if not running and failed is not None:
+        running = [failed[0]]
     return f"driver lost: {', '.join(sorted(set(lost)))}" + (f" while {', '.join(running)} ran" if running else "")
 
 
@@ -219,7 +222,7 @@ def run_tree(
                 if status == "FAILURE" and not message and context.last_failure:  # say which node failed, and why
                     message = ": ".join(context.last_failure)
                 if status == "FAILURE" and (lost := context.resources.lost(LOSS_NOTICE_S)):
-                    status, message = "FAULT", _lost_message(lost, root)
+                    status, message = "FAULT", _lost_message(lost, root, context.last_failure)
                 break
             console.progress(clock() - start, ticks)
             _wait_for_next_tick(context, tick_start + period, deadline, lambda: bool(stop_signal) or timed_out())

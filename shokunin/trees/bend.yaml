@@ -8,13 +8,16 @@ description: >
   closed loops are the Retry and Fallback nodes: a motion that fails as it runs prunes that bend
   after the bends made and re-plans; an occluded or unfittable springback is looked at again
   from a re-posed wire (active measurement) or skips the update and keeps the latest model; a stalled bend is retried once after the drive is reset and homed, else
-  the run stops safely (exit 3); the first bend is pressed twice, once measured and once corrected.
+  the run stops safely (exit 3); the first bend is pressed twice, once measured and once corrected;
+  the arm holds the wire compliant along the die while the roller turns, so the rollers' drag
+  pulls the hand along rather than the wire through the fingers.
 params:
   scene: bend                # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base: xarm7 (the scene's) or ur3
   shape: pentagon            # pentagon, polygon3d, curve3d, helix, spiral, or a curve file (k x 3 points, mm)
   compensate: true           # false: every bend to the goal's angle, the springback measured but not corrected for
   active: true               # an occluded capture after release: re-pose the wire for another view before skipping the update
+  compliant: true            # the arm yields along the die's tangent while the roller turns (false: it holds fast, the wire slides in the fingers)
   speed_deg_s: 30.0          # the bending roller's speed
   replans: 3                 # re-plans after a motion fails as it runs
   max_rmse_mm: 1.5           # the run fails when the wire, as seen, is further than this from the goal (ICP RMSE)
@@ -51,23 +54,26 @@ subtrees:
                           - Replan: {job: "{job}", step: "{step}", timeout_s: "${planning_timeout_s}"}
                           - AlwaysFailure
           - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{unmodelled}"}
+          - HoldCompliant: {compliant: "${compliant}", machine: "{machine}"}
           - SubTree: {id: press, _autoremap: true}
-          - SubTree: {id: capture, _autoremap: true, cloud: "{pressed}"}
+          - ReadDrag: {machine: "{machine}", drag_n: "{drag_n}"}
+          - SubTree: {id: capture, _autoremap: true, cloud: "{pressed}", at: "{pressed_at}"}
           - ReleaseBender
-          - SubTree: {id: capture, _autoremap: true, cloud: "{released}"}
+          - HoldFast
+          - SubTree: {id: capture, _autoremap: true, cloud: "{released}", at: "{released_at}"}
           - Fallback:
               children:
                 - Sequence:
                     name: measure springback and update the model
                     children:
-                      - FitSpringback: {job: "{job}", step: "{step}", pressed: "{pressed}", released: "{released}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", machine: "{machine}", measurement: "{measurement}"}
+                      - FitSpringback: {job: "{job}", step: "{step}", pressed: "{pressed}", pressed_at: "{pressed_at}", released: "{released}", released_at: "{released_at}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", machine: "{machine}", measurement: "{measurement}"}
                       - UpdateSpringback: {measurement: "{measurement}", springback: "{springback}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}"}
                 - Sequence:
                     name: measure after re-posing
                     children:
                       - RePoseHelps: {measurement: "{measurement}", active: "${active}"}
                       - CaptureReposed: {job: "{job}", machine: "{machine}", cloud: "{reposed}"}
-                      - FitSpringback: {job: "{job}", step: "{step}", pressed: "{pressed}", released: "{reposed}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", machine: "{machine}", measurement: "{measurement}"}
+                      - FitSpringback: {job: "{job}", step: "{step}", pressed: "{pressed}", pressed_at: "{pressed_at}", released: "{reposed}", released_at: "{released_at}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", machine: "{machine}", measurement: "{measurement}"}
                       - UpdateSpringback: {measurement: "{measurement}", springback: "{springback}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", reposed: true}
                 - SkipSpringbackUpdate: {measurement: "{measurement}"}
           - Fallback:
@@ -80,9 +86,11 @@ subtrees:
                     name: press again, corrected
                     children:
                       - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{again}"}
+                      - HoldCompliant: {compliant: "${compliant}", machine: "{machine}"}
                       - SubTree: {id: press, _autoremap: true}
                       - ReleaseBender
-          - MarkBent: {job: "{job}", step: "{step}", measurement: "{measurement}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", springback: "{springback}"}
+                      - HoldFast
+          - MarkBent: {job: "{job}", step: "{step}", measurement: "{measurement}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", springback: "{springback}", drag_n: "{drag_n}"}
   capture:
     root:
       Sequence:
@@ -94,7 +102,7 @@ subtrees:
                   name: capture again
                   num_attempts: 3
                   child:
-                    CaptureWire: {cloud: "{cloud}"}
+                    CaptureWire: {cloud: "{cloud}", at: "{at}"}
 root:
   Sequence:
     name: bend

@@ -267,6 +267,9 @@ STEPS = [HOME, [0.01] + HOME[1:], [0.01] + HOME[1:]]  # 1 rad/s, then at rest 10
             ),
             "must be rotation matrices",
         ),
+        ("comply", json.dumps({"axis": [1.0, 0.0], "stiffness_n_m": 300.0}), "axis must be 3 finite numbers"),
+        ("comply", json.dumps({"axis": [2.0, 0.0, 0.0], "stiffness_n_m": 300.0}), "axis must be a unit vector"),
+        ("comply", json.dumps({"axis": [1.0, 0.0, 0.0], "stiffness_n_m": 1e9}), "stiffness_n_m must lie in"),
     ],
 )
 def test_a_plain_client_cannot_make_the_arm_do_what_is_not_safe(cell, command, payload, message):
@@ -276,6 +279,28 @@ def test_a_plain_client_cannot_make_the_arm_do_what_is_not_safe(cell, command, p
     time.sleep(0.05)
     state = client.state("arm").message
     assert state["q"] == pytest.approx(HOME) and not state["moving"]
+
+
+def test_a_compliant_hold_yields_along_its_axis_stays_there_and_refuses_motion_until_stiffened(cell):
+    host, client = cell
+    start = host.arm.robot.fk(np.array(HOME)).translation
+    assert ask(client.session, "comply", json.dumps({"axis": [1.0, 0.0, 0.0], "stiffness_n_m": 300.0}))["ok"]
+    with host.world.lock:
+        host.world.yielded = 0.002  # the world's pull has drawn the tool 2 mm along x
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end:
+        moved = host.arm.robot.fk(np.array(client.state("arm").message["q"])).translation - start
+        if np.linalg.norm(moved - [0.002, 0.0, 0.0]) < 1e-4:
+            break
+        time.sleep(0.01)
+    assert moved == pytest.approx([0.002, 0.0, 0.0], abs=1e-4)  # along the axis only
+    q = client.state("arm").message["q"]
+    move = json.dumps({"times": [0.0, 1.0], "positions": [q, q]})
+    assert "holds compliant" in ask(client.session, "move", move)["error"]
+    assert ask(client.session, "stiffen", "{}")["ok"]
+    assert ask(client.session, "move", move)["ok"]
+    held = client.state("arm").message["q"]
+    assert held == pytest.approx(q, abs=1e-6)  # stiffened where it yielded to
 
 
 def test_a_stop_is_not_held_up_by_a_move_being_checked_and_wins_over_it(cell):

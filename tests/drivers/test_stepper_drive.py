@@ -170,12 +170,21 @@ def test_a_stall_is_a_following_error_emcy_and_fault_until_reset(bus):
     assert node.sdo[0x1003][0].raw == 0
 
 
-def test_the_heartbeat_runs_and_stops_when_its_time_is_0(bus):
+def test_the_heartbeat_beats_on_the_drives_clock_and_stops_when_its_time_is_0(bus):
     drive, node = bus
-    assert node.nmt.wait_for_heartbeat(timeout=5.0) == "PRE-OPERATIONAL"
-    node.sdo[0x1017].raw = 0  # the timer stops before the answer: none can follow it
-    with pytest.raises(canopen.nmt.NmtError):
-        node.nmt.wait_for_heartbeat(timeout=0.5)
+    beats = []
+    node.network.subscribe(0x700 + node.id, lambda can_id, data, timestamp: beats.append(data[0]))
+    node.sdo[0x1017].raw = 50
+    counted = []
+    for period_ms in (50, 0):
+        node.sdo[0x1017].raw = period_ms
+        assert node.sdo[0x1017].raw == period_ms  # its answer comes after every frame sent before it
+        beats.clear()
+        for _ in range(round(1.0 / DT)):  # a second of the drive's clock
+            drive.step(DT)
+        assert node.sdo[0x1017].raw == period_ms
+        counted.append(len(beats))
+    assert counted == [20, 0] and set(beats) <= {127}  # pre-operational (NMT state 127)
 
 
 def test_a_mode_or_homing_method_the_drive_lacks_is_refused(bus):

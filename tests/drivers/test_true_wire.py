@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.drivers.camera import points_from_reply
 from shokunin.drivers.host import DriverHost
-from shokunin.drivers.wire import NOISE, SPREAD, SPRINGBACK, TrueWire
+from shokunin.drivers.wire import DRAG, NOISE, SPREAD, SPRINGBACK, TrueWire
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import WIRE_MATERIALS, WireStock, load_scene
 from shokunin.skills.bend.bender import ORBIT
@@ -46,7 +46,8 @@ def test_a_press_wraps_the_wire_past_the_rollers_touch_and_it_springs_back_by_th
     touch = wire.bender.straight_start_angle()
     press(wire, 100.0, laid(wire, 0.1))
     (bend,) = wire.bends
-    assert bend.position == pytest.approx(0.1, abs=1e-6) and bend.roll == pytest.approx(0.0, abs=1e-9)
+    assert bend.roll == pytest.approx(0.0, abs=1e-9)
+    assert bend.position == pytest.approx(0.1 - DRAG * bend.pressed, abs=1e-6)  # the rollers pulled the wire through
     assert np.degrees(bend.pressed) == pytest.approx(100.0 - np.degrees(touch), abs=1.0)  # a degree a step
     assert bend.springback == pytest.approx(wire.springback(bend.pressed), abs=4 * NOISE)
     assert bend.angle == pytest.approx(bend.pressed - bend.springback)
@@ -60,13 +61,14 @@ def test_pressing_the_same_bend_again_bends_it_further_and_a_shallower_press_lea
     where = laid(wire, 0.1)
     press(wire, 80.0, where)
     first = wire.bends[0].angle
-    press(wire, 80.0 + 8.0, laid(wire, 0.1))  # the two-time first bend: the same bend, further
+    made = wire.bends[0]
+    press(wire, 80.0 + 8.0, laid(wire, made.position))  # the two-time first bend: the same bend, further
     (again,) = wire.bends
-    assert again.position == pytest.approx(0.1, abs=1e-6)
+    assert again.position == pytest.approx(made.position - DRAG * (again.pressed - made.angle), abs=1e-6)
     touch = np.degrees(wire.bender.straight_start_angle())
     assert np.degrees(again.pressed) == pytest.approx(88.0 - touch, abs=1.5)  # wrapped round the centre roller
     assert again.angle > first and turn_beyond(wire) == pytest.approx(again.angle, abs=1e-6)
-    press(wire, 45.0, laid(wire, 0.1))  # the roller stops short of the bent wire: nothing changes
+    press(wire, 45.0, laid(wire, again.position))  # the roller stops short of the bent wire: nothing changes
     assert wire.bends == [again]
 
 

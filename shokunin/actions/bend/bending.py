@@ -25,6 +25,7 @@ pin = lazy.load("pinocchio")
 ROLLER_CLEARANCE = 0.002  # m: a cloud point this near a roller is the roller's
 PLATE_CLEARANCE = 0.01  # m: ... and this near the machine's top plate, the plate's
 WIRE_REACH = 0.015  # m: a cloud point this far from the wire's primitive is not the wire
+STIFFNESS_N_M = 300.0  # N/m: a compliant hold's yield along the die
 REPOSE_SHIFT = 0.06  # m: active measurement carries the lifted wire this far to one side
 REPOSE_SIDES = tuple(
     np.array(side, dtype=float) for side in ([-1, 0, 0], [0, -1, 0], [1, 0, 0], [0, 1, 0])
@@ -45,6 +46,7 @@ class MoveToBend(CellAction):
     PORTS = (JOB, STEP)
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        self.bus.request("arm", "stiffen")  # a compliant hold ends before the arm moves
         plan, step = inputs["job"].plan, inputs["step"]
         if step == plan.first and plan.entry is not None:
             motion = plan.entry
@@ -85,15 +87,69 @@ class PredictBend(Action):
 
 
 @register
+class HoldCompliant(CellAction):
+    """Compliant holding (beyond the thesis, §5.6: its largest error came from the rollers
+    dragging the held wire): with ``compliant``, the arm yields along the die's tangent at
+    ``stiffness_n_m`` while the roller turns, so the wire is pulled through with the hand rather
+    than through the fingers; the hand stays where the pull left it. Without, the arm holds
+    fast (and the wire may slide in its fingers)."""
+
+    PORTS = (
+        In("compliant", bool, True, "yield along the die's tangent while the roller turns"),
+        In("stiffness_n_m", float, STIFFNESS_N_M, "the yield's stiffness"),
+        MACHINE,
+    )
+
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return cls.check_range(ports, "stiffness_n_m", 50.0, 20_000.0)
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        if inputs["compliant"]:
+            axis = inputs["machine"].rotation[:, 1]  # the die's tangent: the rollers pull the wire along +y
+            self.bus.request("arm", "comply", {"axis": axis.tolist(), "stiffness_n_m": inputs["stiffness_n_m"]})
+        return True
+
+
+@register
+class HoldFast(CellAction):
+    """End a compliant hold: the arm holds where it stands."""
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        self.bus.request("arm", "stiffen")
+        return True
+
+
+@register
+class ReadDrag(CellAction):
+    """The pull on the hand along the die's tangent now (the wrist F/T sensor), while the roller
+    presses: the rollers dragging the held wire."""
+
+    PORTS = (MACHINE, Out("drag_n", float, "N along the die's tangent"))
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+        state = self.bus.state("ft")
+        if state is None:
+            raise RuntimeError("no state from the F/T sensor")
+        flange = self.robot.fk(self.q(cancel), "flange")
+        force = flange.rotation @ np.asarray(state.message["force"])  # world
+        return {"drag_n": round(float(force @ inputs["machine"].rotation[:, 1]), 2)}
+
+
+@register
 class CaptureWire(CellAction):
     """Capture the cell (world frame) with the arm where it stands: the wire, to measure its
     springback or its shape. FAILURE when the frame is dropped."""
 
-    PORTS = (Out("cloud", np.ndarray, "the capture, world frame (n x 3)"), FIGURES)
+    PORTS = (
+        Out("cloud", np.ndarray, "the capture, world frame (n x 3)"),
+        Out("at", np.ndarray, "the arm's configuration at the capture"),
+        FIGURES,
+    )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         self.measured.add("captures", 1, digits=0)
-        return {"cloud": self.capture()}
+        return {"cloud": self.capture(), "at": self.q(cancel)}
 
 
 @register
@@ -108,7 +164,9 @@ class FitSpringback(CellAction):
         JOB,
         STEP,
         In("pressed", object, doc="the capture while the roller pressed (None: lost)"),
+        In("pressed_at", object, doc="the arm's configuration then"),
         In("released", object, doc="the capture after release (None: lost)"),
+        In("released_at", object, doc="the arm's configuration then"),
         REACHED,
         TOUCH,
         MACHINE,
@@ -121,7 +179,8 @@ class FitSpringback(CellAction):
 
         job, step = inputs["job"], inputs["step"]
         wrapped = np.radians(inputs["reached_deg"] - inputs["touch_deg"])
-        in_world = job.wire_in_world(self.robot.fk(self.q(cancel)))
+        planned = job.plan.configurations[step - job.plan.first]  # where the plan put the wire in the rollers
+        in_world = job.wire_in_world(self.robot.fk(planned))
         primitive, rest = (transformed(points, in_world) for points in job.segment(step, wrapped))
         if len(primitive) < 10:
             return {"measurement": SpringbackMeasurement(None, "no straight stretch past the bend to fit")}
@@ -131,6 +190,9 @@ class FitSpringback(CellAction):
             if cloud is None:
                 return {"measurement": SpringbackMeasurement(None, f"the {name} capture was lost")}
             clouds.append(off_machine(cloud, job, inputs["machine"], np.radians(roller), primitive, rest))
+        # The wire moves with the hand (a compliant hold yields while the roller presses): seen from where it pressed
+        hand = self.robot.fk(inputs["pressed_at"]) * self.robot.fk(inputs["released_at"]).inverse()
+        clouds[1] = transformed(clouds[1], hand)
         machine = inputs["machine"]
         pivot = (machine.translation, machine.rotation[:, 2])  # the centre roller's axis: the wire turns about it
         return {"measurement": measure_springback(primitive, *clouds, pivot=pivot)}
@@ -325,6 +387,7 @@ class MarkBent(CellAction):
         REACHED,
         TOUCH,
         In("springback", object, doc="the springback model"),
+        In("drag_n", float, None, "the pull on the hand while the roller pressed"),
         FIGURES,
     )
 
@@ -338,6 +401,7 @@ class MarkBent(CellAction):
             "commanded_deg": round(inputs["reached_deg"] - inputs["touch_deg"], 2),
             "springback_deg": round(float(np.degrees(measurement.angle)), 2) if measurement.measurable else None,
             "model": [round(model.a, 4), round(float(np.degrees(model.b)), 3)],
+            "drag_n": inputs["drag_n"],
         }
         world = self.cell.simulated_world()
         wire = world.wire if world is not None else None
@@ -346,6 +410,7 @@ class MarkBent(CellAction):
             row.update(
                 true_springback_deg=round(float(np.degrees(true.springback)), 2),
                 true_angle_deg=round(float(np.degrees(true.angle)), 2),
+                slipped_mm_sim=round(world.slipped * 1e3, 2),
             )
         self.measured.append("bends_made", row)
         return True
