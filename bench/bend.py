@@ -268,7 +268,7 @@ def bend_tree(shapes: list[str], result: dict) -> None:
         for name, run in (("compliant", compliant), ("rigid", rigid)):
             rows = run.get("bends_made", [])
             result[f"drag_n_{name}_{shape}"] = max((abs(row["drag_n"]) for row in rows), default=None)
-            result[f"slipped_mm_{name}_{shape}"] = rows[-1]["slipped_mm_sim"] if rows else None
+            result[f"slipped_mm_{name}_{shape}"] = max((row.get("slipped_mm_sim", 0.0) for row in rows), default=None)
             result[f"rmse_mm_{name}_{shape}"] = run.get("rmse_mm")
             result[f"rmse_true_mm_{name}_{shape}"] = run.get("rmse_mm_true_sim")
             drag, slid = result[f"drag_n_{name}_{shape}"], result[f"slipped_mm_{name}_{shape}"]

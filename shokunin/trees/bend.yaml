@@ -10,7 +10,8 @@ description: >
   from a re-posed wire (active measurement) or skips the update and keeps the latest model; a stalled bend is retried once after the drive is reset and homed, else
   the run stops safely (exit 3); the first bend is pressed twice, once measured and once corrected;
   the arm holds the wire compliant along the die while the roller turns, so the rollers' drag
-  pulls the hand along rather than the wire through the fingers.
+  pulls the hand along rather than the wire through the fingers, and how far it yielded teaches
+  the drag model, by which the hand draws the wire back before the next press.
 params:
   scene: bend                # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base: xarm7 (the scene's) or ur3
@@ -21,6 +22,7 @@ params:
   speed_deg_s: 30.0          # the bending roller's speed
   replans: 3                 # re-plans after a motion fails as it runs
   max_rmse_mm: 1.5           # the run fails when the wire, as seen, is further than this from the goal (ICP RMSE)
+  final_tilt_deg: 45.0       # the final capture: lifted out and aside, then turned this much about x and y for more views
   planning_timeout_s: 120.0  # s the planner may take
 result: [figures]
 subtrees:
@@ -54,9 +56,9 @@ subtrees:
                           - Replan: {job: "{job}", step: "{step}", timeout_s: "${planning_timeout_s}"}
                           - AlwaysFailure
           - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{unmodelled}"}
-          - HoldCompliant: {compliant: "${compliant}", machine: "{machine}"}
+          - HoldCompliant: {compliant: "${compliant}", drag: "{drag}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", machine: "{machine}", held: "{held}"}
           - SubTree: {id: press, _autoremap: true}
-          - ReadDrag: {machine: "{machine}", drag_n: "{drag_n}"}
+          - ReadDrag: {machine: "{machine}", held: "{held}", drag: "{drag}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", drag_n: "{drag_n}", yield_mm: "{yield_mm}"}
           - SubTree: {id: capture, _autoremap: true, cloud: "{pressed}", at: "{pressed_at}"}
           - ReleaseBender
           - HoldFast
@@ -86,11 +88,11 @@ subtrees:
                     name: press again, corrected
                     children:
                       - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{again}"}
-                      - HoldCompliant: {compliant: "${compliant}", machine: "{machine}"}
+                      - HoldCompliant: {compliant: "${compliant}", feed_forward: false, drag: "{drag}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", machine: "{machine}", held: "{held}"}
                       - SubTree: {id: press, _autoremap: true}
                       - ReleaseBender
                       - HoldFast
-          - MarkBent: {job: "{job}", step: "{step}", measurement: "{measurement}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", springback: "{springback}", drag_n: "{drag_n}"}
+          - MarkBent: {job: "{job}", step: "{step}", measurement: "{measurement}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", springback: "{springback}", drag_n: "{drag_n}", yield_mm: "{yield_mm}"}
   capture:
     root:
       Sequence:
@@ -108,7 +110,7 @@ root:
     name: bend
     children:
       - SetBlackboard: {output_key: figures, value: {}}
-      - StartBend: {shape: "${shape}", goal: "{goal}", springback: "{springback}"}
+      - StartBend: {shape: "${shape}", goal: "{goal}", springback: "{springback}", drag: "{drag}"}
       - HomeBender
       - Retry:
           name: capture again
@@ -123,10 +125,14 @@ root:
           value: "{step}"
           child:
             SubTree: {id: bend_step, _autoremap: true}
-      - Retry:
-          name: capture again
-          num_attempts: 3
-          child:
-            CaptureWire: {cloud: "{final}"}
-      - FinalShape: {job: "{job}", cloud: "{final}", machine: "{machine}", rmse_mm: "{rmse_mm}"}
+      - Fallback:
+          name: the final capture
+          children:
+            - CaptureReposed: {job: "{job}", machine: "{machine}", tilt_deg: "${final_tilt_deg}", cloud: "{final}"}
+            - Retry:
+                name: capture again
+                num_attempts: 3
+                child:
+                  CaptureWire: {machine: "{machine}", job: "{job}", cloud: "{final}"}
+      - FinalShape: {job: "{job}", cloud: "{final}", rmse_mm: "{rmse_mm}"}
       - Compare: {key: rmse_mm, op: "<=", value: "${max_rmse_mm}"}

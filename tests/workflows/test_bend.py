@@ -86,7 +86,9 @@ def test_without_compensation_the_same_plan_is_bent_measurably_worse(pentagon, t
 def test_a_compliant_hold_has_the_rollers_drag_the_hand_not_the_wire_through_the_fingers(pentagon, tmp_path):
     """The same plan held fast: the rollers pull the wire through the fingers against their
     friction at every bend, and each side comes out longer by what slid while the bend before it
-    was pressed; held compliant, the hand yields at a newton or so and nothing slides."""
+    was pressed. Held compliant, the hand yields at a newton or so, nothing slides, and from the
+    second bend on the hand draws the wire back by the pull it learnt, so the sides come out as
+    long as each other, as planned."""
     result, events, rigid_wire = bend(tmp_path, compliant=False, max_rmse_mm=100.0)
     assert result.status == "SUCCESS", result.message
     rigid, compliant = figures(events), figures(pentagon[1])
@@ -94,12 +96,17 @@ def test_a_compliant_hold_has_the_rollers_drag_the_hand_not_the_wire_through_the
     assert all(row["slipped_mm_sim"] == 0.0 and abs(row["drag_n"]) < 5.0 for row in compliant["bends_made"])
     assert all(row["drag_n"] == pytest.approx(30.0, abs=3.0) for row in rigid["bends_made"])  # the grip's friction
     assert rigid["bends_made"][-1]["slipped_mm_sim"] > 2.0  # 0.5 mm a radian, four bends of 79°
+    yields = [row["yield_mm"] for row in compliant["bends_made"]]
+    assert all(0.4 < y < 0.8 for y in yields) and all(row["yield_mm"] is None for row in rigid["bends_made"])
+    assert compliant["drag_fed_mm"] == pytest.approx(yields[1:], abs=0.1)  # each bend after the first fed for
 
     def sides(wire) -> np.ndarray:
-        return np.diff(sorted(b.position for b in wire.bends))
+        return np.diff(sorted(b.position for b in wire.bends))[::-1]  # in the order bent: far end first
 
-    assert np.ptp(sides(pentagon[2])) < 0.5e-3  # the pentagon's sides as long as each other
-    assert np.all(sides(rigid_wire) > sides(pentagon[2]).max() + 0.4e-3)  # each longer by what slid
+    held = sides(pentagon[2])
+    assert np.ptp(held[1:]) < 0.2e-3  # fed for the drag: as long as each other
+    assert held[0] < held[1] - 0.4e-3  # the first bend, nothing learnt yet, pulled nearer the hand
+    assert np.all(sides(rigid_wire) > held.max() + 0.4e-3)  # each longer by what slid
 
 
 def test_springback_captures_occluded_or_dropped_skip_or_retry_and_a_stall_is_retried(tmp_path):

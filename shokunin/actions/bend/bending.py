@@ -27,6 +27,7 @@ PLATE_CLEARANCE = 0.01  # m: ... and this near the machine's top plate, the plat
 WIRE_REACH = 0.015  # m: a cloud point this far from the wire's primitive is not the wire
 STIFFNESS_N_M = 300.0  # N/m: a compliant hold's yield along the die
 REPOSE_SHIFT = 0.06  # m: active measurement carries the lifted wire this far to one side
+SEEN_TILT = np.radians(30.0)  # rad: a wire standing up is seen turned this much (shiny: within 60° of its normal)
 REPOSE_SIDES = tuple(
     np.array(side, dtype=float) for side in ([-1, 0, 0], [0, -1, 0], [1, 0, 0], [0, 1, 0])
 )  # machine axes
@@ -91,24 +92,48 @@ class HoldCompliant(CellAction):
     """Compliant holding (beyond the thesis, §5.6: its largest error came from the rollers
     dragging the held wire): with ``compliant``, the arm yields along the die's tangent at
     ``stiffness_n_m`` while the roller turns, so the wire is pulled through with the hand rather
-    than through the fingers; the hand stays where the pull left it. Without, the arm holds
-    fast (and the wire may slide in its fingers)."""
+    than through the fingers; the hand stays where the pull left it. First, with
+    ``feed_forward``, the hand draws the wire back along the die by the pull the drag model
+    predicts for this press, so the rollers pull the bend to where the plan has it. Without
+    ``compliant``, the arm holds fast (and the wire may slide in its fingers); ``held`` is then
+    None."""
 
     PORTS = (
         In("compliant", bool, True, "yield along the die's tangent while the roller turns"),
         In("stiffness_n_m", float, STIFFNESS_N_M, "the yield's stiffness"),
+        In("drag", object, doc="the drag model (shokunin.skills.bend.drag)"),
+        In("feed_forward", bool, True, "draw the wire back by the predicted pull first (not to press a bend again)"),
+        In("roller_deg", float, doc="the roller angle the bend goes to"),
+        TOUCH,
         MACHINE,
+        Out("held", object, "the tcp (world) where the hold began: how far the hand yields is measured from it"),
+        FIGURES,
     )
 
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
         return cls.check_range(ports, "stiffness_n_m", 50.0, 20_000.0)
 
-    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
-        if inputs["compliant"]:
-            axis = inputs["machine"].rotation[:, 1]  # the die's tangent: the rollers pull the wire along +y
-            self.bus.request("arm", "comply", {"axis": axis.tolist(), "stiffness_n_m": inputs["stiffness_n_m"]})
-        return True
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
+        from shokunin.skills.motion.planning import cartesian_path
+
+        if not inputs["compliant"]:
+            return {"held": None}
+        axis = inputs["machine"].rotation[:, 1]  # the die's tangent: the rollers pull the wire along +y
+        q = self.q(cancel)
+        here = self.robot.fk(q)
+        pull = inputs["drag"].predict(np.radians(inputs["roller_deg"] - inputs["touch_deg"]))
+        if inputs["feed_forward"] and pull > 0.0:
+            back = pin.SE3(here.rotation, here.translation - axis * pull)
+            path = cartesian_path(self.robot, here, back, q)
+            if not path.success:
+                raise RuntimeError(f"the wire cannot be drawn back {pull * 1e3:.2f} mm for the drag: {path.reason}")
+            if not self.move(path.configurations, cancel):
+                return False
+            here = self.robot.fk(self.q(cancel))
+            self.measured.append("drag_fed_mm", round(pull * 1e3, 3))
+        self.bus.request("arm", "comply", {"axis": axis.tolist(), "stiffness_n_m": inputs["stiffness_n_m"]})
+        return {"held": here}
 
 
 @register
@@ -122,26 +147,46 @@ class HoldFast(CellAction):
 
 @register
 class ReadDrag(CellAction):
-    """The pull on the hand along the die's tangent now (the wrist F/T sensor), while the roller
-    presses: the rollers dragging the held wire."""
+    """The rollers' drag on the held wire once the roller has pressed: the pull on the hand along
+    the die's tangent (the wrist F/T sensor) and, held compliant, how far the hand yielded along
+    it (the arm's joints), which the drag model learns from."""
 
-    PORTS = (MACHINE, Out("drag_n", float, "N along the die's tangent"))
+    PORTS = (
+        MACHINE,
+        In("held", object, None, "the tcp where the compliant hold began (None: held fast)"),
+        In("drag", object, doc="the drag model: updated"),
+        REACHED,
+        TOUCH,
+        Out("drag_n", float, "N along the die's tangent"),
+        Out("yield_mm", object, "how far the hand yielded along it, mm (None: held fast)"),
+    )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         state = self.bus.state("ft")
         if state is None:
             raise RuntimeError("no state from the F/T sensor")
-        flange = self.robot.fk(self.q(cancel), "flange")
-        force = flange.rotation @ np.asarray(state.message["force"])  # world
-        return {"drag_n": round(float(force @ inputs["machine"].rotation[:, 1]), 2)}
+        axis = inputs["machine"].rotation[:, 1]
+        q = self.q(cancel)
+        force = self.robot.fk(q, "flange").rotation @ np.asarray(state.message["force"])  # world
+        yielded = None
+        if inputs["held"] is not None:
+            yielded = float(axis @ (self.robot.fk(q).translation - inputs["held"].translation))
+            inputs["drag"].update(np.radians(inputs["reached_deg"] - inputs["touch_deg"]), yielded)
+        return {
+            "drag_n": round(float(force @ axis), 2),
+            "yield_mm": None if yielded is None else round(yielded * 1e3, 3),
+        }
 
 
 @register
 class CaptureWire(CellAction):
     """Capture the cell (world frame) with the arm where it stands: the wire, to measure its
-    springback or its shape. FAILURE when the frame is dropped."""
+    springback or its shape; with ``machine``, less the machine's own points (the bending
+    roller at its zero). FAILURE when the frame is dropped."""
 
     PORTS = (
+        In("machine", "pinocchio.SE3", None, "the machine's frame, as detected: drop its points"),
+        In("job", BendJob, None, "the plan (its machine's rollers), with ``machine``"),
         Out("cloud", np.ndarray, "the capture, world frame (n x 3)"),
         Out("at", np.ndarray, "the arm's configuration at the capture"),
         FIGURES,
@@ -149,7 +194,10 @@ class CaptureWire(CellAction):
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         self.measured.add("captures", 1, digits=0)
-        return {"cloud": self.capture(), "at": self.q(cancel)}
+        cloud = self.capture()
+        if inputs["machine"] is not None:
+            cloud = off_rollers(cloud, inputs["job"], inputs["machine"], 0.0)
+        return {"cloud": cloud, "at": self.q(cancel)}
 
 
 @register
@@ -204,13 +252,18 @@ def off_machine(
     """The capture's points within WIRE_REACH of ``near`` (the wire's primitive) and nearer it
     than the ``other`` parts of the wire, less those on the machine's rollers (the bending
     roller at ``roller`` rad) and its top plate."""
+    return off_rollers(near_wire(cloud, near, other), job, machine, roller)
+
+
+def near_wire(cloud: np.ndarray, near: np.ndarray, other: np.ndarray | None = None) -> np.ndarray:
+    """The capture's points within WIRE_REACH of ``near`` and nearer it than ``other``."""
     from scipy.spatial import cKDTree
 
     distance = cKDTree(near).query(cloud)[0]
     keep = distance < WIRE_REACH
     if other is not None and len(other):
         keep &= distance < cKDTree(other).query(cloud)[0]
-    return off_rollers(cloud[keep], job, machine, roller)
+    return cloud[keep]
 
 
 def off_rollers(cloud: np.ndarray, job: BendJob, machine: pin.SE3, roller: float) -> np.ndarray:
@@ -231,49 +284,79 @@ def off_rollers(cloud: np.ndarray, job: BendJob, machine: pin.SE3, roller: float
 class CaptureReposed(CellAction):
     """Active measurement: lift the wire out of the rollers (30 mm) and carry it REPOSE_SHIFT to
     one side (the first side with a straight, collision-free path), capture there, and put it
-    back. The capture comes back as the camera would have seen the wire in the bending pose
-    (moved back with the hand, the machine's own points dropped first), for FitSpringback.
-    FAILURE naming why when no side can be reached or the capture fails."""
+    back. With ``tilt_deg``, the hand also turns the wire that much there about the machine's x
+    axis and then about its y axis (each either way, or else by SEEN_TILT, the first that can be
+    reached), a capture at each, so stretches the camera sees end-on (a thin wire standing up) are seen too. The
+    captures come back as the camera would have seen the wire in the bending pose (moved back
+    with the hand, the machine's own points dropped first), for FitSpringback or FinalShape.
+    FAILURE naming why when no side can be reached or a capture fails."""
 
     PORTS = (
         JOB,
         MACHINE,
-        Out("cloud", np.ndarray, "the capture from the re-posed wire, as if in the bending pose (world)"),
+        In("tilt_deg", float, 0.0, "more views with the wire turned this much about the machine's x and y (0: none)"),
+        Out("cloud", np.ndarray, "the captures from the re-posed wire, as if in the bending pose (world)"),
         FIGURES,
     )
 
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return cls.check_range(ports, "tilt_deg", 0.0, 60.0)
+
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
         from shokunin.skills.bend.motion import LIFT
-        from shokunin.skills.geometry.transforms import transformed
         from shokunin.skills.motion.planning import cartesian_path
 
-        job, machine = inputs["job"], inputs["machine"]
+        job, machine, world = inputs["job"], inputs["machine"], inputs["job"].cell.world
         q = self.q(cancel)
         here = self.robot.fk(q)
         up = machine.rotation[:, 2] * LIFT
         raised = pin.SE3(here.rotation, here.translation + up)
-        lift = cartesian_path(self.robot, here, raised, q, world=job.cell.world)
+        lift = cartesian_path(self.robot, here, raised, q, world=world)
         if not lift.success:
             raise RuntimeError(f"the wire cannot be lifted out of the rollers: {lift.reason}")
         for side in REPOSE_SIDES:
             there = pin.SE3(here.rotation, raised.translation + machine.rotation @ side * REPOSE_SHIFT)
-            carry = cartesian_path(self.robot, raised, there, lift.configurations[-1], world=job.cell.world)
+            carry = cartesian_path(self.robot, raised, there, lift.configurations[-1], world=world)
             if carry.success:
                 break
         else:
             raise RuntimeError("no side to re-pose the wire to within a small motion")
-        path = np.vstack([lift.configurations, carry.configurations[1:]])
-        if not self.move(path, cancel):
+        reposed = np.vstack([lift.configurations, carry.configurations[1:]])
+        tilt = np.radians(inputs["tilt_deg"])
+        tilts = []
+        angles = [tilt, -tilt] + ([SEEN_TILT, -SEEN_TILT] if tilt > SEEN_TILT else [])
+        for axis in machine.rotation[:, :2].T if tilt > 0.0 else ():  # about the machine's x, then its y
+            for turn in (axis * angle for angle in angles):  # either way, then less: the first that can be reached
+                turned = pin.SE3(pin.exp3(turn) @ there.rotation, there.translation)
+                leg = cartesian_path(self.robot, there, turned, reposed[-1], world=world)
+                if leg.success:
+                    tilts.append(leg.configurations)
+                    break
+        if not self.move(reposed, cancel):
             return False
         try:
-            cloud = off_rollers(self.capture(), job, machine, 0.0)
+            clouds = [self._capture_back(job, machine, here, reposed[-1])]
+            for leg in tilts:
+                if not self.move(leg, cancel):
+                    return False
+                clouds.append(self._capture_back(job, machine, here, leg[-1]))
+                if not self.move(leg[::-1], cancel):
+                    return False
         finally:
-            back = self.move(path[::-1], cancel)
-        self.measured.add("captures", 1, digits=0)
+            back = self.move(reposed[::-1], cancel)
         if not back:
             return False
-        moved = here * self.robot.fk(path[-1]).inverse()  # the wire, from the re-posed hand back to the bending pose
-        return {"cloud": transformed(cloud, moved)}
+        self.measured.append("reposed_views", len(clouds))
+        return {"cloud": np.vstack(clouds)}
+
+    def _capture_back(self, job: BendJob, machine: pin.SE3, here: pin.SE3, q: np.ndarray) -> np.ndarray:
+        """A capture with the arm at ``q``, the machine's points dropped, moved back with the
+        hand to where it holds the wire at ``here``."""
+        from shokunin.skills.geometry.transforms import transformed
+
+        self.measured.add("captures", 1, digits=0)
+        return transformed(off_rollers(self.capture(), job, machine, 0.0), here * self.robot.fk(q).inverse())
 
 
 @register
@@ -388,6 +471,7 @@ class MarkBent(CellAction):
         TOUCH,
         In("springback", object, doc="the springback model"),
         In("drag_n", float, None, "the pull on the hand while the roller pressed"),
+        In("yield_mm", object, None, "how far the hand yielded to it, mm (None: held fast)"),
         FIGURES,
     )
 
@@ -402,6 +486,7 @@ class MarkBent(CellAction):
             "springback_deg": round(float(np.degrees(measurement.angle)), 2) if measurement.measurable else None,
             "model": [round(model.a, 4), round(float(np.degrees(model.b)), 3)],
             "drag_n": inputs["drag_n"],
+            "yield_mm": inputs["yield_mm"],
         }
         world = self.cell.simulated_world()
         wire = world.wire if world is not None else None

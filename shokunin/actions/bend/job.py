@@ -113,14 +113,17 @@ class BendJob:
 
     def segment(self, step: int, wrapped: float) -> tuple[np.ndarray, np.ndarray]:
         """The straight stretch of wire past the bend of ``step`` (from SEGMENT[0] past its arc to
-        the next bend, SEGMENT[1] at most), as the plan has it wrapped to ``wrapped`` rad, in the
-        plan's wire frame: the primitive its springback is measured on (the bends beyond were
-        made as they were, not as planned); and the rest of the wire."""
+        the next bend made before it, SEGMENT[1] at most: a bend still to come is not there yet),
+        as the plan has it wrapped to ``wrapped`` rad, in the plan's wire frame: the primitive its
+        springback is measured on (the bends beyond were made as they were, not as planned); and
+        the rest of the wire."""
         index = self.bend_at(step)
         bend = self.bending.bends[index]
         radius = self.bending.radius
-        wire = self.shape(self.plan.order[:step]).bent(bend.position, wrapped, self.bending.rolls()[index], radius)
+        made = self.plan.order[:step]
+        wire = self.shape(made).bent(bend.position, wrapped, self.bending.rolls()[index], radius)
         end = bend.position + wrapped * radius
-        stop = min([b.position for b in self.bending.bends if b.position > end] + [end + SEGMENT[1]])
+        beyond = [self.bending.bends[i].position for i in made if self.bending.bends[i].position > end]
+        stop = min(beyond + [end + SEGMENT[1]])
         keep = (wire.s >= end + SEGMENT[0]) & (wire.s <= stop)
         return wire.points[keep], wire.points[(wire.s < end + SEGMENT[0] / 2) | (wire.s > stop)]

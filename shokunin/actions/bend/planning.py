@@ -32,7 +32,7 @@ PLANNING_TIMEOUT_S = 120.0
 @register
 class StartBend(Action):
     """The bend's goal and what is known before any bend: ``shape`` (a named goal or a curve
-    file) as dense points; the springback model, empty. FAILURE naming why when the cell has no
+    file) as dense points; the springback and drag models, empty. FAILURE naming why when the cell has no
     bending machine or no wire, or the wire is too short for the goal and the hand's handle. A
     shape that is neither a name nor a readable curve file is refused when the tree loads."""
 
@@ -40,6 +40,7 @@ class StartBend(Action):
         In("shape", str, "pentagon", f"{', '.join(SHAPES)}, or a curve file (k x 3 points, mm: .npy, .csv, .txt)"),
         Out("goal", np.ndarray, "the goal's dense points (m, its own frame)"),
         Out("springback", object, "the springback model (shokunin.skills.bend.springback), nothing measured yet"),
+        Out("drag", object, "the rollers' drag on the held wire (shokunin.skills.bend.drag), nothing measured yet"),
     )
 
     @classmethod
@@ -62,6 +63,7 @@ class StartBend(Action):
     def update(self):
         from py_trees.common import Status
 
+        from shokunin.skills.bend.drag import DragModel
         from shokunin.skills.bend.motion import HANDLE
         from shokunin.skills.bend.springback import SpringbackModel
 
@@ -83,6 +85,7 @@ class StartBend(Action):
             return Status.FAILURE
         self.set("goal", goal)
         self.set("springback", SpringbackModel())
+        self.set("drag", DragModel())
         return Status.SUCCESS
 
 

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.actions.bend.bending import off_machine
+from shokunin.actions.bend.bending import near_wire
 from shokunin.actions.bend.job import BendJob
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES
@@ -26,15 +26,15 @@ GOAL_STEP = 0.001  # m between the goal's points fitted
 
 @register
 class FinalShape(CellAction):
-    """Capture the bent wire where the arm holds it and fit the goal's points to it by ICP (from
-    where the plan says the wire lies): ``rmse_mm``, the thesis's measure (over every goal point),
-    and the share of the goal the capture covers. In a simulated cell the result also carries ``rmse_mm_true_sim``,
-    the goal fitted the same way to the true wire."""
+    """Fit the goal's points by ICP to the bent wire's final capture (the machine's points
+    dropped, as if seen with the hand where it stands), from where the plan says the wire lies:
+    ``rmse_mm``, the thesis's measure (over every goal point), and the share of the goal the
+    capture covers. In a simulated cell the result also carries ``rmse_mm_true_sim``, the goal
+    fitted the same way to the true wire."""
 
     PORTS = (
         In("job", BendJob, doc="the plan"),
-        In("cloud", np.ndarray, doc="the final capture, world frame"),
-        In("machine", "pinocchio.SE3", doc="the machine's frame, as detected"),
+        In("cloud", np.ndarray, doc="the final capture, world frame, less the machine's points"),
         Out("rmse_mm", float, "the ICP RMSE between the goal and the wire as seen, mm"),
         FIGURES,
     )
@@ -47,7 +47,7 @@ class FinalShape(CellAction):
         start = job.wire_in_world(tcp)
         goal = job.goal[:: max(1, round(GOAL_STEP / 1e-4))]
         planned = transformed(job.shape(job.done).points, start)
-        seen = off_machine(inputs["cloud"], job, inputs["machine"], 0.0, planned)
+        seen = near_wire(inputs["cloud"], planned)
         rmse, covered = fit_rmse(goal, seen, start)
         self.measured.set(rmse_mm=round(rmse * 1e3, 3), goal_seen=round(covered, 3), wire_points=len(seen))
         world = self.cell.simulated_world()
