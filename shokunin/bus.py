@@ -186,6 +186,7 @@ class DriverEndpoint:
             for name, handler in commands.items()
         ]
         self._token = session.liveliness().declare_token(key(cell, device, "alive"))
+        self.tap: Callable[[str, dict[str, Any]], None] | None = None  # told what goes both ways (a recording)
 
     def _answer(self, command: str, handler: Handler) -> Callable[[zenoh.Query], None]:
         where = f"{self.cell}/{self.device}/{command}"
@@ -220,6 +221,8 @@ class DriverEndpoint:
             if query.attachment is not None:  # a shokunin client says who it is
                 request.setdefault("client", decode(query.attachment, where).get("client"))
             request["received_s"] = received  # when it arrived (monotonic clock): what came before a stop
+            if self.tap is not None:
+                self.tap(key(self.cell, self.device, command), request)
             if command not in UNLEASED:
                 self._take_lease(request.get("client"))
             answer = handler(request)
@@ -231,6 +234,9 @@ class DriverEndpoint:
                     encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
                     attachment=attachment,
                 )
+                if self.tap is not None:
+                    fields = {**json.loads(attachment), "data_bytes": len(answer.data)}
+                    self.tap(f"{key(self.cell, self.device, command)}/reply", fields)
                 return
             reply = {"ok": True, **(answer or {})}
         except CommandError as exc:
@@ -246,6 +252,8 @@ class DriverEndpoint:
         except ValueError:  # a reply never carries a non-finite number
             text = json.dumps({"ok": False, "error": f"{where}: the reply held a non-finite number"})
         query.reply(query.key_expr, text)
+        if self.tap is not None:
+            self.tap(f"{key(self.cell, self.device, command)}/reply", json.loads(text))
 
     def _serve_background(self) -> None:
         while (job := self._queue.get()) is not None:
@@ -339,6 +347,8 @@ class DriverEndpoint:
                 return
             self.sent[topic] = self.sent.get(topic, 0) + 1
         publisher.put(text)
+        if self.tap is not None:
+            self.tap(key(self.cell, self.device, topic), message)
 
     def flush(self) -> None:
         """Send the latest state held back in lockstep (the simulated clock calls it before the
@@ -349,9 +359,11 @@ class DriverEndpoint:
                 return
             for topic in pending:
                 self.sent[topic] = self.sent.get(topic, 0) + 1
-            publishers = [(self._publisher(topic), text) for topic, text in pending.items()]
-        for publisher, text in publishers:
+            publishers = [(topic, self._publisher(topic), text) for topic, text in pending.items()]
+        for topic, publisher, text in publishers:
             publisher.put(text)
+            if self.tap is not None:
+                self.tap(key(self.cell, self.device, topic), json.loads(text))
 
     def _publisher(self, topic: str) -> Any:
         """The topic's publisher, declared on first use (caller holds the publish lock)."""
@@ -418,6 +430,8 @@ class BusClient:
             client_key(cell, self.id)
         )  # drivers stop what it commanded when it goes
         self._attachment = json.dumps({"client": self.id})
+        self._taps: list[Callable[[str, dict[str, Any]], None]] = []
+        self._tap_subscriber = None
 
     def _on_fault(self, sample: zenoh.Sample) -> None:
         device = str(sample.key_expr).split("/")[2]
@@ -465,6 +479,30 @@ class BusClient:
         with self._lock:
             self._lost_callbacks.append(callback)
 
+    def tap(self, callback: Callable[[str, dict[str, Any]], None]) -> None:
+        """Call ``callback(key, message)`` with every message on the cell's bus from now on: a
+        driver's publications as they arrive (on a zenoh thread), each command this client
+        sends on its key and each reply on ``<key>/reply`` (a binary reply's payload as its
+        length, ``data_bytes``). For a recording (shokunin.recording)."""
+        with self._lock:
+            self._taps.append(callback)
+            if self._tap_subscriber is None:
+                self._tap_subscriber = self.session.declare_subscriber(f"shokunin/{self.cell}/**", self._on_any)
+
+    def _on_any(self, sample: zenoh.Sample) -> None:
+        where = str(sample.key_expr)
+        try:
+            message = decode(sample.payload, where)
+        except BusError:
+            message = {"undecodable_bytes": len(sample.payload.to_bytes())}
+        self._tell(where, message)
+
+    def _tell(self, where: str, message: dict[str, Any]) -> None:
+        with self._lock:
+            taps = list(self._taps)
+        for callback in taps:
+            callback(where, message)
+
     def request(
         self, device: str, command: str, message: dict[str, Any] | None = None, timeout_s: float = 1.0
     ) -> dict[str, Any]:
@@ -498,21 +536,27 @@ class BusClient:
         self, device: str, command: str, message: dict[str, Any] | None, timeout_s: float, where: str
     ) -> dict[str, Any] | None:
         """One query: its decoded reply, or None when none came in time."""
-        replies = self.session.get(
-            key(self.cell, device, command),
-            payload=json.dumps(message or {}),
-            timeout=timeout_s,
-            attachment=self._attachment,
-        )
+        topic = key(self.cell, device, command)
+        if self._taps:
+            self._tell(topic, message or {})
+        payload = json.dumps(message or {})
+        replies = self.session.get(topic, payload=payload, timeout=timeout_s, attachment=self._attachment)
+        answer = None
         for reply in replies:
             if reply.ok is None:
-                return {"ok": False, "error": f"{where}: {reply.err.payload.to_string()}"}
-            if reply.ok.attachment is not None:  # a binary reply: its fields, and the payload as data
+                answer = {"ok": False, "error": f"{where}: {reply.err.payload.to_string()}"}
+            elif reply.ok.attachment is not None:  # a binary reply: its fields, and the payload as data
                 answer = decode(reply.ok.attachment, where)
                 answer["data"] = reply.ok.payload.to_bytes()
-                return answer
-            return decode(reply.ok.payload, where)
-        return None
+            else:
+                answer = decode(reply.ok.payload, where)
+            break
+        if self._taps:
+            told = {k: v for k, v in (answer or {"no_reply": True}).items() if k != "data"}
+            if answer is not None and "data" in answer:
+                told["data_bytes"] = len(answer["data"])
+            self._tell(f"{topic}/reply", told)
+        return answer
 
     def state(self, device: str, topic: str = "state") -> Latest | None:
         """The newest message published on ``.../<topic>`` (subscribing on first use, but to
@@ -553,6 +597,8 @@ class BusClient:
             self._subscribers.clear()
         for subscriber in subscribers:
             subscriber.undeclare()
+        if self._tap_subscriber is not None:
+            self._tap_subscriber.undeclare()
         self._liveliness.undeclare()
         self._faults.undeclare()
         self._token.undeclare()

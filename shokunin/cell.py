@@ -56,6 +56,7 @@ class Cell:
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
         self._emit: EventSink = lambda event, **fields: None
         self._bus = None
+        self._taps: list = []  # told every bus message (Cell.tap)
         self._host = None
         self._scene = None
         self._robots: dict[str, Any] = {}
@@ -127,7 +128,16 @@ class Cell:
                 self._lockstep(self._host, self._bus)
             self._bus.on_lost(self.lost_drivers.append)
             self._bus.on_fault(self._journal_fault)
+            for callback in self._taps:
+                self._bus.tap(callback)
         return self._bus
+
+    def tap(self, callback) -> None:
+        """Have ``callback(key, message)`` told every message on the bus (``BusClient.tap``),
+        from when the bus opens: a recording of the run."""
+        self._taps.append(callback)
+        if self._bus is not None:
+            self._bus.tap(callback)
 
     def _journal_fault(self, device: str, message: dict[str, Any]) -> None:
         """Journal a fault a driver fired: embedded drivers keep the run's clock, so it is

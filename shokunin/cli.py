@@ -55,7 +55,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         tree, connect=tuple(args.connect), faults=faults, rate=args.rate, security=security, can_log=args.can_log
     )
     return run_tree(
-        tree, journal_path=args.journal, tick_hz=args.tick_hz, timeout_s=args.timeout, resources=cell, seed=args.seed
+        tree,
+        journal_path=args.journal,
+        tick_hz=args.tick_hz,
+        timeout_s=args.timeout,
+        resources=cell,
+        seed=args.seed,
+        record_path=args.record,
     ).exit_code
 
 
@@ -88,6 +94,7 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
         security=security,
         can=can,
         can_log=args.can_log,
+        record=args.record,
     )
     return _serve(stop, f"drivers serving on {', '.join(args.listen)}", host.close)
 
@@ -292,6 +299,9 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("tree", help="a tree file, or a built-in tree's name")
     with_sets(run)
     run.add_argument("--journal", metavar="FILE", help="write the run journal (JSON Lines)")
+    run.add_argument(
+        "--record", metavar="FILE", help="record the run as MCAP: the journal, every bus message, the tree"
+    )
     run.add_argument("--tick-hz", type=positive(1000.0), default=50.0, help="tick rate, up to 1000 (default 50)")
     run.add_argument("--timeout", type=positive(1e9), metavar="S", help="halt and exit 4 after S seconds")
     run.add_argument("--faults", metavar="FILE", help="inject the faults of FILE into the embedded drivers")
@@ -338,6 +348,7 @@ def parser() -> argparse.ArgumentParser:
     )
     with_can(drivers, required=False)
     drivers.add_argument("--can-log", metavar="FILE", help="record every CAN frame (.asc, .blf, .log or .csv)")
+    drivers.add_argument("--record", metavar="FILE", help="record the drivers' side of the bus, both ways, as MCAP")
     drivers.set_defaults(func=_cmd_drivers)
 
     drive_sim = commands.add_parser("drive-sim", help="serve the bending machine's simulated drive on a CAN bus")

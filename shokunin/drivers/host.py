@@ -51,6 +51,7 @@ class DriverHost:
         part: str | None = None,
         can: CanLink | None = None,
         can_log: str | None = None,
+        record: str | None = None,
     ):
         lazy.load_all()  # before the drivers' threads start (shokunin.lazy)
         self.endpoints = list(listen)
@@ -97,6 +98,14 @@ class DriverHost:
         elif can is not None:
             raise LoadError.single("--can-interface", f"scene {self.scene.id!r} has no machine (role machine)")
         self.drivers = [d for d in (self.arm, self.gripper, self.ft, self.camera, self.bender) if d is not None]
+        self.recording = None
+        if record is not None:  # the driver side of the bus, both ways, as MCAP (shokunin.recording)
+            from shokunin.recording import Recording
+
+            self.recording = Recording(record, self.clock.now)
+            self.recording.metadata("drivers", {"scene": scene, "seed": seed, "listen": listen, "rate": rate})
+            for driver in self.drivers:
+                driver.endpoint.tap = self.recording.message
         if lockstep:
             self.clock.settle(self.flush)
 
@@ -126,3 +135,5 @@ class DriverHost:
         if self.drive is not None:
             self.drive.close()
         self.session.close()
+        if self.recording is not None:
+            self.recording.close()

@@ -148,12 +148,15 @@ def run_tree(
     stream: TextIO | None = None,
     resources: Resources | None = None,
     seed: int = DEFAULT_SEED,
+    record_path: str | None = None,
 ) -> RunResult:
     """Run ``tree`` to completion with ``resources`` (devices and models its nodes use; none for
-    a tree of generic nodes); never raises for what happens inside the tree.
+    a tree of generic nodes); never raises for what happens inside the tree. With
+    ``record_path``, the run is also recorded as an MCAP file (shokunin.recording): the journal's
+    events, every bus message, the tree and what it ran with.
 
-    Raises LoadError only for bad input, before anything has run: the journal file cannot be
-    opened. The result's figures are the tree's ``result`` entries of the blackboard.
+    Raises LoadError only for bad input, before anything has run: the journal or the recording
+    cannot be opened. The result's figures are the tree's ``result`` entries of the blackboard.
     """
     stream = stream if stream is not None else sys.stdout
     context = RunContext(resources, seed=seed)
@@ -162,14 +165,22 @@ def run_tree(
         journal = Journal(journal_path, clock=context.clock) if journal_path else None
     except OSError as exc:
         raise LoadError.single(f"--journal {journal_path}", f"cannot write the journal: {exc.strerror}") from None
-    if journal is not None:
+    recording = _recording(record_path, tree, context) if record_path else None
+    sinks = [sink.write for sink in (journal,) if sink is not None] + ([recording.event] if recording else [])
+
+    def note(event: str, /, **fields: Any) -> None:
+        """A journal event, to the journal and the recording."""
+        for sink in sinks:
+            sink(event, **fields)
+
+    if sinks:
 
         def journal_status(node: Node, status: Status) -> None:
             fields = {"message": node.feedback_message} if status == Status.FAILURE and node.feedback_message else {}
-            journal.write("status", node=node.path, status=status.name, **fields)
+            note("status", node=node.path, status=status.name, **fields)
 
         context.status_listeners.append(journal_status)
-        context.event_listeners.append(journal.write)
+        context.event_listeners.append(note)
     context.status_listeners.append(console.status)
     context.event_listeners.append(console.event)
 
@@ -197,10 +208,8 @@ def run_tree(
     context.time.join()  # this thread takes part in the run's time (shokunin.runtime.clock)
     context.time.adopt()
     try:
-        if journal is not None:
-            journal.write(
-                "start", tree=tree.id, file=str(tree.file), params=tree.params, seed=seed, clock=context.time.mode
-            )
+        if sinks:
+            note("start", tree=tree.id, file=str(tree.file), params=tree.params, seed=seed, clock=context.time.mode)
         console.line(f"running tree '{tree.id}' ({tree.file.name})")
         lazy.load_all()  # the nodes' libraries, before any thread of theirs starts (shokunin.lazy)
         context.resources.open(context.emit, seed)
@@ -275,7 +284,7 @@ def run_tree(
         result = RunResult(
             status, duration, ticks, message, _figures(tree, context), stop_signal[0] if stop_signal else 0
         )
-        if journal is not None:
+        if sinks:
             fixed = {
                 "status": status,
                 "duration_s": round(duration, 6),
@@ -283,14 +292,50 @@ def run_tree(
                 "ticks": ticks,
                 **({"lost": sorted(set(lost))} if lost else {}),
             }
-            journal.write("result", **{**result.figures, **fixed, **({"message": message} if message else {})})
+            note("result", **{**result.figures, **fixed, **({"message": message} if message else {})})
+        if journal is not None:
             journal.close()
+        if recording is not None:
+            recording.close()
         console.line(f"result: {status} in {duration:.2f} s ({ticks} ticks){' - ' + message if message else ''}")
         for name, value in result.figures.items():
             console.line(figure_line(name, value))
         for sig, handler in previous.items():  # restored last: a second Ctrl-C cannot lose the result
             signal.signal(sig, handler)
     return result
+
+
+def _recording(path: str, tree: TreeSpec, context: RunContext):
+    """The run's MCAP recording at ``path``: the tree's YAML and BT.CPP XML attached, what it
+    runs with as metadata, and every bus message of the resources' from when their bus opens."""
+    from shokunin.recording import Recording
+    from shokunin.runtime.btcpp_xml import to_xml
+
+    try:
+        recording = Recording(path, context.clock)
+    except OSError as exc:
+        raise LoadError.single(f"--record {path}", f"cannot write the recording: {exc.strerror}") from None
+    if tree.file.is_file():
+        recording.attach(tree.file.name, "application/yaml", tree.file.read_bytes())
+    try:
+        recording.attach(f"{tree.id}.xml", "application/xml", to_xml(tree).encode())
+    except Exception as exc:  # noqa: BLE001 - a tree BT.CPP cannot hold is recorded without its XML
+        recording.metadata("btcpp_xml", {"missing": f"{type(exc).__name__}: {exc}"})
+    resources = context.resources
+    faults = getattr(resources, "faults", None)
+    recording.metadata(
+        "run",
+        {
+            "tree": tree.id,
+            "params": tree.params,
+            "seed": context.seed,
+            "scene": getattr(resources, "scene_name", None),
+            "faults": [repr(fault) for fault in faults.faults] if faults is not None else [],
+        },
+    )
+    if hasattr(resources, "tap"):
+        resources.tap(recording.message)
+    return recording
 
 
 def _figures(tree: TreeSpec, context: RunContext) -> dict[str, Any]:
