@@ -482,8 +482,8 @@ class BusClient:
     def tap(self, callback: Callable[[str, dict[str, Any]], None]) -> None:
         """Call ``callback(key, message)`` with every message on the cell's bus from now on: a
         driver's publications as they arrive (on a zenoh thread), each command this client
-        sends on its key and each reply on ``<key>/reply`` (a binary reply's payload as its
-        length, ``data_bytes``). For a recording (shokunin.recording)."""
+        sends on its key and each reply on ``<key>/reply`` (a binary reply's payload under
+        ``data``, bytes). For a recording (shokunin.recording); the callback must not keep them."""
         with self._lock:
             self._taps.append(callback)
             if self._tap_subscriber is None:
@@ -552,10 +552,7 @@ class BusClient:
                 answer = decode(reply.ok.payload, where)
             break
         if self._taps:
-            told = {k: v for k, v in (answer or {"no_reply": True}).items() if k != "data"}
-            if answer is not None and "data" in answer:
-                told["data_bytes"] = len(answer["data"])
-            self._tell(f"{topic}/reply", told)
+            self._tell(f"{topic}/reply", answer if answer is not None else {"no_reply": True})
         return answer
 
     def state(self, device: str, topic: str = "state") -> Latest | None:

@@ -333,8 +333,8 @@ def _recording(path: str, tree: TreeSpec, context: RunContext):
             "faults": [repr(fault) for fault in faults.faults] if faults is not None else [],
         },
     )
-    if hasattr(resources, "tap"):
-        resources.tap(recording.message)
+    if hasattr(resources, "record"):  # a robot cell: its bus, both ways
+        resources.record(recording)
     return recording
 
 

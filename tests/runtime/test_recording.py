@@ -68,6 +68,32 @@ def test_the_bus_both_ways_the_tree_and_what_it_ran_with_are_recorded(draw):
     assert json.loads(metadata["run"]["seed"]) == 0 and json.loads(metadata["run"]["scene"]) == "cylinder"
 
 
+def test_the_tool_the_joints_the_wrench_and_the_captures_are_shown_in_foxglove_s_schemas(draw):
+    import base64
+
+    import numpy as np
+
+    _, _, path = draw
+    by_topic: dict[str, list] = {}
+    schemas = {}
+    for topic, message, schema in read_messages(path):
+        by_topic.setdefault(topic, []).append(message)
+        schemas[topic] = schema
+    states = by_topic["shokunin/sim/arm/state"]
+    assert schemas["/arm/tcp"] == "foxglove.PoseInFrame" and len(by_topic["/arm/tcp"]) == len(states)
+    assert [m["position"] for m in by_topic["/arm/joints"]] == [m["q"] for m in states]
+    for pose in by_topic["/arm/tcp"][::200]:
+        quaternion = [pose["pose"]["orientation"][axis] for axis in "xyzw"]
+        assert np.linalg.norm(quaternion) == pytest.approx(1.0) and pose["frame_id"] == "world"
+    wrenches = by_topic["/ft/wrench"]
+    assert len(wrenches) == len(by_topic["shokunin/sim/ft/state"]) and max(abs(w["force"]["z"]) for w in wrenches) > 1.0
+    replies = by_topic["shokunin/sim/camera/capture/reply"]
+    clouds = by_topic["/camera/points"]
+    assert schemas["/camera/points"] == "foxglove.PointCloud" and len(clouds) == len(replies)
+    for cloud, reply in zip(clouds, replies, strict=True):
+        assert len(base64.b64decode(cloud["data"])) == reply["data_bytes"] == 12 * reply["count"]
+
+
 TREE = """tree: long
 root:
   Sequence:
@@ -87,7 +113,7 @@ def test_a_recording_killed_mid_run_reads_up_to_its_last_chunk(tmp_path):
     )
     try:
         end = time.monotonic() + 120.0
-        while time.monotonic() < end and (not path.exists() or path.stat().st_size < 40_000):
+        while time.monotonic() < end and (not path.exists() or path.stat().st_size < 150_000):
             time.sleep(0.1)  # a few chunks of states written
         assert run.poll() is None, "the run ended before it could be killed"
         os.kill(run.pid, signal.SIGKILL)

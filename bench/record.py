@@ -1,0 +1,164 @@
+"""What recording a run as MCAP (``--record``) costs, side by side with not recording it.
+
+    python bench/record.py [--rounds R]
+
+- The draw tree on its embedded simulated cell (lockstep, ``--rate max``), run in alternating
+  rounds without and with a recording: the ratio of the median wall times, and the recording's
+  bytes per second of the run's (simulated) time.
+- The bus round trip of a command (the arm's ``stop``, answered at once) from a plain client, in
+  alternating blocks without and with the client's bus tapped into a recording: p50 and p99.
+- The 1,000-node tree of ``bench/tick.py``, every node's status changes journaled, without and
+  with a recording beside the journal: the ratio of the per-tick medians.
+
+Goals: recording costs under 10 % of a draw run's wall time and keeps the bus round trip within
+1.2× of not recording. RESULT: ``record_overhead_ratio`` (draw wall time, recorded / not),
+``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99``, ``tick_ratio_recorded``, ``mcap_bytes_per_s``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import py_trees
+from tick import per_tick_s, yaml_tree
+
+from shokunin.bus import BusClient, free_endpoint, open_session
+from shokunin.cell import Cell
+from shokunin.drivers.host import DriverHost
+from shokunin.recording import Recording
+from shokunin.runtime.build import build
+from shokunin.runtime.context import RunContext
+from shokunin.runtime.journal import Journal
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
+
+
+def draw_run(folder: Path, record: bool) -> tuple[float, float, int]:
+    """One draw run: its wall seconds, its simulated seconds and the recording's bytes."""
+    spec = load_tree("draw", {})
+    path = folder / "draw.mcap"
+    start = time.perf_counter()
+    result = run_tree(
+        spec,
+        journal_path=str(folder / "draw.jsonl"),
+        record_path=str(path) if record else None,
+        stream=io.StringIO(),
+        resources=Cell.for_tree(spec, rate=None),
+    )
+    wall = time.perf_counter() - start
+    if result.status != "SUCCESS":
+        raise RuntimeError(f"the draw run ended {result.status}: {result.message}")
+    return wall, result.duration_s, path.stat().st_size if record else 0
+
+
+def bus_round_trips(folder: Path, count: int, rounds: int) -> dict[str, list[float]]:
+    """Round trips (s) of the arm's ``stop``, in alternating blocks of ``count`` without and
+    with the client tapped into a recording."""
+    endpoint = free_endpoint()
+    host = DriverHost([endpoint])
+    session = open_session(connect=[endpoint])
+    client = BusClient(session)
+    recording = Recording(folder / "bus.mcap", time.monotonic)
+    tapped = {"on": False}
+    client.tap(lambda key, message: recording.message(key, message) if tapped["on"] else None)
+    times: dict[str, list[float]] = {"plain": [], "recorded": []}
+    try:
+        if not client.wait_alive("arm", 10.0):
+            raise RuntimeError("the arm driver did not come up")
+        for _ in range(20):  # warm up
+            client.request("arm", "stop")
+        for _ in range(rounds):
+            for name in times:
+                tapped["on"] = name == "recorded"
+                for _ in range(count):
+                    start = time.perf_counter()
+                    client.request("arm", "stop")
+                    times[name].append(time.perf_counter() - start)
+    finally:
+        recording.close()
+        client.close()
+        session.close()
+        host.close()
+    return times
+
+
+def tick_costs(folder: Path, ticks: int, rounds: int) -> dict[str, float]:
+    """The median per-tick seconds of the 1,000-node tree journaled, without and with a recording."""
+    path = folder / "tick.yaml"
+    path.write_text(yaml_tree())
+    spec = load_tree(path)
+    journal = Journal(folder / "tick.jsonl")
+    recording = Recording(folder / "tick.mcap", time.monotonic)
+    trees = {}
+    for name, sinks in (("journal", [journal.write]), ("journal+recording", [journal.write, recording.event])):
+        context = RunContext()
+
+        def status(node, state, sinks=sinks):
+            for sink in sinks:
+                sink("status", node=node.path, status=state.name)
+
+        context.status_listeners.append(status)
+        trees[name] = py_trees.trees.BehaviourTree(build(spec, context))
+    for tree in trees.values():
+        per_tick_s(tree, 20)
+    per_round: dict[str, list[float]] = {name: [] for name in trees}
+    for _ in range(rounds):
+        for name, tree in trees.items():
+            per_round[name].append(per_tick_s(tree, ticks))
+    journal.close()
+    recording.close()
+    return {name: statistics.median(times) for name, times in per_round.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rounds", type=int, default=3, help="draw runs of each kind, alternating")
+    args = parser.parse_args()
+    result: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as name:
+        folder = Path(name)
+        walls: dict[bool, list[float]] = {False: [], True: []}
+        rates = []
+        for _ in range(args.rounds):
+            for record in (False, True):
+                wall, simulated, size = draw_run(folder, record)
+                walls[record].append(wall)
+                if record:
+                    rates.append(size / simulated)
+        plain, recorded = statistics.median(walls[False]), statistics.median(walls[True])
+        result["record_overhead_ratio"] = round(recorded / plain, 3)
+        result["mcap_bytes_per_s"] = round(statistics.median(rates))
+        print(
+            f"draw run, wall s (median of {args.rounds}): {plain:.2f} without, {recorded:.2f} recorded"
+            f" -> {recorded / plain:.3f} (goal < 1.10); {result['mcap_bytes_per_s'] / 1e3:.0f} kB a simulated second"
+        )
+
+        trips = bus_round_trips(folder, 200, 5)
+        p50 = {name: float(np.percentile(t, 50)) for name, t in trips.items()}
+        p99 = {name: float(np.percentile(t, 99)) for name, t in trips.items()}
+        result["bus_rtt_ratio_p50"] = round(p50["recorded"] / p50["plain"], 3)
+        result["bus_rtt_ratio_p99"] = round(p99["recorded"] / p99["plain"], 3)
+        plain_ms, recorded_ms = (f"{p50[n] * 1e3:.2f} / {p99[n] * 1e3:.2f}" for n in ("plain", "recorded"))
+        print(
+            f"bus round trip of arm/stop, p50 / p99 ms: {plain_ms} without, {recorded_ms} recorded"
+            f" -> p50 {result['bus_rtt_ratio_p50']:.3f}, p99 {result['bus_rtt_ratio_p99']:.3f} (goal <= 1.2)"
+        )
+
+        ticks = tick_costs(folder, 100, 5)
+        result["tick_ratio_recorded"] = round(ticks["journal+recording"] / ticks["journal"], 3)
+        print(
+            f"1,000-node tree, per tick ms: {ticks['journal'] * 1e3:.3f} journaled,"
+            f" {ticks['journal+recording'] * 1e3:.3f} journaled and recorded -> {result['tick_ratio_recorded']:.3f}"
+        )
+    print("RESULT " + json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
