@@ -7,12 +7,14 @@
   bytes per second of the run's (simulated) time.
 - The bus round trip of a command (the arm's ``stop``, answered at once) from a plain client, in
   alternating blocks without and with the client's bus tapped into a recording: p50 and p99.
+- ``shokunin report`` of a recorded draw run: seconds to build the page.
 - The 1,000-node tree of ``bench/tick.py``, every node's status changes journaled, without and
   with a recording beside the journal: the ratio of the per-tick medians.
 
 Goals: recording costs under 10 % of a draw run's wall time and keeps the bus round trip within
 1.2× of not recording. RESULT: ``record_overhead_ratio`` (draw wall time, recorded / not),
-``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99``, ``tick_ratio_recorded``, ``mcap_bytes_per_s``.
+``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99``, ``tick_ratio_recorded``, ``mcap_bytes_per_s``, ``report_s``
+(``shokunin report``'s time for a draw run's recording).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.cell import Cell
 from shokunin.drivers.host import DriverHost
 from shokunin.recording import Recording
+from shokunin.report import load_run, render
 from shokunin.runtime.build import build
 from shokunin.runtime.context import RunContext
 from shokunin.runtime.journal import Journal
@@ -132,6 +135,11 @@ def main() -> None:
                 walls[record].append(wall)
                 if record:
                     rates.append(size / simulated)
+        start = time.perf_counter()
+        page = render(load_run(folder / "draw.mcap"))  # the last recorded run's report
+        result["report_s"] = round(time.perf_counter() - start, 3)
+        size = len(page) / 1e6
+        print(f"the report of a draw run ({simulated:.0f} simulated s): {result['report_s']:.2f} s, {size:.1f} MB")
         plain, recorded = statistics.median(walls[False]), statistics.median(walls[True])
         result["record_overhead_ratio"] = round(recorded / plain, 3)
         result["mcap_bytes_per_s"] = round(statistics.median(rates))

@@ -8,6 +8,7 @@ import os
 import re
 import sys
 import threading
+from pathlib import Path
 
 from shokunin.cell import Cell
 from shokunin.faults import load_faults
@@ -195,6 +196,23 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    """A run's recording or journal as one web page."""
+    from shokunin.report import load_run, render
+
+    source = Path(args.run)
+    if not source.is_file():
+        raise LoadError.single(args.run, "no such recording or journal")
+    try:
+        run = load_run(source)
+    except ValueError as exc:
+        raise LoadError.single(args.run, str(exc)) from None
+    output = Path(args.output) if args.output else source.with_suffix(".html")
+    output.write_text(render(run))
+    print(f"report: {output}")
+    return 0
+
+
 def nodes_markdown(nodes: list[dict]) -> str:
     """The node catalogue as the Markdown of docs/nodes.md."""
     lines = [
@@ -373,6 +391,11 @@ def parser() -> argparse.ArgumentParser:
     validate.add_argument("trees", nargs="+", metavar="tree")
     with_sets(validate)
     validate.set_defaults(func=_cmd_validate)
+
+    report = commands.add_parser("report", help="a run's recording (.mcap) or journal as one web page")
+    report.add_argument("run", help="the run's --record file (.mcap) or --journal file")
+    report.add_argument("-o", "--output", metavar="FILE", help="the page to write (default: RUN with .html)")
+    report.set_defaults(func=_cmd_report)
 
     show = commands.add_parser("show", help="print a tree")
     show.add_argument("tree")

@@ -1,0 +1,381 @@
+"""A run as one self-contained web page (``shokunin report RUN -o report.html``), from its MCAP
+recording (shokunin.recording) or its journal: what it ran, how it ended, the tree with each
+node's last status and time spent, a timeline with the faults and recoveries, and the pictures
+the thesis argues with where the run has their data — the force on the pen over the run, the
+tool's path and the last capture in 3D, the springback of each bend, the figures that grow step
+by step (coverage per view). Plots are plotly's, its script inlined: the page needs no network.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import platform
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+STATUS_COLOURS = {"SUCCESS": "#2e7d32", "FAILURE": "#c62828", "RUNNING": "#f9a825", "INVALID": "#757575"}
+MAX_CLOUD_POINTS = 20_000  # a capture drawn in 3D is thinned to this many points
+
+
+@dataclass
+class Run:
+    """What a report is made of: the journal's events, the bus channels (a recording's), and
+    what the run ran with."""
+
+    events: list[dict[str, Any]]
+    channels: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def start(self) -> dict[str, Any]:
+        return next((e for e in self.events if e["event"] == "start"), {})
+
+    @property
+    def result(self) -> dict[str, Any]:
+        return next((e for e in reversed(self.events) if e["event"] == "result"), {})
+
+
+def load_run(path: str | Path) -> Run:
+    """A run from its MCAP recording (``.mcap``) or its journal (JSON Lines): the last run a
+    journal holds (a journal appends run after run). ValueError naming the file when it holds
+    no run."""
+    path = Path(path)
+    if path.suffix == ".mcap":
+        from shokunin.recording import JOURNAL, read_messages
+
+        run = Run(events=[])
+        for topic, message, _ in read_messages(path):
+            if topic == JOURNAL:
+                run.events.append(message)
+            else:
+                run.channels.setdefault(topic, []).append(message)
+        run.metadata = _mcap_metadata(path)
+    else:
+        events = []
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            try:
+                events.append(json.loads(line))
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{path}:{number}: not a journal line ({exc.msg})") from None
+        starts = [i for i, e in enumerate(events) if e.get("event") == "start"]
+        run = Run(events=events[starts[-1] :] if starts else events)
+    if not run.events:
+        raise ValueError(f"{path}: no journal events: not a run's journal or recording")
+    return run
+
+
+def _mcap_metadata(path: Path) -> dict[str, Any]:
+    """The recording's metadata ``run``, its values decoded; {} when the file has no summary (a
+    killed run)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as stream:
+            for record in make_reader(stream).iter_metadata():
+                if record.name == "run":
+                    return {k: json.loads(v) for k, v in record.metadata.items()}
+    except Exception:  # noqa: BLE001 - a file cut off before its summary: the journal's start says enough
+        return {}
+    return {}
+
+
+@dataclass
+class NodeRecord:
+    """A node of the run: how it last ended (SUCCESS or FAILURE; else its last status: a node
+    reset to INVALID after it ended, as a loop's children are, keeps how it ended), the seconds
+    it spent RUNNING, its recoveries."""
+
+    path: str
+    status: str = "INVALID"
+    running_s: float = 0.0
+    recoveries: list[str] = field(default_factory=list)
+    intervals: list[tuple[float, float, str]] = field(default_factory=list)  # (start, end, how it ended)
+
+
+def node_records(run: Run) -> dict[str, NodeRecord]:
+    """Every node the journal names, in the order it first appears."""
+    nodes: dict[str, NodeRecord] = {}
+    began: dict[str, float] = {}
+    end = run.events[-1]["t"]
+    for event in run.events:
+        path = event.get("node")
+        if event["event"] == "status" and path:
+            node = nodes.setdefault(path, NodeRecord(path))
+            status, t = event["status"], event["t"]
+            if status == "RUNNING":
+                began.setdefault(path, t)
+            elif path in began:
+                start = began.pop(path)
+                node.running_s += t - start
+                node.intervals.append((start, t, status))
+            elif status in ("SUCCESS", "FAILURE"):
+                node.intervals.append((t, t, status))  # done within one tick
+            if status in ("SUCCESS", "FAILURE") or node.status not in ("SUCCESS", "FAILURE"):
+                node.status = status
+        elif event["event"] == "recovery" and path:
+            nodes.setdefault(path, NodeRecord(path)).recoveries.append(event.get("kind", "recovery"))
+    for path, start in began.items():  # still running when the journal ends
+        nodes[path].running_s += end - start
+        nodes[path].intervals.append((start, end, "RUNNING"))
+    return nodes
+
+
+def render(run: Run) -> str:
+    """The report's page."""
+    from plotly.offline import get_plotlyjs
+
+    nodes = node_records(run)
+    sections = [_header(run), _tree(nodes), _figure("timeline", _timeline(run, nodes))]
+    sections += [_figure(name, figure) for name, figure in _workflow_figures(run)]
+    title = html.escape(f"shokunin report: {run.start.get('tree', 'run')}")
+    return (
+        "<!DOCTYPE html>\n<html><head><meta charset='utf-8'>"
+        f"<title>{title}</title><style>{STYLE}</style>"
+        f"<script>{get_plotlyjs()}</script></head><body>"
+        f"<h1>{title}</h1>{''.join(sections)}</body></html>\n"
+    )
+
+
+STYLE = """
+body { font-family: sans-serif; margin: 1.5em; }
+table { border-collapse: collapse; } td, th { border: 1px solid #ccc; padding: 2px 8px; text-align: left; }
+ul.tree, ul.tree ul { list-style: none; padding-left: 1.2em; }
+.badge { display: inline-block; min-width: 5.5em; color: white; border-radius: 3px; padding: 0 4px; margin-right: 6px; }
+.time { color: #555; margin-left: 6px; } .recovery { color: #6a1b9a; margin-left: 6px; font-weight: bold; }
+"""
+
+
+def _header(run: Run) -> str:
+    start, result = run.start, run.result
+    fixed = ("event", "t", "status", "duration_s", "ticks", "message", "wall_s", "lost")
+    rows = [
+        ("tree", start.get("tree", run.metadata.get("tree"))),
+        ("file", start.get("file")),
+        ("params", start.get("params", run.metadata.get("params"))),
+        ("seed", start.get("seed", run.metadata.get("seed"))),
+        ("scene", run.metadata.get("scene")),
+        ("faults", run.metadata.get("faults")),
+        ("result", result.get("status", "(the run did not end: no result event)")),
+        ("message", result.get("message")),
+        ("duration_s", result.get("duration_s")),
+        ("ticks", result.get("ticks")),
+        ("versions", _versions()),
+    ]
+    rows += [(f"figure: {k}", v) for k, v in result.items() if k not in fixed]
+    cells = "".join(
+        f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(_text(v))}</td></tr>" for k, v in rows if v is not None
+    )
+    return f"<h2>run</h2><table id='header'>{cells}</table>"
+
+
+def _text(value: Any) -> str:
+    return value if isinstance(value, str) else json.dumps(value, default=str)
+
+
+def _versions() -> str:
+    def version(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "-"
+
+    names = ("shokunin", "py_trees", "eclipse-zenoh", "pin", "mcap")
+    return f"python {platform.python_version()}; " + "; ".join(f"{n} {version(n)}" for n in names)
+
+
+def _tree(nodes: dict[str, NodeRecord]) -> str:
+    """The nodes as a nested list under their paths' parents, each with its last status, time
+    spent RUNNING and recoveries."""
+    children: dict[str, list[str]] = {}
+    roots = []
+    for path in nodes:
+        parent = path.rsplit("/", 1)[0] if "/" in path else None
+        while parent is not None and parent not in nodes:  # a parent the journal never named
+            parent = parent.rsplit("/", 1)[0] if "/" in parent else None
+        (children.setdefault(parent, []) if parent is not None else roots).append(path)
+
+    def item(path: str) -> str:
+        node = nodes[path]
+        colour = STATUS_COLOURS.get(node.status, "#757575")
+        recovered = (
+            f"<span class='recovery'>⟲ {html.escape(', '.join(node.recoveries))}</span>" if node.recoveries else ""
+        )
+        inner = "".join(item(child) for child in children.get(path, []))
+        return (
+            f"<li data-node='{html.escape(path, quote=True)}' data-status='{node.status}'"
+            f" data-recoveries='{len(node.recoveries)}'><span class='badge' style='background:{colour}'>"
+            f"{node.status}</span>{html.escape(path.rsplit('/', 1)[-1])}"
+            f"<span class='time'>{node.running_s:.2f} s</span>{recovered}"
+            f"{f'<ul>{inner}</ul>' if inner else ''}</li>"
+        )
+
+    return f"<h2>tree</h2><ul class='tree' id='tree'>{''.join(item(path) for path in roots)}</ul>"
+
+
+def _figure(name: str, figure) -> str:
+    if figure is None:
+        return ""
+    body = figure.to_html(full_html=False, include_plotlyjs=False, div_id=f"plot-{name}")
+    return f"<h2>{html.escape(name)}</h2>{body}"
+
+
+def _timeline(run: Run, nodes: dict[str, NodeRecord]):
+    """When each leaf ran (bars, coloured by how it ended), faults and recoveries marked."""
+    import plotly.graph_objects as go
+
+    parents = {path.rsplit("/", 1)[0] for path in nodes if "/" in path}
+    leaves = [node for path, node in nodes.items() if path not in parents and node.intervals]
+    figure = go.Figure()
+    for status, colour in STATUS_COLOURS.items():
+        spans = [(node.path, start, end) for node in leaves for start, end, ended in node.intervals if ended == status]
+        if spans:
+            figure.add_bar(
+                y=[path for path, _, _ in spans],
+                x=[max(end - start, 0.01) for _, start, end in spans],
+                base=[start for _, start, _ in spans],
+                orientation="h",
+                name=status,
+                marker_color=colour,
+            )
+    for kind, symbol in (("fault", "x"), ("recovery", "diamond")):
+        marks = [e for e in run.events if e["event"] == kind]
+        if marks:
+            figure.add_scatter(
+                x=[e["t"] for e in marks],
+                y=[e.get("node") or e.get("driver") or kind for e in marks],
+                mode="markers",
+                marker={"symbol": symbol, "size": 11, "color": "#6a1b9a" if kind == "recovery" else "black"},
+                name=kind,
+                text=[e.get("kind", "") for e in marks],
+            )
+    paths = [node.path for node in leaves]
+    figure.update_yaxes(tickvals=paths, ticktext=[_short(path) for path in paths])
+    figure.update_layout(barmode="overlay", xaxis_title="s", height=max(300, 22 * len(leaves) + 120))
+    return figure
+
+
+def _short(path: str) -> str:
+    """A node's name with its parent's: enough to tell the timeline's rows apart."""
+    return "/".join(path.split("/")[-2:])
+
+
+def _workflow_figures(run: Run) -> list[tuple[str, Any]]:
+    """The pictures this run has the data for."""
+    figures = [
+        ("force on the wrist", _force(run)),
+        ("the tool's path and the last capture", _scene_3d(run)),
+        ("springback per bend", _springback(run)),
+    ]
+    figures += [(f"{name} step by step", figure) for name, figure in _series(run)]
+    return [(name, figure) for name, figure in figures if figure is not None]
+
+
+def _force(run: Run):
+    """The F/T sensor's force over the run (along the sensor's z and across it), recoveries marked."""
+    import numpy as np
+    import plotly.graph_objects as go
+
+    states = [m for m in run.channels.get("shokunin/sim/ft/state", []) if "force" in m and "t" in m]
+    if not states:
+        return None
+    t = [m["t"] for m in states]
+    force = np.array([m["force"] for m in states], dtype=float)
+    figure = go.Figure()
+    figure.add_scatter(x=t, y=force[:, 2], name="along the sensor's z, N", mode="lines")
+    figure.add_scatter(x=t, y=np.hypot(force[:, 0], force[:, 1]), name="across it (x, y), N", mode="lines")
+    recoveries = [e for e in run.events if e["event"] == "recovery"]
+    if recoveries:  # the journal's clock and the sensor's start together in a simulated run
+        figure.add_scatter(
+            x=[e["t"] for e in recoveries],
+            y=[0.0] * len(recoveries),
+            mode="markers",
+            marker={"symbol": "diamond", "size": 11, "color": "#6a1b9a"},
+            name="recovery",
+            text=[e.get("kind", "") for e in recoveries],
+        )
+    figure.update_layout(xaxis_title="s", yaxis_title="N")
+    return figure
+
+
+def _scene_3d(run: Run):
+    """The tool's path (from its poses) and the last capture's points, in the world."""
+    import base64
+
+    import numpy as np
+    import plotly.graph_objects as go
+
+    poses = run.channels.get("/arm/tcp", [])
+    clouds = run.channels.get("/camera/points", [])
+    if not poses and not clouds:
+        return None
+    figure = go.Figure()
+    if clouds:
+        cloud = clouds[-1]
+        points = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 3).astype(float)
+        points = points[:: max(1, len(points) // MAX_CLOUD_POINTS)]
+        position, orientation = cloud["pose"]["position"], cloud["pose"]["orientation"]
+        world = _rotate(points, orientation) + [position[a] for a in "xyz"]
+        figure.add_scatter3d(
+            x=world[:, 0], y=world[:, 1], z=world[:, 2], mode="markers", marker={"size": 1}, name="last capture"
+        )
+    if poses:
+        path = np.array([[p["pose"]["position"][a] for a in "xyz"] for p in poses])
+        figure.add_scatter3d(x=path[:, 0], y=path[:, 1], z=path[:, 2], mode="lines", name="tool")
+    figure.update_layout(scene={"aspectmode": "data"}, height=600)
+    return figure
+
+
+def _rotate(points, quaternion: dict[str, float]):
+    """``points`` turned by the unit ``quaternion`` (x, y, z, w)."""
+    import numpy as np
+
+    x, y, z, w = (quaternion[a] for a in "xyzw")
+    rotation = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    return points @ rotation.T
+
+
+def _springback(run: Run):
+    """A bend run's springback: commanded, measured (× where skipped) and true (sim) per bend."""
+    import plotly.graph_objects as go
+
+    rows = run.result.get("bends_made")
+    if not rows:
+        return None
+    labels = [f"bend {row['bend']}" for row in rows]
+    figure = go.Figure()
+    figure.add_bar(x=labels, y=[row.get("springback_deg") for row in rows], name="measured springback, °")
+    figure.add_bar(x=labels, y=[row.get("true_springback_deg") for row in rows], name="true springback (sim), °")
+    figure.add_scatter(
+        x=labels, y=[row.get("commanded_deg") for row in rows], name="commanded, °", mode="markers", yaxis="y2"
+    )
+    skipped = [label for label, row in zip(labels, rows, strict=True) if row.get("springback_deg") is None]
+    if skipped:
+        figure.add_scatter(x=skipped, y=[0.0] * len(skipped), mode="markers", marker={"symbol": "x"}, name="skipped")
+    figure.update_layout(barmode="group", yaxis={"title": "springback, °"}, yaxis2={"overlaying": "y", "side": "right"})
+    return figure
+
+
+STEP_FIGURES = ("coverage", "decision_s", "completion_s", "plate_points", "drag_fed_mm")  # one a view, or a bend
+
+
+def _series(run: Run) -> list[tuple[str, Any]]:
+    """Each figure of the result the workflows add to step by step (a scan's coverage per view)."""
+    import plotly.graph_objects as go
+
+    out = []
+    for name in STEP_FIGURES:
+        value = run.result.get(name)
+        if isinstance(value, list) and len(value) > 1 and all(isinstance(v, (int, float)) for v in value):
+            figure = go.Figure(go.Scatter(x=list(range(1, len(value) + 1)), y=value, mode="lines+markers", name=name))
+            figure.update_layout(xaxis_title="step", yaxis_title=name, height=320)
+            out.append((name, figure))
+    return out
