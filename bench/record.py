@@ -1,10 +1,11 @@
-"""What recording a run as MCAP (``--record``) costs, side by side with not recording it.
+"""What recording a run as MCAP (``--record``) and following it live (``--live``) cost, side by
+side with neither.
 
     python bench/record.py [--rounds R]
 
 - The draw tree on its embedded simulated cell (lockstep, ``--rate max``), run in alternating
-  rounds without and with a recording: the ratio of the median wall times, and the recording's
-  bytes per second of the run's (simulated) time.
+  rounds plain, recorded and followed live: the ratios of the median wall times, and the
+  recording's bytes per second of the run's (simulated) time.
 - The bus round trip of a command (the arm's ``stop``, answered at once) from a plain client, in
   alternating blocks without and with the client's bus tapped into a recording: p50 and p99.
 - ``shokunin report`` of a recorded draw run: seconds to build the page.
@@ -13,7 +14,8 @@
 
 Goals: recording costs under 10 % of a draw run's wall time and keeps the bus round trip within
 1.2× of not recording. RESULT: ``record_overhead_ratio`` (draw wall time, recorded / not),
-``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99``, ``tick_ratio_recorded``, ``mcap_bytes_per_s``, ``report_s``
+``live_overhead_ratio`` (followed live, no page open), ``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99``,
+``tick_ratio_recorded``, ``mcap_bytes_per_s``, ``report_s``
 (``shokunin report``'s time for a draw run's recording).
 """
 
@@ -43,8 +45,9 @@ from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
 
 
-def draw_run(folder: Path, record: bool) -> tuple[float, float, int]:
-    """One draw run: its wall seconds, its simulated seconds and the recording's bytes."""
+def draw_run(folder: Path, record: bool, live: bool = False) -> tuple[float, float, int]:
+    """One draw run (recorded, or followed live with no page open): its wall seconds, its
+    simulated seconds and the recording's bytes."""
     spec = load_tree("draw", {})
     path = folder / "draw.mcap"
     start = time.perf_counter()
@@ -52,6 +55,7 @@ def draw_run(folder: Path, record: bool) -> tuple[float, float, int]:
         spec,
         journal_path=str(folder / "draw.jsonl"),
         record_path=str(path) if record else None,
+        live_port=0 if live else None,
         stream=io.StringIO(),
         resources=Cell.for_tree(spec, rate=None),
     )
@@ -127,26 +131,28 @@ def main() -> None:
     result: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as name:
         folder = Path(name)
-        walls: dict[bool, list[float]] = {False: [], True: []}
+        walls: dict[str, list[float]] = {"plain": [], "recorded": [], "live": []}
         rates = []
         for _ in range(args.rounds):
-            for record in (False, True):
-                wall, simulated, size = draw_run(folder, record)
-                walls[record].append(wall)
-                if record:
+            for kind in walls:
+                wall, simulated, size = draw_run(folder, kind == "recorded", kind == "live")
+                walls[kind].append(wall)
+                if kind == "recorded":
                     rates.append(size / simulated)
         start = time.perf_counter()
         page = render(load_run(folder / "draw.mcap"))  # the last recorded run's report
         result["report_s"] = round(time.perf_counter() - start, 3)
         size = len(page) / 1e6
         print(f"the report of a draw run ({simulated:.0f} simulated s): {result['report_s']:.2f} s, {size:.1f} MB")
-        plain, recorded = statistics.median(walls[False]), statistics.median(walls[True])
+        plain, recorded, live = (statistics.median(walls[kind]) for kind in ("plain", "recorded", "live"))
         result["record_overhead_ratio"] = round(recorded / plain, 3)
+        result["live_overhead_ratio"] = round(live / plain, 3)
         result["mcap_bytes_per_s"] = round(statistics.median(rates))
         print(
             f"draw run, wall s (median of {args.rounds}): {plain:.2f} without, {recorded:.2f} recorded"
             f" -> {recorded / plain:.3f} (goal < 1.10); {result['mcap_bytes_per_s'] / 1e3:.0f} kB a simulated second"
         )
+        print(f"draw run followed live (no page open): {live:.2f} s -> {result['live_overhead_ratio']:.3f}")
 
         trips = bus_round_trips(folder, 200, 5)
         p50 = {name: float(np.percentile(t, 50)) for name, t in trips.items()}

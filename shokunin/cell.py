@@ -56,7 +56,7 @@ class Cell:
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
         self._emit: EventSink = lambda event, **fields: None
         self._bus = None
-        self._taps: list = []  # told every bus message (Cell.record)
+        self._taps: list = []  # told every bus message (Cell.tap)
         self._host = None
         self._scene = None
         self._robots: dict[str, Any] = {}
@@ -132,15 +132,20 @@ class Cell:
                 self._bus.tap(callback)
         return self._bus
 
+    def tap(self, callback) -> None:
+        """Have ``callback(key, message)`` told every message on the bus (``BusClient.tap``)
+        from when the bus opens: a recording, a live view."""
+        self._taps.append(callback)
+        if self._bus is not None:
+            self._bus.tap(callback)
+
     def record(self, recording) -> None:
-        """Have ``recording`` (shokunin.recording) told every message on the bus
-        (``BusClient.tap``) from when the bus opens, and shown in 3D as this cell's."""
+        """Have ``recording`` (shokunin.recording) told every message on the bus, and shown in
+        3D as this cell's."""
         from shokunin.recording import CellViews
 
         recording.views.append(CellViews(self.robot(self.scene.arm), self.scene))
-        self._taps.append(recording.message)
-        if self._bus is not None:
-            self._bus.tap(recording.message)
+        self.tap(recording.message)
 
     def _journal_fault(self, device: str, message: dict[str, Any]) -> None:
         """Journal a fault a driver fired: embedded drivers keep the run's clock, so it is

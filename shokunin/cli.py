@@ -63,6 +63,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         resources=cell,
         seed=args.seed,
         record_path=args.record,
+        live_port=args.live,
     ).exit_code
 
 
@@ -196,6 +197,20 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+LIVE_PORT = 8765  # `run --live`'s port when it names none
+
+
+def _port(text: str) -> int:
+    """A TCP port, 0 (any free one) to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a port is a whole number, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port lies in 0 to 65535, got {port}")
+    return port
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     """A run's recording or journal as one web page."""
     from shokunin.report import load_run, render
@@ -319,6 +334,14 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--journal", metavar="FILE", help="write the run journal (JSON Lines)")
     run.add_argument(
         "--record", metavar="FILE", help="record the run as MCAP: the journal, every bus message, the tree"
+    )
+    run.add_argument(
+        "--live",
+        nargs="?",
+        const=LIVE_PORT,
+        type=_port,
+        metavar="PORT",
+        help=f"follow the run in a browser at http://127.0.0.1:PORT/ (default {LIVE_PORT})",
     )
     run.add_argument("--tick-hz", type=positive(1000.0), default=50.0, help="tick rate, up to 1000 (default 50)")
     run.add_argument("--timeout", type=positive(1e9), metavar="S", help="halt and exit 4 after S seconds")

@@ -132,7 +132,7 @@ def render(run: Run) -> str:
     sections += [_figure(name, figure) for name, figure in _workflow_figures(run)]
     title = html.escape(f"shokunin report: {run.start.get('tree', 'run')}")
     return (
-        "<!DOCTYPE html>\n<html><head><meta charset='utf-8'>"
+        "<!DOCTYPE html>\n<html><head><meta charset='utf-8'><link rel='icon' href='data:,'>"
         f"<title>{title}</title><style>{STYLE}</style>"
         f"<script>{get_plotlyjs()}</script></head><body>"
         f"<h1>{title}</h1>{''.join(sections)}</body></html>\n"

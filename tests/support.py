@@ -6,12 +6,14 @@ Imported by the tests, and by the runner's subprocess tests, so it registers its
 from __future__ import annotations
 
 import math
+import shutil
 import textwrap
 import threading
 import time
 from pathlib import Path
 
 import py_trees
+import pytest
 from py_trees.common import Status
 
 from shokunin.runtime.async_action import AsyncAction
@@ -192,3 +194,10 @@ class Harness:
     @property
     def blackboard(self):
         return self.context.blackboard.entries
+
+
+CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+needs_browser = pytest.mark.skipif(
+    CHROMIUM is None or CHROMEDRIVER is None,
+    reason="no Chromium to load the page in: apt-get install -y chromium chromium-driver",
+)

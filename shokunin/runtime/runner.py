@@ -149,6 +149,7 @@ def run_tree(
     resources: Resources | None = None,
     seed: int = DEFAULT_SEED,
     record_path: str | None = None,
+    live_port: int | None = None,
 ) -> RunResult:
     """Run ``tree`` to completion with ``resources`` (devices and models its nodes use; none for
     a tree of generic nodes); never raises for what happens inside the tree. With
@@ -156,7 +157,9 @@ def run_tree(
     events, every bus message, the tree and what it ran with.
 
     Raises LoadError only for bad input, before anything has run: the journal or the recording
-    cannot be opened. The result's figures are the tree's ``result`` entries of the blackboard.
+    cannot be opened, or the live view's port cannot be served. With ``live_port``, a page on
+    127.0.0.1 follows the run (shokunin.live). The result's figures are the tree's ``result``
+    entries of the blackboard.
     """
     stream = stream if stream is not None else sys.stdout
     context = RunContext(resources, seed=seed)
@@ -166,7 +169,11 @@ def run_tree(
     except OSError as exc:
         raise LoadError.single(f"--journal {journal_path}", f"cannot write the journal: {exc.strerror}") from None
     recording = _recording(record_path, tree, context) if record_path else None
+    live = _live(live_port, context) if live_port is not None else None
     sinks = [sink.write for sink in (journal,) if sink is not None] + ([recording.event] if recording else [])
+    if live is not None:
+        sinks.append(live.event)
+        console.line(f"live view: http://127.0.0.1:{live.port}/")
 
     def note(event: str, /, **fields: Any) -> None:
         """A journal event, to the journal and the recording."""
@@ -297,12 +304,27 @@ def run_tree(
             journal.close()
         if recording is not None:
             recording.close()
+        if live is not None:
+            live.close()
         console.line(f"result: {status} in {duration:.2f} s ({ticks} ticks){' - ' + message if message else ''}")
         for name, value in result.figures.items():
             console.line(figure_line(name, value))
         for sig, handler in previous.items():  # restored last: a second Ctrl-C cannot lose the result
             signal.signal(sig, handler)
     return result
+
+
+def _live(port: int, context: RunContext):
+    """The live view on 127.0.0.1:``port``, told the bus's messages of the resources'."""
+    from shokunin.live import LiveView
+
+    try:
+        live = LiveView(port, context.clock)
+    except OSError as exc:
+        raise LoadError.single(f"--live {port}", f"cannot serve the live view: {exc.strerror}") from None
+    if hasattr(context.resources, "tap"):
+        context.resources.tap(live.message)
+    return live
 
 
 def _recording(path: str, tree: TreeSpec, context: RunContext):

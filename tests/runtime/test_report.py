@@ -4,37 +4,16 @@ journal gives them, the recoveries on the nodes that made them, plots with the r
 
 import io
 import json
-import shutil
 import subprocess
 import sys
 
 import pytest
+from support import needs_browser
 
 from shokunin.cell import Cell
 from shokunin.report import load_run, render
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
-
-CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
-needs_browser = pytest.mark.skipif(
-    CHROMIUM is None or CHROMEDRIVER is None,
-    reason="no Chromium to load the page in: apt-get install -y chromium chromium-driver",
-)
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = CHROMIUM
-    for argument in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,2000"):
-        options.add_argument(argument)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
-    yield driver
-    driver.quit()
 
 
 def load(browser, page):
