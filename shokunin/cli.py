@@ -223,7 +223,11 @@ def _cmd_report(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise LoadError.single(args.run, str(exc)) from None
     output = Path(args.output) if args.output else source.with_suffix(".html")
-    output.write_text(render(run))
+    page = render(run)
+    try:
+        output.write_text(page)
+    except OSError as exc:
+        raise LoadError.single(f"-o {output}", f"cannot write the report: {exc.strerror}") from None
     print(f"report: {output}")
     return 0
 

@@ -10,6 +10,7 @@ its oldest messages, and a closed one is forgotten, so no browser can hold up or
 
 from __future__ import annotations
 
+import functools
 import http.server
 import json
 import queue
@@ -40,6 +41,13 @@ class LiveView:
         self.port = self._server.server_address[1]
         self._thread = threading.Thread(target=self._server.serve_forever, name="live-view", daemon=True)
         self._thread.start()
+
+    @functools.cached_property
+    def page(self) -> bytes:
+        """The page, plotly's script inlined: built when first asked for."""
+        from plotly.offline import get_plotlyjs
+
+        return PAGE.replace("/*PLOTLY*/", get_plotlyjs()).encode()
 
     def event(self, event: str, /, **fields: Any) -> None:
         """A journal event (``t`` from the view's start, as the journal has it), to every page."""
@@ -99,9 +107,7 @@ class LiveView:
                     self.send_error(404)
 
             def _page(self) -> None:
-                from plotly.offline import get_plotlyjs
-
-                body = PAGE.replace("/*PLOTLY*/", get_plotlyjs()).encode()
+                body = view.page
                 self.send_response(200)
                 self.send_header("Content-Type", "text/html; charset=utf-8")
                 self.send_header("Content-Length", str(len(body)))

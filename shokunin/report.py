@@ -49,7 +49,10 @@ def load_run(path: str | Path) -> Run:
         run = Run(events=[])
         for topic, message, _ in read_messages(path):
             if topic == JOURNAL:
-                run.events.append(message)
+                try:
+                    run.events.append(_event(message))
+                except ValueError as exc:
+                    raise ValueError(f"{path}: channel {JOURNAL}: {exc}") from None
             else:
                 run.channels.setdefault(topic, []).append(message)
         run.metadata = _mcap_metadata(path)
@@ -57,14 +60,23 @@ def load_run(path: str | Path) -> Run:
         events = []
         for number, line in enumerate(path.read_text().splitlines(), 1):
             try:
-                events.append(json.loads(line))
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{path}:{number}: not a journal line ({exc.msg})") from None
+                events.append(_event(json.loads(line)))
+            except (json.JSONDecodeError, ValueError) as exc:
+                raise ValueError(f"{path}:{number}: not a journal line ({getattr(exc, 'msg', exc)})") from None
         starts = [i for i, e in enumerate(events) if e.get("event") == "start"]
         run = Run(events=events[starts[-1] :] if starts else events)
     if not run.events:
         raise ValueError(f"{path}: no journal events: not a run's journal or recording")
     return run
+
+
+def _event(record: Any) -> dict[str, Any]:
+    """``record`` if it is a journal event (an object with a number ``t`` and a string ``event``)."""
+    if not (isinstance(record, dict) and isinstance(record.get("event"), str)):
+        raise ValueError("an event is an object with a string 'event'")
+    if not isinstance(record.get("t"), (int, float)) or isinstance(record["t"], bool):
+        raise ValueError("an event has a number 't'")
+    return record
 
 
 def _mcap_metadata(path: Path) -> dict[str, Any]:
@@ -306,6 +318,7 @@ def _scene_3d(run: Run):
 
     import numpy as np
     import plotly.graph_objects as go
+    from scipy.spatial.transform import Rotation
 
     poses = run.channels.get("/arm/tcp", [])
     clouds = run.channels.get("/camera/points", [])
@@ -317,7 +330,7 @@ def _scene_3d(run: Run):
         points = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 3).astype(float)
         points = points[:: max(1, len(points) // MAX_CLOUD_POINTS)]
         position, orientation = cloud["pose"]["position"], cloud["pose"]["orientation"]
-        world = _rotate(points, orientation) + [position[a] for a in "xyz"]
+        world = Rotation.from_quat([orientation[a] for a in "xyzw"]).apply(points) + [position[a] for a in "xyz"]
         figure.add_scatter3d(
             x=world[:, 0], y=world[:, 1], z=world[:, 2], mode="markers", marker={"size": 1}, name="last capture"
         )
@@ -326,21 +339,6 @@ def _scene_3d(run: Run):
         figure.add_scatter3d(x=path[:, 0], y=path[:, 1], z=path[:, 2], mode="lines", name="tool")
     figure.update_layout(scene={"aspectmode": "data"}, height=600)
     return figure
-
-
-def _rotate(points, quaternion: dict[str, float]):
-    """``points`` turned by the unit ``quaternion`` (x, y, z, w)."""
-    import numpy as np
-
-    x, y, z, w = (quaternion[a] for a in "xyzw")
-    rotation = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    return points @ rotation.T
 
 
 def _springback(run: Run):

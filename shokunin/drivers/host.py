@@ -59,6 +59,15 @@ class DriverHost:
         self.world = TrueWorld(self.scene, faults)
         self.own_clock = clock is None
         self.clock = clock if clock is not None else SimClock(STEP_S, rate)
+        self.recording = None
+        if record is not None:  # the driver side of the bus, both ways, as MCAP: opened before any driver starts
+            from shokunin.recording import Recording
+
+            try:
+                self.recording = Recording(record, self.clock.now)
+            except OSError as exc:
+                raise LoadError.single(f"--record {record}", f"cannot write the recording: {exc.strerror}") from None
+            self.recording.metadata("drivers", {"scene": scene, "seed": seed, "listen": listen, "rate": rate})
         if faults is not None:
             faults.start(self.clock)  # bus faults' after_s counts from the drivers' start
         self.session = open_session(listen=listen, security=security)
@@ -98,12 +107,7 @@ class DriverHost:
         elif can is not None:
             raise LoadError.single("--can-interface", f"scene {self.scene.id!r} has no machine (role machine)")
         self.drivers = [d for d in (self.arm, self.gripper, self.ft, self.camera, self.bender) if d is not None]
-        self.recording = None
-        if record is not None:  # the driver side of the bus, both ways, as MCAP (shokunin.recording)
-            from shokunin.recording import Recording
-
-            self.recording = Recording(record, self.clock.now)
-            self.recording.metadata("drivers", {"scene": scene, "seed": seed, "listen": listen, "rate": rate})
+        if self.recording is not None:
             for driver in self.drivers:
                 driver.endpoint.tap = self.recording.message
         if lockstep:

@@ -168,15 +168,22 @@ def run_tree(
         journal = Journal(journal_path, clock=context.clock) if journal_path else None
     except OSError as exc:
         raise LoadError.single(f"--journal {journal_path}", f"cannot write the journal: {exc.strerror}") from None
-    recording = _recording(record_path, tree, context) if record_path else None
-    live = _live(live_port, context) if live_port is not None else None
+    recording = live = None
+    try:
+        recording = _recording(record_path, tree, context) if record_path else None
+        live = _live(live_port, context) if live_port is not None else None
+    except LoadError:  # nothing has run: what was opened is closed again
+        for opened in (journal, recording):
+            if opened is not None:
+                opened.close()
+        raise
     sinks = [sink.write for sink in (journal,) if sink is not None] + ([recording.event] if recording else [])
     if live is not None:
         sinks.append(live.event)
         console.line(f"live view: http://127.0.0.1:{live.port}/")
 
     def note(event: str, /, **fields: Any) -> None:
-        """A journal event, to the journal and the recording."""
+        """A journal event, to the journal, the recording and the live view."""
         for sink in sinks:
             sink(event, **fields)
 

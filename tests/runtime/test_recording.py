@@ -160,3 +160,18 @@ def test_the_drivers_record_their_side_of_the_bus_both_ways(tmp_path):
     assert topics["shokunin/sim/arm/state"] > 100
     with open(record, "rb") as stream:  # closed cleanly: its summary reads
         assert make_reader(stream).get_summary().statistics.message_count == len(messages)
+
+
+def test_a_recording_that_cannot_be_written_is_refused_before_anything_runs(tmp_path):
+    (tmp_path / "long.yaml").write_text(TREE)
+    journal = tmp_path / "run.jsonl"
+    run = ["run", str(tmp_path / "long.yaml"), "--journal", str(journal)]
+    for command in (run, ["drivers", "--listen", "tcp/127.0.0.1:0"]):
+        done = subprocess.run(
+            [sys.executable, "-m", "shokunin.cli", *command, "--record", str(tmp_path / "missing" / "run.mcap")],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert done.returncode == 2 and "cannot write the recording" in done.stderr + done.stdout, done.stderr
+    assert journal.read_text() == ""  # opened, and nothing written to it

@@ -129,3 +129,22 @@ def test_a_report_of_what_is_not_a_run_is_refused_naming_the_file(tmp_path):
         )
         assert done.returncode == 2 and says in done.stderr + done.stdout, done.stderr
         assert not source.with_suffix(".html").exists()
+
+
+def test_a_journal_line_that_is_not_an_event_is_refused_naming_its_line(tmp_path):
+    journal = tmp_path / "odd.jsonl"
+    journal.write_text(json.dumps(BEND_JOURNAL[0]) + "\n" + json.dumps({"event": "status"}) + "\n5\n")
+    with pytest.raises(ValueError, match=r"odd.jsonl:2: not a journal line \(an event has a number 't'\)"):
+        load_run(journal)
+    journal.write_text(json.dumps(BEND_JOURNAL[0]) + "\n5\n")
+    with pytest.raises(ValueError, match=r"odd.jsonl:2: not a journal line \(an event is an object"):
+        load_run(journal)
+
+
+def test_a_report_that_cannot_be_written_is_refused_naming_the_file(tmp_path):
+    journal = tmp_path / "bend.jsonl"
+    journal.write_text("".join(json.dumps(e) + "\n" for e in BEND_JOURNAL))
+    output = tmp_path / "missing" / "report.html"
+    command = [sys.executable, "-m", "shokunin.cli", "report", str(journal), "-o", str(output)]
+    done = subprocess.run(command, capture_output=True, text=True)
+    assert done.returncode == 2 and f"-o {output}" in done.stderr + done.stdout, done.stderr
