@@ -8,15 +8,18 @@ side with neither.
   recording's bytes per second of the run's (simulated) time.
 - The bus round trip of a command (the arm's ``stop``, answered at once) from a plain client, in
   alternating blocks without and with the client's bus tapped into a recording: p50 and p99.
-- ``shokunin report`` of a recorded draw run: seconds to build the page.
+- ``shokunin report`` of a recorded draw run, and of a long one (SHOKUNINROBOT, a pen a
+  letter, at 3 mm/s: over five simulated minutes): seconds to load the recording and build the page.
 - The 1,000-node tree of ``bench/tick.py``, every node's status changes journaled, without and
-  with a recording beside the journal: the ratio of the per-tick medians.
+  with a recording beside the journal, and with a live view (no page open): the ratios of the
+  per-tick medians.
 
 Goals: recording costs under 10 % of a draw run's wall time and keeps the bus round trip within
-1.2× of not recording. RESULT: ``record_overhead_ratio`` (draw wall time, recorded / not),
-``live_overhead_ratio`` (followed live, no page open), ``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99``,
-``tick_ratio_recorded``, ``mcap_bytes_per_s``, ``report_s``
-(``shokunin report``'s time for a draw run's recording).
+1.2× of not recording; the report of a five-minute run builds in under 5 s. RESULT:
+``record_overhead_ratio`` (draw wall time, recorded / not), ``live_overhead_ratio`` (followed
+live, no page open), ``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99``, ``tick_ratio_recorded``,
+``tick_ratio_live``, ``mcap_bytes_per_s``, ``report_s`` (the long run's report),
+``long_run_s`` (its simulated seconds).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from tick import per_tick_s, yaml_tree
 from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.cell import Cell
 from shokunin.drivers.host import DriverHost
+from shokunin.live import LiveView
 from shokunin.recording import Recording
 from shokunin.report import load_run, render
 from shokunin.runtime.build import build
@@ -44,16 +48,18 @@ from shokunin.runtime.journal import Journal
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
 
+LONG_DRAWING = {"drawing": "text:SHOKUNINROBOT", "speed": 0.003}  # a pen a letter, slowly: over five minutes
 
-def draw_run(folder: Path, record: bool, live: bool = False) -> tuple[float, float, int]:
+
+def draw_run(folder: Path, record: bool, live: bool = False, **params) -> tuple[float, float, int]:
     """One draw run (recorded, or followed live with no page open): its wall seconds, its
-    simulated seconds and the recording's bytes."""
-    spec = load_tree("draw", {})
-    path = folder / "draw.mcap"
+    simulated seconds and the recording's bytes (``draw.mcap``, or ``long.mcap`` with ``params``)."""
+    spec = load_tree("draw", params)
+    path = folder / ("long.mcap" if params else "draw.mcap")
     start = time.perf_counter()
     result = run_tree(
         spec,
-        journal_path=str(folder / "draw.jsonl"),
+        journal_path=str(folder / "draw.jsonl"),  # one journal, appended run after run
         record_path=str(path) if record else None,
         live_port=0 if live else None,
         stream=io.StringIO(),
@@ -96,15 +102,28 @@ def bus_round_trips(folder: Path, count: int, rounds: int) -> dict[str, list[flo
     return times
 
 
+def report_seconds(path: Path) -> tuple[float, float]:
+    """Seconds to load a recording and build its report, and the page's megabytes."""
+    start = time.perf_counter()
+    page = render(load_run(path))
+    return time.perf_counter() - start, len(page) / 1e6
+
+
 def tick_costs(folder: Path, ticks: int, rounds: int) -> dict[str, float]:
-    """The median per-tick seconds of the 1,000-node tree journaled, without and with a recording."""
+    """The median per-tick seconds of the 1,000-node tree journaled, without and with a
+    recording, and with a live view (no page open)."""
     path = folder / "tick.yaml"
     path.write_text(yaml_tree())
     spec = load_tree(path)
     journal = Journal(folder / "tick.jsonl")
     recording = Recording(folder / "tick.mcap", time.monotonic)
+    live = LiveView(0, time.monotonic)
     trees = {}
-    for name, sinks in (("journal", [journal.write]), ("journal+recording", [journal.write, recording.event])):
+    for name, sinks in (
+        ("journal", [journal.write]),
+        ("journal+recording", [journal.write, recording.event]),
+        ("journal+live", [journal.write, live.event]),
+    ):
         context = RunContext()
 
         def status(node, state, sinks=sinks):
@@ -121,12 +140,13 @@ def tick_costs(folder: Path, ticks: int, rounds: int) -> dict[str, float]:
             per_round[name].append(per_tick_s(tree, ticks))
     journal.close()
     recording.close()
+    live.close()
     return {name: statistics.median(times) for name, times in per_round.items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--rounds", type=int, default=3, help="draw runs of each kind, alternating")
+    parser.add_argument("--rounds", type=int, default=5, help="draw runs of each kind, alternating")
     args = parser.parse_args()
     result: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as name:
@@ -139,11 +159,15 @@ def main() -> None:
                 walls[kind].append(wall)
                 if kind == "recorded":
                     rates.append(size / simulated)
-        start = time.perf_counter()
-        page = render(load_run(folder / "draw.mcap"))  # the last recorded run's report
-        result["report_s"] = round(time.perf_counter() - start, 3)
-        size = len(page) / 1e6
-        print(f"the report of a draw run ({simulated:.0f} simulated s): {result['report_s']:.2f} s, {size:.1f} MB")
+        seconds, size = report_seconds(folder / "draw.mcap")  # the last recorded run's
+        print(f"the report of a draw run ({simulated:.0f} simulated s): {seconds:.2f} s, {size:.1f} MB")
+        _, long_s, long_bytes = draw_run(folder, True, **LONG_DRAWING)
+        seconds, size = report_seconds(folder / "long.mcap")
+        result["report_s"], result["long_run_s"] = round(seconds, 3), round(long_s, 1)
+        print(
+            f"the report of a long draw run ({long_s:.0f} simulated s, {long_bytes / 1e6:.0f} MB recorded):"
+            f" {seconds:.2f} s, {size:.1f} MB (goal < 5 s for a five-minute run)"
+        )
         plain, recorded, live = (statistics.median(walls[kind]) for kind in ("plain", "recorded", "live"))
         result["record_overhead_ratio"] = round(recorded / plain, 3)
         result["live_overhead_ratio"] = round(live / plain, 3)
@@ -167,9 +191,11 @@ def main() -> None:
 
         ticks = tick_costs(folder, 100, 5)
         result["tick_ratio_recorded"] = round(ticks["journal+recording"] / ticks["journal"], 3)
+        result["tick_ratio_live"] = round(ticks["journal+live"] / ticks["journal"], 3)
         print(
             f"1,000-node tree, per tick ms: {ticks['journal'] * 1e3:.3f} journaled,"
-            f" {ticks['journal+recording'] * 1e3:.3f} journaled and recorded -> {result['tick_ratio_recorded']:.3f}"
+            f" {ticks['journal+recording'] * 1e3:.3f} and recorded -> {result['tick_ratio_recorded']:.3f},"
+            f" {ticks['journal+live'] * 1e3:.3f} and followed live -> {result['tick_ratio_live']:.3f}"
         )
     print("RESULT " + json.dumps(result))
 

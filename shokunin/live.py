@@ -1,6 +1,8 @@
 """A run followed live in the browser (``shokunin run ... --live [PORT]``): a page served on
 127.0.0.1 that shows the tree with each node's status as the run ticks, the latest journal
-events, and the force on the wrist as the F/T sensor reports it.
+events, the force on the wrist as the F/T sensor reports it, and the workflow's running plots:
+each number a node adds to a list figure (a scan's coverage per view, a bend's drag fed) as
+it comes, and each bend's springback (measured, true where simulated, commanded).
 
 The page gets what happens over one server-sent-event stream: every journal event as it is
 written (a page opened late is sent those before it first), and the wrench at most LIVE_HZ.
@@ -162,6 +164,8 @@ ul.tree, ul.tree ul { list-style: none; padding-left: 1.2em; }
 <p id="result">running</p>
 <h2>tree</h2><ul class="tree" id="tree"></ul>
 <h2>force on the wrist</h2><div id="force" style="height: 300px"></div>
+<div id="springback-section" hidden><h2>springback per bend</h2><div id="springback" style="height: 300px"></div></div>
+<div id="figures"></div>
 <h2>latest events</h2><div id="events"></div>
 <script>
 const colours = """
@@ -169,6 +173,34 @@ const colours = """
     + """;
 Plotly.newPlot("force", [{x: [], y: [], name: "along z, N"}, {x: [], y: [], name: "across, N"}],
                {margin: {t: 10}, xaxis: {title: "s"}});
+function springback(row) {
+  const section = document.getElementById("springback-section");
+  if (section.hidden) {
+    section.hidden = false;
+    Plotly.newPlot("springback", ["measured", "true (sim)", "commanded"].map(
+      (name, i) => ({x: [], y: [], name: name + ", °", type: i < 2 ? "bar" : "scatter", mode: "markers"})),
+      {margin: {t: 10}, barmode: "group"});
+  }
+  const label = "bend " + row.bend;
+  Plotly.extendTraces("springback", {x: [[label], [label], [label]],
+    y: [[row.springback_deg], [row.true_springback_deg], [row.commanded_deg]]}, [0, 1, 2]);
+}
+function figure(name, value) {
+  if (name === "bends_made" && value && typeof value === "object") return springback(value);
+  if (typeof value !== "number") return;
+  let plot = document.querySelector(`[data-figure="${CSS.escape(name)}"]`);
+  if (!plot) {
+    const heading = document.createElement("h2");
+    heading.textContent = name + " step by step";
+    plot = document.createElement("div");
+    plot.dataset.figure = name;
+    plot.style.height = "250px";
+    document.getElementById("figures").append(heading, plot);
+    Plotly.newPlot(plot, [{x: [], y: [], mode: "lines+markers", name: name}],
+                   {margin: {t: 10}, xaxis: {title: "step"}});
+  }
+  Plotly.extendTraces(plot, {x: [[plot.data[0].x.length + 1]], y: [[value]]}, [0]);
+}
 function node(path) {
   let item = document.querySelector(`[data-node="${CSS.escape(path)}"]`);
   if (item) return item;
@@ -190,6 +222,7 @@ stream.onmessage = (message) => {
     return;
   }
   if (item.event === "start") document.getElementById("title").textContent = "shokunin live: " + item.tree;
+  if (item.event === "figure") figure(item.name, item.value);
   if (item.event === "status" && item.node) {
     const element = node(item.node);
     element.dataset.status = item.status;

@@ -23,6 +23,7 @@ import orjson
 from shokunin.runtime.journal import _clean
 
 CHUNK = 64 * 1024  # bytes of messages a chunk holds before it is written out
+RECORDED_POINTS = 100_000  # the most points of a capture ``/camera/points`` shows (every k-th: enough to see)
 JOURNAL = "journal"
 
 
@@ -78,7 +79,9 @@ class CellViews:
     its joints (``/<arm>/joints``) and the tool's pose in the world (``/<arm>/tcp``,
     foxglove.PoseInFrame), the F/T sensor's as its wrench (``/ft/wrench``), and each capture's
     points in the world frame (``/camera/points``, foxglove.PointCloud, the camera's pose where
-    the scene has it: on the hand, where the arm's last state put it)."""
+    the scene has it: on the hand, where the arm's last state put it; thinned to every k-th
+    point, at most RECORDED_POINTS: a camera's million points a capture would make the file
+    mostly clouds)."""
 
     def __init__(self, robot, scene):
         self.robot, self.scene = robot, scene
@@ -120,9 +123,20 @@ class CellViews:
             "pose": _pose(camera.pose),
             "point_stride": 12,
             "fields": [{"name": axis, "offset": 4 * i, "type": FLOAT32} for i, axis in enumerate("xyz")],
-            "data": base64.b64encode(message["data"]).decode(),
+            "data": base64.b64encode(_thinned(message["data"])).decode(),
         }
         return [("/camera/points", "foxglove.PointCloud", cloud)]
+
+
+def _thinned(data: bytes) -> bytes:
+    """Every k-th point of a float32 xyz cloud, at most RECORDED_POINTS of them."""
+    count = len(data) // 12
+    if count <= RECORDED_POINTS:
+        return data
+    import numpy as np
+
+    points = np.frombuffer(data, dtype="<f4", count=3 * count).reshape(-1, 3)
+    return points[:: -(-count // RECORDED_POINTS)].tobytes()
 
 
 def _time(seconds: float | None) -> dict[str, int]:
@@ -221,9 +235,10 @@ class Recording:
         return max(0, int(round((self.clock() - self.start) * 1e9)))
 
 
-def read_messages(path: str | Path) -> Iterator[tuple[str, dict[str, Any], str | None]]:
-    """Every message of an MCAP file in the order written: (channel, message, its schema's
-    name). A file whose writer was killed reads up to its last whole chunk."""
+def read_messages(path: str | Path, topics: set[str] | None = None) -> Iterator[tuple[str, dict[str, Any], str | None]]:
+    """Every message of an MCAP file in the order written (those on ``topics`` only, when
+    given): (channel, message, its schema's name). A file whose writer was killed reads up to
+    its last whole chunk."""
     import struct
 
     from mcap.exceptions import McapError
@@ -240,7 +255,8 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, dict[str, Any], str |
             channels[record.id] = (record.topic, record.schema_id)
         elif isinstance(record, Message):
             topic, schema = channels[record.channel_id]
-            yield topic, json.loads(record.data), schemas.get(schema)
+            if topics is None or topic in topics:
+                yield topic, orjson.loads(record.data), schemas.get(schema)
 
     with open(path, "rb") as stream:
         records = StreamReader(stream, skip_magic=False).records

@@ -1,9 +1,11 @@
 """A run as one self-contained web page (``shokunin report RUN -o report.html``), from its MCAP
 recording (shokunin.recording) or its journal: what it ran, how it ended, the tree with each
 node's last status and time spent, a timeline with the faults and recoveries, and the pictures
-the thesis argues with where the run has their data — the force on the pen over the run, the
-tool's path and the last capture in 3D, the springback of each bend, the figures that grow step
-by step (coverage per view). Plots are plotly's, its script inlined: the page needs no network.
+the thesis argues with where the run has their data — the force along and across the pen over
+each stroke, the goal against the true trace, the bent wire against the goal and the scan's mesh
+in 3D (the journal's ``geometry`` events), the springback of each bend, each decision's predicted
+gain, the tool's path and the last capture, the figures that grow step by step (coverage per
+view). Plots are plotly's, its script inlined: the page needs no network.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Any
 
 STATUS_COLOURS = {"SUCCESS": "#2e7d32", "FAILURE": "#c62828", "RUNNING": "#f9a825", "INVALID": "#757575"}
 MAX_CLOUD_POINTS = 20_000  # a capture drawn in 3D is thinned to this many points
+DRAWN_CHANNELS = ("shokunin/sim/ft/state", "/arm/tcp", "/camera/points")  # the bus channels a report draws
 
 
 @dataclass
@@ -47,7 +50,7 @@ def load_run(path: str | Path) -> Run:
         from shokunin.recording import JOURNAL, read_messages
 
         run = Run(events=[])
-        for topic, message, _ in read_messages(path):
+        for topic, message, _ in read_messages(path, {JOURNAL, *DRAWN_CHANNELS}):
             if topic == JOURNAL:
                 try:
                     run.events.append(_event(message))
@@ -228,8 +231,11 @@ def _tree(nodes: dict[str, NodeRecord]) -> str:
 
 
 def _figure(name: str, figure) -> str:
+    """A plotly figure under its heading; a string says why there is none."""
     if figure is None:
         return ""
+    if isinstance(figure, str):
+        return f"<h2>{html.escape(name)}</h2><p class='missing'>{html.escape(figure)}</p>"
     body = figure.to_html(full_html=False, include_plotlyjs=False, div_id=f"plot-{name}")
     return f"<h2>{html.escape(name)}</h2>{body}"
 
@@ -275,14 +281,82 @@ def _short(path: str) -> str:
 
 
 def _workflow_figures(run: Run) -> list[tuple[str, Any]]:
-    """The pictures this run has the data for."""
-    figures = [
-        ("force on the wrist", _force(run)),
-        ("the tool's path and the last capture", _scene_3d(run)),
-        ("springback per bend", _springback(run)),
+    """The pictures this run has the data for; one its data cannot draw (a journal edited by
+    hand) is named with why, in place of the picture."""
+    makers = [
+        ("force along and across the pen, stroke by stroke", lambda: _stroke_force(run)),
+        ("force on the wrist", lambda: _force(run)),
+        ("the tool's path and the last capture", lambda: _scene_3d(run)),
+        ("springback per bend", lambda: _springback(run)),
+        ("predicted gain of each decision", lambda: _decisions(run)),
     ]
-    figures += [(f"{name} step by step", figure) for name, figure in _series(run)]
-    return [(name, figure) for name, figure in figures if figure is not None]
+    makers += [
+        (str(e.get("title", "geometry")), lambda e=e: _geometry(e)) for e in run.events if e["event"] == "geometry"
+    ]
+    makers.append(("step by step", lambda: _series(run)))
+    figures = []
+    for name, make in makers:
+        try:
+            made = make()
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            figures.append((name, f"cannot draw it from this run's data: {type(exc).__name__}: {exc}"))
+            continue
+        if isinstance(made, list):
+            figures += [(f"{series} step by step", figure) for series, figure in made]
+        elif made is not None:
+            figures.append((name, made))
+    return figures
+
+
+def _figures(run: Run, name: str) -> list[Any]:
+    """The values a run added to list figure ``name``, in order (its ``figure`` events)."""
+    return [e.get("value") for e in run.events if e["event"] == "figure" and e.get("name") == name]
+
+
+def _stroke_force(run: Run):
+    """A drawing's force along the pen and across it over each stroke (thesis Fig. 3.21), the
+    commanded force and the slippages that stopped a stroke marked."""
+    import numpy as np
+    import plotly.graph_objects as go
+    from plotly.colors import DEFAULT_PLOTLY_COLORS
+
+    strokes = [e for e in run.events if e["event"] == "stroke_force" and e.get("sensor_t")]
+    if not strokes:
+        return None
+    figure = go.Figure()
+    for number, stroke in enumerate(strokes):
+        colour = DEFAULT_PLOTLY_COLORS[stroke.get("stroke", number) % len(DEFAULT_PLOTLY_COLORS)]
+        label = f"stroke {stroke.get('stroke')} ({stroke.get('pen')})"
+        for key, dash, side in (("along_n", "solid", "along"), ("across_n", "dot", "across")):
+            figure.add_scatter(
+                x=np.asarray(stroke["sensor_t"], dtype=float),
+                y=np.asarray(stroke.get(key, []), dtype=float),
+                mode="lines",
+                line={"color": colour, "dash": dash},
+                name=f"{label}, {side}",
+                legendgroup=label,
+            )
+    commanded = [s for s in strokes if s.get("commanded_n")]
+    if commanded:
+        figure.add_scatter(
+            x=[x for s in commanded for x in (s["sensor_t"][0], s["sensor_t"][-1], None)],
+            y=[y for s in commanded for y in (s["commanded_n"], s["commanded_n"], None)],
+            mode="lines",
+            line={"color": "#555", "dash": "dash", "width": 1},
+            name="commanded",
+        )
+    slips = [s for s in strokes if s.get("slip") and s["slip"].get("sensor_t") is not None]
+    if slips:
+        figure.add_scatter(
+            x=[s["slip"]["sensor_t"] for s in slips],
+            y=[s["along_n"][-1] if s.get("along_n") else 0.0 for s in slips],
+            mode="markers",
+            marker={"symbol": "x", "size": 12, "color": "black"},
+            name="slippage",
+            text=[f"{s['slip'].get('kind')} at point {s['slip'].get('point')}" for s in slips],
+        )
+    figure.update_layout(xaxis_title="s (the sensor's clock)", yaxis_title="N")
+    return figure
 
 
 def _force(run: Run):
@@ -293,7 +367,7 @@ def _force(run: Run):
     states = [m for m in run.channels.get("shokunin/sim/ft/state", []) if "force" in m and "t" in m]
     if not states:
         return None
-    t = [m["t"] for m in states]
+    t = np.array([m["t"] for m in states], dtype=float)
     force = np.array([m["force"] for m in states], dtype=float)
     figure = go.Figure()
     figure.add_scatter(x=t, y=force[:, 2], name="along the sensor's z, N", mode="lines")
@@ -341,11 +415,38 @@ def _scene_3d(run: Run):
     return figure
 
 
+def _geometry(event: dict[str, Any]):
+    """A ``geometry`` event in 3D: its meshes, lines and points, its figures in the title."""
+    import numpy as np
+    import plotly.graph_objects as go
+
+    figure = go.Figure()
+    for label, mesh in (event.get("meshes") or {}).items():
+        vertices, triangles = np.asarray(mesh["vertices"]).reshape(-1, 3), np.asarray(mesh["triangles"]).reshape(-1, 3)
+        figure.add_mesh3d(
+            x=vertices[:, 0], y=vertices[:, 1], z=vertices[:, 2],
+            i=triangles[:, 0], j=triangles[:, 1], k=triangles[:, 2],
+            opacity=0.35, name=label, showlegend=True,
+        )  # fmt: skip
+    for label, lines in (event.get("lines") or {}).items():
+        joined = [point for line in lines for point in [*line, [None, None, None]]]  # None breaks a line
+        x, y, z = zip(*joined, strict=True) if joined else ((), (), ())
+        figure.add_scatter3d(x=x, y=y, z=z, mode="lines", line={"width": 5}, name=label)
+    for label, points in (event.get("points") or {}).items():
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        figure.add_scatter3d(
+            x=points[:, 0], y=points[:, 1], z=points[:, 2], mode="markers", marker={"size": 2}, name=label
+        )
+    measured = ", ".join(f"{k} {v}" for k, v in (event.get("figures") or {}).items())
+    figure.update_layout(title=measured or None, scene={"aspectmode": "data"}, height=600)
+    return figure
+
+
 def _springback(run: Run):
     """A bend run's springback: commanded, measured (× where skipped) and true (sim) per bend."""
     import plotly.graph_objects as go
 
-    rows = run.result.get("bends_made")
+    rows = [row for row in _figures(run, "bends_made") if isinstance(row, dict)] or run.result.get("bends_made")
     if not rows:
         return None
     labels = [f"bend {row['bend']}" for row in rows]
@@ -362,18 +463,43 @@ def _springback(run: Run):
     return figure
 
 
-STEP_FIGURES = ("coverage", "decision_s", "completion_s", "plate_points", "drag_fed_mm")  # one a view, or a bend
+def _decisions(run: Run):
+    """A scan's decisions: the gain each predicted for the view it chose, beside the coverage
+    (sim) that view's capture reached."""
+    import plotly.graph_objects as go
+
+    decisions = [e for e in run.events if e["event"] == "decision" and e.get("gain") is not None]
+    if not decisions:
+        return None
+    steps = list(range(1, len(decisions) + 1))
+    figure = go.Figure()
+    figure.add_bar(x=steps, y=[e["gain"] for e in decisions], name="predicted gain",
+                   text=[e.get("method", "") for e in decisions])  # fmt: skip
+    coverage = [v for v in _figures(run, "coverage") if isinstance(v, (int, float))]
+    if len(coverage) > 1:  # the first capture is before any decision
+        figure.add_scatter(x=steps, y=coverage[1 : len(steps) + 1], name="coverage after it (sim)",
+                           mode="lines+markers", yaxis="y2")  # fmt: skip
+    figure.update_layout(
+        xaxis_title="decision", yaxis={"title": "predicted gain"},
+        yaxis2={"title": "coverage", "overlaying": "y", "side": "right", "range": [0, 1]},
+    )  # fmt: skip
+    return figure
 
 
 def _series(run: Run) -> list[tuple[str, Any]]:
-    """Each figure of the result the workflows add to step by step (a scan's coverage per view)."""
+    """Each number the run added to step by step (a scan's coverage per view, a bend's drag
+    fed), from its ``figure`` events."""
     import plotly.graph_objects as go
 
+    series: dict[str, list[float]] = {}
+    for event in run.events:
+        value = event.get("value")
+        if event["event"] == "figure" and isinstance(value, (int, float)) and not isinstance(value, bool):
+            series.setdefault(event.get("name", "figure"), []).append(value)
     out = []
-    for name in STEP_FIGURES:
-        value = run.result.get(name)
-        if isinstance(value, list) and len(value) > 1 and all(isinstance(v, (int, float)) for v in value):
-            figure = go.Figure(go.Scatter(x=list(range(1, len(value) + 1)), y=value, mode="lines+markers", name=name))
+    for name, values in series.items():
+        if len(values) > 1:
+            figure = go.Figure(go.Scatter(x=list(range(1, len(values) + 1)), y=values, mode="lines+markers", name=name))
             figure.update_layout(xaxis_title="step", yaxis_title=name, height=320)
             out.append((name, figure))
     return out

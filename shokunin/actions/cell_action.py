@@ -22,7 +22,9 @@ MOTION_SPEED = 0.5  # share of the joint velocity limits for free motions
 
 class CellAction(AsyncAction):
     """Base of the workflows' actions: the cell's bus, scene and arm model, set up before the
-    first tick; what the work measures (:attr:`measured`) goes into the run's figures when it ends."""
+    first tick; what the work measures (:attr:`measured`) goes into the run's figures, and what
+    it notes for the journal (:meth:`note`: the pictures a report draws) into the journal, when
+    it ends."""
 
     def setup(self, **kwargs) -> None:
         self.cell = cell_of(self)
@@ -32,13 +34,22 @@ class CellAction(AsyncAction):
 
     def initialise(self) -> None:
         self.measured = Figures()  # written by the work, read on the tick thread once it is done
+        self.noted: list[tuple[str, dict]] = []  # the same: journal events
         super().initialise()
 
     def update(self) -> Status:
         status = super().update()
         if status != Status.RUNNING and self.measured:  # a node that measures has the FIGURES port
             record(self, self.measured)
+        if status != Status.RUNNING:
+            for event, fields in self.noted:
+                self.context.emit(event, node=self.path, **fields)
+            self.noted = []
         return status
+
+    def note(self, event: str, **fields) -> None:
+        """A journal event the work wants written (on the tick thread, when it ends)."""
+        self.noted.append((event, fields))
 
     def q(self, cancel: Event) -> np.ndarray:
         return np.asarray(arm_state(self.bus, cancel)["q"])

@@ -43,6 +43,10 @@ class Figures:
         """Count one more ``key`` in a mapping figure (recoveries by kind)."""
         self._operations.append(("count", name, key))
 
+    def appended(self) -> list[tuple[str, Any]]:
+        """The values added to list figures, in order."""
+        return [(name, value) for operation, name, value in self._operations if operation == "append"]
+
     def __bool__(self) -> bool:
         return bool(self._operations)
 
@@ -67,8 +71,12 @@ class Figures:
 
 
 def record(node, figures: Figures) -> None:
-    """Merge ``figures`` into the node's ``figures`` entry (on the tick thread)."""
+    """Merge ``figures`` into the node's ``figures`` entry (on the tick thread); each value added
+    to a list figure (one a view, one a bend) is also a ``figure`` journal event, so that a live
+    view plots it as it comes."""
     node.set("figures", figures.merged(node.get("figures", {})))
+    for name, value in figures.appended():
+        node.context.emit("figure", node=node.path, name=name, value=value)
 
 
 def recovery(node, kind: str, **details: Any) -> None:
@@ -81,3 +89,43 @@ def recovery(node, kind: str, **details: Any) -> None:
     counted = Figures()
     counted.count("recoveries", kind)
     record(node, counted)
+
+
+GEOMETRY_POINTS = 4_000  # the most points of one series a ``geometry`` event carries
+GEOMETRY_TRIANGLES = 10_000  # the most triangles of one of its meshes (more are decimated)
+
+
+def geometry(title: str, **series: dict[str, Any]) -> dict[str, Any]:
+    """The fields of a ``geometry`` journal event, a picture in 3D (world or part frame, m,
+    rounded to 0.1 mm): ``points`` and ``lines`` map a label to an (N, 3) array (``lines``: or
+    a list of arrays, one polyline each), ``meshes`` a label to (vertices, triangles); ``figures``
+    what the picture measured (an RMSE). Each series is thinned to GEOMETRY_POINTS, each mesh
+    decimated to GEOMETRY_TRIANGLES."""
+    import numpy as np
+
+    def thinned(points) -> list:
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        step = max(1, -(-len(points) // GEOMETRY_POINTS))
+        kept = points[::step] if (len(points) - 1) % step == 0 else np.vstack([points[::step], points[-1:]])
+        return np.round(kept, 4).tolist()  # a line keeps its ends
+
+    fields: dict[str, Any] = {"title": title, "figures": series.pop("figures", {})}
+    for label, points in series.pop("points", {}).items():
+        fields.setdefault("points", {})[label] = thinned(points)
+    for label, lines in series.pop("lines", {}).items():
+        lines = [lines] if isinstance(lines, np.ndarray) else lines  # one line, or a list of them
+        fields.setdefault("lines", {})[label] = [thinned(line) for line in lines]
+    for label, (vertices, triangles) in series.pop("meshes", {}).items():
+        if len(triangles) > GEOMETRY_TRIANGLES:
+            from shokunin.skills.geometry.meshes import as_mesh, open3d_mesh
+
+            vertices, triangles = as_mesh(
+                open3d_mesh((vertices, triangles)).simplify_quadric_decimation(GEOMETRY_TRIANGLES)
+            )
+        fields.setdefault("meshes", {})[label] = {
+            "vertices": np.round(np.asarray(vertices, dtype=float), 4).tolist(),
+            "triangles": np.asarray(triangles, dtype=int).tolist(),
+        }
+    if series:
+        raise ValueError(f"geometry: unknown series {sorted(series)}")
+    return fields

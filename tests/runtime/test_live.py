@@ -11,6 +11,8 @@ import time
 import pytest
 from support import needs_browser
 
+from shokunin.live import LiveView
+
 TREE = """tree: slow
 root:
   Sequence:
@@ -94,3 +96,36 @@ def test_a_port_that_is_taken_is_refused_before_the_run_starts(tmp_path):
         )
     assert done.returncode == 2 and f"--live {port}" in done.stderr + done.stdout
     assert "running tree" not in done.stdout
+
+
+def plotted(browser) -> dict[str, list[list]]:
+    """Each running plot's traces: their y values."""
+    return browser.execute_script(
+        "return Object.fromEntries(Array.from(document.querySelectorAll('[data-figure], #springback'))"
+        ".filter(e => e.data).map(e => [e.dataset.figure || e.id, e.data.map(t => t.y)]))"
+    )
+
+
+@needs_browser
+def test_the_live_page_plots_each_figure_and_each_bend_s_springback_as_they_come(browser):
+    view = LiveView(0, time.monotonic)
+    try:
+        browser.get(f"http://127.0.0.1:{view.port}/")
+        view.event("start", tree="scan")
+        until(lambda: browser.find_element("id", "title").text == "shokunin live: scan")
+        for coverage in (0.5, 0.8, 0.95):
+            view.event("figure", node="scan/RegisterView", name="coverage", value=coverage)
+        view.event("figure", node="scan/Register", name="registration", value={"fit": 0.9})  # not a number: no plot
+        until(lambda: plotted(browser).get("coverage") == [[0.5, 0.8, 0.95]])
+        assert browser.find_element("id", "springback-section").get_attribute("hidden") is not None
+        for bend, measured in ((3, 5.7), (2, None)):  # bend 2's update skipped: no measured bar
+            row = {"bend": bend, "commanded_deg": 78.7, "springback_deg": measured, "true_springback_deg": 6.6}
+            view.event("figure", node="bend/Sequence/Bend", name="bends_made", value=row)
+        until(lambda: len(plotted(browser).get("springback", [[]])[0]) == 2)
+        assert plotted(browser) == {
+            "coverage": [[0.5, 0.8, 0.95]],
+            "springback": [[5.7, None], [6.6, 6.6], [78.7, 78.7]],
+        }
+        assert [e for e in browser.get_log("browser") if e["level"] == "SEVERE"] == []
+    finally:
+        view.close()

@@ -14,7 +14,7 @@ import pytest
 from mcap.reader import make_reader
 
 from shokunin.cell import Cell
-from shokunin.recording import JOURNAL, read_messages
+from shokunin.recording import JOURNAL, RECORDED_POINTS, read_messages
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
 
@@ -91,7 +91,11 @@ def test_the_tool_the_joints_the_wrench_and_the_captures_are_shown_in_foxglove_s
     clouds = by_topic["/camera/points"]
     assert schemas["/camera/points"] == "foxglove.PointCloud" and len(clouds) == len(replies)
     for cloud, reply in zip(clouds, replies, strict=True):
-        assert len(base64.b64decode(cloud["data"])) == reply["data_bytes"] == 12 * reply["count"]
+        assert reply["data_bytes"] == 12 * reply["count"] > 12 * RECORDED_POINTS  # a camera's full capture
+        points = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 3)
+        every = -(-reply["count"] // RECORDED_POINTS)
+        assert len(points) == -(-reply["count"] // every) <= RECORDED_POINTS  # every k-th point of it
+        assert np.isfinite(points).all() and 0.1 < np.median(points[:, 2]) < 3.0  # metres before the camera
 
 
 TREE = """tree: long

@@ -72,6 +72,14 @@ def test_a_draw_run_s_report_shows_its_tree_its_timeline_the_force_and_the_tool_
     assert all(count > 1000 for _, count in plots["plot-force on the wrist"])  # 250 Hz of the run
     three_d = dict(plots["plot-the tool's path and the last capture"])
     assert three_d["tool"] > 1000 and three_d["last capture"] > 1000
+    (stroke,) = [e for e in events if e["event"] == "stroke_force"]
+    by_stroke = dict(plots["plot-force along and across the pen, stroke by stroke"])
+    assert by_stroke["stroke 0 (black), along"] == by_stroke["stroke 0 (black), across"] == len(stroke["sensor_t"])
+    (picture,) = [e for e in events if e["event"] == "geometry"]
+    drawn = dict(plots[f"plot-{picture['title']}"])
+    assert drawn["true trace (sim)"] == len(picture["points"]["true trace (sim)"])
+    assert drawn["goal"] == len(picture["lines"]["goal"][0]) + 1  # the line, and the break after it
+    assert drawn["surface"] == len(picture["meshes"]["surface"]["vertices"])
     leaves_done = {e["node"] for e in events if e["event"] == "status" and e["status"] == "SUCCESS"}
     assert dict(plots["plot-timeline"])["SUCCESS"] >= len(
         [n for n in leaves_done if not any(other.startswith(n + "/") for other in leaves_done)]
@@ -87,6 +95,19 @@ BEND_JOURNAL = [
     {"t": 2.2, "event": "status", "node": "bend/Press", "status": "INVALID"},
     {"t": 2.3, "event": "status", "node": "bend/Press", "status": "RUNNING"},
     {"t": 4.0, "event": "status", "node": "bend/Press", "status": "SUCCESS"},
+    {"t": 4.05, "event": "figure", "node": "bend/Press", "name": "drag_fed_mm", "value": 0.6},
+    {"t": 4.06, "event": "figure", "node": "bend/Press", "name": "drag_fed_mm", "value": 0.5},
+    {"t": 4.07, "event": "figure", "node": "bend/Press", "name": "plan", "value": {"not": "a number"}},
+    {
+        "t": 4.08,
+        "event": "geometry",
+        "node": "bend/FinalShape",
+        "title": "the bent wire against the goal",
+        "figures": {"rmse_mm": 0.5},
+        "lines": {"goal (fitted)": [[[0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0]]]},
+        "points": {"wire as seen": [[0, 0.001, 0], [0.05, 0.001, 0], [0.1, 0.05, 0.001], [0.1, 0.1, 0]]},
+    },
+    {"t": 4.09, "event": "geometry", "node": "bend/Odd", "title": "edited by hand", "points": {"x": [[0, 1]]}},
     {"t": 4.1, "event": "status", "node": "bend", "status": "SUCCESS"},
     {
         "t": 4.2,
@@ -98,7 +119,6 @@ BEND_JOURNAL = [
             {"bend": 3, "commanded_deg": 78.7, "springback_deg": 5.7, "true_springback_deg": 6.6},
             {"bend": 2, "commanded_deg": 78.7, "springback_deg": None, "true_springback_deg": 6.7},
         ],
-        "coverage": [0.5, 0.8, 0.97],
     },
 ]
 
@@ -115,7 +135,11 @@ def test_a_journal_s_report_marks_the_recovery_and_plots_each_bend_s_springback(
     springback = dict(plots["plot-springback per bend"])
     assert springback["measured springback, °"] == springback["true springback (sim), °"] == 2
     assert springback["skipped"] == 1  # the second bend's update
-    assert dict(plots["plot-coverage step by step"])["coverage"] == 3
+    assert dict(plots["plot-drag_fed_mm step by step"])["drag_fed_mm"] == 2  # from its figure events
+    assert not [name for name in plots if "plan" in name]  # not a number: no plot
+    assert dict(plots["plot-the bent wire against the goal"]) == {"goal (fitted)": 4, "wire as seen": 4}
+    missing = browser.find_elements("css selector", "p.missing")
+    assert len(missing) == 1 and missing[0].text.startswith("cannot draw it from this run's data: ValueError")
     markers = dict(plots["plot-timeline"])
     assert markers["recovery"] == 1 and markers["FAILURE"] == 1 and markers["SUCCESS"] == 1
 

@@ -58,6 +58,17 @@ def test_the_pentagon_is_bent_end_to_end_within_the_rmse_goal(pentagon):
     for true in wire.bends:  # each within a degree and a half of the goal's 72°
         assert abs(np.degrees(true.angle) - 72.0) < 1.5
     assert not recoveries(events, "springback_update_skipped")
+    rows = [e["value"] for e in events if e["event"] == "figure" and e["name"] == "bends_made"]
+    assert rows == found["bends_made"]  # each bend journaled as it was made, for a live view
+    (picture,) = [e for e in events if e["event"] == "geometry"]
+    assert picture["node"].endswith("FinalShape")
+    assert picture["figures"] == {"rmse_mm": found["rmse_mm"], "rmse_mm_true_sim": found["rmse_mm_true_sim"]}
+    (goal,), (true,) = picture["lines"]["goal (fitted)"], picture["lines"]["true wire (sim)"]
+    seen = np.asarray(picture["points"]["wire as seen"])
+    assert len(seen) > 1000 and len(goal) > 100
+    gaps = [np.min(np.linalg.norm(seen - point, axis=1)) for point in np.asarray(goal)]
+    assert np.sqrt(np.mean(np.square(gaps))) < 1.5e-3  # the goal drawn where it was fitted, on the wire seen
+    assert np.isclose(np.linalg.norm(np.diff(true, axis=0), axis=1).sum(), wire.stock.length, rtol=0.02)
 
 
 def test_the_first_bend_is_pressed_twice_and_the_model_learns_the_hidden_springback(pentagon):

@@ -203,6 +203,18 @@ def test_the_default_run_draws_the_circle_on_the_cylinder(default_run):
     picked = [e["t"] for e in events if e.get("node", "").endswith("PickPen") and e["status"] == "SUCCESS"]
     returned = [e["t"] for e in events if e.get("node", "").endswith("Sequence/ReturnPen") and e["status"] == "SUCCESS"]
     assert len(picked) == 1 and len(returned) == 1 and returned[0] > picked[0]
+    (stroke,) = [e for e in events if e["event"] == "stroke_force"]
+    along = np.asarray(stroke["along_n"])
+    assert stroke["slip"] is None and len(along) == len(stroke["sensor_t"]) > 100
+    assert abs(np.median(along) - stroke["commanded_n"]) < 0.3  # pressed as commanded along the pen
+    assert np.median(stroke["across_n"]) < 0.5 * stroke["commanded_n"]
+    (picture,) = [e for e in events if e["event"] == "geometry"]
+    (goal,) = picture["lines"]["goal"]
+    drawn = np.linalg.norm(np.diff(goal, axis=0), axis=1).sum()
+    assert drawn * 1e3 == pytest.approx(figures["goal_length_mm"], rel=0.01)
+    trace = np.asarray(picture["points"]["true trace (sim)"])
+    assert len(trace) == figures["trace_points"] and picture["figures"]["coverage"] == figures["coverage"]
+    assert len(picture["meshes"]["surface"]["triangles"]) > 10
 
 
 @pytest.mark.slow
@@ -233,6 +245,13 @@ def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_l
     assert [(e["kind"], e["slip"]) for e in recoveries(search_events)] == [("skip_rest", "lost_surface")]
     assert recoveries(lift_events) and all(e["kind"] == "skip_forward" for e in recoveries(lift_events))
     assert 38 <= recoveries(lift_events)[0]["failed_point"] <= 44  # where the gap is
+    slipped, *rest = [e for e in lift_events if e["event"] == "stroke_force"]
+    assert slipped["slip"]["kind"] == "lost_surface"
+    assert slipped["slip"]["point"] == recoveries(lift_events)[0]["failed_point"]
+    assert slipped["slip"]["sensor_t"] == slipped["sensor_t"][-1]
+    along = np.asarray(slipped["along_n"])
+    assert abs(np.median(along[len(along) // 2 :]) - 3.0) < 0.5 and np.mean(along[-3:]) < 1.5  # pressed, then lost
+    assert rest and rest[-1]["slip"] is None  # the rest drawn from past the gap
     search_coverage, lift_coverage = search_events[-1]["coverage"], lift_events[-1]["coverage"]
     assert search_coverage < 0.6 and 0.85 < lift_coverage < 1.0, (search_coverage, lift_coverage)
 

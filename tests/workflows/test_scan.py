@@ -53,6 +53,13 @@ def test_the_tree_scans_a_held_test_plate_to_095_and_writes_its_mesh(tmp_path, p
     assert len(decisions) == figures["views"] - 1  # one a view, but the last
     assert all(d["method"] == "proposed" and d["gain"] > 0 and len(d["q"]) == 7 for d in decisions)
     assert of(events, "recovery") == []
+    coverage = [e["value"] for e in of(events, "figure") if e["name"] == "coverage"]
+    assert coverage == figures["coverage"]  # each view's coverage journaled as it came, for a live view
+    (picture,) = of(events, "geometry")
+    vertices, triangles = (np.asarray(picture["meshes"]["mesh"][k]) for k in ("vertices", "triangles"))
+    assert len(triangles) == figures["mesh_triangles"] and triangles.max() < len(vertices)
+    truth = np.asarray(picture["points"]["true plate (sim)"])
+    assert len(truth) > 1000 and np.linalg.norm(vertices.mean(axis=0) - truth.mean(axis=0)) < 0.01
 
 
 def test_dropped_captures_are_taken_again(tmp_path):

@@ -131,7 +131,7 @@ class HoldCompliant(CellAction):
             if not self.move(path.configurations, cancel):
                 return False
             here = self.robot.fk(self.q(cancel))
-            self.measured.append("drag_fed_mm", round(pull * 1e3, 3))
+            self.measured.append("drag_fed_mm", round(float(pull) * 1e3, 3))
         self.bus.request("arm", "comply", {"axis": axis.tolist(), "stiffness_n_m": inputs["stiffness_n_m"]})
         return {"held": here}
 

@@ -11,7 +11,7 @@ from shokunin import lazy
 from shokunin.actions.bend.bending import near_wire
 from shokunin.actions.bend.job import BendJob
 from shokunin.actions.cell_action import CellAction
-from shokunin.actions.figures import FIGURES
+from shokunin.actions.figures import FIGURES, geometry
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
@@ -30,7 +30,8 @@ class FinalShape(CellAction):
     dropped, as if seen with the hand where it stands), from where the plan says the wire lies:
     ``rmse_mm``, the thesis's measure (over every goal point), and the share of the goal the
     capture covers. In a simulated cell the result also carries ``rmse_mm_true_sim``, the goal
-    fitted the same way to the true wire."""
+    fitted the same way to the true wire. The journal's ``geometry`` event shows the goal as
+    fitted against the wire seen (and the true wire) in 3D."""
 
     PORTS = (
         In("job", BendJob, doc="the plan"),
@@ -48,19 +49,28 @@ class FinalShape(CellAction):
         goal = job.goal[:: max(1, round(GOAL_STEP / 1e-4))]
         planned = transformed(job.shape(job.done).points, start)
         seen = near_wire(inputs["cloud"], planned)
-        rmse, covered = fit_rmse(goal, seen, start)
+        rmse, covered, fitted = fit_rmse(goal, seen, start)
         self.measured.set(rmse_mm=round(rmse * 1e3, 3), goal_seen=round(covered, 3), wire_points=len(seen))
+        lines = {"goal (fitted)": transformed(goal, fitted)}
+        figures = {"rmse_mm": round(rmse * 1e3, 3)}
         world = self.cell.simulated_world()
         if world is not None and world.wire is not None:
             true = transformed(world.wire.shape.points, world.pose(world.wire.stock.name, tcp))
-            self.measured.set(rmse_mm_true_sim=round(fit_rmse(goal, true, start)[0] * 1e3, 3))
+            figures["rmse_mm_true_sim"] = round(fit_rmse(goal, true, start)[0] * 1e3, 3)
+            self.measured.set(rmse_mm_true_sim=figures["rmse_mm_true_sim"])
+            lines["true wire (sim)"] = true
+        picture = geometry(
+            "the bent wire against the goal", lines=lines, points={"wire as seen": seen}, figures=figures
+        )
+        self.note("geometry", **picture)
         return {"rmse_mm": round(rmse * 1e3, 3)}
 
 
-def fit_rmse(goal: np.ndarray, points: np.ndarray, start: pin.SE3) -> tuple[float, float]:
+def fit_rmse(goal: np.ndarray, points: np.ndarray, start: pin.SE3) -> tuple[float, float, pin.SE3]:
     """The goal (its frame) fitted to ``points`` (world) by point-to-point ICP from ``start``,
     coarse to fine: the RMSE (m) of every goal point's distance to the nearest of ``points`` (a
-    stretch bent wrong, or not seen, counts in full), and the share within MATCHED."""
+    stretch bent wrong, or not seen, counts in full), the share within MATCHED, and the goal's
+    fitted pose."""
     from scipy.spatial import cKDTree
 
     from shokunin.skills.geometry.transforms import transformed
@@ -78,4 +88,4 @@ def fit_rmse(goal: np.ndarray, points: np.ndarray, start: pin.SE3) -> tuple[floa
         ).transformation
     fitted = pin.SE3(np.asarray(transformation)[:3, :3].copy(), np.asarray(transformation)[:3, 3].copy())
     distance = cKDTree(points).query(transformed(goal, fitted))[0]
-    return float(np.sqrt(np.mean(distance**2))), float(np.mean(distance <= MATCHED))
+    return float(np.sqrt(np.mean(distance**2))), float(np.mean(distance <= MATCHED)), fitted

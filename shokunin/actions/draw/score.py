@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from shokunin.actions.cell_action import CellAction
-from shokunin.actions.figures import FIGURES
+from shokunin.actions.figures import FIGURES, geometry
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
@@ -19,7 +19,8 @@ class ScoreDrawing(CellAction):
     """The result figures (Fig. 3.22): the true trace the pen tip drew (the simulation's
     ground truth) against the goal — its length, the share of the goal drawn within 2 mm, the
     registration fitness and RMSE — written to the ``result`` event; FAILURE when less than
-    ``min_coverage`` of the goal was drawn (strokes given up after slippage count as done)."""
+    ``min_coverage`` of the goal was drawn (strokes given up after slippage count as done). The
+    journal's ``geometry`` event shows the goal, the trace and the true surface in 3D."""
 
     PORTS = (
         In("goal", list, doc="the mapped strokes (world points)"),
@@ -39,7 +40,25 @@ class ScoreDrawing(CellAction):
             trace_rmse_mm=round(score.rmse * 1e3, 3),
             trace_points=len(trace),
         )
+        self.note("geometry", **self.picture(inputs["goal"], trace, score))
         if score.coverage < inputs["min_coverage"]:
             self.feedback_message = f"drew {score.coverage:.0%} of the goal (need {inputs['min_coverage']:.0%})"
             return False
         return True
+
+    def picture(self, goal: list, trace: np.ndarray, score: drawing.TraceScore) -> dict[str, Any]:
+        """The goal's strokes, the true trace and the surface where it truly is (the scene's
+        where the drivers are not embedded) in 3D."""
+        from shokunin.drivers.camera import shape_mesh
+        from shokunin.skills.geometry.meshes import placed
+
+        world = self.cell.simulated_world()
+        surface = world.surface if world is not None else self.scene.surface
+        meshes = {"surface": placed(shape_mesh(surface.shape), surface.pose)} if surface is not None else {}
+        return geometry(
+            "the goal and the pen's true trace on the surface",
+            lines={"goal": [np.asarray(stroke) for stroke in goal]},
+            points={"true trace (sim)": trace},
+            meshes=meshes,
+            figures={"coverage": round(score.coverage, 3), "trace_rmse_mm": round(score.rmse * 1e3, 3)},
+        )

@@ -17,7 +17,8 @@ class SlipWatch:
     """Watches the F/T state during force mode, averaged over the last ``WINDOW`` readings (the
     sensor's noise would otherwise look like slippage): once the tool is past the descent to the
     first point and the contact force has been reached, the first slippage
-    :func:`drawing.slippage` sees on two readings running stops the stroke."""
+    :func:`drawing.slippage` sees on two readings running stops the stroke. It keeps each
+    reading's force along the pen and across it (:attr:`profile`: the thesis's Fig. 3.21)."""
 
     WINDOW = 10
 
@@ -27,6 +28,7 @@ class SlipWatch:
         self.kind: str | None = None
         self.point, self.force = -1, np.zeros(3)
         self.readings: list[np.ndarray] = []
+        self.profile: dict[str, list[float]] = {"sensor_t": [], "along_n": [], "across_n": []}
 
     def __call__(self, arm_state: dict[str, Any]) -> bool:
         latest = self.bus.state("ft")
@@ -36,6 +38,7 @@ class SlipWatch:
             *self.readings[-self.WINDOW + 1 :],
             np.concatenate([latest.message["force"], latest.message["torque"]]),
         ]
+        self._keep(latest.message)
         mean = np.mean(self.readings, axis=0)
         force, torque = mean[:3], mean[3:]
         along = float(force @ self.in_hand.rotation[:, 2])
@@ -52,3 +55,15 @@ class SlipWatch:
             self.kind, self.point, self.force = kind, int(arm_state.get("path_point", -1)), force
             return True
         return False
+
+    def _keep(self, reading: dict[str, Any]) -> None:
+        """A new reading's force along the pen and across it in the profile."""
+        t = reading.get("t")
+        if t is None or (self.profile["sensor_t"] and t <= self.profile["sensor_t"][-1]):
+            return  # no time, or a reading kept already
+        force = np.asarray(reading["force"], dtype=float)
+        axis = self.in_hand.rotation[:, 2]
+        along = float(force @ axis)
+        self.profile["sensor_t"].append(round(float(t), 4))
+        self.profile["along_n"].append(round(along, 3))
+        self.profile["across_n"].append(round(float(np.linalg.norm(force - along * axis)), 3))

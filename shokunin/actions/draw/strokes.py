@@ -132,13 +132,16 @@ class DrawStroke(CellAction):
             self._lift(inputs["in_hand"], cancel)
             raise
         self.measured.add("drawing_s", self.context.clock() - started)
+        slipped = not done and watcher is not None and watcher.kind is not None
+        point = max(motion.first - 1 + watcher.point, motion.first) if slipped else None
+        if watcher is not None:
+            self._note_force(stroke, watcher, point)
         self._lift(inputs["in_hand"], cancel)
         if done:
             progress[stroke.index] = len(stroke.poses)
             return {"slip": None, "progress": progress}
-        if watcher is None or watcher.kind is None:
+        if not slipped:
             return {"slip": None, "progress": progress}  # halted
-        point = max(motion.first - 1 + watcher.point, motion.first)
         tcp = self.robot.fk(self.q(cancel))
         self.feedback_message = f"{watcher.kind} at stroke {stroke.index} point {point}"
         return {
@@ -150,6 +153,22 @@ class DrawStroke(CellAction):
             },
             "progress": progress,
         }
+
+    def _note_force(self, stroke: StrokeJob, watcher: SlipWatch, point: int | None) -> None:
+        """The journal's ``stroke_force``: the force along and across the pen as the stroke was
+        drawn, and the slippage that stopped it at stroke point ``point`` (its kind and time)."""
+        slip = None
+        if point is not None:
+            times = watcher.profile["sensor_t"]
+            slip = {"kind": watcher.kind, "point": point, "sensor_t": times[-1] if times else None}
+        self.note(
+            "stroke_force",
+            stroke=stroke.index,
+            pen=stroke.pen,
+            commanded_n=watcher.commanded,
+            slip=slip,
+            **watcher.profile,
+        )
 
     def _lift(self, in_hand: pin.SE3, cancel: Event) -> None:
         """Take the pen off the surface: back along itself, as far as a stroke starts above its

@@ -10,7 +10,7 @@ import numpy as np
 
 from shokunin import lazy
 from shokunin.actions.cell_action import CellAction
-from shokunin.actions.figures import FIGURES
+from shokunin.actions.figures import FIGURES, geometry
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
@@ -28,7 +28,8 @@ class ReconstructMesh(CellAction):
     plate has no inside) and write it to ``output`` (PLY, STL or OBJ, plate frame: the hand's at the
     start), the cloud beside it (``<stem>_cloud.ply``). In a simulated cell the result also carries
     ``coverage_sim``, ``chamfer_mm_sim`` (the mesh's Chamfer distance to the ground truth) and
-    ``misplaced_sim`` (the share of the cloud more than 3 mm off the true plate's faces)."""
+    ``misplaced_sim`` (the share of the cloud more than 3 mm off the true plate's faces). The
+    journal's ``geometry`` event shows the mesh (and the true plate's points) in 3D."""
 
     PORTS = (
         In("cloud", np.ndarray, doc="the merged views, plate frame"),
@@ -53,6 +54,7 @@ class ReconstructMesh(CellAction):
             raise RuntimeError(f"cannot write the mesh to {output} (a .ply, .stl or .obj file)")
         self.measured.set(mesh=str(output), cloud=str(beside), mesh_triangles=len(mesh.triangles))
         workpiece = self.cell.simulated_workpiece()
+        self.note("geometry", **self.picture(mesh, workpiece))
         if workpiece is not None and len(mesh.triangles):
             surface = np.asarray(mesh.sample_points_uniformly(CHAMFER_SAMPLES).points)
             there = cKDTree(workpiece.truth).query(surface)[0].mean()
@@ -64,3 +66,13 @@ class ReconstructMesh(CellAction):
                 misplaced_sim=round(float(np.mean(off)), 4),
             )
         return True
+
+    def picture(self, mesh, workpiece) -> dict[str, Any]:
+        """The reconstructed mesh, with the true plate's points where the simulation has them."""
+        truth = {"true plate (sim)": workpiece.truth} if workpiece is not None else {}
+        return geometry(
+            "the reconstructed mesh (plate frame)",
+            meshes={"mesh": (np.asarray(mesh.vertices), np.asarray(mesh.triangles))},
+            points=truth,
+            figures={"triangles": len(mesh.triangles)},
+        )
