@@ -7,7 +7,8 @@ side with neither.
   rounds plain, recorded and followed live: the ratios of the median wall times, and the
   recording's bytes per second of the run's (simulated) time.
 - The bus round trip of a command (the arm's ``stop``, answered at once) from a plain client, in
-  alternating blocks without and with the client's bus tapped into a recording: p50 and p99.
+  alternating blocks without the client's bus tapped, tapped into a recording and into a live
+  view: p50 and p99.
 - ``shokunin report`` of a recorded draw run, and of a long one (SHOKUNINROBOT, a pen a
   letter, at 3 mm/s: over five simulated minutes): seconds to load the recording and build the page.
 - The 1,000-node tree of ``bench/tick.py``, every node's status changes journaled, without and
@@ -17,7 +18,8 @@ side with neither.
 Goals: recording costs under 10 % of a draw run's wall time and keeps the bus round trip within
 1.2× of not recording; the report of a five-minute run builds in under 5 s. RESULT:
 ``record_overhead_ratio`` (draw wall time, recorded / not), ``live_overhead_ratio`` (followed
-live, no page open), ``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99``, ``tick_ratio_recorded``,
+live, no page open), ``bus_rtt_ratio_p50``, ``bus_rtt_ratio_p99`` (recorded / not),
+``bus_rtt_ratio_live_p50``, ``bus_rtt_ratio_live_p99``, ``tick_ratio_recorded``,
 ``tick_ratio_live``, ``mcap_bytes_per_s``, ``report_s`` (the long run's report),
 ``long_run_s`` (its simulated seconds).
 """
@@ -72,16 +74,18 @@ def draw_run(folder: Path, record: bool, live: bool = False, **params) -> tuple[
 
 
 def bus_round_trips(folder: Path, count: int, rounds: int) -> dict[str, list[float]]:
-    """Round trips (s) of the arm's ``stop``, in alternating blocks of ``count`` without and
-    with the client tapped into a recording."""
+    """Round trips (s) of the arm's ``stop``, in alternating blocks of ``count`` without the
+    client's bus tapped, tapped into a recording and tapped into a live view (no page open)."""
     endpoint = free_endpoint()
     host = DriverHost([endpoint])
     session = open_session(connect=[endpoint])
     client = BusClient(session)
     recording = Recording(folder / "bus.mcap", time.monotonic)
-    tapped = {"on": False}
-    client.tap(lambda key, message: recording.message(key, message) if tapped["on"] else None)
-    times: dict[str, list[float]] = {"plain": [], "recorded": []}
+    live = LiveView(0, time.monotonic)
+    sinks = {"plain": None, "recorded": recording.message, "live": live.message}
+    tapped = {"sink": None}
+    client.tap(lambda key, message: tapped["sink"](key, message) if tapped["sink"] else None)
+    times: dict[str, list[float]] = {name: [] for name in sinks}
     try:
         if not client.wait_alive("arm", 10.0):
             raise RuntimeError("the arm driver did not come up")
@@ -89,13 +93,14 @@ def bus_round_trips(folder: Path, count: int, rounds: int) -> dict[str, list[flo
             client.request("arm", "stop")
         for _ in range(rounds):
             for name in times:
-                tapped["on"] = name == "recorded"
+                tapped["sink"] = sinks[name]
                 for _ in range(count):
                     start = time.perf_counter()
                     client.request("arm", "stop")
                     times[name].append(time.perf_counter() - start)
     finally:
         recording.close()
+        live.close()
         client.close()
         session.close()
         host.close()
@@ -183,10 +188,16 @@ def main() -> None:
         p99 = {name: float(np.percentile(t, 99)) for name, t in trips.items()}
         result["bus_rtt_ratio_p50"] = round(p50["recorded"] / p50["plain"], 3)
         result["bus_rtt_ratio_p99"] = round(p99["recorded"] / p99["plain"], 3)
-        plain_ms, recorded_ms = (f"{p50[n] * 1e3:.2f} / {p99[n] * 1e3:.2f}" for n in ("plain", "recorded"))
+        result["bus_rtt_ratio_live_p50"] = round(p50["live"] / p50["plain"], 3)
+        result["bus_rtt_ratio_live_p99"] = round(p99["live"] / p99["plain"], 3)
+        plain_ms, recorded_ms, live_ms = (
+            f"{p50[n] * 1e3:.2f} / {p99[n] * 1e3:.2f}" for n in ("plain", "recorded", "live")
+        )
         print(
             f"bus round trip of arm/stop, p50 / p99 ms: {plain_ms} without, {recorded_ms} recorded"
-            f" -> p50 {result['bus_rtt_ratio_p50']:.3f}, p99 {result['bus_rtt_ratio_p99']:.3f} (goal <= 1.2)"
+            f" -> p50 {result['bus_rtt_ratio_p50']:.3f}, p99 {result['bus_rtt_ratio_p99']:.3f} (goal <= 1.2);"
+            f" {live_ms} followed live -> p50 {result['bus_rtt_ratio_live_p50']:.3f},"
+            f" p99 {result['bus_rtt_ratio_live_p99']:.3f}"
         )
 
         ticks = tick_costs(folder, 100, 5)

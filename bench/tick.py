@@ -12,6 +12,7 @@ Goal: tick ratio shokunin/py_trees <= 1.3, load under 0.5 s.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import statistics
 import tempfile
@@ -67,10 +68,12 @@ def plain_py_trees() -> py_trees.behaviour.Behaviour:
     )
 
 
-def per_tick_s(tree: py_trees.trees.BehaviourTree, ticks: int) -> float:
+def per_tick_s(tree: py_trees.trees.BehaviourTree, ticks: int, journal: Journal | None = None) -> float:
+    """Seconds a tick, each tick's events gathered into one journal write as the runner does."""
     start = time.perf_counter()
     for _ in range(ticks):
-        tree.tick()
+        with journal.batch() if journal is not None else contextlib.nullcontext():
+            tree.tick()
     return (time.perf_counter() - start) / ticks
 
 
@@ -97,20 +100,19 @@ def main() -> None:
         build_s = time.perf_counter() - start
         journaled = RunContext()
         journal = Journal(Path(folder) / "journal.jsonl")
-        journaled.status_listeners.append(
-            lambda node, status: journal.write("status", node=node.path, status=status.name)
-        )
+        journaled.status_listeners.append(lambda node, status: journal.status(node.path, status.name))
         trees = {
             "py_trees": py_trees.trees.BehaviourTree(plain_py_trees()),
             "shokunin": py_trees.trees.BehaviourTree(shokunin_root),
             "shokunin+journal": py_trees.trees.BehaviourTree(build(spec, journaled)),
         }
-        for tree in trees.values():
-            per_tick_s(tree, 20)  # warm up; the first ticks also start every node
+        journals = {"shokunin+journal": journal}
+        for name, tree in trees.items():
+            per_tick_s(tree, 20, journals.get(name))  # warm up; the first ticks also start every node
         rounds: dict[str, list[float]] = {name: [] for name in trees}
         for r in range(args.rounds):
             for name, tree in trees.items():
-                rounds[name].append(per_tick_s(tree, args.ticks))
+                rounds[name].append(per_tick_s(tree, args.ticks, journals.get(name)))
             print(f"round {r + 1}: " + "  ".join(f"{n} {rounds[n][-1] * 1e3:.3f} ms" for n in trees))
         journal.close()
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import orjson
 
-from shokunin.runtime.journal import _clean
+from shokunin.runtime.journal import ENCODING
 
 CHUNK = 64 * 1024  # bytes of messages a chunk holds before it is written out
 RECORDED_POINTS = 100_000  # the most points of a capture ``/camera/points`` shows (every k-th: enough to see)
@@ -202,7 +202,9 @@ class Recording:
         """``data``'s values as JSON strings (MCAP's metadata holds strings)."""
         with self._lock:
             if not self.closed:
-                self._writer.add_metadata(name, {k: json.dumps(_clean(v), default=str) for k, v in data.items()})
+                self._writer.add_metadata(
+                    name, {k: orjson.dumps(v, default=str, option=ENCODING).decode() for k, v in data.items()}
+                )
 
     def close(self) -> None:
         with self._lock:

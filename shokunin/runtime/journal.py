@@ -2,31 +2,26 @@
 
 Every event is encoded first and handed to the kernel in one ``write`` on a file opened for
 appending, so a run killed at any moment (SIGKILL included) leaves a file whose every line
-parses: nothing sits in a user-space buffer, and no line is written in pieces.
+parses: no line is written in pieces. While the runner ticks the tree (:meth:`Journal.batch`)
+the tick's events are gathered and handed over in one ``write`` when the tick returns, before
+the next one starts; outside a tick each event is written as it comes.
 """
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import orjson
+
 from shokunin.runtime.errors import ShokuninError
 
-
-def _clean(value: Any) -> Any:
-    """Non-finite floats become null, so every line is strict JSON."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    return value
+ENCODING = orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY
 
 
 class JournalError(ShokuninError):
@@ -48,6 +43,8 @@ class Journal:
         self.start = clock()
         self.error: JournalError | None = None
         self._lock = threading.Lock()
+        self._gathered: list[bytes] | None = None  # a tick's lines, while the runner ticks (batch)
+        self._paths: dict[str, bytes] = {}  # node path -> its JSON string
         self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
 
     def write(self, event: str, /, at: float | None = None, **fields: Any) -> None:
@@ -55,19 +52,51 @@ class Journal:
         driver fired); ``t`` and ``event`` are the journal's own and win over ``fields``."""
         record = {"t": round((self.clock() if at is None else at) - self.start, 6), "event": event}
         record.update((k, v) for k, v in fields.items() if k not in record)
-        data = (json.dumps(_clean(record), default=str, allow_nan=False) + "\n").encode()
+        self._append(orjson.dumps(record, default=str, option=ENCODING) + b"\n")  # NaN and inf as null
+
+    def status(self, node: str, status: str) -> None:
+        """A ``status`` event (node path, status name): the line a run writes most (each node's
+        every change; two thousand a tick in a big reactive tree), formatted directly, each
+        node's path encoded once."""
+        path = self._paths.get(node)
+        if path is None:
+            path = self._paths[node] = orjson.dumps(node)
+        t = round(self.clock() - self.start, 6)
+        self._append(b'{"t":%r,"event":"status","node":%s,"status":"%s"}\n' % (t, path, status.encode()))
+
+    def _append(self, line: bytes) -> None:
         with self._lock:
             if self._fd is None or self.error is not None:
                 return
-            end = os.lseek(self._fd, 0, os.SEEK_END)
-            view = memoryview(data)
-            try:
-                while view:
-                    view = view[os.write(self._fd, view) :]
-            except OSError as exc:
-                self._take_back(end)
-                self.error = JournalError(f"cannot write the journal {self.path}: {exc.strerror or exc}")
-                raise self.error from None
+            if self._gathered is not None:
+                self._gathered.append(line)
+                return
+            self._write(line)
+
+    @contextmanager
+    def batch(self) -> Iterator[None]:
+        """Gather the events written inside (from any thread), then write them in one go."""
+        with self._lock:
+            self._gathered = []
+        try:
+            yield
+        finally:
+            with self._lock:
+                gathered, self._gathered = self._gathered, None
+                if gathered and self._fd is not None and self.error is None:
+                    self._write(b"".join(gathered))
+
+    def _write(self, data: bytes) -> None:
+        """Hand ``data`` (whole lines) to the kernel, all of it or none (under the lock)."""
+        end = os.lseek(self._fd, 0, os.SEEK_END)
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[os.write(self._fd, view) :]
+        except OSError as exc:
+            self._take_back(end)
+            self.error = JournalError(f"cannot write the journal {self.path}: {exc.strerror or exc}")
+            raise self.error from None
 
     def _take_back(self, end: int) -> None:
         """Cut the file back to ``end``, where the failed line began (a device file has no end to cut)."""

@@ -8,6 +8,7 @@ running actions stop their work, and a ``result`` event is written before the jo
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import math
 import shutil
@@ -181,6 +182,7 @@ def run_tree(
     if live is not None:
         sinks.append(live.event)
         console.line(f"live view: http://127.0.0.1:{live.port}/")
+    others = [sink for sink in sinks if journal is None or sink != journal.write]  # the journal's own status path
 
     def note(event: str, /, **fields: Any) -> None:
         """A journal event, to the journal, the recording and the live view."""
@@ -190,8 +192,13 @@ def run_tree(
     if sinks:
 
         def journal_status(node: Node, status: Status) -> None:
-            fields = {"message": node.feedback_message} if status == Status.FAILURE and node.feedback_message else {}
-            note("status", node=node.path, status=status.name, **fields)
+            if status == Status.FAILURE and node.feedback_message:
+                note("status", node=node.path, status=status.name, message=node.feedback_message)
+                return
+            if journal is not None:
+                journal.status(node.path, status.name)
+            for sink in others:
+                sink("status", node=node.path, status=status.name)
 
         context.status_listeners.append(journal_status)
         context.event_listeners.append(note)
@@ -237,7 +244,8 @@ def run_tree(
                 status, message = "FAULT", _lost_message(lost, root)
                 break
             ticks += 1
-            behaviour_tree.tick()
+            with journal.batch() if journal is not None else contextlib.nullcontext():  # a tick's events, one write
+                behaviour_tree.tick()
             if journal is not None and journal.error is not None:  # written from another thread: the run stops
                 raise journal.error
             if root.status in (Status.SUCCESS, Status.FAILURE):

@@ -151,7 +151,7 @@ def test_wait_timeout_and_the_run_timeout_follow_the_simulated_clock(tmp_path):
     log = tmp_path / "j.jsonl"
     result = run_tree(load_tree(tree), journal_path=str(log), timeout_s=30.0, resources=SimulatedOnly())
     assert result.status == "TIMEOUT" and result.duration_s == pytest.approx(30.0, abs=0.03)
-    assert '"clock": "max"' in log.read_text().splitlines()[0]
+    assert json.loads(log.read_text().splitlines()[0])["clock"] == "max"
 
 
 def test_a_fault_is_journaled_at_the_instant_it_fired_not_when_its_message_came(tmp_path, lockstep):

@@ -147,6 +147,28 @@ def test_sigkill_leaves_a_journal_whose_every_line_parses(tmp_path):
     assert log.read_bytes().endswith(b"\n")
 
 
+def test_a_tick_s_events_reach_the_kernel_in_one_write_before_the_next_tick_starts(tmp_path, monkeypatch):
+    import shokunin.runtime.journal as journal_module
+
+    log = tmp_path / "j.jsonl"
+    real_write, writes = os.write, []
+
+    def kept(fd, data):
+        writes.append(bytes(data))
+        return real_write(fd, data)
+
+    monkeypatch.setattr(journal_module.os, "write", kept)
+    cycles = "Repeat: {num_cycles: 5, child: {Sequence: {children: [{Log: {message: tick}}, {Wait: {seconds: 0.02}}]}}}"
+    assert main(["run", write(tmp_path, cycles), "--journal", str(log)]) == 0
+    monkeypatch.undo()
+    assert b"".join(writes) == log.read_bytes() and all(w.endswith(b"\n") for w in writes)  # whole lines
+    logs = [w.count(b'"event":"log"') for w in writes]
+    assert logs.count(1) == 5 and set(logs) == {0, 1}  # each tick's log in a write of its own
+    events = journal(log)
+    assert len(writes) == 1 + events[-1]["ticks"] + 1  # the start, one a tick, the result
+    assert [e["t"] for e in events] == sorted(e["t"] for e in events)
+
+
 def test_validate_prints_every_error_one_a_line(tmp_path, capsys):
     good = write(tmp_path, "AlwaysSuccess", name="good.yaml")
     bad = write(
