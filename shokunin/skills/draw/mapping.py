@@ -297,6 +297,8 @@ class ImplicitRBF:
     """f(x) = Σ wⱼ |x − cⱼ|³ + a·x + b through f = 0 on the surface and f = ±ε off it along the normals."""
 
     def __init__(self, points: np.ndarray, normals: np.ndarray, centres: int = RBF_CENTRES, seed: int = 0):
+        from scipy.spatial.distance import cdist
+
         rng = np.random.default_rng(seed)
         pick = rng.choice(len(points), min(centres, len(points)), replace=False)
         p, n = points[pick], normals[pick]
@@ -305,17 +307,21 @@ class ImplicitRBF:
         self.centres = np.vstack([p, p + eps * n, p - eps * n])
         values = np.concatenate([np.zeros(len(p)), np.full(len(p), eps), np.full(len(p), -eps)])
         m = len(self.centres)
-        r = np.linalg.norm(self.centres[:, None] - self.centres[None], axis=2)
         poly = np.column_stack([self.centres, np.ones(m)])
-        system = np.block([[r**3, poly], [poly.T, np.zeros((4, 4))]])
+        system = np.block([[cdist(self.centres, self.centres) ** 3, poly], [poly.T, np.zeros((4, 4))]])
         solution = np.linalg.solve(system, np.concatenate([values, np.zeros(4)]))
         self.weights, self.linear = solution[:m], solution[m:]
+        # |x − c|² = |c'|² − 2 c'·x' + |x'|² about the centres' mean: one product a point, not a difference array
+        self._middle = self.centres.mean(axis=0)
+        self._centred = self.centres - self._middle
+        self._squared = np.einsum("ij,ij->i", self._centred, self._centred)
 
     def value_and_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        d = x - self.centres
-        r = np.sqrt(np.einsum("ij,ij->i", d, d))
-        value = self.weights @ r**3 + self.linear[:3] @ x + self.linear[3]
-        gradient = (self.weights * 3 * r) @ d + self.linear[:3]
+        y = x - self._middle
+        r2 = self._squared - 2.0 * (self._centred @ y) + y @ y
+        weighted = self.weights * np.sqrt(np.maximum(r2, 0.0))  # wⱼ rⱼ
+        value = weighted @ r2 + self.linear[:3] @ x + self.linear[3]
+        gradient = 3.0 * (weighted.sum() * y - weighted @ self._centred) + self.linear[:3]
         return float(value), gradient
 
     def project(self, x: np.ndarray, iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
