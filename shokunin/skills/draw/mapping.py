@@ -214,10 +214,10 @@ def ball_pivoting_mesh(points: np.ndarray, normals: np.ndarray, spacing: float, 
 
 def smoothed(points: np.ndarray, k: int = 30) -> np.ndarray:
     """Each point projected onto the PCA plane of its ``k`` nearest neighbours (one MLS step)."""
-    neighbours = points[scipy.spatial.cKDTree(points).query(points, k=k)[1]]
+    neighbours = points[scipy.spatial.cKDTree(points).query(points, k=k, workers=-1)[1]]
     centres = neighbours.mean(axis=1)
-    spread = np.einsum("nki,nkj->nij", neighbours - centres[:, None], neighbours - centres[:, None])
-    normals = np.linalg.eigh(spread)[1][:, :, 0]
+    offsets = neighbours - centres[:, None]
+    normals = np.linalg.eigh(offsets.transpose(0, 2, 1) @ offsets)[1][:, :, 0]
     return points - np.einsum("ni,ni->n", points - centres, normals)[:, None] * normals
 
 
@@ -233,8 +233,9 @@ def _make_manifold(mesh: o3d.geometry.TriangleMesh, normals: np.ndarray, rounds:
     mesh.triangles = o3d.utility.Vector3iVector(triangles)
     for _ in range(rounds):
         triangles = np.asarray(mesh.triangles)
-        directed = np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-        _, inverse, counts = np.unique(directed, axis=0, return_inverse=True, return_counts=True)
+        directed = np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]).astype(np.int64)
+        edge = directed[:, 0] * (int(directed.max(initial=0)) + 1) + directed[:, 1]  # one number an edge
+        _, inverse, counts = np.unique(edge, return_inverse=True, return_counts=True)
         folded = (counts[inverse.ravel()] > 1).reshape(3, -1).any(axis=0)
         pinched = np.asarray(mesh.get_non_manifold_vertices())
         folded |= np.isin(triangles, pinched).any(axis=1)
