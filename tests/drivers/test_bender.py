@@ -179,10 +179,13 @@ def test_the_drive_in_a_process_of_its_own_killed_mid_bend_ends_the_run_naming_t
             text=True,
         )
         end = time.monotonic() + 60.0
-        while time.monotonic() < end and '"Sequence/Bend", "status": "RUNNING"' not in (
-            journal.read_text() if journal.exists() else ""
+        bending = {"event": "status", "node": "Sequence/Bend", "status": "RUNNING"}
+        while time.monotonic() < end and not any(
+            bending.items() <= json.loads(line).items()
+            for line in (journal.read_text().split("\n")[:-1] if journal.exists() else [])  # whole lines
         ):
             time.sleep(0.05)
+        assert time.monotonic() < end, "the bend never started"
         time.sleep(0.5)  # the roller turning
         drive.kill()
         output, _ = run.communicate(timeout=60)
