@@ -45,6 +45,18 @@ def test_a_wire_curled_back_runs_into_a_roller_during_the_sweep():
     assert not found.feasible and "runs into" in found.reason and "°" in found.reason
 
 
+def test_a_bend_s_sweep_all_at_once_is_the_wire_bent_at_each_angle():
+    """Bender.check sweeps a bend with Wire.bent_sweep: the same points as bending the wire,
+    already bent in 3D, at each angle on its own, the arc short of, at and past the wire's end."""
+    wire = Wire.straight(0.08, 1e-3).bent(0.02, 1.1, 0.7, 0.006).bent(0.045, 0.6, -2.0, 0.006)
+    for position, angles in ((0.03, np.linspace(0.0, np.pi, 19)), (0.075, np.array([0.0, 0.5, np.pi]))):
+        swept = wire.bent_sweep(position, angles, 1.3, 0.006)
+        for angle, points in zip(angles, swept, strict=True):
+            assert np.allclose(points, wire.bent(position, angle, 1.3, 0.006).points, atol=1e-12)
+    with pytest.raises(ValueError, match="bend angle"):
+        wire.bent_sweep(0.03, np.array([0.0, 4.0]), 0.0, 0.006)
+
+
 def test_algorithm_6_counts_pick_and_places_and_unstable_bends():
     assert order_costs((1, 0)) == (0, 0)  # far first: the wire to the hand stays straight (Fig. 5.9(b.ii))
     assert order_costs((0, 1)) == (1, 1)  # near first: pick and place, and the hand holds across a bend (b.i)

@@ -112,11 +112,11 @@ class Bender:
             return BendCheck(
                 False, f"the bend needs the roller at {np.degrees(end):.0f}°, past its range ({np.degrees(high):.0f}°)"
             )
-        for turn in np.linspace(0.0, angle, max(2, int(np.ceil(angle / SWEEP_STEP)) + 1)):
-            shape = wire.bent(position, float(turn), roll, self.radius)
-            problem = self.collision(
-                self.placed(shape, position, roll), shape.s, position, float(turn), start + float(turn)
-            )
+        rotation, translation = self.placement(wire, position, roll)  # bending moves nothing before the bend
+        turns = np.linspace(0.0, angle, max(2, int(np.ceil(angle / SWEEP_STEP)) + 1))
+        shapes = wire.bent_sweep(position, turns, roll, self.radius) @ rotation.T + translation
+        for turn, shape in zip(turns, shapes, strict=True):
+            problem = self.collision(shape, wire.s, position, float(turn), start + float(turn))
             if problem:
                 return BendCheck(
                     False, f"at {np.degrees(turn):.0f}° of {np.degrees(angle):.0f}°: {problem}", start, end

@@ -123,6 +123,34 @@ class Wire:
             frames[beyond] = rotation @ frames[beyond]
         return Wire(self.s, points, frames)
 
+    def bent_sweep(self, position: float, angles: np.ndarray, roll: float, radius: float) -> np.ndarray:
+        """The points of :meth:`bent` at each of ``angles`` (k × n × 3), all at once: a bend's
+        collision sweep. The arc's points are the same at every angle (only how far it reaches
+        differs); the wire beyond it turns with its end."""
+        if not 0.0 <= position < self.length:
+            raise ValueError(f"a bend at {position * 1e3:.1f} mm lies off the wire (0 to {self.length * 1e3:.1f} mm)")
+        angles = np.asarray(angles, dtype=float)
+        if np.any(angles < 0.0) or np.any(angles > np.pi + 1e-9):
+            raise ValueError(f"a bend angle must lie in [0, π] rad, got {angles.min():.3f} to {angles.max():.3f}")
+        ends = np.minimum(position + angles * radius, self.length)
+        p0, frame0 = self.pose_at(position)
+        plane = frame0 @ _roll(roll)
+        centre = p0 - radius * plane[:, 0]
+        along = (self.s - position) / radius
+        arc = centre + radius * (np.cos(along)[:, None] * plane[:, 0] + np.sin(along)[:, None] * plane[:, 1])
+        turns = (ends - position) / radius
+        ends_old = [self.pose_at(end) for end in ends]
+        old_points = np.array([point for point, _ in ends_old])
+        old_frames = np.array([frame for _, frame in ends_old])
+        new_frames = plane @ _about_z(turns) @ _roll(-roll)
+        new_points = centre + radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
+        u, _, vt = np.linalg.svd(new_frames @ old_frames.transpose(0, 2, 1))
+        rotations = u @ vt
+        moved = new_points[:, None] + np.einsum("knj,kij->kni", self.points[None] - old_points[:, None], rotations)
+        inside = (self.s > position) & (self.s[None] <= ends[:, None])
+        beyond = self.s[None] > ends[:, None]
+        return np.where(inside[..., None], arc[None], np.where(beyond[..., None], moved, self.points[None]))
+
 
 def _roll(angle: float) -> np.ndarray:
     """Rotation about y (the wire) by ``angle``."""
