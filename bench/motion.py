@@ -1,6 +1,7 @@
 """Motion skills on a drawing cell, next to the thesis's figures (Tables 3.4, 3.5).
 
     python bench/motion.py [--trials 50]
+    pip install roboplan  # the compiled peer, optional
 
 The cell: a UR3 with a Hand-E on a table, a pen tray, and the 100 × 100 × 50 mm cylinder to
 draw on. Figures: IK time and success over random reachable poses; common-grasp reasoning of the
@@ -8,6 +9,16 @@ pen grasps over a 110-pose stroke on the cylinder's side; RRT-Connect pick-up mo
 simplification and the planner's dense re-check) from home to random pens in the tray; the IK
 sequence along the stroke. Goals: common grasps < 0.3 s, RRT-Connect median < 50 ms,
 IK sequence < 0.1 s.
+
+The peer a user could pick instead: roboplan's RRT-Connect (pinocchio and coal in C++, from
+PyPI), where it is installed, on the same pick-up problems — the same URDF and SRDF, the
+gripper's boxes where ours are, the scene's boxes and cylinders, exactly the pairs our world
+checks, the same start, goals and 5 s limit, edges checked every 0.02 rad as ours. It checks the
+URDF's meshes where ours checks their convex hulls, and does not shorten its paths; each of its
+paths is re-checked in our world every 0.005 rad. RESULT adds ``roboplan_rrt_median_s``,
+``roboplan_rrt_p95_s``, ``roboplan_paths_valid`` and ``rrt_ratio_vs_best_peer`` (ours / the peer's
+median). MPLib and VAMP are not in it: MPLib needs numpy < 2 (this project has 2), and VAMP's
+source build downloads its dependencies, which this machine cannot.
 """
 
 from __future__ import annotations
@@ -25,7 +36,7 @@ from shokunin.skills.motion.collision import CollisionWorld, cylinder
 from shokunin.skills.motion.grasps import common_grasps, pen_grasps
 from shokunin.skills.motion.kinematics import solve_ik
 from shokunin.skills.motion.planning import ik_sequence, plan_motion
-from shokunin.skills.motion.robot import Robot
+from shokunin.skills.motion.robot import ARMS, DATA_PACKAGE, Robot, data_root
 
 SCENE = load_scene("cylinder")  # the shipped drawing cell: table, pen tray, the 100 x 100 x 50 mm cylinder
 PEN = SCENE.pen("black")
@@ -80,6 +91,78 @@ def pens_in_tray(rng: np.random.Generator, count: int) -> list[pin.SE3]:
         centre = np.array([*TRAY_AT, 0.004 + PEN_RADIUS]) + [rng.uniform(-0.05, 0.05), rng.uniform(-0.02, 0.02), 0.0]
         poses.append(pen_frame(centre - axis * PEN_LENGTH / 2, axis, np.array([0.0, 0.0, -1.0])))
     return poses
+
+
+def roboplan_scene(robot: Robot, world: CollisionWorld):
+    """The cell as a roboplan scene (see the module's docstring); None without roboplan."""
+    try:
+        from roboplan.core import Box, Cylinder, Scene, loadTextFile, loadUrdfSceneDescription
+    except ImportError:
+        return None
+    spec, share = ARMS[robot.arm], data_root()
+    robots = share / DATA_PACKAGE / "robots"
+    scene = Scene("cell", loadUrdfSceneDescription(str(robots / spec.urdf), package_paths=[str(share)]))
+    scene.importSrdf(loadTextFile(str(robots / spec.srdf)))
+    scene.addGroupFromChain("arm", "base_link", spec.flange)
+    grey = np.array([0.5, 0.5, 0.5, 1.0])
+    for geometry in robot.geometry.geometryObjects:
+        if geometry.name in robot.gripper_geometry:  # placed in the tool joint's frame, as ours
+            box = Box(*(2 * geometry.geometry.halfSide))
+            scene.addBoxGeometry(geometry.name, spec.flange, box, geometry.placement.homogeneous, grey)
+    for obj in SCENE.objects:
+        size = obj.shape.size
+        if obj.shape.kind == "box":
+            scene.addBoxGeometry(obj.name, "universe", Box(size["x"], size["y"], size["z"]), obj.pose.homogeneous, grey)
+        else:
+            shape = Cylinder(size["radius"], size["length"])
+            scene.addCylinderGeometry(obj.name, "universe", shape, obj.pose.homogeneous, grey)
+    objects = world.geometry.geometryObjects
+    named = {obj.name for obj in SCENE.objects} | set(robot.gripper_geometry)
+
+    def body(geometry) -> str:  # a link's geometry belongs to its link; an added one is its own body
+        return geometry.name if geometry.name in named else robot.model.frames[geometry.parentFrame].name
+
+    bodies = sorted({body(g) for g in objects})
+    checked = {tuple(sorted((body(objects[p.first]), body(objects[p.second])))) for p in world.geometry.collisionPairs}
+    scene.setCollisions([(a, b) for i, a in enumerate(bodies) for b in bodies[i + 1 :]], False)
+    scene.setCollisions(sorted(pair for pair in checked if pair[0] != pair[1]), True)
+    return scene
+
+
+def roboplan_pickups(scene, world: CollisionWorld, start: np.ndarray, goals: list[np.ndarray]):
+    """roboplan's RRT-Connect from ``start`` to each goal: seconds, successes, and the paths our
+    world finds collision-free when re-checked every 0.005 rad."""
+    from roboplan.core import JointConfiguration
+    from roboplan.rrt import RRT, RRTOptions
+
+    names = scene.getJointNames()
+    options = RRTOptions(
+        group_name="arm",
+        rrt_connect=True,
+        max_planning_time=5.0,
+        max_nodes=100_000,
+        max_connection_distance=1.0,  # ours: step 1.0 rad
+        collision_check_step_size=0.02,  # ours: resolution 0.02 rad
+    )
+    planner = RRT(scene, options)
+    planner.setRngSeed(0)
+    times, ok, valid = [], 0, 0
+    for goal in goals:
+        began = time.perf_counter()
+        try:
+            path = np.asarray(planner.plan(JointConfiguration(names, start), JointConfiguration(names, goal)).positions)
+        except RuntimeError:
+            path = np.zeros((0, len(start)))
+        times.append(time.perf_counter() - began)
+        if len(path):
+            ok += 1
+            dense = [
+                a + t * (b - a)
+                for a, b in zip(path[:-1], path[1:], strict=True)
+                for t in np.linspace(0.0, 1.0, max(2, int(np.ceil(np.max(np.abs(b - a)) / 0.005)) + 1))
+            ]
+            valid += all(world.collision(q) is None for q in dense)
+    return times, ok, valid
 
 
 def bench_ik(robot: Robot, world: CollisionWorld, rng: np.random.Generator, count: int) -> tuple[float, float]:
@@ -156,6 +239,17 @@ def main() -> None:
             f"thesis {low:.0f}-{high:.0f} s (x{low / median:.0f}-x{high / median:.0f})"
         )
     rrt_median_s, rrt_p95_s, rrt_success = figures[False]
+    peer = roboplan_scene(robot, world)
+    if peer is None:
+        print("roboplan: not installed (pip install roboplan), no peer on these problems")
+    else:
+        times, ok, valid = roboplan_pickups(peer, world, robot.home, goals)
+        peer_median, peer_p95 = statistics.median(times), float(np.percentile(times, 95))
+        print(
+            f"pick-up motions, roboplan RRT-Connect (C++; not shortened): median {peer_median * 1e3:.1f} ms,"
+            f" p95 {peer_p95 * 1e3:.1f} ms, success {ok}/{len(goals)}, {valid} of them collision-free in our world;"
+            f" ours / roboplan: {rrt_median_s / peer_median:.2f}"
+        )
 
     goals = {
         "common grasps < 0.3 s": common_s < 0.3,
@@ -182,6 +276,13 @@ def main() -> None:
         "ik_sequence_vs_thesis": round(THESIS["ik_sequence_s"] / ik_sequence_s, 2) if sequence_ok else None,
         "rrt_vs_thesis_min": round(low / rrt_median_s, 1),
     }
+    if peer is not None:
+        result.update(
+            roboplan_rrt_median_s=round(peer_median, 5),
+            roboplan_rrt_p95_s=round(peer_p95, 5),
+            roboplan_paths_valid=round(valid / max(ok, 1), 4),
+            rrt_ratio_vs_best_peer=round(rrt_median_s / peer_median, 3),
+        )
     print("RESULT " + json.dumps(result))
 
 
