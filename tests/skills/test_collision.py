@@ -235,3 +235,28 @@ def test_closing_the_fingers_moves_their_geometry(ur3_world):
     assert contact is not None and "hande_finger" in str(contact)
     world.set_opening(0.050)
     assert world.collision(q) is None
+
+
+def test_a_batch_of_configurations_gets_the_answers_each_alone_gets_as_the_world_changes(ur3_world):
+    """in_collision_batch (one call into pinocchio, a path's dense re-check) agrees with
+    in_collision state by state, before and after the world changes: an object added, a pen
+    attached and regrasped, the fingers opened."""
+    robot, world = ur3_world
+    rng = np.random.default_rng(3)
+    states = np.array([robot.random_configuration(rng) for _ in range(300)])
+
+    def agree() -> float:
+        alone = np.array([world.in_collision(q) for q in states])
+        assert np.array_equal(world.in_collision_batch(states), alone)
+        return float(alone.mean())
+
+    before = agree()
+    world.add("pillar", box((0.1, 0.1, 0.6)), pin.SE3(np.eye(3), np.array([0.25, 0.0, 0.3])))
+    assert agree() > before  # the pillar is in the way of some
+    world.attach("pen", cylinder(0.006, 0.14), pin.SE3.Identity())
+    with_pen = agree()
+    world.regrasp("pen", pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.1])))
+    world.set_opening(0.0)
+    agree()
+    assert with_pen >= before
+    assert world.in_collision_batch(np.zeros((0, robot.nq))).shape == (0,)

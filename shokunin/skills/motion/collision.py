@@ -28,6 +28,7 @@ pin = lazy.load("pinocchio")
 ARM, GRIPPER, HELD, SCENE = "arm", "gripper", "held", "scene"
 ADJACENT_SAMPLES = 64
 ADJACENT_FRACTION = 0.95  # a pair colliding in this share of random samples is adjacent, not a collision
+BATCH_THREADS = 1  # threads a batch is checked on: a second only contends with the planner on two cores
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,7 @@ class CollisionWorld:
             raise KeyError(f"{name!r} is not held")
         placement = self._in_tool_joint(tcp_T_object * self.shape_offsets[name])
         self.geometry.geometryObjects[self.geometry.getGeometryId(name)].placement = placement
+        self._pool = None
 
     def set_opening(self, opening: float) -> None:
         """Move the fingers to a jaw opening (m), e.g. the width of what the hand holds."""
@@ -118,6 +120,7 @@ class CollisionWorld:
         if half == self._half_opening:
             return
         self._half_opening = half
+        self._pool = None
         flange = self.robot.model.frames[self.robot.flange_frame].placement
         for side, name in ((1.0, "hande_finger_left"), (-1.0, "hande_finger_right")):
             centre = np.array([0.0, side * (half + gripper.finger[1] / 2), gripper.body[2] + gripper.finger[2] / 2])
@@ -180,6 +183,7 @@ class CollisionWorld:
         self.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
             self.robot.model, self.geometry, self.geometry_data
         )
+        self._pool = None  # the batch checks' copies of the world, made again when next needed
 
     def _find_adjacent(self, names: list[str]) -> None:
         """Disable pairs of these geometries with arm links that collide in almost every sample."""
@@ -219,6 +223,20 @@ class CollisionWorld:
 
     def in_collision(self, q: np.ndarray) -> bool:
         return bool(pin.computeCollisions(self.robot.model, self.data, self.broadphase, q, True))
+
+    def in_collision_batch(self, qs: np.ndarray) -> np.ndarray:
+        """Whether each of ``qs`` (k × nq) collides: one call into pinocchio for them all, on
+        BATCH_THREADS threads (a path's dense re-check: thousands of states, each a Python call
+        otherwise). The same answers as :meth:`in_collision`."""
+        qs = np.asarray(qs, dtype=float).reshape(-1, self.robot.nq)
+        if not len(qs):
+            return np.zeros(0, dtype=bool)
+        if self._pool is None:  # copies of the world as it is now: made again after it changes
+            self._pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
+                self.robot.model, self.geometry, BATCH_THREADS
+            )
+        found = pin.computeCollisionsInParallel(BATCH_THREADS, self._pool, np.asfortranarray(qs.T), True, False)
+        return np.asarray(found, dtype=bool)
 
     def distance(self, q: np.ndarray, scene_only: bool = False) -> tuple[float, Contact]:
         """Smallest distance between checked pairs at ``q`` (m; negative when penetrating).

@@ -84,7 +84,7 @@ def plan_motion(
             )
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r} (known: {', '.join(PLANNERS)})")
-    if try_direct and not any(world.in_collision(q) for q in densify(np.array([start, goal]), verify_resolution)):
+    if try_direct and not world.in_collision_batch(densify(np.array([start, goal]), verify_resolution)).any():
         return MotionPlan(True, np.array([start, goal]), "ok", time.perf_counter() - began, "direct")
     n = robot.nq
     space = ob.RealVectorStateSpace(n)
@@ -126,9 +126,11 @@ def plan_motion(
             shortener.reduceVertices(solution)
         path = np.array([[solution.getState(k)[i] for i in range(n)] for k in range(solution.getStateCount())])
         # OMPL checks edges at discrete states; re-check the result at a finer step before trusting it.
-        contact = next((c for q in densify(path, verify_resolution) if (c := world.collision(q)) is not None), None)
-        if contact is None:
+        dense = densify(path, verify_resolution)
+        hits = np.flatnonzero(world.in_collision_batch(dense))
+        if not len(hits):
             return MotionPlan(True, path, "ok", time.perf_counter() - began)
+        contact = world.collision(dense[hits[0]])
         detail = f"a path was refused by the dense re-check ({contact}); planning again"
         setup.clear()
     return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, detail)
