@@ -39,9 +39,9 @@ class CellAction(AsyncAction):
 
     def update(self) -> Status:
         status = super().update()
-        if status != Status.RUNNING and self.measured:  # a node that measures has the FIGURES port
-            record(self, self.measured)
         if status != Status.RUNNING:
+            if self.measured:  # a node that measures has the FIGURES port
+                record(self, self.measured)
             for event, fields in self.noted:
                 self.context.emit(event, node=self.path, **fields)
             self.noted = []

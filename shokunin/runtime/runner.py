@@ -178,11 +178,10 @@ def run_tree(
             if opened is not None:
                 opened.close()
         raise
-    sinks = [sink.write for sink in (journal,) if sink is not None] + ([recording.event] if recording else [])
+    others = [sink.event for sink in (recording, live) if sink is not None]  # besides the journal
+    sinks = ([journal.write] if journal is not None else []) + others
     if live is not None:
-        sinks.append(live.event)
         console.line(f"live view: http://127.0.0.1:{live.port}/")
-    others = [sink for sink in sinks if journal is None or sink != journal.write]  # the journal's own status path
 
     def note(event: str, /, **fields: Any) -> None:
         """A journal event, to the journal, the recording and the live view."""

@@ -98,14 +98,7 @@ class Wire:
         """This wire with the stretch from ``position`` wound around a roller of ``radius`` by
         ``angle`` in the plane rolled ``roll`` about the wire (what was there before is
         overridden); the rest of the wire, beyond the arc, moves with its end."""
-        if not 0.0 <= position < self.length:
-            raise ValueError(f"a bend at {position * 1e3:.1f} mm lies off the wire (0 to {self.length * 1e3:.1f} mm)")
-        if not 0.0 <= angle <= np.pi + 1e-9:
-            raise ValueError(f"a bend angle must lie in [0, π] rad, got {angle:.3f}")
-        end = min(position + angle * radius, self.length)
-        p0, frame0 = self.pose_at(position)
-        plane = frame0 @ _roll(roll)  # x towards the side opposite the roller, y along, z the plane normal
-        centre = p0 - radius * plane[:, 0]
+        plane, centre, (end,), (new_point,), (old_point,), (rotation,) = self._winding(position, [angle], roll, radius)
         inside = (self.s > position) & (self.s <= end)
         beyond = self.s > end
         points, frames = self.points.copy(), self.frames.copy()
@@ -113,12 +106,6 @@ class Wire:
         points[inside] = centre + radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
         frames[inside] = plane @ _about_z(turns) @ _roll(-roll)
         if beyond.any():
-            old_point, old_frame = self.pose_at(end)
-            turn = (end - position) / radius
-            new_frame = plane @ _about_z(np.array([turn]))[0] @ _roll(-roll)
-            new_point = centre + radius * (np.cos(turn) * plane[:, 0] + np.sin(turn) * plane[:, 1])
-            u, _, vt = np.linalg.svd(new_frame @ old_frame.T)
-            rotation = u @ vt  # the nearest rotation: rounding errors do not compound from bend to bend
             points[beyond] = new_point + (points[beyond] - old_point) @ rotation.T
             frames[beyond] = rotation @ frames[beyond]
         return Wire(self.s, points, frames)
@@ -127,29 +114,38 @@ class Wire:
         """The points of :meth:`bent` at each of ``angles`` (k × n × 3), all at once: a bend's
         collision sweep. The arc's points are the same at every angle (only how far it reaches
         differs); the wire beyond it turns with its end."""
-        if not 0.0 <= position < self.length:
-            raise ValueError(f"a bend at {position * 1e3:.1f} mm lies off the wire (0 to {self.length * 1e3:.1f} mm)")
-        angles = np.asarray(angles, dtype=float)
-        if np.any(angles < 0.0) or np.any(angles > np.pi + 1e-9):
-            raise ValueError(f"a bend angle must lie in [0, π] rad, got {angles.min():.3f} to {angles.max():.3f}")
-        ends = np.minimum(position + angles * radius, self.length)
-        p0, frame0 = self.pose_at(position)
-        plane = frame0 @ _roll(roll)
-        centre = p0 - radius * plane[:, 0]
+        plane, centre, ends, new_points, old_points, rotations = self._winding(position, angles, roll, radius)
         along = (self.s - position) / radius
         arc = centre + radius * (np.cos(along)[:, None] * plane[:, 0] + np.sin(along)[:, None] * plane[:, 1])
-        turns = (ends - position) / radius
-        ends_old = [self.pose_at(end) for end in ends]
-        old_points = np.array([point for point, _ in ends_old])
-        old_frames = np.array([frame for _, frame in ends_old])
-        new_frames = plane @ _about_z(turns) @ _roll(-roll)
-        new_points = centre + radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
-        u, _, vt = np.linalg.svd(new_frames @ old_frames.transpose(0, 2, 1))
-        rotations = u @ vt
         moved = new_points[:, None] + np.einsum("knj,kij->kni", self.points[None] - old_points[:, None], rotations)
         inside = (self.s > position) & (self.s[None] <= ends[:, None])
         beyond = self.s[None] > ends[:, None]
         return np.where(inside[..., None], arc[None], np.where(beyond[..., None], moved, self.points[None]))
+
+    def _winding(self, position: float, angles, roll: float, radius: float) -> tuple:
+        """What bending at ``position`` by each of ``angles`` needs: the bend's plane (x towards
+        the side opposite the roller, y along, z its normal) and the roller's centre; for each
+        angle, where the arc ends along the wire, the arc's end point, the wire's point there
+        before, and the rotation taking the wire beyond with it (the nearest rotation: rounding
+        errors do not compound from bend to bend)."""
+        if not 0.0 <= position < self.length:
+            raise ValueError(f"a bend at {position * 1e3:.1f} mm lies off the wire (0 to {self.length * 1e3:.1f} mm)")
+        angles = np.asarray(angles, dtype=float)
+        wrong = angles[(angles < 0.0) | (angles > np.pi + 1e-9)]
+        if len(wrong):
+            raise ValueError(f"a bend angle must lie in [0, π] rad, got {wrong[0]:.3f}")
+        ends = np.minimum(position + angles * radius, self.length)
+        p0, frame0 = self.pose_at(position)
+        plane = frame0 @ _roll(roll)
+        centre = p0 - radius * plane[:, 0]
+        turns = (ends - position) / radius
+        before = [self.pose_at(end) for end in ends]
+        old_points = np.array([point for point, _ in before])
+        old_frames = np.array([frame for _, frame in before])
+        new_frames = plane @ _about_z(turns) @ _roll(-roll)
+        new_points = centre + radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
+        u, _, vt = np.linalg.svd(new_frames @ old_frames.transpose(0, 2, 1))
+        return plane, centre, ends, new_points, old_points, u @ vt
 
 
 def _roll(angle: float) -> np.ndarray:
