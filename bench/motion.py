@@ -17,7 +17,8 @@ checks, the same start, goals and 5 s limit, edges checked every 0.02 rad as our
 URDF's meshes where ours checks their convex hulls, and does not shorten its paths; each of its
 paths is re-checked in our world every 0.005 rad. RESULT adds ``roboplan_rrt_median_s``,
 ``roboplan_rrt_p95_s``, ``roboplan_paths_valid`` and ``rrt_ratio_vs_best_peer`` (ours / the peer's
-median). MPLib and VAMP are not in it: MPLib needs numpy < 2 (this project has 2), and VAMP's
+median); ours is also run with its settings (no shortening, no finer re-check), and
+``rrt_ratio_vs_best_peer_same_settings`` is that against the peer. MPLib and VAMP are not in it: MPLib needs numpy < 2 (this project has 2), and VAMP's
 source build downloads its dependencies, which this machine cannot.
 """
 
@@ -45,6 +46,7 @@ SURFACE = SCENE.surface
 CYLINDER_AT, CYLINDER_RADIUS = SURFACE.pose.translation[:2], SURFACE.shape.size["radius"]
 CYLINDER_HEIGHT = SURFACE.shape.size["length"]
 TRAY_AT = SCENE.regions["pen_tray"].pose.translation[:2]
+PEER_SETTINGS = dict(try_direct=False, simplify=False, verify_resolution=0.02)  # roboplan's, as configured below
 THESIS = {"common_grasps_s": 4.05, "rrt_s": (11.0, 41.0), "ik_sequence_s": 0.9}
 
 
@@ -224,21 +226,27 @@ def main() -> None:
             goals.append(pregrasp.q)
     low, high = THESIS["rrt_s"]
     figures = {}
-    for label, direct in (("planner (direct check first)", True), ("RRT-Connect always", False)):
+    settings = {
+        "planner (direct check first)": dict(try_direct=True),
+        "RRT-Connect always": dict(try_direct=False),
+        "RRT-Connect, the peer's settings (edges every 0.02 rad, not shortened)": PEER_SETTINGS,
+    }
+    for label, options in settings.items():
         times, ok, direct_count = [], 0, 0
         for goal in goals:
-            plan = plan_motion(world, robot.home, goal, time_limit_s=5.0, try_direct=direct)
+            plan = plan_motion(world, robot.home, goal, time_limit_s=5.0, **options)
             times.append(plan.planning_s)
             ok += plan.success
             direct_count += plan.detail == "direct"
         median, p95 = statistics.median(times), float(np.percentile(times, 95))
-        figures[direct] = (median, p95, ok / max(len(goals), 1))
+        figures[label] = (median, p95, ok / max(len(goals), 1))
         print(
             f"pick-up motions, {label} ({len(goals)} reachable of {args.trials} pens, {direct_count} direct): "
             f"median {median * 1e3:.1f} ms, p95 {p95 * 1e3:.1f} ms, success {ok}/{len(goals)}; "
             f"thesis {low:.0f}-{high:.0f} s (x{low / median:.0f}-x{high / median:.0f})"
         )
-    rrt_median_s, rrt_p95_s, rrt_success = figures[False]
+    rrt_median_s, rrt_p95_s, rrt_success = figures["RRT-Connect always"]
+    same_settings_median_s = next(reversed(figures.values()))[0]
     peer = roboplan_scene(robot, world)
     if peer is None:
         print("roboplan: not installed (pip install roboplan), no peer on these problems")
@@ -248,7 +256,8 @@ def main() -> None:
         print(
             f"pick-up motions, roboplan RRT-Connect (C++; not shortened): median {peer_median * 1e3:.1f} ms,"
             f" p95 {peer_p95 * 1e3:.1f} ms, success {ok}/{len(goals)}, {valid} of them collision-free in our world;"
-            f" ours / roboplan: {rrt_median_s / peer_median:.2f}"
+            f" ours / roboplan: {rrt_median_s / peer_median:.2f},"
+            f" with its settings {same_settings_median_s / peer_median:.2f}"
         )
 
     goals = {
@@ -268,8 +277,9 @@ def main() -> None:
         "rrt_median_s": round(rrt_median_s, 4),
         "rrt_p95_s": round(rrt_p95_s, 4),
         "rrt_success": round(rrt_success, 4),
-        "pickup_median_s": round(figures[True][0], 4),
-        "pickup_p95_s": round(figures[True][1], 4),
+        "pickup_median_s": round(figures["planner (direct check first)"][0], 4),
+        "pickup_p95_s": round(figures["planner (direct check first)"][1], 4),
+        "rrt_peer_settings_median_s": round(same_settings_median_s, 5),
         "ik_sequence_s": round(ik_sequence_s, 4),
         "ik_sequence_ok": sequence_ok,
         "common_grasps_vs_thesis": round(THESIS["common_grasps_s"] / common_s, 2),
@@ -282,6 +292,7 @@ def main() -> None:
             roboplan_rrt_p95_s=round(peer_p95, 5),
             roboplan_paths_valid=round(valid / max(ok, 1), 4),
             rrt_ratio_vs_best_peer=round(rrt_median_s / peer_median, 3),
+            rrt_ratio_vs_best_peer_same_settings=round(same_settings_median_s / peer_median, 3),
         )
     print("RESULT " + json.dumps(result))
 

@@ -238,9 +238,10 @@ def test_closing_the_fingers_moves_their_geometry(ur3_world):
 
 
 def test_a_batch_of_configurations_gets_the_answers_each_alone_gets_as_the_world_changes(ur3_world):
-    """in_collision_batch (one call into pinocchio, a path's dense re-check) agrees with
-    in_collision state by state, before and after the world changes: an object added, a pen
-    attached and regrasped, the fingers opened."""
+    """in_collision_batch (one call into pinocchio, a path's dense re-check) and
+    any_in_collision (an edge's check, stopping at the first) agree with in_collision state by
+    state, before and after the world changes: an object added, a pen attached and regrasped,
+    the fingers opened."""
     robot, world = ur3_world
     rng = np.random.default_rng(3)
     states = np.array([robot.random_configuration(rng) for _ in range(300)])
@@ -248,6 +249,8 @@ def test_a_batch_of_configurations_gets_the_answers_each_alone_gets_as_the_world
     def agree() -> float:
         alone = np.array([world.in_collision(q) for q in states])
         assert np.array_equal(world.in_collision_batch(states), alone)
+        for chunk in np.array_split(np.arange(len(states)), 30):  # stopping at the first: each 10's answer
+            assert world.any_in_collision(states[chunk]) == alone[chunk].any()
         return float(alone.mean())
 
     before = agree()

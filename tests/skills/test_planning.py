@@ -7,7 +7,15 @@ import pytest
 from shokunin.skills.motion.collision import CollisionWorld, box
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.optimize import DrawingTolerances, optimize_drawing_path
-from shokunin.skills.motion.planning import cartesian_path, densify, ik_sequence, interpolate_pose, plan_motion
+from shokunin.skills.motion.planning import (
+    EdgeValidator,
+    bisection_order,
+    cartesian_path,
+    densify,
+    ik_sequence,
+    interpolate_pose,
+    plan_motion,
+)
 from shokunin.skills.motion.robot import Robot
 from shokunin.skills.motion.timing import Limits, time_parameterize
 
@@ -39,6 +47,50 @@ def test_planned_paths_are_collision_free_when_rechecked_densely(cell):
     assert plan.success, plan.detail
     assert np.allclose(plan.path[0], start) and np.allclose(plan.path[-1], goal)
     assert not any(world.in_collision(q) for q in densify(plan.path, 0.002))
+
+
+def test_an_edge_is_refused_when_a_state_between_its_free_ends_collides(cell):
+    """The planner's edge check looks between the ends, at the resolution asked for, and passes
+    an edge whose every state no joint moves more than that between is free."""
+    from ompl import base as ob
+
+    robot, world = cell
+    start, goal = hand_at(robot, world, [0.35, 0.05, 0.15]), hand_at(robot, world, [0.05, 0.35, 0.15])
+    space = ob.RealVectorStateSpace(robot.nq)
+    bounds = ob.RealVectorBounds(robot.nq)
+    bounds.setLow(-7.0)
+    bounds.setHigh(7.0)
+    space.setBounds(bounds)
+    info = ob.SpaceInformation(space)
+    check = EdgeValidator(info, world, 0.02)
+    a, b = space.allocState(), space.allocState()
+
+    def edge(p, q) -> bool:
+        for i in range(robot.nq):
+            a[i], b[i] = float(p[i]), float(q[i])
+        return check.checkMotion(a, b)
+
+    assert not world.in_collision(start) and not world.in_collision(goal)
+    assert not edge(start, goal)  # the pillar stands between
+    plan = plan_motion(world, start, goal, time_limit_s=10.0)
+    assert all(edge(p, q) for p, q in zip(plan.path[:-1], plan.path[1:]))
+
+
+def test_bisection_order_checks_every_state_once_far_end_first():
+    for count in (1, 2, 7, 16, 50):
+        order = bisection_order(count)
+        assert order[0] == count and sorted(order) == list(range(1, count + 1))
+    assert list(bisection_order(8)[:3]) == [8, 4, 2]
+
+
+def test_paths_planned_without_a_finer_recheck_are_free_at_the_edge_resolution(cell):
+    """With ``verify_resolution`` no finer than ``resolution`` there is no second check: the
+    edges the planner checked are the path's, at that resolution."""
+    robot, world = cell
+    start, goal = hand_at(robot, world, [0.35, 0.05, 0.15]), hand_at(robot, world, [0.05, 0.35, 0.15])
+    plan = plan_motion(world, start, goal, time_limit_s=10.0, simplify=False, verify_resolution=0.02)
+    assert plan.success, plan.detail
+    assert not world.in_collision_batch(densify(plan.path, 0.02)).any()
 
 
 def test_rrt_star_is_selectable_and_uses_its_time_to_improve_the_path(cell):

@@ -226,8 +226,16 @@ class CollisionWorld:
 
     def in_collision_batch(self, qs: np.ndarray) -> np.ndarray:
         """Whether each of ``qs`` (k × nq) collides: one call into pinocchio for them all, on
-        BATCH_THREADS threads (a path's dense re-check: thousands of states, each a Python call
-        otherwise). The same answers as :meth:`in_collision`."""
+        BATCH_THREADS threads (thousands of states, each a Python call otherwise). The same
+        answers as :meth:`in_collision`."""
+        return self._batch(qs, stop_at_first=False)
+
+    def any_in_collision(self, qs: np.ndarray) -> bool:
+        """Whether any of ``qs`` collides, checked in their order in one call that stops at the
+        first that does (an edge of a plan: put the likeliest to collide first)."""
+        return bool(self._batch(qs, stop_at_first=True).any())
+
+    def _batch(self, qs: np.ndarray, stop_at_first: bool) -> np.ndarray:
         qs = np.asarray(qs, dtype=float).reshape(-1, self.robot.nq)
         if not len(qs):
             return np.zeros(0, dtype=bool)
@@ -235,7 +243,7 @@ class CollisionWorld:
             self._pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
                 self.robot.model, self.geometry, BATCH_THREADS
             )
-        found = pin.computeCollisionsInParallel(BATCH_THREADS, self._pool, np.asfortranarray(qs.T), True, False)
+        found = pin.computeCollisionsInParallel(BATCH_THREADS, self._pool, np.asfortranarray(qs.T), True, stop_at_first)
         return np.asarray(found, dtype=bool)
 
     def distance(self, q: np.ndarray, scene_only: bool = False) -> tuple[float, Contact]:

@@ -65,8 +65,9 @@ def plan_motion(
     ``resolution`` (rad) is the largest joint move between two checked states along an edge;
     ``step`` (rad) bounds how far the tree grows at once; a path is shortened by OMPL's vertex
     reduction and partial shortcuts, as many tries as it has states (a budget in steps, not
-    seconds: the same plan on a loaded machine). The
-    result is re-checked every ``verify_resolution`` rad; a path that fails is planned again.
+    seconds: the same plan on a loaded machine). Each edge is checked in one call
+    (:class:`EdgeValidator`). Where ``verify_resolution`` is finer than ``resolution``, the
+    result is checked again every ``verify_resolution`` rad; a path that fails is planned again.
     With ``try_direct`` the straight joint-space segment is checked first (at that resolution)
     and returned when free (``detail`` says ``direct``), without sampling.
     """
@@ -84,7 +85,7 @@ def plan_motion(
             )
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r} (known: {', '.join(PLANNERS)})")
-    if try_direct and not world.in_collision_batch(densify(np.array([start, goal]), verify_resolution)).any():
+    if try_direct and not world.any_in_collision(densify(np.array([start, goal]), verify_resolution)):
         return MotionPlan(True, np.array([start, goal]), "ok", time.perf_counter() - began, "direct")
     n = robot.nq
     space = ob.RealVectorStateSpace(n)
@@ -103,7 +104,7 @@ def plan_motion(
 
     setup.setStateValidityChecker(valid)
     info = setup.getSpaceInformation()
-    info.setStateValidityCheckingResolution(resolution / space.getMaximumExtent())
+    info.setMotionValidator(EdgeValidator(info, world, resolution))
     a, b = space.allocState(), space.allocState()
     for i in range(n):
         a[i], b[i] = float(start[i]), float(goal[i])
@@ -125,8 +126,8 @@ def plan_motion(
             shortener.partialShortcutPath(solution)
             shortener.reduceVertices(solution)
         path = np.array([[solution.getState(k)[i] for i in range(n)] for k in range(solution.getStateCount())])
-        # OMPL checks edges at discrete states; re-check the result at a finer step before trusting it.
-        dense = densify(path, verify_resolution)
+        # Every edge was checked every ``resolution`` rad; a finer step is checked again before it is trusted.
+        dense = densify(path, verify_resolution) if verify_resolution < resolution else path[:0]
         hits = np.flatnonzero(world.in_collision_batch(dense))
         if not len(hits):
             return MotionPlan(True, path, "ok", time.perf_counter() - began)
@@ -134,6 +135,31 @@ def plan_motion(
         detail = f"a path was refused by the dense re-check ({contact}); planning again"
         setup.clear()
     return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, detail)
+
+
+class EdgeValidator(ob.MotionValidator):
+    """Checks an edge in one call into pinocchio, not one Python call a state: the states no
+    joint moves more than ``resolution`` between (``s1`` excluded: the planner checked it when
+    it added it), the far end first and then by halving (where an edge into an obstacle hits
+    soonest), stopping at the first collision."""
+
+    def __init__(self, info: ob.SpaceInformation, world: CollisionWorld, resolution: float):
+        super().__init__(info)
+        self.world, self.resolution, self.n = world, resolution, world.robot.nq
+
+    def checkMotion(self, s1, s2) -> bool:
+        a = np.array([s1[i] for i in range(self.n)])
+        b = np.array([s2[i] for i in range(self.n)])
+        count = max(1, int(np.ceil(np.max(np.abs(b - a)) / self.resolution)))
+        return not self.world.any_in_collision(a + np.outer(bisection_order(count) / count, b - a))
+
+
+def bisection_order(count: int) -> np.ndarray:
+    """1 … count, ``count`` first, then by the powers of two that divide each (coarse to fine)."""
+    steps = np.arange(1, count + 1)
+    twos = np.log2(steps & -steps).astype(int)  # how many times 2 divides each step
+    twos[-1] = count.bit_length()
+    return steps[np.argsort(-twos, kind="stable")]
 
 
 def densify(path: np.ndarray, resolution: float) -> np.ndarray:
