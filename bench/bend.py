@@ -12,11 +12,15 @@ pivots as Douglas–Peucker found on the same curve. Errors: distance from the g
 0.1 mm) to the bent wire. RESULT carries ``dp_avg_err_mm_rc5`` and ``dp_max_err_mm_rc5`` (after
 refinement; also rc7.5, rc10), ``dp_m_rc5`` … and the same with ``uniform_``, and the time per fit.
 
-Fig. 5.17's sets (as §5.5.1 draws them): θ_i in [0.2 θ_max, θ_max], α_i in [−π, π], positions at
-random with 5–30 mm of straight between arcs, 30 mm of wire before the first and after the last;
-checked bend by bend in the machine's wire model (2.9 mm wire). RESULT: ``seq_first_s_m<m>`` and
-``seq_ten_s_m<m>`` (mean over the sets and the three θ_max), ``seq_none_m<m>`` (sets with no
-feasible order found within ``SEQUENCE_TIMEOUT``).
+Fig. 5.17's sets, as the thesis's public code draws them for §5.5.1: θ_i in [0.2 θ_max, θ_max],
+α_i in [−π, π], 100 mm + πR of wire before the first bend, a straight drawn between 2R and R θ_max
+between arcs (R the bend radius), 30 mm after the last arc; drawn again until each two
+neighbouring bends, made alone in either order, are bendable (its ``inf_bend_check``). Checked
+bend by bend in the machine's wire model (2.9 mm wire), and again with the thesis's code's checks
+(the body and the centre and die pillars 1 mm slimmer; not the bending roller, not a table). For
+m ≤ 6 every order is searched, so a set with none truly has none; for m > 6 none within
+``SEQUENCE_TIMEOUT``. RESULT: ``seq_first_s_m<m>`` and ``seq_ten_s_m<m>`` (mean over the sets
+with an order), ``seq_none_m<m>``; the same with ``_thesis_checks``.
 
 Tables 5.3–5.4: the pentagon (50 mm sides), the 3D polygon (40 mm cube edges) and the random 3D
 curve (spline seed 0, 200 mm), fitted with ε 0.5 mm on the machine's rollers (2.9 mm steel wire
@@ -49,7 +53,7 @@ from shokunin.skills.bend import parameters as bend_parameters
 from shokunin.skills.bend.bender import Bender
 from shokunin.skills.bend.motion import BendingCell, plan_bending, with_handle
 from shokunin.skills.bend.sequence import SequencePlanner
-from shokunin.skills.bend.wire import Bend, BendingSet
+from shokunin.skills.bend.wire import Bend, BendingSet, Wire
 from shokunin.skills.motion.robot import Robot
 
 WIRE_RADIUS = 0.00075
@@ -64,6 +68,7 @@ THESIS = {
 
 
 SEQUENCE_TIMEOUT = 30.0  # s a set may take to its tenth order
+THETA_MAX = (np.pi / 4, np.pi / 2, np.pi)  # Fig. 5.17's three groups
 PLANNING_TIMEOUT = 120.0  # s for one shape on one arm
 SHAPES = {
     "pentagon": bend_goals.pentagon,
@@ -81,55 +86,126 @@ THESIS_PLANNING = {
 }
 
 
+LEAD = 0.1  # m: wire before the first bend, beyond a half turn of the bend radius (the thesis's code)
+TAIL = 0.03  # m: wire after the last arc (ours: the thesis's code leaves it to its simulator)
+EXHAUSTIVE_M = 6  # m up to this: every order is searched (m! at most), so a set with none truly has none
+# what a pruned prefix's reason (Bender.check) names
+CAUSES = (
+    "reach the die",
+    "reach the bending roller",
+    "past its range",
+    "into the die",
+    "into the centre roller",
+    "into the bending roller",
+    "body",
+    "table",
+)
+UNBENDABLE = ("reach the die", "reach the bending roller")  # the thesis's code's "unbendable": no contact found
+# The thesis's code checks a bend against the machine's body and the centre and die pillars made
+# 1 mm slimmer, not against the bending roller (it only finds where that touches) or a table.
+THESIS_CODE_BENDER = Bender(obstacles=frozenset({"body", "centre roller", "die"}), clearance=5e-4)
+
+
 def random_bending_set(rng: np.random.Generator, m: int, theta_max: float, radius: float) -> BendingSet:
-    """A random bending set as Fig. 5.17 draws them."""
-    bends, position = [], 0.03
-    for _ in range(m):
-        angle = float(rng.uniform(0.2 * theta_max, theta_max))
-        bends.append(Bend(position, angle, float(rng.uniform(-np.pi, np.pi))))
-        position += angle * radius + float(rng.uniform(0.005, 0.03))
-    return BendingSet(tuple(bends), position + 0.03, radius)
+    """A random bending set as the thesis's public code draws Fig. 5.17's (§5.5.1): θ_i in
+    [0.2 θ_max, θ_max], α_i in [−π, π], ``LEAD`` + πR of wire before the first bend and, between
+    one arc's end and the next bend, a straight drawn between 2R and R θ_max (R the bend radius);
+    drawn again until each two neighbouring bends, made alone in either order, are bendable."""
+    low, high = sorted((2 * radius, radius * theta_max))
+    while True:
+        bends, position = [], LEAD + np.pi * radius
+        for _ in range(m):
+            angle = float(rng.uniform(0.2 * theta_max, theta_max))
+            bends.append(Bend(position, angle, float(rng.uniform(-np.pi, np.pi))))
+            position += angle * radius + float(rng.uniform(low, high))
+        bending = BendingSet(tuple(bends), bends[-1].position + bends[-1].angle * radius + TAIL, radius)
+        if neighbours_bendable(bending, THESIS_CODE_BENDER):
+            return bending
+
+
+def neighbours_bendable(bending: BendingSet, bender: Bender) -> bool:
+    """The thesis's code's test of a random set: no two neighbouring bends, made alone in either
+    order on the straight wire, leave the machine without a contact for one of them."""
+    rolls = bending.rolls()
+    for i in range(len(bending.bends) - 1):
+        for order in ((i, i + 1), (i + 1, i)):
+            wire = Wire.straight(bending.length, 1e-3, bending.start, bending.frame)
+            for k in order:
+                bend = bending.bends[k]
+                found = bender.check(wire, bend.position, bend.angle, rolls[k])
+                if not found.feasible:
+                    if any(phrase in found.reason for phrase in UNBENDABLE):
+                        return False
+                    break
+                wire = wire.bent(bend.position, bend.angle, rolls[k], bending.radius)
+    return True
+
+
+def first_ten(planner: SequencePlanner, exhaustive: bool) -> tuple[float | None, float]:
+    """Seconds to the first order (None: none) and to the tenth (or to the last there is);
+    searched to the end when ``exhaustive``, else within ``SEQUENCE_TIMEOUT``."""
+    started, found, first = time.perf_counter(), 0, None
+    while found < 10:
+        left = None if exhaustive else SEQUENCE_TIMEOUT - (time.perf_counter() - started)
+        if (left is not None and left <= 0) or planner.next(timeout=left) is None:
+            break
+        found += 1
+        first = first if first is not None else time.perf_counter() - started
+    return first, time.perf_counter() - started
+
+
+def _mean(values: list[float]) -> float:
+    return float(np.mean(values)) if values else float("nan")
 
 
 def sequence_planning(sets: int, result: dict[str, float]) -> None:
-    """Fig. 5.17: time to the first and the first ten feasible orders."""
-    bender = Bender()
+    """Fig. 5.17: time to the first and the first ten feasible orders, over the sets that have
+    one; how many have none (every order searched for m ≤ EXHAUSTIVE_M) and what pruned them;
+    on our machine model and on the thesis's code's checks, the same sets."""
     rng = np.random.default_rng(0)
-    print(
-        f"\nsequence planning, {sets} random sets per m and θ_max; "
-        "s to the first / first ten orders (fewer if fewer exist)"
-    )
-    print(
-        f"{'m':>3} "
-        + " ".join(f"{name:>22}" for name in ("θmax π/4", "θmax π/2", "θmax π"))
-        + f" {'checked':>8} {'none':>5}"
-    )
-    for m in range(3, 9):
-        cells, firsts, tens, checked, none = [], [], [], [], 0
-        for theta_max in (np.pi / 4, np.pi / 2, np.pi):
-            first_s, ten_s = [], []
-            for _ in range(sets):
-                planner = SequencePlanner(random_bending_set(rng, m, theta_max, bender.radius), bender)
-                started, found, first = time.perf_counter(), 0, None
-                while found < 10:
-                    left = SEQUENCE_TIMEOUT - (time.perf_counter() - started)
-                    if left <= 0 or planner.next(timeout=left) is None:
-                        break
-                    found += 1
-                    first = first if first is not None else time.perf_counter() - started
+    drawn = {
+        m: [random_bending_set(rng, m, theta_max, Bender().radius) for theta_max in THETA_MAX for _ in range(sets)]
+        for m in range(3, 9)
+    }
+    for label, bender, suffix in (
+        ("our machine model", Bender(), ""),
+        ("the thesis's code's checks", THESIS_CODE_BENDER, "_thesis_checks"),
+    ):
+        print(
+            f"\nsequence planning on {label}, {sets} random sets per m and θ_max; s to the first / first ten"
+            f" orders (fewer if fewer exist) over the sets with one; none: every order searched for"
+            f" m ≤ {EXHAUSTIVE_M}, else none in {SEQUENCE_TIMEOUT:.0f} s"
+        )
+        print(
+            f"{'m':>3} "
+            + " ".join(f"{name:>22}" for name in ("θmax π/4", "θmax π/2", "θmax π"))
+            + f" {'checked':>8} {'none':>5}  what pruned the sets with none"
+        )
+        for m, bendings in drawn.items():
+            firsts, tens, checked, none, causes = {}, {}, [], 0, dict.fromkeys(CAUSES, 0)
+            for index, bending in enumerate(bendings):
+                planner = SequencePlanner(bending, bender)
+                first, ten = first_ten(planner, exhaustive=m <= EXHAUSTIVE_M)
+                checked.append(planner.checked)
                 if first is None:
                     none += 1
-                else:
-                    first_s.append(first)
-                ten_s.append(time.perf_counter() - started)
-                checked.append(planner.checked)
-            cells.append(f"{np.mean(first_s) if first_s else float('nan'):8.3f} / {np.mean(ten_s):8.3f}")
-            firsts += first_s
-            tens += ten_s
-        print(f"{m:>3} " + " ".join(f"{cell:>22}" for cell in cells) + f" {np.mean(checked):8.0f} {none:>5}")
-        result[f"seq_first_s_m{m}"] = round(float(np.mean(firsts)), 4) if firsts else None
-        result[f"seq_ten_s_m{m}"] = round(float(np.mean(tens)), 4)
-        result[f"seq_none_m{m}"] = none
+                    for reason in planner.invalid.values():
+                        cause = next((c for c in CAUSES if c in reason), None)
+                        if cause:
+                            causes[cause] += 1
+                    continue
+                firsts.setdefault(index // sets, []).append(first)
+                tens.setdefault(index // sets, []).append(ten)
+            cells = [f"{_mean(firsts.get(k, [])):8.3f} / {_mean(tens.get(k, [])):8.3f}" for k in range(len(THETA_MAX))]
+            pruned = ", ".join(f"{cause} {count}" for cause, count in causes.items() if count) or "-"
+            print(
+                f"{m:>3} " + " ".join(f"{cell:>22}" for cell in cells) + f" {np.mean(checked):8.0f} {none:>5}  {pruned}"
+            )
+            every_first = [t for ts in firsts.values() for t in ts]
+            every_ten = [t for ts in tens.values() for t in ts]
+            result[f"seq_first_s_m{m}{suffix}"] = round(_mean(every_first), 4) if every_first else None
+            result[f"seq_ten_s_m{m}{suffix}"] = round(_mean(every_ten), 4) if every_ten else None
+            result[f"seq_none_m{m}{suffix}"] = none
 
 
 def main() -> None:

@@ -18,8 +18,9 @@ URDF's meshes where ours checks their convex hulls, and does not shorten its pat
 paths is re-checked in our world every 0.005 rad. RESULT adds ``roboplan_rrt_median_s``,
 ``roboplan_rrt_p95_s``, ``roboplan_paths_valid`` and ``rrt_ratio_vs_best_peer`` (ours / the peer's
 median); ours is also run with its settings (no shortening, no finer re-check), and
-``rrt_ratio_vs_best_peer_same_settings`` is that against the peer. MPLib and VAMP are not in it: MPLib needs numpy < 2 (this project has 2), and VAMP's
-source build downloads its dependencies, which this machine cannot.
+``rrt_ratio_vs_best_peer_same_settings`` is that against the peer. MPLib and VAMP are not in it:
+MPLib needs numpy < 2 (this project has 2), and VAMP's source build downloads its dependencies,
+which this machine cannot.
 """
 
 from __future__ import annotations

@@ -45,6 +45,21 @@ def test_a_wire_curled_back_runs_into_a_roller_during_the_sweep():
     assert not found.feasible and "runs into" in found.reason and "°" in found.reason
 
 
+def test_a_machine_checks_only_its_obstacles_and_a_wider_clearance_lets_a_grazing_wire_by():
+    """Bender's ``obstacles`` and ``clearance`` (the benchmark's model of the thesis's code's
+    checks): a wire through the bending roller runs into it only while it is an obstacle, and a
+    wire 0.3 mm into the centre roller collides with a 0.2 mm clearance, not with 0.5 mm."""
+    centre, radius = BENDER.rollers(0.4)["bending roller"]
+    through = np.array([[*centre, 0.01]])
+    s = np.array([0.05])
+    assert "bending roller" in BENDER.collision(through, s, 0.0, 0.0, 0.4)
+    without = Bender(obstacles=BENDER.obstacles - {"bending roller"})
+    assert without.collision(through, s, 0.0, 0.0, 0.4) == ""
+    grazing = np.array([[CENTRE_RADIUS + BENDER.wire_radius - 3e-4, 0.0, 0.01]])
+    assert "centre roller" in BENDER.collision(grazing, s, 0.0, 0.0, 0.4)
+    assert Bender(clearance=5e-4).collision(grazing, s, 0.0, 0.0, 0.4) == ""
+
+
 def test_a_bend_s_sweep_all_at_once_is_the_wire_bent_at_each_angle():
     """Bender.check sweeps a bend with Wire.bent_sweep: the same points as bending the wire,
     already bent in 3D, at each angle on its own, the arc short of, at and past the wire's end."""

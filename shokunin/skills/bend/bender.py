@@ -34,6 +34,7 @@ BODY_HALF = 0.06  # m: the machine's body below the plate, 120 × 120 mm
 BODY_HEIGHT = 0.1  # m: the plate stands this high above the table
 SWEEP_STEP = np.radians(10.0)  # rad: a bend is checked every this much of its turn
 CLEARANCE = 2e-4  # m: wire within a roller by less than this is touching it, not colliding
+OBSTACLES = frozenset({"table", "body", "centre roller", "die", "bending roller"})  # what the wire may not run into
 
 
 @dataclass(frozen=True)
@@ -49,9 +50,12 @@ class BendCheck:
 
 @dataclass(frozen=True)
 class Bender:
-    """The machine for a wire of ``wire_radius`` m (2.9 mm sleeved steel by default)."""
+    """The machine for a wire of ``wire_radius`` m (2.9 mm sleeved steel by default), checking
+    the wire against ``obstacles`` (the names :meth:`collision` gives) with ``clearance``."""
 
     wire_radius: float = 0.00145
+    obstacles: frozenset[str] = OBSTACLES
+    clearance: float = CLEARANCE
 
     @property
     def radius(self) -> float:
@@ -146,14 +150,16 @@ class Bender:
     def collision(self, points: np.ndarray, s: np.ndarray, position: float, turn: float, roller: float) -> str:
         """What the placed wire runs into, with the bending roller at ``roller`` rad, or ""."""
         r_w = self.wire_radius
-        if np.any(points[:, 2] < -BODY_HEIGHT + r_w):
+        if "table" in self.obstacles and np.any(points[:, 2] < -BODY_HEIGHT + r_w):
             return "the wire hits the table"
         over_body = np.all(np.abs(points[:, :2]) < BODY_HALF, axis=1)
-        if np.any(over_body & (points[:, 2] < r_w)):
+        if "body" in self.obstacles and np.any(over_body & (points[:, 2] < r_w)):
             return "the wire hits the machine's body"
         band = (points[:, 2] > -r_w) & (points[:, 2] < PILLAR_HEIGHT + r_w)
         for name, (centre, radius) in self.rollers(roller).items():
-            inside = band & (np.linalg.norm(points[:, :2] - centre, axis=1) < radius + r_w - CLEARANCE)
+            if name not in self.obstacles:
+                continue
+            inside = band & (np.linalg.norm(points[:, :2] - centre, axis=1) < radius + r_w - self.clearance)
             if inside.any():
                 where = s[inside][0]
                 return f"the wire {where * 1e3:.1f} mm along it runs into the {name}"
