@@ -26,6 +26,7 @@ from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.document import MAX_DEPTH, Item
 from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.ports import REQUIRED, Port, convert_text
+from shokunin.runtime.script import Script
 
 if TYPE_CHECKING:
     from shokunin.runtime.loader import NodeSpec, TreeSpec
@@ -53,6 +54,9 @@ BTCPP_BUILTINS = {
     "AlwaysFailure",
     "SetBlackboard",
     "Sleep",
+    "Script",
+    "ScriptCondition",
+    "Precondition",
 }
 CPP_TYPES = {"str": "std::string", "path": "std::string", "float": "double", "int": "int", "bool": "bool"}
 
@@ -188,6 +192,8 @@ def _port_text(binding: Binding, port: Port) -> str:
     """A port's value as attribute text that reads back as the same value: a reference or a
     string as written (its ``{{`` escapes kept), other literals as JSON with their braces escaped.
     A string for an ``any`` port is quoted where the reader would parse it as something else."""
+    if isinstance(binding.literal, Script):
+        return binding.literal.btcpp_text()
     written = binding.written
     if isinstance(written, str) and (binding.key is not None or port.type is not object or _reads_as_text(binding)):
         return written

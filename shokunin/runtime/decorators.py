@@ -23,9 +23,11 @@ from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
 from shokunin.runtime.blackboard import Binding
+from shokunin.runtime.errors import PortError
 from shokunin.runtime.node import Node
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
+from shokunin.runtime.script import Script
 
 
 class Decorator(Node):
@@ -186,6 +188,42 @@ class Timeout(_OwnTick):
         if self.context.clock() >= self.deadline:
             self.feedback_message = f"timed out after {self.get('seconds'):g} s"
             self.stop(Status.FAILURE)  # py_trees' Decorator.stop halts the running child
+        else:
+            yield from self.decorated.tick()
+            if self.decorated.status == Status.RUNNING:
+                self.status = Status.RUNNING
+            else:
+                self.stop(self.decorated.status)
+        yield self
+
+
+PRECONDITION_ELSE = ("SUCCESS", "FAILURE", "RUNNING")
+
+
+@register
+class Precondition(_OwnTick):
+    """Tick the child when the script ``if`` holds as it starts; while the child runs the script
+    is not checked again. When it does not hold, return ``else`` without ticking the child. (BT.CPP
+    keeps "started" across a halt; here a halted child is checked again when next started.)"""
+
+    PORTS = (
+        In("if", Script, doc="the condition, a script"),
+        In("else", str, "FAILURE", "status when it does not hold: SUCCESS, FAILURE or RUNNING"),
+    )
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        return cls.check_choice(ports, "else", PRECONDITION_ELSE)
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.decorated.status != Status.RUNNING and not self.run_script("if", test=True):
+            verdict = self.get("else")
+            if verdict not in PRECONDITION_ELSE:
+                raise PortError(f"{self.path}: else {verdict!r} is not one of {', '.join(PRECONDITION_ELSE)}")
+            if verdict == "RUNNING":
+                self.status = Status.RUNNING
+            else:
+                self.stop(Status[verdict])
         else:
             yield from self.decorated.tick()
             if self.decorated.status == Status.RUNNING:

@@ -1,7 +1,8 @@
 """Generic leaves every tree may use; the control-node tests are written with them.
 
 Where BehaviorTree.CPP has a built-in of the same name (AlwaysSuccess, AlwaysFailure,
-SetBlackboard, Sleep) the ports are BT.CPP's, so BT.CPP XML using them runs unchanged.
+SetBlackboard, Sleep, Script, ScriptCondition) the ports are BT.CPP's, so BT.CPP XML using them
+runs unchanged.
 """
 
 from __future__ import annotations
@@ -11,9 +12,10 @@ import abc
 from py_trees.common import Status
 
 from shokunin.runtime.blackboard import Binding
-from shokunin.runtime.node import Action
+from shokunin.runtime.node import Action, Condition
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
+from shokunin.runtime.script import Script as Code
 
 
 @register
@@ -125,3 +127,27 @@ class Log(Action):
     def update(self) -> Status:
         self.context.emit("log", node=self.path, message=self.get("message"))
         return Status.SUCCESS
+
+
+@register
+class Script(Action):
+    """Run ``code`` (BT.CPP's scripting language, docs/tree-authoring.md): assignments and
+    arithmetic on blackboard entries, such as ``count := count + 1``; SUCCESS. A script that
+    cannot run (an entry unset or of the wrong type) ends the run with the error."""
+
+    PORTS = (In("code", Code, doc="statements separated by ';'"),)
+
+    def update(self) -> Status:
+        self.run_script("code")
+        return Status.SUCCESS
+
+
+@register
+class ScriptCondition(Condition):
+    """SUCCESS when ``code``'s last statement is true (a number other than 0, a non-empty
+    string), such as ``{attempts} < 3 && !{done}``; FAILURE otherwise."""
+
+    PORTS = (In("code", Code, doc="statements separated by ';', the last one tested"),)
+
+    def check(self) -> bool:
+        return self.run_script("code", test=True)

@@ -30,6 +30,7 @@ from shokunin.runtime.btcpp_xml import read_xml
 from shokunin.runtime.document import MAX_BYTES, MAX_DEPTH, Item, read_yaml, wrap
 from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.ports import Port, convert, convert_text, type_name
+from shokunin.runtime.script import Script, ScriptSyntaxError, compile_script
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent  # the shokunin package: trees/, scenes/, data/
 BUILTIN_TREES = PACKAGE_DIR / "trees"
@@ -565,6 +566,8 @@ class _Loader:
         item = substituted
         value = item.value if isinstance(item.value, str) else item.plain()
         what = f"{head}port '{port.name}'"
+        if port.type is Script:
+            return self.script(value, item.loc, path, what, scope)
         if isinstance(value, str):
             ref = _REF.fullmatch(value)
             if ref is not None:
@@ -604,6 +607,15 @@ class _Loader:
                 return None
         written = item.value if isinstance(item.value, str) else item.plain()
         return Binding(literal=literal, written=written, given=True)
+
+    def script(self, code: Any, loc: Location, path: str, what: str, scope: _Scope) -> Binding | None:
+        """A script port: compiled now, its entry names resolved through the scope."""
+        try:
+            compiled = compile_script(code if isinstance(code, str) else str(code), scope.resolve)
+        except ScriptSyntaxError as exc:
+            self.problem(loc, path, f"{what}: {exc} of {code!r}")
+            return None
+        return Binding(literal=compiled, written=code, given=True)
 
     def find_path(self, text: str, base: Path, port: Port, loc: Location, path: str, what: str) -> Path | None:
         try:

@@ -25,6 +25,7 @@ from shokunin.runtime.blackboard import Binding, Blackboard
 from shokunin.runtime.context import RunContext
 from shokunin.runtime.errors import PortError
 from shokunin.runtime.ports import Port, accepts, type_name
+from shokunin.runtime.script import ScriptError
 
 _NO_DEFAULT: Any = object()
 
@@ -121,6 +122,15 @@ class Node:
                 f"entry '{binding.key}' holds {type(value).__name__} {value!r}"
             )
         return value
+
+    def run_script(self, port: str, test: bool = False) -> Any:
+        """Run the script a port holds on the blackboard: its value, or with ``test`` whether it
+        holds; an error names the node and the script."""
+        script = self._bindings[port].literal
+        try:
+            return script.holds(self._blackboard.entries) if test else script.run(self._blackboard.entries)
+        except ScriptError as exc:
+            raise ScriptError(f"{self.path}: {port} {script.text!r}: {exc}") from None
 
     def set(self, port: str, value: Any) -> None:
         """Write an output port to its blackboard entry (a no-op when the port is not connected)."""
