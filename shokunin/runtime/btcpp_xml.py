@@ -221,6 +221,7 @@ def _attributes(spec: NodeSpec, xml_id: str | None) -> dict[str, str]:
             attrs["msec"] = str(max(1, round(binding.literal * 1000)))  # BT.CPP: whole milliseconds
         else:
             attrs[port_name] = _port_text(binding, spec.cls.PORT_MAP[port_name])
+    attrs.update({key: script.btcpp_text() for key, script in spec.conditions.items()})
     if spec.subtree is not None:
         attrs.update({key: attribute_text(value) for key, value in spec.subtree.remaps.items()})
         if spec.subtree.autoremap:

@@ -23,6 +23,8 @@ def _build(spec: NodeSpec, context: RunContext) -> Behaviour:
     else:
         behaviour = spec.cls(spec.name, children)
     behaviour.bind(spec.path, spec.ports, context)
+    if spec.conditions:
+        behaviour.add_conditions(spec.conditions)
     if spec.subtree is not None:
         for key, value in spec.subtree.seeds.items():  # BT.CPP sets literal remaps once, at creation
             context.blackboard.write(key, value)

@@ -29,6 +29,7 @@ from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.btcpp_xml import read_xml
 from shokunin.runtime.document import MAX_BYTES, MAX_DEPTH, Item, read_yaml, wrap
 from shokunin.runtime.errors import LoadError, Location, Problem
+from shokunin.runtime.node import CONDITIONS, NEEDS_SKIPPED
 from shokunin.runtime.ports import Port, convert, convert_text, type_name
 from shokunin.runtime.script import Script, ScriptSyntaxError, compile_script
 
@@ -68,6 +69,7 @@ class NodeSpec:
     ports: dict[str, Binding]
     children: list[NodeSpec]
     subtree: SubtreeUse | None = None
+    conditions: dict[str, Script] = field(default_factory=dict)  # _failureIf, _onSuccess … (node.CONDITIONS)
 
     def walk(self):
         yield self
@@ -513,6 +515,7 @@ class _Loader:
                         child_items = list(opts[key].value)
                 else:
                     child_items = [opts[key]]
+        conditions = self.conditions(opts, head, path, scope, source)
         ports = self.bind_ports(cls, head, options, path, loc, scope, source)
         siblings = _Siblings()
         children = [self.node(c, scope, path, source, stack, depth + 1, siblings) for c in child_items]
@@ -521,17 +524,39 @@ class _Loader:
                 self.problem(loc, path, f"{node_type} takes exactly one child (option 'child')")
             else:
                 self.problem(loc, path, f"{node_type} needs at least {least} child (option 'children')")
-        if ports is None or any(c is None for c in children):
+        if ports is None or conditions is None or any(c is None for c in children):
             return None
         for message in cls.check_ports(ports, len(children)):
             self.problem(loc, path, f"{head}{message}")
-        return NodeSpec(node_type, cls, name, path, loc, ports, children)  # type: ignore[arg-type]
+        return NodeSpec(node_type, cls, name, path, loc, ports, children, conditions=conditions)  # type: ignore[arg-type]
+
+    def conditions(self, opts: dict[str, Item], head: str, path: str, scope: _Scope, source: _Source):
+        """A node's pre- and post-conditions (``_failureIf`` …), compiled; None if one is wrong."""
+        found: dict[str, Script] = {}
+        ok = True
+        for key in NEEDS_SKIPPED:
+            if key in opts:
+                self.problem(opts[key].loc, path, f"{head}'{key}' needs BT.CPP's SKIPPED status, not supported yet")
+                ok = False
+        for key in CONDITIONS:
+            if key in opts:
+                substituted, _ = self.substitute(opts[key], source.file.parent, path)
+                binding = (
+                    None
+                    if substituted is None
+                    else self.script(substituted.value, substituted.loc, path, f"{head}'{key}'", scope)
+                )
+                if binding is None:
+                    ok = False
+                else:
+                    found[key] = binding.literal
+        return found if ok else None
 
     def bind_ports(self, cls, head, options, path, loc, scope, source) -> dict[str, Binding] | None:
         bindings: dict[str, Binding] = {}
         ok = True
         for key, item in options.value.items():
-            if key in STRUCTURE_KEYS or not isinstance(key, str):
+            if key in STRUCTURE_KEYS or key in CONDITIONS or key in NEEDS_SKIPPED or not isinstance(key, str):
                 continue
             port = cls.PORT_MAP.get(key)
             if port is None:
@@ -660,7 +685,9 @@ class _Loader:
                     autoremap = convert_text(flag.value, bool) if flag.textual else convert(flag.value, bool)
             except ValueError as exc:
                 self.problem(flag.loc, path, f"SubTree: '_autoremap': {exc}")
-        remap_items = {k: v for k, v in opts.items() if k not in ("id", "file", "name", "_autoremap")}
+        conditions = self.conditions(opts, "SubTree: ", path, scope, source)
+        options = ("id", "file", "name", "_autoremap", *CONDITIONS, *NEEDS_SKIPPED)
+        remap_items = {k: v for k, v in opts.items() if k not in options}
 
         body = self.subtree_body(kind, ref_item, source, path)
         if body is None:
@@ -716,7 +743,9 @@ class _Loader:
             autoremap=autoremap,
             seeds={inner.prefix + key: value for key, value in seeds.items()},
         )
-        return NodeSpec("SubTree", cls, name, path, loc, {}, [child], use)
+        if conditions is None:
+            return None
+        return NodeSpec("SubTree", cls, name, path, loc, {}, [child], use, conditions)
 
     def subtree_body(
         self, kind: str, ref: Item, source: _Source, path: str

@@ -25,9 +25,14 @@ from shokunin.runtime.blackboard import Binding, Blackboard
 from shokunin.runtime.context import RunContext
 from shokunin.runtime.errors import PortError
 from shokunin.runtime.ports import Port, accepts, type_name
-from shokunin.runtime.script import ScriptError
+from shokunin.runtime.script import Script, ScriptError
 
 _NO_DEFAULT: Any = object()
+# BT.CPP 4's conditions any node takes, checked in this order as it starts: the status it then returns
+PRE_CONDITIONS = {"_failureIf": Status.FAILURE, "_successIf": Status.SUCCESS}
+POST_CONDITIONS = {Status.SUCCESS: "_onSuccess", Status.FAILURE: "_onFailure"}  # and "_post", "_onHalted"
+CONDITIONS = (*PRE_CONDITIONS, *POST_CONDITIONS.values(), "_post", "_onHalted")
+NEEDS_SKIPPED = ("_skipIf", "_while")  # BT.CPP's SKIPPED status, which this runtime does not have yet
 
 
 class Node:
@@ -126,11 +131,54 @@ class Node:
     def run_script(self, port: str, test: bool = False) -> Any:
         """Run the script a port holds on the blackboard: its value, or with ``test`` whether it
         holds; an error names the node and the script."""
-        script = self._bindings[port].literal
+        return self._run(self._bindings[port].literal, port, test)
+
+    def _run(self, script: Script, label: str, test: bool) -> Any:
         try:
             return script.holds(self._blackboard.entries) if test else script.run(self._blackboard.entries)
         except ScriptError as exc:
-            raise ScriptError(f"{self.path}: {port} {script.text!r}: {exc}") from None
+            raise ScriptError(f"{self.path}: {label} {script.text!r}: {exc}") from None
+
+    def add_conditions(self, conditions: dict[str, Script]) -> None:
+        """BT.CPP 4's pre- and post-conditions (``PRE_CONDITIONS``, ``POST_CONDITIONS``), wrapped
+        round this node's own tick and stop: a pre-condition that holds as the node starts
+        decides its status without ticking it; the post-condition scripts run as it finishes
+        (before its parent sees the result) or, ``_onHalted``, when it is halted."""
+        tick, stop = self.tick, self.stop
+
+        def conditioned_tick():
+            verdict = None
+            if self.status != Status.RUNNING:
+                for name, status in PRE_CONDITIONS.items():
+                    if name in conditions and self._run(conditions[name], name, True):
+                        verdict = status
+                        break
+            if verdict is not None:
+                self.status = verdict
+                self._finished(conditions)
+                yield self
+                return
+            for node in tick():
+                if node is self:
+                    self._finished(conditions)
+                yield node
+
+        def conditioned_stop(new_status: Status) -> None:
+            halted = new_status == Status.INVALID and self.status == Status.RUNNING
+            stop(new_status)
+            if halted and "_onHalted" in conditions:
+                self._run(conditions["_onHalted"], "_onHalted", False)
+
+        self.tick = conditioned_tick
+        self.stop = conditioned_stop
+
+    def _finished(self, conditions: dict[str, Script]) -> None:
+        """The post-conditions of a node that just returned SUCCESS or FAILURE."""
+        if self.status not in (Status.SUCCESS, Status.FAILURE):
+            return
+        for name in (POST_CONDITIONS[self.status], "_post"):
+            if name in conditions:
+                self._run(conditions[name], name, False)
 
     def set(self, port: str, value: Any) -> None:
         """Write an output port to its blackboard entry (a no-op when the port is not connected)."""

@@ -290,3 +290,119 @@ def test_scripts_load_from_bt_cpp_xml_and_are_written_back_as_bt_cpp_reads_them(
     again = Harness(written, tmp_path / "again", name="back.xml")
     assert again.tick() == Status.SUCCESS
     assert again.context.blackboard.entries == h.context.blackboard.entries
+
+
+def test_failure_if_and_success_if_decide_a_starting_node_without_ticking_it(tmp_path):
+    h = make(
+        tmp_path,
+        """
+        Sequence:
+          children:
+            - Scripted: {name: gated, script: [SUCCESS], _failureIf: "blocked", _successIf: "done"}
+            - Scripted: {name: long, script: [RUNNING, RUNNING, SUCCESS], _failureIf: "stop"}
+        """,
+    )
+    bb = h.context.blackboard
+    gated, long = h["Sequence/gated"], h["Sequence/long"]
+    for key, value in {"blocked": True, "done": True, "stop": False}.items():
+        bb.write(key, value)
+    assert h.tick() == Status.FAILURE and gated.ticks == 0  # _failureIf is checked first
+    bb.write("blocked", False)
+    assert h.tick() == Status.RUNNING and gated.ticks == 0 and long.ticks == 1  # _successIf
+    bb.write("stop", True)  # not checked again while the node runs
+    assert h.tick() == Status.RUNNING and long.ticks == 2
+    assert h.tick() == Status.SUCCESS and long.ticks == 3
+    assert h.tick() == Status.FAILURE and long.ticks == 3  # checked as it starts again
+
+
+def test_post_conditions_run_as_a_node_finishes_before_its_parent_goes_on(tmp_path):
+    h = make(
+        tmp_path,
+        """
+        Sequence:
+          children:
+            - Script: {code: "wins := 0; losses := 0; ends := 0"}
+            - Fallback:
+                children:
+                  - Scripted: {name: try, script: [RUNNING, FAILURE], _onFailure: "losses += 1", _post: "ends += 1"}
+                  - Scripted: {name: other, script: [SUCCESS], _onSuccess: "wins += 1", _post: "ends += 1"}
+            - ScriptCondition: {code: "wins == 1 && losses == 1 && ends == 2"}
+            - Scripted: {name: refused, script: [SUCCESS], _failureIf: "true", _onFailure: "losses += 10"}
+        """,
+    )
+    assert h.tick() == Status.RUNNING
+    assert h.context.blackboard.entries["ends"] == 0  # RUNNING is not finished
+    assert h.tick() == Status.FAILURE  # the last child refused by its _failureIf ...
+    assert h.context.blackboard.entries == {"wins": 1, "losses": 11, "ends": 2}  # ... ran its _onFailure
+
+
+def test_on_halted_runs_when_a_running_node_is_halted_only(tmp_path):
+    h = make(
+        tmp_path,
+        """
+        ReactiveSequence:
+          children:
+            - ScriptCondition: {code: "{go}"}
+            - Scripted: {name: work, script: [RUNNING, SUCCESS], _onHalted: "halts := halts + 1", _post: "posts := 1"}
+        """,
+    )
+    bb = h.context.blackboard
+    bb.write("go", True)
+    bb.write("halts", 0)
+    assert h.tick() == Status.RUNNING
+    bb.write("go", False)
+    assert h.tick() == Status.FAILURE and bb.read("halts") == 1 and not bb.has("posts")
+    bb.write("go", True)
+    assert h.tick() == Status.RUNNING and h.tick() == Status.SUCCESS
+    assert bb.read("halts") == 1 and bb.read("posts") == 1
+
+
+def test_conditions_on_a_subtree_read_the_parent_s_entries(tmp_path):
+    text = tree_text(
+        """
+        Sequence:
+          children:
+            - Script: {code: "skip := true; after := 0"}
+            - SubTree: {id: inner, _successIf: "skip", _post: "after := 1"}
+        """,
+        extra="""
+        subtrees:
+          inner:
+            root:
+              AlwaysFailure
+        """,
+    )
+    h = Harness(text, tmp_path)
+    assert h.tick() == Status.SUCCESS and h.context.blackboard.entries == {"skip": True, "after": 1}
+
+
+def test_conditions_that_need_skipped_or_do_not_parse_are_load_errors(tmp_path):
+    text = tree_text(
+        """
+        Sequence:
+          children:
+            - AlwaysSuccess: {_skipIf: "a"}
+            - AlwaysSuccess: {_onSuccess: "a :="}
+        """
+    )
+    (tmp_path / "tree.yaml").write_text(text)
+    with pytest.raises(LoadError) as caught:
+        Harness(text, tmp_path)
+    messages = [problem.message for problem in caught.value.problems]
+    assert any("'_skipIf' needs BT.CPP's SKIPPED status" in m for m in messages)
+    assert any("'_onSuccess': column 5: expected a value" in m for m in messages)
+
+
+def test_conditions_are_read_from_and_written_to_bt_cpp_xml(tmp_path):
+    xml = """<root BTCPP_format="4" main_tree_to_execute="t">
+      <BehaviorTree ID="t">
+        <Sequence>
+          <Script code="n := 0" />
+          <AlwaysFailure _successIf="{n} == 0" _onSuccess="n += 1" />
+        </Sequence>
+      </BehaviorTree>
+    </root>"""
+    h = Harness(xml, tmp_path, name="tree.xml")
+    assert h.tick() == Status.SUCCESS and h.context.blackboard.entries == {"n": 1}
+    written = to_xml(h.spec)
+    assert '_successIf="n == 0"' in written and '_onSuccess="n += 1"' in written
