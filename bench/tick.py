@@ -7,6 +7,11 @@ The tree: a ReactiveSequence of 9 ReactiveSequences of 10 ReactiveSequences of 1
 (1,000 nodes); every leaf succeeds but the last, which keeps running, so every tick visits
 every node. The two trees are ticked in alternating rounds and the median round is compared.
 Goal: tick ratio shokunin/py_trees <= 1.3, load under 0.5 s.
+
+Scripts: the same shape with every leaf a ScriptCondition (``count < limit``) under a
+pre-condition (``_failureIf: stop``), the last an AlwaysRunning under the same pre-condition,
+against the same tree written with Python leaves that read the same entries and decide the same.
+Goal: ``script_tick_ratio`` <= 1.5.
 """
 
 from __future__ import annotations
@@ -21,11 +26,15 @@ from pathlib import Path
 
 import py_trees
 import yaml
+from py_trees.common import Status
 
 from shokunin.runtime.build import build
 from shokunin.runtime.context import RunContext
 from shokunin.runtime.journal import Journal
 from shokunin.runtime.loader import load_tree
+from shokunin.runtime.node import Action, Condition
+from shokunin.runtime.ports import In
+from shokunin.runtime.registry import register
 
 GROUPS, SUBGROUPS, LEAVES = 9, 10, 10
 
@@ -35,15 +44,57 @@ def leaf_name(g: int, s: int, leaf: int) -> str:
     return "AlwaysRunning" if last else "AlwaysSuccess"
 
 
-def yaml_tree() -> str:
+@register
+class BelowLimitUnlessStopped(Condition):
+    """The Python leaf a script replaces: FAILURE when ``stop``, else ``count < limit``."""
+
+    PORTS = (In("count", int), In("limit", int), In("stop", bool))
+
+    def check(self) -> bool:
+        return not self.get("stop") and self.get("count") < self.get("limit")
+
+
+@register
+class RunningUnlessStopped(Action):
+    """RUNNING, or FAILURE when ``stop``."""
+
+    PORTS = (In("stop", bool),)
+
+    def update(self) -> Status:
+        return Status.FAILURE if self.get("stop") else Status.RUNNING
+
+
+PYTHON_LEAVES = {
+    "AlwaysSuccess": {"BelowLimitUnlessStopped": {"count": "{count}", "limit": "{limit}", "stop": "{stop}"}},
+    "AlwaysRunning": {"RunningUnlessStopped": {"stop": "{stop}"}},
+}
+SCRIPT_LEAVES = {
+    "AlwaysSuccess": {"ScriptCondition": {"code": "count < limit", "_failureIf": "stop"}},
+    "AlwaysRunning": {"AlwaysRunning": {"_failureIf": "stop"}},
+}
+
+
+def yaml_tree(leaves_as: dict | None = None) -> str:
+    """The benchmark tree; with ``leaves_as``, each leaf type replaced by that node."""
     groups = []
     for g in range(GROUPS):
         subgroups = []
         for s in range(SUBGROUPS):
-            leaves = [{leaf_name(g, s, leaf): {"name": f"leaf{leaf}"}} for leaf in range(LEAVES)]
+            leaves = [leaf(leaf_name(g, s, n), f"leaf{n}", leaves_as) for n in range(LEAVES)]
             subgroups.append({"ReactiveSequence": {"name": f"s{s}", "children": leaves}})
         groups.append({"ReactiveSequence": {"name": f"g{g}", "children": subgroups}})
-    return yaml.safe_dump({"tree": "bench", "root": {"ReactiveSequence": {"name": "root", "children": groups}}})
+    root = {"ReactiveSequence": {"name": "root", "children": groups}}
+    if leaves_as is not None:  # the entries the leaves read, set first
+        setup = {"Script": {"code": "count := 1; limit := 10; stop := false"}}
+        root = {"Sequence": {"name": "top", "children": [setup, root]}}
+    return yaml.safe_dump({"tree": "bench", "root": root})
+
+
+def leaf(kind: str, name: str, leaves_as: dict | None) -> dict:
+    if leaves_as is None:
+        return {kind: {"name": name}}
+    ((node_type, options),) = leaves_as[kind].items()
+    return {node_type: {"name": name, **options}}
 
 
 def plain_py_trees() -> py_trees.behaviour.Behaviour:
@@ -116,7 +167,22 @@ def main() -> None:
             print(f"round {r + 1}: " + "  ".join(f"{n} {rounds[n][-1] * 1e3:.3f} ms" for n in trees))
         journal.close()
 
+        script_rounds = {"python leaves": [], "scripts": []}
+        script_trees = {}
+        for name, leaves_as in (("python leaves", PYTHON_LEAVES), ("scripts", SCRIPT_LEAVES)):
+            tree_path = Path(folder) / f"{name.replace(' ', '_')}.yaml"
+            tree_path.write_text(yaml_tree(leaves_as))
+            script_trees[name] = py_trees.trees.BehaviourTree(build(load_tree(tree_path), RunContext()))
+            per_tick_s(script_trees[name], 20)
+        for _ in range(args.rounds):
+            for name, tree in script_trees.items():
+                script_rounds[name].append(per_tick_s(tree, args.ticks))
+        for name, tree in script_trees.items():
+            assert tree.root.status == Status.RUNNING, f"{name}: the tree should keep running"
+
     median = {name: statistics.median(times) for name, times in rounds.items()}
+    script_median = {name: statistics.median(times) for name, times in script_rounds.items()}
+    script_ratio = script_median["scripts"] / script_median["python leaves"]
     ratio = median["shokunin"] / median["py_trees"]
     ratio_journal = median["shokunin+journal"] / median["py_trees"]
     print(
@@ -124,6 +190,10 @@ def main() -> None:
         f"-> ratio {ratio:.3f} (goal <= 1.3); with journal {ratio_journal:.3f}"
     )
     print(f"load {load_s:.3f} s (goal < 0.5 s), build {build_s:.3f} s")
+    print(
+        f"scripts and pre-conditions on every leaf: {script_median['scripts'] * 1e3:.3f} ms a tick, the same with"
+        f" Python leaves {script_median['python leaves'] * 1e3:.3f} ms -> ratio {script_ratio:.3f} (goal <= 1.5)"
+    )
     result = {
         "nodes": nodes,
         "tick_ratio_vs_py_trees": round(ratio, 4),
@@ -132,6 +202,7 @@ def main() -> None:
         "py_trees_us_per_node": round(median["py_trees"] / nodes * 1e6, 4),
         "load_s": round(load_s, 4),
         "build_s": round(build_s, 4),
+        "script_tick_ratio": round(script_ratio, 4),
     }
     print("RESULT " + json.dumps(result))
 
