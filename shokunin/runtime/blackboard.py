@@ -54,3 +54,6 @@ class Blackboard:
 
     def write(self, key: str, value: Any) -> None:
         self.entries[key] = value
+
+    def remove(self, key: str) -> None:
+        self.entries.pop(key, None)

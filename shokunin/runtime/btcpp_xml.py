@@ -57,6 +57,17 @@ BTCPP_BUILTINS = {
     "Script",
     "ScriptCondition",
     "Precondition",
+    "IfThenElse",
+    "WhileDoElse",
+    "Switch2",
+    "Switch3",
+    "Switch4",
+    "Switch5",
+    "Switch6",
+    "ParallelAll",
+    "KeepRunningUntilFailure",
+    "Delay",
+    "UnsetBlackboard",
 }
 CPP_TYPES = {"str": "std::string", "path": "std::string", "float": "double", "int": "int", "bool": "bool"}
 

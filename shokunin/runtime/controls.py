@@ -5,8 +5,9 @@ like BT.CPP's ``Sequence``/``Fallback`` with ``memory=True`` (resume at the runn
 over after a result) and like ``ReactiveSequence``/``ReactiveFallback`` with ``memory=False``
 (re-tick earlier children each tick and halt a running later child when an earlier one decides),
 so those four are py_trees' classes under BT.CPP's names. ``SequenceWithMemory`` (resume at the
-failed child) and ``Parallel`` (success/failure thresholds, finished children not re-ticked)
-have no py_trees equivalent and are written here on py_trees' ``Composite``.
+failed child), ``Parallel`` (success/failure thresholds, finished children not re-ticked),
+``ParallelAll``, ``IfThenElse``, ``WhileDoElse`` and ``Switch2`` … ``Switch6`` have no py_trees
+equivalent and are written here on py_trees' ``Composite``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.node import Node
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
+from shokunin.runtime.script import ENUMS, EQUAL_TOLERANCE
 
 
 class Control(Node):
@@ -156,3 +158,196 @@ class Parallel(Control, py_trees.composites.Composite):
             if child.status == Status.RUNNING:
                 child.stop(Status.INVALID)
         self.stop(status)
+
+
+class _Branches(Control, py_trees.composites.Composite):
+    """A condition (the first child), the branch for its SUCCESS and, optionally, the one for
+    its FAILURE (without it, FAILURE)."""
+
+    CHILDREN = (2, 3)
+
+    def __init__(self, name: str, children: list[Behaviour]):
+        super().__init__(name=name, children=children)
+
+    def _halt(self, index: int) -> None:
+        if index < len(self.children) and self.children[index].status == Status.RUNNING:
+            self.children[index].stop(Status.INVALID)
+
+
+@register
+class IfThenElse(_Branches):
+    """Tick the first child; on SUCCESS tick the second, on FAILURE the third (or fail without
+    one). A running branch is resumed without ticking the condition again."""
+
+    def __init__(self, name: str, children: list[Behaviour]):
+        super().__init__(name, children)
+        self.branch = 0
+
+    def initialise(self) -> None:
+        self.branch = 0
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        if self.branch == 0:
+            condition = self.children[0]
+            yield from condition.tick()
+            if condition.status == Status.RUNNING:
+                self.status = Status.RUNNING
+                yield self
+                return
+            if condition.status == Status.SUCCESS:
+                self.branch = 1
+            elif len(self.children) == 3:
+                self.branch = 2
+            else:
+                self.stop(Status.FAILURE)
+                yield self
+                return
+        chosen = self.children[self.branch]
+        yield from chosen.tick()
+        if chosen.status == Status.RUNNING:
+            self.status = Status.RUNNING
+        else:
+            self.branch = 0
+            self.stop(chosen.status)
+        yield self
+
+
+@register
+class WhileDoElse(_Branches):
+    """Tick the first child every tick: while it succeeds tick the second, while it fails the
+    third (or fail without one); when the condition changes, the branch running is halted."""
+
+    def tick(self) -> Iterator[Behaviour]:
+        condition = self.children[0]
+        yield from condition.tick()
+        if condition.status == Status.RUNNING:
+            self.status = Status.RUNNING
+            yield self
+            return
+        if condition.status == Status.SUCCESS:
+            self._halt(2)
+            chosen = self.children[1]
+        else:
+            self._halt(1)
+            if len(self.children) == 2:
+                self.stop(Status.FAILURE)
+                yield self
+                return
+            chosen = self.children[2]
+        yield from chosen.tick()
+        if chosen.status == Status.RUNNING:
+            self.status = Status.RUNNING
+        else:
+            self.stop(chosen.status)
+        yield self
+
+
+def cases_match(variable: object, case: object) -> bool:
+    """BT.CPP's Switch test: the same text, or the same number (an enum name read as its value)."""
+    texts = [str(v).lower() if isinstance(v, bool) else str(v) for v in (variable, case)]
+    if texts[0] == texts[1]:
+        return True
+    numbers = []
+    for text in texts:
+        if text in ENUMS:
+            numbers.append(float(ENUMS[text]))
+            continue
+        try:
+            numbers.append(float(text))
+        except ValueError:
+            return False
+    return abs(numbers[0] - numbers[1]) <= EQUAL_TOLERANCE
+
+
+class _Switch(Control, py_trees.composites.Composite):
+    """Tick the child of the first ``case_i`` that ``variable`` matches (the same text, or the
+    same number; an enum name is its value), else the last child, the default. A running child
+    that another case replaces is halted."""
+
+    CASES = 0
+
+    def __init__(self, name: str, children: list[Behaviour]):
+        super().__init__(name=name, children=children)
+        self.running = -1
+
+    def initialise(self) -> None:
+        self.running = -1
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        variable = self.get("variable", default=None)
+        chosen = self.CASES  # the default
+        if variable is not None:
+            chosen = next((i for i in range(self.CASES) if cases_match(variable, self.get(f"case_{i + 1}"))), chosen)
+        if self.running not in (-1, chosen):
+            self.children[self.running].stop(Status.INVALID)
+        child = self.children[chosen]
+        yield from child.tick()
+        if child.status == Status.RUNNING:
+            self.running = chosen
+            self.status = Status.RUNNING
+        else:
+            self.running = -1
+            self.stop(child.status)
+        yield self
+
+
+for _cases in range(2, 7):
+    register(
+        type(
+            f"Switch{_cases}",
+            (_Switch,),
+            {
+                "__doc__": _Switch.__doc__ + f" {_cases} cases and the default: {_cases + 1} children.",
+                "__module__": __name__,
+                "CASES": _cases,
+                "CHILDREN": (_cases + 1, _cases + 1),
+                "PORTS": (
+                    In("variable", object, doc="the value to match; unset: the default"),
+                    *(In(f"case_{i}", object, doc=f"the value of case {i}") for i in range(1, _cases + 1)),
+                ),
+            },
+        )
+    )
+
+
+@register
+class ParallelAll(Control, py_trees.composites.Composite):
+    """Tick every unfinished child each tick until all have finished; then FAILURE if at least
+    ``max_failures`` failed (negative: counted from the number of children), else SUCCESS."""
+
+    PORTS = (In("max_failures", int, 1, "failures that fail the node; -1 = all"),)
+
+    def __init__(self, name: str, children: list[Behaviour]):
+        super().__init__(name=name, children=children)
+        self.finished: set[int] = set()
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        value = ports["max_failures"].literal
+        if ports["max_failures"].key is None and (value == 0 or abs(value) > n_children + (value < 0)):
+            return [f"max_failures {value} is impossible with {n_children} children"]
+        return []
+
+    def initialise(self) -> None:
+        self.finished.clear()
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        for index, child in enumerate(self.children):
+            if index not in self.finished:
+                yield from child.tick()
+                if child.status in (Status.SUCCESS, Status.FAILURE):
+                    self.finished.add(index)
+        if len(self.finished) < len(self.children):
+            self.status = Status.RUNNING
+        else:
+            value = self.get("max_failures")
+            threshold = max(len(self.children) + value + 1, 0) if value < 0 else value
+            failures = sum(child.status == Status.FAILURE for child in self.children)
+            self.stop(Status.FAILURE if failures >= threshold else Status.SUCCESS)
+        yield self

@@ -234,6 +234,52 @@ class Precondition(_OwnTick):
 
 
 @register
+class KeepRunningUntilFailure(_OwnTick):
+    """Run the child again each time it succeeds, returning RUNNING; FAILURE when it fails."""
+
+    def tick(self) -> Iterator[Behaviour]:
+        yield from self.decorated.tick()
+        if self.decorated.status == Status.FAILURE:
+            self.stop(Status.FAILURE)
+        else:
+            self.status = Status.RUNNING  # a success starts the child afresh on the next tick
+        yield self
+
+
+@register
+class Delay(_OwnTick):
+    """RUNNING for ``delay_msec`` after it starts, on the run's clock; then tick the child and
+    return what it returns."""
+
+    PORTS = (In("delay_msec", int, doc="how long to wait before the child, ms"),)
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+        self.end = 0.0
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        return cls.check_range(ports, "delay_msec", 0)
+
+    def initialise(self) -> None:
+        self.end = self.context.clock() + self.get("delay_msec") / 1000.0
+        self.context.wake_at(self.end)
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        if self.context.clock() < self.end:
+            self.status = Status.RUNNING
+        else:
+            yield from self.decorated.tick()
+            if self.decorated.status == Status.RUNNING:
+                self.status = Status.RUNNING
+            else:
+                self.stop(self.decorated.status)
+        yield self
+
+
+@register
 class Inverter(Decorator, py_trees.decorators.Inverter):
     """SUCCESS becomes FAILURE and FAILURE becomes SUCCESS; RUNNING passes through."""
 

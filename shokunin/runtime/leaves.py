@@ -103,6 +103,17 @@ class SetBlackboard(Action):
 
 
 @register
+class UnsetBlackboard(Action):
+    """Remove the entry ``key`` (a name, subject to SubTree remapping); SUCCESS, set or not."""
+
+    PORTS = (In("key", object, doc="entry to remove", bare_key=True),)
+
+    def update(self) -> Status:
+        self._blackboard.remove(self._bindings["key"].key)
+        return Status.SUCCESS
+
+
+@register
 class Increment(Action):
     """Add ``by`` to the number in entry ``key``; a missing entry counts from 0."""
 
@@ -151,3 +162,34 @@ class ScriptCondition(Condition):
 
     def check(self) -> bool:
         return self.run_script("code", test=True)
+
+
+@register
+class TestNode(_Delay):
+    """A stand-in for a node under test (BT.CPP's TestNode): RUNNING for ``async_delay`` ms,
+    then ``return_status``, running ``success_script`` or ``failure_script`` and then
+    ``post_script`` as it completes (not when halted)."""
+
+    PORTS = (
+        In("async_delay", int, 0, "ms it runs before completing; 0: completes when ticked"),
+        In("return_status", str, "SUCCESS", "SUCCESS or FAILURE"),
+        In("success_script", Code, None, "a script run when it succeeds"),
+        In("failure_script", Code, None, "a script run when it fails"),
+        In("post_script", Code, None, "a script run when it completes"),
+    )
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        return super().check_ports(ports, n_children) + cls.check_choice(ports, "return_status", ("SUCCESS", "FAILURE"))
+
+    def duration_s(self) -> float:
+        return self.get("async_delay") / 1000.0
+
+    def update(self) -> Status:
+        if super().update() == Status.RUNNING:
+            return Status.RUNNING
+        status = Status.SUCCESS if self.get("return_status") == "SUCCESS" else Status.FAILURE
+        for port in ("success_script" if status == Status.SUCCESS else "failure_script", "post_script"):
+            if self._bindings[port].literal is not None:
+                self.run_script(port)
+        return status
