@@ -107,8 +107,10 @@ def _parse(text: str, file: str) -> _Element:
     return top[0]
 
 
-def read_xml(text: str, file: str) -> Item:
-    """Parse BT.CPP v4 XML into the items of a tree file (``tree``, ``subtrees``, ``root``)."""
+def read_xml(text: str, file: str, needs_main: bool = True) -> Item:
+    """Parse BT.CPP v4 XML into the items of a tree file (``tree``, ``subtrees``, ``root``,
+    ``include``). A file only included (``needs_main`` false) may hold several trees and no
+    ``main_tree_to_execute``: all are then its subtrees."""
     root = _parse(text, file)
     problems: list[Problem] = []
     if root.tag != "root":
@@ -118,9 +120,16 @@ def read_xml(text: str, file: str) -> Item:
             Problem(root.loc, "", f"BTCPP_format {root.attrs['BTCPP_format']!r} is not supported (expected 4)")
         )
     trees: dict[str, Item] = {}
+    includes: list[Item] = []
     for element in root.children:
         if element.tag in ("TreeNodesModel",):
             continue  # the registry is the model; ports are checked against it
+        if element.tag == "include":
+            if set(element.attrs) != {"path"}:
+                problems.append(Problem(element.loc, "", "<include> takes exactly a 'path' (no ros_pkg)"))
+            else:
+                includes.append(Item(element.attrs["path"], element.loc, textual=True))
+            continue
         if element.tag != "BehaviorTree":
             problems.append(
                 Problem(element.loc, "", f"<{element.tag}> is not supported here (expected <BehaviorTree>)")
@@ -136,16 +145,23 @@ def read_xml(text: str, file: str) -> Item:
         else:
             trees[tree_id] = _node(element.children[0], problems)
     main = root.attrs.get("main_tree_to_execute") or (next(iter(trees)) if len(trees) == 1 else None)
-    if main is None:
+    if not trees and needs_main:
+        problems.append(Problem(root.loc, "", "no <BehaviorTree> in the file"))
+    elif main is None and needs_main:
         problems.append(Problem(root.loc, "", f"several trees ({', '.join(trees)}) and no main_tree_to_execute"))
-    elif main not in trees:
+    elif main is not None and main not in trees:
         problems.append(
             Problem(root.loc, "", f"main_tree_to_execute {main!r} names none of the trees ({', '.join(trees)})")
         )
     if problems:
         raise LoadError(problems)
     subtrees = {tid: Item({"root": node}, node.loc) for tid, node in trees.items() if tid != main}
-    return Item({"tree": Item(main, root.loc), "subtrees": Item(subtrees, root.loc), "root": trees[main]}, root.loc)
+    items = {"tree": Item(main or Path(file).stem, root.loc), "subtrees": Item(subtrees, root.loc)}
+    if main is not None:
+        items["root"] = trees[main]
+    if includes:
+        items["include"] = Item(includes, root.loc)
+    return Item(items, root.loc)
 
 
 def _node(element: _Element, problems: list[Problem]) -> Item:

@@ -36,7 +36,7 @@ from shokunin.runtime.script import Script, ScriptSyntaxError, compile_script
 PACKAGE_DIR = Path(__file__).resolve().parent.parent  # the shokunin package: trees/, scenes/, data/
 BUILTIN_TREES = PACKAGE_DIR / "trees"
 MAX_NODES = 100_000  # a subtree used inside subtrees can multiply; beyond this it is a mistake
-TOP_LEVEL_KEYS = ("tree", "description", "params", "result", "subtrees", "root")
+TOP_LEVEL_KEYS = ("tree", "description", "params", "result", "include", "subtrees", "root")
 STRUCTURE_KEYS = ("name", "children", "child")
 
 _PARAM = re.compile(r"\$\$|\$\{([^}]*)\}")
@@ -102,6 +102,7 @@ class _Source:
     root: Item | None
     result: tuple[str, ...] = ()
     parent: _Source | None = None  # the file that included this one, for subtree id lookup
+    includes: list[_Source] = field(default_factory=list)  # the files ``include`` names: their trees are ids here
 
 
 @dataclass
@@ -277,7 +278,10 @@ class _Loader:
         params = {name: self.param(name).item.plain() for name in self.params}
         return TreeSpec(source.id, source.description, source.file, params, root, source.result)
 
-    def read_source(self, file: Path, used_at: Location, parent: _Source | None) -> _Source | None:
+    def read_source(
+        self, file: Path, used_at: Location, parent: _Source | None, included: bool = False
+    ) -> _Source | None:
+        """A tree file, read once; ``included`` (by ``include``) it needs no root of its own."""
         file = file.resolve()
         if file in self.sources:
             return self.sources[file]
@@ -295,14 +299,16 @@ class _Loader:
             return None
         try:
             if file.suffix == ".xml" or text.lstrip().startswith("<"):
-                doc = read_xml(text, display)
+                doc = read_xml(text, display, needs_main=not included)
             else:
                 doc = read_yaml(text, display)
         except LoadError as exc:
             self.problems.extend(exc.problems)
             return None
-        source = self.top_level(doc, file, display, parent)
+        source = self.top_level(doc, file, display, parent, included)
         self.sources[file] = source
+        if source is not None:
+            self.include(doc.value.get("include"), source)
         if source is not None:
             for name, item in source.params.items():
                 self.params.setdefault(name, _Param(item, file.parent, display))
@@ -310,7 +316,26 @@ class _Loader:
                 self.resolve_default(name)
         return source
 
-    def top_level(self, doc: Item, file: Path, display: str, parent: _Source | None) -> _Source | None:
+    def include(self, listed: Item | None, source: _Source) -> None:
+        """The files ``include`` names (YAML) or ``<include path>`` (XML), read as sources whose
+        trees this file may use by id."""
+        if listed is None:
+            return
+        if not isinstance(listed.value, list):
+            self.problem(listed.loc, "", "'include' must be a list of tree files")
+            return
+        for item in listed.value:
+            if not isinstance(item.value, str) or not item.value:
+                self.problem(item.loc, "", f"an include is a tree file's path, got {item.plain()!r}")
+                continue
+            file = self.tree_file(item.value, item.loc, source, "")
+            included = None if file is None else self.read_source(file, item.loc, source, included=True)
+            if included is not None:
+                source.includes.append(included)
+
+    def top_level(
+        self, doc: Item, file: Path, display: str, parent: _Source | None, included: bool = False
+    ) -> _Source | None:
         if not isinstance(doc.value, dict):
             self.problem(doc.loc, "", "a tree file is a mapping with 'tree' and 'root'")
             return None
@@ -331,7 +356,7 @@ class _Loader:
                 self.problem(item.loc, "", f"'{key}' must be a mapping")
                 item = None
             mappings[key] = {str(k): v for k, v in item.value.items()} if item is not None and item.value else {}
-        if "root" not in top:
+        if "root" not in top and not included:
             self.problem(doc.loc, "", "'root' (the tree's top node) is required")
         result = top.get("result")
         result_keys: list[str] = []
@@ -753,13 +778,14 @@ class _Loader:
         """The root node item of the referenced subtree, its source file, and its identity."""
         if kind == "file":
             return self.file_body(ref.value, ref.loc, source, path)
-        for owner in self._chain(source):
+        for owner in self._visible(source):
             if ref.value in owner.subtrees:
                 break
-            if ref.value == owner.id and owner.root is not None:  # a tree naming itself (or an includer)
+            if ref.value == owner.id and owner.root is not None:  # a tree naming itself, an includer or an include
                 return owner.root, owner, (owner.file, owner.id)
         else:
-            known = sorted(set().union(*(s.subtrees for s in self._chain(source))))
+            visible = list(self._visible(source))
+            known = sorted(set().union(*(s.subtrees for s in visible)) | {s.id for s in visible if s.root is not None})
             self.problem(ref.loc, path, f"unknown subtree id '{ref.value}'{_suggest(ref.value, known)}")
             return None
         definition = owner.subtrees[ref.value]
@@ -783,6 +809,15 @@ class _Loader:
         return body, body_source, (body_source.file, ref.value)
 
     def file_body(self, text: str, loc: Location, source: _Source, path: str):
+        file = self.tree_file(text, loc, source, path)
+        included = None if file is None else self.read_source(file, loc, source)
+        if included is None or included.root is None:
+            return None
+        return included.root, included, (included.file, included.id)
+
+    def tree_file(self, text: str, loc: Location, source: _Source, path: str) -> Path | None:
+        """A tree file another names (a subtree's ``file``, an include): next to the naming file
+        or among the built-in trees, and inside the main tree's folder or a subtree root."""
         try:
             tried = [(source.file.parent / text).resolve(), (BUILTIN_TREES / text).resolve()]
         except (OSError, ValueError, RuntimeError) as exc:
@@ -801,16 +836,25 @@ class _Loader:
                 loc, path, f"subtree file {text} is outside the tree's folder and the subtree roots (--subtrees DIR)"
             )
             return None
-        included = self.read_source(file, loc, source)
-        if included is None or included.root is None:
-            return None
-        return included.root, included, (included.file, included.id)
+        return file
 
     @staticmethod
     def _chain(source: _Source | None):
         while source is not None:
             yield source
             source = source.parent
+
+    def _visible(self, source: _Source):
+        """The sources whose trees a subtree id may name from ``source``: it, the files that
+        included or used it, and every file any of them includes."""
+        seen: set[Path] = set()
+        pending = list(self._chain(source))
+        while pending:
+            owner = pending.pop(0)
+            if owner.file not in seen:
+                seen.add(owner.file)
+                yield owner
+                pending.extend(owner.includes)
 
 
 def _subtree_default_name(opts: dict[str, Item]) -> str:

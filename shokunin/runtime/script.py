@@ -23,7 +23,7 @@ from __future__ import annotations
 import enum
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from shokunin.runtime.errors import PortError
@@ -221,7 +221,7 @@ class Script:
     returns the last one's value."""
 
     text: str
-    statements: tuple[Evaluate, ...]
+    statements: tuple[Evaluate, ...] = field(compare=False)  # two compilations of one text are equal
     reads: frozenset[str]  # absolute keys it reads
     writes: frozenset[str]  # absolute keys it assigns
 
@@ -356,13 +356,13 @@ class _Parser:
                 value = entries[key]
             except KeyError:
                 raise ScriptError(f"entry '{key}' is not set") from None
-            for field in fields:
-                if isinstance(value, Mapping) and field in value:
-                    value = value[field]
-                elif not isinstance(value, Mapping) and hasattr(value, field):
-                    value = getattr(value, field)
+            for name in fields:
+                if isinstance(value, Mapping) and name in value:
+                    value = value[name]
+                elif not isinstance(value, Mapping) and hasattr(value, name):
+                    value = getattr(value, name)
                 else:
-                    raise ScriptError(f"entry '{key}' has no field '{field}'")
+                    raise ScriptError(f"entry '{key}' has no field '{name}'")
             return value
 
         return read

@@ -402,3 +402,57 @@ def test_set_values_go_through_the_tree_files_guards(tmp_path, capsys, value, me
     else:
         out = capsys.readouterr()
         assert code == 2 and re.search(message, out.out + out.err)
+
+
+LIBRARY_XML = """<root BTCPP_format="4">
+  <BehaviorTree ID="Count"><Script code="n += 1"/></BehaviorTree>
+  <BehaviorTree ID="Twice">
+    <Sequence><SubTree ID="Count" _autoremap="true"/><SubTree ID="Count" _autoremap="true"/></Sequence>
+  </BehaviorTree>
+</root>"""
+
+
+def test_included_files_lend_their_trees_by_id_in_xml_and_yaml(tmp_path):
+    """BT.CPP's ``<include path>`` (a file of several trees and no main one) and the YAML
+    ``include:``; the included file's main tree is an id too, and its own subtrees find each
+    other."""
+    (tmp_path / "lib.xml").write_text(LIBRARY_XML)
+    (tmp_path / "more.yaml").write_text("tree: bump\nroot:\n  Script: {code: 'n += 10'}\n")
+    xml = """<root BTCPP_format="4" main_tree_to_execute="Main">
+      <include path="lib.xml"/>
+      <BehaviorTree ID="Main">
+        <Sequence><Script code="n := 0"/><SubTree ID="Twice" _autoremap="true"/></Sequence>
+      </BehaviorTree>
+    </root>"""
+    h = Harness(xml, tmp_path, name="main.xml")
+    assert h.tick() == Status.SUCCESS and h.context.blackboard.entries == {"n": 2}
+    yaml_text = tree_text(
+        """
+        Sequence:
+          children:
+            - Script: {code: "n := 0"}
+            - SubTree: {id: Twice, _autoremap: true}
+            - SubTree: {id: bump, _autoremap: true}
+        """,
+        extra="include: [lib.xml, more.yaml]\n",
+    )
+    h = Harness(yaml_text, tmp_path, name="main.yaml")
+    assert h.tick() == Status.SUCCESS and h.context.blackboard.entries == {"n": 12}
+
+
+def test_bad_includes_are_load_errors_with_their_place(tmp_path):
+    (tmp_path / "lib.xml").write_text(LIBRARY_XML)
+    (tmp_path / "loop.yaml").write_text("tree: loop\ninclude: [tree.yaml]\nroot: AlwaysSuccess\n")
+    found = problems(
+        tmp_path,
+        tree_text(
+            "SubTree: {id: Twise}",
+            extra="include: [lib.xml, missing.xml, loop.yaml, ../outside.yaml, 3]\n",
+        ),
+    )
+    text = "\n".join(found)
+    assert "subtree file not found: missing.xml" in text and "subtree file not found: ../outside.yaml" in text
+    assert "an include is a tree file's path, got 3" in text
+    assert "unknown subtree id 'Twise' (expected Twice)" in text
+    assert "loop" not in text  # an include cycle is harmless: each file is read once
+    assert all(re.match(r".+:\d+:\d+: ", line) for line in found)

@@ -99,7 +99,11 @@ def test_xml_errors_carry_line_numbers_and_all_are_reported(tmp_path):
             "<root><BehaviorTree ID='A'><Sequence><SubTree ID='A'/></Sequence></BehaviorTree></root>",
             "subtree 'A' includes itself",
         ),
-        ("<root><include path='x.xml'/></root>", "<include> is not supported"),
+        ("<root><include path='x.xml'/></root>", "no <BehaviorTree> in the file"),
+        (
+            "<root><include ros_pkg='p' path='x.xml'/><BehaviorTree ID='A'><AlwaysSuccess/></BehaviorTree></root>",
+            "no ros_pkg",
+        ),
     ],
 )
 def test_bad_xml_is_a_clear_load_error(tmp_path, text, expected):
