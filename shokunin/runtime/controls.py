@@ -1,18 +1,20 @@
 """Control nodes: how a parent chooses which children to tick.
 
-The semantics are BehaviorTree.CPP v4's. py_trees' ``Sequence`` and ``Selector`` already behave
+The semantics are BehaviorTree.CPP v4's, SKIPPED included (a skipped child is passed over; a
+node whose children were all skipped is skipped). py_trees' ``Sequence`` and ``Selector`` behave
 like BT.CPP's ``Sequence``/``Fallback`` with ``memory=True`` (resume at the running child, start
 over after a result) and like ``ReactiveSequence``/``ReactiveFallback`` with ``memory=False``
-(re-tick earlier children each tick and halt a running later child when an earlier one decides),
-so those four are py_trees' classes under BT.CPP's names. ``SequenceWithMemory`` (resume at the
-failed child), ``Parallel`` (success/failure thresholds, finished children not re-ticked),
-``ParallelAll``, ``IfThenElse``, ``WhileDoElse`` and ``Switch2`` … ``Switch6`` have no py_trees
-equivalent and are written here on py_trees' ``Composite``.
+(re-tick earlier children each tick and halt a running later child when an earlier one decides);
+they are ported here, in their order of resets and halts, with SKIPPED added, which py_trees does
+not have. ``SequenceWithMemory`` (resume at the failed child), ``Parallel`` (success/failure
+thresholds, finished children not re-ticked), ``ParallelAll``, ``IfThenElse``, ``WhileDoElse``
+and ``Switch2`` … ``Switch6`` have no py_trees equivalent and are written on its ``Composite``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import ClassVar
 
 import py_trees
 from py_trees.behaviour import Behaviour
@@ -32,39 +34,128 @@ class Control(Node):
     CHILDREN = (1, None)
 
 
+class _Sequence(Control, py_trees.composites.Composite):
+    """Children in order while they succeed, a SKIPPED one passed over; SKIPPED when all were.
+    py_trees' ``Sequence`` ported (its resets and halts, in its order), SKIPPED added."""
+
+    MEMORY: ClassVar[bool] = True
+
+    def __init__(self, name: str, children: list[Behaviour]):
+        super().__init__(name=name, children=children)
+        self.index = 0
+        self.ran = False  # a child of this run was not skipped
+
+    def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
+        if self.status != Status.RUNNING:
+            for child in self.children:
+                if child.status != Status.INVALID:
+                    child.stop(Status.INVALID)
+            self.initialise()
+            self.index, self.ran = 0, False
+        elif not self.MEMORY:
+            self.index, self.ran = 0, False
+        for index in range(self.index, len(self.children)):
+            child = self.children[index]
+            self.current_child = child
+            yield from child.tick()
+            if child.skipped:
+                continue
+            self.ran = True
+            if child.status != Status.SUCCESS:
+                self.index = index
+                if not self.MEMORY:  # halt a later child left running
+                    for later in self.children[index + 1 :]:
+                        if later.status != Status.INVALID:
+                            later.stop(Status.INVALID)
+                if child.status == Status.RUNNING:
+                    self.status = Status.RUNNING
+                else:
+                    self.stop(child.status)
+                yield self
+                return
+        if self.ran:
+            self.stop(Status.SUCCESS)
+        else:
+            self.skip()
+        yield self
+
+
 @register
-class Sequence(Control, py_trees.composites.Sequence):
+class Sequence(_Sequence):
     """Tick children in order while they succeed; a RUNNING child is resumed on the next tick,
     a failure fails the sequence and the next run starts over from the first child."""
 
-    def __init__(self, name: str, children: list[Behaviour]):
-        super().__init__(name=name, memory=True, children=children)
-
 
 @register
-class ReactiveSequence(Control, py_trees.composites.Sequence):
+class ReactiveSequence(_Sequence):
     """Tick all children from the first every tick; when an earlier child fails or runs,
     a running later child is halted in the same tick."""
 
+    MEMORY = False
+
+
+class _Fallback(Control, py_trees.composites.Composite):
+    """Children in order until one succeeds, a SKIPPED one passed over; SKIPPED when all were.
+    py_trees' ``Selector`` ported (its resets and halts, in its order), SKIPPED added."""
+
+    MEMORY: ClassVar[bool] = True
+
     def __init__(self, name: str, children: list[Behaviour]):
-        super().__init__(name=name, memory=False, children=children)
+        super().__init__(name=name, children=children)
+        self.index = 0
+        self.ran = False
+
+    def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
+        if self.status != Status.RUNNING:
+            self.current_child = self.children[0]
+            self.initialise()
+            self.index, self.ran = 0, False
+        if self.MEMORY:
+            for earlier in self.children[: self.index]:
+                if earlier.status != Status.INVALID:
+                    earlier.stop(Status.INVALID)
+        else:
+            self.index, self.ran = 0, False
+        previous = self.current_child
+        for index in range(self.index, len(self.children)):
+            child = self.children[index]
+            yield from child.tick()
+            if child.skipped:
+                continue
+            self.ran = True
+            if child.status in (Status.RUNNING, Status.SUCCESS):
+                self.current_child, self.index = child, index
+                if previous is not child:  # it interrupted: halt the children after it
+                    for later in self.children[index + 1 :]:
+                        if later.status != Status.INVALID:
+                            later.stop(Status.INVALID)
+                if child.status == Status.SUCCESS:
+                    self.stop(Status.SUCCESS)
+                else:
+                    self.status = Status.RUNNING
+                yield self
+                return
+        if self.ran:
+            self.stop(Status.FAILURE)
+            self.current_child = self.children[-1]
+        else:
+            self.skip()
+        yield self
 
 
 @register
-class Fallback(Control, py_trees.composites.Selector):
+class Fallback(_Fallback):
     """Tick children in order until one succeeds; a RUNNING child is resumed on the next tick."""
 
-    def __init__(self, name: str, children: list[Behaviour]):
-        super().__init__(name=name, memory=True, children=children)
-
 
 @register
-class ReactiveFallback(Control, py_trees.composites.Selector):
+class ReactiveFallback(_Fallback):
     """Tick children from the first every tick until one succeeds; when an earlier child succeeds
     or runs, a running later child is halted in the same tick."""
 
-    def __init__(self, name: str, children: list[Behaviour]):
-        super().__init__(name=name, memory=False, children=children)
+    MEMORY = False
 
 
 @register
@@ -77,12 +168,17 @@ class SequenceWithMemory(Control, py_trees.composites.Composite):
         self.resume_index = 0
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
+        ran = self.resume_index > 0
         for index in range(self.resume_index, len(self.children)):
             child = self.children[index]
             self.current_child = child
             yield from child.tick()
+            if child.skipped:
+                continue
+            ran = True
             if child.status == Status.RUNNING:
                 self.resume_index = index
                 self.status = Status.RUNNING
@@ -94,7 +190,10 @@ class SequenceWithMemory(Control, py_trees.composites.Composite):
                 yield self
                 return
         self.resume_index = 0
-        self.stop(Status.SUCCESS)
+        if ran:
+            self.stop(Status.SUCCESS)
+        else:
+            self.skip()
         yield self
 
 
@@ -130,14 +229,17 @@ class Parallel(Control, py_trees.composites.Composite):
         self.finished.clear()
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
         need_success = self._threshold("success_count")
         need_failure = self._threshold("failure_count")
+        skipped = 0
         for index, child in enumerate(self.children):
             if index in self.finished:
                 continue
             yield from child.tick()
+            skipped += child.skipped
             if child.status in (Status.SUCCESS, Status.FAILURE):
                 self.finished.add(index)
             successes = sum(self.children[i].status == Status.SUCCESS for i in self.finished)
@@ -150,7 +252,10 @@ class Parallel(Control, py_trees.composites.Composite):
                 self._finish(Status.FAILURE)
                 yield self
                 return
-        self.status = Status.RUNNING
+        if skipped == len(self.children):
+            self.skip()
+        else:
+            self.status = Status.RUNNING
         yield self
 
     def _finish(self, status: Status) -> None:
@@ -187,11 +292,16 @@ class IfThenElse(_Branches):
         self.branch = 0
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
         if self.branch == 0:
             condition = self.children[0]
             yield from condition.tick()
+            if condition.skipped:
+                self.skip()
+                yield self
+                return
             if condition.status == Status.RUNNING:
                 self.status = Status.RUNNING
                 yield self
@@ -210,7 +320,7 @@ class IfThenElse(_Branches):
             self.status = Status.RUNNING
         else:
             self.branch = 0
-            self.stop(chosen.status)
+            self.end_as(chosen)
         yield self
 
 
@@ -220,8 +330,13 @@ class WhileDoElse(_Branches):
     third (or fail without one); when the condition changes, the branch running is halted."""
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         condition = self.children[0]
         yield from condition.tick()
+        if condition.skipped:
+            self.skip()
+            yield self
+            return
         if condition.status == Status.RUNNING:
             self.status = Status.RUNNING
             yield self
@@ -240,7 +355,7 @@ class WhileDoElse(_Branches):
         if chosen.status == Status.RUNNING:
             self.status = Status.RUNNING
         else:
-            self.stop(chosen.status)
+            self.end_as(chosen)
         yield self
 
 
@@ -276,6 +391,7 @@ class _Switch(Control, py_trees.composites.Composite):
         self.running = -1
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
         variable = self.get("variable", default=None)
@@ -291,7 +407,7 @@ class _Switch(Control, py_trees.composites.Composite):
             self.status = Status.RUNNING
         else:
             self.running = -1
-            self.stop(child.status)
+            self.end_as(child)
         yield self
 
 
@@ -336,14 +452,19 @@ class ParallelAll(Control, py_trees.composites.Composite):
         self.finished.clear()
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
+        skipped = 0
         for index, child in enumerate(self.children):
             if index not in self.finished:
                 yield from child.tick()
+                skipped += child.skipped
                 if child.status in (Status.SUCCESS, Status.FAILURE):
                     self.finished.add(index)
-        if len(self.finished) < len(self.children):
+        if skipped == len(self.children):
+            self.skip()
+        elif len(self.finished) + skipped < len(self.children):
             self.status = Status.RUNNING
         else:
             value = self.get("max_failures")

@@ -7,8 +7,8 @@ Semantics are BehaviorTree.CPP v4's. Where py_trees differs, the node is written
   (forever) one attempt is made per tick, so a child that always fails at once cannot hang the
   runner inside a single tick.
 - ``Timeout`` takes seconds (BT.CPP XML's ``msec`` is converted on import) and halts its child.
-- ``RunOnce`` with ``then_skip`` returns SUCCESS where BT.CPP returns SKIPPED, a status py_trees
-  does not have.
+- A skipped child (SKIPPED, a pre-condition's) skips its decorator; ``Loop`` goes on to the next
+  item instead.
 
 ``Inverter``, ``ForceSuccess`` and ``ForceFailure`` are py_trees' ``Inverter``,
 ``FailureIsSuccess`` and ``SuccessIsFailure``, which already match BT.CPP.
@@ -31,10 +31,26 @@ from shokunin.runtime.script import Script
 
 
 class Decorator(Node):
-    """Mixin of decorator nodes: exactly one child."""
+    """Mixin of decorator nodes: exactly one child. Its tick is py_trees' ``Decorator.tick``
+    (for the decorators that are py_trees' classes) with SKIPPED passed on: a decorator whose
+    child was skipped is skipped."""
 
     KIND = "decorator"
     CHILDREN = (1, 1)
+
+    def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
+        if self.status != Status.RUNNING:
+            self.initialise()
+        yield from self.decorated.tick()
+        if self.decorated.skipped:
+            self.skip()
+        else:
+            new_status = self.update()
+            if new_status != Status.RUNNING:
+                self.stop(new_status)
+            self.status = new_status
+        yield self
 
 
 class _OwnTick(Decorator, py_trees.decorators.Decorator):
@@ -72,6 +88,7 @@ class _RunAgain(_OwnTick):
         self.limit = self.get(self.count_port)
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
         if self.limit == 0:  # as BT.CPP: no run at all, and the result a last run would have had
@@ -81,6 +98,9 @@ class _RunAgain(_OwnTick):
         while True:
             yield from self.decorated.tick()
             result = self.decorated.status
+            if self.decorated.skipped:
+                self.skip()
+                break
             if result == Status.RUNNING:
                 self.status = Status.RUNNING
                 break
@@ -136,6 +156,7 @@ class Loop(_OwnTick):
         self.next = 0
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         items = self.get("items")
         while True:
             if self.next >= len(items):
@@ -183,6 +204,7 @@ class Timeout(_OwnTick):
         self.context.wake_at(self.deadline)
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
         if self.context.clock() >= self.deadline:
@@ -193,11 +215,11 @@ class Timeout(_OwnTick):
             if self.decorated.status == Status.RUNNING:
                 self.status = Status.RUNNING
             else:
-                self.stop(self.decorated.status)
+                self.end_as(self.decorated)
         yield self
 
 
-PRECONDITION_ELSE = ("SUCCESS", "FAILURE", "RUNNING")
+PRECONDITION_ELSE = ("SUCCESS", "FAILURE", "RUNNING", "SKIPPED")
 
 
 @register
@@ -208,7 +230,7 @@ class Precondition(_OwnTick):
 
     PORTS = (
         In("if", Script, doc="the condition, a script"),
-        In("else", str, "FAILURE", "status when it does not hold: SUCCESS, FAILURE or RUNNING"),
+        In("else", str, "FAILURE", "status when it does not hold: SUCCESS, FAILURE, RUNNING or SKIPPED"),
     )
 
     @classmethod
@@ -216,11 +238,14 @@ class Precondition(_OwnTick):
         return cls.check_choice(ports, "else", PRECONDITION_ELSE)
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.decorated.status != Status.RUNNING and not self.run_script("if", test=True):
             verdict = self.get("else")
             if verdict not in PRECONDITION_ELSE:
                 raise PortError(f"{self.path}: else {verdict!r} is not one of {', '.join(PRECONDITION_ELSE)}")
-            if verdict == "RUNNING":
+            if verdict == "SKIPPED":
+                self.skip()
+            elif verdict == "RUNNING":
                 self.status = Status.RUNNING
             else:
                 self.stop(Status[verdict])
@@ -229,7 +254,7 @@ class Precondition(_OwnTick):
             if self.decorated.status == Status.RUNNING:
                 self.status = Status.RUNNING
             else:
-                self.stop(self.decorated.status)
+                self.end_as(self.decorated)
         yield self
 
 
@@ -238,8 +263,11 @@ class KeepRunningUntilFailure(_OwnTick):
     """Run the child again each time it succeeds, returning RUNNING; FAILURE when it fails."""
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         yield from self.decorated.tick()
-        if self.decorated.status == Status.FAILURE:
+        if self.decorated.skipped:
+            self.skip()
+        elif self.decorated.status == Status.FAILURE:
             self.stop(Status.FAILURE)
         else:
             self.status = Status.RUNNING  # a success starts the child afresh on the next tick
@@ -266,6 +294,7 @@ class Delay(_OwnTick):
         self.context.wake_at(self.end)
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
         if self.context.clock() < self.end:
@@ -275,7 +304,7 @@ class Delay(_OwnTick):
             if self.decorated.status == Status.RUNNING:
                 self.status = Status.RUNNING
             else:
-                self.stop(self.decorated.status)
+                self.end_as(self.decorated)
         yield self
 
 
@@ -305,21 +334,27 @@ class ForceFailure(Decorator, py_trees.decorators.SuccessIsFailure):
 
 @register
 class RunOnce(_OwnTick):
-    """Run the child to completion once; afterwards return SUCCESS (``then_skip``, BT.CPP's
-    SKIPPED) or the status the child finished with."""
+    """Run the child to completion once; afterwards be SKIPPED (``then_skip``) or return the
+    status the child finished with."""
 
-    PORTS = (In("then_skip", bool, True, "after the first run, succeed instead of repeating the result"),)
+    PORTS = (In("then_skip", bool, True, "after the first run, be SKIPPED instead of repeating the result"),)
 
     def __init__(self, name: str, child: Behaviour):
         super().__init__(name=name, child=child)
         self.result: Status | None = None
 
     def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
         if self.result is not None:
-            self.stop(Status.SUCCESS if self.get("then_skip") else self.result)
+            if self.get("then_skip"):
+                self.skip()
+            else:
+                self.stop(self.result)
         else:
             yield from self.decorated.tick()
-            if self.decorated.status == Status.RUNNING:
+            if self.decorated.skipped:
+                self.skip()
+            elif self.decorated.status == Status.RUNNING:
                 self.status = Status.RUNNING
             else:
                 self.result = self.decorated.status

@@ -161,7 +161,15 @@ class ScriptCondition(Condition):
     PORTS = (In("code", Code, doc="statements separated by ';', the last one tested"),)
 
     def check(self) -> bool:
-        return self.run_script("code", test=True)
+        holds = self.run_script("code", test=True)
+        self.feedback_message = "" if holds else self._why_not()
+        return holds
+
+    def _why_not(self) -> str:
+        """What failed, with the entries it read: the run's message names the value."""
+        script, entries = self._bindings["code"].literal, self._blackboard.entries
+        values = ", ".join(f"{key} = {entries[key]!r}" for key in sorted(script.reads) if key in entries)
+        return f"{script.text!r} does not hold" + (f" ({values})" if values else "")
 
 
 @register

@@ -29,7 +29,7 @@ from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.btcpp_xml import read_xml
 from shokunin.runtime.document import MAX_BYTES, MAX_DEPTH, Item, read_yaml, wrap
 from shokunin.runtime.errors import LoadError, Location, Problem
-from shokunin.runtime.node import CONDITIONS, NEEDS_SKIPPED
+from shokunin.runtime.node import CONDITIONS
 from shokunin.runtime.ports import Port, convert, convert_text, type_name
 from shokunin.runtime.script import Script, ScriptSyntaxError, compile_script
 
@@ -559,10 +559,6 @@ class _Loader:
         """A node's pre- and post-conditions (``_failureIf`` …), compiled; None if one is wrong."""
         found: dict[str, Script] = {}
         ok = True
-        for key in NEEDS_SKIPPED:
-            if key in opts:
-                self.problem(opts[key].loc, path, f"{head}'{key}' needs BT.CPP's SKIPPED status, not supported yet")
-                ok = False
         for key in CONDITIONS:
             if key in opts:
                 substituted, _ = self.substitute(opts[key], source.file.parent, path)
@@ -581,7 +577,7 @@ class _Loader:
         bindings: dict[str, Binding] = {}
         ok = True
         for key, item in options.value.items():
-            if key in STRUCTURE_KEYS or key in CONDITIONS or key in NEEDS_SKIPPED or not isinstance(key, str):
+            if key in STRUCTURE_KEYS or key in CONDITIONS or not isinstance(key, str):
                 continue
             port = cls.PORT_MAP.get(key)
             if port is None:
@@ -711,7 +707,7 @@ class _Loader:
             except ValueError as exc:
                 self.problem(flag.loc, path, f"SubTree: '_autoremap': {exc}")
         conditions = self.conditions(opts, "SubTree: ", path, scope, source)
-        options = ("id", "file", "name", "_autoremap", *CONDITIONS, *NEEDS_SKIPPED)
+        options = ("id", "file", "name", "_autoremap", *CONDITIONS)
         remap_items = {k: v for k, v in opts.items() if k not in options}
 
         body = self.subtree_body(kind, ref_item, source, path)

@@ -28,11 +28,24 @@ from shokunin.runtime.ports import Port, accepts, type_name
 from shokunin.runtime.script import Script, ScriptError
 
 _NO_DEFAULT: Any = object()
+
+
+class _Skipped:
+    """BT.CPP 4's SKIPPED, which py_trees' Status lacks: what the journal says of a node that a
+    pre-condition (or its children, or its rule) skipped. The node itself stays INVALID, as if
+    never started, and sets ``skipped`` for its parent to pass over it."""
+
+    name = "SKIPPED"
+
+    def __repr__(self) -> str:
+        return "SKIPPED"
+
+
+SKIPPED: Any = _Skipped()
 # BT.CPP 4's conditions any node takes, checked in this order as it starts: the status it then returns
-PRE_CONDITIONS = {"_failureIf": Status.FAILURE, "_successIf": Status.SUCCESS}
+PRE_CONDITIONS = {"_failureIf": Status.FAILURE, "_successIf": Status.SUCCESS, "_skipIf": SKIPPED}
 POST_CONDITIONS = {Status.SUCCESS: "_onSuccess", Status.FAILURE: "_onFailure"}  # and "_post", "_onHalted"
-CONDITIONS = (*PRE_CONDITIONS, *POST_CONDITIONS.values(), "_post", "_onHalted")
-NEEDS_SKIPPED = ("_skipIf", "_while")  # BT.CPP's SKIPPED status, which this runtime does not have yet
+CONDITIONS = (*PRE_CONDITIONS, "_while", *POST_CONDITIONS.values(), "_post", "_onHalted")
 
 
 class Node:
@@ -50,6 +63,7 @@ class Node:
     _blackboard: Blackboard
     _observer: Callable[[Node, Status], None] | None = None
     _status: Status = Status.INVALID
+    skipped: bool = False  # this tick ended SKIPPED (see SKIPPED)
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -142,17 +156,26 @@ class Node:
     def add_conditions(self, conditions: dict[str, Script]) -> None:
         """BT.CPP 4's pre- and post-conditions (``PRE_CONDITIONS``, ``POST_CONDITIONS``), wrapped
         round this node's own tick and stop: a pre-condition that holds as the node starts
-        decides its status without ticking it; the post-condition scripts run as it finishes
-        (before its parent sees the result) or, ``_onHalted``, when it is halted."""
+        decides its status without ticking it (``_while``: skipped when it does not hold, and
+        halted and skipped if it stops holding while the node runs); the post-condition scripts
+        run as it finishes (before its parent sees the result) or, ``_onHalted``, when it is
+        halted."""
         tick, stop = self.tick, self.stop
 
         def conditioned_tick():
+            self.skipped = False
             verdict = None
             if self.status != Status.RUNNING:
                 for name, status in PRE_CONDITIONS.items():
                     if name in conditions and self._run(conditions[name], name, True):
                         verdict = status
                         break
+            if verdict is None and "_while" in conditions and not self._run(conditions["_while"], "_while", True):
+                verdict = SKIPPED  # not started, or halted: _while is checked while the node runs too
+            if verdict is SKIPPED:
+                self.skip()
+                yield self
+                return
             if verdict is not None:
                 self.status = verdict
                 self._finished(conditions)
@@ -171,6 +194,24 @@ class Node:
 
         self.tick = conditioned_tick
         self.stop = conditioned_stop
+
+    def skip(self) -> None:
+        """End this tick SKIPPED: halted first if it was running, then INVALID (BT.CPP keeps a
+        skipped node IDLE); the journal gets a SKIPPED event and the parent passes over it."""
+        if self.status == Status.RUNNING:
+            self.stop(Status.INVALID)
+        elif self.status != Status.INVALID:
+            self.status = Status.INVALID
+        self.skipped = True
+        if self._observer is not None:
+            self._observer(self, SKIPPED)
+
+    def end_as(self, child: Node) -> None:
+        """Finish as ``child`` finished: SKIPPED, or its status."""
+        if child.skipped:
+            self.skip()
+        else:
+            self.stop(child.status)
 
     def _finished(self, conditions: dict[str, Script]) -> None:
         """The post-conditions of a node that just returned SUCCESS or FAILURE."""

@@ -38,13 +38,14 @@ SETUP_TIMEOUT_S = 120.0
 SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
 STUCK_GRACE_S = 1.0  # how long a tick may go on after a stop or the deadline before it is broken off
 LOSS_NOTICE_S = 0.2  # a lost driver's liveliness is noticed within this
-EXIT_CODES = {"SUCCESS": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4}  # INTERRUPTED: 128 + signal
+# INTERRUPTED: 128 + signal; SKIPPED (the root skipped by its pre-condition) is not a failure
+EXIT_CODES = {"SUCCESS": 0, "SKIPPED": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4}
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @dataclass
 class RunResult:
-    status: str  # SUCCESS, FAILURE, TIMEOUT, FAULT or INTERRUPTED
+    status: str  # SUCCESS, FAILURE, TIMEOUT, FAULT, INTERRUPTED or SKIPPED (the root's pre-condition)
     duration_s: float
     ticks: int
     message: str = ""
@@ -247,6 +248,9 @@ def run_tree(
                 behaviour_tree.tick()
             if journal is not None and journal.error is not None:  # written from another thread: the run stops
                 raise journal.error
+            if root.skipped:
+                status, message = "SKIPPED", "the root was skipped"
+                break
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 status, message = root.status.name, root.feedback_message
                 if status == "FAILURE" and not message and context.last_failure:  # say which node failed, and why

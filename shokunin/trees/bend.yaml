@@ -135,4 +135,4 @@ root:
                 child:
                   CaptureWire: {machine: "{machine}", job: "{job}", cloud: "{final}"}
       - FinalShape: {job: "{job}", cloud: "{final}", rmse_mm: "{rmse_mm}"}
-      - Compare: {key: rmse_mm, op: "<=", value: "${max_rmse_mm}"}
+      - ScriptCondition: {name: within tolerance, code: "rmse_mm <= ${max_rmse_mm}"}

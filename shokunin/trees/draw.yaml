@@ -84,7 +84,7 @@ subtrees:
                                           - PickPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
                                           - ShowPen: {job: "{job}", grasps: "{grasps}"}
                                           - EstimateInHand: {pen: "{job.pen}", grasps: "{grasps}", in_hand: "{in_hand}", error_mm: "{in_hand_error_mm}"}
-                                          - Compare: {key: in_hand_error_mm, op: "<=", value: "${max_in_hand_error_mm}"}
+                                          - ScriptCondition: {name: in hand, code: "in_hand_error_mm <= ${max_in_hand_error_mm}"}
                                           - Loop:
                                               name: next stroke
                                               items: "{job.strokes}"

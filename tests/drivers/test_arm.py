@@ -72,7 +72,7 @@ def test_a_trajectory_is_executed_in_time(cell):
         time.sleep(0.005)
     done = client.state("arm").message
     assert time.monotonic() - started > 0.4  # paced at real time: never ahead of it (a load only slows it)
-    assert 0.5 <= done["t"] - before < 0.5 + 0.1  # in the arm's simulated time: as planned
+    assert 0.5 - 1e-9 <= done["t"] - before < 0.5 + 0.1  # in the arm's simulated time: as planned (to float rounding)
     assert done["q"][0] == pytest.approx(0.1)
 
 

@@ -157,10 +157,19 @@ def test_result_rewriting_decorators(tmp_path, decorator, child, expected):
     assert h.tick() == Status[expected]
 
 
-def test_run_once_then_skip(tmp_path):
-    h = make(tmp_path, "RunOnce: {child: {Scripted: {script: [RUNNING, FAILURE]}}}")
+def test_run_once_then_skip_is_skipped_after_its_run(tmp_path):
+    h = make(
+        tmp_path,
+        """
+        Sequence:
+          children:
+            - RunOnce: {child: {Scripted: {name: once, script: [RUNNING, FAILURE]}}}
+            - Scripted: {name: after, script: [SUCCESS]}
+        """,
+    )
     assert [h.tick(), h.tick(), h.tick(), h.tick()] == [Status.RUNNING, Status.FAILURE, Status.SUCCESS, Status.SUCCESS]
-    assert h["RunOnce/Scripted"].ticks == 2
+    assert h["Sequence/RunOnce/once"].ticks == 2 and h["Sequence/after"].ticks == 2
+    assert h["Sequence/RunOnce"].skipped and ("Sequence/RunOnce", "SKIPPED") in h.events
 
 
 def test_run_once_repeats_the_result_without_then_skip(tmp_path):

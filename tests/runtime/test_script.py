@@ -3,6 +3,7 @@ BT.CPP's documented behaviour, its errors, and the Script, ScriptCondition and P
 nodes in YAML and BT.CPP XML."""
 
 import builtins
+import io
 import random
 
 import pytest
@@ -173,6 +174,11 @@ def test_script_and_script_condition_read_and_write_the_tree_s_blackboard(tmp_pa
     )
     assert h.tick() == Status.SUCCESS
     assert h.context.blackboard.entries == {"count": 5, "limit": 3}
+    h = make(tmp_path, 'ScriptCondition: {code: "{count} >= limit"}')
+    h.context.blackboard.write("count", 2)
+    h.context.blackboard.write("limit", 3)
+    assert h.tick() == Status.FAILURE
+    assert h.root.feedback_message == "'{count} >= limit' does not hold (count = 2, limit = 3)"
 
 
 def test_a_script_in_a_subtree_writes_its_own_entries_and_the_ones_remapped(tmp_path):
@@ -376,12 +382,12 @@ def test_conditions_on_a_subtree_read_the_parent_s_entries(tmp_path):
     assert h.tick() == Status.SUCCESS and h.context.blackboard.entries == {"skip": True, "after": 1}
 
 
-def test_conditions_that_need_skipped_or_do_not_parse_are_load_errors(tmp_path):
+def test_a_condition_that_does_not_parse_is_a_load_error(tmp_path):
     text = tree_text(
         """
         Sequence:
           children:
-            - AlwaysSuccess: {_skipIf: "a"}
+            - AlwaysSuccess: {_skipIf: "a +"}
             - AlwaysSuccess: {_onSuccess: "a :="}
         """
     )
@@ -389,8 +395,113 @@ def test_conditions_that_need_skipped_or_do_not_parse_are_load_errors(tmp_path):
     with pytest.raises(LoadError) as caught:
         Harness(text, tmp_path)
     messages = [problem.message for problem in caught.value.problems]
-    assert any("'_skipIf' needs BT.CPP's SKIPPED status" in m for m in messages)
+    assert any("'_skipIf': column 4: expected a value" in m for m in messages)
     assert any("'_onSuccess': column 5: expected a value" in m for m in messages)
+
+
+def test_skip_if_skips_a_node_its_sequence_and_fallback_pass_over_and_the_journal_shows(tmp_path):
+    h = make(
+        tmp_path,
+        """
+        Sequence:
+          children:
+            - Scripted: {name: a, script: [FAILURE], _skipIf: "true"}
+            - Fallback:
+                children:
+                  - Scripted: {name: b, script: [SUCCESS], _skipIf: "skip_b"}
+                  - Scripted: {name: c, script: [SUCCESS]}
+        """,
+    )
+    h.context.blackboard.write("skip_b", True)
+    assert h.tick() == Status.SUCCESS  # a skipped, not failed; b skipped, c succeeded
+    assert (h["Sequence/a"].ticks, h["Sequence/Fallback/b"].ticks, h["Sequence/Fallback/c"].ticks) == (0, 0, 1)
+    assert ("Sequence/a", "SKIPPED") in h.events and ("Sequence/Fallback/b", "SKIPPED") in h.events
+    assert h["Sequence/a"].status == Status.INVALID  # as if never started
+
+
+@pytest.mark.parametrize("control", ["Sequence", "ReactiveSequence", "Fallback", "ReactiveFallback", "Parallel"])
+def test_a_control_whose_children_are_all_skipped_is_skipped(tmp_path, control):
+    h = make(
+        tmp_path,
+        f"""
+        Sequence:
+          children:
+            - {control}:
+                children:
+                  - AlwaysFailure: {{_skipIf: "true"}}
+                  - AlwaysFailure: {{_skipIf: "true"}}
+            - Script: {{code: "after := 1"}}
+        """,
+    )
+    assert h.tick() == Status.SUCCESS and h.context.blackboard.read("after") == 1
+    assert h[f"Sequence/{control}"].skipped and (f"Sequence/{control}", "SKIPPED") in h.events
+
+
+def test_while_skips_a_node_that_has_not_started_and_halts_one_that_runs(tmp_path):
+    h = make(
+        tmp_path,
+        """
+        Sequence:
+          children:
+            - Scripted: {name: work, script: [RUNNING], _while: "go", _onHalted: "halted := true"}
+            - Script: {code: "after := 1"}
+        """,
+    )
+    bb, work = h.context.blackboard, h["Sequence/work"]
+    bb.write("go", False)
+    assert h.tick() == Status.SUCCESS and work.ticks == 0  # skipped before it started
+    bb.write("go", True)
+    assert h.tick() == Status.RUNNING and work.ticks == 1
+    assert h.tick() == Status.RUNNING and work.ticks == 2  # _while checked on every tick
+    bb.write("go", False)
+    assert h.tick() == Status.SUCCESS and work.halts == 1 and bb.read("halted") is True
+
+
+def test_decorators_pass_skipped_on_and_parallel_all_does_not_count_it(tmp_path):
+    h = make(
+        tmp_path,
+        """
+        Sequence:
+          children:
+            - Inverter: {name: inv, child: {AlwaysSuccess: {_skipIf: "true"}}}
+            - Retry: {name: retry, num_attempts: 3, child: {AlwaysFailure: {_skipIf: "true"}}}
+            - Precondition: {name: pre, if: "false", else: SKIPPED, child: AlwaysFailure}
+            - ParallelAll:
+                children:
+                  - AlwaysFailure: {_skipIf: "true"}
+                  - AlwaysSuccess
+        """,
+    )
+    assert h.tick() == Status.SUCCESS
+    assert all(h[f"Sequence/{name}"].skipped for name in ("inv", "retry", "pre"))
+    assert h["Sequence/ParallelAll"].status == Status.SUCCESS
+
+
+def test_a_skipped_root_ends_the_run_skipped_and_not_failed(tmp_path):
+    from shokunin.runtime.loader import load_tree
+    from shokunin.runtime.runner import run_tree
+
+    (tmp_path / "tree.yaml").write_text(tree_text('AlwaysFailure: {_skipIf: "true"}'))
+    result = run_tree(load_tree(tmp_path / "tree.yaml"), stream=io.StringIO())
+    assert (result.status, result.exit_code) == ("SKIPPED", 0)
+
+
+def test_bt_cpp_docs_open_the_door_only_if_it_is_closed(tmp_path):
+    """BT.CPP's pre- and post-conditions page: ``<OpenDoor _skipIf="!door_closed"/>`` replaces
+    a Fallback of an inverted IsDoorClosed and OpenDoor (the actions are TestNodes here)."""
+    xml = """<root BTCPP_format="4">
+      <BehaviorTree ID="MainTree">
+        <Sequence>
+          <TestNode name="OpenDoor" _skipIf="!door_closed" success_script="opened := true"/>
+          <TestNode name="PassThroughDoor" success_script="passed := true"/>
+        </Sequence>
+      </BehaviorTree>
+    </root>"""
+    for closed in (True, False):
+        h = Harness(xml, tmp_path, name=f"door_{closed}.xml")
+        h.context.blackboard.write("door_closed", closed)
+        assert h.tick() == Status.SUCCESS
+        assert h.context.blackboard.has("opened") is closed and h.context.blackboard.read("passed") is True
 
 
 def test_conditions_are_read_from_and_written_to_bt_cpp_xml(tmp_path):

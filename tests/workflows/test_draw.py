@@ -266,7 +266,7 @@ def test_an_in_hand_pen_offset_beyond_the_threshold_makes_the_tree_grasp_again(t
     assert result.status == "SUCCESS", result.message
     assert [e["kind"] for e in recoveries(events)] == ["regrasp"], recoveries(events)
     cause = recoveries(events)[0]["cause"]  # what failed in the branch it recovers from
-    assert cause["node"].endswith("/Compare") and "<= 5.0 does not hold" in cause["message"], cause
+    assert cause["node"].endswith("/in hand") and "'in_hand_error_mm <= 5.0' does not hold" in cause["message"], cause
     first, second = events[-1]["in_hand_error_mm"]
     assert 7.0 < first and second < 2.0  # seen off by 8 mm, grasped again, seen where the grasp says
     assert events[-1]["coverage"] >= 0.95
