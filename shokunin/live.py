@@ -21,6 +21,8 @@ from typing import Any
 
 import orjson
 
+from shokunin.report import STATUS_COLOURS
+
 LIVE_HZ = 10.0  # the most wrench messages a second a page is sent
 QUEUE = 2_000  # messages a page may fall behind by before it loses the oldest
 HISTORY = 20_000  # journal events kept for a page opened late
@@ -169,7 +171,7 @@ ul.tree, ul.tree ul { list-style: none; padding-left: 1.2em; }
 <h2>latest events</h2><div id="events"></div>
 <script>
 const colours = """
-    + json.dumps({"SUCCESS": "#2e7d32", "FAILURE": "#c62828", "RUNNING": "#f9a825", "INVALID": "#757575"})
+    + json.dumps(STATUS_COLOURS)
     + """;
 Plotly.newPlot("force", [{x: [], y: [], name: "along z, N"}, {x: [], y: [], name: "across, N"}],
                {margin: {t: 10}, xaxis: {title: "s"}});

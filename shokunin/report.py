@@ -18,7 +18,13 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-STATUS_COLOURS = {"SUCCESS": "#2e7d32", "FAILURE": "#c62828", "RUNNING": "#f9a825", "INVALID": "#757575"}
+STATUS_COLOURS = {
+    "SUCCESS": "#2e7d32",
+    "FAILURE": "#c62828",
+    "RUNNING": "#f9a825",
+    "INVALID": "#757575",
+    "SKIPPED": "#90a4ae",
+}
 MAX_CLOUD_POINTS = 20_000  # a capture drawn in 3D is thinned to this many points
 DRAWN_CHANNELS = ("shokunin/sim/ft/state", "/arm/tcp", "/camera/points")  # the bus channels a report draws
 

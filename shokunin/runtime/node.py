@@ -161,39 +161,52 @@ class Node:
         run as it finishes (before its parent sees the result) or, ``_onHalted``, when it is
         halted."""
         tick, stop = self.tick, self.stop
+        checks = [(name, conditions[name], status) for name, status in PRE_CONDITIONS.items() if name in conditions]
+        keep_while = conditions.get("_while")
+        posts = {
+            status: [(name, conditions[name]) for name in (POST_CONDITIONS[status], "_post") if name in conditions]
+            for status in POST_CONDITIONS
+        }
+        has_posts = any(posts.values())
+
+        def finished() -> None:  # a node that just returned SUCCESS or FAILURE
+            for name, script in posts.get(self.status, ()):
+                self._run(script, name, False)
 
         def conditioned_tick():
             self.skipped = False
             verdict = None
             if self.status != Status.RUNNING:
-                for name, status in PRE_CONDITIONS.items():
-                    if name in conditions and self._run(conditions[name], name, True):
+                for name, script, status in checks:
+                    if self._run(script, name, True):
                         verdict = status
                         break
-            if verdict is None and "_while" in conditions and not self._run(conditions["_while"], "_while", True):
+            if verdict is None and keep_while is not None and not self._run(keep_while, "_while", True):
                 verdict = SKIPPED  # not started, or halted: _while is checked while the node runs too
             if verdict is SKIPPED:
                 self.skip()
                 yield self
-                return
-            if verdict is not None:
+            elif verdict is not None:
                 self.status = verdict
-                self._finished(conditions)
+                finished()
                 yield self
-                return
-            for node in tick():
-                if node is self:
-                    self._finished(conditions)
-                yield node
+            elif not has_posts:
+                yield from tick()
+            else:
+                for node in tick():
+                    if node is self:
+                        finished()  # before the parent sees the result
+                    yield node
 
         def conditioned_stop(new_status: Status) -> None:
             halted = new_status == Status.INVALID and self.status == Status.RUNNING
             stop(new_status)
-            if halted and "_onHalted" in conditions:
+            if halted:
                 self._run(conditions["_onHalted"], "_onHalted", False)
 
         self.tick = conditioned_tick
-        self.stop = conditioned_stop
+        if "_onHalted" in conditions:
+            self.stop = conditioned_stop
 
     def skip(self) -> None:
         """End this tick SKIPPED: halted first if it was running, then INVALID (BT.CPP keeps a
@@ -212,14 +225,6 @@ class Node:
             self.skip()
         else:
             self.stop(child.status)
-
-    def _finished(self, conditions: dict[str, Script]) -> None:
-        """The post-conditions of a node that just returned SUCCESS or FAILURE."""
-        if self.status not in (Status.SUCCESS, Status.FAILURE):
-            return
-        for name in (POST_CONDITIONS[self.status], "_post"):
-            if name in conditions:
-                self._run(conditions[name], name, False)
 
     def set(self, port: str, value: Any) -> None:
         """Write an output port to its blackboard entry (a no-op when the port is not connected)."""

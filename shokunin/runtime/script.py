@@ -226,10 +226,11 @@ class Script:
     writes: frozenset[str]  # absolute keys it assigns
 
     def run(self, entries: dict[str, Any]) -> Any:
-        value = None
-        for statement in self.statements:
-            value = statement(entries)
-        return value
+        statements = self.statements
+        if len(statements) > 1:
+            for statement in statements[:-1]:
+                statement(entries)
+        return statements[-1](entries)
 
     def holds(self, entries: dict[str, Any]) -> bool:
         """The script's value as a condition (ScriptCondition, Precondition, ``_skipIf``…)."""
