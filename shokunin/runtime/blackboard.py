@@ -27,11 +27,26 @@ class Binding:
     given: bool = False  # whether the tree sets the port (else it holds the port's default)
 
 
+class Entries(dict):
+    """The entries of a blackboard, counting each one's writes (BT.CPP's sequence ids, which
+    WasEntryUpdated, SkipUnlessUpdated and WaitValueUpdate compare); reads are a dict's."""
+
+    __slots__ = ("versions",)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.versions: dict[str, int] = {}
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        dict.__setitem__(self, key, value)
+        self.versions[key] = self.versions.get(key, 0) + 1
+
+
 class Blackboard:
     """Entries of one tree, keyed by absolute name."""
 
     def __init__(self) -> None:
-        self.entries: dict[str, Any] = {}
+        self.entries = Entries()
 
     def read(self, key: str, fields: tuple[str, ...] = ()) -> Any:
         try:
@@ -57,3 +72,7 @@ class Blackboard:
 
     def remove(self, key: str) -> None:
         self.entries.pop(key, None)
+
+    def version(self, key: str) -> int:
+        """How many times ``key`` has been written (0: never, or removed and not written since)."""
+        return self.entries.versions.get(key, 0) if key in self.entries else 0

@@ -68,6 +68,9 @@ BTCPP_BUILTINS = {
     "KeepRunningUntilFailure",
     "Delay",
     "UnsetBlackboard",
+    "WasEntryUpdated",
+    "SkipUnlessUpdated",
+    "WaitValueUpdate",
 }
 CPP_TYPES = {"str": "std::string", "path": "std::string", "float": "double", "int": "int", "bool": "bool"}
 

@@ -17,6 +17,7 @@ Semantics are BehaviorTree.CPP v4's. Where py_trees differs, the node is written
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import ClassVar
 
 import py_trees
 from py_trees.behaviour import Behaviour
@@ -306,6 +307,49 @@ class Delay(_OwnTick):
             else:
                 self.end_as(self.decorated)
         yield self
+
+
+class _UnlessUpdated(_OwnTick):
+    """Tick the child only when the entry ``entry`` was written since the last look; a child
+    started runs on without looking again. Otherwise SKIPPED or RUNNING (``NOT_UPDATED``)."""
+
+    PORTS = (In("entry", object, doc="entry to watch", bare_key=True),)
+    NOT_UPDATED: ClassVar[str] = "SKIPPED"
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+        self.seen = 0
+
+    def tick(self) -> Iterator[Behaviour]:
+        self.skipped = False
+        if self.decorated.status != Status.RUNNING:
+            version = self._blackboard.version(self._bindings["entry"].key)
+            updated, self.seen = version != self.seen and version > 0, version
+            if not updated:
+                if self.NOT_UPDATED == "SKIPPED":
+                    self.skip()
+                else:
+                    self.status = Status.RUNNING
+                yield self
+                return
+        yield from self.decorated.tick()
+        if self.decorated.status == Status.RUNNING:
+            self.status = Status.RUNNING
+        else:
+            self.end_as(self.decorated)
+        yield self
+
+
+@register
+class SkipUnlessUpdated(_UnlessUpdated):
+    """Tick the child when the entry ``entry`` was written since the last look; SKIPPED when not."""
+
+
+@register
+class WaitValueUpdate(_UnlessUpdated):
+    """Tick the child when the entry ``entry`` was written since the last look; RUNNING until then."""
+
+    NOT_UPDATED = "RUNNING"
 
 
 @register

@@ -114,6 +114,23 @@ class UnsetBlackboard(Action):
 
 
 @register
+class WasEntryUpdated(Condition):
+    """SUCCESS when the entry ``entry`` was written since this node last looked (the first look:
+    since the run began), FAILURE when not, or when it is not set."""
+
+    PORTS = (In("entry", object, doc="entry to watch", bare_key=True),)
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.seen = 0
+
+    def check(self) -> bool:
+        version = self._blackboard.version(self._bindings["entry"].key)
+        updated, self.seen = version != self.seen, version
+        return updated and version > 0
+
+
+@register
 class Increment(Action):
     """Add ``by`` to the number in entry ``key``; a missing entry counts from 0."""
 

@@ -299,3 +299,29 @@ def test_bt_cpp_docs_if_then_else_and_switch_trees_load_from_xml_and_run(tmp_pat
     h = Harness(xml, tmp_path, name="tree.xml")
     assert h.tick() == Status.SUCCESS
     assert h.context.blackboard.entries == {"mode": "draw", "strokes": 3, "verdict": "all drawn"}
+
+
+def test_entry_updates_are_seen_once_by_each_watching_node(tmp_path):
+    """WasEntryUpdated, SkipUnlessUpdated and WaitValueUpdate compare the entry's write count
+    with the one they saw last (BT.CPP's sequence ids); a script's assignment is a write."""
+    h = make(
+        tmp_path,
+        """
+        ReactiveSequence:
+          children:
+            - ForceSuccess: {child: {WasEntryUpdated: {name: was, entry: goal}}}
+            - SkipUnlessUpdated: {name: skip, entry: "{goal}", child: {Script: {code: "handled += 1"}}}
+            - WaitValueUpdate: {name: wait, entry: goal, child: {Script: {code: "waited += 1"}}}
+        """,
+        handled=0,
+        waited=0,
+    )
+    bb, was = h.context.blackboard, h["ReactiveSequence/ForceSuccess/was"]
+    assert h.tick() == Status.RUNNING  # goal never written: not updated; the wait waits
+    assert was.status == Status.FAILURE and h["ReactiveSequence/skip"].skipped
+    h.context.blackboard.write("goal", 1)
+    assert h.tick() == Status.SUCCESS and was.status == Status.SUCCESS
+    assert (bb.read("handled"), bb.read("waited")) == (1, 1)
+    assert h.tick() == Status.RUNNING and was.status == Status.FAILURE  # not written again
+    bb.entries["goal"] = 2  # as a script's assignment writes
+    assert h.tick() == Status.SUCCESS and (bb.read("handled"), bb.read("waited")) == (2, 2)
