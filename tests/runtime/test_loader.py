@@ -456,3 +456,52 @@ def test_bad_includes_are_load_errors_with_their_place(tmp_path):
     assert "unknown subtree id 'Twise' (expected Twice)" in text
     assert "loop" not in text  # an include cycle is harmless: each file is read once
     assert all(re.match(r".+:\d+:\d+: ", line) for line in found)
+
+
+def test_bt_cpp_v4_remaps_by_the_port_s_own_name_and_to_the_root_in_yaml_and_xml(tmp_path):
+    """``{=}`` (the entry named as the port, or as the remapped subtree entry) and ``{@key}``
+    (the root's entry from any depth), in ports, subtree remaps and scripts."""
+    yaml_text = tree_text(
+        """
+        Sequence:
+          children:
+            - SetBlackboard: {output_key: count, value: 5}
+            - SubTree: {id: outer, count: "{=}"}
+        """,
+        extra="""
+        subtrees:
+          outer:
+            root:
+              Sequence:
+                children:
+                  - SubTree: {id: inner, total: "{count}"}
+                  - SetBlackboard: {output_key: "@seen_outer", value: "{count}"}
+          inner:
+            root:
+              Sequence:
+                children:
+                  - Increment: {key: total}
+                  - SetBlackboard: {output_key: "{@from_inner}", value: "{total}"}
+                  - Script: {code: "@scripted := total * 2"}
+        """,
+    )
+    h = Harness(yaml_text, tmp_path)
+    assert h.tick() == Status.SUCCESS
+    entries = h.context.blackboard.entries
+    assert (entries["count"], entries["seen_outer"], entries["from_inner"], entries["scripted"]) == (6, 6, 6, 12)
+    xml = """<root BTCPP_format="4" main_tree_to_execute="Main">
+      <BehaviorTree ID="Main">
+        <Sequence>
+          <Script code="value := 1"/>
+          <SubTree ID="Child" value="{=}"/>
+        </Sequence>
+      </BehaviorTree>
+      <BehaviorTree ID="Child">
+        <Sequence>
+          <Script code="value += 1"/>
+          <SetBlackboard output_key="@copy" value="{value}"/>
+        </Sequence>
+      </BehaviorTree>
+    </root>"""
+    h = Harness(xml, tmp_path, name="tree.xml")
+    assert h.tick() == Status.SUCCESS and h.context.blackboard.entries == {"value": 2, "copy": 2}
