@@ -274,6 +274,18 @@ class _Branches(Control, py_trees.composites.Composite):
     def __init__(self, name: str, children: list[Behaviour]):
         super().__init__(name=name, children=children)
 
+    def _tick_condition(self) -> Iterator[Behaviour]:
+        """Tick the condition; whether this node's tick ends with it (skipped, or RUNNING)."""
+        condition = self.children[0]
+        yield from condition.tick()
+        if condition.skipped:
+            self.skip()
+        elif condition.status == Status.RUNNING:
+            self.status = Status.RUNNING
+        else:
+            return False
+        return True
+
     def _halt(self, index: int) -> None:
         if index < len(self.children) and self.children[index].status == Status.RUNNING:
             self.children[index].stop(Status.INVALID)
@@ -296,17 +308,10 @@ class IfThenElse(_Branches):
         if self.status != Status.RUNNING:
             self.initialise()
         if self.branch == 0:
-            condition = self.children[0]
-            yield from condition.tick()
-            if condition.skipped:
-                self.skip()
+            if (yield from self._tick_condition()):
                 yield self
                 return
-            if condition.status == Status.RUNNING:
-                self.status = Status.RUNNING
-                yield self
-                return
-            if condition.status == Status.SUCCESS:
+            if self.children[0].status == Status.SUCCESS:
                 self.branch = 1
             elif len(self.children) == 3:
                 self.branch = 2
@@ -331,17 +336,10 @@ class WhileDoElse(_Branches):
 
     def tick(self) -> Iterator[Behaviour]:
         self.skipped = False
-        condition = self.children[0]
-        yield from condition.tick()
-        if condition.skipped:
-            self.skip()
+        if (yield from self._tick_condition()):
             yield self
             return
-        if condition.status == Status.RUNNING:
-            self.status = Status.RUNNING
-            yield self
-            return
-        if condition.status == Status.SUCCESS:
+        if self.children[0].status == Status.SUCCESS:
             self._halt(2)
             chosen = self.children[1]
         else:

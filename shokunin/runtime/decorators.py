@@ -61,6 +61,14 @@ class _OwnTick(Decorator, py_trees.decorators.Decorator):
     def update(self) -> Status:
         return self.status
 
+    def tick_child(self) -> Iterator[Behaviour]:
+        """Tick the child and take its result: RUNNING, or end as it ended (SKIPPED included)."""
+        yield from self.decorated.tick()
+        if self.decorated.status == Status.RUNNING:
+            self.status = Status.RUNNING
+        else:
+            self.end_as(self.decorated)
+
 
 def _count_problems(ports: dict[str, Binding], port: str) -> list[str]:
     value = ports[port].literal
@@ -212,11 +220,7 @@ class Timeout(_OwnTick):
             self.feedback_message = f"timed out after {self.get('seconds'):g} s"
             self.stop(Status.FAILURE)  # py_trees' Decorator.stop halts the running child
         else:
-            yield from self.decorated.tick()
-            if self.decorated.status == Status.RUNNING:
-                self.status = Status.RUNNING
-            else:
-                self.end_as(self.decorated)
+            yield from self.tick_child()
         yield self
 
 
@@ -251,11 +255,7 @@ class Precondition(_OwnTick):
             else:
                 self.stop(Status[verdict])
         else:
-            yield from self.decorated.tick()
-            if self.decorated.status == Status.RUNNING:
-                self.status = Status.RUNNING
-            else:
-                self.end_as(self.decorated)
+            yield from self.tick_child()
         yield self
 
 
@@ -301,11 +301,7 @@ class Delay(_OwnTick):
         if self.context.clock() < self.end:
             self.status = Status.RUNNING
         else:
-            yield from self.decorated.tick()
-            if self.decorated.status == Status.RUNNING:
-                self.status = Status.RUNNING
-            else:
-                self.end_as(self.decorated)
+            yield from self.tick_child()
         yield self
 
 
@@ -332,11 +328,7 @@ class _UnlessUpdated(_OwnTick):
                     self.status = Status.RUNNING
                 yield self
                 return
-        yield from self.decorated.tick()
-        if self.decorated.status == Status.RUNNING:
-            self.status = Status.RUNNING
-        else:
-            self.end_as(self.decorated)
+        yield from self.tick_child()
         yield self
 
 
