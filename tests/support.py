@@ -201,3 +201,21 @@ needs_browser = pytest.mark.skipif(
     CHROMIUM is None or CHROMEDRIVER is None,
     reason="no Chromium to load the page in: apt-get install -y chromium chromium-driver",
 )
+
+
+def harness(folder: Path, root: str, **entries) -> Harness:
+    """A Harness of a tree whose root node is ``root`` (YAML text), ``entries`` written first."""
+    h = Harness(tree_text(root), folder)
+    for key, value in entries.items():
+        h.context.blackboard.write(key, value)
+    return h
+
+
+def load_problems(folder: Path, text: str) -> list:
+    """The problems of a tree file that must not load."""
+    from shokunin.runtime.errors import LoadError
+
+    (folder / "tree.yaml").write_text(text)
+    with pytest.raises(LoadError) as caught:
+        load_tree(folder / "tree.yaml")
+    return caught.value.problems

@@ -34,16 +34,20 @@ class Control(Node):
     CHILDREN = (1, None)
 
 
-class _Sequence(Control, py_trees.composites.Composite):
-    """Children in order while they succeed, a SKIPPED one passed over; SKIPPED when all were.
-    py_trees' ``Sequence`` ported (its resets and halts, in its order), SKIPPED added."""
+class _InOrder(Control, py_trees.composites.Composite):
+    """Children ticked in order: from the one running (``MEMORY``) or from the first each tick."""
 
     MEMORY: ClassVar[bool] = True
 
     def __init__(self, name: str, children: list[Behaviour]):
         super().__init__(name=name, children=children)
-        self.index = 0
+        self.index = 0  # the child to tick first
         self.ran = False  # a child of this run was not skipped
+
+
+class _Sequence(_InOrder):
+    """Children in order while they succeed, a SKIPPED one passed over; SKIPPED when all were.
+    py_trees' ``Sequence`` ported (its resets and halts, in its order), SKIPPED added."""
 
     def tick(self) -> Iterator[Behaviour]:
         self.skipped = False
@@ -95,16 +99,9 @@ class ReactiveSequence(_Sequence):
     MEMORY = False
 
 
-class _Fallback(Control, py_trees.composites.Composite):
+class _Fallback(_InOrder):
     """Children in order until one succeeds, a SKIPPED one passed over; SKIPPED when all were.
     py_trees' ``Selector`` ported (its resets and halts, in its order), SKIPPED added."""
-
-    MEMORY: ClassVar[bool] = True
-
-    def __init__(self, name: str, children: list[Behaviour]):
-        super().__init__(name=name, children=children)
-        self.index = 0
-        self.ran = False
 
     def tick(self) -> Iterator[Behaviour]:
         self.skipped = False

@@ -5,17 +5,10 @@ documentation, converted by hand."""
 
 import pytest
 from py_trees.common import Status
-from support import Harness, tree_text
+from support import Harness, load_problems, tree_text
+from support import harness as make
 
 from shokunin.runtime import script as scripting
-from shokunin.runtime.errors import LoadError
-
-
-def make(tmp_path, root, **entries):
-    h = Harness(tree_text(root), tmp_path)
-    for key, value in entries.items():
-        h.context.blackboard.write(key, value)
-    return h
 
 
 def test_if_then_else_picks_a_branch_and_resumes_it_without_the_condition(tmp_path):
@@ -138,9 +131,7 @@ def test_a_switch_needs_one_child_per_case_and_the_default(tmp_path):
           children: [AlwaysSuccess, AlwaysSuccess]
         """
     )
-    (tmp_path / "tree.yaml").write_text(text)
-    with pytest.raises(LoadError, match="at least 3 child"):
-        Harness(text, tmp_path)
+    assert any("at least 3 child" in problem.message for problem in load_problems(tmp_path, text))
 
 
 @pytest.mark.parametrize(("max_failures", "expected"), [(1, Status.FAILURE), (2, Status.SUCCESS), (-1, Status.SUCCESS)])

@@ -8,11 +8,11 @@ import random
 
 import pytest
 from py_trees.common import Status
-from support import Harness, tree_text
+from support import Harness, load_problems, tree_text
+from support import harness as make
 
 from shokunin.runtime import script as scripting
 from shokunin.runtime.btcpp_xml import to_xml
-from shokunin.runtime.errors import LoadError
 from shokunin.runtime.script import ScriptError, ScriptSyntaxError, compile_script
 
 
@@ -154,10 +154,6 @@ def test_random_scripts_never_run_python_and_never_crash_the_parser():
         compile_script("(" * 500 + "1" + ")" * 500)
 
 
-def make(tmp_path, root, **kw):
-    return Harness(tree_text(root), tmp_path, **kw)
-
-
 def test_script_and_script_condition_read_and_write_the_tree_s_blackboard(tmp_path):
     h = make(
         tmp_path,
@@ -218,10 +214,7 @@ def test_a_script_that_does_not_parse_is_a_load_error_with_its_place(tmp_path):
             - ScriptCondition: {code: "ok == (1 +"}
         """
     )
-    (tmp_path / "tree.yaml").write_text(text)
-    with pytest.raises(LoadError) as caught:
-        Harness(text, tmp_path)
-    (problem,) = caught.value.problems
+    (problem,) = load_problems(tmp_path, text)
     line = next(i for i, row in enumerate(text.splitlines(), 1) if "ok == (1 +" in row)
     column = text.splitlines()[line - 1].index('"ok == (1 +') + 1
     assert (problem.location.line, problem.location.col) == (line, column)
@@ -391,10 +384,7 @@ def test_a_condition_that_does_not_parse_is_a_load_error(tmp_path):
             - AlwaysSuccess: {_onSuccess: "a :="}
         """
     )
-    (tmp_path / "tree.yaml").write_text(text)
-    with pytest.raises(LoadError) as caught:
-        Harness(text, tmp_path)
-    messages = [problem.message for problem in caught.value.problems]
+    messages = [problem.message for problem in load_problems(tmp_path, text)]
     assert any("'_skipIf': column 4: expected a value" in m for m in messages)
     assert any("'_onSuccess': column 5: expected a value" in m for m in messages)
 
