@@ -27,6 +27,7 @@ def _label(spec: NodeSpec) -> str:
         settings = dict(spec.subtree.remaps)
     else:
         settings = {name: b.written for name, b in spec.ports.items() if b.given}
+    settings.update({name: script.text for name, script in spec.conditions.items()})
     return head + "".join(f"  {name}={attribute_text(value)}" for name, value in settings.items())
 
 

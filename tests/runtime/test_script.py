@@ -476,6 +476,30 @@ def test_a_skipped_root_ends_the_run_skipped_and_not_failed(tmp_path):
     assert (result.status, result.exit_code) == ("SKIPPED", 0)
 
 
+def test_the_journal_writes_skipped_and_show_prints_the_conditions(tmp_path):
+    import json
+
+    from shokunin.runtime.loader import load_tree
+    from shokunin.runtime.runner import run_tree
+    from shokunin.runtime.show import ascii_tree
+
+    root = """
+        Sequence:
+          children:
+            - Script: {code: "n := 2"}
+            - AlwaysFailure: {name: gated, _skipIf: "n > 1", _onFailure: "n := 0"}
+        """
+    (tmp_path / "tree.yaml").write_text(tree_text(root))
+    tree = load_tree(tmp_path / "tree.yaml")
+    assert 'gated"  _skipIf=n > 1  _onFailure=n := 0' in ascii_tree(tree)
+    result = run_tree(tree, journal_path=str(tmp_path / "run.jsonl"), stream=io.StringIO())
+    events = [json.loads(line) for line in (tmp_path / "run.jsonl").read_text().splitlines()]
+    assert result.status == "SUCCESS"
+    assert {"node": "Sequence/gated", "status": "SKIPPED"}.items() <= next(
+        e for e in events if e.get("node") == "Sequence/gated"
+    ).items()
+
+
 def test_bt_cpp_docs_open_the_door_only_if_it_is_closed(tmp_path):
     """BT.CPP's pre- and post-conditions page: ``<OpenDoor _skipIf="!door_closed"/>`` replaces
     a Fallback of an inverted IsDoorClosed and OpenDoor (the actions are TestNodes here)."""
