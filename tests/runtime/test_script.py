@@ -4,6 +4,7 @@ nodes in YAML and BT.CPP XML."""
 
 import builtins
 import io
+import json
 import random
 
 import pytest
@@ -13,6 +14,8 @@ from support import harness as make
 
 from shokunin.runtime import script as scripting
 from shokunin.runtime.btcpp_xml import to_xml
+from shokunin.runtime.errors import LoadError
+from shokunin.runtime.loader import load_tree
 from shokunin.runtime.script import ScriptError, ScriptSyntaxError, compile_script
 
 
@@ -113,10 +116,11 @@ def test_a_script_that_does_not_parse_names_the_column(code, column, message):
     assert caught.value.column == column
 
 
-def test_random_scripts_never_run_python_and_never_crash_the_parser():
+def test_random_scripts_never_run_python_and_never_crash_the_parser_or_the_loader(tmp_path):
     """A fuzz test: random token soups and random text either compile or raise
     ScriptSyntaxError; compiled ones run or raise ScriptError; eval, exec and compile are never
-    called (they are replaced, while the scripts are made and run, by one that counts)."""
+    called (they are replaced, while the scripts are made and run, by one that counts); in a
+    tree file they load or are a LoadError with a place."""
     rng = random.Random(7)
     pieces = ["a", "b", "@c", "{d}", "e.f", "1", "2.5", "0x3", "'s'", "true", "__import__", "os.system"]
     pieces += [":=", "=", "+=", "/=", "+", "-", "*", "/", "..", "&&", "||", "!", "~", "&", "|", "^"]
@@ -150,6 +154,20 @@ def test_random_scripts_never_run_python_and_never_crash_the_parser():
             setattr(builtins, name, original)
     assert python_calls == [] and columns_ok and entries_ok
     assert compiled > 50  # the soup does make scripts that run
+    loaded = 0
+    for index, code in enumerate(codes[:300]):  # through the loader, as a Script port and a condition
+        path = tmp_path / f"fuzz{index}.yaml"
+        path.write_text(
+            tree_text(
+                f"Sequence: {{children: [{{Script: {{code: {json.dumps(code)}, _skipIf: {json.dumps(code)}}}}}]}}"
+            )
+        )
+        try:
+            load_tree(path)
+            loaded += 1
+        except LoadError as exc:
+            assert all(problem.location.line >= 1 for problem in exc.problems), exc
+    assert 0 < loaded < 300
     with pytest.raises(ScriptSyntaxError, match="nested deeper"):
         compile_script("(" * 500 + "1" + ")" * 500)
 
