@@ -194,6 +194,21 @@ class SequenceWithMemory(Control, py_trees.composites.Composite):
         yield self
 
 
+def impossible_counts(ports: dict[str, Binding], names: tuple[str, ...], n_children: int) -> list[str]:
+    """For a parallel's check_ports: a count of children given as a literal that no run can reach."""
+    problems = []
+    for port in names:
+        value = ports[port].literal
+        if ports[port].key is None and (value == 0 or abs(value) > n_children + (value < 0)):
+            problems.append(f"{port} {value} is impossible with {n_children} children")
+    return problems
+
+
+def children_counted(value: int, n_children: int) -> int:
+    """A count of children; a negative one counts from the number of children (-1 = all)."""
+    return max(n_children + value + 1, 0) if value < 0 else value
+
+
 @register
 class Parallel(Control, py_trees.composites.Composite):
     """Tick every unfinished child each tick. SUCCESS once ``success_count`` children succeeded,
@@ -211,16 +226,10 @@ class Parallel(Control, py_trees.composites.Composite):
 
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
-        problems = []
-        for port in ("success_count", "failure_count"):
-            value = ports[port].literal
-            if ports[port].key is None and (value == 0 or abs(value) > n_children + (value < 0)):
-                problems.append(f"{port} {value} is impossible with {n_children} children")
-        return problems
+        return impossible_counts(ports, ("success_count", "failure_count"), n_children)
 
     def _threshold(self, port: str) -> int:
-        value = self.get(port)
-        return max(len(self.children) + value + 1, 0) if value < 0 else value
+        return children_counted(self.get(port), len(self.children))
 
     def initialise(self) -> None:
         self.finished.clear()
@@ -438,10 +447,7 @@ class ParallelAll(Control, py_trees.composites.Composite):
 
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
-        value = ports["max_failures"].literal
-        if ports["max_failures"].key is None and (value == 0 or abs(value) > n_children + (value < 0)):
-            return [f"max_failures {value} is impossible with {n_children} children"]
-        return []
+        return impossible_counts(ports, ("max_failures",), n_children)
 
     def initialise(self) -> None:
         self.finished.clear()
@@ -462,8 +468,7 @@ class ParallelAll(Control, py_trees.composites.Composite):
         elif len(self.finished) + skipped < len(self.children):
             self.status = Status.RUNNING
         else:
-            value = self.get("max_failures")
-            threshold = max(len(self.children) + value + 1, 0) if value < 0 else value
+            threshold = children_counted(self.get("max_failures"), len(self.children))
             failures = sum(child.status == Status.FAILURE for child in self.children)
             self.stop(Status.FAILURE if failures >= threshold else Status.SUCCESS)
         yield self
