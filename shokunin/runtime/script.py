@@ -15,12 +15,13 @@ resolved through the SubTree scopes then, as ports are, so a script reads one di
 per name at run time. Types follow BT.CPP: numbers, booleans (numbers in arithmetic) and strings;
 ``&&``, ``||`` and comparisons give booleans; both sides of ``&&`` and ``||`` are evaluated, as in
 BT.CPP. Departures: integer arithmetic stays integral (BT.CPP computes in double; ``/`` is always
-real), and dividing by zero is an error rather than an infinity.
+real), and dividing by zero or leaving the finite numbers is an error rather than an infinity.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -165,15 +166,12 @@ def _arithmetic(op: str, a: Any, b: Any) -> Any:
     if op in ("&", "|", "^"):
         i, j = _integer(x, f"'{op}'"), _integer(y, f"'{op}'")
         return i & j if op == "&" else i | j if op == "|" else i ^ j
-    if op == "+":
-        return x + y
-    if op == "-":
-        return x - y
-    if op == "*":
-        return x * y
-    if y == 0:
+    if op == "/" and y == 0:
         raise ScriptError(f"division by zero ({x!r} / {y!r})")
-    return x / y
+    result = x + y if op == "+" else x - y if op == "-" else x * y if op == "*" else x / y
+    if isinstance(result, float) and not math.isfinite(result):
+        raise ScriptError(f"{x!r} {op} {y!r} is not a finite number")
+    return result
 
 
 def _compare(op: str, a: Any, b: Any) -> bool:
@@ -237,8 +235,14 @@ class Script:
         return truthy(self.run(entries))
 
     def btcpp_text(self) -> str:
-        """The text BT.CPP reads: entries in braces written as bare names."""
-        return re.sub(r"\{(@?[A-Za-z_][\w.]*)\}", r"\1", self.text)
+        """The text BT.CPP reads: entries in braces written as bare names (strings untouched)."""
+        out, at = [], 0
+        for token in tokenize(self.text):
+            if token.kind == "name" and token.text[0] == "{":
+                start = token.column - 1
+                out += [self.text[at:start], token.text[1:-1]]
+                at = start + len(token.text)
+        return "".join(out) + self.text[at:]
 
 
 class _Parser:
@@ -329,7 +333,10 @@ class _Parser:
         if token.kind == "hex":
             return int(token.text, 16)
         if token.kind == "real":
-            return float(token.text)
+            value = float(token.text)
+            if not math.isfinite(value):
+                raise ScriptSyntaxError(f"{token.text} is not a finite number", token.column)
+            return value
         return token.text[1:-1]
 
     def entry(self, token: _Token) -> tuple[str, tuple[str, ...]]:

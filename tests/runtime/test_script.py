@@ -72,6 +72,19 @@ def test_assignments_create_update_and_keep_an_entry_s_type():
             compile_script(code).run(entries)
 
 
+def test_arithmetic_that_leaves_the_finite_numbers_is_an_error_and_writes_nothing():
+    for code in ("x := 1e308 * 10", "x := -1e308 - 1e308", "x := 1e300 / 1e-300"):
+        entries = {}
+        with pytest.raises(ScriptError, match="is not a finite number"):
+            compile_script(code).run(entries)
+        assert entries == {}
+
+
+def test_braces_become_bare_names_for_bt_cpp_and_strings_are_left_as_written():
+    script = compile_script("msg := '{kept}' .. {count}; {@top} := {pose.x}")
+    assert script.btcpp_text() == "msg := '{kept}' .. count; @top := pose.x"
+
+
 def test_both_sides_of_and_and_or_are_evaluated_as_in_bt_cpp():
     with pytest.raises(ScriptError, match="'unset' is not set"):
         run("false && unset")
@@ -108,6 +121,7 @@ def test_names_enums_fields_and_braces():
         ("a ? b", 6, "expected ':'"),
         ("a # b", 3, "unexpected character"),
         ("  ;; ", 1, "empty script"),
+        ("x := 2 * 1e999", 10, "1e999 is not a finite number"),
     ],
 )
 def test_a_script_that_does_not_parse_names_the_column(code, column, message):
