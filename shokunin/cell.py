@@ -50,10 +50,13 @@ class Cell:
         self.rate = rate  # the embedded simulation's speed, × real time; None: as fast as it computes
         # the run's clock: the embedded simulation's, or wall time for drivers served apart
         self.clock = Clock() if connect else SimClock(STEP_S, rate)
+        if not connect:
+            self.clock.on_failure(self._driver_failed)
         self.security = security  # the BusSecurity of the connection to ``connect`` (shokunin.security)
         self.can_log = can_log  # a file the embedded bending machine's CAN frames are written to
         self.seed = DEFAULT_SEED
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
+        self.lost_reasons: dict[str, str] = {}  # an embedded driver whose step raised: what it raised
         self._emit: EventSink = lambda event, **fields: None
         self._bus = None
         self._taps: list = []  # told every bus message (Cell.tap)
@@ -78,6 +81,12 @@ class Cell:
 
         self._emit, self.seed = emit, seed
         seed_planners(seed)
+
+    def _driver_failed(self, device: str, error: str) -> None:
+        """An embedded driver's step raised (or the simulation's clock): the device is lost now,
+        and the run says what it raised."""
+        self.lost_reasons[device] = error
+        self.lost_drivers.append(device)
 
     def lost(self, wait_s: float) -> list[str]:
         end = time.monotonic() + wait_s

@@ -112,7 +112,7 @@ class SimArm:
         )
         self._commander: str | None = None  # the client whose motion is running
         self.endpoint.watch_clients(self._client_lost)
-        clock.every(1.0 / state_hz, self._tick)
+        clock.every(1.0 / state_hz, self._tick, "arm")
 
     def configuration(self) -> np.ndarray:
         """The joint positions now (a copy, read under the lock)."""

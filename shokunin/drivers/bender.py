@@ -134,7 +134,7 @@ class Bender:
         )
         if not lockstep:  # in lockstep each state's barrier checks it (_tick)
             threading.Thread(target=self._watch, name="bender-heartbeat", daemon=True).start()
-        clock.every(1.0 / state_hz, self._tick)
+        clock.every(1.0 / state_hz, self._tick, "bender")
 
     # -- commands -------------------------------------------------------------------------------
 

@@ -112,7 +112,7 @@ class SimCamera:
         self.endpoint = DriverEndpoint(
             session, "camera", {"capture": self._capture}, cell=cell, faults=faults, lockstep=lockstep, clock=clock
         )
-        clock.every(STATE_PERIOD_S, self._tick)
+        clock.every(STATE_PERIOD_S, self._tick, "camera")
 
     def _meshes(self, occluder: Mesh | None) -> tuple[list[Mesh], dict[int, Material]]:
         """Every mesh of the true scene now, in world coordinates, and the materials of those

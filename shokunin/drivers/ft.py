@@ -69,7 +69,7 @@ class SimFT:
         self.trace: list[list[float]] = []  # the true tip's contact points, one every TRACE_STEP
         self._trace_lock = threading.Lock()
         self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell, lockstep=lockstep, clock=clock)
-        clock.every(1.0 / state_hz, self._tick)
+        clock.every(1.0 / state_hz, self._tick, "ft")
 
     def _tip(self, q: np.ndarray, in_hand: pin.SE3) -> np.ndarray:
         return (self.robot.fk(q, "tcp") * in_hand).translation  # a pen's frame has its origin at the tip

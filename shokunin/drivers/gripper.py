@@ -49,7 +49,7 @@ class SimGripper:
             lockstep=lockstep,
             clock=clock,
         )
-        clock.every(1.0 / state_hz, self._tick)
+        clock.every(1.0 / state_hz, self._tick, "gripper")
 
     def _tcp(self) -> pin.SE3:
         return self.arm.robot.fk(self.arm.configuration())

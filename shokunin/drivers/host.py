@@ -102,7 +102,7 @@ class DriverHost:
                 can = CanLink("virtual", f"shokunin-bender-{self.session.info.zid()}")
                 where = np.radians(np.random.default_rng((seed, 23)).uniform(-30.0, 30.0))  # as the last run left it
                 self.drive = SimDrive(can, angle=float(where), faults=faults, report=self._bender_fault)
-                self.clock.every(STEP_S, self._machine_step)
+                self.clock.every(STEP_S, self._machine_step, "bender")
             self.bender = Bender(self.session, self.clock, can, can_log=can_log, **common)
         elif can is not None:
             raise LoadError.single("--can-interface", f"scene {self.scene.id!r} has no machine (role machine)")
@@ -112,6 +112,16 @@ class DriverHost:
                 driver.endpoint.tap = self.recording.message
         if lockstep:
             self.clock.settle(self.flush)
+        self.failures: list[tuple[str, str]] = []  # drivers whose step raised, and what (SimClock.on_failure)
+        self.clock.on_failure(self._driver_failed)
+
+    def _driver_failed(self, device: str, error: str) -> None:
+        """A driver whose step raised is lost: its liveliness goes, so every client sees it gone;
+        the clock's own failure takes every driver (nothing steps any more)."""
+        self.failures.append((device, error))
+        for driver in self.drivers:
+            if device in (driver.endpoint.device, "sim-clock"):
+                driver.endpoint.withdraw()
 
     def _machine_step(self, dt: float) -> None:
         """A step of the drive, whose roller bends the true wire."""

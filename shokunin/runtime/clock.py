@@ -11,6 +11,11 @@ with the tree: it advances only while every *participant* — the runner's threa
 actions' worker threads — is waiting for a simulated instant, and then straight to the earliest
 one. Work on those threads (planning) takes no simulated time, however long it takes: a run's
 simulated timeline, and so its journal, does not depend on the machine's speed or load.
+
+A device whose step raises is lost: it steps no more, the clock records why
+(:attr:`SimClock.failures`) and tells :meth:`SimClock.on_failure`'s callbacks, which take it off
+the bus; the others go on. An exception in the clock's own loop stops the clock (every waiter
+returns) and is recorded as the device ``sim-clock``.
 """
 
 from __future__ import annotations
@@ -134,8 +139,11 @@ class SimClock(Clock):
         self._busy = 0  # participants not waiting for a simulated instant
         self._local = threading.local()  # .participant: whether the thread is one
         self._waits: dict[int, tuple[float, Event | None]] = {}  # what each waiting thread waits for
-        self._devices: list[tuple[int, Callable[[float], None]]] = []  # every how many steps, and the step
+        self._devices: list[tuple[int, Callable[[float], None], str]] = []  # every how many steps, the step, whose
         self._settle: list[Callable[[], None]] = []
+        self.failures: list[tuple[str, str]] = []  # (device, what its step raised), in the order they failed
+        self._failure_callbacks: list[Callable[[str, str], None]] = []
+        self._reported = 0  # failures told to the callbacks
         self._running = True
         self._thread = threading.Thread(target=self._run, name="sim-clock", daemon=True)
         self._thread.start()
@@ -143,14 +151,25 @@ class SimClock(Clock):
     def now(self) -> float:
         return self._now
 
-    def every(self, period_s: float, step: Callable[[float], None]) -> None:
+    def every(self, period_s: float, step: Callable[[float], None], device: str = "") -> None:
         """Call ``step(dt)`` every ``period_s`` of simulated time (a whole number of steps), in
-        the order the devices were added, on the clock's thread."""
+        the order the devices were added, on the clock's thread; ``device`` names it when its
+        step raises."""
         steps = round(period_s / self.step_s)
         if steps < 1 or not math.isclose(steps * self.step_s, period_s, rel_tol=1e-6):
             raise ValueError(f"a period of {period_s} s is not a whole number of {self.step_s} s steps")
         with self.condition:
-            self._devices.append((steps, step))
+            self._devices.append((steps, step, device or getattr(step, "__qualname__", "device")))
+
+    def on_failure(self, callback: Callable[[str, str], None]) -> None:
+        """Call ``callback(device, error)`` (on the clock's thread, outside its lock) when a
+        device's step raises, or the clock's loop (device ``sim-clock``); at once for those that
+        already did (a device can fail before the one who listens has started)."""
+        with self.condition:
+            self._failure_callbacks.append(callback)
+            told = self.failures[: self._reported]
+        for device, error in told:
+            callback(device, error)
 
     def settle(self, hook: Callable[[], None]) -> None:
         """Call ``hook()`` before waiters wake (lockstep), after the steps that led there, in the
@@ -224,11 +243,35 @@ class SimClock(Clock):
         what a device publishes in its step carries it)."""
         self.steps += 1
         self._now = self.steps * self.step_s
-        for every, step in self._devices:
+        for entry in list(self._devices):
+            every, step, device = entry
             if self.steps % every == 0:
-                step(every * self.step_s)
+                try:
+                    step(every * self.step_s)
+                except Exception as exc:  # noqa: BLE001 - a device that raised is lost, the others go on
+                    self._devices.remove(entry)
+                    self.failures.append((device, f"{type(exc).__name__}: {exc}"))
+
+    def _report_failures(self) -> None:
+        """Tell the callbacks of the failures not told yet (caller does not hold the condition)."""
+        with self.condition:
+            new, self._reported = self.failures[self._reported :], len(self.failures)
+            callbacks = list(self._failure_callbacks)
+        for device, error in new:
+            for callback in callbacks:
+                callback(device, error)
 
     def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # noqa: BLE001 - the clock's own failure: nothing steps, every waiter returns
+            with self.condition:
+                self._running = False
+                self.failures.append(("sim-clock", f"{type(exc).__name__}: {exc}"))
+                self.condition.notify_all()
+        self._report_failures()
+
+    def _loop(self) -> None:
         started, paced_steps = time.monotonic(), 0
         while True:
             with self.condition:
@@ -250,6 +293,9 @@ class SimClock(Clock):
                     self._step()
                     paced_steps += 1
                 self.condition.notify_all()
+                failed = len(self.failures) > self._reported
+            if failed:
+                self._report_failures()
             if self.rate is not None:
                 ahead = started + paced_steps * self.step_s / self.rate - time.monotonic()
                 if ahead > 0:

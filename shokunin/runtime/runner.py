@@ -57,13 +57,18 @@ class RunResult:
         return 128 + self.signal if self.status == "INTERRUPTED" else EXIT_CODES[self.status]
 
 
-def _lost_message(lost: list[str], root: Node | None, failed: tuple[str, str] | None = None) -> str:
+def _lost_message(
+    lost: list[str], root: Node | None, failed: tuple[str, str] | None = None, reasons: dict[str, str] | None = None
+) -> str:
     """``driver lost: arm`` and what was running then: the leaves that are halted, or the leaf
-    that failed as the device went (``failed``, when the tree ended on it)."""
+    that failed as the device went (``failed``, when the tree ended on it); a driver whose step
+    raised says what (``reasons``: the resources' optional ``lost_reasons``)."""
     running = [n.path for n in root.iterate() if n.status == Status.RUNNING and not n.children] if root else []
     if not running and failed is not None:
         running = [failed[0]]
-    return f"driver lost: {', '.join(sorted(set(lost)))}" + (f" while {', '.join(running)} ran" if running else "")
+    reasons = reasons or {}
+    names = [f"{name} ({reasons[name]})" if name in reasons else name for name in sorted(set(lost))]
+    return f"driver lost: {', '.join(names)}" + (f" while {', '.join(running)} ran" if running else "")
 
 
 def _failing_node(exc: BaseException) -> str:
@@ -225,6 +230,12 @@ def run_tree(
     def timed_out() -> bool:  # a simulated clock stands still while a tick runs: --timeout bounds wall time too
         return clock() >= deadline or time.monotonic() - wall_start >= deadline - start
 
+    def device_lost() -> bool:
+        return bool(context.resources.lost(0.0))
+
+    def lost_message(lost: list[str], failed: tuple[str, str] | None = None) -> str:
+        return _lost_message(lost, root, failed, getattr(context.resources, "lost_reasons", None))
+
     watchdog = _Watchdog(lambda: bool(stop_signal) or timed_out())
     context.time.join()  # this thread takes part in the run's time (shokunin.runtime.clock)
     context.time.adopt()
@@ -241,7 +252,7 @@ def run_tree(
             tick_start = clock()
             context.wakeup.clear()
             if lost := context.resources.lost(0.0):  # a lost device ends the run: nothing ticks on without it
-                status, message = "FAULT", _lost_message(lost, root)
+                status, message = "FAULT", lost_message(lost)
                 break
             ticks += 1
             with journal.batch() if journal is not None else contextlib.nullcontext():  # a tick's events, one write
@@ -256,10 +267,12 @@ def run_tree(
                 if status == "FAILURE" and not message and context.last_failure:  # say which node failed, and why
                     message = ": ".join(context.last_failure)
                 if status == "FAILURE" and (lost := context.resources.lost(LOSS_NOTICE_S)):
-                    status, message = "FAULT", _lost_message(lost, root, context.last_failure)
+                    status, message = "FAULT", lost_message(lost, context.last_failure)
                 break
             console.progress(clock() - start, ticks)
-            _wait_for_next_tick(context, tick_start + period, deadline, lambda: bool(stop_signal) or timed_out())
+            _wait_for_next_tick(  # a device lost meanwhile ends the wait: the loop's top ends the run
+                context, tick_start + period, deadline, lambda: bool(stop_signal) or timed_out() or device_lost()
+            )
             if stop_signal:
                 status, message = "INTERRUPTED", f"stopped by {signal.Signals(stop_signal[0]).name}"
                 break
@@ -278,7 +291,7 @@ def run_tree(
     except DeviceFault as exc:
         node = _failing_node(exc)
         lost = context.resources.lost(LOSS_NOTICE_S)
-        status, message = "FAULT", _lost_message(lost, root) if lost else f"{node + ': ' if node else ''}{exc}"
+        status, message = "FAULT", lost_message(lost) if lost else f"{node + ': ' if node else ''}{exc}"
         context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # noqa: BLE001 - a node that raised ends the run, reported, not crashed
         node = _failing_node(exc)
