@@ -18,7 +18,7 @@ from shokunin.runtime.document import read_yaml
 from shokunin.runtime.errors import LoadError, ShokuninError
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import EXIT_CODES, run_tree
-from shokunin.runtime.show import FORMATS, render
+from shokunin.runtime.show import BINARY, FORMATS, render
 from shokunin.security import is_loopback, load_security
 
 EXIT_BAD_INPUT = EXIT_CODES["BAD_INPUT"]
@@ -188,8 +188,16 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    """The tree printed, or written to ``-o``; a PNG is never written to a terminal, which it would garble."""
+    if args.format in BINARY and args.output is None and sys.stdout.isatty():
+        raise LoadError.single("--format", f"{args.format} is binary: write it to a file with -o FILE")
     shown = render(load_tree(args.tree, _parse_sets(args.set), args.subtrees), args.format)
-    if isinstance(shown, bytes):  # an SVG or PNG drawing
+    if args.output is not None:
+        try:
+            Path(args.output).write_bytes(shown if isinstance(shown, bytes) else shown.encode())
+        except OSError as exc:
+            raise LoadError.single("-o", f"cannot write {args.output}: {exc.strerror or exc}") from None
+    elif isinstance(shown, bytes):  # an SVG or PNG drawing
         sys.stdout.flush()
         sys.stdout.buffer.write(shown)
     else:
@@ -424,7 +432,7 @@ def parser() -> argparse.ArgumentParser:
     report.add_argument("-o", "--output", metavar="FILE", help="the page to write (default: RUN with .html)")
     report.set_defaults(func=_cmd_report)
 
-    show = commands.add_parser("show", help="print a tree")
+    show = commands.add_parser("show", help="print a tree, or write it to a file")
     show.add_argument("tree")
     show.add_argument(
         "--format",
@@ -432,6 +440,7 @@ def parser() -> argparse.ArgumentParser:
         default="ascii",
         help="ascii (default), dot (Graphviz text), svg or png (drawn by Graphviz), btcpp-xml (Groot2)",
     )
+    show.add_argument("-o", "--output", metavar="FILE", help="write it to FILE instead of the standard output")
     with_sets(show)
     show.set_defaults(func=_cmd_show)
 

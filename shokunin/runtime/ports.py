@@ -98,8 +98,32 @@ def _jsonable(value: Any) -> Any:
     return str(value) if isinstance(value, pathlib.Path) else value
 
 
+INT64 = range(-(2**63), 2**63)  # BT.CPP's ports hold 64-bit integers
+
+
+def unbounded(value: Any) -> str | None:
+    """What in a literal no port takes, however deep in lists and mappings: a number that is not
+    finite or an integer beyond 64 bits (a count, a duration or a force that never ends, or that
+    a driver cannot hold); None when there is none."""
+    stack, seen = [value], set()
+    while stack:
+        item = stack.pop()
+        if isinstance(item, float) and not math.isfinite(item):
+            return f"{item} is not a finite number"
+        if isinstance(item, int) and not isinstance(item, bool) and item not in INT64:
+            return f"{item} is beyond a 64-bit integer"
+        if isinstance(item, (list, tuple, dict)) and id(item) not in seen:
+            seen.add(id(item))  # a structure shared by YAML aliases is looked at once
+            stack.extend([*item, *item.values()] if isinstance(item, dict) else item)
+    return None
+
+
 def convert(value: Any, t: Any) -> Any:
-    """Convert a typed literal (from YAML) to port type ``t``; raises ValueError saying why."""
+    """Convert a typed literal (from YAML) to port type ``t``; raises ValueError saying why.
+    Numbers must be finite and integers fit 64 bits, for every port type (see :func:`unbounded`)."""
+    problem = unbounded(value)
+    if problem is not None:
+        raise ValueError(problem)
     if t is object:
         return value
     if t is bool:
@@ -110,10 +134,7 @@ def convert(value: Any, t: Any) -> Any:
             return value
     elif t is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            result = float(value)
-            if math.isnan(result):
-                raise ValueError("expected a number, got NaN")
-            return result
+            return float(value)
     elif t is str or t is pathlib.Path:
         if isinstance(value, str):
             return value
@@ -137,17 +158,16 @@ def convert_text(text: str, t: Any) -> Any:
         raise ValueError(f"expected bool (true/false), got {text!r}")
     if t is int:
         try:
-            return int(text.strip())
+            number = int(text.strip())
         except ValueError:
             raise ValueError(f"expected int, got {text!r}") from None
+        return convert(number, int)
     if t is float:
         try:
             result = float(text.strip())
         except ValueError:
             raise ValueError(f"expected a number, got {text!r}") from None
-        if math.isnan(result):
-            raise ValueError("expected a number, got NaN")
-        return result
+        return convert(result, float)
     try:
         parsed = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except (yaml.YAMLError, RecursionError):

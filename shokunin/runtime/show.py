@@ -11,6 +11,7 @@ from shokunin.runtime.loader import NodeSpec, TreeSpec
 
 FORMATS = ("ascii", "dot", "svg", "png", "btcpp-xml")
 DRAWN = ("svg", "png")  # formats Graphviz draws from the dot graph
+BINARY = ("png",)  # formats that are not text, so never written to a terminal
 SHAPES = {  # the shapes Groot and py_trees draw: controls as boxes, decorators as octagons, leaves rounded
     "control": ("box", "lightgrey"),
     "decorator": ("octagon", "lightyellow"),

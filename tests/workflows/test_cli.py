@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -334,6 +335,61 @@ def test_show_draws_svg_through_graphviz_or_says_what_is_missing(tmp_path, capsy
     monkeypatch.setenv("PATH", str(tmp_path))  # no Graphviz here
     assert main(["show", tree, "--format", "png"]) == 2
     assert b"apt-get install graphviz" in capsysbinary.readouterr().err
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def test_show_writes_every_format_to_the_file_named_by_o(tmp_path, capsysbinary):
+    tree = write(tmp_path, "Sequence: {name: top, children: [AlwaysSuccess]}")
+    assert main(["show", tree, "--format", "svg", "-o", str(tmp_path / "t.svg")]) == 0
+    svg = ET.parse(tmp_path / "t.svg").getroot()
+    assert svg.tag == "{http://www.w3.org/2000/svg}svg"
+    assert "top" in "".join(svg.itertext()) and "AlwaysSuccess" in "".join(svg.itertext())
+    assert main(["show", tree, "--format", "png", "--output", str(tmp_path / "t.png")]) == 0
+    assert (tmp_path / "t.png").read_bytes().startswith(PNG_SIGNATURE)
+    assert main(["show", tree, "-o", str(tmp_path / "t.txt")]) == 0
+    assert 'Sequence "top"' in (tmp_path / "t.txt").read_text()
+    assert capsysbinary.readouterr().out == b""  # all went to the files
+    assert main(["show", tree, "-o", str(tmp_path / "no" / "t.txt")]) == 2
+    assert b"-o: cannot write" in capsysbinary.readouterr().err
+
+
+def test_show_never_writes_a_png_to_a_terminal(tmp_path, capsysbinary, monkeypatch):
+    tree = write(tmp_path, "AlwaysSuccess")
+    monkeypatch.setattr(sys.stdout, "isatty", lambda: True)
+    assert main(["show", tree, "--format", "png"]) == 2
+    out, err = capsysbinary.readouterr()
+    assert out == b"" and b"png is binary: write it to a file with -o FILE" in err
+    assert main(["show", tree, "--format", "svg"]) == 0  # text: it may
+    assert b"<svg" in capsysbinary.readouterr().out
+    monkeypatch.setattr(sys.stdout, "isatty", lambda: False)  # piped: the bytes go through
+    assert main(["show", tree, "--format", "png"]) == 0
+    assert capsysbinary.readouterr().out.startswith(PNG_SIGNATURE)
+
+
+def test_show_without_graphviz_names_dot_and_how_to_install_it_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    tree = write(tmp_path, "AlwaysSuccess")
+    monkeypatch.setenv("PATH", str(tmp_path))  # no `dot` here
+    assert main(["show", tree, "--format", "png", "-o", str(tmp_path / "t.png")]) == 2
+    assert "needs Graphviz's `dot` program" in capsys.readouterr().err
+    assert not (tmp_path / "t.png").exists()
+    assert main(["show", tree, "--format", "svg", "-o", str(tmp_path / "t.svg")]) == 2
+    assert "apt-get install graphviz" in capsys.readouterr().err
+
+
+def test_a_set_value_no_port_takes_is_bad_input_for_validate_and_run(tmp_path, capsys):
+    tree = write(
+        tmp_path, "Repeat: {num_cycles: '${n}', child: {Wait: {seconds: '${s}'}}}", "params: {n: 2, s: 0.01}\n"
+    )
+    assert main(["validate", tree, "--set", "s=.inf"]) == 2
+    out = capsys.readouterr().out
+    assert f"{tree}:4:" in out and "Repeat/Wait: port 'seconds': inf is not a finite number" in out
+    assert main(["validate", tree, "--set", "n=-2"]) == 2
+    assert "Repeat: num_cycles must be 0 or more, or -1 for forever (got -2)" in capsys.readouterr().out
+    assert main(["run", tree, "--set", "s=.nan", "--timeout", "5"]) == 2  # not a wait that ends at the timeout
+    assert "port 'seconds': nan is not a finite number" in capsys.readouterr().err
+    assert main(["validate", tree, "--set", "n=-1"]) == 0  # BT.CPP's forever
 
 
 def test_version_and_a_bare_command_say_what_shokunin_is(capsys):

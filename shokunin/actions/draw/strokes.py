@@ -14,6 +14,7 @@ from shokunin.actions.draw.common import StrokeJob, planner_world
 from shokunin.actions.draw.slip_watch import SlipWatch
 from shokunin.actions.figures import FIGURES
 from shokunin.actions.motion import wait_done
+from shokunin.drivers.arm import MAX_FORCE, MAX_TOOL_SPEED
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
@@ -84,6 +85,17 @@ class DrawStroke(CellAction):
         Out("slip", object, "the slippage that stopped the stroke, or None"),
         FIGURES,
     )
+
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        """The arm's force mode refuses what is outside its bounds after the pen has moved above the
+        stroke; a literal is refused when the tree loads instead. Only a literal ``force_control``
+        false lets the force be 0 (unused)."""
+        control = ports.get("force_control")
+        pressed = control is None or control.key is not None or control.literal
+        return cls.check_range(ports, "speed", 0, MAX_TOOL_SPEED, above=True) + cls.check_range(
+            ports, "force", 0, MAX_FORCE, above=pressed
+        )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         try:
