@@ -98,7 +98,7 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
     mapped = map_strokes([circle()], surface, "EI-P", np.array([*at[:2], top[2]])).strokes[0]
     poses = drawing.pen_poses(mapped.points, mapped.normals, drawing.pen_reference(mapped.normals, at))
     mapped_s = time.perf_counter()
-    plans, per_leg = drawing.pen_job_grasps(robot, world, candidates, pen.pose, {0: poses}, robot.home, PEN)
+    plans, found = drawing.pen_job_grasps(robot, world, candidates, pen.pose, {0: poses}, robot.home, PEN)
     reasoned_s = time.perf_counter()
     figures = {
         "points": len(poses),
@@ -119,7 +119,7 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
     why = (
         "; ".join(failures)
         if failures
-        else f"no common grasp (feasible: tray {per_leg[0]}, estimation {per_leg[1]}, stroke {per_leg[2]})"
+        else f"no common grasp: {drawing.no_common_grasp(found, [0])}"
     )
     figures.update(grasps_tried=len(plans), total_s=float("nan"), failed=why)
     return figures

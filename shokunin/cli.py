@@ -98,7 +98,10 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
         can_log=args.can_log,
         record=args.record,
     )
-    return _serve(stop, f"drivers serving on {', '.join(args.listen)}", host.close)
+    _serve(stop, f"drivers serving on {', '.join(args.listen)}", host.close, lambda: bool(host.failures))
+    for device, error in host.failures:  # a driver whose step raised: its clients saw it lost
+        print(f"driver lost: {device} ({error})", file=sys.stderr)
+    return EXIT_CODES["FAULT"] if host.failures else 0
 
 
 def _stop_on_signals() -> threading.Event:
@@ -111,15 +114,14 @@ def _stop_on_signals() -> threading.Event:
     return stop
 
 
-def _serve(stop: threading.Event, message: str, close) -> int:
-    """Say ``message`` and serve until ``stop``, then ``close()``."""
+def _serve(stop: threading.Event, message: str, close, failed=lambda: False) -> None:
+    """Say ``message`` and serve until ``stop`` or ``failed()``, then ``close()``."""
     print(message, flush=True)
     try:
-        while not stop.wait(0.1):
+        while not stop.wait(0.1) and not failed():
             pass
     finally:
         close()
-    return 0
 
 
 def _can_link(args: argparse.Namespace):
@@ -150,13 +152,18 @@ def _cmd_drive_sim(args: argparse.Namespace) -> int:
     clock = SimClock(STEP_S, args.rate)
     if faults is not None:
         faults.start(clock)
-    clock.every(STEP_S, drive.step)
+    clock.every(STEP_S, drive.step, "drive")
 
     def close() -> None:
         clock.close()
         drive.close()
 
-    return _serve(stop, f"drive serving node {link.node} on {link.interface} {link.channel}", close)
+    _serve(
+        stop, f"drive serving node {link.node} on {link.interface} {link.channel}", close, lambda: bool(clock.failures)
+    )
+    for device, error in clock.failures:  # its step raised: the drive's heartbeat stopped with it
+        print(f"{device} lost: {error}", file=sys.stderr)
+    return EXIT_CODES["FAULT"] if clock.failures else 0
 
 
 def _cmd_certs(args: argparse.Namespace) -> int:

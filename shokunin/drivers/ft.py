@@ -33,7 +33,8 @@ from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.clock import SimClock
-from shokunin.skills.geometry.contact import contact_force, signed_distance
+from shokunin.scene import SceneObject, Shape
+from shokunin.skills.geometry.contact import Distance, contact_force, surface_distance
 from shokunin.skills.geometry.transforms import cross3
 
 pin = lazy.load("pinocchio")
@@ -66,6 +67,9 @@ class SimFT:
         self.sim_time = 0.0
         self._previous_q: np.ndarray | None = None
         self._running = True
+        self._distances: dict[int, tuple[Shape, Distance]] = {}  # id(shape) -> it, its distance model
+        if world.surface is not None:
+            self._model(world.surface.shape)  # a mesh is read and indexed now, not at the first contact
         self.trace: list[list[float]] = []  # the true tip's contact points, one every TRACE_STEP
         self._trace_lock = threading.Lock()
         self.endpoint = DriverEndpoint(session, "ft", {"trace": self._trace}, cell=cell, lockstep=lockstep, clock=clock)
@@ -108,9 +112,9 @@ class SimFT:
         touched = ([] if self.world.in_gap(tip) else [surface]) + blocks
         contacts = []
         for obj in touched:
-            distance, normal = signed_distance(obj.shape.kind, obj.shape.size, obj.pose.actInv(tip))
+            distance, normal = self._distance_to(obj, tip)
             if distance < 0:  # only a penetration pushes back (contact_force): the rest cost nothing more
-                contacts.append((-distance, obj.pose.rotation @ normal))
+                contacts.append((-distance, normal))
         if not contacts:
             return np.zeros(3), np.zeros(3), False
         velocity = self._velocity(tip, in_hand, dt, previous_q)
@@ -157,9 +161,19 @@ class SimFT:
 
     def _surface_normal(self, point: np.ndarray) -> np.ndarray:
         """The true surface's outward normal (world) nearest ``point``."""
-        surface = self.world.surface
-        _, normal = signed_distance(surface.shape.kind, surface.shape.size, surface.pose.actInv(point))
-        return surface.pose.rotation @ normal
+        return self._distance_to(self.world.surface, point)[1]
+
+    def _distance_to(self, obj: SceneObject, point: np.ndarray) -> tuple[float, np.ndarray]:
+        """The signed distance (m) from ``point`` (world) to ``obj`` where it truly is, and its
+        outward normal (world) there."""
+        distance, normal = self._model(obj.shape)(obj.pose.actInv(point))
+        return distance, obj.pose.rotation @ normal
+
+    def _model(self, shape: Shape) -> Distance:
+        """A shape's distance model, made once (a mesh's index: a moved object keeps its shape)."""
+        if id(shape) not in self._distances:
+            self._distances[id(shape)] = shape, surface_distance(shape.kind, shape.size)
+        return self._distances[id(shape)][1]
 
     def _slip_torque(self, period: float) -> np.ndarray:
         """Turn the pen of a slip in progress by one period's share; the grip's torque about the

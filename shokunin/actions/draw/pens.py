@@ -30,8 +30,8 @@ LIFT = 0.06  # m: how high a picked pen is lifted before moving on
 class ReasonGrasps(CellAction):
     """The common grasps of a pen (§3.5.2, :func:`drawing.pen_job_grasps`): the pre-annotated
     side grasps feasible at its pose in the tray, at the estimation pose and along all its
-    strokes; best (least joint travel) first. FAILURE when there is none, saying how many each
-    leg allows."""
+    strokes; best (least joint travel) first. FAILURE when there is none, saying which leg
+    allows none and what stopped its grasps (out of reach, joint limits, what collided)."""
 
     PORTS = (
         In("job", PenJob, doc="the pen and its strokes"),
@@ -47,14 +47,14 @@ class ReasonGrasps(CellAction):
         candidates = pen_grasps(pen.length, 2 * pen.radius)
         world = planner_world(self.scene, self.robot, job.pen, candidates[0].object_T_tcp.inverse(), touching=True)
         strokes = {stroke.index: stroke.poses for stroke in job.strokes}
-        plans, per_leg = drawing.pen_job_grasps(
+        plans, found = drawing.pen_job_grasps(
             self.robot, world, candidates, pens[job.pen], strokes, self.q(cancel), job.pen
         )
         self.measured.append("common_grasps", len(plans))
         self.add_time("planning_s", started)
         if not plans:
-            feasible = ", ".join(str(count) for count in per_leg)
-            self.feedback_message = f"no common grasp for the {job.pen} pen (feasible per leg: {feasible})"
+            why = drawing.no_common_grasp(found, list(strokes))
+            self.feedback_message = f"no common grasp for the {job.pen} pen: {why}"
             return False
         return {"grasps": plans}
 

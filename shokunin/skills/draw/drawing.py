@@ -9,6 +9,7 @@ the surface along its outward normal; the tcp follows ``pen_pose · tcp_T_pen⁻
 from __future__ import annotations
 
 import itertools
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +17,7 @@ import scipy
 
 from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
-from shokunin.skills.motion.grasps import Grasp, common_grasps
+from shokunin.skills.motion.grasps import CommonGrasps, Grasp, common_grasps
 from shokunin.skills.motion.kinematics import IKOptions
 from shokunin.skills.motion.planning import ik_sequence
 
@@ -130,7 +131,7 @@ def pen_job_grasps(
     strokes: dict[int, list[pin.SE3]],
     seed: np.ndarray,
     held: str,
-) -> tuple[list[PenGrasp], list[int]]:
+) -> tuple[list[PenGrasp], list[CommonGrasps]]:
     """The common grasps of a pen's job (§3.5.2): feasible — IK within limits, collision free
     with the pen ``held`` in ``world``, continuous — at its pose in the tray, at the estimation
     pose and along each stroke (above its first point, then its :func:`key_poses`); best first:
@@ -138,7 +139,8 @@ def pen_job_grasps(
     between two legs leaves RRT-Connect a long way round, or none). Each leg's configuration is
     turned by whole turns of its joints towards the last leg's (the same pose, a shorter way).
     Each leg is a motion of its own (RRT-Connect joins them), so each is checked on its own.
-    Also returns how many grasps each leg allows, to say which leg leaves none."""
+    Also returns each leg's grasps and rejections (tray, estimation, then the strokes), to say
+    which leg leaves none and why (:func:`no_common_grasp`)."""
     legs = [[pen_pose], [estimation_pose()]] + [[hovering(poses[0]), *key_poses(poses)] for poses in strokes.values()]
     found = [common_grasps(robot, world, candidates, leg, seed, held=held) for leg in legs]
     by_leg = [{plan.grasp.name: plan for plan in leg.plans} for leg in found]
@@ -151,7 +153,31 @@ def pen_job_grasps(
         travel = sum(leg[name].joint_travel for leg in by_leg) + float(np.abs(np.diff(chain, axis=0)).sum())
         plans.append(PenGrasp(by_leg[0][name].grasp, chain[1], chain[2], dict(zip(strokes, chain[3:])), travel))
     plans.sort(key=lambda plan: plan.joint_travel)
-    return plans, [len(leg.plans) for leg in found]
+    return plans, found
+
+
+def no_common_grasp(found: list[CommonGrasps], strokes: list[int]) -> str:
+    """Why no grasp serves every leg of a pen's job (:func:`pen_job_grasps`' ``found``): each
+    leg that allows none, with what stopped its grasps, most often first (the reason, what
+    collided, and the first pose it happened at: 0 is above a stroke's first point, then its key
+    poses); or, when every leg allows some, how many each does, none of them in all."""
+    names = ["the tray", "the camera"] + [f"stroke {index}" for index in strokes]
+    empty = [(name, leg) for name, leg in zip(names, found) if not leg.plans]
+    if not empty:
+        counts = ", ".join(f"{name} {len(leg.plans)}" for name, leg in zip(names, found))
+        return f"no grasp is feasible at every leg (feasible: {counts})"
+    said = []
+    for name, leg in empty:
+        causes = Counter((r.reason, r.detail) for r in leg.rejections)
+        first = {}
+        for r in leg.rejections:
+            first.setdefault((r.reason, r.detail), r.pose_index)
+        top = "; ".join(
+            f"{count} {reason}{' (' + detail + ')' if detail else ''} from pose {first[reason, detail]}"
+            for (reason, detail), count in causes.most_common(3)
+        )
+        said.append(f"at {name} none of {len(leg.rejections)} grasps: {top}")
+    return "; ".join(said)
 
 
 @dataclass
