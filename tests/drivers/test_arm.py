@@ -213,7 +213,7 @@ def test_move_joints_refuses_a_goal_outside_the_limits_before_anything_moves(tmp
 @pytest.mark.parametrize("goal", ["[.nan, -1.2, 1.4, -1.8, -1.57, 0.0]", "[.inf, -1.2, 1.4, -1.8, -1.57, 0.0]"])
 def test_a_non_finite_goal_is_refused_when_the_tree_loads(tmp_path, goal):
     (tmp_path / "t.yaml").write_text(tree_text(f"MoveJoints: {{goal: {goal}}}"))
-    with pytest.raises(LoadError, match="goal must be finite joint positions"):
+    with pytest.raises(LoadError, match=r"port 'goal': (nan|inf) is not a finite number"):
         load_tree(tmp_path / "t.yaml")
 
 
