@@ -736,9 +736,16 @@ class _Loader:
             ref = _REF.fullmatch(substituted.value) if isinstance(substituted.value, str) else None
             if ref is None:
                 value = substituted.value
-                seeds[key] = (
-                    convert_text(value, object) if substituted.textual and isinstance(value, str) else written[key]
-                )
+                try:  # a literal seeds the subtree's entry through the same checks as a port's (finite, bounded)
+                    seeds[key] = (
+                        convert_text(value, object)
+                        if substituted.textual and isinstance(value, str)
+                        else convert(written[key], object)
+                    )
+                except ValueError as exc:
+                    self.problem(item.loc, path, f"SubTree: remap '{key}': {exc}")
+                    ok = False
+                    continue
                 inner.locals.add(key)
             elif ref.group(2):
                 self.problem(item.loc, path, f"SubTree: remap '{key}' cannot point at a field ({substituted.value})")

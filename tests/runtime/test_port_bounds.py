@@ -137,3 +137,16 @@ def test_the_draw_tree_loads_at_its_bounds_and_without_force_control_takes_no_fo
 def test_move_joints_refuses_a_speed_that_is_not_finite(tmp_path, speed):
     found = problems(tmp_path, None, tree_text(f"MoveJoints: {{goal: [0, 0, 0, 0, 0, 0], speed: {speed}}}"))
     assert any("port 'speed'" in p and "not a finite number" in p for p in found), found
+
+
+def test_a_literal_remapped_into_a_subtree_is_checked_as_a_port_literal_is(tmp_path):
+    text = tree_text(
+        """
+        SubTree: {id: wait_a_while, s: "${s}"}
+        """,
+        "params: {s: 0.5}\nsubtrees:\n  wait_a_while:\n    root:\n      Wait: {seconds: '{s}'}\n",
+    )
+    found = problems(tmp_path, {"s": math.inf}, text)
+    assert any("tree.yaml:9:" in p and "SubTree: remap 's': inf is not a finite number" in p for p in found), found
+    path = tmp_path / "tree.yaml"
+    assert load_tree(path, {"s": 0.25}).params["s"] == 0.25  # a finite one still loads
