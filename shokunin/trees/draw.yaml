@@ -9,8 +9,8 @@ description: >
 params:
   scene: cylinder            # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base: ur3, xarm7 or panda ("": the scene's)
-  drawing: circle            # circle, text:WORDS (a pen per letter, in turn) or a JSON/SVG stroke file
-  size: 0.06                 # m: the drawing is fitted into size x size
+  drawing: circle            # circle, text:WORDS (a pen per letter, in turn) or a JSON/SVG stroke file (an SVG: its visible stroked shapes, at their physical size; fills and text are not drawn)
+  size: 0.06                 # m: the drawing is fitted into size x size; native: it keeps its own size (not for circle)
   origin: []                 # [x, y, z] m in the surface's frame: the drawing's centre ([]: the top above the surface's centre)
   method: EI-P               # stroke mapping: projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II
   target: mesh               # map onto the surface's model at its detected pose (mesh) or onto the camera's points of it (cloud)

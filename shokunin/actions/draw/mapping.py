@@ -3,6 +3,7 @@ grouped by pen."""
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -20,24 +21,49 @@ from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import drawing
 from shokunin.skills.draw.mapping import METHODS, TargetSurface, map_strokes
-from shokunin.skills.draw.strokes import Stroke, fit, load_strokes, resample, text_strokes
+from shokunin.skills.draw.strokes import (
+    MAX_POINTS,
+    NATIVE,
+    Stroke,
+    StrokeError,
+    fit,
+    load_strokes,
+    resample,
+    text_strokes,
+)
 from shokunin.skills.geometry.meshes import placed
 
 pin = lazy.load("pinocchio")
 
 
-def drawing_strokes(drawing: str, size: float, step: float, pens: list[str]) -> list[Stroke]:
+def drawing_strokes(drawing: str, size: float | str, step: float, pens: list[str]) -> list[Stroke]:
     """The drawing a tree names: ``circle``, ``text:WORDS`` (each letter the next of ``pens``,
-    in turn), or a stroke file (JSON or SVG); fitted into ``size`` × ``size`` m, resampled at
-    ``step``."""
+    in turn, 20 mm tall), or a stroke file (JSON or SVG, relative to the current folder); fitted
+    into ``size`` × ``size`` m (``native``: at its own size), centred, resampled at ``step``.
+    StrokeError saying what cannot be drawn, before the work it would take."""
+    if size != NATIVE and not positive(size):
+        raise StrokeError(f"size must be a positive number of m or {NATIVE}, got {size!r}")
+    if not positive(step):
+        raise StrokeError(f"step must be a positive number of m, got {step!r}")
     if drawing == "circle":
+        if size == NATIVE:
+            raise StrokeError(f"the circle has no size of its own: give size in m, not {NATIVE}")
         angles = np.linspace(0.0, 2 * np.pi, 181)
         strokes = [Stroke(np.column_stack([np.cos(angles), np.sin(angles)]))]
     elif drawing.startswith("text:"):
         strokes = text_strokes(drawing[5:], pens=pens)
     else:
         strokes = load_strokes(Path(drawing))
-    return [resample(s, step) for s in fit(strokes, size, size)]
+    fitted = fit(strokes, size, size)
+    points = sum(math.ceil(s.length / step) + 1 for s in fitted)
+    if points > MAX_POINTS:
+        raise StrokeError(f"{drawing}: {points} points at a step of {step * 1e3:g} mm (at most {MAX_POINTS})")
+    return [resample(s, step) for s in fitted]
+
+
+def positive(value) -> bool:
+    """Whether ``value`` is a positive finite number (not a bool)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
 
 
 @register
@@ -50,7 +76,7 @@ class MapStrokes(CellAction):
 
     PORTS = (
         In("drawing", str, "circle", "circle, text:WORDS, or a JSON/SVG stroke file"),
-        In("size", float, 0.06, "the drawing is fitted into size x size, m"),
+        In("size", object, 0.06, "the drawing is fitted into size x size, m; native: it keeps its own size"),
         In("step", float, 0.002, "resampling step, m"),
         In("method", str, "EI-P", "mapping method (projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II)"),
         In(
@@ -77,10 +103,22 @@ class MapStrokes(CellAction):
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
         problems = cls.check_choice(ports, "target", ("mesh", "cloud")) + cls.check_choice(ports, "method", METHODS)
-        drawing = ports["drawing"]
-        if drawing.key is None and drawing.literal != "circle" and not drawing.literal.startswith("text:"):
-            if not Path(drawing.literal).is_file():
-                problems.append(f"drawing {drawing.literal!r} is not circle, text:WORDS, nor a stroke file")
+        drawing, size, step = ports["drawing"], ports["size"], ports["step"]
+        scale = cls.check_range(ports, "step", 0.0, above=True)
+        if size.key is None and size.literal != NATIVE and not positive(size.literal):
+            scale.append(f"size must be a positive number of m or {NATIVE}, got {size.literal!r}")
+        if drawing.key is not None or scale:
+            return problems + scale
+        named = drawing.literal == "circle" or drawing.literal.startswith("text:")
+        if not named and not Path(drawing.literal).is_file():
+            return [*problems, f"drawing {drawing.literal!r} is not circle, text:WORDS, nor a stroke file"]
+        try:  # read now as when the node runs (from the current folder), to refuse it at load
+            if size.key is None and step.key is None:
+                drawing_strokes(drawing.literal, size.literal, step.literal, ["black"])
+            elif not named:
+                load_strokes(drawing.literal)
+        except StrokeError as exc:
+            problems.append(f"drawing: {exc}")
         return problems
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
