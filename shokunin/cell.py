@@ -213,6 +213,30 @@ class Cell:
         return self._robots[arm]
 
 
+def check_cell(tree: TreeSpec) -> None:
+    """Load what a tree's ``scene`` parameter names, so that a scene or mesh file missing or wrong
+    is a load error, found before anything runs; then each node's ``check_scene(ports, scene)``
+    (a classmethod, as ``check_ports``; messages) for what only the cell tells: a mapping method
+    that the surface's mesh cannot take. LoadError lists every problem. A tree with no ``scene``
+    parameter names no cell: nothing to check."""
+    from shokunin.runtime.errors import LoadError, Problem
+    from shokunin.scene import load_scene
+
+    if "scene" not in tree.params:
+        return
+    scene = load_scene(
+        tree.params.get("scene") or DEFAULT_SCENE, tree.params.get("robot") or None, tree.params.get("plate") or None
+    )
+    problems = [
+        Problem(spec.loc, spec.path, message)
+        for spec in tree.root.walk()
+        if hasattr(spec.cls, "check_scene")
+        for message in spec.cls.check_scene(spec.ports, scene)
+    ]
+    if problems:
+        raise LoadError(problems)
+
+
 def cell_of(node) -> Cell:
     """The robot cell of the tree ``node`` runs in; a clear error when the tree was run without one."""
     resources = node.context.resources

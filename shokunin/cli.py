@@ -10,7 +10,7 @@ import sys
 import threading
 from pathlib import Path
 
-from shokunin.cell import Cell
+from shokunin.cell import Cell, check_cell
 from shokunin.faults import load_faults
 from shokunin.runtime import registry
 from shokunin.runtime.context import DEFAULT_SEED
@@ -42,6 +42,7 @@ def _parse_sets(pairs: list[str]) -> dict:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     tree = load_tree(args.tree, _parse_sets(args.set), args.subtrees)
+    check_cell(tree)
     faults = load_faults(args.faults) if args.faults else None
     if faults is not None and args.connect:
         raise LoadError.single("--faults", "with --connect, give the fault file to `shokunin drivers --faults`")
@@ -186,6 +187,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     for tree_arg in args.trees:
         try:
             tree = load_tree(tree_arg, _parse_sets(args.set), args.subtrees)
+            check_cell(tree)
         except LoadError as exc:
             print(exc)
             code = EXIT_BAD_INPUT

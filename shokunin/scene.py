@@ -284,12 +284,21 @@ class _SceneReader:
             mesh = self.fields(spec, at, ("file", "scale"), ("file",))
             if mesh is None or "file" not in mesh:
                 return None
-            file = (self.path.parent / str(mesh["file"].value)).resolve()
+            folder = self.path.parent.resolve()
+            file = (folder / str(mesh["file"].value)).resolve()
+            if not file.is_relative_to(folder):  # like a tree's subtree files: nothing outside is read
+                self.problem(mesh["file"], at, f"mesh file {mesh['file'].value} is outside the scene's folder {folder}")
+                return None
             if not file.is_file():
                 self.problem(mesh["file"], at, f"mesh file not found: {mesh['file'].value}")
                 return None
             scale = self.number(mesh["scale"], f"{at}.scale", length=False, positive=True) if "scale" in mesh else 1.0
-            return None if scale is None else Shape("mesh", {"file": file, "scale": scale})
+            if scale is None:
+                return None
+            if (wrong := mesh_problem(file, scale)) is not None:
+                self.problem(mesh["file"], at, f"{mesh['file'].value}: {wrong}")
+                return None
+            return Shape("mesh", {"file": file, "scale": scale})
         keys = {"cylinder": ("radius", "length"), "sphere": ("radius",), "sphere_cap": ("radius", "height")}[kind]
         sizes = self.fields(spec, at, keys, keys)
         if sizes is None or any(k not in sizes for k in keys):
@@ -499,6 +508,30 @@ class _SceneReader:
             values["cy"],
             self.pose(found.get("pose"), "camera.pose"),
         )
+
+
+MESH_FILES = (".stl", ".ply", ".obj", ".off")  # what Open3D reads as triangle meshes
+MAX_MESH_EXTENT = 5.0  # m: an object larger than this stands in no cell: its file's units are not metres
+
+
+def mesh_problem(path: Path, scale: float) -> str | None:
+    """What is wrong with a scene's mesh file, or None: not a mesh by its name, nothing read
+    from it (said without quoting it: it may be any file), or an extent, at ``scale``, that no
+    cell holds (a file in millimetres read as metres)."""
+    from shokunin.skills.geometry.meshes import read_mesh
+
+    if path.suffix.lower() not in MESH_FILES:
+        return f"not a mesh file ({', '.join(MESH_FILES)})"
+    vertices, triangles = read_mesh(path)
+    if len(triangles) == 0 or not np.all(np.isfinite(vertices)):
+        return "no triangles could be read from it" if len(triangles) == 0 else "it has vertices that are not finite"
+    extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0))) * scale
+    if not 0 < extent <= MAX_MESH_EXTENT:
+        return (
+            f"it is {extent:.4g} m across at scale {scale:g} (at most {MAX_MESH_EXTENT:g} m): give its units with "
+            f"scale (0.001 for millimetres)"
+        )
+    return None
 
 
 def sphere_cap_mesh(radius: float, height: float, rings: int = 16, segments: int = 48) -> tuple[np.ndarray, np.ndarray]:

@@ -31,7 +31,8 @@ from shokunin.skills.draw.strokes import (
     resample,
     text_strokes,
 )
-from shokunin.skills.geometry.meshes import placed
+from shokunin.skills.geometry.meshes import open3d_mesh, placed
+from shokunin.skills.geometry.raycast import facing_point
 
 pin = lazy.load("pinocchio")
 
@@ -66,6 +67,43 @@ def positive(value) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
 
 
+def origin_problem(origin: Any) -> str | None:
+    """What is wrong with an ``origin`` given to MapStrokes, or None: ``[]``, ``[x, y, z]`` or
+    ``{towards: [x, y, z]}`` (a direction, not zero), finite numbers."""
+    if isinstance(origin, dict) and set(origin) == {"towards"}:
+        towards = origin["towards"]
+        if _vector(towards) and np.linalg.norm(np.asarray(towards, dtype=float)) > 0:
+            return None
+        return f"origin's towards must be a direction [x, y, z], not zero, got {towards!r}"
+    if origin == [] or _vector(origin):
+        return None
+    return f"origin must be [], [x, y, z] m in the surface's frame or {{towards: [x, y, z]}}, got {origin!r}"
+
+
+def _vector(value: Any) -> bool:
+    """Whether ``value`` is three finite numbers."""
+    return (
+        isinstance(value, list)
+        and len(value) == 3
+        and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+    )
+
+
+def drawing_origin(origin: Any, mesh, surface: pin.SE3) -> np.ndarray:
+    """Where the drawing's centre goes (world), from MapStrokes' ``origin``: a point in the
+    surface's frame; the surface point facing a direction (surface frame) over the middle of its
+    ``mesh`` (world); by default the one facing up, its top."""
+    if (problem := origin_problem(origin)) is not None:
+        raise ValueError(problem)
+    if isinstance(origin, list) and origin:
+        return surface.act(np.asarray(origin, dtype=float))
+    towards = surface.rotation @ np.asarray(origin["towards"], dtype=float) if origin else np.array([0.0, 0.0, 1.0])
+    point = facing_point(mesh, towards)
+    if point is None:
+        raise ValueError(f"no surface point faces {np.round(towards, 3).tolist()} over the surface's middle")
+    return point
+
+
 @register
 class MapStrokes(CellAction):
     """Map the drawing onto the detected surface (§3.4, ``method``), centred at ``origin`` (the
@@ -81,10 +119,11 @@ class MapStrokes(CellAction):
         In("method", str, "EI-P", "mapping method (projective, EI-P, EI-Q, EI-B, G-RBF, G-BP, SI, II)"),
         In(
             "origin",
-            list,
+            object,
             [],
-            "where the drawing's centre goes: [x, y, z] m in the surface's frame (the surface point nearest it); "
-            "empty: the top above the surface's centre",
+            "where the drawing's centre goes: [x, y, z] m in the surface's frame (the surface point nearest it), "
+            "or {towards: [x, y, z]}: the surface point facing that way (surface frame) over its middle; "
+            "empty: the top above its middle",
         ),
         In("pens", dict, doc="pen name -> pose: the pens there are"),
         In("surface", "pinocchio.SE3", doc="the surface's detected pose"),
@@ -103,6 +142,9 @@ class MapStrokes(CellAction):
     @classmethod
     def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
         problems = cls.check_choice(ports, "target", ("mesh", "cloud")) + cls.check_choice(ports, "method", METHODS)
+        origin = ports.get("origin")
+        if origin is not None and origin.key is None and (wrong := origin_problem(origin.literal)) is not None:
+            problems.append(wrong)
         drawing, size, step = ports["drawing"], ports["size"], ports["step"]
         scale = cls.check_range(ports, "step", 0.0, above=True)
         if size.key is None and size.literal != NATIVE and not positive(size.literal):
@@ -121,6 +163,22 @@ class MapStrokes(CellAction):
             problems.append(f"drawing: {exc}")
         return problems
 
+    @classmethod
+    def check_scene(cls, ports: dict[str, Binding], scene) -> list[str]:
+        """What the cell says before the run (shokunin.cell.check_cell): a surface to draw on, and
+        one the method can map onto. Every method takes a mesh that is not closed or has holes
+        (docs/draw-skills.md); SI and II unfold the surface round the origin, which needs an
+        edge-manifold mesh."""
+        surface = scene.surface
+        if surface is None:
+            return [f"scene {scene.id!r} has no surface to draw on (an object with role: surface)"]
+        method, target = ports.get("method"), ports.get("target")
+        unfolds = method is not None and method.key is None and method.literal in ("SI", "II")
+        if unfolds and (target is None or target.key is not None or target.literal == "mesh"):
+            if not open3d_mesh(shape_mesh(surface.shape)).is_edge_manifold():
+                return [f"{method.literal} unfolds the surface, but {surface.name}'s mesh is not edge-manifold"]
+        return []
+
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         started = time.perf_counter()
         strokes = drawing_strokes(inputs["drawing"], inputs["size"], inputs["step"], list(inputs["pens"]))
@@ -131,12 +189,7 @@ class MapStrokes(CellAction):
             target = TargetSurface.from_cloud(inputs["surface_points"], self.scene.camera.pose.translation)
         else:
             raise ValueError("target cloud needs the surface's captured points (surface_points)")
-        if inputs["origin"]:
-            if len(inputs["origin"]) != 3 or not all(isinstance(v, (int, float)) for v in inputs["origin"]):
-                raise ValueError(f"origin must be [x, y, z] m in the surface's frame, got {inputs['origin']!r}")
-            origin = inputs["surface"].act(np.asarray(inputs["origin"], dtype=float))
-        else:
-            origin = np.array([*inputs["surface"].translation[:2], mesh[0][:, 2].max()])
+        origin = drawing_origin(inputs["origin"], mesh, inputs["surface"])
         mapping = map_strokes(strokes, target, inputs["method"], origin)
         names = list(inputs["pens"])
         jobs: dict[str, PenJob] = {}

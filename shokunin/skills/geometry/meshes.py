@@ -43,8 +43,12 @@ def raycasting_scene(meshes: list[Mesh]) -> o3d.t.geometry.RaycastingScene:
 
 
 def read_mesh(path) -> Mesh:
-    """A triangle mesh file (STL, OBJ, PLY, OFF, …) as read by Open3D."""
-    return _legacy(o3d.io.read_triangle_mesh(str(path)))
+    """A triangle mesh file (STL, OBJ, PLY, OFF, …) as read by Open3D, its coincident vertices
+    made one: an STL file repeats every triangle's corners, and a mesh whose triangles share no
+    vertex has no neighbours to unfold over or to smooth a normal across."""
+    mesh = o3d.io.read_triangle_mesh(str(path))
+    mesh.remove_duplicated_vertices()
+    return _legacy(mesh)
 
 
 def box_mesh(x: float, y: float, z: float) -> Mesh:

@@ -109,3 +109,17 @@ def _within(camera: Camera, rays: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Which rays hit something between the camera's near and far depths (along its optical axis)."""
     depth = t * np.einsum("ij,j->i", rays[:, 3:], camera.pose.rotation[:, 2])
     return np.isfinite(t) & (camera.near <= depth) & (depth <= camera.far)
+
+
+def facing_point(mesh: Mesh, direction: np.ndarray) -> np.ndarray | None:
+    """The point of ``mesh`` that faces ``direction`` over its middle: the first hit of a ray
+    coming from far along ``direction``, through the centre of the mesh's bounding box, against
+    it (``[0, 0, 1]``: the top above the middle; ``[1, 0, 0]``: the side facing +x). None when
+    the ray misses (a ring seen through its hole)."""
+    vertices = np.asarray(mesh[0], dtype=float)
+    heading = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    centre, reach = (low + high) / 2, float(np.linalg.norm(high - low)) + 1.0
+    start = centre + reach * heading
+    t, _, _ = _cast(raycasting_scene([mesh]), np.array([[*start, *-heading]]))
+    return start - t[0] * heading if np.isfinite(t[0]) else None
