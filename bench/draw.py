@@ -1,6 +1,6 @@
 """The draw workflow's planning, beside Table 3.5 of the thesis; and the closed-loop DRAW task.
 
-    python bench/draw.py [--tasks cylinder,helmet,cylinder-cloud,helmet-cloud] [--no-loop]
+    python bench/draw.py [--tasks cylinder,helmet,cylinder-cloud,helmet-cloud] [--no-loop] [--surfaces]
 
 Tasks (Fig. 3.15): a 40 mm circle of 72 points, mapped by EI-P, on (a) the cylinder mesh (lying,
 as in Table 3.2, across the arm's reach), (b) a non-convex mesh — the helmet, a dome with a
@@ -17,7 +17,13 @@ mean totals, ratio = thesis / here; goal: under 1 s each.
 The closed loop: ``shokunin run draw --rate 4 --set drawing=text:DRAW`` (four pens, four
 colours, on the simulated cell); its coverage, RMSE, recoveries and times.
 
-RESULT carries ``plan_<task>_s``, ``ratio_<task>``, ``draw_coverage``, ``draw_rmse_m``.
+``--surfaces``: the draw tree on a mesh copy of the cylinder beside the cylinder itself (planning
+seconds and coverage; goal: the mesh within 1.5 × the primitive's time, the same coverage), and
+the F/T contact step on a 10k-triangle mesh beside the primitive's (goal: under 100 µs).
+
+RESULT carries ``plan_<task>_s``, ``ratio_<task>``, ``draw_coverage``, ``draw_rmse_m``; with
+``--surfaces`` also ``<surface>_planning_s``, ``<surface>_coverage``, ``mesh_planning_ratio``,
+``contact_step_mesh_us``, ``contact_step_primitive_us``.
 """
 
 from __future__ import annotations
@@ -116,11 +122,7 @@ def plan_task(task: str, robot: Robot) -> dict[str, float]:
             )
             return figures
         failures.append(failure)
-    why = (
-        "; ".join(failures)
-        if failures
-        else f"no common grasp: {drawing.no_common_grasp(found, [0])}"
-    )
+    why = "; ".join(failures) if failures else f"no common grasp: {drawing.no_common_grasp(found, [0])}"
     figures.update(grasps_tried=len(plans), total_s=float("nan"), failed=why)
     return figures
 
@@ -165,10 +167,73 @@ def closed_loop() -> dict[str, float]:
     return {"status": result.status, "wall_s": time.perf_counter() - started, **result.figures}
 
 
+def surfaces() -> dict[str, float]:
+    """The draw tree on the shipped cylinder and on a mesh copy of it (the same cell otherwise),
+    at ``--rate max``: planning seconds and coverage each; and the F/T contact model's step on a
+    10k-triangle mesh against the primitive's, per query."""
+    import tempfile
+    from pathlib import Path
+
+    import open3d as o3d
+
+    from shokunin.scene import SCENES
+    from shokunin.skills.geometry.contact import MeshSurface, contact_force, signed_distance
+    from shokunin.skills.geometry.meshes import cylinder_mesh, open3d_mesh
+
+    figures: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        mesh = open3d_mesh(cylinder_mesh(0.05, 0.05))
+        mesh.scale(1000.0, center=(0, 0, 0))
+        mesh.compute_triangle_normals()
+        o3d.io.write_triangle_mesh(str(Path(folder) / "cylinder.stl"), mesh)
+        text = (SCENES / "cylinder.yaml").read_text()
+        scene = Path(folder) / "mesh-cylinder.yaml"
+        scene.write_text(text.replace("cylinder: {radius: 50, length: 50}", "mesh: {file: cylinder.stl, scale: 0.001}"))
+        print(f"\n{'surface':<16}{'status':>9}{'planning s':>12}{'coverage':>10}{'wall s':>8}")
+        for name, cell in (("cylinder", "cylinder"), ("mesh-cylinder", str(scene))):
+            tree = load_tree("draw", {"scene": cell})
+            started = time.perf_counter()
+            run = run_tree(tree, journal_path=None, stream=io.StringIO(), resources=Cell.for_tree(tree), timeout_s=600)
+            wall = time.perf_counter() - started
+            f = run.figures
+            planning, coverage = f.get("planning_s", float("nan")), f.get("coverage", 0.0)
+            print(f"{name:<16}{run.status:>9}{planning:>12.3f}{coverage:>10.3f}{wall:>8.1f}")
+            figures[f"{name.replace('-', '_')}_planning_s"] = f.get("planning_s")
+            figures[f"{name.replace('-', '_')}_coverage"] = f.get("coverage")
+    figures["mesh_planning_ratio"] = round(figures["mesh_cylinder_planning_s"] / figures["cylinder_planning_s"], 2)
+    size = {"radius": 0.05, "length": 0.05}
+    contact = MeshSurface(cylinder_mesh(0.05, 0.05, resolution=1000))  # 10,000 triangles
+    rng = np.random.default_rng(0)
+    angles = rng.uniform(0, 2 * np.pi, 2000)
+    points = np.column_stack([0.0499 * np.cos(angles), 0.0499 * np.sin(angles), rng.uniform(-0.02, 0.02, 2000)])
+    velocity = np.array([0.02, 0.0, 0.0])
+    timings = {}
+    for name, distance in (
+        ("primitive", lambda p: signed_distance("cylinder", size, p)),
+        ("mesh", contact.signed_distance),
+    ):
+        started = time.perf_counter()
+        for point in points:
+            depth, normal = distance(point)
+            contact_force(-depth, normal, velocity, 5000.0, 0.3)
+        timings[name] = (time.perf_counter() - started) / len(points)
+    print(
+        f"contact step: mesh of {len(contact.face_normals)} triangles {timings['mesh'] * 1e6:.1f} µs, "
+        f"primitive {timings['primitive'] * 1e6:.1f} µs ({timings['mesh'] / timings['primitive']:.1f}x); goal < 100 µs"
+    )
+    print(f"mesh / primitive planning: {figures['mesh_planning_ratio']}x (goal <= 1.5x, the same coverage)")
+    figures["contact_step_mesh_us"] = round(timings["mesh"] * 1e6, 1)
+    figures["contact_step_primitive_us"] = round(timings["primitive"] * 1e6, 1)
+    return figures
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", default=",".join(THESIS_TOTAL_S))
     parser.add_argument("--no-loop", action="store_true", help="skip the closed-loop DRAW run")
+    parser.add_argument(
+        "--surfaces", action="store_true", help="also the draw tree on a mesh copy of the cylinder beside the cylinder"
+    )
     args = parser.parse_args()
     robot = Robot(SCENE.arm, opening=SCENE.gripper_opening)
     result: dict[str, object] = {}
@@ -197,6 +262,8 @@ def main() -> None:
         result["draw_status"] = loop["status"]
         result["draw_coverage"] = loop.get("coverage")
         result["draw_rmse_m"] = loop["trace_rmse_mm"] / 1e3 if loop.get("trace_rmse_mm") is not None else None
+    if args.surfaces:
+        result.update(surfaces())
     print("RESULT " + json.dumps(result))
 
 
