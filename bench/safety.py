@@ -6,6 +6,9 @@ SIGTERM ends a tick that never returns; and how long large trees take to validat
 - ``lost_to_exit_s`` (p99 of ``--losses`` runs; goal < 1 s): ``shokunin drivers`` in a process of
   its own is SIGKILLed in the middle of a MoveJoints run with ``--connect``; from the kill until
   ``run_tree`` has returned (exit 3).
+- ``step_raise_to_exit_s`` (p99 of ``--losses`` runs; goal < 1 s): an embedded simulated driver
+  whose step raises (the F/T sensor's, 1 s into a move paced at real time); from the raise until
+  ``run_tree`` has returned (exit 3, ``driver lost: ft (RuntimeError: …)``).
 - ``stop_latency_s`` (p99; goal < 50 ms): a ``stop`` sent while a move of 35,000 points (1.6 MB)
   is being received and checked, from sending it until the arm's state shows it standing, against
   ``stop_idle_s``, the same stop with nothing else in flight (``stop_ratio``).
@@ -75,6 +78,33 @@ def lost_to_exit(folder: Path) -> float:
     watcher.close()
     assert result.exit_code == 3, result.message
     return ended - killed[0]
+
+
+def step_raise_to_exit(folder: Path) -> float:
+    """An embedded run of a long move, paced at real time; the F/T sensor's step raises 1 s in:
+    from the raise until ``run_tree`` has returned (exit 3, naming ft)."""
+    from shokunin.drivers.ft import SimFT
+
+    raised: list[float] = []
+    tick = SimFT._tick
+
+    def failing(self, period: float) -> None:
+        if self.sim_time >= 1.0:
+            raised.append(time.monotonic())
+            raise RuntimeError("a broken contact model")
+        tick(self, period)
+
+    tree_file = folder / "move.yaml"
+    tree_file.write_text("tree: move\nroot: {MoveJoints: {goal: [1.5, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 0.1}}\n")
+    tree = load_tree(tree_file)
+    SimFT._tick = failing
+    try:
+        result = run_tree(tree, resources=Cell.for_tree(tree, rate=1.0), stream=io.StringIO())
+    finally:
+        SimFT._tick = tick
+    ended = time.monotonic()
+    assert result.exit_code == 3 and "driver lost: ft (RuntimeError" in result.message, result.message
+    return ended - raised[0]
 
 
 def ask(session, command: str, payload: str) -> None:
@@ -160,6 +190,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         result["lost_to_exit_s"] = p99([lost_to_exit(folder) for _ in range(args.losses)])
+        result["step_raise_to_exit_s"] = p99([step_raise_to_exit(folder) for _ in range(args.losses)])
 
         endpoint = free_endpoint()
         host = DriverHost([endpoint])
