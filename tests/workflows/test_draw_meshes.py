@@ -95,7 +95,7 @@ def test_a_drawing_the_arm_cannot_make_says_which_leg_and_what_stopped_its_grasp
     result = draw(tmp_path, scene)  # 60 mm round the top of a 10 cm lump: the hand meets it
     assert result.status == "FAILURE"
     assert "no common grasp for the black pen: at stroke 0 none of 42 grasps: " in result.message, result.message
-    assert "touches" in result.message and "from pose" in result.message
+    assert "touches" in result.message and "from pose" in result.message and "(grasp z" in result.message
 
 
 def test_the_drawing_goes_where_the_surface_faces_the_direction_given():

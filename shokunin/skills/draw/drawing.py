@@ -159,8 +159,9 @@ def pen_job_grasps(
 def no_common_grasp(found: list[CommonGrasps], strokes: list[int]) -> str:
     """Why no grasp serves every leg of a pen's job (:func:`pen_job_grasps`' ``found``): each
     leg that allows none, with what stopped its grasps, most often first (the reason, what
-    collided, and the first pose it happened at: 0 is above a stroke's first point, then its key
-    poses); or, when every leg allows some, how many each does, none of them in all."""
+    collided, the first pose it happened at — 0 is above a stroke's first point, then its key
+    poses — and a grasp it stopped); or, when every leg allows some, how many each does, none of
+    them in all."""
     names = ["the tray", "the camera"] + [f"stroke {index}" for index in strokes]
     empty = [(name, leg) for name, leg in zip(names, found) if not leg.plans]
     if not empty:
@@ -169,11 +170,12 @@ def no_common_grasp(found: list[CommonGrasps], strokes: list[int]) -> str:
     said = []
     for name, leg in empty:
         causes = Counter((r.reason, r.detail) for r in leg.rejections)
-        first = {}
+        first = {}  # each cause's first rejection: its grasp and pose
         for r in leg.rejections:
-            first.setdefault((r.reason, r.detail), r.pose_index)
+            first.setdefault((r.reason, r.detail), r)
         top = "; ".join(
-            f"{count} {reason}{' (' + detail + ')' if detail else ''} from pose {first[reason, detail]}"
+            f"{count} {reason}{' (' + detail + ')' if detail else ''} from pose {first[reason, detail].pose_index}"
+            f" (grasp {first[reason, detail].grasp}{' and others' if count > 1 else ''})"
             for (reason, detail), count in causes.most_common(3)
         )
         said.append(f"at {name} none of {len(leg.rejections)} grasps: {top}")
