@@ -107,9 +107,10 @@ def test_a_machine_out_of_reach_prunes_orders_for_want_of_a_common_grasp_and_fai
     cell = BendingCell(Robot("xarm7"), BENDER, far)
     grasps = wire_grasps(2 * BENDER.wire_radius, approach_step=np.radians(45), rotation_step=np.radians(90))
     plan = plan_bending(cell, with_handle(fine.bending), grasps, timeout=20.0)
-    assert not plan.success and plan.reason == "no feasible bending order left"
+    assert not plan.success and plan.reason.startswith("no feasible bending order left: bend ")
     motion_pruned = [reason for reason in plan.pruned.values() if reason.startswith("no common grasp")]
     assert motion_pruned and plan.sequence_attempts == len(motion_pruned)
+    assert "no common grasp reaches bend" in plan.reason  # the bends blamed, with why
 
 
 def test_a_3d_polygon_needs_pick_and_place_which_lifts_the_wire_over_the_rollers_without_collision():

@@ -1,15 +1,18 @@
 """The wire model and Algorithm 4's coarse-to-fine bending parameterization."""
 
 import itertools
+import re
 
 import numpy as np
 import pytest
 
+from shokunin.skills.bend import curve as bend_curve
 from shokunin.skills.bend import goals as bend_goals
 from shokunin.skills.bend import parameters as bend_parameters
 from shokunin.skills.bend.wire import Bend, BendingSet
 
 R = 0.005 + 0.00075  # m: r_c 5 mm + r_w 0.75 mm (Table 5.2)
+BENDER_RADIUS = 0.00775 + 0.00145  # m: the bend cell's machine and 2.9 mm wire
 
 
 def test_a_single_right_angle_bend_is_the_analytic_arc_and_end_point():
@@ -120,3 +123,53 @@ def test_goal_shapes_have_their_sizes_and_random_splines_their_seeds():
     assert np.linalg.norm(np.diff(a, axis=0), axis=1).sum() == pytest.approx(0.2, rel=1e-3)
     assert bend_goals.tightest_radius(a) >= bend_goals.MIN_SPLINE_RADIUS
     assert bend_goals.tightest_radius(bend_goals.helix(radius=0.02, pitch=0.0)) == pytest.approx(0.02, rel=0.01)
+
+
+def hook(radius: float = 0.003) -> np.ndarray:
+    """A hook (m): a 50 mm shank, a half turn of ``radius`` back beside it, 20 mm of straight."""
+    shank = np.column_stack([np.zeros(500), np.linspace(0.0, 0.05, 500, endpoint=False), np.zeros(500)])
+    t = np.linspace(0.0, np.pi, 400, endpoint=False)
+    turn = np.column_stack([radius * (np.cos(t) - 1), 0.05 + radius * np.sin(t), np.zeros_like(t)])
+    back = np.column_stack([np.full(200, -2 * radius), np.linspace(0.05, 0.03, 200), np.zeros(200)])
+    return np.vstack([shank, turn, back])
+
+
+def test_a_corner_sharper_than_the_roller_is_found_where_it_lies_along_the_curve():
+    radius = BENDER_RADIUS
+    ell = bend_parameters.resample(np.array([[0, 0, 0], [0.04, 0, 0], [0.04, 0.03, 0]]), 1e-4)
+    (corner,) = bend_curve.sharp_corners(ell, radius)
+    assert corner.at == pytest.approx(0.04, abs=1e-3) and np.degrees(corner.turn) == pytest.approx(90.0, abs=0.5)
+    assert np.linalg.norm(ell[corner.index] - [0.04, 0, 0]) < 1e-3  # the point index is the goal's own
+    (bent,) = bend_curve.sharp_corners(hook(0.003), radius)  # a 3 mm hook: tighter than the roller's 9.2 mm
+    assert 0.05 <= bent.at <= 0.05 + 0.003 * np.pi and np.degrees(bent.turn) == pytest.approx(180.0, abs=3.0)
+    assert bent.radius == pytest.approx(0.003, rel=0.1)
+    assert bend_curve.sharp_corners(hook(0.015), radius) == []  # a 15 mm hook the roller can follow
+    assert bend_curve.sharp_corners(bend_goals.helix(), radius) == []  # 20 mm radius
+
+
+def test_a_fit_that_misses_the_goal_names_the_stretch_and_the_corner_the_roller_cannot_follow():
+    goal = hook(0.003)
+    _, fine = bend_parameters.parameterize(goal, BENDER_RADIUS)
+    assert fine.rmse > 1.5e-3  # the roller's half turn is 12 mm wider than the hook's
+    why = bend_parameters.misfit(goal, fine, 1.5e-3)
+    assert "sharper than the roller's 9.2 mm radius" in why
+    (corner,) = bend_curve.sharp_corners(goal, BENDER_RADIUS)
+    assert f"at {corner.at * 1e3:.1f} mm (point {corner.index}) by 18" in why  # its place along the goal: 5x mm
+    stretch = re.search(r"from ([\d.]+) mm \(point (\d+)\) to ([\d.]+) mm \(point (\d+)\)", why)
+    start, end = float(stretch[1]) * 1e-3, float(stretch[3]) * 1e-3
+    assert start < corner.at + BENDER_RADIUS and end > 0.06  # the stretch missed: from about the hook on
+    assert np.linalg.norm(np.diff(goal[: int(stretch[2]) + 1], axis=0), axis=1).sum() == pytest.approx(start, abs=2e-4)
+    assert bend_parameters.misfit(goal, fine, 10 * fine.rmse) == ""  # within a looser limit
+    _, gentle = bend_parameters.parameterize(hook(0.015), BENDER_RADIUS)
+    assert bend_parameters.misfit(hook(0.015), gentle, 1.5e-3) == ""
+
+
+def test_a_first_corner_whose_arc_is_longer_than_the_straight_before_it_starts_the_wire_on_the_arc():
+    pivots = np.array([[0, 0, 0], [0.002, 0, 0], [0.002, 0.05, 0]])  # 2 mm, then a right angle: its arc needs 9.2
+    bending = bend_parameters.arcs_through(pivots, BENDER_RADIUS)
+    assert bending.bends[0].position == 0.0 and bending.bends[0].angle == pytest.approx(np.pi / 2)
+    assert bending.shape().length == pytest.approx(bending.length)  # a wire, not a bend off its start
+    i = np.arange(9)  # a zig-zag whose Douglas–Peucker start has such a first corner (it raised before)
+    zig = np.column_stack([-0.01 * (i % 2), 0.005 * i, 0.01 * (i % 2 == 0) * (i > 0) * (1 - 2 * (i % 4 == 2))])
+    _, fine = bend_parameters.parameterize(bend_parameters.resample(zig, 1e-4), BENDER_RADIUS, start=1e-3)
+    assert all(0.0 <= b.position < fine.bending.length for b in fine.bending.bends)

@@ -1,6 +1,8 @@
 """The bending machine's wire model and the pruned sequence planner (Algorithms 5–6)."""
 
 import itertools
+import re
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -8,6 +10,7 @@ import pytest
 from shokunin.skills.bend import goals as bend_goals
 from shokunin.skills.bend import parameters as bend_parameters
 from shokunin.skills.bend.bender import BENDING_RADIUS, CENTRE_RADIUS, ORBIT, Bender
+from shokunin.skills.bend.motion import with_handle
 from shokunin.skills.bend.sequence import SequencePlanner, order_costs, step_costs
 from shokunin.skills.bend.wire import Bend, BendingSet, Wire
 
@@ -132,3 +135,46 @@ def test_the_pentagon_is_bent_far_end_first_and_every_bend_of_the_order_passes_t
         bend = fine.bending.bends[k]
         assert BENDER.check(wire, bend.position, bend.angle, rolls[k]).feasible
         wire = wire.bent(bend.position, bend.angle, rolls[k], BENDER.radius)
+
+
+def test_with_no_order_left_the_blame_names_the_bend_that_fails_every_time_and_the_bends_it_fails_after():
+    never = SequencePlanner(_spread(3), check=lambda order: "bend 1: the die" if order[-1] == 1 else "")
+    assert never.next() is None
+    assert never.blame() == "bend 1 fails every time it was tried (5: after [], [0], [2], …): the die"
+
+    def check(order: tuple[int, ...]) -> str:  # 0 and 2 each fail once the other is made
+        last, made = order[-1], order[:-1]
+        return f"bend {last}: the body" if last in (0, 2) and 2 - last in made else ""
+
+    planner = SequencePlanner(_spread(3), check=check)
+    assert planner.next() is None
+    blamed = planner.blame().split("; ")
+    assert {part.split(" (")[0] for part in blamed} == {"bend 0 fails after bend 2", "bend 2 fails after bend 0"}
+    assert all(part.endswith(": the body") for part in blamed)
+
+
+def zig_zag(amplitude: float, step: float, teeth: int) -> np.ndarray:
+    """A 3D zig-zag (m): its points ``step`` apart along y, every odd one ``amplitude`` aside in
+    -x, every even one after the first as far up or down in z, by turns."""
+    i = np.arange(teeth + 1)
+    return np.column_stack(
+        [-amplitude * (i % 2), step * i, amplitude * (i % 2 == 0) * (i > 0) * (1 - 2 * (i % 4 == 2))]
+    )
+
+
+def test_a_zig_zag_the_machine_cannot_order_is_blamed_on_its_bends_and_what_they_hit():
+    goal = bend_parameters.resample(zig_zag(0.005, 0.01, 8), 1e-4)  # corners 11 mm apart, turning 50–70°
+    _, fine = bend_parameters.parameterize(goal, BENDER.radius)
+    assert len(fine.bending.bends) == 7 and fine.rmse < 1.5e-3  # it fits: the machine cannot make it
+    planner = SequencePlanner(with_handle(fine.bending), BENDER)
+    assert planner.next() is None
+    blamed = planner.blame().split("; ")
+    assert len(blamed) == 3
+    for part in blamed:
+        bend = int(re.match(r"bend (\d+) fails ", part)[1])
+        pruned = [reason for prefix, reason in planner.invalid.items() if prefix[-1] == bend]
+        assert f"fails {len(pruned)} of the {len(pruned) + planner.passed[bend]} times" in part
+        assert any(reason.removeprefix(f"bend {bend}: ") in part for reason in pruned)  # its commonest reason
+        assert re.search(r"runs into the|hits the", part)
+    worst = max(Counter(prefix[-1] for prefix in planner.invalid).values())
+    assert f" {worst} of the " in blamed[0]  # the bend that pruned the most comes first

@@ -2,16 +2,23 @@
 springback model learning the hidden springback, the two-time first bend; the closed loops under
 faults (a springback capture occluded or dropped, the roller stalled once and twice, the drive
 not answering, its heartbeat lost, the machine displaced, a pick-and-place refused); and without
-compensation the same plan bent measurably worse."""
+compensation the same plan bent measurably worse; a user's curve the machine cannot make refused
+before the wire is taken, and a curve file that is not one refused when the tree loads."""
 
+import contextlib
 import io
 import json
+import re
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from shokunin.cell import Cell
+from shokunin.cli import main
 from shokunin.faults import load_faults
+from shokunin.runtime.errors import LoadError
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
 
@@ -193,3 +200,95 @@ def test_an_occluded_capture_after_release_is_looked_at_again_from_a_re_posed_wi
     assert result.status == "SUCCESS", result.message
     (skipped,) = recoveries(events, "springback_update_skipped")
     assert skipped["reason"].startswith("released cloud") and not recoveries(events, "springback_reposed")
+
+
+def zig_zag(path, amplitude_mm: float, step_mm: float, teeth: int) -> str:
+    """A 3D zig-zag curve file (mm): its points ``step_mm`` apart along y, every odd one
+    ``amplitude_mm`` aside in -x, every even one after the first as far up or down in z, by turns."""
+    i = np.arange(teeth + 1)
+    z = amplitude_mm * (i % 2 == 0) * (i > 0) * (1 - 2 * (i % 4 == 2))
+    np.savetxt(path, np.column_stack([-amplitude_mm * (i % 2), step_mm * i, z]), delimiter=",")
+    return str(path)
+
+
+def before_the_wire_is_taken(result, events, wire) -> bool:
+    """The run stopped in planning: nothing taken, nothing bent, in a fraction of a simulated second."""
+    moved = [e for e in events if e["event"] == "status" and ("PickWire" in e["node"] or e["node"].endswith("/Bend"))]
+    return result.message.startswith("bend/PlanBending: ") and not moved and not wire.bends and result.duration_s < 1.0
+
+
+def test_a_zig_zag_the_roller_cannot_follow_is_refused_when_planned_naming_where_and_why(tmp_path):
+    """Corners 15 mm apart turning 117°: the roller's arcs (9.2 mm radius) need 30 mm between
+    them, so no fit comes within the run's 1.5 mm; before, one bend was fitted and bent."""
+    shape = zig_zag(tmp_path / "zig.csv", 10.0, 5.0, 8)
+    result, events, wire = bend(tmp_path, shape=shape)
+    assert result.status == "FAILURE" and before_the_wire_is_taken(result, events, wire), result.message
+    assert figures(events)["fit_rmse_mm"] > 1.5
+    message = result.message
+    assert "no bending plan: fitted with" in message and "mm RMSE from the goal" in message
+    assert re.search(
+        r"misses the goal by more than 1.5 mm from [\d.]+ mm \(point \d+\) to [\d.]+ mm \(point \d+\)", message
+    )
+    assert "sharper than the roller's 9.2 mm radius allows, at " in message
+    corners = [float(at) for at in re.findall(r"([\d.]+) mm \(point \d+\) by 11[0-9]°", message)]
+    vertices = np.cumsum(np.linalg.norm(np.diff(np.loadtxt(shape, delimiter=","), axis=0), axis=1))
+    assert corners and all(np.abs(vertices - at).min() < 0.2 for at in corners)  # at the file's corners
+
+
+def test_a_zig_zag_the_machine_cannot_order_names_the_bends_that_pruned_every_order(tmp_path):
+    result, events, wire = bend(tmp_path, shape=zig_zag(tmp_path / "zig.csv", 5.0, 10.0, 8))
+    assert result.status == "FAILURE" and before_the_wire_is_taken(result, events, wire), result.message
+    assert figures(events)["bends"] == 7 and figures(events)["fit_rmse_mm"] < 1.5  # it fits
+    blamed = re.findall(r"bend (\d+) fails (\d+) of the (\d+) times it was tried \(after \[", result.message)
+    assert "no feasible bending order left: bend " in result.message and len(blamed) == 3
+    assert all(int(failed) <= int(tried) for _, failed, tried in blamed)
+    assert re.search(
+        r"runs into the (die|bending roller|centre roller)|hits the (table|machine's body)", result.message
+    )
+
+
+@pytest.mark.parametrize(
+    "name, content, why",
+    [
+        ("nan.csv", "0,0,0\n10,0,0\nnan,10,0\n20,20,0\n", "point 2 (line 3) is not a finite number (NaN or infinite)"),
+        ("inf.txt", "# x y z, mm\n0 0 0\n10 0 0\n20 inf 0\n", "point 2 (line 4) is not a finite number"),
+        ("two.txt", "0 0 0\n10 0 0\n", "2 points: a curve to bend has 3 at least"),
+        ("repeat.csv", "0,0,0\n10,0,0\n10,0,0\n20,20,0\n", "point 2 (line 3) repeats the point before it"),
+        ("huge.csv", "0,0,0\n10,0,0\n1e308,10,0\n20,20,0\n", "point 2 (line 3) lies beyond ±10000 mm"),
+        ("huge.npy", [[0, 0, 0], [10, 0, 0], [1e308, 10, 0], [20, 20, 0]], "point 2 lies beyond ±10000 mm"),
+        ("line.csv", "0,0,0\n10,0,0\n20,0,0\n", "a straight line: it turns nowhere, nothing to bend"),
+        ("flat.npy", [0.0, 10.0, 20.0], "its array has shape (3,), not (k, 3)"),
+        ("words.csv", "0,0,0\n10,0\n", "line 2 is not three numbers separated by commas"),
+    ],
+)
+def test_a_curve_file_that_is_not_a_curve_is_refused_when_the_tree_loads(tmp_path, name, content, why):
+    path = tmp_path / name
+    if name.endswith(".npy"):
+        np.save(path, np.array(content))
+    else:
+        path.write_text(content)
+    with pytest.raises(LoadError) as caught:
+        load_tree("bend", {"shape": str(path)})
+    assert re.fullmatch(
+        rf".*bend\.yaml:\d+:\d+: bend/StartBend: shape {re.escape(str(path))}: {re.escape(why)}.*", str(caught.value)
+    )
+
+
+def test_a_file_that_is_not_a_curve_is_named_and_never_quoted(tmp_path):
+    secret = Path("/etc/passwd")
+    if not secret.is_file():
+        pytest.skip("no /etc/passwd here")
+    lines = [line for line in secret.read_text().splitlines() if line.strip()]
+    copies = [tmp_path / f"passwd.{suffix}" for suffix in ("csv", "txt", "npy")]
+    for copy in copies:
+        shutil.copy(secret, copy)
+    for path in (secret, *copies):
+        with pytest.raises(LoadError) as caught:
+            load_tree("bend", {"shape": str(path)})
+        message = str(caught.value)
+        assert str(path) in message and "StartBend" in message
+        assert not any(line[:8] in message for line in lines), message  # not a line of it, nor the start of one
+    said = io.StringIO()
+    with contextlib.redirect_stderr(said), contextlib.redirect_stdout(said):
+        assert main(["validate", "bend", "--set", f"shape={copies[0]}"]) == 2  # exit 2, at the node's file:line
+    assert re.match(r".*bend\.yaml:\d+:\d+: bend/StartBend: ", said.getvalue()) and lines[0][:8] not in said.getvalue()

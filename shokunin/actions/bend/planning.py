@@ -1,6 +1,11 @@
 """The bend tree's planning (thesis Fig. 5.7): the goal, the machine found by the camera, the
 parameterization (Algorithm 4) and the task and motion plan (Algorithm 5), re-planned from the
-bends made when a motion fails as it runs; and taking the wire where it lies."""
+bends made when a motion fails as it runs; and taking the wire where it lies.
+
+A curve the machine cannot make is refused before the wire is taken: a curve file that is not
+one when the tree loads (:func:`~shokunin.skills.bend.curve.read_curve`, exit 2), a fit further
+from the goal than the run could pass when it is planned, naming where and why
+(:func:`~shokunin.skills.bend.parameters.misfit`)."""
 
 from __future__ import annotations
 
@@ -17,6 +22,7 @@ from shokunin.runtime.clock import Event
 from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
+from shokunin.skills.bend.curve import read_curve
 
 pin = lazy.load("pinocchio")
 o3d = lazy.load("open3d")
@@ -26,6 +32,8 @@ MACHINE_ICP = (0.01, 0.004, 0.002)  # m: coarse to fine correspondence distances
 MODEL_STEP = 0.002  # m between the machine model's points
 MIN_MACHINE_FIT = 0.5  # share of the model's points the fitted cloud must find
 TOLERANCE = 5e-4  # m: ε, the parameterization's mean error (Table 5.2)
+MAX_FIT_RMSE = 1.5e-3  # m: a fit further from the goal is refused: the run's final check (max_rmse_mm) could not pass
+DP_START = 1e-3  # m: a fit that misses is tried again from the Douglas–Peucker polyline within this (the thesis's code)
 PLANNING_TIMEOUT_S = 120.0
 
 
@@ -48,8 +56,11 @@ class StartBend(Action):
         binding = ports.get("shape")
         if binding is None or binding.key is not None:
             return []
+        shape = str(binding.literal)
         try:
-            check_shape(str(binding.literal))
+            check_shape(shape)
+            if shape not in SHAPES:
+                read_curve(shape)  # read now, so that a file that is not a curve stops the load
         except ValueError as exc:
             return [str(exc)]
         return []
@@ -71,9 +82,13 @@ class StartBend(Action):
         if scene.machine is None or scene.wire is None:
             self.feedback_message = f"scene {scene.id!r} has no bending machine and wire to bend (scenes/bend.yaml)"
             return Status.FAILURE
+        from shokunin.skills.bend.goals import DENSE_STEP
+        from shokunin.skills.bend.parameters import resample
+
+        shape = self.get("shape")
         try:
-            goal = goal_curve(self.get("shape"))
-        except ValueError as exc:  # a curve file that is not k x 3 points
+            goal = goal_curve(shape) if shape in SHAPES else resample(read_curve(shape), DENSE_STEP)
+        except ValueError as exc:  # a curve file that is not one (a shape from the blackboard: not checked at load)
             self.feedback_message = str(exc)
             return Status.FAILURE
         length = float(np.linalg.norm(np.diff(goal, axis=0), axis=1).sum())
@@ -201,13 +216,24 @@ class PlanBending(CellAction):
 
         started = time.perf_counter()
         cell = bending_cell(self.scene, self.robot, inputs["machine"])
-        _, fine = parameters.parameterize(inputs["goal"], cell.bender.radius, TOLERANCE)
+        goal, radius = inputs["goal"], cell.bender.radius
+        _, fine = parameters.parameterize(goal, radius, TOLERANCE)
+        if fine.rmse > MAX_FIT_RMSE:  # the stop rule may end at a pivot that fits worse where many more would fit
+            _, again = parameters.parameterize(goal, radius, TOLERANCE, start=DP_START)
+            fine = min(fine, again, key=lambda fit: fit.rmse)
+        self.measured.set(parameterize_s=round(time.perf_counter() - started, 3), bends=len(fine.bending.bends))
+        self.measured.set(fit_mean_error_mm=round(fine.mean_error * 1e3, 3), fit_rmse_mm=round(fine.rmse * 1e3, 3))
+        problem = parameters.misfit(goal, fine, MAX_FIT_RMSE)
+        if problem:
+            raise RuntimeError(f"no bending plan: {problem}")
+        if not fine.bending.bends:
+            raise RuntimeError(
+                f"no bending plan: the goal is straight within {MAX_FIT_RMSE * 1e3:g} mm, nothing to bend"
+            )
         handled = with_handle(fine.bending)
         bending = BendingSet(
             handled.bends, self.scene.wire.length, handled.radius, handled.start, handled.frame
         )  # the wire as long as it is: its tail beyond the goal
-        self.measured.set(parameterize_s=round(time.perf_counter() - started, 3), bends=len(bending.bends))
-        self.measured.set(fit_mean_error_mm=round(fine.mean_error * 1e3, 3))
         plan = plan_bending(
             cell, bending, timeout=inputs["timeout_s"], lying=self.scene.wire.pose, q_start=self.q(cancel)
         )

@@ -18,7 +18,8 @@ re-poses the wire by one of two primitives:
 grasps of an order's bending poses (the wire as it lies at each checked against the arm and the
 hand), rated by the load along the die's tangent they bear (eq. 5.5); the primitives planned
 grasp by grasp, best rated first. An order with no common grasp, or whose motion fails for every
-grasp, has its failing prefix pruned from the sequence planner.
+grasp, has its failing prefix pruned from the sequence planner; when no order is left, the
+reason names the bends whose checks pruned them (:meth:`SequencePlanner.blame`).
 
 Left out here: the bending roller's own sweep is not an obstacle for the arm, and while the wire
 is lifted and carried only its held straight is checked, not the bent part beyond the rollers.
@@ -57,6 +58,7 @@ REACH_TIME_S = 5.0  # s RRT-Connect may take from the arm's start to a grasp's a
 PICKUP_ROLLS = np.radians(np.arange(0.0, 360.0, 15.0))  # the rolls of the lying wire a grasp is tried at
 TUBE_STEP = 0.004  # m between the rings of the wire's collision tube
 WIRE_SCENE, HELD_WIRE = "wire", "held_wire"
+NONE_LEFT = "no feasible bending order left"
 REASONING_IK = IKOptions(restarts=4)  # the first bending pose: from home, then a few random restarts per grasp
 MACHINE = pin.SE3(
     np.eye(3), np.array([0.25, 0.25, BODY_HEIGHT])
@@ -267,7 +269,8 @@ def plan_bending(
         order = planner.next(timeout=left)
         result.sequence_s += time.perf_counter() - clock
         if order is None:
-            result.reason = "timed out" if planner.timed_out else "no feasible bending order left"
+            blame = "" if planner.timed_out else planner.blame()  # the bends that pruned every order, and why
+            result.reason = "timed out" if planner.timed_out else ": ".join(filter(None, (NONE_LEFT, blame)))
             break
         result.sequence_attempts += 1
         clock = time.perf_counter()

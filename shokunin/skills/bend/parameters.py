@@ -23,6 +23,7 @@ from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from shokunin.skills.bend.curve import describe, sharp_corners
 from shokunin.skills.bend.wire import Bend, BendingSet
 
 ERROR_STEP = 1e-4  # m: the goal and the wire resampled this finely to measure the error (thesis: 0.1 mm)
@@ -43,6 +44,7 @@ class Fit:
     pivots: int  # n: interior pivot points of the coarse polyline
     mean_error: float  # m: mean distance from the goal's points to the wire
     max_error: float  # m
+    rmse: float  # m: root mean square of those distances (what the bend tree's final check measures)
 
 
 def resample(points: np.ndarray, step: float) -> np.ndarray:
@@ -76,7 +78,7 @@ def arcs_through(pivots: np.ndarray, radius: float, length: float | None = None)
         incoming, outgoing = directions[i - 1], directions[i]
         angle = _angle(incoming, outgoing)
         tangent = radius * np.tan(angle / 2)
-        position = along - tangent
+        position = max(along - tangent, 0.0)  # a first arc longer than its straight starts the wire
         corners.append([incoming, outgoing, position])
         along = position + angle * radius + lengths[i] - tangent
     total = length if length is not None else along
@@ -123,7 +125,7 @@ def _fit(goal: np.ndarray, pivots, radius: float, length: float) -> Fit:
     """The arcs through the goal's points at indices ``pivots`` (the ends included), and their error."""
     bending = arcs_through(goal[pivots], radius, length)
     found = errors(goal, bending)
-    return Fit(bending, len(pivots) - 2, float(found.mean()), float(found.max()))
+    return Fit(bending, len(pivots) - 2, float(found.mean()), float(found.max()), _rms(found))
 
 
 def refine(goal: np.ndarray, fit: Fit) -> Fit:
@@ -182,13 +184,59 @@ def refine(goal: np.ndarray, fit: Fit) -> Fit:
     x = result.x if np.all(gaps(result.x) >= -1e-6) and mean_error_mm(result.x) < mean_error_mm(start) else start
     refined = unpack(x)
     found = errors(resample(goal, ERROR_STEP), refined)
-    return Fit(refined, fit.pivots, float(found.mean()), float(found.max()))
+    return Fit(refined, fit.pivots, float(found.mean()), float(found.max()), _rms(found))
 
 
 def parameterize(goal: np.ndarray, radius: float, tolerance: float = 5e-4, start: float = 0.0) -> tuple[Fit, Fit]:
     """Algorithm 4: the coarse fit (``start``: see :func:`coarse`) and its refinement."""
     rough = coarse(goal, radius, tolerance, start=start)
     return rough, refine(goal, rough)
+
+
+def misfit(goal: np.ndarray, fit: Fit, limit: float) -> str:
+    """Why ``fit`` cannot stand for ``goal`` (points, m), or "" when it can: its RMSE from the
+    goal is over ``limit`` (m). Names the stretch of the goal (mm along it, and its points) that
+    the wire misses by more than ``limit`` about where it misses most, and the goal's corners
+    there sharper than the roller (:func:`~shokunin.skills.bend.curve.sharp_corners`), which
+    it can only round off; so that a curve the machine cannot make is refused saying where."""
+    if fit.rmse <= limit:
+        return ""
+    goal = np.asarray(goal, dtype=float)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(goal, axis=0), axis=1))])  # the goal's points along it
+    dense = resample(goal, ERROR_STEP)
+    along = np.linspace(0.0, s[-1], len(dense))  # as resample lays them
+    found = errors(dense, fit.bending)
+    worst = int(np.argmax(found))
+    near = np.flatnonzero(found <= limit)
+    first = int(near[near < worst].max(initial=-1)) + 1
+    last = int(near[near > worst].min(initial=len(dense))) - 1
+
+    def at(k: int) -> str:  # mm along the goal, and the goal's point there
+        return f"{along[k] * 1e3:.1f} mm (point {int(np.abs(s - along[k]).argmin())})"
+
+    radius = fit.bending.radius
+    corners = [
+        c for c in sharp_corners(goal, radius) if along[first] - radius <= c.at <= along[last] + radius
+    ]  # the wire leaves the goal up to a tangent's length before a corner
+    bends = len(fit.bending.bends)
+    text = (
+        f"fitted with {bends} bend{'s' * (bends != 1)}, the wire lies {fit.rmse * 1e3:.2f} mm RMSE from the goal "
+        f"(mean {fit.mean_error * 1e3:.2f} mm), more than {limit * 1e3:g} mm; it misses the goal by more than "
+        f"{limit * 1e3:g} mm from {at(first)} to {at(last)} along it, by {found[worst] * 1e3:.1f} mm at {at(worst)}"
+    )
+    if corners:
+        return text + (
+            f": there the goal turns sharper than the roller's {radius * 1e3:.1f} mm radius allows, "
+            f"at {describe(corners)}"
+        )
+    return text + (
+        f": the goal turns no tighter than the roller's {radius * 1e3:.1f} mm radius there, "
+        f"but Algorithm 4 found no better fit ({fit.pivots} pivots)"
+    )
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(values))))
 
 
 def _reverses(pivots: np.ndarray) -> bool:

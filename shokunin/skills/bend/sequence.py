@@ -8,7 +8,8 @@ bend farther than one already made is unstable (the wire between the hand and th
 bent, so the roller's friction and the hand's pull are not in line). A bend checked in the wire
 model (:class:`~shokunin.skills.bend.bender.Bender`) that the machine cannot make invalidates its
 order's prefix, and no order through that prefix is tried again (Algorithm 5's pruning); the
-motion planner feeds its failures back the same way (``reject``).
+motion planner feeds its failures back the same way (``reject``). When no order is left,
+:meth:`SequencePlanner.blame` names the bends whose checks pruned them, and why.
 
 The orders are searched best first: a prefix's counts only grow as it is extended, so expanding
 the cheapest prefix (ties: the longest) yields whole orders cheapest first without listing all
@@ -19,7 +20,9 @@ from __future__ import annotations
 
 import functools
 import heapq
+import re
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 
 from shokunin.skills.bend.bender import Bender
@@ -71,6 +74,7 @@ class SequencePlanner:
         self.check = check if check is not None else self._machine_check
         self.invalid: dict[tuple[int, ...], str] = dict(invalid or {})  # pruned prefix -> why
         self.checked = 0  # prefixes checked
+        self.passed: Counter[int] = Counter()  # bend -> prefixes it was checked after and could be made
         self.timed_out = False
         # orders go on from ``done``, the bends made already (re-planning mid-way)
         self._frontier: list[tuple[int, int, int, tuple[int, ...]]] = [(*order_costs(done), -len(done), tuple(done))]
@@ -98,6 +102,7 @@ class SequencePlanner:
                 if reason:
                     self.invalid[prefix] = reason
                     continue
+                self.passed[prefix[-1]] += 1
             if len(prefix) == m:
                 return prefix
             for bend in range(m):
@@ -109,6 +114,38 @@ class SequencePlanner:
     def reject(self, prefix: Sequence[int], reason: str = "rejected by the motion planner") -> None:
         """Prune ``prefix``: no order through it is returned again."""
         self.invalid[tuple(prefix)] = reason
+
+    def blame(self, most: int = 3) -> str:
+        """Why no order is left: the ``most`` bends that pruned the most prefixes (one that
+        failed every time it was tried first), each with a few of the bends made before it when
+        it failed, the bends made before it every time it failed (when it could be made after
+        others), and its commonest reason."""
+        failed: dict[int, list[tuple[tuple[int, ...], str]]] = {}
+        for prefix, reason in self.invalid.items():
+            failed.setdefault(prefix[-1], []).append((prefix[:-1], reason))
+        parts = []
+        ranked = sorted(failed.items(), key=lambda item: (self.passed[item[0]] > 0, -len(item[1]), item[0]))
+        for bend, tries in ranked[:most]:
+            before = sorted((made for made, _ in tries), key=lambda made: (len(made), made))
+            shown = "after " + ", ".join(str(list(made)) for made in before[:3]) + (", …" if len(before) > 3 else "")
+            reasons = Counter(_kind(reason) for _, reason in tries)
+            kind, count = reasons.most_common(1)[0]
+            example = next(_plain(reason, bend) for _, reason in tries if _kind(reason) == kind)
+            n, passed = len(tries), self.passed[bend]
+            after = self._after(tries) if n > 1 else []  # one failure is "after" all it followed
+            if not passed:
+                how = f"every time it was tried ({n}: {shown})"
+            elif after:
+                how = f"after bend{'s' * (len(after) > 1)} {', '.join(map(str, after))} ({n} times: {shown})"
+            else:
+                how = f"{n} of the {n + passed} times it was tried ({shown})"
+            parts.append(f"bend {bend} fails {how}: {example}" + (f" ({count} of {n})" if count < n else ""))
+        return "; ".join(parts)
+
+    @staticmethod
+    def _after(tries: list[tuple[tuple[int, ...], str]]) -> list[int]:
+        """The bends made before every one of ``tries``: what a bend failing after them may need undone."""
+        return sorted(set.intersection(*(set(made) for made, _ in tries)))
 
     def _pruned(self, prefix: tuple[int, ...]) -> bool:
         return any(prefix[:k] in self.invalid for k in range(1, len(prefix) + 1))
@@ -125,3 +162,13 @@ class SequencePlanner:
             return self._straight
         bend = self.bending.bends[prefix[-1]]
         return self._shape(prefix[:-1]).bent(bend.position, bend.angle, self._rolls[prefix[-1]], self.bending.radius)
+
+
+def _plain(reason: str, bend: int) -> str:
+    """A check's reason without the bend it names (the blame names it)."""
+    return reason.removeprefix(f"bend {bend}: ")
+
+
+def _kind(reason: str) -> str:
+    """A reason with its figures left out: what to count alike (the die, the body, a range)."""
+    return re.sub(r"-?\d+(\.\d+)?", "#", re.sub(r"^bend \d+: ", "", reason))
