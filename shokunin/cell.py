@@ -218,15 +218,16 @@ def check_cell(tree: TreeSpec) -> None:
     is a load error, found before anything runs; then each node's ``check_scene(ports, scene)``
     (a classmethod, as ``check_ports``; messages) for what only the cell tells: a mapping method
     that the surface's mesh cannot take. LoadError lists every problem. A tree with no ``scene``
-    parameter names no cell: nothing to check."""
+    parameter names no cell, and a shipped scene with the parts it ships is known good (the tests
+    load every one): nothing to check, and nothing heavy imported to validate it."""
     from shokunin.runtime.errors import LoadError, Problem
-    from shokunin.scene import load_scene
+    from shokunin.scene import SCENES, load_scene
 
-    if "scene" not in tree.params:
+    name = tree.params.get("scene") or DEFAULT_SCENE
+    shipped = not Path(name).is_file() and (SCENES / f"{name}.yaml").is_file()
+    if "scene" not in tree.params or (shipped and not tree.params.get("plate")):
         return
-    scene = load_scene(
-        tree.params.get("scene") or DEFAULT_SCENE, tree.params.get("robot") or None, tree.params.get("plate") or None
-    )
+    scene = load_scene(name, tree.params.get("robot") or None, tree.params.get("plate") or None)
     problems = [
         Problem(spec.loc, spec.path, message)
         for spec in tree.root.walk()
