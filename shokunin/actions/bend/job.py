@@ -18,22 +18,11 @@ SHAPES = ("pentagon", "polygon3d", "curve3d", "helix", "spiral")  # shokunin.ski
 SEGMENT = (0.008, 0.1)  # m past a bend's arc: the straight stretch its springback is measured on, at most
 
 
-def check_shape(shape: str) -> None:
-    """ValueError, naming what is wrong, when ``shape`` is neither a named goal nor a curve file
-    that exists (read when the tree runs: :func:`goal_curve`)."""
-    path = Path(shape)
-    if shape in SHAPES:
-        return
-    if path.suffix not in (".npy", ".csv", ".txt"):
-        raise ValueError(f"shape {shape!r} is neither one of {', '.join(SHAPES)} nor a .npy, .csv or .txt file")
-    if not path.is_file():
-        raise ValueError(f"shape: no such curve file: {shape}")
-
-
 def goal_curve(shape: str):
-    """The goal's dense points (m, k × 3): a named shape, or a file of k × 3 points in mm
-    (``.npy``, or text: ``.csv``, ``.txt``, one point a line). ValueError naming what is wrong."""
+    """The goal's dense points (m, k × 3): a named shape, or a curve file of k × 3 points in mm
+    (:func:`~shokunin.skills.bend.curve.read_curve`). ValueError naming what is wrong."""
     from shokunin.skills.bend import goals
+    from shokunin.skills.bend.parameters import resample
 
     named = {
         "pentagon": goals.pentagon,
@@ -42,22 +31,19 @@ def goal_curve(shape: str):
         "helix": goals.helix,
         "spiral": goals.spiral,
     }
-    check_shape(shape)
     if shape in named:
         return named[shape]()
-    path = Path(shape)
-    try:
-        delimiter = "," if path.suffix == ".csv" else None
-        points = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter=delimiter)
-    except ValueError as exc:
-        raise ValueError(f"shape {shape}: not a table of numbers ({exc})") from None
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2 or not np.isfinite(points).all():
-        raise ValueError(f"shape {shape}: a curve is k × 3 finite points (mm), k ≥ 2; got shape {points.shape}")
-    from shokunin.skills.bend.goals import DENSE_STEP
-    from shokunin.skills.bend.parameters import resample
+    return resample(goal_file(shape), goals.DENSE_STEP)
 
-    return resample(points * 1e-3, DENSE_STEP)
+
+def goal_file(shape: str):
+    """The curve of a goal given as a file (m, k × 3, as written: not resampled); ValueError
+    naming what is wrong, a mistyped shape name included. NumPy alone: the load reads it."""
+    from shokunin.skills.bend.curve import read_curve
+
+    if not Path(shape).suffix:
+        raise ValueError(f"shape {shape!r} is neither one of {', '.join(SHAPES)} nor a .npy, .csv or .txt file")
+    return read_curve(shape)
 
 
 @dataclass

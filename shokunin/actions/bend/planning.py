@@ -15,14 +15,13 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.actions.bend.job import SHAPES, BendJob, check_shape, goal_curve
+from shokunin.actions.bend.job import SHAPES, BendJob, goal_curve, goal_file
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES, recovery
 from shokunin.runtime.clock import Event
 from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
-from shokunin.skills.bend.curve import read_curve
 
 pin = lazy.load("pinocchio")
 o3d = lazy.load("open3d")
@@ -56,11 +55,9 @@ class StartBend(Action):
         binding = ports.get("shape")
         if binding is None or binding.key is not None:
             return []
-        shape = str(binding.literal)
         try:
-            check_shape(shape)
-            if shape not in SHAPES:
-                read_curve(shape)  # read now, so that a file that is not a curve stops the load
+            if binding.literal not in SHAPES:
+                goal_file(str(binding.literal))  # read now, so that a file that is not a curve stops the load
         except ValueError as exc:
             return [str(exc)]
         return []
@@ -82,12 +79,8 @@ class StartBend(Action):
         if scene.machine is None or scene.wire is None:
             self.feedback_message = f"scene {scene.id!r} has no bending machine and wire to bend (scenes/bend.yaml)"
             return Status.FAILURE
-        from shokunin.skills.bend.goals import DENSE_STEP
-        from shokunin.skills.bend.parameters import resample
-
-        shape = self.get("shape")
         try:
-            goal = goal_curve(shape) if shape in SHAPES else resample(read_curve(shape), DENSE_STEP)
+            goal = goal_curve(self.get("shape"))
         except ValueError as exc:  # a curve file that is not one (a shape from the blackboard: not checked at load)
             self.feedback_message = str(exc)
             return Status.FAILURE
