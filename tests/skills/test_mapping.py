@@ -137,9 +137,9 @@ def test_failures_name_their_reason(box, cylinder):
     with pytest.raises(MappingError, match="unknown mapping method"):
         map_strokes([long], surface, "EI-X", np.zeros(3))
     ring = _annulus()
-    with pytest.raises(MappingError, match="LSCM needs a disc"):
+    with pytest.raises(MappingError, match="LSCM needs a disc"):  # a stroke whose reach takes in the whole ring
         map_strokes(
-            [Stroke(np.array([[0.0, 0.0], [0.005, 0.0]]))],
+            [Stroke(np.array([[0.0, 0.0], [0.05, 0.0]]))],
             TargetSurface.from_mesh(ring),
             "SI",
             np.array([0.03, 0.0, 0.01]),

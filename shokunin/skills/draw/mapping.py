@@ -53,6 +53,7 @@ K_NEIGHBOURS = 150  # EI: the local geometry's support (PARAMETERS.md)
 RBF_MARCH = 0.0001  # m: G-RBF's marching step
 RBF_CENTRES = 1200  # on-surface centres of the global RBF (3 × as many constraints)
 BP_MAX_POINTS = 50_000
+UNFOLD_REACH = 1.5  # SI, II: a segment with a hole is cut to this many times the drawing's reach from its origin
 MESH_SAMPLES_PER_M2 = 2.0e6  # a known mesh is sampled this densely for the local fits (2 per mm²)
 
 
@@ -362,7 +363,8 @@ def map_strokes(
         mapped = [_projective(stroke, surface, s0, frame) for stroke in strokes]
         return Mapping(method, mapped, time.perf_counter() - started)
     if method in ("SI", "II"):
-        unfolding = Unfolding(surface, s0, frame)
+        drawn = np.vstack([stroke.points for stroke in strokes])
+        unfolding = Unfolding(surface, s0, frame, reach=UNFOLD_REACH * float(np.linalg.norm(drawn, axis=1).max()))
         mapped = [unfolding.map(stroke, interpolate=method == "II") for stroke in strokes]
         return Mapping(method, mapped, time.perf_counter() - started)
     walker = _walker(surface, method, frame[:, 2])
@@ -500,25 +502,25 @@ class Unfolding:
 
     MAX_EDGE = 0.0015  # m: the segment is subdivided to this before unfolding (SI takes vertices)
 
-    def __init__(self, surface: TargetSurface, s0: np.ndarray, frame: np.ndarray):
+    def __init__(self, surface: TargetSurface, s0: np.ndarray, frame: np.ndarray, reach: float = np.inf):
+        """``reach`` (m): how far from the origin the drawing goes; when the whole segment facing
+        it is not a disc (a hole in it), the part within ``reach`` is unfolded instead."""
         import igl
 
-        if surface.mesh is not None:
-            vertices, triangles = _subdivided(*_segment(surface.mesh, s0, frame[:, 2]), self.MAX_EDGE)
-        else:  # a scan's grid mesh is as dense as its points already
-            vertices, triangles = _segment(surface.view_mesh(), s0, frame[:, 2])
-        loops = igl.boundary_loop_all(triangles)
-        edges = len(
-            np.unique(
-                np.sort(np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1), axis=0
-            )
-        )
-        euler = len(np.unique(triangles)) - edges + len(triangles)
+        mesh = surface.mesh if surface.mesh is not None else surface.view_mesh()  # a scan's: as dense as its points
+        vertices, triangles = _segment(mesh, s0, frame[:, 2])
+        loops, euler = _topology(triangles)
+        if (len(loops) != 1 or euler != 1) and np.isfinite(reach):
+            vertices, triangles = _segment(mesh, s0, frame[:, 2], reach=reach)
+            loops, euler = _topology(triangles)
         if len(loops) != 1 or euler != 1:
             raise MappingError(
                 f"LSCM needs a disc: the surface segment has {len(loops)} boundary loops "
                 f"and Euler characteristic {euler}"
             )
+        if surface.mesh is not None:
+            vertices, triangles = _subdivided(vertices, triangles, self.MAX_EDGE)
+            loops, _ = _topology(triangles)
         loop = np.asarray(loops[0])
         pinned = np.array([loop[0], loop[len(loop) // 2]], dtype=np.int64)
         uv, _ = igl.lscm(vertices, triangles, pinned, np.array([[0.0, 0.0], [1.0, 0.0]]))
@@ -579,13 +581,27 @@ class Unfolding:
         return MappedStroke(np.array(points), np.array(normals), stroke.points, stroke.pen)
 
 
-def _segment(mesh: Mesh, s0: np.ndarray, n0: np.ndarray, max_angle_deg: float = 70.0) -> Mesh:
+def _topology(triangles: np.ndarray) -> tuple[list, int]:
+    """A mesh's boundary loops and Euler characteristic (a disc: one loop, 1)."""
+    import igl
+
+    edges = len(
+        np.unique(
+            np.sort(np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1), axis=0
+        )
+    )
+    return igl.boundary_loop_all(triangles), len(np.unique(triangles)) - edges + len(triangles)
+
+
+def _segment(mesh: Mesh, s0: np.ndarray, n0: np.ndarray, max_angle_deg: float = 70.0, reach: float = np.inf) -> Mesh:
     """The faces joined by edges to the one under ``s0`` whose normals stay within
-    ``max_angle_deg`` of n₀: the part of the surface the drawing faces."""
+    ``max_angle_deg`` of n₀, and whose corners lie within ``reach`` of s₀: the part of the
+    surface the drawing faces."""
     vertices, triangles = mesh
     a, b, c = triangle_corners(mesh)
     normals, _ = triangle_normals_and_areas(a, b, c)
-    facing = normals @ n0 > np.cos(np.radians(max_angle_deg))
+    near = np.linalg.norm(vertices - s0, axis=1) <= reach
+    facing = (normals @ n0 > np.cos(np.radians(max_angle_deg))) & near[triangles].all(axis=1)
     start = int(np.argmin(np.linalg.norm((a + b + c) / 3 - s0, axis=1) + np.where(facing, 0.0, np.inf)))
     by_edge: dict[tuple[int, int], list[int]] = {}
     for face in np.flatnonzero(facing):
