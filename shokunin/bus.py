@@ -168,6 +168,7 @@ class DriverEndpoint:
         self._publishers: dict[str, Any] = {}
         self._publish_lock = threading.Lock()
         self._watchers: list[Any] = []
+        self._dropped: list[zenoh.Query] = []  # queries a bus drop fault left unanswered
         self._closed = False
         self._queue: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
         self._worker = threading.Thread(target=self._serve_background, name=f"{device}-commands", daemon=True)
@@ -196,7 +197,9 @@ class DriverEndpoint:
             if str(query.key_expr) != exact:
                 return  # a wildcard query (discovery: shokunin/sim/**) actuates nothing and gets no reply
             if self.faults is not None and not self._bus_faults():
-                return  # dropped: the caller times out
+                with self._publish_lock:
+                    self._dropped.append(query)  # kept unanswered until close: the caller times out
+                return
             received = time.monotonic()
             if command in self.background:
                 self._queue.put(lambda: serve(query, received))
@@ -387,14 +390,25 @@ class DriverEndpoint:
                 return
             self._closed = True
             entities = [*self._queryables, *self._publishers.values(), *self._watchers]
+            dropped, self._dropped = self._dropped, []
             self._queryables.clear()
             self._publishers.clear()
             self._watchers.clear()
         for entity in entities:
             entity.undeclare()
+        for query in dropped:
+            query.drop()
         if self._worker.is_alive():
             self._queue.put(None)
             self._worker.join(5.0)
+
+
+def _timed_out(reply: zenoh.Reply) -> bool:
+    """Whether an error reply is zenoh's own timeout, which the querier's session, or the peer
+    routing the query to the queryable, sends when nobody answered in time (entity 0: a session,
+    never a queryable)."""
+    replier = reply.replier_id
+    return reply.err.payload.to_string() == "Timeout" and (replier is None or replier.eid == 0)
 
 
 @dataclass
@@ -543,7 +557,9 @@ class BusClient:
         replies = self.session.get(topic, payload=payload, timeout=timeout_s, attachment=self._attachment)
         answer = None
         for reply in replies:
-            if reply.ok is None:
+            if reply.ok is None and _timed_out(reply):
+                break  # no reply: zenoh says the query timed out
+            if reply.ok is None:  # a queryable's error reply (shokunin's drivers answer {"ok": false})
                 answer = {"ok": False, "error": f"{where}: {reply.err.payload.to_string()}"}
             elif reply.ok.attachment is not None:  # a binary reply: its fields, and the payload as data
                 answer = decode(reply.ok.attachment, where)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+import zenoh
 from support import tree_text
 
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
@@ -307,3 +308,61 @@ def test_an_offset_of_something_the_scene_lacks_is_a_load_error_naming_the_fault
         LoadError, match=r"faults.yaml:2:5: machine_offset: scene 'cylinder' has no object with role 'machine'"
     ):
         DriverHost([free_endpoint()], faults=load_faults(path))
+
+
+@pytest.fixture()
+def timing_cell(tmp_path):
+    """A cell and a client, with the cell's fault plan (its count of requests served)."""
+    opened = []
+
+    def start(text):
+        endpoint, plan = free_endpoint(), load_faults(faults_file(tmp_path, text))
+        host = DriverHost([endpoint], faults=plan)
+        client = BusClient(open_session(connect=[endpoint]))
+        opened.append((host, client))
+        assert client.wait_alive("arm", 5.0)
+        return client, plan, endpoint
+
+    yield start
+    for host, client in opened:
+        client.close()
+        client.session.close()
+        host.close()
+
+
+def test_a_stop_that_times_out_is_sent_three_times_and_then_is_a_device_fault(timing_cell):
+    client, _, _ = timing_cell("faults:\n  - {driver: bus, kind: delay, when: {count: 1}, seconds: 0.4}\n")
+    sent = []
+    client.tap(lambda where, message: sent.append(where))
+    with pytest.raises(DeviceFault, match="arm: stop: no reply to 3 requests of 0.2 s"):
+        client.request("arm", "stop", timeout_s=0.2)  # zenoh's own "Timeout" reply is no reply
+    assert [where for where in sent if where.startswith("shokunin/sim/arm/stop")] == [
+        "shokunin/sim/arm/stop",
+        "shokunin/sim/arm/stop/reply",
+    ] * 3  # sent again, as an idempotent command is, each time unanswered
+
+
+def test_a_move_that_times_out_is_not_sent_again(timing_cell):
+    client, plan, _ = timing_cell("faults:\n  - {driver: bus, kind: delay, when: {count: 1}, seconds: 0.4}\n")
+    with pytest.raises(BusError, match=r"sim/arm/move: no reply within 0.2 s \(not sent again"):
+        client.request("arm", "move", {"times": [0, 1], "positions": [[0.0] * 6, [0.0] * 6]}, timeout_s=0.2)
+    time.sleep(0.6)  # the late one is served
+    assert plan.bus_requests == 1
+
+
+def test_a_dropped_request_is_left_unanswered_so_that_its_caller_times_out(timing_cell):
+    _, _, endpoint = timing_cell("faults:\n  - {driver: bus, kind: drop, when: {count: 1}}\n")
+    config = zenoh.Config()
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    with zenoh.open(config) as plain:
+        (dropped,) = plain.get("shokunin/sim/arm/stop", payload="{}", timeout=0.3)
+        assert dropped.ok is None and dropped.err.payload.to_string() == "Timeout"  # zenoh's, not the driver's
+        (answered,) = plain.get("shokunin/sim/arm/stop", payload="{}", timeout=2.0)
+        assert json.loads(answered.ok.payload.to_string())["ok"] is True
+
+
+def test_a_run_whose_stop_gets_no_reply_ends_with_a_device_fault(tmp_path):
+    result, _ = run_with(tmp_path, MOVE, "faults:\n  - {driver: bus, kind: delay, when: {count: 1}, seconds: 1.5}\n")
+    assert result.exit_code == 3, result.message  # not a failed task: the arm cannot be stopped
+    assert "arm: stop: no reply to 3 requests of 1 s" in result.message
