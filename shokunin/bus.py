@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import queue
 import re
+import secrets
 import socket
 import threading
 import time
@@ -41,11 +42,11 @@ class CommandError(ShokuninError):
     """Raised by a command handler to send an error reply (``{"ok": false, "error": ...}``);
     ``transient``: the same request may succeed if sent again (a dropped camera frame); ``lost``:
     the device is going away (a crash), which the client must not learn only from its liveliness,
-    whose notice may come after the reply; ``held_by``: another client holds the device's lease."""
+    whose notice may come after the reply; ``held``: another client holds the device's lease."""
 
-    def __init__(self, message: str, transient: bool = False, lost: bool = False, held_by: str | None = None):
+    def __init__(self, message: str, transient: bool = False, lost: bool = False, held: bool = False):
         super().__init__(message)
-        self.transient, self.lost, self.held_by = transient, lost, held_by
+        self.transient, self.lost, self.held = transient, lost, held
 
 
 IDEMPOTENT = frozenset({"state", "stop", "capture"})  # commands sent again when their reply is lost
@@ -114,6 +115,13 @@ def decode(payload: Any, where: str) -> dict[str, Any]:
     return message
 
 
+def _lease(query: zenoh.Query, where: str) -> tuple[str, str] | None:
+    """Who sends ``query``: the client id and secret its session attaches, or None."""
+    fields = decode(query.attachment, where) if query.attachment is not None else {}
+    client, secret = fields.get("client"), fields.get("secret")
+    return (client, secret) if isinstance(client, str) and isinstance(secret, str) and secret else None
+
+
 @dataclass
 class Binary:
     """A command's reply with bulk data: ``data`` is the payload (encoding
@@ -137,9 +145,11 @@ class DriverEndpoint:
 
     The lease: the first client on the bus (its liveliness token at ``.../clients/<id>``) to
     command the device holds it until it sends ``release`` or its token goes; meanwhile another
-    client's commands are refused with the holder's id, except those of :data:`UNLEASED` (anyone
-    may stop a device). A request that names no client on the bus is served only while nobody
-    holds the device, and holds nothing.
+    client's commands are refused, except those of :data:`UNLEASED` (anyone may stop a device).
+    Who asks is the query's attachment, ``{"client": id, "secret": s}``, never its payload; the
+    id is public (the tokens show it), so the lease is the id and the secret together, and a
+    refusal names neither. A request without both, or from a client not on the bus, is served
+    only while nobody holds the device, and holds nothing.
     """
 
     def __init__(
@@ -176,12 +186,13 @@ class DriverEndpoint:
             self._worker.start()
         self._lease_lock = threading.Lock()
         self.holder: str | None = None  # the client holding the lease
+        self._secret: str | None = None  # and the secret its session attaches
         self._clients: set[str] = set()  # client sessions whose liveliness tokens are on the bus
         self._client_lost_callbacks: list[Callable[[str], None]] = []
         self._watchers.append(
             session.liveliness().declare_subscriber(client_key(cell, "*"), self._on_client, history=True)
         )
-        commands = {**(commands or {}), "release": self._release}
+        commands = {**(commands or {}), "release": None}  # the lease's own (_serve)
         self._queryables = [
             session.declare_queryable(key(cell, device, name), self._answer(name, handler))
             for name, handler in commands.items()
@@ -221,14 +232,14 @@ class DriverEndpoint:
             if size > MAX_REQUEST_BYTES:
                 raise CommandError(f"a request of {size} bytes, over the limit of {MAX_REQUEST_BYTES}; nothing done")
             request = decode(query.payload, where)
-            if query.attachment is not None:  # a shokunin client says who it is
-                request.setdefault("client", decode(query.attachment, where).get("client"))
+            lease = _lease(query, where)
+            request["client"] = lease[0] if lease else None  # who asks: its session, never the payload
             request["received_s"] = received  # when it arrived (monotonic clock): what came before a stop
             if self.tap is not None:
                 self.tap(key(self.cell, self.device, command), request)
             if command not in UNLEASED:
-                self._take_lease(request.get("client"))
-            answer = handler(request)
+                self._take_lease(lease)
+            answer = self._release(lease) if command == "release" else handler(request)
             if isinstance(answer, Binary):
                 attachment = json.dumps({"ok": True, **answer.fields})
                 query.reply(
@@ -243,9 +254,8 @@ class DriverEndpoint:
                 return
             reply = {"ok": True, **(answer or {})}
         except CommandError as exc:
-            flags = {name: True for name in ("transient", "lost") if getattr(exc, name)}
-            holder = {"held_by": exc.held_by} if exc.held_by else {}
-            reply = {"ok": False, "error": f"{where}: {exc}", **flags, **holder}
+            flags = {name: True for name in ("transient", "lost", "held") if getattr(exc, name)}
+            reply = {"ok": False, "error": f"{where}: {exc}", **flags}
         except BusError as exc:  # decode() names the command already
             reply = {"ok": False, "error": str(exc)}
         except Exception as exc:  # noqa: BLE001 - a bug in a handler is reported to the caller
@@ -277,16 +287,16 @@ class DriverEndpoint:
             time.sleep(max(delays))
         return not any(f.kind == "drop" for f in fired)
 
-    def _take_lease(self, client: Any) -> None:
-        """Let ``client``'s request through, taking the lease when it is free and the client is
-        on the bus; CommandError naming the holder when another client holds it."""
-        on_bus = isinstance(client, str) and self._on_bus(client)
+    def _take_lease(self, lease: tuple[str, str] | None) -> None:
+        """Let a request of ``lease`` (client id, secret) through, taking the lease when it is free
+        and the client is on the bus; CommandError when another holds it."""
+        on_bus = lease is not None and self._on_bus(lease[0])
         with self._lease_lock:
             if self.holder is None and on_bus:
-                self.holder = client
-            holder = self.holder
-        if holder is not None and holder != client:
-            raise CommandError(f"refused: client {holder} holds {self.device}; nothing done", held_by=holder)
+                self.holder, self._secret = lease
+            held = self.holder is not None and (self.holder, self._secret) != lease
+        if held:
+            raise CommandError(f"refused: another client holds {self.device}; nothing done", held=True)
 
     def _on_bus(self, client: str) -> bool:
         """Whether the client's liveliness token is on the bus; a client first heard of is asked for."""
@@ -306,17 +316,17 @@ class DriverEndpoint:
                 return
             self._clients.discard(client)
             if self.holder == client:
-                self.holder = None  # a lease ends with its holder's session
+                self.holder = self._secret = None  # a lease ends with its holder's session
             callbacks = list(self._client_lost_callbacks)
         for callback in callbacks:
             callback(client)
 
-    def _release(self, request: dict[str, Any]) -> dict[str, Any]:
+    def _release(self, lease: tuple[str, str] | None) -> dict[str, Any]:
         """``release``: the caller's lease ends (nothing happens if it holds none)."""
         with self._lease_lock:
-            released = self.holder is not None and self.holder == request.get("client")
+            released = self.holder is not None and (self.holder, self._secret) == lease
             if released:
-                self.holder = None
+                self.holder = self._secret = None
         return {"released": released}
 
     def watch_clients(self, on_lost: Callable[[str], None]) -> None:
@@ -443,7 +453,7 @@ class BusClient:
         self._token = session.liveliness().declare_token(
             client_key(cell, self.id)
         )  # drivers stop what it commanded when it goes
-        self._attachment = json.dumps({"client": self.id})
+        self._attachment = json.dumps({"client": self.id, "secret": secrets.token_hex(16)})  # its lease's
         self._taps: list[Callable[[str, dict[str, Any]], None]] = []
         self._tap_subscriber = None
 
@@ -538,7 +548,7 @@ class BusClient:
                 continue
             if answer.get("ok") is True:
                 return answer
-            if answer.get("lost") or answer.get("held_by") or not self.alive(device):  # a crash, or not ours
+            if answer.get("lost") or answer.get("held") or not self.alive(device):  # a crash, or not ours
                 raise DeviceFault(device, str(answer.get("error", f"{where}: lost")))
             if not (answer.get("transient") and attempt < tries):
                 raise BusError(str(answer.get("error", f"{where}: error reply without a message")))  # names the command

@@ -209,13 +209,13 @@ def test_the_first_client_to_command_a_device_holds_it_until_it_leaves(bus):
     first, second = (BusClient(open_session(connect=[endpoint])) for _ in range(2))
     assert first.wait_alive("arm", 5.0) and second.wait_alive("arm", 5.0)
     first.request("arm", "move")
-    with pytest.raises(DeviceFault, match=f"refused: client {first.id} holds arm; nothing done"):
+    with pytest.raises(DeviceFault, match="refused: another client holds arm; nothing done"):
         second.request("arm", "move")
     second.request("arm", "stop")  # anyone may stop a device
     reply = json.loads(
         next(iter(second.session.get("shokunin/sim/arm/move", payload="{}", timeout=5.0))).ok.payload.to_string()
     )
-    assert reply["ok"] is False and reply["held_by"] == first.id  # a plain client is told who holds it
+    assert reply["ok"] is False and reply["held"] is True  # a plain client is told it is held
     first.close()
     first.session.close()  # its liveliness token goes, and the lease with it
     deadline = time.monotonic() + 10.0
@@ -234,16 +234,59 @@ def test_a_plain_client_on_the_bus_holds_a_device_until_it_releases_it(bus):
     plain, me = client.session, "0123456789abcdef"  # a client id of its own, declared as docs/bus.md says
     token = plain.liveliness().declare_token(f"shokunin/sim/clients/{me}")
     assert client.wait_alive("gripper", 5.0)
+    attachment = json.dumps({"client": me, "secret": "a secret of its own"})
 
     def ask(command):
-        replies = plain.get(f"shokunin/sim/gripper/{command}", payload=json.dumps({"client": me}), timeout=5.0)
+        replies = plain.get(f"shokunin/sim/gripper/{command}", payload="{}", attachment=attachment, timeout=5.0)
         return json.loads(next(iter(replies)).ok.payload.to_string())
 
     assert ask("open")["ok"] and driver.holder == me
-    with pytest.raises(DeviceFault, match=f"client {me} holds gripper"):
+    with pytest.raises(DeviceFault, match="another client holds gripper"):
         client.request("gripper", "open")
     assert ask("release") == {"ok": True, "released": True} and driver.holder is None
     client.request("gripper", "open")
     assert driver.holder == client.id
     token.undeclare()
     driver.close()
+
+
+def test_the_lease_is_the_holding_session_s_and_cannot_be_borrowed_by_naming_its_holder(bus):
+    """The lease comes from the session's attachment, with its secret, never from the payload;
+    a refusal does not name the holder."""
+    server, _, endpoint = bus
+    served = []
+    driver = DriverEndpoint(server, "arm", {"move": lambda r: served.append(r.get("client"))})
+    holder = BusClient(open_session(connect=[endpoint]))
+    config = zenoh.Config()
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    plain = zenoh.open(config)
+    me = str(plain.info.zid())
+    token = plain.liveliness().declare_token(f"shokunin/sim/clients/{me}")
+    try:
+        assert holder.wait_alive("arm", 5.0)
+        holder.request("arm", "move")
+
+        def ask(payload, attachment=None):
+            text = json.dumps(attachment) if attachment is not None else None
+            (reply,) = plain.get("shokunin/sim/arm/move", payload=json.dumps(payload), attachment=text, timeout=5.0)
+            return json.loads(reply.ok.payload.to_string())
+
+        refused = ask({})
+        assert refused["ok"] is False and "another client holds arm" in refused["error"]
+        assert holder.id not in json.dumps(refused)  # the refusal does not give the holder's id away
+        for payload, attachment in (
+            ({"client": holder.id}, None),  # its id in the payload
+            ({"client": holder.id}, {"client": me, "secret": "mine"}),  # the payload does not override the session
+            ({}, {"client": holder.id}),  # its id, which its liveliness token shows, without its secret
+            ({}, {"client": holder.id, "secret": "a guess"}),
+        ):
+            reply = ask(payload, attachment)
+            assert reply["ok"] is False and reply["held"] is True, (payload, attachment)
+        assert served == [holder.id]  # only the holder's move ran
+    finally:
+        token.undeclare()
+        plain.close()
+        holder.close()
+        holder.session.close()
+        driver.close()
