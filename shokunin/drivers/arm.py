@@ -3,15 +3,15 @@
 Bus interface (device ``arm``; docs/bus.md):
 
 - ``move`` ``{"times": [s...], "positions": [[rad...]...]}`` → ``{"trajectory": id, "duration_s": T}``.
-  The first point must be the arm's current configuration (within 1 mrad); every number finite,
-  at most MAX_POINTS rows, every point within the joint limits, every step within the velocity
-  limits and MAX_ACCELERATION, else an error reply and nothing moves. A new move replaces the one
-  running.
+  The first point must be the arm's current configuration (within 1 mrad); every number a finite
+  JSON number (shokunin.bus.numbers: never a string or a boolean), at most MAX_POINTS rows and
+  MAX_DURATION_S, every point within the joint limits, every step within the velocity limits and
+  MAX_ACCELERATION, else an error reply and nothing moves. A new move replaces the one running.
 - ``stop`` ``{}`` → ``{"q": [...]}``: the arm holds where it is, and a move or path that arrived
   before it and is still being checked is refused: a stop always wins. Moves and paths are
   checked on a thread of their own, so a stop never waits behind one.
 - ``follow``: force mode along a Cartesian path (:meth:`SimArm._follow_path`), at most
-  MAX_TOOL_SPEED and MAX_FORCE; a step that would turn a joint faster than its limit is slowed
+  MAX_TOOL_SPEED, MAX_FORCE and MAX_DURATION_S; a step that would turn a joint faster than its limit is slowed
   to it, and one JUMP times faster or more (another IK branch) stops the arm, saying why in the
   state's ``error``.
 - ``comply`` ``{"axis": [x, y, z], "stiffness_n_m": k}`` → ``{"complying": true}``: hold where
@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.bus import CommandError, DriverEndpoint
+from shokunin.bus import CommandError, DriverEndpoint, flag, number, numbers, whole
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.clock import SimClock
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
@@ -50,6 +50,7 @@ pin = lazy.load("pinocchio")
 
 START_TOLERANCE = 1e-3  # rad: how far a trajectory's first point may be from where the arm is
 MAX_POINTS = 50_000  # rows of one move or force-mode path (400 s of the planner's 8 ms samples)
+MAX_DURATION_S = 600.0  # the longest move or force-mode path: one that never ends reports moving for ever
 MAX_ACCELERATION = 15.0  # rad/s², per joint, between two steps of a move (the planner's is 3)
 MAX_TOOL_SPEED = 0.25  # m/s along a force-mode path: ISO 10218's reduced speed (drawing runs at 0.02)
 MAX_FORCE = 50.0  # N: the most contact force a force-mode path may hold
@@ -161,19 +162,15 @@ class SimArm:
 
     def _checked_trajectory(self, request: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """A move's times and positions, every number checked; CommandError naming the first fault."""
-        try:
-            times = np.asarray(request["times"], dtype=float)
-            positions = np.asarray(request["positions"], dtype=float)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise CommandError(f"move needs 'times' (s) and 'positions' (rad, one row per time): {exc}") from None
-        if times.ndim != 1 or positions.shape != (len(times), self.robot.nq) or not 2 <= len(times) <= MAX_POINTS:
+        times, positions = numbers(request, "times", 1), numbers(request, "positions", 2)
+        if positions.shape != (len(times), self.robot.nq) or not 2 <= len(times) <= MAX_POINTS:
             raise CommandError(
                 f"expected 2 to {MAX_POINTS} times and as many rows of {self.robot.nq} joint positions; nothing moved"
             )
-        if not (np.isfinite(times).all() and np.isfinite(positions).all()):
-            raise CommandError("times and positions must be finite numbers; nothing moved")
         if times[0] != 0.0 or np.any(np.diff(times) <= 0):
             raise CommandError("times must start at 0 and increase; nothing moved")
+        if times[-1] > MAX_DURATION_S:
+            raise CommandError(f"a move of {times[-1]:g} s, over the limit of {MAX_DURATION_S:g} s; nothing moved")
         outside = np.flatnonzero(np.any((positions < self.robot.lower) | (positions > self.robot.upper), axis=1))
         if len(outside):
             row = positions[outside[0]]
@@ -215,14 +212,13 @@ class SimArm:
     def _comply(self, request: dict[str, Any]) -> dict[str, Any]:
         """Hold where the arm stands, yielding along ``axis`` (world, a unit vector) to what pulls
         the tool at ``stiffness_n_m``: admittance, as the bend tree holds a wire the rollers drag."""
-        axis, stiffness = request.get("axis"), request.get("stiffness_n_m")
-        if not (isinstance(axis, list) and len(axis) == 3 and all(_finite(v) for v in axis)):
-            raise CommandError(f"comply: axis must be 3 finite numbers, got {axis!r}")
-        if not _finite(stiffness) or not MIN_STIFFNESS <= stiffness <= MAX_STIFFNESS:
+        direction, stiffness = numbers(request, "axis", 1), number(request, "stiffness_n_m")
+        if direction.shape != (3,):
+            raise CommandError(f"comply: axis must be 3 finite numbers, got {len(direction)}")
+        if not MIN_STIFFNESS <= stiffness <= MAX_STIFFNESS:
             raise CommandError(
                 f"comply: stiffness_n_m must lie in [{MIN_STIFFNESS}, {MAX_STIFFNESS}], got {stiffness!r}"
             )
-        direction = np.array(axis, dtype=float)
         if not 0.99 < np.linalg.norm(direction) < 1.01:
             raise CommandError(f"comply: axis must be a unit vector, got length {np.linalg.norm(direction):.3f}")
         with self.lock:
@@ -274,27 +270,16 @@ class SimArm:
         ``force`` unused). The path is points ``first_point``… of stroke ``stroke`` of the workflow
         (default: the n-th path is stroke n − 1, from point 0): the position that faults can
         trigger on."""
-        try:
-            positions = np.asarray(request["positions"], dtype=float)
-            rotation = np.asarray(request["orientation"], dtype=float)
-            speed, force = float(request["speed"]), float(request["force"])
-            stroke, first_point = int(request.get("stroke", self.follows)), int(request.get("first_point", 0))
-            axis = np.asarray(request.get("axis", [0.0, 0.0, 1.0]), dtype=float)
-            turns = np.asarray(request["orientations"], dtype=float) if "orientations" in request else None
-            compliant = request.get("compliant", True)
-            if not isinstance(compliant, bool):
-                raise TypeError(f"compliant must be true or false, got {compliant!r}")
-        except (KeyError, TypeError, ValueError) as exc:
-            raise CommandError(
-                f"follow needs 'positions' (m), 'orientation' (3 x 3), 'speed' (m/s), 'force' (N), "
-                f"and takes 'axis' (3), 'compliant' (bool), 'stroke' and 'first_point' (whole numbers): {exc}"
-            ) from None
-        if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
+        positions, rotation = numbers(request, "positions", 2), numbers(request, "orientation", 2)
+        speed, force = number(request, "speed"), number(request, "force")
+        stroke, first_point = whole(request, "stroke", self.follows), whole(request, "first_point", 0)
+        axis = numbers(request, "axis", 1, np.array([0.0, 0.0, 1.0]))
+        turns = numbers(request, "orientations", 3, None)
+        compliant = flag(request, "compliant", True)
+        if axis.shape != (3,) or np.linalg.norm(axis) < 1e-9:
             raise CommandError(f"axis must be a non-zero 3-vector, got {request.get('axis')!r}")
-        if positions.ndim != 2 or positions.shape[1] != 3 or not 2 <= len(positions) <= MAX_POINTS:
+        if positions.shape[1:] != (3,) or not 2 <= len(positions) <= MAX_POINTS:
             raise CommandError(f"positions must be k x 3, 2 <= k <= {MAX_POINTS}; nothing moved")
-        if not np.isfinite(positions).all():
-            raise CommandError("positions must be finite numbers; nothing moved")
         if turns is not None and turns.shape != (len(positions), 3, 3):
             raise CommandError(
                 f"orientations must be one 3 x 3 rotation per point ({len(positions)}), got shape {turns.shape}"
@@ -313,6 +298,11 @@ class SimArm:
         if self.ft is None:
             raise CommandError("no force/torque sensor to close the loop on")
         lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])
+        if lengths[-1] / speed > MAX_DURATION_S:
+            raise CommandError(
+                f"a path of {lengths[-1] / speed:g} s at {speed:g} m/s, over the limit of {MAX_DURATION_S:g} s; "
+                "nothing moved"
+            )
         with self.lock:
             if self._stopped_since(request):
                 raise CommandError("refused: a stop came after this path; nothing moved")
@@ -449,10 +439,6 @@ def _orientation_at(follow: dict[str, Any]) -> np.ndarray:
     span = follow["lengths"][k + 1] - follow["lengths"][k]
     share = float(np.clip((follow["s"] - follow["lengths"][k]) / span, 0.0, 1.0)) if span > 0 else 1.0
     return turns[k] @ pin.exp3(share * pin.log3(turns[k].T @ turns[k + 1]))
-
-
-def _finite(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
 
 
 def _passed(follow: dict[str, Any]) -> int:

@@ -30,13 +30,12 @@ so the run stops naming ``bender``.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from typing import Any
 
 from shokunin import lazy
-from shokunin.bus import CommandError, DriverEndpoint
+from shokunin.bus import CommandError, DriverEndpoint, number
 from shokunin.drivers import cia402
 from shokunin.drivers.canbus import CanLink
 from shokunin.drivers.cia402 import State
@@ -142,10 +141,7 @@ class Bender:
         return {"motion": self._start_homing()}
 
     def _bend(self, request: dict[str, Any]) -> dict[str, Any]:
-        angle, speed = request.get("angle_deg"), request.get("speed_deg_s", DEFAULT_SPEED_DEG_S)
-        for name, value in (("angle_deg", angle), ("speed_deg_s", speed)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise CommandError(f"bend: {name} must be a finite number, got {value!r}")
+        angle, speed = number(request, "angle_deg"), number(request, "speed_deg_s", DEFAULT_SPEED_DEG_S)
         if abs(angle) > ANGLE_LIMIT_DEG:
             raise CommandError(f"bend: angle_deg {angle} is beyond the roller's ±{ANGLE_LIMIT_DEG}°")
         if not MIN_SPEED_DEG_S <= speed <= MAX_SPEED_DEG_S:

@@ -28,7 +28,7 @@ import threading
 import numpy as np
 
 from shokunin import lazy
-from shokunin.bus import DriverEndpoint
+from shokunin.bus import DriverEndpoint, flag
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
@@ -224,9 +224,10 @@ class SimFT:
     def _trace(self, request: dict) -> dict:
         """The simulation's ground truth of what was drawn: the tip's contact points (world, m)
         since the last ``{"clear": true}``."""
+        clear = flag(request, "clear", False)
         with self._trace_lock:
             points = list(self.trace)
-            if request.get("clear"):
+            if clear:
                 self.trace.clear()
         return {"points": points}
 
