@@ -27,8 +27,9 @@ Lost commands: when the client whose motion is running leaves the bus (its sessi
 process dies: its liveliness token at ``shokunin/<cell>/clients/<id>`` goes), the arm stops and
 holds, and its state's ``error`` says why.
 
-Faults (``shokunin.faults``): ``reject`` refuses the next move, ``stall`` freezes the motion for
-``duration_s`` while the arm still reports moving, ``crash`` ends the driver (its liveliness goes).
+Faults (``shokunin.faults``): ``reject`` refuses the next move, ``stall`` freezes the motion (a
+trajectory or a force-mode path) for ``duration_s`` while the arm still reports moving, and then
+it goes on, ``crash`` ends the driver (its liveliness goes).
 """
 
 from __future__ import annotations
@@ -385,13 +386,14 @@ class SimArm:
         with self.lock:
             self.sim_time += dt
             self._fire()
+            stalled = self.stall is not None and self.stall.active(self.sim_time)
             substeps = max(1, round(FORCE_HZ * dt))
             for _ in range(substeps):
-                if self._follow is not None:
+                if self._follow is not None and not stalled:  # stalled: the tool stands where it is on the path
                     self._force_step(dt / substeps)
             if self._compliance is not None and self.world is not None:
                 self._yield()
-            if self.stall is not None and self.stall.active(self.sim_time) and self._trajectory is not None:
+            if stalled and self._trajectory is not None:
                 number, start, times, positions = self._trajectory
                 self._trajectory = (number, start + dt, times, positions)  # the motion makes no progress
             elif self._trajectory is not None:

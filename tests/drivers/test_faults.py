@@ -366,3 +366,31 @@ def test_a_run_whose_stop_gets_no_reply_ends_with_a_device_fault(tmp_path):
     result, _ = run_with(tmp_path, MOVE, "faults:\n  - {driver: bus, kind: delay, when: {count: 1}, seconds: 1.5}\n")
     assert result.exit_code == 3, result.message  # not a failed task: the arm cannot be stopped
     assert "arm: stop: no reply to 3 requests of 1 s" in result.message
+
+
+def test_a_stall_holds_a_force_mode_path_for_its_duration_then_it_goes_on(faulty_cell):
+    client = faulty_cell("faults:\n  - {driver: arm, kind: stall, when: {stroke: 0, point: 2}, duration_s: 0.6}\n")
+    fired = []
+    client.on_fault(lambda device, message: fired.append(message))
+    client.state("arm")
+    while client.state("arm") is None:
+        time.sleep(0.01)
+    robot = Robot("ur3")
+    tcp = robot.fk(np.array(client.state("arm").message["q"]))
+    path = [(tcp.translation + [0.0, 0.005 * k, 0.0]).tolist() for k in range(8)]  # 35 mm: 0.7 s at 0.05 m/s
+    follow = {"positions": path, "orientation": tcp.rotation.tolist(), "speed": 0.05, "force": 0.0}
+    reply = client.request("arm", "follow", {**follow, "compliant": False, "stroke": 0})
+    started = client.state("arm").message["t"]
+    states = []
+    while client.state("arm").message["done"] < reply["trajectory"]:
+        states.append(client.state("arm").message)
+        time.sleep(0.005)
+    took = client.state("arm").message["t"] - started
+    assert [f["kind"] for f in fired] == ["stall"]
+    assert took == pytest.approx(0.7 + 0.6, abs=0.05)  # simulated seconds: the path plus the stall
+    at = fired[0]["at_s"]
+    during = [robot.fk(np.array(s["q"])).translation for s in states if at + 0.02 < s["t"] < at + 0.58]
+    assert len(during) > 10 and all(s["moving"] for s in states if at < s["t"] < at + 0.6)
+    assert np.ptp(np.array(during), axis=0).max() < 1e-6  # reported moving, it stood still; then it went on
+    tip = robot.fk(np.array(client.state("arm").message["q"])).translation
+    assert np.linalg.norm(tip - path[-1]) < 1e-3
