@@ -153,12 +153,12 @@ def number(request: dict[str, Any], name: str, default: Any = REQUIRED) -> float
 
 
 def whole(request: dict[str, Any], name: str, default: Any = REQUIRED) -> int:
-    """The request's ``name``: a whole JSON number >= 0 (``default`` when absent)."""
+    """The request's ``name``: a JSON number without a fraction, of either sign (``default`` when absent)."""
     if name not in request:
         return _absent(name, default)
     value = request[name]
-    if not _is_number(value) or not math.isfinite(value) or value != int(value) or value < 0:
-        raise CommandError(f"'{name}' must be a whole number >= 0, got {value!r}; nothing done")
+    if not _is_number(value) or not math.isfinite(value) or value != int(value):
+        raise CommandError(f"'{name}' must be a whole number, got {value!r}; nothing done")
     return int(value)
 
 

@@ -92,9 +92,9 @@ def follow_from_home(host):
         ({"speed": "0.05"}, "'speed' must be a finite number, got '0.05'"),
         ({"force": True}, "'force' must be a finite number, got True"),
         ({"force": None}, "'force' must be a finite number, got None"),
-        ({"stroke": "1"}, "'stroke' must be a whole number >= 0, got '1'"),
-        ({"first_point": 1.5}, "'first_point' must be a whole number >= 0, got 1.5"),
-        ({"first_point": True}, "'first_point' must be a whole number >= 0, got True"),
+        ({"stroke": "1"}, "'stroke' must be a whole number, got '1'"),
+        ({"first_point": 1.5}, "'first_point' must be a whole number, got 1.5"),
+        ({"first_point": True}, "'first_point' must be a whole number, got True"),
         ({"compliant": "false"}, "'compliant' must be true or false, got 'false'"),
         ({"axis": [0, 0, True]}, "'axis' holds True"),
         ({"speed": 1e-9}, "over the limit of 600 s"),  # 35 mm in a year
@@ -160,5 +160,20 @@ def test_a_bend_takes_json_numbers_only_and_nothing_turns():
     finally:
         watcher.close()
         watcher.session.close()
+        plain.close()
+        host.close()
+
+
+def test_a_path_that_starts_a_point_before_its_stroke_is_taken():
+    """DrawStroke's path starts at the approach, the point before the stroke's first: first_point -1."""
+    endpoint = free_endpoint()
+    host = DriverHost([endpoint])
+    plain = plain_session(endpoint)
+    try:
+        while not list(plain.liveliness().get("shokunin/sim/arm/alive", timeout=5.0)):
+            time.sleep(0.01)
+        reply = ask(plain, "arm", "follow", {**follow_from_home(host), "first_point": -1, "stroke": 0})
+        assert reply["ok"] is True and reply["duration_s"] == pytest.approx(0.7), reply
+    finally:
         plain.close()
         host.close()
