@@ -5,7 +5,7 @@ for the proposed method and the three baselines, views registered exactly (as th
 registers them), and the proposed method again with every view after the first registered 1° and
 1.5 mm off (``reg_`` figures).
 
-    python bench/scan.py [--shapes 200] [--quick] [--parts pcn nbv nbc] [--tree N]
+    python bench/scan.py [--shapes 200] [--quick] [--parts [pcn nbv nbc]] [--tree N] [--brackets N]
 
 ``--tree N`` scans test plates 0…N−1 of each kind through ``shokunin/trees/scan.yaml`` on the
 simulated scan cells (embedded drivers in lockstep, ``stop: coverage``; NBC, 10 views, on
@@ -16,6 +16,13 @@ cell's start included);
 RESULT adds ``tree_captures_cfp``, ``tree_success_cfp``, ``tree_loop_captures_cfp``, … and
 ``tree_scan_s``, ``tree_decision_s`` (NBC), the same with ``tree_nbv_`` (NBV). The journals of
 the plates the tree fails on are kept under ``build/scan-tree/``.
+
+``--brackets N`` scans a part that is no thin plate through the tree N times (seeds 0…N−1: the
+grasp and the handover differ; ``--parts --brackets N`` for those alone): issue 38's bracket,
+180 × 16 × 52 mm of 2 mm sheet bent as a U and as an L (:func:`plates.bracket`), given as an STL
+in metres (``plate=``) on ``plate_nbc``, 10 views, its coverage of the whole surface (both faces
+of the sheet); RESULT adds ``bracket_coverage_u`` (the mean final coverage), ``bracket_success_u``
+(≥ 0.95), the same for ``_l``, and ``bracket_coverage_u_min``.
 
 Shapes are the "test" split (never trained on), shape k of each kind for k < --shapes; every run
 is seeded by (kind, k). As in the thesis, the average captures are over the successful runs.
@@ -198,13 +205,45 @@ def tree_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
     result[f"{prefix}decision_s"] = round(float(np.mean(decisions)), 3) if decisions else None
 
 
+def bracket_table(runs: int, result: dict) -> None:
+    """The scan tree on the U and the L bracket (plates.bracket, an STL in metres), NBC, 10 views,
+    seeds 0…runs−1: the final coverage of each run."""
+    import io
+    import tempfile
+    from pathlib import Path
+
+    import open3d as o3d
+
+    from shokunin.cell import Cell
+    from shokunin.runtime.loader import load_tree
+    from shokunin.runtime.runner import run_tree
+
+    print(f"\nThe scan tree (NBC, plate_nbc, 10 views) on a 180 x 16 x 52 mm bracket of 2 mm sheet, {runs} seeds")
+    with tempfile.TemporaryDirectory() as folder:
+        for name, legs in (("u", 2), ("l", 1)):
+            mesh = Path(folder) / f"bracket_{name}.stl"
+            o3d.io.write_triangle_mesh(str(mesh), plates.bracket(legs))
+            final, views = [], []
+            for seed in range(runs):
+                spec = load_tree("scan", {"plate": str(mesh), "output": str(Path(folder) / "part.ply")})
+                run = run_tree(spec, stream=io.StringIO(), resources=Cell.for_tree(spec, rate=None), seed=seed)
+                coverage = run.figures.get("coverage") or [0.0]
+                final.append(coverage[-1])
+                views.append(len(coverage))
+            print(f"{name.upper()}: coverage " + " ".join(f"{c:.3f}" for c in final) + f" (views {views})")
+            result[f"bracket_coverage_{name}"] = round(float(np.mean(final)), 3)
+            result[f"bracket_coverage_{name}_min"] = round(float(np.min(final)), 3)
+            result[f"bracket_success_{name}"] = f"{sum(c >= 0.95 for c in final)}/{runs}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--shapes", type=int, default=200, help="test shapes per kind")
     parser.add_argument("--quick", action="store_true", help="5 shapes per kind")
     parts = ("pcn", "nbv", "nbc")
-    parser.add_argument("--parts", nargs="+", choices=parts, default=parts)
+    parser.add_argument("--parts", nargs="*", choices=parts, default=parts, help="none with --parts alone")
     parser.add_argument("--tree", type=int, default=0, metavar="N", help="also scan N plates a kind through the tree")
+    parser.add_argument("--brackets", type=int, default=0, metavar="N", help="also scan a U and an L bracket N times")
     args = parser.parse_args()
     shapes = 5 if args.quick else args.shapes
     torch.set_num_threads(1)
@@ -218,6 +257,8 @@ def main() -> None:
             scanning_table(mode, model, shapes, result)
     for mode in ("nbc", "nbv") if args.tree else ():
         tree_table(mode, model, args.tree, result)
+    if args.brackets:
+        bracket_table(args.brackets, result)
     print(f"\n{time.perf_counter() - began:.0f} s")
     print("RESULT " + json.dumps(result))
 

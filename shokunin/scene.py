@@ -89,6 +89,7 @@ class Pen:
 
 PART_KINDS = ("cfp", "clap")  # the synthetic test plates a ``part`` may name (shokunin.skills.scan.plates)
 PART_FILES = (".stl", ".ply", ".obj")
+PART_SIZE = (0.01, 0.4)  # m: a part's largest extent: a key region is 10 mm; the camera sees 0.28 × 0.38 m at 0.4 m
 
 
 @dataclass(frozen=True)
@@ -103,10 +104,16 @@ class Part:
     at: np.ndarray = field(default_factory=lambda: np.zeros(3))  # m: where its centre is at the start
     held: bool = True  # in the gripper (NBC), or placed (NBV)
 
+    @property
+    def solid(self) -> bool:
+        """A mesh file's part is a solid whose every face counts; a test plate is its mid-surface."""
+        return self.part.partition(":")[0] not in PART_KINDS
 
-def check_part(part: str, where: str, base: Path | None = None) -> str:
+
+def check_part(part: str, where: str, base: Path | None = None, scale: float = 1.0) -> str:
     """A ``part`` as a Part keeps it (a mesh file as an absolute path); LoadError naming
-    ``where`` it was given when it is neither a test plate nor a mesh file that exists."""
+    ``where`` it was given when it is neither a test plate nor a mesh file that exists, parses
+    and, in units of ``scale`` m, fits the scan cells (:func:`check_part_size`)."""
     kind, _, index = part.partition(":")
     if kind in PART_KINDS:
         if not index.isdigit():
@@ -117,7 +124,34 @@ def check_part(part: str, where: str, base: Path | None = None) -> str:
         raise LoadError.single(where, f"a part is cfp:K, clap:K or a mesh file ({', '.join(PART_FILES)}), got {part!r}")
     if not path.is_file():
         raise LoadError.single(where, f"no such mesh file: {part}")
+    check_part_size(path, where, scale)
     return str(path.resolve())
+
+
+def check_part_size(path: Path, where: str, scale: float) -> None:
+    """LoadError unless the mesh file has triangles and its largest extent, times ``scale``, is
+    within PART_SIZE: a part in millimetres taken for metres (180 mm read as 180 m) would
+    otherwise fail at the handover, naming no units."""
+    import open3d as o3d
+
+    from shokunin.skills.geometry.meshes import read_mesh
+
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        vertices, triangles = read_mesh(path)
+    if len(triangles) == 0:
+        raise LoadError.single(where, f"{path.name}: no triangles (not a mesh Open3D reads, or empty)")
+    extent = (vertices.max(axis=0) - vertices.min(axis=0)) * scale
+    low, high = PART_SIZE
+    if low <= extent.max() <= high:
+        return
+    size = " × ".join(f"{e:.4g}" for e in extent)
+    fits = [s for s in (1.0, 0.001, 0.01, 0.0254) if low <= extent.max() / scale * s <= high]
+    hint = f"scale {fits[0]:g}" if fits else "a scale"
+    raise LoadError.single(
+        where,
+        f"{path.name} is {size} m (scale {scale:g}); a scan cell takes a part {low:g}–{high:g} m across: "
+        f"give the mesh in metres, or a scene's held:/placed: part with {hint} (its units in metres)",
+    )
 
 
 @dataclass(frozen=True)
@@ -450,11 +484,12 @@ class _SceneReader:
             return None
         name = self.name(found, item, key, names)
         part = None
+        scale = self.number(found["scale"], f"{key}.scale", length=False, positive=True) if "scale" in found else 1.0
         try:
-            part = check_part(str(found["part"].value), "", self.path.parent)
+            if scale is not None:  # the part's size is checked at its scale
+                part = check_part(str(found["part"].value), "", self.path.parent, scale)
         except LoadError as exc:
             self.problem(found["part"], f"{key}.part", exc.problems[0].message)
-        scale = self.number(found["scale"], f"{key}.scale", length=False, positive=True) if "scale" in found else 1.0
         material = found["material"].value if "material" in found else ""
         from shokunin.skills.geometry.scanner import MATERIALS
 

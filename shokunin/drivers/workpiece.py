@@ -61,7 +61,8 @@ def hand_over(scene: Scene, robot, seed: int) -> Workpiece:
     vertices, triangles = np.asarray(part.mesh.vertices), np.asarray(part.mesh.triangles)
     world = collision_world(scene, robot)
     world.attach(held.name, collision_mesh(vertices, triangles), in_hand)
-    q0 = HeldPlate(robot, scene.camera, in_hand, world).handed_over(part.ground_truth.mean(axis=0), held.at, rng)
+    centre = part.ground_truth.mean(axis=0)
+    q0 = HeldPlate(robot, scene.camera, in_hand, world).handed_over(centre, held.at, rng, (vertices, triangles))
     truth = transformed(part.ground_truth, in_hand)
     material = MATERIALS[held.material] if held.material else None
     return Workpiece(held.name, (vertices, triangles), material, in_hand, None, q0, truth, part.thickness)

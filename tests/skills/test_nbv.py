@@ -120,3 +120,40 @@ def test_an_unknown_method_or_a_missing_network_is_named():
         scanning.scan_nbv(plate, "best", None, np.random.default_rng(0))
     with pytest.raises(ValueError, match="the proposed method needs the completion network"):
         scanning.scan_nbv(plate, "proposed", None, np.random.default_rng(0))
+
+
+def test_a_solid_parts_regions_are_a_face_each_seen_only_from_its_side():
+    """A test plate's truth is its mid-surface: one face seen is the region seen. A part from a
+    mesh file is a solid, a bracket's two faces 2 mm apart: each face counts the points seen from
+    its side, so the face not yet seen gains."""
+    completed = square()
+    observed = completed + [0.0, 0.0, 0.001]  # the top face, all of it, seen from above
+    seen_from = np.tile([0.0, 0.0, 1.0], (len(observed), 1))
+    plain, sided = nbv.regions(observed, completed), nbv.regions(observed, completed, seen_from=seen_from)
+    assert sided.sided and not plain.sided and len(sided.centres) == 2 * len(plain.centres)
+    top = sided.normals[:, 2] > 0
+    assert top.sum() == len(plain.centres) and np.all(sided.counts[~top] == 0)
+    assert sorted(sided.counts[top]) == sorted(plain.counts)
+    normals, below, over = np.tile([0.0, 0.0, 1.0], (len(completed), 1)), [0.0, 0.0, -0.4], [0.0, 0.0, 0.4]
+    assert nbv.gain(plain, completed, normals, below) == nbv.gain(plain, completed, normals, over)  # a normal is a line
+    assert nbv.gain(sided, completed, normals, below) > 2 * max(nbv.gain(sided, completed, normals, over), 1.0)
+    kept = sided[sided.centres[:, 0] > 0]
+    assert kept.sided and len(kept.centres) == np.count_nonzero(sided.centres[:, 0] > 0)
+
+
+def test_a_handed_over_part_is_in_sight_not_hidden_by_the_arm(tmp_path):
+    """Handed over with only its centre in the camera's frustum, a bracket hanging below the hand
+    was hidden by the arm above it (seeds 6, 7 and 9 here): no point in the view, and the tree
+    captured the same empty view ten times."""
+    from shokunin.skills.geometry.raycast import raycast
+
+    path = tmp_path / "bracket.stl"
+    o3d.io.write_triangle_mesh(str(path), plates.bracket(2))
+    part = plates.part(str(path))
+    cell = scanning.HeldScan(part)
+    for seed in range(10):
+        q = cell.handed_over(np.random.default_rng(seed))
+        placed = o3d.geometry.TriangleMesh(part.mesh).transform(cell.held.plate_pose(q).homogeneous)
+        seen = np.count_nonzero(raycast([placed, *cell.held.occluders(q)], cell.held.camera).mesh == 0)
+        bare = len(raycast([placed], cell.held.camera).points)
+        assert bare > 0 and seen >= nbv.IN_SIGHT * bare, seed

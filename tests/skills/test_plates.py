@@ -283,3 +283,32 @@ def test_training_pairs_are_deterministic_and_in_one_frame():
 def radii(cloud: np.ndarray) -> np.ndarray:
     """The points' sorted distances from their centroid: the same for a cloud moved rigidly."""
     return np.sort(np.linalg.norm(cloud - cloud.mean(axis=0), axis=1))
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+def test_a_bracket_is_a_closed_bent_sheet_of_its_size(legs):
+    mesh = plates.bracket(legs)  # issue 38's part: 180 x 16 x 52 mm of 2 mm sheet, as an L or a U
+    assert mesh.is_watertight() and mesh.is_orientable()
+    assert np.allclose(mesh.get_axis_aligned_bounding_box().get_extent(), [0.18, 0.016, 0.052], atol=1e-6)
+    strip = 0.18 + legs * (0.052 - 0.002) - legs * (2 - np.pi / 2) * 0.003  # the centreline, its bends rounded
+    assert mesh.get_volume() == pytest.approx(strip * 0.016 * 0.002, rel=0.01)
+    with pytest.raises(ValueError, match="1 leg"):
+        plates.bracket(3)
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+def test_a_mesh_part_is_held_by_an_end_of_its_sheet_across_its_thickness(tmp_path, legs):
+    """A bent bracket's principal axes are not its sheet's: held by them (as a flat plate is) the
+    fingers closed on air beside a leg, the palm over its face."""
+    path = tmp_path / "bracket.stl"
+    o3d.io.write_triangle_mesh(str(path), plates.bracket(legs))
+    part = plates.part(str(path))
+    tcp = plates.end_grasp(part, 0.01).inverse()  # plate_T_tcp
+    solid = scene(part.mesh)
+    at = o3d.core.Tensor(tcp.translation[None].astype(np.float32))
+    assert -0.0011 < solid.compute_signed_distance(at).numpy()[0] < -0.0005  # inside the 2 mm sheet, near its middle
+    normal = solid.compute_closest_points(at)["primitive_normals"].numpy()[0]
+    fingers, tool = tcp.rotation[:, 1], tcp.rotation[:, 2]
+    assert abs(normal @ fingers) > 0.99 and abs(normal @ tool) < 0.05  # across the sheet; the tool axis along it
+    back = np.hstack([tcp.translation, -tool]).astype(np.float32)[None]
+    assert 0.007 < solid.cast_rays(o3d.core.Tensor(back))["t_hit"].numpy()[0] < 0.0105  # 10 mm in from the end

@@ -5,6 +5,7 @@ loops must recover from (or fail cleanly on)."""
 import dataclasses
 import io
 import json
+import re
 
 import numpy as np
 import open3d as o3d
@@ -16,6 +17,8 @@ from shokunin.faults import load_faults
 from shokunin.runtime.errors import LoadError
 from shokunin.runtime.loader import BUILTIN_TREES, load_tree
 from shokunin.runtime.runner import run_tree
+from shokunin.scene import load_scene
+from shokunin.skills.scan import plates
 
 pytestmark = pytest.mark.slow
 
@@ -140,6 +143,41 @@ def test_bad_scan_parameters_are_refused_naming_them(tmp_path, capsys):
         assert named in capsys.readouterr().err
 
 
+def test_without_pytorch_the_tree_is_refused_at_load_naming_the_install(monkeypatch, capsys):
+    """Before, the run captured ten times without moving and failed on coverage, the cause (No
+    module named 'torch') only in the journal."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "torch", None)  # importlib.util.find_spec finds no torch
+    install = "the scan workflow's network needs PyTorch: pip install -e '.[scan]'"
+    with pytest.raises(LoadError, match=re.escape(install)):
+        load_tree("scan")
+    assert main(["run", "scan"]) == 2 and install in capsys.readouterr().err
+    assert main(["validate", "scan"]) == 2 and install in capsys.readouterr().out
+
+
+def test_a_part_in_millimetres_is_refused_naming_its_extent_in_metres_and_scale(tmp_path, capsys):
+    """Before, a 180 mm part in millimetres read as 180 m failed after the drivers started (exit 3,
+    no configuration holds it in view), naming no units."""
+    millimetres = o3d.geometry.TriangleMesh(plates.bracket(2)).scale(1000.0, np.zeros(3))
+    o3d.io.write_triangle_mesh(str(tmp_path / "bracket.stl"), millimetres)
+    (tmp_path / "empty.stl").write_text("solid nothing\nendsolid nothing\n")
+    named = r"bracket.stl is 180 × 16 × 52 m \(scale 1\); a scan cell takes a part 0.01–0.4 m across.*scale 0.001"
+    with pytest.raises(LoadError, match=f"tree parameter 'plate'.*{named}"):
+        Cell.for_tree(load_tree("scan", {"plate": str(tmp_path / "bracket.stl")}))
+    with pytest.raises(LoadError, match="empty.stl: no triangles"):
+        Cell.for_tree(load_tree("scan", {"plate": str(tmp_path / "empty.stl")}))
+    assert main(["validate", "scan", "--set", f"plate={tmp_path / 'bracket.stl'}"]) == 2
+    assert "180 × 16 × 52 m" in capsys.readouterr().out
+    shipped = (BUILTIN_TREES.parent / "scenes" / "plate_nbc.yaml").read_text()
+    for scale, problem in (("", "180 × 16 × 52 m"), ("\n  scale: 0.000001", "0.00018 × 1.6e-05 × 5.2e-05 m")):
+        (tmp_path / "cell.yaml").write_text(shipped.replace("part: cfp:0", f"part: bracket.stl{scale}"))
+        with pytest.raises(LoadError, match=re.escape(problem)):
+            load_scene(tmp_path / "cell.yaml")
+    (tmp_path / "cell.yaml").write_text(shipped.replace("part: cfp:0", "part: bracket.stl\n  scale: 0.001"))
+    assert load_scene(tmp_path / "cell.yaml").part.scale == 0.001  # in metres, it fits
+
+
 def test_a_mode_the_cell_does_not_fit_fails_before_the_first_capture(tmp_path):
     result, events = run_scan(tmp_path, {"mode": "nbv", "scene": "plate_nbc"})
     assert result.status == "FAILURE" and result.exit_code == 1
@@ -156,13 +194,33 @@ def test_a_users_own_part_is_scanned_from_its_mesh_file(tmp_path):
     shipped = (BUILTIN_TREES.parent / "scenes" / "plate_nbc.yaml").read_text()
     scene.write_text(shipped.replace("part: cfp:0", "part: bar.stl\n  scale: 0.001"))
     result, events = run_scan(tmp_path, {"scene": str(scene), "max_views": 4})
-    coverage = events[-1]["coverage"]  # of a solid's whole surface: its underside and the held end stay hidden
-    assert len(coverage) == 4 and coverage[-1] > coverage[0] + 0.1 and coverage[-1] > 0.8
-    assert result.status == "FAILURE" and "coverage" in result.message
+    coverage = events[-1]["coverage"]  # of a solid's whole surface, its underside too
+    assert result.status == "SUCCESS", result.message  # 0.96 in 4 views; 0.80 when a region was one face of the two
+    assert len(coverage) <= 4 and coverage[-1] >= 0.95 and coverage[-1] > coverage[0] + 0.3
     extent = np.sort(
         o3d.io.read_triangle_mesh(str(tmp_path / "plate.ply")).get_axis_aligned_bounding_box().get_extent()
     )
     assert extent[2] == pytest.approx(0.16, abs=0.02)  # the bar's length, as scanned (less what the fingers hide)
+
+
+@pytest.mark.parametrize(("legs", "least"), [(1, 0.95), (2, 0.85)])
+def test_a_bent_sheet_bracket_is_scanned_on_both_faces_of_its_sheet(tmp_path, legs, least):
+    """Issue 38's part, no thin plate: 180 x 16 x 52 mm of 2 mm sheet bent as an L or a U, an STL in
+    metres. Its coverage counts its whole surface, both faces of the sheet 2 mm apart, which the
+    thesis's confidence (one face seen is the region seen: its plates' truth is their mid-surface)
+    took for one: each region is a face now. Measured at seed 0: the L 0.973 in 5 views, the U
+    0.891 after 10 (what is left: the 30 mm in the hand, left out of the decisions, and the faces
+    still unseen; bench/scan.py --parts --brackets 10 for ten seeds)."""
+    o3d.io.write_triangle_mesh(str(tmp_path / "bracket.stl"), plates.bracket(legs))
+    result, events = run_scan(tmp_path, {"plate": str(tmp_path / "bracket.stl")})
+    coverage = events[-1]["coverage"]
+    assert coverage[-1] >= least and coverage[-1] > coverage[0] + 0.3 and len(coverage) <= 10
+    if coverage[-1] >= 0.95:
+        assert result.status == "SUCCESS", result.message
+    else:  # the tree says how far it got
+        assert result.exit_code == 1 and result.message.endswith(f"coverage {coverage[-1]:.3f} < 0.95")
+        assert len(coverage) == 10
+    assert all(d["gain"] > 0 for d in of(events, "decision"))  # every decision still saw something to gain
 
 
 def test_nbv_the_arm_carries_the_camera_round_a_plate_on_a_stand(tmp_path):

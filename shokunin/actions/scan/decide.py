@@ -5,6 +5,7 @@ arm cannot reach is dropped for the next one."""
 from __future__ import annotations
 
 import functools
+import importlib.util
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -28,6 +29,7 @@ SAME_Q = 0.05  # rad: a candidate this close (every joint) to one that failed is
 ROLLS = np.radians([0.0, 90.0, 180.0, 270.0])  # rad: the camera's turns about its axis tried for a view's IK
 VIEWS_PER_CANDIDATE = 4  # NBV: ranked views tried (by IK) for each candidate kept
 IN_HAND = 0.03  # m: shokunin.skills.scan.scanning.IN_HAND
+NO_TORCH = "the scan workflow's network needs PyTorch: pip install -e '.[scan]'"
 
 
 @dataclass(frozen=True)
@@ -39,13 +41,20 @@ class Candidate:
     gain: float | None  # Algorithm 3's predicted gain (the proposed method's), None for a baseline
 
 
+def torch_missing() -> list[str]:
+    """For a node's check_ports: PyTorch, an optional dependency, named at load with the command
+    that installs it (else the run fails at the first completion, each view). Looked up, not
+    imported: loading a tree stays quick."""
+    return [] if importlib.util.find_spec("torch") is not None else [NO_TORCH]
+
+
 @functools.cache
 def completion_network():
     """The shipped point completion network, loaded once a process."""
     try:
         import torch
     except ModuleNotFoundError:
-        raise RuntimeError("the scan workflow's network needs PyTorch: pip install -e '.[scan]'") from None
+        raise RuntimeError(NO_TORCH) from None
 
     from shokunin.skills.scan import pcn
 
@@ -58,12 +67,15 @@ class CompleteShape(CellAction):
     """Complete the merged cloud with the point completion network (S*, aligned to the cloud by
     ICP) and rate its key regions' confidence by how densely the views cover them (eq. 4.2). The
     regions within ``in_hand`` of the hand are left out: the fingers hide them from every view,
-    so they would never be confident and would draw every decision to the hand."""
+    so they would never be confident and would draw every decision to the hand. A part from a
+    mesh file is a solid: each region is two, one a face, counting the points seen from its side
+    (a test plate is its mid-surface: one face seen is the region seen)."""
 
     PORTS = (
         In("cloud", np.ndarray, doc="the merged views, plate frame"),
         In("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand"),
         In("in_hand", float, IN_HAND, "m: the regions this close to the hand (the tcp) are hidden in the fingers"),
+        In("seen_from", np.ndarray, "{=}", "each merged point's direction to its camera (a solid part's faces)"),
         Out("completed", np.ndarray, "S*, 2048 points, plate frame"),
         Out("regions", object, "S*'s key regions and their confidence (shokunin.skills.scan.nbv.Regions)"),
         FIGURES,
@@ -71,14 +83,15 @@ class CompleteShape(CellAction):
 
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
-        return cls.check_range(ports, "in_hand", 0.0, 0.2)
+        return cls.check_range(ports, "in_hand", 0.0, 0.2) + torch_missing()
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         from shokunin.skills.scan.scanning import confidence
 
         started = time.perf_counter()
         hand = inputs["hand_T_plate"].inverse().translation if self.scene.part.held else None  # the tcp, plate frame
-        completed, found = confidence(completion_network(), inputs["cloud"], hand, inputs["in_hand"])
+        seen_from = inputs["seen_from"] if self.scene.part.solid else None
+        completed, found = confidence(completion_network(), inputs["cloud"], hand, inputs["in_hand"], seen_from)
         self.measured.append("min_region_count", int(found.counts.min()))
         self.measured.append("completion_s", round(time.perf_counter() - started, 3))
         return {"completed": completed, "regions": found}

@@ -30,6 +30,7 @@ ICP_DISTANCES = (0.03, 0.01, 0.004)  # m: coarse to fine correspondence distance
 CLUSTER_EPS, CLUSTER_POINTS = 0.005, 10  # m, points: DBSCAN of the plate's points
 MIN_CLUSTER = 30  # points: a smaller cluster is stray points, not the plate
 NORMAL_RADIUS = 0.005  # m: the merged cloud's normals, for point-to-plane ICP
+SEEN_FROM = "each merged point's direction to the camera that saw it, plate frame (a solid part's faces)"
 FIT_DISTANCE = 0.004  # m: a view's point this close to the merged cloud fits it (beyond a plate's thickness)
 ICP_BETTER = 0.3  # a misregistered view fits the cloud this much better after ICP
 
@@ -58,6 +59,7 @@ class StartScan(Action):
         Out("directions", list, "the directions the views were seen from: none yet"),
         Out("hand_T_plate", "pinocchio.SE3", "the plate in the hand: identity"),
         Out("coverage", object, "the simulation's coverage: None yet"),
+        InOut("seen_from", np.ndarray, "{=}", "each merged point's direction to the camera that saw it: none yet"),
     )
 
     @classmethod
@@ -79,6 +81,7 @@ class StartScan(Action):
         self.set("directions", [])
         self.set("hand_T_plate", pin.SE3.Identity())
         self.set("coverage", None)
+        self.set("seen_from", np.zeros((0, 3)))
         return Status.SUCCESS
 
 
@@ -167,6 +170,7 @@ class RegisterView(CellAction):
         In("min_fit", float, 0.5, "a view fitting the cloud less (and much better after ICP) is misregistered"),
         InOut("cloud", np.ndarray, doc="the merged views, plate frame"),
         InOut("directions", list, doc="the directions each view was seen from, plate frame"),
+        InOut("seen_from", np.ndarray, "{=}", SEEN_FROM),
         Out("mismatch", "pinocchio.SE3", "ICP's correction of a misregistered view (plate frame)"),
         Out("coverage", object, "the simulation's coverage of the plate (sim only; None otherwise)"),
         FIGURES,
@@ -200,11 +204,14 @@ class RegisterView(CellAction):
         return super().finish(result)
 
     def merged(self, inputs: dict[str, Any], points: np.ndarray, hand_T_plate: pin.SE3) -> dict[str, Any]:
-        """The cloud and the directions with the view (plate frame) added, and the coverage."""
+        """The cloud, the directions and where each point was seen from with the view (plate
+        frame) added, and the coverage."""
         q = inputs["view"].q
         plate = scan_frame(self.scene, self.robot, q) * hand_T_plate
         eye = plate.actInv(self.scene.camera_at(self.robot.fk(q)).pose.translation)
         cloud = np.vstack([inputs["cloud"], points]) if len(inputs["cloud"]) else points
+        sight = eye - points
+        seen_from = np.vstack([inputs["seen_from"], sight / np.linalg.norm(sight, axis=1, keepdims=True)])
         direction = eye - cloud.mean(axis=0)
         coverage = simulated_coverage(self.cell, cloud)
         self.measured.add("views", 1, digits=0)
@@ -214,6 +221,7 @@ class RegisterView(CellAction):
             "cloud": cloud,
             "directions": [*inputs["directions"], direction / np.linalg.norm(direction)],
             "coverage": coverage,
+            "seen_from": seen_from,
         }
 
 
@@ -275,6 +283,7 @@ class Reregister(RegisterView):
         InOut("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand, corrected"),
         InOut("cloud", np.ndarray, doc="the merged views, plate frame"),
         InOut("directions", list, doc="the directions each view was seen from, plate frame"),
+        InOut("seen_from", np.ndarray, "{=}", SEEN_FROM),
         Out("coverage", object, "the simulation's coverage of the plate (sim only; None otherwise)"),
         FIGURES,
     )

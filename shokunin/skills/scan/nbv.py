@@ -51,20 +51,26 @@ STARTS = 2  # COBYLA runs from the best this many candidate views
 DECISION_PIXELS = (100, 75)  # a simulated capture's resolution (enough to count points per 10 mm region)
 MAX_ITERATIONS = 50  # COBYLA iterations per run
 CANDIDATES = 2  # icosphere subdivision for candidate view directions (42 at 2)
+IN_SIGHT = 0.5  # a handover shows at least this share of what the camera would see of the plate without the arm
 
 
 @dataclass(frozen=True)
 class Regions:
-    """Key regions of S*: centres M, PCA normals, neighbour counts U, confidences C (eq. 4.2)."""
+    """Key regions of S*: centres M, PCA normals, neighbour counts U, confidences C (eq. 4.2).
+    ``sided``: the regions of a solid part's faces (:func:`regions` with ``seen_from``)."""
 
     centres: np.ndarray
     normals: np.ndarray
     counts: np.ndarray
     confidence: np.ndarray
+    sided: bool = False
 
     def complete(self, threshold: int) -> bool:
         """The termination rule (§4.5.3): every region has more than ``threshold`` neighbours."""
         return bool(self.counts.min() > threshold)
+
+    def __getitem__(self, kept) -> Regions:
+        return Regions(self.centres[kept], self.normals[kept], self.counts[kept], self.confidence[kept], self.sided)
 
 
 def align(completed: np.ndarray, observed: np.ndarray, max_distance: float = ICP_DISTANCE) -> np.ndarray:
@@ -76,8 +82,18 @@ def align(completed: np.ndarray, observed: np.ndarray, max_distance: float = ICP
     return transformed(completed, pin.SE3(found.transformation))
 
 
-def regions(observed: np.ndarray, completed: np.ndarray, voxel: float = KEY_VOXEL, radius: float = RADIUS) -> Regions:
-    """Confidence of S*'s key regions from how densely S covers them (§4.5.1, eq. 4.2)."""
+def regions(
+    observed: np.ndarray,
+    completed: np.ndarray,
+    voxel: float = KEY_VOXEL,
+    radius: float = RADIUS,
+    seen_from: np.ndarray | None = None,
+) -> Regions:
+    """Confidence of S*'s key regions from how densely S covers them (§4.5.1, eq. 4.2). With
+    ``seen_from`` (each observed point's direction to the camera that saw it) the part is a solid
+    whose two faces both count, even where they lie 2 mm apart (a sheet): each region is two, one
+    a face, its normal out of that face, counting the points seen from its side; else (the
+    thesis's thin plates, their truth the mid-surface) one face seen is the region seen."""
     if len(observed) == 0 or len(completed) == 0:
         raise ValueError(
             f"confidence needs points in both clouds (observed {len(observed)}, completed {len(completed)})"
@@ -85,18 +101,22 @@ def regions(observed: np.ndarray, completed: np.ndarray, voxel: float = KEY_VOXE
     completed_cloud = _cloud(completed)
     centres = np.asarray(completed_cloud.voxel_down_sample(voxel).points)
     tree = cKDTree(completed)
-    near = tree.query(observed)[0] <= DENOISE_DISTANCE
-    counts = (
-        np.array([len(hits) for hits in cKDTree(observed[near]).query_ball_point(centres, radius)])
-        if near.any()
-        else np.zeros(len(centres), int)
-    )
-    confidence = (counts - counts.min()) / (counts.max() - counts.min() + 1)
     completed_cloud.estimate_normals(
         o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS, max_nn=NORMAL_NEIGHBOURS)
     )
     normals = np.asarray(completed_cloud.normals)[tree.query(centres)[1]]
-    return Regions(centres, normals, counts, confidence)
+    near = tree.query(observed)[0] <= DENOISE_DISTANCE
+    hits = cKDTree(observed[near]).query_ball_point(centres, radius) if near.any() else [[] for _ in centres]
+    if seen_from is None:
+        counts = np.array([len(found) for found in hits])
+    else:
+        sides = seen_from[near]
+        counts = np.array(
+            [[np.count_nonzero(sides[found] @ (sign * n) > 0) for found, n in zip(hits, normals)] for sign in (1, -1)]
+        ).ravel()
+        centres, normals = np.vstack([centres, centres]), np.vstack([normals, -normals])
+    confidence = (counts - counts.min()) / (counts.max() - counts.min() + 1)
+    return Regions(centres, normals, counts, confidence, seen_from is not None)
 
 
 def gain(
@@ -109,7 +129,8 @@ def gain(
     psi: float = PSI,
 ) -> float:
     """Algorithm 3: the confidence a capture (``points`` with their surface ``normals``, seen from
-    ``eye``) would add to the regions not yet confident."""
+    ``eye``) would add to the regions not yet confident; a sided region (a solid's face) gains
+    only the points seen from its side."""
     low = found.confidence <= threshold
     if not low.any() or len(points) == 0:
         return 0.0
@@ -119,9 +140,11 @@ def gain(
     )
     seen = np.arccos(np.clip(cosine, 0.0, 1.0)) <= psi
     near = cKDTree(points).query_ball_point(found.centres[low], radius)
-    return float(
-        sum((1.0 - confidence) * np.count_nonzero(seen[hits]) for hits, confidence in zip(near, found.confidence[low]))
-    )
+    total = 0.0
+    for hits, confidence, normal in zip(near, found.confidence[low], found.normals[low]):
+        counted = seen[hits] & (sight[hits] @ normal < 0) if found.sided else seen[hits]
+        total += (1.0 - confidence) * np.count_nonzero(counted)
+    return float(total)
 
 
 def reconstruct(points: np.ndarray) -> o3d.geometry.TriangleMesh:
@@ -192,16 +215,30 @@ class HeldPlate:
     def plate_pose(self, q: np.ndarray) -> pin.SE3:
         return self.robot.fk(q) * self.hand_T_plate
 
-    def handed_over(self, centre: np.ndarray, at: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def handed_over(
+        self, centre: np.ndarray, at: np.ndarray, rng: np.random.Generator, mesh: Mesh | None = None
+    ) -> np.ndarray:
         """A configuration holding the plate's point ``centre`` (plate frame) at ``at`` (world) at
-        a random turn, as a person hands it over: collision-free, ``at`` in the camera's view."""
+        a random turn, as a person hands it over: collision-free, ``at`` in the camera's view and,
+        given the plate's ``mesh`` (plate frame), the arm hiding at most half of what the camera
+        would see of it (a part hanging below the hand, the arm over it, shows nothing: the tree
+        would capture the same empty view again and again)."""
         for _ in range(50):
             turn = pin.exp3(unit(rng.normal(size=3)) * rng.uniform(0.0, np.pi))
             plate = pin.SE3(turn, at - turn @ centre)
             ik = solve_ik(self.robot, plate * self.hand_T_plate.inverse(), self.robot.home, world=self.world, rng=rng)
-            if ik.success and self.camera.sees(plate.act(centre)[None])[0]:
+            if ik.success and self.camera.sees(plate.act(centre)[None])[0] and self.in_sight(ik.q, mesh):
                 return ik.q
         raise RuntimeError("no configuration found that holds the plate in the camera's view")
+
+    def in_sight(self, q: np.ndarray, mesh: Mesh | None) -> bool:
+        """Whether the arm at ``q`` hides at most half of the camera's hits on the plate's
+        ``mesh`` (plate frame; True without one)."""
+        if mesh is None:
+            return True
+        seen = len(self.capture(q, mesh)[0])
+        bare = len(PosedMeshes(mesh).target_hits(_coarse(self.camera), [self.plate_pose(q)])[0])
+        return bare > 0 and seen >= IN_SIGHT * bare
 
     def occluders(self, q: np.ndarray) -> list[Mesh]:
         """The arm's link and gripper meshes placed at ``q`` (world frame)."""

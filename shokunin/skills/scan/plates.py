@@ -94,6 +94,8 @@ TRAINING_DISTANCE = (CAMERA_DISTANCE - 0.05, CAMERA_DISTANCE + 0.05)  # m: a tra
 TRAINING_SHIFT = 0.05  # m: a training plate's centre lies within this of the world origin (each axis)
 MIN_VIEW_POINTS = 100  # a training view showing fewer plate points is taken again from elsewhere
 GRIP_DEPTH = 0.01  # m: a hand holds a plate this far in from its end
+SHEET_RADIUS = 0.015  # m: a mesh part's sheet direction at its end, from its points this near (PCA)
+SECTION_SLAB = 0.002  # m: its section at the grasp, the points this near the tcp along the tool axis
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,17 +187,97 @@ def part(spec: str, scale: float = 1.0) -> Plate:
     return Plate("mesh", mesh, _frozen(truth), 0.0, float(extent[2]), float(extent[1]))
 
 
+def bracket(
+    legs: int = 2,
+    length: float = 0.18,
+    width: float = 0.016,
+    height: float = 0.052,
+    sheet: float = 0.002,
+    bend: float = 0.003,
+) -> o3d.geometry.TriangleMesh:
+    """A bracket bent from a strip of sheet (``width`` wide, ``sheet`` thick): a base ``length``
+    long with ``legs`` standing up ``height`` at its ends (1: an L, 2: a U), bent 90° about
+    ``bend`` (the centreline's radius), as a closed mesh, outside ``length`` × ``width`` ×
+    ``height``, the base along x, the legs up z: a part that is no thin plate, to scan as a user's
+    mesh (issue 38's 180 × 16 × 52 mm)."""
+    if legs not in (1, 2):
+        raise ValueError(f"a bracket has 1 leg (an L) or 2 (a U), got {legs}")
+    half = sheet / 2
+    left, right, bottom = -length / 2 + half, length / 2 - half, half
+    corners = [(left, height), (left, bottom), (right, bottom)] + ([(right, height)] if legs == 2 else [])
+    if legs == 1:
+        corners[-1] = (length / 2, bottom)  # the base ends in its cut edge
+    corners = np.array(corners)
+    path = [corners[0]]
+    for before, corner, after in zip(corners, corners[1:], corners[2:]):
+        u, v = unit(before - corner), unit(after - corner)
+        centre = corner + bend * (u + v)  # a right angle: the arc meets each side `bend` from the corner
+        start, end = np.arctan2(*(corner + bend * u - centre)[::-1]), np.arctan2(*(corner + bend * v - centre)[::-1])
+        turn = (end - start + np.pi) % (2 * np.pi) - np.pi
+        angles = start + turn * np.linspace(0.0, 1.0, 9)
+        path += list(centre + bend * np.column_stack([np.cos(angles), np.sin(angles)]))
+    path.append(corners[-1])
+    line = [path[0]]
+    for a, b in zip(path, path[1:]):
+        steps = max(1, int(np.ceil(np.linalg.norm(b - a) / SECTION_STEP)))
+        line += [a + (b - a) * k / steps for k in range(1, steps + 1)]
+    line = np.array(line)  # the centreline in the x–z plane
+    tangent = np.gradient(line, axis=0)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    section = [(-half, -width / 2), (half, -width / 2), (half, width / 2), (-half, width / 2)]
+    vertices = np.stack(
+        [
+            np.column_stack([(line + off * normal)[:, 0], np.full(len(line), y), (line + off * normal)[:, 1]])
+            for off, y in section
+        ],
+        axis=1,
+    ).reshape(-1, 3)  # station i, section corner k: vertex 4i + k
+    triangles = []
+    for i in range(len(line) - 1):
+        for k in range(4):
+            a, b = 4 * i + k, 4 * i + (k + 1) % 4
+            triangles += [(a, b + 4, b), (a, a + 4, b + 4)]
+    last = 4 * (len(line) - 1)
+    triangles += [(0, 1, 2), (0, 2, 3), (last, last + 2, last + 1), (last, last + 3, last + 2)]
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
+    mesh.orient_triangles()
+    return mesh.compute_triangle_normals()
+
+
 def end_grasp(plate: Plate, depth: float = GRIP_DEPTH) -> pin.SE3:
     """hand_T_plate for a hand holding the plate by one end, ``depth`` in from it: the fingers
     close across its thickness (its least principal axis), the plate running on along the tool
     axis (its greatest)."""
     points = plate.ground_truth
     centre = points.mean(axis=0)
+    if plate.kind == "mesh":
+        return _sheet_grasp(points, centre, depth)
     _, vectors = np.linalg.eigh(np.cov((points - centre).T))
     along, normal = vectors[:, 2], vectors[:, 0]
     end = points[np.argmin((points - centre) @ along)]
     tcp_in_plate = pin.SE3(np.column_stack([np.cross(normal, along), normal, along]), end + depth * along)
     return tcp_in_plate.inverse()
+
+
+def _sheet_grasp(points: np.ndarray, centre: np.ndarray, depth: float) -> pin.SE3:
+    """A mesh part's end grasp, which need not be a flat plate (a bent bracket's principal axes
+    are not its sheet's: the fingers would close on air beside a leg, the palm over its face).
+    The end is the surface point farthest from the centre (a strip's tip, a leg's top); the
+    fingers close across the sheet there (the least principal axis of the points within
+    SHEET_RADIUS), the tool axis points into the part along the sheet (towards the centre), and
+    the tcp sits ``depth`` in, in the middle of the sheet's section there."""
+    end = points[np.argmax(np.linalg.norm(points - centre, axis=1))]
+    local = points[np.linalg.norm(points - end, axis=1) <= SHEET_RADIUS]
+    normal = np.linalg.eigh(np.cov((local - local.mean(axis=0)).T))[1][:, 0]
+    along = unit((centre - end) - ((centre - end) @ normal) * normal)
+    rotation = np.column_stack([np.cross(normal, along), normal, along])
+    tcp = end + depth * along
+    section = (points - tcp) @ rotation  # across, normal, along
+    section = section[(np.abs(section[:, 2]) <= SECTION_SLAB) & (np.abs(section[:, 1]) <= SHEET_RADIUS / 2)]
+    if len(section):
+        tcp = tcp + rotation[:, :2] @ ((section[:, :2].min(axis=0) + section[:, :2].max(axis=0)) / 2)
+    return pin.SE3(rotation, tcp).inverse()
 
 
 def visible_mask(hits: Hits, camera: Camera, psi: float = PSI, mesh: int = 0) -> np.ndarray:

@@ -171,7 +171,7 @@ class HeldScan:
     def handed_over(self, rng: np.random.Generator) -> np.ndarray:
         """A configuration holding the plate at a random turn under the camera (a human hands it
         over), collision-free and with the plate in view."""
-        return self.held.handed_over(self.plate.ground_truth.mean(axis=0), NBC_PLATE_CENTRE, rng)
+        return self.held.handed_over(self.plate.ground_truth.mean(axis=0), NBC_PLATE_CENTRE, rng, self.plate.mesh)
 
 
 def scan_nbc(
@@ -215,17 +215,21 @@ def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanR
 
 
 def confidence(
-    model: PCN, observed: np.ndarray, hand: np.ndarray | None = None, in_hand: float = IN_HAND
+    model: PCN,
+    observed: np.ndarray,
+    hand: np.ndarray | None = None,
+    in_hand: float = IN_HAND,
+    seen_from: np.ndarray | None = None,
 ) -> tuple[np.ndarray, Regions]:
     """S*, the network's completion of ``observed`` aligned to it, and its key regions'
     confidence; with ``hand`` (the tcp, in the cloud's frame), the regions within ``in_hand`` of
     it left out: the fingers hide them from every view, so they would never be confident and
-    would draw every decision to the hand."""
+    would draw every decision to the hand. ``seen_from``: a solid part's regions, a face each
+    (:func:`~shokunin.skills.scan.nbv.regions`)."""
     completed = align(complete(model, observed), observed)
-    found = regions(observed, completed)
+    found = regions(observed, completed, seen_from=seen_from)
     if hand is not None:
-        seen = np.linalg.norm(found.centres - hand, axis=1) > in_hand
-        found = Regions(found.centres[seen], found.normals[seen], found.counts[seen], found.confidence[seen])
+        found = found[np.linalg.norm(found.centres - hand, axis=1) > in_hand]
     return completed, found
 
 
