@@ -379,13 +379,16 @@ def test_a_stall_holds_a_force_mode_path_for_its_duration_then_it_goes_on(faulty
     tcp = robot.fk(np.array(client.state("arm").message["q"]))
     path = [(tcp.translation + [0.0, 0.005 * k, 0.0]).tolist() for k in range(8)]  # 35 mm: 0.7 s at 0.05 m/s
     follow = {"positions": path, "orientation": tcp.rotation.tolist(), "speed": 0.05, "force": 0.0}
+    states = []  # every state the arm publishes
+    subscriber = client.session.declare_subscriber(
+        "shokunin/sim/arm/state", lambda sample: states.append(json.loads(sample.payload.to_string()))
+    )
     reply = client.request("arm", "follow", {**follow, "compliant": False, "stroke": 0})
-    started = client.state("arm").message["t"]
-    states = []
-    while client.state("arm").message["done"] < reply["trajectory"]:
-        states.append(client.state("arm").message)
+    while not states or states[-1]["done"] < reply["trajectory"]:
         time.sleep(0.005)
-    took = client.state("arm").message["t"] - started
+    subscriber.undeclare()
+    begun = next(s["t"] for s in states if s["trajectory"] == reply["trajectory"])
+    took = next(s["t"] for s in states if s["done"] >= reply["trajectory"]) - begun
     assert [f["kind"] for f in fired] == ["stall"]
     assert took == pytest.approx(0.7 + 0.6, abs=0.05)  # simulated seconds: the path plus the stall
     at = fired[0]["at_s"]
