@@ -132,26 +132,8 @@ def check_part_size(path: Path, where: str, scale: float) -> None:
     """LoadError unless the mesh file has triangles and its largest extent, times ``scale``, is
     within PART_SIZE: a part in millimetres taken for metres (180 mm read as 180 m) would
     otherwise fail at the handover, naming no units."""
-    import open3d as o3d
-
-    from shokunin.skills.geometry.meshes import read_mesh
-
-    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        vertices, triangles = read_mesh(path)
-    if len(triangles) == 0:
-        raise LoadError.single(where, f"{path.name}: no triangles (not a mesh Open3D reads, or empty)")
-    extent = (vertices.max(axis=0) - vertices.min(axis=0)) * scale
-    low, high = PART_SIZE
-    if low <= extent.max() <= high:
-        return
-    size = " × ".join(f"{e:.4g}" for e in extent)
-    fits = [s for s in (1.0, 0.001, 0.01, 0.0254) if low <= extent.max() / scale * s <= high]
-    hint = f"scale {fits[0]:g}" if fits else "a scale"
-    raise LoadError.single(
-        where,
-        f"{path.name} is {size} m (scale {scale:g}); a scan cell takes a part {low:g}–{high:g} m across: "
-        f"give the mesh in metres, or a scene's held:/placed: part with {hint} (its units in metres)",
-    )
+    if (wrong := mesh_problem(path, scale, PART_SIZE, "a scan cell takes a part")) is not None:
+        raise LoadError.single(where, f"{path.name}: {wrong}")
 
 
 @dataclass(frozen=True)
@@ -549,24 +531,34 @@ MESH_FILES = (".stl", ".ply", ".obj", ".off")  # what Open3D reads as triangle m
 MAX_MESH_EXTENT = 5.0  # m: an object larger than this stands in no cell: its file's units are not metres
 
 
-def mesh_problem(path: Path, scale: float) -> str | None:
-    """What is wrong with a scene's mesh file, or None: not a mesh by its name, nothing read
-    from it (said without quoting it: it may be any file), or an extent, at ``scale``, that no
-    cell holds (a file in millimetres read as metres)."""
+def mesh_problem(
+    path: Path, scale: float, size: tuple[float, float] = (0.0, MAX_MESH_EXTENT), holds: str = "a cell holds an object"
+) -> str | None:
+    """What is wrong with a mesh file a scene or a tree names, or None: not a mesh by its name,
+    nothing read from it (said without quoting it: it may be any file), or a largest extent, at
+    ``scale``, outside ``size`` (m; a file in millimetres read as metres), with the scale that
+    would fit it."""
+    import open3d as o3d
+
     from shokunin.skills.geometry.meshes import read_mesh
 
     if path.suffix.lower() not in MESH_FILES:
         return f"not a mesh file ({', '.join(MESH_FILES)})"
-    vertices, triangles = read_mesh(path)
-    if len(triangles) == 0 or not np.all(np.isfinite(vertices)):
-        return "no triangles could be read from it" if len(triangles) == 0 else "it has vertices that are not finite"
-    extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0))) * scale
-    if not 0 < extent <= MAX_MESH_EXTENT:
-        return (
-            f"it is {extent:.4g} m across at scale {scale:g} (at most {MAX_MESH_EXTENT:g} m): give its units with "
-            f"scale (0.001 for millimetres)"
-        )
-    return None
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # its own words on a bad file
+        vertices, triangles = read_mesh(path)
+    if len(triangles) == 0:
+        return "no triangles could be read from it (not a mesh, or empty)"
+    if not np.all(np.isfinite(vertices)):
+        return "it has vertices that are not finite"
+    extent = (vertices.max(axis=0) - vertices.min(axis=0)) * scale
+    low, high = size
+    if low < extent.max() <= high:
+        return None
+    fits = [s for s in (1.0, 0.001, 0.01, 0.0254) if low < extent.max() / scale * s <= high]
+    return (
+        f"it is {' × '.join(f'{e:.4g}' for e in extent)} m at scale {scale:g}; {holds} {low:g}–{high:g} m across: "
+        f"give its units with scale{f' {fits[0]:g}' if fits else ''} (0.001 for millimetres)"
+    )
 
 
 def sphere_cap_mesh(radius: float, height: float, rings: int = 16, segments: int = 48) -> tuple[np.ndarray, np.ndarray]:

@@ -145,7 +145,7 @@ def test_a_scene_or_mesh_that_is_missing_or_wrong_is_refused_at_load_with_its_pl
     bunny_like(tmp_path / "bunny.stl")  # in millimetres, read as metres: 14 m across
     in_mm = scene_with_surface(tmp_path, "mesh: {file: bunny.stl}, pose: {xyz: [360, 0, 0]}", "mm.yaml")
     assert validate(f"scene={in_mm}") == 2
-    assert "m across at scale 1 (at most 5 m): give its units with scale (0.001 for millimetres)" in (
+    assert "m at scale 1; a cell holds an object 0–5 m across: give its units with scale 0.001" in (
         capsys.readouterr().out
     )
 

@@ -162,10 +162,10 @@ def test_a_part_in_millimetres_is_refused_naming_its_extent_in_metres_and_scale(
     millimetres = o3d.geometry.TriangleMesh(plates.bracket(2)).scale(1000.0, np.zeros(3))
     o3d.io.write_triangle_mesh(str(tmp_path / "bracket.stl"), millimetres)
     (tmp_path / "empty.stl").write_text("solid nothing\nendsolid nothing\n")
-    named = r"bracket.stl is 180 × 16 × 52 m \(scale 1\); a scan cell takes a part 0.01–0.4 m across.*scale 0.001"
+    named = r"bracket.stl: it is 180 × 16 × 52 m at scale 1; a scan cell takes a part 0.01–0.4 m across.*scale 0.001"
     with pytest.raises(LoadError, match=f"tree parameter 'plate'.*{named}"):
         Cell.for_tree(load_tree("scan", {"plate": str(tmp_path / "bracket.stl")}))
-    with pytest.raises(LoadError, match="empty.stl: no triangles"):
+    with pytest.raises(LoadError, match="empty.stl: no triangles could be read from it"):
         Cell.for_tree(load_tree("scan", {"plate": str(tmp_path / "empty.stl")}))
     assert main(["validate", "scan", "--set", f"plate={tmp_path / 'bracket.stl'}"]) == 2
     assert "180 × 16 × 52 m" in capsys.readouterr().out
