@@ -58,3 +58,14 @@ class GraspsLeft(Condition):
 
     def check(self) -> bool:
         return bool(self.get("grasps", default=[]))
+
+
+@register
+class Stuck(Condition):
+    """SUCCESS once the regrasps gave up (``stuck``, written by InvalidateGrasp): a failure came
+    again with nothing changed, so reasoning the grasps anew would meet it once more."""
+
+    PORTS = (In("stuck", str, "", "why the regrasps gave up; empty while they go on"),)
+
+    def check(self) -> bool:
+        return bool(self.get("stuck", default=""))

@@ -68,6 +68,10 @@ subtrees:
               child:
                 Sequence:
                   children:
+                    - Inverter:
+                        name: not stuck  # the regrasps gave up: the same failure again with nothing changed
+                        child:
+                          Stuck: {stuck: "{stuck}"}
                     - ReasonGrasps: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
                     - Retry:
                         name: regrasp
@@ -103,7 +107,7 @@ subtrees:
                                                     children:
                                                       - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
                                                       - DetectObjects: {surface: "{surface}", pens: "{pens}"}  # where the pen lies now
-                                          - InvalidateGrasp: {grasps: "{grasps}", reason: "the grasp cannot draw the strokes"}
+                                          - InvalidateGrasp: {grasps: "{grasps}", reason: "the grasp cannot draw the strokes", stuck: "{stuck}"}
                                           - AlwaysFailure
           - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
 root:

@@ -24,6 +24,7 @@ pin = lazy.load("pinocchio")
 
 APPROACH = 0.05  # m: the hand's pre-grasp stand-off along its approach axis
 LIFT = 0.06  # m: how high a picked pen is lifted before moving on
+GRIP_WAIT_S = 1.0  # s: how long the gripper's state may take to show an open or a close
 
 
 @register
@@ -69,11 +70,42 @@ def lifted_pose(grasp_tcp: pin.SE3) -> pin.SE3:
     return pin.SE3(np.eye(3), np.array([0.0, 0.0, LIFT])) * grasp_tcp
 
 
+def grip(action: CellAction, command: str, cancel: Event) -> dict[str, Any]:
+    """Open or close the gripper and wait until its state says so: a condition ticked next
+    (``HoldingPen``, after a failed lift) reads the state, which publishes at 50 Hz."""
+    reply = action.bus.request("gripper", command)
+    end, shown = action.bus.clock.now() + GRIP_WAIT_S, (reply.get("holding"), reply["width"])
+    while (state := action.bus.state("gripper")) is None or shown != (state.message["holding"], state.message["width"]):
+        if action.bus.clock.now() > end:
+            raise RuntimeError(f"the gripper's state does not show it {command}d after {GRIP_WAIT_S:g} s")
+        cancel.wait(0.005)
+    return reply
+
+
+def back_out(action: CellAction, world, cancel: Event, holding: bool) -> bool:
+    """Leave a pose where no plan can start. A pick or return stopped in the tray (a refused
+    move) leaves the fingers about a pen, in contact with it or its neighbours in the planner's
+    world (the straight moves in and out are not checked against it): back out as a pick does,
+    straight up with a pen held, back along the hand's approach without. RuntimeError naming
+    the contact when that does not clear it, or when the contact is with the drawing surface."""
+    q = action.q(cancel)
+    contact = world.collision(q)
+    if contact is None:
+        return True
+    if action.scene.surface.name not in (contact.first, contact.second):
+        tcp = action.robot.fk(q)
+        out = cartesian_path(action.robot, tcp, lifted_pose(tcp) if holding else approach_pose(tcp), q)
+        if out.success and world.collision(out.configurations[-1]) is None:
+            return action.move(out.configurations, cancel)
+    raise RuntimeError(f"no plan starts where the arm stands ({contact}), and backing out does not clear it")
+
+
 @register
 class PickPen(CellAction):
-    """Pick the pen with the first of ``grasps``: RRT-Connect to the pre-grasp, straight in,
-    close, straight up. FAILURE (naming why) when a motion cannot be planned or the gripper
-    closes on nothing."""
+    """Pick the pen with the first of ``grasps``: back along the hand's approach if a pick
+    stopped in the tray, RRT-Connect to the pre-grasp, straight in, close, straight up. FAILURE
+    (naming why, and the grasp where it is the grasp's) when a motion cannot be planned or the
+    gripper closes on nothing."""
 
     PORTS = (
         In("job", PenJob, doc="the pen to pick"),
@@ -85,17 +117,20 @@ class PickPen(CellAction):
         job, plan = inputs["job"], inputs["grasps"][0]
         grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
         world = collision_world(self.scene, self.robot)
-        start = self.q(cancel)
-        self.bus.request("gripper", "open")
+        grip(self, "open", cancel)
+        if not back_out(self, world, cancel, holding=False):
+            return False
         pre = cartesian_path(self.robot, grasp_tcp, approach_pose(grasp_tcp), plan.tray_q)
         if not pre.success:
-            raise RuntimeError(f"no straight approach to the {job.pen} pen: {pre.reason}")
-        motion = plan_motion(world, start, pre.configurations[-1])
-        if not motion.success:
-            raise RuntimeError(f"no path to the {job.pen} pen's pre-grasp: {motion.reason}")
+            raise RuntimeError(f"no straight approach to the {job.pen} pen with grasp {plan.grasp.name}: {pre.reason}")
+        motion = plan_motion(world, self.q(cancel), pre.configurations[-1])
+        if not motion.success:  # named by its grasp unless the start fails them all alike
+            grasp = "" if motion.reason == "invalid_start" else f" {plan.grasp.name}"
+            why = f"{motion.reason} ({motion.detail})" if motion.detail else motion.reason
+            raise RuntimeError(f"no path to the {job.pen} pen's pre-grasp{grasp}: {why}")
         if not self.move(motion.path, cancel) or not self.move(pre.configurations[::-1], cancel):
             return False
-        closed = self.bus.request("gripper", "close")
+        closed = grip(self, "close", cancel)
         if closed.get("holding") != job.pen:
             raise RuntimeError(f"the gripper closed on {closed.get('holding')!r}, not the {job.pen} pen")
         up = cartesian_path(self.robot, grasp_tcp, lifted_pose(grasp_tcp), plan.tray_q)
@@ -119,8 +154,9 @@ class ShowPen(CellAction):
 
 @register
 class ReturnPen(CellAction):
-    """Put the held pen back where it was picked from (RRT-Connect above it, straight down, open,
-    straight up), and go home, out of the camera's view."""
+    """Put the held pen back where it was picked from (straight up first if a lift stopped in the
+    tray; RRT-Connect above it, straight down, open, straight up), and go home, out of the
+    camera's view."""
 
     PORTS = (
         In("job", PenJob, doc="the pen held"),
@@ -136,12 +172,14 @@ class ReturnPen(CellAction):
         down = cartesian_path(self.robot, above, grasp_tcp, plan.tray_q)
         if not down.success:
             raise RuntimeError(f"no straight way down to put the {job.pen} pen back: {down.reason}")
+        if not back_out(self, world, cancel, holding=True):
+            return False
         motion = plan_motion(world, self.q(cancel), down.configurations[0])
         if not motion.success:
             raise RuntimeError(f"no path back to the {job.pen} pen's place: {motion.reason}")
         if not self.move(motion.path, cancel) or not self.move(down.configurations, cancel):
             return False
-        self.bus.request("gripper", "open")
+        grip(self, "open", cancel)
         if not self.move(down.configurations[::-1], cancel):
             return False
         home = plan_motion(collision_world(self.scene, self.robot), self.q(cancel), self.robot.home)

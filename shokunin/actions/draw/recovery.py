@@ -10,9 +10,10 @@ from py_trees.common import Status
 
 from shokunin.actions.draw.common import StrokeJob
 from shokunin.actions.figures import FIGURES, recovery
+from shokunin.cell import cell_of
 from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.node import Action
-from shokunin.runtime.ports import In, InOut
+from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import drawing
 
@@ -94,15 +95,44 @@ class ResumeAfterSlip(Action):
 @register
 class InvalidateGrasp(Action):
     """Regrasp (Fig. 3.3): drop the grasp in use from ``grasps`` and write a ``regrasp``
-    recovery event; FAILURE when none is left (the pen must be put down and picked again)."""
+    recovery event; FAILURE when none is left (the pen must be put down and picked again). A
+    failure that comes again with nothing changed — the same node and message, no motion of the
+    arm finished since (a pick and a return that bring it home again are a change), the arm
+    within 1 mrad of where it stood, the gripper holding what it held — is not the grasp's, so
+    no other grasp helps: it drops them all, writes why to ``stuck`` and fails naming the
+    failure."""
 
     PORTS = (
         InOut("grasps", list, doc="common grasps, the one in use first"),
         In("reason", str, "", "why, for the journal"),
+        Out("stuck", str, "why the regrasps gave up: a failure came again with nothing changed"),
         FIGURES,
     )
 
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.last: tuple | None = None  # the last regrasp's failure, and the arm and gripper then
+
+    def setup(self, **kwargs) -> None:
+        self.bus = cell_of(self).bus
+        self.bus.state("arm")  # subscribe now: the first regrasp finds the states
+        self.bus.state("gripper")
+
     def update(self) -> Status:
+        arm, gripper = self.bus.state("arm"), self.bus.state("gripper")
+        now = (  # what failed, what the fingers hold, the last motion the arm finished, and where it stands
+            self.context.last_failure,
+            gripper.message.get("holding") if gripper else None,
+            arm.message["done"] if arm else None,
+            arm.message["q"] if arm else None,
+        )
+        last, self.last = self.last, now
+        failed = now[0]
+        if failed and last and last[:3] == now[:3] and unmoved(last[3], now[3]):
+            self.set("grasps", [])
+            self.set("stuck", failed[1])
+            self.feedback_message = f"{failed[1]}, again with nothing changed: no other grasp helps"
+            return Status.FAILURE
         grasps = list(self.get("grasps"))
         dropped = grasps.pop(0) if grasps else None
         self.set("grasps", grasps)
@@ -110,3 +140,8 @@ class InvalidateGrasp(Action):
             self, "regrasp", grasp=dropped.grasp.name if dropped else None, left=len(grasps), reason=self.get("reason")
         )
         return Status.SUCCESS if grasps else Status.FAILURE
+
+
+def unmoved(before: list[float] | None, after: list[float] | None) -> bool:
+    """Whether the arm stands where it stood: every joint within 1 mrad (the arm driver's start tolerance)."""
+    return before is not None and after is not None and np.allclose(before, after, atol=1e-3)
