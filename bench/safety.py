@@ -14,6 +14,10 @@ SIGTERM ends a tick that never returns; and how long large trees take to validat
   ``stop_idle_s``, the same stop with nothing else in flight (``stop_ratio``).
 - ``sigterm_to_exit_s`` (goal < 3 s): SIGTERM to ``shokunin run`` during a tick of a billion
   cycles, until the process has exited.
+- ``halt_s_draw``, ``halt_s_scan``, ``halt_s_bend`` (goals < 1 s): SIGTERM to ``shokunin run
+  draw|scan|bend`` (embedded drivers) while it plans, until the process has exited (exit 143):
+  the draw reasoning its common grasps, the scan its next view, the bend planning a helix
+  (Algorithm 4's refinement, half a minute of it, then the orders).
 - ``validate_1mb_s``, ``validate_5mb_s`` (goals < 1 s, < 5 s): loading a tree file of that size
   (a Sequence of Log leaves).
 - ``rtt_ratio_secure`` (goal <= 1.3): the median round trip of a small command over a session
@@ -143,6 +147,40 @@ def sigterm_to_exit(folder: Path) -> float:
     return time.monotonic() - sent
 
 
+HALTS = {  # workflow -> the planning node the SIGTERM comes in, how long after it started, the run's --set
+    "draw": ("ReasonGrasps", 0.1, []),
+    "scan": ("NextConfiguration", 0.2, []),
+    "bend": ("PlanBending", 1.0, ["--set", "shape=helix"]),
+}
+
+
+def halt_during_planning(folder: Path, workflow: str) -> float:
+    """SIGTERM to ``shokunin run WORKFLOW`` once its journal shows the planning node RUNNING (and
+    a moment more): seconds from the signal until the process has exited."""
+    node, after_s, sets = HALTS[workflow]
+    journal = folder / f"halt-{workflow}.jsonl"
+    journal.unlink(missing_ok=True)
+    process = subprocess.Popen([*CLI, "run", workflow, "--journal", str(journal), *sets], stdout=subprocess.DEVNULL)
+    read = 0  # characters of the journal's whole lines looked at
+    while True:
+        if process.poll() is not None:
+            raise RuntimeError(f"{workflow} ended (exit {process.returncode}) before {node} ran")
+        text = journal.read_text() if journal.exists() else ""
+        whole = text[: text.rfind("\n") + 1]
+        events = [json.loads(line) for line in whole[read:].splitlines()]
+        read = len(whole)
+        if any(e["event"] == "status" and e["status"] == "RUNNING" and e["node"].endswith("/" + node) for e in events):
+            break
+        time.sleep(0.005)
+    time.sleep(after_s)
+    sent = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    code = process.wait(timeout=60)
+    took = time.monotonic() - sent
+    assert code == 128 + signal.SIGTERM, f"{workflow}: exit {code}, {journal.read_text().splitlines()[-1:]}"
+    return took
+
+
 def validate_time(folder: Path, megabytes: float) -> float:
     leaf = '    - Log: {message: "a line of the tree, long enough to weigh something"}\n'
     count = int(megabytes * 1e6 / len(leaf))
@@ -210,6 +248,8 @@ def main() -> None:
         result["stop_ratio"] = round(result["stop_latency_s"] / result["stop_idle_s"], 2)
 
         result["sigterm_to_exit_s"] = round(sigterm_to_exit(folder), 3)
+        for workflow in HALTS:
+            result[f"halt_s_{workflow}"] = round(halt_during_planning(folder, workflow), 3)
         result["validate_1mb_s"] = round(validate_time(folder, 1.0), 3)
         result["validate_5mb_s"] = round(validate_time(folder, 5.0), 3)
         plain, secure = round_trips(folder, args.requests)

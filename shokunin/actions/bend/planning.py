@@ -18,6 +18,7 @@ from shokunin import lazy
 from shokunin.actions.bend.job import SHAPES, BendJob, goal_curve, goal_file
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES, recovery
+from shokunin.runtime.async_action import stoppable
 from shokunin.runtime.clock import Event
 from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut, Out
@@ -210,10 +211,11 @@ class PlanBending(CellAction):
         started = time.perf_counter()
         cell = bending_cell(self.scene, self.robot, inputs["machine"])
         goal, radius = inputs["goal"], cell.bender.radius
-        _, fine = parameters.parameterize(goal, radius, TOLERANCE)
-        if fine.rmse > MAX_FIT_RMSE:  # the stop rule may end at a pivot that fits worse where many more would fit
-            _, again = parameters.parameterize(goal, radius, TOLERANCE, start=DP_START)
-            fine = min(fine, again, key=lambda fit: fit.rmse)
+        with stoppable():  # SciPy's optimizer takes no cancel, and refines a helix for half a minute
+            _, fine = parameters.parameterize(goal, radius, TOLERANCE)
+            if fine.rmse > MAX_FIT_RMSE:  # the stop rule may end at a pivot that fits worse where many more would fit
+                _, again = parameters.parameterize(goal, radius, TOLERANCE, start=DP_START)
+                fine = min(fine, again, key=lambda fit: fit.rmse)
         self.measured.set(parameterize_s=round(time.perf_counter() - started, 3), bends=len(fine.bending.bends))
         self.measured.set(fit_mean_error_mm=round(fine.mean_error * 1e3, 3), fit_rmse_mm=round(fine.rmse * 1e3, 3))
         problem = parameters.misfit(goal, fine, MAX_FIT_RMSE)
@@ -228,7 +230,12 @@ class PlanBending(CellAction):
             handled.bends, self.scene.wire.length, handled.radius, handled.start, handled.frame
         )  # the wire as long as it is: its tail beyond the goal
         plan = plan_bending(
-            cell, bending, timeout=inputs["timeout_s"], lying=self.scene.wire.pose, q_start=self.q(cancel)
+            cell,
+            bending,
+            timeout=inputs["timeout_s"],
+            lying=self.scene.wire.pose,
+            q_start=self.q(cancel),
+            cancelled=cancel.is_set,
         )
         self._note(plan)
         if not plan.success:
@@ -280,6 +287,7 @@ class Replan(PlanBending):
             done=tuple(job.done),
             q_now=self.q(cancel),
             invalid=job.invalid,
+            cancelled=cancel.is_set,
         )
         self._note(plan)
         if not plan.success:

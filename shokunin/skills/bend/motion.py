@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -59,6 +59,7 @@ PICKUP_ROLLS = np.radians(np.arange(0.0, 360.0, 15.0))  # the rolls of the lying
 TUBE_STEP = 0.004  # m between the rings of the wire's collision tube
 WIRE_SCENE, HELD_WIRE = "wire", "held_wire"
 NONE_LEFT = "no feasible bending order left"
+CANCELLED = "cancelled"  # the reason of a plan whose ``cancelled()`` became true
 REASONING_IK = IKOptions(restarts=4)  # the first bending pose: from home, then a few random restarts per grasp
 MACHINE = pin.SE3(
     np.eye(3), np.array([0.25, 0.25, BODY_HEIGHT])
@@ -240,6 +241,7 @@ def plan_bending(
     done: tuple[int, ...] = (),
     q_now: np.ndarray | None = None,
     invalid: dict[tuple[int, ...], str] | None = None,
+    cancelled: Callable[[], bool] | None = None,
 ) -> BendPlan:
     """Algorithm 5 for ``bending`` (which starts with the handle: see :func:`with_handle`).
 
@@ -247,7 +249,11 @@ def plan_bending(
     it there too (:class:`Pickup`), the arm coming from ``q_start`` (default: home).
     Re-planning mid-way: ``done`` the bends made, the arm at ``q_now`` in the last one's pose
     (or, with none made, holding the wire anywhere), holding it with the one grasp of
-    ``grasps``; ``invalid`` the prefixes that failed when executed."""
+    ``grasps``; ``invalid`` the prefixes that failed when executed.
+
+    ``cancelled()`` (a halted action's ``cancel.is_set``) is asked by every stage, the sequence
+    planner's each prefix, the common grasps' each IK batch, each grasp rated, OMPL's each step:
+    once it is true the plan fails at once with the reason ``cancelled``."""
     if not bending.bends:
         raise ValueError("the bending set has no bends to plan")
     if bending.bends[0].position < HOLD + HANDLE_GAP:
@@ -259,6 +265,7 @@ def plan_bending(
     grasps = grasps if grasps is not None else wire_grasps(2 * cell.bender.wire_radius)
     if not grasps:
         raise ValueError("no grasps to reason over")
+    stopped = cancelled if cancelled is not None else lambda: False
     planner = SequencePlanner(bending, cell.bender, done=done, invalid=invalid)
     first = max(len(done) - 1, 0)
     result = BendPlan(False, grasps_total=len(grasps), pruned=planner.invalid, first=first)
@@ -266,7 +273,7 @@ def plan_bending(
     cell.hold_wire(bending)
     while (left := timeout - (time.perf_counter() - began)) > 0:
         clock = time.perf_counter()
-        order = planner.next(timeout=left)
+        order = planner.next(timeout=left, cancelled=stopped)
         result.sequence_s += time.perf_counter() - clock
         if order is None:
             blame = "" if planner.timed_out else planner.blame()  # the bends that pruned every order, and why
@@ -285,10 +292,18 @@ def plan_bending(
             max_joint_step=np.inf,
             options=ik,
             before_pose=lambda k, poses=poses: cell.show_wire(poses[first + k]),
+            cancelled=stopped,
         )
         cell.show_wire(None)
-        rated = rate_grasps(robot, common.plans, [pose.pull for pose in poses[first:]])
+        rated = []
+        for plan in common.plans:  # one by one, a linear programme each: asked between them
+            if stopped():
+                break
+            rated += rate_grasps(robot, [plan], [pose.pull for pose in poses[first:]])
+        rated.sort(key=lambda grasp: -grasp.force)
         result.grasp_s += time.perf_counter() - clock
+        if stopped():
+            break
         result.grasps_common = len(rated)
         if not rated:
             deepest = first + max(r.pose_index for r in common.rejections)
@@ -298,13 +313,13 @@ def plan_bending(
         clock = time.perf_counter()
         reached = None  # the furthest transition a grasp's motions got to
         for grasp in rated:
-            if time.perf_counter() - began > timeout:
+            if time.perf_counter() - began > timeout or stopped():
                 break
             result.motion_attempts += 1
             pickup = entry = None
             if lying is not None and not done:
                 start = robot.home if q_start is None else q_start
-                taken = _pickup(cell, lying, start, poses[0], grasp, motion_time_s)
+                taken = _pickup(cell, lying, start, poses[0], grasp, motion_time_s, stopped)
                 if taken is None:
                     continue  # this grasp cannot take the wire where it lies
                 pickup, entry = taken
@@ -315,10 +330,11 @@ def plan_bending(
                     poses[0].hold * grasp.plan.grasp.object_T_tcp,
                     grasp.plan.configurations[0],
                     motion_time_s,
+                    stopped,
                 )
                 if entry is None:
                     continue
-            motions, configurations, failed = _primitives(cell, order, poses, grasp, motion_time_s, first)
+            motions, configurations, failed = _primitives(cell, order, poses, grasp, motion_time_s, first, stopped)
             if failed < 0:
                 result.motion_s += time.perf_counter() - clock
                 result.success, result.order, result.grasp = True, order, grasp
@@ -327,16 +343,24 @@ def plan_bending(
                 return result
             reached = failed if reached is None else max(reached, failed)
         result.motion_s += time.perf_counter() - clock
+        if stopped():
+            break
         if reached is None:
             planner.reject(order[:1], f"no common grasp takes the wire where it lies to bend {order[0]}")
         else:
             planner.reject(order[: reached + 2], f"no motion from bend {order[reached]} to bend {order[reached + 1]}")
-    result.reason = result.reason or "timed out"
+    result.reason = CANCELLED if stopped() else result.reason or "timed out"
     return result
 
 
 def _primitives(
-    cell: BendingCell, order: tuple[int, ...], poses: list[BendingPose], grasp: RatedGrasp, time_s: float, first: int
+    cell: BendingCell,
+    order: tuple[int, ...],
+    poses: list[BendingPose],
+    grasp: RatedGrasp,
+    time_s: float,
+    first: int,
+    stopped: Callable[[], bool],
 ) -> tuple[list[Motion], np.ndarray, int]:
     """The motions between successive bending poses, from pose ``first``, holding with
     ``grasp``; the index of the transition that failed, or −1."""
@@ -354,7 +378,7 @@ def _primitives(
                 return motions, np.array(configurations), k
             motion = Motion("pulling", path.configurations)
         else:
-            motion = _pick_and_place(cell, q, here, there, grasp.plan.configurations[k + 1 - first], time_s)
+            motion = _pick_and_place(cell, q, here, there, grasp.plan.configurations[k + 1 - first], time_s, stopped)
             if motion is None:
                 return motions, np.array(configurations), k
         q = motion.path[-1]
@@ -364,7 +388,13 @@ def _primitives(
 
 
 def _pickup(
-    cell: BendingCell, lying: pin.SE3, start: np.ndarray, first: BendingPose, grasp: RatedGrasp, time_s: float
+    cell: BendingCell,
+    lying: pin.SE3,
+    start: np.ndarray,
+    first: BendingPose,
+    grasp: RatedGrasp,
+    time_s: float,
+    stopped: Callable[[], bool],
 ) -> tuple[Pickup, Motion] | None:
     """Taking the straight wire lying at ``lying`` with ``grasp`` and carrying it to the first
     bending pose, or None. A straight wire is the same rolled about itself: the grasp takes it
@@ -386,12 +416,12 @@ def _pickup(
     if not approach.success:
         return None
     with cell.empty_hand():
-        reach = plan_motion(world, start, approach.configurations[-1], time_limit_s=REACH_TIME_S)
+        reach = plan_motion(world, start, approach.configurations[-1], time_limit_s=REACH_TIME_S, cancelled=stopped)
     world.regrasp(HELD_WIRE, tcp_in_hold.inverse())
     world.set_opening(grasp.plan.grasp.opening)
     if not reach.success:
         return None
-    motion = _pick_and_place(cell, taken.q, tcp, there, grasp.plan.configurations[0], time_s)
+    motion = _pick_and_place(cell, taken.q, tcp, there, grasp.plan.configurations[0], time_s, stopped)
     if motion is None:
         return None
     return Pickup(tcp, taken.q, reach.path, approach.configurations[::-1]), motion
@@ -405,7 +435,13 @@ def _pulls(order: tuple[int, ...], k: int) -> bool:
 
 
 def _pick_and_place(
-    cell: BendingCell, q: np.ndarray, here: pin.SE3, there: pin.SE3, goal: np.ndarray, time_s: float
+    cell: BendingCell,
+    q: np.ndarray,
+    here: pin.SE3,
+    there: pin.SE3,
+    goal: np.ndarray,
+    time_s: float,
+    stopped: Callable[[], bool],
 ) -> Motion | None:
     """Lift the wire out of the rollers, carry it, lower it: None if any leg fails."""
     robot, world = cell.robot, cell.world
@@ -413,13 +449,15 @@ def _pick_and_place(
     lift = cartesian_path(robot, here, pin.SE3(here.rotation, here.translation + up), q, world=world)
     if not lift.success:
         return None
-    carry = _carry(cell, lift.configurations[-1], there, goal, time_s)
+    carry = _carry(cell, lift.configurations[-1], there, goal, time_s, stopped)
     if carry is None:
         return None
     return Motion("pick_and_place", np.vstack([lift.configurations, carry.path[1:]]))
 
 
-def _carry(cell: BendingCell, q: np.ndarray, there: pin.SE3, goal: np.ndarray, time_s: float) -> Motion | None:
+def _carry(
+    cell: BendingCell, q: np.ndarray, there: pin.SE3, goal: np.ndarray, time_s: float, stopped: Callable[[], bool]
+) -> Motion | None:
     """From ``q`` (the wire clear of the rollers) to above ``there`` (RRT-Connect) and down into
     it: None if either leg fails."""
     robot, world = cell.robot, cell.world
@@ -430,7 +468,7 @@ def _carry(cell: BendingCell, q: np.ndarray, there: pin.SE3, goal: np.ndarray, t
     lower = cartesian_path(robot, raised, there, above.q, world=world)
     if not lower.success:
         return None
-    carry = plan_motion(world, q, above.q, time_limit_s=time_s)
+    carry = plan_motion(world, q, above.q, time_limit_s=time_s, cancelled=stopped)
     if not carry.success:
         return None
     return Motion("pick_and_place", np.vstack([carry.path, lower.configurations[1:]]))

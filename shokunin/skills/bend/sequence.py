@@ -83,15 +83,18 @@ class SequencePlanner:
         self._straight = Wire.straight(bending.length, PLAN_STEP, bending.start, bending.frame)
         self._shape = functools.lru_cache(maxsize=SHAPES_KEPT)(self._bent)
 
-    def next(self, timeout: float | None = None) -> tuple[int, ...] | None:
+    def next(self, timeout: float | None = None, cancelled: Callable[[], bool] | None = None) -> tuple[int, ...] | None:
         """The next feasible order, or None when there is none left (or none was found within
-        ``timeout`` s: then ``timed_out`` is set and a later call goes on where this one stopped)."""
+        ``timeout`` s: then ``timed_out`` is set; or ``cancelled()``, asked before each prefix
+        is checked, became true; either way a later call goes on where this one stopped)."""
         m = len(self.bending.bends)
         deadline = None if timeout is None else time.perf_counter() + timeout
         self.timed_out = False
         while self._frontier:
             if deadline is not None and time.perf_counter() > deadline:
                 self.timed_out = True
+                return None
+            if cancelled is not None and cancelled():
                 return None
             pnp, unstable, _, prefix = heapq.heappop(self._frontier)
             if self._pruned(prefix):

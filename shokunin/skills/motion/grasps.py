@@ -76,6 +76,7 @@ class GraspPlan:
 class CommonGrasps:
     plans: list[GraspPlan] = field(default_factory=list)  # common grasps, best first
     rejections: list[Rejection] = field(default_factory=list)
+    cancelled: bool = False  # stopped by ``cancelled()``: no plans, whatever would have been found
 
 
 def common_grasps(
@@ -89,6 +90,7 @@ def common_grasps(
     options: IKOptions = IKOptions(),
     seed_rng: int = 0,
     before_pose: Callable[[int], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
 ) -> CommonGrasps:
     """Grasps feasible at every one of ``object_poses`` (world frame), ranked by joint travel.
 
@@ -103,16 +105,18 @@ def common_grasps(
     first collision-free solution wins. The later poses follow, each seeded with the grasp's
     previous solution extrapolated along the sequence. Every stage solves all the grasps still in
     play at once (:func:`~shokunin.skills.motion.kinematics.solve_ik_batch`), then checks collisions
-    grasp by grasp.
+    grasp by grasp. ``cancelled()`` is asked before each of those batches: once it is true the
+    result is empty, with ``cancelled`` set (a halted action stops within one batch).
     """
     along = replace(options, restarts=0)  # consecutive poses: the seed is enough
     result = CommonGrasps()
+    stopped = cancelled if cancelled is not None else lambda: False
     if before_pose is not None:
         before_pose(0)
-    paths = _first_pose(robot, world, grasps, object_poses[0], seed, held, options, seed_rng, result)
+    paths = _first_pose(robot, world, grasps, object_poses[0], seed, held, options, seed_rng, result, stopped)
     for index, pose in enumerate(object_poses[1:], start=1):
         alive = list(paths)
-        if not alive:
+        if not alive or stopped():
             break
         if before_pose is not None:
             before_pose(index)
@@ -147,6 +151,8 @@ def common_grasps(
             else:
                 result.rejections.append(rejection)
                 del paths[number]
+    if stopped():
+        return CommonGrasps(cancelled=True)
     for number, configurations in paths.items():
         qs = np.array(configurations)
         result.plans.append(GraspPlan(grasps[number], qs, float(np.abs(np.diff(qs, axis=0)).sum())))
@@ -154,7 +160,9 @@ def common_grasps(
     return result
 
 
-def _first_pose(robot, world, grasps, pose, seed, held, options, seed_rng, result) -> dict[int, list[np.ndarray]]:
+def _first_pose(
+    robot, world, grasps, pose, seed, held, options, seed_rng, result, stopped
+) -> dict[int, list[np.ndarray]]:
     """Solve the first pose for every grasp: all from ``seed`` at once, then, for the grasps that
     failed, all their restarts at once; the first collision-free solution of a grasp wins."""
     along = replace(options, restarts=0)
@@ -169,8 +177,8 @@ def _first_pose(robot, world, grasps, pose, seed, held, options, seed_rng, resul
     contacts: dict[int, str] = {}
     for attempt in range(options.restarts + 1):
         pending = [n for n in range(len(grasps)) if n not in paths]
-        if not pending:
-            break
+        if not pending or stopped():
+            return paths
         solved, converged = solve_ik_batch(
             robot, [targets[n] for n in pending], np.array([starts[n][attempt] for n in pending]), options=along
         )

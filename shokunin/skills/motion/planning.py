@@ -10,6 +10,7 @@ that for a straight tool motion, such as the bending workflow's pulling primitiv
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +44,7 @@ def seed_planners(seed: int) -> None:
 class MotionPlan:
     success: bool
     path: np.ndarray  # waypoints, k × nq (empty on failure)
-    reason: str  # ok, invalid_start, invalid_goal, timeout
+    reason: str  # ok, invalid_start, invalid_goal, timeout, cancelled
     planning_s: float
     detail: str = ""
 
@@ -59,6 +60,7 @@ def plan_motion(
     simplify: bool = True,
     verify_resolution: float = 0.005,
     try_direct: bool = True,
+    cancelled: Callable[[], bool] | None = None,
 ) -> MotionPlan:
     """A collision-free joint path from ``start`` to ``goal``.
 
@@ -70,6 +72,9 @@ def plan_motion(
     result is checked again every ``verify_resolution`` rad; a path that fails is planned again.
     With ``try_direct`` the straight joint-space segment is checked first (at that resolution)
     and returned when free (``detail`` says ``direct``), without sampling.
+    ``cancelled()`` (e.g. a halted action's ``cancel.is_set``) is asked at every step of
+    OMPL's planner too, so that a halt ends the search within a step, not at ``time_limit_s``:
+    the reason is then ``cancelled``.
     """
     robot = world.robot
     began = time.perf_counter()
@@ -116,7 +121,13 @@ def plan_motion(
     setup.setPlanner(chosen)
     detail = ""
     while (left := time_limit_s - (time.perf_counter() - began)) > 0:
-        status = setup.solve(left)
+        stop = ob.timedPlannerTerminationCondition(left)
+        if cancelled is not None:
+            asked = ob.PlannerTerminationCondition(lambda: bool(cancelled()))  # a Python bool, as OMPL's binding needs
+            stop = ob.plannerOrTerminationCondition(stop, asked)
+        status = setup.solve(stop)
+        if cancelled is not None and cancelled():
+            return MotionPlan(False, np.empty((0, n)), "cancelled", time.perf_counter() - began)
         if not setup.haveExactSolutionPath():
             return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, str(status))
         solution = setup.getSolutionPath()
