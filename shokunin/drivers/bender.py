@@ -37,7 +37,7 @@ from typing import Any
 from shokunin import lazy
 from shokunin.bus import CommandError, DriverEndpoint, number
 from shokunin.drivers import cia402
-from shokunin.drivers.canbus import CanLink
+from shokunin.drivers.canbus import NOTIFIER_CYCLE_S, CanLink
 from shokunin.drivers.cia402 import State
 from shokunin.drivers.stepper_drive import EDS
 
@@ -92,6 +92,7 @@ class Bender:
         self.lost = False
         self.endpoint: DriverEndpoint | None = None  # on the bus once the drive answered
         self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
         self.controller = ErrorCounter()
         self.network.listeners.append(self.controller)
         self.logger = can.Logger(can_log) if can_log else None

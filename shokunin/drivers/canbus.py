@@ -12,6 +12,9 @@ from shokunin.runtime.errors import LoadError
 INTERFACES = ("virtual", "udp_multicast", "socketcan")
 MULTICAST_CHANNEL = "239.74.163.2:43113"  # python-can's IPv4 group and port
 NODE_IDS = range(1, 128)  # CANopen node ids
+# s: how long a canopen network's reader waits for a frame before it looks up (canopen's default
+# is 1 s, and disconnecting waits for it: a bend cell's two networks then took 2 s to close)
+NOTIFIER_CYCLE_S = 0.05
 
 
 @dataclass(frozen=True)

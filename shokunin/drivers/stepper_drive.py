@@ -27,7 +27,7 @@ from typing import Any
 
 from shokunin import lazy
 from shokunin.drivers import cia402
-from shokunin.drivers.canbus import CanLink
+from shokunin.drivers.canbus import NOTIFIER_CYCLE_S, CanLink
 from shokunin.drivers.cia402 import State
 
 can = lazy.load("can")
@@ -375,6 +375,8 @@ class SimDrive:
 class _DriveNetwork(canopen.Network):
     """The drive's side of the bus: what arrives while it is deaf (a CAN timeout) is lost; its
     periodic frames (the heartbeat, 1017h) go on the drive's clock, not in wall time."""
+
+    NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
 
     def __init__(self, drive: SimDrive):
         super().__init__()
