@@ -49,7 +49,7 @@ class ReasonGrasps(CellAction):
         world = planner_world(self.scene, self.robot, job.pen, candidates[0].object_T_tcp.inverse(), touching=True)
         strokes = {stroke.index: stroke.poses for stroke in job.strokes}
         plans, found = drawing.pen_job_grasps(
-            self.robot, world, candidates, pens[job.pen], strokes, self.q(cancel), job.pen
+            self.robot, world, candidates, pens[job.pen], strokes, self.q(cancel), job.pen, cancel.is_set
         )
         self.measured.append("common_grasps", len(plans))
         self.add_time("planning_s", started)
@@ -123,7 +123,7 @@ class PickPen(CellAction):
         pre = cartesian_path(self.robot, grasp_tcp, approach_pose(grasp_tcp), plan.tray_q)
         if not pre.success:
             raise RuntimeError(f"no straight approach to the {job.pen} pen with grasp {plan.grasp.name}: {pre.reason}")
-        motion = plan_motion(world, self.q(cancel), pre.configurations[-1])
+        motion = plan_motion(world, self.q(cancel), pre.configurations[-1], cancelled=cancel.is_set)
         if not motion.success:  # named by its grasp unless the start fails them all alike
             grasp = "" if motion.reason == "invalid_start" else f" {plan.grasp.name}"
             why = f"{motion.reason} ({motion.detail})" if motion.detail else motion.reason
@@ -146,7 +146,7 @@ class ShowPen(CellAction):
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         job, plan = inputs["job"], inputs["grasps"][0]
         world = planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
-        motion = plan_motion(world, self.q(cancel), plan.show_q)
+        motion = plan_motion(world, self.q(cancel), plan.show_q, cancelled=cancel.is_set)
         if not motion.success:
             raise RuntimeError(f"no path to the in-hand estimation pose: {motion.reason}")
         return self.move(motion.path, cancel)
@@ -174,7 +174,7 @@ class ReturnPen(CellAction):
             raise RuntimeError(f"no straight way down to put the {job.pen} pen back: {down.reason}")
         if not back_out(self, world, cancel, holding=True):
             return False
-        motion = plan_motion(world, self.q(cancel), down.configurations[0])
+        motion = plan_motion(world, self.q(cancel), down.configurations[0], cancelled=cancel.is_set)
         if not motion.success:
             raise RuntimeError(f"no path back to the {job.pen} pen's place: {motion.reason}")
         if not self.move(motion.path, cancel) or not self.move(down.configurations, cancel):
@@ -182,5 +182,7 @@ class ReturnPen(CellAction):
         grip(self, "open", cancel)
         if not self.move(down.configurations[::-1], cancel):
             return False
-        home = plan_motion(collision_world(self.scene, self.robot), self.q(cancel), self.robot.home)
+        home = plan_motion(
+            collision_world(self.scene, self.robot), self.q(cancel), self.robot.home, cancelled=cancel.is_set
+        )
         return home.success and self.move(home.path, cancel)  # out of the camera's view

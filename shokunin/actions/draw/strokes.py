@@ -112,7 +112,7 @@ class DrawStroke(CellAction):
         if motion is None:
             return {"slip": None, "progress": progress}
         world = planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
-        approach = plan_motion(world, self.q(cancel), motion.hover_q)
+        approach = plan_motion(world, self.q(cancel), motion.hover_q, cancelled=cancel.is_set)
         if not approach.success:
             raise RuntimeError(f"no path above stroke {stroke.index} point {motion.first}: {approach.reason}")
         if not self.move(approach.path, cancel):

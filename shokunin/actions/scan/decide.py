@@ -244,7 +244,7 @@ class MoveToCandidate(CellAction):
 
         goal = inputs["candidates"][0].q
         world = plate_world(self.scene, self.robot, inputs["omega"], inputs["hand_T_plate"])
-        motion = plan_motion(world, self.q(cancel), goal)
+        motion = plan_motion(world, self.q(cancel), goal, cancelled=cancel.is_set)
         if not motion.success:
             raise RuntimeError(f"no collision-free motion to the next configuration: {motion.reason}")
         return self.move(motion.path, cancel)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,6 +132,7 @@ def pen_job_grasps(
     strokes: dict[int, list[pin.SE3]],
     seed: np.ndarray,
     held: str,
+    cancelled: Callable[[], bool] | None = None,
 ) -> tuple[list[PenGrasp], list[CommonGrasps]]:
     """The common grasps of a pen's job (§3.5.2): feasible — IK within limits, collision free
     with the pen ``held`` in ``world``, continuous — at its pose in the tray, at the estimation
@@ -139,10 +141,11 @@ def pen_job_grasps(
     between two legs leaves RRT-Connect a long way round, or none). Each leg's configuration is
     turned by whole turns of its joints towards the last leg's (the same pose, a shorter way).
     Each leg is a motion of its own (RRT-Connect joins them), so each is checked on its own.
-    Also returns each leg's grasps and rejections (tray, estimation, then the strokes), to say
+    ``cancelled()`` true stops the search (a halt): no grasps. Also returns each leg's grasps
+    and rejections (tray, estimation, then the strokes), to say
     which leg leaves none and why (:func:`no_common_grasp`)."""
     legs = [[pen_pose], [estimation_pose()]] + [[hovering(poses[0]), *key_poses(poses)] for poses in strokes.values()]
-    found = [common_grasps(robot, world, candidates, leg, seed, held=held) for leg in legs]
+    found = [common_grasps(robot, world, candidates, leg, seed, held=held, cancelled=cancelled) for leg in legs]
     by_leg = [{plan.grasp.name: plan for plan in leg.plans} for leg in found]
     common = [plan.grasp.name for plan in found[0].plans if all(plan.grasp.name in leg for leg in by_leg[1:])]
     plans = []
