@@ -80,10 +80,11 @@ def test_a_draw_run_s_report_shows_its_tree_its_timeline_the_force_and_the_tool_
     assert drawn["true trace (sim)"] == len(picture["points"]["true trace (sim)"])
     assert drawn["goal"] == len(picture["lines"]["goal"][0]) + 1  # the line, and the break after it
     assert drawn["surface"] == len(picture["meshes"]["surface"]["vertices"])
-    leaves_done = {e["node"] for e in events if e["event"] == "status" and e["status"] == "SUCCESS"}
+    named = {e["node"] for e in events if e["event"] == "status"}
+    done = {e["node"] for e in events if e["event"] == "status" and e["status"] == "SUCCESS"}
     assert dict(plots["plot-timeline"])["SUCCESS"] >= len(
-        [n for n in leaves_done if not any(other.startswith(n + "/") for other in leaves_done)]
-    )  # a bar for each leaf that ended well
+        [n for n in done if not any(other.startswith(n + "/") for other in named)]
+    )  # a bar for each leaf that ended well (a decorator whose child failed, "not stuck", is no leaf)
 
 
 BEND_JOURNAL = [
