@@ -363,7 +363,8 @@ def test_killing_the_drivers_mid_stroke_ends_the_run_at_once_naming_what_was_run
         assert result.exit_code == 3, result.message
         assert result.message.startswith("driver lost: arm") and "while " in result.message, result.message
         assert "/DrawStroke" in result.message and "arm" in events[-1]["lost"], result.message  # what it was doing
-        assert [e for e in events if e.get("status") == "FAILURE"] == []  # no Fallback tried around the loss
+        failed = [e for e in events if e.get("status") == "FAILURE" and not e["node"].endswith("/not stuck/Stuck")]
+        assert failed == []  # no Fallback tried around the loss (the pick's "not stuck" guard fails as it should)
     finally:
         if watcher is not None:  # closed even when an assertion failed: its zenoh threads would outlive the tests
             watcher.close()
