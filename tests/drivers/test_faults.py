@@ -91,21 +91,29 @@ def test_a_crash_ends_the_run_with_exit_3_and_is_journaled(tmp_path):
 
 
 @pytest.fixture()
-def faulty_cell(tmp_path):
-    def start(text):
-        endpoint = free_endpoint()
-        host = DriverHost([endpoint], faults=load_faults(faults_file(tmp_path, text)))
-        client = BusClient(open_session(connect=[endpoint]))
-        assert client.wait_alive("arm", 5.0)
-        opened.append((host, client))
-        return client
-
+def timing_cell(tmp_path):
+    """A cell and a client, with the cell's fault plan (its count of requests served)."""
     opened = []
+
+    def start(text):
+        endpoint, plan = free_endpoint(), load_faults(faults_file(tmp_path, text))
+        host = DriverHost([endpoint], faults=plan)
+        client = BusClient(open_session(connect=[endpoint]))
+        opened.append((host, client))
+        assert client.wait_alive("arm", 5.0)
+        return client, plan, endpoint
+
     yield start
     for host, client in opened:
         client.close()
         client.session.close()
         host.close()
+
+
+@pytest.fixture()
+def faulty_cell(timing_cell):
+    """A cell with the faults of a fault file's text, and a client of it."""
+    return lambda text: timing_cell(text)[0]
 
 
 def test_bus_drop_loses_one_reply_and_delay_slows_every_reply(faulty_cell):
@@ -308,26 +316,6 @@ def test_an_offset_of_something_the_scene_lacks_is_a_load_error_naming_the_fault
         LoadError, match=r"faults.yaml:2:5: machine_offset: scene 'cylinder' has no object with role 'machine'"
     ):
         DriverHost([free_endpoint()], faults=load_faults(path))
-
-
-@pytest.fixture()
-def timing_cell(tmp_path):
-    """A cell and a client, with the cell's fault plan (its count of requests served)."""
-    opened = []
-
-    def start(text):
-        endpoint, plan = free_endpoint(), load_faults(faults_file(tmp_path, text))
-        host = DriverHost([endpoint], faults=plan)
-        client = BusClient(open_session(connect=[endpoint]))
-        opened.append((host, client))
-        assert client.wait_alive("arm", 5.0)
-        return client, plan, endpoint
-
-    yield start
-    for host, client in opened:
-        client.close()
-        client.session.close()
-        host.close()
 
 
 def test_a_stop_that_times_out_is_sent_three_times_and_then_is_a_device_fault(timing_cell):
