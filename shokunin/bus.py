@@ -81,8 +81,11 @@ def open_session(
     connect: list[str] | tuple[str, ...] = (),
     security: BusSecurity | None = None,
 ) -> zenoh.Session:
-    """A zenoh peer on explicit endpoints only: no multicast or gossip scouting; with
-    ``security``, mutual TLS, passwords and access control (:mod:`shokunin.security`)."""
+    """A zenoh peer on explicit endpoints only: no multicast or gossip scouting, no shared
+    memory; with ``security``, mutual TLS, passwords and access control (:mod:`shokunin.security`).
+
+    Shared memory is off because zenoh (1.x) never unmaps a peer's segments: the drivers kept
+    each run's 16 MiB pool, and its FDs, until they exited (eclipse-zenoh/zenoh#2787)."""
     check_endpoints([*listen, *connect], security, "--listen/--connect")
     config = zenoh.Config()
     if security is not None:
@@ -90,6 +93,7 @@ def open_session(
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
+    config.insert_json5("transport/shared_memory/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     try:
