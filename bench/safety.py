@@ -1,7 +1,7 @@
 """How fast the cell fails closed: a lost driver ends the run, a stop wins over a large move,
 SIGTERM ends a tick that never returns; and how long large trees take to validate.
 
-    python bench/safety.py [--losses 5] [--stops 20]
+    python bench/safety.py [--losses 5] [--stops 20] [--runs 20]
 
 - ``lost_to_exit_s`` (p99 of ``--losses`` runs; goal < 1 s): ``shokunin drivers`` in a process of
   its own is SIGKILLed in the middle of a MoveJoints run with ``--connect``; from the kill until
@@ -9,6 +9,9 @@ SIGTERM ends a tick that never returns; and how long large trees take to validat
 - ``step_raise_to_exit_s`` (p99 of ``--losses`` runs; goal < 1 s): an embedded simulated driver
   whose step raises (the F/T sensor's, 1 s into a move paced at real time); from the raise until
   ``run_tree`` has returned (exit 3, ``driver lost: ft (RuntimeError: …)``).
+- ``drivers_fd_growth``, ``drivers_rss_growth_mb`` (goals 0, < 10 MB): one ``shokunin drivers``
+  process serves ``--runs`` runs with ``--connect`` of a MoveJoints there and back, after a
+  warm-up run; its open FDs and its VmRSS after the last, less after the warm-up.
 - ``stop_latency_s`` (p99; goal < 50 ms): a ``stop`` sent while a move of 35,000 points (1.6 MB)
   is being received and checked, from sending it until the arm's state shows it standing, against
   ``stop_idle_s``, the same stop with nothing else in flight (``stop_ratio``).
@@ -109,6 +112,57 @@ def step_raise_to_exit(folder: Path) -> float:
     ended = time.monotonic()
     assert result.exit_code == 3 and "driver lost: ft (RuntimeError" in result.message, result.message
     return ended - raised[0]
+
+
+THERE_AND_BACK = """tree: there-and-back
+root:
+  Sequence:
+    children:
+      - MoveJoints: {goal: [0.3, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 1.0}
+      - MoveJoints: {goal: [0.0, -1.2, 1.4, -1.8, -1.57, 0.0], speed: 1.0}
+"""
+
+
+def held(pid: int) -> tuple[int, float]:
+    """A process's open FDs and VmRSS (MB), once it holds no socket but its listener (the last
+    run's transport closed; a minute at most)."""
+    end = time.monotonic() + 60.0
+    while True:
+        links = []
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                links.append(os.readlink(f"/proc/{pid}/fd/{fd}"))
+            except FileNotFoundError:  # closed meanwhile
+                pass
+        if sum(link.startswith("socket:") for link in links) <= 1 or time.monotonic() > end:
+            break
+        time.sleep(0.05)
+    status = Path(f"/proc/{pid}/status").read_text()
+    rss_kib = int(next(line for line in status.splitlines() if line.startswith("VmRSS:")).split()[1])
+    return len(links), rss_kib * 1024 / 1e6
+
+
+def drivers_growth(folder: Path, runs: int) -> tuple[int, float]:
+    """What ``runs`` connected runs, after a warm-up run, leave in the drivers' process: FDs, MB."""
+    endpoint = free_endpoint()
+    drivers = subprocess.Popen([*CLI, "drivers", "--listen", endpoint, "--rate", "10"], stdout=subprocess.PIPE)
+    drivers.stdout.readline()  # serving
+    tree_file = folder / "there-and-back.yaml"
+    tree_file.write_text(THERE_AND_BACK)
+    tree = load_tree(tree_file)
+
+    def run() -> None:
+        result = run_tree(tree, resources=Cell.for_tree(tree, connect=(endpoint,)), stream=io.StringIO())
+        assert result.exit_code == 0, result.message
+
+    run()  # the warm-up
+    fds, rss = held(drivers.pid)
+    for _ in range(runs):
+        run()
+    fds_last, rss_last = held(drivers.pid)
+    drivers.terminate()
+    drivers.wait()
+    return fds_last - fds, rss_last - rss
 
 
 def ask(session, command: str, payload: str) -> None:
@@ -223,12 +277,15 @@ def main() -> None:
     parser.add_argument("--losses", type=int, default=5)
     parser.add_argument("--stops", type=int, default=20)
     parser.add_argument("--requests", type=int, default=1000)
+    parser.add_argument("--runs", type=int, default=20)
     args = parser.parse_args()
     result: dict[str, float | None] = {}
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         result["lost_to_exit_s"] = p99([lost_to_exit(folder) for _ in range(args.losses)])
         result["step_raise_to_exit_s"] = p99([step_raise_to_exit(folder) for _ in range(args.losses)])
+        fds, rss = drivers_growth(folder, args.runs)
+        result["drivers_fd_growth"], result["drivers_rss_growth_mb"] = fds, round(rss, 1)
 
         endpoint = free_endpoint()
         host = DriverHost([endpoint])
