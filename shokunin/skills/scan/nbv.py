@@ -178,9 +178,14 @@ def next_best_view(
 
 
 def ranked_views(
-    found: Regions, omega: o3d.geometry.TriangleMesh, camera: Camera, distance: float = CAMERA_DISTANCE
+    found: Regions,
+    omega: o3d.geometry.TriangleMesh,
+    camera: Camera,
+    distance: float = CAMERA_DISTANCE,
+    cancelled: Callable[[], bool] | None = None,
 ) -> list[Decision]:
-    """:func:`next_best_view`'s candidates, best first (as :func:`ranked_configurations`)."""
+    """:func:`next_best_view`'s candidates, best first (as :func:`ranked_configurations`, and
+    none once ``cancelled()``)."""
     target = found.centres.mean(axis=0)
     scene = PosedMeshes(omega)
     coarse = _coarse(camera)
@@ -199,7 +204,8 @@ def ranked_views(
         {"type": "ineq", "fun": lambda x: VIEW_DISTANCE[1] - np.linalg.norm(x[:3] - target)},
     ]
     starts = [_pose_vector(look_at(target + distance * d, target, _up(d))) for d in _directions(found)]
-    return [Decision(view(x), None, -value) for x, value in _ranked(objective, starts, constraints, None)]
+    ranked = _ranked(objective, starts, constraints, None, cancelled)
+    return [Decision(view(x), None, -value) for x, value in ranked]
 
 
 class HeldPlate:
@@ -290,11 +296,17 @@ def next_best_configuration(
 
 
 def ranked_configurations(
-    found: Regions, omega: o3d.geometry.TriangleMesh, held: HeldPlate, q: np.ndarray
+    found: Regions,
+    omega: o3d.geometry.TriangleMesh,
+    held: HeldPlate,
+    q: np.ndarray,
+    cancelled: Callable[[], bool] | None = None,
 ) -> list[Decision]:
     """:func:`next_best_configuration`'s candidates, best first: COBYLA's results and the
     configurations it started from, the feasible ones by their gain, then the others (a
-    decision whose motion fails falls back on the next; the first is the next best)."""
+    decision whose motion fails falls back on the next; the first is the next best). None once
+    ``cancelled()`` (a halt), which is asked before each IK of a start and each evaluation of
+    the gain."""
     robot = held.robot
     centre = found.centres.mean(axis=0)
     lens = held.camera.pose.translation
@@ -314,15 +326,19 @@ def ranked_configurations(
         {"type": "ineq", "fun": lambda x: VIEW_DISTANCE[1] - np.linalg.norm(held.plate_pose(x).act(centre) - lens)},
     ]
     bounds = list(zip(robot.lower, robot.upper))
-    starts = [q] + _turned_configurations(held, found, q)
-    return [Decision(held.camera, x, -value) for x, value in _ranked(objective, starts, constraints, bounds)]
+    stopped = cancelled if cancelled is not None else lambda: False
+    starts = [q] + _turned_configurations(held, found, q, stopped)
+    ranked = _ranked(objective, starts, constraints, bounds, stopped)
+    return [Decision(held.camera, x, -value) for x, value in ranked]
 
 
-def _turned_configurations(held: HeldPlate, found: Regions, q: np.ndarray) -> list[np.ndarray]:
+def _turned_configurations(
+    held: HeldPlate, found: Regions, q: np.ndarray, cancelled: Callable[[], bool]
+) -> list[np.ndarray]:
     """Candidate configurations: the plate turned so one low-confidence region's normal faces the
-    camera (those IK reaches from ``q``)."""
+    camera (those IK reaches from ``q``; those turned before ``cancelled()``)."""
     centre = found.centres.mean(axis=0)
-    turned = (held.turned(q, normal, centre) for normal in _directions(found)[: 2 * STARTS])
+    turned = (held.turned(q, normal, centre) for normal in _directions(found)[: 2 * STARTS] if not cancelled())
     return [x for x in turned if x is not None]
 
 
@@ -333,29 +349,46 @@ def _best_of(
     return _ranked(objective, starts, constraints, bounds)[0]
 
 
+class _Cancelled(Exception):
+    """Raised by the objective once ``cancelled()``: it breaks off SciPy's COBYLA."""
+
+
 def _ranked(
-    objective: Callable[[np.ndarray], float], starts: list[np.ndarray], constraints, bounds
+    objective: Callable[[np.ndarray], float],
+    starts: list[np.ndarray],
+    constraints,
+    bounds,
+    cancelled: Callable[[], bool] | None = None,
 ) -> list[tuple[np.ndarray, float]]:
     """COBYLA from the best ``STARTS`` of ``starts`` (feasible ones first, then by their
     objective); the starts and the feasible results, feasible ones first, each by its objective
-    (a start before a result as good)."""
+    (a start before a result as good). None once ``cancelled()``, asked before each evaluation
+    of the objective (a few ms of ray casting each; COBYLA takes no cancel of its own)."""
 
     def feasible(x: np.ndarray) -> bool:
         return all(c["fun"](x) >= -1e-6 for c in constraints)
 
-    scored = sorted((not feasible(x), objective(x), i) for i, x in enumerate(starts))
-    found = [(infeasible, value, np.asarray(starts[i], dtype=float)) for infeasible, value, i in scored]
-    for _, _, index in scored[:STARTS]:
-        result = minimize(
-            objective,
-            starts[index],
-            method="COBYLA",
-            constraints=constraints,
-            bounds=bounds,
-            options={"maxiter": MAX_ITERATIONS, "rhobeg": 0.1},
-        )
-        if feasible(result.x):
-            found.append((False, float(result.fun), np.asarray(result.x, dtype=float)))
+    def asked(x: np.ndarray) -> float:
+        if cancelled is not None and cancelled():
+            raise _Cancelled
+        return objective(x)
+
+    try:
+        scored = sorted((not feasible(x), asked(x), i) for i, x in enumerate(starts))
+        found = [(infeasible, value, np.asarray(starts[i], dtype=float)) for infeasible, value, i in scored]
+        for _, _, index in scored[:STARTS]:
+            result = minimize(
+                asked,
+                starts[index],
+                method="COBYLA",
+                constraints=constraints,
+                bounds=bounds,
+                options={"maxiter": MAX_ITERATIONS, "rhobeg": 0.1},
+            )
+            if feasible(result.x):
+                found.append((False, float(result.fun), np.asarray(result.x, dtype=float)))
+    except _Cancelled:
+        return []
     order = sorted(range(len(found)), key=lambda k: (found[k][0], found[k][1], k))
     return [(found[k][2], found[k][1]) for k in order]
 

@@ -33,6 +33,7 @@ when it reaches ``target`` within ``max_views`` captures.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -262,13 +263,16 @@ def next_views(
     rng: np.random.Generator,
     count: int = 1,
     omega: o3d.geometry.TriangleMesh | None = None,
+    cancelled: Callable[[], bool] | None = None,
 ) -> list[tuple[Camera, float | None]]:
     """Up to ``count`` cameras to capture from next (NBV), best first, each with its predicted
     gain (None for a baseline): the proposed method's ranked views
-    (:func:`~shokunin.skills.scan.nbv.ranked_views`), or a baseline's direction looked along at
-    the cloud's centre from CAMERA_DISTANCE (the second and later: random directions)."""
+    (:func:`~shokunin.skills.scan.nbv.ranked_views`, none once ``cancelled()``), or a
+    baseline's direction looked along at the cloud's centre from CAMERA_DISTANCE (the second
+    and later: random directions)."""
     if method == "proposed":
-        ranked = ranked_views(found, omega if omega is not None else reconstruct(completed), camera)
+        omega = omega if omega is not None else reconstruct(completed)
+        ranked = ranked_views(found, omega, camera, cancelled=cancelled)
         return [(decision.camera, decision.gain) for decision in ranked[:count]]
     centre = observed.mean(axis=0)
     chosen: list[tuple[Camera, float | None]] = []
@@ -298,6 +302,7 @@ def decide_configurations(
     plate: Plate | None = None,
     count: int = 1,
     omega: o3d.geometry.TriangleMesh | None = None,
+    cancelled: Callable[[], bool] | None = None,
 ) -> list[tuple[np.ndarray, float | None]]:
     """An NBC decision (the loop's and the tree's) with what the cell knows of the plate: the
     cloud's centre, and Ω (the mesh over S*, built here unless given) in the hand as its
@@ -310,7 +315,9 @@ def decide_configurations(
         raise ValueError(f"the {method} decision needs the completion or the plate's mesh for its collision model")
     held.world = holding(world, omega if omega is not None else plate.mesh, held.hand_T_plate)
     centre = observed.mean(axis=0) if len(observed) else np.zeros(3)
-    return next_configurations(method, completed, found, observed, held, centre, q, directions, rng, count, omega)
+    return next_configurations(
+        method, completed, found, observed, held, centre, q, directions, rng, count, omega, cancelled
+    )
 
 
 def next_configurations(
@@ -325,6 +332,7 @@ def next_configurations(
     rng: np.random.Generator,
     count: int = 1,
     omega: o3d.geometry.TriangleMesh | None = None,
+    cancelled: Callable[[], bool] | None = None,
 ) -> list[tuple[np.ndarray, float | None]]:
     """Up to ``count`` configurations to capture from next, best first, each with its predicted
     gain (the proposed method's; None for a baseline): the proposed method's ranked candidates
@@ -332,15 +340,18 @@ def next_configurations(
     to face the camera about the plate's point ``centre`` (IK; where it finds none, or for the
     second and later candidates, a random direction is drawn, at most 10 in all). ``observed``
     and the completion are in the plate's frame (``held.hand_T_plate``); with nothing observed
-    the choice is random. ``omega``: Ω, the mesh over the completion, if it is built already."""
+    the choice is random. ``omega``: Ω, the mesh over the completion, if it is built already.
+    ``cancelled()`` (a halt) is asked before each IK and each evaluation of the gain: once it is
+    true, no more are found."""
     if len(observed) == 0:
         method = "random"  # nothing seen (the arm hid the plate): no cloud to reason on
     if method == "proposed":
-        ranked = ranked_configurations(found, omega if omega is not None else reconstruct(completed), held, q)
+        omega = omega if omega is not None else reconstruct(completed)
+        ranked = ranked_configurations(found, omega, held, q, cancelled)
         return [(decision.q, decision.gain) for decision in ranked[:count]]
     chosen: list[tuple[np.ndarray, float | None]] = []
     for _ in range(10):
-        if len(chosen) == count:
+        if len(chosen) == count or (cancelled is not None and cancelled()):
             break
         direction = _baseline_direction(method, found, observed, directions, rng)
         turned = held.turned(q, direction, centre)
