@@ -341,8 +341,8 @@ def next_configurations(
     second and later candidates, a random direction is drawn, at most 10 in all). ``observed``
     and the completion are in the plate's frame (``held.hand_T_plate``); with nothing observed
     the choice is random. ``omega``: Ω, the mesh over the completion, if it is built already.
-    ``cancelled()`` (a halt) is asked before each IK and each evaluation of the gain: once it is
-    true, no more are found."""
+    None once ``cancelled()`` (a halt), which is asked before each IK and each evaluation of the
+    gain."""
     if len(observed) == 0:
         method = "random"  # nothing seen (the arm hid the plate): no cloud to reason on
     if method == "proposed":
@@ -351,8 +351,10 @@ def next_configurations(
         return [(decision.q, decision.gain) for decision in ranked[:count]]
     chosen: list[tuple[np.ndarray, float | None]] = []
     for _ in range(10):
-        if len(chosen) == count or (cancelled is not None and cancelled()):
+        if len(chosen) == count:
             break
+        if cancelled is not None and cancelled():
+            return []
         direction = _baseline_direction(method, found, observed, directions, rng)
         turned = held.turned(q, direction, centre)
         if turned is not None:
