@@ -85,6 +85,13 @@ class CompleteShape(CellAction):
     def check_ports(cls, ports, n_children: int) -> list[str]:
         return cls.check_range(ports, "in_hand", 0.0, 0.2) + torch_missing()
 
+    def setup(self, **kwargs) -> None:
+        """Loads the network before the first tick, on the main thread: importing PyTorch and
+        reading the weights (1.5 s, 3 s on a loaded machine) in the first completion's work
+        was time no halt could break off."""
+        super().setup(**kwargs)
+        completion_network()
+
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         from shokunin.skills.scan.scanning import confidence
 
@@ -153,6 +160,7 @@ class NextConfiguration(CellAction):
                 self.rng,
                 count=count,
                 omega=omega,
+                cancelled=cancel.is_set,
             )
         else:  # NBV: the arm carries the camera to the next view
             camera = self.scene.camera_at(self.robot.fk(q))
@@ -166,9 +174,10 @@ class NextConfiguration(CellAction):
                 self.rng,
                 count=VIEWS_PER_CANDIDATE * count,
                 omega=omega,
+                cancelled=cancel.is_set,
             )
             world = plate_world(self.scene, self.robot, omega, inputs["hand_T_plate"])
-            chosen = self.reachable(views, q, world, count)
+            chosen = self.reachable(views, q, world, count, cancel)
         fresh = [(x, gain) for x, gain in chosen if not any(np.max(np.abs(x - f)) < SAME_Q for f in failed)]
         candidates = [Candidate(np.asarray(x), inputs["method"], gain) for x, gain in fresh[: inputs["count"]]]
         seconds = time.perf_counter() - started
@@ -187,17 +196,21 @@ class NextConfiguration(CellAction):
             return False
         return {"candidates": candidates, "omega": omega}
 
-    def reachable(self, views, q: np.ndarray, world, count: int) -> list[tuple[np.ndarray, float | None]]:
+    def reachable(
+        self, views, q: np.ndarray, world, count: int, cancel: Event
+    ) -> list[tuple[np.ndarray, float | None]]:
         """The configurations that put the camera (on the hand) at the first ``count`` of ``views``
         it can reach: IK from ``q``, collision-free, the image turned by a quarter turn at a time
         about the optical axis until one is found (the view sees the same); a view the arm cannot
-        reach at all is left out (counted)."""
+        reach at all is left out (counted). None once ``cancel`` is set (asked before each IK)."""
         from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 
         camera_T_tcp = self.scene.camera.pose.inverse()
         reached = []
         for camera, gain in views:
             for roll in ROLLS:
+                if cancel.is_set():
+                    return []
                 tcp = camera.pose * pin.SE3(pin.utils.rotate("z", roll), np.zeros(3)) * camera_T_tcp
                 ik = solve_ik(self.robot, tcp, q, world=world, options=IKOptions(restarts=2), rng=self.rng)
                 if ik.success:
