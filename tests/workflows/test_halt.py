@@ -2,12 +2,15 @@
 work that never looks at its cancel (a library's optimizer), and nowhere else; the planners ask
 ``cancelled()`` in their loops (the bending orders, the common grasps, the grasps' rating, OMPL)
 and return a plan that failed, ``cancelled``; and a SIGTERM while the bend tree plans a helix
-ends the run with no work left running (it was 5 s: the refinement and the orders never asked)."""
+ends the run with no work left running (it was 5 s: the refinement and the orders never asked).
+The scan's decisions ask it before each IK and each gain (COBYLA's objective) and decide
+nothing; the scan tree loads its network at setup, so no completion waits for PyTorch's import."""
 
 import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -16,6 +19,8 @@ import pytest
 from py_trees.common import Status
 from support import Harness, tree_text
 
+from shokunin.actions.scan import decide
+from shokunin.cell import Cell
 from shokunin.runtime.async_action import AsyncAction, Cancelled, stoppable
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import node_class, register
@@ -23,12 +28,15 @@ from shokunin.skills.bend import goals, parameters
 from shokunin.skills.bend.bender import Bender
 from shokunin.skills.bend.motion import CANCELLED, BendingCell, plan_bending, with_handle
 from shokunin.skills.bend.sequence import SequencePlanner
+from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.motion.collision import CollisionWorld, box
 from shokunin.skills.motion.grasps import common_grasps, pen_grasps
 from shokunin.skills.motion.planning import plan_motion
 from shokunin.skills.motion.robot import Robot
+from shokunin.skills.scan import nbv, plates, scanning
 
 BENDER = Bender()
+UP = np.array([0.0, 0.0, 1.0])
 
 if node_class("DeafLoop") is None:
 
@@ -168,3 +176,64 @@ def test_sigterm_while_the_bend_tree_plans_a_helix_leaves_no_work_running(tmp_pa
         {k: e[k] for k in ("event", "node", "status") if k in e} for e in events
     ]
     assert events[-1]["event"] == "result" and events[-1]["status"] == "INTERRUPTED"
+
+
+@pytest.fixture(scope="module")
+def held_plate():
+    """A test CFP in the scan cell's hand, half of it seen, the whole known (the completion an
+    oracle: no network): what a decision takes."""
+    plate = plates.plate("cfp", "test", 0)
+    truth = plate.ground_truth
+    along = np.linalg.eigh(np.cov((truth - truth.mean(axis=0)).T))[1][:, 2]
+    seen = truth[(truth - truth.mean(axis=0)) @ along < 0]
+    cell = scanning.HeldScan(plate)
+    q = cell.handed_over(np.random.default_rng(3))
+    return cell, truth, seen, nbv.regions(seen, truth), nbv.reconstruct(truth), q
+
+
+@pytest.mark.parametrize(
+    ("method", "at"),  # the proposed: in the turned starts' IK, scoring the starts, COBYLA's first run, its second
+    [("proposed", 1), ("proposed", 3), ("proposed", 7), ("proposed", 30), ("proposed", 80), ("random", 2)],
+)
+def test_a_cancelled_next_configuration_is_none_within_a_few_asks(held_plate, method, at):
+    cell, truth, seen, found, omega, q = held_plate
+
+    def configurations(cancel):
+        rng = np.random.default_rng(0)
+        return scanning.decide_configurations(
+            method, truth, found, seen, cell.held, cell.world(), q, [UP], rng, count=3, omega=omega, cancelled=cancel
+        )
+
+    cancel = Cancel(at)
+    assert configurations(cancel) == []
+    assert cancel.after <= 4  # the turned starts' last asks skip their IK; no gain is computed once cancelled
+    never = Cancel(10**6)
+    assert len(configurations(never)) == 3 and never.asks > at  # uncancelled: found, asking all along
+
+
+@pytest.mark.parametrize("at", [1, 40, 120])  # scoring the candidate views, COBYLA
+def test_a_cancelled_next_view_is_none_at_once(held_plate, at):
+    _, truth, seen, found, omega, _ = held_plate
+    centre = truth.mean(axis=0)
+    camera = Camera.from_fov(look_at(centre + 0.4 * UP, centre))
+    cancel = Cancel(at)
+    views = scanning.next_views(
+        "proposed", truth, found, seen, camera, [UP], None, count=3, omega=omega, cancelled=cancel
+    )
+    assert views == [] and cancel.after == 0
+
+
+def test_the_scan_tree_loads_its_network_at_setup_not_in_the_first_completion(tmp_path, monkeypatch):
+    """Importing PyTorch and reading the weights (1.5 s, 2.7 s on a loaded machine) was the first
+    completion's work, which no halt breaks off: a SIGTERM then waited it out. The node's setup
+    does it now, on the main thread, before the first tick."""
+    loaded = []
+    network = decide.completion_network
+    monkeypatch.setattr(decide, "completion_network", lambda: loaded.append(threading.current_thread()) or network())
+    text = tree_text('CompleteShape: {cloud: "{cloud}", hand_T_plate: "{hand_T_plate}"}')
+    cell = Cell(scene="plate_nbc")
+    try:
+        Harness(text, tmp_path, resources=cell).tree.setup()
+    finally:
+        cell.close()
+    assert loaded == [threading.main_thread()]
