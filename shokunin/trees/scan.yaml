@@ -19,6 +19,9 @@ params:
   target: 0.95               # the coverage that counts as scanned (stop: coverage)
   reach: 0.3                 # m: the plate's points lie within this of the hand
   min_fit: 0.5               # a view fitting the merged cloud less (ICP: much better) is misregistered: the plate slipped
+  min_overlap: 0.3           # a view fitting the merged cloud less, by the kinematics and by ICP, is not merged: captured again
+  max_spread: 0.0008         # m: a view whose points spread more off their surface is too noisy to merge: captured again
+  max_off: 0.3               # a larger share of the final cloud more than 10 mm off its completed shape fails the scan
   output: plate.ply          # the mesh; the merged cloud beside it (plate_cloud.ply)
 result: [figures]
 subtrees:
@@ -51,7 +54,7 @@ root:
     name: scan
     children:
       - SetBlackboard: {output_key: figures, value: {}}
-      - StartScan: {mode: "${mode}", cloud: "{cloud}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", coverage: "{coverage}"}
+      - StartScan: {mode: "${mode}", cloud: "{cloud}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", coverage: "{coverage}", completed: "{completed}"}
       - ForceSuccess:
           child:
             Retry:
@@ -66,10 +69,10 @@ root:
                         num_attempts: 3
                         child:
                           CaptureView: {view: "{view}"}
-                    - KeepPlate: {view: "{view}", reach: "${reach}", points: "{points}"}
+                    - KeepPlate: {view: "{view}", reach: "${reach}", max_spread: "${max_spread}", points: "{points}"}
                     - Fallback:
                         children:
-                          - RegisterView: {view: "{view}", points: "{points}", hand_T_plate: "{hand_T_plate}", min_fit: "${min_fit}", cloud: "{cloud}", directions: "{directions}", mismatch: "{mismatch}", coverage: "{coverage}"}
+                          - RegisterView: {view: "{view}", points: "{points}", hand_T_plate: "{hand_T_plate}", min_fit: "${min_fit}", min_overlap: "${min_overlap}", cloud: "{cloud}", directions: "{directions}", mismatch: "{mismatch}", coverage: "{coverage}"}
                           - Reregister: {view: "{view}", points: "{points}", mismatch: "{mismatch}", hand_T_plate: "{hand_T_plate}", cloud: "{cloud}", directions: "{directions}", coverage: "{coverage}"}
                     - CompleteShape: {cloud: "{cloud}", hand_T_plate: "{hand_T_plate}", completed: "{completed}", regions: "{regions}"}
                     - Fallback:
@@ -80,5 +83,5 @@ root:
                               children:
                                 - SubTree: {id: move_on, _autoremap: true}
                                 - AlwaysFailure
-      - ReconstructMesh: {cloud: "{cloud}", output: "${output}"}
+      - ReconstructMesh: {cloud: "{cloud}", completed: "{completed}", max_off: "${max_off}", output: "${output}"}
       - ScanDone: {stop: "${stop}", regions: "{regions}", min_count: "${min_count}", coverage: "{coverage}", target: "${target}"}

@@ -77,23 +77,65 @@ def test_dropped_captures_are_taken_again(tmp_path):
     assert events[-1]["captures"] == events[-1]["views"] == 2 and events[-1]["coverage_sim"] >= 0.95
 
 
-def test_a_noisy_capture_is_kept_and_journaled(tmp_path):
-    result, events = run_scan(tmp_path, {"plate": "cfp:1"}, "  - {driver: camera, kind: noise, when: {capture: 2}}\n")
-    assert [e["kind"] for e in of(events, "fault")] == ["noise"]
+def refused(events):
+    return events[-1].get("refused", [])
+
+
+def test_a_noisy_capture_is_not_merged_but_taken_again(tmp_path):
+    """5 mm of noise and 10 % outliers in capture 2: merged, the scan ended SUCCESS with a mesh
+    69 mm off (Chamfer); now the capture is refused and taken again where it was."""
+    noise = "  - {driver: camera, kind: noise, sigma_m: 0.005, outliers: 0.1, when: {capture: 2}}\n"
+    result, events = run_scan(tmp_path, {"plate": "cfp:1"}, noise)
+    assert result.status == "SUCCESS", result.message
     figures = events[-1]
-    assert figures["views"] >= 2 and figures["coverage"][1] > figures["coverage"][0]  # kept: it added to the cloud
-    if result.status == "SUCCESS":
-        assert figures["coverage_sim"] >= 0.95
-    else:  # a clean end, naming why
-        assert result.exit_code == 1 and "coverage" in result.message and figures["views"] == 10
+    assert [r["capture"] for r in refused(events)] == [2] and "too noisy" in refused(events)[0]["why"]
+    assert figures["spread_mm"][1] > 0.8 > max(figures["spread_mm"][:1] + figures["spread_mm"][2:])
+    assert figures["captures"] == figures["views"] + 1 and figures["chamfer_mm_sim"] < 3.0
 
 
-def test_an_occluded_capture_is_kept_and_the_scan_goes_on(tmp_path):
-    fault = "  - {driver: camera, kind: occlusion, radius: 0.05, when: {capture: 1}}\n"
+def test_an_occluded_capture_is_not_merged_but_taken_again(tmp_path):
+    """A disc of 8 cm hides the plate in capture 2: merged, the disc made 84 % of the cloud and
+    the mesh 63 mm off; now the view fits the cloud neither as registered nor by ICP and is refused."""
+    fault = "  - {driver: camera, kind: occlusion, radius: 0.08, when: {capture: 2}}\n"
     result, events = run_scan(tmp_path, {"plate": "cfp:1"}, fault)
     assert result.status == "SUCCESS", result.message
-    assert [e["kind"] for e in of(events, "fault")] == ["occlusion"] and events[-1]["coverage_sim"] >= 0.95
-    assert events[-1]["coverage"][0] < 0.9  # the first view lost what the disc hid (0.87 unhidden)
+    (refusal,) = refused(events)
+    assert refusal["capture"] == 2 and "0.00 by ICP" in refusal["why"]
+    figures = events[-1]
+    assert figures["chamfer_mm_sim"] < 3.0 and figures["misplaced_sim"] < 0.05 and figures["off_shape"] < 0.05
+    (failed,) = [e for e in events if e.get("node", "").endswith("/Reregister") and e.get("status") == "FAILURE"]
+    assert "refused, not misregistered" in failed["message"]  # the fallback merged nothing
+
+
+def test_a_first_view_the_others_never_fit_fails_the_scan(tmp_path):
+    """The disc hides most of the plate in capture 1, the base of the cloud: no later view fits
+    it, each is refused, and the scan ends FAILURE (it was SUCCESS, its mesh 31 mm off)."""
+    fault = "  - {driver: camera, kind: occlusion, radius: 0.05, when: {capture: 1}}\n"
+    result, events = run_scan(tmp_path, {"plate": "cfp:1"}, fault)
+    assert result.status == "FAILURE" and result.exit_code == 1 and "coverage" in result.message
+    figures = events[-1]
+    assert figures["views"] == 1 and [r["capture"] for r in refused(events)] == list(range(2, 11))
+
+
+def test_the_result_fails_when_its_cloud_lies_off_its_completed_shape(tmp_path):
+    """With the views' checks off, the occluding disc is merged: the cloud's own figure, the share
+    of it off the completed shape, says so and the scan fails (the ground truth is not asked)."""
+    unchecked = {"plate": "cfp:1", "min_overlap": 0.0, "max_spread": 0.1}
+    fault = "  - {driver: camera, kind: occlusion, radius: 0.08, when: {capture: 2}}\n"
+    result, events = run_scan(tmp_path, unchecked, fault)
+    assert result.status == "FAILURE" and "ReconstructMesh" in result.message and "no plate" in result.message
+    figures = events[-1]
+    assert refused(events) == [] and figures["off_shape"] > 0.3 and figures["chamfer_mm_sim"] > 10
+    assert (tmp_path / "plate.ply").exists()  # written, for a look
+
+
+def test_a_plane_s_spread_is_its_noise():
+    from shokunin.actions.scan.views import surface_spread
+
+    rng = np.random.default_rng(0)
+    grid = np.stack(np.meshgrid(np.arange(0, 0.1, 0.001), np.arange(0, 0.05, 0.001)), -1).reshape(-1, 2)
+    spreads = [surface_spread(np.c_[grid, rng.normal(0, sigma, len(grid))]) for sigma in (0.0, 0.0002, 0.002)]
+    assert spreads[0] < 1e-6 and 0.0001 < spreads[1] < 0.0003 and spreads[2] > 0.001
 
 
 @pytest.mark.parametrize("kind", ["reject", "stall"])

@@ -20,6 +20,7 @@ o3d = lazy.load("open3d")
 FINAL_VOXEL = 0.001  # m: the merged cloud is thinned to this before its mesh is built (shokunin.skills.scan.scanning)
 CHAMFER_SAMPLES = 20_000  # points sampled on the mesh to compare it with the ground truth
 MISPLACED = 0.003  # m: a cloud point this far off the true plate's faces is misplaced (a doubled view, outliers)
+OFF_SHAPE = 0.01  # m: a cloud point this far from the completed shape S* is off it (S*'s own error is a few mm)
 
 
 @register
@@ -29,13 +30,25 @@ class ReconstructMesh(CellAction):
     start), the cloud beside it (``<stem>_cloud.ply``). In a simulated cell the result also carries
     ``coverage_sim``, ``chamfer_mm_sim`` (the mesh's Chamfer distance to the ground truth) and
     ``misplaced_sim`` (the share of the cloud more than 3 mm off the true plate's faces). The
-    journal's ``geometry`` event shows the mesh (and the true plate's points) in 3D."""
+    journal's ``geometry`` event shows the mesh (and the true plate's points) in 3D.
+
+    The result's own figure, needing no ground truth, is ``off_shape``: the share of the cloud
+    more than 10 mm from the completed shape (S*; a plate's clean scan has under 3 %, a bent
+    bracket's, a shape the network never learned, up to 21 %). Over ``max_off`` the cloud holds
+    something that is no plate (a view merged wrongly, noise): the files are written, for a look,
+    and this fails, naming it."""
 
     PORTS = (
         In("cloud", np.ndarray, doc="the merged views, plate frame"),
+        In("completed", np.ndarray, doc="S*, the completion of the cloud, plate frame"),
+        In("max_off", float, 0.3, "a larger share of the cloud off S* is no plate's scan"),
         In("output", str, "plate.ply", "where the mesh is written (from the working folder); its cloud beside it"),
         FIGURES,
     )
+
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return cls.check_range(ports, "max_off", 0.0, 1.0)
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         from scipy.spatial import cKDTree
@@ -65,6 +78,15 @@ class ReconstructMesh(CellAction):
                 chamfer_mm_sim=round(float(there + back) / 2 * 1e3, 3),
                 misplaced_sim=round(float(np.mean(off)), 4),
             )
+        if len(inputs["completed"]):
+            off = float(np.mean(cKDTree(inputs["completed"]).query(np.asarray(cloud.points))[0] > OFF_SHAPE))
+            self.measured.set(off_shape=round(off, 4))
+            if off > inputs["max_off"]:
+                self.feedback_message = (
+                    f"{off:.0%} of the merged cloud lies over {OFF_SHAPE * 1e3:g} mm from its completed shape "
+                    f"(> {inputs['max_off']:.0%}): it holds something that is no plate"
+                )
+                return False
         return True
 
     def picture(self, mesh, workpiece) -> dict[str, Any]:

@@ -33,6 +33,7 @@ NORMAL_RADIUS = 0.005  # m: the merged cloud's normals, for point-to-plane ICP
 SEEN_FROM = "each merged point's direction to the camera that saw it, plate frame (a solid part's faces)"
 FIT_DISTANCE = 0.004  # m: a view's point this close to the merged cloud fits it (beyond a plate's thickness)
 ICP_BETTER = 0.3  # a misregistered view fits the cloud this much better after ICP
+SPREAD_RADIUS, SPREAD_NEIGHBOURS = 0.005, 100  # m, points: a point's neighbours (all within 5 mm), for its spread
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,7 @@ class StartScan(Action):
         Out("directions", list, "the directions the views were seen from: none yet"),
         Out("hand_T_plate", "pinocchio.SE3", "the plate in the hand: identity"),
         Out("coverage", object, "the simulation's coverage: None yet"),
+        Out("completed", np.ndarray, "S*, the cloud's completion: none yet"),
         InOut("seen_from", np.ndarray, "{=}", "each merged point's direction to the camera that saw it: none yet"),
     )
 
@@ -81,6 +83,7 @@ class StartScan(Action):
         self.set("directions", [])
         self.set("hand_T_plate", pin.SE3.Identity())
         self.set("coverage", None)
+        self.set("completed", np.zeros((0, 3)))
         self.set("seen_from", np.zeros((0, 3)))
         return Status.SUCCESS
 
@@ -109,13 +112,16 @@ class KeepPlate(CellAction):
     (self filter), thinned to ``voxel``, in clusters (DBSCAN, 5 mm) of 30 points or more: stray
     points (the table's outliers above it) are no plate; an object in front of the plate within
     ``reach`` is kept with it. FAILURE when fewer than ``min_points``
-    are left (the arm hid the plate, or it is out of view)."""
+    are left (the arm hid the plate, or it is out of view), or when they spread more than
+    ``max_spread`` off their surface (:func:`surface_spread`; a sheet's is a few tenths of a
+    millimetre): a noisy capture merged would blur the shape for good, so the view is taken again."""
 
     PORTS = (
         In("view", View, doc="the capture"),
         In("reach", float, 0.3, "m: the plate lies within this of the hand"),
         In("voxel", float, 0.001, "m: the kept points are thinned to one a voxel this size"),
         In("min_points", int, 50, "fewer plate points than this is no view"),
+        In("max_spread", float, 0.0008, "m: plate points spreading more off their surface are too noisy to merge"),
         Out("points", np.ndarray, "the plate's points, hand frame (n x 3)"),
         FIGURES,
     )
@@ -126,6 +132,7 @@ class KeepPlate(CellAction):
             cls.check_range(ports, "reach", 0.0, 2.0, above=True)
             + cls.check_range(ports, "voxel", 0.0, 0.01, above=True)
             + cls.check_range(ports, "min_points", 1)
+            + cls.check_range(ports, "max_spread", 0.0, 0.1, above=True)
         )
 
     @functools.cached_property
@@ -151,6 +158,11 @@ class KeepPlate(CellAction):
             least = inputs["min_points"]
             self.feedback_message = f"only {len(kept)} plate points in capture {view.capture} (< {least})"
             return False
+        spread = surface_spread(kept)
+        self.measured.append("spread_mm", round(spread * 1e3, 3))
+        if spread > inputs["max_spread"]:
+            why = f"its points spread {spread * 1e3:.2f} mm off their surface (> {inputs['max_spread'] * 1e3:g} mm)"
+            return refused(self, view, f"{why}: too noisy to merge")
         return {"points": in_frame(kept, frame)}
 
 
@@ -161,27 +173,32 @@ class RegisterView(CellAction):
     share of its points within 4 mm of the cloud (a thin plate's two faces are as close), as
     registered and after ICP from there. When it fits less than ``min_fit`` and ICP fits it much
     better (by 0.3) the plate has moved in the hand, and this fails (with ``mismatch``, ICP's
-    correction) for the fallback to re-register it; a view of new surface fits little either way."""
+    correction) for the fallback to re-register it. A view that fits less than ``min_overlap``
+    either way is not the plate the cloud holds (something passed before the camera; the cloud
+    or the view is wrong): it is not merged, and this fails with no ``mismatch``, for the tree to
+    capture again. A view of new surface fits the cloud less, but no view of a plate seen before
+    shares almost nothing with it."""
 
     PORTS = (
         In("view", View, doc="the capture (its configuration)"),
         In("points", np.ndarray, doc="its plate points, hand frame"),
         In("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand (identity until it slips)"),
         In("min_fit", float, 0.5, "a view fitting the cloud less (and much better after ICP) is misregistered"),
+        In("min_overlap", float, 0.3, "a view fitting the cloud less, registered and after ICP, is not merged"),
         InOut("cloud", np.ndarray, doc="the merged views, plate frame"),
         InOut("directions", list, doc="the directions each view was seen from, plate frame"),
         InOut("seen_from", np.ndarray, "{=}", SEEN_FROM),
-        Out("mismatch", "pinocchio.SE3", "ICP's correction of a misregistered view (plate frame)"),
+        Out("mismatch", object, "ICP's correction of a misregistered view (pinocchio.SE3, plate frame); None: refused"),
         Out("coverage", object, "the simulation's coverage of the plate (sim only; None otherwise)"),
         FIGURES,
     )
 
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
-        return cls.check_range(ports, "min_fit", 0.0, 1.0)
+        return cls.check_range(ports, "min_fit", 0.0, 1.0) + cls.check_range(ports, "min_overlap", 0.0, 1.0)
 
-    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
-        hand_T_plate, cloud = inputs["hand_T_plate"], inputs["cloud"]
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | pin.SE3 | bool:
+        hand_T_plate, cloud, view = inputs["hand_T_plate"], inputs["cloud"], inputs["view"]
         points = transformed(inputs["points"], hand_T_plate.inverse())
         if len(cloud):
             correction, before, after = registration_check(points, cloud)
@@ -189,17 +206,20 @@ class RegisterView(CellAction):
             self.measured.append(
                 "registration", {"fit": round(before, 3), "fit_icp": round(after, 3), "turn_deg": round(turn, 2)}
             )
+            fits = f"fits the merged cloud {before:.2f} by the arm's kinematics, {after:.2f} by ICP"
+            if max(before, after) < inputs["min_overlap"]:
+                return refused(self, view, f"it {fits} (< {inputs['min_overlap']}): not the plate the cloud holds")
             if before < inputs["min_fit"] and after - before > ICP_BETTER:
                 self.feedback_message = (
-                    f"view {inputs['view'].capture} fits the merged cloud {before:.2f} by the arm's kinematics "
-                    f"(< {inputs['min_fit']}), {after:.2f} by ICP ({turn:.1f}°): the plate moved in the hand"
+                    f"view {view.capture} {fits} ({turn:.1f}°; < {inputs['min_fit']} as registered): "
+                    "the plate moved in the hand"
                 )
                 return correction
         return self.merged(inputs, points, hand_T_plate)
 
     def finish(self, result: Any) -> Status:
-        if isinstance(result, pin.SE3):  # misregistered: ICP's correction, for the fallback
-            self.set("mismatch", result)
+        if isinstance(result, pin.SE3) or result is False:  # misregistered (ICP's correction) or refused
+            self.set("mismatch", None if result is False else result)
             return Status.FAILURE
         return super().finish(result)
 
@@ -223,6 +243,26 @@ class RegisterView(CellAction):
             "coverage": coverage,
             "seen_from": seen_from,
         }
+
+
+def refused(node: CellAction, view: View, why: str) -> bool:
+    """Refuse a view, naming it and why (the node's message, the result's ``refused`` figure):
+    False, its work's FAILURE."""
+    node.feedback_message = f"capture {view.capture} not merged: {why}"
+    node.measured.append("refused", {"capture": view.capture, "why": why})
+    return False
+
+
+def surface_spread(points: np.ndarray) -> float:
+    """How far a view's points spread off the surface they sample (m): the median, over the
+    points, of the RMS distance of their neighbours (those within 5 mm) from those
+    neighbours' plane. The simulated camera's views of a sheet (0.2 mm of noise) spread 0.2–0.65
+    mm, their bends and edges included; a capture with 2 mm of noise 1.1 mm, with 5 mm 1.35 (the
+    1 mm voxels bound it)."""
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    cloud.estimate_covariances(o3d.geometry.KDTreeSearchParamHybrid(radius=SPREAD_RADIUS, max_nn=SPREAD_NEIGHBOURS))
+    least = np.linalg.eigvalsh(np.asarray(cloud.covariances))[:, 0]  # the variance across the local plane
+    return float(np.median(np.sqrt(np.clip(least, 0.0, None))))
 
 
 def scan_frame(scene, robot, q: np.ndarray) -> pin.SE3:
@@ -274,12 +314,13 @@ def simulated_coverage(cell, cloud: np.ndarray) -> float | None:
 class Reregister(RegisterView):
     """The fallback when a view disagrees with the merged cloud (the plate slipped in the hand):
     register it by ICP instead (``mismatch``), and from now on every view, by correcting
-    ``hand_T_plate``. Writes a ``reregister`` recovery event."""
+    ``hand_T_plate``. Writes a ``reregister`` recovery event. FAILURE, merging nothing, when
+    RegisterView refused the view (no ``mismatch``)."""
 
     PORTS = (
         In("view", View, doc="the capture (its configuration)"),
         In("points", np.ndarray, doc="its plate points, hand frame"),
-        In("mismatch", "pinocchio.SE3", doc="RegisterView's ICP correction (plate frame)"),
+        In("mismatch", object, doc="RegisterView's ICP correction (pinocchio.SE3, plate frame); None: refused"),
         InOut("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand, corrected"),
         InOut("cloud", np.ndarray, doc="the merged views, plate frame"),
         InOut("directions", list, doc="the directions each view was seen from, plate frame"),
@@ -288,8 +329,11 @@ class Reregister(RegisterView):
         FIGURES,
     )
 
-    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
+    def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
         mismatch, hand_T_plate = inputs["mismatch"], inputs["hand_T_plate"]
+        if mismatch is None:
+            self.feedback_message = f"capture {inputs['view'].capture} was refused, not misregistered"
+            return False
         points = transformed(inputs["points"], hand_T_plate.inverse())
         moved = transformed(points, mismatch)
         corrected = hand_T_plate * mismatch.inverse()
@@ -301,6 +345,8 @@ class Reregister(RegisterView):
         return {**self.merged(inputs, moved, corrected), "hand_T_plate": corrected}
 
     def finish(self, result: Any) -> Status:
+        if result is False:
+            return Status.FAILURE
         status = super().finish(result)
         recovery(self, "reregister", **self.details)
         return status
