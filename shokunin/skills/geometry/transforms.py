@@ -1,5 +1,6 @@
 """Small geometry the skills share: unit vectors, the rotation between two directions, rigid
-transforms of point arrays, and a mesh's triangle corners, normals and areas.
+transforms of point arrays, poses from 4 × 4 matrices, and a mesh's triangle corners, normals
+and areas.
 
 Poses are ``pin.SE3`` (``world_T_frame``: a point p in the frame is ``R p + t`` in the world);
 points are n × 3 arrays in metres. The point transforms use ``np.einsum`` rather than
@@ -50,6 +51,13 @@ def transformed(points: np.ndarray, pose: pin.SE3) -> np.ndarray:
 def in_frame(points: np.ndarray, pose: pin.SE3) -> np.ndarray:
     """``points`` (n × 3, world) in the frame of ``pose``: the inverse of :func:`transformed`."""
     return np.einsum("ji,nj->ni", np.ascontiguousarray(pose.rotation), points - pose.translation)
+
+
+def pose_from_matrix(matrix: np.ndarray) -> pin.SE3:
+    """The ``pin.SE3`` of a 4 × 4 homogeneous matrix (Open3D's registrations give those); the
+    inverse of ``pose.homogeneous``."""
+    matrix = np.asarray(matrix, dtype=float)
+    return pin.SE3(matrix[:3, :3].copy(), matrix[:3, 3].copy())
 
 
 def rigid(pose: pin.SE3, name: str = "pose") -> pin.SE3:
