@@ -22,6 +22,9 @@ workpiece turns ``angle_deg`` in the fingers) needs ``when: {capture: n}``: just
 metres, angles degrees. A fault fires once, and each firing is published on
 ``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` kinds fire in the
 simulated drive (``count``: its n-th set-point).
+
+The file's schema is :class:`FaultFile`: a model per driver and kind, whose fields are the kind's
+parameters with their types, ranges and defaults, and whose ``when`` the triggers it allows.
 """
 
 from __future__ import annotations
@@ -31,58 +34,237 @@ import math
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, Field, model_validator
+from pydantic_core import ErrorDetails, PydanticCustomError
 
 from shokunin.runtime.clock import Clock
-from shokunin.runtime.document import Item
 from shokunin.runtime.errors import LoadError, Problem
 from shokunin.runtime.loader import read_yaml_file
+from shokunin.schema import KEY_ERRORS, Schema, check, place, refused, tagged, worded
 
-
-@dataclass(frozen=True)
-class Param:
-    """A fault parameter: ``number`` (>= 0), ``angle`` (any sign), ``vector`` (3 numbers) or
-    ``name``; ``default`` None means required."""
-
-    type: str
-    default: Any = None
-
-
-def _number(default=None):
-    return Param("number", default)
-
-
+Number = worded(Annotated[float, Field(strict=True, ge=0)], "'{name}' must be a number >= 0, got {got}")
+# any sign; NaN is refused, as it compares false to -inf
+Angle = worded(Annotated[float, Field(strict=True, ge=-math.inf)], "'{name}' must be a number, got {got}")
+Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Vector = worded(tuple[Finite, Finite, Finite], "'{name}' must be a list of 3 numbers, got {got}")
+Name = worded(Annotated[str, Field(strict=True, min_length=1)], "'{name}' must be a name, got {got}")
+Count = worded(Annotated[int, Field(strict=True, ge=1)], "{name} must be a whole number of at least 1, got {got}")
+Index = worded(Annotated[int, Field(strict=True, ge=0)], "{name} must be a whole number of at least 0, got {got}")
+Seconds = worded(Annotated[float, Field(strict=True, ge=0)], "{name} must be a number >= 0, got {got}")
 ZERO3 = (0.0, 0.0, 0.0)
-OFFSET = {"translation": Param("vector", ZERO3), "rpy": Param("vector", ZERO3)}
-KINDS: dict[str, dict[str, dict[str, Param]]] = {
-    "arm": {"crash": {}, "stall": {"duration_s": _number(math.inf)}, "reject": {}},
-    "bus": {"delay": {"seconds": _number(), "duration_s": _number(math.inf)}, "drop": {}},
-    "scene": {
-        "surface_offset": OFFSET,
-        "machine_offset": OFFSET,
-        "pen_offset": {**OFFSET, "pen": Param("name", "")},
-        "plate_slip": {"angle_deg": Param("angle", 5.0)},
-    },
-    "ft": {
-        "lost_surface": {"radius": _number(0.01)},
-        "in_hand_slip": {"angle_deg": Param("angle", 8.0), "duration_s": _number(0.1), "torque_nm": _number(0.6)},
-        "blocked": {"height": _number(0.005)},
-        "noise": {"force_n": _number(2.0), "torque_nm": _number(0.05), "duration_s": _number(math.inf)},
-    },
-    "bender": {
-        "stall": {"duration_s": _number(0.5)},
-        "can_timeout": {"duration_s": _number(0.5)},
-        "can_error_frame": {"duration_s": _number(0.1)},
-        "heartbeat_lost": {},
-    },
-    "camera": {
-        "occlusion": {"radius": _number(0.03), "target": Param("vector", ())},
-        "noise": {"sigma_m": _number(0.002), "outliers": _number(0.02), "captures": _number(1)},
-        "drop": {},
-        "crash": {},
-    },
-}
 TRIGGERS = {"after_s": "after_s", "count": "count", "capture": "count", "stroke": "stroke"}
+
+
+class When(Schema):
+    """When a fault fires: exactly one of the trigger fields, ``point`` with ``stroke`` (the
+    workflow position). Each kind's ``when`` allows the triggers its driver can count."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def one_trigger(cls, value: Any) -> Any:
+        names = ", ".join(name for name in cls.model_fields if name != "point")
+        if not isinstance(value, dict) or not value or not set(value) <= {*cls.model_fields, "point"}:
+            raise PydanticCustomError("worded", f"'when' needs one of: {names} (with 'point', for a stroke)")
+        given = [name for name in value if name != "point"]
+        if len(given) != 1 or ("point" in value) != (given[0] == "stroke"):
+            raise PydanticCustomError("worded", f"'when' needs exactly one of: {names} ('point' goes with 'stroke')")
+        return value
+
+    def trigger(self) -> tuple[str, float, int]:
+        """``(trigger, at, point)``: capture counts as count."""
+        (name,) = self.model_fields_set - {"point"}
+        return TRIGGERS[name], float(getattr(self, name)), getattr(self, "point", 0)
+
+
+class AnyTrigger(When):
+    after_s: Seconds = None
+    count: Count = None
+    stroke: Index = None
+    point: Index = 0
+
+
+class CameraTrigger(When):
+    after_s: Seconds = None
+    count: Count = None
+    capture: Count = None
+    stroke: Index = None
+    point: Index = 0
+
+
+class StrokeTrigger(When):
+    stroke: Index = None
+    point: Index = 0
+
+
+class CaptureTrigger(When):
+    capture: Count = None
+
+
+class FaultSchema(Schema):
+    """One fault entry: a driver, a kind, its ``when`` and its parameters (the other fields)."""
+
+    when: AnyTrigger = Field(None, validate_default=True)
+
+    def fault(self, where: str) -> Fault:
+        trigger, at, point = self.when.trigger() if self.when is not None else ("start", 0.0, 0)
+        params = {name: value for name, value in self if name not in ("driver", "kind", "when")}
+        return Fault(self.driver, self.kind, trigger, at, params, where, point)
+
+
+class ArmFault(FaultSchema):
+    driver: Literal["arm"]
+
+
+class ArmCrash(ArmFault):
+    kind: Literal["crash"]
+
+
+class ArmStall(ArmFault):
+    kind: Literal["stall"]
+    duration_s: Number = math.inf
+
+
+class ArmReject(ArmFault):
+    kind: Literal["reject"]
+
+
+class BusFault(FaultSchema):
+    driver: Literal["bus"]
+
+
+class BusDelay(BusFault):
+    kind: Literal["delay"]
+    seconds: Number
+    duration_s: Number = math.inf
+
+
+class BusDrop(BusFault):
+    kind: Literal["drop"]
+
+
+class SceneFault(FaultSchema):
+    """How the true world differs from the planners': from the start, or when a stroke is reached."""
+
+    driver: Literal["scene"]
+    when: StrokeTrigger = None
+
+
+class SurfaceOffset(SceneFault):
+    kind: Literal["surface_offset"]
+    translation: Vector = ZERO3
+    rpy: Vector = ZERO3
+
+
+class MachineOffset(SurfaceOffset):
+    kind: Literal["machine_offset"]
+
+
+class PenOffset(SurfaceOffset):
+    kind: Literal["pen_offset"]
+    pen: Name = ""
+    when: refused("pen_offset takes no 'when': a pen settles in the fingers when it is grasped") = None
+
+
+class PlateSlip(SceneFault):
+    kind: Literal["plate_slip"]
+    angle_deg: Angle = 5.0
+    when: CaptureTrigger = Field(None, validate_default=True)  # just before that capture
+
+
+class FtFault(FaultSchema):
+    driver: Literal["ft"]
+
+
+class LostSurface(FtFault):
+    kind: Literal["lost_surface"]
+    radius: Number = 0.01
+
+
+class InHandSlip(FtFault):
+    kind: Literal["in_hand_slip"]
+    angle_deg: Angle = 8.0
+    duration_s: Number = 0.1
+    torque_nm: Number = 0.6
+
+
+class Blocked(FtFault):
+    kind: Literal["blocked"]
+    height: Number = 0.005
+
+
+class FtNoise(FtFault):
+    kind: Literal["noise"]
+    force_n: Number = 2.0
+    torque_nm: Number = 0.05
+    duration_s: Number = math.inf
+
+
+class BenderFault(FaultSchema):
+    """Fired in the simulated drive (``count``: its n-th set-point)."""
+
+    driver: Literal["bender"]
+
+
+class BenderStall(BenderFault):
+    kind: Literal["stall"]
+    duration_s: Number = 0.5
+
+
+class CanTimeout(BenderFault):
+    kind: Literal["can_timeout"]
+    duration_s: Number = 0.5
+
+
+class CanErrorFrame(BenderFault):
+    kind: Literal["can_error_frame"]
+    duration_s: Number = 0.1
+
+
+class HeartbeatLost(BenderFault):
+    kind: Literal["heartbeat_lost"]
+
+
+class CameraFault(FaultSchema):
+    driver: Literal["camera"]
+    when: CameraTrigger = Field(None, validate_default=True)
+
+
+class Occlusion(CameraFault):
+    kind: Literal["occlusion"]
+    radius: Number = 0.03
+    target: Vector = ()  # none: where the part is
+
+
+class CameraNoise(CameraFault):
+    kind: Literal["noise"]
+    sigma_m: Number = 0.002
+    outliers: Number = 0.02
+    captures: Number = 1
+
+
+class CameraDrop(CameraFault):
+    kind: Literal["drop"]
+
+
+class CameraCrash(CameraFault):
+    kind: Literal["crash"]
+
+
+FaultEntry = tagged(
+    "driver",
+    tagged("kind", ArmCrash, ArmStall, ArmReject),
+    tagged("kind", BusDelay, BusDrop),
+    tagged("kind", SurfaceOffset, MachineOffset, PenOffset, PlateSlip),
+    tagged("kind", LostSurface, InHandSlip, Blocked, FtNoise),
+    tagged("kind", BenderStall, CanTimeout, CanErrorFrame, HeartbeatLost),
+    tagged("kind", Occlusion, CameraNoise, CameraDrop, CameraCrash),
+)
+
+
+class FaultFile(BaseModel):
+    faults: list[FaultEntry]
 
 
 @dataclass
@@ -162,66 +344,45 @@ class FaultPlan:
 
 
 def load_faults(path: str | Path) -> FaultPlan:
-    """Read and check a fault file; LoadError lists every problem, with its place."""
+    """Read and check a fault file against :class:`FaultFile`; LoadError lists every problem, with its place."""
     doc = read_yaml_file(Path(path), "fault file")
-    problems: list[Problem] = []
-    faults: list[Fault] = []
-    entries = doc.value.get("faults") if isinstance(doc.value, dict) else None
-    if entries is None or not isinstance(entries.value, list):
+    file, errors = check(FaultFile, doc)
+    if file is not None:
+        entries = doc.value["faults"].value
+        return FaultPlan([entry.fault(str(item.loc)) for entry, item in zip(file.faults, entries)])
+    if any(len(error["loc"]) < 2 for error in errors):
         raise LoadError([Problem(doc.loc, "", "a fault file is a mapping with a list 'faults'")])
-    for index, entry in enumerate(entries.value):
-        fault = _fault(entry, f"faults[{index}]", problems)
-        if fault is not None:
-            faults.append(fault)
-    if problems:
-        raise LoadError(problems)
-    return FaultPlan(faults)
+    entries = doc.value["faults"].value
+    raise LoadError(
+        [
+            Problem(place(doc, error), f"faults[{error['loc'][1]}]", _message(error, entries[error["loc"][1]].plain()))
+            for error in errors
+        ]
+    )
 
 
-def _fault(entry: Item, where: str, problems: list[Problem]) -> Fault | None:
-    def problem(item: Item, message: str) -> None:
-        problems.append(Problem(item.loc, where, message))
-
-    if not isinstance(entry.value, dict):
-        problem(entry, "a fault is a mapping {driver, kind, when, parameters}")
-        return None
-    fields = entry.value
-    driver, kind = (fields.get(name) for name in ("driver", "kind"))
-    if driver is None or kind is None:
-        problem(entry, "a fault needs 'driver' and 'kind'")
-        return None
-    for item in (driver, kind):
-        if not isinstance(item.value, str):
-            problem(item, f"'driver' and 'kind' are names, got {item.plain()!r}")
-            return None
-    if driver.value not in KINDS:
-        close = _closest(str(driver.value), list(KINDS))
-        problem(driver, f"unknown driver {driver.value!r}" + (f" (expected {close})" if close else ""))
-        return None
-    kinds = KINDS[driver.value]
-    if kind.value not in kinds:
-        problem(kind, f"unknown kind {kind.value!r} for {driver.value} (expected one of: {', '.join(kinds)})")
-        return None
-    if driver.value == "scene" and kind.value == "pen_offset" and "when" in fields:
-        problem(fields["when"], "pen_offset takes no 'when': a pen settles in the fingers when it is grasped")
-        return None
-    when = _trigger(driver.value, kind.value, fields.get("when"), entry, problem)
-    params = {}
-    for name, param in kinds[kind.value].items():
-        item = fields.get(name)
-        if item is None and param.default is None:
-            problem(entry, f"{driver.value} {kind.value} needs '{name}'")
-        elif item is None:
-            params[name] = param.default
-        else:
-            params[name] = _parameter(param, name, item, problem)
-    unknown = [name for name in fields if name not in ("driver", "kind", "when", *kinds[kind.value])]
-    for name in unknown:
-        problem(Item(None, entry.key_loc(name)), f"unknown option {name!r} for {driver.value} {kind.value}")
-    if when is None or unknown or len(params) < len(kinds[kind.value]) or any(v is None for v in params.values()):
-        return None
-    trigger, at, point = when
-    return Fault(driver.value, kind.value, trigger, at, params, str(entry.loc), point)
+def _message(error: ErrorDetails, entry: Any) -> str:
+    """A fault entry's error in the file's words: a field's own (its type's), or what no field owns."""
+    kind, loc = error["type"], error["loc"]
+    fault = f"{entry.get('driver')} {entry.get('kind')}" if isinstance(entry, dict) else ""
+    if kind == "union_tag_not_found":
+        return "a fault needs 'driver' and 'kind'"
+    if kind == "union_tag_invalid":
+        name = error["ctx"]["discriminator"].strip("'")
+        tag, expected = entry[name], error["ctx"]["expected_tags"].replace("'", "").split(", ")
+        if not isinstance(tag, str):
+            return f"'driver' and 'kind' are names, got {tag!r}"
+        if name == "driver":
+            close = _closest(tag, expected)
+            return f"unknown driver {tag!r}" + (f" (expected {close})" if close else "")
+        return f"unknown kind {tag!r} for {entry['driver']} (expected one of: {', '.join(expected)})"
+    if kind == "missing":
+        return f"{fault} needs '{loc[-1]}'"
+    if kind in KEY_ERRORS:
+        return f"unknown option {loc[-1]!r} for {fault}"
+    if len(loc) == 2:
+        return "a fault is a mapping {driver, kind, when, parameters}"
+    return error["msg"]
 
 
 def _closest(name: str, options: list[str]) -> str | None:
@@ -232,69 +393,3 @@ def _closest(name: str, options: list[str]) -> str | None:
 
     best = max(options, key=likeness)
     return best if likeness(best)[0] >= 0.6 else None
-
-
-def _trigger(driver: str, kind: str, when: Item | None, entry: Item, problem) -> tuple[str, float, int] | None:
-    """``(trigger, at, point)`` of a fault's ``when``; None after reporting a problem."""
-    slip = driver == "scene" and kind == "plate_slip"  # the workpiece turns in the hand at a capture
-    if driver == "scene" and when is None and not slip:
-        return "start", 0.0, 0
-    if slip:
-        names = ["capture"]
-    elif driver == "scene":
-        names = ["stroke"]
-    else:
-        names = [name for name in TRIGGERS if name != "capture" or driver == "camera"]
-    value = when.value if when is not None else None
-    if not isinstance(value, dict) or not value or not set(value) <= {*names, "point"}:
-        problem(when or entry, f"'when' needs one of: {', '.join(names)} (with 'point', for a stroke)")
-        return None
-    given = [name for name in names if name in value]
-    if len(given) != 1 or ("point" in value) != (given[0] == "stroke"):
-        problem(when, f"'when' needs exactly one of: {', '.join(names)} ('point' goes with 'stroke')")
-        return None
-    name = given[0]
-    whole = name in ("count", "capture", "stroke")
-    checked = [(name, value[name])] + ([("point", value["point"])] if name == "stroke" else [])
-    for field_name, item in checked:
-        number = item.value
-        least = 1 if field_name in ("count", "capture") else 0
-        if (
-            isinstance(number, bool)
-            or not isinstance(number, (int, float))
-            or (whole and not isinstance(number, int))
-            or number < least
-        ):
-            expected = f"a whole number of at least {least}" if whole else "a number >= 0"
-            problem(item, f"{field_name} must be {expected}, got {number!r}")
-            return None
-    return TRIGGERS[name], float(value[name].value), int(value["point"].value) if name == "stroke" else 0
-
-
-def _parameter(param: Param, name: str, item: Item, problem) -> Any:
-    """A checked parameter value; None after reporting a problem."""
-    value = item.value
-    if param.type == "name":
-        if isinstance(value, str) and value:
-            return value
-        problem(item, f"'{name}' must be a name, got {item.plain()!r}")
-        return None
-    if param.type == "vector":
-        numbers = value if isinstance(value, list) else []
-        if len(numbers) == 3 and all(
-            isinstance(v.value, (int, float)) and not isinstance(v.value, bool) and math.isfinite(v.value)
-            for v in numbers
-        ):
-            return tuple(float(v.value) for v in numbers)
-        problem(item, f"'{name}' must be a list of 3 numbers, got {item.plain()!r}")
-        return None
-    signed = param.type == "angle"
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or math.isnan(value)
-        or (not signed and value < 0)
-    ):
-        problem(item, f"'{name}' must be a number{'' if signed else ' >= 0'}, got {value!r}")
-        return None
-    return float(value)
