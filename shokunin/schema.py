@@ -28,15 +28,19 @@ class Schema(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-def worded(kind: Any, message: str) -> Any:
-    """``kind`` whose every error reads ``message``, formatted with ``{name}`` (the field's) and
+def worded(kind: Any, message: str, whole: bool = True) -> Any:
+    """``kind`` whose errors read ``message``, formatted with ``{name}`` (the field's) and
     ``{got}`` (the value's repr): one sentence per field, as a person wrote the value, rather
-    than pydantic's one per failed constraint."""
+    than pydantic's one per failed constraint. ``whole``: every error inside the value reads so
+    (a vector of 3 numbers); else only those of the value itself, not being a mapping or a list,
+    and its fields' and items' errors are their own."""
 
     def check(value: Any, handler: Any, info: Any) -> Any:
         try:
             return handler(value)
-        except ValidationError:
+        except ValidationError as exc:
+            if not whole and any(error["loc"] for error in exc.errors()):
+                raise
             raise PydanticCustomError("worded", message, {"name": info.field_name, "got": repr(value)}) from None
 
     return Annotated[kind, WrapValidator(check)]
@@ -56,10 +60,11 @@ def tagged(tag: str, *members: Any) -> Any:
     return Annotated[Union[members], Field(discriminator=tag)]  # noqa: UP007 - X | Y has no form for a tuple
 
 
-def check(model: type[Model], item: Item) -> tuple[Model | None, list[ErrorDetails]]:
-    """``item`` as an instance of ``model``, or None and every error found."""
+def check(model: type[Model], item: Item, context: Any = None) -> tuple[Model | None, list[ErrorDetails]]:
+    """``item`` as an instance of ``model``, or None and every error found; ``context`` is the
+    validators' (``info.context``: a file's folder)."""
     try:
-        return model.model_validate(item.plain()), []
+        return model.model_validate(item.plain(), context=context), []
     except ValidationError as exc:
         return None, exc.errors()
 

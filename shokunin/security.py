@@ -26,16 +26,19 @@ import ipaddress
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import AfterValidator, ConfigDict, Field, ValidationInfo
+from pydantic_core import ErrorDetails, PydanticCustomError
 
 from shokunin.runtime.document import Item
-from shokunin.runtime.errors import LoadError, Problem
+from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.loader import display_path, read_yaml_file
+from shokunin.schema import KEY_ERRORS, Schema, check, place, walk, worded
 
-ROLES = ("command", "watch", "serve")
-FIELDS = ("tls", "user", "password", "password_file", "users", "access")
 SECURE_PROTOCOLS = ("tls",)  # endpoints whose links the certificates protect
 EVERY_DEVICE = "*"
+GRANT = "a grant is a mapping {names: [...], may: command|watch|serve, devices: [...]}"
 
 # What a peer of each role may send to this one (ingress) and be sent (egress), as zenoh's
 # access-control messages. Nobody but a drivers process declares queryables or puts states, and a
@@ -55,13 +58,68 @@ _EVERYTHING = [
 ]
 
 
-@dataclass(frozen=True)
-class Grant:
-    """Peers ``names`` may ``may`` (one of ROLES) on ``devices`` (``("*",)``: all)."""
+Text = Annotated[str, Field(strict=True, min_length=1)]
+Name = Annotated[Text, Field(pattern="^[^/]*$")]  # no "/": a name is one level of a key
+Names = worded(Annotated[tuple[Name, ...], Field(min_length=1)], "'{name}' is a non-empty list of names")
 
-    names: tuple[str, ...]
-    may: str
-    devices: tuple[str, ...] = (EVERY_DEVICE,)
+
+def in_folder(label: str) -> Any:
+    """A file name, relative to the security file's folder (the validation's ``context``), of a
+    file that exists, as its path."""
+
+    def found(name: str, info: ValidationInfo) -> Path:
+        path = info.context["folder"] / name
+        if not path.is_file():
+            raise PydanticCustomError("worded", f"{label.format(name=info.field_name)}: no file {display_path(path)}")
+        return path
+
+    return Annotated[worded(Text, f"{label} is a non-empty string"), AfterValidator(found)]
+
+
+def read_password(name: str, info: ValidationInfo) -> str:
+    """The password a ``password_file`` holds (never quoted in an error)."""
+    try:
+        password = (info.context["folder"] / name).read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PydanticCustomError("worded", f"cannot read the password file: {type(exc).__name__}") from None
+    if not password:
+        raise PydanticCustomError("worded", "the password file is empty")
+    return password
+
+
+class Grant(Schema):
+    """Peers ``names`` may ``may`` on ``devices`` (``("*",)``: all)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    names: Names
+    may: worded(Literal["command", "watch", "serve"], "'may' is one of command, watch, serve, got {got}")
+    devices: Names = (EVERY_DEVICE,)
+
+
+class Tls(Schema):
+    """The PEM files of mutual TLS (other keys are zenoh's business, not read)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    ca: in_folder("tls.{name}")
+    certificate: in_folder("tls.{name}")
+    key: in_folder("tls.{name}")
+
+
+class SecurityFile(Schema):
+    """A bus security file; exactly one of ``password`` and ``password_file`` (:func:`load_security`)."""
+
+    tls: worded(Tls, "needs 'tls': {ca, certificate, key} (PEM files)", whole=False) = Field(
+        None, validate_default=True
+    )
+    user: worded(Text, "'{name}' is a non-empty string")
+    password: worded(Text, "'{name}' is a non-empty string") = None
+    password_file: Annotated[worded(Text, "'{name}' is a non-empty string"), AfterValidator(read_password)] = None
+    users: in_folder("'{name}'") = None
+    access: worded(
+        tuple[worded(Grant, GRANT, whole=False), ...], "'access' is a list of grants {names, may, devices}", whole=False
+    ) = ()
 
 
 @dataclass(frozen=True)
@@ -135,110 +193,36 @@ def _rules(grant: Grant) -> list[dict[str, Any]]:
 
 
 def load_security(path: str | Path) -> BusSecurity:
-    """Read and check a bus security file; LoadError names each problem and its place. Never
-    quotes a password."""
+    """Read and check a bus security file against :class:`SecurityFile`; LoadError names each
+    problem and its place. Never quotes a password."""
     path = Path(path)
     doc = read_yaml_file(path, "the bus security file")
-    problems: list[Problem] = []
-
-    def problem(item: Item, message: str) -> None:
-        problems.append(Problem(item.loc, "", message))
-
     if not isinstance(doc.value, dict):
         raise LoadError([Problem(doc.loc, "", "a bus security file is a mapping (tls, user, password_file, ...)")])
-    fields = doc.value
-    for name in fields:
-        if name not in FIELDS:
-            problems.append(
-                Problem(doc.key_loc(name), "", f"unknown field {name!r} (expected one of: {', '.join(FIELDS)})")
-            )
-    folder = path.parent
-
-    def text(item: Item | None, what: str) -> str | None:
-        if item is None:
-            problem(doc, f"needs {what}")
-            return None
-        if not isinstance(item.value, str) or not item.value:
-            problem(item, f"{what} is a non-empty string")
-            return None
-        return item.value
-
-    def file(item: Item | None, what: str) -> Path | None:
-        name = text(item, what)
-        if name is None:
-            return None
-        found = folder / name
-        if not found.is_file():
-            problem(item, f"{what}: no file {display_path(found)}")
-            return None
-        return found
-
-    tls = fields.get("tls")
-    ca = certificate = key = None
-    if tls is None or not isinstance(tls.value, dict):
-        problem(tls or doc, "needs 'tls': {ca, certificate, key} (PEM files)")
-    else:
-        ca, certificate, key = (file(tls.value.get(name), f"tls.{name}") for name in ("ca", "certificate", "key"))
-    user = text(fields.get("user"), "'user'")
-    password = _password(fields, folder, doc, problem)
-    users = file(fields["users"], "'users'") if "users" in fields else None
-    access = _access(fields.get("access"), problem)
+    file, errors = check(SecurityFile, doc, {"folder": path.parent})
+    problems = [Problem(*_problem(doc, error)) for error in errors]
+    if sum(name in doc.value for name in ("password", "password_file")) != 1:
+        problems.append(Problem(doc.loc, "", "needs one of 'password' and 'password_file'"))
     if problems:
         raise LoadError(problems)
-    return BusSecurity(ca, certificate, key, user, password, users, access, display_path(path))
+    tls = file.tls
+    password = file.password or file.password_file
+    return BusSecurity(
+        tls.ca, tls.certificate, tls.key, file.user, password, file.users, file.access, display_path(path)
+    )
 
 
-def _password(fields: dict[str, Item], folder: Path, doc: Item, problem) -> str | None:
-    given = [name for name in ("password", "password_file") if name in fields]
-    if len(given) != 1:
-        problem(doc, "needs one of 'password' and 'password_file'")
-        return None
-    item = fields[given[0]]
-    if not isinstance(item.value, str) or not item.value:
-        problem(item, f"'{given[0]}' is a non-empty string")
-        return None
-    if given[0] == "password":
-        return item.value
-    try:
-        password = (folder / item.value).read_text(encoding="utf-8").strip()
-    except (OSError, UnicodeDecodeError) as exc:
-        problem(item, f"cannot read the password file: {type(exc).__name__}")
-        return None
-    if not password:
-        problem(item, "the password file is empty")
-        return None
-    return password
-
-
-def _access(item: Item | None, problem) -> tuple[Grant, ...]:
-    if item is None:
-        return ()
-    if not isinstance(item.value, list):
-        problem(item, "'access' is a list of grants {names, may, devices}")
-        return ()
-    grants = []
-    for entry in item.value:
-        fields = entry.value if isinstance(entry.value, dict) else None
-        if fields is None or set(fields) - {"names", "may", "devices"} or not {"names", "may"} <= set(fields):
-            problem(entry, "a grant is a mapping {names: [...], may: command|watch|serve, devices: [...]}")
-            continue
-        names = _names(fields["names"], "names", problem)
-        devices = _names(fields["devices"], "devices", problem) if "devices" in fields else (EVERY_DEVICE,)
-        may = fields["may"]
-        if may.value not in ROLES:
-            problem(may, f"'may' is one of {', '.join(ROLES)}, got {may.plain()!r}")
-            continue
-        if names and devices:
-            grants.append(Grant(names, may.value, devices))
-    return tuple(grants)
-
-
-def _names(item: Item, what: str, problem) -> tuple[str, ...]:
-    values = item.value if isinstance(item.value, list) else None
-    if not values or not all(isinstance(v.value, str) and v.value and "/" not in v.value for v in values):
-        problem(item, f"'{what}' is a non-empty list of names")
-        return ()
-    return tuple(v.value for v in values)
+def _problem(doc: Item, error: ErrorDetails) -> tuple[Location, str, str]:
+    """Where an error is and what it says: a field's words, or what no field owns."""
+    loc, kind = error["loc"], error["type"]
+    if loc[0] == "access" and len(loc) == 3 and kind in ("missing", *KEY_ERRORS):
+        return walk(doc, loc[:2]).loc, "", GRANT
+    if kind == "missing":
+        return doc.loc, "", "needs " + (f"tls.{loc[1]}" if len(loc) == 2 else f"'{loc[0]}'")
+    if kind in KEY_ERRORS:
+        fields = ", ".join(SecurityFile.model_fields)
+        return place(doc, error), "", f"unknown field {loc[0]!r} (expected one of: {fields})"
+    return place(doc, error), "", error["msg"]
 
 
 def is_loopback(endpoint: str) -> bool:
