@@ -8,14 +8,16 @@ module adds what BehaviorTree.CPP users expect and py_trees leaves out:
   read and write them, whether they hold a literal or a blackboard entry;
 - a path from the root, naming the node in errors and in the journal;
 - status changes reported as they happen, so the journal has one event per change, in order,
-  including the halts that py_trees performs without ticking the node.
+  including the halts that py_trees performs without ticking the node;
+- BT.CPP 4's pre- and post-conditions (``_skipIf``, ``_while``, ``_onSuccess`` …), a
+  :class:`Conditioned` wrapper round the node's tick and stop, and its SKIPPED status.
 """
 
 from __future__ import annotations
 
 import abc
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, ClassVar
 
 import py_trees
@@ -154,59 +156,12 @@ class Node:
             raise ScriptError(f"{self.path}: {label} {script.text!r}: {exc}") from None
 
     def add_conditions(self, conditions: dict[str, Script]) -> None:
-        """BT.CPP 4's pre- and post-conditions (``PRE_CONDITIONS``, ``POST_CONDITIONS``), wrapped
-        round this node's own tick and stop: a pre-condition that holds as the node starts
-        decides its status without ticking it (``_while``: skipped when it does not hold, and
-        halted and skipped if it stops holding while the node runs); the post-condition scripts
-        run as it finishes (before its parent sees the result) or, ``_onHalted``, when it is
-        halted."""
-        tick, stop = self.tick, self.stop
-        checks = [(name, conditions[name], status) for name, status in PRE_CONDITIONS.items() if name in conditions]
-        keep_while = conditions.get("_while")
-        posts = {
-            status: [(name, conditions[name]) for name in (POST_CONDITIONS[status], "_post") if name in conditions]
-            for status in POST_CONDITIONS
-        }
-        has_posts = any(posts.values())
-
-        def finished() -> None:  # a node that just returned SUCCESS or FAILURE
-            for name, script in posts.get(self.status, ()):
-                self._run(script, name, False)
-
-        def conditioned_tick():
-            self.skipped = False
-            verdict = None
-            if self.status != Status.RUNNING:
-                for name, script, status in checks:
-                    if self._run(script, name, True):
-                        verdict = status
-                        break
-            if verdict is None and keep_while is not None and not self._run(keep_while, "_while", True):
-                verdict = SKIPPED  # not started, or halted: _while is checked while the node runs too
-            if verdict is SKIPPED:
-                self.skip()
-                yield self
-            elif verdict is not None:
-                self.status = verdict
-                finished()
-                yield self
-            elif not has_posts:
-                yield from tick()
-            else:
-                for node in tick():
-                    if node is self:
-                        finished()  # before the parent sees the result
-                    yield node
-
-        def conditioned_stop(new_status: Status) -> None:
-            halted = new_status == Status.INVALID and self.status == Status.RUNNING
-            stop(new_status)
-            if halted:
-                self._run(conditions["_onHalted"], "_onHalted", False)
-
-        self.tick = conditioned_tick
-        if "_onHalted" in conditions:
-            self.stop = conditioned_stop
+        """Put this node under BT.CPP 4's pre- and post-conditions (:class:`Conditioned`): its
+        ``tick``, and with ``_onHalted`` its ``stop``, become the wrapper's, which run its own."""
+        conditioned = Conditioned(self, conditions)
+        self.tick = conditioned.tick
+        if conditioned.on_halted is not None:
+            self.stop = conditioned.stop
 
     def skip(self) -> None:
         """End this tick SKIPPED: halted first if it was running, then INVALID (BT.CPP keeps a
@@ -235,6 +190,72 @@ class Node:
         if not accepts(value, expected):
             raise PortError(f"{self.path}: port '{port}' expects {type_name(expected)}, got {type(value).__name__}")
         self._blackboard.write(binding.key, value)
+
+
+class Conditioned:
+    """A node under BT.CPP 4's pre- and post-conditions, run as BT.CPP runs them round a tick.
+
+    As the node starts, the first pre-condition that holds (``PRE_CONDITIONS``, in order) decides
+    its status without ticking it; ``_while`` skips it when it does not hold, and halts and skips
+    it if it stops holding while the node runs. Otherwise the node ticks, and as it finishes
+    (before its parent sees the result) the post-condition scripts run (``POST_CONDITIONS``, then
+    ``_post``). Halted while running, the node stops, then ``_onHalted`` runs.
+
+    The wrapper's :meth:`tick` and :meth:`stop` stand in for the node's (:meth:`Node.add_conditions`),
+    so every parent that ticks or halts the node goes through them."""
+
+    def __init__(self, node: Node, conditions: dict[str, Script]):
+        self.node = node
+        self.node_tick, self.node_stop = node.tick, node.stop
+        self.pre = [(name, conditions[name], status) for name, status in PRE_CONDITIONS.items() if name in conditions]
+        self.keep_while = conditions.get("_while")
+        self.post = {
+            status: [(name, conditions[name]) for name in (POST_CONDITIONS[status], "_post") if name in conditions]
+            for status in POST_CONDITIONS
+        }
+        self.has_post = any(self.post.values())
+        self.on_halted = conditions.get("_onHalted")
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        node = self.node
+        node.skipped = False
+        verdict = self.verdict()
+        if verdict is SKIPPED:
+            node.skip()
+            yield node
+        elif verdict is not None:
+            node.status = verdict
+            self.finished()
+            yield node
+        elif not self.has_post:
+            yield from self.node_tick()
+        else:
+            for behaviour in self.node_tick():
+                if behaviour is node:
+                    self.finished()  # before the parent sees the result
+                yield behaviour
+
+    def verdict(self) -> Any:
+        """The status the pre-conditions decide (SKIPPED included), or None: the node ticks."""
+        node = self.node
+        if node.status != Status.RUNNING:
+            for name, script, status in self.pre:
+                if node._run(script, name, True):
+                    return status
+        if self.keep_while is not None and not node._run(self.keep_while, "_while", True):
+            return SKIPPED  # not started, or halted: _while is checked while the node runs too
+        return None
+
+    def finished(self) -> None:
+        """The post-conditions of the status the node just finished with."""
+        for name, script in self.post.get(self.node.status, ()):
+            self.node._run(script, name, False)
+
+    def stop(self, new_status: Status) -> None:
+        halted = new_status == Status.INVALID and self.node.status == Status.RUNNING
+        self.node_stop(new_status)
+        if halted:
+            self.node._run(self.on_halted, "_onHalted", False)
 
 
 class Action(Node, py_trees.behaviour.Behaviour):
