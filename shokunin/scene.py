@@ -4,7 +4,8 @@ A scene file says what the cell holds and where; planners build their collision 
 and the simulated drivers their *true* world (which the ``scene`` faults make differ from what
 the planners are given). Lengths are metres unless the file says ``units: mm``; angles in
 ``rpy`` are degrees (roll, pitch, yaw about fixed x, y, z). The robot's base is the world origin.
-Problems are reported like a tree file's: every one, with file, line and column.
+Problems are reported like a tree file's: every one, with file, line and column. The file's
+schema is :class:`SceneFile`.
 
 ```yaml
 scene: cylinder
@@ -40,14 +41,17 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import AfterValidator, Field, ValidationInfo, field_validator, model_validator
+from pydantic_core import ErrorDetails, PydanticCustomError
 
 from shokunin import lazy
 from shokunin.runtime.document import Item, read_yaml
 from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.loader import PACKAGE_DIR, display_path
+from shokunin.schema import KEY_ERRORS, Schema, check, error_at, fields_of, place, walk, worded
 from shokunin.skills.geometry.camera import Camera  # the scene's camera: pose world_T_camera, z ahead, x right, y down
 
 pin = lazy.load("pinocchio")
@@ -222,7 +226,14 @@ def load_scene(scene: str | Path, arm: str | None = None, part: str | None = Non
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise LoadError([Problem(Location(display_path(path)), "", f"cannot read scene: {exc}")]) from None
-    loaded = _SceneReader(path).read(read_yaml(text, display_path(path)))
+    doc = read_yaml(text, display_path(path))
+    units = doc.value.get("units") if isinstance(doc.value, dict) else None
+    scale = UNITS.get(units.value, 1.0) if units is not None and isinstance(units.value, str) else 1.0
+    file, errors = check(SceneFile, doc, {"scale": scale, "folder": path.parent.resolve()})
+    problems = [_problem(doc, error) for error in errors] + _second_names(doc)
+    if problems:
+        raise LoadError(problems)
+    loaded = file.build(path)
     if arm is not None:
         loaded.arm = arm
     if part:
@@ -232,299 +243,288 @@ def load_scene(scene: str | Path, arm: str | None = None, part: str | None = Non
     return loaded
 
 
-class _SceneReader:
-    def __init__(self, path: Path):
-        self.path = path
-        self.problems: list[Problem] = []
-        self.scale = 1.0
+def _metres(value: float, info: ValidationInfo) -> float:
+    return value * info.context["scale"]
 
-    def problem(self, item: Item, where: str, message: str) -> None:
-        self.problems.append(Problem(item.loc, where, message))
 
-    def fields(
-        self, item: Item, where: str, allowed: tuple[str, ...], required: tuple[str, ...] = ()
-    ) -> dict[str, Item] | None:
-        if not isinstance(item.value, dict):
-            self.problem(item, where, f"expected a mapping with {', '.join(allowed)}")
-            return None
-        for name in item.value:
-            if name not in allowed:
-                close = difflib.get_close_matches(str(name), allowed, n=1)
-                hint = f" (expected {close[0]})" if close else f" (expected one of: {', '.join(allowed)})"
-                self.problem(Item(None, item.key_loc(name)), where, f"unknown key {name!r}{hint}")
-        for name in required:
-            if name not in item.value:
-                self.problem(item, where, f"missing {name!r}")
-        return {k: v for k, v in item.value.items() if k in allowed}
+def _within_the_hand(opening: float) -> float:
+    if not 0 <= opening <= 0.05:
+        raise PydanticCustomError("worded", "must be between 0 and the Hand-E's 50 mm")
+    return opening
 
-    def number(self, item: Item, where: str, length: bool = True, positive: bool = False) -> float | None:
-        value = item.value
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-            self.problem(item, where, f"expected a number, got {value!r}")
-            return None
-        if positive and value <= 0:
-            self.problem(item, where, f"must be positive, got {value!r}")
-            return None
-        return float(value) * (self.scale if length else 1.0)
 
-    def vector(
-        self, item: Item, where: str, size: int, length: bool = True, positive: bool = False
-    ) -> np.ndarray | None:
-        if not isinstance(item.value, list) or len(item.value) != size:
-            self.problem(item, where, f"expected a list of {size} numbers, got {item.plain()!r}")
-            return None
-        values = [self.number(v, where, length, positive) for v in item.value]
-        return None if any(v is None for v in values) else np.array(values)
+def _known_material(material: Any) -> Any:
+    """How a part looks to the camera: one of the scanner's materials, or "" (matte)."""
+    from shokunin.skills.geometry.scanner import MATERIALS
 
-    def pose(self, item: Item | None, where: str) -> pin.SE3:
-        if item is None:
-            return pin.SE3.Identity()
-        found = self.fields(item, where, ("xyz", "rpy")) or {}
-        xyz = self.vector(found["xyz"], f"{where}.xyz", 3) if "xyz" in found else np.zeros(3)
-        rpy = self.vector(found["rpy"], f"{where}.rpy", 3, length=False) if "rpy" in found else np.zeros(3)
-        if xyz is None or rpy is None:
-            return pin.SE3.Identity()
-        return pin.SE3(pin.rpy.rpyToMatrix(*np.radians(rpy)), xyz)
+    if material and (not isinstance(material, str) or material not in MATERIALS):
+        raise PydanticCustomError("worded", f"unknown material {material!r} ({', '.join(MATERIALS)})")
+    return material
 
-    def shape(self, found: dict[str, Item], where: str, item: Item) -> Shape | None:
-        kinds = [k for k in SHAPES if k in found]
-        if len(kinds) != 1:
-            self.problem(item, where, f"needs exactly one shape: {', '.join(SHAPES)}")
-            return None
-        kind, spec = kinds[0], found[kinds[0]]
-        at = f"{where}.{kind}"
-        if kind == "box":
-            size = self.vector(spec, at, 3, positive=True)
-            return None if size is None else Shape("box", dict(zip("xyz", size)))
-        if kind == "mesh":
-            mesh = self.fields(spec, at, ("file", "scale"), ("file",))
-            if mesh is None or "file" not in mesh:
-                return None
-            folder = self.path.parent.resolve()
-            file = (folder / str(mesh["file"].value)).resolve()
-            if not file.is_relative_to(folder):  # like a tree's subtree files: nothing outside is read
-                self.problem(mesh["file"], at, f"mesh file {mesh['file'].value} is outside the scene's folder {folder}")
-                return None
-            if not file.is_file():
-                self.problem(mesh["file"], at, f"mesh file not found: {mesh['file'].value}")
-                return None
-            scale = self.number(mesh["scale"], f"{at}.scale", length=False, positive=True) if "scale" in mesh else 1.0
-            if scale is None:
-                return None
-            if (wrong := mesh_problem(file, scale)) is not None:
-                self.problem(mesh["file"], at, f"{mesh['file'].value}: {wrong}")
-                return None
-            return Shape("mesh", {"file": file, "scale": scale})
-        keys = {"cylinder": ("radius", "length"), "sphere": ("radius",), "sphere_cap": ("radius", "height")}[kind]
-        sizes = self.fields(spec, at, keys, keys)
-        if sizes is None or any(k not in sizes for k in keys):
-            return None
-        values = {k: self.number(sizes[k], f"{at}.{k}", positive=True) for k in keys}
-        if any(v is None for v in values.values()):
-            return None
-        if kind == "sphere_cap" and values["height"] > 2 * values["radius"]:
-            self.problem(spec, at, "a cap's height cannot exceed its sphere's diameter")
-            return None
-        return Shape(kind, values)
 
-    def placed(
-        self, item: Item, where: str, extra: tuple[str, ...] = ()
-    ) -> tuple[dict[str, Item], Shape | None, pin.SE3] | None:
-        found = self.fields(item, where, ("name", "pose", *SHAPES, *extra))
-        if found is None:
-            return None
-        return found, self.shape(found, where, item), self.pose(found.get("pose"), f"{where}.pose")
+Number = worded(Annotated[float, Field(strict=True, allow_inf_nan=False)], "expected a number, got {got}")
+Positive = worded(Annotated[Number, Field(gt=0)], "must be positive, got {got}")
+Length = Annotated[Number, AfterValidator(_metres)]  # in the file's units, read as metres
+Size = Annotated[Positive, AfterValidator(_metres)]
 
-    def read(self, doc: Item) -> Scene:
-        top = (
-            self.fields(
-                doc,
-                "",
-                ("scene", "units", "robot", "objects", "pens", "camera", "regions", "held", "placed", "wire"),
-                ("scene",),
-            )
-            or {}
-        )
-        if "units" in top:
-            if top["units"].value in UNITS:
-                self.scale = UNITS[top["units"].value]
-            else:
-                self.problem(top["units"], "units", f"expected m or mm, got {top['units'].value!r}")
-        scene_id = top["scene"].value if "scene" in top and isinstance(top["scene"].value, str) else self.path.stem
-        scene = Scene(scene_id, self.path)
-        if "robot" in top:
-            robot = self.fields(top["robot"], "robot", ("arm", "gripper_opening")) or {}
-            if "arm" in robot:
-                if robot["arm"].value in ARMS:
-                    scene.arm = robot["arm"].value
-                else:
-                    self.problem(
-                        robot["arm"],
-                        "robot.arm",
-                        f"unknown arm {robot['arm'].value!r} (expected one of: {', '.join(ARMS)})",
-                    )
-            if "gripper_opening" in robot:
-                opening = self.number(robot["gripper_opening"], "robot.gripper_opening")
-                if opening is not None and not 0 <= opening <= 0.05:
-                    self.problem(
-                        robot["gripper_opening"], "robot.gripper_opening", "must be between 0 and the Hand-E's 50 mm"
-                    )
-                elif opening is not None:
-                    scene.gripper_opening = opening
-        names: set[str] = set()
-        for index, item in enumerate(self.items(top.get("objects"), "objects")):
-            placed = self.placed(item, f"objects[{index}]", ("role",))
-            if placed is None:
-                continue
-            found, shape, pose = placed
-            name = self.name(found, item, f"objects[{index}]", names)
-            role = found["role"].value if "role" in found else "obstacle"
-            if role not in ROLES:
-                self.problem(
-                    found["role"], f"objects[{index}].role", f"expected one of {', '.join(ROLES)}, got {role!r}"
-                )
-            if role == "machine" and shape is not None and shape.kind != "box":
-                self.problem(
-                    item, f"objects[{index}]", f"a machine's body is a box (its top is the plate), got a {shape.kind}"
-                )
-            elif shape is not None and name is not None:
-                scene.objects.append(SceneObject(name, shape, pose, role))
-        for index, item in enumerate(self.items(top.get("pens"), "pens")):
-            where = f"pens[{index}]"
-            found = self.fields(
-                item, where, ("name", "length", "radius", "tip_length", "pose"), ("name", "length", "radius")
-            )
-            if found is None:
-                continue
-            name = self.name(found, item, where, names)
-            sizes = {
-                k: self.number(found[k], f"{where}.{k}", positive=True) for k in ("length", "radius") if k in found
-            }
-            tip = (
-                self.number(found["tip_length"], f"{where}.tip_length", positive=True) if "tip_length" in found else 0.0
-            )
-            if tip is not None and "length" in sizes and sizes["length"] is not None and tip >= sizes["length"]:
-                self.problem(found["tip_length"], f"{where}.tip_length", "must be shorter than the pen")
-                tip = None
-            if name is not None and len(sizes) == 2 and None not in sizes.values() and tip is not None:
-                scene.pens.append(
-                    Pen(name, sizes["length"], sizes["radius"], tip, self.pose(found.get("pose"), f"{where}.pose"))
-                )
-        if "camera" in top:
-            scene.camera = self.camera(top["camera"])
-        if "held" in top and "placed" in top:
-            self.problem(top["placed"], "placed", "a scene's workpiece is either held or placed, not both")
-        for key in ("held", "placed"):
-            if key in top:
-                scene.part = self.part(top[key], key, names)
-        if "wire" in top:
-            scene.wire = self.wire(top["wire"], names)
-            if scene.wire is not None and scene.machine is None:
-                self.problem(
-                    top["wire"], "wire", "a wire is bent in a machine: the scene has no object of role machine"
-                )
-        if "camera" in top and isinstance(top["camera"].value, dict) and "mount" in top["camera"].value:
-            mount = top["camera"].value["mount"]
-            if mount.value == "tcp":
-                scene.camera_on_tcp = True
-            else:
-                self.problem(mount, "camera.mount", f"a camera is fixed (no mount) or on the tcp, got {mount.value!r}")
-        if "regions" in top:
-            if not isinstance(top["regions"].value, dict):
-                self.problem(top["regions"], "regions", "expected a mapping of region names to shapes and poses")
-            else:
-                for name, item in top["regions"].value.items():
-                    placed = self.placed(item, f"regions.{name}")
-                    if placed is not None and placed[1] is not None:
-                        scene.regions[str(name)] = SceneObject(str(name), placed[1], placed[2], "region")
-        if self.problems:
-            raise LoadError(self.problems)
-        return scene
 
-    def items(self, item: Item | None, where: str) -> list[Item]:
-        if item is None:
-            return []
-        if not isinstance(item.value, list):
-            self.problem(item, where, "expected a list")
-            return []
-        return item.value
+def vector(number: Any) -> Any:
+    """3 numbers; one that is none is reported where it is written."""
+    three = Annotated[list[number], Field(min_length=3, max_length=3)]
+    return worded(three, "expected a list of 3 numbers, got {got}", whole=False)
 
-    def name(self, found: dict[str, Item], item: Item, where: str, names: set[str]) -> str | None:
-        if "name" not in found or not isinstance(found["name"].value, str) or not found["name"].value:
-            self.problem(item, where, "needs a 'name' (a string)")
-            return None
-        name = found["name"].value
-        if name in names:
-            self.problem(found["name"], where, f"a second object named {name!r}")
-            return None
-        names.add(name)
-        return name
 
-    def part(self, item: Item, key: str, names: set[str]) -> Part | None:
-        found = self.fields(item, key, ("name", "part", "scale", "material", "at"), ("name", "part", "at"))
-        if found is None or "part" not in found or "at" not in found:
-            return None
-        name = self.name(found, item, key, names)
-        part = None
-        scale = self.number(found["scale"], f"{key}.scale", length=False, positive=True) if "scale" in found else 1.0
+def listed(entry: Any) -> Any:
+    """A list of ``entry`` (objects, pens), each checked on its own."""
+    return worded(list[entry], "expected a list", whole=False)
+
+
+NAMELESS = "needs a 'name' (a string)"
+Name = worded(Annotated[str, Field(strict=True, min_length=1)], NAMELESS)
+
+
+class Pose(Schema):
+    xyz: vector(Length) = (0.0, 0.0, 0.0)
+    rpy: vector(Number) = (0.0, 0.0, 0.0)  # degrees: roll, pitch, yaw about fixed x, y, z
+
+    def se3(self) -> pin.SE3:
+        return pin.SE3(pin.rpy.rpyToMatrix(*np.radians(self.rpy)), np.array(self.xyz))
+
+
+class Cylinder(Schema):
+    radius: Size
+    length: Size
+
+
+class Sphere(Schema):
+    radius: Size
+
+
+class SphereCap(Schema):
+    radius: Size
+    height: Size
+
+    @model_validator(mode="after")
+    def fits_its_sphere(self) -> SphereCap:
+        if self.height > 2 * self.radius:
+            raise PydanticCustomError("worded", "a cap's height cannot exceed its sphere's diameter")
+        return self
+
+
+class Mesh(Schema):
+    file: Any
+    scale: Positive = 1.0  # the file's units to metres
+
+    @model_validator(mode="after")
+    def readable(self, info: ValidationInfo) -> Mesh:
+        """Only a mesh file in the scene's folder (like a tree's subtree files: nothing outside is
+        read) that holds a mesh of a cell's size at its scale."""
+        folder = info.context["folder"]
+        file = (folder / str(self.file)).resolve()
+        if not file.is_relative_to(folder):
+            wrong = f"mesh file {self.file} is outside the scene's folder {folder}"
+        elif not file.is_file():
+            wrong = f"mesh file not found: {self.file}"
+        elif (problem := mesh_problem(file, self.scale)) is not None:
+            wrong = f"{self.file}: {problem}"
+        else:
+            self.file = file
+            return self
+        raise PydanticCustomError("worded", wrong, {"at": ("file",)})
+
+
+class Placed(Schema):
+    """A shape at a pose: exactly one of the shapes (a region; an object has a name and a role)."""
+
+    name: Any = None
+    pose: Pose = Pose()
+    box: vector(Size) = None
+    cylinder: Cylinder = None
+    sphere: Sphere = None
+    sphere_cap: SphereCap = None
+    mesh: Mesh = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def one_shape(cls, value: Any) -> Any:
+        if isinstance(value, dict) and sum(kind in value for kind in SHAPES) != 1:
+            raise PydanticCustomError("worded", f"needs exactly one shape: {', '.join(SHAPES)}")
+        return value
+
+    def shape(self) -> Shape:
+        kind = next(kind for kind in SHAPES if getattr(self, kind) is not None)
+        size = getattr(self, kind)
+        return Shape(kind, dict(zip("xyz", size)) if kind == "box" else dict(size))
+
+    def as_object(self, name: str, role: str) -> SceneObject:
+        return SceneObject(name, self.shape(), self.pose.se3(), role)
+
+
+class ObjectSchema(Placed):
+    name: Name
+    role: worded(Literal[ROLES], f"expected one of {', '.join(ROLES)}, got {{got}}") = "obstacle"
+
+    @model_validator(mode="after")
+    def machine_is_a_box(self) -> ObjectSchema:
+        if self.role == "machine" and self.box is None:
+            kind = self.shape().kind
+            raise PydanticCustomError("worded", f"a machine's body is a box (its top is the plate), got a {kind}")
+        return self
+
+
+class PenSchema(Schema):
+    name: Name
+    length: Size
+    radius: Size
+    tip_length: Size = 0.0
+    pose: Pose = Pose()
+
+    @field_validator("tip_length")
+    @classmethod
+    def shorter_than_the_pen(cls, tip: float, info: ValidationInfo) -> float:
+        if tip >= info.data.get("length", np.inf):
+            raise PydanticCustomError("worded", "must be shorter than the pen")
+        return tip
+
+
+class RobotSchema(Schema):
+    arm: worded(Literal[ARMS], f"unknown arm {{got}} (expected one of: {', '.join(ARMS)})") = "ur3"
+    gripper_opening: Annotated[Length, AfterValidator(_within_the_hand)] = 0.05
+
+
+class CameraSchema(Schema):
+    width: worded(Annotated[Positive, Field(multiple_of=1)], "must be a whole number of pixels, got {got}")
+    height: worded(Annotated[Positive, Field(multiple_of=1)], "must be a whole number of pixels, got {got}")
+    fx: Positive
+    fy: Positive
+    cx: Number
+    cy: Number
+    pose: Pose = Pose()
+    mount: worded(Literal["tcp"], "a camera is fixed (no mount) or on the tcp, got {got}") = None
+
+    def camera(self) -> Camera:
+        return Camera(int(self.width), int(self.height), self.fx, self.fy, self.cx, self.cy, self.pose.se3())
+
+
+class At(Schema):
+    xyz: vector(Length)
+
+
+class PartSchema(Schema):
+    name: Name
+    part: Any
+    scale: Positive = 1.0  # a mesh file's units to metres
+    material: Annotated[Any, AfterValidator(_known_material)] = ""  # "": matte
+    at: At
+
+    @model_validator(mode="after")
+    def part_fits(self, info: ValidationInfo) -> PartSchema:
+        """A test plate, or a mesh file that fits the scan cells at its scale (:func:`check_part`)."""
         try:
-            if scale is not None:  # the part's size is checked at its scale
-                part = check_part(str(found["part"].value), "", self.path.parent, scale)
+            self.part = check_part(str(self.part), "", info.context["folder"], self.scale)
         except LoadError as exc:
-            self.problem(found["part"], f"{key}.part", exc.problems[0].message)
-        material = found["material"].value if "material" in found else ""
-        from shokunin.skills.geometry.scanner import MATERIALS
+            raise error_at("part", exc.problems[0].message) from None
+        return self
 
-        if material and material not in MATERIALS:
-            self.problem(
-                found["material"], f"{key}.material", f"unknown material {material!r} ({', '.join(MATERIALS)})"
-            )
-            return None
-        at = self.fields(found["at"], f"{key}.at", ("xyz",), ("xyz",))
-        xyz = self.vector(at["xyz"], f"{key}.at.xyz", 3) if at and "xyz" in at else None
-        if name is None or part is None or scale is None or xyz is None:
-            return None
-        return Part(name, part, scale, material, xyz, held=key == "held")
 
-    def wire(self, item: Item, names: set[str]) -> WireStock | None:
-        keys = ("name", "material", "diameter", "length", "pose")
-        found = self.fields(item, "wire", keys, keys)
-        if found is None or any(k not in found for k in keys):
-            return None
-        name = self.name(found, item, "wire", names)
-        material = found["material"].value
-        if material not in WIRE_MATERIALS:
-            self.problem(
-                found["material"], "wire.material", f"expected one of {', '.join(WIRE_MATERIALS)}, got {material!r}"
-            )
-            material = None
-        sizes = {k: self.number(found[k], f"wire.{k}", positive=True) for k in ("diameter", "length")}
-        pose = self.pose(found["pose"], "wire.pose")
-        if None in sizes.values() or name is None or material is None:
-            return None
-        return WireStock(name, material, sizes["diameter"], sizes["length"], pose)
+class WireSchema(Schema):
+    name: Name
+    material: worded(Literal[WIRE_MATERIALS], f"expected one of {', '.join(WIRE_MATERIALS)}, got {{got}}")
+    diameter: Size
+    length: Size
+    pose: Pose
 
-    def camera(self, item: Item) -> Camera | None:
-        keys = ("width", "height", "fx", "fy", "cx", "cy")
-        found = self.fields(item, "camera", (*keys, "pose", "mount"), keys)
-        if found is None or any(k not in found for k in keys):
-            return None
-        values = {k: self.number(found[k], f"camera.{k}", length=False, positive=k != "cx" and k != "cy") for k in keys}
-        for k in ("width", "height"):
-            if values[k] is not None and not float(values[k]).is_integer():
-                self.problem(found[k], f"camera.{k}", f"must be a whole number of pixels, got {found[k].value!r}")
-                values[k] = None
-        if any(v is None for v in values.values()):
-            return None
-        return Camera(
-            int(values["width"]),
-            int(values["height"]),
-            values["fx"],
-            values["fy"],
-            values["cx"],
-            values["cy"],
-            self.pose(found.get("pose"), "camera.pose"),
+
+class SceneFile(Schema):
+    """A scene file. Lengths are in its ``units``, read as metres (the validation's ``scale``)."""
+
+    scene: Any
+    units: worded(Literal["m", "mm"], "expected m or mm, got {got}") = "m"
+    robot: RobotSchema = RobotSchema()
+    objects: listed(ObjectSchema) = ()
+    pens: listed(PenSchema) = ()
+    camera: CameraSchema = None
+    regions: worded(dict[Any, Placed], "expected a mapping of region names to shapes and poses", whole=False) = {}
+    held: PartSchema = None
+    placed: PartSchema = None
+    wire: WireSchema = None
+
+    @model_validator(mode="after")
+    def one_workpiece_and_a_machine_for_a_wire(self) -> SceneFile:
+        if self.held is not None and self.placed is not None:
+            raise error_at("placed", "a scene's workpiece is either held or placed, not both")
+        if self.wire is not None and not any(o.role == "machine" for o in self.objects):
+            raise error_at("wire", "a wire is bent in a machine: the scene has no object of role machine")
+        return self
+
+    def build(self, path: Path) -> Scene:
+        part = self.held or self.placed
+        wire = self.wire
+        return Scene(
+            self.scene if isinstance(self.scene, str) else path.stem,
+            path,
+            self.robot.arm,
+            self.robot.gripper_opening,
+            [o.as_object(o.name, o.role) for o in self.objects],
+            [Pen(p.name, p.length, p.radius, p.tip_length, p.pose.se3()) for p in self.pens],
+            self.camera.camera() if self.camera is not None else None,
+            {str(name): region.as_object(str(name), "region") for name, region in self.regions.items()},
+            part
+            and Part(part.name, part.part, part.scale, part.material, np.array(part.at.xyz), held=part is self.held),
+            self.camera is not None and self.camera.mount == "tcp",
+            wire and WireStock(wire.name, wire.material, wire.diameter, wire.length, wire.pose.se3()),
         )
+
+
+def _problem(doc: Item, error: ErrorDetails) -> Problem:
+    """A scene error in the file's words, at its place, with the path of what it is about."""
+    loc, kind = tuple(error["loc"]), error["type"]
+    if loc[-1:] == ("name",) and (kind == "missing" or error["msg"] == NAMELESS):  # said at what it names
+        return Problem(walk(doc, loc[:-1]).loc, _where(loc[:-1]), NAMELESS)
+    if kind == "missing":
+        return Problem(walk(doc, loc[:-1]).loc, _where(loc[:-1]), f"missing {loc[-1]!r}")
+    if kind in KEY_ERRORS:
+        allowed = fields_of(SceneFile, loc[:-1])
+        close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+        hint = f" (expected {close[0]})" if close else f" (expected one of: {', '.join(allowed)})"
+        return Problem(place(doc, error), _where(loc[:-1]), f"unknown key {loc[-1]!r}{hint}")
+    if kind in ("model_type", "model_attributes_type"):
+        allowed = ", ".join(fields_of(SceneFile, loc))
+        return Problem(place(doc, error), _where(loc), f"expected a mapping with {allowed}")
+    return Problem(place(doc, error), _where(loc), error["msg"])
+
+
+def _where(loc: tuple[Any, ...]) -> str:
+    """An error's path, ``objects[2].mesh``: a number's index in its vector is left out (its
+    place says which), an entry's of ``objects`` or ``pens`` not."""
+    where = ""
+    for index, step in enumerate(loc):
+        if not isinstance(step, int):
+            where += f".{step}" if where else str(step)
+        elif index == 1:
+            where += f"[{step}]"
+    return where
+
+
+def _second_names(doc: Item) -> list[Problem]:
+    """Names given twice: objects, pens, the workpiece and the wire share one namespace, a rule
+    across entries that is checked as written, so that it is reported with every other problem."""
+    top = doc.value if isinstance(doc.value, dict) else {}
+    named = []
+    for key in ("objects", "pens"):
+        if key in top and isinstance(top[key].value, list):
+            named += [(f"{key}[{index}]", entry) for index, entry in enumerate(top[key].value)]
+    named += [(key, top[key]) for key in ("held", "placed", "wire") if key in top]
+    seen: set[str] = set()
+    problems = []
+    for where, entry in named:
+        name = entry.value.get("name") if isinstance(entry.value, dict) else None
+        if name is None or not isinstance(name.value, str) or not name.value:
+            continue
+        if name.value in seen:
+            problems.append(Problem(name.loc, where, f"a second object named {name.value!r}"))
+        seen.add(name.value)
+    return problems
 
 
 MESH_FILES = (".stl", ".ply", ".obj", ".off")  # what Open3D reads as triangle meshes

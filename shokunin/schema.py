@@ -10,7 +10,7 @@ owns: a key missing or unknown, a tag (a fault's ``driver``) that names no model
 
 from __future__ import annotations
 
-from typing import Annotated, Any, TypeVar, Union
+from typing import Annotated, Any, TypeVar, Union, get_args
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WrapValidator
 from pydantic_core import ErrorDetails, PydanticCustomError
@@ -31,15 +31,17 @@ class Schema(BaseModel):
 def worded(kind: Any, message: str, whole: bool = True) -> Any:
     """``kind`` whose errors read ``message``, formatted with ``{name}`` (the field's) and
     ``{got}`` (the value's repr): one sentence per field, as a person wrote the value, rather
-    than pydantic's one per failed constraint. ``whole``: every error inside the value reads so
-    (a vector of 3 numbers); else only those of the value itself, not being a mapping or a list,
-    and its fields' and items' errors are their own."""
+    than pydantic's one per failed constraint. An inner type's words are kept (a positive number's
+    "expected a number" where it is none). ``whole``: every other error inside the value reads
+    so (a vector of 3 numbers); else only those of the value itself, not being a mapping or a
+    list, and its fields' and items' errors are their own."""
 
     def check(value: Any, handler: Any, info: Any) -> Any:
         try:
             return handler(value)
         except ValidationError as exc:
-            if not whole and any(error["loc"] for error in exc.errors()):
+            errors = exc.errors()
+            if all(error["type"] == "worded" for error in errors) or (not whole and any(e["loc"] for e in errors)):
                 raise
             raise PydanticCustomError("worded", message, {"name": info.field_name, "got": repr(value)}) from None
 
@@ -58,6 +60,13 @@ def refused(message: str) -> Any:
 def tagged(tag: str, *members: Any) -> Any:
     """One of ``members``, the one whose field ``tag`` (a Literal) the value's ``tag`` names."""
     return Annotated[Union[members], Field(discriminator=tag)]  # noqa: UP007 - X | Y has no form for a tuple
+
+
+def error_at(field: str, message: str) -> ValidationError:
+    """An error at ``field`` of the value a model validator checks: a rule over several fields
+    (a part's file, read at its scale) that one of them breaks."""
+    error = {"type": PydanticCustomError("worded", message), "loc": (field,), "input": None}
+    return ValidationError.from_exception_data("rule", [error])
 
 
 def check(model: type[Model], item: Item, context: Any = None) -> tuple[Model | None, list[ErrorDetails]]:
@@ -83,12 +92,24 @@ def walk(item: Item, loc: tuple[Any, ...]) -> Item:
 
 
 def place(item: Item, error: ErrorDetails) -> Location:
-    """Where in the file ``error`` is: at its value, at its key for an unknown key, and at the
-    tag's value (a fault's ``driver: amr``) for a tag that names no model."""
+    """Where in the file ``error`` is: at its value, at its key for an unknown key, at the
+    tag's value (a fault's ``driver: amr``) for a tag that names no model, and at the field its
+    ``at`` names for an error of a whole mapping about one of its fields (a mesh's file)."""
     loc = tuple(error["loc"])
     if error["type"] in KEY_ERRORS:
         return walk(item, loc[:-1]).key_loc(loc[-1])
-    found = walk(item, loc)
+    found = walk(item, (*loc, *error.get("ctx", {}).get("at", ())))
     if error["type"] == "union_tag_invalid" and isinstance(found.value, dict):
         found = found.value.get(error["ctx"]["discriminator"].strip("'"), found)
     return found.loc
+
+
+def fields_of(model: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, ...]:
+    """The fields of the mapping at ``loc`` in a ``model`` (what may be written there, for a hint)."""
+    kind: Any = model
+    for step in loc:
+        if isinstance(kind, type) and issubclass(kind, BaseModel):
+            kind = kind.model_fields[step].annotation
+        else:
+            kind = get_args(kind)[-1]  # list[X], tuple[X, ...], dict[K, X]: an item's type
+    return tuple(kind.model_fields)
