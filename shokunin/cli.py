@@ -493,16 +493,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def console() -> None:
-    """The console script. A halted action whose work ignored its cancel for longer than the halt
-    allows may still be inside a native library (Open3D); letting the interpreter finalise under
-    it aborts the process (exit 134, "terminate called without an active exception") after the
-    result was written, so then the process ends at once with the run's own exit code."""
+    """The console script: once ``main`` has returned, everything it opened is closed (the
+    journal, the recording, the bus, the drivers), so the process ends at once with its exit code.
+    The interpreter's own finalisation would add 0.5–2 s to every exit with PyTorch loaded (a
+    halted scan's SIGTERM took 0.5–0.9 s past its work), and under a native library that a halted
+    action is still inside (Open3D) it aborts the process (exit 134) after the result was written."""
     code = main()
-    if threading.active_count() > 1:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":
