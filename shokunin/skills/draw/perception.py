@@ -22,7 +22,13 @@ import numpy as np
 
 from shokunin import lazy
 from shokunin.skills.geometry.meshes import Mesh, placed, raycasting_scene
-from shokunin.skills.geometry.transforms import in_frame, triangle_corners, triangle_normals_and_areas
+from shokunin.skills.geometry.registration import icp, point_cloud, with_normals
+from shokunin.skills.geometry.transforms import (
+    in_frame,
+    pose_from_matrix,
+    triangle_corners,
+    triangle_normals_and_areas,
+)
 
 o3d = lazy.load("open3d")
 pin = lazy.load("pinocchio")
@@ -43,11 +49,6 @@ class Registration:
     rmse: float  # m, of those matches
 
 
-def _cloud(points: np.ndarray, voxel: float | None = None) -> o3d.geometry.PointCloud:
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=float)))
-    return cloud.voxel_down_sample(voxel) if voxel else cloud
-
-
 def remove_background(
     points: np.ndarray,
     viewpoint: np.ndarray,
@@ -62,7 +63,7 @@ def remove_background(
     if len(points) < 3:
         raise PerceptionError(f"a cloud of {len(points)} points has no background to remove")
     o3d.utility.random.seed(0)
-    (a, b, c, d), _ = _cloud(points).segment_plane(distance, 3, 500)
+    (a, b, c, d), _ = point_cloud(points).segment_plane(distance, 3, 500)
     normal = np.array([a, b, c])
     if normal @ viewpoint + d < 0:
         normal, d = -normal, -d
@@ -81,7 +82,7 @@ def without(points: np.ndarray, meshes: list[Mesh], distance: float = 0.003) -> 
 
 def clusters(points: np.ndarray, eps: float = 0.005, min_points: int = 30) -> list[np.ndarray]:
     """DBSCAN clusters, largest first; noise dropped."""
-    labels = np.asarray(_cloud(points).cluster_dbscan(eps, min_points)) if len(points) else np.zeros(0, int)
+    labels = np.asarray(point_cloud(points).cluster_dbscan(eps, min_points)) if len(points) else np.zeros(0, int)
     found = [points[labels == label] for label in range(labels.max() + 1)] if len(labels) else []
     return sorted(found, key=len, reverse=True)
 
@@ -159,12 +160,12 @@ def register(
     must lie within ``max_shift`` of the guess (an object does not jump: a far match is another
     object's, or a merged cluster's)."""
     registration = o3d.pipelines.registration
-    source, target = _cloud(template, voxel), _cloud(observed)
+    source, target = point_cloud(template, voxel), point_cloud(observed)
     starts = [initial.homogeneous] if initial is not None else []
     if global_search:
-        sampled = _cloud(observed, voxel)
+        sampled = point_cloud(observed, voxel)
         for cloud in (source, sampled):
-            cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel, max_nn=30))
+            with_normals(cloud, 3 * voxel)
         feature = o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100)
         o3d.utility.random.seed(seed)
         quiet = o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error)
@@ -187,7 +188,7 @@ def register(
         starts.append(coarse.transformation)
     best = None
     for start in starts:
-        refined = _icp(source, target, start, voxel)
+        refined = icp(source, target, (8 * voxel, 3 * voxel, voxel, voxel / 2), start, max_iterations=300)
         moved = (
             np.linalg.norm(np.asarray(refined.transformation)[:3, 3] - initial.translation)
             if initial is not None
@@ -195,26 +196,7 @@ def register(
         )
         if best is None or (refined.fitness > best.fitness + 0.02 and moved <= max_shift):
             best = refined
-    matrix = np.asarray(best.transformation)
-    return Registration(
-        pin.SE3(matrix[:3, :3].copy(), matrix[:3, 3].copy()), float(best.fitness), float(best.inlier_rmse)
-    )
-
-
-def _icp(source, target, start: np.ndarray, voxel: float):
-    registration = o3d.pipelines.registration
-    transformation = start
-    for distance in (8 * voxel, 3 * voxel, voxel, voxel / 2):
-        result = registration.registration_icp(
-            source,
-            target,
-            distance,
-            transformation,
-            registration.TransformationEstimationPointToPoint(),
-            registration.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=300),
-        )
-        transformation = result.transformation
-    return result
+    return Registration(pose_from_matrix(best.transformation), float(best.fitness), float(best.inlier_rmse))
 
 
 def detect(
