@@ -32,8 +32,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 
+from shokunin.skills.geometry.registration import icp, point_cloud
 from shokunin.skills.geometry.transforms import rotation_between
 
 OUTLIER = np.radians(10.0)  # rad: a measurement this far from the prediction is rejected
@@ -178,13 +178,13 @@ def measure_springback(
     ``min_fitness`` of the primitive's points lie within ``tolerance`` of the cloud (the wire is
     occluded).
     """
-    primitive = _point_cloud(primitive_points)
+    primitive = point_cloud(primitive_points)
     if not primitive.has_points():
         raise ValueError("the wire primitive has no points")
     axis = _straight_axis(np.asarray(primitive.points), tolerance)
     turns, rotations = [], []
     for name, points in (("pressed", pressed_cloud), ("released", released_cloud)):
-        cloud = _point_cloud(points)
+        cloud = point_cloud(points)
         near = int(np.count_nonzero(np.asarray(cloud.compute_point_cloud_distance(primitive)) <= reach))
         if near < min_points:
             return SpringbackMeasurement(
@@ -196,7 +196,8 @@ def measure_springback(
             turn, fitness = fit_turn(np.asarray(primitive.points), np.asarray(cloud.points), pivot, reach, tolerance)
             turns.append(turn)
         else:
-            rotation, fitness = _fit_rotation(primitive, cloud, reach, tolerance)
+            fit = icp(primitive, cloud, (reach, tolerance))
+            rotation, fitness = np.asarray(fit.transformation)[:3, :3].copy(), float(fit.fitness)
             rotations.append(rotation if axis is None else rotation_between(axis, rotation @ axis))  # its swing
         if fitness < min_fitness:
             return SpringbackMeasurement(
@@ -252,24 +253,6 @@ def _about(axis: np.ndarray, angle: float) -> np.ndarray:
     """The rotation by ``angle`` about the unit ``axis``."""
     k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
     return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * k @ k
-
-
-def _point_cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
-    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=float).reshape(-1, 3)))
-
-
-def _fit_rotation(
-    primitive: o3d.geometry.PointCloud, cloud: o3d.geometry.PointCloud, reach: float, tolerance: float
-) -> tuple[np.ndarray, float]:
-    """The rotation of the primitive fitted to the cloud, and the share of its points that match."""
-    registration = o3d.pipelines.registration
-    point_to_point = registration.TransformationEstimationPointToPoint()
-    criteria = registration.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=200)
-    transformation = np.eye(4)
-    for distance in (reach, tolerance):
-        result = registration.registration_icp(primitive, cloud, distance, transformation, point_to_point, criteria)
-        transformation = result.transformation
-    return np.asarray(transformation)[:3, :3].copy(), float(result.fitness)
 
 
 def _straight_axis(points: np.ndarray, tolerance: float) -> np.ndarray | None:
