@@ -23,9 +23,10 @@ from shokunin.runtime.clock import Event
 from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
+from shokunin.skills.geometry.registration import icp, point_cloud
+from shokunin.skills.geometry.transforms import pose_from_matrix, transformed
 
 pin = lazy.load("pinocchio")
-o3d = lazy.load("open3d")
 
 SEGMENT_REACH = 0.1  # m: the machine's points lie within this of its nominal frame (sideways)
 MACHINE_ICP = (0.01, 0.004, 0.002)  # m: coarse to fine correspondence distances, fitting the machine's model
@@ -110,26 +111,17 @@ class DetectMachine(CellAction):
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
         from shokunin.scene import machine_frame
-        from shokunin.skills.geometry.transforms import transformed
 
         nominal = machine_frame(self.scene.machine)
         cloud = transformed(self.capture(), nominal.inverse())  # machine frame, as the scene has it
         near = (np.abs(cloud[:, :2]).max(axis=1) < SEGMENT_REACH) & (cloud[:, 2] > -0.01) & (cloud[:, 2] < 0.05)
-        seen = _cloud(cloud[near])
-        model = _cloud(machine_model(self.scene.wire.diameter / 2))
-        registration = o3d.pipelines.registration
-        estimate = registration.TransformationEstimationPointToPoint()
-        criteria = registration.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=200)
-        transformation, result = np.eye(4), None
-        for distance in MACHINE_ICP:
-            result = registration.registration_icp(model, seen, distance, transformation, estimate, criteria)
-            transformation = result.transformation
+        result = icp(point_cloud(machine_model(self.scene.wire.diameter / 2)), point_cloud(cloud[near]), MACHINE_ICP)
         if result.fitness < MIN_MACHINE_FIT:
             raise RuntimeError(
                 f"the machine is not where the scene has it: its model finds {result.fitness:.0%} of its "
                 f"points in the capture ({int(near.sum())} points near it)"
             )
-        found = nominal * pin.SE3(np.asarray(transformation)[:3, :3].copy(), np.asarray(transformation)[:3, 3].copy())
+        found = nominal * pose_from_matrix(result.transformation)
         moved = nominal.actInv(found.translation)
         turned = np.degrees(np.linalg.norm(pin.log3(nominal.rotation.T @ found.rotation)))
         self.measured.set(
@@ -162,10 +154,6 @@ def machine_model(wire_radius: float) -> np.ndarray:
         side = centre + radius * np.column_stack([np.cos(angles), np.sin(angles)])
         parts.append(np.column_stack([np.tile(side, (len(heights), 1)), np.repeat(heights, len(side))]))
     return np.vstack(parts)
-
-
-def _cloud(points: np.ndarray):
-    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=float)))
 
 
 def bending_cell(scene, robot, machine: pin.SE3):

@@ -15,9 +15,10 @@ from shokunin.actions.figures import FIGURES, geometry
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
+from shokunin.skills.geometry.registration import icp, point_cloud
+from shokunin.skills.geometry.transforms import pose_from_matrix, transformed
 
 pin = lazy.load("pinocchio")
-o3d = lazy.load("open3d")
 
 SHAPE_ICP = (0.02, 0.01, 0.005, 0.003)  # m: coarse to fine correspondence distances, fitting the goal to the wire
 MATCHED = 0.003  # m: a goal point this near the wire after the fit is matched
@@ -41,8 +42,6 @@ class FinalShape(CellAction):
     )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
-        from shokunin.skills.geometry.transforms import transformed
-
         job = inputs["job"]
         tcp = self.robot.fk(self.q(cancel))
         start = job.wire_in_world(tcp)
@@ -73,19 +72,8 @@ def fit_rmse(goal: np.ndarray, points: np.ndarray, start: pin.SE3) -> tuple[floa
     fitted pose."""
     from scipy.spatial import cKDTree
 
-    from shokunin.skills.geometry.transforms import transformed
-
     if len(points) < 10:
         raise RuntimeError(f"{len(points)} points of the wire seen: too few to fit the goal to")
-    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(goal))
-    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    registration = o3d.pipelines.registration
-    criteria = registration.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=200)
-    transformation = start.homogeneous
-    for distance in SHAPE_ICP:
-        transformation = registration.registration_icp(
-            source, target, distance, transformation, registration.TransformationEstimationPointToPoint(), criteria
-        ).transformation
-    fitted = pin.SE3(np.asarray(transformation)[:3, :3].copy(), np.asarray(transformation)[:3, 3].copy())
+    fitted = pose_from_matrix(icp(point_cloud(goal), point_cloud(points), SHAPE_ICP, start.homogeneous).transformation)
     distance = cKDTree(points).query(transformed(goal, fitted))[0]
     return float(np.sqrt(np.mean(distance**2))), float(np.mean(distance <= MATCHED)), fitted
