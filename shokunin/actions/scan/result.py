@@ -14,6 +14,7 @@ from shokunin.actions.figures import FIGURES, geometry
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
+from shokunin.skills.geometry.registration import point_cloud
 
 o3d = lazy.load("open3d")
 
@@ -57,7 +58,7 @@ class ReconstructMesh(CellAction):
         from shokunin.skills.scan.nbv import reconstruct
 
         output = Path(inputs["output"])
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(inputs["cloud"])).voxel_down_sample(FINAL_VOXEL)
+        cloud = point_cloud(inputs["cloud"], FINAL_VOXEL)
         if len(cloud.points) < 4:
             raise RuntimeError(f"{len(cloud.points)} points are too few to build a mesh of")
         mesh = reconstruct(np.asarray(cloud.points))

@@ -21,7 +21,8 @@ from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.geometry.meshes import placed
-from shokunin.skills.geometry.transforms import in_frame, transformed
+from shokunin.skills.geometry.registration import icp, point_cloud, thinned, with_normals
+from shokunin.skills.geometry.transforms import in_frame, pose_from_matrix, transformed
 
 pin = lazy.load("pinocchio")
 o3d = lazy.load("open3d")
@@ -149,8 +150,7 @@ class KeepPlate(CellAction):
         near = view.points[np.linalg.norm(view.points - centre, axis=1) <= inputs["reach"]]
         kept = without(near, self.fixtures + self.links.at(view.q)) if len(near) else near
         if len(kept):
-            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(kept))
-            kept = np.asarray(cloud.voxel_down_sample(inputs["voxel"]).points)
+            kept = thinned(kept, inputs["voxel"])
             parts = [part for part in clusters(kept, CLUSTER_EPS, CLUSTER_POINTS) if len(part) >= MIN_CLUSTER]
             kept = np.vstack(parts) if parts else np.zeros((0, 3))
         self.measured.append("plate_points", len(kept))
@@ -259,7 +259,7 @@ def surface_spread(points: np.ndarray) -> float:
     neighbours' plane. The simulated camera's views of a sheet (0.2 mm of noise) spread 0.2–0.65
     mm, their bends and edges included; a capture with 2 mm of noise 1.1 mm, with 5 mm 1.35 (the
     1 mm voxels bound it)."""
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    cloud = point_cloud(points)
     cloud.estimate_covariances(o3d.geometry.KDTreeSearchParamHybrid(radius=SPREAD_RADIUS, max_nn=SPREAD_NEIGHBOURS))
     least = np.linalg.eigvalsh(np.asarray(cloud.covariances))[:, 0]  # the variance across the local plane
     return float(np.median(np.sqrt(np.clip(least, 0.0, None))))
@@ -286,17 +286,11 @@ def registration_check(points: np.ndarray, cloud: np.ndarray) -> tuple[pin.SE3, 
 
 def icp_correction(points: np.ndarray, cloud: np.ndarray) -> pin.SE3:
     """ICP of ``points`` onto ``cloud`` from where they are, coarse to fine, point to plane (a
-    plate's surface slides along itself less than its points do)."""
-    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud))
-    target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS, max_nn=30))
-    estimate = o3d.pipelines.registration.TransformationEstimationPointToPlane()
-    transform = np.eye(4)
-    for distance in ICP_DISTANCES:
-        transform = o3d.pipelines.registration.registration_icp(
-            source, target, distance, transform, estimate
-        ).transformation
-    return pin.SE3(transform)
+    plate's surface slides along itself less than its points do), within Open3D's default
+    criteria (30 iterations, 1e-6)."""
+    target = with_normals(point_cloud(cloud), NORMAL_RADIUS)
+    fit = icp(point_cloud(points), target, ICP_DISTANCES, point_to_plane=True, max_iterations=30, tolerance=1e-6)
+    return pose_from_matrix(fit.transformation)
 
 
 def simulated_coverage(cell, cloud: np.ndarray) -> float | None:
