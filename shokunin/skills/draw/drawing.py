@@ -17,6 +17,7 @@ import numpy as np
 import scipy
 
 from shokunin import lazy
+from shokunin.skills.geometry.registration import point_cloud
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.grasps import CommonGrasps, Grasp, common_grasps
 from shokunin.skills.motion.kinematics import IKOptions
@@ -350,9 +351,7 @@ def score_trace(trace: np.ndarray, goal_strokes: list[np.ndarray], tolerance: fl
         for a, b in segments
         for t in [np.linspace(0, 1, max(2, int(np.linalg.norm(b - a) / 2e-4)))]
     ]
-    goal = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.vstack(dense)))
-    drawn_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(trace, dtype=float)))
-    fit = o3d.pipelines.registration.evaluate_registration(drawn_cloud, goal, tolerance)
+    fit = o3d.pipelines.registration.evaluate_registration(point_cloud(trace), point_cloud(np.vstack(dense)), tolerance)
     return TraceScore(
         goal_length, drawn, drawn / goal_length if goal_length else 0.0, float(fit.fitness), float(fit.inlier_rmse)
     )

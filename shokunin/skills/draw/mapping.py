@@ -38,6 +38,7 @@ import scipy
 from shokunin import lazy
 from shokunin.skills.draw.strokes import Stroke, check
 from shokunin.skills.geometry.meshes import Mesh, open3d_mesh, raycasting_scene
+from shokunin.skills.geometry.registration import point_cloud
 from shokunin.skills.geometry.transforms import (
     cross3,
     rotation_between,
@@ -114,7 +115,7 @@ class TargetSurface:
             raise MappingError(
                 f"a point cloud of {len(points)} points is too small to draw on (at least {K_NEIGHBOURS})"
             )
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+        cloud = point_cloud(points)
         cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
         cloud.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=float))
         return cls(np.asarray(points, dtype=float), np.asarray(cloud.normals), None, np.asarray(viewpoint, dtype=float))
@@ -202,7 +203,7 @@ def ball_pivoting_mesh(points: np.ndarray, normals: np.ndarray, spacing: float, 
     points first smoothed onto their local planes (a scanner's depth noise would make it rough)."""
     rng = np.random.default_rng(seed)
     keep = rng.choice(len(points), BP_MAX_POINTS, replace=False) if len(points) > BP_MAX_POINTS else slice(None)
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(smoothed(points)[keep]))
+    cloud = point_cloud(smoothed(points)[keep])
     cloud.normals = o3d.utility.Vector3dVector(normals[keep])
     step = spacing * (np.sqrt(len(points) / BP_MAX_POINTS) if len(points) > BP_MAX_POINTS else 1.0)
     radii = o3d.utility.DoubleVector([1.5 * step, 2.5 * step, 4.0 * step])
