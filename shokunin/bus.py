@@ -12,9 +12,7 @@ so parallel runs never find each other by accident; :func:`free_endpoint` picks 
 
 from __future__ import annotations
 
-import itertools
 import json
-import math
 import queue
 import re
 import secrets
@@ -25,7 +23,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import orjson
 import zenoh
 
@@ -127,75 +124,6 @@ def _lease(query: zenoh.Query, where: str) -> tuple[str, str] | None:
     fields = decode(query.attachment, where) if query.attachment is not None else {}
     client, secret = fields.get("client"), fields.get("secret")
     return (client, secret) if isinstance(client, str) and isinstance(secret, str) and secret else None
-
-
-REQUIRED: Any = object()  # a request field without a default
-
-
-def _absent(name: str, default: Any) -> Any:
-    """What a field the request lacks reads as: its default, or a CommandError when it has none."""
-    if default is REQUIRED:
-        raise CommandError(f"'{name}' is missing; nothing done")
-    return default
-
-
-def _is_number(value: Any) -> bool:
-    """A JSON number: never a string, a boolean (Python's bool is an int) or null."""
-    return type(value) is float or type(value) is int
-
-
-def number(request: dict[str, Any], name: str, default: Any = REQUIRED) -> float:
-    """The request's ``name``: a finite JSON number (``default`` when absent); CommandError
-    naming the field otherwise. The drivers read every number of a request through these
-    checks, so ``"1"`` or ``true`` never counts as one."""
-    if name not in request:
-        return _absent(name, default)
-    value = request[name]
-    if not _is_number(value) or not math.isfinite(value):
-        raise CommandError(f"'{name}' must be a finite number, got {value!r}; nothing done")
-    return float(value)
-
-
-def whole(request: dict[str, Any], name: str, default: Any = REQUIRED) -> int:
-    """The request's ``name``: a JSON number without a fraction, of either sign (``default`` when absent)."""
-    if name not in request:
-        return _absent(name, default)
-    value = request[name]
-    if not _is_number(value) or not math.isfinite(value) or value != int(value):
-        raise CommandError(f"'{name}' must be a whole number, got {value!r}; nothing done")
-    return int(value)
-
-
-def flag(request: dict[str, Any], name: str, default: bool) -> bool:
-    """The request's ``name``: JSON ``true`` or ``false`` (``default`` when absent)."""
-    value = request.get(name, default)
-    if not isinstance(value, bool):
-        raise CommandError(f"'{name}' must be true or false, got {value!r}; nothing done")
-    return value
-
-
-def numbers(request: dict[str, Any], name: str, ndim: int, default: Any = REQUIRED) -> Any:
-    """The request's ``name``: ``ndim`` levels of lists of finite JSON numbers, equally long
-    at each level, as a float array (``default`` when absent; its shape is the caller's to check).
-    Checked element by element, as ``np.asarray(dtype=float)`` takes ``"1"`` and ``true``."""
-    if name not in request:
-        return _absent(name, default)
-    value = request[name]
-    level = [value]
-    for _ in range(ndim):
-        if set(map(type, level)) - {list}:
-            raise CommandError(f"'{name}' must be a list{' of lists' * (ndim - 1)} of numbers; nothing done")
-        level = list(itertools.chain.from_iterable(level))
-    if set(map(type, level)) - {int, float}:  # in C: tens of ms for the largest move, off the stop's thread
-        bad = next(item for item in level if not _is_number(item))
-        raise CommandError(f"'{name}' holds {bad!r}, which is not a number; nothing done")
-    try:
-        array = np.asarray(value, dtype=float)
-    except ValueError:  # rows of different lengths
-        raise CommandError(f"'{name}' must have rows of one length; nothing done") from None
-    if not np.isfinite(array).all():
-        raise CommandError(f"'{name}' must hold finite numbers; nothing done")
-    return array
 
 
 @dataclass

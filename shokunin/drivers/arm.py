@@ -4,7 +4,7 @@ Bus interface (device ``arm``; docs/bus.md):
 
 - ``move`` ``{"times": [s...], "positions": [[rad...]...]}`` → ``{"trajectory": id, "duration_s": T}``.
   The first point must be the arm's current configuration (within 1 mrad); every number a finite
-  JSON number (shokunin.bus.numbers: never a string or a boolean), at most MAX_POINTS rows and
+  JSON number (shokunin.messages.Move: never a string or a boolean), at most MAX_POINTS rows and
   MAX_DURATION_S, every point within the joint limits, every step within the velocity limits and
   MAX_ACCELERATION, else an error reply and nothing moves. A new move replaces the one running.
 - ``stop`` ``{}`` → ``{"q": [...]}``: the arm holds where it is, and a move or path that arrived
@@ -41,8 +41,19 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.bus import CommandError, DriverEndpoint, flag, number, numbers, whole
+from shokunin.bus import CommandError, DriverEndpoint
 from shokunin.faults import Fault, FaultPlan
+from shokunin.messages import (
+    Comply,
+    ComplyReply,
+    Follow,
+    FollowReply,
+    Move,
+    MoveReply,
+    StiffenReply,
+    StopReply,
+    read,
+)
 from shokunin.runtime.clock import SimClock
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.robot import Robot
@@ -159,11 +170,12 @@ class SimArm:
             self._trajectory = (self._last_id, self.sim_time, times, positions)
             self._follow, self.faults.position = None, None  # a move ends force mode
             self._commander, self._error = request.get("client"), ""
-            return {"trajectory": self._last_id, "duration_s": float(times[-1])}
+            return MoveReply(trajectory=self._last_id, duration_s=float(times[-1])).model_dump()
 
     def _checked_trajectory(self, request: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """A move's times and positions, every number checked; CommandError naming the first fault."""
-        times, positions = numbers(request, "times", 1), numbers(request, "positions", 2)
+        move = read(Move, request)
+        times, positions = move.times, move.positions
         if positions.shape != (len(times), self.robot.nq) or not 2 <= len(times) <= MAX_POINTS:
             raise CommandError(
                 f"expected 2 to {MAX_POINTS} times and as many rows of {self.robot.nq} joint positions; nothing moved"
@@ -213,7 +225,8 @@ class SimArm:
     def _comply(self, request: dict[str, Any]) -> dict[str, Any]:
         """Hold where the arm stands, yielding along ``axis`` (world, a unit vector) to what pulls
         the tool at ``stiffness_n_m``: admittance, as the bend tree holds a wire the rollers drag."""
-        direction, stiffness = numbers(request, "axis", 1), number(request, "stiffness_n_m")
+        comply = read(Comply, request)
+        direction, stiffness = comply.axis, comply.stiffness_n_m
         if direction.shape != (3,):
             raise CommandError(f"comply: axis must be 3 finite numbers, got {len(direction)}")
         if not MIN_STIFFNESS <= stiffness <= MAX_STIFFNESS:
@@ -229,7 +242,7 @@ class SimArm:
         if self.world is not None:
             with self.world.lock:
                 self.world.compliance, self.world.yielded = (self._compliance["axis"], float(stiffness)), 0.0
-        return {"complying": True}
+        return ComplyReply(complying=True).model_dump()
 
     def _stiffen(self, request: dict[str, Any]) -> dict[str, Any]:
         """End a compliant hold: the arm holds where it stands."""
@@ -238,7 +251,7 @@ class SimArm:
         if self.world is not None:
             with self.world.lock:
                 self.world.compliance = None
-        return {"complying": False}
+        return StiffenReply(complying=False).model_dump()
 
     def _yield(self) -> None:
         """One step of a compliant hold (caller holds the lock): the tool where the pull it
@@ -259,7 +272,7 @@ class SimArm:
             self._trajectory = None
             self._follow = None
             self.faults.position = None
-            return {"q": self.q.tolist()}
+            return StopReply(q=self.q.tolist()).model_dump()
 
     def _follow_path(self, request: dict[str, Any]) -> dict[str, Any]:
         """Force mode: the tcp follows ``positions`` (m, world, one row a point) with the fixed
@@ -271,12 +284,10 @@ class SimArm:
         ``force`` unused). The path is points ``first_point``… of stroke ``stroke`` of the workflow
         (default: the n-th path is stroke n − 1, from point 0): the position that faults can
         trigger on."""
-        positions, rotation = numbers(request, "positions", 2), numbers(request, "orientation", 2)
-        speed, force = number(request, "speed"), number(request, "force")
-        stroke, first_point = whole(request, "stroke", self.follows), whole(request, "first_point", 0)
-        axis = numbers(request, "axis", 1, np.array([0.0, 0.0, 1.0]))
-        turns = numbers(request, "orientations", 3, None)
-        compliant = flag(request, "compliant", True)
+        path = read(Follow, request)
+        positions, rotation, speed, force = path.positions, path.orientation, path.speed, path.force
+        stroke = path.stroke if path.stroke is not None else self.follows
+        first_point, axis, turns, compliant = path.first_point, path.axis, path.orientations, path.compliant
         if axis.shape != (3,) or np.linalg.norm(axis) < 1e-9:
             raise CommandError(f"axis must be a non-zero 3-vector, got {request.get('axis')!r}")
         if positions.shape[1:] != (3,) or not 2 <= len(positions) <= MAX_POINTS:
@@ -332,7 +343,7 @@ class SimArm:
                 "first_point": first_point,
             }
             self.faults.position = (stroke, first_point)
-            return {"trajectory": self._last_id, "duration_s": float(lengths[-1] / speed)}
+            return FollowReply(trajectory=self._last_id, duration_s=float(lengths[-1] / speed)).model_dump()
 
     def heading(self) -> np.ndarray | None:
         """The unit direction the tcp moves along its force-mode path now (caller holds the

@@ -35,11 +35,12 @@ import time
 from typing import Any
 
 from shokunin import lazy
-from shokunin.bus import CommandError, DriverEndpoint, number
+from shokunin.bus import CommandError, DriverEndpoint
 from shokunin.drivers import cia402
 from shokunin.drivers.canbus import NOTIFIER_CYCLE_S, CanLink
 from shokunin.drivers.cia402 import State
 from shokunin.drivers.stepper_drive import EDS
+from shokunin.messages import Bend, BenderStopReply, BendReply, HomeReply, ResetReply, RetractReply, read
 
 can = lazy.load("can")
 canopen = lazy.load("canopen")
@@ -47,7 +48,7 @@ canopen = lazy.load("canopen")
 COUNTS_PER_DEG = 100  # the drive's position unit: 0.01° of the roller (docs/bender.md)
 STEP_DEG = 2.0  # the machine bends in steps of this (PARAMETERS.md): a bend's angle is rounded to one
 ANGLE_LIMIT_DEG = 150.0  # the roller's travel either way from the zero the driver allows (the drive stops at 160°)
-DEFAULT_SPEED_DEG_S = 30.0
+DEFAULT_SPEED_DEG_S = Bend.model_fields["speed_deg_s"].default  # a bend request's, and a retract's
 MIN_SPEED_DEG_S, MAX_SPEED_DEG_S = 1.0, 90.0
 HEARTBEAT_MS = 50  # the drive's heartbeat period the driver sets (1017h)
 HEARTBEAT_TIMEOUT_S = 0.15  # no heartbeat for this long: the drive is lost
@@ -139,10 +140,11 @@ class Bender:
     # -- commands -------------------------------------------------------------------------------
 
     def _home(self, request: dict[str, Any]) -> dict[str, Any]:
-        return {"motion": self._start_homing()}
+        return HomeReply(motion=self._start_homing()).model_dump()
 
     def _bend(self, request: dict[str, Any]) -> dict[str, Any]:
-        angle, speed = number(request, "angle_deg"), number(request, "speed_deg_s", DEFAULT_SPEED_DEG_S)
+        bend = read(Bend, request)
+        angle, speed = bend.angle_deg, bend.speed_deg_s
         if abs(angle) > ANGLE_LIMIT_DEG:
             raise CommandError(f"bend: angle_deg {angle} is beyond the roller's ±{ANGLE_LIMIT_DEG}°")
         if not MIN_SPEED_DEG_S <= speed <= MAX_SPEED_DEG_S:
@@ -153,21 +155,21 @@ class Bender:
             self.bend_from = self.counts
         stepped = round(angle / STEP_DEG) * STEP_DEG
         motion = self._move(round(stepped * COUNTS_PER_DEG), speed, "bend")
-        return {"motion": motion, "from_deg": self.bend_from / COUNTS_PER_DEG, "angle_deg": stepped}
+        return BendReply(motion=motion, from_deg=self.bend_from / COUNTS_PER_DEG, angle_deg=stepped).model_dump()
 
     def _retract(self, request: dict[str, Any]) -> dict[str, Any]:
         if not self.homed:
             raise CommandError("retract: the bender is not homed (home first)")
-        return {"motion": self._move(self.bend_from, DEFAULT_SPEED_DEG_S, "retract")}
+        return RetractReply(motion=self._move(self.bend_from, DEFAULT_SPEED_DEG_S, "retract")).model_dump()
 
     def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
         self._control(cia402.QUICK_STOP_COMMAND)
         self._fail("stopped (quick stop)")
-        return {"angle_deg": self.counts / COUNTS_PER_DEG}
+        return BenderStopReply(angle_deg=self.counts / COUNTS_PER_DEG).model_dump()
 
     def _reset(self, request: dict[str, Any]) -> dict[str, Any]:
         self._fault_reset()
-        return {"motion": self._start_homing()}
+        return ResetReply(motion=self._start_homing()).model_dump()
 
     # -- CiA 402 --------------------------------------------------------------------------------
 

@@ -28,10 +28,11 @@ import threading
 import numpy as np
 
 from shokunin import lazy
-from shokunin.bus import DriverEndpoint, flag
+from shokunin.bus import DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
+from shokunin.messages import Trace, read
 from shokunin.runtime.clock import SimClock
 from shokunin.scene import SceneObject, Shape
 from shokunin.skills.geometry.contact import Distance, contact_force, surface_distance
@@ -224,7 +225,7 @@ class SimFT:
     def _trace(self, request: dict) -> dict:
         """The simulation's ground truth of what was drawn: the tip's contact points (world, m)
         since the last ``{"clear": true}``."""
-        clear = flag(request, "clear", False)
+        clear = read(Trace, request).clear
         with self._trace_lock:
             points = list(self.trace)
             if clear:
