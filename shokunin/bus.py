@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import orjson
 import zenoh
 
@@ -133,6 +134,22 @@ class Binary:
 
     data: bytes
     fields: dict[str, Any]
+
+
+# the arm's force-mode limits, what its driver refuses a path beyond (shokunin.drivers.arm holds them too)
+MAX_TOOL_SPEED = 0.25  # m/s along a force-mode path: ISO 10218's reduced speed (drawing runs at 0.02)
+MAX_FORCE = 50.0  # N: the most contact force a force-mode path may hold
+CLOUD_ENCODING = "float32-le xyz"  # a camera's cloud as a Binary payload: count x 3 little-endian float32
+
+
+def points_from_reply(reply: dict[str, Any]) -> np.ndarray:
+    """The cloud of a ``capture`` reply (as :meth:`BusClient.request` returns it), count × 3."""
+    if reply.get("encoding") != CLOUD_ENCODING:
+        raise ValueError(f"unknown cloud encoding {reply.get('encoding')!r}")
+    points = np.frombuffer(reply["data"], dtype="<f4").reshape(-1, 3)
+    if len(points) != reply["count"]:
+        raise ValueError(f"the reply says {reply['count']} points but carries {len(points)}")
+    return points.astype(np.float64)
 
 
 Handler = Callable[[dict[str, Any]], "dict[str, Any] | Binary"]

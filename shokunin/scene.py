@@ -53,6 +53,7 @@ from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.loader import PACKAGE_DIR, display_path
 from shokunin.schema import KEY_ERRORS, Schema, check, error_at, fields_of, place, walk, worded
 from shokunin.skills.geometry.camera import Camera  # the scene's camera: pose world_T_camera, z ahead, x right, y down
+from shokunin.skills.geometry.meshes import sphere_cap_mesh  # a cap's mesh (its collision geometry); tests read it here
 
 pin = lazy.load("pinocchio")
 
@@ -559,34 +560,6 @@ def mesh_problem(
         f"it is {' × '.join(f'{e:.4g}' for e in extent)} m at scale {scale:g}; {holds} {low:g}–{high:g} m across: "
         f"give its units with scale{f' {fits[0]:g}' if fits else ''} (0.001 for millimetres)"
     )
-
-
-def sphere_cap_mesh(radius: float, height: float, rings: int = 16, segments: int = 48) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and triangles of a closed spherical cap: its base disk at z = 0, its top at z = height."""
-    centre_z = height - radius
-    base_angle = np.arccos(np.clip(-centre_z / radius, -1.0, 1.0))  # polar angle of the base rim
-    vertices = [[0.0, 0.0, height]]
-    for ring in range(1, rings + 1):
-        polar = base_angle * ring / rings
-        for k in range(segments):
-            azimuth = 2 * np.pi * k / segments
-            vertices.append(
-                [
-                    radius * np.sin(polar) * np.cos(azimuth),
-                    radius * np.sin(polar) * np.sin(azimuth),
-                    centre_z + radius * np.cos(polar),
-                ]
-            )
-    vertices.append([0.0, 0.0, 0.0])  # base centre
-    triangles = [[0, 1 + k, 1 + (k + 1) % segments] for k in range(segments)]
-    for ring in range(rings - 1):
-        a, b = 1 + ring * segments, 1 + (ring + 1) * segments
-        for k in range(segments):
-            k1 = (k + 1) % segments
-            triangles += [[a + k, b + k, b + k1], [a + k, b + k1, a + k1]]
-    rim, base = 1 + (rings - 1) * segments, len(vertices) - 1
-    triangles += [[base, rim + (k + 1) % segments, rim + k] for k in range(segments)]
-    return np.array(vertices), np.array(triangles)
 
 
 def collision_shape(shape: Shape):

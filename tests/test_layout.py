@@ -1,4 +1,5 @@
-"""Which way the imports run (docs/architecture.md): the runtime knows no cell; skills are plain Python.
+"""Which way the imports run (docs/architecture.md): the runtime knows no cell; skills are plain Python;
+actions and conditions reach devices through the bus, never a driver; drivers build and tick no tree.
 
 Read from the source (every import statement, also those inside functions), and checked again
 by importing: what a module pulls in at run time is what a user pays for.
@@ -23,9 +24,19 @@ CELL = (
     "shokunin.faults",
     "shokunin.cli",
 )
-RULES = {  # folder -> the modules its files may not import
-    "runtime": CELL + ("zenoh", "pinocchio", "open3d", "torch"),
-    "skills": (
+TREE_NODES = (  # the runtime's behaviours and what builds and ticks them (its clock and errors are for all)
+    "py_trees",
+    "shokunin.runtime.node",
+    "shokunin.runtime.async_action",
+    "shokunin.runtime.controls",
+    "shokunin.runtime.decorators",
+    "shokunin.runtime.leaves",
+    "shokunin.runtime.build",
+    "shokunin.runtime.runner",
+)
+RULES = {  # folder -> the modules its files may not import (docs/architecture.md, "Imports run one way")
+    "runtime": CELL + ("zenoh", "pinocchio", "open3d", "torch"),  # it knows no cell
+    "skills": (  # plain Python: no tree, no bus, no device
         "py_trees",
         "zenoh",
         "shokunin.runtime",
@@ -37,7 +48,9 @@ RULES = {  # folder -> the modules its files may not import
         "shokunin.scene",
         "shokunin.cli",
     ),
-    "drivers": ("py_trees", "shokunin.runtime.node", "shokunin.actions", "shokunin.conditions", "shokunin.cell"),
+    "actions": ("shokunin.drivers", "shokunin.cli"),  # a leaf reaches a device through the bus, never its driver
+    "conditions": ("shokunin.drivers", "shokunin.cli"),
+    "drivers": TREE_NODES + ("shokunin.actions", "shokunin.conditions", "shokunin.cell", "shokunin.cli"),
 }
 
 
@@ -52,18 +65,42 @@ def imported(path: Path) -> list[str]:
     return names
 
 
+def broken(folder: str, path: Path) -> list[str]:
+    """The imports of the file at ``path`` that the rule of ``folder`` forbids."""
+    return [name for name in imported(path) if any(name == b or name.startswith(b + ".") for b in RULES[folder])]
+
+
 @pytest.mark.parametrize("folder", sorted(RULES))
 def test_each_layer_imports_only_what_lies_below_it(folder):
     for path in sorted((PACKAGE / folder).rglob("*.py")):
-        for name in imported(path):
-            banned = [b for b in RULES[folder] if name == b or name.startswith(b + ".")]
-            assert not banned, f"{path.relative_to(PACKAGE.parent)} imports {name}"
+        assert not broken(folder, path), f"{path.relative_to(PACKAGE.parent)} imports {broken(folder, path)}"
 
 
-def test_a_rule_would_catch_a_bad_import(tmp_path):
+@pytest.mark.parametrize(
+    ("folder", "text"),
+    [
+        ("actions", "from shokunin.drivers.camera import shape_mesh\n"),
+        ("conditions", "def f():\n    import shokunin.drivers.arm\n"),
+        ("skills", "from shokunin.runtime.node import Action\n"),
+        ("drivers", "from shokunin.actions.motion import arm_state\n"),
+        ("drivers", "from shokunin.runtime.async_action import AsyncAction\n"),
+        ("runtime", "def f():\n    from shokunin.drivers.host import DriverHost\n"),
+    ],
+)
+def test_a_rule_would_catch_a_bad_import(tmp_path, folder, text):
     bad = tmp_path / "bad.py"
-    bad.write_text("def f():\n    from shokunin.drivers.host import DriverHost\n")
-    assert "shokunin.drivers.host" in imported(bad)
+    bad.write_text(text)
+    assert broken(folder, bad), f"{folder} would let {text!r} through"
+
+
+def test_a_driver_may_use_the_clock_and_errors_and_an_action_the_bus(tmp_path):
+    fine = tmp_path / "fine.py"
+    fine.write_text("from shokunin.runtime.clock import SimClock\nfrom shokunin.runtime.errors import LoadError\n")
+    assert broken("drivers", fine) == []
+    fine.write_text(
+        "from shokunin.bus import points_from_reply\nfrom shokunin.skills.geometry.meshes import shape_mesh\n"
+    )
+    assert broken("actions", fine) == []
 
 
 def loaded_by(modules: list[str], prefixes: tuple[str, ...]) -> list[str]:

@@ -11,8 +11,8 @@ from py_trees.common import Status
 
 from shokunin.actions.figures import Figures, record
 from shokunin.actions.motion import arm_state, run_path
+from shokunin.bus import points_from_reply
 from shokunin.cell import cell_of
-from shokunin.drivers.camera import points_from_reply
 from shokunin.runtime.async_action import AsyncAction
 from shokunin.runtime.clock import Event
 from shokunin.skills.geometry.meshes import RobotMeshes

@@ -4,7 +4,7 @@ Bus interface (device ``camera``; docs/bus.md):
 
 - ``capture`` ``{}`` → a binary reply: the payload is the cloud, ``count`` × 3 little-endian
   float32 (x, y, z in metres, camera frame: z along the optical axis, x right, y down), and the
-  attachment the JSON fields ``{"ok": true, "count": n, "encoding": "float32-le xyz",
+  attachment the JSON fields ``{"ok": true, "count": n, "encoding": CLOUD_ENCODING,
   "frame": "camera", "width": px, "height": px, "t": s, "capture": n}``. Errors come back as
   ordinary JSON error replies.
 - state at 5 Hz: ``{"captures": n}``.
@@ -40,23 +40,22 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.bus import Binary, CommandError, DriverEndpoint
+from shokunin.bus import CLOUD_ENCODING, Binary, CommandError, DriverEndpoint
+from shokunin.bus import points_from_reply as points_from_reply  # the cloud of its reply (tests/drivers read it here)
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.workpiece import Workpiece
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.clock import SimClock
-from shokunin.scene import Camera, Shape, sphere_cap_mesh
+from shokunin.scene import Camera, Shape
 from shokunin.skills.bend.bender import PILLAR_HEIGHT, Bender
 from shokunin.skills.geometry.meshes import (
     Mesh,
     RobotMeshes,
-    box_mesh,
     cylinder_mesh,
     pen_mesh,
     placed,
-    read_mesh,
-    sphere_mesh,
+    shape_mesh,
     tube_mesh,
 )
 from shokunin.skills.geometry.scanner import SHINY_WIRE, Material, Scanner
@@ -67,21 +66,6 @@ pin = lazy.load("pinocchio")
 STATE_PERIOD_S = 0.2  # simulated seconds between two of the camera's states (its capture count)
 OCCLUDER_STANDOFF = 0.15  # m in front of the target
 WIRE_RING_EVERY = 4  # the wire's tube has a ring every this many of its samples (2 mm)
-
-
-def shape_mesh(shape: Shape) -> Mesh:
-    """The mesh of a scene shape, in its frame."""
-    size = shape.size
-    if shape.kind == "box":
-        return box_mesh(size["x"], size["y"], size["z"])
-    if shape.kind == "cylinder":
-        return cylinder_mesh(size["radius"], size["length"])
-    if shape.kind == "sphere":
-        return sphere_mesh(size["radius"])
-    if shape.kind == "sphere_cap":
-        return sphere_cap_mesh(size["radius"], size["height"], rings=32, segments=96)
-    vertices, triangles = read_mesh(size["file"])
-    return vertices * size["scale"], triangles
 
 
 class SimCamera:
@@ -185,7 +169,7 @@ class SimCamera:
             )
             fields = {
                 "count": len(points),
-                "encoding": "float32-le xyz",
+                "encoding": CLOUD_ENCODING,
                 "frame": "camera",
                 "width": self.camera.width,
                 "height": self.camera.height,
@@ -218,13 +202,3 @@ def roller_meshes(bender: Bender, roller: float, machine: pin.SE3) -> list[Mesh]
         )
         for centre, radius in bender.rollers(roller).values()
     ]
-
-
-def points_from_reply(reply: dict[str, Any]) -> np.ndarray:
-    """The cloud of a ``capture`` reply (as :meth:`BusClient.request` returns it), count × 3."""
-    if reply.get("encoding") != "float32-le xyz":
-        raise ValueError(f"unknown cloud encoding {reply.get('encoding')!r}")
-    points = np.frombuffer(reply["data"], dtype="<f4").reshape(-1, 3)
-    if len(points) != reply["count"]:
-        raise ValueError(f"the reply says {reply['count']} points but carries {len(points)}")
-    return points.astype(np.float64)

@@ -5,11 +5,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.drivers.camera import shape_mesh
 from shokunin.scene import load_scene
 from shokunin.skills.draw import perception
 from shokunin.skills.draw.drawing import estimation_pose
-from shokunin.skills.geometry.meshes import RobotMeshes, pen_mesh, placed
+from shokunin.skills.geometry.meshes import RobotMeshes, pen_mesh, placed, shape_mesh
 from shokunin.skills.geometry.scanner import Scanner
 from shokunin.skills.motion.grasps import pen_grasps
 from shokunin.skills.motion.kinematics import solve_ik

@@ -14,7 +14,6 @@ from shokunin import lazy
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.draw.common import PenJob, StrokeJob
 from shokunin.actions.figures import FIGURES
-from shokunin.drivers.camera import shape_mesh
 from shokunin.runtime.blackboard import Binding
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
@@ -31,7 +30,7 @@ from shokunin.skills.draw.strokes import (
     resample,
     text_strokes,
 )
-from shokunin.skills.geometry.meshes import open3d_mesh, placed
+from shokunin.skills.geometry.meshes import open3d_mesh, placed, shape_mesh
 from shokunin.skills.geometry.raycast import facing_point
 
 pin = lazy.load("pinocchio")

@@ -10,12 +10,11 @@ import numpy as np
 from shokunin import lazy
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES
-from shokunin.drivers.camera import shape_mesh
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.draw import perception
-from shokunin.skills.geometry.meshes import pen_mesh, placed
+from shokunin.skills.geometry.meshes import pen_mesh, placed, shape_mesh
 
 pin = lazy.load("pinocchio")
 

@@ -49,8 +49,7 @@ class ScoreDrawing(CellAction):
     def picture(self, goal: list, trace: np.ndarray, score: drawing.TraceScore) -> dict[str, Any]:
         """The goal's strokes, the true trace and the surface where it truly is (the scene's
         where the drivers are not embedded) in 3D."""
-        from shokunin.drivers.camera import shape_mesh
-        from shokunin.skills.geometry.meshes import placed
+        from shokunin.skills.geometry.meshes import placed, shape_mesh
 
         world = self.cell.simulated_world()
         surface = world.surface if world is not None else self.scene.surface

@@ -14,7 +14,7 @@ from shokunin.actions.draw.common import StrokeJob, planner_world
 from shokunin.actions.draw.slip_watch import SlipWatch
 from shokunin.actions.figures import FIGURES
 from shokunin.actions.motion import wait_done
-from shokunin.drivers.arm import MAX_FORCE, MAX_TOOL_SPEED
+from shokunin.bus import MAX_FORCE, MAX_TOOL_SPEED
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register

@@ -15,12 +15,11 @@ from shokunin import lazy
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES, recovery
 from shokunin.cell import cell_of
-from shokunin.drivers.camera import shape_mesh
 from shokunin.runtime.clock import Event
 from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
-from shokunin.skills.geometry.meshes import placed
+from shokunin.skills.geometry.meshes import placed, shape_mesh
 from shokunin.skills.geometry.registration import icp, point_cloud, thinned, with_normals
 from shokunin.skills.geometry.transforms import in_frame, pose_from_matrix, transformed
 

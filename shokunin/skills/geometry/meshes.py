@@ -9,6 +9,8 @@ non-convex helmet (166 × 199 × 72 mm, a dome with a groove along its crown).
 
 from __future__ import annotations
 
+from typing import Any, Protocol
+
 import numpy as np
 
 from shokunin import lazy
@@ -91,6 +93,58 @@ def tube_mesh(points: np.ndarray, radius: float, every: int = 1, sides: int = 6)
 
 def sphere_mesh(radius: float, resolution: int = 48) -> Mesh:
     return _legacy(o3d.geometry.TriangleMesh.create_sphere(radius, resolution=resolution))
+
+
+def sphere_cap_mesh(radius: float, height: float, rings: int = 16, segments: int = 48) -> Mesh:
+    """Vertices and triangles of a closed spherical cap: its base disk at z = 0, its top at z = height."""
+    centre_z = height - radius
+    base_angle = np.arccos(np.clip(-centre_z / radius, -1.0, 1.0))  # polar angle of the base rim
+    vertices = [[0.0, 0.0, height]]
+    for ring in range(1, rings + 1):
+        polar = base_angle * ring / rings
+        for k in range(segments):
+            azimuth = 2 * np.pi * k / segments
+            vertices.append(
+                [
+                    radius * np.sin(polar) * np.cos(azimuth),
+                    radius * np.sin(polar) * np.sin(azimuth),
+                    centre_z + radius * np.cos(polar),
+                ]
+            )
+    vertices.append([0.0, 0.0, 0.0])  # base centre
+    triangles = [[0, 1 + k, 1 + (k + 1) % segments] for k in range(segments)]
+    for ring in range(rings - 1):
+        a, b = 1 + ring * segments, 1 + (ring + 1) * segments
+        for k in range(segments):
+            k1 = (k + 1) % segments
+            triangles += [[a + k, b + k, b + k1], [a + k, b + k1, a + k1]]
+    rim, base = 1 + (rings - 1) * segments, len(vertices) - 1
+    triangles += [[base, rim + (k + 1) % segments, rim + k] for k in range(segments)]
+    return np.array(vertices), np.array(triangles)
+
+
+class Shape(Protocol):
+    """A scene's shape, as :class:`shokunin.scene.Shape` is: its ``kind`` and its ``size``."""
+
+    kind: str  # box, cylinder, sphere, sphere_cap or mesh
+    size: dict[str, Any]  # m: box {x, y, z}; cylinder {radius, length}; sphere {radius};
+    # sphere_cap {radius, height}; mesh {file, scale}
+
+
+def shape_mesh(shape: Shape) -> Mesh:
+    """The mesh of a scene shape, in its frame (the one the camera sees, the perception models and
+    the drawing surface are built from)."""
+    size = shape.size
+    if shape.kind == "box":
+        return box_mesh(size["x"], size["y"], size["z"])
+    if shape.kind == "cylinder":
+        return cylinder_mesh(size["radius"], size["length"])
+    if shape.kind == "sphere":
+        return sphere_mesh(size["radius"])
+    if shape.kind == "sphere_cap":
+        return sphere_cap_mesh(size["radius"], size["height"], rings=32, segments=96)
+    vertices, triangles = read_mesh(size["file"])
+    return vertices * size["scale"], triangles
 
 
 def pen_mesh(length: float, radius: float, tip_length: float) -> Mesh:
