@@ -21,13 +21,14 @@ opaque disc of ``radius`` on the line of sight, 15 cm in front of ``target`` (a 
 default the held pen's tip, or the drawing surface's centre) for that capture; ``noise`` raises
 the depth noise to ``sigma_m`` and the outliers to ``outliers`` for ``captures`` captures;
 ``drop`` fails that capture (no pattern decoded); ``crash`` ends the driver at that capture (its
-liveliness goes). A ``scene`` ``plate_slip`` at capture n turns
-the held workpiece ``angle_deg`` in the fingers just before it.
+liveliness goes). A ``scene`` ``plate_slip`` at capture n turns the held workpiece ``angle_deg``
+in the fingers just before it (:meth:`~shokunin.drivers.world.TrueWorld.apply`).
 
-A scan cell's workpiece (the scene's ``held``, :mod:`shokunin.drivers.workpiece`) is rendered in
-the hand, as its material looks (shiny metal: seen only within ψ̄ of its normal, specular holes,
-outliers; :class:`~shokunin.skills.geometry.scanner.Material`). A bend cell's machine shows its
-rollers, the bending roller where its drive turned it, and its wire (:mod:`shokunin.drivers.wire`)
+What it sees is the true world's meshes (:class:`~shokunin.drivers.world.TrueMeshes`): a scan
+cell's workpiece (the scene's ``held``, :mod:`shokunin.drivers.workpiece`) in the hand, as its
+material looks (shiny metal: seen only within ψ̄ of its normal, specular holes, outliers;
+:class:`~shokunin.skills.geometry.scanner.Material`); a bend cell's rollers, the bending roller
+where its drive turned it, and its wire (:mod:`shokunin.drivers.wire`)
 as it really is, thin and shiny (``SHINY_WIRE``: sparse, noisy points).
 """
 
@@ -44,28 +45,18 @@ from shokunin.bus import CLOUD_ENCODING, Binary, CommandError, DriverEndpoint
 from shokunin.bus import points_from_reply as points_from_reply  # the cloud of its reply (tests/drivers read it here)
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.workpiece import Workpiece
-from shokunin.drivers.world import TrueWorld
+from shokunin.drivers.world import TrueMeshes, TrueWorld
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.clock import SimClock
 from shokunin.scene import Camera, Shape
-from shokunin.skills.bend.bender import PILLAR_HEIGHT, Bender
-from shokunin.skills.geometry.meshes import (
-    Mesh,
-    RobotMeshes,
-    cylinder_mesh,
-    pen_mesh,
-    placed,
-    shape_mesh,
-    tube_mesh,
-)
-from shokunin.skills.geometry.scanner import SHINY_WIRE, Material, Scanner
+from shokunin.skills.geometry.meshes import Mesh, placed, shape_mesh
+from shokunin.skills.geometry.scanner import Material, Scanner
 from shokunin.skills.geometry.transforms import rotation_between, unit
 
 pin = lazy.load("pinocchio")
 
 STATE_PERIOD_S = 0.2  # simulated seconds between two of the camera's states (its capture count)
 OCCLUDER_STANDOFF = 0.15  # m in front of the target
-WIRE_RING_EVERY = 4  # the wire's tube has a ring every this many of its samples (2 mm)
 
 
 class SimCamera:
@@ -88,9 +79,7 @@ class SimCamera:
         self.scanner = Scanner(camera)  # moved with the hand at each capture when on the tcp
         self.captures = 0
         self.noisy: tuple[Fault, int] | None = None  # a noise fault and the last capture it covers
-        self.robot_meshes = RobotMeshes(arm.robot)
-        self.pen_meshes = {pen.name: pen_mesh(pen.length, pen.radius, pen.tip_length) for pen in world.scene.pens}
-        self.object_meshes = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
+        self.true_meshes = TrueMeshes(world, arm.robot, workpiece)
         self.workpiece = workpiece
         self._capture_lock = threading.Lock()
         self.endpoint = DriverEndpoint(
@@ -99,28 +88,10 @@ class SimCamera:
         clock.every(STATE_PERIOD_S, self._tick, "camera")
 
     def _meshes(self, occluder: Mesh | None) -> tuple[list[Mesh], dict[int, Material]]:
-        """Every mesh of the true scene now, in world coordinates, and the materials of those
-        that are not matte, by index."""
-        q = self.arm.configuration()
-        meshes = self.robot_meshes.at(q)
-        meshes += [placed(self.object_meshes[name], obj.pose) for name, obj in self.world.objects.items()]
-        tcp = self.arm.robot.fk(q)
-        meshes += [placed(mesh, self.world.pose(name, tcp)) for name, mesh in self.pen_meshes.items()]
-        materials = {}
-        wire, machine = self.world.wire, self.world.machine
-        if machine is not None:
-            meshes += roller_meshes(wire.bender if wire is not None else Bender(), self.world.roller, machine)
-        if wire is not None:
-            materials[len(meshes)] = SHINY_WIRE
-            tube = tube_mesh(wire.shape.points, wire.bender.wire_radius, every=WIRE_RING_EVERY)
-            meshes.append(placed(tube, self.world.pose(wire.stock.name, tcp)))
-        if self.workpiece is not None:
-            if self.workpiece.material is not None:
-                materials[len(meshes)] = self.workpiece.material
-            meshes.append(placed(self.workpiece.mesh, self.world.pose(self.workpiece.name, tcp)))
-        if occluder is not None:
-            meshes.append(occluder)
-        return meshes, materials
+        """Every mesh of the true scene now, in world coordinates (the occluder's too), and the
+        materials of those that are not matte, by index."""
+        meshes, materials = self.true_meshes.at(self.arm.configuration())
+        return meshes + ([occluder] if occluder is not None else []), materials
 
     def _occluder(self, fault: Fault) -> Mesh:
         """A thin opaque disc across the line of sight to the fault's target."""
@@ -149,7 +120,7 @@ class SimCamera:
             occlusion = None
             for fault in self.faults.fire("scene", self.arm.sim_time, self.captures, trigger="count"):
                 self.endpoint.publish("fault", {"driver": "scene", **fault.event()})
-                self.world.turn_in_hand(np.radians(fault.params["angle_deg"]))  # plate_slip
+                self.world.apply(fault)  # plate_slip: the held workpiece turns in the fingers
             for fault in self.faults.fire("camera", self.arm.sim_time, self.captures):
                 self.endpoint.publish("fault", {"driver": "camera", **fault.event()})
                 if fault.kind == "crash":
@@ -190,15 +161,3 @@ class SimCamera:
 
     def close(self) -> None:
         self.endpoint.close()
-
-
-def roller_meshes(bender: Bender, roller: float, machine: pin.SE3) -> list[Mesh]:
-    """The bending machine's rollers standing on its plate at ``machine`` (world_T_machine), the
-    bending roller at ``roller`` rad."""
-    return [
-        placed(
-            cylinder_mesh(radius, PILLAR_HEIGHT, resolution=32),
-            machine * pin.SE3(np.eye(3), np.array([*centre, PILLAR_HEIGHT / 2])),
-        )
-        for centre, radius in bender.rollers(roller).values()
-    ]

@@ -4,7 +4,9 @@ Planners are given a scene; the simulated drivers keep this truth, built from th
 made to differ from it by the ``scene`` faults (a displaced surface or machine, a pen that
 settles in the fingers off its planned pose) and, while drawing, by the ``ft`` faults (a gap in
 the surface, an unexpected block on it, a pen turning in the fingers). A held object's true pose is the
-hand's pose times its true in-hand pose, fixed when the gripper closed on it.
+hand's pose times its true in-hand pose, fixed when the gripper closed on it (a scan cell's
+``plate_slip`` fault turns it at a capture). :class:`TrueMeshes` is this world as the camera sees
+it.
 """
 
 from __future__ import annotations
@@ -18,10 +20,14 @@ from shokunin import lazy
 from shokunin.faults import Fault, FaultPlan
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import Scene, SceneObject, Shape, machine_frame
+from shokunin.skills.bend.bender import PILLAR_HEIGHT, Bender
+from shokunin.skills.geometry.meshes import Mesh, RobotMeshes, cylinder_mesh, pen_mesh, placed, shape_mesh, tube_mesh
+from shokunin.skills.geometry.scanner import SHINY_WIRE, Material
 from shokunin.skills.geometry.transforms import transformed
 
 pin = lazy.load("pinocchio")
 
+WIRE_RING_EVERY = 4  # the wire's tube has a ring every this many of its samples (2 mm)
 GRIP_FRICTION = 30.0  # N: the most the fingers' friction holds a wire against a pull along it
 
 
@@ -69,7 +75,11 @@ class TrueWorld:
                 self.apply(fault)
 
     def apply(self, fault: Fault) -> None:
-        """Make the true world differ from the scene by a ``scene`` fault, now."""
+        """Make the true world differ from the scene by a ``scene`` fault, now (a ``plate_slip``:
+        the held workpiece turns ``angle_deg`` in the fingers)."""
+        if fault.kind == "plate_slip":
+            self.turn_in_hand(np.radians(fault.params["angle_deg"]))
+            return
         if fault.kind == "pen_offset":
             names = [fault.params["pen"]] if fault.params["pen"] else list(self.poses)
             unknown = [name for name in names if name not in self.poses]
@@ -217,3 +227,50 @@ class TrueWorld:
     def in_gap(self, point: np.ndarray) -> bool:
         with self.lock:
             return any(gap.holds(point) for gap in self.gaps)
+
+
+class TrueMeshes:
+    """The true world as the camera sees it: the meshes of the robot's links, the objects where
+    they truly are, the pens (the held one in the hand), a bend cell's rollers (the bending one
+    where its drive turned it) and its wire as it really is, and a scan cell's workpiece (the
+    scene's ``held``, :mod:`shokunin.drivers.workpiece`)."""
+
+    def __init__(self, world: TrueWorld, robot, workpiece=None):
+        self.world, self.robot, self.workpiece = world, robot, workpiece
+        self.links = RobotMeshes(robot)
+        self.pens = {pen.name: pen_mesh(pen.length, pen.radius, pen.tip_length) for pen in world.scene.pens}
+        self.objects = {obj.name: shape_mesh(obj.shape) for obj in world.scene.objects}
+
+    def at(self, q: np.ndarray) -> tuple[list[Mesh], dict[int, Material]]:
+        """Every mesh of the true world with the arm at ``q``, in world coordinates, and the
+        materials of those that are not matte, by index."""
+        world = self.world
+        meshes = self.links.at(q)
+        meshes += [placed(self.objects[name], obj.pose) for name, obj in world.objects.items()]
+        tcp = self.robot.fk(q)
+        meshes += [placed(mesh, world.pose(name, tcp)) for name, mesh in self.pens.items()]
+        materials = {}
+        wire, machine = world.wire, world.machine
+        if machine is not None:
+            meshes += roller_meshes(wire.bender if wire is not None else Bender(), world.roller, machine)
+        if wire is not None:
+            materials[len(meshes)] = SHINY_WIRE
+            tube = tube_mesh(wire.shape.points, wire.bender.wire_radius, every=WIRE_RING_EVERY)
+            meshes.append(placed(tube, world.pose(wire.stock.name, tcp)))
+        if self.workpiece is not None:
+            if self.workpiece.material is not None:
+                materials[len(meshes)] = self.workpiece.material
+            meshes.append(placed(self.workpiece.mesh, world.pose(self.workpiece.name, tcp)))
+        return meshes, materials
+
+
+def roller_meshes(bender: Bender, roller: float, machine: pin.SE3) -> list[Mesh]:
+    """The bending machine's rollers standing on its plate at ``machine`` (world_T_machine), the
+    bending roller at ``roller`` rad."""
+    return [
+        placed(
+            cylinder_mesh(radius, PILLAR_HEIGHT, resolution=32),
+            machine * pin.SE3(np.eye(3), np.array([*centre, PILLAR_HEIGHT / 2])),
+        )
+        for centre, radius in bender.rollers(roller).values()
+    ]
