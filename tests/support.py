@@ -18,7 +18,7 @@ from py_trees.common import Status
 
 from shokunin.runtime.async_action import AsyncAction
 from shokunin.runtime.build import build
-from shokunin.runtime.clock import Clock
+from shokunin.runtime.clock import STEP_S, Clock
 from shokunin.runtime.context import RunContext
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.node import Action
@@ -219,3 +219,67 @@ def load_problems(folder: Path, text: str) -> list:
     with pytest.raises(LoadError) as caught:
         load_tree(folder / "tree.yaml")
     return caught.value.problems
+
+
+# -- waiting in driver tests: on the state, never for a stretch of wall time ---------------------
+
+WALL_GUARD_S = 30.0  # wall seconds before a wait counts as hung: a failure guard, never what a test measures
+
+
+def eventually(predicate, wall_s: float = WALL_GUARD_S, poll_s: float = 0.002) -> bool:
+    """Whether ``predicate()`` comes true within ``wall_s`` wall seconds (a failure guard): for
+    what only the bus delivers, in its own time (a subscription matched, a liveliness token
+    gone, a state of drivers paced at real time)."""
+    end = time.monotonic() + wall_s
+    while not predicate():
+        if time.monotonic() >= end:
+            return bool(predicate())
+        time.sleep(poll_s)
+    return True
+
+
+class Lockstep:
+    """Simulated drivers in lockstep with the test, and a client of theirs (``cell.bus``): an
+    embedded cell's (shokunin.cell.Cell, ``rate=None``: ``--rate max``). Simulated time stands
+    still but while the test waits on it (:meth:`wait_until`, :meth:`advance`): the test's
+    thread is the clock's participant, so what the drivers do in a simulated second does not
+    depend on the machine's load, and at every instant the test wakes at, every state the
+    drivers sent until then has arrived. ``options``: the Cell's (scene, faults); ``seed``:
+    the drivers' noise and grasp."""
+
+    def __init__(self, seed: int | None = None, **options):
+        from shokunin.cell import Cell
+
+        self.cell = Cell(rate=None, **options)
+        if seed is not None:
+            self.cell.seed = seed
+        self.clock = self.cell.clock
+        self.clock.join()  # before the drivers start: nothing steps until the test waits
+        self.clock.adopt()
+        self.client = self.cell.bus
+        self.host = self.cell._host  # the drivers, for what a test sets or reads in the true world
+        self.endpoint = self.host.endpoints[0]
+        devices = [driver.endpoint.device for driver in self.host.drivers]
+        if not self.wait_until(lambda: all(self.client.state(d) for d in devices), simulated_s=1.0):
+            raise AssertionError(f"no first state from every driver of {devices}")
+
+    def wait_until(self, predicate, simulated_s: float, step_s: float = STEP_S, wall_s: float = WALL_GUARD_S) -> bool:
+        """Advance simulated time ``step_s`` at a time until ``predicate()`` (looked at before the
+        first step and at each instant, every state sent by then arrived) or ``simulated_s`` have
+        passed; whether it came true. ``wall_s``: a guard for a clock that stopped (fails the test)."""
+        end, guard = self.clock.now() + simulated_s, time.monotonic() + wall_s
+        while not predicate():
+            if self.clock.now() >= end - 1e-9:
+                return False
+            if time.monotonic() > guard:
+                pytest.fail(f"simulated time stood still at {self.clock.now():.3f} s for {wall_s:g} wall seconds")
+            self.clock.sleep_until(min(self.clock.now() + step_s, end), poll_s=wall_s)
+        return True
+
+    def advance(self, simulated_s: float) -> None:
+        """Let ``simulated_s`` of simulated time pass (the drivers step through it)."""
+        self.wait_until(lambda: False, simulated_s, step_s=simulated_s)
+
+    def close(self) -> None:
+        self.clock.leave()
+        self.cell.close()

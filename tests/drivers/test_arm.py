@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from py_trees.common import Status
-from support import Harness, tree_text
+from support import WALL_GUARD_S, Harness, Lockstep, eventually, tree_text
 
 from shokunin.actions.motion import halt, wait_done
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
@@ -27,51 +27,56 @@ HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
 
 
 @pytest.fixture()
-def cell():
-    endpoint = free_endpoint()
+def lockstep():
+    """The drivers in lockstep with the test: it waits on simulated time, whatever the load."""
+    cell = Lockstep()
+    yield cell
+    cell.close()
+
+
+@pytest.fixture()
+def paced():
+    """The drivers served apart, paced at real time (``shokunin drivers``), a client of theirs,
+    and when they started (wall clock)."""
+    endpoint, born = free_endpoint(), time.monotonic()
     host = DriverHost([endpoint])
-    session = open_session(connect=[endpoint])
-    client = BusClient(session)
+    client = BusClient(open_session(connect=[endpoint]))
     assert client.wait_alive("arm", 5.0)
     client.state("arm")
-    end = time.monotonic() + 5.0
-    while client.state("arm") is None and time.monotonic() < end:
-        time.sleep(0.01)
-    yield host, client
+    assert eventually(lambda: client.state("arm") is not None)
+    yield client, born
     client.close()
-    session.close()
+    client.session.close()
     host.close()
 
 
-def test_state_is_published_at_250_hz_or_more(cell):
-    _, client = cell
+def test_state_is_published_at_250_hz_or_more(paced):
+    client, born = paced
     first = client.state("arm").message["t"]
-    time.sleep(1.0)
+    assert eventually(lambda: client.state("arm").message["t"] >= first + 1.0)  # a simulated second on
     latest = client.state("arm").message
     assert latest["q"] == pytest.approx(HOME)
-    assert (latest["t"] - first) >= 0.9  # simulated time runs at real time
+    assert latest["t"] <= time.monotonic() - born  # simulated time runs at real time: never ahead of it
     stamps = []
     session = client.session
     subscriber = session.declare_subscriber(
         "shokunin/sim/arm/state", lambda sample: stamps.append(json.loads(sample.payload.to_string())["t"])
     )
-    time.sleep(1.0)
+    assert eventually(lambda: len(stamps) > 1 and stamps[-1] - stamps[0] >= 1.0)  # a simulated second of states
     subscriber.undeclare()
     rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])  # messages per second of simulated time
     assert rate >= 245, rate
 
 
-def test_a_trajectory_is_executed_in_time(cell):
-    _, client = cell
+def test_a_trajectory_is_executed_in_time(paced):
+    client, born = paced
     times = [0.0, 0.25, 0.5]
     positions = [HOME, [0.05] + HOME[1:], [0.1] + HOME[1:]]
     before = client.state("arm").message["t"]
     reply = client.request("arm", "move", {"times": times, "positions": positions})
-    started = time.monotonic()
-    while client.state("arm").message["done"] < reply["trajectory"]:
-        time.sleep(0.005)
+    assert eventually(lambda: client.state("arm").message["done"] >= reply["trajectory"])
     done = client.state("arm").message
-    assert time.monotonic() - started > 0.4  # paced at real time: never ahead of it (a load only slows it)
+    assert done["t"] <= time.monotonic() - born  # paced at real time: never ahead of it (a load only slows it)
     assert 0.5 - 1e-9 <= done["t"] - before < 0.5 + 0.1  # in the arm's simulated time: as planned (to float rounding)
     assert done["q"][0] == pytest.approx(0.1)
 
@@ -89,26 +94,26 @@ def test_a_trajectory_is_executed_in_time(cell):
         ([HOME], [0.0], "expected 2 to 50000 times"),
     ],
 )
-def test_bad_trajectories_are_refused_and_nothing_moves(cell, positions, times, message):
-    _, client = cell
+def test_bad_trajectories_are_refused_and_nothing_moves(lockstep, positions, times, message):
+    client = lockstep.client
     with pytest.raises(BusError, match=message):
         client.request("arm", "move", {"times": times, "positions": positions})
-    time.sleep(0.05)
+    lockstep.advance(0.05)
     assert client.state("arm").message["q"] == pytest.approx(HOME) and not client.state("arm").message["moving"]
 
 
-def test_stop_holds_the_arm_where_it_is(cell):
-    _, client = cell
+def test_stop_holds_the_arm_where_it_is(lockstep):
+    client = lockstep.client
     client.request("arm", "move", {"times": [0.0, 2.0], "positions": [HOME, [0.5] + HOME[1:]]})
-    time.sleep(0.3)
+    lockstep.advance(0.3)
     held = client.request("arm", "stop")["q"]
-    time.sleep(0.2)
+    lockstep.advance(0.2)
     assert client.state("arm").message["q"] == pytest.approx(held)
     assert 0.0 < held[0] < 0.5
 
 
-def test_a_watch_that_raises_stops_the_arm_before_the_error_goes_on(cell):
-    _, client = cell
+def test_a_watch_that_raises_stops_the_arm_before_the_error_goes_on(lockstep):
+    client = lockstep.client
     reply = client.request("arm", "move", {"times": [0.0, 2.0], "positions": [HOME, [0.5] + HOME[1:]]})
 
     def broken(state):
@@ -116,16 +121,16 @@ def test_a_watch_that_raises_stops_the_arm_before_the_error_goes_on(cell):
 
     with pytest.raises(ValueError, match="the watch broke"):
         wait_done(client, reply["trajectory"], 2.0, threading.Event(), broken)
-    time.sleep(0.1)
+    lockstep.advance(0.1)
     state = client.state("arm").message
     assert not state["moving"] and state["q"][0] < 0.1  # stopped at once, not left to run to 0.5 rad
 
 
-def test_halting_returns_once_the_state_shows_the_arm_held(cell):
-    _, client = cell
+def test_halting_returns_once_the_state_shows_the_arm_held(lockstep):
+    client = lockstep.client
     client.request("arm", "move", {"times": [0.0, 2.0], "positions": [HOME, [0.5] + HOME[1:]]})
-    time.sleep(0.3)
-    halt(client)
+    lockstep.advance(0.3)
+    halt(client)  # waits on the run's clock: the simulated one
     state = client.state("arm").message  # read at once: a move planned from it starts where the arm is
     assert not state["moving"] and state["q"] == pytest.approx(client.request("arm", "stop")["q"], abs=1e-12)
 
@@ -136,38 +141,47 @@ def run_harness(tmp_path, root):
     return h
 
 
-def test_the_arm_stops_when_the_client_commanding_it_leaves_the_bus(cell):
-    host, watcher = cell
-    commander = BusClient(open_session(connect=[host.endpoints[0]]))
+def heard_leave(host, client) -> threading.Event:
+    """Set once the arm's driver heard that ``client`` left the bus (after the arm itself was
+    told: its callback came first)."""
+    gone = threading.Event()
+    host.arm.endpoint.watch_clients(lambda who: who == client.id and gone.set())
+    return gone
+
+
+def test_the_arm_stops_when_the_client_commanding_it_leaves_the_bus(lockstep):
+    host, watcher = lockstep.host, lockstep.client
+    commander = BusClient(open_session(connect=[lockstep.endpoint]))
     assert commander.wait_alive("arm", 5.0)
+    left = heard_leave(host, commander)
     start = watcher.state("arm").message["q"]
     goal = [start[0] + 1.0, *start[1:]]
     commander.request("arm", "move", {"times": [0.0, 2.0], "positions": [start, goal]})
-    time.sleep(0.3)
+    lockstep.advance(0.3)
     assert watcher.state("arm").message["moving"]
     commander.close()
     commander.session.close()  # its liveliness token goes with the session
-    left = time.monotonic()
-    while watcher.state("arm").message["moving"] and time.monotonic() - left < 2.0:
-        time.sleep(0.005)
-    assert time.monotonic() - left < 0.2
+    assert left.wait(WALL_GUARD_S)  # the bus tells the driver in its own time; simulated time stands still
+    where = watcher.state("arm").message["q"]
+    lockstep.advance(0.004)  # one step of the arm
     state = watcher.state("arm").message
+    assert not state["moving"] and state["q"] == pytest.approx(where)  # stopped at its next step, not one later
     assert "left the bus" in state["error"] and start[0] < state["q"][0] < goal[0] - 0.3
-    time.sleep(0.1)
+    lockstep.advance(0.1)
     assert watcher.state("arm").message["q"][0] == pytest.approx(state["q"][0])  # it holds
 
 
-def test_another_client_leaving_does_not_stop_the_motion(cell):
-    host, commander = cell
-    bystander = BusClient(open_session(connect=[host.endpoints[0]]))
+def test_another_client_leaving_does_not_stop_the_motion(lockstep):
+    host, commander = lockstep.host, lockstep.client
+    bystander = BusClient(open_session(connect=[lockstep.endpoint]))
     assert bystander.wait_alive("arm", 5.0)
+    left = heard_leave(host, bystander)
     start = commander.state("arm").message["q"]
     reply = commander.request("arm", "move", {"times": [0.0, 0.5], "positions": [start, [start[0] + 0.2, *start[1:]]]})
     bystander.close()
     bystander.session.close()
-    end = time.monotonic() + 3.0
-    while commander.state("arm").message["done"] < reply["trajectory"] and time.monotonic() < end:
-        time.sleep(0.01)
+    assert left.wait(WALL_GUARD_S)  # the driver heard it leave before the motion went on
+    assert lockstep.wait_until(lambda: commander.state("arm").message["done"] >= reply["trajectory"], 1.0)
     assert commander.state("arm").message["q"][0] == pytest.approx(start[0] + 0.2)
 
 
@@ -272,28 +286,27 @@ STEPS = [HOME, [0.01] + HOME[1:], [0.01] + HOME[1:]]  # 1 rad/s, then at rest 10
         ("comply", json.dumps({"axis": [1.0, 0.0, 0.0], "stiffness_n_m": 1e9}), "stiffness_n_m must lie in"),
     ],
 )
-def test_a_plain_client_cannot_make_the_arm_do_what_is_not_safe(cell, command, payload, message):
-    _, client = cell
+def test_a_plain_client_cannot_make_the_arm_do_what_is_not_safe(lockstep, command, payload, message):
+    client = lockstep.client
     reply = ask(client.session, command, payload)
     assert reply["ok"] is False and re.search(message, reply["error"]), reply
-    time.sleep(0.05)
+    lockstep.advance(0.05)
     state = client.state("arm").message
     assert state["q"] == pytest.approx(HOME) and not state["moving"]
 
 
-def test_a_compliant_hold_yields_along_its_axis_stays_there_and_refuses_motion_until_stiffened(cell):
-    host, client = cell
+def test_a_compliant_hold_yields_along_its_axis_stays_there_and_refuses_motion_until_stiffened(lockstep):
+    host, client = lockstep.host, lockstep.client
     start = host.arm.robot.fk(np.array(HOME)).translation
     assert ask(client.session, "comply", json.dumps({"axis": [1.0, 0.0, 0.0], "stiffness_n_m": 300.0}))["ok"]
     with host.world.lock:
         host.world.yielded = 0.002  # the world's pull has drawn the tool 2 mm along x
-    end = time.monotonic() + 10.0
-    while time.monotonic() < end:
-        moved = host.arm.robot.fk(np.array(client.state("arm").message["q"])).translation - start
-        if np.linalg.norm(moved - [0.002, 0.0, 0.0]) < 1e-4:
-            break
-        time.sleep(0.01)
-    assert moved == pytest.approx([0.002, 0.0, 0.0], abs=1e-4)  # along the axis only
+
+    def moved():
+        return host.arm.robot.fk(np.array(client.state("arm").message["q"])).translation - start
+
+    lockstep.wait_until(lambda: np.linalg.norm(moved() - [0.002, 0.0, 0.0]) < 1e-4, simulated_s=1.0)
+    assert moved() == pytest.approx([0.002, 0.0, 0.0], abs=1e-4)  # along the axis only
     q = client.state("arm").message["q"]
     move = json.dumps({"times": [0.0, 1.0], "positions": [q, q]})
     assert "holds compliant" in ask(client.session, "move", move)["error"]
@@ -303,8 +316,8 @@ def test_a_compliant_hold_yields_along_its_axis_stays_there_and_refuses_motion_u
     assert held == pytest.approx(q, abs=1e-6)  # stiffened where it yielded to
 
 
-def test_a_stop_is_not_held_up_by_a_move_being_checked_and_wins_over_it(cell):
-    host, client = cell
+def test_a_stop_is_not_held_up_by_a_move_being_checked_and_wins_over_it(lockstep):
+    host, client = lockstep.host, lockstep.client
     checking, release = threading.Event(), threading.Event()
     check = host.arm._checked_trajectory
 
@@ -323,7 +336,7 @@ def test_a_stop_is_not_held_up_by_a_move_being_checked_and_wins_over_it(cell):
     release.set()
     sender.join(10.0)
     assert stopped["ok"] and replies[0]["error"].endswith("refused: a stop came after this move; nothing moved")
-    time.sleep(0.05)
+    lockstep.advance(0.05)
     assert not client.state("arm").message["moving"]
 
 
@@ -344,11 +357,10 @@ def test_killing_the_driver_process_mid_motion_ends_the_run_at_once_with_exit_3(
         killed = []
         watcher = BusClient(open_session(connect=[endpoint]))
 
-        def kill_mid_motion():  # once the arm is moving, and a little into the motion
-            end = time.monotonic() + 30.0
-            while time.monotonic() < end and not ((s := watcher.state("arm")) and s.message["moving"]):
-                time.sleep(0.01)
-            time.sleep(0.3)
+        def kill_mid_motion():  # once the arm is moving, and 0.3 s of its simulated time into the motion
+            eventually(lambda: (s := watcher.state("arm")) is not None and s.message["moving"])
+            began = watcher.state("arm").message["t"]
+            eventually(lambda: watcher.state("arm").message["t"] >= began + 0.3)
             killed.append(time.monotonic())
             drivers.send_signal(signal.SIGKILL)
 
@@ -384,12 +396,12 @@ def test_a_non_positive_simulation_rate_is_refused(capsys):
     assert "argument --rate: must be a finite number above 0" in capsys.readouterr().err
 
 
-def test_a_force_mode_step_that_would_jump_to_another_ik_branch_stops_the_arm(cell, monkeypatch):
+def test_a_force_mode_step_that_would_jump_to_another_ik_branch_stops_the_arm(lockstep, monkeypatch):
     import dataclasses
 
     import shokunin.drivers.arm as arm_module
 
-    host, client = cell
+    host, client = lockstep.host, lockstep.client
     pose = host.arm.robot.fk(np.array(HOME))
     path = [pose.translation.tolist(), (pose.translation + [0.0, 0.02, 0.0]).tolist()]
     request = {"positions": path, "orientation": pose.rotation.tolist(), "speed": 0.01, "force": 0.0}
@@ -401,9 +413,7 @@ def test_a_force_mode_step_that_would_jump_to_another_ik_branch_stops_the_arm(ce
         return dataclasses.replace(result, q=result.q + np.eye(6)[0])
 
     monkeypatch.setattr(arm_module, "solve_ik", another_branch)
-    end = time.monotonic() + 5.0
-    while not client.state("arm").message["error"] and time.monotonic() < end:
-        time.sleep(0.01)
+    lockstep.wait_until(lambda: client.state("arm").message["error"], simulated_s=1.0)
     state = client.state("arm").message
     assert "force mode stopped: joint 0 would turn at" in state["error"] and not state["moving"], state
     assert state["trajectory"] == reply["trajectory"] and abs(state["q"][0] - HOME[0]) < 0.01  # it never jumped

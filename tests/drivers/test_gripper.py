@@ -1,13 +1,10 @@
 """The simulated gripper closes on the pen that is really between its fingers, and carries it."""
 
-import time
-
 import numpy as np
 import pinocchio as pin
 import pytest
+from support import Lockstep
 
-from shokunin.bus import BusClient, free_endpoint, open_session
-from shokunin.drivers.host import DriverHost
 from shokunin.scene import collision_world
 from shokunin.skills.motion.grasps import pen_grasps
 from shokunin.skills.motion.kinematics import solve_ik
@@ -15,34 +12,31 @@ from shokunin.skills.motion.timing import Limits, time_parameterize
 
 
 @pytest.fixture()
-def cell():
-    endpoint = free_endpoint()
-    host = DriverHost([endpoint], scene="cylinder")
-    client = BusClient(open_session(connect=[endpoint]))
-    assert client.wait_alive("arm", 5.0) and client.wait_alive("gripper", 5.0)
-    for device in ("arm", "gripper"):
-        client.state(device)
-        while client.state(device) is None:
-            time.sleep(0.01)
-    yield host, client
-    client.close()
-    client.session.close()
-    host.close()
+def lockstep():
+    cell = Lockstep(scene="cylinder")  # in lockstep: the test waits on simulated time
+    yield cell
+    cell.close()
 
 
-def move_to(client, robot, goal):
+@pytest.fixture()
+def cell(lockstep):
+    return lockstep.host, lockstep.client
+
+
+def move_to(lockstep, robot, goal):
+    client = lockstep.client
     start = np.array(client.state("arm").message["q"])
     limits = Limits(robot.velocity_limit, np.full(robot.nq, 3.0), np.full(robot.nq, 30.0))
     trajectory = time_parameterize(np.array([start, goal]), limits, dt=0.008)
     reply = client.request(
         "arm", "move", {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()}
     )
-    while client.state("arm").message["done"] < reply["trajectory"]:
-        time.sleep(0.005)
+    duration = trajectory.times[-1]
+    assert lockstep.wait_until(lambda: client.state("arm").message["done"] >= reply["trajectory"], duration + 0.5)
 
 
-def test_closing_on_a_pen_holds_it_at_its_true_in_hand_pose_and_carries_it(cell):
-    host, client = cell
+def test_closing_on_a_pen_holds_it_at_its_true_in_hand_pose_and_carries_it(lockstep):
+    host, client = lockstep.host, lockstep.client
     robot = host.arm.robot
     pen = host.scene.pen("black")
     grasp = pen_grasps(pen.length, 2 * pen.radius, offsets=(0.0,), angles_deg=(0,), flips=False)[0]
@@ -56,14 +50,14 @@ def test_closing_on_a_pen_holds_it_at_its_true_in_hand_pose_and_carries_it(cell)
     target = pen.pose * grasp.object_T_tcp * pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.006]))
     ik = solve_ik(robot, target, seed=robot.home, world=world)
     assert ik.success, ik.reason
-    move_to(client, robot, ik.q)
+    move_to(lockstep, robot, ik.q)
     reply = client.request("gripper", "close")
     assert reply["holding"] == "black" and reply["width"] == pytest.approx(0.01)
-    time.sleep(0.1)
+    assert lockstep.wait_until(lambda: client.state("gripper").message["holding"] == "black", simulated_s=0.1)
     in_hand = client.state("gripper").message["true_in_hand"]
     assert np.allclose(in_hand["xyz"], target.actInv(pen.pose).translation, atol=1e-3)  # where it really was
     lifted = solve_ik(robot, pin.SE3(target.rotation, target.translation + [0, 0, 0.05]), seed=ik.q)
-    move_to(client, robot, lifted.q)
+    move_to(lockstep, robot, lifted.q)
     tcp = robot.fk(np.array(client.state("arm").message["q"]))
     assert host.world.pose("black", tcp).translation[2] == pytest.approx(pen.pose.translation[2] + 0.05, abs=1e-3)
     client.request("gripper", "open")

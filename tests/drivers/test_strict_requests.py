@@ -3,13 +3,13 @@ numbers only, never strings, booleans or null, and a motion of bounded length. A
 from a plain zenoh client is refused naming its field, and nothing moves."""
 
 import json
-import time
 
 import numpy as np
 import pytest
 import zenoh
+from support import Lockstep, eventually
 
-from shokunin.bus import BusClient, free_endpoint, open_session
+from shokunin.bus import free_endpoint
 from shokunin.drivers.host import DriverHost
 
 HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
@@ -23,21 +23,19 @@ def plain_session(endpoint):
 
 
 @pytest.fixture(scope="module")
-def cell():
+def lockstep():
+    """The drawing cell in lockstep with the tests, and a client that reads its states."""
+    cell = Lockstep()
+    yield cell
+    cell.close()
+
+
+@pytest.fixture(scope="module")
+def cell(lockstep):
     """The drawing cell, a plain zenoh session that commands it and a client that reads its states."""
-    endpoint = free_endpoint()
-    host = DriverHost([endpoint])
-    plain = plain_session(endpoint)
-    watcher = BusClient(open_session(connect=[endpoint]))
-    assert watcher.wait_alive("arm", 5.0) and watcher.wait_alive("ft", 5.0)
-    watcher.state("arm")
-    while watcher.state("arm") is None:
-        time.sleep(0.01)
-    yield host, plain, watcher
-    watcher.close()
-    watcher.session.close()
+    plain = plain_session(lockstep.endpoint)
+    yield lockstep, plain, lockstep.client
     plain.close()
-    host.close()
 
 
 def ask(plain, device, command, request):
@@ -47,11 +45,11 @@ def ask(plain, device, command, request):
 
 def refused_and_still(cell, device, command, request, expected):
     """The request is refused naming what was wrong, and the arm has not moved."""
-    _, plain, watcher = cell
+    lockstep, plain, watcher = cell
     before = watcher.state("arm").message
     reply = ask(plain, device, command, request)
     assert reply["ok"] is False and expected in reply["error"], reply
-    time.sleep(0.05)
+    lockstep.advance(0.05)
     state = watcher.state("arm").message
     assert state["trajectory"] == before["trajectory"] and not state["moving"]
     assert state["q"] == pytest.approx(HOME)
@@ -101,11 +99,11 @@ def follow_from_home(host):
     ],
 )
 def test_a_force_mode_path_takes_json_numbers_only_and_ends(cell, change, expected):
-    refused_and_still(cell, "arm", "follow", {**follow_from_home(cell[0]), **change}, expected)
+    refused_and_still(cell, "arm", "follow", {**follow_from_home(cell[0].host), **change}, expected)
 
 
 def test_a_force_mode_path_s_arrays_take_json_numbers_only(cell):
-    good = follow_from_home(cell[0])
+    good = follow_from_home(cell[0].host)
     rotation = good["orientation"]
     positions = [list(p) for p in good["positions"]]
     positions[3][1] = str(positions[3][1])
@@ -136,15 +134,12 @@ def test_the_trace_is_cleared_only_by_true(cell):
 
 
 def test_a_bend_takes_json_numbers_only_and_nothing_turns():
-    endpoint = free_endpoint()
-    host = DriverHost([endpoint], scene="bend", rate=4.0)
-    plain = plain_session(endpoint)
-    watcher = BusClient(open_session(connect=[endpoint]))
+    lockstep = Lockstep(scene="bend")
+    plain = plain_session(lockstep.endpoint)
+    watcher = lockstep.client
     try:
-        assert watcher.wait_alive("bender", 10.0)
         assert ask(plain, "bender", "home", {})["ok"]  # homed: only the numbers stand in a bend's way
-        while not (watcher.state("bender") and watcher.state("bender").message["homed"]):
-            time.sleep(0.01)
+        assert lockstep.wait_until(lambda: watcher.state("bender").message["homed"], simulated_s=60.0)
         before = watcher.state("bender").message
         for request, expected in (
             ({"angle_deg": "90"}, "'angle_deg' must be a finite number, got '90'"),
@@ -154,14 +149,12 @@ def test_a_bend_takes_json_numbers_only_and_nothing_turns():
         ):
             reply = ask(plain, "bender", "bend", request)
             assert reply["ok"] is False and expected in reply["error"], reply
-        time.sleep(0.2)
+        lockstep.advance(0.8)
         after = watcher.state("bender").message
         assert after["motion"] == before["motion"] and after["angle_deg"] == before["angle_deg"]
     finally:
-        watcher.close()
-        watcher.session.close()
         plain.close()
-        host.close()
+        lockstep.close()
 
 
 def test_a_path_that_starts_a_point_before_its_stroke_is_taken():
@@ -170,8 +163,7 @@ def test_a_path_that_starts_a_point_before_its_stroke_is_taken():
     host = DriverHost([endpoint])
     plain = plain_session(endpoint)
     try:
-        while not list(plain.liveliness().get("shokunin/sim/arm/alive", timeout=5.0)):
-            time.sleep(0.01)
+        assert eventually(lambda: list(plain.liveliness().get("shokunin/sim/arm/alive", timeout=5.0)))
         reply = ask(plain, "arm", "follow", {**follow_from_home(host), "first_point": -1, "stroke": 0})
         assert reply["ok"] is True and reply["duration_s"] == pytest.approx(0.7), reply
     finally:
