@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import zenoh
-from support import tree_text
+from support import Lockstep, eventually, tree_text
 
 from shokunin.bus import BusClient, BusError, free_endpoint, open_session
 from shokunin.cell import Cell
@@ -92,7 +92,8 @@ def test_a_crash_ends_the_run_with_exit_3_and_is_journaled(tmp_path):
 
 @pytest.fixture()
 def timing_cell(tmp_path):
-    """A cell and a client, with the cell's fault plan (its count of requests served)."""
+    """A cell paced at real time and a client, with the cell's fault plan (its count of requests
+    served): for the bus faults, which delay and drop replies in wall time."""
     opened = []
 
     def start(text):
@@ -101,6 +102,7 @@ def timing_cell(tmp_path):
         client = BusClient(open_session(connect=[endpoint]))
         opened.append((host, client))
         assert client.wait_alive("arm", 5.0)
+        client.host = host  # for what a test reads of the drivers
         return client, plan, endpoint
 
     yield start
@@ -114,6 +116,21 @@ def timing_cell(tmp_path):
 def faulty_cell(timing_cell):
     """A cell with the faults of a fault file's text, and a client of it."""
     return lambda text: timing_cell(text)[0]
+
+
+@pytest.fixture()
+def stepped(tmp_path):
+    """A cell in lockstep with the test (it waits on simulated time), with the faults of a fault
+    file's text."""
+    opened = []
+
+    def start(text):
+        opened.append(Lockstep(faults=load_faults(faults_file(tmp_path, text))))
+        return opened[-1]
+
+    yield start
+    for cell in opened:
+        cell.close()
 
 
 def test_bus_drop_loses_one_reply_and_delay_slows_every_reply(faulty_cell):
@@ -133,13 +150,14 @@ def test_bus_drop_loses_one_reply_and_delay_slows_every_reply(faulty_cell):
         assert time.monotonic() - start >= 0.15
 
 
-def test_a_move_whose_reply_is_lost_is_not_sent_again(faulty_cell):
-    client = faulty_cell("faults:\n  - {driver: bus, kind: drop, when: {count: 2}}\n")
+def test_a_move_whose_reply_is_lost_is_not_sent_again(stepped):
+    cell = stepped("faults:\n  - {driver: bus, kind: drop, when: {count: 2}}\n")
+    client = cell.client
     q = client.request("arm", "stop")["q"]
-    before = client.state("arm") or time.sleep(0.1) or client.state("arm")
+    before = client.state("arm")
     with pytest.raises(BusError, match="no reply within 0.3 s \\(not sent again"):
         client.request("arm", "move", {"times": [0.0, 0.5], "positions": [q, [q[0] + 0.2, *q[1:]]]}, timeout_s=0.3)
-    time.sleep(0.1)
+    cell.advance(0.1)
     assert client.state("arm").message["trajectory"] == before.message["trajectory"]  # it never reached the arm
 
 
@@ -166,41 +184,36 @@ def test_a_lost_driver_ends_the_run_and_no_fallback_tries_around_it(tmp_path, wh
     assert [e["node"] for e in events if e.get("status") == "FAILURE"] == []  # a lost device is not a failed task
 
 
-def test_a_stall_freezes_the_motion_for_its_duration_in_simulated_time(faulty_cell):
-    client = faulty_cell("faults:\n  - {driver: arm, kind: stall, when: {count: 1}, duration_s: 0.6}\n")
-    client.state("arm")
-    while client.state("arm") is None:
-        time.sleep(0.01)
+def test_a_stall_freezes_the_motion_for_its_duration_in_simulated_time(stepped):
+    cell = stepped("faults:\n  - {driver: arm, kind: stall, when: {count: 1}, duration_s: 0.6}\n")
+    client = cell.client
     home = client.state("arm").message["q"]
     reply = client.request("arm", "move", {"times": [0.0, 0.5], "positions": [home, [home[0] + 0.2, *home[1:]]]})
     started = client.state("arm").message["t"]
-    while client.state("arm").message["done"] < reply["trajectory"]:
-        time.sleep(0.005)
+    assert cell.wait_until(lambda: client.state("arm").message["done"] >= reply["trajectory"], simulated_s=3.0)
     took = client.state("arm").message["t"] - started
     assert took == pytest.approx(0.5 + 0.6, abs=0.05)  # simulated seconds: the plan plus the stall
 
 
-def test_faults_due_together_all_apply_and_a_timed_reject_waits_for_the_next_move(faulty_cell):
-    client = faulty_cell("faults:\n  - {driver: arm, kind: reject, when: {after_s: 0.1}}\n")
-    time.sleep(0.3)
+def test_faults_due_together_all_apply_and_a_timed_reject_waits_for_the_next_move(stepped):
+    cell = stepped("faults:\n  - {driver: arm, kind: reject, when: {after_s: 0.1}}\n")
+    client = cell.client
+    cell.advance(0.3)  # past the reject's instant, with no move to refuse yet
     with pytest.raises(BusError, match="sim/arm/move: refused: protective stop"):
         client.request("arm", "move", {"times": [0, 1], "positions": [[0.0] * 6, [0.0] * 6]})
 
 
-def test_a_crash_and_a_reject_on_the_same_move_both_happen(faulty_cell):
-    client = faulty_cell(
+def test_a_crash_and_a_reject_on_the_same_move_both_happen(stepped):
+    cell = stepped(
         "faults:\n  - {driver: arm, kind: reject, when: {count: 1}}\n  - {driver: arm, kind: crash, when: {count: 1}}\n"
     )
+    client = cell.client
     fired = []
-    client.on_fault(lambda device, message: fired.append(message["kind"]))
-    time.sleep(0.2)
+    client.on_fault(lambda device, message: fired.append(message["kind"]))  # the drivers hear it (Lockstep)
     with pytest.raises(DeviceFault, match="refused: the arm crashed"):  # it answered as it went
         client.request("arm", "move", {"times": [0, 1], "positions": [[0.0] * 6, [0.0] * 6]})
-    end = time.monotonic() + 2.0
-    while client.alive("arm") and time.monotonic() < end:
-        time.sleep(0.01)
-    assert not client.alive("arm")
-    time.sleep(0.1)
+    assert eventually(lambda: not client.alive("arm"))  # its liveliness goes, in the bus's time
+    assert eventually(lambda: len(fired) >= 2)  # both reports, which the bus delivers in its time
     assert sorted(fired) == ["crash", "reject"]
 
 
@@ -240,27 +253,22 @@ def test_malformed_fault_entries_are_located_errors(tmp_path, entry, expected):
         load_faults(faults_file(tmp_path, f"faults:\n  - {entry}\n"))
 
 
-def test_a_fault_at_a_workflow_position_fires_when_force_mode_reaches_that_point(faulty_cell):
-    client = faulty_cell("faults:\n  - {driver: arm, kind: crash, when: {stroke: 2, point: 3}}\n")
-    client.state("arm")
-    while client.state("arm") is None:
-        time.sleep(0.01)
+def test_a_fault_at_a_workflow_position_fires_when_force_mode_reaches_that_point(stepped):
+    cell = stepped("faults:\n  - {driver: arm, kind: crash, when: {stroke: 2, point: 3}}\n")
+    client = cell.client
     robot = Robot("ur3")
     q = np.array(client.state("arm").message["q"])
     tcp = robot.fk(q)
     path = [(tcp.translation + [0.0, 0.005 * k, 0.0]).tolist() for k in range(8)]
     follow = {"positions": path, "orientation": tcp.rotation.tolist(), "speed": 0.05, "force": 0.0}
     reply = client.request("arm", "follow", {**follow, "stroke": 1})  # another stroke: nothing happens
-    while client.state("arm").message["done"] < reply["trajectory"]:
-        time.sleep(0.01)
+    assert cell.wait_until(lambda: client.state("arm").message["done"] >= reply["trajectory"], simulated_s=3.0)
     assert client.alive("arm")
     back = robot.fk(np.array(client.state("arm").message["q"]))
     path = [(back.translation - [0.0, 0.005 * k, 0.0]).tolist() for k in range(8)]
     client.request("arm", "follow", {**follow, "positions": path, "stroke": 2, "first_point": 1})
-    end = time.monotonic() + 2.0
-    while client.alive("arm") and time.monotonic() < end:
-        time.sleep(0.005)
-    assert not client.alive("arm")
+    assert cell.wait_until(lambda: cell.host.arm.endpoint.withdrawn, simulated_s=2.0)  # it crashed on its way
+    assert eventually(lambda: not client.alive("arm"))
     tip = robot.fk(np.array(client.state("arm").message["q"])).translation
     assert np.linalg.norm(tip - path[2]) < 0.003  # it crashed at point 3 of stroke 2: the path's third point
 
@@ -332,10 +340,12 @@ def test_a_stop_that_times_out_is_sent_three_times_and_then_is_a_device_fault(ti
 
 def test_a_move_that_times_out_is_not_sent_again(timing_cell):
     client, plan, _ = timing_cell("faults:\n  - {driver: bus, kind: delay, when: {count: 1}, seconds: 0.4}\n")
+    replied = []
+    client.host.arm.endpoint.tap = lambda where, message: replied.append(where) if where.endswith("/reply") else None
     with pytest.raises(BusError, match=r"sim/arm/move: no reply within 0.2 s \(not sent again"):
         client.request("arm", "move", {"times": [0, 1], "positions": [[0.0] * 6, [0.0] * 6]}, timeout_s=0.2)
-    time.sleep(0.6)  # the late one is served
-    assert plan.bus_requests == 1
+    assert eventually(lambda: replied)  # until the late one is served
+    assert plan.bus_requests == 1 and replied == ["shokunin/sim/arm/move/reply"]
 
 
 def test_a_dropped_request_is_left_unanswered_so_that_its_caller_times_out(timing_cell):
@@ -356,24 +366,22 @@ def test_a_run_whose_stop_gets_no_reply_ends_with_a_device_fault(tmp_path):
     assert "arm: stop: no reply to 3 requests of 1 s" in result.message
 
 
-def test_a_stall_holds_a_force_mode_path_for_its_duration_then_it_goes_on(faulty_cell):
-    client = faulty_cell("faults:\n  - {driver: arm, kind: stall, when: {stroke: 0, point: 2}, duration_s: 0.6}\n")
+def test_a_stall_holds_a_force_mode_path_for_its_duration_then_it_goes_on(stepped):
+    cell = stepped("faults:\n  - {driver: arm, kind: stall, when: {stroke: 0, point: 2}, duration_s: 0.6}\n")
+    client = cell.client
     fired = []
     client.on_fault(lambda device, message: fired.append(message))
-    client.state("arm")
-    while client.state("arm") is None:
-        time.sleep(0.01)
     robot = Robot("ur3")
     tcp = robot.fk(np.array(client.state("arm").message["q"]))
     path = [(tcp.translation + [0.0, 0.005 * k, 0.0]).tolist() for k in range(8)]  # 35 mm: 0.7 s at 0.05 m/s
     follow = {"positions": path, "orientation": tcp.rotation.tolist(), "speed": 0.05, "force": 0.0}
-    states = []  # every state the arm publishes
-    subscriber = client.session.declare_subscriber(
+    states = []  # every state the arm publishes: in lockstep, the latest at each instant the test wakes at
+    subscriber = client.session.declare_subscriber(  # on the client's session, which the states reach already
         "shokunin/sim/arm/state", lambda sample: states.append(json.loads(sample.payload.to_string()))
     )
     reply = client.request("arm", "follow", {**follow, "compliant": False, "stroke": 0})
-    while not states or states[-1]["done"] < reply["trajectory"]:
-        time.sleep(0.005)
+    assert cell.wait_until(lambda: client.state("arm").message["done"] >= reply["trajectory"], simulated_s=3.0)
+    assert eventually(lambda: states and states[-1]["done"] >= reply["trajectory"])  # the same bus, another subscriber
     subscriber.undeclare()
     begun = next(s["t"] for s in states if s["trajectory"] == reply["trajectory"])
     took = next(s["t"] for s in states if s["done"] >= reply["trajectory"]) - begun

@@ -1,15 +1,12 @@
 """The contact model and the simulated F/T sensor: pressing, losing contact and sliding show up
 in the wrench as the thesis describes."""
 
-import time
-
 import numpy as np
 import pinocchio as pin
 import pytest
+from support import Lockstep
 
-from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.drivers.ft import FRICTION, STIFFNESS
-from shokunin.drivers.host import DriverHost
 from shokunin.faults import load_faults
 from shokunin.skills.geometry.contact import contact_force, signed_distance
 from shokunin.skills.motion.kinematics import solve_ik
@@ -41,15 +38,16 @@ def test_contact_force_is_a_spring_with_coulomb_friction():
 
 
 @pytest.fixture()
-def cell():
-    endpoint = free_endpoint()
-    host = DriverHost([endpoint], scene="cylinder")
-    client = BusClient(open_session(connect=[endpoint]))
-    assert client.wait_alive("ft", 5.0)
-    yield host, client
-    client.close()
-    client.session.close()
-    host.close()
+def lockstep():
+    """The cylinder cell in lockstep with the test: it waits on simulated time, whatever the load."""
+    cell = Lockstep(scene="cylinder")
+    yield cell
+    cell.close()
+
+
+@pytest.fixture()
+def cell(lockstep):
+    return lockstep.host, lockstep.client
 
 
 PEN_IN_HAND = pin.SE3(
@@ -66,8 +64,8 @@ def pen_tip_at(host, xyz):
     return result.q
 
 
-def test_pressing_the_surface_pushes_back_along_the_tool_axis_and_losing_it_drops_the_force(cell):
-    host, client = cell
+def test_pressing_the_surface_pushes_back_along_the_tool_axis_and_losing_it_drops_the_force(lockstep):
+    host, client = lockstep.host, lockstep.client
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND
     top = host.scene.surface.pose.translation[2] + 0.025
     pressing = pen_tip_at(host, [0.36, 0.0, top - 0.001])
@@ -80,9 +78,7 @@ def test_pressing_the_surface_pushes_back_along_the_tool_axis_and_losing_it_drop
     assert not contact and np.allclose(force, 0.0)
     with host.arm.lock:
         host.arm.q = pressing
-    time.sleep(0.3)
-    client.state("ft")
-    time.sleep(0.3)
+    lockstep.advance(0.1)  # the sensor's states from the pressing arm
     measured = np.array(client.state("ft").message["force"])
     assert np.linalg.norm(measured - [0, 0, -5.0]) < 2.0  # the published wrench, with the sensor's noise
 
@@ -100,8 +96,8 @@ def test_sliding_while_pressing_adds_friction_and_a_torque_about_the_sensor(cell
     assert np.linalg.norm(torque) > 0.1  # friction at the tip, 0.24 m from the sensor
 
 
-def test_force_mode_follows_the_path_holding_the_commanded_force(cell):
-    host, client = cell
+def test_force_mode_follows_the_path_holding_the_commanded_force(lockstep):
+    host, client = lockstep.host, lockstep.client
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND
     top = host.scene.surface.pose.translation[2] + 0.025
     start = pen_tip_at(host, [0.36, -0.01, top + 0.002])  # 2 mm above the surface
@@ -114,17 +110,17 @@ def test_force_mode_follows_the_path_holding_the_commanded_force(cell):
         "follow",
         {"positions": [p.tolist() for p in path], "orientation": tcp.rotation.tolist(), "speed": 0.02, "force": 3.0},
     )
-    client.state("arm")
     forces = []
-    end = time.monotonic() + 5.0
-    while time.monotonic() < end:
-        state = client.state("arm")
-        if state is not None and state.message["done"] >= reply["trajectory"]:
-            break
+
+    def done():  # sampling the axial force every 20 ms of simulated time on the way
+        if client.state("arm").message["done"] >= reply["trajectory"]:
+            return True
         with host.arm.lock:
             q = host.arm.q.copy()
         forces.append(-host.ft.wrench(q, 0.002)[0][2])
-        time.sleep(0.02)
+        return False
+
+    lockstep.wait_until(done, simulated_s=5.0, step_s=0.02)
     assert client.state("arm").message["done"] >= reply["trajectory"], client.state("arm").message["error"]
     settled = forces[len(forces) // 2 :]
     assert np.mean(settled) == pytest.approx(3.0, abs=0.5)  # it found the surface and holds 3 N
@@ -133,8 +129,8 @@ def test_force_mode_follows_the_path_holding_the_commanded_force(cell):
     assert final_tip[2] == pytest.approx(top - 3.0 / STIFFNESS, abs=3e-4)  # pressed 0.6 mm in, as the spring says
 
 
-def test_force_mode_turns_the_tool_through_the_orientations_given_per_point(cell):
-    host, client = cell
+def test_force_mode_turns_the_tool_through_the_orientations_given_per_point(lockstep):
+    host, client = lockstep.host, lockstep.client
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND
     top = host.scene.surface.pose.translation[2] + 0.025
     start = pen_tip_at(host, [0.36, -0.01, top + 0.002])
@@ -156,9 +152,7 @@ def test_force_mode_turns_the_tool_through_the_orientations_given_per_point(cell
             "force": 3.0,
         },
     )
-    end = time.monotonic() + 5.0
-    while time.monotonic() < end and not ((s := client.state("arm")) and s.message["done"] >= reply["trajectory"]):
-        time.sleep(0.02)
+    lockstep.wait_until(lambda: client.state("arm").message["done"] >= reply["trajectory"], simulated_s=5.0)
     assert client.state("arm").message["done"] >= reply["trajectory"], client.state("arm").message["error"]
     final = host.arm.robot.fk(host.arm.q).rotation
     assert np.degrees(np.linalg.norm(pin.log3(turns[-1].T @ final))) < 0.5  # it ends turned 20°, as the last point says
@@ -196,18 +190,16 @@ def test_force_mode_refuses_a_path_that_does_not_start_at_the_tool(cell):
 
 
 def faulty_cell(tmp_path, text):
+    """The cylinder cell in lockstep with the test, with ``text``'s faults."""
     path = tmp_path / "faults.yaml"
     path.write_text("faults:\n" + text)
-    endpoint = free_endpoint()
-    host = DriverHost([endpoint], scene="cylinder", faults=load_faults(path))
-    client = BusClient(open_session(connect=[endpoint]))
-    assert client.wait_alive("ft", 5.0)
-    return host, client
+    return Lockstep(scene="cylinder", faults=load_faults(path))
 
 
-def draw_line(host, client, length=0.03, speed=0.02, force=3.0, stroke=None):
+def draw_line(lockstep, length=0.03, speed=0.02, force=3.0, stroke=None):
     """Force-mode a straight line on the cylinder's top along +y, sampling the noise-free wrench
-    (flange frame), contact and the published F/T state as it goes."""
+    (flange frame), contact and the published F/T state every 10 ms of simulated time as it goes."""
+    host, client = lockstep.host, lockstep.client
     host.world.held, host.world.in_hand = "black", PEN_IN_HAND
     top = host.scene.surface.pose.translation[2] + 0.025
     start = pen_tip_at(host, [0.36, -0.015, top - force / STIFFNESS])
@@ -225,8 +217,8 @@ def draw_line(host, client, length=0.03, speed=0.02, force=3.0, stroke=None):
         request["stroke"] = stroke
     reply = client.request("arm", "follow", request)
     samples = []
-    end = time.monotonic() + length / speed + 3.0
-    while time.monotonic() < end:
+
+    def done():
         with host.arm.lock:
             q = host.arm.q.copy()
             force_now, torque_now, contact = host.ft.wrench(q, 0.002)
@@ -234,26 +226,20 @@ def draw_line(host, client, length=0.03, speed=0.02, force=3.0, stroke=None):
         published = client.state("ft")
         samples.append((tip[1], force_now, torque_now, contact, published.message if published else None))
         state = client.state("arm")
-        if state is not None and state.message["done"] >= reply["trajectory"] and not state.message["moving"]:
-            break
-        time.sleep(0.01)
+        return state is not None and state.message["done"] >= reply["trajectory"] and not state.message["moving"]
+
+    lockstep.wait_until(done, simulated_s=length / speed + 3.0, step_s=0.01)
     return samples
-
-
-def close(host, client):
-    client.close()
-    client.session.close()
-    host.close()
 
 
 def line_with_fault(tmp_path, fault: str, **line):
     """A force-mode line drawn on a cell with ``fault`` injected: the host (its true world
     after the line) and the samples."""
-    host, client = faulty_cell(tmp_path, fault)
+    lockstep = faulty_cell(tmp_path, fault)
     try:
-        return host, draw_line(host, client, **line)
+        return lockstep.host, draw_line(lockstep, **line)
     finally:
-        close(host, client)
+        lockstep.close()
 
 
 def test_lost_surface_is_a_gap_where_the_stroke_point_is_and_the_axial_force_drops(tmp_path):
@@ -292,18 +278,19 @@ def test_in_hand_slip_turns_the_pen_against_the_motion_with_a_torque_about_the_o
 
 
 def test_noise_widens_the_published_wrench(tmp_path):
-    host, client = faulty_cell(tmp_path, "  - {driver: ft, kind: noise, when: {after_s: 1.0}, force_n: 3.0}\n")
+    lockstep = faulty_cell(tmp_path, "  - {driver: ft, kind: noise, when: {after_s: 1.0}, force_n: 3.0}\n")
+    client = lockstep.client
     try:
         forces = []
-        end = time.monotonic() + 1.6
-        client.state("ft")
-        while time.monotonic() < end:
-            state = client.state("ft")
-            if state is not None:
-                forces.append((state.message["t"], state.message["force"][0]))
-            time.sleep(0.003)
+
+        def sampled_to(t_s):  # the published force every 6 ms of simulated time, until t_s
+            state = client.state("ft").message
+            forces.append((state["t"], state["force"][0]))
+            return state["t"] >= t_s
+
+        lockstep.wait_until(lambda: sampled_to(1.6), simulated_s=2.0, step_s=0.006)
     finally:
-        close(host, client)
+        lockstep.close()
     quiet = [f for t, f in forces if t < 1.0]
     loud = [f for t, f in forces if t > 1.05]
     assert len(quiet) > 20 and len(loud) > 20 and np.std(loud) > 4 * max(np.std(quiet), 0.35)
