@@ -28,9 +28,9 @@ from shokunin.runtime.console import Console
 from shokunin.runtime.context import DEFAULT_SEED, Resources, RunContext
 from shokunin.runtime.errors import DeviceFault
 from shokunin.runtime.journal import JournalError
-from shokunin.runtime.loader import TreeSpec
 from shokunin.runtime.node import Node
 from shokunin.runtime.sinks import Sinks
+from shokunin.runtime.tree_spec import TreeSpec
 from shokunin.runtime.watchdog import STUCK_GRACE_S, Stuck, Watchdog
 
 # wall s: py_trees' setup of every node, where drivers start or connect; a bound for a device that

@@ -15,8 +15,8 @@ from py_trees.common import Status
 from shokunin.runtime.context import RunContext
 from shokunin.runtime.errors import LoadError
 from shokunin.runtime.journal import Journal
-from shokunin.runtime.loader import TreeSpec
 from shokunin.runtime.node import Node
+from shokunin.runtime.tree_spec import TreeSpec
 
 
 class Sinks:
