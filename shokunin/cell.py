@@ -10,6 +10,7 @@ that never touches a device starts none.
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -56,6 +57,7 @@ class Cell:
         self.can_log = can_log  # a file the embedded bending machine's CAN frames are written to
         self.seed = DEFAULT_SEED
         self.lost_drivers: list[str] = []  # drivers whose liveliness disappeared during the run
+        self._losses = threading.Condition()  # told of each one lost, and of the bus closing (Cell.lost)
         self.lost_reasons: dict[str, str] = {}  # an embedded driver whose step raised: what it raised
         self._emit: EventSink = lambda event, **fields: None
         self._bus = None
@@ -86,17 +88,27 @@ class Cell:
         """An embedded driver's step raised (or the simulation's clock): the device is lost now,
         and the run says what it raised."""
         self.lost_reasons[device] = error
-        self.lost_drivers.append(device)
+        self._lose(device)
+
+    def _lose(self, device: str) -> None:
+        """``device`` is lost (its liveliness went, or its step raised): whoever waits in
+        :meth:`lost` is told."""
+        with self._losses:
+            self.lost_drivers.append(device)
+            self._losses.notify_all()
 
     def lost(self, wait_s: float) -> list[str]:
-        end = time.monotonic() + wait_s
-        while not self.lost_drivers and self._bus is not None and time.monotonic() < end:
-            time.sleep(0.005)
-        return list(self.lost_drivers)
+        """The drivers lost so far; with none yet, waiting up to ``wait_s`` seconds for one while
+        the bus is open."""
+        with self._losses:
+            self._losses.wait_for(lambda: self.lost_drivers or self._bus is None, wait_s)
+            return list(self.lost_drivers)
 
     def close(self) -> None:
         """Close the bus client and any embedded drivers."""
-        bus, host, self._bus, self._host = self._bus, self._host, None, None
+        with self._losses:
+            bus, host, self._bus, self._host = self._bus, self._host, None, None
+            self._losses.notify_all()  # nothing to wait for any more
         try:
             if bus is not None:
                 bus.close()
@@ -135,7 +147,7 @@ class Cell:
             )
             if self._host is not None and self.rate is None:
                 self._lockstep(self._host, self._bus)
-            self._bus.on_lost(self.lost_drivers.append)
+            self._bus.on_lost(self._lose)
             self._bus.on_fault(self._journal_fault)
             for callback in self._taps:
                 self._bus.tap(callback)
