@@ -130,7 +130,7 @@ def test_the_result_fails_when_its_cloud_lies_off_its_completed_shape(tmp_path):
 
 
 def test_a_plane_s_spread_is_its_noise():
-    from shokunin.actions.scan.views import surface_spread
+    from shokunin.skills.scan.views import surface_spread
 
     rng = np.random.default_rng(0)
     grid = np.stack(np.meshgrid(np.arange(0, 0.1, 0.001), np.arange(0, 0.05, 0.001)), -1).reshape(-1, 2)

@@ -26,7 +26,6 @@ pin = lazy.load("pinocchio")
 
 METHODS = ("proposed", "random", "dimensional", "least_confident")  # shokunin.skills.scan.scanning.METHODS
 SAME_Q = 0.05  # rad: a candidate this close (every joint) to one that failed is that one again
-ROLLS = np.radians([0.0, 90.0, 180.0, 270.0])  # rad: the camera's turns about its axis tried for a view's IK
 VIEWS_PER_CANDIDATE = 4  # NBV: ranked views tried (by IK) for each candidate kept
 IN_HAND = 0.03  # m: shokunin.skills.scan.scanning.IN_HAND
 NO_TORCH = "the scan workflow's network needs PyTorch: pip install -e '.[scan]'"
@@ -177,7 +176,10 @@ class NextConfiguration(CellAction):
                 cancelled=cancel.is_set,
             )
             world = plate_world(self.scene, self.robot, omega, inputs["hand_T_plate"])
-            chosen = self.reachable(views, q, world, count, cancel)
+            camera_T_tcp = self.scene.camera.pose.inverse()
+            chosen, self.unreachable = scanning.reachable_views(
+                self.robot, views, q, world, camera_T_tcp, self.rng, count, cancel.is_set
+            )
         fresh = [(x, gain) for x, gain in chosen if not any(np.max(np.abs(x - f)) < SAME_Q for f in failed)]
         candidates = [Candidate(np.asarray(x), inputs["method"], gain) for x, gain in fresh[: inputs["count"]]]
         seconds = time.perf_counter() - started
@@ -195,32 +197,6 @@ class NextConfiguration(CellAction):
             self.feedback_message = f"no configuration to capture from next ({len(failed)} failed)"
             return False
         return {"candidates": candidates, "omega": omega}
-
-    def reachable(
-        self, views, q: np.ndarray, world, count: int, cancel: Event
-    ) -> list[tuple[np.ndarray, float | None]]:
-        """The configurations that put the camera (on the hand) at the first ``count`` of ``views``
-        it can reach: IK from ``q``, collision-free, the image turned by a quarter turn at a time
-        about the optical axis until one is found (the view sees the same); a view the arm cannot
-        reach at all is left out (counted). None once ``cancel`` is set (asked before each IK)."""
-        from shokunin.skills.motion.kinematics import IKOptions, solve_ik
-
-        camera_T_tcp = self.scene.camera.pose.inverse()
-        reached = []
-        for camera, gain in views:
-            for roll in ROLLS:
-                if cancel.is_set():
-                    return []
-                tcp = camera.pose * pin.SE3(pin.utils.rotate("z", roll), np.zeros(3)) * camera_T_tcp
-                ik = solve_ik(self.robot, tcp, q, world=world, options=IKOptions(restarts=2), rng=self.rng)
-                if ik.success:
-                    reached.append((ik.q, gain))
-                    break
-            else:
-                self.unreachable += 1
-            if len(reached) == count:
-                break
-        return reached
 
     def finish(self, result: Any) -> Status:
         self.context.emit("decision", node=self.path, **self.decision)

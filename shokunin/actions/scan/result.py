@@ -15,10 +15,10 @@ from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In
 from shokunin.runtime.registry import register
 from shokunin.skills.geometry.registration import point_cloud
+from shokunin.skills.scan.views import FINAL_VOXEL
 
 o3d = lazy.load("open3d")
 
-FINAL_VOXEL = 0.001  # m: the merged cloud is thinned to this before its mesh is built (shokunin.skills.scan.scanning)
 CHAMFER_SAMPLES = 20_000  # points sampled on the mesh to compare it with the ground truth
 MISPLACED = 0.003  # m: a cloud point this far off the true plate's faces is misplaced (a doubled view, outliers)
 OFF_SHAPE = 0.01  # m: a cloud point this far from the completed shape S* is off it (S*'s own error is a few mm)

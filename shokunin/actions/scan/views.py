@@ -20,20 +20,13 @@ from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.geometry.meshes import placed, shape_mesh
-from shokunin.skills.geometry.registration import icp, point_cloud, thinned, with_normals
-from shokunin.skills.geometry.transforms import in_frame, pose_from_matrix, transformed
+from shokunin.skills.geometry.transforms import in_frame, transformed
+from shokunin.skills.scan.views import plate_points, registration_check, surface_spread
 
 pin = lazy.load("pinocchio")
-o3d = lazy.load("open3d")
 
-ICP_DISTANCES = (0.03, 0.01, 0.004)  # m: coarse to fine correspondence distances, registering a view on the cloud
-CLUSTER_EPS, CLUSTER_POINTS = 0.005, 10  # m, points: DBSCAN of the plate's points
-MIN_CLUSTER = 30  # points: a smaller cluster is stray points, not the plate
-NORMAL_RADIUS = 0.005  # m: the merged cloud's normals, for point-to-plane ICP
 SEEN_FROM = "each merged point's direction to the camera that saw it, plate frame (a solid part's faces)"
-FIT_DISTANCE = 0.004  # m: a view's point this close to the merged cloud fits it (beyond a plate's thickness)
 ICP_BETTER = 0.3  # a misregistered view fits the cloud this much better after ICP
-SPREAD_RADIUS, SPREAD_NEIGHBOURS = 0.005, 100  # m, points: a point's neighbours (all within 5 mm), for its spread
 
 
 @dataclass(frozen=True)
@@ -141,17 +134,11 @@ class KeepPlate(CellAction):
         return [placed(shape_mesh(obj.shape), obj.pose) for obj in self.scene.objects]
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
-        from shokunin.skills.draw.perception import clusters, without
-
         view = inputs["view"]
         frame = scan_frame(self.scene, self.robot, view.q)
         centre = frame.translation if self.scene.part.held else self.scene.part.at
-        near = view.points[np.linalg.norm(view.points - centre, axis=1) <= inputs["reach"]]
-        kept = without(near, self.fixtures + self.links.at(view.q)) if len(near) else near
-        if len(kept):
-            kept = thinned(kept, inputs["voxel"])
-            parts = [part for part in clusters(kept, CLUSTER_EPS, CLUSTER_POINTS) if len(part) >= MIN_CLUSTER]
-            kept = np.vstack(parts) if parts else np.zeros((0, 3))
+        others = self.fixtures + self.links.at(view.q)
+        kept = plate_points(view.points, centre, inputs["reach"], others, inputs["voxel"])
         self.measured.append("plate_points", len(kept))
         if len(kept) < inputs["min_points"]:
             least = inputs["min_points"]
@@ -252,44 +239,10 @@ def refused(node: CellAction, view: View, why: str) -> bool:
     return False
 
 
-def surface_spread(points: np.ndarray) -> float:
-    """How far a view's points spread off the surface they sample (m): the median, over the
-    points, of the RMS distance of their neighbours (those within 5 mm) from those
-    neighbours' plane. The simulated camera's views of a sheet (0.2 mm of noise) spread 0.2–0.65
-    mm, their bends and edges included; a capture with 2 mm of noise 1.1 mm, with 5 mm 1.35 (the
-    1 mm voxels bound it)."""
-    cloud = point_cloud(points)
-    cloud.estimate_covariances(o3d.geometry.KDTreeSearchParamHybrid(radius=SPREAD_RADIUS, max_nn=SPREAD_NEIGHBOURS))
-    least = np.linalg.eigvalsh(np.asarray(cloud.covariances))[:, 0]  # the variance across the local plane
-    return float(np.median(np.sqrt(np.clip(least, 0.0, None))))
-
-
 def scan_frame(scene, robot, q: np.ndarray) -> pin.SE3:
     """world_T_frame of the frame the views are registered in: the hand's (tcp) at ``q`` when the
     plate is held (NBC), the world's when it stands still (NBV)."""
     return robot.fk(q) if scene.part.held else pin.SE3.Identity()
-
-
-def registration_check(points: np.ndarray, cloud: np.ndarray) -> tuple[pin.SE3, float, float]:
-    """How well a view registered by the arm's kinematics (``points``, plate frame) fits the
-    merged ``cloud``, and how well it would after ICP: the correction, and the share of the view's
-    points within FIT_DISTANCE of the cloud before and after it."""
-    from scipy.spatial import cKDTree
-
-    correction = icp_correction(points, cloud)
-    tree = cKDTree(cloud)
-    before = float(np.mean(tree.query(points)[0] <= FIT_DISTANCE))
-    after = float(np.mean(tree.query(transformed(points, correction))[0] <= FIT_DISTANCE))
-    return correction, before, after
-
-
-def icp_correction(points: np.ndarray, cloud: np.ndarray) -> pin.SE3:
-    """ICP of ``points`` onto ``cloud`` from where they are, coarse to fine, point to plane (a
-    plate's surface slides along itself less than its points do), within Open3D's default
-    criteria (30 iterations, 1e-6)."""
-    target = with_normals(point_cloud(cloud), NORMAL_RADIUS)
-    fit = icp(point_cloud(points), target, ICP_DISTANCES, point_to_plane=True, max_iterations=30, tolerance=1e-6)
-    return pose_from_matrix(fit.transformation)
 
 
 def simulated_coverage(cell, cloud: np.ndarray) -> float | None:

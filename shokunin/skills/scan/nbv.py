@@ -33,7 +33,8 @@ from scipy.spatial import cKDTree
 from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.geometry.meshes import Mesh, RobotMeshes
 from shokunin.skills.geometry.raycast import PosedMeshes
-from shokunin.skills.geometry.transforms import rotated, rotation_between, transformed, unit
+from shokunin.skills.geometry.registration import icp, point_cloud, thinned, with_normals
+from shokunin.skills.geometry.transforms import pose_from_matrix, rotated, rotation_between, transformed, unit
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.robot import Robot
@@ -74,12 +75,11 @@ class Regions:
 
 
 def align(completed: np.ndarray, observed: np.ndarray, max_distance: float = ICP_DISTANCE) -> np.ndarray:
-    """S* moved onto S by point-to-point ICP (the network's output drifts by a few mm)."""
-    source, target = _cloud(completed), _cloud(observed)
-    found = o3d.pipelines.registration.registration_icp(
-        source, target, max_distance, np.eye(4), o3d.pipelines.registration.TransformationEstimationPointToPoint()
-    )
-    return transformed(completed, pin.SE3(found.transformation))
+    """S* moved onto S by point-to-point ICP from where it is, one pass at ``max_distance`` within
+    Open3D's default criteria (30 iterations, 1e-6): the network's output drifts by a few mm."""
+    source, target = point_cloud(writeable(completed)), point_cloud(writeable(observed))
+    found = icp(source, target, (max_distance,), max_iterations=30, tolerance=1e-6)
+    return transformed(completed, pose_from_matrix(found.transformation))
 
 
 def regions(
@@ -98,13 +98,11 @@ def regions(
         raise ValueError(
             f"confidence needs points in both clouds (observed {len(observed)}, completed {len(completed)})"
         )
-    completed_cloud = _cloud(completed)
-    centres = np.asarray(completed_cloud.voxel_down_sample(voxel).points)
+    completed = writeable(completed)
+    centres = thinned(completed, voxel)
     tree = cKDTree(completed)
-    completed_cloud.estimate_normals(
-        o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS, max_nn=NORMAL_NEIGHBOURS)
-    )
-    normals = np.asarray(completed_cloud.normals)[tree.query(centres)[1]]
+    normals = np.asarray(with_normals(point_cloud(completed), NORMAL_RADIUS, NORMAL_NEIGHBOURS).normals)
+    normals = normals[tree.query(centres)[1]]
     near = tree.query(observed)[0] <= DENOISE_DISTANCE
     hits = cKDTree(observed[near]).query_ball_point(centres, radius) if near.any() else [[] for _ in centres]
     if seen_from is None:
@@ -149,8 +147,7 @@ def gain(
 
 def reconstruct(points: np.ndarray) -> o3d.geometry.TriangleMesh:
     """Ω: a mesh over S* by ball pivoting (a thin plate has no inside for Poisson to fill)."""
-    cloud = _cloud(points)
-    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS, max_nn=NORMAL_NEIGHBOURS))
+    cloud = with_normals(point_cloud(writeable(points)), NORMAL_RADIUS, NORMAL_NEIGHBOURS)
     spacing = float(np.mean(cloud.compute_nearest_neighbor_distance()))
     radii = o3d.utility.DoubleVector([1.5 * spacing, 3.0 * spacing, 6.0 * spacing])
     mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(cloud, radii)
@@ -422,5 +419,6 @@ def _up(direction: np.ndarray) -> np.ndarray:
     return np.array([0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
 
 
-def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
-    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(points, dtype=float)))
+def writeable(points: np.ndarray) -> np.ndarray:
+    """A copy of ``points`` as floats: Open3D takes no read-only array (a cloud shared between views)."""
+    return np.array(points, dtype=float)

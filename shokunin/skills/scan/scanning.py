@@ -42,9 +42,11 @@ import pinocchio as pin
 from scipy.spatial import cKDTree
 
 from shokunin.skills.geometry.camera import Camera, look_at
+from shokunin.skills.geometry.registration import thinned
 from shokunin.skills.geometry.transforms import transformed, unit
 from shokunin.skills.motion import collision as shapes
 from shokunin.skills.motion.collision import CollisionWorld
+from shokunin.skills.motion.kinematics import IKOptions, solve_ik
 from shokunin.skills.motion.robot import Robot
 from shokunin.skills.scan.nbv import (
     RADIUS,
@@ -58,14 +60,15 @@ from shokunin.skills.scan.nbv import (
 )
 from shokunin.skills.scan.pcn import PCN, complete
 from shokunin.skills.scan.plates import CAMERA_DISTANCE, Plate, end_grasp, merge_views, partial_view
+from shokunin.skills.scan.views import FINAL_VOXEL
 
 METHODS = ("proposed", "random", "dimensional", "least_confident")
 TARGET = 0.95  # coverage that counts as scanned (PARAMETERS)
 TERMINATION_COUNT = (
     20  # the rule's threshold on min U (ours: the thesis gives none): a 10 mm region seen once holds ~100
 )
-FINAL_VOXEL = 0.001  # m: the final cloud thinned to this before its mesh is built
 IN_HAND = 0.03  # m: S*'s regions this close to the hand (the tcp) are hidden in the fingers
+ROLLS = np.radians([0.0, 90.0, 180.0, 270.0])  # rad: the camera's turns about its axis tried for a view's IK
 NEEDS_PCN = ("proposed", "least_confident")
 NBC_CAMERA_EYE = np.array([0.45, 0.0, 0.8])  # m: the fixed scanner, looking down at the plate's start
 NBC_PLATE_CENTRE = np.array([0.45, 0.0, 0.35])
@@ -244,8 +247,7 @@ def holding(world: CollisionWorld, plate_mesh: o3d.geometry.TriangleMesh, hand_T
 def _finished(run: ScanRun, observed: np.ndarray) -> ScanRun:
     """The run with the final cloud's mesh (thinned to ``FINAL_VOXEL``)."""
     if len(observed) >= 4:
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observed)).voxel_down_sample(FINAL_VOXEL)
-        run.mesh = reconstruct(np.asarray(cloud.points))
+        run.mesh = reconstruct(thinned(observed, FINAL_VOXEL))
     return run
 
 
@@ -281,6 +283,38 @@ def next_views(
         chosen.append((camera.at(look_at(centre + CAMERA_DISTANCE * direction, centre)), None))
         method = "random"
     return chosen
+
+
+def reachable_views(
+    robot: Robot,
+    views: list[tuple[Camera, float | None]],
+    q: np.ndarray,
+    world: CollisionWorld,
+    camera_T_tcp: pin.SE3,
+    rng: np.random.Generator,
+    count: int,
+    cancelled: Callable[[], bool] = lambda: False,
+) -> tuple[list[tuple[np.ndarray, float | None]], int]:
+    """The configurations that put a camera on the hand (``camera_T_tcp``) at the first ``count``
+    of ``views`` (with their gains) it can reach: IK from ``q``, collision-free in ``world``, the
+    image turned by a quarter turn at a time about the optical axis (ROLLS) until one is found
+    (the view sees the same); and how many views it could not reach at all (left out). None
+    once ``cancelled()`` (asked before each IK)."""
+    reached, unreachable = [], 0
+    for camera, gain in views:
+        for roll in ROLLS:
+            if cancelled():
+                return [], unreachable
+            tcp = camera.pose * pin.SE3(pin.utils.rotate("z", roll), np.zeros(3)) * camera_T_tcp
+            ik = solve_ik(robot, tcp, q, world=world, options=IKOptions(restarts=2), rng=rng)
+            if ik.success:
+                reached.append((ik.q, gain))
+                break
+        else:
+            unreachable += 1
+        if len(reached) == count:
+            break
+    return reached, unreachable
 
 
 def _next_configuration(method, completed, found, observed, cell: HeldScan, q, directions, rng) -> np.ndarray:
