@@ -8,17 +8,16 @@ import json
 import random
 import subprocess
 import sys
-import time
 
 import can
 import canopen
 import pytest
 import zenoh
+from support import Lockstep, eventually
 
 from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.cell import Cell
 from shokunin.drivers import cia402
-from shokunin.drivers.host import DriverHost
 from shokunin.drivers.stepper_drive import EDS
 from shokunin.faults import load_faults
 from shokunin.runtime.loader import load_tree
@@ -57,11 +56,10 @@ def ended(events, node):
 
 
 def test_a_plain_zenoh_client_homes_the_bender_and_bends_90_degrees():
-    endpoint = free_endpoint()
-    host = DriverHost([endpoint], scene="bend", rate=4.0)
+    lockstep = Lockstep(scene="bend")  # the test waits on simulated time, whatever the load
     config = zenoh.Config()
     config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("connect/endpoints", json.dumps([lockstep.endpoint]))
     foreign = zenoh.open(config)
     states = []
     subscriber = foreign.declare_subscriber(
@@ -74,14 +72,16 @@ def test_a_plain_zenoh_client_homes_the_bender_and_bends_90_degrees():
         assert answer["ok"] is True, answer
         return answer
 
+    def over(motion):  # the motion done, or failed, as the states the plain client reads say
+        state = lockstep.client.state("bender").message
+        return state["done"] >= motion or state["failed"] >= motion
+
     def finished(motion):
-        end = time.monotonic() + 60.0
-        while time.monotonic() < end:
-            if states and states[-1]["done"] >= motion:
-                return states[-1]
-            assert not states or states[-1]["failed"] < motion, states[-1]
-            time.sleep(0.01)
-        raise AssertionError("the motion did not finish")
+        assert lockstep.wait_until(lambda: over(motion), simulated_s=60.0, step_s=0.01), "the motion did not finish"
+        latest = lockstep.client.state("bender").message
+        assert eventually(lambda: states and states[-1] == latest)  # the plain client's states: the same, in lockstep
+        assert states[-1]["failed"] < motion, states[-1]
+        return states[-1]
 
     try:
         homed = finished(command("home", {})["motion"])
@@ -99,12 +99,13 @@ def test_a_plain_zenoh_client_homes_the_bender_and_bends_90_degrees():
             (reply,) = foreign.get("shokunin/sim/bender/bend", payload=text, timeout=5.0)
             answer = json.loads(reply.ok.payload.to_string())
             assert answer["ok"] is False and why in answer["error"], answer
-        time.sleep(0.2)
+        lockstep.advance(0.8)
+        assert eventually(lambda: states[-1] == lockstep.client.state("bender").message)
         assert states[-1]["angle_deg"] == 90.0  # nothing moved
     finally:
         subscriber.undeclare()
         foreign.close()
-        host.close()
+        lockstep.close()
 
 
 def test_the_leaves_home_bend_and_release_in_the_machines_time(tmp_path):
@@ -163,7 +164,7 @@ def test_the_drive_in_a_process_of_its_own_killed_mid_bend_ends_the_run_naming_t
     endpoint = free_endpoint()
     cli = [sys.executable, "-m", "shokunin.cli"]
     drive = subprocess.Popen([*cli, "drive-sim", *can], stdout=subprocess.PIPE, text=True)
-    drivers = None
+    drivers = watcher = None
     try:
         assert "drive serving node 5" in drive.stdout.readline()
         drivers = subprocess.Popen(
@@ -178,21 +179,29 @@ def test_the_drive_in_a_process_of_its_own_killed_mid_bend_ends_the_run_naming_t
             stderr=subprocess.STDOUT,
             text=True,
         )
-        end = time.monotonic() + 60.0
+        watcher = BusClient(open_session(connect=[endpoint]))
         bending = {"event": "status", "node": "Sequence/Bend", "status": "RUNNING"}
-        while time.monotonic() < end and not any(
-            bending.items() <= json.loads(line).items()
-            for line in (journal.read_text().split("\n")[:-1] if journal.exists() else [])  # whole lines
-        ):
-            time.sleep(0.05)
-        assert time.monotonic() < end, "the bend never started"
-        time.sleep(0.5)  # the roller turning
+        assert eventually(
+            lambda: any(
+                bending.items() <= json.loads(line).items()
+                for line in (journal.read_text().split("\n")[:-1] if journal.exists() else [])  # whole lines
+            ),
+            wall_s=60.0,
+        ), "the bend never started"
+
+        def turning():  # homed at 0°: the roller turning, 10° into the bend
+            return (s := watcher.state("bender")) is not None and s.message["moving"] and s.message["angle_deg"] > 10
+
+        assert eventually(turning, wall_s=60.0)
         drive.kill()
         output, _ = run.communicate(timeout=60)
         assert run.returncode == 3, output
         result = json.loads(journal.read_text().splitlines()[-1])
         assert result["status"] == "FAULT" and "driver lost: bender while Sequence/Bend ran" in result["message"]
     finally:
+        if watcher is not None:
+            watcher.close()
+            watcher.session.close()
         for process in (drive, drivers):
             if process is not None and process.poll() is None:
                 process.terminate()
@@ -270,18 +279,12 @@ def test_error_frames_make_the_controller_error_passive_until_good_frames_follow
 def test_a_drive_that_leaves_nmt_operational_is_lost():
     """A drive that reboots (or is stopped) takes no PDO: its heartbeat says so, and the driver
     leaves the bus."""
-    endpoint = free_endpoint()
-    host = DriverHost([endpoint], scene="bend", rate=4.0)
-    client = BusClient(open_session(connect=[endpoint]))
+    lockstep = Lockstep(scene="bend")  # the test waits on simulated time, whatever the load
+    host, client = lockstep.host, lockstep.client
     try:
-        assert client.wait_alive("bender", 10.0)
-        end = time.monotonic() + 10.0
-        while not host.bender.beat_operational and time.monotonic() < end:
-            time.sleep(0.01)
+        assert lockstep.wait_until(lambda: host.bender.beat_operational, simulated_s=10.0, step_s=0.01)
         host.drive.node.nmt.send_command(0x80)  # pre-operational, as after a reset
-        while client.alive("bender") and time.monotonic() < end:
-            time.sleep(0.01)
-        assert not client.alive("bender") and host.bender.lost  # its liveliness is gone
+        assert lockstep.wait_until(lambda: host.bender.lost, simulated_s=5.0, step_s=0.01)  # its next heartbeat says so
+        assert eventually(lambda: not client.alive("bender"))  # its liveliness is gone, in the bus's time
     finally:
-        client.session.close()
-        host.close()
+        lockstep.close()

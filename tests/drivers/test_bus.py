@@ -3,12 +3,13 @@
 import json
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
 import pytest
 import zenoh
-from support import tree_text
+from support import WALL_GUARD_S, eventually, tree_text
 
 from shokunin.bus import BusClient, BusError, CommandError, DriverEndpoint, free_endpoint, open_session
 from shokunin.drivers.host import DriverHost
@@ -86,12 +87,10 @@ def test_the_client_keeps_the_latest_state(bus):
     server, client, _ = bus
     driver = DriverEndpoint(server, "arm")
     assert client.state("arm") is None
-    time.sleep(0.3)  # the subscription reaches the publisher
+    assert eventually(lambda: driver.heard(("state",)))  # the subscription reaches the publisher
     for i in range(50):
         driver.publish("state", {"seq": i})
-    end = time.monotonic() + 5.0
-    while (client.state("arm") is None or client.state("arm").message["seq"] != 49) and time.monotonic() < end:
-        time.sleep(0.01)
+    assert eventually(lambda: client.state("arm") is not None and client.state("arm").message["seq"] == 49)
     latest = client.state("arm")
     assert latest.message == {"seq": 49, "clock": "wall"} and time.monotonic() - latest.received < 5.0
     driver.close()
@@ -101,13 +100,11 @@ def test_losing_a_driver_is_noticed_within_200_ms(bus):
     server, client, _ = bus
     driver = DriverEndpoint(server, "gripper")
     assert client.wait_alive("gripper", 5.0)
-    lost = []
-    client.on_lost(lambda device: lost.append((device, time.monotonic())))
+    lost, told = [], threading.Event()
+    client.on_lost(lambda device: (lost.append((device, time.monotonic())), told.set()))
     gone = time.monotonic()
     driver.close()
-    end = gone + 2.0
-    while not lost and time.monotonic() < end:
-        time.sleep(0.005)
+    told.wait(WALL_GUARD_S)  # a guard: how long it took is what the test measures, from its timestamp
     assert lost and lost[0][0] == "gripper" and lost[0][1] - gone < 0.2
     assert not client.alive("gripper")
 
@@ -123,15 +120,12 @@ def test_a_plain_zenoh_client_reads_the_state_and_sends_a_command(bus):
     subscriber = foreign.declare_subscriber(
         "shokunin/sim/arm/state", lambda sample: received.append(json.loads(sample.payload.to_string()))
     )
-    time.sleep(0.3)
-    driver.publish("state", {"q": [0.0, -1.2]})
     replies = list(foreign.get("shokunin/sim/arm/move", payload=json.dumps({"q": [0.5]}), timeout=2.0))
     assert json.loads(replies[0].ok.payload.to_string()) == {"ok": True, "accepted": [0.5]}
+    driver.publish("state", {"q": [0.0, -1.2]})  # after a round trip: the subscription, declared before, is there
     bad = list(foreign.get("shokunin/sim/arm/move", payload="not json", timeout=2.0))
     assert json.loads(bad[0].ok.payload.to_string())["error"].startswith("sim/arm/move: not JSON")
-    end = time.monotonic() + 5.0
-    while not received and time.monotonic() < end:
-        time.sleep(0.01)
+    assert eventually(lambda: received)
     assert received == [{"q": [0.0, -1.2], "clock": "wall"}]  # every state says which clock its driver keeps
     subscriber.undeclare()
     foreign.close()
@@ -167,9 +161,7 @@ def test_a_plain_zenoh_client_drives_the_simulated_cell(tmp_path):
         subscriber = foreign.declare_subscriber(
             "shokunin/sim/arm/state", lambda sample: states.append(json.loads(sample.payload.to_string()))
         )
-        end = time.monotonic() + 5.0
-        while len(states) < 10 and time.monotonic() < end:
-            time.sleep(0.01)
+        assert eventually(lambda: len(states) >= 10)  # drivers served apart, paced at real time: 40 ms of states
         assert len(states[-1]["q"]) == 6 and states[-1]["moving"] is False and states[-1]["t"] > states[0]["t"]
         (reply,) = foreign.get("shokunin/sim/arm/stop", payload="{}", timeout=2.0)
         stopped = json.loads(reply.ok.payload.to_string())
@@ -218,9 +210,7 @@ def test_the_first_client_to_command_a_device_holds_it_until_it_leaves(bus):
     assert reply["ok"] is False and reply["held"] is True  # a plain client is told it is held
     first.close()
     first.session.close()  # its liveliness token goes, and the lease with it
-    deadline = time.monotonic() + 10.0
-    while driver.holder is not None and time.monotonic() < deadline:
-        time.sleep(0.01)
+    assert eventually(lambda: driver.holder is None)
     second.request("arm", "move")
     assert served == [first.id, second.id]
     second.close()

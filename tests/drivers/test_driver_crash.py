@@ -3,10 +3,9 @@ ends at once with exit 3, naming the driver and what it raised."""
 
 import io
 import json
-import time
 
 import pytest
-from support import tree_text
+from support import eventually, tree_text
 
 from shokunin.cell import Cell
 from shokunin.runtime import clock as clock_module
@@ -84,9 +83,7 @@ def test_drivers_served_apart_withdraw_the_one_whose_step_raised(monkeypatch):
     client = BusClient(open_session(connect=[endpoint]))
     try:
         assert client.wait_alive("arm", 5.0)
-        deadline = time.monotonic() + 10.0
-        while client.alive("ft") and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert eventually(lambda: not client.alive("ft"))  # the bus tells, in its own time
         assert host.failures == [("ft", "ValueError: a broken contact model")]
         assert not client.alive("ft") and client.alive("arm")
     finally:

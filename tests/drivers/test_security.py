@@ -3,11 +3,10 @@ here; peers without them, or with another CA's, reach nothing."""
 
 import subprocess
 import sys
-import time
 
 import pytest
 import zenoh
-from support import tree_text
+from support import eventually, tree_text
 
 from shokunin.bus import BusClient, BusError, DriverEndpoint, free_endpoint, open_session
 from shokunin.cli import main
@@ -75,11 +74,12 @@ def test_the_runner_commands_and_a_viewer_only_watches(keys, secure_cell):
         runner.request("arm", "move")
         assert served == ["move"]
         runner.state("arm"), viewer.state("arm")  # subscribe both
-        time.sleep(0.3)
-        deadline = time.monotonic() + 10.0
-        while (viewer.state("arm") is None or runner.state("arm") is None) and time.monotonic() < deadline:
+
+        def seen_by_both():  # a state published until both have it (their subscriptions reach the arm meanwhile)
             arm.publish("state", {"q": [0.0]})
-            time.sleep(0.05)
+            return viewer.state("arm") is not None and runner.state("arm") is not None
+
+        assert eventually(seen_by_both, poll_s=0.05)
         assert viewer.state("arm").message == {"q": [0.0], "clock": "wall"} == runner.state("arm").message
         with pytest.raises(BusError, match="no reply"):
             viewer.request("arm", "move", timeout_s=0.5)
@@ -221,7 +221,7 @@ def test_a_commanding_peer_cannot_pose_as_a_device(keys, secure_cell):
         fake = runner.session.liveliness().declare_token("shokunin/sim/camera/alive")
         for _ in range(10):
             runner.session.put("shokunin/sim/arm/state", '{"q": [9.0]}')
-            time.sleep(0.05)
+        runner.request("arm", "move")  # a round trip behind them on the one link: what got through has arrived
         assert heard == [f"shokunin/sim/clients/{runner.id}"]
         fake.undeclare()
     finally:

@@ -3,16 +3,13 @@ to the roller's angle past where it first touched it, and it springs back by its
 hidden line when the roller lets go; the camera sees the rollers where the drive turned them and
 the wire as it really is."""
 
-import time
-
 import numpy as np
 import pinocchio as pin
 import pytest
 from scipy.spatial import cKDTree
+from support import Lockstep
 
-from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.drivers.camera import points_from_reply
-from shokunin.drivers.host import DriverHost
 from shokunin.drivers.wire import DRAG, NOISE, SPREAD, SPRINGBACK, TrueWire
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import WIRE_MATERIALS, WireStock, load_scene
@@ -127,9 +124,8 @@ def test_the_bender_on_the_bus_bends_the_held_wire_and_the_camera_sees_the_rolle
     bends to 100°, captures while the roller presses, releases: the true wire is bent to the
     roller's angle past its touch and springs back; the capture shows the bending roller where
     the drive turned it and the wire's points where it really is."""
-    endpoint = free_endpoint()
-    host = DriverHost([endpoint], scene="bend", rate=4.0, seed=5)
-    client = BusClient(open_session(connect=[endpoint]))
+    lockstep = Lockstep(scene="bend", seed=5)  # the test waits on simulated time, whatever the load
+    host, client = lockstep.host, lockstep.client
     try:
         world, wire, robot = host.world, host.world.wire, host.arm.robot
         grasp = next(g for g in wire_grasps(STEEL.diameter) if g.name == "a090_r000")  # square to the wire
@@ -139,16 +135,14 @@ def test_the_bender_on_the_bus_bends_the_held_wire_and_the_camera_sees_the_rolle
         assert ik.success
         with host.arm.lock:
             host.arm.q = ik.q  # the arm holds the wire in the rollers (the bend tree's motion does this)
-        assert client.wait_alive("bender", 10.0)
 
         def until_done(motion: int) -> dict:
-            end = time.monotonic() + 60.0
-            while time.monotonic() < end:
-                state = client.state("bender")
-                if state is not None and state.message["done"] >= motion and not state.message["moving"]:
-                    return state.message
-                time.sleep(0.02)
-            raise AssertionError(f"motion {motion} not done")
+            def done():
+                state = client.state("bender").message
+                return state["done"] >= motion and not state["moving"]
+
+            assert lockstep.wait_until(done, simulated_s=60.0, step_s=0.01), f"motion {motion} not done"
+            return client.state("bender").message
 
         until_done(client.request("bender", "home")["motion"])
         reply = client.request("bender", "bend", {"angle_deg": 101.0, "speed_deg_s": 45.0})
@@ -175,6 +169,4 @@ def test_the_bender_on_the_bus_bends_the_held_wire_and_the_camera_sees_the_rolle
         assert bend.pressed == pressed and bend.angle == pytest.approx(pressed - bend.springback)
         assert bend.springback == pytest.approx(wire.springback(pressed), abs=4 * NOISE)
     finally:
-        client.close()
-        client.session.close()
-        host.close()
+        lockstep.close()
