@@ -19,12 +19,10 @@ from shokunin.runtime.errors import DeviceFault
 from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
+from shokunin.skills.bend.wire_points import off_machine, off_rollers
 
 pin = lazy.load("pinocchio")
 
-ROLLER_CLEARANCE = 0.002  # m: a cloud point this near a roller is the roller's
-PLATE_CLEARANCE = 0.01  # m: ... and this near the machine's top plate, the plate's
-WIRE_REACH = 0.015  # m: a cloud point this far from the wire's primitive is not the wire
 STIFFNESS_N_M = 300.0  # N/m: a compliant hold's yield along the die
 REPOSE_SHIFT = 0.06  # m: active measurement carries the lifted wire this far to one side
 SEEN_TILT = np.radians(30.0)  # rad: a wire standing up is seen turned this much (shiny: within 60° of its normal)
@@ -196,7 +194,7 @@ class CaptureWire(CellAction):
         self.measured.add("captures", 1, digits=0)
         cloud = self.capture()
         if inputs["machine"] is not None:
-            cloud = off_rollers(cloud, inputs["job"], inputs["machine"], 0.0)
+            cloud = off_rollers(cloud, inputs["job"].cell.bender, inputs["machine"], 0.0)
         return {"cloud": cloud, "at": self.q(cancel)}
 
 
@@ -237,47 +235,13 @@ class FitSpringback(CellAction):
             cloud = inputs[name]
             if cloud is None:
                 return {"measurement": SpringbackMeasurement(None, f"the {name} capture was lost")}
-            clouds.append(off_machine(cloud, job, inputs["machine"], np.radians(roller), primitive, rest))
+            clouds.append(off_machine(cloud, job.cell.bender, inputs["machine"], np.radians(roller), primitive, rest))
         # The wire moves with the hand (a compliant hold yields while the roller presses): seen from where it pressed
         hand = self.robot.fk(inputs["pressed_at"]) * self.robot.fk(inputs["released_at"]).inverse()
         clouds[1] = transformed(clouds[1], hand)
         machine = inputs["machine"]
         pivot = (machine.translation, machine.rotation[:, 2])  # the centre roller's axis: the wire turns about it
         return {"measurement": measure_springback(primitive, *clouds, pivot=pivot)}
-
-
-def off_machine(
-    cloud: np.ndarray, job: BendJob, machine: pin.SE3, roller: float, near: np.ndarray, other: np.ndarray | None = None
-) -> np.ndarray:
-    """The capture's points within WIRE_REACH of ``near`` (the wire's primitive) and nearer it
-    than the ``other`` parts of the wire, less those on the machine's rollers (the bending
-    roller at ``roller`` rad) and its top plate."""
-    return off_rollers(near_wire(cloud, near, other), job, machine, roller)
-
-
-def near_wire(cloud: np.ndarray, near: np.ndarray, other: np.ndarray | None = None) -> np.ndarray:
-    """The capture's points within WIRE_REACH of ``near`` and nearer it than ``other``."""
-    from scipy.spatial import cKDTree
-
-    distance = cKDTree(near).query(cloud)[0]
-    keep = distance < WIRE_REACH
-    if other is not None and len(other):
-        keep &= distance < cKDTree(other).query(cloud)[0]
-    return cloud[keep]
-
-
-def off_rollers(cloud: np.ndarray, job: BendJob, machine: pin.SE3, roller: float) -> np.ndarray:
-    """The capture's points less those on the machine's rollers (the bending roller at
-    ``roller`` rad) and its top plate."""
-    from shokunin.skills.bend.bender import PILLAR_HEIGHT
-    from shokunin.skills.geometry.transforms import transformed
-
-    local = transformed(cloud, machine.inverse())
-    keep = local[:, 2] > PLATE_CLEARANCE
-    band = local[:, 2] < PILLAR_HEIGHT + ROLLER_CLEARANCE
-    for centre, radius in job.cell.bender.rollers(roller).values():
-        keep &= ~(band & (np.linalg.norm(local[:, :2] - centre, axis=1) < radius + ROLLER_CLEARANCE))
-    return cloud[keep]
 
 
 @register
@@ -356,7 +320,8 @@ class CaptureReposed(CellAction):
         from shokunin.skills.geometry.transforms import transformed
 
         self.measured.add("captures", 1, digits=0)
-        return transformed(off_rollers(self.capture(), job, machine, 0.0), here * self.robot.fk(q).inverse())
+        seen = off_rollers(self.capture(), job.cell.bender, machine, 0.0)
+        return transformed(seen, here * self.robot.fk(q).inverse())
 
 
 @register

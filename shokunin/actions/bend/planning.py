@@ -23,14 +23,11 @@ from shokunin.runtime.clock import Event
 from shokunin.runtime.node import Action
 from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
-from shokunin.skills.geometry.registration import icp, point_cloud
-from shokunin.skills.geometry.transforms import pose_from_matrix, transformed
+from shokunin.skills.bend.fitting import fit_machine
+from shokunin.skills.geometry.transforms import transformed
 
 pin = lazy.load("pinocchio")
 
-SEGMENT_REACH = 0.1  # m: the machine's points lie within this of its nominal frame (sideways)
-MACHINE_ICP = (0.01, 0.004, 0.002)  # m: coarse to fine correspondence distances, fitting the machine's model
-MODEL_STEP = 0.002  # m between the machine model's points
 MIN_MACHINE_FIT = 0.5  # share of the model's points the fitted cloud must find
 TOLERANCE = 5e-4  # m: ε, the parameterization's mean error (Table 5.2)
 MAX_FIT_RMSE = 1.5e-3  # m: a fit further from the goal is refused: the run's final check (max_rmse_mm) could not pass
@@ -114,46 +111,21 @@ class DetectMachine(CellAction):
 
         nominal = machine_frame(self.scene.machine)
         cloud = transformed(self.capture(), nominal.inverse())  # machine frame, as the scene has it
-        near = (np.abs(cloud[:, :2]).max(axis=1) < SEGMENT_REACH) & (cloud[:, 2] > -0.01) & (cloud[:, 2] < 0.05)
-        result = icp(point_cloud(machine_model(self.scene.wire.diameter / 2)), point_cloud(cloud[near]), MACHINE_ICP)
-        if result.fitness < MIN_MACHINE_FIT:
+        fit = fit_machine(cloud, self.scene.wire.diameter / 2)
+        if fit.fitness < MIN_MACHINE_FIT:
             raise RuntimeError(
-                f"the machine is not where the scene has it: its model finds {result.fitness:.0%} of its "
-                f"points in the capture ({int(near.sum())} points near it)"
+                f"the machine is not where the scene has it: its model finds {fit.fitness:.0%} of its "
+                f"points in the capture ({fit.near} points near it)"
             )
-        found = nominal * pose_from_matrix(result.transformation)
+        found = nominal * fit.pose
         moved = nominal.actInv(found.translation)
         turned = np.degrees(np.linalg.norm(pin.log3(nominal.rotation.T @ found.rotation)))
         self.measured.set(
             machine_offset_mm=[round(float(v) * 1e3, 2) for v in moved],
             machine_turn_deg=round(float(turned), 2),
-            machine_fit_rmse_mm=round(float(result.inlier_rmse) * 1e3, 3),
+            machine_fit_rmse_mm=round(float(fit.rmse) * 1e3, 3),
         )
         return {"machine": found}
-
-
-def machine_model(wire_radius: float) -> np.ndarray:
-    """Points on what the camera above sees of the machine (machine frame): its top plate outside
-    the rollers, and the rollers' tops and sides, the bending roller at its zero."""
-    from shokunin.skills.bend.bender import BODY_HALF, PILLAR_HEIGHT, Bender
-
-    grid = np.arange(-BODY_HALF, BODY_HALF + 1e-9, MODEL_STEP)
-    x, y = np.meshgrid(grid, grid)
-    plate = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
-    rollers = Bender(wire_radius).rollers(0.0).values()
-    for centre, radius in rollers:
-        plate = plate[np.linalg.norm(plate[:, :2] - centre, axis=1) > radius]
-    parts = [plate]
-    for centre, radius in rollers:
-        r = np.arange(0.0, radius, MODEL_STEP)
-        angles = np.linspace(0.0, 2 * np.pi, 48, endpoint=False)
-        rings = [(centre + ri * np.column_stack([np.cos(angles), np.sin(angles)])) for ri in r]
-        top = np.vstack(rings)
-        parts.append(np.column_stack([top, np.full(len(top), PILLAR_HEIGHT)]))
-        heights = np.arange(0.0, PILLAR_HEIGHT, MODEL_STEP)
-        side = centre + radius * np.column_stack([np.cos(angles), np.sin(angles)])
-        parts.append(np.column_stack([np.tile(side, (len(heights), 1)), np.repeat(heights, len(side))]))
-    return np.vstack(parts)
 
 
 def bending_cell(scene, robot, machine: pin.SE3):

@@ -7,21 +7,16 @@ from typing import Any
 
 import numpy as np
 
-from shokunin import lazy
-from shokunin.actions.bend.bending import near_wire
 from shokunin.actions.bend.job import BendJob
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.figures import FIGURES, geometry
 from shokunin.runtime.clock import Event
 from shokunin.runtime.ports import In, Out
 from shokunin.runtime.registry import register
-from shokunin.skills.geometry.registration import icp, point_cloud
-from shokunin.skills.geometry.transforms import pose_from_matrix, transformed
+from shokunin.skills.bend.fitting import fit_rmse
+from shokunin.skills.bend.wire_points import near_wire
+from shokunin.skills.geometry.transforms import transformed
 
-pin = lazy.load("pinocchio")
-
-SHAPE_ICP = (0.02, 0.01, 0.005, 0.003)  # m: coarse to fine correspondence distances, fitting the goal to the wire
-MATCHED = 0.003  # m: a goal point this near the wire after the fit is matched
 GOAL_STEP = 0.001  # m between the goal's points fitted
 
 
@@ -63,17 +58,3 @@ class FinalShape(CellAction):
         )
         self.note("geometry", **picture)
         return {"rmse_mm": round(rmse * 1e3, 3)}
-
-
-def fit_rmse(goal: np.ndarray, points: np.ndarray, start: pin.SE3) -> tuple[float, float, pin.SE3]:
-    """The goal (its frame) fitted to ``points`` (world) by point-to-point ICP from ``start``,
-    coarse to fine: the RMSE (m) of every goal point's distance to the nearest of ``points`` (a
-    stretch bent wrong, or not seen, counts in full), the share within MATCHED, and the goal's
-    fitted pose."""
-    from scipy.spatial import cKDTree
-
-    if len(points) < 10:
-        raise RuntimeError(f"{len(points)} points of the wire seen: too few to fit the goal to")
-    fitted = pose_from_matrix(icp(point_cloud(goal), point_cloud(points), SHAPE_ICP, start.homogeneous).transformation)
-    distance = cKDTree(points).query(transformed(goal, fitted))[0]
-    return float(np.sqrt(np.mean(distance**2))), float(np.mean(distance <= MATCHED)), fitted
