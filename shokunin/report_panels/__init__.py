@@ -60,11 +60,13 @@ class Panel:
 
 
 _registry: dict[str, Panel] = {}
-_loaded = False
+_built_ins_loaded = _plug_ins_loaded = False
 
 
 def register(entry: Panel) -> Panel:
-    """Put ``entry`` on the report (replacing a panel of the same title)."""
+    """Put ``entry`` on the report (replacing a panel of the same title: shokunin's are
+    registered first)."""
+    _load_built_ins()
     _registry[entry.title] = entry
     return entry
 
@@ -88,14 +90,21 @@ def panel(title: str, *, order: float = PLUG_IN_ORDER, channels: tuple[str, ...]
 def panels() -> list[Panel]:
     """Every registered panel, in order (then as registered): shokunin's and the plug-ins'
     (their modules imported on first use)."""
-    global _loaded
-    if not _loaded:
-        _loaded = True
-        for name in BUILT_IN:
-            importlib.import_module(f"{__name__}.{name}")
+    global _plug_ins_loaded
+    _load_built_ins()
+    if not _plug_ins_loaded:
+        _plug_ins_loaded = True
         for entry in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
             entry.load()
     return sorted(_registry.values(), key=lambda p: p.order)
+
+
+def _load_built_ins() -> None:
+    global _built_ins_loaded
+    if not _built_ins_loaded:
+        _built_ins_loaded = True
+        for name in BUILT_IN:
+            importlib.import_module(f"{__name__}.{name}")
 
 
 def cannot_draw(exc: Exception) -> str:

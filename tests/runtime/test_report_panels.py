@@ -80,6 +80,45 @@ def test_a_panel_with_no_data_for_the_run_has_no_section_and_one_whose_data_is_w
     assert f"<h2>{PEN_LIFTS}</h2>{missing}" in page
 
 
+def test_a_plug_in_s_panel_of_a_built_in_s_title_replaces_it(journal):
+    from shokunin.report_panels import bend
+
+    title = "springback per bend"
+    panel(title, order=40)(lambda run: "the plug-in's own")
+    try:
+        assert "<h2>springback per bend</h2><p class='missing'>the plug-in&#39;s own</p>" in render(load_run(journal))
+    finally:
+        panel(title, order=40)(bend.springback)
+    assert 'id="plot-springback per bend"' in render(load_run(journal))
+
+
+def test_a_panel_reads_the_recording_s_channels_it_names(tmp_path):
+    import time
+
+    from shokunin.recording import Recording
+
+    recording = Recording(tmp_path / "run.mcap", time.monotonic)
+    recording.event("start", tree="draw")
+    for lifted in (True, False, True):
+        recording.message("shokunin/sim/pen/state", {"lifted": lifted})
+        recording.message("shokunin/sim/other/state", {"x": 1})
+    recording.event("result", status="SUCCESS")
+    recording.close()
+    seen = {}
+
+    def pen(run):
+        seen.update(run.channels)
+        return f"{sum(m['lifted'] for m in run.channels['shokunin/sim/pen/state'])} lifts"
+
+    panel("the pen's state", channels=("shokunin/sim/pen/state",))(pen)
+    try:
+        page = render(load_run(tmp_path / "run.mcap"))
+    finally:
+        unregister("the pen's state")
+    assert "<h2>the pen&#39;s state</h2><p class='missing'>2 lifts</p>" in page
+    assert "shokunin/sim/other/state" not in seen  # what no panel names is not read
+
+
 def test_what_the_journal_says_is_escaped_on_the_page(journal):
     page = render(load_run(journal))
     assert "<script>window" not in page and "<img" not in page and "<b>" not in page  # (plotly's JSON escapes < too)
