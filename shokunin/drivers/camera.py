@@ -4,7 +4,7 @@ Bus interface (device ``camera``; docs/bus.md):
 
 - ``capture`` ``{}`` → a binary reply: the payload is the cloud, ``count`` × 3 little-endian
   float32 (x, y, z in metres, camera frame: z along the optical axis, x right, y down), and the
-  attachment the JSON fields ``{"ok": true, "count": n, "encoding": CLOUD_ENCODING,
+  attachment the JSON fields ``{"ok": true, "count": n, "encoding": "float32-le xyz",
   "frame": "camera", "width": px, "height": px, "t": s, "capture": n}``. Errors come back as
   ordinary JSON error replies.
 - state at 5 Hz: ``{"captures": n}``.
