@@ -219,7 +219,14 @@ class Conditioned:
     def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
         node = self.node
         node.skipped = False
-        verdict = self.verdict()
+        verdict = None  # the status the pre-conditions decide, SKIPPED included; None: the node ticks
+        if node.status != Status.RUNNING:
+            for name, script, status in self.pre:
+                if node._run(script, name, True):
+                    verdict = status
+                    break
+        if verdict is None and self.keep_while is not None and not node._run(self.keep_while, "_while", True):
+            verdict = SKIPPED  # not started, or halted: _while is checked while the node runs too
         if verdict is SKIPPED:
             node.skip()
             yield node
@@ -234,17 +241,6 @@ class Conditioned:
                 if behaviour is node:
                     self.finished()  # before the parent sees the result
                 yield behaviour
-
-    def verdict(self) -> Any:
-        """The status the pre-conditions decide (SKIPPED included), or None: the node ticks."""
-        node = self.node
-        if node.status != Status.RUNNING:
-            for name, script, status in self.pre:
-                if node._run(script, name, True):
-                    return status
-        if self.keep_while is not None and not node._run(self.keep_while, "_while", True):
-            return SKIPPED  # not started, or halted: _while is checked while the node runs too
-        return None
 
     def finished(self) -> None:
         """The post-conditions of the status the node just finished with."""

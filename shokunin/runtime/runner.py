@@ -4,6 +4,10 @@ The loop ticks at ``tick_hz`` and wakes early when asynchronous work finishes. I
 root returns SUCCESS or FAILURE, when the run times out, when SIGINT/SIGTERM arrives, or when a
 node raises (a bug or a fault no tree handled). In every case the tree is halted first, so
 running actions stop their work, and a ``result`` event is written before the journal closes.
+
+Around the loop: the events go to :mod:`~shokunin.runtime.sinks` (journal, recording, live view),
+a person reads :mod:`~shokunin.runtime.console`, and :mod:`~shokunin.runtime.watchdog` breaks
+off a tick that does not return when the run is stopping.
 """
 
 from __future__ import annotations
