@@ -16,8 +16,7 @@ import time
 
 import numpy as np
 
-from shokunin.bus import BusClient, DriverEndpoint, free_endpoint, open_session
-from shokunin.drivers.camera import points_from_reply
+from shokunin.bus import BusClient, DriverEndpoint, free_endpoint, open_session, points_from_reply
 from shokunin.drivers.host import DriverHost
 
 

@@ -21,10 +21,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from shokunin.drivers.camera import shape_mesh
 from shokunin.scene import load_scene
 from shokunin.skills.draw import perception
-from shokunin.skills.geometry.meshes import pen_mesh, placed
+from shokunin.skills.geometry.meshes import pen_mesh, placed, shape_mesh
 from shokunin.skills.geometry.scanner import Scanner
 
 

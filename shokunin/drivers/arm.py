@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from shokunin import lazy
-from shokunin.bus import CommandError, DriverEndpoint
+from shokunin.bus import MAX_FORCE, MAX_TOOL_SPEED, CommandError, DriverEndpoint
 from shokunin.faults import Fault, FaultPlan
 from shokunin.messages import (
     Comply,
@@ -64,8 +64,6 @@ START_TOLERANCE = 1e-3  # rad: how far a trajectory's first point may be from wh
 MAX_POINTS = 50_000  # rows of one move or force-mode path (400 s of the planner's 8 ms samples)
 MAX_DURATION_S = 600.0  # the longest move or force-mode path: one that never ends reports moving for ever
 MAX_ACCELERATION = 15.0  # rad/s², per joint, between two steps of a move (the planner's is 3)
-MAX_TOOL_SPEED = 0.25  # m/s along a force-mode path: ISO 10218's reduced speed (drawing runs at 0.02)
-MAX_FORCE = 50.0  # N: the most contact force a force-mode path may hold
 MIN_STIFFNESS, MAX_STIFFNESS = 50.0, 20_000.0  # N/m a compliant hold may yield at
 JUMP = 3.0  # × a joint's velocity limit: a force-mode step this fast is a jump, and stops the arm
 FORCE_HZ = 500.0  # the compliance loop's rate in force mode, simulated time

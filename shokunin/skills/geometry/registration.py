@@ -26,7 +26,8 @@ o3d = lazy.load("open3d")
 def point_cloud(points: np.ndarray, voxel: float | None = None) -> o3d.geometry.PointCloud:
     """An Open3D cloud of ``points`` (n × 3, m), thinned to one point a ``voxel`` (m: the mean of
     the points in each) if given."""
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=float).reshape(-1, 3)))
+    points = np.array(points, dtype=float).reshape(-1, 3)  # a copy: Open3D takes no read-only array
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     return cloud.voxel_down_sample(voxel) if voxel else cloud
 
 

@@ -77,7 +77,7 @@ class Regions:
 def align(completed: np.ndarray, observed: np.ndarray, max_distance: float = ICP_DISTANCE) -> np.ndarray:
     """S* moved onto S by point-to-point ICP from where it is, one pass at ``max_distance`` within
     Open3D's default criteria (30 iterations, 1e-6): the network's output drifts by a few mm."""
-    source, target = point_cloud(writeable(completed)), point_cloud(writeable(observed))
+    source, target = point_cloud(completed), point_cloud(observed)
     found = icp(source, target, (max_distance,), max_iterations=30, tolerance=1e-6)
     return transformed(completed, pose_from_matrix(found.transformation))
 
@@ -98,7 +98,6 @@ def regions(
         raise ValueError(
             f"confidence needs points in both clouds (observed {len(observed)}, completed {len(completed)})"
         )
-    completed = writeable(completed)
     centres = thinned(completed, voxel)
     tree = cKDTree(completed)
     normals = np.asarray(with_normals(point_cloud(completed), NORMAL_RADIUS, NORMAL_NEIGHBOURS).normals)
@@ -147,7 +146,7 @@ def gain(
 
 def reconstruct(points: np.ndarray) -> o3d.geometry.TriangleMesh:
     """Ω: a mesh over S* by ball pivoting (a thin plate has no inside for Poisson to fill)."""
-    cloud = with_normals(point_cloud(writeable(points)), NORMAL_RADIUS, NORMAL_NEIGHBOURS)
+    cloud = with_normals(point_cloud(points), NORMAL_RADIUS, NORMAL_NEIGHBOURS)
     spacing = float(np.mean(cloud.compute_nearest_neighbor_distance()))
     radii = o3d.utility.DoubleVector([1.5 * spacing, 3.0 * spacing, 6.0 * spacing])
     mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(cloud, radii)
@@ -417,8 +416,3 @@ def _in_image(camera: Camera, points: np.ndarray) -> float:
 
 def _up(direction: np.ndarray) -> np.ndarray:
     return np.array([0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-
-
-def writeable(points: np.ndarray) -> np.ndarray:
-    """A copy of ``points`` as floats: Open3D takes no read-only array (a cloud shared between views)."""
-    return np.array(points, dtype=float)
