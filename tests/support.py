@@ -256,24 +256,30 @@ class Lockstep:
         self.clock = self.cell.clock
         self.clock.join()  # before the drivers start: nothing steps until the test waits
         self.clock.adopt()
-        self.client = self.cell.bus
-        self.host = self.cell._host  # the drivers, for what a test sets or reads in the true world
-        self.endpoint = self.host.endpoints[0]
-        devices = [driver.endpoint.device for driver in self.host.drivers]
-        if not self.wait_until(lambda: all(self.client.state(d) for d in devices), simulated_s=1.0):
-            raise AssertionError(f"no first state from every driver of {devices}")
+        try:
+            self.client = self.cell.bus
+            self.host = self.cell._host  # the drivers, for what a test sets or reads in the true world
+            self.endpoint = self.host.endpoints[0]
+            devices = [driver.endpoint.device for driver in self.host.drivers]
+            if not self.wait_until(lambda: all(self.client.state(d) for d in devices), simulated_s=1.0):
+                raise AssertionError(f"no first state from every driver of {devices}")
+        except BaseException:
+            self.close()
+            raise
 
     def wait_until(self, predicate, simulated_s: float, step_s: float = STEP_S, wall_s: float = WALL_GUARD_S) -> bool:
         """Advance simulated time ``step_s`` at a time until ``predicate()`` (looked at before the
         first step and at each instant, every state sent by then arrived) or ``simulated_s`` have
-        passed; whether it came true. ``wall_s``: a guard for a clock that stopped (fails the test)."""
-        end, guard = self.clock.now() + simulated_s, time.monotonic() + wall_s
+        passed; whether it came true. ``wall_s``: a guard for a clock that stopped, a step not
+        taken in that many wall seconds (fails the test); a slow one only takes longer."""
+        end = self.clock.now() + simulated_s
         while not predicate():
             if self.clock.now() >= end - 1e-9:
                 return False
-            if time.monotonic() > guard:
+            instant = min(self.clock.now() + step_s, end)
+            self.clock.sleep_until(instant, poll_s=wall_s)
+            if self.clock.now() < instant - 1e-9:
                 pytest.fail(f"simulated time stood still at {self.clock.now():.3f} s for {wall_s:g} wall seconds")
-            self.clock.sleep_until(min(self.clock.now() + step_s, end), poll_s=wall_s)
         return True
 
     def advance(self, simulated_s: float) -> None:
