@@ -198,6 +198,10 @@ class _Run:
             )
             context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
         except Exception as exc:  # noqa: BLE001 - a node that raised ends the run, reported, not crashed
+            if self.watchdog.fired:  # Stuck, turned into another exception where it landed
+                self.status, self.message = self.stopped()
+                self.message += f" (a tick did not return within {STUCK_GRACE_S:g} s)"
+                return
             node = _failing_node(exc)
             self.status, self.message = "FAULT", f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
             context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")

@@ -26,7 +26,9 @@ class Watchdog:
     STUCK_GRACE_S after ``stopping()`` became true (asked every ``poll_s``), if the runner has
     not disarmed it, it raises :class:`Stuck` in the thread that made it
     (``PyThreadState_SetAsyncExc``). Python code notices it at once; a node blocked inside one
-    C call notices it when the call returns."""
+    C call notices it when the call returns. Where it lands inside an import (a slow machine's
+    first tick loading the nodes' libraries) it comes out as another exception (``ImportError:
+    initialization failed``): ``fired`` says it was Stuck all the same."""
 
     def __init__(self, stopping: Callable[[], bool], poll_s: float):
         self.stopping = stopping
@@ -34,6 +36,7 @@ class Watchdog:
         self._target = threading.get_ident()
         self._lock = threading.Lock()
         self._armed = True
+        self.fired = False  # it raised Stuck
         self._done = threading.Event()
         threading.Thread(target=self._watch, name="tick-watchdog", daemon=True).start()
 
@@ -48,14 +51,14 @@ class Watchdog:
                         ctypes.pythonapi.PyThreadState_SetAsyncExc(
                             ctypes.c_ulong(self._target), ctypes.py_object(Stuck)
                         )
-                        self._armed = False
+                        self._armed, self.fired = False, True
                 return
 
     def disarm(self) -> None:
         """Called by the runner's thread when its loop is over: nothing more is raised, and a
         raise not yet delivered is taken back."""
         with self._lock:
-            fired, self._armed = not self._armed, False
+            self._armed = False
         self._done.set()
-        if fired:
+        if self.fired:
             ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._target), None)

@@ -19,6 +19,8 @@ from support import tree_text
 from shokunin.bus import BusClient, free_endpoint, open_session
 from shokunin.cli import main
 from shokunin.runtime.loader import load_tree
+from shokunin.runtime.node import Action
+from shokunin.runtime.registry import node_class, register
 from shokunin.runtime.runner import run_tree
 
 TESTS = Path(__file__).parent.parent  # support.py: the test nodes
@@ -478,6 +480,30 @@ def test_timeout_ends_a_run_whose_tick_never_returns(tmp_path):
     )
     assert run.returncode == 4, run.stdout + run.stderr
     assert "still running after 0.5 s (a tick did not return within 1 s)" in run.stdout
+
+
+class ImportsForEver(Action):
+    """Test action: a tick that never returns, where the watchdog's Stuck comes out as another
+    exception, as it does landing inside an extension's import."""
+
+    def update(self):
+        while True:
+            try:
+                time.sleep(0.01)
+            except BaseException:
+                raise ImportError("initialization failed") from None
+
+
+if node_class("ImportsForEver") is None:
+    register(ImportsForEver)
+
+
+def test_a_tick_broken_off_inside_an_import_still_ends_as_stopped(tmp_path):
+    """A slow machine's first tick may still be loading the nodes' libraries when the watchdog
+    fires: the run ended FAULT, "ImportError: initialization failed", not as the timeout it was."""
+    result = run_tree(load_tree(write(tmp_path, "ImportsForEver")), stream=io.StringIO(), timeout_s=0.2)
+    assert result.status == "TIMEOUT", result.message
+    assert result.message == "still running after 0.2 s (a tick did not return within 1 s)"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
