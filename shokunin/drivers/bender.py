@@ -46,7 +46,7 @@ can = lazy.load("can")
 canopen = lazy.load("canopen")
 
 COUNTS_PER_DEG = 100  # the drive's position unit: 0.01° of the roller (docs/bender.md)
-STEP_DEG = 2.0  # the machine bends in steps of this (PARAMETERS.md): a bend's angle is rounded to one
+STEP_DEG = 2.0  # the machine bends in steps of this (docs/reference.md): a bend's angle is rounded to one
 ANGLE_LIMIT_DEG = 150.0  # the roller's travel either way from the zero the driver allows (the drive stops at 160°)
 DEFAULT_SPEED_DEG_S = Bend.model_fields["speed_deg_s"].default  # a bend request's, and a retract's
 MIN_SPEED_DEG_S, MAX_SPEED_DEG_S = 1.0, 90.0

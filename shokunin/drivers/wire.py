@@ -20,7 +20,7 @@ its fingers (:meth:`~shokunin.drivers.world.TrueWorld.turn_roller`).
 
 a and b are hidden: drawn from the seed within ±``SPREAD`` of the material's (steel fitted to the
 thesis's measurements, 4.9° at a 12.6° bend to 10.5° at 177.7°; aluminium to 3.8–5.9° at 72–90°:
-PARAMETERS.md), with Gaussian noise of ``NOISE`` per bend. Taken in the fingers, the wire slides
+docs/reference.md), with Gaussian noise of ``NOISE`` per bend. Taken in the fingers, the wire slides
 up to ``GRIP_SLIP`` along itself (seeded), so it is held a little off where the plan held it.
 Left out: the wire's own weight and stiffness while carried.
 """

@@ -63,7 +63,7 @@ class Where:
 @dataclass(slots=True)
 class Written:
     """A node as its file writes it, its type found and its path given; read, never changed (not
-    frozen: one is made for every node, and a frozen one takes five times as long to make)."""
+    frozen: one is made for every node, and a frozen one takes six times as long to make)."""
 
     type: str
     cls: type

@@ -1,4 +1,4 @@
-"""The bending machine (thesis §5.3.1, Fig. 5.3; sizes from PARAMETERS.md) and whether it can
+"""The bending machine (thesis §5.3.1, Fig. 5.3; sizes from docs/reference.md) and whether it can
 make a bend on a wire as it is.
 
 Machine frame: the centre roller's axis is the z axis, its top plate z = 0, rollers standing

@@ -4,7 +4,7 @@ The pre-annotated grasps sit on a *wire primitive*: a frame at the holding point
 wire, x and z across it (the wire's material frame). A parallel gripper closes across the wire
 (the tcp's y, at a rotation about the wire), and approaches it from any direction square to that:
 from along the wire (0°) over square to it (90°) to against it (180°). 13 approach angles × 24
-rotations × the hand turned over is the thesis's 624 grasps (PARAMETERS.md).
+rotations × the hand turned over is the thesis's 624 grasps (docs/reference.md).
 
 While the machine bends, the rollers' friction pulls the wire along the die's tangent t̂_d, and
 the hand holding it bears that load. :func:`bearable_force` is eq. 5.5 at the configurations

@@ -28,7 +28,7 @@ from shokunin.skills.bend.wire import Bend, BendingSet
 
 ERROR_STEP = 1e-4  # m: the goal and the wire resampled this finely to measure the error (thesis: 0.1 mm)
 FIT_STEP = 5e-4  # m: ... and this finely inside the optimiser, where the error is point to polyline
-ANGLE_BOUND = np.radians(20.0)  # rad: how far the refinement may move a bend's angle or twist (PARAMETERS.md)
+ANGLE_BOUND = np.radians(20.0)  # rad: how far the refinement may move a bend's angle or twist (docs/reference.md)
 POSITION_BOUND = 0.02  # m: ... and its position along the wire
 MAX_ITERATIONS = 100
 F_TOLERANCE = 1e-4  # of the objective in mm

@@ -50,7 +50,7 @@ from shokunin.skills.geometry.transforms import (
 o3d = lazy.load("open3d")
 
 METHODS = ("projective", "EI-P", "EI-Q", "EI-B", "G-RBF", "G-BP", "SI", "II")
-K_NEIGHBOURS = 150  # EI: the local geometry's support (PARAMETERS.md)
+K_NEIGHBOURS = 150  # EI: the local geometry's support (docs/reference.md)
 RBF_MARCH = 0.0001  # m: G-RBF's marching step
 RBF_CENTRES = 1200  # on-surface centres of the global RBF (3 × as many constraints)
 BP_MAX_POINTS = 50_000

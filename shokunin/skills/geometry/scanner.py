@@ -91,7 +91,7 @@ def within_psi(points: np.ndarray, normals: np.ndarray, eye: np.ndarray, psi: fl
     return cosine >= np.cos(psi)
 
 
-SHINY_METAL = Material(  # the thesis's simulated metal plates (§4.6.1, Fig. 4.4; PARAMETERS.md)
+SHINY_METAL = Material(  # the thesis's simulated metal plates (§4.6.1, Fig. 4.4; docs/reference.md)
     psi=np.radians(75.0),
     missing=0.1,  # of the visible points, lost ...
     patch_radius=0.003,  # ... in discs this size: specular holes

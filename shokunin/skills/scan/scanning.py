@@ -63,7 +63,7 @@ from shokunin.skills.scan.plates import CAMERA_DISTANCE, Plate, end_grasp, merge
 from shokunin.skills.scan.views import FINAL_VOXEL
 
 METHODS = ("proposed", "random", "dimensional", "least_confident")
-TARGET = 0.95  # coverage that counts as scanned (PARAMETERS)
+TARGET = 0.95  # coverage that counts as scanned (docs/reference.md)
 TERMINATION_COUNT = (
     20  # the rule's threshold on min U (ours: the thesis gives none): a 10 mm region seen once holds ~100
 )
