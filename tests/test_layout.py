@@ -6,6 +6,7 @@ by importing: what a module pulls in at run time is what a user pays for.
 """
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -161,3 +162,29 @@ print([m for m in ("pinocchio", "open3d") if type(sys.modules.get(m)) is not typ
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert eval(run.stdout.splitlines()[-1]) == []
+
+
+WALL_SLEEP = re.compile(r"(?<![\w.])time\.sleep\(|from time import[^\n]*\bsleep\b")
+REAL_SOCKETS = {"test_driver_leak.py"}  # waits for the drivers' sockets to close, which is wall time by nature
+
+
+def wall_sleeps(folder: Path) -> list[str]:
+    """The driver tests that sleep wall time: they wait on simulated state instead (tests/support.py
+    ``Lockstep``, ``eventually``), or pass and fail with the machine's load."""
+    return [
+        f"{path.name}:{text[: match.start()].count(chr(10)) + 1}"
+        for path in sorted(folder.glob("*.py"))
+        if path.name not in REAL_SOCKETS
+        for text in [path.read_text()]
+        for match in WALL_SLEEP.finditer(text)
+    ]
+
+
+def test_the_driver_tests_sleep_no_wall_time():
+    assert wall_sleeps(PACKAGE.parent / "tests" / "drivers") == []
+
+
+def test_the_sleep_rule_would_catch_a_wall_sleep(tmp_path):
+    (tmp_path / "test_x.py").write_text("import time\n\nh.context.time.sleep(1.0)\ntime.sleep(0.3)\n")
+    (tmp_path / "test_y.py").write_text("from time import monotonic, sleep\n")
+    assert wall_sleeps(tmp_path) == ["test_x.py:4", "test_y.py:1"]

@@ -42,7 +42,6 @@ import numpy as np
 
 from shokunin import lazy
 from shokunin.bus import CLOUD_ENCODING, Binary, CommandError, DriverEndpoint
-from shokunin.bus import points_from_reply as points_from_reply  # the cloud of its reply (tests/drivers read it here)
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.workpiece import Workpiece
 from shokunin.drivers.world import TrueMeshes, TrueWorld

@@ -5,8 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.bus import BusClient, free_endpoint, open_session
-from shokunin.drivers.camera import points_from_reply
+from shokunin.bus import BusClient, free_endpoint, open_session, points_from_reply
 from shokunin.drivers.host import DriverHost
 from shokunin.faults import load_faults
 from shokunin.skills.motion.kinematics import solve_ik

@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial import cKDTree
 from support import Lockstep
 
-from shokunin.drivers.camera import points_from_reply
+from shokunin.bus import points_from_reply
 from shokunin.drivers.wire import DRAG, NOISE, SPREAD, SPRINGBACK, TrueWire
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import WIRE_MATERIALS, WireStock, load_scene
