@@ -38,7 +38,6 @@ robot, its frame at ``pose`` (its start at the origin, along +y); its ``material
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -51,6 +50,7 @@ from shokunin import lazy
 from shokunin.runtime.document import Item, read_yaml
 from shokunin.runtime.errors import LoadError, Location, Problem
 from shokunin.runtime.loader import PACKAGE_DIR, display_path
+from shokunin.runtime.problems import suggest
 from shokunin.schema import KEY_ERRORS, Schema, check, error_at, fields_of, place, walk, worded
 from shokunin.skills.geometry.camera import Camera  # the scene's camera: pose world_T_camera, z ahead, x right, y down
 from shokunin.skills.geometry.meshes import sphere_cap_mesh  # a cap's mesh (its collision geometry); tests read it here
@@ -486,9 +486,7 @@ def _problem(doc: Item, error: ErrorDetails) -> Problem:
         return Problem(walk(doc, loc[:-1]).loc, _where(loc[:-1]), f"missing {loc[-1]!r}")
     if kind in KEY_ERRORS:
         allowed = fields_of(SceneFile, loc[:-1])
-        close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
-        hint = f" (expected {close[0]})" if close else f" (expected one of: {', '.join(allowed)})"
-        return Problem(place(doc, error), _where(loc[:-1]), f"unknown key {loc[-1]!r}{hint}")
+        return Problem(place(doc, error), _where(loc[:-1]), f"unknown key {loc[-1]!r}{suggest(str(loc[-1]), allowed)}")
     if kind in ("model_type", "model_attributes_type"):
         allowed = ", ".join(fields_of(SceneFile, loc))
         return Problem(place(doc, error), _where(loc), f"expected a mapping with {allowed}")

@@ -179,14 +179,18 @@ class _Run:
     def lost_message(self, lost: list[str], failed: tuple[str, str] | None = None) -> str:
         return _lost_message(lost, self.root, failed, getattr(self.context.resources, "lost_reasons", None))
 
+    def broken_off(self) -> None:
+        """The run ends as it was stopped, its tick broken off by the watchdog."""
+        self.status, self.message = self.stopped()
+        self.message += f" (a tick did not return within {STUCK_GRACE_S:g} s)"
+
     def loop(self, sinks: Sinks, console: Console) -> None:
         """Start the tree and tick it until it ends; a node that raised ends it as a FAULT."""
         context = self.context
         try:
             self.status, self.message = self._tick_until_done(sinks, console)
         except Stuck:
-            self.status, self.message = self.stopped()
-            self.message += f" (a tick did not return within {STUCK_GRACE_S:g} s)"
+            self.broken_off()
         except JournalError as exc:
             self.status, self.message = "FAULT", str(exc)
         except DeviceFault as exc:
@@ -199,8 +203,7 @@ class _Run:
             context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
         except Exception as exc:  # noqa: BLE001 - a node that raised ends the run, reported, not crashed
             if self.watchdog.fired:  # Stuck, turned into another exception where it landed
-                self.status, self.message = self.stopped()
-                self.message += f" (a tick did not return within {STUCK_GRACE_S:g} s)"
+                self.broken_off()
                 return
             node = _failing_node(exc)
             self.status, self.message = "FAULT", f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
