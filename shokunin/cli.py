@@ -17,7 +17,7 @@ from shokunin.runtime.context import DEFAULT_SEED
 from shokunin.runtime.document import read_yaml
 from shokunin.runtime.errors import LoadError, ShokuninError
 from shokunin.runtime.loader import load_tree
-from shokunin.runtime.runner import EXIT_CODES, run_tree
+from shokunin.runtime.runner import EXIT_CODES, RunStatus, run_tree
 from shokunin.runtime.show import BINARY, FORMATS, render
 from shokunin.security import is_loopback, load_security
 
@@ -102,7 +102,7 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
     _serve(stop, f"drivers serving on {', '.join(args.listen)}", host.close, lambda: bool(host.failures))
     for device, error in host.failures:  # a driver whose step raised: its clients saw it lost
         print(f"driver lost: {device} ({error})", file=sys.stderr)
-    return EXIT_CODES["FAULT"] if host.failures else 0
+    return EXIT_CODES[RunStatus.FAULT] if host.failures else 0
 
 
 def _stop_on_signals() -> threading.Event:
@@ -164,7 +164,7 @@ def _cmd_drive_sim(args: argparse.Namespace) -> int:
     )
     for device, error in clock.failures:  # its step raised: the drive's heartbeat stopped with it
         print(f"{device} lost: {error}", file=sys.stderr)
-    return EXIT_CODES["FAULT"] if clock.failures else 0
+    return EXIT_CODES[RunStatus.FAULT] if clock.failures else 0
 
 
 def _cmd_certs(args: argparse.Namespace) -> int:

@@ -21,6 +21,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, TextIO
 
 import py_trees
@@ -42,14 +43,33 @@ from shokunin.runtime.watchdog import STUCK_GRACE_S, Stuck, Watchdog
 SETUP_TIMEOUT_S = 120.0
 SIGNAL_POLL_S = 0.05  # longest a signal waits to be noticed
 LOSS_NOTICE_S = 0.2  # a lost driver's liveliness is noticed within this
-# INTERRUPTED: 128 + signal; SKIPPED (the root skipped by its pre-condition) is not a failure
-EXIT_CODES = {"SUCCESS": 0, "SKIPPED": 0, "FAILURE": 1, "BAD_INPUT": 2, "FAULT": 3, "TIMEOUT": 4}
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class RunStatus(StrEnum):
+    """How a run ended: a string (the journal's ``result`` event and the console print it)."""
+
+    SUCCESS = "SUCCESS"
+    SKIPPED = "SKIPPED"  # the root skipped by its pre-condition: not a failure
+    FAILURE = "FAILURE"
+    FAULT = "FAULT"  # a node raised, a device was lost, or the journal failed
+    TIMEOUT = "TIMEOUT"
+    INTERRUPTED = "INTERRUPTED"  # by SIGINT or SIGTERM: exit code 128 + signal
+
+
+EXIT_CODES = {
+    RunStatus.SUCCESS: 0,
+    RunStatus.SKIPPED: 0,
+    RunStatus.FAILURE: 1,
+    "BAD_INPUT": 2,  # the CLI's: the tree, its parameters or the scene did not load
+    RunStatus.FAULT: 3,
+    RunStatus.TIMEOUT: 4,
+}
 
 
 @dataclass
 class RunResult:
-    status: str  # SUCCESS, FAILURE, TIMEOUT, FAULT, INTERRUPTED or SKIPPED (the root's pre-condition)
+    status: RunStatus
     duration_s: float
     ticks: int
     message: str = ""
@@ -58,7 +78,7 @@ class RunResult:
 
     @property
     def exit_code(self) -> int:
-        return 128 + self.signal if self.status == "INTERRUPTED" else EXIT_CODES[self.status]
+        return 128 + self.signal if self.status == RunStatus.INTERRUPTED else EXIT_CODES[self.status]
 
 
 def _lost_message(
@@ -156,7 +176,7 @@ class _Run:
         self.deadline = self.start + timeout_s if timeout_s is not None else math.inf
         self.period = 1.0 / tick_hz
         self.ticks = 0
-        self.status, self.message = "FAULT", ""
+        self.status, self.message = RunStatus.FAULT, ""
         self.root: Node | None = None
         self.behaviour_tree: py_trees.trees.BehaviourTree | None = None
         self.wall_start = time.monotonic()
@@ -170,11 +190,11 @@ class _Run:
     def stopping(self) -> bool:
         return bool(self.stop_signal) or self.timed_out()
 
-    def stopped(self) -> tuple[str, str]:
+    def stopped(self) -> tuple[RunStatus, str]:
         """INTERRUPTED by the signal that came, else TIMEOUT."""
         if self.stop_signal:
-            return "INTERRUPTED", f"stopped by {signal.Signals(self.stop_signal[0]).name}"
-        return "TIMEOUT", f"still running after {self.timeout_s:g} s"
+            return RunStatus.INTERRUPTED, f"stopped by {signal.Signals(self.stop_signal[0]).name}"
+        return RunStatus.TIMEOUT, f"still running after {self.timeout_s:g} s"
 
     def lost_message(self, lost: list[str], failed: tuple[str, str] | None = None) -> str:
         return _lost_message(lost, self.root, failed, getattr(self.context.resources, "lost_reasons", None))
@@ -192,12 +212,12 @@ class _Run:
         except Stuck:
             self.broken_off()
         except JournalError as exc:
-            self.status, self.message = "FAULT", str(exc)
+            self.status, self.message = RunStatus.FAULT, str(exc)
         except DeviceFault as exc:
             node = _failing_node(exc)
             lost = context.resources.lost(LOSS_NOTICE_S)
             self.status, self.message = (
-                "FAULT",
+                RunStatus.FAULT,
                 self.lost_message(lost) if lost else f"{node + ': ' if node else ''}{exc}",
             )
             context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
@@ -206,10 +226,10 @@ class _Run:
                 self.broken_off()
                 return
             node = _failing_node(exc)
-            self.status, self.message = "FAULT", f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
+            self.status, self.message = RunStatus.FAULT, f"{node + ': ' if node else ''}{type(exc).__name__}: {exc}"
             context.emit("error", node=node, message=f"{type(exc).__name__}: {exc}")
 
-    def _tick_until_done(self, sinks: Sinks, console: Console) -> tuple[str, str]:
+    def _tick_until_done(self, sinks: Sinks, console: Console) -> tuple[RunStatus, str]:
         tree, context, clock = self.tree, self.context, self.clock
         sinks.note(
             "start", tree=tree.id, file=str(tree.file), params=tree.params, seed=context.seed, clock=context.time.mode
@@ -224,13 +244,13 @@ class _Run:
             tick_start = clock()
             context.wakeup.clear()
             if lost := context.resources.lost(0.0):  # a lost device ends the run: nothing ticks on without it
-                return "FAULT", self.lost_message(lost)
+                return RunStatus.FAULT, self.lost_message(lost)
             self.ticks += 1
             with sinks.batch():
                 self.behaviour_tree.tick()
             sinks.check()  # a journal write failed, maybe from another thread: the run stops
             if root.skipped:
-                return "SKIPPED", "the root was skipped"
+                return RunStatus.SKIPPED, "the root was skipped"
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 return self._finished(root)
             console.progress(clock() - self.start, self.ticks)
@@ -241,15 +261,15 @@ class _Run:
     def _wait_ends(self) -> bool:  # a device lost meanwhile ends the wait too: the loop's top ends the run
         return self.stopping() or bool(self.context.resources.lost(0.0))
 
-    def _finished(self, root: Node) -> tuple[str, str]:
+    def _finished(self, root: Node) -> tuple[RunStatus, str]:
         """The root's SUCCESS or FAILURE; a failure says which node failed and why, and is a
         FAULT when a device went as it failed."""
         context = self.context
-        status, message = root.status.name, root.feedback_message
-        if status == "FAILURE" and not message and context.last_failure:
+        status, message = RunStatus(root.status.name), root.feedback_message
+        if status == RunStatus.FAILURE and not message and context.last_failure:
             message = ": ".join(context.last_failure)
-        if status == "FAILURE" and (lost := context.resources.lost(LOSS_NOTICE_S)):
-            status, message = "FAULT", self.lost_message(lost, context.last_failure)
+        if status == RunStatus.FAILURE and (lost := context.resources.lost(LOSS_NOTICE_S)):
+            status, message = RunStatus.FAULT, self.lost_message(lost, context.last_failure)
         return status, message
 
     def teardown(self, sinks: Sinks) -> RunResult:
@@ -271,7 +291,7 @@ class _Run:
             except Exception as exc:  # noqa: BLE001
                 message += f"; shutdown failed: {type(exc).__name__}: {exc}"
         context.time.leave()
-        lost = context.resources.lost(0.0) if status == "FAULT" else []
+        lost = context.resources.lost(0.0) if status == RunStatus.FAULT else []
         try:
             context.resources.close()
         except Exception as exc:  # noqa: BLE001

@@ -18,7 +18,7 @@ from shokunin.runtime.registry import register
 from shokunin.scene import collision_world
 from shokunin.skills.draw import drawing
 from shokunin.skills.motion.grasps import pen_grasps
-from shokunin.skills.motion.planning import cartesian_path, plan_motion
+from shokunin.skills.motion.planning import PlanReason, cartesian_path, plan_motion
 
 pin = lazy.load("pinocchio")
 
@@ -125,7 +125,7 @@ class PickPen(CellAction):
             raise RuntimeError(f"no straight approach to the {job.pen} pen with grasp {plan.grasp.name}: {pre.reason}")
         motion = plan_motion(world, self.q(cancel), pre.configurations[-1], cancelled=cancel.is_set)
         if not motion.success:  # named by its grasp unless the start fails them all alike
-            grasp = "" if motion.reason == "invalid_start" else f" {plan.grasp.name}"
+            grasp = "" if motion.reason == PlanReason.INVALID_START else f" {plan.grasp.name}"
             why = f"{motion.reason} ({motion.detail})" if motion.detail else motion.reason
             raise RuntimeError(f"no path to the {job.pen} pen's pre-grasp{grasp}: {why}")
         if not self.move(motion.path, cancel) or not self.move(pre.configurations[::-1], cancel):

@@ -45,7 +45,7 @@ from shokunin.skills.motion import collision as shapes
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.grasps import Grasp, common_grasps
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
-from shokunin.skills.motion.planning import cartesian_path, plan_motion
+from shokunin.skills.motion.planning import PlanReason, cartesian_path, plan_motion
 from shokunin.skills.motion.robot import Robot
 
 HANDLE = 0.06  # m of straight wire before the first bend, for the hand
@@ -59,7 +59,7 @@ PICKUP_ROLLS = np.radians(np.arange(0.0, 360.0, 15.0))  # the rolls of the lying
 TUBE_STEP = 0.004  # m between the rings of the wire's collision tube
 WIRE_SCENE, HELD_WIRE = "wire", "held_wire"
 NONE_LEFT = "no feasible bending order left"
-CANCELLED = "cancelled"  # the reason of a plan whose ``cancelled()`` became true
+CANCELLED = PlanReason.CANCELLED  # the reason of a plan whose ``cancelled()`` became true
 REASONING_IK = IKOptions(restarts=4)  # the first bending pose: from home, then a few random restarts per grasp
 MACHINE = pin.SE3(
     np.eye(3), np.array([0.25, 0.25, BODY_HEIGHT])

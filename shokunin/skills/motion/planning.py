@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 from ompl import base as ob
@@ -40,11 +41,21 @@ def seed_planners(seed: int) -> None:
         ou.setLogLevel(ou.LOG_WARN)
 
 
+class PlanReason(StrEnum):
+    """Why :func:`plan_motion` ended: a string (journals and messages read it as such)."""
+
+    OK = "ok"
+    INVALID_START = "invalid_start"  # the start is outside the joint limits or in collision
+    INVALID_GOAL = "invalid_goal"  # ... the goal
+    TIMEOUT = "timeout"  # no path within the time limit
+    CANCELLED = "cancelled"  # ``cancelled()`` became true
+
+
 @dataclass(frozen=True)
 class MotionPlan:
     success: bool
     path: np.ndarray  # waypoints, k × nq (empty on failure)
-    reason: str  # ok, invalid_start, invalid_goal, timeout, cancelled
+    reason: PlanReason
     planning_s: float
     detail: str = ""
 
@@ -78,20 +89,18 @@ def plan_motion(
     """
     robot = world.robot
     began = time.perf_counter()
-    for name, q in (("start", start), ("goal", goal)):
+    for invalid, q in ((PlanReason.INVALID_START, start), (PlanReason.INVALID_GOAL, goal)):
         if not robot.within_limits(q):
             return MotionPlan(
-                False, np.empty((0, robot.nq)), f"invalid_{name}", time.perf_counter() - began, "outside joint limits"
+                False, np.empty((0, robot.nq)), invalid, time.perf_counter() - began, "outside joint limits"
             )
         contact = world.collision(q)
         if contact is not None:
-            return MotionPlan(
-                False, np.empty((0, robot.nq)), f"invalid_{name}", time.perf_counter() - began, str(contact)
-            )
+            return MotionPlan(False, np.empty((0, robot.nq)), invalid, time.perf_counter() - began, str(contact))
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r} (known: {', '.join(PLANNERS)})")
     if try_direct and not world.any_in_collision(densify(np.array([start, goal]), verify_resolution)):
-        return MotionPlan(True, np.array([start, goal]), "ok", time.perf_counter() - began, "direct")
+        return MotionPlan(True, np.array([start, goal]), PlanReason.OK, time.perf_counter() - began, "direct")
     n = robot.nq
     space = ob.RealVectorStateSpace(n)
     bounds = ob.RealVectorBounds(n)
@@ -127,9 +136,9 @@ def plan_motion(
             stop = ob.plannerOrTerminationCondition(stop, asked)
         status = setup.solve(stop)
         if cancelled is not None and cancelled():
-            return MotionPlan(False, np.empty((0, n)), "cancelled", time.perf_counter() - began)
+            return MotionPlan(False, np.empty((0, n)), PlanReason.CANCELLED, time.perf_counter() - began)
         if not setup.haveExactSolutionPath():
-            return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, str(status))
+            return MotionPlan(False, np.empty((0, n)), PlanReason.TIMEOUT, time.perf_counter() - began, str(status))
         solution = setup.getSolutionPath()
         if simplify:
             shortener = og.PathSimplifier(info)
@@ -141,11 +150,11 @@ def plan_motion(
         dense = densify(path, verify_resolution) if verify_resolution < resolution else path[:0]
         hits = np.flatnonzero(world.in_collision_batch(dense))
         if not len(hits):
-            return MotionPlan(True, path, "ok", time.perf_counter() - began)
+            return MotionPlan(True, path, PlanReason.OK, time.perf_counter() - began)
         contact = world.collision(dense[hits[0]])
         detail = f"a path was refused by the dense re-check ({contact}); planning again"
         setup.clear()
-    return MotionPlan(False, np.empty((0, n)), "timeout", time.perf_counter() - began, detail)
+    return MotionPlan(False, np.empty((0, n)), PlanReason.TIMEOUT, time.perf_counter() - began, detail)
 
 
 class EdgeValidator(ob.MotionValidator):
