@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -71,6 +72,42 @@ ADMITTANCE = 0.02  # m/(N·s): how fast the tool advances per newton of force er
 MAX_ADVANCE = 0.02  # m: how far along the tool axis the compliance may move the tool from the path
 
 
+@dataclass(slots=True)
+class ForceMotion:
+    """A force-mode path being followed: what was asked (fixed), and how far along it the tool is
+    (``s``, ``advance``, ``previous``: changed by each compliance step)."""
+
+    id: int  # the trajectory id the reply gave
+    positions: np.ndarray  # m, world, k × 3
+    lengths: np.ndarray  # m along the path at each point (k)
+    rotation: np.ndarray  # the tcp's fixed orientation (3 × 3), or the first of ``orientations``
+    speed: float  # m/s
+    force: float  # N, along ``axis``
+    axis: np.ndarray  # unit, tcp frame: the tool's axis the force is held along
+    orientations: np.ndarray | None  # one rotation a point (k × 3 × 3), or None: fixed
+    compliant: bool  # false: position control, ``force`` unused
+    stroke: int  # the workflow's stroke, and the path's first point in it: faults trigger on these
+    first_point: int
+    previous: np.ndarray  # the configuration before the last step (the F/T model's velocity)
+    s: float = 0.0  # m along the path
+    advance: float = 0.0  # m the compliance moved the tool along ``axis`` from the path
+
+    def passed(self) -> int:
+        """The index of the last point of the path the tcp has passed."""
+        return int(np.searchsorted(self.lengths, self.s, side="right")) - 1
+
+    def orientation(self) -> np.ndarray:
+        """The tcp's rotation where the path is now: fixed, or turned between the points'
+        ``orientations`` in proportion to the way along the segment (geodesic interpolation)."""
+        turns = self.orientations
+        if turns is None:
+            return self.rotation
+        k = min(self.passed(), len(turns) - 2)
+        span = self.lengths[k + 1] - self.lengths[k]
+        share = float(np.clip((self.s - self.lengths[k]) / span, 0.0, 1.0)) if span > 0 else 1.0
+        return turns[k] @ pin.exp3(share * pin.log3(turns[k].T @ turns[k + 1]))
+
+
 class SimArm:
     """The arm's simulated backend and its bus endpoint; runs its own control thread."""
 
@@ -94,7 +131,7 @@ class SimArm:
         self._reject_next = False
         self._error = ""  # why the last force-mode motion stopped early, if it did
         self.ft = None  # the F/T model, for force mode; set by the driver host
-        self._follow: dict[str, Any] | None = None  # the force-mode motion running
+        self._follow: ForceMotion | None = None  # the force-mode motion running
         self.q = np.array(q0, dtype=float)
         self.sim_time = 0.0
         self.lock = threading.Lock()  # guards the state and the model's data: the F/T loop steps under it too
@@ -324,22 +361,20 @@ class SimArm:
             self._last_id += 1
             self.follows += 1
             self._trajectory, self._error, self._commander = None, "", request.get("client")
-            self._follow = {
-                "id": self._last_id,
-                "positions": positions,
-                "lengths": lengths,
-                "rotation": rotation,
-                "speed": speed,
-                "force": force,
-                "s": 0.0,
-                "advance": 0.0,
-                "previous": self.q.copy(),
-                "axis": axis / np.linalg.norm(axis),
-                "orientations": turns,
-                "compliant": compliant,
-                "stroke": stroke,
-                "first_point": first_point,
-            }
+            self._follow = ForceMotion(
+                id=self._last_id,
+                positions=positions,
+                lengths=lengths,
+                rotation=rotation,
+                speed=speed,
+                force=force,
+                axis=axis / np.linalg.norm(axis),
+                orientations=turns,
+                compliant=compliant,
+                stroke=stroke,
+                first_point=first_point,
+                previous=self.q.copy(),
+            )
             self.faults.position = (stroke, first_point)
             return FollowReply(trajectory=self._last_id, duration_s=float(lengths[-1] / speed)).model_dump()
 
@@ -349,26 +384,26 @@ class SimArm:
         follow = self._follow
         if follow is None:
             return None
-        k = min(_passed(follow) + 1, len(follow["positions"]) - 1)
-        step = follow["positions"][k] - follow["positions"][k - 1]
+        k = min(follow.passed() + 1, len(follow.positions) - 1)
+        step = follow.positions[k] - follow.positions[k - 1]
         return step / np.linalg.norm(step)
 
     def _force_step(self, dt: float) -> None:
         """One compliance step (caller holds the lock): advance along the path, push along the
         tool axis by the force error, solve IK from the current configuration."""
         follow = self._follow
-        follow["s"] = min(follow["s"] + follow["speed"] * dt, follow["lengths"][-1])
-        self.faults.position = (follow["stroke"], follow["first_point"] + _passed(follow))
-        if follow["compliant"]:
-            force, _, _ = self.ft.wrench(self.q, dt, follow["previous"])
+        follow.s = min(follow.s + follow.speed * dt, follow.lengths[-1])
+        self.faults.position = (follow.stroke, follow.first_point + follow.passed())
+        if follow.compliant:
+            force, _, _ = self.ft.wrench(self.q, dt, follow.previous)
             contact = (
-                -force @ follow["axis"]
+                -force @ follow.axis
             )  # the surface pushes the tip back towards the tool (flange and tcp axes agree)
-            step = ADMITTANCE * (follow["force"] - contact) * dt
-            follow["advance"] = float(np.clip(follow["advance"] + step, -MAX_ADVANCE, MAX_ADVANCE))
-        point = np.array([np.interp(follow["s"], follow["lengths"], follow["positions"][:, i]) for i in range(3)])
-        rotation = _orientation_at(follow)
-        target = pin.SE3(rotation, point + rotation @ follow["axis"] * follow["advance"])
+            step = ADMITTANCE * (follow.force - contact) * dt
+            follow.advance = float(np.clip(follow.advance + step, -MAX_ADVANCE, MAX_ADVANCE))
+        point = np.array([np.interp(follow.s, follow.lengths, follow.positions[:, i]) for i in range(3)])
+        rotation = follow.orientation()
+        target = pin.SE3(rotation, point + rotation @ follow.axis * follow.advance)
         result = solve_ik(self.robot, target, self.q, options=IKOptions(restarts=0, max_iterations=20))
         if not result.success:
             self._follow, self._error = None, f"force mode stopped: the path left the arm's reach ({result.reason})"
@@ -386,9 +421,9 @@ class SimArm:
             return
         if over > 1.0:  # a little too fast: the joints go at their limits, the tool lags a step behind
             step = step / over
-        follow["previous"], self.q = self.q, self.q + step
-        if follow["s"] >= follow["lengths"][-1]:
-            self._done, self._follow = follow["id"], None
+        follow.previous, self.q = self.q, self.q + step
+        if follow.s >= follow.lengths[-1]:
+            self._done, self._follow = follow.id, None
             self.faults.position = None
 
     def _step(self, dt: float) -> dict[str, Any]:
@@ -422,7 +457,7 @@ class SimArm:
                 "trajectory": self._trajectory[0] if self._trajectory else self._last_id,
                 "done": self._done,
                 "error": self._error,
-                "path_point": _passed(self._follow) if self._follow is not None else -1,
+                "path_point": self._follow.passed() if self._follow is not None else -1,
             }
 
     def _tick(self, dt: float) -> None:
@@ -438,23 +473,6 @@ class SimArm:
     def close(self) -> None:
         self._running = False
         self.endpoint.close()
-
-
-def _orientation_at(follow: dict[str, Any]) -> np.ndarray:
-    """The tcp's rotation where the path is now: fixed, or turned between the points'
-    ``orientations`` in proportion to the way along the segment (geodesic interpolation)."""
-    turns = follow["orientations"]
-    if turns is None:
-        return follow["rotation"]
-    k = min(_passed(follow), len(turns) - 2)
-    span = follow["lengths"][k + 1] - follow["lengths"][k]
-    share = float(np.clip((follow["s"] - follow["lengths"][k]) / span, 0.0, 1.0)) if span > 0 else 1.0
-    return turns[k] @ pin.exp3(share * pin.log3(turns[k].T @ turns[k + 1]))
-
-
-def _passed(follow: dict[str, Any]) -> int:
-    """The index of the last point of a force-mode path the tcp has passed."""
-    return int(np.searchsorted(follow["lengths"], follow["s"], side="right")) - 1
 
 
 def _rotations(matrices: np.ndarray) -> bool:
