@@ -12,7 +12,10 @@ class SecondPressDue(Condition):
     """The two-time first bend (§5.4.3): SUCCESS when this bend was pressed without a model and the
     model now has one, so it is pressed again to the corrected angle."""
 
-    PORTS = (In("unmodelled", bool, doc="the bend was pressed without a model"), In("springback", object))
+    PORTS = (
+        In("unmodelled", bool, doc="the bend was pressed without a model"),
+        In("springback", "shokunin.skills.bend.springback.SpringbackModel", doc="the springback model"),
+    )
 
     def check(self) -> bool:
         return bool(self.get("unmodelled") and self.get("springback").ready)
@@ -25,7 +28,11 @@ class RePoseHelps(Condition):
     may see (the pressed state is gone once the roller let go)."""
 
     PORTS = (
-        In("measurement", object, doc="the springback seen, or why not"),
+        In(
+            "measurement",
+            "shokunin.skills.bend.springback.SpringbackMeasurement",
+            doc="the springback seen, or why not",
+        ),
         In("active", bool, True, "re-pose the wire for another view before skipping the update"),
     )
 

@@ -17,7 +17,7 @@ class ScanDone(Condition):
     STOPS = ("rule", "coverage")
     PORTS = (
         In("stop", str, "rule", "rule (the termination rule) or coverage (the simulation's ground truth)"),
-        In("regions", object, None, "S*'s key regions (shokunin.skills.scan.nbv.Regions)"),
+        In("regions", "shokunin.skills.scan.nbv.Regions", None, "S*'s key regions"),
         In("min_count", int, 20, "the rule: every region holds more observed points than this"),
         In("coverage", object, None, "the simulation's coverage (sim only)"),
         In("target", float, 0.95, "the coverage that counts as scanned"),

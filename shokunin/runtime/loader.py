@@ -11,7 +11,8 @@ Stages, each on located values (:mod:`shokunin.runtime.document`) so every probl
    blackboard keys through the SubTree scopes (BT.CPP's remapping, done once, statically;
    :mod:`~shokunin.runtime.binding`, :mod:`~shokunin.runtime.scopes`);
 4. expand subtrees (by ``id`` or ``file``), refusing a subtree that includes itself
-   (:mod:`~shokunin.runtime.subtrees`).
+   (:mod:`~shokunin.runtime.subtrees`);
+5. check that the ports each entry links agree on its type (:mod:`~shokunin.runtime.links`).
 
 Problems are collected, not raised one by one (:mod:`~shokunin.runtime.problems`): a
 :class:`LoadError` carries all of them, and it is the only exception loading raises on any input.
@@ -26,6 +27,7 @@ from typing import Any
 
 from shokunin.runtime.binding import Binder
 from shokunin.runtime.errors import LoadError, Location, Problem
+from shokunin.runtime.links import check_links
 from shokunin.runtime.params import Params
 from shokunin.runtime.problems import Problems
 from shokunin.runtime.scopes import Scope, Where
@@ -79,6 +81,8 @@ def _load(file: Path, overrides: dict[str, Any], subtree_roots: list[Path]) -> T
                 break
             del problems.found[read_problems:]
     params.check_overrides()
+    if root is not None and not problems.found:
+        check_links(root, problems)
     if problems.found or source is None or root is None:
         raise LoadError(problems.found or [Problem(Location(display_path(file)), "", "tree has no root")])
     return TreeSpec(source.id, source.description, source.file, params.values(), root, source.result)

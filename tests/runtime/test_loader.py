@@ -1,6 +1,7 @@
 """Loading YAML trees: parameters, ports, references, subtrees, and clear errors for bad input."""
 
 import re
+import textwrap
 
 import pytest
 from py_trees.common import Status
@@ -244,6 +245,28 @@ def test_a_wrong_type_on_the_blackboard_is_caught_when_read(tmp_path):
     )
     with pytest.raises(Exception, match="port 'key' expects float, entry 'n' holds str"):
         h.tick()
+
+
+def test_a_link_between_ports_of_two_types_is_refused_when_the_tree_loads(tmp_path, capsys):
+    from shokunin.cli import main
+
+    tree = """
+    tree: t
+    root:
+      Sequence:
+        children:
+          - StartBend: {springback: "{springback}", drag: "{drag}"}
+          - SecondPressDue: {unmodelled: true, springback: "{%s}"}
+    """
+    (tmp_path / "t.yaml").write_text(textwrap.dedent(tree % "drag"))
+    assert main(["validate", str(tmp_path / "t.yaml")]) == 2
+    out = capsys.readouterr()
+    assert (
+        "Sequence/SecondPressDue: port 'springback' expects SpringbackModel, but entry 'drag' is written by "
+        "Sequence/StartBend's port 'drag' as DragModel" in out.out + out.err
+    )
+    (tmp_path / "t.yaml").write_text(textwrap.dedent(tree % "springback"))
+    assert main(["validate", str(tmp_path / "t.yaml")]) == 0
 
 
 def test_an_unknown_parameter_is_reported_once(tmp_path):

@@ -65,7 +65,7 @@ class PredictBend(Action):
     PORTS = (
         JOB,
         STEP,
-        In("springback", object, doc="the springback model"),
+        In("springback", "shokunin.skills.bend.springback.SpringbackModel", doc="the springback model"),
         In("compensate", bool, True, "correct the angle for the springback"),
         Out("roller_deg", float, "the roller's angle to bend to, degrees from the machine's zero"),
         Out("touch_deg", float, "where the roller touches the wire, degrees"),
@@ -99,7 +99,7 @@ class HoldCompliant(CellAction):
     PORTS = (
         In("compliant", bool, True, "yield along the die's tangent while the roller turns"),
         In("stiffness_n_m", float, STIFFNESS_N_M, "the yield's stiffness"),
-        In("drag", object, doc="the drag model (shokunin.skills.bend.drag)"),
+        In("drag", "shokunin.skills.bend.drag.DragModel", doc="the drag model"),
         In("feed_forward", bool, True, "draw the wire back by the predicted pull first (not to press a bend again)"),
         In("roller_deg", float, doc="the roller angle the bend goes to"),
         TOUCH,
@@ -152,7 +152,7 @@ class ReadDrag(CellAction):
     PORTS = (
         MACHINE,
         In("held", object, None, "the tcp where the compliant hold began (None: held fast)"),
-        In("drag", object, doc="the drag model: updated"),
+        In("drag", "shokunin.skills.bend.drag.DragModel", doc="the drag model: updated"),
         REACHED,
         TOUCH,
         Out("drag_n", float, "N along the die's tangent"),
@@ -210,13 +210,13 @@ class FitSpringback(CellAction):
         JOB,
         STEP,
         In("pressed", object, doc="the capture while the roller pressed (None: lost)"),
-        In("pressed_at", object, doc="the arm's configuration then"),
+        In("pressed_at", np.ndarray, doc="the arm's configuration then"),
         In("released", object, doc="the capture after release (None: lost)"),
-        In("released_at", object, doc="the arm's configuration then"),
+        In("released_at", np.ndarray, doc="the arm's configuration then"),
         REACHED,
         TOUCH,
         MACHINE,
-        Out("measurement", object, "the springback seen, or why not (shokunin.skills.bend.springback)"),
+        Out("measurement", "shokunin.skills.bend.springback.SpringbackMeasurement", "the springback seen, or why not"),
     )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:
@@ -332,8 +332,12 @@ class UpdateSpringback(Action):
     ``springback_outlier`` recovery and not used."""
 
     PORTS = (
-        In("measurement", object, doc="the springback seen, or why not"),
-        In("springback", object, doc="the springback model: updated"),
+        In(
+            "measurement",
+            "shokunin.skills.bend.springback.SpringbackMeasurement",
+            doc="the springback seen, or why not",
+        ),
+        In("springback", "shokunin.skills.bend.springback.SpringbackModel", doc="the springback model: updated"),
         REACHED,
         TOUCH,
         In("reposed", bool, False, "the released capture was taken re-posed (active measurement): journaled"),
@@ -364,7 +368,14 @@ class SkipSpringbackUpdate(Action):
     """The springback could not be measured: the model stays as it was, and the next bend is
     compensated with it; a ``springback_update_skipped`` recovery names why."""
 
-    PORTS = (In("measurement", object, doc="why the springback was not measured"), FIGURES)
+    PORTS = (
+        In(
+            "measurement",
+            "shokunin.skills.bend.springback.SpringbackMeasurement",
+            doc="why the springback was not measured",
+        ),
+        FIGURES,
+    )
 
     def update(self) -> Status:
         recovery(self, "springback_update_skipped", reason=self.get("measurement").reason)
@@ -431,10 +442,14 @@ class MarkBent(CellAction):
     PORTS = (
         JOB,
         STEP,
-        In("measurement", object, doc="the springback seen, or why not"),
+        In(
+            "measurement",
+            "shokunin.skills.bend.springback.SpringbackMeasurement",
+            doc="the springback seen, or why not",
+        ),
         REACHED,
         TOUCH,
-        In("springback", object, doc="the springback model"),
+        In("springback", "shokunin.skills.bend.springback.SpringbackModel", doc="the springback model"),
         In("drag_n", float, None, "the pull on the hand while the roller pressed"),
         In("yield_mm", object, None, "how far the hand yielded to it, mm (None: held fast)"),
         FIGURES,

@@ -45,8 +45,12 @@ class StartBend(Action):
     PORTS = (
         In("shape", str, "pentagon", f"{', '.join(SHAPES)}, or a curve file (k x 3 points, mm: .npy, .csv, .txt)"),
         Out("goal", np.ndarray, "the goal's dense points (m, its own frame)"),
-        Out("springback", object, "the springback model (shokunin.skills.bend.springback), nothing measured yet"),
-        Out("drag", object, "the rollers' drag on the held wire (shokunin.skills.bend.drag), nothing measured yet"),
+        Out(
+            "springback",
+            "shokunin.skills.bend.springback.SpringbackModel",
+            "the springback model, nothing measured yet",
+        ),
+        Out("drag", "shokunin.skills.bend.drag.DragModel", "the rollers' drag on the held wire, nothing measured yet"),
     )
 
     @classmethod

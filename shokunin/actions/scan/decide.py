@@ -76,7 +76,7 @@ class CompleteShape(CellAction):
         In("in_hand", float, IN_HAND, "m: the regions this close to the hand (the tcp) are hidden in the fingers"),
         In("seen_from", np.ndarray, "{=}", "each merged point's direction to its camera (a solid part's faces)"),
         Out("completed", np.ndarray, "S*, 2048 points, plate frame"),
-        Out("regions", object, "S*'s key regions and their confidence (shokunin.skills.scan.nbv.Regions)"),
+        Out("regions", "shokunin.skills.scan.nbv.Regions", "S*'s key regions and their confidence"),
         FIGURES,
     )
 
@@ -116,13 +116,13 @@ class NextConfiguration(CellAction):
         In("method", str, "proposed", "proposed, random, dimensional or least_confident"),
         In("cloud", np.ndarray, doc="the merged views, plate frame"),
         In("completed", np.ndarray, doc="S*, plate frame"),
-        In("regions", object, doc="S*'s key regions"),
+        In("regions", "shokunin.skills.scan.nbv.Regions", doc="S*'s key regions"),
         In("directions", list, doc="the directions the views were seen from, plate frame"),
         In("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand"),
         In("failed", list, [], "configurations that could not be reached (excluded)"),
         In("count", int, 3, "candidates kept"),
         Out("candidates", list, "Candidates, best first"),
-        Out("omega", object, "Ω, the mesh over S* (plate frame): the plate's collision model"),
+        Out("omega", "open3d.geometry.TriangleMesh", "Ω, the mesh over S* (plate frame): the plate's collision model"),
         FIGURES,
     )
 
@@ -224,7 +224,11 @@ class MoveToCandidate(CellAction):
 
     PORTS = (
         In("candidates", list, doc="Candidates, the one to move to first"),
-        In("omega", object, doc="Ω, the mesh over S* (plate frame), as NextConfiguration built it"),
+        In(
+            "omega",
+            "open3d.geometry.TriangleMesh",
+            doc="Ω, the mesh over S* (plate frame), as NextConfiguration built it",
+        ),
         In("hand_T_plate", "pinocchio.SE3", doc="the plate in the hand"),
     )
 
