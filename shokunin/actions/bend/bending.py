@@ -99,7 +99,7 @@ class HoldCompliant(CellAction):
     PORTS = (
         In("compliant", bool, True, "yield along the die's tangent while the roller turns"),
         In("stiffness_n_m", float, STIFFNESS_N_M, "the yield's stiffness"),
-        In("drag", "shokunin.skills.bend.drag.DragModel", doc="the drag model"),
+        In("drag", "shokunin.skills.bend.drag.DragModel", doc="the drag model (shokunin.skills.bend.drag)"),
         In("feed_forward", bool, True, "draw the wire back by the predicted pull first (not to press a bend again)"),
         In("roller_deg", float, doc="the roller angle the bend goes to"),
         TOUCH,
@@ -216,7 +216,11 @@ class FitSpringback(CellAction):
         REACHED,
         TOUCH,
         MACHINE,
-        Out("measurement", "shokunin.skills.bend.springback.SpringbackMeasurement", "the springback seen, or why not"),
+        Out(
+            "measurement",
+            "shokunin.skills.bend.springback.SpringbackMeasurement",
+            "the springback seen, or why not (shokunin.skills.bend.springback)",
+        ),
     )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any]:

@@ -48,9 +48,13 @@ class StartBend(Action):
         Out(
             "springback",
             "shokunin.skills.bend.springback.SpringbackModel",
-            "the springback model, nothing measured yet",
+            "the springback model (shokunin.skills.bend.springback), nothing measured yet",
         ),
-        Out("drag", "shokunin.skills.bend.drag.DragModel", "the rollers' drag on the held wire, nothing measured yet"),
+        Out(
+            "drag",
+            "shokunin.skills.bend.drag.DragModel",
+            "the rollers' drag on the held wire (shokunin.skills.bend.drag), nothing measured yet",
+        ),
     )
 
     @classmethod

@@ -76,7 +76,11 @@ class CompleteShape(CellAction):
         In("in_hand", float, IN_HAND, "m: the regions this close to the hand (the tcp) are hidden in the fingers"),
         In("seen_from", np.ndarray, "{=}", "each merged point's direction to its camera (a solid part's faces)"),
         Out("completed", np.ndarray, "S*, 2048 points, plate frame"),
-        Out("regions", "shokunin.skills.scan.nbv.Regions", "S*'s key regions and their confidence"),
+        Out(
+            "regions",
+            "shokunin.skills.scan.nbv.Regions",
+            "S*'s key regions and their confidence (shokunin.skills.scan.nbv)",
+        ),
         FIGURES,
     )
 
