@@ -209,8 +209,24 @@ def children_counted(value: int, n_children: int) -> int:
     return max(n_children + value + 1, 0) if value < 0 else value
 
 
+class _Parallel(Control, py_trees.composites.Composite):
+    """What the parallel nodes share: the children that finished since the node started, and
+    count ports (``PORTS``) that cannot ask for more children than there are."""
+
+    def __init__(self, name: str, children: list[Behaviour]):
+        super().__init__(name=name, children=children)
+        self.finished: set[int] = set()
+
+    @classmethod
+    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
+        return impossible_counts(ports, tuple(port.name for port in cls.PORTS), n_children)
+
+    def initialise(self) -> None:
+        self.finished.clear()
+
+
 @register
-class Parallel(Control, py_trees.composites.Composite):
+class Parallel(_Parallel):
     """Tick every unfinished child each tick. SUCCESS once ``success_count`` children succeeded,
     FAILURE once ``failure_count`` failed or success became impossible; the running children
     are then halted. Negative counts count from the number of children (-1 = all)."""
@@ -220,19 +236,8 @@ class Parallel(Control, py_trees.composites.Composite):
         In("failure_count", int, 1, "failures that fail the node; -1 = all"),
     )
 
-    def __init__(self, name: str, children: list[Behaviour]):
-        super().__init__(name=name, children=children)
-        self.finished: set[int] = set()
-
-    @classmethod
-    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
-        return impossible_counts(ports, ("success_count", "failure_count"), n_children)
-
     def _threshold(self, port: str) -> int:
         return children_counted(self.get(port), len(self.children))
-
-    def initialise(self) -> None:
-        self.finished.clear()
 
     def tick(self) -> Iterator[Behaviour]:
         self.skipped = False
@@ -435,22 +440,11 @@ for _cases in range(2, 7):
 
 
 @register
-class ParallelAll(Control, py_trees.composites.Composite):
+class ParallelAll(_Parallel):
     """Tick every unfinished child each tick until all have finished; then FAILURE if at least
     ``max_failures`` failed (negative: counted from the number of children), else SUCCESS."""
 
     PORTS = (In("max_failures", int, 1, "failures that fail the node; -1 = all"),)
-
-    def __init__(self, name: str, children: list[Behaviour]):
-        super().__init__(name=name, children=children)
-        self.finished: set[int] = set()
-
-    @classmethod
-    def check_ports(cls, ports: dict[str, Binding], n_children: int) -> list[str]:
-        return impossible_counts(ports, ("max_failures",), n_children)
-
-    def initialise(self) -> None:
-        self.finished.clear()
 
     def tick(self) -> Iterator[Behaviour]:
         self.skipped = False

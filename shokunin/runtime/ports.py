@@ -156,18 +156,12 @@ def convert_text(text: str, t: Any) -> Any:
         if text.strip().lower() in _TRUE:
             return _TRUE[text.strip().lower()]
         raise ValueError(f"expected bool (true/false), got {text!r}")
-    if t is int:
+    if t is int or t is float:
         try:
-            number = int(text.strip())
+            number = t(text.strip())
         except ValueError:
-            raise ValueError(f"expected int, got {text!r}") from None
-        return convert(number, int)
-    if t is float:
-        try:
-            result = float(text.strip())
-        except ValueError:
-            raise ValueError(f"expected a number, got {text!r}") from None
-        return convert(result, float)
+            raise ValueError(f"expected {'int' if t is int else 'a number'}, got {text!r}") from None
+        return convert(number, t)
     try:
         parsed = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except (yaml.YAMLError, RecursionError):
