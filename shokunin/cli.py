@@ -167,6 +167,15 @@ def _cmd_drive_sim(args: argparse.Namespace) -> int:
     return EXIT_CODES[RunStatus.FAULT] if clock.failures else 0
 
 
+def _cmd_conformance(args: argparse.Namespace) -> int:
+    """Check running drivers against the bus contract (shokunin.conformance)."""
+    from shokunin.conformance import run
+
+    security = load_security(args.security) if args.security else None
+    devices = [device for device in (args.devices or "").split(",") if device]
+    return run(args.connect, security, args.cell, devices or None, args.motion)
+
+
 def _cmd_certs(args: argparse.Namespace) -> int:
     """Make a cell's keys and security files (shokunin.pki)."""
     try:
@@ -419,6 +428,20 @@ def parser() -> argparse.ArgumentParser:
     drive_sim.add_argument("--faults", metavar="FILE", help="inject the bender faults of FILE")
     drive_sim.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of where the roller stands at power-on")
     drive_sim.set_defaults(func=_cmd_drive_sim)
+
+    conformance = commands.add_parser("conformance", help="check running drivers against the bus contract")
+    conformance.add_argument(
+        "--connect", action="append", required=True, metavar="ENDPOINT", help="where the drivers are"
+    )
+    conformance.add_argument("--security", metavar="FILE", help="TLS, password and access control (docs/bus.md)")
+    conformance.add_argument("--cell", default="sim", help="the cell of the keys shokunin/<cell>/... (default sim)")
+    conformance.add_argument(
+        "--devices", metavar="A,B", help="devices to check, e.g. arm,gripper,ft,camera,bender (default: those alive)"
+    )
+    conformance.add_argument(
+        "--motion", action="store_true", help="also move the arm (a small move, a stop, the lease, a lost client)"
+    )
+    conformance.set_defaults(func=_cmd_conformance)
 
     certs = commands.add_parser("certs", help="make a cell's CA, certificates, passwords and security files")
     certs.add_argument("folder", help="where to write them (ca.pem, <peer>.pem/.key/.password/.yaml, users.txt)")
