@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 import numpy as np
+import orjson
 import zenoh
 from pydantic import ValidationError
 
@@ -33,7 +34,7 @@ from shokunin.bus import (
     key,
     open_session,
 )
-from shokunin.messages import DEVICES, CaptureReply, Message, MoveReply, StopReply, TraceReply
+from shokunin.messages import DEVICES, ArmState, CaptureReply, Message, MoveReply, StopReply, TraceReply
 from shokunin.security import BusSecurity
 
 CONNECT_S = 5.0  # how long the endpoint may take to answer at all
@@ -183,14 +184,11 @@ def _short(message: Any, most: int = 120) -> str:
 
 
 def check_alive(alive: set[str], devices: list[str], cell: str) -> list[Result]:
+    if not devices:
+        return [passed("alive", "*", False, f"no token at {key(cell, '*', 'alive')}")]
     return [
-        passed(
-            "alive",
-            device,
-            device in alive,
-            f"{key(cell, device, 'alive')} {'present' if device in alive else 'absent'}",
-        )
-        for device in devices
+        passed("alive", d, d in alive, f"{key(cell, d, 'alive')} {'present' if d in alive else 'absent'}")
+        for d in devices
     ]
 
 
@@ -203,8 +201,8 @@ def check_state_schema(device: str, log: list[bytes]) -> Result:
         return passed("state schema", device, False, "no state arrived")
     for data in log:
         try:
-            message = json.loads(data, parse_constant=_refuse)
-        except ValueError as exc:
+            message = orjson.loads(data)  # strict: no NaN or Infinity
+        except orjson.JSONDecodeError as exc:
             return passed("state schema", device, False, f"not JSON: {exc}")
         problem = misfit(message, model, reply=False) if isinstance(message, dict) else "not a JSON object"
         if problem is None and not re.fullmatch(r"max|x[0-9.e+-]+", str(message.get("clock"))):
@@ -217,13 +215,9 @@ def check_state_schema(device: str, log: list[bytes]) -> Result:
 def _clock(data: bytes) -> str:
     """The clock a state says its driver keeps (``x1`` when it says none)."""
     try:
-        return str(json.loads(data).get("clock", "x1"))
-    except (ValueError, AttributeError):
+        return str(orjson.loads(data).get("clock", "x1"))
+    except (orjson.JSONDecodeError, AttributeError):
         return "x1"
-
-
-def _refuse(constant: str) -> None:
-    raise ValueError(f"{constant} is not a JSON number")
 
 
 def check_state_rate(device: str, log: list[bytes], window_s: float) -> Result:
@@ -296,28 +290,15 @@ def _oversize(state: dict[str, Any]) -> bytes:
     return move[:-1] + b', "padding": "' + b"x" * (MAX_REQUEST_BYTES + 1 - len(move)) + b'"}'
 
 
+def _first_joint(state: dict[str, Any], value: float, duration_s: float = 1.0) -> str:
+    """A move of the arm's first joint from where it stands to ``value`` (json writes NaN as NaN)."""
+    return _move([0, duration_s], [state["q"], _with(state["q"], 0, value)])
+
+
 BAD_INPUTS = [
-    BadInput(
-        "nan",
-        "arm",
-        "move",
-        lambda s: json.dumps({"times": [0, 1], "positions": [s["q"], _with(s["q"], 0, math.nan)]}),
-        ("nan", "finite"),
-    ),
-    BadInput(
-        "infinity",
-        "arm",
-        "move",
-        lambda s: json.dumps({"times": [0, 1], "positions": [s["q"], _with(s["q"], 0, math.inf)]}),
-        ("infinity", "finite"),
-    ),
-    BadInput(
-        "off-limit",
-        "arm",
-        "move",
-        lambda s: _move([0, 600], [s["q"], _with(s["q"], 0, s["q"][0] + 100.0)]),
-        ("joint", "limit"),
-    ),
+    BadInput("nan", "arm", "move", lambda s: _first_joint(s, math.nan), ("nan", "finite")),
+    BadInput("infinity", "arm", "move", lambda s: _first_joint(s, math.inf), ("infinity", "finite")),
+    BadInput("off-limit", "arm", "move", lambda s: _first_joint(s, s["q"][0] + 100.0, 600.0), ("joint", "limit")),
     BadInput("oversize", "arm", "move", _oversize, ("bytes", "size", "large")),
     BadInput("not JSON", "arm", "move", lambda s: b"{not json", ("json",)),
     BadInput("string number", "arm", "move", lambda s: _move(["0", "1"], [s["q"], s["q"]]), ("times",)),
@@ -337,13 +318,13 @@ def still(probe: Probe, device: str, before: dict[str, Any]) -> str | None:
     field, tolerance = STILL[device]
     moved = after.get("moving") is True or after.get("trajectory") != before.get("trajectory")
     try:
-        moved = moved or np.max(np.abs(np.subtract(after[field], before[field]))) > tolerance
+        change = float(np.max(np.abs(np.subtract(after[field], before[field]))))
     except (KeyError, TypeError, ValueError):
         return f"no {field} to compare"
-    if not moved:
+    if not moved and change <= tolerance:
         return None
     probe.ask(device, "stop")
-    return f"it moved: {field} {before[field]} -> {after[field]}, moving {after.get('moving')}"
+    return f"it moved: {field} changed by {change:.3g}, moving {after.get('moving')}; stop sent"
 
 
 def check_bad_input(probe: Probe, case: BadInput) -> Result:
@@ -351,7 +332,11 @@ def check_bad_input(probe: Probe, case: BadInput) -> Result:
     before = probe.latest(case.device)
     if before is None:
         return passed(check, case.device, False, "no state to compare with")
-    reply = probe.ask(case.device, case.command, case.payload(before), timeout_s=REPLY_S + 3.0)
+    try:
+        payload = case.payload(before)
+    except (KeyError, TypeError, IndexError):
+        return passed(check, case.device, False, "its state lacks what the request is made from")
+    reply = probe.ask(case.device, case.command, payload, timeout_s=REPLY_S + 3.0)
     where = f"{probe.cell}/{case.device}/{case.command}"
     error = str(reply.get("error", "")) if reply is not None else ""
     if reply is None:
@@ -359,10 +344,11 @@ def check_bad_input(probe: Probe, case: BadInput) -> Result:
     elif reply.get("ok") is not False:
         problem = f"accepted: {_short(reply)}"
     elif where not in error or not any(hint in error.lower() for hint in case.hints):
-        problem = f"the error names neither {where} and {' or '.join(case.hints)}: {error!r}"
+        problem = f"the error names not both {where} and {' or '.join(case.hints)}: {error!r}"
     else:
         problem = None
-    problem = problem or still(probe, case.device, before)
+    moved = still(probe, case.device, before)  # looked at whatever the reply: a moving arm is stopped
+    problem = "; ".join(p for p in (problem, moved) if p) or None
     return passed(check, case.device, problem is None, problem or _short(error))
 
 
@@ -534,13 +520,25 @@ def check(
             results.append(check_trace(probe))
         results += [check_bad_input(probe, case) for case in BAD_INPUTS if case.device in present]
         results += check_wildcard(probe, present)
-        if motion and "arm" in present and probe.latest("arm") is not None:
-            home = probe.latest("arm")["q"]
-            results += [check_move(probe), check_stop(probe), check_lease(probe, connect, security)]
-            results.append(check_lost_client(probe, connect, security))
-            go(probe, home, 1.0)  # back where it stood
-            probe.ask("arm", "release", leased=True)
+        if motion and "arm" in present:
+            results += check_motion(probe, connect, security)
         return results
+
+
+MOTION = ("move", "stop latency", "lease", "lost client")
+
+
+def check_motion(probe: Probe, connect: list[str], security: BusSecurity | None) -> list[Result]:
+    """The checks that move the arm, an arm whose state conforms only; it ends where it stood."""
+    state = probe.latest("arm")
+    problem = misfit(state, ArmState, reply=False) if state is not None else "no state"
+    if problem is not None:
+        return [Result(name, "arm", "skip", f"not moved: its state is not an ArmState ({problem})") for name in MOTION]
+    results = [check_move(probe), check_stop(probe), check_lease(probe, connect, security)]
+    results.append(check_lost_client(probe, connect, security))
+    go(probe, state["q"], 1.0)  # back where it stood
+    probe.ask("arm", "release", leased=True)
+    return results
 
 
 def table(results: list[Result]) -> str:
