@@ -22,6 +22,8 @@ from typing import Any
 
 from markupsafe import Markup
 
+from shokunin.runtime.journal import short_path
+
 STATUS_COLOURS = {
     "SUCCESS": "#2e7d32",
     "FAILURE": "#c62828",
@@ -279,14 +281,9 @@ def _timeline(run: Run, nodes: dict[str, NodeRecord]):
                 text=[e.get("kind", "") for e in marks],
             )
     paths = [node.path for node in leaves]
-    figure.update_yaxes(tickvals=paths, ticktext=[_short(path) for path in paths])
+    figure.update_yaxes(tickvals=paths, ticktext=[short_path(path) for path in paths])
     figure.update_layout(barmode="overlay", xaxis_title="s", height=max(300, 22 * len(leaves) + 120))
     return figure
-
-
-def _short(path: str) -> str:
-    """A node's name with its parent's: enough to tell the timeline's rows apart."""
-    return "/".join(path.split("/")[-2:])
 
 
 def _panel_figures(run: Run) -> list[tuple[str, Any]]:

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 from py_trees.common import Status
 
+from shokunin.runtime.journal import short_path
 from shokunin.runtime.node import Node
 
 if TYPE_CHECKING:
@@ -30,11 +31,6 @@ def figure_line(name: str, value: Any) -> str:
         if name.endswith(suffix):
             return f"  {name.removesuffix(suffix)}: {value} {unit}"
     return f"  {name}: {value}"
-
-
-def _short(path: str) -> str:
-    """A node path for a progress line: the node and its parent."""
-    return "/".join(path.split("/")[-2:])
 
 
 class Console:
@@ -64,7 +60,7 @@ class Console:
             elapsed = self.clock() - self.started
             if not self.live and node.path and elapsed - self.last_line >= PIPED_PROGRESS_S:
                 self.last_line = elapsed
-                self.line(f"{elapsed:7.1f} s  {_short(node.path)}")
+                self.line(f"{elapsed:7.1f} s  {short_path(node.path)}")
         else:
             self.running.pop(node.path, None)
 
@@ -80,7 +76,7 @@ class Console:
         if not self.live or now - self.last_draw < 0.1:
             return
         self.last_draw = now
-        running = ", ".join(_short(path) for path in list(self.running)[-2:]) or "-"
+        running = ", ".join(short_path(path) for path in list(self.running)[-2:]) or "-"
         self.stream.write(f"\r\033[K{elapsed:7.1f} s  tick {ticks}  running: {running}"[: max(self.width - 1, 20)])
         self.stream.flush()
         self.drawn = True

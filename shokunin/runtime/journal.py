@@ -110,3 +110,9 @@ class Journal:
             if self._fd is not None:
                 os.close(self._fd)
                 self._fd = None
+
+
+def short_path(path: str) -> str:
+    """A node's path shortened to the node and its parent: enough to tell the nodes of a
+    progress line or a report's timeline apart."""
+    return "/".join(path.split("/")[-2:])
