@@ -38,7 +38,7 @@ from shokunin.skills.motion.collision import CollisionWorld, cylinder
 from shokunin.skills.motion.grasps import common_grasps, pen_grasps
 from shokunin.skills.motion.kinematics import solve_ik
 from shokunin.skills.motion.planning import ik_sequence, plan_motion
-from shokunin.skills.motion.robot import ARMS, DATA_PACKAGE, Robot, data_root
+from shokunin.skills.motion.robot import Robot, data_root, locate
 
 SCENE = load_scene("cylinder")  # the shipped drawing cell: table, pen tray, the 100 x 100 x 50 mm cylinder
 PEN = SCENE.pen("black")
@@ -102,10 +102,9 @@ def roboplan_scene(robot: Robot, world: CollisionWorld):
         from roboplan.core import Box, Cylinder, Scene, loadTextFile, loadUrdfSceneDescription
     except ImportError:
         return None
-    spec, share = ARMS[robot.arm], data_root()
-    robots = share / DATA_PACKAGE / "robots"
-    scene = Scene("cell", loadUrdfSceneDescription(str(robots / spec.urdf), package_paths=[str(share)]))
-    scene.importSrdf(loadTextFile(str(robots / spec.srdf)))
+    spec, share = robot.spec, data_root()
+    scene = Scene("cell", loadUrdfSceneDescription(str(locate(spec.urdf, None)), package_paths=[str(share)]))
+    scene.importSrdf(loadTextFile(str(locate(spec.srdf, None))))
     scene.addGroupFromChain("arm", "base_link", spec.flange)
     grey = np.array([0.5, 0.5, 0.5, 1.0])
     for geometry in robot.geometry.geometryObjects:

@@ -3,14 +3,15 @@
 A scene file says what the cell holds and where; planners build their collision world from it,
 and the simulated drivers their *true* world (which the ``scene`` faults make differ from what
 the planners are given). Lengths are metres unless the file says ``units: mm``; angles in
-``rpy`` are degrees (roll, pitch, yaw about fixed x, y, z). The robot's base is the world origin.
-Problems are reported like a tree file's: every one, with file, line and column. The file's
+``rpy`` are degrees (roll, pitch, yaw about fixed x, y, z). The robot's base is the world origin
+unless its ``base`` says otherwise; an arm of your own is named by its URDF and SRDF
+(:class:`RobotSchema`). Problems are reported like a tree file's: every one, with file, line and column. The file's
 schema is :class:`SceneFile`.
 
 ```yaml
 scene: cylinder
 units: mm
-robot: {arm: ur3, gripper_opening: 50}
+robot: {arm: ur3, gripper: {opening: 50}}
 objects:
   - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
   - {name: surface, cylinder: {radius: 50, length: 50}, pose: {xyz: [360, 0, 25]}, role: surface}
@@ -43,7 +44,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import AfterValidator, Field, ValidationInfo, field_validator, model_validator
+from pydantic import AfterValidator, Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 from pydantic_core import ErrorDetails, PydanticCustomError
 
 from shokunin import lazy
@@ -54,6 +55,8 @@ from shokunin.runtime.problems import suggest
 from shokunin.schema import KEY_ERRORS, Schema, check, error_at, fields_of, place, walk, worded
 from shokunin.skills.geometry.camera import Camera  # the scene's camera: pose world_T_camera, z ahead, x right, y down
 from shokunin.skills.geometry.meshes import sphere_cap_mesh  # a cap's mesh (its collision geometry); tests read it here
+from shokunin.skills.motion.robot import ARMS as ARM_SPECS
+from shokunin.skills.motion.robot import ArmSpec, Placement
 
 pin = lazy.load("pinocchio")
 
@@ -62,7 +65,8 @@ UNITS = {"m": 1.0, "mm": 0.001}
 ROLES = ("obstacle", "surface", "machine")
 WIRE_MATERIALS = ("steel", "aluminium")
 SHAPES = ("box", "cylinder", "sphere", "sphere_cap", "mesh")
-ARMS = ("ur3", "xarm7", "panda")
+ARMS = tuple(ARM_SPECS)
+OWN_ARM = ("srdf", "tcp", "locked_joints", "dropped_geometry")  # what only an arm of your own takes
 
 
 @dataclass(frozen=True)
@@ -156,7 +160,7 @@ class WireStock:
 class Scene:
     id: str
     file: Path
-    arm: str = "ur3"
+    arm: ArmSpec = ARM_SPECS["ur3"]  # the arm on the cell's base (shokunin.skills.motion.robot)
     gripper_opening: float = 0.05
     objects: list[SceneObject] = field(default_factory=list)
     pens: list[Pen] = field(default_factory=list)
@@ -236,7 +240,7 @@ def load_scene(scene: str | Path, arm: str | None = None, part: str | None = Non
         raise LoadError(problems)
     loaded = file.build(path)
     if arm is not None:
-        loaded.arm = arm
+        loaded.arm = replace(ARM_SPECS[arm], base=loaded.arm.base)
     if part:
         if loaded.part is None:
             raise LoadError.single("tree parameter 'plate'", f"scene {loaded.id!r} has no workpiece to replace")
@@ -289,7 +293,10 @@ class Pose(Schema):
     rpy: vector(Number) = (0.0, 0.0, 0.0)  # degrees: roll, pitch, yaw about fixed x, y, z
 
     def se3(self) -> pin.SE3:
-        return pin.SE3(pin.rpy.rpyToMatrix(*np.radians(self.rpy)), np.array(self.xyz))
+        return self.placement().se3()
+
+    def placement(self) -> Placement:
+        return Placement(tuple(self.xyz), tuple(float(angle) for angle in np.radians(self.rpy)))
 
 
 class Cylinder(Schema):
@@ -388,9 +395,73 @@ class PenSchema(Schema):
         return tip
 
 
+class TcpSchema(Pose):
+    """Where the gripper mounts: a URDF frame, and its pose there (z out of the arm)."""
+
+    frame: worded(Annotated[str, Field(strict=True, min_length=1)], "expected a frame's name, got {got}")
+
+
+class GripperSchema(Schema):
+    opening: Annotated[Length, AfterValidator(_within_the_hand)] = 0.05
+
+
+Names = worded(list[Annotated[str, Field(strict=True)]], "expected a list of names, got {got}")
+
+
 class RobotSchema(Schema):
-    arm: worded(Literal[ARMS], f"unknown arm {{got}} (expected one of: {', '.join(ARMS)})") = "ur3"
-    gripper_opening: Annotated[Length, AfterValidator(_within_the_hand)] = 0.05
+    """The arm, with a Hand-E: one of ``ARMS`` by name, or one of your own by its URDF and SRDF
+    (paths from the scene's folder, or ``package://``); a built-in arm takes ``base`` and ``home``
+    too. Checked as :func:`~shokunin.skills.motion.robot.arm_problem` says."""
+
+    arm: worded(Literal[ARMS], f"unknown arm {{got}} (expected one of: {', '.join(ARMS)})") = None
+    urdf: worded(Annotated[str, Field(strict=True)], "expected a file's path, got {got}") = None
+    srdf: worded(Annotated[str, Field(strict=True)], "expected a file's path, got {got}") = None
+    tcp: worded(Annotated[str, Field(strict=True)], "expected a frame's name, got {got}") | TcpSchema = None
+    base: Pose = Pose()
+    home: worded(list[Number], "expected a list of joint positions (rad), got {got}") = None
+    locked_joints: Names = ()
+    dropped_geometry: Names = ()
+    gripper: GripperSchema = GripperSchema()
+    _spec: ArmSpec = PrivateAttr(default=ARM_SPECS["ur3"])  # the arm, once checked
+
+    @model_validator(mode="after")
+    def an_arm_that_loads(self, info: ValidationInfo) -> RobotSchema:
+        """``spec``: the arm as an ArmSpec, its files found and checked, else the error at the
+        key that is wrong."""
+        from shokunin.skills.motion.robot import arm_problem, locate
+
+        folder = info.context["folder"]
+        if self.urdf is None:
+            if own := [key for key in OWN_ARM if getattr(self, key) not in (None, ())]:
+                raise error_at(own[0], f"{own[0]!r} is for an arm of your own: name its urdf (or no {own[0]})")
+            spec = ARM_SPECS[self.arm or "ur3"]
+        elif self.arm is not None:
+            raise error_at("arm", "a robot is a built-in arm or a urdf of your own, not both")
+        else:
+            if self.tcp is None:
+                raise error_at("urdf", "an arm of your own needs its tcp: the URDF frame the gripper mounts on")
+            paths = {key: getattr(self, key) for key in ("urdf", "srdf") if getattr(self, key) is not None}
+            found = {key: locate(path, folder) for key, path in paths.items()}
+            if missing := [key for key, path in found.items() if path is None]:
+                raise error_at(missing[0], f"{missing[0].upper()} not found: {paths[missing[0]]}")
+            tcp = TcpSchema(frame=self.tcp) if isinstance(self.tcp, str) else self.tcp
+            spec = ArmSpec(
+                Path(found["urdf"]).stem,
+                str(found["urdf"]),
+                str(found.get("srdf", "")),
+                tcp.frame,
+                tcp.placement(),
+                locked_joints=tuple(self.locked_joints),
+                dropped_geometry=tuple(self.dropped_geometry),
+            )
+        self._spec = replace(
+            spec,
+            base=self.base.placement(),
+            home=tuple(self.home) if self.home is not None else spec.home,
+        )
+        if (wrong := arm_problem(self._spec)) is not None:
+            raise error_at(*wrong)
+        return self
 
 
 class CameraSchema(Schema):
@@ -441,7 +512,7 @@ class SceneFile(Schema):
 
     scene: Any
     units: worded(Literal["m", "mm"], "expected m or mm, got {got}") = "m"
-    robot: RobotSchema = RobotSchema()
+    robot: RobotSchema = RobotSchema.model_construct()  # none named: the ur3 (checked: a built-in loads)
     objects: listed(ObjectSchema) = ()
     pens: listed(PenSchema) = ()
     camera: CameraSchema = None
@@ -464,8 +535,8 @@ class SceneFile(Schema):
         return Scene(
             self.scene if isinstance(self.scene, str) else path.stem,
             path,
-            self.robot.arm,
-            self.robot.gripper_opening,
+            self.robot._spec,
+            self.robot.gripper.opening,
             [o.as_object(o.name, o.role) for o in self.objects],
             [Pen(p.name, p.length, p.radius, p.tip_length, p.pose.se3()) for p in self.pens],
             self.camera.camera() if self.camera is not None else None,

@@ -34,7 +34,7 @@ class MoveJoints(AsyncAction):
     PORTS = (
         In("goal", list, doc="joint positions, rad"),
         In("speed", float, 0.5, "share of the joint velocity limits, (0, 1]"),
-        In("arm", str, "ur3", "the arm model whose limits apply"),
+        In("arm", str, "", 'the arm model whose limits apply (ur3, xarm7, panda; "": the scene\'s)'),
     )
 
     @classmethod
@@ -50,7 +50,7 @@ class MoveJoints(AsyncAction):
     def setup(self, **kwargs: Any) -> None:
         cell = cell_of(self)
         self.bus = cell.bus  # connects, or starts the embedded drivers, before the first tick
-        self.robot = cell.robot(self.get("arm"))
+        self.robot = cell.robot(self.get("arm") or cell.scene.arm)
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         if not 0 < inputs["speed"] <= 1:

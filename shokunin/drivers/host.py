@@ -67,7 +67,9 @@ class DriverHost:
                 self.recording = Recording(record, self.clock.now)
             except OSError as exc:
                 raise LoadError.single(f"--record {record}", f"cannot write the recording: {exc.strerror}") from None
-            self.recording.metadata("drivers", {"scene": scene, "seed": seed, "listen": listen, "rate": rate})
+            self.recording.metadata(
+                "drivers", {"scene": scene, "robot": self.scene.arm.name, "seed": seed, "listen": listen, "rate": rate}
+            )
         if faults is not None:
             faults.start(self.clock)  # bus faults' after_s counts from the drivers' start
         self.session = open_session(listen=listen, security=security)

@@ -5,7 +5,7 @@
 # 120 x 120 mm body under that plate.
 scene: bend
 units: mm
-robot: {arm: xarm7, gripper_opening: 50}
+robot: {arm: xarm7, gripper: {opening: 50}}
 objects:
   - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
   - {name: bender, box: [120, 120, 100], pose: {xyz: [250, 250, 50]}, role: machine}

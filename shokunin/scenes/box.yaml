@@ -2,7 +2,7 @@
 # table, so a hand holding a pen level against its side stays above the table (Fig. 3.21).
 scene: box
 units: mm
-robot: {arm: ur3, gripper_opening: 50}
+robot: {arm: ur3, gripper: {opening: 50}}
 objects:
   - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
   - {name: stand, box: [80, 80, 100], pose: {xyz: [420, 0, 50]}}

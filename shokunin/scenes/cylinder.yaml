@@ -1,7 +1,7 @@
 # The drawing cell with the thesis's cylinder, 100 × 100 × 50 mm, standing.
 scene: cylinder
 units: mm
-robot: {arm: ur3, gripper_opening: 50}
+robot: {arm: ur3, gripper: {opening: 50}}
 objects:
   - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
   - {name: surface, cylinder: {radius: 50, length: 50}, pose: {xyz: [360, 0, 25]}, role: surface}

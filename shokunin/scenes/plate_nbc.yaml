@@ -4,7 +4,7 @@
 # centre 350 mm above the table under the camera, at a grasp the tree does not know.
 scene: plate_nbc
 units: mm
-robot: {arm: xarm7, gripper_opening: 50}
+robot: {arm: xarm7, gripper: {opening: 50}}
 objects:
   - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
 held:

@@ -3,7 +3,7 @@
 # stands turned at random about its centre, 300 mm above the table; the tree does not know how.
 scene: plate_nbv
 units: mm
-robot: {arm: xarm7, gripper_opening: 50}
+robot: {arm: xarm7, gripper: {opening: 50}}
 objects:
   - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
   - {name: stand, cylinder: {radius: 6, length: 200}, pose: {xyz: [450, 0, 100]}}

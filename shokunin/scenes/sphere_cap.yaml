@@ -1,7 +1,7 @@
 # The drawing cell with a sphere cap: a slice 40 mm high of an 80 mm-radius sphere.
 scene: sphere_cap
 units: mm
-robot: {arm: ur3, gripper_opening: 50}
+robot: {arm: ur3, gripper: {opening: 50}}
 objects:
   - {name: table, box: [1200, 1200, 20], pose: {xyz: [0, 0, -10]}}
   - {name: surface, sphere_cap: {radius: 80, height: 40}, pose: {xyz: [360, 0, 0]}, role: surface}

@@ -11,7 +11,7 @@ from shokunin.skills.motion.collision import mesh
 @pytest.mark.parametrize("name,kind", [("cylinder", "cylinder"), ("box", "box"), ("sphere_cap", "sphere_cap")])
 def test_the_shipped_scenes_load_with_the_thesis_surfaces(name, kind):
     scene = load_scene(name)
-    assert scene.arm == "ur3" and scene.surface.shape.kind == kind
+    assert scene.arm.name == "ur3" and scene.surface.shape.kind == kind
     assert {"black", "red"} <= {p.name for p in scene.pens}
     assert (scene.camera.width, scene.camera.height) == (1032, 772)
     assert "pen_tray" in scene.regions

@@ -52,7 +52,7 @@ class DetectObjects(CellAction):
                 mesh, cluster, pen.pose, camera.pose.translation, what=f"{pen.name} pen"
             ).pose
         found_mm = float(np.linalg.norm(found.pose.translation - surface.pose.translation)) * 1e3
-        self.measured.set(robot=self.scene.arm, surface_found_mm=round(found_mm, 2))
+        self.measured.set(robot=self.scene.arm.name, surface_found_mm=round(found_mm, 2))
         for pen in self.scene.pens:  # each detection: how far from its scene pose it was found
             off = float(np.linalg.norm(pens[pen.name].translation - pen.pose.translation)) * 1e3
             self.measured.append(f"{pen.name}_found_mm", round(off, 2))

@@ -228,8 +228,12 @@ class RobotMeshes:
         if geom.meshPath.lower().endswith((".stl", ".obj", ".ply", ".dae", ".off")):
             vertices, triangles = read_mesh(geom.meshPath)
             return vertices * geom.meshScale, triangles
-        half = geom.geometry.halfSide  # the gripper's boxes
-        return box_mesh(*(2 * half))
+        shape = geom.geometry  # a URDF's primitive, or the gripper's boxes
+        if hasattr(shape, "halfLength"):
+            return cylinder_mesh(shape.radius, 2 * shape.halfLength, resolution=24)
+        if hasattr(shape, "radius"):
+            return sphere_mesh(shape.radius, resolution=12)
+        return box_mesh(*(2 * shape.halfSide))
 
     def poses(self, q: np.ndarray) -> list[pin.SE3]:
         """Where each mesh's frame lies in the world at configuration ``q``."""

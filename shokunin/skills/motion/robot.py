@@ -1,9 +1,12 @@
-"""Robot arms from ``example-robot-data`` with a Robotiq Hand-E-sized gripper and tool frames.
+"""Robot arms, from their URDF and SRDF, with a Robotiq Hand-E-sized gripper and tool frames.
 
-A :class:`Robot` is Pinocchio's kinematic model of the arm plus the gripper, with two tool frames:
-``flange`` (the arm's mounting flange) and ``tcp`` (the centre between the fingertips, tool axis
-+z, fingers closing along y). Its collision geometry (URDF meshes, the gripper's boxes) is the
-starting point of a :class:`~shokunin.skills.motion.collision.CollisionWorld`. Units are SI: m, rad.
+An arm is an :class:`ArmSpec`: its files, the frame the gripper mounts on, where it stands in the
+cell. The built-in ones (:data:`ARMS`) are in ``example-robot-data``; a scene may name any other
+(:mod:`shokunin.scene`). A :class:`Robot` is Pinocchio's kinematic model of the arm plus the
+gripper, with two tool frames: ``flange`` (the gripper's mount, z out of the arm) and ``tcp`` (the
+centre between the fingertips, tool axis +z, fingers closing along y). Its collision geometry
+(URDF meshes, the gripper's boxes) is the starting point of a
+:class:`~shokunin.skills.motion.collision.CollisionWorld`. Units are SI: m, rad.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -21,36 +25,57 @@ coal = lazy.load("coal")
 pin = lazy.load("pinocchio")
 
 DATA_PACKAGE = "example-robot-data"
+PACKAGE = "package://"
+
+
+@dataclass(frozen=True)
+class Placement:
+    """A pose as numbers, xyz (m) and rpy (rad, about fixed x, y, z): hashable, so that an arm's
+    spec keys the models a run loads once."""
+
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def se3(self) -> pin.SE3:
+        return pin.SE3(pin.rpy.rpyToMatrix(*self.rpy), np.array(self.xyz))
 
 
 @dataclass(frozen=True)
 class ArmSpec:
-    """Where an arm's files are inside example-robot-data, and how to fit the gripper to it."""
+    """An arm: its URDF and SRDF (paths, or ``package://`` ones: :func:`locate`), where the
+    gripper mounts on it, where it stands, and what of its own hand the Hand-E replaces."""
 
+    name: str  # what runs and recordings call it: a built-in's name, or the URDF's stem
     urdf: str
-    srdf: str | None
-    flange: str  # frame the gripper is mounted on
-    home: tuple[float, ...] = ()  # a collision-free configuration above the table, rad
+    srdf: str
+    flange: str  # the URDF frame the gripper is mounted on
+    mount: Placement = Placement()  # the gripper's mount in that frame: z out of the arm
+    base: Placement = Placement()  # the arm's base in the cell
+    home: tuple[float, ...] = ()  # a collision-free configuration above the table, rad; (): the neutral one
     locked_joints: tuple[str, ...] = ()  # joints fixed at their neutral value (a hand we replace)
     dropped_geometry: tuple[str, ...] = ()  # link geometry the Hand-E replaces
 
 
+ROBOTS = f"{PACKAGE}{DATA_PACKAGE}/robots/"
 ARMS = {
     "ur3": ArmSpec(
-        "ur_description/urdf/ur3_robot.urdf",
-        "ur_description/srdf/ur3_gripper.srdf",
+        "ur3",
+        f"{ROBOTS}ur_description/urdf/ur3_robot.urdf",
+        f"{ROBOTS}ur_description/srdf/ur3_gripper.srdf",
         "tool0",
         home=(0.0, -1.2, 1.4, -1.8, -1.57, 0.0),
     ),
     "xarm7": ArmSpec(
-        "xarm_description/urdf/xarm7.urdf",
-        "xarm_description/srdf/xarm7.srdf",
+        "xarm7",
+        f"{ROBOTS}xarm_description/urdf/xarm7.urdf",
+        f"{ROBOTS}xarm_description/srdf/xarm7.srdf",
         "link_eef",
         home=(0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0),
     ),
     "panda": ArmSpec(
-        "panda_description/urdf/panda.urdf",
-        "panda_description/srdf/panda.srdf",
+        "panda",
+        f"{ROBOTS}panda_description/urdf/panda.urdf",
+        f"{ROBOTS}panda_description/srdf/panda.srdf",
         "panda_link8",
         home=(0.0, -0.5, 0.0, -2.2, 0.0, 1.7, 0.8),
         locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
@@ -85,23 +110,92 @@ def data_root() -> Path:
     raise FileNotFoundError("example-robot-data is not installed (pip install example-robot-data)")
 
 
+def package_dirs(folder: Path | None) -> list[Path]:
+    """Where ``package://P/...`` is looked for, as ROS would find package P: ``folder`` and its
+    ancestors (an arm's own package), then example-robot-data's share."""
+    dirs = [] if folder is None else [folder, *folder.parents]
+    try:
+        return [*dirs, data_root()]
+    except FileNotFoundError:
+        return dirs
+
+
+def locate(filename: str, folder: Path | None) -> Path | None:
+    """The file that a URDF's mesh or a scene's ``urdf``/``srdf`` names, or None where it is not:
+    ``package://`` in :func:`package_dirs`, any other path from ``folder``."""
+    if filename.startswith(PACKAGE):
+        found = (d / filename.removeprefix(PACKAGE) for d in package_dirs(folder))
+    else:
+        found = iter([Path(folder or ".") / filename.removeprefix("file://")])
+    return next((path.resolve() for path in found if path.is_file()), None)
+
+
+def arm_problem(spec: ArmSpec) -> tuple[str, str] | None:
+    """What is wrong with an arm, as (the spec's field, what), or None: each file there and
+    readable, each mesh its URDF names found (Pinocchio would stop at the first, saying less),
+    the flange a frame of it, the home one position per joint within the limits."""
+    from shokunin.runtime.problems import suggest
+
+    urdf, srdf = locate(spec.urdf, None), locate(spec.srdf, None) if spec.srdf else None
+    if urdf is None:
+        return "urdf", f"URDF not found: {spec.urdf}"
+    try:
+        meshes = [m.get("filename", "") for m in ElementTree.parse(urdf).getroot().iter("mesh")]
+        model = pin.buildModelFromUrdf(str(urdf))
+    except (ElementTree.ParseError, ValueError) as exc:
+        return "urdf", f"{urdf.name} is not a URDF that can be read: {exc}"
+    if missing := [m for m in meshes if locate(m, urdf.parent) is None]:
+        return "urdf", f"{urdf.name} names {len(missing)} mesh file(s) not found: {', '.join(missing[:3])}"
+    if srdf is None:
+        return "srdf", f"SRDF not found: {spec.srdf}" if spec.srdf else "no SRDF given (the pairs that never collide)"
+    try:
+        ElementTree.parse(srdf)
+    except ElementTree.ParseError as exc:
+        return "srdf", f"{srdf.name} is not XML that can be read: {exc}"
+    frames = [frame.name for frame in model.frames]
+    if spec.flange not in frames:
+        return "tcp", f"no frame {spec.flange!r} in {urdf.name}{suggest(spec.flange, frames)}"
+    joints = list(model.names)
+    if unknown := [name for name in spec.locked_joints if name not in joints]:
+        return "locked_joints", f"no joint {unknown[0]!r} in {urdf.name}{suggest(unknown[0], joints)}"
+    locked = [model.getJointId(name) for name in spec.locked_joints]
+    model = pin.buildReducedModel(model, locked, pin.neutral(model))
+    home = np.array(spec.home) if spec.home else pin.neutral(model)
+    if len(home) != model.nq:
+        return "home", f"{len(home)} joint positions for the arm's {model.nq} joints"
+    outside = [i for i, q in enumerate(home) if not model.lowerPositionLimit[i] <= q <= model.upperPositionLimit[i]]
+    if outside:
+        i = outside[0]
+        low, high = model.lowerPositionLimit[i], model.upperPositionLimit[i]
+        where = "the neutral configuration" if not spec.home else "home"
+        return "home", f"{where} puts {model.names[i + 1]} at {home[i]:.4g} rad, outside its {low:.4g}…{high:.4g}"
+    return None
+
+
 class Robot:
     """An arm with a Hand-E gripper: model, data, collision geometry and tool frames."""
 
     def __init__(
-        self, arm: str = "ur3", gripper: HandE = HandE(), opening: float = HandE.max_opening, convex: bool = True
+        self,
+        arm: str | ArmSpec = "ur3",
+        gripper: HandE = HandE(),
+        opening: float = HandE.max_opening,
+        convex: bool = True,
     ):
-        """``convex`` replaces each link mesh by its convex hull: a slightly larger, conservative
-        envelope that coal checks several times faster (and measures distances to ~30× faster)."""
-        if arm not in ARMS:
+        """``arm``: one of :data:`ARMS` or a spec (a scene's own arm). ``convex`` replaces each
+        link mesh by its convex hull: a slightly larger, conservative envelope that coal checks
+        several times faster (and measures distances to ~30× faster)."""
+        if isinstance(arm, str) and arm not in ARMS:
             raise ValueError(f"unknown arm {arm!r} (known: {', '.join(ARMS)})")
-        spec = ARMS[arm]
-        share = data_root()
-        robots = share / DATA_PACKAGE / "robots"
-        model, geometry, _ = pin.buildModelsFromUrdf(str(robots / spec.urdf), package_dirs=[str(share)])
+        spec = ARMS[arm] if isinstance(arm, str) else arm
+        urdf, srdf = locate(spec.urdf, None), locate(spec.srdf, None)
+        if urdf is None or srdf is None:
+            raise FileNotFoundError(f"{spec.name}: {spec.urdf if urdf is None else spec.srdf} not found")
+        model, geometry, _ = pin.buildModelsFromUrdf(
+            str(urdf), package_dirs=[str(d) for d in package_dirs(urdf.parent)]
+        )
         geometry.addAllCollisionPairs()
-        if spec.srdf:
-            pin.removeCollisionPairs(model, geometry, str(robots / spec.srdf))
+        pin.removeCollisionPairs(model, geometry, str(srdf))
         self.srdf_disabled = _all_pairs(geometry) - _pairs(geometry)
         if spec.locked_joints:
             locked = [model.getJointId(name) for name in spec.locked_joints]
@@ -114,22 +208,25 @@ class Robot:
                 if isinstance(geom.geometry, coal.BVHModelBase):
                     geom.geometry.buildConvexHull(False, "Qt")
                     geom.geometry = geom.geometry.convex
-        self.arm = arm
-        self.home = np.array(spec.home)
+        _place_base(model, geometry, spec.base.se3())
+        self.spec = spec
+        self.arm = spec.name
+        self.home = np.array(spec.home) if spec.home else pin.neutral(model)
         self.gripper = gripper
         self.opening = min(max(opening, 0.0), gripper.max_opening)  # jaw opening the finger geometry was built at
         self.model = model
-        self.flange_frame = model.getFrameId(spec.flange)
-        flange = model.frames[self.flange_frame]
-        self.tool_joint = flange.parentJoint
+        mounted_on = model.getFrameId(spec.flange)
+        self.tool_joint = model.frames[mounted_on].parentJoint
+        flange = model.frames[mounted_on].placement * spec.mount.se3()
+        self.flange_frame = model.addFrame(
+            pin.Frame("hande_flange", self.tool_joint, mounted_on, flange, pin.FrameType.OP_FRAME)
+        )
         self.frames = {"flange": self.flange_frame}
         tcp = pin.SE3(np.eye(3), np.array([0.0, 0.0, gripper.tcp_offset]))
         self.frames["tcp"] = model.addFrame(
-            pin.Frame("tcp", self.tool_joint, self.flange_frame, flange.placement * tcp, pin.FrameType.OP_FRAME)
+            pin.Frame("tcp", self.tool_joint, self.flange_frame, flange * tcp, pin.FrameType.OP_FRAME)
         )
-        self.gripper_geometry = _add_gripper(
-            geometry, gripper, opening, self.tool_joint, self.flange_frame, flange.placement
-        )
+        self.gripper_geometry = _add_gripper(geometry, gripper, opening, self.tool_joint, self.flange_frame, flange)
         self.geometry = geometry
         self._local = threading.local()  # each thread's own Pinocchio data: threads share no buffers
         self._frames_added = 0
@@ -207,6 +304,20 @@ def _all_pairs(geometry: pin.GeometryModel) -> set[tuple[str, str]]:
     names = sorted(g.name for g in geometry.geometryObjects)
     parents = {g.name: g.parentJoint for g in geometry.geometryObjects}
     return {(a, b) for i, a in enumerate(names) for b in names[i + 1 :] if parents[a] != parents[b]}
+
+
+def _place_base(model: pin.Model, geometry: pin.GeometryModel, base: pin.SE3) -> None:
+    """Stand the arm at ``base`` in the cell: what hangs on the world (the first joints, the
+    fixed links' frames and geometry) moves with it."""
+    for joint in range(1, model.njoints):
+        if model.parents[joint] == 0:
+            model.jointPlacements[joint] = base * model.jointPlacements[joint]
+    for index in range(1, len(model.frames)):  # not the universe's own
+        if model.frames[index].parentJoint == 0:
+            model.frames[index].placement = base * model.frames[index].placement
+    for geom in geometry.geometryObjects:
+        if geom.parentJoint == 0:
+            geom.placement = base * geom.placement
 
 
 def _add_gripper(geometry, gripper: HandE, opening: float, joint: int, frame: int, flange: pin.SE3) -> list[str]:
