@@ -31,8 +31,10 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 import threading
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -55,6 +57,28 @@ Index = worded(Annotated[int, Field(strict=True, ge=0)], "{name} must be a whole
 Seconds = worded(Annotated[float, Field(strict=True, ge=0)], "{name} must be a number >= 0, got {got}")
 ZERO3 = (0.0, 0.0, 0.0)
 TRIGGERS = {"after_s": "after_s", "count": "count", "capture": "count", "stroke": "stroke"}
+
+
+class FaultKind(StrEnum):
+    """A fault entry's ``kind``: the drivers compare members, the journal writes the string."""
+
+    CRASH = "crash"
+    STALL = "stall"
+    REJECT = "reject"
+    DELAY = "delay"
+    DROP = "drop"
+    SURFACE_OFFSET = "surface_offset"
+    MACHINE_OFFSET = "machine_offset"
+    PEN_OFFSET = "pen_offset"
+    PLATE_SLIP = "plate_slip"
+    LOST_SURFACE = "lost_surface"
+    IN_HAND_SLIP = "in_hand_slip"
+    BLOCKED = "blocked"
+    NOISE = "noise"
+    CAN_TIMEOUT = "can_timeout"
+    CAN_ERROR_FRAME = "can_error_frame"
+    HEARTBEAT_LOST = "heartbeat_lost"
+    OCCLUSION = "occlusion"
 
 
 class When(Schema):
@@ -118,16 +142,16 @@ class ArmFault(FaultSchema):
 
 
 class ArmCrash(ArmFault):
-    kind: Literal["crash"]
+    kind: Literal[FaultKind.CRASH]
 
 
 class ArmStall(ArmFault):
-    kind: Literal["stall"]
+    kind: Literal[FaultKind.STALL]
     duration_s: Number = math.inf
 
 
 class ArmReject(ArmFault):
-    kind: Literal["reject"]
+    kind: Literal[FaultKind.REJECT]
 
 
 class BusFault(FaultSchema):
@@ -135,13 +159,13 @@ class BusFault(FaultSchema):
 
 
 class BusDelay(BusFault):
-    kind: Literal["delay"]
+    kind: Literal[FaultKind.DELAY]
     seconds: Number
     duration_s: Number = math.inf
 
 
 class BusDrop(BusFault):
-    kind: Literal["drop"]
+    kind: Literal[FaultKind.DROP]
 
 
 class SceneFault(FaultSchema):
@@ -152,23 +176,23 @@ class SceneFault(FaultSchema):
 
 
 class SurfaceOffset(SceneFault):
-    kind: Literal["surface_offset"]
+    kind: Literal[FaultKind.SURFACE_OFFSET]
     translation: Vector = ZERO3
     rpy: Vector = ZERO3
 
 
 class MachineOffset(SurfaceOffset):
-    kind: Literal["machine_offset"]
+    kind: Literal[FaultKind.MACHINE_OFFSET]
 
 
 class PenOffset(SurfaceOffset):
-    kind: Literal["pen_offset"]
+    kind: Literal[FaultKind.PEN_OFFSET]
     pen: Name = ""
     when: refused("pen_offset takes no 'when': a pen settles in the fingers when it is grasped") = None
 
 
 class PlateSlip(SceneFault):
-    kind: Literal["plate_slip"]
+    kind: Literal[FaultKind.PLATE_SLIP]
     angle_deg: Angle = 5.0
     when: CaptureTrigger = Field(None, validate_default=True)  # just before that capture
 
@@ -178,24 +202,24 @@ class FtFault(FaultSchema):
 
 
 class LostSurface(FtFault):
-    kind: Literal["lost_surface"]
+    kind: Literal[FaultKind.LOST_SURFACE]
     radius: Number = 0.01
 
 
 class InHandSlip(FtFault):
-    kind: Literal["in_hand_slip"]
+    kind: Literal[FaultKind.IN_HAND_SLIP]
     angle_deg: Angle = 8.0
     duration_s: Number = 0.1
     torque_nm: Number = 0.6
 
 
 class Blocked(FtFault):
-    kind: Literal["blocked"]
+    kind: Literal[FaultKind.BLOCKED]
     height: Number = 0.005
 
 
 class FtNoise(FtFault):
-    kind: Literal["noise"]
+    kind: Literal[FaultKind.NOISE]
     force_n: Number = 2.0
     torque_nm: Number = 0.05
     duration_s: Number = math.inf
@@ -208,22 +232,22 @@ class BenderFault(FaultSchema):
 
 
 class BenderStall(BenderFault):
-    kind: Literal["stall"]
+    kind: Literal[FaultKind.STALL]
     duration_s: Number = 0.5
 
 
 class CanTimeout(BenderFault):
-    kind: Literal["can_timeout"]
+    kind: Literal[FaultKind.CAN_TIMEOUT]
     duration_s: Number = 0.5
 
 
 class CanErrorFrame(BenderFault):
-    kind: Literal["can_error_frame"]
+    kind: Literal[FaultKind.CAN_ERROR_FRAME]
     duration_s: Number = 0.1
 
 
 class HeartbeatLost(BenderFault):
-    kind: Literal["heartbeat_lost"]
+    kind: Literal[FaultKind.HEARTBEAT_LOST]
 
 
 class CameraFault(FaultSchema):
@@ -232,24 +256,24 @@ class CameraFault(FaultSchema):
 
 
 class Occlusion(CameraFault):
-    kind: Literal["occlusion"]
+    kind: Literal[FaultKind.OCCLUSION]
     radius: Number = 0.03
     target: Vector = ()  # none: where the part is
 
 
 class CameraNoise(CameraFault):
-    kind: Literal["noise"]
+    kind: Literal[FaultKind.NOISE]
     sigma_m: Number = 0.002
     outliers: Number = 0.02
     captures: Number = 1
 
 
 class CameraDrop(CameraFault):
-    kind: Literal["drop"]
+    kind: Literal[FaultKind.DROP]
 
 
 class CameraCrash(CameraFault):
-    kind: Literal["crash"]
+    kind: Literal[FaultKind.CRASH]
 
 
 FaultEntry = tagged(
@@ -270,7 +294,7 @@ class FaultFile(BaseModel):
 @dataclass
 class Fault:
     driver: str
-    kind: str
+    kind: FaultKind
     trigger: str  # after_s, count, stroke or start (scene)
     at: float  # seconds, count or stroke index
     params: dict[str, Any]
@@ -369,7 +393,8 @@ def _message(error: ErrorDetails, entry: Any) -> str:
         return "a fault needs 'driver' and 'kind'"
     if kind == "union_tag_invalid":
         name = error["ctx"]["discriminator"].strip("'")
-        tag, expected = entry[name], error["ctx"]["expected_tags"].replace("'", "").split(", ")
+        # the quoted names: pydantic lists the tags as 'arm', 'bus' or <FaultKind.CRASH: 'crash'>, ...
+        tag, expected = entry[name], re.findall(r"'([^']*)'", error["ctx"]["expected_tags"])
         if not isinstance(tag, str):
             return f"'driver' and 'kind' are names, got {tag!r}"
         if name == "driver":

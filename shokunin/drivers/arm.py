@@ -43,7 +43,7 @@ import numpy as np
 
 from shokunin import lazy
 from shokunin.bus import MAX_FORCE, MAX_TOOL_SPEED, CommandError, DriverEndpoint
-from shokunin.faults import Fault, FaultPlan
+from shokunin.faults import Fault, FaultKind, FaultPlan
 from shokunin.messages import (
     Comply,
     ComplyReply,
@@ -172,11 +172,11 @@ class SimArm:
         journaled, as it fires. A reject refuses the next move, whenever it fired."""
         for fault in self.faults.fire("arm", self.sim_time, self.moves):
             self.endpoint.publish("fault", {"driver": "arm", **fault.event()})
-            if fault.kind == "reject":
+            if fault.kind == FaultKind.REJECT:
                 self._reject_next = True
-            elif fault.kind == "stall":
+            elif fault.kind == FaultKind.STALL:
                 self.stall = fault
-            elif fault.kind == "crash":
+            elif fault.kind == FaultKind.CRASH:
                 self.endpoint.withdraw()  # gone from the bus at once, before any reply
                 self._running = False  # and the control loop ends
 

@@ -45,7 +45,7 @@ from shokunin.bus import CLOUD_ENCODING, Binary, CommandError, DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.workpiece import Workpiece
 from shokunin.drivers.world import TrueMeshes, TrueWorld
-from shokunin.faults import Fault, FaultPlan
+from shokunin.faults import Fault, FaultKind, FaultPlan
 from shokunin.runtime.clock import SimClock
 from shokunin.scene import Camera, Shape
 from shokunin.skills.geometry.meshes import Mesh, placed, shape_mesh
@@ -122,14 +122,14 @@ class SimCamera:
                 self.world.apply(fault)  # plate_slip: the held workpiece turns in the fingers
             for fault in self.faults.fire("camera", self.arm.sim_time, self.captures):
                 self.endpoint.publish("fault", {"driver": "camera", **fault.event()})
-                if fault.kind == "crash":
+                if fault.kind == FaultKind.CRASH:
                     self.endpoint.withdraw()  # gone from the bus at once, before any reply
                     raise CommandError("the camera crashed (injected fault 'crash')", lost=True)
-                if fault.kind == "drop":
+                if fault.kind == FaultKind.DROP:
                     raise CommandError("no pattern decoded: frame dropped (injected fault 'drop')", transient=True)
-                if fault.kind == "occlusion":
+                if fault.kind == FaultKind.OCCLUSION:
                     occlusion = fault
-                if fault.kind == "noise":
+                if fault.kind == FaultKind.NOISE:
                     self.noisy = (fault, self.captures + int(fault.params["captures"]) - 1)
             noise = self.noisy[0] if self.noisy is not None and self.captures <= self.noisy[1] else None
             points = self.cloud(

@@ -29,6 +29,7 @@ from shokunin import lazy
 from shokunin.drivers import cia402
 from shokunin.drivers.canbus import NOTIFIER_CYCLE_S, CanLink
 from shokunin.drivers.cia402 import State
+from shokunin.faults import FaultKind
 
 can = lazy.load("can")
 canopen = lazy.load("canopen")
@@ -355,14 +356,14 @@ class SimDrive:
         if self.faults is None:
             return
         for fault in self.faults.fire("bender", self.elapsed, self.setpoints):
-            if fault.kind == "stall":
+            if fault.kind == FaultKind.STALL:
                 self.block()
                 self.blocked_until = self.elapsed + fault.params["duration_s"]
-            elif fault.kind == "can_timeout":
+            elif fault.kind == FaultKind.CAN_TIMEOUT:
                 self.deaf_until = self.elapsed + fault.params["duration_s"]
-            elif fault.kind == "can_error_frame":
+            elif fault.kind == FaultKind.CAN_ERROR_FRAME:
                 self.garbled_until = self.elapsed + fault.params["duration_s"]
-            elif fault.kind == "heartbeat_lost":
+            elif fault.kind == FaultKind.HEARTBEAT_LOST:
                 self.node.nmt.stop_heartbeat()
             if self.report is not None:
                 self.report(fault)

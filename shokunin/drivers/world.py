@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from shokunin import lazy
-from shokunin.faults import Fault, FaultPlan
+from shokunin.faults import Fault, FaultKind, FaultPlan
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import Scene, SceneObject, Shape, machine_frame
 from shokunin.skills.bend.bender import PILLAR_HEIGHT, Bender
@@ -77,17 +77,17 @@ class TrueWorld:
     def apply(self, fault: Fault) -> None:
         """Make the true world differ from the scene by a ``scene`` fault, now (a ``plate_slip``:
         the held workpiece turns ``angle_deg`` in the fingers)."""
-        if fault.kind == "plate_slip":
+        if fault.kind == FaultKind.PLATE_SLIP:
             self.turn_in_hand(np.radians(fault.params["angle_deg"]))
             return
-        if fault.kind == "pen_offset":
+        if fault.kind == FaultKind.PEN_OFFSET:
             names = [fault.params["pen"]] if fault.params["pen"] else list(self.poses)
             unknown = [name for name in names if name not in self.poses]
             if unknown:
                 raise LoadError.single(fault.where, f"pen_offset: scene {self.scene.id!r} has no pen {unknown[0]!r}")
             self.pen_offsets.update({name: offset(fault) for name in names})
             return
-        role = {"surface_offset": "surface", "machine_offset": "machine"}[fault.kind]
+        role = {FaultKind.SURFACE_OFFSET: "surface", FaultKind.MACHINE_OFFSET: "machine"}[fault.kind]
         target = next((obj for obj in self.objects.values() if obj.role == role), None)
         if target is None:
             raise LoadError.single(

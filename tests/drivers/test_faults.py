@@ -4,6 +4,7 @@ import io
 import json
 import re
 import time
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from shokunin.cell import Cell
 from shokunin.cli import main
 from shokunin.drivers.host import DriverHost
 from shokunin.drivers.world import TrueWorld
-from shokunin.faults import load_faults
+from shokunin.faults import FaultEntry, FaultKind, load_faults
 from shokunin.runtime.errors import DeviceFault, LoadError
 from shokunin.runtime.loader import load_tree
 from shokunin.runtime.runner import run_tree
@@ -71,6 +72,22 @@ def test_bad_fault_files_report_every_problem_with_its_place(tmp_path):
     ):
         assert expected in text, text
     assert main(["run", str(tmp_path / "none.yaml"), "--faults", str(path)]) == 2
+
+
+def members(union):
+    return typing.get_args(typing.get_args(union)[0])  # of an Annotated[Union[...], Field(discriminator=...)]
+
+
+def test_every_kind_the_schema_accepts_is_a_fault_kind_and_is_journaled_as_its_name(tmp_path):
+    accepted = [
+        typing.get_args(model.model_fields["kind"].annotation)[0]
+        for driver in members(FaultEntry)
+        for model in members(driver)
+    ]
+    assert all(type(kind) is FaultKind for kind in accepted) and set(accepted) == set(FaultKind)
+    (fault,) = load_faults(faults_file(tmp_path, "faults: [{driver: ft, kind: in_hand_slip, when: {count: 1}}]")).faults
+    assert fault.kind is FaultKind.IN_HAND_SLIP
+    assert json.dumps(fault.event()).startswith('{"kind": "in_hand_slip", ')
 
 
 def test_a_rejected_move_fails_the_action_and_the_fault_is_journaled(tmp_path):

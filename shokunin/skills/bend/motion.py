@@ -59,6 +59,7 @@ PICKUP_ROLLS = np.radians(np.arange(0.0, 360.0, 15.0))  # the rolls of the lying
 TUBE_STEP = 0.004  # m between the rings of the wire's collision tube
 WIRE_SCENE, HELD_WIRE = "wire", "held_wire"
 NONE_LEFT = "no feasible bending order left"
+TIMED_OUT = "timed out"  # the reason of a plan out of time
 CANCELLED = PlanReason.CANCELLED  # the reason of a plan whose ``cancelled()`` became true
 REASONING_IK = IKOptions(restarts=4)  # the first bending pose: from home, then a few random restarts per grasp
 MACHINE = pin.SE3(
@@ -277,7 +278,7 @@ def plan_bending(
         result.sequence_s += time.perf_counter() - clock
         if order is None:
             blame = "" if planner.timed_out else planner.blame()  # the bends that pruned every order, and why
-            result.reason = "timed out" if planner.timed_out else ": ".join(filter(None, (NONE_LEFT, blame)))
+            result.reason = TIMED_OUT if planner.timed_out else ": ".join(filter(None, (NONE_LEFT, blame)))
             break
         result.sequence_attempts += 1
         clock = time.perf_counter()
@@ -349,7 +350,7 @@ def plan_bending(
             planner.reject(order[:1], f"no common grasp takes the wire where it lies to bend {order[0]}")
         else:
             planner.reject(order[: reached + 2], f"no motion from bend {order[reached]} to bend {order[reached + 1]}")
-    result.reason = CANCELLED if stopped() else result.reason or "timed out"
+    result.reason = CANCELLED if stopped() else result.reason or TIMED_OUT
     return result
 
 

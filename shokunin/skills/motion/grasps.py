@@ -17,7 +17,7 @@ import numpy as np
 
 from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
-from shokunin.skills.motion.kinematics import COLLISION, IKOptions, solve_ik, solve_ik_batch
+from shokunin.skills.motion.kinematics import IKOptions, IKReason, solve_ik, solve_ik_batch
 from shokunin.skills.motion.robot import Robot
 
 pin = lazy.load("pinocchio")
@@ -61,7 +61,7 @@ def pen_grasps(
 class Rejection:
     grasp: str
     pose_index: int  # the first object pose where the grasp failed
-    reason: str  # unreachable, joint_limits, collision or discontinuity
+    reason: IKReason  # unreachable, joint_limits, collision or discontinuity
     detail: str = ""
 
 
@@ -140,12 +140,12 @@ def common_grasps(
                     rejection = Rejection(grasp.name, index, retry.reason)
             if rejection is None and np.max(np.abs(q - previous)) > max_joint_step:
                 rejection = Rejection(
-                    grasp.name, index, "discontinuity", f"joint step {np.max(np.abs(q - previous)):.2f} rad"
+                    grasp.name, index, IKReason.DISCONTINUITY, f"joint step {np.max(np.abs(q - previous)):.2f} rad"
                 )
             if rejection is None:
                 _hold(world, held, grasp)
                 if (contact := world.collision(q)) is not None:
-                    rejection = Rejection(grasp.name, index, COLLISION, str(contact))
+                    rejection = Rejection(grasp.name, index, IKReason.COLLISION, str(contact))
             if rejection is None:
                 paths[number].append(q)
             else:
@@ -195,7 +195,7 @@ def _first_pose(
         if number in paths:
             continue
         if number in contacts:
-            result.rejections.append(Rejection(grasp.name, 0, COLLISION, contacts[number]))
+            result.rejections.append(Rejection(grasp.name, 0, IKReason.COLLISION, contacts[number]))
         else:  # unreachable, or only outside the limits: solve_ik tells which
             reason = solve_ik(robot, targets[number], seed, options=along).reason
             result.rejections.append(Rejection(grasp.name, 0, reason))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
@@ -22,7 +23,16 @@ from shokunin.skills.motion.robot import Robot
 
 pin = lazy.load("pinocchio")
 
-OK, UNREACHABLE, JOINT_LIMITS, COLLISION = "ok", "unreachable", "joint_limits", "collision"
+
+class IKReason(StrEnum):
+    """Why an IK solution, or a path of them, ended: a string (messages and journals read it as such)."""
+
+    OK = "ok"
+    UNREACHABLE = "unreachable"  # no configuration found reaches the pose
+    JOINT_LIMITS = "joint_limits"  # reached only outside the limits
+    COLLISION = "collision"  # every solution found collides
+    DISCONTINUITY = "discontinuity"  # along a path: a joint step larger than allowed
+    INFEASIBLE = "infeasible"  # along the optimisation planner's path: a constraint not met
 
 
 @dataclass(frozen=True)
@@ -42,7 +52,7 @@ class IKOptions:
 class IKResult:
     success: bool
     q: np.ndarray | None  # the solution; for a failure the closest attempt
-    reason: str  # ok, unreachable, joint_limits or collision
+    reason: IKReason  # ok, unreachable, joint_limits or collision
     position_error: float  # m
     rotation_error: float  # rad (the angle between the tool axes when free_axis)
     iterations: int  # over all attempts
@@ -121,21 +131,23 @@ def solve_ik(
         if converged:
             contact = world.collision(q) if world is not None else None
             if contact is None:
-                return IKResult(True, q, OK, *pose_error(robot, q, target, frame, options.free_axis), iterations)
+                return IKResult(
+                    True, q, IKReason.OK, *pose_error(robot, q, target, frame, options.free_axis), iterations
+                )
             collided = collided or (q, str(contact))
         elif error < best[0]:
             best = (error, q)
     if collided is not None:
         q, detail = collided
         return IKResult(
-            False, q, COLLISION, *pose_error(robot, q, target, frame, options.free_axis), iterations, detail
+            False, q, IKReason.COLLISION, *pose_error(robot, q, target, frame, options.free_axis), iterations, detail
         )
     # Would the pose be reached without the limits? Then it is the limits, not the reach.
     q, converged, used, _, _ = _descend(robot, fid, target, first, options, clamp=False)
     iterations += used
     if converged and robot.within_limits(q) and (world is None or world.collision(q) is None):
-        return IKResult(True, q, OK, *pose_error(robot, q, target, frame, options.free_axis), iterations)
-    reason = JOINT_LIMITS if converged else UNREACHABLE
+        return IKResult(True, q, IKReason.OK, *pose_error(robot, q, target, frame, options.free_axis), iterations)
+    reason = IKReason.JOINT_LIMITS if converged else IKReason.UNREACHABLE
     q = best[1]
     return IKResult(False, q, reason, *pose_error(robot, q, target, frame, options.free_axis), iterations)
 

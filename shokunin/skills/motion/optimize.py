@@ -17,6 +17,7 @@ import scipy
 
 from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
+from shokunin.skills.motion.kinematics import IKReason
 from shokunin.skills.motion.planning import PathResult
 from shokunin.skills.motion.robot import Robot
 
@@ -98,7 +99,7 @@ def optimize_drawing_path(
         failed = [name for name, c in zip(("position", "angle", "clearance"), constraints) if c["fun"](q) < -1e-9]
         if failed:
             detail = f"{', '.join(failed)} not met ({solution.message})"
-            return PathResult(False, np.array(configurations), index, "infeasible", detail)
+            return PathResult(False, np.array(configurations), index, IKReason.INFEASIBLE, detail)
         configurations.append(q)
         previous = q
-    return PathResult(True, np.array(configurations), -1, "ok")
+    return PathResult(True, np.array(configurations), -1, IKReason.OK)

@@ -21,7 +21,7 @@ from ompl import util as ou
 
 from shokunin import lazy
 from shokunin.skills.motion.collision import CollisionWorld
-from shokunin.skills.motion.kinematics import IKOptions, solve_ik
+from shokunin.skills.motion.kinematics import IKOptions, IKReason, solve_ik
 from shokunin.skills.motion.robot import Robot
 
 pin = lazy.load("pinocchio")
@@ -202,7 +202,7 @@ class PathResult:
     success: bool
     configurations: np.ndarray  # one per pose reached (all of them on success)
     failed_index: int  # -1 on success
-    reason: str  # ok, unreachable, joint_limits, collision or discontinuity
+    reason: IKReason
     detail: str = ""
 
 
@@ -224,11 +224,13 @@ def ik_sequence(
             return PathResult(False, np.array(configurations), index, ik.reason, ik.detail)
         jump = float(np.max(np.abs(ik.q - previous)))
         if index > 0 and jump > max_joint_step:
-            return PathResult(False, np.array(configurations), index, "discontinuity", f"joint step {jump:.3f} rad")
+            return PathResult(
+                False, np.array(configurations), index, IKReason.DISCONTINUITY, f"joint step {jump:.3f} rad"
+            )
         configurations.append(ik.q)
         guess = 2 * ik.q - previous if index > 0 else ik.q  # extrapolated along the path: fewer iterations
         previous = ik.q
-    return PathResult(True, np.array(configurations), -1, "ok")
+    return PathResult(True, np.array(configurations), -1, IKReason.OK)
 
 
 def cartesian_path(
