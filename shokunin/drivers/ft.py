@@ -31,7 +31,7 @@ from shokunin import lazy
 from shokunin.bus import DriverEndpoint
 from shokunin.drivers.arm import SimArm
 from shokunin.drivers.world import TrueWorld
-from shokunin.faults import Fault, FaultPlan
+from shokunin.faults import Fault, FaultKind, FaultPlan
 from shokunin.messages import Trace, read
 from shokunin.runtime.clock import SimClock
 from shokunin.scene import SceneObject, Shape
@@ -137,19 +137,19 @@ class SimFT:
         motion = self._tip_motion(q, dt, self._previous_q) if fired else None
         for fault in fired:
             self.endpoint.publish("fault", {"driver": "ft", **fault.event()})
-            if fault.kind == "noise":
+            if fault.kind == FaultKind.NOISE:
                 self.noise = fault
             elif motion is None:
                 continue  # the rest act on a held pen
-            elif fault.kind == "lost_surface":
+            elif fault.kind == FaultKind.LOST_SURFACE:
                 self.world.add_gap(motion[0], self._surface_normal(motion[0]), fault.params["radius"])
-            elif fault.kind == "blocked":
+            elif fault.kind == FaultKind.BLOCKED:
                 up = self._surface_normal(motion[0])
                 heading = self._heading(q, motion[1])
                 along = heading - (heading @ up) * up
                 facing = -along / np.linalg.norm(along)  # the face meets the tip
                 self.world.add_block(motion[0] - facing * 0.001, facing, up, fault.params["height"])
-            elif fault.kind == "in_hand_slip":
+            elif fault.kind == FaultKind.IN_HAND_SLIP:
                 ahead = self.robot.fk(q).rotation.T @ self._heading(q, motion[1])  # in the tcp frame
                 self.slip = (fault, -1.0 if ahead[0] > 0 else 1.0)  # turning +y moves the tip along +x
 
