@@ -413,6 +413,31 @@ class DriverEndpoint:
             publishers = [self._publisher(topic) for topic in topics]
         return all(publisher.matching_status.matching for publisher in publishers)
 
+    def wait_heard(self, timeout_s: float, topics: tuple[str, ...] = ("state", "fault")) -> bool:
+        """Wait until :meth:`heard`, told by the publishers' matching listeners (declared before
+        the status is read, so no match is missed); False after ``timeout_s``. The callbacks only
+        set an event: nothing holds a lock while zenoh runs them or is asked."""
+        end = time.monotonic() + timeout_s
+        with self._publish_lock:
+            publishers = [self._publisher(topic) for topic in topics]
+        matched = [threading.Event() for _ in publishers]
+
+        def telling(event: threading.Event) -> Callable[[Any], None]:
+            return lambda status: event.set() if status.matching else None
+
+        listeners = [
+            publisher.declare_matching_listener(telling(event))
+            for publisher, event in zip(publishers, matched, strict=True)
+        ]
+        try:
+            for publisher, event in zip(publishers, matched, strict=True):
+                if publisher.matching_status.matching:
+                    event.set()
+            return all(event.wait(max(end - time.monotonic(), 0.0)) for event in matched)
+        finally:
+            for listener in listeners:
+                listener.undeclare()
+
     def close(self) -> None:
         """Withdraw the driver: its liveliness token disappears for every client. Idempotent."""
         self.withdraw()
@@ -458,6 +483,7 @@ class BusClient:
         self.session, self.cell = session, cell
         self.clock = clock or Clock()
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)  # notified as a message arrives or a liveliness changes
         self._latest: dict[tuple[str, str], Latest] = {}
         self.received: dict[tuple[str, str], int] = {}  # messages that arrived, by (device, topic)
         self._subscribers: dict[tuple[str, str], Any] = {
@@ -499,6 +525,7 @@ class BusClient:
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         device = str(sample.key_expr).split("/")[2]
         with self._lock:
+            self._arrived.notify_all()  # told once the lock is let go, with _alive changed
             if sample.kind == zenoh.SampleKind.PUT:
                 self._alive.add(device)
                 return
@@ -512,12 +539,8 @@ class BusClient:
             return device in self._alive
 
     def wait_alive(self, device: str, timeout_s: float) -> bool:
-        end = time.monotonic() + timeout_s
-        while not self.alive(device):
-            if time.monotonic() >= end:
-                return False
-            time.sleep(0.005)
-        return True
+        with self._arrived:
+            return self._arrived.wait_for(lambda: device in self._alive, timeout_s)
 
     def on_lost(self, callback: Callable[[str], None]) -> None:
         """Call ``callback(device)`` (on a zenoh thread) when a driver's liveliness disappears."""
@@ -625,15 +648,28 @@ class BusClient:
             if message is not None:
                 self._latest[slot] = Latest(message, self.clock.now())
             self.received[slot] = self.received.get(slot, 0) + 1
+            self._arrived.notify_all()
 
     def _count(self, slot: tuple[str, str]) -> None:
         with self._lock:
             self.received[slot] = self.received.get(slot, 0) + 1
+            self._arrived.notify_all()
 
     def caught_up(self, sent: dict[tuple[str, str], int]) -> bool:
         """Whether as many messages arrived on each (device, topic) as ``sent`` says were published."""
         with self._lock:
             return all(self.received.get(slot, 0) >= count for slot, count in sent.items())
+
+    def wait_delivered(self, sent: dict[tuple[str, str], int], gone: list[str], timeout_s: float) -> bool:
+        """Wait until :meth:`caught_up` with ``sent`` and none of the devices ``gone`` is alive any
+        more, told as each message and liveliness change arrives; False after ``timeout_s``."""
+
+        def delivered() -> bool:
+            caught_up = all(self.received.get(slot, 0) >= count for slot, count in sent.items())
+            return caught_up and not any(device in self._alive for device in gone)
+
+        with self._arrived:
+            return self._arrived.wait_for(delivered, timeout_s)
 
     def close(self) -> None:
         with self._lock:

@@ -22,6 +22,7 @@ from shokunin.runtime.loader import TreeSpec
 from shokunin.scene import DEFAULT_SCENE, check_arm, check_part
 
 DELIVERY_S = 10.0  # wall seconds the lockstep waits for the bus to deliver what the drivers sent
+CLOCK_FAILED = "sim-clock"  # the device a SimClock whose own loop raised records (shokunin.runtime.clock)
 
 
 class Cell:
@@ -92,8 +93,12 @@ class Cell:
 
     def _lose(self, device: str) -> None:
         """``device`` is lost (its liveliness went, or its step raised): whoever waits in
-        :meth:`lost` is told."""
+        :meth:`lost` is told. Once the simulation's clock failed, the drivers that the host
+        withdraws for it are not lost of their own: the run names the clock alone, whenever
+        their liveliness reaches the bus."""
         with self._losses:
+            if CLOCK_FAILED in self.lost_reasons and device not in self.lost_reasons:
+                return
             self.lost_drivers.append(device)
             self._losses.notify_all()
 
@@ -180,16 +185,13 @@ class Cell:
         """In lockstep the run sees, at every instant it wakes at, all that the drivers published
         until then: the clock waits for the bus to deliver it (shokunin.runtime.clock)."""
         end = time.monotonic() + DELIVERY_S
-        while not all(driver.endpoint.heard() for driver in host.drivers) and time.monotonic() < end:
-            time.sleep(0.001)  # the drivers' sessions learn of this client's subscribers
+        for driver in host.drivers:  # until the drivers' sessions learn of this client's subscribers
+            if not driver.endpoint.wait_heard(max(end - time.monotonic(), 0.0)):
+                break
 
         def delivered() -> None:  # after the host's flush
             sent, gone = host.sent(), [d.endpoint.device for d in host.drivers if d.endpoint.withdrawn]
-            end = time.monotonic() + DELIVERY_S
-            while not (bus.caught_up(sent) and not any(bus.alive(device) for device in gone)):
-                if time.monotonic() > end:
-                    return  # lost on the way: the run goes on, no longer in lockstep for it
-                time.sleep(0.0001)
+            bus.wait_delivered(sent, gone, DELIVERY_S)  # False: lost on the way, the run goes on out of lockstep for it
 
         self.clock.settle(delivered)
 
