@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
+from xml.etree import ElementTree
 
 import numpy as np
 from pydantic import AfterValidator, Field, PrivateAttr, ValidationInfo, field_validator, model_validator
@@ -56,7 +57,7 @@ from shokunin.schema import KEY_ERRORS, Schema, check, error_at, fields_of, plac
 from shokunin.skills.geometry.camera import Camera  # the scene's camera: pose world_T_camera, z ahead, x right, y down
 from shokunin.skills.geometry.meshes import sphere_cap_mesh  # a cap's mesh (its collision geometry); tests read it here
 from shokunin.skills.motion.robot import ARMS as ARM_SPECS
-from shokunin.skills.motion.robot import ArmSpec, Placement
+from shokunin.skills.motion.robot import ArmSpec, Placement, locate
 
 pin = lazy.load("pinocchio")
 
@@ -411,7 +412,7 @@ Names = worded(list[Annotated[str, Field(strict=True)]], "expected a list of nam
 class RobotSchema(Schema):
     """The arm, with a Hand-E: one of ``ARMS`` by name, or one of your own by its URDF and SRDF
     (paths from the scene's folder, or ``package://``); a built-in arm takes ``base`` and ``home``
-    too. Checked as :func:`~shokunin.skills.motion.robot.arm_problem` says."""
+    too. Checked as :func:`arm_problem` says."""
 
     arm: worded(Literal[ARMS], f"unknown arm {{got}} (expected one of: {', '.join(ARMS)})") = None
     urdf: worded(Annotated[str, Field(strict=True)], "expected a file's path, got {got}") = None
@@ -428,8 +429,6 @@ class RobotSchema(Schema):
     def an_arm_that_loads(self, info: ValidationInfo) -> RobotSchema:
         """``spec``: the arm as an ArmSpec, its files found and checked, else the error at the
         key that is wrong."""
-        from shokunin.skills.motion.robot import arm_problem, locate
-
         folder = info.context["folder"]
         if self.urdf is None:
             if own := [key for key in OWN_ARM if getattr(self, key) not in (None, ())]:
@@ -595,6 +594,46 @@ def _second_names(doc: Item) -> list[Problem]:
             problems.append(Problem(name.loc, where, f"a second object named {name.value!r}"))
         seen.add(name.value)
     return problems
+
+
+def arm_problem(spec: ArmSpec) -> tuple[str, str] | None:
+    """What is wrong with an arm, as (the spec's field, what), or None: each file there and
+    readable, each mesh its URDF names found (Pinocchio would stop at the first, saying less),
+    the flange a frame of it, the home one position per joint within the limits."""
+    urdf, srdf = locate(spec.urdf, None), locate(spec.srdf, None) if spec.srdf else None
+    if urdf is None:
+        return "urdf", f"URDF not found: {spec.urdf}"
+    try:
+        meshes = [m.get("filename", "") for m in ElementTree.parse(urdf).getroot().iter("mesh")]
+        model = pin.buildModelFromUrdf(str(urdf))
+    except (ElementTree.ParseError, ValueError) as exc:
+        return "urdf", f"{urdf.name} is not a URDF that can be read: {exc}"
+    if missing := [m for m in meshes if locate(m, urdf.parent) is None]:
+        return "urdf", f"{urdf.name} names {len(missing)} mesh file(s) not found: {', '.join(missing[:3])}"
+    if srdf is None:
+        return "srdf", f"SRDF not found: {spec.srdf}" if spec.srdf else "no SRDF given (the pairs that never collide)"
+    try:
+        ElementTree.parse(srdf)
+    except ElementTree.ParseError as exc:
+        return "srdf", f"{srdf.name} is not XML that can be read: {exc}"
+    frames = [frame.name for frame in model.frames]
+    if spec.flange not in frames:
+        return "tcp", f"no frame {spec.flange!r} in {urdf.name}{suggest(spec.flange, frames)}"
+    joints = list(model.names)
+    if unknown := [name for name in spec.locked_joints if name not in joints]:
+        return "locked_joints", f"no joint {unknown[0]!r} in {urdf.name}{suggest(unknown[0], joints)}"
+    locked = [model.getJointId(name) for name in spec.locked_joints]
+    model = pin.buildReducedModel(model, locked, pin.neutral(model))
+    home = np.array(spec.home) if spec.home else pin.neutral(model)
+    if len(home) != model.nq:
+        return "home", f"{len(home)} joint positions for the arm's {model.nq} joints"
+    outside = [i for i, q in enumerate(home) if not model.lowerPositionLimit[i] <= q <= model.upperPositionLimit[i]]
+    if outside:
+        i = outside[0]
+        low, high = model.lowerPositionLimit[i], model.upperPositionLimit[i]
+        where = "the neutral configuration" if not spec.home else "home"
+        return "home", f"{where} puts {model.names[i + 1]} at {home[i]:.4g} rad, outside its {low:.4g}…{high:.4g}"
+    return None
 
 
 MESH_FILES = (".stl", ".ply", ".obj", ".off")  # what Open3D reads as triangle meshes

@@ -15,7 +15,6 @@ import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 
@@ -128,48 +127,6 @@ def locate(filename: str, folder: Path | None) -> Path | None:
     else:
         found = iter([Path(folder or ".") / filename.removeprefix("file://")])
     return next((path.resolve() for path in found if path.is_file()), None)
-
-
-def arm_problem(spec: ArmSpec) -> tuple[str, str] | None:
-    """What is wrong with an arm, as (the spec's field, what), or None: each file there and
-    readable, each mesh its URDF names found (Pinocchio would stop at the first, saying less),
-    the flange a frame of it, the home one position per joint within the limits."""
-    from shokunin.runtime.problems import suggest
-
-    urdf, srdf = locate(spec.urdf, None), locate(spec.srdf, None) if spec.srdf else None
-    if urdf is None:
-        return "urdf", f"URDF not found: {spec.urdf}"
-    try:
-        meshes = [m.get("filename", "") for m in ElementTree.parse(urdf).getroot().iter("mesh")]
-        model = pin.buildModelFromUrdf(str(urdf))
-    except (ElementTree.ParseError, ValueError) as exc:
-        return "urdf", f"{urdf.name} is not a URDF that can be read: {exc}"
-    if missing := [m for m in meshes if locate(m, urdf.parent) is None]:
-        return "urdf", f"{urdf.name} names {len(missing)} mesh file(s) not found: {', '.join(missing[:3])}"
-    if srdf is None:
-        return "srdf", f"SRDF not found: {spec.srdf}" if spec.srdf else "no SRDF given (the pairs that never collide)"
-    try:
-        ElementTree.parse(srdf)
-    except ElementTree.ParseError as exc:
-        return "srdf", f"{srdf.name} is not XML that can be read: {exc}"
-    frames = [frame.name for frame in model.frames]
-    if spec.flange not in frames:
-        return "tcp", f"no frame {spec.flange!r} in {urdf.name}{suggest(spec.flange, frames)}"
-    joints = list(model.names)
-    if unknown := [name for name in spec.locked_joints if name not in joints]:
-        return "locked_joints", f"no joint {unknown[0]!r} in {urdf.name}{suggest(unknown[0], joints)}"
-    locked = [model.getJointId(name) for name in spec.locked_joints]
-    model = pin.buildReducedModel(model, locked, pin.neutral(model))
-    home = np.array(spec.home) if spec.home else pin.neutral(model)
-    if len(home) != model.nq:
-        return "home", f"{len(home)} joint positions for the arm's {model.nq} joints"
-    outside = [i for i, q in enumerate(home) if not model.lowerPositionLimit[i] <= q <= model.upperPositionLimit[i]]
-    if outside:
-        i = outside[0]
-        low, high = model.lowerPositionLimit[i], model.upperPositionLimit[i]
-        where = "the neutral configuration" if not spec.home else "home"
-        return "home", f"{where} puts {model.names[i + 1]} at {home[i]:.4g} rad, outside its {low:.4g}…{high:.4g}"
-    return None
 
 
 class Robot:
