@@ -27,6 +27,7 @@ import numpy as np
 import orjson
 import zenoh
 
+from shokunin.faults import FaultKind
 from shokunin.runtime.clock import Clock
 from shokunin.runtime.errors import DeviceFault, ShokuninError
 from shokunin.security import BusSecurity, check_endpoints
@@ -303,10 +304,10 @@ class DriverEndpoint:
             *fired,
         ]:  # the scene's, at the first request
             self.publish("fault", {"driver": fault.driver, **fault.event()})
-        delays = [f.params["seconds"] for f in plan.of("bus") if f.kind == "delay" and f.active(elapsed)]
+        delays = [f.params["seconds"] for f in plan.of("bus") if f.kind == FaultKind.DELAY and f.active(elapsed)]
         if delays:
             time.sleep(max(delays))
-        return not any(f.kind == "drop" for f in fired)
+        return not any(f.kind == FaultKind.DROP for f in fired)
 
     def _take_lease(self, lease: tuple[str, str] | None) -> None:
         """Let a request of ``lease`` (client id, secret) through, taking the lease when it is free
@@ -459,7 +460,7 @@ class DriverEndpoint:
             self._worker.join(5.0)
 
 
-def _timed_out(reply: zenoh.Reply) -> bool:
+def timed_out(reply: zenoh.Reply) -> bool:
     """Whether an error reply is zenoh's own timeout, which the querier's session, or the peer
     routing the query to the queryable, sends when nobody answered in time (entity 0: a session,
     never a queryable)."""
@@ -611,7 +612,7 @@ class BusClient:
         replies = self.session.get(topic, payload=payload, timeout=timeout_s, attachment=self._attachment)
         answer = None
         for reply in replies:
-            if reply.ok is None and _timed_out(reply):
+            if reply.ok is None and timed_out(reply):
                 break  # no reply: zenoh says the query timed out
             if reply.ok is None:  # a queryable's error reply (shokunin's drivers answer {"ok": false})
                 answer = {"ok": False, "error": f"{where}: {reply.err.payload.to_string()}"}

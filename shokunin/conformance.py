@@ -28,11 +28,11 @@ from pydantic import ValidationError
 from shokunin.bus import (
     MAX_REQUEST_BYTES,
     BusError,
-    _timed_out,
     client_key,
     decode,
     key,
     open_session,
+    timed_out,
 )
 from shokunin.messages import DEVICES, ArmState, CaptureReply, Message, MoveReply, StopReply, TraceReply
 from shokunin.security import BusSecurity
@@ -135,7 +135,7 @@ class Probe:
         attachment = self._attachment if leased else None
         for reply in self.session.get(where, payload=payload, timeout=timeout_s, attachment=attachment):
             if reply.ok is None:
-                return None if _timed_out(reply) else {"unreadable": reply.err.payload.to_string()}
+                return None if timed_out(reply) else {"unreadable": reply.err.payload.to_string()}
             try:
                 if reply.ok.attachment is not None:
                     return {**decode(reply.ok.attachment, where), "data": reply.ok.payload.to_bytes()}

@@ -29,7 +29,6 @@ parameters with their types, ranges and defaults, and whose ``when`` the trigger
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 import threading
@@ -44,6 +43,7 @@ from pydantic_core import ErrorDetails, PydanticCustomError
 from shokunin.runtime.clock import Clock
 from shokunin.runtime.errors import LoadError, Problem
 from shokunin.runtime.loader import read_yaml_file
+from shokunin.runtime.problems import closest
 from shokunin.schema import KEY_ERRORS, Schema, check, place, refused, tagged, worded
 
 Number = worded(Annotated[float, Field(strict=True, ge=0)], "'{name}' must be a number >= 0, got {got}")
@@ -398,7 +398,7 @@ def _message(error: ErrorDetails, entry: Any) -> str:
         if not isinstance(tag, str):
             return f"'driver' and 'kind' are names, got {tag!r}"
         if name == "driver":
-            close = _closest(tag, expected)
+            close = closest(tag, expected)
             return f"unknown driver {tag!r}" + (f" (expected {close})" if close else "")
         return f"unknown kind {tag!r} for {entry['driver']} (expected one of: {', '.join(expected)})"
     if kind == "missing":
@@ -408,13 +408,3 @@ def _message(error: ErrorDetails, entry: Any) -> str:
     if len(loc) == 2:
         return "a fault is a mapping {driver, kind, when, parameters}"
     return error["msg"]
-
-
-def _closest(name: str, options: list[str]) -> str | None:
-    """The option most like ``name`` (a misspelling), preferring one of about its length."""
-
-    def likeness(option: str) -> tuple[float, int]:
-        return difflib.SequenceMatcher(None, name, option).ratio(), -abs(len(option) - len(name))
-
-    best = max(options, key=likeness)
-    return best if likeness(best)[0] >= 0.6 else None

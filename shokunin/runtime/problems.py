@@ -21,9 +21,20 @@ class Problems:
         self.found.append(Problem(loc, path, message))
 
 
+def closest(word: str, options: list[str]) -> str | None:
+    """The option most like ``word`` (a misspelling), preferring one of about its length; None
+    when none is much like it."""
+
+    def likeness(option: str) -> tuple[float, int]:
+        return difflib.SequenceMatcher(None, word, option).ratio(), -abs(len(option) - len(word))
+
+    best = max(options, key=likeness, default=None)
+    return best if best is not None and likeness(best)[0] >= 0.6 else None
+
+
 def suggest(word: str, options: list[str]) -> str:
     """What to say after an unknown ``word``: the closest of ``options``, or all of them."""
-    close = difflib.get_close_matches(word, options, n=1)
+    close = closest(word, options)
     if close:
-        return f" (expected {close[0]})"
+        return f" (expected {close})"
     return f" (expected one of: {', '.join(options)})" if options else ""
