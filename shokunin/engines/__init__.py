@@ -1,0 +1,1 @@
+"""Simulation engines the cell may run on instead of its own kinematic one (issue 41)."""

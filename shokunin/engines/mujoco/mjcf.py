@@ -1,0 +1,403 @@
+"""The simulated cell as a MuJoCo model, built from a scene (:func:`shokunin.scene.load_scene`).
+
+:func:`cell_spec` makes an ``mujoco.MjSpec``: the arm from its URDF (the scene's
+:class:`~shokunin.skills.motion.robot.ArmSpec`: its locked joints fixed, its dropped geometry
+gone, standing at its base) with a position actuator on each joint; the Hand-E on its flange,
+the wrist F/T sensor's site between them, two fingers on slide joints squeezing with
+``GRIP_FORCE``; the scene's objects as static geoms; its pens and a held workpiece as free
+bodies, a placed one as a mocap body; its camera. :func:`cell_model` compiles it and names the
+ids a driver needs (:class:`CellIds`). One model step is one :data:`~shokunin.runtime.clock.STEP_S`.
+
+Frames as in :mod:`shokunin.skills.motion.robot`: the flange (z out of the arm), the tcp between
+the fingertips (tool axis +z, fingers closing along y). SI units: m, kg, N, rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from xml.etree import ElementTree
+
+import mujoco
+import numpy as np
+
+from shokunin import lazy
+from shokunin.runtime.clock import STEP_S
+from shokunin.scene import Part, Pen, Scene, SceneObject
+from shokunin.skills.geometry.camera import Camera
+from shokunin.skills.geometry.meshes import Mesh, shape_mesh
+from shokunin.skills.motion.robot import ArmSpec, HandE, Robot, locate
+
+pin = lazy.load("pinocchio")
+
+GRIP_FORCE = 60.0  # N each finger presses with: the Hand-E's grip force is 20–130 N
+GRIP_STIFFNESS = 2.0e4  # N/m: the fingers' position servo; at the force limit past 3 mm short of its target
+GRIP_CLOSED = -0.005  # m: the closed target of each finger, beyond the centre, so it always presses at GRIP_FORCE
+FINGER_ARMATURE = 1.0  # kg: the Hand-E's motor and screw reflected onto each finger: 2 ms steps stay stable
+FINGER_MASS = 0.05  # kg each
+HAND_MASS = 0.9  # kg: the Hand-E's body (datasheet: 1 kg with fingers)
+# The pads: rubber-like sliding friction, and torsional friction (condim 4) of a pad's contact patch
+# so that a pen pressed hard enough turns in the fingers instead of the grip holding any torque.
+PAD_FRICTION = (1.0, 0.002, 0.0001)  # sliding, torsional (m), rolling (m)
+PAD_CONDIM = 4
+
+SERVO_STIFFNESS = 20.0  # 1/rad: a joint's servo gain, in effort limits per radian (full effort at 50 mrad)
+ARMATURE = 2.0e-3  # s²: a joint's motor inertia, in effort limits per rad/s² (servo bandwidth √(kp/I) = 100 rad/s)
+JOINT_DAMPING = 1.0e-3  # s: a joint's viscous friction, in effort limits per rad/s
+
+PEN_MASS = 0.015  # kg: a marker
+PART_MASS = 0.1  # kg: a scan cell's workpiece (a thin metal plate)
+OBJECT_FRICTION = (0.5, 0.005, 0.0001)  # the table, the objects, the pens, a workpiece
+
+# Who touches whom (contype & conaffinity): the arm's links not each other (the planners keep it
+# clear of itself; adjacent links overlap at their joints), everything else everything.
+ROBOT, STATIC, LOOSE = 1, 2, 4
+COLLIDES = {ROBOT: STATIC | LOOSE, STATIC: ROBOT | LOOSE, LOOSE: ROBOT | STATIC | LOOSE}
+
+HAND, FT_SITE, TCP_SITE = "hande", "ft", "tcp"
+FINGERS = ("hande_finger_left", "hande_finger_right")  # bodies, joints and actuators alike
+CAMERA = "camera"
+NEAR, FAR = 0.02, 10.0  # m: the renderer's clipping planes
+
+
+@dataclass(frozen=True)
+class CellIds:
+    """The ids of what the drivers read and drive in a compiled cell, the arm's in its joint order
+    (Pinocchio's: the URDF's tree order, locked joints left out)."""
+
+    arm_joints: tuple[str, ...]
+    arm_qpos: np.ndarray  # qpos addresses of the arm's joints
+    arm_dofs: np.ndarray  # qvel addresses
+    arm_actuators: np.ndarray
+    finger_qpos: np.ndarray  # left, right: each finger's distance from the centre (m)
+    finger_actuators: np.ndarray
+    hand: int  # body: the Hand-E, its frame the flange's mount (z out of the arm)
+    ft_site: int  # the F/T sensor's site, at the hand's origin
+    force: int  # sensor address (3) of the site's force
+    torque: int  # sensor address (3) of its torque
+    tcp_site: int
+    bodies: dict[str, int]  # the pens' and the workpiece's bodies, by name
+    camera: int  # -1: the scene has none
+
+
+def cell_model(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.MjModel, CellIds]:
+    """The scene's cell compiled, and the ids its drivers need. ``arm``: the scene's by default."""
+    spec, joints = cell_spec(scene, arm)
+    model = spec.compile()
+    model.vis.map.znear, model.vis.map.zfar = NEAR / model.stat.extent, FAR / model.stat.extent  # in its extents
+    return model, _ids(model, scene, joints)
+
+
+def cell_spec(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.MjSpec, tuple[str, ...]]:
+    """The scene's cell as an MjSpec, and the arm's joints in order (module docstring)."""
+    arm = arm.spec if isinstance(arm, Robot) else arm if arm is not None else scene.arm
+    xml, limits = arm_urdf(arm)
+    spec = mujoco.MjSpec.from_string(xml)
+    _options(spec)
+    _stand(spec, arm.base.se3())
+    joints = _servos(spec, limits)
+    hand = _hand(spec, _flange_body(spec, arm), arm.mount.se3(), scene.gripper_opening)
+    for obj in scene.objects:
+        _static(spec, obj)
+    for pen in scene.pens:
+        _pen(spec, pen)
+    if scene.part is not None:
+        _part(spec, scene.part)
+    if scene.camera is not None:
+        tcp = pin.SE3(np.eye(3), np.array([0.0, 0.0, HandE().tcp_offset]))
+        parent, pose = (hand, tcp * scene.camera.pose) if scene.camera_on_tcp else (spec.worldbody, scene.camera.pose)
+        _camera(spec, parent, scene.camera, pose)
+    return spec, joints
+
+
+def arm_urdf(arm: ArmSpec) -> tuple[str, dict[str, tuple[float, float, float]]]:
+    """The arm's URDF as MuJoCo's compiler takes it, and each moving joint's (effort, lower,
+    upper) limits: no visuals nor ROS elements, meshes by absolute path, the locked joints fixed,
+    the dropped links without geometry or mass (the Hand-E replaces them), every link a body."""
+    path = locate(arm.urdf, None)
+    if path is None:
+        raise FileNotFoundError(f"{arm.name}: URDF not found: {arm.urdf}")
+    root = ElementTree.parse(path).getroot()
+    for parent in list(root.iter()):
+        for child in list(parent):
+            if child.tag in ("visual", "gazebo", "transmission"):
+                parent.remove(child)
+    for mesh in root.iter("mesh"):
+        found = locate(mesh.get("filename", ""), path.parent)
+        if found is None:
+            raise FileNotFoundError(f"{path.name}: mesh not found: {mesh.get('filename')}")
+        mesh.set("filename", str(found))
+    limits = {}
+    for joint in root.iter("joint"):
+        if joint.get("name") in arm.locked_joints:
+            joint.set("type", "fixed")  # at its neutral value, 0, as Pinocchio's reduced model
+        if joint.get("type") in ("revolute", "prismatic", "continuous"):
+            limit = joint.find("limit")
+            bounds = limit.attrib if limit is not None else {}
+            unlimited = joint.get("type") == "continuous" or "lower" not in bounds
+            limits[joint.get("name")] = (
+                float(bounds.get("effort", 100.0)),
+                -np.inf if unlimited else float(bounds["lower"]),
+                np.inf if unlimited else float(bounds.get("upper", 0.0)),
+            )
+    for link in root.iter("link"):
+        if link.get("name") in arm.dropped_geometry:
+            for child in [c for c in link if c.tag in ("collision", "inertial")]:
+                link.remove(child)
+    extension = ElementTree.SubElement(root, "mujoco")
+    ElementTree.SubElement(extension, "compiler", fusestatic="false", discardvisual="false", strippath="false")
+    return ElementTree.tostring(root, encoding="unicode"), limits
+
+
+def _options(spec: mujoco.MjSpec) -> None:
+    """One 2 ms step, implicit in the servos' damping; elliptic friction cones with a high
+    impedance ratio, so that a grip holds without creeping."""
+    spec.modelname = "shokunin-cell"
+    spec.option.timestep = STEP_S
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.gravity = [0.0, 0.0, -9.81]
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
+
+
+def _stand(spec: mujoco.MjSpec, base: pin.SE3) -> None:
+    """The arm's links on the world stand at ``base``; all of them collide as the arm, the
+    planners' job being to keep it clear of itself, and none sags (its controller's gravity
+    compensation)."""
+    for body in spec.worldbody.bodies:
+        body.pos, body.quat = _pose(base * _se3(body.pos, body.quat))
+    for body in spec.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0
+    for geom in spec.geoms:
+        _collides(geom, ROBOT)
+
+
+def _servos(spec: mujoco.MjSpec, limits: dict[str, tuple[float, float, float]]) -> tuple[str, ...]:
+    """A position servo on each moving joint, scaled by its effort limit (module constants): what
+    the arm's controller is. Returns the joints in tree order."""
+    names = []
+    for joint in spec.joints:
+        effort, lower, upper = limits[joint.name]
+        joint.armature = ARMATURE * effort
+        joint.damping = [JOINT_DAMPING * effort, 0.0, 0.0]  # linear (MuJoCo 4: polynomial coefficients)
+        joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE if np.isfinite(lower) else mujoco.mjtLimited.mjLIMITED_FALSE
+        if np.isfinite(lower):
+            joint.range = [lower, upper]
+        actuator = spec.add_actuator(name=joint.name, target=joint.name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        kp = SERVO_STIFFNESS * effort
+        actuator.set_to_position(kp=kp, kv=2.0 * np.sqrt(kp * joint.armature))
+        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        actuator.forcerange = [-effort, effort]
+        if np.isfinite(lower):
+            actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            actuator.ctrlrange = [lower, upper]
+        names.append(joint.name)
+    return tuple(names)
+
+
+def _flange_body(spec: mujoco.MjSpec, arm: ArmSpec) -> mujoco.MjsBody:
+    """The body of the URDF frame the gripper mounts on: a link, or a fixed joint's child link."""
+    body = spec.body(arm.flange)
+    if body is None:
+        root = ElementTree.parse(locate(arm.urdf, None)).getroot()
+        child = next((j.find("child") for j in root.iter("joint") if j.get("name") == arm.flange), None)
+        body = spec.body(child.get("link")) if child is not None else None
+    if body is None:
+        raise ValueError(f"{arm.name}: no link or joint {arm.flange!r} to mount the gripper on")
+    return body
+
+
+def _hand(spec: mujoco.MjSpec, flange: mujoco.MjsBody, mount: pin.SE3, opening: float) -> mujoco.MjsBody:
+    """The Hand-E at ``mount`` on the flange (:class:`~shokunin.skills.motion.robot.HandE`'s
+    boxes): the F/T sensor's site at its origin, between the arm and it; two fingers on slide
+    joints, coupled as the real one's are, each its distance from the centre, ``opening`` / 2 at
+    the start; the tcp's site between the fingertips."""
+    gripper = HandE()
+    bx, by, bz = gripper.body
+    fx, fy, fz = gripper.finger
+    hand = flange.add_body(name=HAND, gravcomp=1.0)
+    hand.pos, hand.quat = _pose(mount)
+    hand.add_site(name=FT_SITE, size=[0.01, 0.0, 0.0])
+    hand.add_site(name=TCP_SITE, pos=[0.0, 0.0, gripper.tcp_offset], size=[0.005, 0.0, 0.0])
+    _collides(
+        hand.add_geom(
+            name=HAND, type=mujoco.mjtGeom.mjGEOM_BOX, size=[bx / 2, by / 2, bz / 2], pos=[0, 0, bz / 2], mass=HAND_MASS
+        ),
+        ROBOT,
+    )
+    half = min(max(opening, 0.0), gripper.max_opening) / 2
+    for name, side in zip(FINGERS, (1.0, -1.0)):
+        finger = hand.add_body(name=name, pos=[0.0, side * half, bz + fz / 2], gravcomp=1.0)
+        finger.add_joint(
+            name=name,
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=[0.0, side, 0.0],
+            ref=half,
+            range=[0.0, gripper.max_opening / 2],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            armature=FINGER_ARMATURE,
+            damping=[10.0, 0.0, 0.0],
+        )
+        pad = finger.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[fx / 2, fy / 2, fz / 2],
+            pos=[0.0, side * fy / 2, 0.0],
+            mass=FINGER_MASS,
+            friction=list(PAD_FRICTION),
+            condim=PAD_CONDIM,
+            priority=1,  # its friction and condim, not the max of both
+        )
+        _collides(pad, ROBOT)
+        actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        actuator.set_to_position(kp=GRIP_STIFFNESS, kv=2.0 * np.sqrt(GRIP_STIFFNESS * FINGER_ARMATURE))
+        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        actuator.forcerange = [-GRIP_FORCE, GRIP_FORCE]
+        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        actuator.ctrlrange = [GRIP_CLOSED, gripper.max_opening / 2]
+    spec.add_equality(
+        type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGERS[0], name2=FINGERS[1], objtype=mujoco.mjtObj.mjOBJ_JOINT
+    )
+    spec.add_sensor(
+        name="ft_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=FT_SITE
+    )
+    spec.add_sensor(
+        name="ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=FT_SITE
+    )
+    return hand
+
+
+def _static(spec: mujoco.MjSpec, obj: SceneObject) -> None:
+    """A scene object where the scene puts it, fixed to the world: a primitive where MuJoCo has
+    one (the same centre and axes as :func:`~shokunin.skills.geometry.meshes.shape_mesh`'s),
+    else the shape's mesh (MuJoCo collides with its convex hull, and draws the mesh)."""
+    geom = spec.worldbody.add_geom(name=obj.name, friction=list(OBJECT_FRICTION))
+    geom.pos, geom.quat = _pose(obj.pose)
+    _shape(spec, geom, obj.name, obj.shape)
+    _collides(geom, STATIC)
+
+
+def _shape(spec: mujoco.MjSpec, geom: mujoco.MjsGeom, name: str, shape) -> None:
+    size = shape.size
+    if shape.kind == "box":
+        geom.type, geom.size = mujoco.mjtGeom.mjGEOM_BOX, [size["x"] / 2, size["y"] / 2, size["z"] / 2]
+    elif shape.kind == "cylinder":
+        geom.type, geom.size = mujoco.mjtGeom.mjGEOM_CYLINDER, [size["radius"], size["length"] / 2, 0.0]
+    elif shape.kind == "sphere":
+        geom.type, geom.size = mujoco.mjtGeom.mjGEOM_SPHERE, [size["radius"], 0.0, 0.0]
+    else:
+        _mesh_geom(spec, geom, name, shape_mesh(shape))
+
+
+def _mesh_geom(spec: mujoco.MjSpec, geom: mujoco.MjsGeom, name: str, mesh: Mesh) -> None:
+    vertices, triangles = mesh
+    spec.add_mesh(name=name, uservert=np.asarray(vertices, float).ravel(), userface=np.asarray(triangles).ravel())
+    geom.type, geom.meshname = mujoco.mjtGeom.mjGEOM_MESH, name
+
+
+def _pen(spec: mujoco.MjSpec, pen: Pen) -> None:
+    """A pen, free where the scene lays it: its body a cylinder, its tip a cone (a mesh: its hull
+    is the cone), PEN_MASS between them by volume; the body's frame is the pen's (tip at the
+    origin, +z along the body)."""
+    body = spec.worldbody.add_body(name=pen.name)
+    body.pos, body.quat = _pose(pen.pose)
+    body.add_freejoint(name=pen.name)
+    shaft = pen.length - pen.tip_length
+    tip_share = (pen.tip_length / 3) / (pen.tip_length / 3 + shaft)
+    cylinder = body.add_geom(
+        name=pen.name,
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[pen.radius, shaft / 2, 0.0],
+        pos=[0.0, 0.0, pen.tip_length + shaft / 2],
+        mass=PEN_MASS * (1 - tip_share),
+        friction=list(OBJECT_FRICTION),
+    )
+    _collides(cylinder, LOOSE)
+    if pen.tip_length > 0:
+        angles = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
+        rim = np.column_stack([pen.radius * np.cos(angles), pen.radius * np.sin(angles), np.full(24, pen.tip_length)])
+        cone = f"{pen.name}_tip"
+        spec.add_mesh(name=cone, uservert=np.vstack([[0.0, 0.0, 0.0], rim]).ravel())  # no faces: its hull
+        tip = body.add_geom(
+            name=cone,
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=cone,
+            mass=PEN_MASS * tip_share,
+            friction=list(OBJECT_FRICTION),
+        )
+        _collides(tip, LOOSE)
+
+
+def _part(spec: mujoco.MjSpec, part: Part) -> None:
+    """A scan cell's workpiece, its centre at ``at``: free when handed over (its pose in the hand
+    is the driver's to set), a mocap body when placed (it stands still where it is put). MuJoCo
+    collides with the convex hull of its mesh, and draws the mesh."""
+    from shokunin.skills.geometry.meshes import as_mesh
+    from shokunin.skills.scan import plates
+
+    body = spec.worldbody.add_body(name=part.name, pos=list(part.at), mocap=not part.held)
+    if part.held:
+        body.add_freejoint(name=part.name)
+    geom = body.add_geom(name=part.name, mass=PART_MASS, friction=list(OBJECT_FRICTION))
+    _mesh_geom(spec, geom, part.name, as_mesh(plates.part(part.part, part.scale).mesh))
+    _collides(geom, LOOSE)
+
+
+def _camera(spec: mujoco.MjSpec, parent: mujoco.MjsBody, camera: Camera, pose: pin.SE3) -> None:
+    """The scene's camera at ``pose`` in ``parent``: MuJoCo's camera looks along its -z, y up,
+    the scene's along z, y down (a half turn about x between them); its intrinsics in pixels."""
+    view = parent.add_camera(name=CAMERA)
+    view.pos, view.quat = _pose(pose * pin.SE3(np.diag([1.0, -1.0, -1.0]), np.zeros(3)))
+    view.resolution = [camera.width, camera.height]
+    view.fovy = float(np.degrees(2 * np.arctan(camera.height / 2 / camera.fy)))
+    if not (
+        np.isclose(camera.fx, camera.fy)
+        and np.isclose(camera.cx, camera.width / 2)
+        and np.isclose(camera.cy, camera.height / 2)
+    ):
+        view.sensor_size = [camera.width, camera.height]  # in pixels: the focal length and principal point too
+        view.focal_pixel = [camera.fx, camera.fy]
+        view.principal_pixel = [camera.cx - camera.width / 2, camera.cy - camera.height / 2]
+    spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, camera.width)
+    spec.visual.global_.offheight = max(spec.visual.global_.offheight, camera.height)
+
+
+def _collides(geom: mujoco.MjsGeom, kind: int) -> None:
+    geom.contype, geom.conaffinity = kind, COLLIDES[kind]
+
+
+def _ids(model: mujoco.MjModel, scene: Scene, joints: tuple[str, ...]) -> CellIds:
+    def ids(kind, names):
+        return np.array([mujoco.mj_name2id(model, kind, name) for name in names], dtype=int)
+
+    arm = ids(mujoco.mjtObj.mjOBJ_JOINT, joints)
+    fingers = ids(mujoco.mjtObj.mjOBJ_JOINT, FINGERS)
+    force, torque = ids(mujoco.mjtObj.mjOBJ_SENSOR, ("ft_force", "ft_torque"))
+    loose = [pen.name for pen in scene.pens] + ([scene.part.name] if scene.part is not None else [])
+    return CellIds(
+        arm_joints=joints,
+        arm_qpos=model.jnt_qposadr[arm],
+        arm_dofs=model.jnt_dofadr[arm],
+        arm_actuators=ids(mujoco.mjtObj.mjOBJ_ACTUATOR, joints),
+        finger_qpos=model.jnt_qposadr[fingers],
+        finger_actuators=ids(mujoco.mjtObj.mjOBJ_ACTUATOR, FINGERS),
+        hand=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, HAND),
+        ft_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, FT_SITE),
+        force=int(model.sensor_adr[force]),
+        torque=int(model.sensor_adr[torque]),
+        tcp_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, TCP_SITE),
+        bodies={name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in loose},
+        camera=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA),
+    )
+
+
+def _se3(pos, quat) -> pin.SE3:
+    """MuJoCo's position and quaternion (w, x, y, z) as a pose."""
+    w, x, y, z = quat
+    return pin.SE3(pin.Quaternion(w, x, y, z).normalized().matrix(), np.array(pos, dtype=float))
+
+
+def _pose(pose: pin.SE3) -> tuple[list[float], list[float]]:
+    """A pose as MuJoCo's position and quaternion (w, x, y, z)."""
+    q = pin.Quaternion(pose.rotation)
+    return list(pose.translation), [q.w, q.x, q.y, q.z]
