@@ -33,11 +33,12 @@ GRIP_FORCE = 60.0  # N each finger presses with: the Hand-E's grip force is 20â€
 GRIP_STIFFNESS = 2.0e4  # N/m: the fingers' position servo; at the force limit past 3 mm short of its target
 GRIP_CLOSED = -0.005  # m: the closed target of each finger, beyond the centre, so it always presses at GRIP_FORCE
 FINGER_ARMATURE = 1.0  # kg: the Hand-E's motor and screw reflected onto each finger: 2 ms steps stay stable
+FINGER_SPEED = 0.15  # m/s: the Hand-E's closing speed, the fingers' damping at full force (a gentle impact)
 FINGER_MASS = 0.05  # kg each
 HAND_MASS = 0.9  # kg: the Hand-E's body (datasheet: 1 kg with fingers)
 # The pads: rubber-like sliding friction, and torsional friction (condim 4) of a pad's contact patch
 # so that a pen pressed hard enough turns in the fingers instead of the grip holding any torque.
-PAD_FRICTION = (1.0, 0.002, 0.0001)  # sliding, torsional (m), rolling (m)
+PAD_FRICTION = (1.0, 0.005, 0.0001)  # sliding, torsional (m), rolling (m)
 PAD_CONDIM = 4
 
 SERVO_STIFFNESS = 20.0  # 1/rad: a joint's servo gain, in effort limits per radian (full effort at 50 mrad)
@@ -48,11 +49,19 @@ PEN_MASS = 0.015  # kg: a marker
 PART_MASS = 0.1  # kg: a scan cell's workpiece (a thin metal plate)
 OBJECT_FRICTION = (0.5, 0.005, 0.0001)  # the table, the objects, the pens, a workpiece
 
+# Every contact stiff: the shortest time constant 2 ms steps resolve, no rebound, and an impedance near 1,
+# so that a light pen pressed by a heavy arm meets a hard table (a soft contact's force scales with the
+# lighter body's mass: a 15 g pen pressed at 30 N would sink 40 mm into the default one) and a pen
+# squeezed at GRIP_FORCE sinks 0.3 mm into each pad.
+SOLREF = (0.004, 1.0)  # s, damping ratio
+SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+
 # Who touches whom (contype & conaffinity): the arm's links not each other (the planners keep it
 # clear of itself; adjacent links overlap at their joints), everything else everything.
 ROBOT, STATIC, LOOSE = 1, 2, 4
 COLLIDES = {ROBOT: STATIC | LOOSE, STATIC: ROBOT | LOOSE, LOOSE: ROBOT | STATIC | LOOSE}
 
+NOSLIP = 5  # iterations of the no-slip solver: without it a soft contact creeps under any load
 HAND, FT_SITE, TCP_SITE = "hande", "ft", "tcp"
 FINGERS = ("hande_finger_left", "hande_finger_right")  # bodies, joints and actuators alike
 CAMERA = "camera"
@@ -84,7 +93,23 @@ def cell_model(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco
     spec, joints = cell_spec(scene, arm)
     model = spec.compile()
     model.vis.map.znear, model.vis.map.zfar = NEAR / model.stat.extent, FAR / model.stat.extent  # in its extents
-    return model, _ids(model, scene, joints)
+    ids = _ids(model, scene, joints)
+    arm = arm.spec if isinstance(arm, Robot) else arm if arm is not None else scene.arm
+    _damp(model, ids, np.array(arm.home) if arm.home else None)
+    return model, ids
+
+
+def _damp(model: mujoco.MjModel, ids: CellIds, home: np.ndarray | None) -> None:
+    """Each joint's servo critically damped for the arm's inertia about it at ``home`` (the
+    neutral configuration if None), the motor's included: settled, not ringing, after a step."""
+    data = mujoco.MjData(model)
+    if home is not None:
+        data.qpos[ids.arm_qpos] = home
+    mujoco.mj_forward(model, data)
+    inertia = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, inertia)
+    kp = model.actuator_gainprm[ids.arm_actuators, 0]
+    model.actuator_biasprm[ids.arm_actuators, 2] = -2.0 * np.sqrt(kp * np.diag(inertia)[ids.arm_dofs])
 
 
 def cell_spec(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.MjSpec, tuple[str, ...]]:
@@ -157,6 +182,7 @@ def _options(spec: mujoco.MjSpec) -> None:
     spec.option.gravity = [0.0, 0.0, -9.81]
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0
+    spec.option.noslip_iterations = NOSLIP
 
 
 def _stand(spec: mujoco.MjSpec, base: pin.SE3) -> None:
@@ -180,12 +206,13 @@ def _servos(spec: mujoco.MjSpec, limits: dict[str, tuple[float, float, float]]) 
         effort, lower, upper = limits[joint.name]
         joint.armature = ARMATURE * effort
         joint.damping = [JOINT_DAMPING * effort, 0.0, 0.0]  # linear (MuJoCo 4: polynomial coefficients)
+        joint.frictionloss = 0.0  # the URDF's dry friction is the controller's to overcome, not the servo's error
         joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE if np.isfinite(lower) else mujoco.mjtLimited.mjLIMITED_FALSE
         if np.isfinite(lower):
             joint.range = [lower, upper]
         actuator = spec.add_actuator(name=joint.name, target=joint.name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         kp = SERVO_STIFFNESS * effort
-        actuator.set_to_position(kp=kp, kv=2.0 * np.sqrt(kp * joint.armature))
+        actuator.set_to_position(kp=kp, kv=2.0 * np.sqrt(kp * joint.armature))  # the arm's inertia added: _damp
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         actuator.forcerange = [-effort, effort]
         if np.isfinite(lower):
@@ -236,7 +263,7 @@ def _hand(spec: mujoco.MjSpec, flange: mujoco.MjsBody, mount: pin.SE3, opening: 
             range=[0.0, gripper.max_opening / 2],
             limited=mujoco.mjtLimited.mjLIMITED_TRUE,
             armature=FINGER_ARMATURE,
-            damping=[10.0, 0.0, 0.0],
+            damping=[GRIP_FORCE / FINGER_SPEED, 0.0, 0.0],
         )
         pad = finger.add_geom(
             name=name,
@@ -250,7 +277,7 @@ def _hand(spec: mujoco.MjSpec, flange: mujoco.MjsBody, mount: pin.SE3, opening: 
         )
         _collides(pad, ROBOT)
         actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        actuator.set_to_position(kp=GRIP_STIFFNESS, kv=2.0 * np.sqrt(GRIP_STIFFNESS * FINGER_ARMATURE))
+        actuator.set_to_position(kp=GRIP_STIFFNESS)  # damped by the joint: FINGER_SPEED
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         actuator.forcerange = [-GRIP_FORCE, GRIP_FORCE]
         actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -363,7 +390,9 @@ def _camera(spec: mujoco.MjSpec, parent: mujoco.MjsBody, camera: Camera, pose: p
 
 
 def _collides(geom: mujoco.MjsGeom, kind: int) -> None:
+    """Whom the geom touches (``kind``: ROBOT, STATIC or LOOSE), stiffly (SOLREF, SOLIMP)."""
     geom.contype, geom.conaffinity = kind, COLLIDES[kind]
+    geom.solref, geom.solimp = list(SOLREF), list(SOLIMP)
 
 
 def _ids(model: mujoco.MjModel, scene: Scene, joints: tuple[str, ...]) -> CellIds:

@@ -1,0 +1,187 @@
+"""The simulated cell's physics in MuJoCo: one :class:`MujocoCell` holds the model and its state,
+steps it (one ``mj_step`` per :data:`~shokunin.runtime.clock.STEP_S`), drives the arm's servos
+and the gripper, and reads what the drivers report: the arm's joints, the fingers' width, the
+wrist's wrench, where the pens and the workpiece are, and what the camera sees.
+
+Poses are ``pin.SE3`` in the world; the wrench is in the flange frame (z out of the arm), about
+the sensor's origin. SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from shokunin import lazy
+from shokunin.engines.mujoco.mjcf import GRIP_CLOSED, cell_model
+from shokunin.scene import Scene
+from shokunin.skills.geometry.camera import Camera
+from shokunin.skills.motion.robot import ArmSpec, Robot
+
+pin = lazy.load("pinocchio")
+
+
+@dataclass(frozen=True, eq=False)
+class View:
+    """What the camera sees, one entry per pixel, row by row (v · width + u) as the native
+    camera's rays (:meth:`~shokunin.skills.geometry.camera.Camera.rays`): the depth along the
+    optical axis (m, NaN where nothing is hit), the hit point (world; NaN), the geom hit (-1:
+    none): what a material model (:class:`~shokunin.skills.geometry.scanner.Material`) needs."""
+
+    camera: Camera  # where it was, world_T_camera (z ahead, y down)
+    depth: np.ndarray  # (height, width)
+    points: np.ndarray  # (height · width, 3)
+    geoms: np.ndarray  # (height · width,)
+
+
+class MujocoCell:
+    """The scene's cell in MuJoCo (:func:`~shokunin.engines.mujoco.mjcf.cell_model`), at the arm's
+    home with the gripper open as the scene says."""
+
+    def __init__(self, scene: Scene, arm: ArmSpec | Robot | None = None):
+        self.scene = scene
+        self.model, self.ids = cell_model(scene, arm)
+        self.data = mujoco.MjData(self.model)
+        self.open_width = scene.gripper_opening
+        self._renderers: dict[str, mujoco.Renderer] = {}
+        spec = arm.spec if isinstance(arm, Robot) else arm if arm is not None else scene.arm
+        home = np.array(spec.home) if spec.home else self.data.qpos[self.ids.arm_qpos].copy()
+        self.reset(home)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def step(self) -> None:
+        """One step of simulated time: STEP_S."""
+        mujoco.mj_step(self.model, self.data)
+
+    def reset(self, q: np.ndarray) -> None:
+        """The arm at ``q`` at rest, its servos holding it there (e.g. to hand a plate over at the
+        start): no time passes; the rest of the cell stays as it is."""
+        ids = self.ids
+        self.data.qpos[ids.arm_qpos] = q
+        self.data.qvel[ids.arm_dofs] = 0.0
+        self.data.ctrl[ids.arm_actuators] = q
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_arm_target(self, q: np.ndarray) -> None:
+        """The servos' setpoints (rad): the arm goes there as its dynamics let it."""
+        self.data.ctrl[self.ids.arm_actuators] = q
+
+    def arm_q(self) -> np.ndarray:
+        return self.data.qpos[self.ids.arm_qpos].copy()
+
+    def arm_qd(self) -> np.ndarray:
+        return self.data.qvel[self.ids.arm_dofs].copy()
+
+    def set_grip(self, closed: bool) -> None:
+        """Close the fingers (each presses with GRIP_FORCE on what is between them) or open them to
+        the scene's opening."""
+        self.data.ctrl[self.ids.finger_actuators] = GRIP_CLOSED if closed else self.open_width / 2
+
+    def finger_width(self) -> float:
+        """The distance between the pads (m)."""
+        return float(self.data.qpos[self.ids.finger_qpos].sum())
+
+    def tcp_pose(self) -> pin.SE3:
+        site = self.ids.tcp_site
+        return pin.SE3(self.data.site_xmat[site].reshape(3, 3).copy(), self.data.site_xpos[site].copy())
+
+    def flange_pose(self) -> pin.SE3:
+        return self._body(self.ids.hand)
+
+    def wrench(self, tared: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Force (N) and torque (N·m) that the gripper, with what it holds and touches, exerts on
+        the sensor, in the flange frame about its origin: the native F/T sensor's convention (a
+        tip pressed on the table reads along the table's normal). MuJoCo's sensors give the
+        opposite, the force on the child (the hand) from the parent. ``tared``: less the weight of
+        the Hand-E and its fingers where they hang now, as a sensor zeroed with its gripper on;
+        a held pen's weight then reads m·g down."""
+        ids, data = self.ids, self.data
+        force = -data.sensordata[ids.force : ids.force + 3].copy()
+        torque = -data.sensordata[ids.torque : ids.torque + 3].copy()
+        if tared:
+            rotation = data.site_xmat[ids.ft_site].reshape(3, 3)
+            mass = self.model.body_subtreemass[ids.hand]
+            weight = rotation.T @ (mass * self.model.opt.gravity)
+            lever = rotation.T @ (data.subtree_com[ids.hand] - data.site_xpos[ids.ft_site])
+            force -= weight
+            torque -= np.cross(lever, weight)
+        return force, torque
+
+    def body_pose(self, name: str) -> pin.SE3:
+        """Where a pen or the workpiece is: its frame in the world."""
+        return self._body(self.ids.bodies[name])
+
+    def set_body_pose(self, name: str, pose: pin.SE3) -> None:
+        """Put a pen or the workpiece at ``pose``, at rest (a handover: in the hand at the start)."""
+        body = self.ids.bodies[name]
+        q = pin.Quaternion(pose.rotation)
+        mocap = self.model.body_mocapid[body]
+        if mocap >= 0:
+            self.data.mocap_pos[mocap], self.data.mocap_quat[mocap] = pose.translation, [q.w, q.x, q.y, q.z]
+        else:
+            joint = self.model.body_jntadr[body]
+            address, dof = self.model.jnt_qposadr[joint], self.model.jnt_dofadr[joint]
+            self.data.qpos[address : address + 7] = [*pose.translation, q.w, q.x, q.y, q.z]
+            self.data.qvel[dof : dof + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def in_hand(self, name: str) -> pin.SE3:
+        """tcp_T_object of a pen or the workpiece: how it sits in the hand."""
+        return self.tcp_pose().actInv(self.body_pose(name))
+
+    def _body(self, body: int) -> pin.SE3:
+        return pin.SE3(self.data.xmat[body].reshape(3, 3).copy(), self.data.xpos[body].copy())
+
+    # The camera -----------------------------------------------------------------------------
+
+    def camera(self) -> Camera:
+        """The scene's camera where it is now (on the hand, it moves with it)."""
+        view = self.ids.camera
+        rotation = self.data.cam_xmat[view].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])  # back to z ahead, y down
+        return self.scene.camera.at(pin.SE3(rotation, self.data.cam_xpos[view].copy()))
+
+    def depth(self) -> np.ndarray:
+        """The depth image (height × width, m along the optical axis; NaN: nothing within FAR)."""
+        renderer = self._renderer("depth")
+        renderer.update_scene(self.data, camera=self.ids.camera)
+        depth = renderer.render().astype(np.float64)
+        depth[depth >= self.model.vis.map.zfar * self.model.stat.extent * 0.999] = np.nan
+        return depth
+
+    def segmentation(self) -> np.ndarray:
+        """The geom seen at each pixel (height × width; -1: none)."""
+        renderer = self._renderer("segmentation")
+        renderer.update_scene(self.data, camera=self.ids.camera)
+        ids, kinds = np.moveaxis(renderer.render(), -1, 0)
+        return np.where(kinds == mujoco.mjtObj.mjOBJ_GEOM, ids, -1).astype(np.int64)
+
+    def view(self) -> View:
+        """Depth, hit points and geoms of every pixel: the camera's image as its driver needs it."""
+        camera = self.camera()
+        depth, geoms = self.depth(), self.segmentation().ravel()
+        rays = camera.rays(unit=False)  # directions of unit depth through the pixels' centres
+        points = rays[:, :3] + rays[:, 3:] * depth.reshape(-1, 1)
+        geoms[np.isnan(depth.ravel())] = -1
+        return View(camera, depth, points, geoms)
+
+    def _renderer(self, kind: str) -> mujoco.Renderer:
+        """One offscreen renderer per kind, at the camera's resolution (made on first use)."""
+        if kind not in self._renderers:
+            camera = self.scene.camera
+            renderer = mujoco.Renderer(self.model, int(camera.height), int(camera.width))
+            if kind == "depth":
+                renderer.enable_depth_rendering()
+            else:
+                renderer.enable_segmentation_rendering()
+            self._renderers[kind] = renderer
+        return self._renderers[kind]
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
