@@ -6,10 +6,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from shokunin.drivers.world import TrueMeshes, TrueWorld
 from shokunin.engines.mujoco.mjcf import CAMERA, PEN_MASS, cell_model
 from shokunin.engines.mujoco.physics import MujocoCell
 from shokunin.runtime.clock import STEP_S
 from shokunin.scene import SCENES, Pen, load_scene
+from shokunin.skills.geometry.raycast import raycast
 from shokunin.skills.motion.robot import Robot
 
 SHIPPED = sorted(path.stem for path in SCENES.glob("*.yaml"))
@@ -184,3 +186,34 @@ def test_a_hard_press_turns_the_pen_in_the_fingers(draw_scene):
     cell, pen = held_pen(draw_scene, TILT)
     turned = press(cell, pen, 45.0)
     assert np.degrees(turned) < -3.0  # its tip pushed up: it turns flatter
+
+
+# The camera -----------------------------------------------------------------------------------
+
+
+def test_the_depth_render_is_the_native_ray_cast(draw_scene):
+    """The scene's camera in MuJoCo sees what the native camera's ray cast (TrueMeshes) does, at
+    its resolution: the same depth within a few mm and the same object on nearly every pixel
+    (edges, the cylinder's facets and the pens' tips drawn at another tessellation differ)."""
+    cell, robot = MujocoCell(draw_scene), Robot(draw_scene.arm)
+    meshes, _ = TrueMeshes(TrueWorld(draw_scene), robot).at(cell.arm_q())
+    camera = draw_scene.camera
+    hits = raycast(meshes, camera, unit=False)  # t: the depth along the optical axis
+    native = np.full(camera.width * camera.height, np.nan)
+    native[hits.pixels] = hits.t
+    view = cell.view()
+    assert view.depth.shape == (camera.height, camera.width)
+    assert np.allclose(view.camera.pose.homogeneous, camera.pose.homogeneous, atol=1e-9)
+    depth = view.depth.ravel()
+    both = np.isfinite(native) & np.isfinite(depth)
+    assert both.sum() > 0.95 * len(native)
+    error = np.abs(depth[both] - native[both])
+    assert np.median(error) < 1e-4 and np.percentile(error, 99) < 0.003
+    assert np.mean(error < 0.005) > 0.995
+    points = np.linalg.norm(view.points[hits.pixels] - hits.points, axis=1)  # the hit points, as the depths
+    assert np.median(points) < 1e-4 and np.percentile(points, 99) < 0.003
+    names = [g.name for g in robot.geometry.geometryObjects] + [o.name for o in draw_scene.objects]
+    names += [pen.name for pen in draw_scene.pens]
+    seen = [mujoco.mj_id2name(cell.model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in view.geoms[hits.pixels]]
+    same = [names[mesh] == name or name == f"{names[mesh]}_tip" for mesh, name in zip(hits.mesh, seen)]
+    assert np.mean(same) > 0.995

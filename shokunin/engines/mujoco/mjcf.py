@@ -194,8 +194,10 @@ def _stand(spec: mujoco.MjSpec, base: pin.SE3) -> None:
     for body in spec.bodies:
         if body.name != "world":
             body.gravcomp = 1.0
-    for geom in spec.geoms:
-        _collides(geom, ROBOT)
+    for body in spec.bodies:
+        for k, geom in enumerate(body.geoms):
+            geom.name = geom.name or f"{body.name}_{k}"  # as Pinocchio names a link's geometry
+            _collides(geom, ROBOT)
 
 
 def _servos(spec: mujoco.MjSpec, limits: dict[str, tuple[float, float, float]]) -> tuple[str, ...]:
