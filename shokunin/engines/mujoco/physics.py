@@ -158,7 +158,7 @@ class MujocoCell:
         renderer = self._renderer("segmentation")
         renderer.update_scene(self.data, camera=self.ids.camera)
         ids, kinds = np.moveaxis(renderer.render(), -1, 0)
-        return np.where(kinds == mujoco.mjtObj.mjOBJ_GEOM, ids, -1).astype(np.int64)
+        return np.where(kinds == int(mujoco.mjtObj.mjOBJ_GEOM), ids, -1).astype(np.int64)  # an int: numpy compares fast
 
     def view(self) -> View:
         """Depth, hit points and geoms of every pixel: the camera's image as its driver needs it."""
