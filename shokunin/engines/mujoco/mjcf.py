@@ -37,7 +37,10 @@ FINGER_SPEED = 0.15  # m/s: the Hand-E's closing speed, the fingers' damping at 
 FINGER_MASS = 0.05  # kg each
 HAND_MASS = 0.9  # kg: the Hand-E's body (datasheet: 1 kg with fingers)
 # The pads: rubber-like sliding friction, and torsional friction (condim 4) of a pad's contact patch
-# so that a pen pressed hard enough turns in the fingers instead of the grip holding any torque.
+# so that a pen pressed hard enough turns in the fingers instead of the grip holding any torque. Measured
+# at GRIP_FORCE: the grip holds 1.3–1.9 N·m about the pads' axis (a tip 63 mm off it holds a 20 N press and
+# turns at 30 N): 0.6 N·m torsional (2 × 0.005 m × 60 N), the rest the two contacts MuJoCo puts on each
+# pad across the finger's 20 mm width (the native in_hand_slip fault's grip torque is 0.6 N·m).
 PAD_FRICTION = (1.0, 0.005, 0.0001)  # sliding, torsional (m), rolling (m)
 PAD_CONDIM = 4
 
@@ -384,7 +387,7 @@ def _camera(spec: mujoco.MjSpec, parent: mujoco.MjsBody, camera: Camera, pose: p
         and np.isclose(camera.cx, camera.width / 2)
         and np.isclose(camera.cy, camera.height / 2)
     ):
-        view.sensor_size = [camera.width, camera.height]  # in pixels: the focal length and principal point too
+        view.sensor_size = [camera.width, camera.height]  # in pixels as the rest (not yet checked against the ray cast)
         view.focal_pixel = [camera.fx, camera.fy]
         view.principal_pixel = [camera.cx - camera.width / 2, camera.cy - camera.height / 2]
     spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, camera.width)
