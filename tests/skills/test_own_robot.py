@@ -1,15 +1,18 @@
 """A robot of your own: a scene names an arm by its URDF and SRDF (here the Unitree Z1 from
 example-robot-data, whose last link has its tool axis along x), and every file or figure that is
-missing or wrong is a load error naming it."""
+missing or wrong is a load error naming it; the draw shows it the pen where it reaches."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from shokunin.actions.draw.common import planner_world
 from shokunin.cli import main
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import SCENES, collision_world, load_scene
+from shokunin.skills.draw import drawing
+from shokunin.skills.motion.grasps import pen_grasps
 from shokunin.skills.motion.robot import Robot, data_root
 
 Z1 = data_root() / "example-robot-data" / "robots" / "z1_description"
@@ -97,3 +100,25 @@ def test_an_arm_of_your_own_needs_an_srdf_and_validate_exits_2_naming_it(tmp_pat
     tree.write_text(f"tree: t\nparams:\n  scene: {path}\nroot:\n  AlwaysSuccess: {{}}\n")
     assert main(["validate", str(tree)]) == 2
     assert "robot.srdf: no SRDF given" in capsys.readouterr().out
+
+
+def test_the_z1_is_shown_the_pen_where_it_reaches_though_not_at_the_first_view(tmp_path):
+    """The Z1's wrist (±87°, the Hand-E 0.31 m past it) cannot hold the pen from behind at the
+    camera's first view; the draw takes the first view it reaches, the hand beside the pen."""
+    scene = load_scene(z1_scene(tmp_path))
+    robot = Robot(scene.arm, opening=scene.gripper_opening)
+    pen = scene.pens[0]
+    grasps = pen_grasps(pen.length, 2 * pen.radius)
+    world = planner_world(scene, robot, pen.name, grasps[0].object_T_tcp.inverse(), touching=True)
+    needed = {"z+0mm_a+0", "z-20mm_a+0"}
+    shown, views = drawing.show_grasps(
+        robot, world, grasps, scene.camera.pose, pen.length, robot.home, pen.name, needed
+    )
+    assert set(views) == needed and min(views.values()) > 0, views
+    shows = drawing.show_poses(scene.camera.pose, pen.length)
+    for plan in shown.plans:
+        (q,) = plan.configurations
+        show = shows[views[plan.grasp.name]]
+        assert not drawing.hides_pen(show, plan.grasp, scene.camera.pose.translation, pen.length)
+        assert robot.within_limits(q) and world.collision(q) is None
+        assert np.allclose(robot.fk(q).homogeneous, (show * plan.grasp.object_T_tcp).homogeneous, atol=1e-3)

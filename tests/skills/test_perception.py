@@ -7,7 +7,7 @@ import pytest
 
 from shokunin.scene import load_scene
 from shokunin.skills.draw import perception
-from shokunin.skills.draw.drawing import estimation_pose
+from shokunin.skills.draw.drawing import show_poses
 from shokunin.skills.geometry.meshes import RobotMeshes, pen_mesh, placed, shape_mesh
 from shokunin.skills.geometry.scanner import Scanner
 from shokunin.skills.motion.grasps import pen_grasps
@@ -131,7 +131,7 @@ def test_in_hand_estimation_corrects_the_pen_pose_by_eq_3_2():
     robot = Robot("ur3")
     links = RobotMeshes(robot)
     grasp = next(g for g in pen_grasps(PEN.length, 2 * PEN.radius) if g.name == "z-40mm_a+0")
-    shown = estimation_pose() * grasp.object_T_tcp  # as the draw workflow shows a pen: level, held from below
+    shown = show_poses(CAMERA.pose, PEN.length)[0] * grasp.object_T_tcp  # the best view: level, held from below
     q = solve_ik(robot, shown, robot.home, rng=np.random.default_rng(0)).q
     tcp = robot.fk(q)
     expected = grasp.object_T_tcp.inverse()

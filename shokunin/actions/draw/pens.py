@@ -49,7 +49,16 @@ class ReasonGrasps(CellAction):
         world = planner_world(self.scene, self.robot, job.pen, candidates[0].object_T_tcp.inverse(), touching=True)
         strokes = {stroke.index: stroke.poses for stroke in job.strokes}
         plans, found = drawing.pen_job_grasps(
-            self.robot, world, candidates, pens[job.pen], strokes, self.q(cancel), job.pen, cancel.is_set
+            self.robot,
+            world,
+            candidates,
+            pens[job.pen],
+            strokes,
+            self.q(cancel),
+            job.pen,
+            self.scene.camera.pose,
+            pen.length,
+            cancel.is_set,
         )
         self.measured.append("common_grasps", len(plans))
         self.add_time("planning_s", started)

@@ -19,7 +19,7 @@ import scipy
 from shokunin import lazy
 from shokunin.skills.geometry.registration import point_cloud
 from shokunin.skills.motion.collision import CollisionWorld
-from shokunin.skills.motion.grasps import CommonGrasps, Grasp, common_grasps
+from shokunin.skills.motion.grasps import CommonGrasps, Grasp, GraspPlan, common_grasps
 from shokunin.skills.motion.kinematics import IKOptions
 from shokunin.skills.motion.planning import ik_sequence
 
@@ -37,7 +37,13 @@ BENDS = 0.005  # mean squared sine of the normals' turn (about 4°): the surface
 # that tilts a sliding tip's push.
 PUSH_CONE_DEG = 20.0
 PIVOT_STEP_DEG = 5.0  # the most a pen turns between two poses of a stroke; more, over an edge, and it pivots on its tip
-ESTIMATION_CENTRE = np.array([0.29, -0.13, 0.32])  # m: where a held pen is shown to the camera, 38 cm below it
+SHOW_DISTANCE = 0.38  # m: a held pen's middle is shown this far along the camera's optical axis
+# The held pen's turns tried at the camera (§3.5.3), best view first: rolled about its own axis
+# (a hand at grasp angle 0 comes from behind it, then from its side), tilted out of the image
+# plane (the camera sees it whole, 13 % shorter at 30°), turned about the optical axis.
+SHOW_ROLLS_DEG = (0, 45, -45, 90, -90)
+SHOW_TILTS_DEG = (0, 30, -30)
+SHOW_SPINS_DEG = tuple(range(0, 360, 45))
 
 
 def pen_reference(normals: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -90,10 +96,66 @@ def _standing(point: np.ndarray, normal: np.ndarray, reference: np.ndarray) -> p
     return pin.SE3(np.column_stack([x, np.cross(z, x), z]), np.asarray(point, dtype=float))
 
 
-def estimation_pose() -> pin.SE3:
-    """Where a held pen is shown to the camera: level, along world x, its x axis up, so a hand
-    at grasp angle 0 holds it from below and the camera sees it whole."""
-    return pin.SE3(np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]]), ESTIMATION_CENTRE - [0.07, 0.0, 0.0])
+def show_poses(camera: pin.SE3, length: float) -> list[pin.SE3]:
+    """Where a held pen of ``length`` may be shown to ``camera`` (world_T_camera) to estimate
+    its in-hand pose, best view first (``SHOW_*``): its middle ``SHOW_DISTANCE`` along the
+    optical axis, its body across the view, so the camera sees it whole, whatever arm holds it.
+    The first lies along the image's x, its x axis towards the camera: a hand at grasp angle 0
+    holds it from behind."""
+    across = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # the first, in the camera frame
+    middle = camera.act(np.array([0.0, 0.0, SHOW_DISTANCE]))
+    poses = []
+    for roll, tilt, spin in itertools.product(SHOW_ROLLS_DEG, SHOW_TILTS_DEG, SHOW_SPINS_DEG):
+        turn = pin.utils.rotate("z", np.radians(spin)) @ pin.utils.rotate("y", np.radians(tilt))
+        rotation = camera.rotation @ turn @ across @ pin.utils.rotate("z", np.radians(roll))
+        poses.append(pin.SE3(rotation, middle - length / 2 * rotation[:, 2]))
+    return poses
+
+
+def hides_pen(pose: pin.SE3, grasp: Grasp, camera: np.ndarray, length: float) -> bool:
+    """Whether the hand holding the pen at ``pose`` with ``grasp`` comes between it and the
+    camera (world position): its approach points away from the camera, so the pen's visible
+    side is behind the fingers and the registration has little of it to go on."""
+    approach = pose.rotation @ grasp.object_T_tcp.rotation[:, 2]
+    return bool(approach @ (camera - pose.act(np.array([0.0, 0.0, length / 2]))) < 0)
+
+
+def show_grasps(
+    robot,
+    world: CollisionWorld,
+    grasps: list[Grasp],
+    camera: pin.SE3,
+    length: float,
+    seed: np.ndarray,
+    held: str,
+    needed: set[str],
+    cancelled: Callable[[], bool] | None = None,
+) -> tuple[CommonGrasps, dict[str, int]]:
+    """Each grasp at the first of the pen's :func:`show_poses` to ``camera`` where it is
+    feasible and the hand does not hide the pen (:func:`hides_pen`): the arm at hand reaches
+    the view it can.
+    The first pose is tried with all ``grasps``, the later ones with the ``needed`` still
+    unplaced (those the job's other legs allow). Returns the plans, with the first pose's
+    rejections of the grasps placed nowhere, and each plan's pose (its index there)."""
+    placed: dict[str, tuple[int, GraspPlan]] = {}
+    first = CommonGrasps()
+    for index, show in enumerate(show_poses(camera, length)):
+        trying = [
+            g
+            for g in grasps
+            if (index == 0 or g.name in needed - placed.keys()) and not hides_pen(show, g, camera.translation, length)
+        ]
+        if not trying:
+            continue
+        found = common_grasps(robot, world, trying, [show], seed, held=held, cancelled=cancelled)
+        if found.cancelled:
+            return CommonGrasps(cancelled=True), {}
+        first = found if index == 0 else first
+        placed.update({plan.grasp.name: (index, plan) for plan in found.plans})
+        if needed <= placed.keys():
+            break
+    rejections = [r for r in first.rejections if r.grasp not in placed]
+    return CommonGrasps([plan for _, plan in placed.values()], rejections), {n: i for n, (i, _) in placed.items()}
 
 
 @dataclass
@@ -102,7 +164,7 @@ class PenGrasp:
 
     grasp: Grasp
     tray_q: np.ndarray  # at the pen's pose in the tray
-    show_q: np.ndarray  # at the in-hand estimation pose
+    show_q: np.ndarray  # with the pen shown to the camera (:func:`show_grasps`)
     stroke_q: dict[int, np.ndarray]  # stroke index -> above its first point: the IK branch to draw it in
     joint_travel: float
 
@@ -133,20 +195,25 @@ def pen_job_grasps(
     strokes: dict[int, list[pin.SE3]],
     seed: np.ndarray,
     held: str,
+    camera: pin.SE3,
+    length: float,
     cancelled: Callable[[], bool] | None = None,
 ) -> tuple[list[PenGrasp], list[CommonGrasps]]:
     """The common grasps of a pen's job (§3.5.2): feasible — IK within limits, collision free
-    with the pen ``held`` in ``world``, continuous — at its pose in the tray, at the estimation
-    pose and along each stroke (above its first point, then its :func:`key_poses`); best first:
-    the least joint travel along the legs and between them (a grasp whose IK branch flips
-    between two legs leaves RRT-Connect a long way round, or none). Each leg's configuration is
-    turned by whole turns of its joints towards the last leg's (the same pose, a shorter way).
-    Each leg is a motion of its own (RRT-Connect joins them), so each is checked on its own.
-    ``cancelled()`` true stops the search (a halt): no grasps. Also returns each leg's grasps
-    and rejections (tray, estimation, then the strokes), to say
-    which leg leaves none and why (:func:`no_common_grasp`)."""
-    legs = [[pen_pose], [estimation_pose()]] + [[hovering(poses[0]), *key_poses(poses)] for poses in strokes.values()]
+    with the pen ``held`` (of ``length``) in ``world``, continuous — at its pose in the tray, at
+    a pose shown to ``camera`` (:func:`show_grasps`) and along each stroke (above its first
+    point, then its :func:`key_poses`); best first: the best view, then the least joint travel
+    along the legs and between them (a grasp whose IK branch flips between two legs leaves
+    RRT-Connect a long way round, or none). Each leg's configuration is turned by whole turns
+    of its joints towards the last leg's (the same pose, a shorter way). Each leg is a motion
+    of its own (RRT-Connect joins them), so each is checked on its own. ``cancelled()`` true
+    stops the search (a halt): no grasps. Also returns each leg's grasps and rejections (tray,
+    camera, then the strokes), to say which leg leaves none and why (:func:`no_common_grasp`)."""
+    legs = [[pen_pose]] + [[hovering(poses[0]), *key_poses(poses)] for poses in strokes.values()]
     found = [common_grasps(robot, world, candidates, leg, seed, held=held, cancelled=cancelled) for leg in legs]
+    elsewhere = set.intersection(*({plan.grasp.name for plan in leg.plans} for leg in found))
+    shown, views = show_grasps(robot, world, candidates, camera, length, seed, held, elsewhere, cancelled)
+    found.insert(1, shown)
     by_leg = [{plan.grasp.name: plan for plan in leg.plans} for leg in found]
     common = [plan.grasp.name for plan in found[0].plans if all(plan.grasp.name in leg for leg in by_leg[1:])]
     plans = []
@@ -156,7 +223,7 @@ def pen_job_grasps(
             chain.append(robot.nearest_turns(leg[name].configurations, chain[-1])[0])
         travel = sum(leg[name].joint_travel for leg in by_leg) + float(np.abs(np.diff(chain, axis=0)).sum())
         plans.append(PenGrasp(by_leg[0][name].grasp, chain[1], chain[2], dict(zip(strokes, chain[3:])), travel))
-    plans.sort(key=lambda plan: plan.joint_travel)
+    plans.sort(key=lambda plan: (views[plan.grasp.name], plan.joint_travel))
     return plans, found
 
 
