@@ -30,9 +30,10 @@ GRIP_WAIT_S = 1.0  # s: how long the gripper's state may take to show an open or
 @register
 class ReasonGrasps(CellAction):
     """The common grasps of a pen (§3.5.2, :func:`drawing.pen_job_grasps`): the pre-annotated
-    side grasps feasible at its pose in the tray, at the estimation pose and along all its
-    strokes; best (least joint travel) first. FAILURE when there is none, saying which leg
-    allows none and what stopped its grasps (out of reach, joint limits, what collided)."""
+    side grasps feasible at its pose in the tray, shown to the camera where the arm reaches
+    and along all its strokes; best (the best view, then the least joint travel) first.
+    FAILURE when there is none, saying which leg allows none and what stopped its grasps (out
+    of reach, joint limits, what collided)."""
 
     PORTS = (
         In("job", PenJob, doc="the pen and its strokes"),
@@ -148,7 +149,8 @@ class PickPen(CellAction):
 
 @register
 class ShowPen(CellAction):
-    """Move the held pen to the in-hand estimation pose (RRT-Connect), in the camera's view."""
+    """Move the held pen to where its grasp shows it to the camera (RRT-Connect), for the
+    in-hand estimation."""
 
     PORTS = (In("job", PenJob, doc="the pen held"), In("grasps", list, doc="the grasp held first"))
 
