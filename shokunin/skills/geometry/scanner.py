@@ -10,6 +10,10 @@ depth noise along the rays and a few outliers scattered along them. A surface wi
 :class:`Material` (a scene object's ``material``) looks as that material does instead:
 :data:`SHINY_METAL`, the thesis's plates (§4.6.1, Fig. 4.4), is seen only within ψ̄ of its
 normal, loses points in specular patches and gains many more outliers.
+
+What the rays hit (the renderer) and what the scanner makes of it (the sensor model,
+:meth:`Scanner.sense`) are apart, so that MuJoCo's depth image
+(:mod:`shokunin.engines.mujoco.camera`) goes through the same material model as the ray cast.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import numpy as np
 from shokunin import lazy
 from shokunin.skills.geometry.camera import Camera
 from shokunin.skills.geometry.meshes import Mesh, drawing_surface
-from shokunin.skills.geometry.raycast import raycast
+from shokunin.skills.geometry.raycast import Hits, raycast
 from shokunin.skills.geometry.transforms import unit
 
 pin = lazy.load("pinocchio")
@@ -130,9 +134,24 @@ class Scanner:
         materials: dict[int, Material] | None = None,
     ) -> np.ndarray:
         """The points seen (camera frame, m), n × 3: every pixel ray cast against ``meshes``
-        (world); mesh i looks as ``materials[i]`` if given, else matte. ``depth_sigma`` and
-        ``outliers`` raise the noise and the outliers (a camera's ``noise`` fault) on every surface."""
-        hits = raycast(meshes, self.camera, unit=False)  # t is the depth along the optical axis
+        (world); mesh i looks as ``materials[i]`` if given, else matte (:meth:`sense`)."""
+        return self.sense(raycast(meshes, self.camera, unit=False), rng, depth_sigma, outliers, materials)
+
+    def sense(
+        self,
+        hits: Hits,
+        rng: np.random.Generator,
+        depth_sigma: float | None = None,
+        outliers: float | None = None,
+        materials: dict[int, Material] | None = None,
+    ) -> np.ndarray:
+        """The points seen (camera frame, m), n × 3, of what each pixel's ray hits: the sensor
+        model alone, whichever renderer found the hits (the native ray cast, MuJoCo's depth
+        image: :mod:`shokunin.engines.mujoco.camera`). ``hits``: of this camera's pixels, with
+        Open3D's pinhole rays (:meth:`Camera.rays` ``unit=False``: ``t`` the depth along the
+        optical axis); ``hits.mesh`` says which surface each lies on, ``materials`` how those
+        that are not matte look. ``depth_sigma`` and ``outliers`` raise the noise and the
+        outliers (a camera's ``noise`` fault) on every surface."""
         directions = hits.rays[:, 3:]  # float32, as cast
         lengths = np.sqrt(np.einsum("ij,ij->i", directions, directions))
         cosines = np.abs(np.einsum("ij,ij->i", hits.normals, directions)) / lengths
