@@ -5,7 +5,8 @@ The tree chooses its cell: its ``scene`` parameter names the scene file (the arm
 the camera), ``robot`` may put another arm on the scene's base and ``plate`` another workpiece in
 a scan cell's hand. With no ``connect`` endpoints
 the cell's simulated drivers are started in this process on first use (embedded mode), so a tree
-that never touches a device starts none.
+that never touches a device starts none; ``engine`` is whose physics they step (the scene's by
+default: native, or mujoco).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ class Cell:
         security: Any = None,
         part: str | None = None,
         can_log: str | None = None,
+        engine: str | None = None,
     ):
         if arm is not None:
             check_arm(arm, "tree parameter 'robot'")
@@ -66,6 +68,11 @@ class Cell:
         self._host = None
         self._scene = None
         self._robots: dict[str, Any] = {}
+        self.engine = engine  # the embedded drivers' physics (None: the scene's)
+        if not connect and (engine or faults is not None):  # what the engine cannot simulate is a load error
+            from shokunin.drivers.host import check_engine
+
+            check_engine(self.scene, engine, faults)
 
     @classmethod
     def for_tree(cls, tree: TreeSpec, **options: Any) -> Cell:
@@ -146,6 +153,7 @@ class Cell:
                     seed=self.seed,
                     part=self.part,
                     can_log=self.can_log,
+                    engine=self.engine,
                 )
             self._bus = BusClient(
                 open_session(connect=endpoints, security=self.security if self.connect else None), clock=self.clock

@@ -52,9 +52,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise LoadError.single("--security", "is for --connect: embedded drivers share this process, not a network")
     if args.can_log and args.connect:
         raise LoadError.single("--can-log", "with --connect, give it to `shokunin drivers --can-log`")
+    if args.engine and args.connect:
+        raise LoadError.single("--engine", "with --connect, give it to `shokunin drivers --engine`")
     security = load_security(args.security) if args.security else None
     cell = Cell.for_tree(
-        tree, connect=tuple(args.connect), faults=faults, rate=args.rate, security=security, can_log=args.can_log
+        tree,
+        connect=tuple(args.connect),
+        faults=faults,
+        rate=args.rate,
+        security=security,
+        can_log=args.can_log,
+        engine=args.engine,
     )
     return run_tree(
         tree,
@@ -98,6 +106,7 @@ def _cmd_drivers(args: argparse.Namespace) -> int:
         can=can,
         can_log=args.can_log,
         record=args.record,
+        engine=args.engine,
     )
     _serve(stop, f"drivers serving on {', '.join(args.listen)}", host.close, lambda: bool(host.failures))
     for device, error in host.failures:  # a driver whose step raised: its clients saw it lost
@@ -312,6 +321,15 @@ def positive(most: float):
     return number
 
 
+def with_engine(command: argparse.ArgumentParser) -> None:
+    """``--engine``: whose physics the simulated drivers step (docs/engines.md)."""
+    from shokunin.scene import ENGINES
+
+    command.add_argument(
+        "--engine", choices=ENGINES, help="the simulated cell's physics (default: the scene's engine, else native)"
+    )
+
+
 def with_can(command: argparse.ArgumentParser, required: bool) -> None:
     """The options naming a bending machine's drive on a CAN bus (docs/bender.md)."""
     from shokunin.drivers.canbus import INTERFACES, MULTICAST_CHANNEL
@@ -400,6 +418,7 @@ def parser() -> argparse.ArgumentParser:
         "--security", metavar="FILE", help="with --connect: TLS, password and access control (docs/bus.md)"
     )
     run.add_argument("--can-log", metavar="FILE", help="record the bending machine's CAN frames (.asc, .blf, .csv…)")
+    with_engine(run)
     run.set_defaults(func=_cmd_run)
 
     drivers = commands.add_parser("drivers", help="serve the simulated drivers on the bus")
@@ -420,6 +439,7 @@ def parser() -> argparse.ArgumentParser:
     with_can(drivers, required=False)
     drivers.add_argument("--can-log", metavar="FILE", help="record every CAN frame (.asc, .blf, .log or .csv)")
     drivers.add_argument("--record", metavar="FILE", help="record the drivers' side of the bus, both ways, as MCAP")
+    with_engine(drivers)
     drivers.set_defaults(func=_cmd_drivers)
 
     drive_sim = commands.add_parser("drive-sim", help="serve the bending machine's simulated drive on a CAN bus")

@@ -65,6 +65,7 @@ SCENES = PACKAGE_DIR / "scenes"
 UNITS = {"m": 1.0, "mm": 0.001}
 ROLES = ("obstacle", "surface", "machine")
 WIRE_MATERIALS = ("steel", "aluminium")
+ENGINES = ("native", "mujoco")  # the simulated cell's physics: shokunin's own models, or MuJoCo (docs/engines.md)
 SHAPES = ("box", "cylinder", "sphere", "sphere_cap", "mesh")
 ARMS = tuple(ARM_SPECS)
 OWN_ARM = ("srdf", "tcp", "locked_joints", "dropped_geometry")  # what only an arm of your own takes
@@ -170,6 +171,7 @@ class Scene:
     part: Part | None = None
     camera_on_tcp: bool = False  # the camera rides on the hand: its pose is tcp_T_camera
     wire: WireStock | None = None  # a bend cell's wire, in the hand at the start
+    engine: str = "native"  # whose physics the simulated drivers step: one of ENGINES
 
     def camera_at(self, tcp: pin.SE3) -> Camera:
         """The camera where it is with the hand at ``tcp`` (world_T_camera)."""
@@ -519,6 +521,7 @@ class SceneFile(Schema):
     held: PartSchema = None
     placed: PartSchema = None
     wire: WireSchema = None
+    engine: worded(Literal[ENGINES], f"expected one of {', '.join(ENGINES)}, got {{got}}") = "native"
 
     @model_validator(mode="after")
     def one_workpiece_and_a_machine_for_a_wire(self) -> SceneFile:
@@ -544,6 +547,7 @@ class SceneFile(Schema):
             and Part(part.name, part.part, part.scale, part.material, np.array(part.at.xyz), held=part is self.held),
             self.camera is not None and self.camera.mount == "tcp",
             wire and WireStock(wire.name, wire.material, wire.diameter, wire.length, wire.pose.se3()),
+            self.engine,
         )
 
 

@@ -27,6 +27,10 @@ Lost commands: when the client whose motion is running leaves the bus (its sessi
 process dies: its liveliness token at ``shokunin/<cell>/clients/<id>`` goes), the arm stops and
 holds, and its state's ``error`` says why.
 
+On MuJoCo (the host's ``engine``) the trajectory or force-mode path is the servos' setpoint each
+step, and the state reports the joints MuJoCo measures: they lag the setpoint, and a move is done
+once they reach its end (within SETTLED, or SETTLE_S after its end).
+
 Faults (``shokunin.faults``): ``reject`` refuses the next move, ``stall`` freezes the motion (a
 trajectory or a force-mode path) for ``duration_s`` while the arm still reports moving, and then
 it goes on, ``crash`` ends the driver (its liveliness goes).
@@ -70,6 +74,8 @@ JUMP = 3.0  # × a joint's velocity limit: a force-mode step this fast is a jump
 FORCE_HZ = 500.0  # the compliance loop's rate in force mode, simulated time
 ADMITTANCE = 0.02  # m/(N·s): how fast the tool advances per newton of force error
 MAX_ADVANCE = 0.02  # m: how far along the tool axis the compliance may move the tool from the path
+SETTLED = 5e-4  # rad: on MuJoCo, a move is done once every joint is this near its end ...
+SETTLE_S = 0.5  # ... or this long after its end (held off by a contact)
 
 
 @dataclass(slots=True)
@@ -121,8 +127,10 @@ class SimArm:
         cell: str = "sim",
         faults: FaultPlan | None = None,
         lockstep: bool = False,
+        engine=None,
     ):
         self.robot = robot
+        self.engine = engine  # a MujocoCell whose servos follow the setpoint, or None: the arm is where it is told
         self.faults = faults if faults is not None else FaultPlan()
         self.moves = 0  # move commands served, for count-triggered faults
         self.stopped_at = -np.inf  # when the last stop was served (monotonic clock)
@@ -132,7 +140,8 @@ class SimArm:
         self._error = ""  # why the last force-mode motion stopped early, if it did
         self.ft = None  # the F/T model, for force mode; set by the driver host
         self._follow: ForceMotion | None = None  # the force-mode motion running
-        self.q = np.array(q0, dtype=float)
+        self.setpoint = np.array(q0, dtype=float)  # where the motion tells the arm to be
+        self.q = q0
         self.sim_time = 0.0
         self.lock = threading.Lock()  # guards the state and the model's data: the F/T loop steps under it too
         self._trajectory: tuple[int, float, np.ndarray, np.ndarray] | None = None  # id, start time, times, positions
@@ -161,6 +170,20 @@ class SimArm:
         self._commander: str | None = None  # the client whose motion is running
         self.endpoint.watch_clients(self._client_lost)
         clock.every(1.0 / state_hz, self._tick, "arm")
+
+    @property
+    def q(self) -> np.ndarray:
+        """Where the arm is (rad)."""
+        return self._q
+
+    @q.setter
+    def q(self, q: np.ndarray) -> None:
+        """Put the arm at ``q``, at rest and holding there (the start; a test's): its setpoint too,
+        and on MuJoCo its joints."""
+        self._q, self.setpoint = np.array(q, dtype=float), np.array(q, dtype=float)
+        if self.engine is not None:
+            with self.engine.lock:
+                self.engine.reset(self._q)
 
     def configuration(self) -> np.ndarray:
         """The joint positions now (a copy, read under the lock)."""
@@ -255,6 +278,7 @@ class SimArm:
         with self.lock:
             if client == self._commander and (self._trajectory is not None or self._follow is not None):
                 self._trajectory, self._follow, self.faults.position = None, None, None
+                self.setpoint = self.q.copy()
                 self._error = "stopped: the client commanding the motion left the bus"
 
     def _comply(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -295,9 +319,9 @@ class SimArm:
         with self.world.lock:
             yielded = self.world.yielded
         target = pin.SE3(hold["anchor"].rotation, hold["anchor"].translation + hold["axis"] * yielded)
-        result = solve_ik(self.robot, target, self.q, options=IKOptions(restarts=0, max_iterations=20))
+        result = solve_ik(self.robot, target, self.setpoint, options=IKOptions(restarts=0, max_iterations=20))
         if result.success:
-            self.q = result.q
+            self.setpoint = result.q
 
     def _stop(self, request: dict[str, Any]) -> dict[str, Any]:
         """Hold where the arm is; a move or path that came before and is still being checked is
@@ -307,6 +331,7 @@ class SimArm:
             self._trajectory = None
             self._follow = None
             self.faults.position = None
+            self.setpoint = self.q.copy()
             return StopReply(q=self.q.tolist()).model_dump()
 
     def _follow_path(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -373,7 +398,7 @@ class SimArm:
                 compliant=compliant,
                 stroke=stroke,
                 first_point=first_point,
-                previous=self.q.copy(),
+                previous=self.setpoint.copy(),
             )
             self.faults.position = (stroke, first_point)
             return FollowReply(trajectory=self._last_id, duration_s=float(lengths[-1] / speed)).model_dump()
@@ -395,7 +420,7 @@ class SimArm:
         follow.s = min(follow.s + follow.speed * dt, follow.lengths[-1])
         self.faults.position = (follow.stroke, follow.first_point + follow.passed())
         if follow.compliant:
-            force, _, _ = self.ft.wrench(self.q, dt, follow.previous)
+            force, _, _ = self.ft.wrench(self.setpoint, dt, follow.previous)
             contact = (
                 -force @ follow.axis
             )  # the surface pushes the tip back towards the tool (flange and tcp axes agree)
@@ -404,12 +429,12 @@ class SimArm:
         point = np.array([np.interp(follow.s, follow.lengths, follow.positions[:, i]) for i in range(3)])
         rotation = follow.orientation()
         target = pin.SE3(rotation, point + rotation @ follow.axis * follow.advance)
-        result = solve_ik(self.robot, target, self.q, options=IKOptions(restarts=0, max_iterations=20))
+        result = solve_ik(self.robot, target, self.setpoint, options=IKOptions(restarts=0, max_iterations=20))
         if not result.success:
             self._follow, self._error = None, f"force mode stopped: the path left the arm's reach ({result.reason})"
             self.faults.position = None
             return
-        step = result.q - self.q
+        step = result.q - self.setpoint
         over = float(np.max(np.abs(step) / (self.robot.velocity_limit * dt)))
         if over > JUMP:  # another IK branch, or a path far too fast: stop rather than fling the arm
             joint = int(np.argmax(np.abs(step) / self.robot.velocity_limit))
@@ -421,7 +446,7 @@ class SimArm:
             return
         if over > 1.0:  # a little too fast: the joints go at their limits, the tool lags a step behind
             step = step / over
-        follow.previous, self.q = self.q, self.q + step
+        follow.previous, self.setpoint = self.setpoint, self.setpoint + step
         if follow.s >= follow.lengths[-1]:
             self._done, self._follow = follow.id, None
             self.faults.position = None
@@ -444,12 +469,14 @@ class SimArm:
                 number, start, times, positions = self._trajectory
                 elapsed = self.sim_time - start
                 if elapsed >= times[-1]:
-                    self.q = positions[-1].copy()
-                    self._trajectory, self._done = None, number
+                    self.setpoint = positions[-1].copy()
+                    if self._arrived(elapsed - times[-1]):
+                        self._trajectory, self._done = None, number
                 else:
                     k = int(np.searchsorted(times, elapsed, side="right")) - 1
                     share = (elapsed - times[k]) / (times[k + 1] - times[k])
-                    self.q = positions[k] + share * (positions[k + 1] - positions[k])
+                    self.setpoint = positions[k] + share * (positions[k + 1] - positions[k])
+            self._q = self._servo()
             return {
                 "t": round(self.sim_time, 6),
                 "q": self.q.tolist(),
@@ -459,6 +486,20 @@ class SimArm:
                 "error": self._error,
                 "path_point": self._follow.passed() if self._follow is not None else -1,
             }
+
+    def _arrived(self, late: float) -> bool:
+        """Whether a trajectory ``late`` s past its end is done: at once when the arm is where it
+        is told; on MuJoCo once the joints are within SETTLED of the end, or SETTLE_S late."""
+        return self.engine is None or late >= SETTLE_S or float(np.max(np.abs(self.q - self.setpoint))) < SETTLED
+
+    def _servo(self) -> np.ndarray:
+        """Where the arm is now: the setpoint, or on MuJoCo where its servos, given the setpoint
+        for the next step, have it (caller holds the lock)."""
+        if self.engine is None:
+            return self.setpoint.copy()
+        with self.engine.lock:
+            self.engine.set_arm_target(self.setpoint)
+            return self.engine.arm_q()
 
     def _tick(self, dt: float) -> None:
         """One step of the simulation's clock: move, then publish the state."""

@@ -19,6 +19,10 @@ where the tip is when it fires, so the wrench shows it the way the thesis descri
   tip's motion, about the hand-opening axis (tcp y) — the grip's friction torque ``torque_nm``
   about that axis while it turns, and a changed in-hand pose after;
 - ``noise``: noise of ``force_n`` and ``torque_nm`` (1σ) for ``duration_s``.
+
+On MuJoCo (the host's ``engine``) the wrench is its wrist sensor's (tared, the same noise added),
+``contact`` whether the held pen touches anything but the pads, and the trace its contacts with
+the drawing surface; of the faults only ``noise`` (the host refuses the rest on load).
 """
 
 from __future__ import annotations
@@ -58,8 +62,10 @@ class SimFT:
         seed: int = 0,
         faults: FaultPlan | None = None,
         lockstep: bool = False,
+        engine=None,
     ):
         self.arm, self.world = arm, world
+        self.engine = engine  # a MujocoCell whose wrist sensor this reads, or None: the contact model
         self.robot = arm.robot
         self.faults = faults if faults is not None else FaultPlan()
         self.noise: Fault | None = None
@@ -99,7 +105,10 @@ class SimFT:
     ) -> tuple[np.ndarray, np.ndarray, bool]:
         """Noise-free force and torque in the flange frame at configuration ``q``; the tip's
         sliding velocity comes from ``previous_q``, ``dt`` s before (none: at rest). The tip
-        touches the true surface (not where it has a gap) and any block on it."""
+        touches the true surface (not where it has a gap) and any block on it. On MuJoCo: its
+        wrist sensor's reading, whatever ``q``."""
+        if self.engine is not None:
+            return self._measured()
         with self.world.lock:
             in_hand, blocks, drag = self.world.in_hand, list(self.world.blocks), self.world.drag
         surface = self.world.surface
@@ -126,6 +135,22 @@ class SimFT:
         force = flange.rotation.T @ force_world
         torque = cross3(flange.rotation.T @ (tip - flange.translation), force)
         return force, torque, True
+
+    def _measured(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """MuJoCo's wrench on the wrist (tared) and whether the held pen touches anything but the pads."""
+        with self.engine.lock:
+            force, torque = self.engine.wrench()
+            held = self.world.held
+            contact = held is not None and len(self.engine.contacts(held)) > 0
+        return force, torque, contact
+
+    def _drawn(self) -> np.ndarray:
+        """Where the held pen touches the drawing surface on MuJoCo (world, k × 3)."""
+        held, surface = self.world.held, self.world.surface
+        if held is None or surface is None:
+            return np.zeros((0, 3))
+        with self.engine.lock:
+            return self.engine.contacts(held, {self.engine.geom(surface.name)})
 
     def _fire(self, q: np.ndarray, dt: float) -> None:
         """Apply the F/T faults due now where the tip is, and the scene faults triggered by the
@@ -198,10 +223,13 @@ class SimFT:
             q = self.arm.q.copy()
             self._fire(q, period)
             force, torque, contact = self.wrench(q, period, self._previous_q)
-            motion = self._tip_motion(q, period, None) if contact else None
+            motion = self._tip_motion(q, period, None) if contact and self.engine is None else None
         self._previous_q = q
         if motion is not None:
             self._record(motion[0])
+        elif self.engine is not None:
+            for point in self._drawn():
+                self._record(point)
         torque = torque + self._slip_torque(period)
         noisy = self.noise is not None and self.noise.active(self.sim_time)
         force = force + self.rng.normal(0.0, self.noise.params["force_n"] if noisy else FORCE_NOISE, 3)

@@ -8,6 +8,11 @@ Bus interface (device ``gripper``; docs/bus.md):
 - state at 50 Hz: ``{"width": m, "holding": name or null, "true_in_hand": {"xyz": [m], "rpy": [deg]}}``;
   ``true_in_hand`` is the simulation's truth, for tests and result figures: a real Hand-E reports
   no such thing, so trees estimate the in-hand pose from the camera.
+
+On MuJoCo (the host's ``engine``) open and close drive the fingers' actuators and reply at once
+with what the fingers will show: closing, the pen between them and its width (as the native
+gripper closes on it); the state then says what MuJoCo has: ``holding`` the body both pads touch,
+``width`` the pads' distance, reported as the reply's once within GRIP_TOLERANCE of it.
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ from shokunin.runtime.clock import SimClock
 
 pin = lazy.load("pinocchio")
 
+GRIP_TOLERANCE = 1e-3  # m: on MuJoCo the fingers are where a command said once this near (pads sink 0.3 mm)
+
 
 class SimGripper:
     def __init__(
@@ -36,10 +43,12 @@ class SimGripper:
         cell: str = "sim",
         faults=None,
         lockstep: bool = False,
+        engine=None,
     ):
         self.arm, self.world = arm, world
+        self.engine = engine  # a MujocoCell whose fingers this drives, or None: they close kinematically
         self.gripper = arm.robot.gripper
-        self.width = self.gripper.max_opening
+        self.width = self.gripper.max_opening if engine is None else engine.finger_width()  # as commanded
         self.endpoint = DriverEndpoint(
             session,
             "gripper",
@@ -55,21 +64,40 @@ class SimGripper:
         return self.arm.robot.fk(self.arm.configuration())
 
     def _open(self, request: dict[str, Any]) -> dict[str, Any]:
-        self.world.release(self._tcp())
+        if self.engine is None:
+            self.world.release(self._tcp())
+        else:
+            with self.engine.lock:
+                self.engine.set_grip(False)
         self.width = self.gripper.max_opening
         return {"width": self.width}
 
     def _close(self, request: dict[str, Any]) -> dict[str, Any]:
         if self.world.held is not None:  # already closed on it
             return {"width": self.width, "holding": self.world.held}
-        grasped = self.world.grasp(self._tcp(), self.width, self.gripper.pad_depth)
+        if self.engine is None:
+            grasped = self.world.grasp(self._tcp(), self.width, self.gripper.pad_depth)
+        else:
+            grasped = self.world.between(self._tcp(), self.width, self.gripper.pad_depth)
+            with self.engine.lock:
+                self.engine.set_grip(True)
         self.width = grasped[1] if grasped else 0.0
         return {"width": self.width, "holding": grasped[0] if grasped else None}
 
+    def _width(self) -> float:
+        """The width the fingers report: as commanded, or on MuJoCo the pads' distance (the
+        command's once within GRIP_TOLERANCE of it)."""
+        if self.engine is None:
+            return self.width
+        with self.engine.lock:
+            width = self.engine.finger_width()
+        return self.width if abs(width - self.width) < GRIP_TOLERANCE else width
+
     def state(self) -> dict[str, Any]:
+        width = self._width()
         with self.world.lock:
             held, in_hand = self.world.held, self.world.in_hand
-        message: dict[str, Any] = {"width": self.width, "holding": held, "true_in_hand": None}
+        message: dict[str, Any] = {"width": width, "holding": held, "true_in_hand": None}
         if in_hand is not None:
             rpy = np.degrees(pin.rpy.matrixToRpy(in_hand.rotation))
             message["true_in_hand"] = {"xyz": in_hand.translation.tolist(), "rpy": rpy.tolist()}

@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+import inspect
+from dataclasses import replace
+
 import numpy as np
 
 from shokunin import lazy
@@ -17,13 +20,41 @@ from shokunin.drivers.stepper_drive import SimDrive
 from shokunin.drivers.wire import TrueWire
 from shokunin.drivers.workpiece import hand_over, place
 from shokunin.drivers.world import TrueWorld
-from shokunin.faults import FaultPlan
+from shokunin.faults import FaultKind, FaultPlan
 from shokunin.runtime.clock import STEP_S, SimClock
 from shokunin.runtime.context import DEFAULT_SEED
 from shokunin.runtime.errors import LoadError
-from shokunin.scene import DEFAULT_SCENE, load_scene
+from shokunin.scene import DEFAULT_SCENE, ENGINES, Scene, load_scene
 from shokunin.security import BusSecurity
 from shokunin.skills.motion.robot import Robot
+
+# The faults MuJoCo's physics has no place for, and why (refused on load)
+NOT_ON_MUJOCO = {
+    FaultKind.IN_HAND_SLIP: "slip is physical on MuJoCo: a pen pressed past its grip's friction turns in the fingers",
+    FaultKind.PLATE_SLIP: "slip is physical on MuJoCo: the workpiece sits in the fingers where they closed on it",
+    FaultKind.PEN_OFFSET: "on MuJoCo a pen sits in the fingers where they close on it",
+    FaultKind.LOST_SURFACE: "MuJoCo's surface has no gaps",
+    FaultKind.BLOCKED: "MuJoCo's cell has no block to put on the surface",
+}
+
+
+def check_engine(scene: Scene, engine: str | None, faults: FaultPlan | None, where: str = "--engine") -> str:
+    """The engine the drivers step (``engine``, else the scene's); LoadError for what it cannot
+    simulate: a bend cell, or a fault it has no place for (NOT_ON_MUJOCO, a scene fault later
+    than the start)."""
+    engine = engine or scene.engine
+    if engine not in ENGINES:
+        raise LoadError.single(where, f"unknown engine {engine!r} (expected one of: {', '.join(ENGINES)})")
+    if engine != "mujoco":
+        return engine
+    if scene.machine is not None or scene.wire is not None:
+        raise LoadError.single(where, f"scene {scene.id!r}: MuJoCo has no bending machine or wire (use native)")
+    for fault in faults.faults if faults is not None else []:
+        if fault.kind in NOT_ON_MUJOCO:
+            raise LoadError.single(fault.where, f"{fault.kind} is not a fault on MuJoCo: {NOT_ON_MUJOCO[fault.kind]}")
+        if fault.driver == "scene" and fault.trigger != "start":
+            raise LoadError.single(fault.where, f"{fault.kind}: on MuJoCo the scene's objects move only at the start")
+    return engine
 
 
 class DriverHost:
@@ -36,7 +67,10 @@ class DriverHost:
     written to.
 
     They step on one simulated clock: ``clock`` (an embedded cell's, in lockstep with its run),
-    or one of their own paced at ``rate`` × real time."""
+    or one of their own paced at ``rate`` × real time. ``engine`` (default: the scene's) is whose
+    physics they read and drive: ``native`` (their own models), or ``mujoco`` (one
+    :class:`~shokunin.engines.mujoco.physics.MujocoCell`, stepped first in every step of the
+    clock, the true world following its bodies)."""
 
     def __init__(
         self,
@@ -52,10 +86,12 @@ class DriverHost:
         can: CanLink | None = None,
         can_log: str | None = None,
         record: str | None = None,
+        engine: str | None = None,
     ):
         lazy.load_all()  # before the drivers' threads start (shokunin.lazy)
         self.endpoints = list(listen)
         self.scene = load_scene(scene, arm, part)
+        self.engine_name = check_engine(self.scene, engine, faults)
         self.world = TrueWorld(self.scene, faults)
         self.own_clock = clock is None
         self.clock = clock if clock is not None else SimClock(STEP_S, rate)
@@ -84,13 +120,16 @@ class DriverHost:
         elif self.workpiece is not None:
             self.world.place(self.workpiece.name, self.workpiece.pose)
         q0 = self.workpiece.q0 if self.workpiece is not None else robot.home
+        self.engine = self._mujoco(robot, q0) if self.engine_name == "mujoco" else None
         lockstep = self.clock.rate is None  # in lockstep, the run counts on every state arriving (at flush)
         common = {"faults": faults, "lockstep": lockstep}
-        self.arm = SimArm(self.session, robot, q0, self.clock, **common)
-        self.gripper = SimGripper(self.session, self.arm, self.world, self.clock, **common)
-        self.ft = SimFT(self.session, self.arm, self.world, self.clock, seed=seed, **common)
+        self.arm = SimArm(self.session, robot, q0, self.clock, engine=self.engine, **common)
+        self.gripper = SimGripper(self.session, self.arm, self.world, self.clock, engine=self.engine, **common)
+        self.ft = SimFT(self.session, self.arm, self.world, self.clock, seed=seed, engine=self.engine, **common)
         self.arm.ft = self.ft  # force mode closes its loop on the same contact model
         self.arm.world = self.world  # a compliant hold yields to the true world's pulls
+        if self.engine is not None and "engine" in inspect.signature(SimCamera).parameters:
+            common["engine"] = self.engine  # MuJoCo renders what the camera sees; else it ray casts the true world
         self.camera = (
             SimCamera(
                 self.session, self.arm, self.world, self.scene.camera, self.clock, self.workpiece, seed=seed, **common
@@ -116,6 +155,37 @@ class DriverHost:
             self.clock.settle(self.flush)
         self.failures: list[tuple[str, str]] = []  # drivers whose step raised, and what (SimClock.on_failure)
         self.clock.on_failure(self._driver_failed)
+
+    def _mujoco(self, robot: Robot, q0: np.ndarray):
+        """The cell in MuJoCo, its objects where they truly are, the arm at ``q0``, a workpiece
+        handed over in the fingers; stepped on the clock before any driver (they step in the order
+        they were added), so that each driver's step reads the physics of that instant."""
+        from shokunin.engines.mujoco.physics import MujocoCell
+
+        engine = MujocoCell(replace(self.scene, objects=list(self.world.objects.values())), robot)
+        engine.reset(q0)
+        if self.workpiece is not None and self.workpiece.in_hand is not None:
+            engine.hand_over(self.workpiece.name, self.workpiece.in_hand)
+        elif self.workpiece is not None:
+            engine.set_body_pose(self.workpiece.name, self.workpiece.pose)
+        self._follow(engine)
+        self.clock.every(STEP_S, lambda dt: self._engine_step(engine), "mujoco")
+        return engine
+
+    def _engine_step(self, engine) -> None:
+        """One step of the MuJoCo cell; the true world follows it."""
+        with engine.lock:
+            engine.step()
+        self._follow(engine)
+
+    def _follow(self, engine) -> None:
+        """The true world as MuJoCo has it: where the pens and the workpiece are, what the
+        fingers hold and how (the camera and the gripper's truth read it)."""
+        with engine.lock:
+            held = engine.held()
+            poses = {name: engine.body_pose(name) for name in engine.ids.bodies}
+            in_hand = engine.in_hand(held) if held is not None else None
+        self.world.follow(poses, held, in_hand)
 
     def _driver_failed(self, device: str, error: str) -> None:
         """A driver whose step raised is lost: its liveliness goes, so every client sees it gone;
@@ -150,6 +220,8 @@ class DriverHost:
             driver.close()
         if self.drive is not None:
             self.drive.close()
+        if self.engine is not None:
+            self.engine.close()
         self.session.close()
         if self.recording is not None:
             self.recording.close()

@@ -141,6 +141,13 @@ class TrueWorld:
             self.held, self.in_hand = name, in_hand
             self.poses.setdefault(name, None)
 
+    def follow(self, poses: dict[str, pin.SE3], held: str | None, in_hand: pin.SE3 | None) -> None:
+        """The truth as a physics engine has it now (MuJoCo): where the pens and the workpiece
+        are, and what the fingers hold at which in-hand pose."""
+        with self.lock:
+            self.poses.update(poses)
+            self.held, self.in_hand = held, in_hand
+
     def place(self, name: str, pose: pin.SE3) -> None:
         """Start with ``name`` standing at ``pose`` (world): a placed workpiece."""
         with self.lock:
@@ -156,21 +163,34 @@ class TrueWorld:
         pose (where it was, moved by its ``pen_offset`` fault, if any, at its first grasp); or on a
         bend cell's wire. Returns its name and the width the fingers stop at."""
         with self.lock:
-            for pen in self.scene.pens:
-                if pen.name == self.held:
-                    continue
-                pose = self.poses[pen.name]
-                local = tcp.actInv(pose)  # the pen in the tcp frame
-                axis, tip = local.rotation[:, 2], local.translation
-                t = np.clip(-tip @ axis, pen.tip_length, pen.length)  # nearest body point to the tcp
-                nearest = tip + t * axis
-                between = abs(nearest[1]) < max_opening / 2 and abs(nearest[2]) < pad_depth and abs(nearest[0]) < 0.02
-                across = abs(axis[1]) < 0.5  # the body lies across the closing direction
-                if between and across:
-                    self.held = pen.name
-                    self.in_hand = local * self.pen_offsets.pop(pen.name, pin.SE3.Identity())  # once: the first grasp
-                    return pen.name, 2 * pen.radius
+            pen = self._between(tcp, max_opening, pad_depth)
+            if pen is not None:
+                self.held = pen.name
+                local = tcp.actInv(self.poses[pen.name])
+                self.in_hand = local * self.pen_offsets.pop(pen.name, pin.SE3.Identity())  # once: the first grasp
+                return pen.name, 2 * pen.radius
             return self._grasp_wire(tcp, max_opening, pad_depth) if self.wire is not None else None
+
+    def between(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> tuple[str, float] | None:
+        """The pen that fingers closing now would close on, and the width they stop at (None: on
+        nothing): what a gripper expects before its fingers get there (MuJoCo's)."""
+        with self.lock:
+            pen = self._between(tcp, max_opening, pad_depth)
+            return (pen.name, 2 * pen.radius) if pen is not None else None
+
+    def _between(self, tcp: pin.SE3, max_opening: float, pad_depth: float):
+        """The pen not held whose body lies across the fingers, between the pads (caller holds the lock)."""
+        for pen in self.scene.pens:
+            if pen.name == self.held:
+                continue
+            local = tcp.actInv(self.poses[pen.name])  # the pen in the tcp frame
+            axis, tip = local.rotation[:, 2], local.translation
+            t = np.clip(-tip @ axis, pen.tip_length, pen.length)  # nearest body point to the tcp
+            nearest = tip + t * axis
+            between = abs(nearest[1]) < max_opening / 2 and abs(nearest[2]) < pad_depth and abs(nearest[0]) < 0.02
+            if between and abs(axis[1]) < 0.5:  # the body lies across the closing direction
+                return pen
+        return None
 
     def _grasp_wire(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> tuple[str, float] | None:
         """Close on the wire where it lies between the fingers, across them: held from now on,

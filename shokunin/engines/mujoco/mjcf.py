@@ -82,6 +82,7 @@ class CellIds:
     arm_actuators: np.ndarray
     finger_qpos: np.ndarray  # left, right: each finger's distance from the centre (m)
     finger_actuators: np.ndarray
+    pads: np.ndarray  # geoms: the left and the right finger's pad
     hand: int  # body: the Hand-E, its frame the flange's mount (z out of the arm)
     ft_site: int  # the F/T sensor's site, at the hand's origin
     force: int  # sensor address (3) of the site's force
@@ -415,6 +416,7 @@ def _ids(model: mujoco.MjModel, scene: Scene, joints: tuple[str, ...]) -> CellId
         arm_actuators=ids(mujoco.mjtObj.mjOBJ_ACTUATOR, joints),
         finger_qpos=model.jnt_qposadr[fingers],
         finger_actuators=ids(mujoco.mjtObj.mjOBJ_ACTUATOR, FINGERS),
+        pads=ids(mujoco.mjtObj.mjOBJ_GEOM, FINGERS),
         hand=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, HAND),
         ft_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, FT_SITE),
         force=int(model.sensor_adr[force]),

@@ -9,6 +9,7 @@ the sensor's origin. SI units.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import mujoco
@@ -21,6 +22,9 @@ from shokunin.skills.geometry.camera import Camera
 from shokunin.skills.motion.robot import ArmSpec, Robot
 
 pin = lazy.load("pinocchio")
+
+HANDOVER_S = 1.0  # s: the longest the fingers may take to close on a workpiece handed over
+SETTLE_S = 0.05  # s the grip settles after the pads touch it
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,10 +49,12 @@ class MujocoCell:
         self.model, self.ids = cell_model(scene, arm)
         self.data = mujoco.MjData(self.model)
         self.open_width = scene.gripper_opening
+        self.lock = threading.RLock()  # drivers' commands drive it from the bus's threads while the clock steps it
         self._renderers: dict[str, mujoco.Renderer] = {}
         spec = arm.spec if isinstance(arm, Robot) else arm if arm is not None else scene.arm
         home = np.array(spec.home) if spec.home else self.data.qpos[self.ids.arm_qpos].copy()
         self.reset(home)
+        self.set_grip(False)  # the fingers' servos hold them where they start
 
     @property
     def time(self) -> float:
@@ -133,6 +139,49 @@ class MujocoCell:
     def in_hand(self, name: str) -> pin.SE3:
         """tcp_T_object of a pen or the workpiece: how it sits in the hand."""
         return self.tcp_pose().actInv(self.body_pose(name))
+
+    def held(self) -> str | None:
+        """The pen or workpiece that both pads touch: what the fingers really hold, if anything."""
+        touched = [set(), set()]
+        for pair in zip(self.data.contact.geom1, self.data.contact.geom2):
+            for pad, other in (pair, pair[::-1]):
+                if pad in self.ids.pads:
+                    touched[int(pad == self.ids.pads[1])].add(int(self.model.geom_bodyid[other]))
+        both = touched[0] & touched[1]
+        return next((name for name, body in self.ids.bodies.items() if body in both), None)
+
+    def geom(self, name: str) -> int:
+        """A geom's id by name (a scene object's is its name)."""
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, name)
+
+    def contacts(self, name: str, others: set[int] | None = None) -> np.ndarray:
+        """Where the pen or workpiece ``name`` touches the geoms ``others`` (None: anything but the
+        pads), world (k × 3): each contact's point midway between the surfaces."""
+        body = self.ids.bodies[name]
+        geom1, geom2, bodies = self.data.contact.geom1, self.data.contact.geom2, self.model.geom_bodyid
+        mine = (bodies[geom1] == body, bodies[geom2] == body)
+        other = (geom2, geom1)
+        keep = np.zeros(len(geom1), dtype=bool)
+        for side in (0, 1):
+            touched = ~np.isin(other[side], self.ids.pads) if others is None else np.isin(other[side], list(others))
+            keep |= mine[side] & touched
+        return self.data.contact.pos[keep].copy()
+
+    def hand_over(self, name: str, in_hand: pin.SE3) -> None:
+        """Start with ``name`` in the closed fingers at ``in_hand`` (tcp_T_object): held where it
+        is put while the fingers close (it would fall), then settling in the grip; the clock
+        starts after (MuJoCo's time back at 0)."""
+        self.set_grip(True)
+        for _ in range(round(HANDOVER_S / self.model.opt.timestep)):
+            self.set_body_pose(name, self.tcp_pose() * in_hand)
+            self.step()
+            if self.held() == name:
+                break
+        else:
+            raise RuntimeError(f"the fingers do not close on the {name} handed over")
+        for _ in range(round(SETTLE_S / self.model.opt.timestep)):
+            self.step()
+        self.data.time = 0.0
 
     def _body(self, body: int) -> pin.SE3:
         return pin.SE3(self.data.xmat[body].reshape(3, 3).copy(), self.data.xpos[body].copy())

@@ -1,0 +1,118 @@
+"""The simulated drivers on MuJoCo (``--engine mujoco``): the same bus contract as the native
+cell's, the arm where its servos have it, the gripper holding what its pads really squeeze, the
+wrist reading MuJoCo's sensor; the draw tree runs on it unchanged. Simulated time only."""
+
+import json
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from support import Lockstep
+
+from shokunin.bus import BusError
+from shokunin.cli import main
+from shokunin.engines.mujoco.mjcf import PEN_MASS
+from shokunin.scene import collision_world
+from shokunin.skills.motion.grasps import pen_grasps
+from shokunin.skills.motion.kinematics import solve_ik
+from shokunin.skills.motion.timing import Limits, time_parameterize
+
+HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
+
+
+@pytest.fixture()
+def lockstep():
+    cell = Lockstep(scene="cylinder", engine="mujoco")
+    yield cell
+    cell.close()
+
+
+def move(lockstep, goal, duration_s=None):
+    """Send a move to ``goal`` (time-parameterised from where the arm is); its reply."""
+    client, robot = lockstep.client, lockstep.host.arm.robot
+    start = np.array(client.state("arm").message["q"])
+    limits = Limits(robot.velocity_limit, np.full(robot.nq, 3.0), np.full(robot.nq, 30.0))
+    trajectory = time_parameterize(np.array([start, goal]), limits, dt=0.008)
+    message = {"times": trajectory.times.tolist(), "positions": trajectory.positions.tolist()}
+    return client.request("arm", "move", message), trajectory.times[-1]
+
+
+def arrive(lockstep, goal):
+    client = lockstep.client
+    reply, duration = move(lockstep, goal)
+    assert lockstep.wait_until(lambda: client.state("arm").message["done"] >= reply["trajectory"], duration + 0.6)
+
+
+def test_a_move_arrives_its_state_lagging_the_plan_then_converging(lockstep):
+    client = lockstep.client
+    goal = np.array(HOME) + [0.2, 0.1, 0.0, 0.0, 0.0, 0.0]
+    reply, duration = move(lockstep, goal)
+    lockstep.advance(duration / 2)
+    halfway = np.array(client.state("arm").message["q"])
+    assert 0.01 < halfway[0] < 0.19 and client.state("arm").message["moving"]
+    assert lockstep.wait_until(lambda: client.state("arm").message["done"] >= reply["trajectory"], duration + 0.6)
+    assert np.abs(np.array(client.state("arm").message["q"]) - goal).max() < 5e-4  # measured, not told
+
+
+def test_a_stop_holds_the_arm_where_it_is(lockstep):
+    client = lockstep.client
+    reply, duration = move(lockstep, np.array(HOME) + [0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
+    lockstep.advance(duration / 3)
+    stopped = np.array(client.request("arm", "stop")["q"])
+    lockstep.advance(0.5)
+    state = client.state("arm").message
+    assert not state["moving"] and abs(state["q"][0] - stopped[0]) < 0.02 and state["q"][0] < 0.25
+
+
+def test_a_nan_move_moves_nothing(lockstep):
+    client = lockstep.client
+    before = client.state("arm").message["q"]
+    positions = [HOME, [math.nan] + HOME[1:]]
+    payload = json.dumps({"times": [0.0, 1.0], "positions": positions})  # NaN: not JSON, refused as such
+    with pytest.raises(BusError):
+        client.request("arm", "move", json.loads(payload))
+    lockstep.advance(0.2)
+    assert np.abs(np.array(client.state("arm").message["q"]) - before).max() < 1e-6
+
+
+def test_the_gripper_closes_on_a_pen_holds_it_up_and_the_wrist_reads_its_weight(lockstep):
+    host, client = lockstep.host, lockstep.client
+    robot, pen = host.arm.robot, host.scene.pen("black")
+    grasp = pen_grasps(pen.length, 2 * pen.radius, offsets=(0.0,), angles_deg=(0,), flips=False)[0]
+    world = collision_world(host.scene)
+    for other in host.scene.pens:
+        world.remove(other.name)
+    target = pen.pose * grasp.object_T_tcp * pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.006]))
+    above = solve_ik(robot, pin.SE3(target.rotation, target.translation + [0, 0, 0.05]), seed=robot.home, world=world)
+    at = solve_ik(robot, target, seed=above.q)
+    assert above.success and at.success
+    arrive(lockstep, above.q)
+    arrive(lockstep, at.q)
+    reply = client.request("gripper", "close")
+    assert reply == {"ok": True, "holding": "black", "width": pytest.approx(2 * pen.radius)}
+    shows = {"holding": "black", "width": reply["width"]}
+    assert lockstep.wait_until(lambda: client.state("gripper").message.items() >= shows.items(), simulated_s=0.5)
+    arrive(lockstep, above.q)
+    lockstep.advance(0.2)
+    state = client.state("gripper").message
+    assert state["holding"] == "black"
+    in_hand = host.engine.in_hand("black")
+    assert np.allclose(state["true_in_hand"]["xyz"], in_hand.translation, atol=1e-3)
+    assert host.engine.body_pose("black").translation[2] > pen.pose.translation[2] + 0.04  # carried up
+    flange = robot.fk(np.array(client.state("arm").message["q"]), "flange")
+    samples = []
+    for _ in range(100):  # 0.35 N of noise on each: the mean of 100 is within 0.04 N
+        lockstep.advance(0.006)
+        samples.append(flange.rotation @ np.array(client.state("ft").message["force"]))  # world
+    assert np.mean(samples, axis=0) == pytest.approx([0.0, 0.0, -PEN_MASS * 9.81], abs=0.12)  # the pen's weight
+
+
+def test_in_hand_slip_is_refused_on_load_naming_it(tmp_path, capsys):
+    faults = tmp_path / "faults.yaml"
+    faults.write_text(
+        "faults:\n  - {driver: ft, kind: in_hand_slip, when: {stroke: 0, point: 4}, angle_deg: 6, duration_s: 0.2}\n"
+    )
+    assert main(["run", "draw", "--engine", "mujoco", "--faults", str(faults)]) == 2
+    error = capsys.readouterr().err
+    assert "in_hand_slip" in error and "slip is physical" in error
