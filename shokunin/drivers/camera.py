@@ -30,11 +30,17 @@ material looks (shiny metal: seen only within ψ̄ of its normal, specular holes
 :class:`~shokunin.skills.geometry.scanner.Material`); a bend cell's rollers, the bending roller
 where its drive turned it, and its wire (:mod:`shokunin.drivers.wire`)
 as it really is, thin and shiny (``SHINY_WIRE``: sparse, noisy points).
+
+On MuJoCo (the host's ``engine``) MuJoCo renders what each pixel hits instead
+(:mod:`shokunin.engines.mujoco.camera`: its depth, geoms and the normals from the depth), from its
+camera where the model put it (on the hand for a scene's ``camera_on_tcp``), and the same sensor
+model and materials make the cloud; the occluder is ray cast in front of the render.
 """
 
 from __future__ import annotations
 
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any
 
@@ -71,8 +77,10 @@ class SimCamera:
         seed: int = 0,
         faults: FaultPlan | None = None,
         lockstep: bool = False,
+        engine=None,
     ):
         self.arm, self.world, self.camera = arm, world, camera
+        self.engine = engine  # a MujocoCell that renders the view, or None: ray cast the true world
         self.faults = faults if faults is not None else FaultPlan()
         self.rng = np.random.default_rng(seed)
         self.scanner = Scanner(camera)  # moved with the hand at each capture when on the tcp
@@ -80,6 +88,13 @@ class SimCamera:
         self.noisy: tuple[Fault, int] | None = None  # a noise fault and the last capture it covers
         self.true_meshes = TrueMeshes(world, arm.robot, workpiece)
         self.workpiece = workpiece
+        if engine is not None:
+            from shokunin.engines.mujoco.camera import geom_materials
+
+            looks = {workpiece.name: workpiece.material} if workpiece is not None and workpiece.material else {}
+            self.geom_materials = geom_materials(engine.model, looks)
+            # the renders in one thread: an EGL context is current in one thread only, requests come on any
+            self._renders = ThreadPoolExecutor(max_workers=1, thread_name_prefix="camera-render")
         self._capture_lock = threading.Lock()
         self.endpoint = DriverEndpoint(
             session, "camera", {"capture": self._capture}, cell=cell, faults=faults, lockstep=lockstep, clock=clock
@@ -113,7 +128,10 @@ class SimCamera:
     def _capture(self, request: dict[str, Any]) -> Binary:
         with self._capture_lock:
             self.captures += 1
-            if self.world.scene.camera_on_tcp:
+            if self.engine is not None:
+                with self.engine.lock:
+                    self.scanner = replace(self.scanner, camera=self.engine.camera())
+            elif self.world.scene.camera_on_tcp:
                 tcp = self.arm.robot.fk(self.arm.configuration())
                 self.scanner = replace(self.scanner, camera=self.world.scene.camera_at(tcp))
             occlusion = None
@@ -152,6 +170,13 @@ class SimCamera:
         self, occluder: Mesh | None = None, depth_sigma: float | None = None, outliers: float | None = None
     ) -> np.ndarray:
         """The points seen now (camera frame, m), ``count`` × 3."""
+        if self.engine is not None:
+            from shokunin.engines.mujoco.camera import view_hits
+
+            with self.engine.lock:  # the clock steps it meanwhile; the render reads its state
+                view = self._renders.submit(self.engine.view).result()
+            scanner = replace(self.scanner, camera=view.camera)  # where it rendered from
+            return scanner.sense(view_hits(view, occluder), self.rng, depth_sigma, outliers, self.geom_materials)
         meshes, materials = self._meshes(occluder)
         return self.scanner.scan(meshes, self.rng, depth_sigma, outliers, materials)
 
@@ -160,3 +185,6 @@ class SimCamera:
 
     def close(self) -> None:
         self.endpoint.close()
+        if self.engine is not None:  # its renderers freed where they were made
+            self._renders.submit(self.engine.close).result()
+            self._renders.shutdown()
