@@ -8,10 +8,13 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from shokunin.bus import BusClient, free_endpoint, open_session, points_from_reply
+from shokunin.drivers.host import DriverHost
 from shokunin.drivers.workpiece import hand_over, place
 from shokunin.drivers.world import TrueMeshes, TrueWorld
 from shokunin.engines.mujoco.camera import OCCLUDER, geom_materials, view_hits
 from shokunin.engines.mujoco.physics import MujocoCell
+from shokunin.faults import load_faults
 from shokunin.scene import Shape, load_scene
 from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.geometry.meshes import placed, shape_mesh
@@ -140,3 +143,29 @@ def test_an_occluder_hides_what_is_behind_it_on_both():
         inside = np.hypot(local[:, 0], local[:, 1]) < 0.9 * 0.05 * local[:, 2] / distance  # seen through the disc
         far = local[inside, 2] > distance + 0.005
         assert inside.sum() > 1000 and np.mean(far) < 0.005  # only the outliers (0.1 %)
+
+
+def test_the_camera_driver_on_mujoco_replies_as_the_native_one(tmp_path):
+    """The eye-in-hand scan cell over the bus on both engines: the same reply, about the same
+    cloud, the occlusion fault's too (requests come on the bus's threads; MuJoCo renders in one)."""
+    faults = tmp_path / "faults.yaml"
+    faults.write_text("faults:\n  - {driver: camera, kind: occlusion, when: {count: 2}, radius: 0.05}\n")
+    replies = {}
+    for engine in ("native", "mujoco"):
+        endpoint = free_endpoint()
+        host = DriverHost([endpoint], scene="plate_nbv", engine=engine, faults=load_faults(faults))
+        client = BusClient(open_session(connect=[endpoint]))
+        try:
+            assert client.wait_alive("camera", 5.0)
+            replies[engine] = [client.request("camera", "capture", timeout_s=30.0) for _ in range(2)]
+        finally:
+            client.close()
+            client.session.close()
+            host.close()
+    for native, mine in zip(replies["native"], replies["mujoco"]):
+        assert {k: v for k, v in mine.items() if k not in ("count", "data", "t")} == {
+            k: v for k, v in native.items() if k not in ("count", "data", "t")
+        }
+        assert abs(mine["count"] - native["count"]) < 0.02 * native["count"]
+        assert len(points_from_reply(mine)) == mine["count"]
+    assert replies["mujoco"][1]["count"] > 1.5 * replies["mujoco"][0]["count"]  # the disc, near, fills the view
