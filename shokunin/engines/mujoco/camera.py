@@ -37,7 +37,9 @@ def view_hits(view: View, occluder: Mesh | None = None) -> Hits:
     pixels, t = np.flatnonzero(hit), depth[hit]
     normals = _normals(camera, pixels, t, du[hit], dv[hit])
     hits = Hits(pixels, view.points[hit], normals, view.geoms[hit], t, camera.rays(unit=False)[hit])
-    return hits if occluder is None else _nearer(hits, raycast([occluder], camera, unit=False))
+    if occluder is None:
+        return hits
+    return _nearer(hits, raycast([occluder], camera, unit=False), camera.width * camera.height)
 
 
 def _slope(depth: np.ndarray, geoms: np.ndarray, axis: int) -> np.ndarray:
@@ -65,10 +67,10 @@ def _normals(camera: Camera, pixels: np.ndarray, z: np.ndarray, du: np.ndarray, 
     return local @ camera.pose.rotation.T
 
 
-def _nearer(hits: Hits, front: Hits) -> Hits:
-    """Per pixel, the nearer of two renders of one camera: ``front`` (the occluder, OCCLUDER)
-    where it is nearer or ``hits`` has none."""
-    t = np.full(hits.pixels.max(initial=0) + front.pixels.max(initial=0) + 1, np.inf)
+def _nearer(hits: Hits, front: Hits, size: int) -> Hits:
+    """Per pixel of the ``size`` of one camera, the nearer of two renders: ``front`` (the
+    occluder, OCCLUDER) where it is nearer or ``hits`` has none."""
+    t = np.full(size, np.inf)
     t[hits.pixels] = hits.t
     ahead = front.t < t[front.pixels]
     kept = ~np.isin(hits.pixels, front.pixels[ahead])
