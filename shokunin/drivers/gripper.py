@@ -12,7 +12,8 @@ Bus interface (device ``gripper``; docs/bus.md):
 On MuJoCo (the host's ``engine``) open and close drive the fingers' actuators and reply at once
 with what the fingers will show: closing, the pen between them and its width (as the native
 gripper closes on it); the state then says what MuJoCo has: ``holding`` the body both pads touch,
-``width`` the pads' distance, reported as the reply's once within GRIP_TOLERANCE of it.
+``width`` the pads' distance while they move, the reply's once they stopped (the Hand-E's motion
+is done: at its target, on what it holds, or against what blocks it).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from shokunin.runtime.clock import SimClock
 
 pin = lazy.load("pinocchio")
 
-GRIP_TOLERANCE = 1e-3  # m: on MuJoCo the fingers are where a command said once this near (pads sink 0.3 mm)
+STILL = 1e-4  # m: on MuJoCo the fingers have stopped when they move less than this in a state's period
 
 
 class SimGripper:
@@ -49,6 +50,9 @@ class SimGripper:
         self.engine = engine  # a MujocoCell whose fingers this drives, or None: they close kinematically
         self.gripper = arm.robot.gripper
         self.width = self.gripper.max_opening if engine is None else engine.finger_width()  # as commanded
+        self.period = 1.0 / state_hz
+        self._commanded_at = 0.0  # s: when the last open or close came (simulated)
+        self._last = self.width  # m: the pads' distance at the last state (MuJoCo)
         self.endpoint = DriverEndpoint(
             session,
             "gripper",
@@ -69,7 +73,7 @@ class SimGripper:
         else:
             with self.engine.lock:
                 self.engine.set_grip(False)
-        self.width = self.gripper.max_opening
+        self.width, self._commanded_at = self.gripper.max_opening, self.arm.sim_time
         return {"width": self.width}
 
     def _close(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -81,17 +85,19 @@ class SimGripper:
             grasped = self.world.between(self._tcp(), self.width, self.gripper.pad_depth)
             with self.engine.lock:
                 self.engine.set_grip(True)
-        self.width = grasped[1] if grasped else 0.0
+        self.width, self._commanded_at = (grasped[1] if grasped else 0.0), self.arm.sim_time
         return {"width": self.width, "holding": grasped[0] if grasped else None}
 
     def _width(self) -> float:
-        """The width the fingers report: as commanded, or on MuJoCo the pads' distance (the
-        command's once within GRIP_TOLERANCE of it)."""
+        """The width the fingers report, at each state: as commanded; on MuJoCo the pads'
+        distance while they move, the command's once they stopped (a period after it at least)."""
         if self.engine is None:
             return self.width
         with self.engine.lock:
             width = self.engine.finger_width()
-        return self.width if abs(width - self.width) < GRIP_TOLERANCE else width
+        still = abs(width - self._last) < STILL and self.arm.sim_time - self._commanded_at > self.period
+        self._last = width
+        return self.width if still else width
 
     def state(self) -> dict[str, Any]:
         width = self._width()
