@@ -18,11 +18,12 @@ CHECKS = ("alive", "state schema", "state rate", "reply release", "reply capture
 MOTION = conformance.MOTION
 
 
-@pytest.fixture(scope="module")
-def native():
-    """Our drawing cell's drivers, paced at real time, as `shokunin drivers` serves them."""
+@pytest.fixture(scope="module", params=["native", "mujoco"])
+def native(request):
+    """Our drawing cell's drivers, paced at real time, as `shokunin drivers` serves them, on
+    either engine."""
     endpoint = free_endpoint()
-    host = DriverHost([endpoint], scene="cylinder")
+    host = DriverHost([endpoint], scene="cylinder", engine=request.param)
     yield endpoint, host
     host.close()
 
@@ -39,7 +40,8 @@ def test_the_native_cell_passes_every_check_and_nothing_moves_without_motion(nat
     before = host.arm.configuration().copy()
     assert main(["conformance", "--connect", endpoint]) == 0
     output = capsys.readouterr().out
-    assert (host.arm.configuration() == before).all()  # not a motion, not a bit
+    still = 0.0 if host.engine is None else 1e-9  # MuJoCo's servos hold it to rounding
+    assert abs(host.arm.configuration() - before).max() <= still  # not a motion
     table = results(output)
     assert set(table.values()) == {"pass"}, output
     checks = {check for check, _ in table}

@@ -2,6 +2,7 @@
 cell's, the arm where its servos have it, the gripper holding what its pads really squeeze, the
 wrist reading MuJoCo's sensor; the draw tree runs on it unchanged. Simulated time only."""
 
+import io
 import json
 import math
 
@@ -11,14 +12,18 @@ import pytest
 from support import Lockstep
 
 from shokunin.bus import BusError
+from shokunin.cell import Cell
 from shokunin.cli import main
 from shokunin.engines.mujoco.mjcf import PEN_MASS
+from shokunin.runtime.loader import load_tree
+from shokunin.runtime.runner import run_tree
 from shokunin.scene import collision_world
 from shokunin.skills.motion.grasps import pen_grasps
 from shokunin.skills.motion.kinematics import solve_ik
 from shokunin.skills.motion.timing import Limits, time_parameterize
 
 HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
+WALL_TIMES = ("wall_s", "planning_s", "mapping_s")  # a journal's figures of the computer's time, not the cell's
 
 
 @pytest.fixture()
@@ -116,3 +121,33 @@ def test_in_hand_slip_is_refused_on_load_naming_it(tmp_path, capsys):
     assert main(["run", "draw", "--engine", "mujoco", "--faults", str(faults)]) == 2
     error = capsys.readouterr().err
     assert "in_hand_slip" in error and "slip is physical" in error
+
+
+def run_draw(tmp_path, seed: int = 0):
+    """``shokunin run draw --engine mujoco`` (lockstep): its result and journal."""
+    tree = load_tree("draw", {})
+    cell = Cell.for_tree(tree, rate=None, engine="mujoco")
+    log = tmp_path / "journal.jsonl"
+    result = run_tree(tree, journal_path=str(log), stream=io.StringIO(), resources=cell, timeout_s=240, seed=seed)
+    return result, [json.loads(line) for line in log.read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def mujoco_draw(tmp_path_factory):
+    return run_draw(tmp_path_factory.mktemp("draw"))
+
+
+@pytest.mark.slow
+def test_the_draw_tree_draws_the_circle_on_the_cylinder_on_mujoco(mujoco_draw):
+    result, events = mujoco_draw
+    assert result.status == "SUCCESS", result.message
+    figures = events[-1]
+    assert figures["coverage"] >= 0.95 and figures["trace_rmse_mm"] < 1.0, figures
+
+
+@pytest.mark.slow
+def test_the_same_seed_gives_the_same_journal_twice_on_mujoco(mujoco_draw, tmp_path):
+    def simulated(events):
+        return [{k: v for k, v in event.items() if k not in WALL_TIMES} for event in events]
+
+    assert simulated(run_draw(tmp_path)[1]) == simulated(mujoco_draw[1])
