@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import replace
 
 import numpy as np
@@ -128,11 +127,17 @@ class DriverHost:
         self.ft = SimFT(self.session, self.arm, self.world, self.clock, seed=seed, engine=self.engine, **common)
         self.arm.ft = self.ft  # force mode closes its loop on the same contact model
         self.arm.world = self.world  # a compliant hold yields to the true world's pulls
-        if self.engine is not None and "engine" in inspect.signature(SimCamera).parameters:
-            common["engine"] = self.engine  # MuJoCo renders what the camera sees; else it ray casts the true world
         self.camera = (
             SimCamera(
-                self.session, self.arm, self.world, self.scene.camera, self.clock, self.workpiece, seed=seed, **common
+                self.session,
+                self.arm,
+                self.world,
+                self.scene.camera,
+                self.clock,
+                self.workpiece,
+                seed=seed,
+                engine=self.engine,  # MuJoCo renders what the camera sees; None: it ray casts the true world
+                **common,
             )
             if self.scene.camera
             else None
