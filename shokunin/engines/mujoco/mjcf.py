@@ -58,6 +58,13 @@ OBJECT_FRICTION = (0.5, 0.005, 0.0001)  # the table, the objects, the pens, a wo
 # squeezed at GRIP_FORCE sinks 0.3 mm into each pad.
 SOLREF = (0.004, 1.0)  # s, damping ratio
 SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+# A pen's tip: its spring, as the native contact model's (ft.STIFFNESS), a contact 2.5 times softer in time
+# (10 ms) than the rest. Pressed by the arm's servos on a 4 ms contact it chattered, on and off each few steps
+# (the wrist read 0–9 N about a median of 1.96 N at a 3.0 N command); on this one the force mode holds 3.0 N
+# (5–95 %: 2.4–3.8 N). Its friction on what it draws on the native model's (ft.FRICTION): it outranks the
+# surface's (priority), the pads' being its equal.
+TIP_SOLREF, TIP_SOLIMP = (0.01, 1.0), SOLIMP
+TIP_FRICTION, TIP_PRIORITY = (0.3, 0.005, 0.0001), 1
 
 # Who touches whom (contype & conaffinity): the arm's links not each other (the planners keep it
 # clear of itself; adjacent links overlap at their joints), everything else everything.
@@ -359,6 +366,8 @@ def _pen(spec: mujoco.MjSpec, pen: Pen) -> None:
             friction=list(OBJECT_FRICTION),
         )
         _collides(tip, LOOSE)
+        tip.solref, tip.solimp = list(TIP_SOLREF), list(TIP_SOLIMP)
+        tip.friction, tip.priority = list(TIP_FRICTION), TIP_PRIORITY
 
 
 def _part(spec: mujoco.MjSpec, part: Part) -> None:
