@@ -17,7 +17,7 @@ from shokunin.drivers.ft import SimFT
 from shokunin.drivers.gripper import SimGripper
 from shokunin.drivers.stepper_drive import SimDrive
 from shokunin.drivers.wire import TrueWire
-from shokunin.drivers.workpiece import hand_over, place
+from shokunin.drivers.workpiece import hand_over, place, settled
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultKind, FaultPlan
 from shokunin.runtime.clock import STEP_S, SimClock
@@ -171,6 +171,8 @@ class DriverHost:
         engine.reset(q0)
         if self.workpiece is not None and self.workpiece.in_hand is not None:
             engine.hand_over(self.workpiece.name, self.workpiece.in_hand)
+            with engine.lock:  # the grip squared it between the pads: its truth is where it settled
+                self.workpiece = settled(self.workpiece, engine.in_hand(self.workpiece.name))
         elif self.workpiece is not None:
             engine.set_body_pose(self.workpiece.name, self.workpiece.pose)
         self._follow(engine)

@@ -12,7 +12,7 @@ the simulation's, for the result's coverage only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -66,6 +66,15 @@ def hand_over(scene: Scene, robot, seed: int) -> Workpiece:
     truth = transformed(part.ground_truth, in_hand)
     material = MATERIALS[held.material] if held.material else None
     return Workpiece(held.name, (vertices, triangles), material, in_hand, None, q0, truth, part.thickness)
+
+
+def settled(workpiece: Workpiece, in_hand: pin.SE3) -> Workpiece:
+    """The held ``workpiece`` as it truly sits once the fingers closed on it at ``in_hand``
+    (tcp_T_part): a physics engine's grip (MuJoCo's pads square a thin plate's convex hull between
+    them) settles it off the grasp it was handed over at; its ground truth, in the hand's frame,
+    moves with it."""
+    moved = in_hand * workpiece.in_hand.inverse()
+    return replace(workpiece, in_hand=in_hand, truth=transformed(workpiece.truth, moved))
 
 
 def place(scene: Scene, robot, seed: int) -> Workpiece:

@@ -133,11 +133,20 @@ class KeepPlate(CellAction):
         """The scene's fixed objects' meshes (world), built once."""
         return [placed(shape_mesh(obj.shape), obj.pose) for obj in self.scene.objects]
 
+    def finger_width(self, cancel: Event) -> float | None:
+        """The fingers' width as the gripper reports it (waiting up to 2 s for its first state;
+        None: none came): the self filter removes them where they are, closed on the plate
+        (MuJoCo's), or open (the native cell's)."""
+        end = self.bus.clock.now() + 2.0
+        while (state := self.bus.state("gripper")) is None and self.bus.clock.now() < end and not cancel.is_set():
+            cancel.wait(0.005)
+        return None if state is None else float(state.message["width"])
+
     def work(self, inputs: dict[str, Any], cancel: Event) -> dict[str, Any] | bool:
         view = inputs["view"]
         frame = scan_frame(self.scene, self.robot, view.q)
         centre = frame.translation if self.scene.part.held else self.scene.part.at
-        others = self.fixtures + self.links.at(view.q)
+        others = self.fixtures + self.links.at(view.q, self.finger_width(cancel))
         kept = plate_points(view.points, centre, inputs["reach"], others, inputs["voxel"])
         self.measured.append("plate_points", len(kept))
         if len(kept) < inputs["min_points"]:

@@ -214,6 +214,9 @@ def placed(mesh: Mesh, pose: pin.SE3) -> Mesh:
     return transformed(vertices, pose), triangles
 
 
+FINGER_SIDES = {"hande_finger_left": 1.0, "hande_finger_right": -1.0}  # the gripper's fingers, and their side (tcp y)
+
+
 class RobotMeshes:
     """A robot's link and gripper meshes (its visual-resolution URDF meshes, the gripper's boxes),
     placed for a configuration: what a camera sees of the robot, and what a self filter removes."""
@@ -241,6 +244,14 @@ class RobotMeshes:
         pin.updateGeometryPlacements(self.robot.model, self.data, self.robot.geometry, self.geometry_data)
         return list(self.geometry_data.oMg)
 
-    def at(self, q: np.ndarray) -> list[Mesh]:
-        """The meshes in world coordinates at configuration ``q``."""
-        return [placed(mesh, pose) for mesh, pose in zip(self.meshes, self.poses(q))]
+    def at(self, q: np.ndarray, opening: float | None = None) -> list[Mesh]:
+        """The meshes in world coordinates at configuration ``q``; ``opening`` (m): the fingers
+        where the gripper says they are (None: where the model has them, ``robot.opening``)."""
+        poses = self.poses(q)
+        if opening is not None:
+            shift = (min(max(opening, 0.0), self.robot.gripper.max_opening) - self.robot.opening) / 2
+            for k, geom in enumerate(self.robot.geometry.geometryObjects):
+                side = FINGER_SIDES.get(geom.name)
+                if side is not None and shift:
+                    poses[k] = poses[k] * pin.SE3(np.eye(3), np.array([0.0, side * shift, 0.0]))
+        return [placed(mesh, pose) for mesh, pose in zip(self.meshes, poses)]
