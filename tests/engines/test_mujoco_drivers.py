@@ -151,3 +151,14 @@ def test_the_same_seed_gives_the_same_journal_twice_on_mujoco(mujoco_draw, tmp_p
         return [{k: v for k, v in event.items() if k not in WALL_TIMES} for event in events]
 
     assert simulated(run_draw(tmp_path)[1]) == simulated(mujoco_draw[1])
+
+
+@pytest.mark.slow
+def test_the_force_mode_holds_the_commanded_force_on_mujoco(mujoco_draw):
+    _, events = mujoco_draw
+    (drawn,) = [event for event in events if event.get("event") == "stroke_force"]
+    along = np.array(drawn["along_n"])
+    pressed = along[np.argmax(along > 0.8 * drawn["commanded_n"]) :]  # from the touch on
+    assert np.median(pressed) == pytest.approx(drawn["commanded_n"], rel=0.1)
+    assert np.percentile(pressed, 95) < 1.5 * drawn["commanded_n"]  # held, not chattering on and off
+    assert np.median(drawn["across_n"]) < 0.45 * drawn["commanded_n"]  # the tip's friction, 0.3
