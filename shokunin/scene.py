@@ -164,6 +164,7 @@ class Scene:
     file: Path
     arm: ArmSpec = ARM_SPECS["ur3"]  # the arm on the cell's base (shokunin.skills.motion.robot)
     gripper_opening: float = 0.05
+    gripper_force: float = 60.0  # N: the grip's force (MuJoCo's fingers; the native gripper holds kinematically)
     objects: list[SceneObject] = field(default_factory=list)
     pens: list[Pen] = field(default_factory=list)
     camera: Camera | None = None
@@ -259,6 +260,12 @@ def _within_the_hand(opening: float) -> float:
     if not 0 <= opening <= 0.05:
         raise PydanticCustomError("worded", "must be between 0 and the Hand-E's 50 mm")
     return opening
+
+
+def _hand_e_force(force: float) -> float:
+    if not 20 <= force <= 130:
+        raise PydanticCustomError("worded", "must be within the Hand-E's grip force, 20–130 N")
+    return force
 
 
 def _known_material(material: Any) -> Any:
@@ -406,6 +413,7 @@ class TcpSchema(Pose):
 
 class GripperSchema(Schema):
     opening: Annotated[Length, AfterValidator(_within_the_hand)] = 0.05
+    force_n: Annotated[Number, AfterValidator(_hand_e_force)] = 60.0  # MuJoCo only: the native grip is kinematic
 
 
 Names = worded(list[Annotated[str, Field(strict=True)]], "expected a list of names, got {got}")
@@ -539,6 +547,7 @@ class SceneFile(Schema):
             path,
             self.robot._spec,
             self.robot.gripper.opening,
+            self.robot.gripper.force_n,
             [o.as_object(o.name, o.role) for o in self.objects],
             [Pen(p.name, p.length, p.radius, p.tip_length, p.pose.se3()) for p in self.pens],
             self.camera.camera() if self.camera is not None else None,

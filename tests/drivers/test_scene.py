@@ -1,8 +1,12 @@
 """Scene files: the shipped cells, units, shapes, and located errors for bad ones."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+import shokunin.scenes
+from shokunin.cli import main
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import collision_world, load_scene, sphere_cap_mesh
 from shokunin.skills.motion.collision import mesh
@@ -78,3 +82,16 @@ def test_bad_scenes_report_every_problem_with_its_place(tmp_path):
 def test_an_unknown_scene_names_the_shipped_ones():
     with pytest.raises(LoadError, match="shipped: bend, box, cylinder, plate_nbc, plate_nbv, sphere_cap"):
         load_scene("teapot")
+
+
+def test_the_grip_force_is_a_hand_e_force_checked_on_load(tmp_path):
+    assert load_scene("cylinder").gripper_force == 60.0  # mjcf.GRIP_FORCE: MuJoCo's fingers press with it
+    path = tmp_path / "grip.yaml"
+    text = (Path(shokunin.scenes.__path__[0]) / "cylinder.yaml").read_text()
+    path.write_text(text.replace("gripper: {opening: 50}", "gripper: {opening: 50, force_n: 25}"))
+    assert load_scene(path).gripper_force == 25.0
+    for force in ("10", "140", "strong"):
+        path.write_text(text.replace("gripper: {opening: 50}", f"gripper: {{opening: 50, force_n: {force}}}"))
+        with pytest.raises(LoadError, match="robot.gripper.force_n: "):
+            load_scene(path)
+    assert main(["validate", "draw", "--set", f"scene={path}"]) == 2

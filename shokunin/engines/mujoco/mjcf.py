@@ -1,12 +1,13 @@
 """The simulated cell as a MuJoCo model, built from a scene (:func:`shokunin.scene.load_scene`).
 
 :func:`cell_spec` makes an ``mujoco.MjSpec``: the arm from its URDF (the scene's
-:class:`~shokunin.skills.motion.robot.ArmSpec`: its locked joints fixed, its dropped geometry
-gone, standing at its base) with a position actuator on each joint; the Hand-E on its flange,
-the wrist F/T sensor's site between them, two fingers on slide joints squeezing with
-``GRIP_FORCE``; the scene's objects as static geoms; its pens and a held workpiece as free
-bodies, a placed one as a mocap body; its camera. :func:`cell_model` compiles it and names the
-ids a driver needs (:class:`CellIds`). One model step is one :data:`~shokunin.runtime.clock.STEP_S`.
+:class:`~shokunin.skills.motion.robot.ArmSpec`: its locked joints fixed, its dropped geometry gone,
+standing at its base) with a position actuator on each joint; the Hand-E on its flange, the wrist
+F/T sensor's site between them, two fingers on slide joints squeezing with the scene's grip force
+(``gripper: {force_n}``, ``GRIP_FORCE`` by default); the scene's objects as static geoms; its pens
+and a held workpiece as free bodies, a placed one as a mocap body; its camera. :func:`cell_model`
+compiles it and names the ids a driver needs (:class:`CellIds`). One model step is one
+:data:`~shokunin.runtime.clock.STEP_S`.
 
 Frames as in :mod:`shokunin.skills.motion.robot`: the flange (z out of the arm), the tcp between
 the fingertips (tool axis +z, fingers closing along y). SI units: m, kg, N, rad.
@@ -29,7 +30,7 @@ from shokunin.skills.motion.robot import ArmSpec, HandE, Robot, locate
 
 pin = lazy.load("pinocchio")
 
-GRIP_FORCE = 60.0  # N each finger presses with: the Hand-E's grip force is 20–130 N
+GRIP_FORCE = 60.0  # N each finger presses with, by default (a scene's gripper: {force_n}): the Hand-E's is 20–130 N
 GRIP_STIFFNESS = 2.0e4  # N/m: the fingers' position servo; at the force limit past 3 mm short of its target
 GRIP_CLOSED = -0.005  # m: the closed target of each finger, beyond the centre, so it always presses at GRIP_FORCE
 FINGER_ARMATURE = 1.0  # kg: the Hand-E's motor and screw reflected onto each finger: 2 ms steps stay stable
@@ -131,7 +132,7 @@ def cell_spec(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.
     _options(spec)
     _stand(spec, arm.base.se3())
     joints = _servos(spec, limits)
-    hand = _hand(spec, _flange_body(spec, arm), arm.mount.se3(), scene.gripper_opening)
+    hand = _hand(spec, _flange_body(spec, arm), arm.mount.se3(), scene.gripper_opening, scene.gripper_force)
     for obj in scene.objects:
         _static(spec, obj)
     for pen in scene.pens:
@@ -247,11 +248,13 @@ def _flange_body(spec: mujoco.MjSpec, arm: ArmSpec) -> mujoco.MjsBody:
     return body
 
 
-def _hand(spec: mujoco.MjSpec, flange: mujoco.MjsBody, mount: pin.SE3, opening: float) -> mujoco.MjsBody:
+def _hand(
+    spec: mujoco.MjSpec, flange: mujoco.MjsBody, mount: pin.SE3, opening: float, force: float = GRIP_FORCE
+) -> mujoco.MjsBody:
     """The Hand-E at ``mount`` on the flange (:class:`~shokunin.skills.motion.robot.HandE`'s
     boxes): the F/T sensor's site at its origin, between the arm and it; two fingers on slide
     joints, coupled as the real one's are, each its distance from the centre, ``opening`` / 2 at
-    the start; the tcp's site between the fingertips."""
+    the start, each pressing with ``force`` (N); the tcp's site between the fingertips."""
     gripper = HandE()
     bx, by, bz = gripper.body
     fx, fy, fz = gripper.finger
@@ -276,7 +279,7 @@ def _hand(spec: mujoco.MjSpec, flange: mujoco.MjsBody, mount: pin.SE3, opening: 
             range=[0.0, gripper.max_opening / 2],
             limited=mujoco.mjtLimited.mjLIMITED_TRUE,
             armature=FINGER_ARMATURE,
-            damping=[GRIP_FORCE / FINGER_SPEED, 0.0, 0.0],
+            damping=[force / FINGER_SPEED, 0.0, 0.0],
         )
         pad = finger.add_geom(
             name=name,
@@ -292,7 +295,7 @@ def _hand(spec: mujoco.MjSpec, flange: mujoco.MjsBody, mount: pin.SE3, opening: 
         actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         actuator.set_to_position(kp=GRIP_STIFFNESS)  # damped by the joint: FINGER_SPEED
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        actuator.forcerange = [-GRIP_FORCE, GRIP_FORCE]
+        actuator.forcerange = [-force, force]
         actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         actuator.ctrlrange = [GRIP_CLOSED, gripper.max_opening / 2]
     spec.add_equality(

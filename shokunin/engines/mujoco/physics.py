@@ -84,7 +84,7 @@ class MujocoCell:
         return self.data.qvel[self.ids.arm_dofs].copy()
 
     def set_grip(self, closed: bool) -> None:
-        """Close the fingers (each presses with GRIP_FORCE on what is between them) or open them to
+        """Close the fingers (each presses with the scene's grip force on what is between them) or open them to
         the scene's opening."""
         self.data.ctrl[self.ids.finger_actuators] = GRIP_CLOSED if closed else self.open_width / 2
 
