@@ -162,3 +162,10 @@ def test_the_force_mode_holds_the_commanded_force_on_mujoco(mujoco_draw):
     assert np.median(pressed) == pytest.approx(drawn["commanded_n"], rel=0.1)
     assert np.percentile(pressed, 95) < 1.5 * drawn["commanded_n"]  # held, not chattering on and off
     assert np.median(drawn["across_n"]) < 0.45 * drawn["commanded_n"]  # the tip's friction, 0.3
+
+
+@pytest.mark.slow
+def test_the_default_grip_holds_the_pen_at_the_default_force_on_mujoco(mujoco_draw):
+    _, events = mujoco_draw  # 60 N grip, 3 N along the pen: no slippage (a weak grip's: test_mujoco_slip.py)
+    assert not [e for e in events if e.get("event") == "recovery"]
+    assert all(e.get("slip") is None for e in events if e.get("event") == "stroke_force")
