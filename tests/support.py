@@ -289,3 +289,23 @@ class Lockstep:
     def close(self) -> None:
         self.clock.leave()
         self.cell.close()
+
+
+UR5_ROBOT = """robot:
+  urdf: package://example-robot-data/robots/ur_description/urdf/ur5_robot.urdf
+  srdf: package://example-robot-data/robots/ur_description/srdf/ur5.srdf
+  tcp: tool0
+  home: [0, -1.2, 1.4, -1.8, -1.57, 0]
+  gripper: {opening: 50}
+"""
+
+
+def ur5_cylinder_scene(folder: Path) -> Path:
+    """A scene of a user's: the cylinder cell with example-robot-data's UR5, which the project
+    ships no scene for, named by its URDF and SRDF."""
+    from shokunin.scene import SCENES
+
+    cylinder = (SCENES / "cylinder.yaml").read_text()
+    scene = folder / "ur5.yaml"
+    scene.write_text(cylinder.replace("robot: {arm: ur3, gripper: {opening: 50}}\n", UR5_ROBOT))
+    return scene

@@ -23,7 +23,6 @@ from shokunin.skills.motion.kinematics import solve_ik
 from shokunin.skills.motion.timing import Limits, time_parameterize
 
 HOME = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
-WALL_TIMES = ("wall_s", "planning_s", "mapping_s")  # a journal's figures of the computer's time, not the cell's
 
 
 @pytest.fixture()
@@ -123,18 +122,15 @@ def test_in_hand_slip_is_refused_on_load_naming_it(tmp_path, capsys):
     assert "in_hand_slip" in error and "slip is physical" in error
 
 
-def run_draw(tmp_path, seed: int = 0):
-    """``shokunin run draw --engine mujoco`` (lockstep): its result and journal."""
-    tree = load_tree("draw", {})
-    cell = Cell.for_tree(tree, rate=None, engine="mujoco")
-    log = tmp_path / "journal.jsonl"
-    result = run_tree(tree, journal_path=str(log), stream=io.StringIO(), resources=cell, timeout_s=240, seed=seed)
-    return result, [json.loads(line) for line in log.read_text().splitlines()]
-
-
 @pytest.fixture(scope="module")
 def mujoco_draw(tmp_path_factory):
-    return run_draw(tmp_path_factory.mktemp("draw"))
+    """``shokunin run draw --engine mujoco`` (lockstep): its result and journal (the same seed's
+    journal twice, quiet and loaded: tests/workflows/test_determinism.py)."""
+    tree = load_tree("draw", {})
+    cell = Cell.for_tree(tree, rate=None, engine="mujoco")
+    log = tmp_path_factory.mktemp("draw") / "journal.jsonl"
+    result = run_tree(tree, journal_path=str(log), stream=io.StringIO(), resources=cell, timeout_s=240, seed=0)
+    return result, [json.loads(line) for line in log.read_text().splitlines()]
 
 
 @pytest.mark.slow
@@ -143,14 +139,6 @@ def test_the_draw_tree_draws_the_circle_on_the_cylinder_on_mujoco(mujoco_draw):
     assert result.status == "SUCCESS", result.message
     figures = events[-1]
     assert figures["coverage"] >= 0.95 and figures["trace_rmse_mm"] < 1.0, figures
-
-
-@pytest.mark.slow
-def test_the_same_seed_gives_the_same_journal_twice_on_mujoco(mujoco_draw, tmp_path):
-    def simulated(events):
-        return [{k: v for k, v in event.items() if k not in WALL_TIMES} for event in events]
-
-    assert simulated(run_draw(tmp_path)[1]) == simulated(mujoco_draw[1])
 
 
 @pytest.mark.slow

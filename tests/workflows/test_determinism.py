@@ -1,5 +1,6 @@
 """One simulated clock: with ``--rate max`` two runs with the same seed, scene and faults write
-the same journal, also with a CPU burner beside the second (the wall-clock figures aside)."""
+the same journal, also with a CPU burner beside the second (the wall-clock figures aside), on
+either engine (MuJoCo: one ``mj_step`` per clock step, whatever the machine's load)."""
 
 import json
 import multiprocessing
@@ -35,10 +36,14 @@ def journal(tmp_path, name, args):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["draw", "fig3_21b"])
+@pytest.mark.parametrize("case", ["draw", "fig3_21b", "mujoco"])
 def test_two_runs_write_the_same_journal_quiet_or_loaded(tmp_path, case):
     (tmp_path / "back.yaml").write_text(BACK)
-    args = [] if case == "draw" else [*BOX_EDGE, "--faults", str(tmp_path / "back.yaml")]
+    args = {
+        "draw": [],
+        "fig3_21b": [*BOX_EDGE, "--faults", str(tmp_path / "back.yaml")],
+        "mujoco": ["--engine", "mujoco"],
+    }[case]
     quiet = journal(tmp_path, "quiet", args)
     burners = [multiprocessing.Process(target=burn, args=(900.0,), daemon=True) for _ in range(os.cpu_count() or 2)]
     for burner in burners:
