@@ -212,6 +212,12 @@ class Cell:
             self._scene = load_scene(self.scene_name, self.arm, self.part)
         return self._scene
 
+    @property
+    def engine_name(self) -> str | None:
+        """Whose physics the embedded drivers step (``native`` or ``mujoco``); None: drivers
+        served apart, whose physics the run cannot know."""
+        return None if self.connect else self.engine or self.scene.engine
+
     def simulated_workpiece(self):
         """The embedded simulation's workpiece in the hand, with its ground truth
         (:class:`~shokunin.drivers.workpiece.Workpiece`), for a result's figures; None when the

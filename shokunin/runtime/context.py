@@ -41,7 +41,8 @@ class Resources(Protocol):
         """Release every device (stop motions, close connections); called once, at the end."""
 
     # Optional: ``clock``, the :class:`~shokunin.runtime.clock.Clock` the devices keep (a
-    # simulation's); the run then keeps it too. Without one a run keeps wall time.
+    # simulation's); the run then keeps it too. Without one a run keeps wall time. And
+    # ``engine_name``, a simulated cell's physics, for the journal's start event.
 
 
 class NoResources:

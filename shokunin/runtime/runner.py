@@ -231,8 +231,15 @@ class _Run:
 
     def _tick_until_done(self, sinks: Sinks, console: Console) -> tuple[RunStatus, str]:
         tree, context, clock = self.tree, self.context, self.clock
+        engine = getattr(context.resources, "engine_name", None)
         sinks.note(
-            "start", tree=tree.id, file=str(tree.file), params=tree.params, seed=context.seed, clock=context.time.mode
+            "start",
+            tree=tree.id,
+            file=str(tree.file),
+            params=tree.params,
+            seed=context.seed,
+            clock=context.time.mode,
+            **({"engine": engine} if engine else {}),
         )
         console.line(f"running tree '{tree.id}' ({tree.file.name})")
         lazy.load_all()  # the nodes' libraries, before any thread of theirs starts (shokunin.lazy)

@@ -25,3 +25,13 @@ def test_the_draw_tree_draws_on_the_box_and_the_sphere_cap_on_mujoco(tmp_path, s
     assert result.status == "SUCCESS", result.message
     figures = events[-1]
     assert figures["coverage"] >= 0.95 and figures["trace_rmse_mm"] < 1.0, figures
+
+
+def test_the_journal_names_the_engine_the_cell_ran_on(tmp_path):
+    tree = load_tree("draw", {"scene": "box"})
+    for engine in ("native", "mujoco"):
+        log = tmp_path / f"{engine}.jsonl"
+        cell = Cell.for_tree(tree, engine=engine)
+        run_tree(tree, journal_path=str(log), stream=io.StringIO(), resources=cell, timeout_s=0.0)
+        start = json.loads(log.read_text().splitlines()[0])
+        assert start["event"] == "start" and start["engine"] == engine, start
