@@ -25,6 +25,7 @@ from shokunin.runtime.context import DEFAULT_SEED
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import DEFAULT_SCENE, ENGINES, Scene, load_scene
 from shokunin.security import BusSecurity
+from shokunin.skills.geometry.scanner import SHINY_WIRE
 from shokunin.skills.motion.robot import Robot
 
 # The faults MuJoCo's physics has no place for, and why (refused on load)
@@ -39,15 +40,18 @@ NOT_ON_MUJOCO = {
 
 def check_engine(scene: Scene, engine: str | None, faults: FaultPlan | None, where: str = "--engine") -> str:
     """The engine the drivers step (``engine``, else the scene's); LoadError for what it cannot
-    simulate: a bend cell, or a fault it has no place for (NOT_ON_MUJOCO, a scene fault later
-    than the start)."""
+    simulate: a wire beside pens or a workpiece (the fingers take the wire as the native world
+    does, the rest as MuJoCo's pads hold it: not both in one cell), or a fault it has no place
+    for (NOT_ON_MUJOCO, a scene fault later than the start)."""
     engine = engine or scene.engine
     if engine not in ENGINES:
         raise LoadError.single(where, f"unknown engine {engine!r} (expected one of: {', '.join(ENGINES)})")
     if engine != "mujoco":
         return engine
-    if scene.machine is not None or scene.wire is not None:
-        raise LoadError.single(where, f"scene {scene.id!r}: MuJoCo has no bending machine or wire (use native)")
+    if scene.wire is not None and (scene.pens or scene.part is not None):
+        raise LoadError.single(
+            where, f"scene {scene.id!r}: on MuJoCo a cell with a wire has no pens nor workpiece (use native)"
+        )
     for fault in faults.faults if faults is not None else []:
         if fault.kind in NOT_ON_MUJOCO:
             raise LoadError.single(fault.where, f"{fault.kind} is not a fault on MuJoCo: {NOT_ON_MUJOCO[fault.kind]}")
@@ -69,7 +73,8 @@ class DriverHost:
     or one of their own paced at ``rate`` × real time. ``engine`` (default: the scene's) is whose
     physics they read and drive: ``native`` (their own models), or ``mujoco`` (one
     :class:`~shokunin.engines.mujoco.physics.MujocoCell`, stepped first in every step of the
-    clock, the true world following its bodies)."""
+    clock, the true world following its bodies; a bend cell's wire stays the native model's,
+    laid in MuJoCo where it lies)."""
 
     def __init__(
         self,
@@ -119,6 +124,7 @@ class DriverHost:
         elif self.workpiece is not None:
             self.world.place(self.workpiece.name, self.workpiece.pose)
         q0 = self.workpiece.q0 if self.workpiece is not None else robot.home
+        self._closed = False  # on MuJoCo: the fingers told to close, when the true world last followed them
         self.engine = self._mujoco(robot, q0) if self.engine_name == "mujoco" else None
         lockstep = self.clock.rate is None  # in lockstep, the run counts on every state arriving (at flush)
         common = {"faults": faults, "lockstep": lockstep}
@@ -142,6 +148,8 @@ class DriverHost:
             if self.scene.camera
             else None
         )
+        if self.engine is not None and self.camera is not None and self.world.wire is not None:
+            self.camera.geom_materials.update({int(g): SHINY_WIRE for g in self.engine.ids.wire_geoms})
         self.drive = self.bender = None
         if self.scene.machine is not None:  # the bending machine: its driver, and its drive unless one is on `can`
             if can is None:
@@ -175,24 +183,55 @@ class DriverHost:
                 self.workpiece = settled(self.workpiece, engine.in_hand(self.workpiece.name))
         elif self.workpiece is not None:
             engine.set_body_pose(self.workpiece.name, self.workpiece.pose)
+        self._lay(engine)
         self._follow(engine)
         self.clock.every(STEP_S, lambda dt: self._engine_step(engine), "mujoco")
         return engine
 
     def _engine_step(self, engine) -> None:
-        """One step of the MuJoCo cell; the true world follows it."""
+        """One step of the MuJoCo cell, a bend cell's wire and roller laid where the true world
+        has them; the true world follows it."""
+        self._lay(engine)
         with engine.lock:
             engine.step()
         self._follow(engine)
 
+    def _lay(self, engine) -> None:
+        """A bend cell in MuJoCo as the true world has it now: the bending roller where the drive
+        turned it; the wire's shape where it lies, or in the hand, and its pull on the hand."""
+        world = self.world
+        if self.scene.machine is None and world.wire is None:
+            return
+        with world.lock:
+            roller, wire, held, drag = world.roller, world.wire, world.held, world.drag
+            name = wire.stock.name if wire is not None else None
+            pose = (world.in_hand if held == name else world.poses[name]) if wire is not None else None
+        with engine.lock:
+            if self.scene.machine is not None:
+                engine.turn_roller(roller)
+            if wire is not None:
+                engine.lay_wire(wire.shape, pose, held == name)
+                engine.pull(drag)
+
     def _follow(self, engine) -> None:
         """The true world as MuJoCo has it: where the pens and the workpiece are, what the
-        fingers hold and how (the camera and the gripper's truth read it)."""
+        fingers hold and how (the camera and the gripper's truth read it). A bend cell's wire
+        stays the true world's: taken when the fingers are told to close on it and let go when
+        told to open, as natively (MuJoCo's pads then stop on its segments)."""
         with engine.lock:
             held = engine.held()
             poses = {name: engine.body_pose(name) for name in engine.ids.bodies}
-            in_hand = engine.in_hand(held) if held is not None else None
-        self.world.follow(poses, held, in_hand)
+            in_hand = engine.in_hand(held) if held in engine.ids.bodies else None
+            closed = engine.closed
+        if self.world.wire is None:
+            self.world.follow(poses, held, in_hand)
+        elif closed != self._closed:
+            self._closed = closed
+            tcp, gripper = self.arm.robot.fk(self.arm.configuration()), self.arm.robot.gripper
+            if closed:
+                self.world.grasp(tcp, gripper.max_opening, gripper.pad_depth)
+            else:
+                self.world.release(tcp)
 
     def _driver_failed(self, device: str, error: str) -> None:
         """A driver whose step raised is lost: its liveliness goes, so every client sees it gone;

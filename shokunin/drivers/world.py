@@ -172,11 +172,15 @@ class TrueWorld:
             return self._grasp_wire(tcp, max_opening, pad_depth) if self.wire is not None else None
 
     def between(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> tuple[str, float] | None:
-        """The pen that fingers closing now would close on, and the width they stop at (None: on
-        nothing): what a gripper expects before its fingers get there (MuJoCo's)."""
+        """The pen (or a bend cell's wire) that fingers closing now would close on, and the width
+        they stop at (None: on nothing): what a gripper expects before its fingers get there (MuJoCo's)."""
         with self.lock:
             pen = self._between(tcp, max_opening, pad_depth)
-            return (pen.name, 2 * pen.radius) if pen is not None else None
+            if pen is not None:
+                return pen.name, 2 * pen.radius
+            if self.wire is not None and self._wire_between(tcp, max_opening, pad_depth) is not None:
+                return self.wire.stock.name, self.wire.stock.diameter
+            return None
 
     def _between(self, tcp: pin.SE3, max_opening: float, pad_depth: float):
         """The pen not held whose body lies across the fingers, between the pads (caller holds the lock)."""
@@ -195,18 +199,22 @@ class TrueWorld:
     def _grasp_wire(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> tuple[str, float] | None:
         """Close on the wire where it lies between the fingers, across them: held from now on,
         slipped a seeded few millimetres along itself as the fingers closed."""
+        local = self._wire_between(tcp, max_opening, pad_depth)
+        if local is None:
+            return None
+        self.held = self.wire.stock.name
+        self.in_hand = local * pin.SE3(np.eye(3), np.array([0.0, self.wire.grip_slip(), 0.0]))
+        return self.held, self.wire.stock.diameter
+
+    def _wire_between(self, tcp: pin.SE3, max_opening: float, pad_depth: float) -> pin.SE3 | None:
+        """tcp_T_wire when the wire lies between the fingers, across them (caller holds the lock)."""
         wire = self.wire
-        name = wire.stock.name
-        local = tcp.actInv(self.poses[name])  # the wire's frame in the tcp's
+        local = tcp.actInv(self.poses[wire.stock.name])  # the wire's frame in the tcp's
         points = transformed(wire.shape.points, local)
         k = int(np.argmin(np.linalg.norm(points, axis=1)))
         nearest, along = points[k], local.rotation @ wire.shape.frames[k][:, 1]
         between = abs(nearest[1]) < max_opening / 2 and abs(nearest[2]) < pad_depth and abs(nearest[0]) < 0.02
-        if not (between and abs(along[1]) < 0.5):
-            return None
-        self.held = name
-        self.in_hand = local * pin.SE3(np.eye(3), np.array([0.0, wire.grip_slip(), 0.0]))
-        return name, wire.stock.diameter
+        return local if between and abs(along[1]) < 0.5 else None
 
     def release(self, tcp: pin.SE3) -> str | None:
         """Let go: the held pen stays where the hand left it."""

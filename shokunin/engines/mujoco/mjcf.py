@@ -5,7 +5,9 @@
 standing at its base) with a position actuator on each joint; the Hand-E on its flange, the wrist
 F/T sensor's site between them, two fingers on slide joints squeezing with the scene's grip force
 (``gripper: {force_n}``, ``GRIP_FORCE`` by default); the scene's objects as static geoms; its pens
-and a held workpiece as free bodies, a placed one as a mocap body; its camera. :func:`cell_model`
+and a held workpiece as free bodies, a placed one as a mocap body; a bend cell's rollers (the
+bending roller a mocap body) and its wire (capsules the driver host lays along the native wire's
+shape: MuJoCo has no plasticity); its camera. :func:`cell_model`
 compiles it and names the ids a driver needs (:class:`CellIds`). One model step is one
 :data:`~shokunin.runtime.clock.STEP_S`.
 
@@ -23,7 +25,8 @@ import numpy as np
 
 from shokunin import lazy
 from shokunin.runtime.clock import STEP_S
-from shokunin.scene import Part, Pen, Scene, SceneObject
+from shokunin.scene import Part, Pen, Scene, SceneObject, WireStock, machine_frame
+from shokunin.skills.bend.bender import PILLAR_HEIGHT, Bender
 from shokunin.skills.geometry.camera import Camera
 from shokunin.skills.geometry.meshes import Mesh, shape_mesh
 from shokunin.skills.motion.robot import ArmSpec, HandE, Robot, locate
@@ -72,6 +75,13 @@ TIP_FRICTION, TIP_PRIORITY = (0.3, 0.005, 0.0001), 1
 ROBOT, STATIC, LOOSE = 1, 2, 4
 COLLIDES = {ROBOT: STATIC | LOOSE, STATIC: ROBOT | LOOSE, LOOSE: ROBOT | STATIC | LOOSE}
 
+# A bend cell's wire: kinematic, the native wire model's (shokunin.drivers.wire: its plasticity, springback and
+# drag), drawn and touched as capsules of equal length along its arc (bending keeps the arc's length): a 2.5 mm
+# chord across the 9.2 mm bend radius lies 0.09 mm inside the arc. They touch the pads alone (contact pairs),
+# without friction: the fingers stop on the wire, and what holds it is the native world's grip.
+WIRE_SEGMENT = 0.0025  # m
+WIRE, BENDING_ROLLER = "wire", "bending_roller"  # bodies: the wire's (on the hand), the bending roller's (mocap)
+
 NOSLIP = 5  # iterations of the no-slip solver: without it a soft contact creeps under any load
 HAND, FT_SITE, TCP_SITE = "hande", "ft", "tcp"
 FINGERS = ("hande_finger_left", "hande_finger_right")  # bodies, joints and actuators alike
@@ -98,6 +108,9 @@ class CellIds:
     tcp_site: int
     bodies: dict[str, int]  # the pens' and the workpiece's bodies, by name
     camera: int  # -1: the scene has none
+    wire: int  # body of a bend cell's wire (-1: none), on the hand: its segments' poses are in the hand's frame
+    wire_geoms: np.ndarray  # its segments, from the wire's start
+    bending_roller: int  # mocap id of the bending roller's body (-1: no machine)
 
 
 def cell_model(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.MjModel, CellIds]:
@@ -106,6 +119,7 @@ def cell_model(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco
     model = spec.compile()
     model.vis.map.znear, model.vis.map.zfar = NEAR / model.stat.extent, FAR / model.stat.extent  # in its extents
     ids = _ids(model, scene, joints)
+    model.geom_sameframe[ids.wire_geoms] = 0  # laid at run time: MuJoCo is to place them, not copy the hand's frame
     arm = arm.spec if isinstance(arm, Robot) else arm if arm is not None else scene.arm
     _damp(model, ids, np.array(arm.home) if arm.home else None)
     return model, ids
@@ -139,6 +153,11 @@ def cell_spec(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.
         _pen(spec, pen)
     if scene.part is not None:
         _part(spec, scene.part)
+    if scene.machine is not None:
+        wire_radius = scene.wire.diameter / 2 if scene.wire is not None else Bender().wire_radius
+        _rollers(spec, machine_frame(scene.machine), Bender(wire_radius))  # the die stands off by the wire's width
+    if scene.wire is not None:
+        _wire(spec, hand, scene.wire)
     if scene.camera is not None:
         tcp = pin.SE3(np.eye(3), np.array([0.0, 0.0, HandE().tcp_offset]))
         parent, pose = (hand, tcp * scene.camera.pose) if scene.camera_on_tcp else (spec.worldbody, scene.camera.pose)
@@ -388,6 +407,46 @@ def _part(spec: mujoco.MjSpec, part: Part) -> None:
     _collides(geom, LOOSE)
 
 
+def _rollers(spec: mujoco.MjSpec, machine: pin.SE3, machine_model: Bender) -> None:
+    """The machine's rollers standing on its plate at ``machine`` (world_T_machine), as the native camera
+    sees them (:func:`~shokunin.drivers.world.roller_meshes`): the centre roller and the die fixed, the
+    bending roller on a mocap body the driver host turns with the drive, at its homed zero here."""
+    for name, (centre, radius) in machine_model.rollers(0.0).items():
+        pose = machine * pin.SE3(np.eye(3), np.array([*centre, PILLAR_HEIGHT / 2]))
+        parent = spec.worldbody
+        if name == "bending roller":
+            parent = spec.worldbody.add_body(name=BENDING_ROLLER, mocap=True)
+            parent.pos, parent.quat = _pose(pose)
+            pose = pin.SE3.Identity()
+        geom = parent.add_geom(
+            name=name.replace(" ", "_"),
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[radius, PILLAR_HEIGHT / 2, 0.0],
+            friction=list(OBJECT_FRICTION),
+        )
+        geom.pos, geom.quat = _pose(pose)
+        _collides(geom, STATIC)
+
+
+def _wire(spec: mujoco.MjSpec, hand: mujoco.MjsBody, wire: WireStock) -> None:
+    """The wire's segments on a massless body on the hand (moving with it, they touch its pads without a
+    lag; laid where the wire lies each step): capsules of WIRE_SEGMENT at most, its radius, paired
+    with the pads alone, frictionless."""
+    body = hand.add_body(name=WIRE)
+    count = int(np.ceil(wire.length / WIRE_SEGMENT - 1e-9))
+    for k in range(count):
+        geom = body.add_geom(
+            name=f"{WIRE}_{k}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[wire.diameter / 2, wire.length / count / 2, 0.0],
+            mass=0.0,
+            contype=0,
+            conaffinity=0,
+        )
+        for pad in FINGERS:
+            spec.add_pair(geomname1=pad, geomname2=geom.name, condim=1, solref=list(SOLREF), solimp=list(SOLIMP))
+
+
 def _camera(spec: mujoco.MjSpec, parent: mujoco.MjsBody, camera: Camera, pose: pin.SE3) -> None:
     """The scene's camera at ``pose`` in ``parent``: MuJoCo's camera looks along its -z, y up,
     the scene's along z, y down (a half turn about x between them); its intrinsics in pixels."""
@@ -436,6 +495,11 @@ def _ids(model: mujoco.MjModel, scene: Scene, joints: tuple[str, ...]) -> CellId
         tcp_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, TCP_SITE),
         bodies={name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in loose},
         camera=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA),
+        wire=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, WIRE),
+        wire_geoms=np.flatnonzero(model.geom_bodyid == mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, WIRE)),
+        bending_roller=int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BENDING_ROLLER)])
+        if scene.machine is not None
+        else -1,
     )
 
 

@@ -1,7 +1,9 @@
 """The simulated cell's physics in MuJoCo: one :class:`MujocoCell` holds the model and its state,
 steps it (one ``mj_step`` per :data:`~shokunin.runtime.clock.STEP_S`), drives the arm's servos
 and the gripper, and reads what the drivers report: the arm's joints, the fingers' width, the
-wrist's wrench, where the pens and the workpiece are, and what the camera sees.
+wrist's wrench, where the pens and the workpiece are, and what the camera sees. A bend cell's
+wire and bending roller are laid where the native models have them (:meth:`MujocoCell.lay_wire`,
+:meth:`MujocoCell.turn_roller`), and the wire's pull on the hand applied (:meth:`MujocoCell.pull`).
 
 Poses are ``pin.SE3`` in the world; the wrench is in the flange frame (z out of the arm), about
 the sensor's origin. SI units.
@@ -17,7 +19,9 @@ import numpy as np
 
 from shokunin import lazy
 from shokunin.engines.mujoco.mjcf import GRIP_CLOSED, cell_model
-from shokunin.scene import Scene
+from shokunin.scene import Scene, machine_frame
+from shokunin.skills.bend.bender import ORBIT, PILLAR_HEIGHT
+from shokunin.skills.bend.wire import Wire
 from shokunin.skills.geometry.camera import Camera
 from shokunin.skills.motion.robot import ArmSpec, Robot
 
@@ -49,6 +53,10 @@ class MujocoCell:
         self.model, self.ids = cell_model(scene, arm)
         self.data = mujoco.MjData(self.model)
         self.open_width = scene.gripper_opening
+        self.closed = False  # the fingers told to close
+        self.loose = dict(self.ids.bodies)  # what the pads may hold, by name: the pens, the workpiece, the wire
+        if scene.wire is not None:
+            self.loose[scene.wire.name] = self.ids.wire
         self.lock = threading.RLock()  # drivers' commands drive it from the bus's threads while the clock steps it
         self._renderers: dict[str, mujoco.Renderer] = {}
         spec = arm.spec if isinstance(arm, Robot) else arm if arm is not None else scene.arm
@@ -87,6 +95,7 @@ class MujocoCell:
         """Close the fingers (each presses with the scene's grip force on what is between them) or open them to
         the scene's opening."""
         self.data.ctrl[self.ids.finger_actuators] = GRIP_CLOSED if closed else self.open_width / 2
+        self.closed = closed
 
     def finger_width(self) -> float:
         """The distance between the pads (m)."""
@@ -141,23 +150,23 @@ class MujocoCell:
         return self.tcp_pose().actInv(self.body_pose(name))
 
     def held(self) -> str | None:
-        """The pen or workpiece that both pads touch: what the fingers really hold, if anything."""
+        """The pen, workpiece or wire that both pads touch: what the fingers really hold, if anything."""
         touched = [set(), set()]
         for pair in zip(self.data.contact.geom1, self.data.contact.geom2):
             for pad, other in (pair, pair[::-1]):
                 if pad in self.ids.pads:
                     touched[int(pad == self.ids.pads[1])].add(int(self.model.geom_bodyid[other]))
         both = touched[0] & touched[1]
-        return next((name for name, body in self.ids.bodies.items() if body in both), None)
+        return next((name for name, body in self.loose.items() if body in both), None)
 
     def geom(self, name: str) -> int:
         """A geom's id by name (a scene object's is its name)."""
         return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, name)
 
     def contacts(self, name: str, others: set[int] | None = None) -> np.ndarray:
-        """Where the pen or workpiece ``name`` touches the geoms ``others`` (None: anything but the
-        pads), world (k × 3): each contact's point midway between the surfaces."""
-        body = self.ids.bodies[name]
+        """Where the pen, workpiece or wire ``name`` touches the geoms ``others`` (None: anything but
+        the pads), world (k × 3): each contact's point midway between the surfaces."""
+        body = self.loose[name]
         geom1, geom2, bodies = self.data.contact.geom1, self.data.contact.geom2, self.model.geom_bodyid
         mine = (bodies[geom1] == body, bodies[geom2] == body)
         other = (geom2, geom1)
@@ -182,6 +191,43 @@ class MujocoCell:
         for _ in range(round(SETTLE_S / self.model.opt.timestep)):
             self.step()
         self.data.time = 0.0
+
+    # A bend cell ------------------------------------------------------------------------------
+
+    def lay_wire(self, shape: Wire, pose: pin.SE3, held: bool) -> None:
+        """Lay the wire's segments along ``shape`` (the native wire's, in its frame) at ``pose``:
+        tcp_T_wire when ``held`` (they move with the hand), else world_T_wire (they stay there as
+        the hand moves; laid each step, from the arm where this step starts)."""
+        if held:
+            site = self.ids.tcp_site
+            rotation = np.empty(9)
+            mujoco.mju_quat2Mat(rotation, self.model.site_quat[site])
+            hand_T_wire = pin.SE3(rotation.reshape(3, 3), self.model.site_pos[site].copy()) * pose
+        else:
+            mujoco.mj_kinematics(self.model, self.data)
+            hand_T_wire = self.flange_pose().actInv(pose)
+        geoms = self.ids.wire_geoms
+        ends = np.linspace(0.0, shape.length, len(geoms) + 1)
+        points = np.column_stack([np.interp(ends, shape.s, shape.points[:, k]) for k in range(3)])
+        points = points @ hand_T_wire.rotation.T + hand_T_wire.translation
+        axes = np.diff(points, axis=0)
+        axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+        quats = np.column_stack([1.0 + axes[:, 2], -axes[:, 1], axes[:, 0], np.zeros(len(axes))])  # z onto the axis
+        quats[axes[:, 2] < -1.0 + 1e-9] = [0.0, 1.0, 0.0, 0.0]  # a half turn
+        self.model.geom_pos[geoms] = (points[1:] + points[:-1]) / 2
+        self.model.geom_quat[geoms] = quats / np.linalg.norm(quats, axis=1, keepdims=True)
+
+    def turn_roller(self, angle: float) -> None:
+        """The bending roller at ``angle`` rad from its homed zero, about the centre roller."""
+        centre = np.array([ORBIT * np.cos(angle), ORBIT * np.sin(angle), PILLAR_HEIGHT / 2])
+        self.data.mocap_pos[self.ids.bending_roller] = machine_frame(self.scene.machine).act(centre)
+
+    def pull(self, force: np.ndarray | None) -> None:
+        """The held wire's pull on the hand (N, world; None: none) at the tcp, as the native
+        wire model has the rollers drag it: the wrist's sensor reads it."""
+        hand, tcp = self.ids.hand, self.data.site_xpos[self.ids.tcp_site]
+        force = np.zeros(3) if force is None else np.asarray(force, dtype=float)
+        self.data.xfrc_applied[hand] = [*force, *np.cross(tcp - self.data.xipos[hand], force)]
 
     def _body(self, body: int) -> pin.SE3:
         return pin.SE3(self.data.xmat[body].reshape(3, 3).copy(), self.data.xpos[body].copy())
