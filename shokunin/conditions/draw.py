@@ -11,12 +11,24 @@ from shokunin.runtime.registry import register
 
 @register
 class Slipped(Condition):
-    """SUCCESS when the last stroke stopped on a slippage (``slip`` set by DrawStroke)."""
+    """SUCCESS when the last stroke stopped on a slippage (``slip`` set by DrawStroke), of
+    ``kind`` where one is given: only an in-hand slip moves the pen in the fingers."""
 
-    PORTS = (In("slip", object, doc="DrawStroke's slip entry"),)
+    KINDS = ("lost_surface", "in_hand_slip", "blocked")
+
+    PORTS = (
+        In("slip", object, doc="DrawStroke's slip entry"),
+        In("kind", str, "", "the slippage's kind: lost_surface, in_hand_slip or blocked; empty: any"),
+    )
+
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        kind = ports.get("kind")
+        return [] if kind is not None and kind.literal == "" else cls.check_choice(ports, "kind", cls.KINDS)
 
     def check(self) -> bool:
-        return self.get("slip", default=None) is not None
+        slip = self.get("slip", default=None)
+        return slip is not None and self.get("kind") in ("", slip["kind"])
 
 
 @register

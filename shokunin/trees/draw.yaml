@@ -4,8 +4,9 @@ description: >
   surface, map the strokes, reason common grasps, pick a pen (RRT-Connect), show it to the
   camera and estimate its in-hand pose, plan the drawing motion with that pose, draw under force
   control; next stroke, next pen. The closed loops are the Retry and Fallback nodes: re-plan
-  after a slippage from where Algorithm 2 resumes, regrasp when a stroke cannot be drawn with
-  the grasp held, pick again when no grasp is left.
+  after a slippage from where Algorithm 2 resumes (the pen estimated in the hand again after an
+  in-hand slip), regrasp when a stroke cannot be drawn with the grasp held or the pen has turned
+  off its grasp, pick again when no grasp is left.
 params:
   scene: cylinder            # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base: ur3, xarm7 or panda ("": the scene's)
@@ -48,6 +49,20 @@ subtrees:
                               force_control: ${force_control}
                               progress: "{progress}"
                               slip: "{slip}"
+                    - Sequence:
+                        name: turned in the fingers  # an in-hand slip: estimate the pen again; off its grasp (or unseen): leave the loop, regrasp
+                        children:
+                          - Slipped: {slip: "{slip}", kind: in_hand_slip}
+                          - Inverter:
+                              name: not in hand
+                              child:
+                                Sequence:
+                                  name: estimate the pen again
+                                  children:
+                                    - ShowPen: {job: "{job}", grasps: "{grasps}"}
+                                    - EstimateInHand: {pen: "{job.pen}", grasps: "{grasps}", in_hand: "{in_hand}", error_mm: "{in_hand_error_mm}"}
+                                    - SetBlackboard: {output_key: turned_in_hand, value: "{in_hand}"}  # put back as it lies in the hand
+                                    - ScriptCondition: {name: in hand, code: "in_hand_error_mm <= ${max_in_hand_error_mm}"}
                     - Inverter:
                         name: no slippage  # the plan or a motion failed: no re-plan helps, leave the loop
                         child:
@@ -85,6 +100,7 @@ subtrees:
                                     - Sequence:
                                         name: pick, check and draw
                                         children:
+                                          - SetBlackboard: {output_key: turned_in_hand, value: null}  # held as picked: put back by its grasp
                                           - PickPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
                                           - ShowPen: {job: "{job}", grasps: "{grasps}"}
                                           - EstimateInHand: {pen: "{job.pen}", grasps: "{grasps}", in_hand: "{in_hand}", error_mm: "{in_hand_error_mm}"}
@@ -105,11 +121,11 @@ subtrees:
                                                       HoldingPen: {pen: "{job.pen}"}
                                                 - Sequence:
                                                     children:
-                                                      - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
+                                                      - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}", in_hand: "{turned_in_hand}"}
                                                       - DetectObjects: {surface: "{surface}", pens: "{pens}"}  # where the pen lies now
                                           - InvalidateGrasp: {grasps: "{grasps}", reason: "the grasp cannot draw the strokes", stuck: "{stuck}"}
                                           - AlwaysFailure
-          - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}"}
+          - ReturnPen: {job: "{job}", pens: "{pens}", grasps: "{grasps}", in_hand: "{turned_in_hand}"}
 root:
   Sequence:
     name: draw

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from py_trees.common import Status
+from support import Harness, tree_text
 
 from shokunin.actions.draw.common import planner_world
 from shokunin.bus import BusClient, free_endpoint, open_session
@@ -79,6 +81,20 @@ def test_the_wrench_tells_the_three_slippages_apart():
     assert drawing.slippage(pressing, turning, in_hand, 3.0, TCP_IN_FLANGE) == "in_hand_slip"
     across = pressing + np.array([0.0, 4.0, 0.0])
     assert drawing.slippage(across, np.cross(TCP_IN_FLANGE, across), in_hand, 3.0, TCP_IN_FLANGE) == "blocked"
+
+
+def test_slipped_holds_for_a_slippage_of_the_kind_asked_and_an_unknown_kind_is_refused(tmp_path):
+    for kind, slip, status in (
+        ("", {"kind": "blocked"}, Status.SUCCESS),
+        ("in_hand_slip", {"kind": "in_hand_slip"}, Status.SUCCESS),
+        ("in_hand_slip", {"kind": "lost_surface"}, Status.FAILURE),  # it did not move the pen in the fingers
+        ("in_hand_slip", None, Status.FAILURE),
+    ):
+        h = Harness(tree_text(f"Slipped: {{slip: '{{slip}}', kind: '{kind}'}}"), tmp_path)
+        h.blackboard["slip"] = slip
+        assert h.tick() == status, (kind, slip)
+    with pytest.raises(LoadError, match="kind 'slid' is not one of lost_surface, in_hand_slip, blocked"):
+        Harness(tree_text("Slipped: {slip: '{slip}', kind: slid}"), tmp_path)
 
 
 def test_the_pens_tilt_about_the_axis_a_surface_bends_around_and_stand_across_the_reach_on_a_flat_top():
@@ -184,6 +200,28 @@ def recoveries(events):
     return [e for e in events if e["event"] == "recovery"]
 
 
+def re_estimates(events):
+    """The in-hand errors (mm) of the pen estimated again after a slippage, in order."""
+    return [
+        e["value"]
+        for e in events
+        if e["event"] == "figure" and e["node"].endswith("/estimate the pen again/EstimateInHand")
+    ]
+
+
+def assert_estimated_again_after_each_in_hand_slip(events):
+    """After an in-hand slip the pen is estimated in the hand again before the tree goes on; not
+    after a lost surface or a block, which do not move it in the fingers."""
+    seen = [
+        e["slip"]["kind"] if e["event"] == "stroke_force" else "estimate"
+        for e in events
+        if (e["event"] == "stroke_force" and e["slip"])
+        or (e["event"] == "figure" and e["node"].endswith("/estimate the pen again/EstimateInHand"))
+    ]
+    slips = [kind for kind in seen if kind != "estimate"]
+    assert seen == [k for kind in slips for k in ([kind, "estimate"] if kind == "in_hand_slip" else [kind])], seen
+
+
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory):
     return run_draw(tmp_path_factory.mktemp("draw"))
@@ -243,6 +281,8 @@ def test_a_lost_surface_mid_stroke_traps_algorithm_2_on_a_flat_top_but_not_the_l
     ]
     assert searched.status == "FAILURE" and "of the goal (need 50%)" in failed[0], failed  # too little drawn: exit 1
     assert [(e["kind"], e["slip"]) for e in recoveries(search_events)] == [("skip_rest", "lost_surface")]
+    for events in (search_events, lift_events, both_events):
+        assert re_estimates(events) == []  # a lost surface does not move the pen in the hand
     assert recoveries(lift_events) and all(e["kind"] == "skip_forward" for e in recoveries(lift_events))
     assert 38 <= recoveries(lift_events)[0]["failed_point"] <= 44  # where the gap is
     slipped, *rest = [e for e in lift_events if e["event"] == "stroke_force"]
@@ -270,6 +310,31 @@ def test_an_in_hand_pen_offset_beyond_the_threshold_makes_the_tree_grasp_again(t
     first, second = events[-1]["in_hand_error_mm"]
     assert 7.0 < first and second < 2.0  # seen off by 8 mm, grasped again, seen where the grasp says
     assert events[-1]["coverage"] >= 0.95
+
+
+@pytest.mark.slow
+def test_a_pen_turned_in_the_fingers_is_estimated_again_and_grasped_again_when_off_its_grasp(tmp_path):
+    """An in-hand slip (the F/T fault: the pen turns about the hand-opening axis at stroke 0 point
+    40) is estimated in the hand again before the re-plan: turned 8°, the tip is 9.6 mm off its
+    grasp and the stroke goes on with the turned pose (skip_backward); turned 16°, 19.7 mm, past
+    max_in_hand_error_mm (15): the pen is put back as it lies in the hand (level in the tray) and
+    grasped again, 0.4 mm off."""
+    for angle in (8, 16):
+        (tmp_path / str(angle)).mkdir()
+    slip = "  - {{driver: ft, kind: in_hand_slip, when: {{stroke: 0, point: 40}}, angle_deg: {}}}\n"
+    small, small_events = run_draw(tmp_path / "8", faults=slip.format(8))
+    large, large_events = run_draw(tmp_path / "16", faults=slip.format(16))
+    assert small.status == "SUCCESS" and large.status == "SUCCESS", (small.message, large.message)
+    for events in (small_events, large_events):
+        assert_estimated_again_after_each_in_hand_slip(events)
+        assert events[-1]["coverage"] >= 0.95, events[-1]
+    (turned,) = re_estimates(small_events)
+    assert 5.0 < turned < 15.0  # seen turned, within the threshold: drawn on with the turned pose
+    assert [(r["kind"], r.get("slip")) for r in recoveries(small_events)] == [("skip_backward", "in_hand_slip")]
+    assert re_estimates(large_events)[0] > 15.0  # off its grasp: leave the re-plan loop, regrasp
+    assert large_events[-1]["in_hand_error_mm"][-1] < 2.0  # put back level: the next grasp holds it as planned
+    (regrasp,) = recoveries(large_events)
+    assert regrasp["kind"] == "regrasp" and regrasp["cause"]["node"].endswith("/estimate the pen again/in hand")
 
 
 @pytest.mark.slow
@@ -469,6 +534,7 @@ def test_a_circle_across_the_box_edge_turns_the_pen_later_when_the_edge_lies_fur
     assert result.status == "SUCCESS", result.message
     found = recoveries(events)
     assert found and found[0]["kind"] == "skip_backward" and found[0]["slip"] in ("blocked", "in_hand_slip"), found
+    assert_estimated_again_after_each_in_hand_slip(events)
     # measured 0.84-0.86: what a trace on the true box can reach of a goal mapped on the box as seen
     # (the thesis's goal, 0.9, cannot be met with this displacement: see docs/draw.md)
     assert events[-1]["coverage"] >= 0.8, events[-1]
@@ -477,6 +543,7 @@ def test_a_circle_across_the_box_edge_turns_the_pen_later_when_the_edge_lies_fur
     assert lifted.status == "SUCCESS", lifted.message
     skips = [(r["kind"], r["strategy"]) for r in recoveries(lift_events) if "slip" in r]  # (a regrasp may come between)
     assert skips and set(skips) == {("skip_forward", "lift")}, skips
+    assert_estimated_again_after_each_in_hand_slip(lift_events)
 
 
 @pytest.mark.slow
@@ -496,6 +563,8 @@ def test_a_circle_across_the_box_edge_skips_forward_when_the_edge_lies_before_wh
     assert both.status == "SUCCESS", both.message
     assert any(r["strategy"] == "lift" for r in recoveries(both_events))  # trapped, it skipped on
     assert both_events[-1]["coverage"] > search_events[-1]["coverage"] + 0.3, (both_events[-1], search_events[-1])
+    for events in (search_events, both_events):
+        assert_estimated_again_after_each_in_hand_slip(events)
 
 
 @pytest.mark.slow
@@ -511,3 +580,4 @@ def test_a_circle_across_the_box_edge_is_drawn_when_the_box_has_turned(tmp_path)
         ("skip_backward", "in_hand_slip"),
         ("skip_forward", "lost_surface"),
     )
+    assert_estimated_again_after_each_in_hand_slip(events)

@@ -167,19 +167,24 @@ class ShowPen(CellAction):
 class ReturnPen(CellAction):
     """Put the held pen back where it was picked from (straight up first if a lift stopped in the
     tray; RRT-Connect above it, straight down, open, straight up), and go home, out of the
-    camera's view."""
+    camera's view. A pen held as picked goes back by its grasp, the pick reversed; one that has
+    turned in the fingers (``in_hand``: estimated again) is laid where it was picked, level, not
+    askew."""
 
     PORTS = (
         In("job", PenJob, doc="the pen held"),
         In("pens", dict, doc="pen name -> pose"),
         In("grasps", list, doc="the grasp held first"),
+        In("in_hand", object, None, "tcp_T_pen estimated after the pen turned in the fingers; None: held as picked"),
     )
 
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         job, plan = inputs["job"], inputs["grasps"][0]
-        grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
+        turned = inputs["in_hand"]
+        pen_T_tcp = plan.grasp.object_T_tcp if turned is None else turned.inverse()
+        grasp_tcp = inputs["pens"][job.pen] * pen_T_tcp
         above = lifted_pose(grasp_tcp)
-        world = planner_world(self.scene, self.robot, job.pen, plan.grasp.object_T_tcp.inverse())
+        world = planner_world(self.scene, self.robot, job.pen, pen_T_tcp.inverse())
         down = cartesian_path(self.robot, above, grasp_tcp, plan.tray_q)
         if not down.success:
             raise RuntimeError(f"no straight way down to put the {job.pen} pen back: {down.reason}")
