@@ -70,7 +70,7 @@ def hand_over(scene: Scene, robot, seed: int) -> Workpiece:
 
 def settled(workpiece: Workpiece, in_hand: pin.SE3) -> Workpiece:
     """The held ``workpiece`` as it truly sits once the fingers closed on it at ``in_hand``
-    (tcp_T_part): a physics engine's grip (MuJoCo's pads square a thin plate's convex hull between
+    (tcp_T_part): a physics engine's grip (MuJoCo's pads square a plate turned in the grasp between
     them) settles it off the grasp it was handed over at; its ground truth, in the hand's frame,
     moves with it."""
     moved = in_hand * workpiece.in_hand.inverse()

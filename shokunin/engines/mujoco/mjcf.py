@@ -5,9 +5,9 @@
 standing at its base) with a position actuator on each joint; the Hand-E on its flange, the wrist
 F/T sensor's site between them, two fingers on slide joints squeezing with the scene's grip force
 (``gripper: {force_n}``, ``GRIP_FORCE`` by default); the scene's objects as static geoms; its pens
-and a held workpiece as free bodies, a placed one as a mocap body; a bend cell's rollers (the
-bending roller a mocap body) and its wire (capsules the driver host lays along the native wire's
-shape: MuJoCo has no plasticity); its camera. :func:`cell_model`
+and a held workpiece as free bodies, a placed one as a mocap body (a thin plate collides as tiles
+on its surface); a bend cell's rollers (the bending roller a mocap body) and its wire (capsules the
+driver host lays along the native wire's shape: MuJoCo has no plasticity); its camera. :func:`cell_model`
 compiles it and names the ids a driver needs (:class:`CellIds`). One model step is one
 :data:`~shokunin.runtime.clock.STEP_S`.
 
@@ -55,6 +55,12 @@ JOINT_DAMPING = 1.0e-3  # s: a joint's viscous friction, in effort limits per ra
 PEN_MASS = 0.015  # kg: a marker
 PART_MASS = 0.1  # kg: a scan cell's workpiece (a thin metal plate)
 OBJECT_FRICTION = (0.5, 0.005, 0.0001)  # the table, the objects, the pens, a workpiece
+# A thin plate collides as boxes of its thickness tiling its mid-surface, not as its convex hull: on the hull
+# the pads closed on the bent plate's extremes (cfp:1 settled 3.9 mm, 11.6° off its grasp, crept 2.2 mm over
+# the NBC scan, and 3 N across its far end turned it 14°); on its tiles they close on its faces (0.5 mm, 10°:
+# its grasp's turn about the tool axis squared; 1.4 mm; 4.5 N leaves it, 5 N for 0.2 s drops it).
+PLATE_TILE = 0.005  # m: a tile's span (cfp:1: 72 tiles, clap:1: 132)
+TILE_GROUP = 3  # the tiles' geom group, which the renderer does not draw (it draws 0-2): the camera sees the mesh
 
 # Every contact stiff: the shortest time constant 2 ms steps resolve, no rebound, and an impedance near 1,
 # so that a light pen pressed by a heavy arm meets a hard table (a soft contact's force scales with the
@@ -395,16 +401,63 @@ def _pen(spec: mujoco.MjSpec, pen: Pen) -> None:
 def _part(spec: mujoco.MjSpec, part: Part) -> None:
     """A scan cell's workpiece, its centre at ``at``: free when handed over (its pose in the hand
     is the driver's to set), a mocap body when placed (it stands still where it is put). MuJoCo
-    collides with the convex hull of its mesh, and draws the mesh."""
+    draws its mesh; a thin plate collides as its tiles (:func:`_tiles`), a solid part as its
+    mesh's convex hull."""
     from shokunin.skills.geometry.meshes import as_mesh
     from shokunin.skills.scan import plates
 
+    plate = plates.part(part.part, part.scale)
     body = spec.worldbody.add_body(name=part.name, pos=list(part.at), mocap=not part.held)
     if part.held:
         body.add_freejoint(name=part.name)
     geom = body.add_geom(name=part.name, mass=PART_MASS, friction=list(OBJECT_FRICTION))
-    _mesh_geom(spec, geom, part.name, as_mesh(plates.part(part.part, part.scale).mesh))
+    _mesh_geom(spec, geom, part.name, as_mesh(plate.mesh))
     _collides(geom, LOOSE)
+    if plate.midsurface is None:
+        return
+    geom.contype = geom.conaffinity = 0
+    for k, (centre, rotation, size) in enumerate(_tiles(plate.midsurface, plate.thickness)):
+        tile = body.add_geom(
+            name=f"{part.name}_tile_{k}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=list(size),
+            mass=0.0,  # the mesh carries the plate's mass and inertia
+            group=TILE_GROUP,
+            friction=list(OBJECT_FRICTION),
+        )
+        tile.pos, tile.quat = _pose(pin.SE3(rotation, centre))
+        _collides(tile, LOOSE)
+
+
+def _tiles(midsurface, thickness: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """A thin plate's surface as boxes of its thickness, each over a patch of its mid-surface
+    about PLATE_TILE across (its triangles clustered by their centres): centre, rotation (z along
+    the patch's normal, x along its length) and half sizes. They overlap their neighbours a little
+    and bridge a ring's hole where a patch spans one."""
+    from scipy.cluster.vq import kmeans2
+
+    vertices, triangles = np.asarray(midsurface.vertices), np.asarray(midsurface.triangles)
+    normals = np.asarray(midsurface.vertex_normals)
+    centres = vertices[triangles].mean(axis=1)
+    count = max(1, round(midsurface.get_surface_area() / PLATE_TILE**2))
+    _, label = kmeans2(centres, count, minit="++", seed=0)
+    tiles = []
+    for k in np.unique(label):
+        corners = np.unique(triangles[label == k])
+        points = vertices[corners]
+        normal = normals[corners].sum(axis=0)
+        normal /= np.linalg.norm(normal)
+        flat = points - points.mean(axis=0)
+        flat -= np.outer(flat @ normal, normal)
+        along = np.linalg.svd(flat, full_matrices=False)[2][0]
+        rotation = np.column_stack([along, np.cross(normal, along), normal])
+        local = points @ rotation
+        low, high = local.min(axis=0), local.max(axis=0)
+        middle = (low + high) / 2
+        middle[2] = local[:, 2].mean()
+        size = np.array([(high[0] - low[0]) / 2, (high[1] - low[1]) / 2, thickness / 2])
+        tiles.append((rotation @ middle, rotation, size))
+    return tiles
 
 
 def _rollers(spec: mujoco.MjSpec, machine: pin.SE3, machine_model: Bender) -> None:

@@ -28,7 +28,7 @@ from shokunin.skills.motion.robot import ArmSpec, Robot
 pin = lazy.load("pinocchio")
 
 HANDOVER_S = 1.0  # s: the longest the fingers may take to close on a workpiece handed over
-SETTLE_S = 0.05  # s the grip settles after the pads touch it
+SETTLE_S = 0.1  # s the grip settles after both pads touch it (a plate squared between them: clap:1 0.09 s)
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,13 +151,16 @@ class MujocoCell:
 
     def held(self) -> str | None:
         """The pen, workpiece or wire that both pads touch: what the fingers really hold, if anything."""
-        touched = [set(), set()]
+        return next((name for name, body in self.loose.items() if self._pads_on(body) == 2), None)
+
+    def _pads_on(self, body: int) -> int:
+        """How many of the pads touch ``body``."""
+        touched = [False, False]
         for pair in zip(self.data.contact.geom1, self.data.contact.geom2):
             for pad, other in (pair, pair[::-1]):
-                if pad in self.ids.pads:
-                    touched[int(pad == self.ids.pads[1])].add(int(self.model.geom_bodyid[other]))
-        both = touched[0] & touched[1]
-        return next((name for name, body in self.loose.items() if body in both), None)
+                if pad in self.ids.pads and self.model.geom_bodyid[other] == body:
+                    touched[int(pad == self.ids.pads[1])] = True
+        return sum(touched)
 
     def geom(self, name: str) -> int:
         """A geom's id by name (a scene object's is its name)."""
@@ -178,16 +181,25 @@ class MujocoCell:
 
     def hand_over(self, name: str, in_hand: pin.SE3) -> None:
         """Start with ``name`` in the closed fingers at ``in_hand`` (tcp_T_object): held where it
-        is put while the fingers close (it would fall), then settling in the grip; the clock
-        starts after (MuJoCo's time back at 0)."""
+        is put while the fingers close, let go when a pad touches it (held there, the pad would
+        press on into it), its weight borne until both pads hold it (it would fall), then settling
+        in the grip; the clock starts after (MuJoCo's time back at 0)."""
+        body = self.loose[name]
+        weight = -self.model.body_mass[body] * self.model.opt.gravity
         self.set_grip(True)
+        touched = False
         for _ in range(round(HANDOVER_S / self.model.opt.timestep)):
-            self.set_body_pose(name, self.tcp_pose() * in_hand)
+            touched = touched or self._pads_on(body) > 0
+            if touched:
+                self.data.xfrc_applied[body, :3] = weight
+            else:
+                self.set_body_pose(name, self.tcp_pose() * in_hand)
             self.step()
             if self.held() == name:
                 break
         else:
             raise RuntimeError(f"the fingers do not close on the {name} handed over")
+        self.data.xfrc_applied[body] = 0.0
         for _ in range(round(SETTLE_S / self.model.opt.timestep)):
             self.step()
         self.data.time = 0.0
