@@ -22,7 +22,8 @@ where the tip is when it fires, so the wrench shows it the way the thesis descri
 
 On MuJoCo (the host's ``engine``) the wrench is its wrist sensor's (tared, the same noise added),
 ``contact`` whether the held pen touches anything but the pads, and the trace its contacts with
-the drawing surface; of the faults only ``noise`` (the host refuses the rest on load).
+the drawing surface; of the faults ``noise``, and ``blocked``: MuJoCo's block (one per such fault,
+parked under the floor) put where the native world puts its own (the host refuses the rest on load).
 """
 
 from __future__ import annotations
@@ -174,6 +175,10 @@ class SimFT:
                 along = heading - (heading @ up) * up
                 facing = -along / np.linalg.norm(along)  # the face meets the tip
                 self.world.add_block(motion[0] - facing * 0.001, facing, up, fault.params["height"])
+                if self.engine is not None:  # MuJoCo's block for this fault, from under the floor
+                    blocked = [f for f in self.faults.faults if f.kind == FaultKind.BLOCKED]
+                    with self.engine.lock:
+                        self.engine.place_block(blocked.index(fault), self.world.blocks[-1].pose)
             elif fault.kind == FaultKind.IN_HAND_SLIP:
                 ahead = self.robot.fk(q).rotation.T @ self._heading(q, motion[1])  # in the tcp frame
                 self.slip = (fault, -1.0 if ahead[0] > 0 else 1.0)  # turning +y moves the tip along +x

@@ -34,7 +34,6 @@ NOT_ON_MUJOCO = {
     FaultKind.PLATE_SLIP: "slip is physical on MuJoCo: the workpiece sits in the fingers where they closed on it",
     FaultKind.PEN_OFFSET: "on MuJoCo a pen sits in the fingers where they close on it",
     FaultKind.LOST_SURFACE: "MuJoCo's surface has no gaps",
-    FaultKind.BLOCKED: "MuJoCo's cell has no block to put on the surface",
 }
 
 
@@ -125,7 +124,7 @@ class DriverHost:
             self.world.place(self.workpiece.name, self.workpiece.pose)
         q0 = self.workpiece.q0 if self.workpiece is not None else robot.home
         self._closed = False  # on MuJoCo: the fingers told to close, when the true world last followed them
-        self.engine = self._mujoco(robot, q0) if self.engine_name == "mujoco" else None
+        self.engine = self._mujoco(robot, q0, faults) if self.engine_name == "mujoco" else None
         lockstep = self.clock.rate is None  # in lockstep, the run counts on every state arriving (at flush)
         common = {"faults": faults, "lockstep": lockstep}
         self.arm = SimArm(self.session, robot, q0, self.clock, engine=self.engine, **common)
@@ -169,13 +168,15 @@ class DriverHost:
         self.failures: list[tuple[str, str]] = []  # drivers whose step raised, and what (SimClock.on_failure)
         self.clock.on_failure(self._driver_failed)
 
-    def _mujoco(self, robot: Robot, q0: np.ndarray):
+    def _mujoco(self, robot: Robot, q0: np.ndarray, faults: FaultPlan | None):
         """The cell in MuJoCo, its objects where they truly are, the arm at ``q0``, a workpiece
-        handed over in the fingers; stepped on the clock before any driver (they step in the order
-        they were added), so that each driver's step reads the physics of that instant."""
+        handed over in the fingers, a parked block for each `blocked` fault of ``faults``; stepped
+        on the clock before any driver (they step in the order they were added), so that each
+        driver's step reads the physics of that instant."""
         from shokunin.engines.mujoco.physics import MujocoCell
 
-        engine = MujocoCell(replace(self.scene, objects=list(self.world.objects.values())), robot)
+        blocks = [f.params["height"] for f in faults.faults if f.kind == FaultKind.BLOCKED] if faults else []
+        engine = MujocoCell(replace(self.scene, objects=list(self.world.objects.values())), robot, blocks)
         engine.reset(q0)
         if self.workpiece is not None and self.workpiece.in_hand is not None:
             engine.hand_over(self.workpiece.name, self.workpiece.in_hand)

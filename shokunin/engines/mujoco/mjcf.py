@@ -17,6 +17,7 @@ the fingertips (tool axis +z, fingers closing along y). SI units: m, kg, N, rad.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from xml.etree import ElementTree
 
@@ -88,6 +89,11 @@ COLLIDES = {ROBOT: STATIC | LOOSE, STATIC: ROBOT | LOOSE, LOOSE: ROBOT | STATIC 
 WIRE_SEGMENT = 0.0025  # m
 WIRE, BENDING_ROLLER = "wire", "bending_roller"  # bodies: the wire's (on the hand), the bending roller's (mocap)
 
+# A `blocked` fault's block: a mocap box each, as the native world's (world.add_block: 20 mm deep, 40 mm wide,
+# its height above the surface and as deep below), parked under the floor until the fault puts it ahead of the tip.
+BLOCK, BLOCK_DEPTH, BLOCK_WIDTH = "fault_block", 0.02, 0.04  # body and geom name prefix; m
+PARKED = (0.0, 0.0, -2.0)  # m: where a block waits, touching nothing
+
 NOSLIP = 5  # iterations of the no-slip solver: without it a soft contact creeps under any load
 HAND, FT_SITE, TCP_SITE = "hande", "ft", "tcp"
 FINGERS = ("hande_finger_left", "hande_finger_right")  # bodies, joints and actuators alike
@@ -117,14 +123,18 @@ class CellIds:
     wire: int  # body of a bend cell's wire (-1: none), on the hand: its segments' poses are in the hand's frame
     wire_geoms: np.ndarray  # its segments, from the wire's start
     bending_roller: int  # mocap id of the bending roller's body (-1: no machine)
+    blocks: np.ndarray  # mocap ids of the `blocked` faults' blocks, in the fault plan's order
 
 
-def cell_model(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.MjModel, CellIds]:
-    """The scene's cell compiled, and the ids its drivers need. ``arm``: the scene's by default."""
-    spec, joints = cell_spec(scene, arm)
+def cell_model(
+    scene: Scene, arm: ArmSpec | Robot | None = None, blocks: Sequence[float] = ()
+) -> tuple[mujoco.MjModel, CellIds]:
+    """The scene's cell compiled, and the ids its drivers need. ``arm``: the scene's by default;
+    ``blocks``: the heights (m) of the fault plan's `blocked` faults' blocks, in its order."""
+    spec, joints = cell_spec(scene, arm, blocks)
     model = spec.compile()
     model.vis.map.znear, model.vis.map.zfar = NEAR / model.stat.extent, FAR / model.stat.extent  # in its extents
-    ids = _ids(model, scene, joints)
+    ids = _ids(model, scene, joints, len(blocks))
     model.geom_sameframe[ids.wire_geoms] = 0  # laid at run time: MuJoCo is to place them, not copy the hand's frame
     arm = arm.spec if isinstance(arm, Robot) else arm if arm is not None else scene.arm
     _damp(model, ids, np.array(arm.home) if arm.home else None)
@@ -144,8 +154,11 @@ def _damp(model: mujoco.MjModel, ids: CellIds, home: np.ndarray | None) -> None:
     model.actuator_biasprm[ids.arm_actuators, 2] = -2.0 * np.sqrt(kp * np.diag(inertia)[ids.arm_dofs])
 
 
-def cell_spec(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.MjSpec, tuple[str, ...]]:
-    """The scene's cell as an MjSpec, and the arm's joints in order (module docstring)."""
+def cell_spec(
+    scene: Scene, arm: ArmSpec | Robot | None = None, blocks: Sequence[float] = ()
+) -> tuple[mujoco.MjSpec, tuple[str, ...]]:
+    """The scene's cell as an MjSpec, and the arm's joints in order (module docstring); a parked
+    block of each height in ``blocks`` (m)."""
     arm = arm.spec if isinstance(arm, Robot) else arm if arm is not None else scene.arm
     xml, limits = arm_urdf(arm)
     spec = mujoco.MjSpec.from_string(xml)
@@ -164,6 +177,8 @@ def cell_spec(scene: Scene, arm: ArmSpec | Robot | None = None) -> tuple[mujoco.
         _rollers(spec, machine_frame(scene.machine), Bender(wire_radius))  # the die stands off by the wire's width
     if scene.wire is not None:
         _wire(spec, hand, scene.wire)
+    for k, height in enumerate(blocks):
+        _block(spec, k, height)
     if scene.camera is not None:
         tcp = pin.SE3(np.eye(3), np.array([0.0, 0.0, HandE().tcp_offset]))
         parent, pose = (hand, tcp * scene.camera.pose) if scene.camera_on_tcp else (spec.worldbody, scene.camera.pose)
@@ -500,6 +515,19 @@ def _wire(spec: mujoco.MjSpec, hand: mujoco.MjsBody, wire: WireStock) -> None:
             spec.add_pair(geomname1=pad, geomname2=geom.name, condim=1, solref=list(SOLREF), solimp=list(SOLIMP))
 
 
+def _block(spec: mujoco.MjSpec, k: int, height: float) -> None:
+    """The k-th `blocked` fault's block, ``height`` (m) above the surface it is put on, on a mocap
+    body parked under the floor (its frame the box's centre: x its face's normal, z up)."""
+    body = spec.worldbody.add_body(name=f"{BLOCK}{k}", pos=list(PARKED), mocap=True)
+    geom = body.add_geom(
+        name=f"{BLOCK}{k}",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[BLOCK_DEPTH / 2, BLOCK_WIDTH / 2, height],
+        friction=list(OBJECT_FRICTION),
+    )
+    _collides(geom, STATIC)
+
+
 def _camera(spec: mujoco.MjSpec, parent: mujoco.MjsBody, camera: Camera, pose: pin.SE3) -> None:
     """The scene's camera at ``pose`` in ``parent``: MuJoCo's camera looks along its -z, y up,
     the scene's along z, y down (a half turn about x between them); its intrinsics in pixels."""
@@ -525,7 +553,7 @@ def _collides(geom: mujoco.MjsGeom, kind: int) -> None:
     geom.solref, geom.solimp = list(SOLREF), list(SOLIMP)
 
 
-def _ids(model: mujoco.MjModel, scene: Scene, joints: tuple[str, ...]) -> CellIds:
+def _ids(model: mujoco.MjModel, scene: Scene, joints: tuple[str, ...], blocks: int) -> CellIds:
     def ids(kind, names):
         return np.array([mujoco.mj_name2id(model, kind, name) for name in names], dtype=int)
 
@@ -553,6 +581,7 @@ def _ids(model: mujoco.MjModel, scene: Scene, joints: tuple[str, ...]) -> CellId
         bending_roller=int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BENDING_ROLLER)])
         if scene.machine is not None
         else -1,
+        blocks=model.body_mocapid[ids(mujoco.mjtObj.mjOBJ_BODY, [f"{BLOCK}{k}" for k in range(blocks)])],
     )
 
 

@@ -3,7 +3,8 @@ steps it (one ``mj_step`` per :data:`~shokunin.runtime.clock.STEP_S`), drives th
 and the gripper, and reads what the drivers report: the arm's joints, the fingers' width, the
 wrist's wrench, where the pens and the workpiece are, and what the camera sees. A bend cell's
 wire and bending roller are laid where the native models have them (:meth:`MujocoCell.lay_wire`,
-:meth:`MujocoCell.turn_roller`), and the wire's pull on the hand applied (:meth:`MujocoCell.pull`).
+:meth:`MujocoCell.turn_roller`), and the wire's pull on the hand applied (:meth:`MujocoCell.pull`);
+a `blocked` fault's block is put where the native world puts it (:meth:`MujocoCell.place_block`).
 
 Poses are ``pin.SE3`` in the world; the wrench is in the flange frame (z out of the arm), about
 the sensor's origin. SI units.
@@ -12,6 +13,7 @@ the sensor's origin. SI units.
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -48,9 +50,9 @@ class MujocoCell:
     """The scene's cell in MuJoCo (:func:`~shokunin.engines.mujoco.mjcf.cell_model`), at the arm's
     home with the gripper open as the scene says."""
 
-    def __init__(self, scene: Scene, arm: ArmSpec | Robot | None = None):
+    def __init__(self, scene: Scene, arm: ArmSpec | Robot | None = None, blocks: Sequence[float] = ()):
         self.scene = scene
-        self.model, self.ids = cell_model(scene, arm)
+        self.model, self.ids = cell_model(scene, arm, blocks)
         self.data = mujoco.MjData(self.model)
         self.open_width = scene.gripper_opening
         self.closed = False  # the fingers told to close
@@ -240,6 +242,13 @@ class MujocoCell:
         hand, tcp = self.ids.hand, self.data.site_xpos[self.ids.tcp_site]
         force = np.zeros(3) if force is None else np.asarray(force, dtype=float)
         self.data.xfrc_applied[hand] = [*force, *np.cross(tcp - self.data.xipos[hand], force)]
+
+    def place_block(self, k: int, pose: pin.SE3) -> None:
+        """The k-th `blocked` fault's block at ``pose`` (world_T_block: its centre, x its face's
+        normal, z up from the surface), where the native world puts it."""
+        q = pin.Quaternion(pose.rotation)
+        mocap = self.ids.blocks[k]
+        self.data.mocap_pos[mocap], self.data.mocap_quat[mocap] = pose.translation, [q.w, q.x, q.y, q.z]
 
     def _body(self, body: int) -> pin.SE3:
         return pin.SE3(self.data.xmat[body].reshape(3, 3).copy(), self.data.xpos[body].copy())
