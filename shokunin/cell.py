@@ -16,14 +16,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shokunin.runtime.clock import STEP_S, Clock, SimClock
+from shokunin.runtime.clock import STEP_S, WHOLE_CELL, Clock, SimClock
 from shokunin.runtime.context import DEFAULT_SEED, EventSink
 from shokunin.runtime.errors import ShokuninError
 from shokunin.runtime.loader import TreeSpec
 from shokunin.scene import DEFAULT_SCENE, check_arm, check_part
 
 DELIVERY_S = 10.0  # wall seconds the lockstep waits for the bus to deliver what the drivers sent
-CLOCK_FAILED = "sim-clock"  # the device a SimClock whose own loop raised records (shokunin.runtime.clock)
 
 
 class Cell:
@@ -102,9 +101,9 @@ class Cell:
         """``device`` is lost (its liveliness went, or its step raised): whoever waits in
         :meth:`lost` is told. Once the simulation's clock failed, the drivers that the host
         withdraws for it are not lost of their own: the run names the clock alone, whenever
-        their liveliness reaches the bus."""
+        their liveliness reaches the bus; so too once MuJoCo's physics failed."""
         with self._losses:
-            if CLOCK_FAILED in self.lost_reasons and device not in self.lost_reasons:
+            if any(whole in self.lost_reasons for whole in WHOLE_CELL) and device not in self.lost_reasons:
                 return
             self.lost_drivers.append(device)
             self._losses.notify_all()

@@ -20,7 +20,7 @@ from shokunin.drivers.wire import TrueWire
 from shokunin.drivers.workpiece import hand_over, place, settled
 from shokunin.drivers.world import TrueWorld
 from shokunin.faults import FaultKind, FaultPlan
-from shokunin.runtime.clock import STEP_S, SimClock
+from shokunin.runtime.clock import PHYSICS_DEVICE, STEP_S, WHOLE_CELL, SimClock
 from shokunin.runtime.context import DEFAULT_SEED
 from shokunin.runtime.errors import LoadError
 from shokunin.scene import DEFAULT_SCENE, ENGINES, Scene, load_scene
@@ -186,7 +186,7 @@ class DriverHost:
             engine.set_body_pose(self.workpiece.name, self.workpiece.pose)
         self._lay(engine)
         self._follow(engine)
-        self.clock.every(STEP_S, lambda dt: self._engine_step(engine), "mujoco")
+        self.clock.every(STEP_S, lambda dt: self._engine_step(engine), PHYSICS_DEVICE)
         return engine
 
     def _engine_step(self, engine) -> None:
@@ -236,10 +236,10 @@ class DriverHost:
 
     def _driver_failed(self, device: str, error: str) -> None:
         """A driver whose step raised is lost: its liveliness goes, so every client sees it gone;
-        the clock's own failure takes every driver (nothing steps any more)."""
+        the clock's own failure, or MuJoCo's, takes every driver (nothing they read moves any more)."""
         self.failures.append((device, error))
         for driver in self.drivers:
-            if device in (driver.endpoint.device, "sim-clock"):
+            if device == driver.endpoint.device or device in WHOLE_CELL:
                 driver.endpoint.withdraw()
 
     def _machine_step(self, dt: float) -> None:

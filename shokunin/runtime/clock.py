@@ -29,6 +29,9 @@ from collections.abc import Callable, Iterator
 POLL_S = 0.05  # wall seconds: how often a waiter looks up from its wait (for signals)
 EPSILON_S = 1e-9  # instants closer than this are one (steps are sums of floats)
 STEP_S = 0.002  # a simulated cell's step: its F/T sensor's period (500 Hz); the arm steps every two
+CLOCK_DEVICE = "sim-clock"  # the device a failure of the clock's own loop is recorded as
+PHYSICS_DEVICE = "mujoco"  # the steps of a physics engine every driver reads (drivers/host.py)
+WHOLE_CELL = (CLOCK_DEVICE, PHYSICS_DEVICE)  # a failure of one of these takes every driver with it
 
 
 class Event:
@@ -267,7 +270,7 @@ class SimClock(Clock):
         except BaseException as exc:  # noqa: BLE001 - the clock's own failure: nothing steps, every waiter returns
             with self.condition:
                 self._running = False
-                self.failures.append(("sim-clock", f"{type(exc).__name__}: {exc}"))
+                self.failures.append((CLOCK_DEVICE, f"{type(exc).__name__}: {exc}"))
                 self.condition.notify_all()
         self._report_failures()
 

@@ -157,3 +157,17 @@ def test_the_default_grip_holds_the_pen_at_the_default_force_on_mujoco(mujoco_dr
     _, events = mujoco_draw  # 60 N grip, 3 N along the pen: no slippage (a weak grip's: test_mujoco_slip.py)
     assert not [e for e in events if e.get("event") == "recovery"]
     assert all(e.get("slip") is None for e in events if e.get("event") == "stroke_force")
+
+
+def test_a_cell_gone_unstable_in_mujoco_is_lost_whole_not_reset(lockstep):
+    """MuJoCo resets a cell whose state is not finite to its model's start; no driver may go on
+    from that: the physics' step fails, every driver leaves the bus, the run names MuJoCo."""
+    engine = lockstep.host.engine
+    with engine.lock:
+        engine.data.qvel[engine.ids.arm_dofs[0]] = math.nan
+    lockstep.advance(0.1)
+    (device, error), *_ = lockstep.host.failures
+    assert device == "mujoco" and "unstable" in error and "not finite at DOF 0" in error, error
+    assert lockstep.cell.lost(wait_s=5.0) == ["mujoco"]  # the drivers it took along are not named
+    devices = [driver.endpoint.device for driver in lockstep.host.drivers]
+    assert lockstep.wait_until(lambda: not any(lockstep.client.alive(d) for d in devices), simulated_s=1.0)

@@ -12,6 +12,7 @@ the sensor's origin. SI units.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,11 +26,16 @@ from shokunin.scene import Scene, machine_frame
 from shokunin.skills.bend.bender import ORBIT, PILLAR_HEIGHT
 from shokunin.skills.bend.wire import Wire
 from shokunin.skills.geometry.camera import Camera
+from shokunin.skills.geometry.transforms import cross3
 from shokunin.skills.motion.robot import ArmSpec, Robot
 
 pin = lazy.load("pinocchio")
+log = logging.getLogger(__name__)
+mujoco.set_mju_user_warning(lambda text: log.warning("MuJoCo: %s", text))  # not a MUJOCO_LOG.TXT in the user's folder
 
 HANDOVER_S = 1.0  # s: the longest the fingers may take to close on a workpiece handed over
+# What MuJoCo resets the cell for (a state not finite or huge): the run's physics is gone
+UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
 SETTLE_S = 0.1  # s the grip settles after both pads touch it (a plate squared between them: clap:1 0.09 s)
 
 
@@ -71,8 +77,16 @@ class MujocoCell:
         return float(self.data.time)
 
     def step(self) -> None:
-        """One step of simulated time: STEP_S."""
+        """One step of simulated time: STEP_S. RuntimeError when MuJoCo found its state not
+        finite (it then resets the whole cell to its model's start, which no driver may carry on
+        from: the cell is lost)."""
         mujoco.mj_step(self.model, self.data)
+        for warning in UNSTABLE:
+            if self.data.warning[warning].number:
+                raise RuntimeError(
+                    f"the MuJoCo cell went unstable at {self.data.time:.3f} s: "
+                    f"{warning.name.removeprefix('mjWARN_BAD')} not finite at DOF {self.data.warning[warning].lastinfo}"
+                )
 
     def reset(self, q: np.ndarray) -> None:
         """The arm at ``q`` at rest, its servos holding it there (e.g. to hand a plate over at the
@@ -126,7 +140,7 @@ class MujocoCell:
             weight = rotation.T @ (mass * self.model.opt.gravity)
             lever = rotation.T @ (data.subtree_com[ids.hand] - data.site_xpos[ids.ft_site])
             force -= weight
-            torque -= np.cross(lever, weight)
+            torque -= cross3(lever, weight)
         return force, torque
 
     def body_pose(self, name: str) -> pin.SE3:
@@ -153,16 +167,17 @@ class MujocoCell:
 
     def held(self) -> str | None:
         """The pen, workpiece or wire that both pads touch: what the fingers really hold, if anything."""
-        return next((name for name, body in self.loose.items() if self._pads_on(body) == 2), None)
+        left, right = self._touched_by_pads()
+        return next((name for name, body in self.loose.items() if body in left and body in right), None)
 
     def _pads_on(self, body: int) -> int:
         """How many of the pads touch ``body``."""
-        touched = [False, False]
-        for pair in zip(self.data.contact.geom1, self.data.contact.geom2):
-            for pad, other in (pair, pair[::-1]):
-                if pad in self.ids.pads and self.model.geom_bodyid[other] == body:
-                    touched[int(pad == self.ids.pads[1])] = True
-        return sum(touched)
+        return sum(body in touched for touched in self._touched_by_pads())
+
+    def _touched_by_pads(self) -> tuple[set[int], ...]:
+        """The bodies each pad touches now (the left's, the right's)."""
+        geom1, geom2, bodies = self.data.contact.geom1, self.data.contact.geom2, self.model.geom_bodyid
+        return tuple(set(bodies[geom2[geom1 == pad]]) | set(bodies[geom1[geom2 == pad]]) for pad in self.ids.pads)
 
     def geom(self, name: str) -> int:
         """A geom's id by name (a scene object's is its name)."""
@@ -177,7 +192,8 @@ class MujocoCell:
         other = (geom2, geom1)
         keep = np.zeros(len(geom1), dtype=bool)
         for side in (0, 1):
-            touched = ~np.isin(other[side], self.ids.pads) if others is None else np.isin(other[side], list(others))
+            pads = (other[side] == self.ids.pads[0]) | (other[side] == self.ids.pads[1])
+            touched = ~pads if others is None else np.isin(other[side], list(others))
             keep |= mine[side] & touched
         return self.data.contact.pos[keep].copy()
 
