@@ -210,7 +210,9 @@ def test_the_depth_render_is_the_native_ray_cast(draw_scene):
     error = np.abs(depth[both] - native[both])
     assert np.median(error) < 1e-4 and np.percentile(error, 99) < 0.003
     assert np.mean(error < 0.005) > 0.995
-    points = np.linalg.norm(view.points[hits.pixels] - hits.points, axis=1)  # the hit points, as the depths
+    rays = view.rays[hits.pixels]
+    hit_points = rays[:, :3] + rays[:, 3:] * depth[hits.pixels, None]  # the hit points, as the depths
+    points = np.linalg.norm(hit_points - hits.points, axis=1)
     assert np.median(points) < 1e-4 and np.percentile(points, 99) < 0.003
     names = [g.name for g in robot.geometry.geometryObjects] + [o.name for o in draw_scene.objects]
     names += [pen.name for pen in draw_scene.pens]

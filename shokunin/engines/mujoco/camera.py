@@ -36,7 +36,8 @@ def view_hits(view: View, occluder: Mesh | None = None) -> Hits:
     hit = (camera.near <= depth) & (depth <= camera.far) & np.isfinite(du) & np.isfinite(dv)
     pixels, t = np.flatnonzero(hit), depth[hit]
     normals = _normals(camera, pixels, t, du[hit], dv[hit])
-    hits = Hits(pixels, view.points[hit], normals, view.geoms[hit], t, camera.rays(unit=False)[hit])
+    rays = view.rays[hit]
+    hits = Hits(pixels, rays[:, :3] + rays[:, 3:] * t[:, None], normals, view.geoms[hit], t, rays)
     if occluder is None:
         return hits
     return _nearer(hits, raycast([occluder], camera, unit=False), camera.width * camera.height)

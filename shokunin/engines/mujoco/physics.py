@@ -43,12 +43,13 @@ SETTLE_S = 0.1  # s the grip settles after both pads touch it (a plate squared b
 class View:
     """What the camera sees, one entry per pixel, row by row (v · width + u) as the native
     camera's rays (:meth:`~shokunin.skills.geometry.camera.Camera.rays`): the depth along the
-    optical axis (m, NaN where nothing is hit), the hit point (world; NaN), the geom hit (-1:
-    none): what a material model (:class:`~shokunin.skills.geometry.scanner.Material`) needs."""
+    optical axis (m, NaN where nothing is hit), the pixel's ray (world: its origin and its
+    direction of unit depth), the geom hit (-1: none): what a material model
+    (:class:`~shokunin.skills.geometry.scanner.Material`) needs."""
 
     camera: Camera  # where it was, world_T_camera (z ahead, y down)
     depth: np.ndarray  # (height, width)
-    points: np.ndarray  # (height · width, 3)
+    rays: np.ndarray  # (height · width, 6)
     geoms: np.ndarray  # (height · width,)
 
 
@@ -296,10 +297,8 @@ class MujocoCell:
         """Depth, hit points and geoms of every pixel: the camera's image as its driver needs it."""
         camera = self.camera()
         depth, geoms = self.depth(), self.segmentation().ravel()
-        rays = camera.rays(unit=False)  # directions of unit depth through the pixels' centres
-        points = rays[:, :3] + rays[:, 3:] * depth.reshape(-1, 1)
         geoms[np.isnan(depth.ravel())] = -1
-        return View(camera, depth, points, geoms)
+        return View(camera, depth, camera.rays(unit=False), geoms)
 
     def _renderer(self, kind: str) -> mujoco.Renderer:
         """One offscreen renderer per kind, at the camera's resolution (made on first use)."""
