@@ -149,3 +149,5 @@ def test_in_hand_estimation_corrects_the_pen_pose_by_eq_3_2():
         assert np.linalg.norm(expected.act(end) - true.act(end)) > 0.005  # the error to correct, at the pen's end
         assert np.linalg.norm(estimate.translation - true.translation) < 0.003, f"seed {seed}"
         assert axis_angle_deg(estimate, true) < 0.5, f"seed {seed}"
+        turn = pin.log3(expected.rotation.T @ estimate.rotation)  # in the pen's frame
+        assert abs(turn[2]) < 1e-9  # none about its own axis, which no view shows: the grasp's kept

@@ -83,6 +83,29 @@ def test_the_wrench_tells_the_three_slippages_apart():
     assert drawing.slippage(across, np.cross(TCP_IN_FLANGE, across), in_hand, 3.0, TCP_IN_FLANGE) == "blocked"
 
 
+def test_a_moment_at_the_pens_tip_says_it_turned_in_the_fingers_and_friction_across_it_does_not():
+    in_hand = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([-0.07, 0.0, 0.0]))  # the pen along tcp x
+    axis = in_hand.rotation[:, 2]
+    tip = TCP_IN_FLANGE + in_hand.translation  # in the flange frame
+    dragged = 7.5 * axis + np.array([0.0, 0.0, 2.2])  # pressed, and friction across the pen (its lever: the fingers')
+    moved = tip + np.array([0.0, 0.0, 0.01])  # the true tip 10 mm off its estimate, across the pen
+    rng = np.random.default_rng(0)
+
+    def readings(at: np.ndarray, noise_n: float) -> np.ndarray:
+        """50 readings of the tip at ``at`` pushed by ``dragged``, each channel with its noise
+        (the torque's 0.02 of the force's, the sensor's ratio)."""
+        forces = dragged + rng.normal(0.0, noise_n, (50, 3))
+        torques = np.cross(at, dragged) + rng.normal(0.0, 0.02 * noise_n, (50, 3))
+        return np.hstack([forces, torques])
+
+    assert not drawing.turned_in_hand(readings(tip, 0.35), in_hand, TCP_IN_FLANGE)
+    assert drawing.turned_in_hand(readings(moved, 0.35), in_hand, TCP_IN_FLANGE)
+    assert not drawing.turned_in_hand(readings(moved, 2.0), in_hand, TCP_IN_FLANGE)  # not told from this much noise
+    assert (
+        drawing.slippage(dragged, np.cross(moved, dragged), in_hand, 7.5, TCP_IN_FLANGE) is None
+    )  # a weak grip's turn
+
+
 def test_slipped_holds_for_a_slippage_of_the_kind_asked_and_an_unknown_kind_is_refused(tmp_path):
     for kind, slip, status in (
         ("", {"kind": "blocked"}, Status.SUCCESS),
@@ -318,7 +341,7 @@ def test_a_pen_turned_in_the_fingers_is_estimated_again_and_grasped_again_when_o
     40) is estimated in the hand again before the re-plan: turned 8°, the tip is 9.6 mm off its
     grasp and the stroke goes on with the turned pose (skip_backward); turned 16°, 19.7 mm, past
     max_in_hand_error_mm (15): the pen is put back as it lies in the hand (level in the tray) and
-    grasped again, 0.4 mm off."""
+    grasped again, 0.4 mm off, and the stroke drawn on from where it slipped."""
     for angle in (8, 16):
         (tmp_path / str(angle)).mkdir()
     slip = "  - {{driver: ft, kind: in_hand_slip, when: {{stroke: 0, point: 40}}, angle_deg: {}}}\n"
@@ -335,6 +358,9 @@ def test_a_pen_turned_in_the_fingers_is_estimated_again_and_grasped_again_when_o
     assert large_events[-1]["in_hand_error_mm"][-1] < 2.0  # put back level: the next grasp holds it as planned
     (regrasp,) = recoveries(large_events)
     assert regrasp["kind"] == "regrasp" and regrasp["cause"]["node"].endswith("/estimate the pen again/in hand")
+    slipped, after = [e for e in large_events if e["event"] == "stroke_force"]
+    assert slipped["first_point"] == 0 and slipped["slip"]["point"] >= 40
+    assert after["first_point"] == slipped["slip"]["point"]  # on from the slip, not drawn again from the start
 
 
 @pytest.mark.slow

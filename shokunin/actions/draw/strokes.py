@@ -71,8 +71,9 @@ class DrawStroke(CellAction):
     """Draw a planned stroke under force control: move above its first point, then the arm's
     force mode along the path holding ``force`` N along the pen, while the F/T sensor is watched
     for slippage (Algorithm 2's lost surface, in-hand slip, blocked surface). On slippage the arm
-    stops and the action fails with ``slip`` = {kind, point, force (world)}; done, the stroke's
-    ``progress`` is its end. Without ``force_control`` the path is run as planned, unwatched."""
+    stops and the action fails with ``slip`` = {kind, point, force (world)}, the stroke's
+    ``progress`` at that point (drawn up to it, whatever recovers next); done, at its end.
+    Without ``force_control`` the path is run as planned, unwatched."""
 
     PORTS = (
         In("stroke", StrokeJob, doc="the stroke"),
@@ -147,7 +148,7 @@ class DrawStroke(CellAction):
         slipped = not done and watcher is not None and watcher.kind is not None
         point = max(motion.first - 1 + watcher.point, motion.first) if slipped else None
         if watcher is not None:
-            self._note_force(stroke, watcher, point)
+            self._note_force(stroke, motion.first, watcher, point)
         self._lift(inputs["in_hand"], cancel)
         if done:
             progress[stroke.index] = len(stroke.poses)
@@ -155,6 +156,7 @@ class DrawStroke(CellAction):
         if not slipped:
             return {"slip": None, "progress": progress}  # halted
         tcp = self.robot.fk(self.q(cancel))
+        progress[stroke.index] = point
         self.feedback_message = f"{watcher.kind} at stroke {stroke.index} point {point}"
         return {
             "slip": {
@@ -166,9 +168,10 @@ class DrawStroke(CellAction):
             "progress": progress,
         }
 
-    def _note_force(self, stroke: StrokeJob, watcher: SlipWatch, point: int | None) -> None:
+    def _note_force(self, stroke: StrokeJob, first: int, watcher: SlipWatch, point: int | None) -> None:
         """The journal's ``stroke_force``: the force along and across the pen as the stroke was
-        drawn, and the slippage that stopped it at stroke point ``point`` (its kind and time)."""
+        drawn from its point ``first``, and the slippage that stopped it at stroke point ``point``
+        (its kind and time)."""
         slip = None
         if point is not None:
             times = watcher.profile["sensor_t"]
@@ -176,6 +179,7 @@ class DrawStroke(CellAction):
         self.note(
             "stroke_force",
             stroke=stroke.index,
+            first_point=first,
             pen=stroke.pen,
             commanded_n=watcher.commanded,
             slip=slip,

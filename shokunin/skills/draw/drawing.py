@@ -31,6 +31,10 @@ CONTACT_LIFT = 0.002  # m: the force-mode path runs this far above the surface; 
 PEN_PRESS = 0.0006  # m: a path without force control runs the tip this deep into the surface, on the pen's spring
 LOST_SHARE = 0.3  # force along the pen below this share of the commanded force: the surface is lost
 SLIP_TORQUE = 0.3  # N·m about the hand-opening axis: the pen turns in the fingers
+# N·m about the hand-opening axis at the pen's estimated tip, where a point contact has none: the
+# tip has moved in the hand (10 mm at 6 N along the pen; held by a grip too weak to reach SLIP_TORQUE)
+TIP_MOMENT = 0.06
+TIP_SIGNIFICANCE = 4.0  # standard errors of the mean: noise alone passes it ~1 in 16 000 times
 BLOCKED_FORCE = 3.0  # N across the pen (friction is ~1 N at 3 N): the tip runs into something
 BENDS = 0.005  # mean squared sine of the normals' turn (about 4°): the surface bends along the stroke
 # A pose takes a push within this of its axis: wider than the friction cone (atan 0.3 ≈ 17°)
@@ -330,6 +334,19 @@ def slippage(
     if along < LOST_SHARE * commanded:
         return "lost_surface"
     return None
+
+
+def turned_in_hand(readings: np.ndarray, tcp_T_pen: pin.SE3, tcp_in_flange: np.ndarray) -> bool:
+    """Whether wrench readings (n × 6: force, torque; flange frame, as :func:`slippage`'s) have a
+    moment about the hand-opening axis at the pen's tip as estimated in the hand: over
+    TIP_MOMENT, and clear of the readings' noise (TIP_SIGNIFICANCE standard errors of their mean;
+    the force's noise has a lever there). The surface touches the pen at its tip only, so there
+    the moment is the tip's offset from its estimate times the force: a pen turning in a grip too
+    weak to pass SLIP_TORQUE shows here, while friction across the pen, which has a lever about
+    the fingers, has none about the tip."""
+    at_tip = (readings[:, 3:] - np.cross(tcp_in_flange + tcp_T_pen.translation, readings[:, :3]))[:, 1]
+    noise = float(np.std(at_tip)) / np.sqrt(len(at_tip))
+    return abs(float(np.mean(at_tip))) > max(TIP_MOMENT, TIP_SIGNIFICANCE * noise)
 
 
 def resume_point(

@@ -26,6 +26,7 @@ from shokunin.skills.geometry.registration import icp, point_cloud, with_normals
 from shokunin.skills.geometry.transforms import (
     in_frame,
     pose_from_matrix,
+    rotation_between,
     triangle_corners,
     triangle_normals_and_areas,
 )
@@ -257,6 +258,11 @@ def in_hand_pose(
     robot itself filtered out: :func:`crop_around`, :func:`without`; ``hand``, the robot's
     meshes, hide part of the template as they hide part of the pen), the pen registered from
     where it should be (``tcp · expected``), corrected by eq. 3.2: the registration's correction
-    Δ = world_T_real · world_T_sim⁻¹ applied to the expected pose, ``hand_T_real = tcp⁻¹ · Δ · tcp · hand_T_sim = tcp⁻¹ · world_T_real``."""  # noqa: E501 (a table row)
+    Δ = world_T_real · world_T_sim⁻¹ applied to the expected pose, ``hand_T_real = tcp⁻¹ · Δ · tcp · hand_T_sim = tcp⁻¹ · world_T_real``.
+    A pen is a body of revolution: its turn about its own axis is not seen (the registration
+    leaves it anywhere within ~10°, which turns the hand as much about the pen when it draws), so
+    the expected one is kept: the estimate is the tip and the axis found."""  # noqa: E501 (a table row)
     found = detect(mesh, observed, tcp * expected, camera, seed=seed, what="held pen", occluders=hand)
-    return tcp.inverse() * found.pose, found
+    seen = tcp.inverse() * found.pose
+    turned = rotation_between(expected.rotation[:, 2], seen.rotation[:, 2]) @ expected.rotation
+    return pin.SE3(turned, seen.translation), found
