@@ -58,3 +58,17 @@ def test_clouds_come_from_points_thinned_to_a_voxel():
     assert len(point_cloud(np.zeros(0)).points) == 0
     sparse = thinned(points, 0.005)
     assert 300 < len(sparse) < 2_000 and np.allclose(sparse, np.asarray(point_cloud(points, 0.005).points))
+
+
+def test_icp_repeats_its_transform_on_the_same_clouds():
+    """Open3D sums in parallel, so its raw transforms differ in their last bits from call to call
+    (5 calls, 5 transforms, here): a scan that merges them would not repeat for a seed."""
+    points = surface(20_000, seed=0)
+    noise = np.random.default_rng(1).normal(0.0, 3e-4, points.shape)  # 0.3 mm, as a capture's
+    view = in_frame(points[1::3], pin.SE3(pin.utils.rotate("z", 0.02), np.r_[0.002, 0.0, 0.0])) + noise[1::3]
+    target = with_normals(point_cloud(points[::3] + noise[::3]), 0.005)
+    found = {
+        icp(point_cloud(view), target, (0.02, 0.01, 0.004), point_to_plane=True).transformation.tobytes()
+        for _ in range(5)
+    }
+    assert len(found) == 1

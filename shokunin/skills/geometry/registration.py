@@ -22,6 +22,11 @@ from shokunin import lazy
 
 o3d = lazy.load("open3d")
 
+ICP_DIGITS = 9
+"""Decimals an ICP transform keeps (a nanometre, a nanoradian): Open3D sums its correspondences in
+parallel, so the same clouds give transforms that differ in their last bits from call to call, and
+a run that merges them would not repeat for a seed."""
+
 
 def point_cloud(points: np.ndarray, voxel: float | None = None) -> o3d.geometry.PointCloud:
     """An Open3D cloud of ``points`` (n × 3, m), thinned to one point a ``voxel`` (m: the mean of
@@ -55,7 +60,8 @@ def icp(
     """ICP of ``source`` onto ``target`` from ``initial`` (4 × 4; the identity if None), one pass
     per correspondence distance of ``distances`` (m, coarse to fine), point to plane on the
     target's normals (:func:`with_normals`) or point to point. The last pass's result: its
-    ``transformation``, ``fitness`` (the share of source points matched) and ``inlier_rmse`` (m)."""
+    ``transformation`` (rounded to :data:`ICP_DIGITS`, so that it repeats), ``fitness`` (the share
+    of source points matched) and ``inlier_rmse`` (m)."""
     registration = o3d.pipelines.registration
     if point_to_plane:
         estimation = registration.TransformationEstimationPointToPlane()
@@ -67,5 +73,6 @@ def icp(
     transformation, result = np.eye(4) if initial is None else initial, None
     for distance in distances:
         result = registration.registration_icp(source, target, distance, transformation, estimation, criteria)
-        transformation = result.transformation
+        transformation = np.round(result.transformation, ICP_DIGITS)
+        result.transformation = transformation
     return result
