@@ -21,11 +21,11 @@
 
 ``--quick``: the draw alone (no scan) and 3 captures.
 
-On two quiet CPU cores (Mesa's software renderer), two runs minutes apart: the draw at 2.45 and
-2.07 × real time natively, 2.60 and 1.65 × on MuJoCo (ratio 1.06, 0.80: the machine's own spread);
+On two quiet CPU cores (Mesa's software renderer), the latest run: the draw at 2.96 × real time
+natively, 2.06 × on MuJoCo (ratio 0.70; earlier runs 0.80–1.06: the machine's own spread);
 coverage 1.0 on both; the scan (plate_nbc's cfp:0) 2 captures natively (coverage 0.989), on MuJoCo
-a FAILURE after 10 (0.900: its grip, docs/engines.md); a capture 0.26 and 0.39 s natively, 0.37
-and 0.40 s on MuJoCo (0.27–0.30 s in a capture-only run); mj_step 49–51 µs.
+a FAILURE after 10 (0.924: its grip, docs/engines.md); a capture 0.28 s natively, 0.33 s on
+MuJoCo; mj_step 47 µs.
 """
 
 from __future__ import annotations

@@ -127,10 +127,10 @@ def test_nbv_the_arm_carries_the_camera_round_the_plate_on_mujoco(tmp_path):
 @pytest.mark.parametrize(
     "plate",
     [
-        # of plates 0-9 of each kind, 3 CFP and 2 CLAP reach 0.95 on MuJoCo (the pads hide the held
+        # of plates 0-9 of each kind, 1 CFP and 2 CLAP reach 0.95 on MuJoCo (the pads hide the held
         # end: docs/engines.md); one of each is scanned here, and one that does not
-        "cfp:1",  # 9 captures, 0.953
-        "clap:9",  # 3 captures, 0.958
+        "cfp:6",  # 4 captures, 0.967
+        "clap:9",  # 3 captures, 0.959
         pytest.param(
             "clap:1",
             marks=pytest.mark.xfail(
