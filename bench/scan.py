@@ -6,6 +6,7 @@ registers them), and the proposed method again with every view after the first r
 1.5 mm off (``reg_`` figures).
 
     python bench/scan.py [--shapes 200] [--quick] [--parts [pcn nbv nbc]] [--tree N] [--brackets N]
+    python bench/scan.py --stop rule [--shapes 200] [--parts nbv nbc]
 
 ``--tree N`` scans test plates 0…N−1 of each kind through ``shokunin/trees/scan.yaml`` on the
 simulated scan cells (embedded drivers in lockstep, ``stop: coverage``; NBC, 10 views, on
@@ -23,6 +24,16 @@ grasp and the handover differ; ``--parts --brackets N`` for those alone): issue 
 in metres (``plate=``) on ``plate_nbc``, 10 views, its coverage of the whole surface (both faces
 of the sheet); RESULT adds ``bracket_coverage_u`` (the mean final coverage), ``bracket_success_u``
 (≥ 0.95), the same for ``_l``, and ``bracket_coverage_u_min``.
+
+``--stop rule`` instead scans the test plates by the proposed method (the skill loop) until both
+the stop rule (:mod:`~shokunin.skills.scan.stopping`, calibrated on the training plates by
+``scripts/calibrate_stop.py``) and the ground truth's 0.95 (the oracle's stop) have held, or the
+last view (NBV 6, NBC 10), and judges the rule's stop against the oracle's
+(:func:`stopping.judged`), per mode and kind: RESULT ``rule_covered_<mode>_<kind>`` (the share of
+plates truly covered where the rule stops; goal ≥ 0.97), ``rule_captures_<mode>_<kind>`` (mean
+captures there), ``oracle_captures_<mode>_<kind>`` (the oracle's, over the plates that reach 0.95;
+goal: the rule's within 0.5 of it), ``rule_beyond_<mode>_<kind>`` (captures past the oracle's stop
+where the rule stops later) and ``rule_early_<mode>_<kind>`` (plates it stops before the oracle).
 
 Shapes are the "test" split (never trained on), shape k of each kind for k < --shapes; every run
 is seeded by (kind, k). As in the thesis, the average captures are over the successful runs.
@@ -44,7 +55,7 @@ import numpy as np
 import torch
 
 from shokunin.skills.motion.robot import Robot
-from shokunin.skills.scan import pcn, plates, scanning
+from shokunin.skills.scan import pcn, plates, scanning, stopping
 
 METHODS = {"proposed": "", "random": "b1_", "dimensional": "b2_", "least_confident": "b3_"}
 KINDS = plates.KINDS
@@ -236,20 +247,39 @@ def bracket_table(runs: int, result: dict) -> None:
             result[f"bracket_success_{name}"] = f"{sum(c >= 0.95 for c in final)}/{runs}"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--shapes", type=int, default=200, help="test shapes per kind")
-    parser.add_argument("--quick", action="store_true", help="5 shapes per kind")
-    parts = ("pcn", "nbv", "nbc")
-    parser.add_argument("--parts", nargs="*", choices=parts, default=parts, help="none with --parts alone")
-    parser.add_argument("--tree", type=int, default=0, metavar="N", help="also scan N plates a kind through the tree")
-    parser.add_argument("--brackets", type=int, default=0, metavar="N", help="also scan a U and an L bracket N times")
-    args = parser.parse_args()
-    shapes = 5 if args.quick else args.shapes
-    torch.set_num_threads(1)
-    model = pcn.load()
-    result: dict = {}
-    began = time.perf_counter()
+def stop_rule_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
+    """The stop rule against the oracle's stop on the test plates (module docstring)."""
+    rule, limit = stopping.RULES[mode], MAX_VIEWS[mode]
+    print(f"\n{mode.upper()} stop rule ({rule}) on {shapes} test shapes per kind, at most {limit} views")
+    print(f"{'kind':>5} {'covered':>8} {'captures':>9} {'oracle':>7} {'beyond':>7} {'early':>6}")
+    arm = Robot("xarm7")
+    for kind in KINDS:
+        runs = []
+        for index in range(shapes):
+            plate = plates.plate(kind, "test", index)
+            rng = np.random.default_rng((KINDS.index(kind), index))
+            if mode == "nbv":
+                run = scanning.scan_nbv(plate, "proposed", model, rng, limit, stop="both")
+            else:
+                run = scanning.scan_nbc(scanning.HeldScan(plate, arm), "proposed", model, rng, limit, stop="both")
+            runs.append((run.coverage, run.new))
+        figures = stopping.judged(runs, rule, scanning.TARGET)
+        print(
+            f"{kind:>5} {figures['covered']:8.3f} {figures['captures']:9.2f} {figures['oracle_captures'] or 0:7.2f}"
+            f" {figures['beyond_oracle']:7.2f} {figures['early']:>6}"
+        )
+        for key, name in (
+            ("covered", "rule_covered"),
+            ("captures", "rule_captures"),
+            ("oracle_captures", "oracle_captures"),
+            ("beyond_oracle", "rule_beyond"),
+            ("early", "rule_early"),
+        ):
+            result[f"{name}_{mode}_{kind}"] = figures[key]
+
+
+def tables(args: argparse.Namespace, model: pcn.PCN, shapes: int, result: dict) -> None:
+    """The thesis's tables, the tree's and the brackets', as the arguments ask."""
     if "pcn" in args.parts:
         completion(model, shapes, result)
     for mode in ("nbv", "nbc"):
@@ -259,6 +289,29 @@ def main() -> None:
         tree_table(mode, model, args.tree, result)
     if args.brackets:
         bracket_table(args.brackets, result)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--shapes", type=int, default=200, help="test shapes per kind")
+    parser.add_argument("--quick", action="store_true", help="5 shapes per kind")
+    parts = ("pcn", "nbv", "nbc")
+    parser.add_argument("--parts", nargs="*", choices=parts, default=parts, help="none with --parts alone")
+    parser.add_argument("--tree", type=int, default=0, metavar="N", help="also scan N plates a kind through the tree")
+    parser.add_argument("--brackets", type=int, default=0, metavar="N", help="also scan a U and an L bracket N times")
+    parser.add_argument("--stop", choices=["rule"], help="instead: the stop rule against the oracle's stop")
+    args = parser.parse_args()
+    shapes = 5 if args.quick else args.shapes
+    torch.set_num_threads(1)
+    model = pcn.load()
+    result: dict = {}
+    began = time.perf_counter()
+    if args.stop:
+        for mode in ("nbc", "nbv"):
+            if mode in args.parts:
+                stop_rule_table(mode, model, shapes, result)
+    else:
+        tables(args, model, shapes, result)
     print(f"\n{time.perf_counter() - began:.0f} s")
     print("RESULT " + json.dumps(result))
 

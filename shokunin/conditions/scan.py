@@ -9,16 +9,21 @@ from shokunin.runtime.registry import register
 
 @register
 class ScanDone(Condition):
-    """SUCCESS when the views cover the plate: by the termination rule (``stop: rule``, §4.5.3:
-    every key region of S* holds more than ``min_count`` observed points) or, in a simulated
-    cell, by the ground truth (``stop: coverage``, the thesis's evaluation: ``coverage`` at least
-    ``target``). On FAILURE its message says how far it is."""
+    """SUCCESS when the views cover the plate, as ``stop`` judges it: by the stop rule on the
+    cell's own data (``rule``: each of the last ``stop_rule.views`` views found at most
+    ``stop_rule.max_new`` of its points new to the cloud; skills/scan/stopping.py), by the
+    thesis's termination rule (``regions``, §4.5.3: every key region of S* holds more than
+    ``min_count`` observed points), or, in a simulated cell, by the ground truth (``coverage``,
+    the thesis's evaluation: ``coverage`` at least ``target``). On FAILURE its message says how
+    far it is."""
 
-    STOPS = ("rule", "coverage")
+    STOPS = ("rule", "regions", "coverage")
     PORTS = (
-        In("stop", str, "rule", "rule (the termination rule) or coverage (the simulation's ground truth)"),
+        In("stop", str, "rule", "rule (the cell's data), regions (the thesis's rule) or coverage (the ground truth)"),
+        In("stop_rule", "shokunin.skills.scan.stopping.StopRule", None, "the rule's thresholds"),
+        In("new_shares", list, None, "each merged view's share of points new to the cloud, in order"),
         In("regions", "shokunin.skills.scan.nbv.Regions", None, "S*'s key regions"),
-        In("min_count", int, 20, "the rule: every region holds more observed points than this"),
+        In("min_count", int, 20, "the thesis's rule: every region holds more observed points than this"),
         In("coverage", object, None, "the simulation's coverage (sim only)"),
         In("target", float, 0.95, "the coverage that counts as scanned"),
     )
@@ -39,6 +44,16 @@ class ScanDone(Condition):
                 return False
             self.feedback_message = f"coverage {coverage:.3f} < {self.get('target')}"
             return coverage >= self.get("target")
+        if self.get("stop") == "rule":
+            rule, new = self.get("stop_rule"), self.get("new_shares")
+            if rule is None or new is None:
+                self.feedback_message = "stop: rule needs the stop rule and the views' new shares"
+                return False
+            last = ", ".join(f"{share:.3f}" for share in new[-rule.views :]) or "none"
+            self.feedback_message = (
+                f"the last {rule.views} view(s) found {last} new (stops when each is ≤ {rule.max_new})"
+            )
+            return rule.holds(new)
         regions = self.get("regions")
         least = int(regions.counts.min()) if regions is not None else 0
         self.feedback_message = f"the least confident region holds {least} points (needs > {self.get('min_count')})"

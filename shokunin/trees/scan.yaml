@@ -2,8 +2,9 @@ tree: scan
 description: >
   Scan a thin, shiny metal plate held by the robot with the fewest views (thesis Fig. 4.2, §4.6):
   capture, keep the plate's points, register them into the plate's frame by the arm's kinematics,
-  complete the shape with the point completion network and rate its confidence; stop when every
-  region is confident, else choose the next best configuration of the arm and move there. The
+  complete the shape with the point completion network and rate its confidence; stop when the
+  last views found little new surface, else choose the next best
+  configuration of the arm and move there. The
   closed loops are the Retry and Fallback nodes: capture again after a dropped frame; register
   by ICP when the plate has slipped in the hand; fall back on the next-ranked candidate when a
   configuration cannot be reached, and decide again without the failed ones when none is left.
@@ -14,8 +15,10 @@ params:
   plate: ""                  # the workpiece: cfp:K or clap:K (a test plate) or a mesh file ("": the scene's)
   method: proposed           # next configuration or view: proposed (eq. 4.4 / 4.3), random, dimensional, least_confident
   max_views: 10              # captures at most (a dropped one is not counted)
-  stop: coverage             # coverage (the simulation's ground truth, the thesis's protocol) or rule (every region holds > min_count points: hardware)
-  min_count: 20              # the termination rule's threshold
+  stop: rule                 # rule (the cell's own data: the last views found little new surface), coverage (the simulation's ground truth, the thesis's protocol) or regions (the thesis's rule: every region holds > min_count points)
+  max_new: null              # the rule: each of the last views found at most this share of its points new (null: the set-up's calibrated, scripts/stop_rule.json)
+  views: null                # the rule: over this many last views (null: calibrated)
+  min_count: 20              # the thesis's termination rule's threshold (stop: regions)
   target: 0.95               # the coverage that counts as scanned (stop: coverage)
   reach: 0.3                 # m: the plate's points lie within this of the hand
   min_fit: 0.5               # a view fitting the merged cloud less (ICP: much better) is misregistered: the plate slipped
@@ -54,7 +57,7 @@ root:
     name: scan
     children:
       - SetBlackboard: {output_key: figures, value: {}}
-      - StartScan: {mode: "${mode}", cloud: "{cloud}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", coverage: "{coverage}", completed: "{completed}"}
+      - StartScan: {mode: "${mode}", max_new: "${max_new}", views: "${views}", stop_rule: "{stop_rule}", new_shares: "{new_shares}", cloud: "{cloud}", directions: "{directions}", hand_T_plate: "{hand_T_plate}", coverage: "{coverage}", completed: "{completed}"}
       - ForceSuccess:
           child:
             Retry:
@@ -72,16 +75,16 @@ root:
                     - KeepPlate: {view: "{view}", reach: "${reach}", max_spread: "${max_spread}", points: "{points}"}
                     - Fallback:
                         children:
-                          - RegisterView: {view: "{view}", points: "{points}", hand_T_plate: "{hand_T_plate}", min_fit: "${min_fit}", min_overlap: "${min_overlap}", cloud: "{cloud}", directions: "{directions}", mismatch: "{mismatch}", coverage: "{coverage}"}
-                          - Reregister: {view: "{view}", points: "{points}", mismatch: "{mismatch}", hand_T_plate: "{hand_T_plate}", cloud: "{cloud}", directions: "{directions}", coverage: "{coverage}"}
+                          - RegisterView: {view: "{view}", points: "{points}", hand_T_plate: "{hand_T_plate}", min_fit: "${min_fit}", min_overlap: "${min_overlap}", cloud: "{cloud}", directions: "{directions}", mismatch: "{mismatch}", coverage: "{coverage}", new_shares: "{new_shares}"}
+                          - Reregister: {view: "{view}", points: "{points}", mismatch: "{mismatch}", hand_T_plate: "{hand_T_plate}", cloud: "{cloud}", directions: "{directions}", coverage: "{coverage}", new_shares: "{new_shares}"}
                     - CompleteShape: {cloud: "{cloud}", hand_T_plate: "{hand_T_plate}", completed: "{completed}", regions: "{regions}"}
                     - Fallback:
                         children:
-                          - ScanDone: {stop: "${stop}", regions: "{regions}", min_count: "${min_count}", coverage: "{coverage}", target: "${target}"}
+                          - ScanDone: {stop: "${stop}", stop_rule: "{stop_rule}", new_shares: "{new_shares}", regions: "{regions}", min_count: "${min_count}", coverage: "{coverage}", target: "${target}"}
                           - Sequence:
                               name: move on
                               children:
                                 - SubTree: {id: move_on, _autoremap: true}
                                 - AlwaysFailure
       - ReconstructMesh: {cloud: "{cloud}", completed: "{completed}", max_off: "${max_off}", output: "${output}"}
-      - ScanDone: {stop: "${stop}", regions: "{regions}", min_count: "${min_count}", coverage: "{coverage}", target: "${target}"}
+      - ScanDone: {stop: "${stop}", stop_rule: "{stop_rule}", new_shares: "{new_shares}", regions: "{regions}", min_count: "${min_count}", coverage: "{coverage}", target: "${target}"}

@@ -142,6 +142,7 @@ def test_nbv_the_arm_carries_the_camera_round_the_plate_on_mujoco(tmp_path):
     ],
 )
 def test_nbc_a_held_test_plate_is_scanned_to_095_on_mujoco(tmp_path, plate):
-    result, events = run_scan(tmp_path, {"plate": plate})
+    """On the thesis's protocol (stop at 0.95 coverage): what the grip lets the views reach."""
+    result, events = run_scan(tmp_path, {"plate": plate, "stop": "coverage"})
     assert result.status == "SUCCESS", result.message
     assert events[-1]["coverage_sim"] >= 0.95

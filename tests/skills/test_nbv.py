@@ -110,7 +110,7 @@ def test_scanning_by_the_dimensional_baseline_covers_a_test_plate_within_six_vie
     run = scanning.scan_nbv(plates.plate("cfp", "test", 1), "dimensional", None, np.random.default_rng(0))
     assert run.success and run.captures <= 6
     assert np.all(np.diff(run.coverage) >= -1e-9) and len(run.decision_s) == len(run.coverage) - 1
-    assert run.rule == [None] * len(run.coverage)  # the baseline computes no confidence
+    assert len(run.new) == len(run.coverage) and run.new[0] == 1.0 > max(run.new[1:])  # the stop rule's measure
     assert len(run.mesh.triangles) > 100  # the final cloud's mesh
 
 

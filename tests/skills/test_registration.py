@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from shokunin.skills.geometry.registration import icp, point_cloud, thinned, with_normals
+from shokunin.skills.geometry.registration import REPEATABLE_DIGITS, icp, point_cloud, thinned, with_normals
 from shokunin.skills.geometry.transforms import in_frame, pose_from_matrix
 
 TURN = pin.utils.rotate("z", np.radians(4.0)) @ pin.utils.rotate("x", np.radians(2.0))
@@ -60,15 +60,17 @@ def test_clouds_come_from_points_thinned_to_a_voxel():
     assert 300 < len(sparse) < 2_000 and np.allclose(sparse, np.asarray(point_cloud(points, 0.005).points))
 
 
-def test_icp_repeats_its_transform_on_the_same_clouds():
+def test_icp_rounded_repeats_its_transform_on_the_same_clouds():
     """Open3D sums in parallel, so its raw transforms differ in their last bits from call to call
-    (5 calls, 5 transforms, here): a scan that merges them would not repeat for a seed."""
+    (5 calls, 5 transforms, here): a scan that merges them would not repeat for a seed; rounded to
+    REPEATABLE_DIGITS they are the same."""
     points = surface(20_000, seed=0)
     noise = np.random.default_rng(1).normal(0.0, 3e-4, points.shape)  # 0.3 mm, as a capture's
     view = in_frame(points[1::3], pin.SE3(pin.utils.rotate("z", 0.02), np.r_[0.002, 0.0, 0.0])) + noise[1::3]
     target = with_normals(point_cloud(points[::3] + noise[::3]), 0.005)
-    found = {
-        icp(point_cloud(view), target, (0.02, 0.01, 0.004), point_to_plane=True).transformation.tobytes()
-        for _ in range(5)
-    }
-    assert len(found) == 1
+
+    def fitted() -> bytes:
+        fit = icp(point_cloud(view), target, (0.02, 0.01, 0.004), point_to_plane=True, digits=REPEATABLE_DIGITS)
+        return fit.transformation.tobytes()
+
+    assert len({fitted() for _ in range(5)}) == 1

@@ -50,7 +50,7 @@ def test_two_runs_write_the_same_journal_quiet_or_loaded(tmp_path, case):
         "draw": ("draw", []),
         "fig3_21b": ("draw", [*BOX_EDGE, "--faults", str(tmp_path / "back.yaml")]),
         "mujoco": ("draw", ["--engine", "mujoco"]),
-        "mujoco_scan": ("scan", ["--engine", "mujoco", "--set", f"plate={MUJOCO_PLATE}"]),
+        "mujoco_scan": ("scan", ["--engine", "mujoco", "--set", f"plate={MUJOCO_PLATE}", "--set", "stop=coverage"]),
     }[case]
     quiet = journal(tmp_path, "quiet", workflow, args)
     burners = [multiprocessing.Process(target=burn, args=(900.0,), daemon=True) for _ in range(os.cpu_count() or 2)]

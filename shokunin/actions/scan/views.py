@@ -21,11 +21,13 @@ from shokunin.runtime.ports import In, InOut, Out
 from shokunin.runtime.registry import register
 from shokunin.skills.geometry.meshes import placed, shape_mesh
 from shokunin.skills.geometry.transforms import in_frame, transformed
+from shokunin.skills.scan.stopping import RULES, StopRule, new_share
 from shokunin.skills.scan.views import plate_points, registration_check, surface_spread
 
 pin = lazy.load("pinocchio")
 
 SEEN_FROM = "each merged point's direction to the camera that saw it, plate frame (a solid part's faces)"
+NEW_SHARES = "each merged view's share of points new to the cloud before it, in order (the stop rule's)"
 ICP_BETTER = 0.3  # a misregistered view fits the cloud this much better after ICP
 
 
@@ -44,11 +46,17 @@ MODES = ("nbc", "nbv")  # the arm holds the plate before a fixed camera; the arm
 @register
 class StartScan(Action):
     """The scan's state before its first view: no points merged, none seen from anywhere, the
-    plate's frame the hand's. FAILURE, naming why, when the cell does not fit ``mode``: NBC needs
-    a plate held (the scene's ``held:``), NBV one placed (``placed:``)."""
+    plate's frame the hand's; and the stop rule, its ``max_new`` and ``views`` or where either is
+    None the set-up's calibrated one (:data:`~shokunin.skills.scan.stopping.RULES`).
+    FAILURE, naming why, when the cell does not fit ``mode``: NBC needs a plate held (the scene's
+    ``held:``), NBV one placed (``placed:``)."""
 
     PORTS = (
         In("mode", str, "nbc", "nbc (the arm holds the plate under a fixed camera) or nbv (the camera on the hand)"),
+        In("max_new", object, None, "the stop rule: each last view found at most this share new (None: calibrated)"),
+        In("views", object, None, "the stop rule: over this many last views (None: calibrated)"),
+        Out("stop_rule", StopRule, "the stop rule"),
+        Out("new_shares", list, NEW_SHARES),
         Out("cloud", np.ndarray, "the merged views, plate frame: none yet"),
         Out("directions", list, "the directions the views were seen from: none yet"),
         Out("hand_T_plate", "pinocchio.SE3", "the plate in the hand: identity"),
@@ -59,7 +67,15 @@ class StartScan(Action):
 
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
-        return cls.check_choice(ports, "mode", MODES)
+        given = {name: name in ports and ports[name].literal is not None for name in ("max_new", "views")}
+        problems = cls.check_choice(ports, "mode", MODES)
+        if given["max_new"]:
+            problems += cls.check_range(ports, "max_new", 0.0, 1.0)
+        if given["views"]:
+            problems += cls.check_range(ports, "views", 1, 100)
+            if not isinstance(ports["views"].literal, int) or isinstance(ports["views"].literal, bool):
+                problems.append(f"views must be a whole number of views, got {ports['views'].literal!r}")
+        return problems
 
     def setup(self, **kwargs) -> None:
         super().setup(**kwargs)
@@ -78,6 +94,12 @@ class StartScan(Action):
         self.set("coverage", None)
         self.set("completed", np.zeros((0, 3)))
         self.set("seen_from", np.zeros((0, 3)))
+        calibrated, max_new, views = RULES[mode], self.get("max_new"), self.get("views")
+        self.set(
+            "stop_rule",
+            StopRule(calibrated.max_new if max_new is None else max_new, calibrated.views if views is None else views),
+        )
+        self.set("new_shares", [])
         return Status.SUCCESS
 
 
@@ -185,6 +207,7 @@ class RegisterView(CellAction):
         InOut("seen_from", np.ndarray, "{=}", SEEN_FROM),
         Out("mismatch", object, "ICP's correction of a misregistered view (pinocchio.SE3, plate frame); None: refused"),
         Out("coverage", object, "the simulation's coverage of the plate (sim only; None otherwise)"),
+        InOut("new_shares", list, doc=NEW_SHARES),
         FIGURES,
     )
 
@@ -220,7 +243,7 @@ class RegisterView(CellAction):
 
     def merged(self, inputs: dict[str, Any], points: np.ndarray, hand_T_plate: pin.SE3) -> dict[str, Any]:
         """The cloud, the directions and where each point was seen from with the view (plate
-        frame) added, and the coverage."""
+        frame) added, the view's new share, and the coverage."""
         q = inputs["view"].q
         plate = scan_frame(self.scene, self.robot, q) * hand_T_plate
         eye = plate.actInv(self.scene.camera_at(self.robot.fk(q)).pose.translation)
@@ -229,7 +252,10 @@ class RegisterView(CellAction):
         seen_from = np.vstack([inputs["seen_from"], sight / np.linalg.norm(sight, axis=1, keepdims=True)])
         direction = eye - cloud.mean(axis=0)
         coverage = simulated_coverage(self.cell, cloud)
+        solid = self.scene.part.solid  # a sheet's faces: seen from either side, each its own surface
+        new = new_share(points, inputs["cloud"], *((eye, inputs["seen_from"]) if solid else ()))
         self.measured.add("views", 1, digits=0)
+        self.measured.append("new_share", round(new, 4))
         if coverage is not None:
             self.measured.append("coverage", round(coverage, 4))
         return {
@@ -237,6 +263,7 @@ class RegisterView(CellAction):
             "directions": [*inputs["directions"], direction / np.linalg.norm(direction)],
             "coverage": coverage,
             "seen_from": seen_from,
+            "new_shares": [*inputs["new_shares"], new],
         }
 
 
@@ -281,6 +308,7 @@ class Reregister(RegisterView):
         InOut("directions", list, doc="the directions each view was seen from, plate frame"),
         InOut("seen_from", np.ndarray, "{=}", SEEN_FROM),
         Out("coverage", object, "the simulation's coverage of the plate (sim only; None otherwise)"),
+        InOut("new_shares", list, doc=NEW_SHARES),
         FIGURES,
     )
 

@@ -22,10 +22,10 @@ from shokunin import lazy
 
 o3d = lazy.load("open3d")
 
-ICP_DIGITS = 9
-"""Decimals an ICP transform keeps (a nanometre, a nanoradian): Open3D sums its correspondences in
-parallel, so the same clouds give transforms that differ in their last bits from call to call, and
-a run that merges them would not repeat for a seed."""
+REPEATABLE_DIGITS = 9
+"""Decimals an ICP transform keeps where a run must repeat (a nanometre, a nanoradian): Open3D sums
+its correspondences in parallel, so the same clouds give transforms that differ in their last bits
+from call to call, and a scan that merges them would not repeat for a seed."""
 
 
 def point_cloud(points: np.ndarray, voxel: float | None = None) -> o3d.geometry.PointCloud:
@@ -56,12 +56,14 @@ def icp(
     point_to_plane: bool = False,
     max_iterations: int = 200,
     tolerance: float = 1e-9,
+    digits: int | None = None,
 ) -> o3d.pipelines.registration.RegistrationResult:
     """ICP of ``source`` onto ``target`` from ``initial`` (4 × 4; the identity if None), one pass
     per correspondence distance of ``distances`` (m, coarse to fine), point to plane on the
     target's normals (:func:`with_normals`) or point to point. The last pass's result: its
-    ``transformation`` (rounded to :data:`ICP_DIGITS`, so that it repeats), ``fitness`` (the share
-    of source points matched) and ``inlier_rmse`` (m)."""
+    ``transformation`` (each pass's rounded to ``digits`` decimals if given, so that it repeats:
+    :data:`REPEATABLE_DIGITS`), ``fitness`` (the share of source points matched) and
+    ``inlier_rmse`` (m)."""
     registration = o3d.pipelines.registration
     if point_to_plane:
         estimation = registration.TransformationEstimationPointToPlane()
@@ -73,6 +75,6 @@ def icp(
     transformation, result = np.eye(4) if initial is None else initial, None
     for distance in distances:
         result = registration.registration_icp(source, target, distance, transformation, estimation, criteria)
-        transformation = np.round(result.transformation, ICP_DIGITS)
+        transformation = result.transformation if digits is None else np.round(result.transformation, digits)
         result.transformation = transformation
     return result

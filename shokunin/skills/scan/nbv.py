@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 from shokunin.skills.geometry.camera import Camera, look_at
 from shokunin.skills.geometry.meshes import Mesh, RobotMeshes
 from shokunin.skills.geometry.raycast import PosedMeshes
-from shokunin.skills.geometry.registration import icp, point_cloud, thinned, with_normals
+from shokunin.skills.geometry.registration import REPEATABLE_DIGITS, icp, point_cloud, thinned, with_normals
 from shokunin.skills.geometry.transforms import pose_from_matrix, rotated, rotation_between, transformed, unit
 from shokunin.skills.motion.collision import CollisionWorld
 from shokunin.skills.motion.kinematics import IKOptions, solve_ik
@@ -78,7 +78,7 @@ def align(completed: np.ndarray, observed: np.ndarray, max_distance: float = ICP
     """S* moved onto S by point-to-point ICP from where it is, one pass at ``max_distance`` within
     Open3D's default criteria (30 iterations, 1e-6): the network's output drifts by a few mm."""
     source, target = point_cloud(completed), point_cloud(observed)
-    found = icp(source, target, (max_distance,), max_iterations=30, tolerance=1e-6)
+    found = icp(source, target, (max_distance,), max_iterations=30, tolerance=1e-6, digits=REPEATABLE_DIGITS)
     return transformed(completed, pose_from_matrix(found.transformation))
 
 

@@ -60,13 +60,12 @@ from shokunin.skills.scan.nbv import (
 )
 from shokunin.skills.scan.pcn import PCN, complete
 from shokunin.skills.scan.plates import CAMERA_DISTANCE, Plate, end_grasp, merge_views, partial_view
+from shokunin.skills.scan.stopping import RULES, StopRule, new_share, stop_at
 from shokunin.skills.scan.views import FINAL_VOXEL
 
 METHODS = ("proposed", "random", "dimensional", "least_confident")
 TARGET = 0.95  # coverage that counts as scanned (docs/reference.md)
-TERMINATION_COUNT = (
-    20  # the rule's threshold on min U (ours: the thesis gives none): a 10 mm region seen once holds ~100
-)
+STOPS = ("coverage", "rule", "both")  # what ends a run (module docstring)
 IN_HAND = 0.03  # m: S*'s regions this close to the hand (the tcp) are hidden in the fingers
 ROLLS = np.radians([0.0, 90.0, 180.0, 270.0])  # rad: the camera's turns about its axis tried for a view's IK
 NEEDS_PCN = ("proposed", "least_confident")
@@ -80,26 +79,39 @@ SCANNER_PIXELS = (
 
 @dataclass
 class ScanRun:
-    """One plate scanned by one method: coverage after each capture, decision times, whether
-    the termination rule held after each capture (None where the method computes no
-    confidence), and the mesh reconstructed from the final cloud."""
+    """One plate scanned by one method: after each capture the coverage and the view's new share
+    (the stop rule's measure); decision times, and the mesh reconstructed from the final cloud."""
 
     method: str
+    rule: StopRule
     coverage: list[float] = field(default_factory=list)
+    new: list[float] = field(default_factory=list)
     decision_s: list[float] = field(default_factory=list)
-    rule: list[bool | None] = field(default_factory=list)
     mesh: o3d.geometry.TriangleMesh | None = None
     target: float = TARGET
 
     @property
     def captures(self) -> int:
-        """Captures until the target coverage (all of them if never reached)."""
+        """Captures until the target coverage (all of them if never reached): the oracle's stop."""
         reached = [i for i, c in enumerate(self.coverage) if c >= self.target]
         return reached[0] + 1 if reached else len(self.coverage)
 
     @property
     def success(self) -> bool:
         return any(c >= self.target for c in self.coverage)
+
+    @property
+    def rule_stop(self) -> int | None:
+        """The capture (counted from 1) after which the stop rule first held; None if it never did."""
+        return stop_at(self.new, self.rule)
+
+    def stopped(self, stop: str) -> bool:
+        """Whether ``stop`` (STOPS) has ended the run by now."""
+        return {
+            "coverage": self.success,
+            "rule": self.rule_stop is not None,
+            "both": self.success and self.rule_stop is not None,
+        }[stop]
 
 
 def scan_nbv(
@@ -110,9 +122,11 @@ def scan_nbv(
     max_views: int = 6,
     target: float = TARGET,
     registration_error: tuple[float, float] = (0.0, 0.0),
+    stop: str = "coverage",
+    rule: StopRule = RULES["nbv"],
 ) -> ScanRun:
-    """Scan a plate standing still, the camera moved by ``method``."""
-    _check(method, model)
+    """Scan a plate standing still, the camera moved by ``method``, until ``stop`` (STOPS)."""
+    _check(method, model, stop)
     centre = plate.ground_truth.mean(axis=0)
     camera = [Camera.from_fov(look_at(centre + CAMERA_DISTANCE * unit(rng.normal(size=3)), centre), *SCANNER_PIXELS)]
 
@@ -122,34 +136,37 @@ def scan_nbv(
     def decide(completed, found, observed, directions) -> None:
         camera[0] = _next_camera(method, completed, found, observed, camera[0], directions, rng)
 
-    return _scan(plate, method, model, rng, max_views, target, capture, decide, registration_error)
+    run = ScanRun(method, rule, target=target)
+    return _scan(run, plate, model, rng, max_views, capture, decide, registration_error, stop)
 
 
 def _scan(
+    run: ScanRun,
     plate: Plate,
-    method: str,
     model: PCN | None,
     rng: np.random.Generator,
     max_views: int,
-    target: float,
     capture,
     decide,
     registration_error: tuple[float, float],
+    stop: str,
 ) -> ScanRun:
     """The loop both set-ups share: ``capture()`` gives a view (plate frame) and the direction it
     was seen from; the view is registered (off by ``registration_error`` after the first), the
-    coverage measured, and ``decide(completed, found, observed, directions)`` moves the camera
-    or the arm."""
-    run, views, directions = ScanRun(method, target=target), [], []
+    coverage and the stop rule's measure noted, and, until ``stop``, ``decide(completed, found,
+    observed, directions)`` moves the camera or the arm."""
+    views, directions = [], []
     while True:
         view, direction = capture()
+        before = np.vstack(views) if views else np.zeros((0, 3))
         views.append(merge_views([view], rng, *registration_error) if views else view)
         directions.append(direction)
         observed = np.vstack(views)
         run.coverage.append(plate.coverage(observed))
+        run.new.append(new_share(views[-1], before))
         began = time.perf_counter()
-        completed, found = _confidence(method, model, observed, run)
-        if run.coverage[-1] >= target or len(views) == max_views:
+        completed, found = _confidence(run.method, model, observed)
+        if run.stopped(stop) or len(views) == max_views:
             return _finished(run, observed)
         decide(completed, found, observed, directions)
         run.decision_s.append(time.perf_counter() - began)
@@ -186,9 +203,12 @@ def scan_nbc(
     max_views: int = 10,
     target: float = TARGET,
     registration_error: tuple[float, float] = (0.0, 0.0),
+    stop: str = "coverage",
+    rule: StopRule = RULES["nbc"],
 ) -> ScanRun:
-    """Scan a plate held by the arm, the arm moved by ``method``; clouds in the plate's frame."""
-    _check(method, model)
+    """Scan a plate held by the arm, the arm moved by ``method``, until ``stop`` (STOPS); clouds in
+    the plate's frame."""
+    _check(method, model, stop)
     held, plate = cell.held, cell.plate
     q = [cell.handed_over(rng)]
 
@@ -203,19 +223,17 @@ def scan_nbc(
     def decide(completed, found, observed, directions) -> None:
         q[0] = _next_configuration(method, completed, found, observed, cell, q[0], directions, rng)
 
-    return _scan(plate, method, model, rng, max_views, target, capture, decide, registration_error)
+    run = ScanRun(method, rule, target=target)
+    return _scan(run, plate, model, rng, max_views, capture, decide, registration_error, stop)
 
 
-def _confidence(method: str, model: PCN | None, observed: np.ndarray, run: ScanRun):
+def _confidence(method: str, model: PCN | None, observed: np.ndarray):
     """:func:`confidence` for the methods that use the network (None, None for the others, or
     when nothing was seen), every region counted (the thesis's protocol: the scan tree leaves
-    out those in the fingers); the termination rule noted on the run."""
+    out those in the fingers)."""
     if method not in NEEDS_PCN or len(observed) == 0:
-        run.rule.append(None)
         return None, None
-    completed, found = confidence(model, observed)
-    run.rule.append(found.complete(TERMINATION_COUNT))
-    return completed, found
+    return confidence(model, observed)
 
 
 def confidence(
@@ -429,7 +447,9 @@ def _least_dimensional(observed: np.ndarray, radius: float = RADIUS) -> np.ndarr
     return normal
 
 
-def _check(method: str, model: PCN | None) -> None:
+def _check(method: str, model: PCN | None, stop: str) -> None:
+    if stop not in STOPS:
+        raise ValueError(f"unknown stop {stop!r} (known: {', '.join(STOPS)})")
     if method not in METHODS:
         raise ValueError(f"unknown scanning method {method!r} (known: {', '.join(METHODS)})")
     if method in NEEDS_PCN and model is None:

@@ -12,7 +12,7 @@ import numpy as np
 
 from shokunin import lazy
 from shokunin.skills.geometry.meshes import Mesh
-from shokunin.skills.geometry.registration import icp, point_cloud, thinned, with_normals
+from shokunin.skills.geometry.registration import REPEATABLE_DIGITS, icp, point_cloud, thinned, with_normals
 from shokunin.skills.geometry.transforms import pose_from_matrix, transformed
 
 pin = lazy.load("pinocchio")
@@ -71,7 +71,8 @@ def registration_check(points: np.ndarray, cloud: np.ndarray) -> tuple[pin.SE3, 
 def icp_correction(points: np.ndarray, cloud: np.ndarray) -> pin.SE3:
     """ICP of ``points`` onto ``cloud`` from where they are, coarse to fine, point to plane (a
     plate's surface slides along itself less than its points do), within Open3D's default
-    criteria (30 iterations, 1e-6)."""
+    criteria (30 iterations, 1e-6), rounded so that a scan that merges it repeats."""
     target = with_normals(point_cloud(cloud), NORMAL_RADIUS)
-    fit = icp(point_cloud(points), target, ICP_DISTANCES, point_to_plane=True, max_iterations=30, tolerance=1e-6)
+    criteria = {"max_iterations": 30, "tolerance": 1e-6, "digits": REPEATABLE_DIGITS}
+    fit = icp(point_cloud(points), target, ICP_DISTANCES, point_to_plane=True, **criteria)
     return pose_from_matrix(fit.transformation)
