@@ -107,6 +107,18 @@ def completion(model: pcn.PCN, shapes: int, result: dict) -> None:
     result["pcn_cd"], result["pcn_emd"] = result["pcn_cd_cfp_single"], result["pcn_emd_cfp_single"]
 
 
+def scan_test_plate(
+    mode: str, kind: str, index: int, method: str, model: pcn.PCN, arm: Robot, **options
+) -> scanning.ScanRun:
+    """Test plate ``index`` of ``kind`` scanned by ``method`` in ``mode``'s skill loop to its
+    MAX_VIEWS, seeded by (kind, index); ``options`` to :func:`scanning.scan_nbv` / ``scan_nbc``."""
+    plate = plates.plate(kind, "test", index)
+    rng = np.random.default_rng((KINDS.index(kind), index))
+    if mode == "nbv":
+        return scanning.scan_nbv(plate, method, model, rng, MAX_VIEWS[mode], **options)
+    return scanning.scan_nbc(scanning.HeldScan(plate, arm), method, model, rng, MAX_VIEWS[mode], **options)
+
+
 def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
     """Table 4.3 (NBV) or 4.4 (NBC): captures to 0.95 coverage and successes, per method and kind."""
     limit = MAX_VIEWS[mode]
@@ -123,13 +135,7 @@ def scanning_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None
         for kind in KINDS:
             runs = []
             for index in range(shapes):
-                plate = plates.plate(kind, "test", index)
-                rng = np.random.default_rng((KINDS.index(kind), index))
-                if mode == "nbv":
-                    runs.append(scanning.scan_nbv(plate, method, model, rng, limit, registration_error=error))
-                else:
-                    cell = scanning.HeldScan(plate, arm)
-                    runs.append(scanning.scan_nbc(cell, method, model, rng, limit, registration_error=error))
+                runs.append(scan_test_plate(mode, kind, index, method, model, arm, registration_error=error))
             done = [run for run in runs if run.success]
             captures = float(np.mean([run.captures for run in done])) if done else float("nan")
             seconds = [s for run in runs for s in run.decision_s]
@@ -256,12 +262,7 @@ def stop_rule_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> Non
     for kind in KINDS:
         runs = []
         for index in range(shapes):
-            plate = plates.plate(kind, "test", index)
-            rng = np.random.default_rng((KINDS.index(kind), index))
-            if mode == "nbv":
-                run = scanning.scan_nbv(plate, "proposed", model, rng, limit, stop="both")
-            else:
-                run = scanning.scan_nbc(scanning.HeldScan(plate, arm), "proposed", model, rng, limit, stop="both")
+            run = scan_test_plate(mode, kind, index, "proposed", model, arm, stop="both")
             runs.append((run.coverage, run.new))
         figures = stopping.judged(runs, rule, scanning.TARGET)
         print(
