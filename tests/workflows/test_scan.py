@@ -183,7 +183,9 @@ def test_bad_scan_parameters_are_refused_naming_them(tmp_path, capsys):
         Cell.for_tree(load_tree("scan", {"plate": str(tmp_path / "missing.stl")}))
     assert main(["run", "scan", "--set", "method=best"]) == 2
     assert "method 'best' is not one of proposed" in capsys.readouterr().err
-    for bad, named in (("reach=.nan", "reach"), ("min_fit=2", "min_fit"), ("target=0", "target"), ("mode=nbx", "mode")):
+    bad_ones = [("reach=.nan", "reach"), ("min_fit=2", "min_fit"), ("target=0", "target"), ("mode=nbx", "mode")]
+    bad_ones += [("max_new=2", "max_new must be"), ("views=1.5", "views must be a whole"), ("stop=never", "stop")]
+    for bad, named in bad_ones:
         assert main(["run", "scan", "--set", bad]) == 2, bad
         assert named in capsys.readouterr().err
 
