@@ -73,7 +73,8 @@ def scan(engine: str) -> dict:
     """The scan's figures, or None for each where it failed (its message printed)."""
     with tempfile.TemporaryDirectory() as folder:
         try:
-            result, wall = run("scan", engine, {"output": str(Path(folder) / "plate.ply")})
+            params = {"output": str(Path(folder) / "plate.ply"), "stop": "coverage"}  # captures to 0.95
+            result, wall = run("scan", engine, params)
         except Exception as exc:  # noqa: BLE001 (a broken engine is a figure of its own: say it, go on)
             print(f"scan on {engine}: FAILED: {type(exc).__name__}: {exc}")
             return {"scan_rate": None, "captures": None}

@@ -180,7 +180,7 @@ def tree_table(mode: str, model: pcn.PCN, shapes: int, result: dict) -> None:
         for kind in KINDS:
             tree_runs, loop_runs = [], []
             for index in range(shapes):
-                params = {"mode": mode, "plate": f"{kind}:{index}", "max_views": limit}
+                params = {"mode": mode, "plate": f"{kind}:{index}", "max_views": limit, "stop": "coverage"}
                 spec = load_tree("scan", {**params, "output": str(Path(folder) / "plate.ply")})
                 journal = Path(folder) / f"{mode}_{kind}_{index}.jsonl"
                 began = time.perf_counter()
@@ -242,7 +242,8 @@ def bracket_table(runs: int, result: dict) -> None:
             o3d.io.write_triangle_mesh(str(mesh), plates.bracket(legs))
             final, views = [], []
             for seed in range(runs):
-                spec = load_tree("scan", {"plate": str(mesh), "output": str(Path(folder) / "part.ply")})
+                params = {"plate": str(mesh), "output": str(Path(folder) / "part.ply"), "stop": "coverage"}
+                spec = load_tree("scan", params)
                 run = run_tree(spec, stream=io.StringIO(), resources=Cell.for_tree(spec, rate=None), seed=seed)
                 coverage = run.figures.get("coverage") or [0.0]
                 final.append(coverage[-1])
