@@ -1,7 +1,7 @@
 """Calibrate the scan's stop rule (shokunin/skills/scan/stopping.py) on the training plates, per
 set-up (NBC, NBV), and write its thresholds and figures to ``scripts/stop_rule.json``.
 
-    python scripts/calibrate_stop.py [--plates 40] [--modes nbc nbv] [--split train] [--jobs 2] [--reuse]
+    python scripts/calibrate_stop.py [--plates 30] [--modes nbc nbv] [--split train] [--jobs 2] [--reuse]
 
 Each of the first ``--plates`` training plates of each kind is scanned by the proposed method
 (the skill loop, seeded as bench/scan.py seeds it) to its last view (NBC 10, NBV 6), the rule's
@@ -32,9 +32,9 @@ from shokunin.skills.scan import pcn, plates, scanning
 from shokunin.skills.scan.stopping import StopRule, judged
 
 OUTPUT = Path(__file__).with_name("stop_rule.json")
-MAX_VIEWS = {"nbv": 6, "nbc": 10}
+MODES = ("nbc", "nbv")
 SHARE = 0.98  # of the training plates that reach the target, truly covered at the rule's stop
-NEVER = StopRule(max_new=0.0, views=MAX_VIEWS["nbc"])  # holds on no real scan: the run goes to its last view
+NEVER = StopRule(max_new=0.0, views=100)  # holds on no scan (at most 10 views): each runs to its last
 MAX_NEW = np.round(np.arange(0.0025, 0.1001, 0.0025), 4)
 VIEWS = (1, 2)
 
@@ -53,10 +53,9 @@ def record(mode: str, split: str, count: int, model: pcn.PCN) -> list[dict]:
             plate = plates.plate(kind, split, index)
             rng = np.random.default_rng((plates.KINDS.index(kind), index))
             if mode == "nbv":
-                run = scanning.scan_nbv(plate, "proposed", model, rng, MAX_VIEWS[mode], stop="rule", rule=NEVER)
+                run = scanning.scan_nbv(plate, "proposed", model, rng, stop="rule", rule=NEVER)
             else:
-                cell = scanning.HeldScan(plate, arm)
-                run = scanning.scan_nbc(cell, "proposed", model, rng, MAX_VIEWS[mode], stop="rule", rule=NEVER)
+                run = scanning.scan_nbc(scanning.HeldScan(plate, arm), "proposed", model, rng, stop="rule", rule=NEVER)
             runs.append(
                 {
                     "kind": kind,
@@ -90,8 +89,8 @@ def calibrate(runs: list[dict]) -> tuple[StopRule, dict]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--plates", type=int, default=40, help="training plates of each kind")
-    parser.add_argument("--modes", nargs="+", choices=sorted(MAX_VIEWS), default=sorted(MAX_VIEWS))
+    parser.add_argument("--plates", type=int, default=30, help="training plates of each kind")
+    parser.add_argument("--modes", nargs="+", choices=MODES, default=MODES)
     parser.add_argument("--split", default="train", help="the plates' split: train (test plates are refused)")
     parser.add_argument("--output", type=Path, default=OUTPUT)
     parser.add_argument("--jobs", type=int, default=2, help="set-ups calibrated at once, a process each")
@@ -104,8 +103,15 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.plates < 1 or args.jobs < 1:
+        print(f"calibrate_stop: --plates and --jobs are 1 or more, got {args.plates} and {args.jobs}", file=sys.stderr)
+        return 2
     found = json.loads(args.output.read_text()) if args.output.exists() else {}
     if args.reuse:
+        missing = [mode for mode in args.modes if "runs" not in found.get(mode, {})]
+        if missing:
+            print(f"calibrate_stop: --reuse: {args.output} holds no runs of {', '.join(missing)}", file=sys.stderr)
+            return 2
         recorded = [found[mode]["runs"] for mode in args.modes]
     else:
         with ProcessPoolExecutor(args.jobs) as pool:

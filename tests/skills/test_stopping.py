@@ -76,6 +76,8 @@ def test_a_rule_s_stops_are_judged_against_the_oracle_s():
 def test_the_calibration_refuses_test_plates_and_picks_the_cheapest_rule_that_covers():
     script = calibration_script()
     assert script.main(["--split", "test"]) == 2
+    assert script.main(["--plates", "0"]) == 2
+    assert script.main(["--reuse", "--output", str(SCRIPT.parent / "no_such_output.json")]) == 2
     with pytest.raises(ValueError, match="training plates only"):
         script.record("nbc", "test", 1, None)
     runs = [

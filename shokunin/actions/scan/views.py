@@ -67,14 +67,17 @@ class StartScan(Action):
 
     @classmethod
     def check_ports(cls, ports, n_children: int) -> list[str]:
-        given = {name: name in ports and ports[name].literal is not None for name in ("max_new", "views")}
+        def given(name: str) -> bool:  # set to a literal other than null (the calibrated value)
+            return name in ports and ports[name].literal is not None
+
         problems = cls.check_choice(ports, "mode", MODES)
-        if given["max_new"]:
+        if given("max_new"):
             problems += cls.check_range(ports, "max_new", 0.0, 1.0)
-        if given["views"]:
+        if given("views"):
+            views = ports["views"].literal
             problems += cls.check_range(ports, "views", 1, 100)
-            if not isinstance(ports["views"].literal, int) or isinstance(ports["views"].literal, bool):
-                problems.append(f"views must be a whole number of views, got {ports['views'].literal!r}")
+            if not isinstance(views, int) or isinstance(views, bool):
+                problems.append(f"views must be a whole number of views, got {views!r}")
         return problems
 
     def setup(self, **kwargs) -> None:
