@@ -34,6 +34,12 @@ def test_bends_apart_give_one_shape_in_any_order_and_a_newer_arc_overrides_an_ol
             wire = wire.bent(bends[k][0], bends[k][1], bends[k][2], R)
         shapes.append(wire.points)
     assert max(np.abs(shape - shapes[0]).max() for shape in shapes) < 1e-9
+    rolls = [roll for _, _, roll in bends]
+    laid = BendingSet(tuple(Bend(p, a, t) for (p, a, _), t in zip(bends, np.diff(rolls, prepend=0.0))), 0.2, R)
+    assert np.abs(laid.shape(1e-4).points - shapes[0]).max() < 1e-9  # laid arc by arc, the same wire
+    coarse, fine = laid.shape(3e-3), laid.shape(1e-5)
+    exact = np.column_stack([np.interp(coarse.s, fine.s, fine.points[:, i]) for i in range(3)])
+    assert np.abs(coarse.points - exact).max() < 1e-8  # and exact at any sample spacing
     straight = BendingSet((), 0.2, R).shape(1e-4)
     twice = straight.bent(0.05, 0.6, 0.4, R).bent(0.05, 1.5, 0.4, R)  # pressed again, further
     once = straight.bent(0.05, 1.5, 0.4, R)
@@ -91,6 +97,7 @@ def test_on_a_random_spline_the_fit_stops_near_the_tolerance_and_the_refinement_
     assert looser.pivots < rough.pivots and looser.mean_error <= 1e-3  # it stops as soon as the error is within ε
     assert len(rough.bending.bends) <= rough.pivots  # merging only removes bends
     assert fine.mean_error < 0.7 * rough.mean_error
+    assert fine.max_error < 0.5 * rough.max_error  # the mean alone left the far end 1.04 mm off (rough 1.21)
     assert not fine.bending.overlaps()  # eq. 5.4d
     assert all(0.0 <= b.angle <= np.pi for b in fine.bending.bends)
 

@@ -8,7 +8,9 @@ arcs that run into each other are merged into one that keeps the wire's directio
 5.2–5.3). Because the roller's radius caps the curvature, more pivots do not always fit better:
 pivots are added while the error falls, until it is below ε (the incremental stop rule). Fine:
 SLSQP moves each bend's angle, twist and position within bounds of its coarse value, keeping the
-order and no overlap (eq. 5.4), to lower the mean distance from the goal to the wire.
+order and no overlap (eq. 5.4), to lower the mean distance from the goal to the wire plus a smooth
+maximum of it (eq. 5.4a's mean alone lets the wire's free end drift: on Table 5.2's curves the
+largest error, nearly always at the far end, stayed at 0.97 mm against the thesis's 0.78).
 
 The uniform-sampling baseline of Table 5.2 takes the same number of pivots evenly along the goal.
 """
@@ -30,6 +32,8 @@ ERROR_STEP = 1e-4  # m: the goal and the wire resampled this finely to measure t
 FIT_STEP = 5e-4  # m: ... and this finely inside the optimiser, where the error is point to polyline
 ANGLE_BOUND = np.radians(20.0)  # rad: how far the refinement may move a bend's angle or twist (docs/reference.md)
 POSITION_BOUND = 0.02  # m: ... and its position along the wire
+SHIFT_BOUND = 0.002  # m: how far the refinement may move the wire's start
+SMOOTH_MAX_POWER = 8  # the power mean of the distances that stands for their maximum in the objective
 MAX_ITERATIONS = 100
 F_TOLERANCE = 1e-4  # of the objective in mm
 MIN_BEND = np.radians(0.5)  # rad: a pivot turning less than this is no bend (finer than the machine's 2° step)
@@ -132,11 +136,13 @@ def refine(goal: np.ndarray, fit: Fit) -> Fit:
     """The optimal refinement (eq. 5.4): SLSQP over every bend's angle, twist and position,
     each within ``ANGLE_BOUND`` / ``POSITION_BOUND`` of its coarse value (angles in [0, π],
     positions on the wire), the order kept and no two arcs overlapping (l_i + θ_i r ≤ l_i+1),
-    minimising the mean distance from the goal to the wire. The wire's first straight may turn
-    too (a rotation vector within ``ANGLE_BOUND``): the coarse stage aims it at the first pivot,
-    which lies on the goal's first bend rather than where its tangents meet, and a wire is laid
-    where its shape fits best. Positions are in mm inside the optimiser, so that its variables
-    and objective have like scales."""
+    minimising the mean distance from the goal to the wire plus its ``SMOOTH_MAX_POWER`` power
+    mean (a maximum with a gradient). The wire's first straight may turn and its start move
+    too (a rotation vector within ``ANGLE_BOUND``, a shift within ``SHIFT_BOUND``): the coarse
+    stage lays it from the goal's first point towards the first pivot, which lies on the goal's
+    first bend rather than where its tangents meet, and a wire is laid where its shape fits
+    best. Positions are in mm inside the optimiser, so that its variables and objective have
+    like scales."""
     bending = fit.bending
     m = len(bending.bends)
     if m == 0:
@@ -151,8 +157,8 @@ def refine(goal: np.ndarray, fit: Fit) -> Fit:
         (max(0.0, p - POSITION_BOUND * 1e3), min(bending.length * 1e3, p + POSITION_BOUND * 1e3))
         for p in coarse_x[2 * m :]
     ]
-    bounds += [(-ANGLE_BOUND, ANGLE_BOUND)] * 3
-    coarse_x = np.append(coarse_x, np.zeros(3))
+    bounds += [(-ANGLE_BOUND, ANGLE_BOUND)] * 3 + [(-SHIFT_BOUND * 1e3, SHIFT_BOUND * 1e3)] * 3
+    coarse_x = np.append(coarse_x, np.zeros(6))
     radius_mm = bending.radius * 1e3
 
     def unpack(x: np.ndarray) -> BendingSet:
@@ -161,12 +167,13 @@ def refine(goal: np.ndarray, fit: Fit) -> Fit:
             bends,
             bending.length,
             bending.radius,
-            bending.start,
-            Rotation.from_rotvec(x[3 * m :]).as_matrix() @ bending.frame,
+            bending.start + x[3 * m + 3 :] * 1e-3,
+            Rotation.from_rotvec(x[3 * m : 3 * m + 3]).as_matrix() @ bending.frame,
         )
 
-    def mean_error_mm(x: np.ndarray) -> float:
-        return 1e3 * float(_polyline_distances(fine_goal, unpack(x).shape(FIT_STEP).points).mean())
+    def objective_mm(x: np.ndarray) -> float:
+        distances = 1e3 * _polyline_distances(fine_goal, unpack(x).shape(FIT_STEP).points)
+        return float(distances.mean() + np.mean(distances**SMOOTH_MAX_POWER) ** (1 / SMOOTH_MAX_POWER))
 
     def gaps(x: np.ndarray) -> np.ndarray:  # eq. 5.4d, ≥ 0: each arc ends before the next starts, the last on the wire
         starts = np.append(x[2 * m + 1 : 3 * m], bending.length * 1e3)
@@ -174,14 +181,14 @@ def refine(goal: np.ndarray, fit: Fit) -> Fit:
 
     start = np.clip(coarse_x, [b[0] for b in bounds], [b[1] for b in bounds])
     result = minimize(
-        mean_error_mm,
+        objective_mm,
         start,
         method="SLSQP",
         bounds=bounds,
         constraints=[{"type": "ineq", "fun": gaps}],
         options={"maxiter": MAX_ITERATIONS, "ftol": F_TOLERANCE, "eps": 1e-6},
     )
-    x = result.x if np.all(gaps(result.x) >= -1e-6) and mean_error_mm(result.x) < mean_error_mm(start) else start
+    x = result.x if np.all(gaps(result.x) >= -1e-6) and objective_mm(result.x) < objective_mm(start) else start
     refined = unpack(x)
     found = errors(resample(goal, ERROR_STEP), refined)
     return Fit(refined, fit.pivots, float(found.mean()), float(found.max()), _rms(found))

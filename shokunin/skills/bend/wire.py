@@ -54,11 +54,43 @@ class BendingSet:
         return [i for i, (end, start) in enumerate(zip(ends, starts)) if end > start + 1e-12]
 
     def shape(self, step: float = 1e-4) -> Wire:
-        """The bent wire, sampled every ``step`` m."""
+        """The bent wire, sampled every ``step`` m: laid straight by straight and arc by arc
+        from the start, or, where arcs overlap (the newer overriding the older), bent bend by
+        bend from the straight wire."""
         wire = Wire.straight(self.length, step, self.start, self.frame)
+        if not self._ordered():
+            for bend, roll in zip(self.bends, self.rolls()):
+                wire = wire.bent(bend.position, bend.angle, roll, self.radius)
+            return wire
+        s, points, frames = wire.s, wire.points.copy(), wire.frames.copy()
+        point, frame, along, first = self.start.astype(float), self.frame.astype(float), 0.0, 0  # first: unlaid sample
         for bend, roll in zip(self.bends, self.rolls()):
-            wire = wire.bent(bend.position, bend.angle, roll, self.radius)
-        return wire
+            arc_from = int(np.searchsorted(s, bend.position, side="right"))
+            points[first:arc_from] = point + (s[first:arc_from] - along)[:, None] * frame[:, 1]
+            frames[first:arc_from] = frame
+            point = point + (bend.position - along) * frame[:, 1]
+            plane = frame @ _roll(roll)
+            centre = point - self.radius * plane[:, 0]
+            along = min(bend.position + bend.angle * self.radius, self.length)
+            first = int(np.searchsorted(s, along, side="right"))
+            turns = np.append(s[arc_from:first], along) - bend.position
+            turns /= self.radius
+            arc = centre + self.radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
+            arc_frames = plane @ _about_z(turns) @ _roll(-roll)
+            points[arc_from:first], frames[arc_from:first] = arc[:-1], arc_frames[:-1]
+            point, frame = arc[-1], arc_frames[-1]
+        points[first:] = point + (s[first:] - along)[:, None] * frame[:, 1]
+        frames[first:] = frame
+        return Wire(s, points, frames)
+
+    def _ordered(self) -> bool:
+        """Whether each arc ends before the next begins, the first on the wire: then the
+        bends can be laid in one pass from the start."""
+        positions = [bend.position for bend in self.bends]
+        ends = [bend.position + bend.angle * self.radius for bend in self.bends]
+        return all(0.0 <= p < self.length for p in positions) and all(
+            end <= after for end, after in zip(ends, positions[1:])
+        )
 
 
 @dataclass(frozen=True)
