@@ -325,6 +325,8 @@ class BenderState(State):
     drive: str = Field(description="CiA 402 state")
     statusword: int = Field(description="n")
     angle_deg: float = Field(description="a")
+    torque_permille: int = Field(description="the drive's torque now, ‰ of its rated")
+    peak_torque_permille: int = Field(description="the most of it during the motion running or last")
     homed: bool = Field(description="bool")
     moving: bool = Field(description="bool")
     motion: int = Field(description="id running or last")

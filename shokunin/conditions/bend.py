@@ -38,3 +38,37 @@ class RePoseHelps(Condition):
 
     def check(self) -> bool:
         return bool(self.get("active")) and self.get("measurement").reason.startswith("released cloud")
+
+
+@register
+class PressedWire(Condition):
+    """SUCCESS unless the press bent nothing: the roller turned more than ``past_touch_deg`` past
+    where it should have touched the wire, yet the drive's torque stayed under
+    ``min_torque_permille`` (what the gearbox's friction alone reads, a few ‰; a 2.9 mm steel
+    wire's plastic moment reads about 50‰): the wire is not in the rollers. FAILURE says so,
+    which ends the bend rather than go on with a bend that was never made."""
+
+    PORTS = (
+        In("reached_deg", float, doc="the roller angle the bend went to"),
+        In("touch_deg", float, doc="where the roller should have touched the wire"),
+        In("torque_permille", int, doc="the drive's most torque during the bend, ‰ of its rated"),
+        In("past_touch_deg", float, 4.0, "degrees past the touch angle after which a wire in the rollers loads the drive"),
+        In("min_torque_permille", int, 20, "a press that read less bent nothing"),
+    )
+
+    @classmethod
+    def check_ports(cls, ports, n_children: int) -> list[str]:
+        return cls.check_range(ports, "past_touch_deg", 0.0, 90.0) + cls.check_range(
+            ports, "min_torque_permille", 0, 1000
+        )
+
+    def check(self) -> bool:
+        past = abs(self.get("reached_deg") - self.get("touch_deg"))
+        torque, least = self.get("torque_permille"), self.get("min_torque_permille")
+        if past <= self.get("past_touch_deg") or torque >= least:
+            return True
+        self.feedback_message = (
+            f"the roller turned {past:.0f}° past where it touches the wire with {torque}‰ of the drive's torque "
+            f"(under {least}‰): it pressed no wire, the wire is not in the rollers"
+        )
+        return False

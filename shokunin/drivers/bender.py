@@ -17,7 +17,9 @@ Bus interface (device ``bender``; docs/bus.md, docs/bender.md):
 - ``stop`` ``{}`` → ``{"angle_deg": a}``: quick stop (the drive brakes on its ramp and disables);
   the motion running fails.
 - ``reset`` ``{}`` → ``{"motion": id}``: a fault reset, then homing again.
-- state at ``state_hz``: ``{"t", "drive": CiA 402 state, "statusword", "angle_deg", "homed",
+- state at ``state_hz``: ``{"t", "drive": CiA 402 state, "statusword", "angle_deg",
+  "torque_permille": the drive's torque (6077h, ‰ of its rated), "peak_torque_permille": the most
+  of it during the motion running or last (what a bend's load was), "homed",
   "moving", "motion": id running or last, "done": id finished last, "failed": id, "error": why,
   "fault": the drive's error code (e.g. "8611h") or null, "answering": whether the drive answers
   its SDOs, "can": the controller's error state, ``error-active`` or ``error-passive``}``.
@@ -81,6 +83,7 @@ class Bender:
         self.lock = threading.RLock()  # the driver's state
         self.bus_lock = threading.RLock()  # one SDO exchange or RPDO at a time
         self.statusword, self.counts = 0, 0  # the drive's, from TPDO1 (or read, in lockstep)
+        self.torque = self.peak_torque = 0  # ‰ of rated: the drive's now (TPDO1), and its most this motion
         self.homed = False
         self.motion: dict[str, Any] | None = None  # the one running: id, kind, target (counts)
         self.last_id, self.done, self.failed = 0, 0, 0
@@ -235,6 +238,7 @@ class Bender:
                 self._fail(f"replaced by a {kind}")
             self.last_id += 1
             self.motion = {"id": self.last_id, "kind": kind, "target": target, "armed": False}
+            self.peak_torque = 0
             if not keep_error:
                 self.error = None
             return self.last_id
@@ -307,9 +311,12 @@ class Bender:
     # -- what the drive says --------------------------------------------------------------------
 
     def _status(self, tpdo) -> None:
-        """TPDO1 (on the CAN thread): the statusword and position; the drive answers again."""
+        """TPDO1 (on the CAN thread): the statusword, position and torque; the drive answers again."""
         with self.lock:
             self.statusword, self.counts = tpdo["Statusword"].raw, tpdo["Position actual value"].raw
+            self.torque = tpdo["Torque actual value"].raw
+            if self.motion is not None and self.motion["armed"]:
+                self.peak_torque = max(self.peak_torque, abs(self.torque))
             self.answering = True
         self._check_motion()
 
@@ -425,6 +432,8 @@ class Bender:
                 "drive": drive,
                 "statusword": self.statusword,
                 "angle_deg": self.counts / COUNTS_PER_DEG,
+                "torque_permille": self.torque,
+                "peak_torque_permille": self.peak_torque,
                 "homed": self.homed,
                 "moving": self.motion is not None,
                 "motion": self.motion["id"] if self.motion is not None else self.last_id,

@@ -243,9 +243,10 @@ class DriverHost:
                 driver.endpoint.withdraw()
 
     def _machine_step(self, dt: float) -> None:
-        """A step of the drive, whose roller bends the true wire."""
+        """A step of the drive, whose roller bends the true wire, which loads the roller."""
         self.drive.step(dt)
         self.world.turn_roller(self.drive.angle, self.arm.robot.fk(self.arm.configuration()))
+        self.drive.load = self.world.roller_load()
 
     def _bender_fault(self, fault) -> None:
         """A fault the drive fired, on the bus for the run's journal."""

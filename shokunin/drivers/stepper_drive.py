@@ -13,6 +13,9 @@ Motion happens in :meth:`SimDrive.step`, on the cell's simulated clock: a trapez
 the target at 6081h/6083h/6084h, the roller following the demand unless it is blocked (a stall:
 the steps lost stay lost, and a lag past the following error window, 6065h, is EMCY 8611h,
 fault reaction, Fault).
+Its torque actual value (6077h, ‰ of the motor's rated torque 6076h, in TPDO1 too) is the load
+the cell puts on the roller (:attr:`SimDrive.load`: the wire the roller wraps) through the 1:10
+gearbox, plus the gearbox's own friction while it turns: a press that wraps no wire reads only that.
 Homing (method 19) finds the photo-interrupter's edge at the machine's zero and counts positions
 from there; methods 35 and 37 take the position where the roller stands.
 """
@@ -41,6 +44,8 @@ HOMING_TRAVEL = math.radians(400.0)  # rad: a search that finds no edge in this 
 EMCY_FOLLOWING_ERROR = 0x8611  # CiA 402: following error
 ERROR_REGISTER_GENERIC, ERROR_REGISTER_MANUFACTURER = 0x01, 0x80
 SDO_VALUE_RANGE = 0x06090030  # SDO abort: value range of parameter exceeded
+GEAR_RATIO = 10.0  # the stepper turns the roller through a 1:10 gearbox (docs/reference.md)
+FRICTION_NM = 0.02  # N·m at the motor: the gearbox's friction while the roller turns
 
 
 class SimDrive:
@@ -63,6 +68,7 @@ class SimDrive:
         self.setpoints = 0  # set-points taken: the faults' count
         self.blocked_until: float | None = None  # s: a stall's end
         self.angle = angle  # rad: the roller's true angle
+        self.load = 0.0  # N·m: what the cell resists the roller's turning with (the wire it wraps)
         self.origin = angle  # rad: the true angle at which the drive counts 0
         self.demand = 0.0  # counts: the profile's position now (6062h)
         self.velocity = 0.0  # counts/s: the profile's velocity now
@@ -77,7 +83,7 @@ class SimDrive:
         self.blocked = False  # the roller cannot turn (a stall)
         self.lost_steps = 0.0  # counts the demand ran ahead of the roller while it was blocked
         self.errors: list[int] = []  # 1003h: the latest error code first
-        self.sent_status: tuple[int, int] | None = None  # what TPDO1 sent last, and
+        self.sent_status: tuple[int, int, int] | None = None  # what TPDO1 sent last, and
         self.since_sent = 0.0  # s: how long ago
         self.deaf_until: float | None = None  # s: a CAN timeout's end: nothing heard or sent on the bus till then
         self.garbled_until: float | None = None  # s: error frames on the bus till then
@@ -114,6 +120,13 @@ class SimDrive:
                 word |= cia402.TARGET_REACHED if self.at_target() else 0
             return word
 
+    def torque(self) -> int:
+        """6077h: the motor's torque, ‰ of its rated torque (6076h): the load through the
+        gearbox, and its friction while the roller turns."""
+        with self.lock:
+            motor = self.load / GEAR_RATIO + (FRICTION_NM if self.velocity else 0.0)
+            return round(1000.0 * motor / (self._param(0x6076) / 1000.0))
+
     def position(self) -> int:
         """6064h: the roller's position, counts from where the drive counts 0."""
         with self.lock:
@@ -142,6 +155,7 @@ class SimDrive:
             0x6041: self.statusword,
             0x6064: self.position,
             0x6062: lambda: round(self.demand),
+            0x6077: self.torque,
             0x6061: lambda: self.mode,
             0x1001: self.error_register,
             0x603F: lambda: self.errors[0] if self.errors else 0,
@@ -241,7 +255,7 @@ class SimDrive:
                 elif self.mode == cia402.PROFILE_POSITION:
                     self._profile(dt)
             self._follow()
-            status = (self.statusword(), self.position())
+            status = (self.statusword(), self.position(), self.torque())
             self.since_sent += dt
             waited = self.since_sent + 1e-9  # steps summed to a period count as that period
             changed = status != self.sent_status and waited >= self._param(0x1800, 3) / 10_000.0  # inhibit
@@ -249,7 +263,7 @@ class SimDrive:
             due = timer > 0 and waited >= timer
         if self.node.nmt.state == "OPERATIONAL" and (changed or due) and not self.deaf():
             tpdo = self.node.tpdo[1]
-            tpdo["Statusword"].raw, tpdo["Position actual value"].raw = status
+            tpdo["Statusword"].raw, tpdo["Position actual value"].raw, tpdo["Torque actual value"].raw = status
             tpdo.transmit()
             self.sent_status, self.since_sent = status, 0.0
 

@@ -13,7 +13,10 @@ y = 0), in the machine's horizontal plane. The roller first touches it at γ (wh
 :meth:`~shokunin.skills.bend.bender.Bender.start_angle`); at ψ ≥ γ it has wrapped it round the
 centre roller to θ₀ + (ψ − γ), θ₀ being what an earlier press there left (the two-time first
 bend presses the same bend twice). When the roller backs off, the wire springs back with it to
-θ_max − δθ, δθ = a·θ_max + b + noise; once the roller is off it, the bend is made. While they wrap
+θ_max − δθ, δθ = a·θ_max + b + noise; once the roller is off it, the bend is made. While the
+roller wraps the wire it bears the wire's plastic moment, σ_y d³ / 6 (:attr:`TrueWire.load`),
+easing off linearly to nothing as the wire springs back with it: a roller that turns past where
+it should touch with the wire out of the rollers bears nothing. While they wrap
 it, the rollers pull the wire through towards the bend, ``DRAG`` a radian (the thesis's largest
 error, §5.6): the arc forms that much nearer the hand, and the hand yields or the wire slides in
 its fingers (:meth:`~shokunin.drivers.world.TrueWorld.turn_roller`).
@@ -43,6 +46,7 @@ SPRINGBACK = {  # material -> (a, b rad): the line the hidden one is drawn about
     "steel": (0.0339, np.radians(4.47)),
     "aluminium": (0.05, np.radians(0.8)),
 }
+YIELD_STRESS = {"steel": 350e6, "aluminium": 100e6}  # Pa: galvanised low-carbon steel wire; soft aluminium
 SPREAD = 0.2  # the hidden a and b each lie within this share of the material's
 NOISE = np.radians(0.3)  # rad, 1σ: a bend's springback about the hidden line
 GROOVE = (
@@ -100,6 +104,8 @@ class TrueWire:
         self.bends: list[TrueBend] = []
         self.press: _Press | None = None
         self._roller = -np.inf  # rad: the roller's angle at the last step
+        self.plastic_moment = YIELD_STRESS[stock.material] * stock.diameter**3 / 6  # N·m
+        self.load = 0.0  # N·m the wire bears on the roller now
 
     def grip_slip(self) -> float:
         """How far (m) the wire slides along itself as the fingers close on it: drawn from the seed."""
@@ -119,9 +125,11 @@ class TrueWire:
             self.press = self._touch(roller, machine_T_wire, held_at)
         press = self.press
         if press is None:
+            self.load = 0.0
             return 0.0
         wrap = press.before + roller - press.contact
         if wrap >= press.wrapped:  # pressing on: the rollers wrap it further, and pull it through
+            self.load = self.plastic_moment
             pulled = DRAG * (wrap - press.wrapped)
             press.wrapped, press.springback, press.dragged = wrap, None, press.dragged + pulled
             self.shape = press.base.bent(press.position - press.dragged, wrap, press.roll, self.bender.radius)
@@ -130,6 +138,7 @@ class TrueWire:
             drawn = self.springback(press.wrapped) + self.rng.normal(0.0, NOISE)
             press.springback = float(np.clip(drawn, 0.0, press.wrapped - press.before))
         rest = press.wrapped - press.springback
+        self.load = self.plastic_moment * float(np.clip((wrap - rest) / max(press.springback, 1e-9), 0.0, 1.0))
         start = press.position - press.dragged  # the wire came through: the bend lies that much nearer the hand
         self.shape = press.base.bent(start, max(wrap, rest), press.roll, self.bender.radius)
         if wrap <= rest:  # the roller is off the wire: the bend is made

@@ -135,6 +135,11 @@ class TrueWorld:
                 self.slipped += pulled
                 self.drag = tangent * GRIP_FRICTION
 
+    def roller_load(self) -> float:
+        """N·m the bending roller bears: the held wire's, where it wraps it."""
+        with self.lock:
+            return self.wire.load if self.wire is not None and self.held == self.wire.stock.name else 0.0
+
     def hold(self, name: str, in_hand: pin.SE3) -> None:
         """Start with ``name`` in the gripper at ``in_hand`` (tcp_T_object): a workpiece handed over."""
         with self.lock:

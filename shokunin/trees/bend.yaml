@@ -11,7 +11,9 @@ description: >
   the run stops safely (exit 3); the first bend is pressed twice, once measured and once corrected;
   the arm holds the wire compliant along the die while the roller turns, so the rollers' drag
   pulls the hand along rather than the wire through the fingers, and how far it yielded teaches
-  the drag model, by which the hand draws the wire back before the next press.
+  the drag model, by which the hand draws the wire back before the next press; a press whose
+  roller turned well past its touch angle with no load on the drive bent nothing (the wire is not
+  in the rollers), and ends the run saying so.
 params:
   scene: bend                # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base: xarm7 (the scene's) or ur3
@@ -36,7 +38,7 @@ subtrees:
               child:
                 Fallback:
                   children:
-                    - Bend: {angle_deg: "{roller_deg}", speed_deg_s: "${speed_deg_s}", reached_deg: "{reached_deg}"}
+                    - Bend: {angle_deg: "{roller_deg}", speed_deg_s: "${speed_deg_s}", reached_deg: "{reached_deg}", torque_permille: "{torque_permille}"}
                     - Sequence: {children: [RecoverBender, AlwaysFailure]}
           - SafeStop: {job: "{job}", step: "{step}"}
   bend_step:
@@ -58,6 +60,7 @@ subtrees:
           - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{unmodelled}"}
           - HoldCompliant: {compliant: "${compliant}", drag: "{drag}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", machine: "{machine}", held: "{held}"}
           - SubTree: {id: press, _autoremap: true}
+          - PressedWire: {reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", torque_permille: "{torque_permille}"}
           - ReadDrag: {machine: "{machine}", held: "{held}", drag: "{drag}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", drag_n: "{drag_n}", yield_mm: "{yield_mm}"}
           - SubTree: {id: capture, _autoremap: true, cloud: "{pressed}", at: "{pressed_at}"}
           - ReleaseBender
@@ -90,6 +93,7 @@ subtrees:
                       - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{again}"}
                       - HoldCompliant: {compliant: "${compliant}", feed_forward: false, drag: "{drag}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", machine: "{machine}", held: "{held}"}
                       - SubTree: {id: press, _autoremap: true}
+                      - PressedWire: {reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", torque_permille: "{torque_permille}"}
                       - ReleaseBender
                       - HoldFast
           - MarkBent: {job: "{job}", step: "{step}", measurement: "{measurement}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", springback: "{springback}", drag_n: "{drag_n}", yield_mm: "{yield_mm}"}

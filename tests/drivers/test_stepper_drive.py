@@ -123,6 +123,24 @@ def test_a_profile_position_move_by_rpdo_is_a_trapezoid_and_reports_its_target_b
     assert tpdo["Position actual value"].raw == 9000 and tpdo["Statusword"].raw & cia402.TARGET_REACHED
 
 
+def test_the_torque_actual_value_is_the_load_through_the_gearbox_and_its_friction_while_turning(bus):
+    drive, node = bus
+    node.nmt.state = "OPERATIONAL"
+    node.tpdo.read()
+    rated = node.sdo[0x6076].raw / 1000.0  # N·m at the motor
+    assert node.sdo[0x6077].raw == 0  # standing, unloaded
+    moving_to_90_degrees(drive, node)
+    idle = node.sdo[0x6077].raw
+    assert 0 < idle < 10  # turning free: the gearbox's friction alone, a few ‰
+    drive.load = 1.42  # N·m at the roller: a 2.9 mm steel wire's plastic moment
+    drive.step(DT)
+    assert node.sdo[0x6077].raw == pytest.approx(idle + 1000 * 1.42 / 10 / rated, abs=1)
+    tpdo = node.tpdo[1]
+    drive.step(0.02)  # past the event timer
+    tpdo.wait_for_reception(timeout=5.0)
+    assert tpdo["Torque actual value"].raw == node.sdo[0x6077].raw  # in TPDO1 beside the status and position
+
+
 def test_a_quick_stop_brakes_on_its_ramp_then_disables(bus):
     drive, node = bus
     node.sdo[0x6060].raw = cia402.PROFILE_POSITION

@@ -21,10 +21,14 @@ from shokunin.skills.motion.kinematics import solve_ik
 STEEL = WireStock("wire", "steel", 0.0029, 0.35, pin.SE3.Identity())
 
 
-def press(wire: TrueWire, top_deg: float, machine_T_wire: pin.SE3, held_at: float = 0.01) -> None:
-    """The roller from its zero to ``top_deg`` and back, a degree a step."""
+def press(wire: TrueWire, top_deg: float, machine_T_wire: pin.SE3, held_at: float = 0.01) -> list[float]:
+    """The roller from its zero to ``top_deg`` and back, a degree a step; the wire's load on it
+    (N·m) at each step."""
+    loads = []
     for roller in np.radians(np.r_[np.arange(0.0, top_deg, 1.0), np.arange(top_deg, -1.0, -1.0)]):
         wire.roll(float(roller), machine_T_wire, held_at)
+        loads.append(wire.load)
+    return loads
 
 
 def laid(wire: TrueWire, position: float, roll: float = 0.0) -> pin.SE3:
@@ -41,8 +45,13 @@ def turn_beyond(wire: TrueWire) -> float:
 def test_a_press_wraps_the_wire_past_the_rollers_touch_and_it_springs_back_by_the_hidden_line():
     wire = TrueWire(STEEL, np.random.default_rng(1))
     touch = wire.bender.straight_start_angle()
-    press(wire, 100.0, laid(wire, 0.1))
+    loads = np.array(press(wire, 100.0, laid(wire, 0.1)))
     (bend,) = wire.bends
+    # the roller bears the wire's plastic moment, σ_y d³ / 6, from its touch to its top, then eases off
+    assert wire.plastic_moment == pytest.approx(350e6 * 0.0029**3 / 6)
+    rising = np.arange(0.0, 100.0, 1.0)
+    assert np.all(loads[: len(rising)][rising > np.degrees(touch) + 1] == wire.plastic_moment)
+    assert np.all(loads[: len(rising)][rising < np.degrees(touch) - 1] == 0.0) and loads[-1] == 0.0
     assert bend.roll == pytest.approx(0.0, abs=1e-9)
     assert bend.position == pytest.approx(0.1 - DRAG * bend.pressed, abs=1e-6)  # the rollers pulled the wire through
     assert np.degrees(bend.pressed) == pytest.approx(100.0 - np.degrees(touch), abs=1.0)  # a degree a step
@@ -72,11 +81,12 @@ def test_pressing_the_same_bend_again_bends_it_further_and_a_shallower_press_lea
 def test_the_roller_bends_nothing_where_the_wire_is_not_in_the_rollers():
     wire = TrueWire(STEEL, np.random.default_rng(3))
     off = pin.SE3(np.eye(3), np.array([0.004, 0.0, 0.0])) * laid(wire, 0.1)  # 4 mm off the groove
-    press(wire, 120.0, off)
+    loads = press(wire, 120.0, off)
     turned = pin.SE3(pin.utils.rotate("z", np.radians(30.0)), np.zeros(3)) * laid(wire, 0.1)  # across the rollers
-    press(wire, 120.0, turned)
-    press(wire, 120.0, laid(wire, 0.1), held_at=0.2)  # the hand beyond the bend
+    loads += press(wire, 120.0, turned)
+    loads += press(wire, 120.0, laid(wire, 0.1), held_at=0.2)  # the hand beyond the bend
     assert wire.bends == [] and turn_beyond(wire) == 0.0
+    assert max(loads) == 0.0  # nothing loads the roller: what the drive's torque tells the tree
 
 
 def test_the_springback_is_the_materials_and_drawn_from_the_seed():

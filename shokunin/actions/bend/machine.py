@@ -85,12 +85,15 @@ class HomeBender(BenderAction):
 class Bend(BenderAction):
     """Turn the bending roller to ``angle_deg`` from the machine's zero at ``speed_deg_s``. FAILURE
     naming why when the roller stalls (the driver resets the drive and homes it again) or the
-    bend is refused. The machine bends in 2° steps: ``reached_deg`` says where it went."""
+    bend is refused. The machine bends in 2° steps: ``reached_deg`` says where it went, and
+    ``torque_permille`` how hard the drive pushed on the way (the bender's state for the motion
+    just done: the next motion has not begun)."""
 
     PORTS = (
         In("angle_deg", float, doc="the roller's angle to reach, degrees from the machine's zero"),
         In("speed_deg_s", float, 30.0, "the roller's speed, degrees a second"),
         Out("reached_deg", float, "the angle the roller went to: angle_deg to the machine's 2° step"),
+        Out("torque_permille", int, "the drive's most torque during the bend, ‰ of its rated: the wire's load"),
     )
 
     @classmethod
@@ -105,7 +108,9 @@ class Bend(BenderAction):
             raise ValueError(f"bend angle and speed must be finite, got {angle}°, {speed}°/s")
         travel = abs(angle - self.state(cancel)["angle_deg"])
         reply = self.run("bend", {"angle_deg": angle, "speed_deg_s": speed}, travel / speed + LATE_S, cancel)
-        return False if reply is None else {"reached_deg": float(reply["angle_deg"])}
+        if reply is None:
+            return False
+        return {"reached_deg": float(reply["angle_deg"]), "torque_permille": self.state(cancel)["peak_torque_permille"]}
 
 
 @register
