@@ -52,7 +52,7 @@ class PressedWire(Condition):
         In("reached_deg", float, doc="the roller angle the bend went to"),
         In("touch_deg", float, doc="where the roller should have touched the wire"),
         In("torque_permille", int, doc="the drive's most torque during the bend, ‰ of its rated"),
-        In("past_touch_deg", float, 4.0, "degrees past the touch angle after which a wire in the rollers loads the drive"),
+        In("past_touch_deg", float, 4.0, "degrees past the touch angle by which a wire in the rollers loads the drive"),
         In("min_torque_permille", int, 20, "a press that read less bent nothing"),
     )
 
