@@ -5,7 +5,7 @@ pressed and a released cloud and says "not measurable" when the wire is occluded
 import numpy as np
 import pytest
 
-from shokunin.skills.bend.springback import OUTLIER, SpringbackError, SpringbackModel, measure_springback
+from shokunin.skills.bend.springback import OUTLIER, RIDGE, SpringbackError, SpringbackModel, measure_springback
 
 A_TRUE = 0.03  # steel-like: 4.9° of springback at a 13° bend, 9.5° at 165°
 B_TRUE = np.radians(4.5)
@@ -50,6 +50,18 @@ def test_estimates_converge_to_the_wire_under_noise():
     span = np.radians(np.linspace(15.0, 165.0, 31))
     assert np.abs(model.predict(span) - true_springback(span)).max() < np.radians(1.0)
     assert np.abs(final_errors).max() < np.radians(2.0)  # compensated bends land near their goals
+
+
+def test_a_few_noisy_bends_close_together_do_not_tilt_the_line_for_the_longer_bends_after_them():
+    """As the 3D curve's first bends: 12-15° apart by 1.5°, measured within the noise (±0.8°)."""
+    pairs = [
+        (np.radians(t), true_springback(np.radians(t)) + np.radians(e)) for t, e in ((12, -0.8), (13.5, 0.4), (15, 0.8))
+    ]
+    model = fitted(pairs, ridge=RIDGE)
+    longer = np.radians(30.0)
+    assert abs(model.predict(longer) - true_springback(longer)) < np.radians(1.0)
+    noise_fitted = fitted(pairs, ridge=1e-3)  # a penalty far under the noise's: the slope follows it
+    assert abs(noise_fitted.predict(longer) - true_springback(longer)) > np.radians(2.0)
 
 
 def test_outlier_is_rejected_and_leaves_the_model_unchanged():

@@ -37,6 +37,9 @@ from shokunin.skills.geometry.registration import icp, point_cloud
 from shokunin.skills.geometry.transforms import rotation_between
 
 OUTLIER = np.radians(10.0)  # rad: a measurement this far from the prediction is rejected
+MEASUREMENT_NOISE = np.radians(0.5)  # rad, 1σ: a measured springback's scatter about the wire's line
+SLOPE_SPREAD = 0.05  # 1σ of the slope a wire may have: steel's is about 0.034 (docs/reference.md)
+RIDGE = (MEASUREMENT_NOISE / SLOPE_SPREAD) ** 2  # rad²: the slope's penalty, the noise's over its spread
 MIN_POINTS = 30  # cloud points within reach of the primitive needed to fit it
 MIN_FITNESS = 0.5  # share of the primitive's points that must find the cloud after the fit
 REACH = 0.015  # m: how far a cloud point may lie from the primitive's nominal pose and still count
@@ -56,10 +59,13 @@ class SpringbackModel:
     The fit minimises Σ (δθᵢ − a·θᵢ − b)² + ``ridge``·a²; the penalty is on the slope only, so b
     is always the mean springback less a·mean(θ). With one pair the fit is a = 0, b = δθ₀: a
     constant springback (``ridge`` must be positive for this). θ is the angle the roller was
-    commanded to, δθ the springback measured after that bend.
+    commanded to, δθ the springback measured after that bend. The default ridge is the
+    measurements' variance over the slope's prior one (``RIDGE``): a few bends a few degrees
+    apart, whose measured springbacks differ by their noise, leave the slope near zero rather
+    than fit the noise and extrapolate it to the longer bends after them.
     """
 
-    def __init__(self, ridge: float = 1e-3):
+    def __init__(self, ridge: float = RIDGE):
         if not ridge > 0:
             raise ValueError(f"ridge must be positive (it fixes the slope while one bend is known), got {ridge}")
         self.ridge = float(ridge)
