@@ -5,7 +5,7 @@ orders of random bending sets, m = 3…8, θ_max π/4, π/2, π; and the whole t
 planning of three shapes on a 7-DoF and a 6-DoF arm.
 
     python bench/bend.py [--curves 20] [--sets 10] [--quick] [--parts parameterization sequence planning]
-    python bench/bend.py --tree [--shapes pentagon polygon3d curve3d]
+    python bench/bend.py --tree [--shapes pentagon polygon3d curve3d helix spiral]
 
 r_w 0.75 mm, r_c 5 / 7.5 / 10 mm, ε 0.5 mm (Table 5.2). Uniform sampling takes as many interior
 pivots as Douglas–Peucker found on the same curve. Errors: distance from the goal's points (every
@@ -29,9 +29,10 @@ on both arms; the thesis bent 6 mm aluminium with YuMi), a 60 mm handle added, p
 UR3 (for the UR3e), ``PLANNING_TIMEOUT`` each. RESULT: ``total_s_<shape>_<robot>`` (None: no
 solution), ``max_force_n_<shape>_<robot>`` (the best rated common grasp's least bearable load).
 
-``--tree``: the pentagon, the 3D polygon and the 3D curve bent through the shipped bend tree on
-the simulated cell (Fig. 5.22), on both arms, with compensation; on the xArm7 also without it
-and with active measurement off. RESULT: ``rmse_mm_<shape>_<robot>`` (the camera's ICP RMSE),
+``--tree``: the tree's named shapes (the pentagon, the 3D polygon, the 3D curve, the helix and the
+spiral) bent through the shipped bend tree on the simulated cell (Fig. 5.22), on both arms, with
+compensation; on the xArm7 also without it and with active measurement off. RESULT:
+``rmse_mm_<shape>_<robot>`` (the camera's ICP RMSE),
 ``rmse_true_mm_<shape>_<robot>`` (the true wire's, sim only), ``planning_s_<shape>_<robot>``,
 ``rmse_uncompensated_mm_<shape>``, ``updates_skipped_<shape>``, ``updates_recovered_active_<shape>``
 and ``updates_skipped_passive_<shape>`` (active measurement off); held compliant (the tree's
@@ -48,6 +49,7 @@ import time
 
 import numpy as np
 
+from shokunin.actions.bend.job import SHAPES as TREE_SHAPES
 from shokunin.skills.bend import goals as bend_goals
 from shokunin.skills.bend import parameters as bend_parameters
 from shokunin.skills.bend.bender import Bender
@@ -218,7 +220,7 @@ def main() -> None:
     parser.add_argument(
         "--tree", action="store_true", help="instead: the shapes bent through the bend tree (Fig. 5.22)"
     )
-    parser.add_argument("--shapes", nargs="+", choices=list(SHAPES), default=list(SHAPES), help="with --tree")
+    parser.add_argument("--shapes", nargs="+", choices=TREE_SHAPES, default=TREE_SHAPES, help="with --tree")
     args = parser.parse_args()
     if args.tree:
         result = {}

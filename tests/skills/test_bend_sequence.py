@@ -97,6 +97,15 @@ def test_orders_come_cheapest_first_and_each_is_returned_once():
     assert costs == sorted(costs) and orders[0] == (3, 2, 1, 0)
 
 
+def test_a_long_set_s_cheapest_order_is_found_straight_down_it_and_one_bend_out_of_place_soon_after():
+    m = 24  # a spiral's bends
+    planner = SequencePlanner(_spread(m, length=1.0), check=lambda order: "")
+    assert planner.next(timeout=30) == tuple(range(m - 1, -1, -1)) and planner.checked == m  # not 2^m subsets first
+    blocked = SequencePlanner(_spread(m, length=1.0), check=lambda order: "" if order[0] != m - 1 else "not first")
+    order = blocked.next(timeout=30)
+    assert order is not None and order_costs(order) == (1, 1) and blocked.checked < 10 * m
+
+
 def test_the_only_feasible_order_is_found_and_no_pruned_prefix_is_checked_again():
     only = (2, 0, 3, 1)
     seen: list[tuple[int, ...]] = []

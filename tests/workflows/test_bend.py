@@ -78,6 +78,21 @@ def test_the_pentagon_is_bent_end_to_end_within_the_rmse_goal(pentagon):
     assert np.isclose(np.linalg.norm(np.diff(true, axis=0), axis=1).sum(), wire.stock.length, rtol=0.02)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["xarm7", "ur3"])
+def test_the_3d_curve_is_bent_within_the_rmse_goal_on_both_arms(tmp_path, robot):
+    """The thesis's random 3D curve: ten bends of 10-30°, two of them placed by pick-and-place,
+    most of their springback not measurable (no straight past the bend), so the model learnt from
+    the few that are carries the rest."""
+    result, events, wire = bend(tmp_path, shape="curve3d", robot=robot)
+    assert result.status == "SUCCESS", result.message
+    found = figures(events)
+    assert found["rmse_mm"] < RMSE_GOAL_MM and found["rmse_mm_true_sim"] < RMSE_GOAL_MM, found
+    assert len(found["bends_made"]) == len(wire.bends) == 10 and "pick_and_place" in found["motions"]
+    for row in found["bends_made"]:
+        assert abs(row["true_angle_deg"] - row["goal_deg"]) < 1.5, row
+
+
 def test_the_first_bend_is_pressed_twice_and_the_model_learns_the_hidden_springback(pentagon):
     _, events, wire = pentagon
     rows = figures(events)["bends_made"]

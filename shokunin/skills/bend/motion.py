@@ -277,8 +277,12 @@ def plan_bending(
         order = planner.next(timeout=left, cancelled=stopped)
         result.sequence_s += time.perf_counter() - clock
         if order is None:
-            blame = "" if planner.timed_out else planner.blame()  # the bends that pruned every order, and why
-            result.reason = TIMED_OUT if planner.timed_out else ": ".join(filter(None, (NONE_LEFT, blame)))
+            blame = planner.blame()  # the bends that pruned the most orders (all of them, when none is left), and why
+            if planner.timed_out:
+                searched = f"{TIMED_OUT} searching the bending order ({planner.checked} prefixes checked)"
+                result.reason = searched + (f"; most pruned: {blame}" if blame else "")
+            else:
+                result.reason = ": ".join(filter(None, (NONE_LEFT, blame)))
             break
         result.sequence_attempts += 1
         clock = time.perf_counter()

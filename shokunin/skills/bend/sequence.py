@@ -11,9 +11,11 @@ order's prefix, and no order through that prefix is tried again (Algorithm 5's p
 motion planner feeds its failures back the same way (``reject``). When no order is left,
 :meth:`SequencePlanner.blame` names the bends whose checks pruned them, and why.
 
-The orders are searched best first: a prefix's counts only grow as it is extended, so expanding
-the cheapest prefix (ties: the longest) yields whole orders cheapest first without listing all
-m! of them.
+The orders are searched best first (A*): a prefix is ranked by its counts plus the least its
+remaining bends must still add (:func:`remaining_costs`), so expanding the cheapest prefix (ties:
+the longest) yields whole orders cheapest first without listing all m! of them, and goes straight
+down a cheapest order rather than through every prefix as cheap as it (a decreasing order's
+subsets, 2^m of them, cost nothing so far).
 """
 
 from __future__ import annotations
@@ -43,6 +45,18 @@ def step_costs(prefix: Sequence[int], bend: int) -> tuple[int, int]:
         if any(min(last, bend) < k < max(last, bend) for k in earlier):
             pnp += 1
     return pnp, int(bend > min(prefix))
+
+
+def remaining_costs(prefix: Sequence[int], m: int) -> tuple[int, int]:
+    """The least that bending the rest of ``m`` bends after ``prefix`` adds to (N_pnp, N_unstable):
+    one pick-and-place when a bend farther than the last is left (some later bend must be
+    farther than the one before it), and an unstable bend for each left farther than the
+    nearest made (the nearest made only comes nearer)."""
+    if not prefix:
+        return 0, 0
+    left = set(range(m)) - set(prefix)
+    nearest = min(prefix)
+    return int(any(bend > prefix[-1] for bend in left)), sum(bend > nearest for bend in left)
 
 
 def order_costs(order: Sequence[int]) -> tuple[int, int]:
@@ -77,7 +91,9 @@ class SequencePlanner:
         self.passed: Counter[int] = Counter()  # bend -> prefixes it was checked after and could be made
         self.timed_out = False
         # orders go on from ``done``, the bends made already (re-planning mid-way)
-        self._frontier: list[tuple[int, int, int, tuple[int, ...]]] = [(*order_costs(done), -len(done), tuple(done))]
+        self._frontier: list[tuple[int, int, int, tuple[int, ...], tuple[int, int]]] = [
+            (*self._ranked(tuple(done), order_costs(done)), -len(done), tuple(done), order_costs(done))
+        ]
         self._done = tuple(done)
         self._rolls = bending.rolls()
         self._straight = Wire.straight(bending.length, PLAN_STEP, bending.start, bending.frame)
@@ -96,7 +112,7 @@ class SequencePlanner:
                 return None
             if cancelled is not None and cancelled():
                 return None
-            pnp, unstable, _, prefix = heapq.heappop(self._frontier)
+            *_, prefix, (pnp, unstable) = heapq.heappop(self._frontier)
             if self._pruned(prefix):
                 continue
             if len(prefix) > len(self._done):  # the bends made were checked when they were planned
@@ -111,8 +127,14 @@ class SequencePlanner:
             for bend in range(m):
                 if bend not in prefix:
                     p, u = step_costs(prefix, bend)
-                    heapq.heappush(self._frontier, (pnp + p, unstable + u, -(len(prefix) + 1), (*prefix, bend)))
+                    child, costs = (*prefix, bend), (pnp + p, unstable + u)
+                    heapq.heappush(self._frontier, (*self._ranked(child, costs), -len(child), child, costs))
         return None
+
+    def _ranked(self, prefix: tuple[int, ...], costs: tuple[int, int]) -> tuple[int, int]:
+        """A prefix's rank: its costs plus the least its remaining bends add."""
+        pnp, unstable = remaining_costs(prefix, len(self.bending.bends))
+        return costs[0] + pnp, costs[1] + unstable
 
     def reject(self, prefix: Sequence[int], reason: str = "rejected by the motion planner") -> None:
         """Prune ``prefix``: no order through it is returned again."""
