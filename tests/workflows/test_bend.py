@@ -93,6 +93,19 @@ def test_the_3d_curve_is_bent_within_the_rmse_goal_on_both_arms(tmp_path, robot)
         assert abs(row["true_angle_deg"] - row["goal_deg"]) < 1.5, row
 
 
+@pytest.mark.slow
+def test_a_press_that_bends_nothing_ends_the_run_naming_it(tmp_path):
+    """Without compensation the 3D polygon's bends come out 7° short, and the fourth, placed by
+    pick-and-place from the wire as planned, lies out of the rollers: the roller turns past its
+    touch angle with no load on the drive."""
+    result, events, wire = bend(tmp_path, shape="polygon3d", compensate=False, max_rmse_mm=1000.0)
+    assert result.status == "FAILURE" and "PressedWire" in result.message, result.message
+    assert "pressed no wire" in result.message and "‰ of the drive's torque" in result.message
+    made = [e["value"] for e in events if e["event"] == "figure" and e["name"] == "bends_made"]  # a row a bend
+    assert len(made) == len(wire.bends) == 3  # the true wire took the three bends made, not the fourth
+    assert not [e for e in events if e["event"] == "status" and e["node"].endswith("FinalShape")]
+
+
 def test_the_first_bend_is_pressed_twice_and_the_model_learns_the_hidden_springback(pentagon):
     _, events, wire = pentagon
     rows = figures(events)["bends_made"]
