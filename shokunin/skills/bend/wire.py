@@ -75,8 +75,7 @@ class BendingSet:
             first = int(np.searchsorted(s, along, side="right"))
             turns = np.append(s[arc_from:first], along) - bend.position
             turns /= self.radius
-            arc = centre + self.radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
-            arc_frames = plane @ _about_z(turns) @ _roll(-roll)
+            arc, arc_frames = _arc_points(centre, plane, self.radius, turns), _arc_frames(plane, turns, roll)
             points[arc_from:first], frames[arc_from:first] = arc[:-1], arc_frames[:-1]
             point, frame = arc[-1], arc_frames[-1]
         points[first:] = point + (s[first:] - along)[:, None] * frame[:, 1]
@@ -85,12 +84,9 @@ class BendingSet:
 
     def _ordered(self) -> bool:
         """Whether each arc ends before the next begins, the first on the wire: then the
-        bends can be laid in one pass from the start."""
-        positions = [bend.position for bend in self.bends]
-        ends = [bend.position + bend.angle * self.radius for bend in self.bends]
-        return all(0.0 <= p < self.length for p in positions) and all(
-            end <= after for end, after in zip(ends, positions[1:])
-        )
+        bends can be laid in one pass from the start (the last may run off the wire's end)."""
+        on_wire = all(0.0 <= bend.position < self.length for bend in self.bends)
+        return on_wire and all(i == len(self.bends) - 1 for i in self.overlaps())
 
 
 @dataclass(frozen=True)
@@ -135,8 +131,8 @@ class Wire:
         beyond = self.s > end
         points, frames = self.points.copy(), self.frames.copy()
         turns = (self.s[inside] - position) / radius
-        points[inside] = centre + radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
-        frames[inside] = plane @ _about_z(turns) @ _roll(-roll)
+        points[inside] = _arc_points(centre, plane, radius, turns)
+        frames[inside] = _arc_frames(plane, turns, roll)
         if beyond.any():
             points[beyond] = new_point + (points[beyond] - old_point) @ rotation.T
             frames[beyond] = rotation @ frames[beyond]
@@ -148,7 +144,7 @@ class Wire:
         differs); the wire beyond it turns with its end."""
         plane, centre, ends, new_points, old_points, rotations = self._winding(position, angles, roll, radius)
         along = (self.s - position) / radius
-        arc = centre + radius * (np.cos(along)[:, None] * plane[:, 0] + np.sin(along)[:, None] * plane[:, 1])
+        arc = _arc_points(centre, plane, radius, along)
         moved = new_points[:, None] + np.einsum("knj,kij->kni", self.points[None] - old_points[:, None], rotations)
         inside = (self.s > position) & (self.s[None] <= ends[:, None])
         beyond = self.s[None] > ends[:, None]
@@ -174,10 +170,21 @@ class Wire:
         before = [self.pose_at(end) for end in ends]
         old_points = np.array([point for point, _ in before])
         old_frames = np.array([frame for _, frame in before])
-        new_frames = plane @ _about_z(turns) @ _roll(-roll)
-        new_points = centre + radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
+        new_frames = _arc_frames(plane, turns, roll)
+        new_points = _arc_points(centre, plane, radius, turns)
         u, _, vt = np.linalg.svd(new_frames @ old_frames.transpose(0, 2, 1))
         return plane, centre, ends, new_points, old_points, u @ vt
+
+
+def _arc_points(centre: np.ndarray, plane: np.ndarray, radius: float, turns: np.ndarray) -> np.ndarray:
+    """Points ``turns`` rad round a roller of ``radius`` about ``centre``, in the bend's ``plane``
+    (x away from the roller at the arc's start, y along the wire there)."""
+    return centre + radius * (np.cos(turns)[:, None] * plane[:, 0] + np.sin(turns)[:, None] * plane[:, 1])
+
+
+def _arc_frames(plane: np.ndarray, turns: np.ndarray, roll: float) -> np.ndarray:
+    """The wire's material frames there: the plane turned about its normal, rolled back."""
+    return plane @ _about_z(turns) @ _roll(-roll)
 
 
 def _roll(angle: float) -> np.ndarray:
