@@ -17,7 +17,7 @@ description: >
 params:
   scene: bend                # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base: xarm7 (the scene's) or ur3
-  shape: pentagon            # pentagon, polygon3d, curve3d, helix, spiral, or a curve file (k x 3 points, mm)
+  shape: pentagon            # pentagon, polygon3d, curve3d, helix, spiral, triangle, hook, heart, chair, or a curve file (k x 3 points, mm)
   compensate: true           # false: every bend to the goal's angle, the springback measured but not corrected for
   active: true               # an occluded capture after release: re-pose the wire for another view before skipping the update
   compliant: true            # the arm yields along the die's tangent while the roller turns (false: it holds fast, the wire slides in the fingers)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from shokunin.actions.bend.job import SHIPPED
 from shokunin.cell import Cell
 from shokunin.cli import main
 from shokunin.faults import load_faults
@@ -91,6 +92,18 @@ def test_the_3d_curve_is_bent_within_the_rmse_goal_on_both_arms(tmp_path, robot)
     assert len(found["bends_made"]) == len(wire.bends) == 10 and "pick_and_place" in found["motions"]
     for row in found["bends_made"]:
         assert abs(row["true_angle_deg"] - row["goal_deg"]) < 1.5, row
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shape", SHIPPED)
+def test_each_shipped_shape_is_bent_within_the_rmse_goal(tmp_path, shape):
+    """The triangle, hook, heart and chair, from their shipped curve files: planar arcs made of
+    many small bends, a 90° dip between two arcs, six corners each out of the last one's plane."""
+    result, events, wire = bend(tmp_path, shape=shape, robot="xarm7")
+    assert result.status == "SUCCESS", result.message
+    found = figures(events)
+    assert found["rmse_mm"] < RMSE_GOAL_MM and found["rmse_mm_true_sim"] < RMSE_GOAL_MM, found
+    assert len(found["bends_made"]) == len(wire.bends) >= 5
 
 
 @pytest.mark.slow

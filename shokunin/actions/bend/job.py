@@ -14,13 +14,16 @@ from shokunin import lazy
 
 pin = lazy.load("pinocchio")
 
-SHAPES = ("pentagon", "polygon3d", "curve3d", "helix", "spiral")  # shokunin.skills.bend.goals, by name
+GENERATED = ("pentagon", "polygon3d", "curve3d", "helix", "spiral")  # shokunin.skills.bend.goals, by name
+SHIPPED = ("triangle", "hook", "heart", "chair")  # curve files in shokunin/data/shapes (scripts/make_shapes.py)
+SHAPES = GENERATED + SHIPPED
 SEGMENT = (0.008, 0.1)  # m past a bend's arc: the straight stretch its springback is measured on, at most
 
 
 def goal_curve(shape: str):
-    """The goal's dense points (m, k × 3): a named shape, or a curve file of k × 3 points in mm
-    (:func:`~shokunin.skills.bend.curve.read_curve`). ValueError naming what is wrong."""
+    """The goal's dense points (m, k × 3): a named shape (one made by code or a shipped curve
+    file), or a curve file of k × 3 points in mm (:func:`~shokunin.skills.bend.curve.read_curve`).
+    ValueError naming what is wrong."""
     from shokunin.skills.bend import goals
     from shokunin.skills.bend.parameters import resample
 
@@ -33,7 +36,12 @@ def goal_curve(shape: str):
     }
     if shape in named:
         return named[shape]()
-    return resample(goal_file(shape), goals.DENSE_STEP)
+    return resample(goal_file(shipped_file(shape) if shape in SHIPPED else shape), goals.DENSE_STEP)
+
+
+def shipped_file(shape: str) -> str:
+    """The path of a shipped shape's curve file."""
+    return str(Path(__file__).resolve().parents[2] / "data" / "shapes" / f"{shape}.csv")
 
 
 def goal_file(shape: str):
