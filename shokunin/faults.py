@@ -21,7 +21,8 @@ error looks like to a drawing planned from what was seen. ``plate_slip`` (a scan
 workpiece turns ``angle_deg`` in the fingers) needs ``when: {capture: n}``: just before that capture. Lengths are
 metres, angles degrees. A fault fires once, and each firing is published on
 ``shokunin/<cell>/<device>/fault`` so the run journals it. The ``bender`` kinds fire in the
-simulated drive (``count``: its n-th set-point).
+simulated drive (``count``: its n-th set-point); ``wire_unseated`` turns the held wire
+``angle_deg`` in the fingers then, as a wire climbing out of the die's groove would.
 
 The file's schema is :class:`FaultFile`: a model per driver and kind, whose fields are the kind's
 parameters with their types, ranges and defaults, and whose ``when`` the triggers it allows.
@@ -79,6 +80,7 @@ class FaultKind(StrEnum):
     CAN_ERROR_FRAME = "can_error_frame"
     HEARTBEAT_LOST = "heartbeat_lost"
     OCCLUSION = "occlusion"
+    WIRE_UNSEATED = "wire_unseated"
 
 
 class When(Schema):
@@ -250,6 +252,13 @@ class HeartbeatLost(BenderFault):
     kind: Literal[FaultKind.HEARTBEAT_LOST]
 
 
+class WireUnseated(BenderFault):
+    """As the roller comes on, the held wire climbs out of the die's groove and turns in the fingers."""
+
+    kind: Literal[FaultKind.WIRE_UNSEATED]
+    angle_deg: Angle = 6.0
+
+
 class CameraFault(FaultSchema):
     driver: Literal["camera"]
     when: CameraTrigger = Field(None, validate_default=True)
@@ -282,7 +291,7 @@ FaultEntry = tagged(
     tagged("kind", BusDelay, BusDrop),
     tagged("kind", SurfaceOffset, MachineOffset, PenOffset, PlateSlip),
     tagged("kind", LostSurface, InHandSlip, Blocked, FtNoise),
-    tagged("kind", BenderStall, CanTimeout, CanErrorFrame, HeartbeatLost),
+    tagged("kind", BenderStall, CanTimeout, CanErrorFrame, HeartbeatLost, WireUnseated),
     tagged("kind", Occlusion, CameraNoise, CameraDrop, CameraCrash),
 )
 

@@ -249,7 +249,10 @@ class DriverHost:
         self.drive.load = self.world.roller_load()
 
     def _bender_fault(self, fault) -> None:
-        """A fault the drive fired, on the bus for the run's journal."""
+        """A fault the drive fired, on the bus for the run's journal; a ``wire_unseated`` turns
+        the held wire in the fingers, about the axis through the pads, as the roller comes on."""
+        if fault.kind == FaultKind.WIRE_UNSEATED:
+            self.world.turn_in_hand(np.radians(fault.params["angle_deg"]))
         self.bender.endpoint.publish("fault", {"driver": "bender", **fault.event()})
 
     def flush(self) -> None:

@@ -11,9 +11,11 @@ description: >
   the run stops safely (exit 3); the first bend is pressed twice, once measured and once corrected;
   the arm holds the wire compliant along the die while the roller turns, so the rollers' drag
   pulls the hand along rather than the wire through the fingers, and how far it yielded teaches
-  the drag model, by which the hand draws the wire back before the next press; a press whose
-  roller turned well past its touch angle with no load on the drive bent nothing (the wire is not
-  in the rollers), and ends the run saying so.
+  the drag model, by which the hand draws the wire back before the next press; before each press
+  the wire is seated in the rollers as the camera sees it (the bends made lie as bent, not as
+  planned); a press whose roller turned well past its touch angle with no load on the drive bent
+  nothing (the wire is not in the rollers): the wire is re-seated from a new capture and pressed
+  again, and a second such press ends the run saying so.
 params:
   scene: bend                # the cell (shokunin/scenes); the embedded drivers simulate it
   robot: ""                  # the arm on the cell's base: xarm7 (the scene's) or ur3
@@ -57,10 +59,23 @@ subtrees:
                         children:
                           - Replan: {job: "{job}", step: "{step}", timeout_s: "${planning_timeout_s}"}
                           - AlwaysFailure
+          - SeatWire: {job: "{job}", step: "{step}", machine: "{machine}"}
           - PredictBend: {job: "{job}", step: "{step}", springback: "{springback}", compensate: "${compensate}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", unmodelled: "{unmodelled}"}
-          - HoldCompliant: {compliant: "${compliant}", drag: "{drag}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", machine: "{machine}", held: "{held}"}
-          - SubTree: {id: press, _autoremap: true}
-          - PressedWire: {reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", torque_permille: "{torque_permille}"}
+          - Fallback:
+              children:
+                - Sequence:
+                    children:
+                      - HoldCompliant: {compliant: "${compliant}", drag: "{drag}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", machine: "{machine}", held: "{held}"}
+                      - SubTree: {id: press, _autoremap: true}
+                      - PressedWire: {reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", torque_permille: "{torque_permille}"}
+                - Sequence:
+                    name: re-seat and press again
+                    children:
+                      - ReleaseBender
+                      - SeatWire: {job: "{job}", step: "{step}", machine: "{machine}", reseat: true}
+                      - HoldCompliant: {compliant: "${compliant}", feed_forward: false, drag: "{drag}", roller_deg: "{roller_deg}", touch_deg: "{touch_deg}", machine: "{machine}", held: "{held}"}
+                      - SubTree: {id: press, _autoremap: true}
+                      - PressedWire: {reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", torque_permille: "{torque_permille}"}
           - ReadDrag: {machine: "{machine}", held: "{held}", drag: "{drag}", reached_deg: "{reached_deg}", touch_deg: "{touch_deg}", drag_n: "{drag_n}", yield_mm: "{yield_mm}"}
           - SubTree: {id: capture, _autoremap: true, cloud: "{pressed}", at: "{pressed_at}"}
           - ReleaseBender

@@ -64,7 +64,7 @@ def test_bad_fault_files_report_every_problem_with_its_place(tmp_path):
         ":2:14: faults[0]: unknown driver 'amr' (expected arm)",
         ":3:25: faults[1]: unknown kind 'explode' for arm (expected one of: crash, stall, reject)",
         ":4:28: faults[2]: unknown kind 'jam' for bender (expected one of: stall, can_timeout, can_error_frame, "
-        "heartbeat_lost)",
+        "heartbeat_lost, wire_unseated)",
         ":5:38: faults[3]: 'when' needs one of: after_s, count, stroke",
         ":6:46: faults[4]: count must be a whole number of at least 1, got 0",
         ":6:5: faults[4]: bus delay needs 'seconds'",

@@ -95,10 +95,10 @@ def test_the_3d_curve_is_bent_within_the_rmse_goal_on_both_arms(tmp_path, robot)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("shape", SHIPPED)
-def test_each_shipped_shape_is_bent_within_the_rmse_goal(tmp_path, shape):
-    """The triangle, hook, heart and chair, from their shipped curve files: planar arcs made of
-    many small bends, a 90° dip between two arcs, six corners each out of the last one's plane."""
+@pytest.mark.parametrize("shape", ("helix", *SHIPPED))
+def test_each_thesis_shape_is_bent_within_the_rmse_goal(tmp_path, shape):
+    """The helix (18 bends) and the triangle, hook, heart and chair from their shipped curve
+    files: arcs made of many small bends, a 90° dip between two arcs, corners in three planes."""
     result, events, wire = bend(tmp_path, shape=shape, robot="xarm7")
     assert result.status == "SUCCESS", result.message
     found = figures(events)
@@ -107,15 +107,54 @@ def test_each_shipped_shape_is_bent_within_the_rmse_goal(tmp_path, shape):
 
 
 @pytest.mark.slow
-def test_a_press_that_bends_nothing_ends_the_run_naming_it(tmp_path):
-    """Without compensation the 3D polygon's bends come out 7° short, and the fourth, placed by
-    pick-and-place from the wire as planned, lies out of the rollers: the roller turns past its
-    touch angle with no load on the drive."""
+def test_a_bend_placed_by_pick_and_place_is_seated_in_the_rollers_from_the_wire_as_seen(tmp_path):
+    """Without compensation the 3D polygon's bends come out 5° short, and its fourth, placed by
+    pick-and-place through them, would lie 5 mm and 10° out of the rollers as the plan has the
+    wire (its press then bent nothing): seated from a capture, it is bent, and so is the fifth."""
     result, events, wire = bend(tmp_path, shape="polygon3d", compensate=False, max_rmse_mm=1000.0)
-    assert result.status == "FAILURE" and "PressedWire" in result.message, result.message
-    assert "pressed no wire" in result.message and "‰ of the drive's torque" in result.message
-    made = [e["value"] for e in events if e["event"] == "figure" and e["name"] == "bends_made"]  # a row a bend
-    assert len(made) == len(wire.bends) == 3  # the true wire took the three bends made, not the fourth
+    assert result.status == "SUCCESS", result.message
+    found = figures(events)
+    seated = {row["step"]: row for row in found["seated"]}
+    assert sorted(seated) == [0, 1, 2, 3, 4]  # looked at before each press
+    assert seated[3]["shift_mm"] > 3.0 and seated[3]["turn_deg"] > 5.0, seated
+    assert seated[3]["moved"] and not any(seated[step]["moved"] for step in (0, 1, 2)), seated  # as planned
+    assert len(found["bends_made"]) == len(wire.bends) == 5 and not recoveries(events, "wire_reseated")
+    assert found["rmse_mm_true_sim"] < 5.0  # it went on 20 mm off before a press that bent nothing was caught
+
+
+def unseated(*counts: int) -> str:
+    """The wire climbs out of the groove and turns 6° in the fingers as the drive takes each of
+    these set-points (the 7th: the pentagon's third bend)."""
+    return "".join(
+        f"  - {{driver: bender, kind: wire_unseated, angle_deg: 6.0, when: {{count: {n}}}}}\n" for n in counts
+    )
+
+
+@pytest.mark.slow
+def test_a_press_that_bends_nothing_is_re_seated_from_a_new_capture_and_pressed_again(tmp_path):
+    result, events, wire = bend(tmp_path, unseated(7))
+    assert result.status == "SUCCESS", result.message
+    (reseated,) = recoveries(events, "wire_reseated")
+    assert reseated["step"] == 2 and reseated["cause"]["node"].endswith("PressedWire")
+    assert "pressed no wire" in reseated["cause"]["message"]
+    found = figures(events)
+    rows = [row for row in found["seated"] if row["step"] == 2]
+    assert len(rows) == 2 and rows[0]["turn_deg"] < 1.0  # seated before the press, turned as it came on
+    assert abs(rows[1]["turn_deg"] - 6.0) < 0.5 and rows[1]["shift_mm"] > 5.0, rows
+    later = [row for row in found["seated"] if row["step"] == 3]
+    assert abs(later[0]["turn_deg"] - 6.0) < 0.5  # the wire stays turned in the hand: seated again
+    assert len(found["bends_made"]) == len(wire.bends) == 4
+    assert found["rmse_mm"] < RMSE_GOAL_MM and found["rmse_mm_true_sim"] < RMSE_GOAL_MM, found
+
+
+@pytest.mark.slow
+def test_a_second_press_that_bends_nothing_ends_the_run_naming_it(tmp_path):
+    result, events, wire = bend(tmp_path, unseated(7, 9))  # the 8th set-point is the roller backing off
+    assert result.status == "FAILURE", result.message
+    assert "re-seat and press again/PressedWire" in result.message and "pressed no wire" in result.message
+    assert len(recoveries(events, "wire_reseated")) == 1
+    made = [e["value"] for e in events if e["event"] == "figure" and e["name"] == "bends_made"]
+    assert len(made) == len(wire.bends) == 2  # the third never bent
     assert not [e for e in events if e["event"] == "status" and e["node"].endswith("FinalShape")]
 
 
@@ -125,8 +164,10 @@ def test_the_first_bend_is_pressed_twice_and_the_model_learns_the_hidden_springb
     first = [e for e in events if e["event"] == "status" and e["status"] == "SUCCESS" and e["node"].endswith("/Bend")]
     assert "press again, corrected" in first[1]["node"]  # the two-time first bend: measured, then corrected
     assert rows[0]["commanded_deg"] > rows[0]["goal_deg"] + 2.0
-    for row in rows[1:]:  # measured within half a degree of the true (the first's measure is of its first press)
-        assert row["springback_deg"] == pytest.approx(row["true_springback_deg"], abs=0.5)
+    # Measured within 0.6° of the true (the first's measure is of its first press): over six seeds
+    # the measurement's error spread 0.15° (1σ), at most 0.56°, on the default seed's second bend
+    for row in rows[1:]:
+        assert row["springback_deg"] == pytest.approx(row["true_springback_deg"], abs=0.6)
     a, b = rows[-1]["model"]
     at = np.radians(rows[-1]["commanded_deg"])
     learnt = a * at + np.radians(b)
@@ -169,13 +210,14 @@ def test_a_compliant_hold_has_the_rollers_drag_the_hand_not_the_wire_through_the
 
 
 def test_springback_captures_occluded_or_dropped_skip_or_retry_and_a_stall_is_retried(tmp_path):
-    """Captures: 1 finds the machine, 2 and 3 are the first bend's, 4 and 5 the second's. The second
-    bend's pressed capture is occluded (its update skipped, naming why), the third's dropped
-    (captured again); the roller stalls at the fourth bend's press, the drive's 9th set-point
-    (each press and release is one, the first bend pressed twice): reset, homed, bent again."""
+    """Captures: 1 finds the machine; each bend has three, seating the wire, pressed and after
+    release: 2–4 the first bend's, 5–7 the second's. The second bend's pressed capture (6) is
+    occluded (its update skipped, naming why), the third's (9) dropped (captured again); the
+    roller stalls at the fourth bend's press, the drive's 9th set-point (each press and release
+    is one, the first bend pressed twice): reset, homed, bent again."""
     faults = (
-        "  - {driver: camera, kind: occlusion, when: {count: 4}, radius: 0.08, target: [0.25, 0.25, 0.12]}\n"
-        "  - {driver: camera, kind: drop, when: {count: 6}}\n"
+        "  - {driver: camera, kind: occlusion, when: {count: 6}, radius: 0.08, target: [0.25, 0.25, 0.12]}\n"
+        "  - {driver: camera, kind: drop, when: {count: 9}}\n"
         "  - {driver: bender, kind: stall, when: {count: 9}, duration_s: 0.5}\n"
     )
     result, events, wire = bend(tmp_path, faults)
@@ -227,10 +269,10 @@ def test_a_displaced_machine_is_found_and_bent_in_and_a_refused_pick_and_place_i
 
 
 def test_an_occluded_capture_after_release_is_looked_at_again_from_a_re_posed_wire(tmp_path):
-    """The second bend's capture after release (the 5th) hidden: the wire is lifted out of the
+    """The second bend's capture after release (the 7th) hidden: the wire is lifted out of the
     rollers and carried aside for another view, which measures the springback; with active
     measurement off, the same occlusion skips the update."""
-    occluded = "  - {driver: camera, kind: occlusion, when: {count: 5}, radius: 0.05, target: [0.25, 0.25, 0.12]}\n"
+    occluded = "  - {driver: camera, kind: occlusion, when: {count: 7}, radius: 0.05, target: [0.25, 0.25, 0.12]}\n"
     result, events, _ = bend(tmp_path / "active", occluded)
     assert result.status == "SUCCESS", result.message
     (reposed,) = recoveries(events, "springback_reposed")
@@ -274,6 +316,15 @@ def test_a_zig_zag_the_roller_cannot_follow_is_refused_when_planned_naming_where
     corners = [float(at) for at in re.findall(r"([\d.]+) mm \(point \d+\) by 11[0-9]°", message)]
     vertices = np.cumsum(np.linalg.norm(np.diff(np.loadtxt(shape, delimiter=","), axis=0), axis=1))
     assert corners and all(np.abs(vertices - at).min() < 0.2 for at in corners)  # at the file's corners
+
+
+@pytest.mark.slow
+def test_the_spiral_which_runs_into_the_die_fails_before_the_wire_is_taken_naming_why(tmp_path):
+    """Its coils, in the rollers' plane, cross the wire's way into the machine whatever the order."""
+    result, events, wire = bend(tmp_path, shape="spiral", planning_timeout_s=10.0)
+    assert result.status == "FAILURE" and before_the_wire_is_taken(result, events, wire), result.message
+    assert "timed out searching the bending order" in result.message
+    assert re.search(r"most pruned: bend \d+ fails .* runs into the (die|centre roller)", result.message)
 
 
 def test_a_zig_zag_the_machine_cannot_order_names_the_bends_that_pruned_every_order(tmp_path):

@@ -26,6 +26,9 @@ pin = lazy.load("pinocchio")
 STIFFNESS_N_M = 300.0  # N/m: a compliant hold's yield along the die
 REPOSE_SHIFT = 0.06  # m: active measurement carries the lifted wire this far to one side
 SEEN_TILT = np.radians(30.0)  # rad: a wire standing up is seen turned this much (shiny: within 60° of its normal)
+SEAT_OFF = 0.001  # m: a stretch seen within this of where the plan has it, end to end, is seated already
+MAX_SEAT_SHIFT = 0.015  # m: a stretch further off is not the wire the plan has ...
+MAX_SEAT_TURN = np.radians(15.0)  # rad: ... nor one turned more
 REPOSE_SIDES = tuple(
     np.array(side, dtype=float) for side in ([-1, 0, 0], [0, -1, 0], [1, 0, 0], [0, 1, 0])
 )  # machine axes
@@ -54,6 +57,87 @@ class MoveToBend(CellAction):
         else:
             raise RuntimeError(f"the plan has no motion into step {step} (it starts at step {plan.first})")
         return self.move(motion.path, cancel)
+
+
+@register
+class SeatWire(CellAction):
+    """Seat the wire in the rollers as it is seen, not as the plan has it: a capture in the
+    bending pose, the straight stretch of wire that should lie in the rollers at ``step`` (from
+    the bend made nearest it on the hand's side to the next beyond) found in it by its axis, and
+    the hand moved so that the axis lies where the plan puts it. The bends made lie as bent, not
+    as planned, so a wire carried in by a pick-and-place through them can come out of the
+    rollers; so can a wire turned in the fingers. It moves only when an end of the stretch lies
+    more than ``SEAT_OFF`` off (the rollers' taper guides a wire that near), and with
+    ``reseat`` (after a press that bent nothing) journals a ``wire_reseated`` recovery. FAILURE
+    naming why when the stretch lies more than ``MAX_SEAT_SHIFT`` or ``MAX_SEAT_TURN`` off, or
+    the hand cannot get there; a stretch not seen (end-on, hidden) is pressed as planned, but
+    not re-seated."""
+
+    PORTS = (
+        JOB,
+        STEP,
+        MACHINE,
+        In("reseat", bool, False, "a recovery: the press before bent nothing"),
+        FIGURES,
+    )
+
+    def initialise(self) -> None:
+        if self.get("reseat"):
+            recovery(self, "wire_reseated", step=self.get("step"))
+        super().initialise()
+
+    def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
+        from shokunin.skills.bend.wire_points import seating, seen_stretch
+        from shokunin.skills.geometry.transforms import transformed
+        from shokunin.skills.motion.planning import cartesian_path
+
+        self.bus.request("arm", "stiffen")
+        job, step, machine = inputs["job"], inputs["step"], inputs["machine"]
+        stretch, rest = job.stretch(step)
+        q = self.q(cancel)
+        here = self.robot.fk(q)
+        planned = job.wire_in_world(self.robot.fk(job.plan.configurations[step - job.plan.first]))
+        near, other = (transformed(points, job.wire_in_world(here)) for points in (stretch, rest))
+        self.measured.add("captures", 1, digits=0)
+        cloud = off_rollers(self.capture(), job.cell.bender, machine, 0.0)
+        axis = seen_stretch(cloud, near, other, self.scene.camera.pose.translation, job.cell.bender.wire_radius)
+        if axis is None:  # seen end-on, or hidden: pressed as planned (a press that bends nothing is caught)
+            self.measured.append("seated", {"step": step, "seen": False})
+            if inputs["reseat"]:
+                raise RuntimeError("the wire's stretch into the rollers is not seen: nothing to seat it by")
+            return True
+        goal = transformed(stretch, planned)
+        correction = seating(axis[:2], goal)
+        shift = float(np.linalg.norm(correction.inverse().act(goal.mean(axis=0)) - goal.mean(axis=0)))  # seen off goal
+        turn = float(np.linalg.norm(pin.log3(correction.rotation)))
+        ends = goal[[0, -1]] - axis[0]
+        off = float(
+            np.max(np.linalg.norm(ends - np.outer(ends @ axis[1], axis[1]), axis=1))
+        )  # the goal's ends off the axis
+        moving = off >= SEAT_OFF or inputs["reseat"]
+        row = {
+            "step": step,
+            "seen": True,
+            "off_mm": round(off * 1e3, 2),
+            "shift_mm": round(shift * 1e3, 2),
+            "turn_deg": round(float(np.degrees(turn)), 2),
+            "moved": moving,
+        }
+        self.measured.append("seated", row)
+        if shift > MAX_SEAT_SHIFT or turn > MAX_SEAT_TURN:
+            raise RuntimeError(
+                f"the wire lies {shift * 1e3:.1f} mm and {np.degrees(turn):.1f}° from where the plan has it in the "
+                f"rollers, more than the {MAX_SEAT_SHIFT * 1e3:.0f} mm and {np.degrees(MAX_SEAT_TURN):.0f}° it is "
+                "seated by"
+            )
+        if not moving:
+            return True
+        path = cartesian_path(self.robot, here, correction * here, q)
+        if not path.success:
+            raise RuntimeError(
+                f"the hand cannot seat the wire ({shift * 1e3:.1f} mm, {np.degrees(turn):.1f}°): {path.reason}"
+            )
+        return self.move(path.configurations, cancel)
 
 
 @register

@@ -17,6 +17,8 @@ pin = lazy.load("pinocchio")
 GENERATED = ("pentagon", "polygon3d", "curve3d", "helix", "spiral")  # shokunin.skills.bend.goals, by name
 SHIPPED = ("triangle", "hook", "heart", "chair")  # curve files in shokunin/data/shapes (scripts/make_shapes.py)
 SHAPES = GENERATED + SHIPPED
+SEAT_REACH = 0.05  # m either side of a bend: the stretch of wire seen to seat it in the rollers, at most ...
+SEAT_MARGIN = 0.003  # m: ... and this far from the arcs either side of it, and from the fingers
 SEGMENT = (0.008, 0.1)  # m past a bend's arc: the straight stretch its springback is measured on, at most
 
 
@@ -104,6 +106,24 @@ class BendJob:
         bending = self.bending
         hold_in_wire = pin.SE3(bending.frame, bending.start + HOLD * bending.frame[:, 1])
         return tcp * self.plan.grasp.plan.grasp.object_T_tcp.inverse() * hold_in_wire.inverse()
+
+    def stretch(self, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """The straight stretch of wire that lies in the rollers at ``step``, as the plan has the
+        wire then (plan's wire frame): from ``SEAT_MARGIN`` past the arc of the bend made
+        nearest it on the hand's side (or past the fingers) to as far before the next arc beyond
+        it, ``SEAT_REACH`` either side of the bend at most; and the rest of the wire."""
+        from shokunin.skills.bend.motion import FINGER_ZONE, HOLD
+
+        index = self.bend_at(step)
+        bend, radius = self.bending.bends[index], self.bending.radius
+        made = [self.bending.bends[i] for i in self.plan.order[:step]]
+        wire = self.shape(self.plan.order[:step])
+        ends = [b.position + b.angle * radius for b in made if b.position < bend.position]
+        starts = [b.position for b in made if b.position > bend.position]
+        low = max([HOLD + FINGER_ZONE, bend.position - SEAT_REACH] + ends) + SEAT_MARGIN
+        high = min([wire.s[-1], bend.position + SEAT_REACH] + starts) - SEAT_MARGIN
+        keep = (wire.s >= low) & (wire.s <= high)
+        return wire.points[keep], wire.points[~keep]
 
     def segment(self, step: int, wrapped: float) -> tuple[np.ndarray, np.ndarray]:
         """The straight stretch of wire past the bend of ``step`` (from SEGMENT[0] past its arc to

@@ -28,8 +28,10 @@ def polygon_3d(side: float = 0.04) -> np.ndarray:
     return resample(np.vstack([np.zeros(3), np.cumsum(side * steps, axis=0)]), DENSE_STEP)
 
 
-def helix(radius: float = 0.02, pitch: float = 0.015, turns: float = 2.0) -> np.ndarray:
-    """A helix about z of ``radius`` m, rising ``pitch`` m a turn."""
+def helix(radius: float = 0.02, pitch: float = 0.04, turns: float = 1.5) -> np.ndarray:
+    """A helix about z of ``radius`` m, rising ``pitch`` m a turn. The thesis gives no sizes; by
+    default each turn rises clear of the rollers' 35 mm pillars, since a turn bent around the
+    centre roller comes round again where the die stands (at 15 mm a turn it runs into it)."""
     t = np.linspace(0.0, 2 * np.pi * turns, 4000)
     points = np.column_stack([radius * np.cos(t), radius * np.sin(t), pitch * t / (2 * np.pi)])
     return resample(points - points[0], DENSE_STEP)
