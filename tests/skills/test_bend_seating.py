@@ -12,9 +12,9 @@ RADIUS = 0.00145
 CAMERA = np.array([0.0, 0.0, 0.8])
 
 
-def surface_seen(point, direction, length=0.08, count=400, seed=0, noise=1e-4):
-    """Points on the half of a wire's surface (axis through ``point`` along ``direction``) that
-    faces CAMERA, within 60° of it, with Gaussian noise."""
+def surface_seen(point, direction, length=0.08, count=400, seed=0, noise=1e-4, band=np.pi / 3):
+    """Points on the band of a wire's surface (axis through ``point`` along ``direction``) that
+    faces CAMERA, within ``band`` of it, with Gaussian noise."""
     rng = np.random.default_rng(seed)
     direction = np.asarray(direction, float) / np.linalg.norm(direction)
     t = rng.uniform(-length / 2, length / 2, count)
@@ -23,7 +23,7 @@ def surface_seen(point, direction, length=0.08, count=400, seed=0, noise=1e-4):
     up -= np.outer(up @ direction, direction)
     up /= np.linalg.norm(up, axis=1, keepdims=True)
     side = np.cross(direction, up)
-    angle = rng.uniform(-np.pi / 3, np.pi / 3, count)
+    angle = rng.uniform(-band, band, count)
     normals = np.cos(angle)[:, None] * up + np.sin(angle)[:, None] * side
     return centres + RADIUS * normals + rng.normal(0.0, noise, (count, 3))
 
@@ -37,14 +37,30 @@ def line_error(found, point, direction):
     return distance, np.arccos(min(1.0, abs(axis @ direction)))
 
 
-def test_the_axis_lies_a_radius_behind_the_surface_seen_not_on_it():
+@pytest.mark.parametrize("band", [np.radians(60.0), np.radians(10.0)])
+def test_the_axis_lies_a_radius_behind_the_band_seen_not_on_it(band):
+    """However wide the band of the surface the camera sees, as a shiny wire shows a narrow one."""
     point, direction = np.array([0.26, 0.25, 0.12]), np.array([0.02, 1.0, 0.05])
-    cloud = surface_seen(point, direction)
+    cloud = surface_seen(point, direction, band=band, noise=5e-5)
     distance, turn = line_error(seen_axis(cloud, CAMERA, RADIUS), point, direction)
     assert distance < 1e-4 and turn < np.radians(0.2)
     unit = direction / np.linalg.norm(direction)
     naive = (cloud.mean(axis=0), unit, 0.0)  # the points' own line runs most of a radius nearer the camera
     assert line_error(naive, point, direction)[0] > 8e-4
+
+
+def test_a_band_one_pixel_across_is_not_taken_for_a_wire_turned_aside():
+    """Every point on the one line of the surface that faces the camera, as a camera sees a thin
+    shiny wire, with depth noise: a cylinder fitted freely to them put the axis 1.4 mm to the
+    side; the axis lies a radius behind them."""
+    point, along = np.array([0.26, 0.25, 0.12]), np.array([0.0, 1.0, 0.0])
+    facing = (CAMERA - point) - ((CAMERA - point) @ along) * along
+    facing /= np.linalg.norm(facing)
+    rng = np.random.default_rng(2)
+    t, depth = rng.uniform(-0.04, 0.04, 120), rng.normal(0.0, 2e-4, 120)
+    cloud = point + np.outer(t, along) + np.outer(RADIUS + depth, facing)
+    distance, _ = line_error(seen_axis(cloud, CAMERA, RADIUS), point, along)
+    assert distance < 1e-4
 
 
 def test_points_of_the_hand_or_a_roller_among_the_wires_barely_move_its_axis():

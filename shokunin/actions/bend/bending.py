@@ -26,7 +26,8 @@ pin = lazy.load("pinocchio")
 STIFFNESS_N_M = 300.0  # N/m: a compliant hold's yield along the die
 REPOSE_SHIFT = 0.06  # m: active measurement carries the lifted wire this far to one side
 SEEN_TILT = np.radians(30.0)  # rad: a wire standing up is seen turned this much (shiny: within 60° of its normal)
-SEAT_OFF = 0.001  # m: a stretch seen within this of where the plan has it, end to end, is seated already
+SEAT_OFF = 0.0015  # m: a stretch seen within this of where the plan has it, end to end, is seated already
+# (the groove holds a wire within 2 mm; the seen axis is good to about 1 mm: a pixel, 0.5 mm, and the band seen)
 MAX_SEAT_SHIFT = 0.015  # m: a stretch further off is not the wire the plan has ...
 MAX_SEAT_TURN = np.radians(15.0)  # rad: ... nor one turned more
 REPOSE_SIDES = tuple(

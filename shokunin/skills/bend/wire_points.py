@@ -58,7 +58,7 @@ def off_rollers(cloud: np.ndarray, bender: Bender, machine: pin.SE3, roller: flo
 
 SEAT_POINTS = 30  # a stretch seen by fewer points is not seen well enough to seat the wire by
 SEAT_ROUNDS = 3  # the stretch is looked for again where it was last seen, this many times in all
-OUTLIER = 5e-4  # m: the axis fit's soft limit: a point further off its cylinder counts less and less
+LINE_REACH = 0.002  # m: a point further than this from the stretch's line is not the wire (the hand, a roller)
 
 
 def seen_stretch(
@@ -81,35 +81,38 @@ def seen_stretch(
 
 def seen_axis(cloud: np.ndarray, camera: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, float] | None:
     """The axis of a straight stretch of wire from its points seen by a camera at ``camera``
-    (world): the line whose cylinder of the wire's ``radius`` fits them best (least squares, each
-    point's weight falling off past OUTLIER: points of the hand or the rollers among them count
-    little), as a point on it, its direction and the RMS of the points within 3 OUTLIER (m); None
-    when fewer than SEAT_POINTS. The points lie on the half the camera sees, so their own line
-    runs about a radius nearer the camera than the axis, where the fit starts from."""
-    from scipy.optimize import least_squares
+    (world), as a point on it, its direction and the points' RMS distance from it less the radius
+    (m); None when fewer than SEAT_POINTS. The points' line (PCA, again without the points
+    further than LINE_REACH from it: the hand's, a roller's) is moved away from the camera until
+    the points lie a radius from it, on the least squares. The camera sees a band of the wire's
+    near side, as wide as the surface turns towards it (a pixel or two on a shiny wire), with the
+    band's middle facing the camera; a cylinder fitted freely to so narrow a band could turn any
+    way round its axis."""
+    from scipy.optimize import minimize_scalar
 
     if len(cloud) < SEAT_POINTS:
         return None
-    centre = cloud.mean(axis=0)
-    direction = np.linalg.svd(cloud - centre, full_matrices=False)[2][0]
+    kept = cloud
+    for _ in range(2):
+        centre = kept.mean(axis=0)
+        direction = np.linalg.svd(kept - centre, full_matrices=False)[2][0]
+        offsets = cloud - centre
+        distance = np.linalg.norm(offsets - np.outer(offsets @ direction, direction), axis=1)
+        kept = cloud[distance < LINE_REACH]
+        if len(kept) < SEAT_POINTS:
+            return None
+    centre = kept.mean(axis=0)
     away = centre - camera
     away -= (away @ direction) * direction
-    start = centre + radius * away / np.linalg.norm(away)
-    across = np.linalg.svd(np.eye(3) - np.outer(direction, direction))[0][:, :2]  # two axes across the line
+    away /= np.linalg.norm(away)
+    offsets = kept - centre
+    across = offsets - np.outer(offsets @ direction, direction)
 
-    def line(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        axis = direction + across @ x[2:]
-        return start + across @ x[:2], axis / np.linalg.norm(axis)
+    def misfit(depth: float) -> float:
+        return float(np.sum((np.linalg.norm(across - depth * away, axis=1) - radius) ** 2))
 
-    def residuals(x: np.ndarray) -> np.ndarray:
-        point, axis = line(x)
-        offsets = cloud - point
-        return np.linalg.norm(offsets - np.outer(offsets @ axis, axis), axis=1) - radius
-
-    fit = least_squares(residuals, np.zeros(4), loss="soft_l1", f_scale=OUTLIER)
-    point, axis = line(fit.x)
-    inliers = fit.fun[np.abs(fit.fun) < 3 * OUTLIER]
-    return point, axis, float(np.sqrt(np.mean(inliers**2))) if len(inliers) else np.inf
+    depth = minimize_scalar(misfit, bounds=(0.0, 2 * radius), method="bounded").x
+    return centre + depth * away, direction, float(np.sqrt(misfit(depth) / len(kept)))
 
 
 def seating(seen: tuple[np.ndarray, np.ndarray], goal: np.ndarray) -> pin.SE3:
