@@ -30,7 +30,7 @@ def surface_seen(point, direction, length=0.08, count=400, seed=0, noise=1e-4, b
 
 def line_error(found, point, direction):
     """How far (m) the found axis passes from ``point``, and how far (rad) it turns from ``direction``."""
-    at, axis, _ = found
+    at, axis = found
     direction = np.asarray(direction, float) / np.linalg.norm(direction)
     offset = np.asarray(point) - at
     distance = np.linalg.norm(offset - (offset @ axis) * axis)
@@ -45,7 +45,7 @@ def test_the_axis_lies_a_radius_behind_the_band_seen_not_on_it(band):
     distance, turn = line_error(seen_axis(cloud, CAMERA, RADIUS), point, direction)
     assert distance < 1e-4 and turn < np.radians(0.2)
     unit = direction / np.linalg.norm(direction)
-    naive = (cloud.mean(axis=0), unit, 0.0)  # the points' own line runs most of a radius nearer the camera
+    naive = (cloud.mean(axis=0), unit)  # the points' own line runs most of a radius nearer the camera
     assert line_error(naive, point, direction)[0] > 8e-4
 
 
@@ -105,3 +105,8 @@ def test_seating_carries_the_seen_axis_onto_the_goal_and_turns_it_no_more_than_i
     offsets = moved - goal[0]
     assert np.abs(offsets - np.outer(offsets @ along, along)).max() < 1e-9  # on the goal's line
     assert np.isclose(np.linalg.norm(pin.log3(correction.rotation)), np.radians(5.0), atol=np.radians(0.05))
+
+
+def test_no_stretch_between_two_arcs_is_not_seen():
+    cloud = surface_seen(np.array([0.26, 0.25, 0.12]), [0.0, 1.0, 0.0])
+    assert seen_stretch(cloud, np.empty((0, 3)), cloud[:10], CAMERA, RADIUS) is None

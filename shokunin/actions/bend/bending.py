@@ -108,7 +108,7 @@ class SeatWire(CellAction):
                 raise RuntimeError("the wire's stretch into the rollers is not seen: nothing to seat it by")
             return True
         goal = transformed(stretch, planned)
-        correction = seating(axis[:2], goal)
+        correction = seating(axis, goal)
         shift = float(np.linalg.norm(correction.inverse().act(goal.mean(axis=0)) - goal.mean(axis=0)))  # seen off goal
         turn = float(np.linalg.norm(pin.log3(correction.rotation)))
         ends = goal[[0, -1]] - axis[0]

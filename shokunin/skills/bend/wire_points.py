@@ -63,7 +63,7 @@ LINE_REACH = 0.002  # m: a point further than this from the stretch's line is no
 
 def seen_stretch(
     cloud: np.ndarray, near: np.ndarray, other: np.ndarray, camera: np.ndarray, radius: float
-) -> tuple[np.ndarray, np.ndarray, float] | None:
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The axis of a straight stretch of wire, expected at ``near`` (the rest of the wire at
     ``other``), as the capture ``cloud`` shows it (:func:`seen_axis`): fitted to the points near
     it, then again to those near the wire moved rigidly to where it was seen (a stretch lying
@@ -74,17 +74,17 @@ def seen_stretch(
         axis = seen_axis(near_wire(cloud, near, other), camera, radius)
         if axis is None:
             return None
-        moved = seating(axis[:2], near).inverse()
+        moved = seating(axis, near).inverse()
         near, other = transformed(near, moved), transformed(other, moved)
     return axis
 
 
-def seen_axis(cloud: np.ndarray, camera: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, float] | None:
+def seen_axis(cloud: np.ndarray, camera: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray] | None:
     """The axis of a straight stretch of wire from its points seen by a camera at ``camera``
-    (world), as a point on it, its direction and the points' RMS distance from it less the radius
-    (m); None when fewer than SEAT_POINTS. The points' line (PCA, again without the points
-    further than LINE_REACH from it: the hand's, a roller's) is moved away from the camera until
-    the points lie a radius from it, on the least squares. The camera sees a band of the wire's
+    (world), as a point on it and its direction; None when fewer than SEAT_POINTS. The points'
+    line (PCA, again without the points further than LINE_REACH from it: the hand's, a
+    roller's) is moved away from the camera until the points lie a radius from it, on the least
+    squares. The camera sees a band of the wire's
     near side, as wide as the surface turns towards it (a pixel or two on a shiny wire), with the
     band's middle facing the camera; a cylinder fitted freely to so narrow a band could turn any
     way round its axis."""
@@ -112,7 +112,7 @@ def seen_axis(cloud: np.ndarray, camera: np.ndarray, radius: float) -> tuple[np.
         return float(np.sum((np.linalg.norm(across - depth * away, axis=1) - radius) ** 2))
 
     depth = minimize_scalar(misfit, bounds=(0.0, 2 * radius), method="bounded").x
-    return centre + depth * away, direction, float(np.sqrt(misfit(depth) / len(kept)))
+    return centre + depth * away, direction
 
 
 def seating(seen: tuple[np.ndarray, np.ndarray], goal: np.ndarray) -> pin.SE3:
