@@ -10,7 +10,9 @@ planning of three shapes on a 7-DoF and a 6-DoF arm.
 r_w 0.75 mm, r_c 5 / 7.5 / 10 mm, ε 0.5 mm (Table 5.2). Uniform sampling takes as many interior
 pivots as Douglas–Peucker found on the same curve. Errors: distance from the goal's points (every
 0.1 mm) to the bent wire. RESULT carries ``dp_avg_err_mm_rc5`` and ``dp_max_err_mm_rc5`` (after
-refinement; also rc7.5, rc10), ``dp_m_rc5`` … and the same with ``uniform_``, and the time per fit.
+refinement; also rc7.5, rc10), ``dp_m_rc5`` … and the same with ``uniform_``, and the time per fit;
+``refine_s_exact`` and ``refine_s_finite_differences``: the refinement's seconds with its exact
+gradient and with SciPy's finite differences (SLSQP's default), and ``refine_speedup``.
 
 Fig. 5.17's sets, as the thesis's public code draws them for §5.5.1: θ_i in [0.2 θ_max, θ_max],
 α_i in [−π, π], 100 mm + πR of wire before the first bend, a straight drawn between 2R and R θ_max
@@ -418,6 +420,27 @@ def parameterization(count: int, result: dict[str, float]) -> None:
             result[f"{method}_coarse_avg_err_mm_rc{rc}"] = round(float(means[2]), 3)
             result[f"{method}_coarse_max_err_mm_rc{rc}"] = round(float(means[4]), 3)
             result[f"{method}_fit_s_rc{rc}"] = round(seconds[method] / count, 2)
+    refinement_gradients(goals, result)
+
+
+def refinement_gradients(goals: list, result: dict[str, float]) -> None:
+    """The refinement (r_c 5 mm, Douglas–Peucker) with its exact gradient beside SciPy's finite
+    differences, what SLSQP takes when given none: seconds a refinement and the errors after."""
+    radius = ROLLERS[0] + WIRE_RADIUS
+    rows = {True: [], False: []}
+    for goal in goals:
+        rough = bend_parameters.coarse(goal, radius, TOLERANCE)
+        for exact in rows:
+            started = time.perf_counter()
+            fine = bend_parameters.refine(goal, rough, exact_gradient=exact)
+            rows[exact].append((time.perf_counter() - started, fine.mean_error * 1e3, fine.max_error * 1e3))
+    print(f"the refinement, r_c {ROLLERS[0] * 1e3:g} mm, dp: {'gradient':>18} {'s':>6} {'avg e_o':>8} {'max e_o':>8}")
+    for exact, name in ((True, "exact"), (False, "finite differences")):
+        seconds, average, largest = np.mean(rows[exact], axis=0)
+        print(f"{'':>31}{name:>18} {seconds:6.3f} {average:8.3f} {largest:8.3f}")
+        result[f"refine_s_{name.replace(' ', '_')}"] = round(float(seconds), 3)
+    result["refine_speedup"] = round(result["refine_s_finite_differences"] / result["refine_s_exact"], 1)
+    print(f"{'':>31}finite differences / exact: {result['refine_speedup']}×")
 
 
 if __name__ == "__main__":

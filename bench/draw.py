@@ -56,6 +56,7 @@ from shokunin.skills.motion.robot import Robot
 THESIS_TOTAL_S = {"cylinder": 15.33, "helmet": 43.55, "cylinder-cloud": 15.98, "helmet-cloud": 19.72}  # Table 3.5, mean
 CIRCLE_DIAMETER, CIRCLE_POINTS = 0.04, 72
 SCENE = load_scene("cylinder")
+BOX_EDGE = {"scene": "box", "origin": [0.0, 0.035, 0.05], "size": 0.04}  # Fig. 3.21: a 40 mm circle across the +y edge
 PEN = "black"
 
 
@@ -167,6 +168,53 @@ def closed_loop() -> dict[str, float]:
     return {"status": result.status, "wall_s": time.perf_counter() - started, **result.figures}
 
 
+SLIPS = {  # thesis Fig. 3.21: the box moved once drawing starts (the fault file's surface_offset)
+    "b": ("-3 mm in y: the top ends before its edge as seen", {"translation": [0.0, -0.003, 0.0]}),
+    "c": ("+3 mm in y: the top goes on past its edge as seen", {"translation": [0.0, 0.003, 0.0]}),
+    "d": ("5° about z: one crossing before, one past", {"rpy": [0.0, 0.0, 5.0]}),
+}
+STRATEGIES = ("search", "search-lift", "lift")  # Algorithm 2; the tree's default; the appendix's (Fig. 3.28(a): c)
+
+
+def slippage(seeds: int) -> dict[str, float]:
+    """Fig. 3.21(b)–(d) and Fig. 3.28(a): a 40 mm circle across the box's +y edge, the box moved
+    when stroke 0 reaches point 0, drawn by each recovery strategy with ``seeds`` seeds (the
+    sensors' noise) at ``--rate max``: the share of the goal drawn within 2 mm (the tree's
+    ``coverage``), the status and the recoveries' kinds. Goal: 0.9 in every run."""
+    import tempfile
+    from collections import Counter
+    from pathlib import Path
+
+    from shokunin.faults import load_faults
+
+    figures: dict[str, float] = {}
+    print(f"\n{'Fig. 3.21':<10}{'strategy':<13}{'coverage per seed':<26}{'status':<22}recoveries")
+    with tempfile.TemporaryDirectory() as folder:
+        for figure, (_, offset) in SLIPS.items():
+            fault = {"driver": "scene", "kind": "surface_offset", **offset, "when": {"stroke": 0, "point": 0}}
+            path = Path(folder) / f"{figure}.yaml"
+            path.write_text("faults:\n  - " + json.dumps(fault) + "\n")
+            for strategy in STRATEGIES:
+                coverages, statuses, kinds = [], Counter(), Counter()
+                for seed in range(seeds):
+                    tree = load_tree("draw", {**BOX_EDGE, "strategy": strategy})
+                    cell = Cell.for_tree(tree, faults=load_faults(path), rate=None)
+                    run = run_tree(
+                        tree, journal_path=None, stream=io.StringIO(), resources=cell, timeout_s=600, seed=seed
+                    )
+                    coverages.append(run.figures.get("coverage", 0.0))
+                    statuses[run.status] += 1
+                    kinds.update(run.figures.get("recoveries", {}))
+                cells = " ".join(f"{c:.3f}" for c in coverages)
+                status = ", ".join(f"{s} ×{n}" for s, n in statuses.items())
+                print(f"({figure}){'':<7}{strategy:<13}{cells:<26}{status:<22}{dict(kinds)}")
+                key = f"{figure}_{strategy.replace('-', '_')}"
+                figures[f"slip_coverage_{key}"] = round(float(np.mean(coverages)), 3)
+                figures[f"slip_coverage_min_{key}"] = round(float(np.min(coverages)), 3)
+    print("(c) by lift is Fig. 3.28(a); " + "; ".join(f"({figure}) {what}" for figure, (what, _) in SLIPS.items()))
+    return figures
+
+
 def surfaces() -> dict[str, float]:
     """The draw tree on the shipped cylinder and on a mesh copy of it (the same cell otherwise),
     at ``--rate max``: planning seconds and coverage each; and the F/T contact model's step on a
@@ -231,10 +279,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", default=",".join(THESIS_TOTAL_S))
     parser.add_argument("--no-loop", action="store_true", help="skip the closed-loop DRAW run")
+    parser.add_argument("--slip", action="store_true", help="only the Fig. 3.21 / 3.28(a) runs, each recovery strategy")
+    parser.add_argument("--seeds", type=int, default=3, help="with --slip: runs per figure and strategy")
     parser.add_argument(
         "--surfaces", action="store_true", help="also the draw tree on a mesh copy of the cylinder beside the cylinder"
     )
     args = parser.parse_args()
+    if args.slip:
+        print("RESULT " + json.dumps(slippage(args.seeds)))
+        return
     robot = Robot(SCENE.arm, opening=SCENE.gripper_opening)
     result: dict[str, object] = {}
     print(

@@ -1,10 +1,12 @@
 """The wire model and Algorithm 4's coarse-to-fine bending parameterization."""
 
+import dataclasses
 import itertools
 import re
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from shokunin.skills.bend import curve as bend_curve
 from shokunin.skills.bend import goals as bend_goals
@@ -100,6 +102,41 @@ def test_on_a_random_spline_the_fit_stops_near_the_tolerance_and_the_refinement_
     assert fine.max_error < 0.5 * rough.max_error  # the mean alone left the far end 1.04 mm off (rough 1.21)
     assert not fine.bending.overlaps()  # eq. 5.4d
     assert all(0.0 <= b.angle <= np.pi for b in fine.bending.bends)
+
+
+def test_the_pullback_is_the_derivative_of_a_pull_on_the_wire_by_every_parameter():
+    """:meth:`Laid.pullback` against finite differences of Σ f_k · p_k on a 3D set of three
+    bends, the first two with a straight after them (where a later bend's place matters)."""
+    frame = Rotation.from_rotvec([0.2, 0.1, -0.3]).as_matrix()
+    bends = (Bend(0.02, 0.8, 0.3), Bend(0.05, 1.2, -0.7), Bend(0.09, 0.5, 1.1))
+    bending = BendingSet(bends, 0.13, R, np.array([0.01, 0.02, -0.01]), frame)
+    forces = np.random.default_rng(0).normal(size=bending.laid(5e-4).wire.points.shape)
+    d_position, d_angle, d_twist, force, moment = bending.laid(5e-4).pullback(forces)
+
+    def pulled(changed: BendingSet) -> float:
+        return float(np.sum(changed.shape(5e-4).points * forces))
+
+    h = 1e-7
+    for i, bend in enumerate(bending.bends):
+        for name, exact in (("position", d_position), ("angle", d_angle), ("twist", d_twist)):
+            bends = list(bending.bends)
+            bends[i] = dataclasses.replace(bend, **{name: getattr(bend, name) + h})
+            changed = dataclasses.replace(bending, bends=tuple(bends))
+            assert exact[i] == pytest.approx((pulled(changed) - pulled(bending)) / h, rel=1e-4, abs=1e-5), (i, name)
+    for axis in np.eye(3):
+        shifted = dataclasses.replace(bending, start=bending.start + h * axis)
+        turned = dataclasses.replace(bending, frame=Rotation.from_rotvec(h * axis).as_matrix() @ frame)
+        assert force @ axis == pytest.approx((pulled(shifted) - pulled(bending)) / h, rel=1e-4)
+        assert moment @ axis == pytest.approx((pulled(turned) - pulled(bending)) / h, rel=1e-4, abs=1e-5)
+
+
+def test_the_refinement_with_its_exact_gradient_fits_as_well_as_with_finite_differences():
+    goal = bend_goals.random_spline(0)
+    rough = bend_parameters.coarse(goal, R, 5e-4)
+    exact, finite = (bend_parameters.refine(goal, rough, exact_gradient=flag) for flag in (True, False))
+    assert exact.mean_error < 0.4 * rough.mean_error and exact.max_error < 0.35 * rough.max_error
+    assert exact.mean_error <= finite.mean_error * 1.05 and exact.max_error <= finite.max_error * 1.05
+    assert not exact.bending.overlaps()
 
 
 def test_uniform_sampling_uses_the_pivots_it_is_given():

@@ -21,7 +21,8 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
+import pinocchio as pin
+from scipy.optimize import approx_fprime, minimize
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
@@ -132,7 +133,7 @@ def _fit(goal: np.ndarray, pivots, radius: float, length: float) -> Fit:
     return Fit(bending, len(pivots) - 2, float(found.mean()), float(found.max()), _rms(found))
 
 
-def refine(goal: np.ndarray, fit: Fit) -> Fit:
+def refine(goal: np.ndarray, fit: Fit, exact_gradient: bool = True) -> Fit:
     """The optimal refinement (eq. 5.4): SLSQP over every bend's angle, twist and position,
     each within ``ANGLE_BOUND`` / ``POSITION_BOUND`` of its coarse value (angles in [0, π],
     positions on the wire), the order kept and no two arcs overlapping (l_i + θ_i r ≤ l_i+1),
@@ -142,7 +143,9 @@ def refine(goal: np.ndarray, fit: Fit) -> Fit:
     stage lays it from the goal's first point towards the first pivot, which lies on the goal's
     first bend rather than where its tangents meet, and a wire is laid where its shape fits
     best. Positions are in mm inside the optimiser, so that its variables and objective have
-    like scales."""
+    like scales. The objective's gradient is exact (the wire's pullback); ``exact_gradient``
+    False takes SciPy's finite differences instead, 3m + 7 objectives a step (the benchmark's
+    peer)."""
     bending = fit.bending
     m = len(bending.bends)
     if m == 0:
@@ -172,20 +175,46 @@ def refine(goal: np.ndarray, fit: Fit) -> Fit:
         )
 
     def objective_mm(x: np.ndarray) -> float:
-        distances = 1e3 * _polyline_distances(fine_goal, unpack(x).shape(FIT_STEP).points)
-        return float(distances.mean() + np.mean(distances**SMOOTH_MAX_POWER) ** (1 / SMOOTH_MAX_POWER))
+        return _objective_mm(fine_goal, unpack(x))
+
+    def objective_and_gradient(x: np.ndarray) -> tuple[float, np.ndarray]:
+        """The objective and its gradient: analytic for arcs in order (:meth:`Laid.pullback`),
+        else (SLSQP may step where arcs overlap) by finite differences."""
+        candidate = unpack(x)
+        if not candidate.ordered():
+            return objective_mm(x), approx_fprime(x, objective_mm, 1e-6)
+        laid = candidate.laid(FIT_STEP)
+        distances, (a, b, t), closest = _polyline_nearest(fine_goal, laid.wire.points)
+        d = distances * 1e3
+        power_mean = np.mean(d**SMOOTH_MAX_POWER)
+        value = d.mean() + power_mean ** (1 / SMOOTH_MAX_POWER)
+        slope = (1 + power_mean ** (1 / SMOOTH_MAX_POWER - 1) * d ** (SMOOTH_MAX_POWER - 1)) / len(d)  # ∂value/∂d
+        away = (fine_goal - closest) / np.maximum(distances, 1e-12)[:, None]
+        pull = -1e3 * slope[:, None] * away  # ∂value/∂(the closest point), per m
+        forces = np.zeros_like(laid.wire.points)
+        np.add.at(forces, a, (1 - t)[:, None] * pull)
+        np.add.at(forces, b, t[:, None] * pull)
+        d_position, d_angle, d_twist, force, moment = laid.pullback(forces)
+        rotvec = x[3 * m : 3 * m + 3]
+        turned = pin.exp3(rotvec) @ pin.Jexp3(rotvec)  # the rotation vector's left Jacobian
+        return value, np.concatenate([d_angle, d_twist, d_position * 1e-3, turned.T @ moment, force * 1e-3])
 
     def gaps(x: np.ndarray) -> np.ndarray:  # eq. 5.4d, ≥ 0: each arc ends before the next starts, the last on the wire
         starts = np.append(x[2 * m + 1 : 3 * m], bending.length * 1e3)
         return starts - (x[2 * m : 3 * m] + x[:m] * radius_mm)
 
+    gaps_jacobian = np.zeros((m, len(coarse_x)))  # the gaps are linear in x
+    gaps_jacobian[np.arange(m), np.arange(m)] = -radius_mm
+    gaps_jacobian[np.arange(m), 2 * m + np.arange(m)] = -1.0
+    gaps_jacobian[np.arange(m - 1), 2 * m + 1 + np.arange(m - 1)] = 1.0
     start = np.clip(coarse_x, [b[0] for b in bounds], [b[1] for b in bounds])
     result = minimize(
-        objective_mm,
+        objective_and_gradient if exact_gradient else objective_mm,
         start,
+        jac=exact_gradient,
         method="SLSQP",
         bounds=bounds,
-        constraints=[{"type": "ineq", "fun": gaps}],
+        constraints=[{"type": "ineq", "fun": gaps, "jac": lambda _: gaps_jacobian}],
         options={"maxiter": MAX_ITERATIONS, "ftol": F_TOLERANCE, "eps": 1e-6},
     )
     x = result.x if np.all(gaps(result.x) >= -1e-6) and objective_mm(result.x) < objective_mm(start) else start
@@ -317,16 +346,29 @@ def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
     return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
 
 
-def _polyline_distances(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
-    """Distance from each point to a densely sampled polyline: to the segments either side of
-    its nearest vertex (exact for a polyline whose segments are shorter than the distances)."""
+def _objective_mm(goal: np.ndarray, bending: BendingSet) -> float:
+    """The refinement's objective (mm): the mean distance from the goal's points to the wire
+    plus their ``SMOOTH_MAX_POWER`` power mean."""
+    distances = 1e3 * _polyline_nearest(goal, bending.shape(FIT_STEP).points)[0]
+    return float(distances.mean() + np.mean(distances**SMOOTH_MAX_POWER) ** (1 / SMOOTH_MAX_POWER))
+
+
+def _polyline_nearest(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarray, tuple, np.ndarray]:
+    """Distance from each point to a densely sampled polyline, the nearest point's segment
+    (vertex indices a, b and the fraction t from a to b) and the nearest point: on the segments
+    either side of its nearest vertex (exact for a polyline whose segments are shorter than the
+    distances)."""
     nearest = cKDTree(polyline).query(points)[1]
     before, after = np.maximum(nearest - 1, 0), np.minimum(nearest + 1, len(polyline) - 1)
-    best = np.full(len(points), np.inf)
+    found = []
     for a, b in ((before, nearest), (nearest, after)):
         ab = polyline[b] - polyline[a]
         t = np.clip(
             np.einsum("ij,ij->i", points - polyline[a], ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0, 1
         )
-        best = np.minimum(best, np.linalg.norm(points - (polyline[a] + t[:, None] * ab), axis=1))
-    return best
+        closest = polyline[a] + t[:, None] * ab
+        found.append((np.linalg.norm(points - closest, axis=1), a, b, t, closest))
+    (d0, *first), (d1, *second) = found
+    pick = d1 < d0
+    a, b, t, closest = (np.where(pick[:, None] if x.ndim == 2 else pick, y, x) for x, y in zip(first, second))
+    return np.minimum(d0, d1), (a, b, t), closest

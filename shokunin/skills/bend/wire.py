@@ -57,19 +57,27 @@ class BendingSet:
         """The bent wire, sampled every ``step`` m: laid straight by straight and arc by arc
         from the start, or, where arcs overlap (the newer overriding the older), bent bend by
         bend from the straight wire."""
+        if self.ordered():
+            return self.laid(step).wire
         wire = Wire.straight(self.length, step, self.start, self.frame)
-        if not self._ordered():
-            for bend, roll in zip(self.bends, self.rolls()):
-                wire = wire.bent(bend.position, bend.angle, roll, self.radius)
-            return wire
+        for bend, roll in zip(self.bends, self.rolls()):
+            wire = wire.bent(bend.position, bend.angle, roll, self.radius)
+        return wire
+
+    def laid(self, step: float = 1e-4) -> Laid:
+        """An ordered set's wire (see :meth:`ordered`) laid from the start, sampled every
+        ``step`` m, with where each arc starts and its plane."""
+        wire = Wire.straight(self.length, step, self.start, self.frame)
         s, points, frames = wire.s, wire.points.copy(), wire.frames.copy()
         point, frame, along, first = self.start.astype(float), self.frame.astype(float), 0.0, 0  # first: unlaid sample
-        for bend, roll in zip(self.bends, self.rolls()):
+        starts, planes = np.zeros((len(self.bends), 3)), np.zeros((len(self.bends), 3, 3))
+        for i, (bend, roll) in enumerate(zip(self.bends, self.rolls())):
             arc_from = int(np.searchsorted(s, bend.position, side="right"))
             points[first:arc_from] = point + (s[first:arc_from] - along)[:, None] * frame[:, 1]
             frames[first:arc_from] = frame
             point = point + (bend.position - along) * frame[:, 1]
             plane = frame @ _roll(roll)
+            starts[i], planes[i] = point, plane
             centre = point - self.radius * plane[:, 0]
             along = min(bend.position + bend.angle * self.radius, self.length)
             first = int(np.searchsorted(s, along, side="right"))
@@ -80,9 +88,9 @@ class BendingSet:
             point, frame = arc[-1], arc_frames[-1]
         points[first:] = point + (s[first:] - along)[:, None] * frame[:, 1]
         frames[first:] = frame
-        return Wire(s, points, frames)
+        return Laid(self, Wire(s, points, frames), starts, planes)
 
-    def _ordered(self) -> bool:
+    def ordered(self) -> bool:
         """Whether each arc ends before the next begins, the first on the wire: then the
         bends can be laid in one pass from the start (the last may run off the wire's end)."""
         on_wire = all(0.0 <= bend.position < self.length for bend in self.bends)
@@ -174,6 +182,51 @@ class Wire:
         new_points = _arc_points(centre, plane, radius, turns)
         u, _, vt = np.linalg.svd(new_frames @ old_frames.transpose(0, 2, 1))
         return plane, centre, ends, new_points, old_points, u @ vt
+
+
+@dataclass(frozen=True)
+class Laid:
+    """An ordered bending set laid out (:meth:`BendingSet.laid`): its wire and, bend by bend,
+    where the arc starts and its plane (columns x away from the roller, y along, z the axis)."""
+
+    bending: BendingSet
+    wire: Wire
+    starts: np.ndarray  # m × 3
+    planes: np.ndarray  # m × 3 × 3
+
+    def pullback(self, forces: np.ndarray) -> tuple[np.ndarray, ...]:
+        """How Σ_k forces_k · p_k over the wire's samples p_k changes with each bend's
+        position, angle and twist (per m, rad, rad), and with a shift of the start (the sum of
+        the forces) and a small rotation about it (their moment about the start, world axes):
+        the analytic gradient of anything that pulls on the samples. Each parameter moves the
+        wire beyond its bend rigidly, sampled at the same arc lengths: a twist turns it about the
+        tangent at the arc's start; a larger angle turns it about the roller's axis while it
+        slides back r per rad along itself; a later position carries it along the arc's
+        first tangent while it slides back as far. The next bend stays where it is along the
+        wire, so beyond it the slide is undone."""
+        s, points, tangents = self.wire.s, self.wire.points, self.wire.frames[:, :, 1]
+        forces = np.asarray(forces, dtype=float)
+
+        def beyond(values: np.ndarray) -> np.ndarray:  # row k: the sum of values over samples k, k + 1, ...
+            return np.concatenate([np.cumsum(values[::-1], axis=0)[::-1], np.zeros((1, *values.shape[1:]))])
+
+        force, moment = beyond(forces), beyond(np.cross(points, forces))
+        along = beyond(np.einsum("ij,ij->i", tangents, forces))
+        bends = self.bending.bends
+        radius = self.bending.radius
+        positions = np.array([bend.position for bend in bends])
+        from_start = np.searchsorted(s, positions, side="right")
+        from_end = np.searchsorted(s, positions + np.array([bend.angle for bend in bends]) * radius, side="right")
+        axes, centres = self.planes[:, :, 2], self.starts - radius * self.planes[:, :, 0]
+        firsts = self.planes[:, :, 1]  # each arc's first tangent
+        d_twist = np.einsum("ij,ij->i", firsts, moment[from_start] - np.cross(self.starts, force[from_start]))
+        slide = np.einsum("ij,ij->i", firsts, force[from_start]) - along[from_start]
+        slide_next = np.append(slide[1:], 0.0)
+        turn = np.einsum("ij,ij->i", axes, moment[from_end] - np.cross(centres, force[from_end]))
+        d_angle = turn - radius * (along[from_end] + slide_next)
+        d_position = slide - slide_next
+        start = self.bending.start
+        return d_position, d_angle, d_twist, force[0], moment[0] - np.cross(start, force[0])
 
 
 def _arc_points(centre: np.ndarray, plane: np.ndarray, radius: float, turns: np.ndarray) -> np.ndarray:
