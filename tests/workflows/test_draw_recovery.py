@@ -1,5 +1,6 @@
 """The draw tree's pick recoveries on the simulated cell: a move refused with the hand in the tray,
-a failure that comes again with nothing changed, and one that only reads the same (issue 39)."""
+a failure that comes again with nothing changed, and one that only reads the same (issue 39); a
+pen that cannot be put back is not dropped by the next pick."""
 
 import io
 import json
@@ -7,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from shokunin.actions.draw import pens
 from shokunin.cell import Cell
 from shokunin.faults import load_faults
 from shokunin.runtime.loader import load_tree
@@ -72,3 +74,27 @@ def test_the_same_plan_failure_with_two_grasps_is_not_taken_for_nothing_changed(
     assert result.status == "SUCCESS", result.message
     regrasps = [e for e in events if e["event"] == "recovery"]
     assert len(regrasps) == 2 and all("point 0 is out of reach" in e["cause"]["message"] for e in regrasps), regrasps
+
+
+@pytest.mark.slow
+def test_a_pen_that_cannot_be_put_back_is_not_dropped_by_the_next_pick(tmp_path, monkeypatch):
+    # no grasp can draw, and the pen cannot be put back (as after a slip that leaves the arm
+    # where the planner's surface touches the pen): the next pick must not open the fingers
+    def out_of_reach(*args, **kwargs):
+        raise drawing.DrawingInfeasible("point 0 is out of reach")
+
+    monkeypatch.setattr(drawing, "stroke_motion", out_of_reach)
+    back_out = pens.back_out
+
+    def stuck_with_a_pen(action, world, cancel, holding):
+        if holding:
+            raise RuntimeError("no plan starts where the arm stands (surface touches black)")
+        return back_out(action, world, cancel, holding)
+
+    monkeypatch.setattr(pens, "back_out", stuck_with_a_pen)
+    result, events = run_draw(tmp_path, "")
+    assert result.status == "FAILURE"
+    picks = statuses(events, "PickPen", "FAILURE")
+    assert picks and all("still holds the black pen" in e["message"] for e in picks), picks
+    assert not any("closed on" in e.get("message", "") for e in events)
+    assert "ReturnPen" in result.message and "surface touches black" in result.message, result.message

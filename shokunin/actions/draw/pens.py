@@ -92,17 +92,31 @@ def grip(action: CellAction, command: str, cancel: Event) -> dict[str, Any]:
     return reply
 
 
+def held_pen(action: CellAction, cancel: Event) -> str | None:
+    """What the gripper's state says it holds, waiting for a first state (its subscription may
+    be new)."""
+    end = action.bus.clock.now() + GRIP_WAIT_S
+    while (state := action.bus.state("gripper")) is None:
+        if action.bus.clock.now() > end:
+            raise RuntimeError(f"the gripper shows no state after {GRIP_WAIT_S:g} s")
+        cancel.wait(0.005)
+    return state.message.get("holding")
+
+
 def back_out(action: CellAction, world, cancel: Event, holding: bool) -> bool:
     """Leave a pose where no plan can start. A pick or return stopped in the tray (a refused
     move) leaves the fingers about a pen, in contact with it or its neighbours in the planner's
     world (the straight moves in and out are not checked against it): back out as a pick does,
-    straight up with a pen held, back along the hand's approach without. RuntimeError naming
-    the contact when that does not clear it, or when the contact is with the drawing surface."""
+    straight up with a pen held, back along the hand's approach without. A slip on a surface
+    that is not where it was seen leaves the pen backed off the true surface but touching the
+    planner's (a pen drawing on a box's side, level with its top edge): straight up too.
+    RuntimeError naming the contact when that does not clear it, or when the hand, empty,
+    touches the drawing surface."""
     q = action.q(cancel)
     contact = world.collision(q)
     if contact is None:
         return True
-    if action.scene.surface.name not in (contact.first, contact.second):
+    if holding or action.scene.surface.name not in (contact.first, contact.second):
         tcp = action.robot.fk(q)
         out = cartesian_path(action.robot, tcp, lifted_pose(tcp) if holding else approach_pose(tcp), q)
         if out.success and world.collision(out.configurations[-1]) is None:
@@ -115,7 +129,8 @@ class PickPen(CellAction):
     """Pick the pen with the first of ``grasps``: back along the hand's approach if a pick
     stopped in the tray, RRT-Connect to the pre-grasp, straight in, close, straight up. FAILURE
     (naming why, and the grasp where it is the grasp's) when a motion cannot be planned or the
-    gripper closes on nothing."""
+    gripper closes on nothing; and, before the gripper opens, when it still holds a pen (one
+    that could not be put back), which opening would drop wherever the arm stands."""
 
     PORTS = (
         In("job", PenJob, doc="the pen to pick"),
@@ -126,6 +141,9 @@ class PickPen(CellAction):
     def work(self, inputs: dict[str, Any], cancel: Event) -> bool:
         job, plan = inputs["job"], inputs["grasps"][0]
         grasp_tcp = inputs["pens"][job.pen] * plan.grasp.object_T_tcp
+        held = held_pen(self, cancel)
+        if held is not None:  # a pen not put back (ReturnPen failed): opening would drop it where the arm stands
+            raise RuntimeError(f"the hand still holds the {held} pen: a pick would drop it where the arm stands")
         world = collision_world(self.scene, self.robot)
         grip(self, "open", cancel)
         if not back_out(self, world, cancel, holding=False):

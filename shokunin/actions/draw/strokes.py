@@ -11,6 +11,7 @@ from py_trees.common import Status
 from shokunin import lazy
 from shokunin.actions.cell_action import CellAction
 from shokunin.actions.draw.common import StrokeJob, planner_world
+from shokunin.actions.draw.pens import back_out
 from shokunin.actions.draw.slip_watch import SlipWatch
 from shokunin.actions.figures import FIGURES
 from shokunin.actions.motion import wait_done
@@ -113,6 +114,8 @@ class DrawStroke(CellAction):
         if motion is None:
             return {"slip": None, "progress": progress}
         world = planner_world(self.scene, self.robot, stroke.pen, inputs["in_hand"])
+        if not back_out(self, world, cancel, holding=True):  # after a slip the pen may touch the surface as seen
+            return {"slip": None, "progress": progress}
         approach = plan_motion(world, self.q(cancel), motion.hover_q, cancelled=cancel.is_set)
         if not approach.success:
             raise RuntimeError(f"no path above stroke {stroke.index} point {motion.first}: {approach.reason}")
