@@ -1,6 +1,7 @@
 """The draw workflow's planning, beside Table 3.5 of the thesis; and the closed-loop DRAW task.
 
     python bench/draw.py [--tasks cylinder,helmet,cylinder-cloud,helmet-cloud] [--no-loop] [--surfaces]
+    python bench/draw.py --slip [--seeds 3]
 
 Tasks (Fig. 3.15): a 40 mm circle of 72 points, mapped by EI-P, on (a) the cylinder mesh (lying,
 as in Table 3.2, across the arm's reach), (b) a non-convex mesh — the helmet, a dome with a
@@ -20,6 +21,11 @@ colours, on the simulated cell); its coverage, RMSE, recoveries and times.
 ``--surfaces``: the draw tree on a mesh copy of the cylinder beside the cylinder itself (planning
 seconds and coverage; goal: the mesh within 1.5 × the primitive's time, the same coverage), and
 the F/T contact step on a 10k-triangle mesh beside the primitive's (goal: under 100 µs).
+
+``--slip`` (alone): Fig. 3.21(b)–(d) and Fig. 3.28(a), the box moved once a 40 mm circle across
+its edge starts, drawn by each recovery strategy (``search``, ``search-lift``, ``lift``) with
+each seed; goal: 0.9 of the goal drawn within 2 mm in every run. RESULT:
+``slip_coverage_<figure>_<strategy>`` (the mean) and ``slip_coverage_min_<figure>_<strategy>``.
 
 RESULT carries ``plan_<task>_s``, ``ratio_<task>``, ``draw_coverage``, ``draw_rmse_m``; with
 ``--surfaces`` also ``<surface>_planning_s``, ``<surface>_coverage``, ``mesh_planning_ratio``,
