@@ -185,10 +185,7 @@ def refine(goal: np.ndarray, fit: Fit, exact_gradient: bool = True) -> Fit:
             return objective_mm(x), approx_fprime(x, objective_mm, 1e-6)
         laid = candidate.laid(FIT_STEP)
         distances, (a, b, t), closest = _polyline_nearest(fine_goal, laid.wire.points)
-        d = distances * 1e3
-        power_mean = np.mean(d**SMOOTH_MAX_POWER)
-        value = d.mean() + power_mean ** (1 / SMOOTH_MAX_POWER)
-        slope = (1 + power_mean ** (1 / SMOOTH_MAX_POWER - 1) * d ** (SMOOTH_MAX_POWER - 1)) / len(d)  # ∂value/∂d
+        value, slope = _mean_and_smooth_max(distances * 1e3)
         away = (fine_goal - closest) / np.maximum(distances, 1e-12)[:, None]
         pull = -1e3 * slope[:, None] * away  # ∂value/∂(the closest point), per m
         forces = np.zeros_like(laid.wire.points)
@@ -349,8 +346,16 @@ def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
 def _objective_mm(goal: np.ndarray, bending: BendingSet) -> float:
     """The refinement's objective (mm): the mean distance from the goal's points to the wire
     plus their ``SMOOTH_MAX_POWER`` power mean."""
-    distances = 1e3 * _polyline_nearest(goal, bending.shape(FIT_STEP).points)[0]
-    return float(distances.mean() + np.mean(distances**SMOOTH_MAX_POWER) ** (1 / SMOOTH_MAX_POWER))
+    return _mean_and_smooth_max(1e3 * _polyline_nearest(goal, bending.shape(FIT_STEP).points)[0])[0]
+
+
+def _mean_and_smooth_max(distances: np.ndarray) -> tuple[float, np.ndarray]:
+    """The mean of ``distances`` plus their ``SMOOTH_MAX_POWER`` power mean, and its derivative
+    by each distance."""
+    power_mean = np.mean(distances**SMOOTH_MAX_POWER)
+    value = float(distances.mean() + power_mean ** (1 / SMOOTH_MAX_POWER))
+    slope = (1 + power_mean ** (1 / SMOOTH_MAX_POWER - 1) * distances ** (SMOOTH_MAX_POWER - 1)) / len(distances)
+    return value, slope
 
 
 def _polyline_nearest(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarray, tuple, np.ndarray]:
