@@ -69,7 +69,9 @@ class PlanStroke(CellAction):
 
 @register
 class DrawStroke(CellAction):
-    """Draw a planned stroke under force control: move above its first point, then the arm's
+    """Draw a planned stroke under force control: move above its first point (first straight
+    up, where the pen touches the surface as the planner has it: after a slip on a surface that
+    is not where it was seen), then the arm's
     force mode along the path holding ``force`` N along the pen, while the F/T sensor is watched
     for slippage (Algorithm 2's lost surface, in-hand slip, blocked surface). On slippage the arm
     stops and the action fails with ``slip`` = {kind, point, force (world)}, the stroke's
